@@ -1,0 +1,1 @@
+"""Subcommands of ``landair``: each module has ``register(subparsers)``."""

@@ -1,0 +1,274 @@
+"""Typed access to zenoh: publish, subscribe, serve and send queries through the registry.
+
+Payloads are JSON from msgspec structs. A payload that fails to decode never reaches the
+service: a query gets ``reply_err`` ``{"error": code, "detail": text}``, a subscription counts
+it (``counters["decode_errors"]``) and logs it. Callbacks that raise are caught, counted and
+logged too: an error in one message never kills the session's threads.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import msgspec
+import zenoh
+
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas.base import Message
+from schemas.status import ErrorReply
+from schemas.topics import Query, Topic
+
+MessageType = TypeVar("MessageType", bound=Message)
+ReplyType = TypeVar("ReplyType", bound=Message)
+
+
+class RequestError(Exception):
+    """Raised by a query handler to refuse a request: becomes ``reply_err`` (code, detail)."""
+
+    def __init__(self, code: str, detail: str) -> None:
+        super().__init__(f"{code}: {detail}")
+        self.code = code
+        self.detail = detail
+
+
+class QueryFailed(Exception):
+    """A query answered with an error, or not answered in time (code "timeout")."""
+
+    def __init__(self, code: str, detail: str) -> None:
+        super().__init__(f"{code}: {detail}")
+        self.code = code
+        self.detail = detail
+
+
+class SimulationOnlyError(RuntimeError):
+    """A simulation-only topic used by a process that is not configured as simulated."""
+
+
+def zenoh_config(bus: BusConfig) -> zenoh.Config:
+    """The zenoh config for ``bus``: its file (if any), its mode and endpoints, no multicast."""
+    if bus.zenoh_config_file is not None:
+        config = zenoh.Config.from_file(bus.zenoh_config_file)
+    else:
+        config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(bus.mode))
+    config.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
+    config.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
+    # Multicast scouting is off everywhere (design §3): peers are found by endpoint only.
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false" if bus.mode == "client" else "true")
+    config.insert_json5("connect/timeout_ms", json.dumps(int(bus.connect_timeout_s * 1000)))
+    config.insert_json5("connect/exit_on_failure", "true")
+    config.insert_json5("transport/link/tx/lease", json.dumps(int(bus.lease_s * 1000)))
+    return config
+
+
+def open_session(bus: BusConfig) -> zenoh.Session:
+    """Open a zenoh session for ``bus``; raise ``ConnectionError`` if the router is not there."""
+    try:
+        return zenoh.open(zenoh_config(bus))
+    except Exception as error:  # zenoh raises ZError, a plain Exception subclass
+        raise ConnectionError(
+            f"cannot open zenoh session ({bus.mode}, connect={list(bus.connect)}, "
+            f"listen={list(bus.listen)}): {error}"
+        ) from None
+
+
+class Publisher:
+    """Publishes one topic's messages, encoded through the registry."""
+
+    def __init__(self, publisher: Any, topic: Topic) -> None:
+        self._publisher = publisher
+        self._topic = topic
+
+    def put(self, message: Message) -> None:
+        """Publish ``message``; it must be of the topic's message type."""
+        if not isinstance(message, self._topic.message_type):
+            raise TypeError(
+                f"{self._topic.key_template} carries {self._topic.message_type.__name__}, "
+                f"not {type(message).__name__}"
+            )
+        self._publisher.put(msgspec.json.encode(message))
+
+
+class Bus:
+    """One service's typed view of its zenoh session; ``close`` releases everything.
+
+    ``counters`` holds what was dropped (``decode_errors``, ``handler_errors``), for the
+    status heartbeat.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        vehicle_id: str,
+        log: EventLogger,
+        allow_simulation_topics: bool = False,
+    ) -> None:
+        self.session = session
+        self.vehicle_id = vehicle_id
+        self.log = log
+        self.allow_simulation_topics = allow_simulation_topics
+        self.counters: dict[str, int] = {"decode_errors": 0, "handler_errors": 0}
+        self._counter_lock = threading.Lock()
+        self._declared: list[Any] = []
+        self._closed = False
+
+    @classmethod
+    def open(
+        cls,
+        bus: BusConfig,
+        vehicle_id: str,
+        log: EventLogger,
+        allow_simulation_topics: bool = False,
+    ) -> Bus:
+        """Open a session for ``bus`` and wrap it."""
+        return cls(open_session(bus), vehicle_id, log, allow_simulation_topics)
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def count(self, name: str, amount: int = 1) -> None:
+        """Add ``amount`` to counter ``name`` (thread-safe)."""
+        with self._counter_lock:
+            self.counters[name] = self.counters.get(name, 0) + amount
+
+    def _check_topic(self, topic: Topic) -> None:
+        if topic.is_simulation_only and not self.allow_simulation_topics:
+            raise SimulationOnlyError(
+                f"{topic.key_template} is simulation-only and this process is not configured "
+                "as simulated (is_simulation = false)"
+            )
+
+    def publisher(self, topic: Topic) -> Publisher:
+        """A publisher for ``topic``."""
+        self._check_topic(topic)
+        publisher = self.session.declare_publisher(
+            topic.key(self.vehicle_id), encoding=zenoh.Encoding(topic.encoding)
+        )
+        self._declared.append(publisher)
+        return Publisher(publisher, topic)
+
+    def subscribe(
+        self, topic: Topic, callback: Callable[[Any], None], key: str | None = None
+    ) -> None:
+        """Call ``callback(message)`` for each decoded message of ``topic``.
+
+        ``key`` overrides the concrete key (e.g. a wildcard over services for status).
+        Callbacks run on zenoh's threads: keep them short and hand work to the main loop.
+        """
+        self._check_topic(topic)
+        message_type = topic.message_type
+        key_expression = key if key is not None else topic.key(self.vehicle_id)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                message = msgspec.json.decode(sample.payload.to_bytes(), type=message_type)
+            except (msgspec.ValidationError, msgspec.DecodeError) as error:
+                self.count("decode_errors")
+                self.log.warning(
+                    "dropped undecodable message", key=str(sample.key_expr), error=str(error)
+                )
+                return
+            try:
+                callback(message)
+            except Exception:
+                self.count("handler_errors")
+                self.log.error("subscriber callback failed", key=key_expression, exc_info=True)
+
+        self._declared.append(self.session.declare_subscriber(key_expression, on_sample))
+
+    def serve(self, query: Query, handler: Callable[[Any], Message]) -> None:
+        """Answer ``query`` with ``handler(request)``; errors become ``reply_err`` bodies.
+
+        The handler raises ``RequestError(code, detail)`` to refuse a request. Undecodable
+        requests are answered with code "bad_request" without calling it; any other
+        exception is answered with "internal" and logged.
+        """
+        request_type = query.request_type
+        encoding = zenoh.Encoding(query.encoding)
+
+        def on_query(incoming: zenoh.Query) -> None:
+            try:
+                payload = incoming.payload
+                if payload is None:
+                    raise RequestError("bad_request", "the query has no payload")
+                try:
+                    request = msgspec.json.decode(payload.to_bytes(), type=request_type)
+                except (msgspec.ValidationError, msgspec.DecodeError) as error:
+                    self.count("decode_errors")
+                    raise RequestError(
+                        "bad_request", f"{request_type.__name__}: {error}"
+                    ) from None
+                reply = handler(request)
+                incoming.reply(incoming.key_expr, msgspec.json.encode(reply), encoding=encoding)
+            except RequestError as error:
+                body = ErrorReply(error=error.code, detail=error.detail[:4000])
+                incoming.reply_err(msgspec.json.encode(body))
+            except Exception as error:
+                self.count("handler_errors")
+                self.log.error("query handler failed", key=str(incoming.key_expr), exc_info=True)
+                body = ErrorReply(error="internal", detail=f"{type(error).__name__}: {error}")
+                incoming.reply_err(msgspec.json.encode(body))
+            finally:
+                # Finalise the query now rather than when Python collects it, so the caller
+                # gets its answer without waiting for the garbage collector.
+                incoming.drop()
+
+        self._declared.append(
+            self.session.declare_queryable(query.key(self.vehicle_id), on_query, complete=True)
+        )
+
+    def request(self, query: Query, message: Message, timeout_s: float) -> Any:
+        """Send ``message`` to ``query`` and return the decoded reply, or raise ``QueryFailed``."""
+        return request_on(self.session, query.key(self.vehicle_id), query, message, timeout_s)
+
+    def declare_token(self, key: str) -> Any:
+        """Declare a liveliness token at ``key``; it lives until ``close`` (or undeclare)."""
+        token = self.session.liveliness().declare_token(key)
+        self._declared.append(token)
+        return token
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except Exception:  # already undeclared, or the session is gone
+                pass
+        self._declared.clear()
+        self.session.close()
+
+
+def request_on(
+    session: zenoh.Session, key: str, query: Query, message: Message, timeout_s: float
+) -> Any:
+    """Query ``key`` on ``session`` with ``message``; decode the reply or raise ``QueryFailed``."""
+    replies = session.get(
+        key,
+        payload=msgspec.json.encode(message),
+        encoding=zenoh.Encoding(f"application/json;{query.request_type.__name__}"),
+        timeout=timeout_s,
+    )
+    for reply in replies:
+        if reply.ok is not None:
+            try:
+                return msgspec.json.decode(reply.ok.payload.to_bytes(), type=query.reply_type)
+            except (msgspec.ValidationError, msgspec.DecodeError) as error:
+                raise QueryFailed("bad_reply", f"{key} answered an invalid reply: {error}") from None
+        error_payload = reply.err.payload.to_bytes() if reply.err is not None else b""
+        try:
+            body = msgspec.json.decode(error_payload, type=ErrorReply)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            raise QueryFailed("error", error_payload.decode(errors="replace")) from None
+        raise QueryFailed(body.error, body.detail)
+    raise QueryFailed("timeout", f"no reply from {key} within {timeout_s} s")

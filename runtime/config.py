@@ -1,0 +1,126 @@
+"""Typed configuration: struct <- TOML file <- ``--set a.b=value`` overrides.
+
+Every config is a frozen msgspec struct that rejects unknown keys, so a typo in a file or an
+override is an error that names the key, never a silently ignored setting. Only entry points
+call ``load_config``; logic receives the struct.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal, TypeVar
+
+import msgspec
+
+
+class Settings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Base of every config struct: frozen, keyword-only, unknown keys rejected."""
+
+
+Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|udp|tls|quic)/[^\s]+:[0-9]{1,5}$")]
+
+
+class BusConfig(Settings):
+    """How a process reaches the bus.
+
+    ``mode`` is "client" for services (they connect to the router) and "router" for the
+    router process. Multicast scouting is always off, whatever ``zenoh_config_file`` says.
+    """
+
+    mode: Literal["client", "peer", "router"] = "client"
+    connect: tuple[Endpoint, ...] = ("tcp/127.0.0.1:7447",)
+    listen: tuple[Endpoint, ...] = ()
+    zenoh_config_file: str | None = None
+    """A zenoh JSON5 file to start from (auth, TLS, ACL); endpoints and mode override it."""
+    connect_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 10.0
+    lease_s: Annotated[float, msgspec.Meta(ge=0.5, le=60.0)] = 2.0
+    """How long the router waits for a silent peer before dropping it (and its tokens)."""
+
+
+class ServiceConfig(Settings):
+    """What every service has; each service's config struct subclasses this."""
+
+    vehicle_id: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_\-]{1,32}$")] = "car1"
+    bus: BusConfig = msgspec.field(default_factory=BusConfig)
+    status_rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=50.0)] = 2.0
+    clock: Literal["monotonic", "simulation"] = "monotonic"
+    """"simulation" follows the simulator's clock topic (faster than real time in tests)."""
+    is_simulation: bool = False
+    """True only in the sim profile: allows subscribing to simulation-only topics."""
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+
+class ConfigError(ValueError):
+    """A config file or override that cannot be applied; the message names the key."""
+
+
+ConfigType = TypeVar("ConfigType", bound=Settings)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Split ``a.b=value`` into its key path and value (a TOML value, else a plain string)."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r} is not of the form key=value")
+    key, raw = text.split("=", 1)
+    path = key.strip().split(".")
+    if not all(part.isidentifier() for part in path):
+        raise ConfigError(f"override {text!r}: {key!r} is not a dotted key")
+    try:
+        value = tomllib.loads(f"value = {raw}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return path, value
+
+
+def merge_overrides(document: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Apply ``a.b=value`` overrides to a nested mapping (returns a new one)."""
+    merged = _deep_copy(document)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = merged
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {text!r}: {part!r} is not a table")
+            node = child
+        node[path[-1]] = value
+    return merged
+
+
+def _deep_copy(document: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        key: _deep_copy(value) if isinstance(value, Mapping) else value
+        for key, value in document.items()
+    }
+
+
+def build_config(
+    config_type: type[ConfigType], document: Mapping[str, Any], overrides: Iterable[str] = ()
+) -> ConfigType:
+    """Validate ``document`` plus ``overrides`` into ``config_type``; raise ``ConfigError``."""
+    merged = merge_overrides(dict(document), overrides)
+    try:
+        return msgspec.convert(merged, type=config_type)
+    except msgspec.ValidationError as error:
+        raise ConfigError(f"invalid config: {error}") from None
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file; raise ``ConfigError`` naming the file on any problem."""
+    try:
+        with open(path, "rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"config file {path} is not valid TOML: {error}") from None
+
+
+def load_config(
+    config_type: type[ConfigType], path: str | Path | None, overrides: Iterable[str] = ()
+) -> ConfigType:
+    """The config of ``config_type`` from the TOML file at ``path`` (optional) and overrides."""
+    document = read_toml(path) if path is not None else {}
+    return build_config(config_type, document, overrides)

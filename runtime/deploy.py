@@ -1,0 +1,256 @@
+"""Start and stop a profile of the stack, and tell which services are alive.
+
+``deploy/up PROFILE`` starts the zenoh router and the profile's services (``deploy/stack.toml``)
+in the background, with pid and log files under ``run/PROFILE/``; it waits until every
+service's liveliness token is up, and if one does not come up in time it prints that
+service's last log lines, stops what it started and exits non-zero. A second ``up`` starts
+only what is not already running. ``deploy/down`` sends SIGTERM, then SIGKILL after a grace
+period, services first and the router last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
+import zenoh
+
+from runtime.bus import open_session
+from runtime.config import BusConfig, ConfigError, Settings, build_config, read_toml
+from schemas import topics
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class ServiceEntry(Settings):
+    """One service of the stack: the module that runs it and its human description."""
+
+    module: Annotated[str, msgspec.Meta(pattern=r"^[a-z_][a-z0-9_.]*$")]
+    description: str = ""
+
+
+class Profile(Settings):
+    """A way to run the stack: which services on which machine, with which config folder."""
+
+    machine: str
+    services: list[str]
+    config_dir: str
+    vehicle_id: str = "car1"
+    endpoint: str = "tcp/127.0.0.1:7447"
+    description: str = ""
+
+
+class Stack(Settings):
+    """``deploy/stack.toml``: the services and the profiles."""
+
+    services: dict[str, ServiceEntry]
+    profiles: dict[str, Profile]
+
+
+def load_stack(path: Path) -> Stack:
+    """Read and check the stack manifest: every profile names known services only."""
+    stack = build_config(Stack, read_toml(path))
+    for name, profile in stack.profiles.items():
+        unknown = [service for service in profile.services if service not in stack.services]
+        if unknown:
+            raise ConfigError(f"profile {name!r} names unknown services {unknown}")
+        if "router" not in profile.services:
+            raise ConfigError(f"profile {name!r} has no router")
+    return stack
+
+
+def _pid_alive(pid: int, module: str) -> bool:
+    """True when process ``pid`` exists and is still running ``module`` (not a reused pid)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as handle:
+            command_line = handle.read().split(b"\0")
+        with open(f"/proc/{pid}/stat", "rb") as handle:
+            is_zombie = handle.read().rsplit(b")", 1)[1].split()[0] == b"Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    return not is_zombie and module.encode() in command_line
+
+
+class Deployment:
+    """One profile of one stack, with its run directory of pid and log files."""
+
+    def __init__(self, stack: Stack, profile_name: str, run_dir: Path, endpoint: str | None):
+        if profile_name not in stack.profiles:
+            raise ConfigError(
+                f"unknown profile {profile_name!r}; known: {sorted(stack.profiles)}"
+            )
+        self.stack = stack
+        self.profile_name = profile_name
+        self.profile = stack.profiles[profile_name]
+        self.run_dir = run_dir
+        self.endpoint = endpoint or self.profile.endpoint
+
+    def _pid_file(self, service: str) -> Path:
+        return self.run_dir / f"{service}.pid"
+
+    def log_file(self, service: str) -> Path:
+        """Where ``service`` writes its log."""
+        return self.run_dir / f"{service}.log"
+
+    def running_pid(self, service: str) -> int | None:
+        """The pid of ``service`` if it is running from this run directory, else None."""
+        try:
+            pid = int(self._pid_file(service).read_text().strip())
+        except (FileNotFoundError, ValueError):
+            return None
+        module = self.stack.services[service].module
+        return pid if _pid_alive(pid, module) else None
+
+    def _command(self, service: str) -> list[str]:
+        module = self.stack.services[service].module
+        command = [sys.executable, "-m", module]
+        config_file = ROOT / self.profile.config_dir / f"{service}.toml"
+        if config_file.exists():
+            command += ["--config", str(config_file)]
+        command += ["--set", f"vehicle_id={self.profile.vehicle_id!r}"]
+        if service == "router":
+            command += ["--set", f"bus.listen=[{self.endpoint!r}]"]
+        else:
+            command += ["--set", f"bus.connect=[{self.endpoint!r}]"]
+        return command
+
+    def _start(self, service: str) -> None:
+        log_path = self.log_file(service)
+        with open(log_path, "ab") as log:
+            process = subprocess.Popen(
+                self._command(service),
+                cwd=ROOT,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
+        self._pid_file(service).write_text(f"{process.pid}\n")
+
+    def up(self, timeout_s: float, output: Iterable[str] | None = None) -> int:
+        """Start what is not running and wait for every token; 0 when all are alive."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        started: list[str] = []
+        for service in self.profile.services:
+            if self.running_pid(service) is not None:
+                print(f"{service}: already running (pid {self.running_pid(service)})")
+                continue
+            self._start(service)
+            started.append(service)
+        missing = self.wait_alive(self.profile.services, timeout_s)
+        if not missing:
+            print(f"profile {self.profile_name}: {len(self.profile.services)} services alive")
+            return 0
+        for service in missing:
+            pid = self.running_pid(service)
+            state = f"running as pid {pid} but not alive on the bus" if pid else "exited"
+            print(f"{service}: did not come up within {timeout_s:.0f} s ({state}); last log lines:")
+            for line in self._tail(service, 20):
+                print(f"  | {line}")
+        self.stop(started)
+        return 1
+
+    def _tail(self, service: str, count: int) -> list[str]:
+        try:
+            return self.log_file(service).read_text(errors="replace").splitlines()[-count:]
+        except FileNotFoundError:
+            return ["(no log file)"]
+
+    def wait_alive(self, services: Sequence[str], timeout_s: float) -> list[str]:
+        """Wait until every one of ``services`` has its token; return those that did not.
+
+        A service whose process exits fails at once rather than at the timeout.
+        """
+        deadline = time.monotonic() + timeout_s
+        session: zenoh.Session | None = None
+        try:
+            while True:
+                exited = [s for s in services if self.running_pid(s) is None]
+                if exited:
+                    return exited
+                if session is None:
+                    try:
+                        session = open_session(self._client_bus(connect_timeout_s=1.0))
+                    except ConnectionError:
+                        session = None
+                alive = live_services(session, self.profile.vehicle_id) if session else set()
+                missing = [s for s in services if s not in alive]
+                if not missing or time.monotonic() > deadline:
+                    return missing
+                time.sleep(0.1)
+        finally:
+            if session is not None:
+                session.close()
+
+    def _client_bus(self, connect_timeout_s: float) -> BusConfig:
+        return BusConfig(connect=(self.endpoint,), connect_timeout_s=connect_timeout_s)
+
+    def stop(self, services: Iterable[str], grace_s: float = 3.0) -> None:
+        """SIGTERM ``services``, SIGKILL those still running after ``grace_s``; router last."""
+        services = list(services)
+        groups = [[s for s in services if s != "router"], [s for s in services if s == "router"]]
+        for group in groups:
+            pids = {s: self.running_pid(s) for s in group}
+            for pid in pids.values():
+                if pid is not None:
+                    os.kill(pid, signal.SIGTERM)
+            deadline = time.monotonic() + grace_s
+            while time.monotonic() < deadline and any(self.running_pid(s) for s in group):
+                time.sleep(0.05)
+            for service in group:
+                pid = self.running_pid(service)
+                if pid is not None:
+                    print(f"{service}: did not stop within {grace_s} s, killing pid {pid}")
+                    os.kill(pid, signal.SIGKILL)
+                self._pid_file(service).unlink(missing_ok=True)
+
+    def down(self) -> int:
+        """Stop every service of the profile."""
+        self.stop(self.profile.services)
+        print(f"profile {self.profile_name}: stopped")
+        return 0
+
+
+def live_services(session: zenoh.Session, vehicle_id: str, timeout_s: float = 1.0) -> set[str]:
+    """The services whose liveliness token is up for ``vehicle_id``."""
+    prefix = topics.health_key(vehicle_id, "")
+    alive = set()
+    for reply in session.liveliness().get(topics.health_key(vehicle_id, "*"), timeout=timeout_s):
+        if reply.ok is not None:
+            alive.add(str(reply.ok.key_expr)[len(prefix) :])
+    return alive
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m runtime.deploy up|down PROFILE [--endpoint E] [--run-dir D]``."""
+    parser = argparse.ArgumentParser(prog="deploy", description=__doc__)
+    parser.add_argument("action", choices=["up", "down"])
+    parser.add_argument("profile")
+    parser.add_argument("--stack", default=str(ROOT / "deploy" / "stack.toml"))
+    parser.add_argument("--run-dir", help="pid and log files (default run/PROFILE)")
+    parser.add_argument("--endpoint", help="router endpoint, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for tokens")
+    arguments = parser.parse_args(argv)
+    try:
+        stack = load_stack(Path(arguments.stack))
+        run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
+        deployment = Deployment(stack, arguments.profile, run_dir, arguments.endpoint)
+    except ConfigError as error:
+        print(f"deploy: {error}", file=sys.stderr)
+        return 2
+    if arguments.action == "up":
+        return deployment.up(arguments.timeout)
+    return deployment.down()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,181 @@
+"""The harness every service runs in: config, bus, signals, liveliness, heartbeat, shutdown.
+
+A service's ``__main__`` is one line::
+
+    raise SystemExit(run_service("decision", DecisionConfig, main))
+
+and ``main(context)`` builds its logic from ``context.config``, wires it to ``context.bus``
+and then runs its loop with ``context.rate_loop(hz, step)`` (or ``context.spin()`` when it
+only serves queries). Both loops heartbeat the status and return when SIGINT/SIGTERM arrives;
+the harness then undeclares everything and closes the session, so the process really exits.
+The liveliness token is declared from the loop, so a service whose loop never starts (or
+died) is not reported alive.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Generic, Literal, TypeVar
+
+from runtime.bus import Bus
+from runtime.clock import Clock, MonotonicClock, SimulationClock
+from runtime.config import ConfigError, ServiceConfig, load_config
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.status import ServiceStatus
+
+ConfigType = TypeVar("ConfigType", bound=ServiceConfig)
+State = Literal["starting", "ok", "degraded", "fault", "stopping"]
+
+
+class ServiceContext(Generic[ConfigType]):
+    """What a service's ``main`` receives: its config, bus, clock, logger and stop request."""
+
+    def __init__(
+        self,
+        name: str,
+        config: ConfigType,
+        bus: Bus,
+        clock: Clock,
+        log: EventLogger,
+        stop_event: threading.Event,
+    ) -> None:
+        self.name = name
+        self.config = config
+        self.bus = bus
+        self.clock = clock
+        self.log = log
+        self.stop_event = stop_event
+        self._state: State = "starting"
+        self._detail = ""
+        self._faults: list[str] = []
+        self._status_lock = threading.Lock()
+        self._status_publisher = bus.publisher(topics.status_topic(name))
+        self._token_declared = False
+        self._next_heartbeat_s = 0.0
+        self._started_s = time.monotonic()
+
+    def set_status(self, state: State, detail: str = "", faults: Sequence[str] = ()) -> None:
+        """Set what the next heartbeats report (thread-safe)."""
+        with self._status_lock:
+            self._state = state
+            self._detail = detail
+            self._faults = list(faults)
+
+    def heartbeat(self) -> None:
+        """Declare the liveliness token (first call) and publish the status when it is due."""
+        if not self._token_declared:
+            self.bus.declare_token(topics.health_key(self.config.vehicle_id, self.name))
+            self._token_declared = True
+            with self._status_lock:
+                if self._state == "starting":
+                    self._state = "ok"
+        now = time.monotonic()
+        if now < self._next_heartbeat_s:
+            return
+        self._next_heartbeat_s = now + 1.0 / self.config.status_rate_hz
+        with self._status_lock:
+            status = ServiceStatus(
+                service=self.name,
+                stamp_s=self.clock.now_s(),
+                state=self._state,
+                detail=self._detail,
+                faults=self._faults,
+                counters=dict(self.bus.counters),
+                uptime_s=now - self._started_s,
+            )
+        self._status_publisher.put(status)
+
+    def rate_loop(self, rate_hz: float, step: Callable[[], None]) -> None:
+        """Call ``step()`` at ``rate_hz`` (on the service's clock) until a stop is requested.
+
+        A step that overruns is not made up: the next one starts one period after it was due
+        or now, whichever is later, so a slow step never causes a burst.
+        """
+        period_s = 1.0 / rate_hz
+        next_s = self.clock.now_s()
+        while not self.stop_event.is_set():
+            self.heartbeat()
+            step()
+            next_s = max(next_s + period_s, self.clock.now_s())
+            if not self.clock.wait_until(next_s, self.stop_event):
+                break
+
+    def spin(self) -> None:
+        """Heartbeat until a stop is requested (for services driven by callbacks only)."""
+        while not self.stop_event.is_set():
+            self.heartbeat()
+            self.stop_event.wait(1.0 / self.config.status_rate_hz)
+
+
+def parse_arguments(name: str, argv: Sequence[str] | None) -> argparse.Namespace:
+    """The arguments every service takes: ``--config FILE`` and repeated ``--set key=value``."""
+    parser = argparse.ArgumentParser(prog=f"landair-{name}", description=f"the {name} service")
+    parser.add_argument("--config", help="TOML config file")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config value, e.g. --set bus.connect=['tcp/127.0.0.1:7447']",
+    )
+    return parser.parse_args(argv)
+
+
+def run_service(
+    name: str,
+    config_type: type[ConfigType],
+    main: Callable[[ServiceContext[ConfigType]], None],
+    argv: Sequence[str] | None = None,
+) -> int:
+    """Run service ``name``; return the process exit code (0 clean, 1 failed, 2 bad config)."""
+    arguments = parse_arguments(name, argv)
+    try:
+        config = load_config(config_type, arguments.config, arguments.overrides)
+    except ConfigError as error:
+        EventLogger(name).error("bad config", detail=str(error))
+        return 2
+    log = EventLogger(name, config.log_level)
+    stop_event = threading.Event()
+
+    def request_stop(signal_number: int, _frame: object) -> None:
+        log.info("stop requested", signal=signal.Signals(signal_number).name)
+        stop_event.set()
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    try:
+        bus = Bus.open(config.bus, config.vehicle_id, log, config.is_simulation)
+    except ConnectionError as error:
+        log.error("bus unavailable", detail=str(error))
+        return 1
+    with bus:
+        clock: Clock
+        if config.clock == "simulation":
+            simulation_clock = SimulationClock()
+            bus.subscribe(
+                topics.SIM_CLOCK,
+                lambda tick: simulation_clock.advance_to(tick.stamp_s),
+            )
+            clock = simulation_clock
+        else:
+            clock = MonotonicClock()
+        context = ServiceContext(name, config, bus, clock, log, stop_event)
+        log.info("started", vehicle_id=config.vehicle_id, clock=config.clock)
+        try:
+            main(context)
+        except Exception:
+            log.error("service failed", exc_info=True)
+            return 1
+        finally:
+            log.info("stopping")
+    log.info("stopped")
+    return 0
+
+
+__all__ = ["ServiceContext", "run_service"]

@@ -1,0 +1,152 @@
+"""Messages of planning: plan requests and results (decision), motion indices, trajectories."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from schemas.base import Message, Name, NonNegative, Positive, Stamp, Text, Vector3
+
+Mode = Literal["drive", "fly"]
+"""How the vehicle moves along a segment: on its wheels or on its rotors."""
+
+
+class PlanRequest(Message):
+    """A request to ``decision/plan``: plan a hybrid path from ``start_m`` to ``goal_m``.
+
+    ``world`` is an inline world document (``schemas.world.World`` as JSON object) to plan on
+    instead of the live map. ``parameters`` overrides decision's search parameters by dotted
+    name (e.g. ``{"search.takeoff_threshold": 40}``); unknown names are errors.
+    """
+
+    start_m: Vector3
+    goal_m: Vector3
+    world: dict[str, Any] | None = None
+    parameters: dict[str, Any] = {}
+    request_id: Name | None = None
+
+
+class Segment(Message):
+    """One stretch of a path in one mode; ``points_m`` are node positions, world metres."""
+
+    mode: Mode
+    points_m: Annotated[list[Vector3], msgspec.Meta(min_length=1)]
+    length_m: NonNegative
+    speed_limit_m_s: Positive
+
+
+class PathLength(Message):
+    """Path length split by mode (m)."""
+
+    drive_m: NonNegative
+    fly_m: NonNegative
+
+
+class PlanResult(Message):
+    """The hybrid path of claim 1 s4, with its costs and the search statistics.
+
+    ``budget_hit`` is set (with ``status`` "budget") when the search ran out of nodes or time.
+    """
+
+    status: Literal["ok", "budget"]
+    segments: list[Segment]
+    takeoff_points_m: list[Vector3]
+    landing_points_m: list[Vector3]
+    length_m: PathLength
+    energy_j: NonNegative
+    duration_s: NonNegative
+    expanded_nodes: Annotated[int, msgspec.Meta(ge=0)]
+    planning_time_s: NonNegative
+    planner: Name = "hybrid"
+    request_id: Name | None = None
+
+
+class MotionIndices(Message):
+    """Decision's order to trajectory (claim 1): the segments to realise, round by round.
+
+    ``round`` counts re-issues after "no feasible trajectory" verdicts (0 = first).
+    ``clearance_m`` is the extra clearance the candidates must keep; ``forbidden_segments``
+    lists indices of segments of the previous round that failed.
+    """
+
+    plan_id: Name
+    round: Annotated[int, msgspec.Meta(ge=0, le=100)]
+    segments: Annotated[list[Segment], msgspec.Meta(min_length=1)]
+    takeoff_points_m: list[Vector3]
+    landing_points_m: list[Vector3]
+    clearance_m: NonNegative = 0.0
+    start_velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
+    stamp_s: Stamp = 0.0
+
+
+class TrajectorySample(Message):
+    """One sample of a time-parametrised trajectory (world frame)."""
+
+    t_s: NonNegative
+    position_m: Vector3
+    velocity_m_s: Vector3
+    yaw_rad: Annotated[float, msgspec.Meta(ge=-7.0, le=7.0)]
+    mode: Mode
+
+
+class CandidateSummary(Message):
+    """How one candidate fared: planner, cost terms, verdict and the reason if rejected."""
+
+    planner: Name
+    verdict: Literal["feasible", "collision", "limit", "timeout", "failed"]
+    reason: Text = ""
+    cost: NonNegative | None = None
+    cost_terms: dict[str, float] = {}
+
+
+class Trajectory(Message):
+    """The chosen trajectory, published for control and returned by ``trajectory/generate``."""
+
+    plan_id: Name
+    samples: Annotated[list[TrajectorySample], msgspec.Meta(min_length=1)]
+    stamp_s: Stamp
+
+
+class TrajectoryResult(Message):
+    """Reply of ``trajectory/generate``: the winner, or verdict "none" with every reason."""
+
+    verdict: Literal["ok", "none"]
+    trajectory: Trajectory | None
+    candidates: list[CandidateSummary]
+    round: Annotated[int, msgspec.Meta(ge=0)]
+    planning_time_s: NonNegative
+
+
+class Mission(Message):
+    """A mission from the ground station: visit ``waypoints_m`` in order, then stop."""
+
+    mission_id: Name
+    waypoints_m: Annotated[list[Vector3], msgspec.Meta(min_length=1, max_length=100)]
+    world: dict[str, Any] | None = None
+
+
+class MissionReply(Message):
+    """Reply of ``gcs/mission``: accepted with the plan, or refused (as an error reply)."""
+
+    mission_id: Name
+    accepted: bool
+    detail: Text = ""
+
+
+class TaskCommand(Message):
+    """Tell decision to terminate (or re-plan) the current task, with the reason."""
+
+    action: Literal["terminate", "replan"]
+    reason: Text
+    stamp_s: Stamp
+
+
+class Progress(Message):
+    """Control's execution progress along the current trajectory."""
+
+    plan_id: Name
+    segment_index: Annotated[int, msgspec.Meta(ge=0)]
+    distance_to_go_m: NonNegative
+    eta_s: NonNegative
+    stamp_s: Stamp

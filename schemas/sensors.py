@@ -1,0 +1,60 @@
+"""Simulated or real sensor readings (claim 2: internal and external sensing) for perception."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import msgspec
+
+from schemas.base import Finite, Message, NonNegative, Stamp, Vector3
+
+
+class GpsFix(Message):
+    """A GNSS fix: geodetic position (deg, deg, m above MSL) and ENU velocity (m/s)."""
+
+    stamp_s: Stamp
+    latitude_deg: Annotated[float, msgspec.Meta(ge=-90.0, le=90.0)]
+    longitude_deg: Annotated[float, msgspec.Meta(ge=-180.0, le=180.0)]
+    altitude_m: Finite
+    velocity_m_s: Vector3
+    horizontal_accuracy_m: NonNegative
+    fix_type: Annotated[int, msgspec.Meta(ge=0, le=8)]
+
+
+class ImuReading(Message):
+    """Body-frame specific force (m/s²) and angular rate (rad/s)."""
+
+    stamp_s: Stamp
+    acceleration_m_s2: Vector3
+    angular_rate_rad_s: Vector3
+
+
+class MagnetometerReading(Message):
+    """Body-frame magnetic field (microtesla)."""
+
+    stamp_s: Stamp
+    field_ut: Vector3
+
+
+class BarometerReading(Message):
+    """Static pressure (Pa) and the altitude it implies (m above the world origin)."""
+
+    stamp_s: Stamp
+    pressure_pa: Annotated[float, msgspec.Meta(gt=0.0, le=200_000.0)]
+    altitude_m: Finite
+
+
+class UltrasonicRanges(Message):
+    """Ranges (m) of the ultrasonic sensors, in the order of ``bearings_rad`` (body frame)."""
+
+    stamp_s: Stamp
+    bearings_rad: list[Finite]
+    ranges_m: list[NonNegative]
+    max_range_m: NonNegative
+
+
+class AirspeedReading(Message):
+    """True airspeed (m/s)."""
+
+    stamp_s: Stamp
+    airspeed_m_s: NonNegative

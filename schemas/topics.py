@@ -1,0 +1,160 @@
+"""The registry: every topic and query on the bus, declared once (design §3).
+
+Key templates take ``{vehicle_id}``; nothing else in the code base spells a key. Each entry
+carries its message type, its nominal rate and a schema version that goes into the payload
+encoding (``application/json;<message>/v<version>``), so a reader can tell what it holds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from schemas.base import Message
+from schemas.planning import (
+    Mission,
+    MissionReply,
+    MotionIndices,
+    PlanRequest,
+    PlanResult,
+    Progress,
+    TaskCommand,
+    Trajectory,
+    TrajectoryResult,
+)
+from schemas.sensors import (
+    AirspeedReading,
+    BarometerReading,
+    GpsFix,
+    ImuReading,
+    MagnetometerReading,
+    UltrasonicRanges,
+)
+from schemas.status import ClockTick, MapInfo, ServiceStatus
+from schemas.vehicle import (
+    FlightCommand,
+    FlightSetpoint,
+    FlightState,
+    GroundCommand,
+    GroundState,
+    ModeStatus,
+    OperatorModeCommand,
+    RcInput,
+    VehicleState,
+)
+
+KEY_PREFIX = "landair/{vehicle_id}"
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A published stream: ``message_type`` at about ``rate_hz`` (0 = on change).
+
+    ``is_simulation_only`` marks streams that exist only with the simulator (ground truth):
+    services refuse to subscribe to them unless their config says the profile is simulated.
+    """
+
+    key_template: str
+    message_type: type[Message]
+    rate_hz: float
+    version: int = 1
+    is_simulation_only: bool = False
+
+    def key(self, vehicle_id: str) -> str:
+        """The concrete key expression for ``vehicle_id``."""
+        return self.key_template.format(vehicle_id=vehicle_id)
+
+    @property
+    def encoding(self) -> str:
+        """The zenoh encoding of its payloads: JSON with the schema name and version."""
+        return f"application/json;{self.message_type.__name__}/v{self.version}"
+
+
+@dataclass(frozen=True)
+class Query:
+    """A request/response endpoint (zenoh queryable): ``request_type`` -> ``reply_type``."""
+
+    key_template: str
+    request_type: type[Message]
+    reply_type: type[Message]
+    version: int = 1
+
+    def key(self, vehicle_id: str) -> str:
+        """The concrete key expression for ``vehicle_id``."""
+        return self.key_template.format(vehicle_id=vehicle_id)
+
+    @property
+    def encoding(self) -> str:
+        """The zenoh encoding of its replies."""
+        return f"application/json;{self.reply_type.__name__}/v{self.version}"
+
+
+def _key(service: str, name: str) -> str:
+    return f"{KEY_PREFIX}/{service}/{name}"
+
+
+# --- simulator (software in the loop) -----------------------------------------------------
+SIM_CLOCK = Topic(_key("sim", "clock"), ClockTick, 100.0)
+SIM_TRUTH = Topic(_key("sim", "truth"), VehicleState, 50.0, is_simulation_only=True)
+SIM_GPS = Topic(_key("sim", "gps"), GpsFix, 10.0, is_simulation_only=True)
+SIM_IMU = Topic(_key("sim", "imu"), ImuReading, 100.0, is_simulation_only=True)
+SIM_MAGNETOMETER = Topic(
+    _key("sim", "magnetometer"), MagnetometerReading, 50.0, is_simulation_only=True
+)
+SIM_BAROMETER = Topic(_key("sim", "barometer"), BarometerReading, 20.0, is_simulation_only=True)
+SIM_ULTRASONIC = Topic(
+    _key("sim", "ultrasonic"), UltrasonicRanges, 10.0, is_simulation_only=True
+)
+SIM_AIRSPEED = Topic(_key("sim", "airspeed"), AirspeedReading, 10.0, is_simulation_only=True)
+
+# --- perception ----------------------------------------------------------------------------
+PERCEPTION_STATE = Topic(_key("perception", "state"), VehicleState, 50.0)
+PERCEPTION_MAP = Topic(_key("perception", "map"), MapInfo, 1.0)
+
+# --- decision ------------------------------------------------------------------------------
+DECISION_PLAN = Query(_key("decision", "plan"), PlanRequest, PlanResult)
+DECISION_MOTION_INDICES = Topic(_key("decision", "motion_indices"), MotionIndices, 0.0)
+DECISION_TASK = Topic(_key("decision", "task"), TaskCommand, 0.0)
+
+# --- trajectory ----------------------------------------------------------------------------
+TRAJECTORY_GENERATE = Query(_key("trajectory", "generate"), MotionIndices, TrajectoryResult)
+TRAJECTORY_CHOSEN = Topic(_key("trajectory", "chosen"), Trajectory, 0.0)
+
+# --- control -------------------------------------------------------------------------------
+CONTROL_GROUND_COMMAND = Topic(_key("control", "ground_command"), GroundCommand, 50.0)
+CONTROL_FLIGHT_SETPOINT = Topic(_key("control", "flight_setpoint"), FlightSetpoint, 20.0)
+CONTROL_FLIGHT_COMMAND = Topic(_key("control", "flight_command"), FlightCommand, 0.0)
+CONTROL_MODE = Topic(_key("control", "mode"), ModeStatus, 10.0)
+CONTROL_MODE_REQUEST = Topic(_key("control", "mode_request"), OperatorModeCommand, 0.0)
+CONTROL_PROGRESS = Topic(_key("control", "progress"), Progress, 2.0)
+
+# --- bridges -------------------------------------------------------------------------------
+BRIDGE_GROUND_STATE = Topic(_key("bridges", "ground_state"), GroundState, 50.0)
+BRIDGE_FLIGHT_STATE = Topic(_key("bridges", "flight_state"), FlightState, 10.0)
+
+# --- RC gateway and ground station -----------------------------------------------------------
+RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)
+GCS_MISSION = Query(_key("gcs", "mission"), Mission, MissionReply)
+
+# --- every service -------------------------------------------------------------------------
+STATUS_TEMPLATE = KEY_PREFIX + "/{service}/status"
+HEALTH_TEMPLATE = KEY_PREFIX + "/health/{service}"
+
+
+def status_topic(service: str) -> Topic:
+    """The status heartbeat topic of ``service`` (>= 1 Hz)."""
+    return Topic(STATUS_TEMPLATE.replace("{service}", service), ServiceStatus, 1.0)
+
+
+def health_key(vehicle_id: str, service: str) -> str:
+    """The liveliness token key of ``service`` (``*`` matches every service)."""
+    return HEALTH_TEMPLATE.format(vehicle_id=vehicle_id, service=service)
+
+
+def registry() -> dict[str, Any]:
+    """Every declared topic and query by its name in this module."""
+    return {
+        name: value
+        for name, value in globals().items()
+        if isinstance(value, Topic | Query) and name.isupper()
+    }

@@ -1,0 +1,135 @@
+"""Messages about the vehicle: state, commands to the VCU and FCS, their feedback, RC, modes."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+from schemas.base import Angle, Fraction, Message, Name, NonNegative, Stamp, Text, Vector3
+
+
+class VehicleState(Message):
+    """The vehicle's state in the world frame (local ENU), fused or simulated ground truth."""
+
+    stamp_s: Stamp
+    position_m: Vector3
+    velocity_m_s: Vector3
+    roll_rad: Angle = 0.0
+    pitch_rad: Angle = 0.0
+    yaw_rad: Angle
+    yaw_rate_rad_s: Annotated[float, msgspec.Meta(ge=-50.0, le=50.0)] = 0.0
+    steering_angle_rad: Angle = 0.0
+    mode: Literal["drive", "fly"]
+    is_airborne: bool
+    battery_fraction: Fraction = 1.0
+    energy_used_j: NonNegative = 0.0
+    source: Literal["fused", "simulation_truth"] = "fused"
+
+
+Gear = Literal["park", "drive", "reverse", "neutral"]
+
+
+class GroundCommand(Message):
+    """Control -> VCU bridge: what the wheels should do. ``stamp_s`` is checked for staleness."""
+
+    stamp_s: Stamp
+    target_speed_m_s: Annotated[float, msgspec.Meta(ge=-5.0, le=30.0)]
+    steering_angle_rad: Annotated[float, msgspec.Meta(ge=-0.7, le=0.7)]
+    gear: Gear = "drive"
+    is_drive_enabled: bool = True
+    brake_fraction: Fraction = 0.0
+    source: Literal["autonomous", "manual", "hold"] = "autonomous"
+
+
+class GroundState(Message):
+    """VCU bridge -> bus: what the VCU, MCU and steering servo report over CAN."""
+
+    stamp_s: Stamp
+    speed_m_s: Annotated[float, msgspec.Meta(ge=-50.0, le=50.0)]
+    steering_angle_rad: Angle
+    gear: Gear
+    is_drive_enabled: bool
+    motor_rpm: Annotated[float, msgspec.Meta(ge=-30000.0, le=30000.0)]
+    motor_current_a: Annotated[float, msgspec.Meta(ge=-1000.0, le=1000.0)]
+    motor_temperature_c: Annotated[float, msgspec.Meta(ge=-60.0, le=250.0)]
+    fault_codes: list[Name] = []
+    is_stop_commanded: bool = False
+
+
+class FlightSetpoint(Message):
+    """Control -> FCS bridge: a position target with velocity feed-forward (world ENU)."""
+
+    stamp_s: Stamp
+    position_m: Vector3
+    velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
+    yaw_rad: Angle = 0.0
+    source: Literal["autonomous", "manual", "hold"] = "autonomous"
+
+
+class FlightCommand(Message):
+    """Control -> FCS bridge: a discrete flight action; ``altitude_m`` for take-off only."""
+
+    stamp_s: Stamp
+    action: Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release"]
+    altitude_m: Annotated[float, msgspec.Meta(ge=0.0, le=500.0)] = 0.0
+    command_id: Annotated[int, msgspec.Meta(ge=0)] = 0
+
+
+class FlightState(Message):
+    """FCS bridge -> bus: telemetry of the flight controller, converted to world ENU."""
+
+    stamp_s: Stamp
+    is_connected: bool
+    is_armed: bool
+    flight_mode: Name
+    landed_state: Literal["unknown", "on_ground", "in_air", "takeoff", "landing"]
+    position_m: Vector3
+    velocity_m_s: Vector3
+    roll_rad: Angle
+    pitch_rad: Angle
+    yaw_rad: Angle
+    battery_voltage_v: NonNegative
+    battery_fraction: Fraction
+    gps_fix_type: Annotated[int, msgspec.Meta(ge=0, le=8)]
+    satellites_visible: Annotated[int, msgspec.Meta(ge=0, le=255)]
+    is_ekf_position_ok: bool
+    is_ready_to_arm: bool
+    is_manual_takeover: bool = False
+    last_command_result: Text = ""
+
+
+class RcInput(Message):
+    """RC gateway -> bus: the land-air remote's sticks and switches, normalised.
+
+    Sticks in [-1, 1] (throttle in [0, 1]); ``mode_switch`` is the auto/manual switch.
+    """
+
+    stamp_s: Stamp
+    throttle: Fraction
+    steering: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
+    roll: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    pitch: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    yaw: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    mode_switch: Literal["auto", "manual"]
+    is_signal_ok: bool
+    channels_us: list[Annotated[int, msgspec.Meta(ge=800, le=2200)]] = []
+
+
+class OperatorModeCommand(Message):
+    """Operator (GCS or RC) -> control: request a mode; the mode gate decides."""
+
+    stamp_s: Stamp
+    requested_mode: Literal["autonomous", "manual", "hold"]
+    operator: Name
+    reason: Text = ""
+
+
+class ModeStatus(Message):
+    """Control's mode gate -> bus: who commands the vehicle now, and why."""
+
+    stamp_s: Stamp
+    mode: Literal["autonomous", "manual", "hold"]
+    phase: Literal["idle", "ground", "takeoff", "air", "landing", "hold"]
+    reason: Text
+    is_failsafe_latched: bool = False

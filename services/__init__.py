@@ -1,0 +1,1 @@
+"""The services: one package each; they talk only over the bus."""
