@@ -1,0 +1,199 @@
+"""The VCU bridge's core: ground commands -> CAN command frames, status frames -> GroundState.
+
+No sockets or threads here: the service feeds it commands and frames with their receive
+times, asks it for the next command frame at the DBC rate, and publishes its state.
+
+Safety behaviour:
+- a command older than ``command_timeout_s`` (by receive time) or none at all -> the stop
+  frame: speed 0, full brake, drive disabled, ``StopRequest`` set; ``is_stop_commanded`` in
+  the state says so;
+- status frames are checked (E2E CRC, counter) and time out after the DBC's missed periods;
+  a stale or invalid stream shows up in ``fault_codes``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from landlib.can_e2e import CheckResult
+from landlib.vcu_dbc import (
+    COMMAND,
+    MCU_STATUS,
+    STATUS_FRAMES,
+    STEERING_STATUS,
+    VCU_STATUS,
+    FrameError,
+    VcuDatabase,
+)
+from schemas.vehicle import GroundCommand, GroundState
+
+_FAULT_SIGNALS = {
+    VCU_STATUS: {
+        "FaultCommandTimeout": "vcu_command_timeout",
+        "FaultCommandE2E": "vcu_command_e2e",
+        "FaultMcu": "vcu_mcu_fault",
+        "FaultSteering": "vcu_steering_fault",
+    },
+    MCU_STATUS: {
+        "FaultOvercurrent": "mcu_overcurrent",
+        "FaultOvertemperature": "mcu_overtemperature",
+        "FaultUndervoltage": "mcu_undervoltage",
+        "FaultEncoder": "mcu_encoder",
+    },
+    STEERING_STATUS: {
+        "FaultServoOverload": "steering_servo_overload",
+        "FaultServoPosition": "steering_servo_position",
+    },
+}
+
+
+@dataclass(frozen=True)
+class VcuBridgeSettings:
+    """``command_timeout_s``: how old (s) the last command may be before the stop frame;
+    ``max_delta_counter``: counter steps a status frame may jump (frames lost) and pass."""
+
+    command_timeout_s: float = 0.2
+    max_delta_counter: int = 2
+
+
+@dataclass
+class _Received:
+    signals: dict[str, float | int | str] = field(default_factory=dict)
+
+
+class VcuBridge:
+    """Translate between GroundCommand/GroundState and the DBC's frames."""
+
+    def __init__(self, database: VcuDatabase, settings: VcuBridgeSettings) -> None:
+        self._database = database
+        self._settings = settings
+        self._protector = database.protector(COMMAND)
+        self._checkers = {
+            name: database.checker(name, settings.max_delta_counter) for name in STATUS_FRAMES
+        }
+        self._received = {name: _Received() for name in STATUS_FRAMES}
+        self._command: GroundCommand | None = None
+        self._command_received_s = -math.inf
+        self._is_stop_commanded = True
+        self.counters: dict[str, int] = {
+            "commands_in": 0,
+            "commands_out_of_order": 0,
+            "command_frames": 0,
+            "stop_frames": 0,
+            "status_frames": 0,
+            "unknown_frames": 0,
+            "undecodable_frames": 0,
+        }
+        for result in CheckResult:
+            if not result.is_valid:
+                self.counters[f"e2e_{result.value}"] = 0
+
+    @property
+    def command_frame_id(self) -> int:
+        """The CAN id of the command frame."""
+        return self._database.frame_id(COMMAND)
+
+    @property
+    def command_period_s(self) -> float:
+        """The command frame's period (s) from the DBC."""
+        return self._database.cycle_time_s(COMMAND)
+
+    def on_command(self, command: GroundCommand, now_s: float) -> None:
+        """Take a command received at ``now_s`` (s); an older stamp than the last is dropped."""
+        if self._command is not None and command.stamp_s < self._command.stamp_s:
+            self.counters["commands_out_of_order"] += 1
+            return
+        self.counters["commands_in"] += 1
+        self._command = command
+        self._command_received_s = now_s
+
+    def is_command_fresh(self, now_s: float) -> bool:
+        """True when the last command arrived within the timeout."""
+        return now_s - self._command_received_s <= self._settings.command_timeout_s
+
+    def next_command_frame(self, now_s: float) -> tuple[int, bytes]:
+        """The (CAN id, data) to send now: the last fresh command, or the stop command."""
+        command = self._command
+        if command is not None and self.is_command_fresh(now_s):
+            self._is_stop_commanded = False
+            self.counters["command_frames"] += 1
+            signals = {
+                "Gear": command.gear,
+                "DriveEnable": int(command.is_drive_enabled),
+                "StopRequest": 0,
+                "TargetSpeed": command.target_speed_m_s,
+                "SteeringAngle": command.steering_angle_rad,
+                "BrakeRequest": command.brake_fraction * 100.0,
+            }
+        else:
+            self._is_stop_commanded = True
+            self.counters["stop_frames"] += 1
+            signals = {
+                "Gear": command.gear if command is not None else "park",
+                "DriveEnable": 0,
+                "StopRequest": 1,
+                "TargetSpeed": 0.0,
+                "SteeringAngle": 0.0,
+                "BrakeRequest": 100.0,
+            }
+        data = self._database.encode(COMMAND, signals, self._protector)
+        return self.command_frame_id, data
+
+    def on_frame(self, frame_id: int, data: bytes, now_s: float) -> CheckResult | None:
+        """Take one received frame; returns its E2E verdict (None when not a status frame)."""
+        name = self._database.name_of(frame_id)
+        if name is None or name not in self._checkers:
+            self.counters["unknown_frames"] += 1
+            return None
+        try:
+            frame = self._database.decode(frame_id, data)
+        except FrameError:
+            self.counters["undecodable_frames"] += 1
+            return None
+        result = self._checkers[name].check(data, frame.crc, frame.counter, now_s)
+        if not result.is_valid:
+            self.counters[f"e2e_{result.value}"] += 1
+            return result
+        self.counters["status_frames"] += 1
+        self._received[name].signals = frame.signals
+        return result
+
+    def fault_codes(self, now_s: float) -> list[str]:
+        """Stale status streams and the faults the VCU, MCU and servo report."""
+        faults = []
+        for name in STATUS_FRAMES:
+            if not self._checkers[name].is_fresh(now_s):
+                faults.append(f"{name.lower()}_timeout")
+                continue
+            signals = self._received[name].signals
+            for signal, code in _FAULT_SIGNALS[name].items():
+                if signals.get(signal):
+                    faults.append(code)
+        return faults
+
+    def ground_state(self, now_s: float) -> GroundState:
+        """The state to publish; values of a stale stream read 0 and its timeout is a fault."""
+        faults = self.fault_codes(now_s)
+        vcu = self._fresh_signals(VCU_STATUS, now_s)
+        mcu = self._fresh_signals(MCU_STATUS, now_s)
+        gear = str(vcu.get("Gear", "park"))
+        return GroundState(
+            stamp_s=max(0.0, now_s),
+            speed_m_s=float(vcu.get("VehicleSpeed", 0.0)),
+            steering_angle_rad=float(vcu.get("SteeringAngle", 0.0)),
+            gear=gear if gear in ("park", "drive", "reverse", "neutral") else "park",  # type: ignore[arg-type]
+            is_drive_enabled=bool(vcu.get("DriveEnabled", 0)),
+            motor_rpm=float(mcu.get("MotorRpm", 0.0)),
+            motor_current_a=float(mcu.get("MotorCurrent", 0.0)),
+            motor_temperature_c=float(mcu.get("MotorTemperature", 0.0)),
+            fault_codes=faults,
+            is_stop_commanded=self._is_stop_commanded,
+        )
+
+    def _fresh_signals(self, name: str, now_s: float) -> dict[str, float | int | str]:
+        return self._received[name].signals if self._checkers[name].is_fresh(now_s) else {}
+
+    def status_signals(self, name: str) -> dict[str, float | int | str]:
+        """The last valid signals of status frame ``name`` (for the self-test printout)."""
+        return dict(self._received[name].signals)

@@ -1,0 +1,201 @@
+"""The simulated VCU's end of the CAN link: an SLCAN device on a pseudo-terminal, or vcan.
+
+Where the kernel has no CAN (this machine), the simulator opens a pseudo-terminal and plays
+an SLCAN (Lawicel) USB-CAN adapter on its master side: the bridge opens the slave path with
+python-can's ``slcan`` interface exactly as it would open ``/dev/ttyACM0``. The text
+protocol handled here is the subset python-can speaks: ``O``/``L`` open, ``C`` close,
+``S0``..``S8`` bit rate, ``V``/``N`` version and serial, ``t<id:3><dlc><data>`` standard data
+frames; each command is answered with CR (ok) or BEL (error), as adapters do. Frame payloads
+themselves are DBC-packed by the caller; this file only moves them.
+
+Where ``vcan0`` exists, ``SocketCanEndpoint`` uses it through python-can instead.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import tty
+from collections.abc import Callable
+from typing import Protocol
+
+FrameHandler = Callable[[int, bytes], None]
+
+_OK = b"\r"
+_ERROR = b"\a"
+_MAX_LINE = 64
+
+
+class CanEndpoint(Protocol):
+    """What the simulated VCU needs from its transport."""
+
+    def send(self, frame_id: int, data: bytes) -> bool:
+        """Put one standard data frame on the bus; False when the channel is closed."""
+        ...
+
+    def close(self) -> None:
+        """Release the transport."""
+        ...
+
+
+def parse_frame_line(line: bytes) -> tuple[int, bytes]:
+    """Decode an SLCAN standard data frame line (without its CR); raise ValueError if bad."""
+    text = line.decode("ascii")
+    if len(text) < 5 or text[0] != "t":
+        raise ValueError(f"not an SLCAN standard data frame: {text!r}")
+    frame_id = int(text[1:4], 16)
+    length = int(text[4])
+    if length > 8 or len(text) != 5 + 2 * length:
+        raise ValueError(f"SLCAN frame length does not match its DLC: {text!r}")
+    return frame_id, bytes.fromhex(text[5:])
+
+
+def format_frame_line(frame_id: int, data: bytes) -> bytes:
+    """Encode a standard data frame as an SLCAN line, CR included."""
+    if not 0 <= frame_id <= 0x7FF or len(data) > 8:
+        raise ValueError(f"not a standard CAN frame: id 0x{frame_id:X}, {len(data)} bytes")
+    return f"t{frame_id:03X}{len(data)}{data.hex().upper()}\r".encode("ascii")
+
+
+class SlcanPtyDevice:
+    """An SLCAN adapter on a new pseudo-terminal; ``path`` is what the bridge opens.
+
+    Owns the pty's both ends (keeping the slave open means the master never sees EOF when the
+    bridge closes and reopens) and one reader thread; ``close`` releases all of them.
+    """
+
+    def __init__(self, on_frame: FrameHandler) -> None:
+        self._on_frame = on_frame
+        self._master, self._slave = os.openpty()
+        # Raw mode before anyone opens it: no echo, no CR->LF translation of our lines.
+        tty.setraw(self._slave)
+        self.path = os.ttyname(self._slave)
+        self._write_lock = threading.Lock()
+        self._stop = threading.Event()
+        self.is_open = False
+        self.bitrate_code = ""
+        self.counters = {"bad_lines": 0, "frames_in": 0, "frames_out": 0, "dropped_closed": 0}
+        self._thread = threading.Thread(target=self._read_loop, name="slcan-pty", daemon=True)
+        self._thread.start()
+
+    def _write(self, data: bytes) -> None:
+        with self._write_lock:
+            try:
+                os.write(self._master, data)
+            except OSError:
+                self.counters["dropped_closed"] += 1
+
+    def _handle_line(self, line: bytes) -> None:
+        if not line:
+            self._write(_OK)  # python-can sends an empty command for "no data bit rate"
+            return
+        command = line[:1]
+        if command in (b"O", b"L"):
+            self.is_open = True
+            self._write(_OK)
+        elif command == b"C":
+            self.is_open = False
+            self._write(_OK)
+        elif command == b"S" and len(line) == 2 and line[1:2] in b"012345678":
+            self.bitrate_code = line.decode("ascii")
+            self._write(_OK)
+        elif command == b"V":
+            self._write(b"V1013\r")
+        elif command == b"N":
+            self._write(b"NSIM0\r")
+        elif command == b"t":
+            try:
+                frame_id, data = parse_frame_line(line)
+            except ValueError:
+                self.counters["bad_lines"] += 1
+                self._write(_ERROR)
+                return
+            if not self.is_open:
+                self.counters["dropped_closed"] += 1
+                self._write(_ERROR)
+                return
+            self.counters["frames_in"] += 1
+            # SLCAN acknowledges a transmit with "z"; python-can skips the reply line.
+            self._write(b"z\r")
+            self._on_frame(frame_id, data)
+        else:
+            self.counters["bad_lines"] += 1
+            self._write(_ERROR)
+
+    def _read_loop(self) -> None:
+        buffer = b""
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self._master], [], [], 0.05)
+            if not ready:
+                continue
+            try:
+                chunk = os.read(self._master, 4096)
+            except OSError:
+                if self._stop.is_set():
+                    return
+                self._stop.wait(0.01)
+                continue
+            buffer += chunk
+            while b"\r" in buffer:
+                line, buffer = buffer.split(b"\r", 1)
+                self._handle_line(line.strip(b"\n"))
+            if len(buffer) > _MAX_LINE:
+                # Garbage without a line end: drop it rather than grow without bound.
+                self.counters["bad_lines"] += 1
+                buffer = b""
+
+    def send(self, frame_id: int, data: bytes) -> bool:
+        """Send a frame to the bridge, as an adapter forwards bus traffic while open."""
+        if not self.is_open:
+            self.counters["dropped_closed"] += 1
+            return False
+        self.counters["frames_out"] += 1
+        self._write(format_frame_line(frame_id, data))
+        return True
+
+    def close(self) -> None:
+        """Stop the reader and close both ends of the pseudo-terminal."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        os.close(self._master)
+        os.close(self._slave)
+
+
+class SocketCanEndpoint:
+    """The simulated VCU on a Linux CAN interface (``vcan0``) through python-can."""
+
+    def __init__(self, channel: str, on_frame: FrameHandler) -> None:
+        import can  # only here: the pty device needs no python-can
+
+        self.path = channel
+        self._bus = can.Bus(interface="socketcan", channel=channel)
+        self._notifier = can.Notifier(self._bus, [self._receive])
+        self._on_frame = on_frame
+        self._message_type = can.Message
+
+    def _receive(self, message: object) -> None:
+        frame_id = getattr(message, "arbitration_id", None)
+        data = getattr(message, "data", None)
+        if isinstance(frame_id, int) and data is not None:
+            self._on_frame(frame_id, bytes(data))
+
+    def send(self, frame_id: int, data: bytes) -> bool:
+        """Send one frame; False when the kernel refuses it."""
+        try:
+            self._bus.send(
+                self._message_type(arbitration_id=frame_id, data=data, is_extended_id=False)
+            )
+        except Exception:  # python-can raises CanError subclasses and OSError
+            return False
+        return True
+
+    def close(self) -> None:
+        """Stop the notifier and shut the bus down."""
+        self._notifier.stop()
+        self._bus.shutdown()
+
+
+def vcan_exists(channel: str = "vcan0") -> bool:
+    """True when the kernel has the CAN interface ``channel`` up."""
+    return os.path.exists(f"/sys/class/net/{channel}")
