@@ -76,6 +76,7 @@ class MotionIndices(Message):
     takeoff_points_m: list[Vector3]
     landing_points_m: list[Vector3]
     clearance_m: NonNegative = 0.0
+    forbidden_segments: list[Annotated[int, msgspec.Meta(ge=0)]] = []
     start_velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
     stamp_s: Stamp = 0.0
 
@@ -116,6 +117,8 @@ class TrajectoryResult(Message):
     candidates: list[CandidateSummary]
     round: Annotated[int, msgspec.Meta(ge=0)]
     planning_time_s: NonNegative
+    failed_segment: Annotated[int, msgspec.Meta(ge=0)] | None = None
+    """Index of the motion-indices segment no candidate could realise, when one is to blame."""
 
 
 class Mission(Message):

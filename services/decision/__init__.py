@@ -1,0 +1,11 @@
+"""Decision service: the behaviour decision and the take-off/landing graph search of claim 1.
+
+Consumes: plan requests on the queryable ``decision/plan`` (``schemas.planning.PlanRequest``,
+optionally with an inline world), trajectory verdicts and manual-takeover notices.
+Produces: plan results (``PlanResult``: drive/fly segments with take-off and landing points,
+length, energy, time, search statistics) and motion indices (``MotionIndices``) for the
+trajectory service.
+
+Pure core modules: ``search`` (compiled kernels), ``planner`` (the hybrid plan query),
+``baselines``, ``energy``, ``config``, ``behaviour``; ``service`` is the only bus shell.
+"""

@@ -1,0 +1,616 @@
+"""Compiled graph searches on the rasterised grid (claim 1 s2/s3, figs. 3 and 4) and baselines.
+
+All searches work in *cell units* (one unit = one resolution step); the planner converts
+metres to cells. Node index ``n = (i * ny + j) * nz + k`` is the flat index of
+``Grid.blocked``; ground nodes are those with ``k = 0``.
+
+Speed: every kernel is ``numba.njit(cache=True)``, works on arrays that a ``SearchSpace``
+allocates once per grid and reuses for every query (a generation stamp replaces clearing),
+and keeps its open list in a binary heap of packed ``int64`` keys: the high 32 bits are the
+IEEE bits of ``float32(f)`` (monotonic for f >= 0), the low 32 bits the node index, so no
+Python object exists per node. Kernels run in chunks of expansions and return ``PAUSED`` so
+that the caller can check the wall-clock budget (numba has no clock); their state lives in two
+small arrays, so a paused search resumes exactly where it stopped.
+
+Move rules, shared by every search so that their costs are comparable:
+
+- on the ground, 8-connected over drivable cells; a diagonal step needs both orthogonal
+  cells drivable (no cutting corners of obstacles);
+- in the air (k >= 1, k <= k_max), 26-connected over cells that are not blocked; only the
+  target cell is tested (obstacles are inflated by the vehicle radius, rounded outward);
+- between ground and air only vertically: take-off from ``(i, j, 0)`` to ``(i, j, 1)`` and
+  landing from ``(i, j, 1)`` onto a drivable ``(i, j, 0)``. *Reading:* the patent's 3D A*
+  would move diagonally off the ground, but the vehicle takes off and lands vertically
+  (design §7), and a "flight" along layer 0 would be driving, so the air searches never move
+  along layer 0.
+
+Readings of the patent taken here (see also ``docs/decision.md``):
+
+- fig. 3, ``H_new`` is the smallest heuristic among the neighbours generated (or improved) in
+  this loop; a loop that generates no neighbour counts as not improving (``H_new = inf``).
+  The tie ``H_new == H_min`` resets the count (the pseudo-code's ``else`` branch).
+- fig. 3, when the ground open list runs empty before ``count > thre`` (a closed courtyard)
+  the search also decides to take off at the ``H_min`` node: the patent does not cover it
+  and that node is the best place to leave from.
+- fig. 4, ``H = H_2D + |z_dummy - z|`` with ``z_curr`` the height of the node being expanded
+  and ``z`` the neighbour's (line 12 writes ``z_curr``, which would make the vertical term
+  the same for every neighbour and the stages meaningless). ``H_2D0`` starts at the take-off
+  node's ``H_2D`` and is raised by every *expanded* node whose ``H_2D`` is larger ("the
+  node being searched", [0068]); raising it on every generated neighbour would count the
+  neighbours behind the take-off point as progress and land before the obstacle is passed.
+  A neighbour's ``ΔH`` may then be negative, which is the climb stage. The gap
+  ``ΔH = C_landing`` that lines 7 and 9 both leave out belongs to the landing stage.
+- fig. 4, the landing point is the first drivable ground node *popped* from the open list
+  (ground nodes are pushed only in the landing stage), so landing competes on F like any
+  other node. The patent's searches are greedy (Manhattan over Euclidean steps, a
+  state-dependent H); a closed node is never reopened.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from landlib.world import Grid
+
+FOUND = 1
+"""The goal node was popped."""
+TAKEOFF = 2
+"""The ground search decided to take off (fig. 3); the node is the take-off point."""
+LANDED = 3
+"""The modified 3D search popped a drivable ground node (fig. 4); the node is the landing point."""
+EXHAUSTED = 4
+"""The open list ran empty: no path under the move rules."""
+PAUSED = 5
+"""The chunk of expansions is used up; call again to resume."""
+GROW = 6
+"""The heap is nearly full; grow it and call again to resume."""
+BUDGET = 7
+"""Reported by ``SearchSpace`` (not a kernel): the node or time budget ran out."""
+
+GROUND_PATENT = 0
+"""Ground search of s2: Manhattan H (formula [0065]) with the take-off decision of fig. 3."""
+GROUND_SHORTEST = 1
+"""Ground-only baseline: octile H (admissible), no take-off decision."""
+AIR_PLAIN = 0
+"""Plain 26-connected 3D A*, Euclidean H, to the goal."""
+AIR_MODIFIED = 1
+"""The modified 3D A* of fig. 4, ending at the first drivable ground node of the landing stage."""
+
+_SQRT2 = np.sqrt(2.0)
+_LOW32 = np.int64(0xFFFFFFFF)
+
+# State array layout (int64 ``state_int`` and float64 ``state_float``), kept between chunks.
+_STARTED, _HEAP_SIZE, _EXPANDED, _COUNT, _BEST_NODE, _RESULT_NODE = 0, 1, 2, 3, 4, 5
+_H_MIN, _H_2D0 = 0, 1
+
+
+@njit(cache=True, inline="always")
+def _key(f, node, float_buffer, int_buffer):
+    float_buffer[0] = f
+    return (np.int64(int_buffer[0]) << 32) | np.int64(node)
+
+
+@njit(cache=True)
+def _push(heap, size, key):
+    position = size
+    while position > 0:
+        up = (position - 1) >> 1
+        if heap[up] <= key:
+            break
+        heap[position] = heap[up]
+        position = up
+    heap[position] = key
+    return size + 1
+
+
+@njit(cache=True)
+def _pop(heap, size):
+    top = heap[0]
+    size -= 1
+    last = heap[size]
+    position = 0
+    while True:
+        child = 2 * position + 1
+        if child >= size:
+            break
+        if child + 1 < size and heap[child + 1] < heap[child]:
+            child += 1
+        if heap[child] >= last:
+            break
+        heap[position] = heap[child]
+        position = child
+    if size > 0:
+        heap[position] = last
+    return top, size
+
+
+@njit(cache=True)
+def ground_search(drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind, threshold,
+                  heap, g, parent, stamp, generation, state_int, state_float, chunk,
+                  float_buffer, int_buffer):
+    """2D A* over drivable ground nodes from ``start`` toward ``goal`` (flat node indices).
+
+    ``kind`` GROUND_PATENT: Manhattan H, fig. 3 take-off decision with ``threshold`` loops;
+    a goal in the air (``goal_k > 0``) is approached on the ground until a popped node is
+    closer than ``direct_cells`` to it, where the vehicle takes off for the direct flight.
+    GROUND_SHORTEST: octile H, ends only at the goal. Returns a status code.
+    """
+    open_mark = 2 * generation
+    closed_mark = open_mark + 1
+    goal_cell = goal // nz
+    goal_i = goal_cell // ny
+    goal_j = goal_cell % ny
+    if state_int[_STARTED] == 0:
+        g[start] = 0.0
+        parent[start] = -1
+        stamp[start] = open_mark
+        start_cell = start // nz
+        dx = abs(goal_i - start_cell // ny)
+        dy = abs(goal_j - start_cell % ny)
+        state_int[_HEAP_SIZE] = _push(heap, 0, _key(0.0, start, float_buffer, int_buffer))
+        state_int[_STARTED] = 1
+        state_int[_COUNT] = 0
+        state_int[_BEST_NODE] = start
+        state_float[_H_MIN] = dx + dy
+    size = state_int[_HEAP_SIZE]
+    row = ny * nz
+    done = 0
+    status = EXHAUSTED
+    while size > 0:
+        if done >= chunk:
+            status = PAUSED
+            break
+        if size + 9 > heap.shape[0]:
+            status = GROW
+            break
+        key, size = _pop(heap, size)
+        node = key & _LOW32
+        if stamp[node] == closed_mark:
+            continue
+        stamp[node] = closed_mark
+        done += 1
+        cell = node // nz
+        i = cell // ny
+        j = cell % ny
+        if node == goal:
+            state_int[_RESULT_NODE] = node
+            status = FOUND
+            break
+        if goal_k > 0 and kind == GROUND_PATENT:
+            dx = goal_i - i
+            dy = goal_j - j
+            if np.sqrt(dx * dx + dy * dy + goal_k * goal_k) < direct_cells:
+                state_int[_RESULT_NODE] = node
+                status = TAKEOFF
+                break
+        g_node = g[node]
+        h_new = np.inf
+        h_new_node = -1
+        for di in range(-1, 2):
+            ii = i + di
+            if ii < 0 or ii >= nx:
+                continue
+            for dj in range(-1, 2):
+                if di == 0 and dj == 0:
+                    continue
+                jj = j + dj
+                if jj < 0 or jj >= ny:
+                    continue
+                if not drivable[ii * ny + jj]:
+                    continue
+                step = 1.0
+                if di != 0 and dj != 0:
+                    if not drivable[ii * ny + j] or not drivable[i * ny + jj]:
+                        continue
+                    step = _SQRT2
+                neighbour = node + di * row + dj * nz
+                mark = stamp[neighbour]
+                if mark == closed_mark:
+                    continue
+                g_new = g_node + step
+                if mark == open_mark and g_new >= g[neighbour]:
+                    continue
+                g[neighbour] = g_new
+                parent[neighbour] = node
+                stamp[neighbour] = open_mark
+                dx = abs(goal_i - ii)
+                dy = abs(goal_j - jj)
+                if kind == GROUND_PATENT:
+                    h = dx + dy
+                else:
+                    h = dx + dy + (_SQRT2 - 2.0) * min(dx, dy)
+                size = _push(heap, size, _key(g_new + h, neighbour, float_buffer, int_buffer))
+                if h < h_new:
+                    h_new = h
+                    h_new_node = neighbour
+        if kind == GROUND_PATENT:
+            # Fig. 3: count loops whose new heuristic does not beat the best so far.
+            if h_new > state_float[_H_MIN]:
+                state_int[_COUNT] += 1
+            else:
+                state_int[_COUNT] = 0
+                state_float[_H_MIN] = h_new
+                state_int[_BEST_NODE] = h_new_node
+            if state_int[_COUNT] > threshold:
+                state_int[_RESULT_NODE] = state_int[_BEST_NODE]
+                status = TAKEOFF
+                break
+    if status == EXHAUSTED and kind == GROUND_PATENT:
+        state_int[_RESULT_NODE] = state_int[_BEST_NODE]
+        status = TAKEOFF
+    state_int[_HEAP_SIZE] = size
+    state_int[_EXPANDED] += done
+    return status
+
+
+@njit(cache=True)
+def air_search(blocked, drivable, nx, ny, nz, k_max, start, goal, kind, escape_cells,
+               landing_cells, climb_bias_cells,
+               heap, g, parent, stamp, generation, state_int, state_float, chunk,
+               float_buffer, int_buffer):
+    """3D A* in the air from ``start`` (flat index, on the ground or in the air).
+
+    ``kind`` AIR_PLAIN: Euclidean H, path length cost, ends at ``goal``.
+    AIR_MODIFIED: the H of fig. 4 with stages set by ``escape_cells`` (C_escape) and
+    ``landing_cells`` (C_landing) and the climb bias ``climb_bias_cells`` (ε); ends at the
+    goal or at the first drivable ground node popped (LANDED). Returns a status code.
+    """
+    open_mark = 2 * generation
+    closed_mark = open_mark + 1
+    goal_k = goal % nz
+    goal_cell = goal // nz
+    goal_i = goal_cell // ny
+    goal_j = goal_cell % ny
+    if state_int[_STARTED] == 0:
+        g[start] = 0.0
+        parent[start] = -1
+        stamp[start] = open_mark
+        start_cell = start // nz
+        state_float[_H_2D0] = abs(goal_i - start_cell // ny) + abs(goal_j - start_cell % ny)
+        state_int[_HEAP_SIZE] = _push(heap, 0, _key(0.0, start, float_buffer, int_buffer))
+        state_int[_STARTED] = 1
+    size = state_int[_HEAP_SIZE]
+    row = ny * nz
+    done = 0
+    status = EXHAUSTED
+    while size > 0:
+        if done >= chunk:
+            status = PAUSED
+            break
+        if size + 27 > heap.shape[0]:
+            status = GROW
+            break
+        key, size = _pop(heap, size)
+        node = key & _LOW32
+        if stamp[node] == closed_mark:
+            continue
+        stamp[node] = closed_mark
+        done += 1
+        if node == goal:
+            state_int[_RESULT_NODE] = node
+            status = FOUND
+            break
+        k = node % nz
+        cell = node // nz
+        i = cell // ny
+        j = cell % ny
+        if k == 0 and node != start:
+            state_int[_RESULT_NODE] = node
+            status = LANDED
+            break
+        if kind == AIR_MODIFIED:
+            # Fig. 4 lines 1-3: expanding a node behind H_2D0 (flying backwards) raises it.
+            h_2d_node = abs(goal_i - i) + abs(goal_j - j)
+            if h_2d_node > state_float[_H_2D0]:
+                state_float[_H_2D0] = h_2d_node
+        g_node = g[node]
+        for dk in range(-1, 2):
+            kk = k + dk
+            if kk < 0 or kk > k_max:
+                continue
+            for di in range(-1, 2):
+                ii = i + di
+                if ii < 0 or ii >= nx:
+                    continue
+                for dj in range(-1, 2):
+                    jj = j + dj
+                    if jj < 0 or jj >= ny:
+                        continue
+                    if di == 0 and dj == 0 and dk == 0:
+                        continue
+                    # Vertical only between the ground layer and the air.
+                    if (k == 0 or kk == 0) and (di != 0 or dj != 0):
+                        continue
+                    neighbour = node + di * row + dj * nz + dk
+                    if blocked[neighbour]:
+                        continue
+                    mark = stamp[neighbour]
+                    if mark == closed_mark:
+                        continue
+                    h_2d = abs(goal_i - ii) + abs(goal_j - jj)
+                    if kind == AIR_MODIFIED:
+                        # Fig. 4: the stage follows the progress ΔH since take-off.
+                        progress = state_float[_H_2D0] - h_2d
+                        is_landing_stage = progress >= landing_cells
+                        if progress < escape_cells:
+                            z_dummy = k + climb_bias_cells
+                        elif not is_landing_stage:
+                            z_dummy = float(k)
+                        else:
+                            z_dummy = 0.0
+                        if kk == 0 and neighbour != goal:
+                            if not (is_landing_stage and drivable[cell + di * ny + dj]):
+                                continue
+                        h = h_2d + abs(z_dummy - kk)
+                    else:
+                        if kk == 0 and neighbour != goal:
+                            continue
+                        dz = goal_k - kk
+                        dx = goal_i - ii
+                        dy = goal_j - jj
+                        h = np.sqrt(dx * dx + dy * dy + dz * dz)
+                    g_new = g_node + np.sqrt(di * di + dj * dj + dk * dk)
+                    if mark == open_mark and g_new >= g[neighbour]:
+                        continue
+                    g[neighbour] = g_new
+                    parent[neighbour] = node
+                    stamp[neighbour] = open_mark
+                    size = _push(heap, size, _key(g_new + h, neighbour, float_buffer, int_buffer))
+    state_int[_HEAP_SIZE] = size
+    state_int[_EXPANDED] += done
+    return status
+
+
+@njit(cache=True)
+def joint_search(blocked, drivable, nx, ny, nz, k_max, start, goal, drive_cost, fly_cost,
+                 climb_cost, takeoff_cost, landing_cost,
+                 heap, g, parent, stamp, generation, state_int, state_float, chunk,
+                 float_buffer, int_buffer):
+    """Energy-optimal A* over the joint ground + air graph (costs in J; per cell step).
+
+    Drive steps cost ``drive_cost`` per cell, air steps ``fly_cost`` per cell of length plus
+    ``climb_cost`` per cell of ascent, take-off adds ``takeoff_cost`` and landing
+    ``landing_cost``. The heuristic (cheapest rate times the 3D distance, plus the climb to
+    the goal and the one landing or take-off the goal still needs) is admissible and
+    consistent, so the first time the goal is popped its energy is minimal.
+    """
+    open_mark = 2 * generation
+    closed_mark = open_mark + 1
+    goal_k = goal % nz
+    goal_cell = goal // nz
+    goal_i = goal_cell // ny
+    goal_j = goal_cell % ny
+    rate = min(drive_cost, fly_cost)
+    if state_int[_STARTED] == 0:
+        g[start] = 0.0
+        parent[start] = -1
+        stamp[start] = open_mark
+        state_int[_HEAP_SIZE] = _push(heap, 0, _key(0.0, start, float_buffer, int_buffer))
+        state_int[_STARTED] = 1
+    size = state_int[_HEAP_SIZE]
+    row = ny * nz
+    done = 0
+    status = EXHAUSTED
+    while size > 0:
+        if done >= chunk:
+            status = PAUSED
+            break
+        if size + 27 > heap.shape[0]:
+            status = GROW
+            break
+        key, size = _pop(heap, size)
+        node = key & _LOW32
+        if stamp[node] == closed_mark:
+            continue
+        stamp[node] = closed_mark
+        done += 1
+        if node == goal:
+            state_int[_RESULT_NODE] = node
+            status = FOUND
+            break
+        k = node % nz
+        cell = node // nz
+        i = cell // ny
+        j = cell % ny
+        g_node = g[node]
+        for dk in range(-1, 2):
+            kk = k + dk
+            if kk < 0 or kk > k_max:
+                continue
+            for di in range(-1, 2):
+                ii = i + di
+                if ii < 0 or ii >= nx:
+                    continue
+                for dj in range(-1, 2):
+                    jj = j + dj
+                    if jj < 0 or jj >= ny:
+                        continue
+                    if di == 0 and dj == 0 and dk == 0:
+                        continue
+                    horizontal = di != 0 or dj != 0
+                    if k == 0 and kk == 0:
+                        if not drivable[cell + di * ny + dj]:
+                            continue
+                        if di != 0 and dj != 0:
+                            if not drivable[cell + di * ny] or not drivable[cell + dj]:
+                                continue
+                        cost = drive_cost * np.sqrt(di * di + dj * dj)
+                    elif k == 0:
+                        if horizontal:
+                            continue
+                        cost = takeoff_cost + fly_cost + climb_cost
+                    elif kk == 0:
+                        if horizontal or not drivable[cell]:
+                            continue
+                        cost = landing_cost + fly_cost
+                    else:
+                        cost = fly_cost * np.sqrt(di * di + dj * dj + dk * dk)
+                        if dk > 0:
+                            cost += climb_cost
+                    neighbour = node + di * row + dj * nz + dk
+                    if blocked[neighbour]:
+                        continue
+                    mark = stamp[neighbour]
+                    if mark == closed_mark:
+                        continue
+                    g_new = g_node + cost
+                    if mark == open_mark and g_new >= g[neighbour]:
+                        continue
+                    g[neighbour] = g_new
+                    parent[neighbour] = node
+                    stamp[neighbour] = open_mark
+                    dx = goal_i - ii
+                    dy = goal_j - jj
+                    dz = goal_k - kk
+                    h = rate * np.sqrt(dx * dx + dy * dy + dz * dz)
+                    if dz > 0:
+                        h += climb_cost * dz
+                    if kk > 0 and goal_k == 0:
+                        h += landing_cost
+                    elif kk == 0 and goal_k > 0:
+                        h += takeoff_cost
+                    size = _push(heap, size, _key(g_new + h, neighbour, float_buffer, int_buffer))
+    state_int[_HEAP_SIZE] = size
+    state_int[_EXPANDED] += done
+    return status
+
+
+@njit(cache=True)
+def trace(parent, node):
+    """The path from the search's start to ``node`` as flat indices, start first."""
+    count = 1
+    cursor = node
+    while parent[cursor] >= 0:
+        cursor = parent[cursor]
+        count += 1
+    path = np.empty(count, dtype=np.int64)
+    cursor = node
+    for position in range(count - 1, -1, -1):
+        path[position] = cursor
+        cursor = parent[cursor]
+    return path
+
+
+@dataclass(frozen=True)
+class SearchOutcome:
+    """What one search run returned: status code, end node, its path and the expansions."""
+
+    status: int
+    node: int
+    path: np.ndarray
+    expanded: int
+
+
+class SearchSpace:
+    """Scratch arrays for one grid, allocated once and reused by every search on it.
+
+    Memory: 12 bytes per grid node (float32 g, int32 parent, int32 stamp), allocated lazily
+    by the OS as pages are touched, plus a heap that grows on demand.
+    """
+
+    chunk_expansions = 65_536
+    """Expansions per kernel call between two clock checks (about 30 ms at 2 M/s)."""
+
+    def __init__(self, grid: Grid) -> None:
+        nx, ny, nz = grid.shape
+        if nx * ny * nz >= 2**31:
+            raise ValueError("grid has more than 2**31 nodes; the packed heap key cannot hold it")
+        self.shape = (nx, ny, nz)
+        self.blocked = np.ascontiguousarray(grid.blocked).reshape(-1)
+        self.drivable = np.ascontiguousarray(grid.drivable).reshape(-1)
+        count = nx * ny * nz
+        self.g = np.empty(count, dtype=np.float32)
+        self.parent = np.empty(count, dtype=np.int32)
+        self.stamp = np.zeros(count, dtype=np.int32)
+        self.heap = np.empty(1 << 16, dtype=np.int64)
+        self.state_int = np.zeros(8, dtype=np.int64)
+        self.state_float = np.zeros(4, dtype=np.float64)
+        self.float_buffer = np.zeros(1, dtype=np.float32)
+        self.int_buffer = self.float_buffer.view(np.int32)
+        self.generation = 0
+
+    def _next_generation(self) -> int:
+        self.generation += 1
+        if 2 * self.generation + 1 >= 2**31 - 1:
+            self.stamp[:] = 0
+            self.generation = 1
+        return self.generation
+
+    def run(self, kernel, arguments: tuple, node_budget: int, deadline_s: float) -> SearchOutcome:
+        """Run ``kernel(*arguments, <scratch>)`` to the end or until a budget runs out.
+
+        ``node_budget`` bounds the expansions, ``deadline_s`` is a ``time.perf_counter``
+        instant. A budget hit gives status BUDGET with the expansions made so far.
+        """
+        generation = self._next_generation()
+        self.state_int[:] = 0
+        self.state_float[:] = 0.0
+        while True:
+            expanded = int(self.state_int[_EXPANDED])
+            chunk = min(self.chunk_expansions, node_budget - expanded)
+            if chunk <= 0 or time.perf_counter() > deadline_s:
+                return SearchOutcome(BUDGET, -1, np.empty(0, np.int64), expanded)
+            status = kernel(*arguments, self.heap, self.g, self.parent, self.stamp, generation,
+                            self.state_int, self.state_float, chunk, self.float_buffer,
+                            self.int_buffer)
+            if status == PAUSED:
+                continue
+            if status == GROW:
+                grown = np.empty(2 * self.heap.shape[0], dtype=np.int64)
+                grown[: self.heap.shape[0]] = self.heap
+                self.heap = grown
+                continue
+            expanded = int(self.state_int[_EXPANDED])
+            if status == EXHAUSTED:
+                return SearchOutcome(status, -1, np.empty(0, np.int64), expanded)
+            node = int(self.state_int[_RESULT_NODE])
+            return SearchOutcome(status, node, trace(self.parent, node), expanded)
+
+    def ground(self, start: int, goal: int, kind: int, threshold: int, direct_cells: float,
+               node_budget: int, deadline_s: float) -> SearchOutcome:
+        """Run ``ground_search`` (see there) from ``start`` to ``goal``."""
+        nx, ny, nz = self.shape
+        arguments = (self.drivable, nx, ny, nz, start, goal, goal % nz, direct_cells, kind,
+                     threshold)
+        return self.run(ground_search, arguments, node_budget, deadline_s)
+
+    def air(self, start: int, goal: int, kind: int, k_max: int, escape_cells: float,
+            landing_cells: float, climb_bias_cells: float, node_budget: int,
+            deadline_s: float) -> SearchOutcome:
+        """Run ``air_search`` (see there) from ``start`` to ``goal`` or a landing point."""
+        nx, ny, nz = self.shape
+        arguments = (self.blocked, self.drivable, nx, ny, nz, k_max, start, goal, kind,
+                     escape_cells, landing_cells, climb_bias_cells)
+        return self.run(air_search, arguments, node_budget, deadline_s)
+
+    def joint(self, start: int, goal: int, k_max: int, costs: tuple[float, float, float, float,
+              float], node_budget: int, deadline_s: float) -> SearchOutcome:
+        """Run ``joint_search``; ``costs`` = (drive, fly, climb per cell; take-off, landing) J."""
+        nx, ny, nz = self.shape
+        arguments = (self.blocked, self.drivable, nx, ny, nz, k_max, start, goal, *costs)
+        return self.run(joint_search, arguments, node_budget, deadline_s)
+
+
+_warmed = False
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel on a tiny grid, once per process."""
+    global _warmed
+    if _warmed:
+        return
+    shape = (4, 4, 3)
+    blocked = np.zeros(shape, dtype=np.bool_)
+    grid = Grid(1.0, shape, blocked, blocked, blocked, np.ones(shape[:2], dtype=np.bool_))
+    space = SearchSpace(grid)
+    start, goal = 0, (3 * 4 + 3) * 3
+    for kind in (GROUND_PATENT, GROUND_SHORTEST):
+        space.ground(start, goal, kind, 10, 2.0, 1000, float("inf"))
+    for kind in (AIR_PLAIN, AIR_MODIFIED):
+        space.air(start, goal, kind, 2, 1.0, 2.0, 1.0, 1000, float("inf"))
+    space.joint(start, goal, 2, (1.0, 5.0, 1.0, 10.0, 10.0), 1000, float("inf"))
+    _warmed = True
