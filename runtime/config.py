@@ -89,6 +89,16 @@ def merge_overrides(document: dict[str, Any], overrides: Iterable[str]) -> dict[
     return merged
 
 
+def _deep_merge(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    merged = _deep_copy(base)
+    for key, value in top.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), dict):
+            merged[key] = _deep_merge(merged[key], value)
+        else:
+            merged[key] = _deep_copy(value) if isinstance(value, Mapping) else value
+    return merged
+
+
 def _deep_copy(document: Mapping[str, Any]) -> dict[str, Any]:
     return {
         key: _deep_copy(value) if isinstance(value, Mapping) else value
@@ -99,8 +109,16 @@ def _deep_copy(document: Mapping[str, Any]) -> dict[str, Any]:
 def build_config(
     config_type: type[ConfigType], document: Mapping[str, Any], overrides: Iterable[str] = ()
 ) -> ConfigType:
-    """Validate ``document`` plus ``overrides`` into ``config_type``; raise ``ConfigError``."""
-    merged = merge_overrides(dict(document), overrides)
+    """Validate ``document`` plus ``overrides`` into ``config_type``; raise ``ConfigError``.
+
+    Both are laid over the type's own defaults, so a partial table (``--set bus.lease_s=3``)
+    changes one value and keeps the defaults beside it.
+    """
+    try:
+        defaults: dict[str, Any] = msgspec.to_builtins(config_type())
+    except TypeError:  # the type has required fields: no defaults to start from
+        defaults = {}
+    merged = merge_overrides(_deep_merge(defaults, document), overrides)
     try:
         return msgspec.convert(merged, type=config_type)
     except msgspec.ValidationError as error:

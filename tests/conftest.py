@@ -1,0 +1,84 @@
+"""Shared test fixtures: ephemeral loopback ports, a real zenoh router process, waiting."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_tcp_port() -> int:
+    """An ephemeral TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def wait_until(predicate: Callable[[], object], timeout_s: float, what: str) -> object:
+    """Poll ``predicate`` until it returns something truthy; fail naming ``what`` on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)
+
+
+def start_process(module: str, *arguments: str, log_path: Path) -> subprocess.Popen[bytes]:
+    """Start ``python -m module arguments`` in its own session, output to ``log_path``."""
+    with open(log_path, "ab") as log:
+        return subprocess.Popen(
+            [sys.executable, "-m", module, *arguments],
+            cwd=ROOT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+
+
+def stop_process(process: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
+    """SIGTERM, then SIGKILL after ``timeout_s``; return the exit code."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            return process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+    return process.wait(timeout_s)
+
+
+@pytest.fixture
+def router_endpoint(tmp_path: Path) -> Iterator[str]:
+    """A real zenoh router process on an ephemeral loopback port; yields its endpoint."""
+    from runtime.bus import open_session
+    from runtime.config import BusConfig
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    process = start_process(
+        "runtime.router", "--set", f"bus.listen=['{endpoint}']", log_path=tmp_path / "router.log"
+    )
+
+    def reachable() -> bool:
+        try:
+            open_session(BusConfig(connect=(endpoint,), connect_timeout_s=0.5)).close()
+        except ConnectionError:
+            assert process.poll() is None, (tmp_path / "router.log").read_text()
+            return False
+        return True
+
+    wait_until(reachable, 20.0, f"the router at {endpoint}")
+    yield endpoint
+    stop_process(process)

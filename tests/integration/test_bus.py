@@ -1,0 +1,141 @@
+"""The typed bus over a real zenoh router: pub/sub, queries, errors, simulation-only topics."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+
+import msgspec
+import pytest
+
+from runtime.bus import Bus, QueryFailed, RequestError, SimulationOnlyError
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.planning import PathLength, PlanRequest, PlanResult, TaskCommand
+from tests.conftest import wait_until
+
+
+@pytest.fixture
+def bus_pair(router_endpoint: str) -> Iterator[tuple[Bus, Bus]]:
+    config = BusConfig(connect=(router_endpoint,))
+    with Bus.open(config, "car1", EventLogger("test-a")) as first:
+        with Bus.open(config, "car1", EventLogger("test-b")) as second:
+            yield first, second
+
+
+def test_typed_publish_and_subscribe(bus_pair: tuple[Bus, Bus]) -> None:
+    sender, receiver = bus_pair
+    received: list[TaskCommand] = []
+    receiver.subscribe(topics.DECISION_TASK, received.append)
+    publisher = sender.publisher(topics.DECISION_TASK)
+    command = TaskCommand(action="terminate", reason="manual takeover", stamp_s=3.0)
+    wait_until(lambda: publisher.put(command) or received, 10.0, "the first message")
+    assert received[-1] == command
+
+
+def test_undecodable_message_is_counted_and_later_ones_still_arrive(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    sender, receiver = bus_pair
+    received: list[TaskCommand] = []
+    receiver.subscribe(topics.DECISION_TASK, received.append)
+    key = topics.DECISION_TASK.key("car1")
+    wait_until(
+        lambda: sender.session.put(key, b'{"action": "explode"}') or receiver.counters["decode_errors"],
+        10.0,
+        "a decode error",
+    )
+    assert received == []
+    good = TaskCommand(action="replan", reason="deviation", stamp_s=1.0)
+    sender.publisher(topics.DECISION_TASK).put(good)
+    wait_until(lambda: received, 10.0, "the good message after the bad one")
+    assert received == [good]
+
+
+def test_publisher_refuses_the_wrong_message_type(bus_pair: tuple[Bus, Bus]) -> None:
+    sender, _ = bus_pair
+    with pytest.raises(TypeError, match="carries TaskCommand"):
+        sender.publisher(topics.DECISION_TASK).put(PathLength(drive_m=1.0, fly_m=0.0))
+
+
+def plan_result(length_m: float) -> PlanResult:
+    return PlanResult(
+        status="ok", segments=[], takeoff_points_m=[], landing_points_m=[],
+        length_m=PathLength(drive_m=length_m, fly_m=0.0), energy_j=0.0, duration_s=0.0,
+        expanded_nodes=0, planning_time_s=0.0,
+    )
+
+
+def test_query_replies_and_errors(bus_pair: tuple[Bus, Bus]) -> None:
+    server, client = bus_pair
+    calls = threading.Event()
+
+    def handler(request: PlanRequest) -> PlanResult:
+        calls.set()
+        if request.goal_m[0] < 0.0:
+            raise RequestError("goal_outside_map", "goal_m x = -1.0 is outside [0, 10] m")
+        if request.goal_m[0] > 100.0:
+            raise ZeroDivisionError("boom")
+        return plan_result(request.goal_m[0])
+
+    server.serve(topics.DECISION_PLAN, handler)
+    request = PlanRequest(start_m=(0.0, 0.0, 0.0), goal_m=(5.0, 0.0, 0.0))
+    reply = wait_until(
+        lambda: _try_request(client, request), 10.0, "the queryable to answer"
+    )
+    assert reply == plan_result(5.0)
+
+    with pytest.raises(QueryFailed) as refused:
+        client.request(topics.DECISION_PLAN, PlanRequest(start_m=(0, 0, 0), goal_m=(-1, 0, 0)), 5.0)
+    assert (refused.value.code, refused.value.detail) == (
+        "goal_outside_map", "goal_m x = -1.0 is outside [0, 10] m"
+    )
+
+    with pytest.raises(QueryFailed) as crashed:
+        client.request(topics.DECISION_PLAN, PlanRequest(start_m=(0, 0, 0), goal_m=(200, 0, 0)), 5.0)
+    assert crashed.value.code == "internal" and "ZeroDivisionError: boom" in crashed.value.detail
+    assert server.counters["handler_errors"] == 1
+
+
+def _try_request(client: Bus, request: PlanRequest) -> PlanResult | None:
+    try:
+        return client.request(topics.DECISION_PLAN, request, 2.0)
+    except QueryFailed as error:
+        assert error.code == "timeout"
+        return None
+
+
+def test_malformed_request_gets_bad_request_naming_the_field(bus_pair: tuple[Bus, Bus]) -> None:
+    server, client = bus_pair
+    server.serve(topics.DECISION_PLAN, lambda request: plan_result(1.0))
+    key = topics.DECISION_PLAN.key("car1")
+    bodies: list[dict[str, str]] = []
+
+    def ask() -> bool:
+        for reply in client.session.get(key, payload=b'{"start_m": [1, 2]}', timeout=2.0):
+            assert reply.err is not None
+            bodies.append(msgspec.json.decode(reply.err.payload.to_bytes()))
+            return True
+        return False
+
+    wait_until(ask, 10.0, "the error reply")
+    assert bodies[0]["error"] == "bad_request"
+    assert "$.start_m" in bodies[0]["detail"]
+
+
+def test_query_without_server_times_out(bus_pair: tuple[Bus, Bus]) -> None:
+    _, client = bus_pair
+    with pytest.raises(QueryFailed) as failed:
+        client.request(topics.GCS_MISSION, msgspec.convert(
+            {"mission_id": "m", "waypoints_m": [[1, 1, 0]]}, type=topics.GCS_MISSION.request_type
+        ), 0.5)
+    assert failed.value.code == "timeout"
+
+
+def test_simulation_only_topic_needs_a_simulated_process(bus_pair: tuple[Bus, Bus]) -> None:
+    vehicle_bus, _ = bus_pair
+    with pytest.raises(SimulationOnlyError, match="simulation-only"):
+        vehicle_bus.subscribe(topics.SIM_TRUTH, lambda state: None)
+    with pytest.raises(SimulationOnlyError):
+        vehicle_bus.publisher(topics.SIM_TRUTH)
