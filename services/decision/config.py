@@ -44,13 +44,13 @@ class SearchConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     clearance_m: Annotated[float, _field(0.0, 100.0, (
         "Extra clearance (m) added to the vehicle radius when a world is rasterised."))] = 0.0
     node_budget: Annotated[int, _field(1, 2_000_000_000, (
-        "Most node expansions per plan query (all sub-searches together)."))] = 30_000_000
+        "Most node expansions (count) per plan query, all sub-searches together."))] = 30_000_000
     time_budget_s: Annotated[float, _field(0.0, 3_600.0, (
         "Most wall-clock time per plan query (s); checked every 65 536 expansions."),
         exclusive_low=True)] = 10.0
     max_mode_switches: Annotated[int, _field(0, 1_000, (
-        "Most take-off/landing rounds of the s2 <-> s3 alternation before the search flies "
-        "straight to the goal (bounds cycles)."))] = 16
+        "Most take-off/landing rounds (count) of the s2 <-> s3 alternation before the "
+        "search flies straight to the goal (bounds cycles)."))] = 16
 
 
 class VehicleConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -64,11 +64,11 @@ class BehaviourConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     """Re-issue policy of the behaviour decision after "no feasible trajectory" verdicts."""
 
     max_rounds: Annotated[int, _field(0, 100, (
-        "Most re-issued sets of motion indices before the task fails."))] = 4
+        "Most re-issued sets of motion indices before the task fails (rounds)."))] = 4
     clearance_step_m: Annotated[float, _field(0.0, 10.0, (
         "Clearance (m) added in a round that asks for more clearance."))] = 0.5
     takeoff_threshold_factor: Annotated[float, _field(1.0, 100.0, (
-        "Factor on thre in a round that asks for another take-off point."),
+        "Factor (ratio) on thre in a round that asks for another take-off point."),
         exclusive_low=False)] = 2.0
 
 

@@ -29,6 +29,9 @@ Readings of the patent taken here (see also ``docs/decision.md``):
 - fig. 3, ``H_new`` is the smallest heuristic among the neighbours generated (or improved) in
   this loop; a loop that generates no neighbour counts as not improving (``H_new = inf``).
   The tie ``H_new == H_min`` resets the count (the pseudo-code's ``else`` branch).
+- fig. 3, the take-off point is the node of H_min among the nodes with free air above them
+  (a node under a bridge or a forbidden column cannot take off); in the open the two agree.
+  The count itself follows fig. 3 over all generated nodes.
 - fig. 3, when the ground open list runs empty before ``count > thre`` (a closed courtyard)
   the search also decides to take off at the ``H_min`` node: the patent does not cover it
   and that node is the best place to leave from.
@@ -84,8 +87,8 @@ _SQRT2 = np.sqrt(2.0)
 _LOW32 = np.int64(0xFFFFFFFF)
 
 # State array layout (int64 ``state_int`` and float64 ``state_float``), kept between chunks.
-_STARTED, _HEAP_SIZE, _EXPANDED, _COUNT, _BEST_NODE, _RESULT_NODE = 0, 1, 2, 3, 4, 5
-_H_MIN, _H_2D0 = 0, 1
+_STARTED, _HEAP_SIZE, _EXPANDED, _COUNT, _TAKEOFF_NODE, _RESULT_NODE = 0, 1, 2, 3, 4, 5
+_H_MIN, _H_2D0, _H_TAKEOFF = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
@@ -129,7 +132,7 @@ def _pop(heap, size):
 
 
 @njit(cache=True)
-def ground_search(drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind, threshold,
+def ground_search(blocked, drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind, threshold,
                   heap, g, parent, stamp, generation, state_int, state_float, chunk,
                   float_buffer, int_buffer):
     """2D A* over drivable ground nodes from ``start`` toward ``goal`` (flat node indices).
@@ -154,8 +157,12 @@ def ground_search(drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind,
         state_int[_HEAP_SIZE] = _push(heap, 0, _key(0.0, start, float_buffer, int_buffer))
         state_int[_STARTED] = 1
         state_int[_COUNT] = 0
-        state_int[_BEST_NODE] = start
         state_float[_H_MIN] = dx + dy
+        state_int[_TAKEOFF_NODE] = -1
+        state_float[_H_TAKEOFF] = np.inf
+        if nz > 1 and not blocked[start + 1]:
+            state_int[_TAKEOFF_NODE] = start
+            state_float[_H_TAKEOFF] = dx + dy
     size = state_int[_HEAP_SIZE]
     row = ny * nz
     done = 0
@@ -189,7 +196,6 @@ def ground_search(drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind,
                 break
         g_node = g[node]
         h_new = np.inf
-        h_new_node = -1
         for di in range(-1, 2):
             ii = i + di
             if ii < 0 or ii >= nx:
@@ -224,9 +230,10 @@ def ground_search(drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind,
                 else:
                     h = dx + dy + (_SQRT2 - 2.0) * min(dx, dy)
                 size = _push(heap, size, _key(g_new + h, neighbour, float_buffer, int_buffer))
-                if h < h_new:
-                    h_new = h
-                    h_new_node = neighbour
+                h_new = min(h_new, h)
+                if h < state_float[_H_TAKEOFF] and nz > 1 and not blocked[neighbour + 1]:
+                    state_float[_H_TAKEOFF] = h
+                    state_int[_TAKEOFF_NODE] = neighbour
         if kind == GROUND_PATENT:
             # Fig. 3: count loops whose new heuristic does not beat the best so far.
             if h_new > state_float[_H_MIN]:
@@ -234,14 +241,15 @@ def ground_search(drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind,
             else:
                 state_int[_COUNT] = 0
                 state_float[_H_MIN] = h_new
-                state_int[_BEST_NODE] = h_new_node
             if state_int[_COUNT] > threshold:
-                state_int[_RESULT_NODE] = state_int[_BEST_NODE]
+                state_int[_RESULT_NODE] = state_int[_TAKEOFF_NODE]
                 status = TAKEOFF
                 break
     if status == EXHAUSTED and kind == GROUND_PATENT:
-        state_int[_RESULT_NODE] = state_int[_BEST_NODE]
+        state_int[_RESULT_NODE] = state_int[_TAKEOFF_NODE]
         status = TAKEOFF
+    if status == TAKEOFF and state_int[_RESULT_NODE] < 0:
+        status = EXHAUSTED
     state_int[_HEAP_SIZE] = size
     state_int[_EXPANDED] += done
     return status
@@ -574,8 +582,8 @@ class SearchSpace:
                node_budget: int, deadline_s: float) -> SearchOutcome:
         """Run ``ground_search`` (see there) from ``start`` to ``goal``."""
         nx, ny, nz = self.shape
-        arguments = (self.drivable, nx, ny, nz, start, goal, goal % nz, direct_cells, kind,
-                     threshold)
+        arguments = (self.blocked, self.drivable, nx, ny, nz, start, goal, goal % nz,
+                     direct_cells, kind, threshold)
         return self.run(ground_search, arguments, node_budget, deadline_s)
 
     def air(self, start: int, goal: int, kind: int, k_max: int, escape_cells: float,

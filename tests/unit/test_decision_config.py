@@ -1,0 +1,30 @@
+"""Decision config: every setting has a default, a unit and a description; overrides validate."""
+
+from __future__ import annotations
+
+import msgspec
+import pytest
+
+from services.decision.config import ConfigError, DecisionConfig, with_overrides
+
+
+def test_every_setting_is_documented_with_a_unit() -> None:
+    schema = msgspec.json.schema(DecisionConfig)
+    for name, definition in schema["$defs"].items():
+        for field_name, field in definition["properties"].items():
+            if "$ref" in field:
+                continue
+            assert "default" in field, (name, field_name)
+            text = field.get("description", "")
+            assert text and "(" in text, (name, field_name, "needs a description with a unit")
+
+
+def test_overrides_apply_and_validate() -> None:
+    config = with_overrides(DecisionConfig(), {"search.escape_progress_m": 4,
+                                               "energy.fly_power_w": 300.0})
+    assert config.search.escape_progress_m == 4.0
+    assert config.energy.fly_energy_j_per_m == 300.0
+    with pytest.raises(ConfigError):
+        with_overrides(config, {"search.time_budget_s": 0.0})
+    with pytest.raises(ConfigError):
+        with_overrides(config, {"vehicle": 1})
