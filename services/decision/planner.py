@@ -85,11 +85,13 @@ class GridPlanner:
 
     name = "grid"
 
-    def __init__(self, grid: Grid, config: DecisionConfig | None = None) -> None:
+    def __init__(self, grid: Grid, config: DecisionConfig | None = None,
+                 space: search.SearchSpace | None = None) -> None:
+        """Plan on ``grid``; pass the ``space`` of another planner on it to share its arrays."""
         search.warm_up()
         self.grid = grid
         self.config = config or DecisionConfig()
-        self.space = search.SearchSpace(grid)
+        self.space = space or search.SearchSpace(grid)
 
     def node_of(self, cell: tuple[int, int, int]) -> int:
         """Flat node index of ``cell``."""
