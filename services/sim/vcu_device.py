@@ -13,6 +13,7 @@ import enum
 import math
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 from landlib.can_e2e import E2EProtector
 from landlib.vcu_dbc import (
@@ -157,7 +158,7 @@ class SimulatedVcu:
             return
         p = self._parameters
         motor_rpm = state.speed_m_s / p.wheel_radius_m * p.gear_ratio * 60.0 / (2.0 * math.pi)
-        values = {
+        values: dict[str, dict[str, Any]] = {
             VCU_STATUS: {
                 "Gear": command.gear,
                 "DriveEnabled": int(command.is_drive_enabled),

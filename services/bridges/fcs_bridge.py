@@ -1,0 +1,491 @@
+"""The FCS bridge's core: a companion computer for an ArduPilot-Copter-style autopilot.
+
+Runs over a ``MavlinkLink`` (or anything with its methods). It keeps the autopilot's
+telemetry (converted to world ENU by ``frames``), sends heartbeats from the caller's loop,
+asks for telemetry (ArduPilot streams nothing but HEARTBEAT until asked), runs commands
+against their COMMAND_ACK with a timeout and retries, streams position targets, and watches
+the mode: a mode change it did not ask for to a pilot mode (STABILIZE, LOITER, ...) is a
+manual takeover, after which it commands nothing until an explicit ``guided`` request.
+
+Safe state: setpoints older than ``setpoint_timeout_s`` -> hold (a position target where the
+vehicle is, which ArduPilot holds indefinitely); still none after ``hover_then_land_s`` while
+airborne -> LAND.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import msgspec
+
+from schemas.vehicle import FlightSetpoint, FlightState
+from services.bridges import frames
+from services.bridges.mavlink_link import (
+    COMMAND_ARM_DISARM,
+    COMMAND_LAND,
+    COMMAND_SET_MESSAGE_INTERVAL,
+    COMMAND_SET_MODE,
+    COMMAND_TAKEOFF,
+    CUSTOM_MODE_FLAG,
+    TELEMETRY_MESSAGE_IDS,
+    Attitude,
+    CommandAck,
+    EkfStatus,
+    Event,
+    GpsStatus,
+    Heartbeat,
+    LandedState,
+    LocalPosition,
+    StatusText,
+    SystemStatus,
+)
+
+COPTER_MODES = {
+    "STABILIZE": 0,
+    "ACRO": 1,
+    "ALT_HOLD": 2,
+    "AUTO": 3,
+    "GUIDED": 4,
+    "LOITER": 5,
+    "RTL": 6,
+    "CIRCLE": 7,
+    "LAND": 9,
+    "DRIFT": 11,
+    "SPORT": 13,
+    "POSHOLD": 16,
+    "BRAKE": 17,
+    "SMART_RTL": 21,
+}
+"""ArduPilot Copter ``custom_mode`` numbers by name."""
+MODE_NAMES = {number: name for name, number in COPTER_MODES.items()}
+PILOT_MODES = frozenset({"STABILIZE", "ACRO", "ALT_HOLD", "LOITER", "DRIFT", "SPORT", "POSHOLD"})
+"""Modes a pilot selects on the RC; switching to one of them is a manual takeover."""
+
+
+class Link(Protocol):
+    """What the bridge needs from a MAVLink link (``MavlinkLink`` is the real one)."""
+
+    parse_failures: int
+    send_failures: int
+
+    def receive(self, timeout_s: float) -> Event | None: ...
+    def send_heartbeat(self) -> bool: ...
+    def send_command(
+        self, command: int, parameters: tuple[float, ...], confirmation: int
+    ) -> bool: ...
+    def send_position_target(
+        self,
+        time_boot_ms: int,
+        position_ned_m: tuple[float, float, float],
+        velocity_ned_m_s: tuple[float, float, float],
+        yaw_ned_rad: float,
+    ) -> bool: ...
+
+
+class FcsBridgeSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Timing (s), rates (Hz) and the autopilot's local origin in the world (ENU m)."""
+
+    command_timeout_s: float = 1.5
+    command_attempts: int = 3
+    telemetry_rate_hz: float = 10.0
+    setpoint_rate_hz: float = 20.0
+    setpoint_timeout_s: float = 0.5
+    hover_then_land_s: float = 10.0
+    heartbeat_period_s: float = 1.0
+    link_timeout_s: float = 3.0
+    origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass
+class _Telemetry:
+    heartbeat_s: float | None = None
+    telemetry_s: float | None = None
+    is_armed: bool = False
+    mode_number: int = -1
+    position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    battery_voltage_v: float = 0.0
+    battery_fraction: float = 0.0
+    is_prearm_ok: bool | None = None
+    gps_fix_type: int = 0
+    satellites_visible: int = 0
+    is_ekf_position_ok: bool = False
+    landed_state: str = "unknown"
+    has_position: bool = False
+
+
+Outcome = Literal["ok", "failed"]
+
+
+class FcsBridge:
+    """Thread-safe; ``start`` runs the receive thread, the owner's loop calls ``tick``."""
+
+    def __init__(
+        self,
+        link: Link,
+        settings: FcsBridgeSettings,
+        now_s: Callable[[], float] = time.monotonic,
+        log: Callable[[str], None] = lambda text: None,
+    ) -> None:
+        self._link = link
+        self._settings = settings
+        self._now_s = now_s
+        self._log = log
+        self._changed = threading.Condition()
+        self._telemetry = _Telemetry()
+        self._acks: dict[int, tuple[int, str]] = {}
+        self._ack_sequence = 0
+        self._requested_mode: str | None = None
+        self._is_commanding = False
+        self.is_manual_takeover = False
+        self.last_command_result = ""
+        self._setpoint: FlightSetpoint | None = None
+        self._setpoint_received_s = 0.0
+        self._hold_position_m: tuple[float, float, float] | None = None
+        self._is_landing_for_safety = False
+        self._next_heartbeat_s = 0.0
+        self._next_setpoint_s = 0.0
+        self._next_telemetry_request_s = 0.0
+        self.counters = {
+            "heartbeats_in": 0,
+            "acks_in": 0,
+            "setpoints_out": 0,
+            "hold_setpoints_out": 0,
+            "command_retries": 0,
+            "telemetry_requests": 0,
+        }
+        self.status_texts: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._receive_loop, name="fcs-rx", daemon=True)
+
+    # --- lifecycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the receive thread."""
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the receive thread (the link's owner closes the link)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+
+    @property
+    def is_receiving(self) -> bool:
+        """False when the receive thread has died (a fault)."""
+        return self._thread.is_alive()
+
+    def _receive_loop(self) -> None:
+        while not self._stop.is_set():
+            event = self._link.receive(0.05)
+            if event is not None:
+                self.handle(event, self._now_s())
+
+    # --- inbound ---------------------------------------------------------------------------
+    def handle(self, event: Event, now_s: float) -> None:
+        """Take one event from the link (the receive thread; tests call it directly)."""
+        with self._changed:
+            telemetry = self._telemetry
+            if isinstance(event, Heartbeat):
+                self.counters["heartbeats_in"] += 1
+                telemetry.heartbeat_s = now_s
+                telemetry.is_armed = event.is_armed
+                if event.custom_mode != telemetry.mode_number:
+                    self._on_mode_change(telemetry.mode_number, event.custom_mode)
+                    telemetry.mode_number = event.custom_mode
+            elif isinstance(event, CommandAck):
+                self.counters["acks_in"] += 1
+                self._ack_sequence += 1
+                self._acks[event.command] = (self._ack_sequence, event.result)
+            elif isinstance(event, StatusText):
+                self.status_texts.append(event.text)
+                del self.status_texts[:-20]
+                self._log(f"autopilot: {event.text}")
+            else:
+                telemetry.telemetry_s = now_s
+                self._take_telemetry(event)
+            self._changed.notify_all()
+
+    def _take_telemetry(self, event: Event) -> None:
+        telemetry, origin = self._telemetry, self._settings.origin_m
+        if isinstance(event, LocalPosition):
+            telemetry.position_m = frames.ned_to_enu(event.position_ned_m, origin)
+            telemetry.velocity_m_s = frames.ned_to_enu(event.velocity_ned_m_s)
+            telemetry.has_position = True
+        elif isinstance(event, Attitude):
+            telemetry.roll_rad, telemetry.pitch_rad = frames.attitude_ned_to_enu(
+                event.roll_rad, event.pitch_rad
+            )
+            telemetry.yaw_rad = frames.yaw_ned_to_enu(event.yaw_rad)
+        elif isinstance(event, SystemStatus):
+            telemetry.battery_voltage_v = event.battery_voltage_v
+            if event.battery_fraction is not None:
+                telemetry.battery_fraction = event.battery_fraction
+            telemetry.is_prearm_ok = event.is_prearm_ok
+        elif isinstance(event, GpsStatus):
+            telemetry.gps_fix_type = min(8, max(0, event.fix_type))
+            telemetry.satellites_visible = event.satellites_visible
+        elif isinstance(event, EkfStatus):
+            telemetry.is_ekf_position_ok = event.has_position
+        elif isinstance(event, LandedState):
+            telemetry.landed_state = event.name
+
+    def _on_mode_change(self, old_number: int, new_number: int) -> None:
+        new_name = MODE_NAMES.get(new_number, f"MODE_{new_number}")
+        if old_number < 0 or new_name == self._requested_mode:
+            return
+        was_commanding = self._is_commanding
+        self._is_commanding = False
+        self._setpoint = None
+        if new_name in PILOT_MODES:
+            if was_commanding or self._requested_mode is not None:
+                self.is_manual_takeover = True
+                self.last_command_result = f"manual takeover: pilot selected {new_name}"
+        else:
+            self.last_command_result = f"autopilot changed mode to {new_name} on its own"
+        self._log(self.last_command_result)
+
+    # --- queries ---------------------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        """The autopilot's current mode name ("UNKNOWN" before the first heartbeat)."""
+        with self._changed:
+            number = self._telemetry.mode_number
+        return MODE_NAMES.get(number, "UNKNOWN" if number < 0 else f"MODE_{number}")
+
+    def is_connected(self, now_s: float) -> bool:
+        """True when a heartbeat arrived within the link timeout."""
+        with self._changed:
+            last = self._telemetry.heartbeat_s
+        return last is not None and now_s - last <= self._settings.link_timeout_s
+
+    def is_ready_to_arm(self) -> bool:
+        """Pre-arm checks pass (when reported) and the EKF has an absolute position."""
+        with self._changed:
+            telemetry = self._telemetry
+            prearm = telemetry.is_prearm_ok
+            return (
+                telemetry.is_ekf_position_ok
+                and telemetry.gps_fix_type >= 3
+                and (prearm is None or prearm)
+            )
+
+    def flight_state(self, now_s: float) -> FlightState:
+        """The telemetry as a FlightState (world ENU)."""
+        connected = self.is_connected(now_s)
+        ready = self.is_ready_to_arm()
+        with self._changed:
+            t = self._telemetry
+            number = t.mode_number
+            return FlightState(
+                stamp_s=max(0.0, now_s),
+                is_connected=connected,
+                is_armed=t.is_armed,
+                flight_mode=MODE_NAMES.get(number, "UNKNOWN" if number < 0 else f"MODE_{number}"),
+                landed_state=t.landed_state,  # type: ignore[arg-type]
+                position_m=t.position_m,
+                velocity_m_s=t.velocity_m_s,
+                roll_rad=t.roll_rad,
+                pitch_rad=t.pitch_rad,
+                yaw_rad=t.yaw_rad,
+                battery_voltage_v=t.battery_voltage_v,
+                battery_fraction=t.battery_fraction,
+                gps_fix_type=t.gps_fix_type,
+                satellites_visible=min(255, t.satellites_visible),
+                is_ekf_position_ok=t.is_ekf_position_ok,
+                is_ready_to_arm=ready,
+                is_manual_takeover=self.is_manual_takeover,
+                last_command_result=self.last_command_result[:4000],
+            )
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Block until ``predicate()`` holds (checked on each telemetry change, and at least
+        every 0.1 s so that a change between check and wait costs no more) or the timeout."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or self._stop.is_set():
+                return False
+            with self._changed:
+                self._changed.wait(min(remaining, 0.1))
+        return True
+
+    # --- outbound: the owner's loop ----------------------------------------------------------
+    def tick(self, now_s: float) -> None:
+        """Heartbeat, telemetry requests, and the setpoint stream; call at >= 20 Hz."""
+        settings = self._settings
+        if now_s >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now_s + settings.heartbeat_period_s
+            self._link.send_heartbeat()
+        with self._changed:
+            telemetry_s = self._telemetry.telemetry_s
+            heartbeat_s = self._telemetry.heartbeat_s
+        is_telemetry_stale = telemetry_s is None or now_s - telemetry_s > settings.link_timeout_s
+        if (
+            heartbeat_s is not None
+            and is_telemetry_stale
+            and now_s >= self._next_telemetry_request_s
+        ):
+            # Ask again while none arrives: the autopilot may have rebooted and forgotten.
+            self._next_telemetry_request_s = now_s + 2.0
+            self.request_telemetry()
+        if now_s >= self._next_setpoint_s:
+            self._next_setpoint_s = now_s + 1.0 / settings.setpoint_rate_hz
+            self._stream_setpoint(now_s)
+
+    def request_telemetry(self) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for each telemetry message (fire and forget: the
+        stream itself is the acknowledgement, and ``tick`` asks again while it is missing)."""
+        self.counters["telemetry_requests"] += 1
+        interval_us = 1e6 / self._settings.telemetry_rate_hz
+        for message_id in TELEMETRY_MESSAGE_IDS.values():
+            self._link.send_command(COMMAND_SET_MESSAGE_INTERVAL, (message_id, interval_us), 0)
+
+    def _stream_setpoint(self, now_s: float) -> None:
+        with self._changed:
+            if not self._is_commanding or self._setpoint is None:
+                return
+            setpoint = self._setpoint
+            age = now_s - self._setpoint_received_s
+            position_now = self._telemetry.position_m
+            is_airborne = self._telemetry.landed_state in ("in_air", "takeoff")
+        if age <= self._settings.setpoint_timeout_s:
+            self._hold_position_m = None
+            position, velocity, yaw = setpoint.position_m, setpoint.velocity_m_s, setpoint.yaw_rad
+            self.counters["setpoints_out"] += 1
+        else:
+            if self._hold_position_m is None:
+                self._hold_position_m = position_now
+                self._log(f"no fresh setpoint for {age:.2f} s: holding position")
+            position, velocity, yaw = self._hold_position_m, (0.0, 0.0, 0.0), setpoint.yaw_rad
+            self.counters["hold_setpoints_out"] += 1
+            if age > self._settings.hover_then_land_s and is_airborne:
+                self._log("no setpoint for the hover time: landing")
+                with self._changed:
+                    self._is_commanding = False
+                    self._requested_mode = "LAND"
+                    self.last_command_result = "setpoint timeout: LAND"
+                self._link.send_command(COMMAND_LAND, (), 0)
+                return
+        self._link.send_position_target(
+            int(now_s * 1000),
+            frames.enu_to_ned(position, self._settings.origin_m),
+            frames.enu_to_ned(velocity),
+            frames.yaw_enu_to_ned(yaw),
+        )
+
+    def set_setpoint(self, setpoint: FlightSetpoint, now_s: float) -> bool:
+        """Take a setpoint to stream; False (ignored) while not commanding (takeover, not
+        GUIDED)."""
+        with self._changed:
+            if not self._is_commanding:
+                return False
+            self._setpoint = setpoint
+            self._setpoint_received_s = now_s
+            return True
+
+    # --- commands (block the caller; not for the receive thread) -----------------------------
+    def command(self, command: int, parameters: tuple[float, ...], name: str) -> str:
+        """Send COMMAND_LONG until its COMMAND_ACK arrives; the MAV_RESULT name or "TIMEOUT"."""
+        settings = self._settings
+        for attempt in range(settings.command_attempts):
+            with self._changed:
+                sequence_before = self._acks.get(command, (0, ""))[0]
+            if attempt:
+                self.counters["command_retries"] += 1
+            self._link.send_command(command, parameters, min(attempt, 255))
+
+            def acked(before: int = sequence_before) -> bool:
+                with self._changed:
+                    entry = self._acks.get(command)
+                    return entry is not None and entry[0] > before and entry[1] != "IN_PROGRESS"
+
+            if self.wait_for(acked, settings.command_timeout_s):
+                with self._changed:
+                    result = self._acks[command][1]
+                    self.last_command_result = f"{name}: {result}"
+                return result
+        with self._changed:
+            self.last_command_result = (
+                f"{name}: no COMMAND_ACK after {settings.command_attempts} tries"
+            )
+        return "TIMEOUT"
+
+    def _refuse_during_takeover(self, name: str) -> bool:
+        if self.is_manual_takeover:
+            with self._changed:
+                self.last_command_result = f"{name}: refused, manual takeover (request guided)"
+            return True
+        return False
+
+    def set_mode(self, name: str, timeout_s: float = 5.0) -> bool:
+        """Change mode and wait until the heartbeat shows it. GUIDED clears a takeover."""
+        if name not in COPTER_MODES:
+            raise ValueError(f"unknown Copter mode {name!r}")
+        number = COPTER_MODES[name]
+        with self._changed:
+            self._requested_mode = name
+        result = self.command(COMMAND_SET_MODE, (CUSTOM_MODE_FLAG, number), f"mode {name}")
+        if result != "ACCEPTED":
+            return False
+        if not self.wait_for(lambda: self.mode == name, timeout_s):
+            return False
+        with self._changed:
+            if name == "GUIDED":
+                self.is_manual_takeover = False
+                self._is_commanding = True
+        return True
+
+    def wait_until_ready(self, timeout_s: float) -> bool:
+        """Wait for a heartbeat, then for the pre-arm checks and EKF position."""
+        if not self.wait_for(lambda: self.is_connected(self._now_s()), timeout_s):
+            return False
+        return self.wait_for(self.is_ready_to_arm, timeout_s)
+
+    def arm(self, timeout_s: float = 60.0) -> bool:
+        """Arm, retrying with back-off (0.5 s doubling to 4 s) while the autopilot refuses."""
+        if self._refuse_during_takeover("arm"):
+            return False
+        deadline = time.monotonic() + timeout_s
+        delay = 0.5
+        while time.monotonic() < deadline and not self._stop.is_set():
+            result = self.command(COMMAND_ARM_DISARM, (1.0,), "arm")
+            if result == "ACCEPTED" and self.wait_for(lambda: self._telemetry.is_armed, 3.0):
+                return True
+            self._stop.wait(min(delay, max(0.0, deadline - time.monotonic())))
+            delay = min(delay * 2.0, 4.0)
+        return False
+
+    def disarm(self) -> bool:
+        """Disarm (the autopilot refuses while flying); True once the heartbeat shows it."""
+        result = self.command(COMMAND_ARM_DISARM, (0.0,), "disarm")
+        return result == "ACCEPTED" and self.wait_for(lambda: not self._telemetry.is_armed, 3.0)
+
+    def takeoff(self, altitude_m: float) -> bool:
+        """MAV_CMD_NAV_TAKEOFF to ``altitude_m`` above the take-off point (GUIDED, armed)."""
+        if self._refuse_during_takeover("takeoff"):
+            return False
+        return (
+            self.command(COMMAND_TAKEOFF, (0, 0, 0, 0, 0, 0, altitude_m), "takeoff") == "ACCEPTED"
+        )
+
+    def land(self) -> bool:
+        """MAV_CMD_NAV_LAND where the vehicle is; the bridge stops streaming setpoints."""
+        with self._changed:
+            self._requested_mode = "LAND"
+            self._is_commanding = False
+            self._setpoint = None
+        return self.command(COMMAND_LAND, (), "land") == "ACCEPTED"
+
+    def release(self) -> None:
+        """Stop commanding (hand the vehicle to the pilot or another GCS) without a mode change."""
+        with self._changed:
+            self._is_commanding = False
+            self._setpoint = None
+            self.last_command_result = "released"

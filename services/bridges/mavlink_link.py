@@ -1,0 +1,309 @@
+"""The FCS bridge's one pymavlink adapter: a MAVLink 2 link that yields plain values.
+
+``MavlinkLink`` opens the connection URL from config (``udpin:``/``udpout:``/``tcp:``/a serial
+device) and turns the messages the bridge uses into the small frozen records below; every
+other message is ignored, and every byte sequence that fails to parse is dropped and counted
+(``parse_failures``). Sending goes through pymavlink's generated encoders, never by hand.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # before pymavlink loads: speak MAVLink 2
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+PREARM_CHECK_BIT = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+EKF_POSITION_FLAGS = mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_VELOCITY_HORIZ
+EKF_CONST_POS_MODE = mavlink.EKF_CONST_POS_MODE
+
+COMMAND_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+COMMAND_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+COMMAND_LAND = mavlink.MAV_CMD_NAV_LAND
+COMMAND_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+COMMAND_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+CUSTOM_MODE_FLAG = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+RESULT_NAMES = {
+    value: entry.name.removeprefix("MAV_RESULT_")
+    for value, entry in mavlink.enums["MAV_RESULT"].items()
+    if entry.name != "MAV_RESULT_ENUM_END"
+}
+LANDED_STATE_NAMES = {0: "unknown", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
+
+TELEMETRY_MESSAGE_IDS = {
+    "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    "GPS_RAW_INT": mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "BATTERY_STATUS": mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
+    "EKF_STATUS_REPORT": mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+    "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+}
+
+# Position and velocity used, acceleration, yaw rate ignored: ArduPilot's GUIDED convention.
+_TYPE_MASK_POSITION_VELOCITY_YAW = (
+    mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """HEARTBEAT of the autopilot: ``custom_mode`` is the Copter mode number."""
+
+    system_id: int
+    component_id: int
+    vehicle_type: int
+    autopilot: int
+    is_armed: bool
+    custom_mode: int
+
+
+@dataclass(frozen=True)
+class CommandAck:
+    """COMMAND_ACK: ``result`` is the MAV_RESULT name (ACCEPTED, DENIED, ...)."""
+
+    command: int
+    result: str
+
+
+@dataclass(frozen=True)
+class LocalPosition:
+    """LOCAL_POSITION_NED: metres and m/s in the autopilot's local NED frame."""
+
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_m_s: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Attitude:
+    """ATTITUDE: FRD body, NED yaw (rad)."""
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class SystemStatus:
+    """SYS_STATUS: battery and whether the pre-arm checks pass (None: not reported)."""
+
+    battery_voltage_v: float
+    battery_fraction: float | None
+    is_prearm_ok: bool | None
+
+
+@dataclass(frozen=True)
+class GpsStatus:
+    """GPS_RAW_INT: fix type (3 = 3D) and satellites."""
+
+    fix_type: int
+    satellites_visible: int
+
+
+@dataclass(frozen=True)
+class EkfStatus:
+    """EKF_STATUS_REPORT: True when it has an absolute horizontal position."""
+
+    has_position: bool
+
+
+@dataclass(frozen=True)
+class LandedState:
+    """EXTENDED_SYS_STATE: ``unknown``/``on_ground``/``in_air``/``takeoff``/``landing``."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """STATUSTEXT from the autopilot (pre-arm failures, failsafes)."""
+
+    severity: int
+    text: str
+
+
+Event = (
+    Heartbeat
+    | CommandAck
+    | LocalPosition
+    | Attitude
+    | SystemStatus
+    | GpsStatus
+    | EkfStatus
+    | LandedState
+    | StatusText
+)
+
+
+class MavlinkLink:
+    """A MAVLink 2 connection as this stack's companion computer (``system_id`` 255 by default,
+    which ArduPilot's SYSID_MYGCS treats as the GCS for its GCS failsafe).
+
+    Owns the pymavlink connection; ``close`` releases it. ``receive`` is for one thread,
+    the send methods for any thread (a lock serialises them).
+    """
+
+    def __init__(
+        self,
+        url: str,
+        system_id: int = 255,
+        component_id: int = 191,
+        target_system: int = 1,
+        target_component: int = 1,
+    ) -> None:
+        self._connection: Any = mavutil.mavlink_connection(
+            url,
+            source_system=system_id,
+            source_component=component_id,
+            dialect="ardupilotmega",
+            autoreconnect=True,
+        )
+        self.target_system = target_system
+        self.target_component = target_component
+        self._send_lock = threading.Lock()
+        self.parse_failures = 0
+        self.send_failures = 0
+        self.last_send_error = ""
+
+    def receive(self, timeout_s: float) -> Event | None:
+        """The next useful event from the target system, or None after ``timeout_s``."""
+        try:
+            message = self._connection.recv_match(blocking=True, timeout=timeout_s)
+        except Exception:  # pymavlink raises for some broken input; count and go on
+            self.parse_failures += 1
+            return None
+        if message is None:
+            return None
+        if message.get_type() == "BAD_DATA":
+            self.parse_failures += 1
+            return None
+        if message.get_srcSystem() != self.target_system:
+            return None
+        try:
+            return _translate(message)
+        except (AttributeError, TypeError, ValueError):
+            self.parse_failures += 1
+            return None
+
+    def _send(self, method: str, *arguments: Any) -> bool:
+        with self._send_lock:
+            try:
+                getattr(self._connection.mav, method)(*arguments)
+            except (OSError, ValueError) as error:
+                # udpout before the peer is up, or a serial port unplugged: count, retry later.
+                self.send_failures += 1
+                self.last_send_error = str(error)
+                return False
+        return True
+
+    def send_heartbeat(self) -> bool:
+        """HEARTBEAT as an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER, no autopilot)."""
+        return self._send(
+            "heartbeat_send",
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink.MAV_STATE_ACTIVE,
+        )
+
+    def send_command(self, command: int, parameters: tuple[float, ...], confirmation: int) -> bool:
+        """COMMAND_LONG with up to seven parameters (missing ones are 0)."""
+        values = list(parameters) + [0.0] * (7 - len(parameters))
+        return self._send(
+            "command_long_send",
+            self.target_system,
+            self.target_component,
+            command,
+            confirmation,
+            *values[:7],
+        )
+
+    def send_position_target(
+        self,
+        time_boot_ms: int,
+        position_ned_m: tuple[float, float, float],
+        velocity_ned_m_s: tuple[float, float, float],
+        yaw_ned_rad: float,
+    ) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED with position, velocity feed-forward and yaw."""
+        return self._send(
+            "set_position_target_local_ned_send",
+            time_boot_ms & 0xFFFFFFFF,
+            self.target_system,
+            self.target_component,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            _TYPE_MASK_POSITION_VELOCITY_YAW,
+            *position_ned_m,
+            *velocity_ned_m_s,
+            0.0,
+            0.0,
+            0.0,
+            yaw_ned_rad,
+            0.0,
+        )
+
+    def close(self) -> None:
+        """Close the connection."""
+        self._connection.close()
+
+
+def _translate(message: Any) -> Event | None:
+    kind = message.get_type()
+    if kind == "HEARTBEAT":
+        if (
+            message.type == mavlink.MAV_TYPE_GCS
+            or message.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+        ):
+            return None  # another ground station or companion, not the autopilot
+        return Heartbeat(
+            system_id=message.get_srcSystem(),
+            component_id=message.get_srcComponent(),
+            vehicle_type=int(message.type),
+            autopilot=int(message.autopilot),
+            is_armed=bool(message.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+            custom_mode=int(message.custom_mode),
+        )
+    if kind == "COMMAND_ACK":
+        return CommandAck(int(message.command), RESULT_NAMES.get(message.result, "UNKNOWN"))
+    if kind == "LOCAL_POSITION_NED":
+        return LocalPosition(
+            (float(message.x), float(message.y), float(message.z)),
+            (float(message.vx), float(message.vy), float(message.vz)),
+        )
+    if kind == "ATTITUDE":
+        return Attitude(float(message.roll), float(message.pitch), float(message.yaw))
+    if kind == "SYS_STATUS":
+        present = message.onboard_control_sensors_present & PREARM_CHECK_BIT
+        remaining = int(message.battery_remaining)
+        return SystemStatus(
+            battery_voltage_v=max(0.0, message.voltage_battery / 1000.0)
+            if message.voltage_battery != 65535
+            else 0.0,
+            battery_fraction=None if remaining < 0 else min(1.0, remaining / 100.0),
+            is_prearm_ok=bool(message.onboard_control_sensors_health & PREARM_CHECK_BIT)
+            if present
+            else None,
+        )
+    if kind == "GPS_RAW_INT":
+        satellites = int(message.satellites_visible)
+        return GpsStatus(int(message.fix_type), 0 if satellites == 255 else satellites)
+    if kind == "EKF_STATUS_REPORT":
+        flags = int(message.flags)
+        has_position = (flags & EKF_POSITION_FLAGS) == EKF_POSITION_FLAGS
+        return EkfStatus(has_position and not flags & EKF_CONST_POS_MODE)
+    if kind == "EXTENDED_SYS_STATE":
+        return LandedState(LANDED_STATE_NAMES.get(int(message.landed_state), "unknown"))
+    if kind == "STATUSTEXT":
+        return StatusText(int(message.severity), str(message.text))
+    return None

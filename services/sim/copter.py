@@ -1,0 +1,351 @@
+"""The simulated autopilot's behaviour: ArduPilot Copter's modes, arming and failsafes.
+
+Plain values in world ENU; the MAVLink adapter (``mavlink_autopilot``) converts to and from
+NED and geodetic. What it copies from ArduPilot Copter, and where it is simpler:
+
+- modes by Copter number: STABILIZE 0, ALT_HOLD 2, GUIDED 4, LOITER 5, RTL 6, LAND 9,
+  POSHOLD 16, BRAKE 17; without a pilot on the sticks the manual modes hold position;
+- pre-arm: refuses to arm until its simulated EKF has a position (``ekf_ready_delay_s``
+  after boot) and where the world does not allow a take-off;
+- GUIDED: take-off to an altitude, position targets (held indefinitely) with velocity
+  feed-forward, velocity targets that stop after ``guided_timeout_s`` (GUID_TIMEOUT);
+- LAND descends at ``land_speed_m_s`` and disarms on touch-down; RTL climbs to
+  ``rtl_altitude_m``, returns over home and lands; BRAKE stops and holds;
+- failsafes: GCS heartbeat loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT; only system id
+  ``gcs_system_id`` counts as the GCS, as SYSID_MYGCS), RC loss (FS_THR_ENABLE, RTL) and
+  battery low (RTL) / critical (LAND).
+
+The position controller is a cascade: velocity = feed-forward + gain x position error,
+limited to the waypoint speeds, then acceleration = gain x velocity error, which the physics
+limits by tilt and thrust.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Literal
+
+import msgspec
+import numpy as np
+
+from services.sim.physics import Physics
+
+
+class CopterMode(enum.IntEnum):
+    """ArduPilot Copter ``custom_mode`` numbers (the subset simulated)."""
+
+    STABILIZE = 0
+    ALT_HOLD = 2
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
+    POSHOLD = 16
+    BRAKE = 17
+
+
+class CommandResult(enum.Enum):
+    """The MAV_RESULT the adapter sends in COMMAND_ACK."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE values."""
+
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class AutopilotSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Parameters in ArduPilot's spirit; times in s, speeds in m/s, heights in m."""
+
+    ekf_ready_delay_s: float = 5.0
+    guided_timeout_s: float = 3.0
+    gcs_failsafe: Literal["off", "rtl", "land"] = "land"
+    gcs_timeout_s: float = 5.0
+    gcs_system_id: int = 255
+    rc_failsafe: Literal["off", "rtl", "land"] = "rtl"
+    battery_low_fraction: float = 0.2
+    battery_critical_fraction: float = 0.1
+    horizontal_speed_m_s: float = 5.0
+    climb_speed_m_s: float = 2.5
+    descent_speed_m_s: float = 1.5
+    land_speed_m_s: float = 1.0
+    rtl_altitude_m: float = 15.0
+    position_gain_per_s: float = 1.0
+    velocity_gain_per_s: float = 2.5
+
+
+@dataclass
+class _Target:
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    is_velocity_only: bool = False
+    stamp_s: float = 0.0
+
+
+class SimulatedCopter:
+    """The autopilot state machine around the shared physics."""
+
+    def __init__(self, settings: AutopilotSettings, physics: Physics, boot_s: float) -> None:
+        self.settings = settings
+        self.physics = physics
+        self.boot_s = boot_s
+        self.mode = CopterMode.STABILIZE
+        self.is_armed = False
+        self.landed_state = LandedState.ON_GROUND
+        self.home_m = physics.state.position_m.copy()
+        self._target: _Target | None = None
+        self._last_gcs_heartbeat_s: float | None = None
+        self.is_rc_ok = True
+        self.messages: list[tuple[int, str]] = []
+        """Status texts (MAV_SEVERITY, text) not yet sent; the adapter drains it."""
+        self._failsafes: set[str] = set()
+        self._rtl_stage = "climb"
+
+    # --- queries ---------------------------------------------------------------------------
+    def is_ekf_ready(self, now_s: float) -> bool:
+        """True when the simulated EKF has a position (a fixed delay after boot)."""
+        return now_s - self.boot_s >= self.settings.ekf_ready_delay_s
+
+    def prearm_failure(self, now_s: float) -> str:
+        """Why arming would be refused now, "" when it would not."""
+        if not self.is_ekf_ready(now_s):
+            return "PreArm: EKF3 waiting for GPS config data / need position estimate"
+        reason = self.physics.can_take_off()
+        if reason:
+            return f"PreArm: take-off not allowed here: {reason}"
+        return ""
+
+    @property
+    def wants_air_physics(self) -> bool:
+        """True when the rotors carry the vehicle (airborne, or armed and climbing)."""
+        return self.physics.state.is_airborne or (
+            self.is_armed and self.landed_state == LandedState.TAKEOFF
+        )
+
+    def _say(self, text: str, severity: int = 6) -> None:
+        self.messages.append((severity, text))
+        del self.messages[:-20]
+
+    # --- inputs ----------------------------------------------------------------------------
+    def on_heartbeat(self, system_id: int, now_s: float) -> None:
+        """A HEARTBEAT arrived from ``system_id``; only the GCS id feeds the GCS failsafe."""
+        if system_id == self.settings.gcs_system_id:
+            self._last_gcs_heartbeat_s = now_s
+            self._failsafes.discard("gcs")
+
+    def set_mode(self, mode: int, now_s: float) -> CommandResult:
+        """Change mode as a GCS or the pilot's switch asks; unknown modes are refused."""
+        try:
+            new_mode = CopterMode(mode)
+        except ValueError:
+            return CommandResult.DENIED
+        if new_mode is CopterMode.GUIDED and not self.is_ekf_ready(now_s):
+            self._say("Mode change failed: GUIDED requires position", 3)
+            return CommandResult.DENIED
+        self._enter(new_mode)
+        return CommandResult.ACCEPTED
+
+    def _enter(self, mode: CopterMode) -> None:
+        self.mode = mode
+        self._rtl_stage = "climb"
+        position = self.physics.state.position_m.copy()
+        if self.physics.state.is_airborne:
+            self._target = _Target(position, np.zeros(3))
+        else:
+            self._target = None
+        if mode in (CopterMode.LAND, CopterMode.RTL) and self.physics.state.is_airborne:
+            self.landed_state = (
+                LandedState.LANDING if mode is CopterMode.LAND else LandedState.IN_AIR
+            )
+
+    def arm(self, is_arming: bool, force: bool, now_s: float) -> CommandResult:
+        """MAV_CMD_COMPONENT_ARM_DISARM."""
+        if not is_arming:
+            if self.physics.state.is_airborne and not force:
+                self._say("Disarm: vehicle is flying", 3)
+                return CommandResult.DENIED
+            self.is_armed = False
+            return CommandResult.ACCEPTED
+        if self.is_armed:
+            return CommandResult.ACCEPTED
+        failure = self.prearm_failure(now_s)
+        if failure and not force:
+            self._say(failure, 3)
+            return CommandResult.FAILED
+        if self.mode not in (
+            CopterMode.GUIDED,
+            CopterMode.LOITER,
+            CopterMode.STABILIZE,
+            CopterMode.ALT_HOLD,
+            CopterMode.POSHOLD,
+        ):
+            self._say(f"Arm: mode {self.mode.name} not armable", 3)
+            return CommandResult.DENIED
+        self.is_armed = True
+        self.home_m = self.physics.state.position_m.copy()
+        self._say("Arming motors")
+        return CommandResult.ACCEPTED
+
+    def takeoff(self, altitude_m: float) -> CommandResult:
+        """MAV_CMD_NAV_TAKEOFF: GUIDED, armed and on the ground; climb to ``altitude_m``."""
+        if self.mode is not CopterMode.GUIDED or not self.is_armed:
+            return CommandResult.DENIED
+        if self.physics.state.is_airborne:
+            return CommandResult.FAILED
+        if not 0.5 <= altitude_m <= 500.0:
+            return CommandResult.DENIED
+        reason = self.physics.can_take_off()
+        if reason:
+            self._say(f"Takeoff refused: {reason}", 3)
+            return CommandResult.DENIED
+        position = self.physics.state.position_m.copy()
+        position[2] = altitude_m
+        self._target = _Target(position, np.zeros(3))
+        self.landed_state = LandedState.TAKEOFF
+        return CommandResult.ACCEPTED
+
+    def land(self) -> CommandResult:
+        """MAV_CMD_NAV_LAND at the current position."""
+        self._enter(CopterMode.LAND)
+        return CommandResult.ACCEPTED
+
+    def return_to_launch(self) -> CommandResult:
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH."""
+        self._enter(CopterMode.RTL)
+        return CommandResult.ACCEPTED
+
+    def set_target(
+        self,
+        position_m: np.ndarray | None,
+        velocity_m_s: np.ndarray | None,
+        now_s: float,
+    ) -> bool:
+        """A GUIDED position (with optional feed-forward) or velocity target; False if ignored."""
+        if self.mode is not CopterMode.GUIDED or not self.is_armed:
+            return False
+        if not self.physics.state.is_airborne and self.landed_state != LandedState.TAKEOFF:
+            return False  # as Copter: a target does not take off; NAV_TAKEOFF does
+        velocity = np.zeros(3) if velocity_m_s is None else np.asarray(velocity_m_s, dtype=float)
+        if position_m is None:
+            self._target = _Target(self.physics.state.position_m.copy(), velocity, True, now_s)
+        else:
+            self._target = _Target(np.asarray(position_m, dtype=float), velocity, False, now_s)
+        return True
+
+    def set_rc_signal(self, is_ok: bool) -> None:
+        """The simulated RC receiver gained or lost the transmitter."""
+        self.is_rc_ok = is_ok
+        if is_ok:
+            self._failsafes.discard("rc")
+
+    # --- the loop --------------------------------------------------------------------------
+    def _failsafe(self, name: str, action: str, text: str) -> None:
+        if name in self._failsafes or action == "off" or not self.is_armed:
+            return
+        self._failsafes.add(name)
+        self._say(text, 2)
+        if not self.physics.state.is_airborne:
+            return
+        if action == "rtl" and self.mode not in (CopterMode.RTL, CopterMode.LAND):
+            self._enter(CopterMode.RTL)
+        elif action == "land" and self.mode is not CopterMode.LAND:
+            self._enter(CopterMode.LAND)
+
+    def _check_failsafes(self, now_s: float) -> None:
+        s = self.settings
+        last = self._last_gcs_heartbeat_s
+        if last is not None and now_s - last > s.gcs_timeout_s:
+            self._failsafe("gcs", s.gcs_failsafe, "Failsafe: GCS heartbeat lost")
+        if not self.is_rc_ok:
+            self._failsafe("rc", s.rc_failsafe, "Failsafe: radio lost")
+        battery = self.physics.battery_fraction
+        if battery <= s.battery_critical_fraction:
+            self._failsafe("battery_critical", "land", "Failsafe: battery critical")
+        elif battery <= s.battery_low_fraction:
+            self._failsafe("battery_low", "rtl", "Failsafe: battery low")
+
+    def _desired_velocity(self, now_s: float) -> np.ndarray:
+        s, state = self.settings, self.physics.state
+        position = state.position_m
+        if self.mode is CopterMode.LAND:
+            hold = self._target.position_m if self._target is not None else position
+            velocity = s.position_gain_per_s * (hold - position)
+            velocity[2] = -s.land_speed_m_s
+            return velocity
+        if self.mode is CopterMode.RTL:
+            return self._rtl_velocity()
+        target = self._target
+        if target is None:
+            return np.zeros(3)
+        if target.is_velocity_only:
+            if now_s - target.stamp_s > s.guided_timeout_s:
+                # GUID_TIMEOUT: velocity targets stop; hold where the vehicle is.
+                self._target = _Target(position.copy(), np.zeros(3))
+                return np.zeros(3)
+            return target.velocity_m_s.copy()
+        return target.velocity_m_s + s.position_gain_per_s * (target.position_m - position)
+
+    def _rtl_velocity(self) -> np.ndarray:
+        s, position = self.settings, self.physics.state.position_m
+        altitude = max(s.rtl_altitude_m, 0.0)
+        if self._rtl_stage == "climb":
+            if position[2] >= altitude - 0.3:
+                self._rtl_stage = "return"
+            target = np.array([position[0], position[1], max(altitude, position[2])])
+        elif self._rtl_stage == "return":
+            target = np.array([self.home_m[0], self.home_m[1], max(altitude, 0.0)])
+            if float(np.linalg.norm(target[:2] - position[:2])) < 0.5:
+                self._rtl_stage = "land"
+        else:
+            velocity = s.position_gain_per_s * (self.home_m - position)
+            velocity[2] = -s.land_speed_m_s
+            self.landed_state = LandedState.LANDING
+            return velocity
+        return s.position_gain_per_s * (target - position)
+
+    def _limit(self, velocity: np.ndarray) -> np.ndarray:
+        s = self.settings
+        horizontal = float(np.linalg.norm(velocity[:2]))
+        if horizontal > s.horizontal_speed_m_s:
+            velocity[:2] *= s.horizontal_speed_m_s / horizontal
+        velocity[2] = min(
+            s.climb_speed_m_s, max(-max(s.descent_speed_m_s, s.land_speed_m_s), velocity[2])
+        )
+        return velocity
+
+    def step(self, now_s: float, dt_s: float) -> bool:
+        """Advance the autopilot ``dt_s`` s; True when it stepped the physics in the air."""
+        self._check_failsafes(now_s)
+        state = self.physics.state
+        was_airborne = state.is_airborne
+        if not self.is_armed or not self.wants_air_physics:
+            return False
+        velocity = self._limit(self._desired_velocity(now_s))
+        acceleration = self.settings.velocity_gain_per_s * (velocity - state.velocity_m_s)
+        self.physics.step_air(dt_s, acceleration, 0.0)
+        if self.landed_state == LandedState.TAKEOFF and self._target is not None:
+            if state.position_m[2] >= self._target.position_m[2] - 0.3:
+                self.landed_state = LandedState.IN_AIR
+        if was_airborne and not state.is_airborne:
+            self._on_touchdown()
+        return True
+
+    def _on_touchdown(self) -> None:
+        self.landed_state = LandedState.ON_GROUND
+        self._target = None
+        if self.mode in (CopterMode.LAND, CopterMode.RTL):
+            # Copter disarms on its own after a LAND or RTL touch-down.
+            self.is_armed = False
+            self._say("Land complete, disarming")
+        else:
+            self._say("Touch-down in a flight mode; landed", 4)

@@ -1,0 +1,188 @@
+"""The simulator without the bus: world, physics, VCU on CAN, autopilot on MAVLink, sensors.
+
+``Simulation`` owns every resource it opens (the pty or vcan endpoint, the MAVLink socket,
+their threads) and ``close`` releases them. ``run`` steps it in real time times
+``speed_up``, driving a simulation clock (the runtime's ``SimulationClock``) that other
+services and tests can follow.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Literal
+
+import msgspec
+
+from landlib.vcu_dbc import VcuDatabase
+from landlib.world import Grid, rasterise
+from runtime.clock import SimulationClock
+from schemas.vehicle import VehicleState
+from schemas.world import World, WorldError, decode_world
+from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
+from services.sim.copter import AutopilotSettings, SimulatedCopter
+from services.sim.geodesy import DEFAULT_ORIGIN
+from services.sim.mavlink_autopilot import MavlinkAutopilot
+from services.sim.physics import Physics, VehicleParameters
+from services.sim.sensors import SensorNoise, SensorSuite
+from services.sim.vcu_device import SimulatedVcu
+
+
+class SimulatorError(RuntimeError):
+    """The simulator cannot start: the message says why (bad world, bad start, busy port)."""
+
+
+class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """``can_transport``: "auto" uses socketcan ``can_channel`` when it exists, else slcan on a
+    pty; ``mavlink_url``: the autopilot's loopback endpoint (port 0 = ephemeral);
+    ``physics_rate_hz``: steps per simulated second; ``speed_up``: simulated per real second."""
+
+    world_path: str = "worlds/river.json"
+    start_m: tuple[float, float] = (5.0, 5.0)
+    start_yaw_rad: float = 0.0
+    vehicle_radius_m: float = 1.0
+    can_transport: Literal["auto", "slcan", "socketcan"] = "auto"
+    can_channel: str = "vcan0"
+    mavlink_url: str = "udpin:127.0.0.1:0"
+    physics_rate_hz: float = 100.0
+    speed_up: float = 1.0
+    vehicle: VehicleParameters = msgspec.field(default_factory=VehicleParameters)
+    autopilot: AutopilotSettings = msgspec.field(default_factory=AutopilotSettings)
+    sensors: SensorNoise = msgspec.field(default_factory=SensorNoise)
+
+
+def load_world(path: str | Path) -> World:
+    """Read and validate a world file; ``SimulatorError`` names the file and the problem."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as error:
+        raise SimulatorError(f"cannot read world file {path}: {error.strerror}") from None
+    try:
+        return decode_world(data)
+    except WorldError as error:
+        raise SimulatorError(f"cannot load world {path}: {error}") from None
+
+
+class Simulation:
+    """One simulated vehicle in one world, reachable over CAN and MAVLink."""
+
+    def __init__(self, settings: SimulatorSettings, world: World | None = None) -> None:
+        if not settings.physics_rate_hz > 0 or not settings.speed_up > 0:
+            raise SimulatorError("physics_rate_hz and speed_up must be positive")
+        self.settings = settings
+        self.world = world if world is not None else load_world(settings.world_path)
+        self.grid: Grid = rasterise(self.world, settings.vehicle_radius_m)
+        self.clock = SimulationClock(0.0)
+        self.lock = threading.Lock()
+        try:
+            self.physics = Physics(
+                settings.vehicle, self.grid, settings.start_m, settings.start_yaw_rad
+            )
+        except ValueError as error:
+            raise SimulatorError(str(error)) from None
+        origin = self.world.origin_geodetic or DEFAULT_ORIGIN
+        self.sensors = SensorSuite(settings.sensors, self.grid, origin)
+        self.copter = SimulatedCopter(settings.autopilot, self.physics, boot_s=0.0)
+        self.vcu = SimulatedVcu(VcuDatabase(), settings.vehicle)
+        self.can_endpoint: CanEndpoint
+        use_vcan = settings.can_transport == "socketcan" or (
+            settings.can_transport == "auto" and vcan_exists(settings.can_channel)
+        )
+        if use_vcan:
+            endpoint = SocketCanEndpoint(settings.can_channel, self.vcu.on_frame)
+            self.can_interface, self.can_channel = "socketcan", settings.can_channel
+        else:
+            pty = SlcanPtyDevice(self.vcu.on_frame)
+            self.can_interface, self.can_channel = "slcan", pty.path
+            endpoint = pty  # type: ignore[assignment]
+        self.can_endpoint = endpoint
+        self.vcu.attach(endpoint)
+        try:
+            self.autopilot = MavlinkAutopilot(
+                self.copter, settings.mavlink_url, self.clock.now_s, origin, self.lock
+            )
+        except (OSError, ValueError) as error:
+            endpoint.close()
+            raise SimulatorError(f"cannot open the autopilot endpoint: {error}") from None
+        self._steering_target_rad = 0.0
+
+    def step(self) -> None:
+        """Advance one physics step (1 / ``physics_rate_hz`` simulated seconds)."""
+        dt = 1.0 / self.settings.physics_rate_hz
+        with self.lock:
+            now = self.clock.now_s() + dt
+            self.clock.advance_to(now)
+            command = self.vcu.ground_input(now)
+            self._steering_target_rad = command.steering_angle_rad
+            if not self.copter.step(now, dt) and not self.physics.state.is_airborne:
+                self.physics.step_ground(
+                    dt,
+                    command.target_speed_m_s,
+                    command.steering_angle_rad,
+                    command.brake_fraction,
+                    command.is_drive_enabled,
+                )
+            self.vcu.tick(now, self.physics.state, self._steering_target_rad)
+            self.autopilot.tick()
+
+    def run(self, stop: threading.Event) -> None:
+        """Step in real time x ``speed_up`` until ``stop`` is set."""
+        period = 1.0 / (self.settings.physics_rate_hz * self.settings.speed_up)
+        deadline = time.monotonic()
+        while not stop.is_set():
+            self.step()
+            deadline += period
+            remaining = deadline - time.monotonic()
+            if remaining > 0:
+                stop.wait(remaining)
+            elif remaining < -0.5:
+                deadline = time.monotonic()  # far behind (a slow machine): do not burst
+
+    def truth(self) -> VehicleState:
+        """The ground-truth state (simulation time stamp)."""
+        with self.lock:
+            state = self.physics.state
+            return VehicleState(
+                stamp_s=self.clock.now_s(),
+                position_m=_triple(state.position_m),
+                velocity_m_s=_triple(state.velocity_m_s),
+                roll_rad=state.roll_rad,
+                pitch_rad=state.pitch_rad,
+                yaw_rad=state.yaw_rad,
+                yaw_rate_rad_s=max(-50.0, min(50.0, state.yaw_rate_rad_s)),
+                steering_angle_rad=state.steering_angle_rad,
+                mode="fly" if state.is_airborne or self.copter.is_armed else "drive",
+                is_airborne=state.is_airborne,
+                battery_fraction=self.physics.battery_fraction,
+                energy_used_j=state.energy_used_j,
+                source="simulation_truth",
+            )
+
+    def close(self) -> None:
+        """Close the MAVLink endpoint and the CAN endpoint."""
+        self.autopilot.close()
+        self.can_endpoint.close()
+
+
+def _triple(vector: object) -> tuple[float, float, float]:
+    values = list(vector)  # type: ignore[call-overload]
+    return (float(values[0]), float(values[1]), float(values[2]))
+
+
+class RunningSimulation:
+    """A ``Simulation`` stepping on its own thread (tests, self-tests, the service)."""
+
+    def __init__(self, simulation: Simulation) -> None:
+        self.simulation = simulation
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=simulation.run, args=(self._stop,), name="sim-loop", daemon=True
+        )
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the loop, then close the simulation."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.simulation.close()
