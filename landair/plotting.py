@@ -28,25 +28,42 @@ def draw_top_view(axes: Axes, world: World, grid: Grid) -> None:
     extent = (0.0, world.size_m[0], 0.0, world.size_m[1])
     heights = height_map_m(grid)
     image = axes.imshow(
-        np.ma.masked_equal(heights.T, 0.0), origin="lower", extent=extent, cmap="Greys",
-        vmin=0.0, vmax=max(1.0, float(heights.max())), interpolation="nearest",
+        np.ma.masked_equal(heights.T, 0.0),
+        origin="lower",
+        extent=extent,
+        cmap="Greys",
+        vmin=0.0,
+        vmax=max(1.0, float(heights.max())),
+        interpolation="nearest",
     )
     no_drive = ~grid.drivable & ~grid.blocked[:, :, 0]
     axes.imshow(
-        np.ma.masked_equal(no_drive.T.astype(float), 0.0), origin="lower", extent=extent,
-        cmap="Blues", vmin=0.0, vmax=1.5, alpha=0.6, interpolation="nearest",
+        np.ma.masked_equal(no_drive.T.astype(float), 0.0),
+        origin="lower",
+        extent=extent,
+        cmap="Blues",
+        vmin=0.0,
+        vmax=1.5,
+        alpha=0.6,
+        interpolation="nearest",
     )
     no_fly = grid.no_fly.any(axis=2)
     if no_fly.any():
         axes.contourf(
             np.linspace(0, world.size_m[0], no_fly.shape[0]),
             np.linspace(0, world.size_m[1], no_fly.shape[1]),
-            no_fly.T.astype(float), levels=[0.5, 1.5], colors="none", hatches=["//"],
+            no_fly.T.astype(float),
+            levels=[0.5, 1.5],
+            colors="none",
+            hatches=["//"],
         )
         axes.contour(
             np.linspace(0, world.size_m[0], no_fly.shape[0]),
             np.linspace(0, world.size_m[1], no_fly.shape[1]),
-            no_fly.T.astype(float), levels=[0.5], colors="red", linewidths=1.0,
+            no_fly.T.astype(float),
+            levels=[0.5],
+            colors="red",
+            linewidths=1.0,
         )
     axes.set_xlim(0, world.size_m[0])
     axes.set_ylim(0, world.size_m[1])
@@ -85,7 +102,9 @@ def world_figure(world: World, grid: Grid) -> Figure:
         2, 1, figsize=(9, 9), gridspec_kw={"height_ratios": [3, 1]}, constrained_layout=True
     )
     draw_top_view(top, world, grid)
-    top.set_title(f"world {world.name}: {world.size_m[0]:.0f} x {world.size_m[1]:.0f} x "
-                  f"{world.size_m[2]:.0f} m, {grid.resolution_m:g} m cells")
+    top.set_title(
+        f"world {world.name}: {world.size_m[0]:.0f} x {world.size_m[1]:.0f} x "
+        f"{world.size_m[2]:.0f} m, {grid.resolution_m:g} m cells"
+    )
     draw_side_profile(side, world, grid)
     return figure

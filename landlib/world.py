@@ -49,7 +49,7 @@ class Grid:
         return ((i + 0.5) * r, (j + 0.5) * r, k * r)
 
     def cell_of(self, position_m: tuple[float, float, float]) -> tuple[int, int, int]:
-        """The cell holding ``position_m`` (m); may be outside the grid (check with ``contains``)."""
+        """The cell holding ``position_m`` (m); may lie outside the grid (see ``contains``)."""
         r = self.resolution_m
         return (
             math.floor(position_m[0] / r),
@@ -59,7 +59,7 @@ class Grid:
 
     def contains(self, index: tuple[int, int, int]) -> bool:
         """True when ``index`` is inside the grid."""
-        return all(0 <= value < limit for value, limit in zip(index, self.shape))
+        return all(0 <= value < limit for value, limit in zip(index, self.shape, strict=True))
 
 
 def _axis_range(low: float, high: float, resolution: float, count: int) -> slice:

@@ -203,9 +203,7 @@ class Bus:
                     request = msgspec.json.decode(payload.to_bytes(), type=request_type)
                 except (msgspec.ValidationError, msgspec.DecodeError) as error:
                     self.count("decode_errors")
-                    raise RequestError(
-                        "bad_request", f"{request_type.__name__}: {error}"
-                    ) from None
+                    raise RequestError("bad_request", f"{request_type.__name__}: {error}") from None
                 reply = handler(request)
                 incoming.reply(incoming.key_expr, msgspec.json.encode(reply), encoding=encoding)
             except RequestError as error:
@@ -264,7 +262,9 @@ def request_on(
             try:
                 return msgspec.json.decode(reply.ok.payload.to_bytes(), type=query.reply_type)
             except (msgspec.ValidationError, msgspec.DecodeError) as error:
-                raise QueryFailed("bad_reply", f"{key} answered an invalid reply: {error}") from None
+                raise QueryFailed(
+                    "bad_reply", f"{key} answered an invalid reply: {error}"
+                ) from None
         error_payload = reply.err.payload.to_bytes() if reply.err is not None else b""
         try:
             body = msgspec.json.decode(error_payload, type=ErrorReply)

@@ -10,13 +10,21 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar
 
 import msgspec
 
+from schemas.base import KeywordOnlyMeta
 
-class Settings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Base of every config struct: frozen, keyword-only, unknown keys rejected."""
+if TYPE_CHECKING:
+    # As for schemas.base.Message: mypy cannot see msgspec's inherited struct options.
+    Settings = Any
+else:
+
+    class Settings(
+        msgspec.Struct, metaclass=KeywordOnlyMeta, frozen=True, forbid_unknown_fields=True
+    ):
+        """Base of every config struct: frozen, keyword-only, unknown keys rejected."""
 
 
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|udp|tls|quic)/[^\s]+:[0-9]{1,5}$")]

@@ -16,7 +16,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated
 
@@ -84,9 +84,7 @@ class Deployment:
 
     def __init__(self, stack: Stack, profile_name: str, run_dir: Path, endpoint: str | None):
         if profile_name not in stack.profiles:
-            raise ConfigError(
-                f"unknown profile {profile_name!r}; known: {sorted(stack.profiles)}"
-            )
+            raise ConfigError(f"unknown profile {profile_name!r}; known: {sorted(stack.profiles)}")
         self.stack = stack
         self.profile_name = profile_name
         self.profile = stack.profiles[profile_name]
@@ -122,7 +120,7 @@ class Deployment:
             command += ["--set", f"bus.connect=[{self.endpoint!r}]"]
         return command
 
-    def _start(self, service: str) -> None:
+    def _start(self, service: str) -> subprocess.Popen[bytes]:
         log_path = self.log_file(service)
         with open(log_path, "ab") as log:
             process = subprocess.Popen(
@@ -135,28 +133,29 @@ class Deployment:
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         self._pid_file(service).write_text(f"{process.pid}\n")
+        return process
 
     def up(self, timeout_s: float, output: Iterable[str] | None = None) -> int:
         """Start what is not running and wait for every token; 0 when all are alive."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        started: list[str] = []
+        started: dict[str, subprocess.Popen[bytes]] = {}
         for service in self.profile.services:
             if self.running_pid(service) is not None:
                 print(f"{service}: already running (pid {self.running_pid(service)})")
                 continue
-            self._start(service)
-            started.append(service)
-        missing = self.wait_alive(self.profile.services, timeout_s)
+            started[service] = self._start(service)
+        missing = self.wait_alive(self.profile.services, timeout_s, started)
         if not missing:
             print(f"profile {self.profile_name}: {len(self.profile.services)} services alive")
             return 0
         for service in missing:
-            pid = self.running_pid(service)
-            state = f"running as pid {pid} but not alive on the bus" if pid else "exited"
+            process = started.get(service)
+            code = process.poll() if process is not None else None
+            state = "not alive on the bus" if code is None else f"exited with code {code}"
             print(f"{service}: did not come up within {timeout_s:.0f} s ({state}); last log lines:")
             for line in self._tail(service, 20):
                 print(f"  | {line}")
-        self.stop(started)
+        self.stop(list(started))
         return 1
 
     def _tail(self, service: str, count: int) -> list[str]:
@@ -165,16 +164,29 @@ class Deployment:
         except FileNotFoundError:
             return ["(no log file)"]
 
-    def wait_alive(self, services: Sequence[str], timeout_s: float) -> list[str]:
+    def wait_alive(
+        self,
+        services: Sequence[str],
+        timeout_s: float,
+        started: Mapping[str, subprocess.Popen[bytes]],
+    ) -> list[str]:
         """Wait until every one of ``services`` has its token; return those that did not.
 
-        A service whose process exits fails at once rather than at the timeout.
+        A service whose process exits fails at once rather than at the timeout. ``started``
+        holds the processes this call started: they are watched directly, since a process
+        just forked shows its parent's command line for a moment.
         """
+
+        def has_exited(service: str) -> bool:
+            if service in started:
+                return started[service].poll() is not None
+            return self.running_pid(service) is None
+
         deadline = time.monotonic() + timeout_s
         session: zenoh.Session | None = None
         try:
             while True:
-                exited = [s for s in services if self.running_pid(s) is None]
+                exited = [s for s in services if has_exited(s)]
                 if exited:
                     return exited
                 if session is None:

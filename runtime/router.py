@@ -19,9 +19,7 @@ class RouterConfig(ServiceConfig):
     """The router's config: a router-mode bus that listens on the profile's endpoint."""
 
     bus: BusConfig = msgspec.field(
-        default_factory=lambda: BusConfig(
-            mode="router", connect=(), listen=("tcp/127.0.0.1:7447",)
-        )
+        default_factory=lambda: BusConfig(mode="router", connect=(), listen=("tcp/127.0.0.1:7447",))
     )
 
 

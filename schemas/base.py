@@ -2,23 +2,30 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import msgspec
 
 
-class _KeywordOnlyMeta(type(msgspec.Struct)):  # type: ignore[misc]
-    """Make every subclass keyword-only too: msgspec applies ``kw_only`` per class, not inherited."""
+class KeywordOnlyMeta(type(msgspec.Struct)):  # type: ignore[misc]
+    """Make every subclass keyword-only: msgspec applies ``kw_only`` per class, uninherited."""
 
     def __new__(mcls, name, bases, namespace, **options):  # type: ignore[no-untyped-def]
         options.setdefault("kw_only", True)
         return super().__new__(mcls, name, bases, namespace, **options)
 
 
-class Message(
-    msgspec.Struct, metaclass=_KeywordOnlyMeta, frozen=True, forbid_unknown_fields=True
-):
-    """A frozen, keyword-only struct that rejects unknown fields: every bus payload is one."""
+if TYPE_CHECKING:
+    # mypy's dataclass_transform support inherits neither ``kw_only`` nor ``frozen``, so it
+    # would misreport every message; to it a message is opaque, and msgspec validates at run
+    # time (construction, decoding) anyway.
+    Message = Any
+else:
+
+    class Message(
+        msgspec.Struct, metaclass=KeywordOnlyMeta, frozen=True, forbid_unknown_fields=True
+    ):
+        """A frozen, keyword-only struct that rejects unknown fields: every payload is one."""
 
 
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]

@@ -38,7 +38,9 @@ def render_schemas() -> dict[str, str]:
     rendered = {}
     for message_type in message_types():
         schema = msgspec.json.schema(message_type)
-        rendered[f"{message_type.__name__}.json"] = json.dumps(schema, indent=2, sort_keys=True) + "\n"
+        rendered[f"{message_type.__name__}.json"] = (
+            json.dumps(schema, indent=2, sort_keys=True) + "\n"
+        )
     return rendered
 
 

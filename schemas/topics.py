@@ -102,9 +102,7 @@ SIM_MAGNETOMETER = Topic(
     _key("sim", "magnetometer"), MagnetometerReading, 50.0, is_simulation_only=True
 )
 SIM_BAROMETER = Topic(_key("sim", "barometer"), BarometerReading, 20.0, is_simulation_only=True)
-SIM_ULTRASONIC = Topic(
-    _key("sim", "ultrasonic"), UltrasonicRanges, 10.0, is_simulation_only=True
-)
+SIM_ULTRASONIC = Topic(_key("sim", "ultrasonic"), UltrasonicRanges, 10.0, is_simulation_only=True)
 SIM_AIRSPEED = Topic(_key("sim", "airspeed"), AirspeedReading, 10.0, is_simulation_only=True)
 
 # --- perception ----------------------------------------------------------------------------

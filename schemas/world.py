@@ -20,14 +20,14 @@ WorldSize = tuple[
 ]
 
 
-class Box(Message, tag="box", tag_field="type"):
+class Box(Message, tag="box", tag_field="type"):  # type: ignore[call-arg]
     """An axis-aligned box from ``min_m`` to ``max_m`` (metres, world frame)."""
 
     min_m: Vector3
     max_m: Vector3
 
 
-class Cylinder(Message, tag="cylinder", tag_field="type"):
+class Cylinder(Message, tag="cylinder", tag_field="type"):  # type: ignore[call-arg]
     """A vertical cylinder standing on the ground at ``center_m`` [x, y], ``height_m`` tall."""
 
     center_m: Vector2
@@ -54,11 +54,14 @@ class World(Message):
     name: Name
     size_m: WorldSize
     resolution_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)]
-    origin_geodetic: tuple[
-        Annotated[float, msgspec.Meta(ge=-90.0, le=90.0)],
-        Annotated[float, msgspec.Meta(ge=-180.0, le=180.0)],
-        Finite,
-    ] | None = None
+    origin_geodetic: (
+        tuple[
+            Annotated[float, msgspec.Meta(ge=-90.0, le=90.0)],
+            Annotated[float, msgspec.Meta(ge=-180.0, le=180.0)],
+            Finite,
+        ]
+        | None
+    ) = None
     obstacles: list[Shape] = []
     no_drive: list[Shape] = []
     no_fly: list[Shape] = []
@@ -73,7 +76,7 @@ def _check_shape(shape: Shape, where: str, world: World) -> None:
     """Raise ``WorldError`` if ``shape`` has a negative extent or lies outside the world."""
     size = world.size_m
     if isinstance(shape, Box):
-        for axis, (low, high) in enumerate(zip(shape.min_m, shape.max_m)):
+        for axis, (low, high) in enumerate(zip(shape.min_m, shape.max_m, strict=True)):
             name = "xyz"[axis]
             if high < low:
                 raise WorldError(

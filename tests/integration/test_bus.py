@@ -42,7 +42,9 @@ def test_undecodable_message_is_counted_and_later_ones_still_arrive(
     receiver.subscribe(topics.DECISION_TASK, received.append)
     key = topics.DECISION_TASK.key("car1")
     wait_until(
-        lambda: sender.session.put(key, b'{"action": "explode"}') or receiver.counters["decode_errors"],
+        lambda: (
+            sender.session.put(key, b'{"action": "explode"}') or receiver.counters["decode_errors"]
+        ),
         10.0,
         "a decode error",
     )
@@ -61,9 +63,15 @@ def test_publisher_refuses_the_wrong_message_type(bus_pair: tuple[Bus, Bus]) -> 
 
 def plan_result(length_m: float) -> PlanResult:
     return PlanResult(
-        status="ok", segments=[], takeoff_points_m=[], landing_points_m=[],
-        length_m=PathLength(drive_m=length_m, fly_m=0.0), energy_j=0.0, duration_s=0.0,
-        expanded_nodes=0, planning_time_s=0.0,
+        status="ok",
+        segments=[],
+        takeoff_points_m=[],
+        landing_points_m=[],
+        length_m=PathLength(drive_m=length_m, fly_m=0.0),
+        energy_j=0.0,
+        duration_s=0.0,
+        expanded_nodes=0,
+        planning_time_s=0.0,
     )
 
 
@@ -81,19 +89,20 @@ def test_query_replies_and_errors(bus_pair: tuple[Bus, Bus]) -> None:
 
     server.serve(topics.DECISION_PLAN, handler)
     request = PlanRequest(start_m=(0.0, 0.0, 0.0), goal_m=(5.0, 0.0, 0.0))
-    reply = wait_until(
-        lambda: _try_request(client, request), 10.0, "the queryable to answer"
-    )
+    reply = wait_until(lambda: _try_request(client, request), 10.0, "the queryable to answer")
     assert reply == plan_result(5.0)
 
     with pytest.raises(QueryFailed) as refused:
         client.request(topics.DECISION_PLAN, PlanRequest(start_m=(0, 0, 0), goal_m=(-1, 0, 0)), 5.0)
     assert (refused.value.code, refused.value.detail) == (
-        "goal_outside_map", "goal_m x = -1.0 is outside [0, 10] m"
+        "goal_outside_map",
+        "goal_m x = -1.0 is outside [0, 10] m",
     )
 
     with pytest.raises(QueryFailed) as crashed:
-        client.request(topics.DECISION_PLAN, PlanRequest(start_m=(0, 0, 0), goal_m=(200, 0, 0)), 5.0)
+        client.request(
+            topics.DECISION_PLAN, PlanRequest(start_m=(0, 0, 0), goal_m=(200, 0, 0)), 5.0
+        )
     assert crashed.value.code == "internal" and "ZeroDivisionError: boom" in crashed.value.detail
     assert server.counters["handler_errors"] == 1
 
@@ -127,9 +136,14 @@ def test_malformed_request_gets_bad_request_naming_the_field(bus_pair: tuple[Bus
 def test_query_without_server_times_out(bus_pair: tuple[Bus, Bus]) -> None:
     _, client = bus_pair
     with pytest.raises(QueryFailed) as failed:
-        client.request(topics.GCS_MISSION, msgspec.convert(
-            {"mission_id": "m", "waypoints_m": [[1, 1, 0]]}, type=topics.GCS_MISSION.request_type
-        ), 0.5)
+        client.request(
+            topics.GCS_MISSION,
+            msgspec.convert(
+                {"mission_id": "m", "waypoints_m": [[1, 1, 0]]},
+                type=topics.GCS_MISSION.request_type,
+            ),
+            0.5,
+        )
     assert failed.value.code == "timeout"
 
 

@@ -7,75 +7,211 @@ from typing import Any
 import msgspec
 import pytest
 
-from schemas.export import message_types, render_schemas, SCHEMA_DIR
+from schemas.export import SCHEMA_DIR, message_types, render_schemas
 
 POINT = [1.0, 2.0, 3.0]
-SEGMENT = {"mode": "drive", "points_m": [POINT, [2.0, 2.0, 0.0]], "length_m": 1.0,
-           "speed_limit_m_s": 5.0}
-SAMPLE = {"t_s": 0.0, "position_m": POINT, "velocity_m_s": [0.0, 0.0, 0.0], "yaw_rad": 0.1,
-          "mode": "fly"}
+SEGMENT = {
+    "mode": "drive",
+    "points_m": [POINT, [2.0, 2.0, 0.0]],
+    "length_m": 1.0,
+    "speed_limit_m_s": 5.0,
+}
+SAMPLE = {
+    "t_s": 0.0,
+    "position_m": POINT,
+    "velocity_m_s": [0.0, 0.0, 0.0],
+    "yaw_rad": 0.1,
+    "mode": "fly",
+}
 TRAJECTORY = {"plan_id": "p1", "samples": [SAMPLE], "stamp_s": 1.0}
-STATE = {"stamp_s": 1.0, "position_m": POINT, "velocity_m_s": [1.0, 0.0, 0.0], "yaw_rad": 0.0,
-         "mode": "drive", "is_airborne": False}
+STATE = {
+    "stamp_s": 1.0,
+    "position_m": POINT,
+    "velocity_m_s": [1.0, 0.0, 0.0],
+    "yaw_rad": 0.0,
+    "mode": "drive",
+    "is_airborne": False,
+}
 
 # One valid document per message type, and one field with a value outside its limits.
 EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
     "AirspeedReading": ({"stamp_s": 1.0, "airspeed_m_s": 3.0}, "airspeed_m_s", -1.0),
-    "BarometerReading": ({"stamp_s": 1.0, "pressure_pa": 101325.0, "altitude_m": 3.0},
-                         "pressure_pa", 0.0),
+    "BarometerReading": (
+        {"stamp_s": 1.0, "pressure_pa": 101325.0, "altitude_m": 3.0},
+        "pressure_pa",
+        0.0,
+    ),
     "ClockTick": ({"stamp_s": 1.0, "speed_factor": 4.0}, "speed_factor", 0.0),
     "ErrorReply": ({"error": "bad_request", "detail": "start_m is outside the map"}, "error", ""),
     "FlightCommand": ({"stamp_s": 1.0, "action": "takeoff", "altitude_m": 10.0}, "action", "jump"),
-    "FlightSetpoint": ({"stamp_s": 1.0, "position_m": POINT, "velocity_m_s": [1.0, 0.0, 0.0],
-                        "yaw_rad": 0.5}, "yaw_rad", 100.0),
-    "FlightState": ({"stamp_s": 1.0, "is_connected": True, "is_armed": False,
-                     "flight_mode": "GUIDED", "landed_state": "on_ground", "position_m": POINT,
-                     "velocity_m_s": [0.0, 0.0, 0.0], "roll_rad": 0.0, "pitch_rad": 0.0,
-                     "yaw_rad": 0.0, "battery_voltage_v": 24.0, "battery_fraction": 0.9,
-                     "gps_fix_type": 3, "satellites_visible": 12, "is_ekf_position_ok": True,
-                     "is_ready_to_arm": True}, "battery_fraction", 1.5),
-    "GpsFix": ({"stamp_s": 1.0, "latitude_deg": 31.3, "longitude_deg": 120.6, "altitude_m": 10.0,
-                "velocity_m_s": [0.0, 0.0, 0.0], "horizontal_accuracy_m": 0.5, "fix_type": 3},
-               "latitude_deg", 91.0),
-    "GroundCommand": ({"stamp_s": 1.0, "target_speed_m_s": 2.0, "steering_angle_rad": 0.1},
-                      "target_speed_m_s", 99.0),
-    "GroundState": ({"stamp_s": 1.0, "speed_m_s": 2.0, "steering_angle_rad": 0.0,
-                     "gear": "drive", "is_drive_enabled": True, "motor_rpm": 1000.0,
-                     "motor_current_a": 10.0, "motor_temperature_c": 40.0}, "gear", "turbo"),
-    "ImuReading": ({"stamp_s": 1.0, "acceleration_m_s2": [0.0, 0.0, 9.8],
-                    "angular_rate_rad_s": [0.0, 0.0, 0.0]}, "acceleration_m_s2", [0.0, 0.0]),
+    "FlightSetpoint": (
+        {"stamp_s": 1.0, "position_m": POINT, "velocity_m_s": [1.0, 0.0, 0.0], "yaw_rad": 0.5},
+        "yaw_rad",
+        100.0,
+    ),
+    "FlightState": (
+        {
+            "stamp_s": 1.0,
+            "is_connected": True,
+            "is_armed": False,
+            "flight_mode": "GUIDED",
+            "landed_state": "on_ground",
+            "position_m": POINT,
+            "velocity_m_s": [0.0, 0.0, 0.0],
+            "roll_rad": 0.0,
+            "pitch_rad": 0.0,
+            "yaw_rad": 0.0,
+            "battery_voltage_v": 24.0,
+            "battery_fraction": 0.9,
+            "gps_fix_type": 3,
+            "satellites_visible": 12,
+            "is_ekf_position_ok": True,
+            "is_ready_to_arm": True,
+        },
+        "battery_fraction",
+        1.5,
+    ),
+    "GpsFix": (
+        {
+            "stamp_s": 1.0,
+            "latitude_deg": 31.3,
+            "longitude_deg": 120.6,
+            "altitude_m": 10.0,
+            "velocity_m_s": [0.0, 0.0, 0.0],
+            "horizontal_accuracy_m": 0.5,
+            "fix_type": 3,
+        },
+        "latitude_deg",
+        91.0,
+    ),
+    "GroundCommand": (
+        {"stamp_s": 1.0, "target_speed_m_s": 2.0, "steering_angle_rad": 0.1},
+        "target_speed_m_s",
+        99.0,
+    ),
+    "GroundState": (
+        {
+            "stamp_s": 1.0,
+            "speed_m_s": 2.0,
+            "steering_angle_rad": 0.0,
+            "gear": "drive",
+            "is_drive_enabled": True,
+            "motor_rpm": 1000.0,
+            "motor_current_a": 10.0,
+            "motor_temperature_c": 40.0,
+        },
+        "gear",
+        "turbo",
+    ),
+    "ImuReading": (
+        {
+            "stamp_s": 1.0,
+            "acceleration_m_s2": [0.0, 0.0, 9.8],
+            "angular_rate_rad_s": [0.0, 0.0, 0.0],
+        },
+        "acceleration_m_s2",
+        [0.0, 0.0],
+    ),
     "MagnetometerReading": ({"stamp_s": 1.0, "field_ut": [20.0, 0.0, -40.0]}, "stamp_s", -1.0),
-    "MapInfo": ({"stamp_s": 1.0, "world_name": "river", "size_m": [200.0, 120.0, 40.0],
-                 "resolution_m": 1.0, "cells": [200, 120, 40], "occupied_cells": 5,
-                 "drivable_cells": 7}, "resolution_m", 0.0),
+    "MapInfo": (
+        {
+            "stamp_s": 1.0,
+            "world_name": "river",
+            "size_m": [200.0, 120.0, 40.0],
+            "resolution_m": 1.0,
+            "cells": [200, 120, 40],
+            "occupied_cells": 5,
+            "drivable_cells": 7,
+        },
+        "resolution_m",
+        0.0,
+    ),
     "Mission": ({"mission_id": "m1", "waypoints_m": [POINT]}, "waypoints_m", []),
     "MissionReply": ({"mission_id": "m1", "accepted": True}, "mission_id", "has space"),
-    "ModeStatus": ({"stamp_s": 1.0, "mode": "manual", "phase": "ground", "reason": "rc"},
-                   "mode", "party"),
-    "MotionIndices": ({"plan_id": "p1", "round": 0, "segments": [SEGMENT],
-                       "takeoff_points_m": [], "landing_points_m": []}, "segments", []),
-    "OperatorModeCommand": ({"stamp_s": 1.0, "requested_mode": "manual", "operator": "gcs"},
-                            "requested_mode", "auto"),
+    "ModeStatus": (
+        {"stamp_s": 1.0, "mode": "manual", "phase": "ground", "reason": "rc"},
+        "mode",
+        "party",
+    ),
+    "MotionIndices": (
+        {
+            "plan_id": "p1",
+            "round": 0,
+            "segments": [SEGMENT],
+            "takeoff_points_m": [],
+            "landing_points_m": [],
+        },
+        "segments",
+        [],
+    ),
+    "OperatorModeCommand": (
+        {"stamp_s": 1.0, "requested_mode": "manual", "operator": "gcs"},
+        "requested_mode",
+        "auto",
+    ),
     "PlanRequest": ({"start_m": POINT, "goal_m": [9.0, 9.0, 0.0]}, "goal_m", [1.0, 2.0]),
-    "PlanResult": ({"status": "ok", "segments": [SEGMENT], "takeoff_points_m": [],
-                    "landing_points_m": [], "length_m": {"drive_m": 1.0, "fly_m": 0.0},
-                    "energy_j": 10.0, "duration_s": 1.0, "expanded_nodes": 3,
-                    "planning_time_s": 0.01}, "energy_j", -1.0),
-    "Progress": ({"plan_id": "p1", "segment_index": 0, "distance_to_go_m": 3.0, "eta_s": 2.0,
-                  "stamp_s": 1.0}, "eta_s", -2.0),
-    "RcInput": ({"stamp_s": 1.0, "throttle": 0.5, "steering": -0.2, "mode_switch": "manual",
-                 "is_signal_ok": True}, "steering", 2.0),
+    "PlanResult": (
+        {
+            "status": "ok",
+            "segments": [SEGMENT],
+            "takeoff_points_m": [],
+            "landing_points_m": [],
+            "length_m": {"drive_m": 1.0, "fly_m": 0.0},
+            "energy_j": 10.0,
+            "duration_s": 1.0,
+            "expanded_nodes": 3,
+            "planning_time_s": 0.01,
+        },
+        "energy_j",
+        -1.0,
+    ),
+    "Progress": (
+        {
+            "plan_id": "p1",
+            "segment_index": 0,
+            "distance_to_go_m": 3.0,
+            "eta_s": 2.0,
+            "stamp_s": 1.0,
+        },
+        "eta_s",
+        -2.0,
+    ),
+    "RcInput": (
+        {
+            "stamp_s": 1.0,
+            "throttle": 0.5,
+            "steering": -0.2,
+            "mode_switch": "manual",
+            "is_signal_ok": True,
+        },
+        "steering",
+        2.0,
+    ),
     "ServiceStatus": ({"service": "decision", "stamp_s": 1.0, "state": "ok"}, "state", "sleepy"),
-    "TaskCommand": ({"action": "terminate", "reason": "manual takeover", "stamp_s": 1.0},
-                    "action", "pause"),
+    "TaskCommand": (
+        {"action": "terminate", "reason": "manual takeover", "stamp_s": 1.0},
+        "action",
+        "pause",
+    ),
     "Trajectory": (TRAJECTORY, "samples", []),
-    "TrajectoryResult": ({"verdict": "ok", "trajectory": TRAJECTORY, "candidates": [],
-                          "round": 0, "planning_time_s": 0.1}, "verdict", "maybe"),
-    "UltrasonicRanges": ({"stamp_s": 1.0, "bearings_rad": [0.0], "ranges_m": [2.0],
-                          "max_range_m": 5.0}, "ranges_m", [-1.0]),
+    "TrajectoryResult": (
+        {
+            "verdict": "ok",
+            "trajectory": TRAJECTORY,
+            "candidates": [],
+            "round": 0,
+            "planning_time_s": 0.1,
+        },
+        "verdict",
+        "maybe",
+    ),
+    "UltrasonicRanges": (
+        {"stamp_s": 1.0, "bearings_rad": [0.0], "ranges_m": [2.0], "max_range_m": 5.0},
+        "ranges_m",
+        [-1.0],
+    ),
     "VehicleState": (STATE, "mode", "swim"),
-    "World": ({"name": "w", "size_m": [10.0, 10.0, 5.0], "resolution_m": 1.0},
-              "resolution_m", 0.0),
+    "World": ({"name": "w", "size_m": [10.0, 10.0, 5.0], "resolution_m": 1.0}, "resolution_m", 0.0),
 }
 
 TYPES = {message_type.__name__: message_type for message_type in message_types()}
@@ -120,4 +256,6 @@ def test_committed_json_schemas_match_the_code() -> None:
     committed = {path.name: path.read_text() for path in SCHEMA_DIR.glob("*.json")}
     assert sorted(committed) == sorted(rendered), "run `python -m schemas.export`"
     for name, text in rendered.items():
-        assert committed[name] == text, f"{name} drifted from the code: run python -m schemas.export"
+        assert committed[name] == text, (
+            f"{name} drifted from the code: run python -m schemas.export"
+        )

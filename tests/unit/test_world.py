@@ -16,7 +16,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def world_document(**changes: object) -> str:
     document: dict[str, object] = {
-        "name": "tiny", "size_m": [10.0, 6.0, 4.0], "resolution_m": 1.0, "obstacles": [],
+        "name": "tiny",
+        "size_m": [10.0, 6.0, 4.0],
+        "resolution_m": 1.0,
+        "obstacles": [],
     }
     document.update(changes)
     return json.dumps(document)
@@ -68,11 +71,15 @@ def test_box_rasterises_to_its_cells_and_inflates_sideways_and_up() -> None:
 
 
 def test_cylinder_no_drive_and_no_fly() -> None:
-    world = decode_world(world_document(
-        obstacles=[{"type": "cylinder", "center_m": [5.0, 3.0], "radius_m": 0.9, "height_m": 1.0}],
-        no_drive=[{"type": "box", "min_m": [0.0, 0.0, 0.0], "max_m": [2.0, 6.0, 0.0]}],
-        no_fly=[{"type": "box", "min_m": [8.0, 0.0, 1.0], "max_m": [10.0, 6.0, 4.0]}],
-    ))
+    world = decode_world(
+        world_document(
+            obstacles=[
+                {"type": "cylinder", "center_m": [5.0, 3.0], "radius_m": 0.9, "height_m": 1.0}
+            ],
+            no_drive=[{"type": "box", "min_m": [0.0, 0.0, 0.0], "max_m": [2.0, 6.0, 0.0]}],
+            no_fly=[{"type": "box", "min_m": [8.0, 0.0, 1.0], "max_m": [10.0, 6.0, 4.0]}],
+        )
+    )
     grid = rasterise(world, 0.0)
     assert np.argwhere(grid.occupied[:, :, 0]).tolist() == [[4, 2], [4, 3], [5, 2], [5, 3]]
     assert grid.occupied[4, 2, :].tolist() == [True, False, False, False]

@@ -1,0 +1,123 @@
+"""deploy/up and deploy/down and landair status, as a user runs them, on an ephemeral port."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from runtime.config import ConfigError
+from runtime.deploy import load_stack
+from tests.conftest import ROOT, free_tcp_port, wait_until
+
+SIM_SERVICES = load_stack(ROOT / "deploy" / "stack.toml").profiles["sim"].services
+
+
+def run(*command: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        command, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+
+
+def pids(run_dir: Path) -> dict[str, int]:
+    return {path.stem: int(path.read_text()) for path in run_dir.glob("*.pid")}
+
+
+def is_running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.fixture
+def sim_stack(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    run_dir = tmp_path / "run"
+    arguments = ("--endpoint", endpoint, "--run-dir", str(run_dir))
+    up = run("deploy/up", "sim", *arguments)
+    assert up.returncode == 0, up.stdout + up.stderr
+    yield endpoint, run_dir
+    run("deploy/down", "sim", "--run-dir", str(run_dir))
+
+
+def status(endpoint: str) -> subprocess.CompletedProcess[str]:
+    return run(str(ROOT / ".venv" / "bin" / "landair"), "status", "--endpoint", endpoint)
+
+
+def test_up_status_second_up_kill_and_down(sim_stack: tuple[str, Path]) -> None:
+    endpoint, run_dir = sim_stack
+    shown = status(endpoint)
+    assert shown.returncode == 0, shown.stdout
+    for service in SIM_SERVICES:
+        assert f"  {service:<14} alive" in shown.stdout
+
+    first_pids = pids(run_dir)
+    assert sorted(first_pids) == sorted(SIM_SERVICES)
+    again = run("deploy/up", "sim", "--endpoint", endpoint, "--run-dir", str(run_dir))
+    assert again.returncode == 0 and "already running" in again.stdout
+    assert pids(run_dir) == first_pids
+
+    victim = next(service for service in SIM_SERVICES if service != "router")
+    os.kill(first_pids[victim], signal.SIGKILL)
+    killed = time.monotonic()
+    wait_until(
+        lambda: f"  {victim:<14} down" in status(endpoint).stdout, 5.0, f"{victim} shown down"
+    )
+    assert time.monotonic() - killed < 2.5  # 2 s, plus one `landair status` start-up
+
+    started = time.monotonic()
+    down = run("deploy/down", "sim", "--run-dir", str(run_dir))
+    assert down.returncode == 0
+    assert time.monotonic() - started < 5.0
+    assert not any(is_running(pid) for pid in first_pids.values())
+    assert status(endpoint).returncode == 1
+
+
+def test_up_fails_with_the_failing_services_log(tmp_path: Path) -> None:
+    config_dir = tmp_path / "profile"
+    config_dir.mkdir()
+    (config_dir / "perception.toml").write_text('world_file = "worlds/nowhere.json"\n')
+    stack = tmp_path / "stack.toml"
+    stack.write_text(
+        (ROOT / "deploy" / "stack.toml")
+        .read_text()
+        .replace('config_dir = "deploy/profiles/sim"', f'config_dir = "{config_dir}"')
+    )
+    run_dir = tmp_path / "run"
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    up = run(
+        "deploy/up",
+        "sim",
+        "--stack",
+        str(stack),
+        "--endpoint",
+        endpoint,
+        "--run-dir",
+        str(run_dir),
+        "--timeout",
+        "20",
+    )
+    assert up.returncode == 1
+    assert "perception: did not come up" in up.stdout
+    assert "nowhere.json" in up.stdout, "the failing service's last log lines are shown"
+    assert not any(is_running(pid) for pid in pids(run_dir).values())
+
+
+def test_unknown_profile_and_bad_manifest_are_refused(tmp_path: Path) -> None:
+    up = run("deploy/up", "moon")
+    assert up.returncode == 2 and "unknown profile 'moon'" in up.stderr
+    bad = tmp_path / "stack.toml"
+    bad.write_text(
+        '[services.router]\nmodule = "runtime.router"\n'
+        '[profiles.p]\nmachine = "m"\nservices = ["router", "ghost"]\nconfig_dir = "x"\n'
+    )
+    with pytest.raises(ConfigError, match=r"unknown services \['ghost'\]"):
+        load_stack(bad)
