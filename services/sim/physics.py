@@ -168,7 +168,10 @@ class Physics:
         traction_n = p.mass_kg * (max(0.0, acceleration) + GRAVITY_M_S2 * p.rolling_resistance)
         power_w = traction_n * abs(new_speed) / p.drivetrain_efficiency if new_speed else 0.0
         wheel_torque = traction_n * p.wheel_radius_m * (1.0 if new_speed >= 0.0 else -1.0)
-        s.motor_current_a = wheel_torque / p.gear_ratio / p.motor_torque_constant_nm_a
+        is_moving = abs(new_speed) > 1e-3
+        s.motor_current_a = (
+            wheel_torque / p.gear_ratio / p.motor_torque_constant_nm_a if is_moving else 0.0
+        )
         s.energy_used_j += (power_w + p.ground_power_w) * dt_s
         event = self._check_move(new_position, on_ground=True)
         if event:

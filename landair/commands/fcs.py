@@ -1,0 +1,154 @@
+"""``landair fcs selftest``: bench bring-up of the flight controller with the FCS bridge's code.
+
+Connects, waits until the autopilot can arm (ArduPilot needs its EKF on GPS: about 40 s after
+a SITL boot), GUIDED, arms, takes off to 5 m, flies a 10 m square with position setpoints
+streamed at 20 Hz, lands, disarms, and prints each phase with its time. The same command runs
+against the simulator (``udpout:127.0.0.1:PORT``) and a real ArduPilot Copter SITL
+(``tcp:127.0.0.1:5760``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import threading
+import time
+
+from schemas.vehicle import FlightSetpoint, FlightState
+from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
+from services.bridges.mavlink_link import MavlinkLink
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``fcs selftest``."""
+    parser = subparsers.add_parser("fcs", help="flight controller (MAVLink) bench tools")
+    commands = parser.add_subparsers(dest="fcs_command", required=True, metavar="COMMAND")
+    selftest = commands.add_parser("selftest", help="arm, take off, fly a square, land")
+    selftest.add_argument("--url", required=True, help="udpout:127.0.0.1:14550, tcp:127.0.0.1:5760")
+    selftest.add_argument("--altitude", type=float, default=5.0, help="take-off height (m)")
+    selftest.add_argument("--side", type=float, default=10.0, help="square side (m)")
+    selftest.add_argument("--tolerance", type=float, default=0.5, help="arrival radius (m)")
+    selftest.add_argument("--ready-timeout", type=float, default=120.0, help="(s)")
+    selftest.add_argument("--leg-timeout", type=float, default=30.0, help="per phase (s)")
+    selftest.set_defaults(handler=run_selftest)
+
+
+class _Ticker:
+    """Runs the bridge's ``tick`` (heartbeat, telemetry requests, setpoints) at 20 Hz."""
+
+    def __init__(self, bridge: FcsBridge) -> None:
+        self._bridge = bridge
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="fcs-selftest", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self._bridge.tick(time.monotonic())
+            self._stop.wait(0.05)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def _distance(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    return math.dist(a, b)
+
+
+def fly_selftest(bridge: FcsBridge, arguments: argparse.Namespace) -> list[str]:
+    """The phases; returns the failures (empty when everything passed)."""
+    started = time.monotonic()
+    phase_started = started
+
+    def phase(name: str, is_ok: bool) -> bool:
+        nonlocal phase_started
+        now = time.monotonic()
+        print(
+            f"{now - started:6.2f} s  {name}: {'ok' if is_ok else 'FAILED'}"
+            f" ({now - phase_started:.2f} s)"
+        )
+        phase_started = now
+        return is_ok
+
+    def now_state() -> FlightState:
+        return bridge.flight_state(time.monotonic())
+
+    if not phase("connect", bridge.wait_for(lambda: bridge.is_connected(time.monotonic()), 10.0)):
+        return ["no HEARTBEAT from the autopilot"]
+    print(
+        f"          waiting until the autopilot can arm (pre-arm checks, EKF position;"
+        f" ArduPilot SITL needs about 40 s after boot), up to {arguments.ready_timeout:.0f} s"
+    )
+    if not phase("ready to arm", bridge.wait_until_ready(arguments.ready_timeout)):
+        return [f"not ready to arm: {bridge.status_texts[-3:]}"]
+    if not phase("GUIDED", bridge.set_mode("GUIDED")):
+        return [f"GUIDED refused: {bridge.last_command_result}"]
+    if not phase("arm", bridge.arm(timeout_s=30.0)):
+        return [f"arming refused: {bridge.last_command_result} {bridge.status_texts[-3:]}"]
+    origin = now_state().position_m
+    if not phase("take-off command", bridge.takeoff(arguments.altitude)):
+        return [f"take-off refused: {bridge.last_command_result}"]
+    altitude_target = origin[2] + arguments.altitude
+    climbed = bridge.wait_for(
+        lambda: now_state().position_m[2] >= altitude_target - 0.3, arguments.leg_timeout
+    )
+    if not phase(f"climb to {arguments.altitude:.1f} m", climbed):
+        return [f"did not reach take-off height: at {now_state().position_m[2]:.2f} m"]
+    side = arguments.side
+    corners = [(side, 0.0), (side, side), (0.0, side), (0.0, 0.0)]
+    failures = []
+    for east, north in corners:
+        target = (origin[0] + east, origin[1] + north, altitude_target)
+
+        def arrived(target: tuple[float, float, float] = target) -> bool:
+            now = time.monotonic()
+            bridge.set_setpoint(FlightSetpoint(stamp_s=now, position_m=target), now)
+            return _distance(now_state().position_m, target) <= arguments.tolerance
+
+        reached = bridge.wait_for(arrived, arguments.leg_timeout)
+        error = _distance(now_state().position_m, target)
+        if not phase(
+            f"fly to ({target[0]:.1f}, {target[1]:.1f}, {target[2]:.1f}) m, error {error:.2f} m",
+            reached,
+        ):
+            failures.append(f"setpoint {target} not reached: {error:.2f} m off")
+            break
+    if not phase("land command", bridge.land()):
+        failures.append(f"land refused: {bridge.last_command_result}")
+        return failures
+    landed = bridge.wait_for(
+        lambda: now_state().landed_state == "on_ground" or not now_state().is_armed,
+        arguments.leg_timeout,
+    )
+    if not phase("touch-down", landed):
+        failures.append("did not land")
+        return failures
+    disarmed = not now_state().is_armed or bridge.disarm()
+    if not phase("disarm", disarmed):
+        failures.append(f"disarm refused: {bridge.last_command_result}")
+    print(f"{time.monotonic() - started:6.2f} s  total")
+    return failures
+
+
+def run_selftest(arguments: argparse.Namespace) -> int:
+    """Exit 0 when every phase passed, 1 when one failed, 2 when the URL cannot be opened."""
+    try:
+        link = MavlinkLink(arguments.url)
+    except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
+        print(f"fcs selftest: cannot open {arguments.url}: {error}")
+        return 2
+    bridge = FcsBridge(link, FcsBridgeSettings(), log=lambda text: print(f"          {text}"))
+    bridge.start()
+    ticker = _Ticker(bridge)
+    try:
+        failures = fly_selftest(bridge, arguments)
+    finally:
+        ticker.close()
+        bridge.close()
+        link.close()
+    print(f"counters: {bridge.counters}, parse failures {link.parse_failures}")
+    for failure in failures:
+        print(f"FAIL: {failure}")
+    print("fcs selftest: " + ("PASS" if not failures else "FAIL"))
+    return 0 if not failures else 1
