@@ -67,7 +67,9 @@ class MotionIndices(Message):
 
     ``round`` counts re-issues after "no feasible trajectory" verdicts (0 = first).
     ``clearance_m`` is the extra clearance the candidates must keep; ``forbidden_segments``
-    lists indices of segments of the previous round that failed.
+    lists indices of segments of the previous round that failed. ``world`` is an inline world
+    document to check against instead of the live map (as in ``PlanRequest``);
+    ``time_budget_s`` caps trajectory's planning time for this round (its config otherwise).
     """
 
     plan_id: Name
@@ -79,6 +81,8 @@ class MotionIndices(Message):
     forbidden_segments: list[Annotated[int, msgspec.Meta(ge=0)]] = []
     start_velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
     stamp_s: Stamp = 0.0
+    world: dict[str, Any] | None = None
+    time_budget_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] | None = None
 
 
 class TrajectorySample(Message):
@@ -110,13 +114,18 @@ class Trajectory(Message):
 
 
 class TrajectoryResult(Message):
-    """Reply of ``trajectory/generate``: the winner, or verdict "none" with every reason."""
+    """Reply of ``trajectory/generate``: the winner, or verdict "none" with every reason.
+
+    ``reason`` says in one sentence why the verdict is "none" (round limit reached, start in
+    collision, no feasible candidate); each candidate's own reason is in its summary.
+    """
 
     verdict: Literal["ok", "none"]
     trajectory: Trajectory | None
     candidates: list[CandidateSummary]
     round: Annotated[int, msgspec.Meta(ge=0)]
     planning_time_s: NonNegative
+    reason: Text = ""
     failed_segment: Annotated[int, msgspec.Meta(ge=0)] | None = None
     """Index of the motion-indices segment no candidate could realise, when one is to blame."""
 

@@ -1,0 +1,723 @@
+"""One kinodynamic candidate trajectory from decision's motion indices and one variant.
+
+A candidate realises every segment in order, carrying the vehicle's pose from one to the next
+so that position, velocity and heading are continuous at every joint:
+
+- drive: OMPL Dubins path in the corridor (minimum turning radius), curvature smoothed over
+  a steering window (a Dubins path switches curvature instantly, which no steering servo
+  can follow), then the CasADi minimum-time speed profile under speed, longitudinal and
+  lateral acceleration and steering-rate limits; the car stops at the end of a segment
+  (joints with flight are at rest);
+- fly: a vertical take-off phase at the take-off point, an OMPL R^3 path between the hover
+  points above take-off and landing, a vertical landing phase; the speed profile along the
+  whole flight gives the minimum time under speed and acceleration limits, then a CasADi
+  minimum-jerk QP tracks it (slowed by ``air_time_stretch``) under velocity, acceleration and
+  jerk limits, with the vertical phases pinned to their columns.
+
+Trajectory positions are the bottom centre of the vehicle's box (the ground contact point).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from landlib.world import Grid
+from schemas.planning import MotionIndices, Segment
+from services.trajectory.casadi_adapter import AxisBounds, SolverCache, SolverFailure
+from services.trajectory.config import TrajectorySettings
+from services.trajectory.occupancy import (
+    Clearance,
+    PointMask,
+    air_mask,
+    body_discs,
+    ground_mask,
+    ground_validity,
+)
+from services.trajectory.ompl_adapter import PlannerTimeout, plan_drive_path, plan_fly_path
+
+AIRBORNE_HEIGHT_M = 0.5
+"""A fly segment starting (ending) above this height starts (ends) without a vertical phase."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    """What makes candidates differ: planners, extra clearance (m), fraction of speed limits."""
+
+    index: int
+    drive_planner: str
+    fly_planner: str
+    extra_clearance_m: float
+    speed_scale: float
+
+    @property
+    def name(self) -> str:
+        """A short label for summaries and plots."""
+        return (
+            f"{self.index}-{self.drive_planner}+{self.fly_planner}"
+            f"-c{self.extra_clearance_m:g}-s{self.speed_scale:g}"
+        )
+
+
+def variants(settings: TrajectorySettings, base_clearance_m: float, round_index: int) -> list[Variant]:
+    """The candidate variants of one request (``candidate_count`` of them).
+
+    Planners cycle fastest, speed scales alternate per pair, clearance steps per group of
+    ``len(fly_planners)``; later rounds start further along the clearance steps so that a
+    re-issued request does not repeat the failed set.
+    """
+    planner = settings.planner
+    result = []
+    for index in range(planner.candidate_count):
+        group = index // len(planner.fly_planners)
+        step = (group + round_index) % len(planner.clearance_steps_m)
+        result.append(
+            Variant(
+                index=index,
+                drive_planner=planner.drive_planners[index % len(planner.drive_planners)],
+                fly_planner=planner.fly_planners[index % len(planner.fly_planners)],
+                extra_clearance_m=base_clearance_m + planner.clearance_steps_m[step],
+                speed_scale=planner.speed_scales[(index // 2) % len(planner.speed_scales)],
+            )
+        )
+    return result
+
+
+class CandidateFailure(Exception):
+    """A candidate that could not be built; ``verdict`` is "timeout", "collision" or "failed"."""
+
+    def __init__(self, verdict: str, reason: str) -> None:
+        super().__init__(reason)
+        self.verdict = verdict
+        self.reason = reason
+
+
+@dataclass
+class Candidate:
+    """A time-parametrised candidate: arrays over samples (SI units, world frame)."""
+
+    variant: Variant
+    time_s: np.ndarray
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    yaw_rad: np.ndarray
+    is_air: np.ndarray
+    segment_index: np.ndarray
+    planning_time_s: float
+    geometric_paths: list[np.ndarray] = field(default_factory=list)
+    """The planners' raw paths (for plots)."""
+
+
+@dataclass(frozen=True)
+class Context:
+    """The collaborators of candidate generation: settings, grid, clearance, solvers."""
+
+    settings: TrajectorySettings
+    grid: Grid
+    clearance: Clearance
+    solvers: SolverCache
+
+
+class RequestMemo:
+    """Masks and geometric paths shared by the candidates of one request.
+
+    Candidates that differ only in their speed scale drive and fly the same geometric path
+    (same planner, clearance and start pose), so each path is planned once per request.
+    """
+
+    def __init__(self) -> None:
+        self._entries: dict[tuple, object] = {}
+
+    def get(self, key: tuple, make):  # type: ignore[no-untyped-def]
+        """The value under ``key``, made by ``make()`` the first time (failures too)."""
+        if key not in self._entries:
+            try:
+                self._entries[key] = make()
+            except CandidateFailure as failure:
+                self._entries[key] = failure
+        value = self._entries[key]
+        if isinstance(value, CandidateFailure):
+            raise value
+        return value
+
+
+@dataclass
+class _Phase:
+    """One time-parametrised piece; samples start at local time 0."""
+
+    time_s: np.ndarray
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    yaw_rad: np.ndarray
+    is_air: bool
+    segment_index: int
+
+
+def build_candidate(
+    indices: MotionIndices, variant: Variant, context: Context, memo: RequestMemo | None = None
+) -> Candidate:
+    """Realise every segment of ``indices`` with ``variant``; raise ``CandidateFailure``."""
+    memo = memo or RequestMemo()
+    started = time.perf_counter()
+    position = np.array(indices.segments[0].points_m[0], dtype=float)
+    velocity = np.array(indices.start_velocity_m_s, dtype=float)
+    yaw = _initial_yaw(indices.segments[0], velocity)
+    phases: list[_Phase] = []
+    paths: list[np.ndarray] = []
+    segments = indices.segments
+    for number, segment in enumerate(segments):
+        following = segments[number + 1] if number + 1 < len(segments) else None
+        if segment.mode == "drive":
+            new_phases, path = _drive(number, segment, following, position, velocity, yaw,
+                                      variant, context, memo)
+        else:
+            new_phases, path = _fly(number, segment, following, position, velocity, yaw,
+                                    variant, context, memo)
+        if path is not None:
+            paths.append(path)
+        for phase in new_phases:
+            phases.append(phase)
+            position = phase.position_m[-1]
+            velocity = phase.velocity_m_s[-1]
+            yaw = float(phase.yaw_rad[-1])
+    if not phases:
+        raise CandidateFailure("failed", "motion indices hold no distance to travel")
+    return _concatenate(phases, variant, time.perf_counter() - started, paths)
+
+
+def _initial_yaw(segment: Segment, velocity: np.ndarray) -> float:
+    if math.hypot(velocity[0], velocity[1]) > 0.1:
+        return math.atan2(velocity[1], velocity[0])
+    return _heading_along(segment.points_m, from_end=False)
+
+
+def _heading_along(points: Sequence[Sequence[float]], from_end: bool, reach_m: float = 2.0) -> float:
+    """Horizontal heading along ``points`` over about ``reach_m`` at its start (or end)."""
+    ordered = list(points)[::-1] if from_end else list(points)
+    anchor = np.array(ordered[0][:2], dtype=float)
+    for point in ordered[1:]:
+        offset = np.array(point[:2], dtype=float) - anchor
+        if np.hypot(*offset) >= reach_m or point is ordered[-1]:
+            if np.hypot(*offset) < 1e-6:
+                break
+            heading = math.atan2(offset[1], offset[0])
+            return heading + math.pi if from_end else heading
+    return 0.0
+
+
+# --- drive ---------------------------------------------------------------------------------
+
+
+def _pose_key(position: np.ndarray, yaw: float) -> tuple[float, ...]:
+    return (round(float(position[0]), 3), round(float(position[1]), 3),
+            round(float(position[2]), 3), round(yaw, 4))
+
+
+def _drive(number, segment, following, position, velocity, yaw, variant, context, memo):
+    key = ("drive", number, variant.drive_planner, variant.extra_clearance_m,
+           _pose_key(position, yaw))
+    path = memo.get(key, lambda: _plan_drive(number, segment, following, position, yaw,
+                                             variant, context))
+    if path is None:
+        return [], None
+    start_speed = float(np.dot(velocity[:2], (math.cos(yaw), math.sin(yaw))))
+    phase = _time_parametrise_drive(path, segment, max(0.0, start_speed), variant, context, number)
+    return [phase], path
+
+
+def _plan_drive(number, segment, following, position, yaw, variant, context):
+    """The Dubins path of a drive segment (None when already at its end)."""
+    settings = context.settings
+    offsets, disc_radius = body_discs(settings.vehicle.length_m, settings.vehicle.width_m)
+    points = [tuple(position)] + [tuple(point) for point in segment.points_m]
+    mask = ground_mask(
+        context.clearance,
+        points,
+        settings.planner.corridor_half_width_m,
+        disc_radius + variant.extra_clearance_m,
+    )
+    is_valid = ground_validity(mask, offsets)
+    label = f"segment {number} (drive)"
+    if not is_valid(position[0], position[1], yaw):
+        raise CandidateFailure(
+            "collision",
+            f"{label}: start ({position[0]:.1f}, {position[1]:.1f}) has no room for the vehicle "
+            f"with {variant.extra_clearance_m:.2f} m extra clearance",
+        )
+    goal = _drive_goal(segment, following, is_valid, label, variant)
+    if math.dist(goal[:2], position[:2]) < 0.5:
+        return None
+    try:
+        return plan_drive_path(
+            (float(position[0]), float(position[1]), yaw),
+            goal,
+            _mask_bounds(mask, two_dimensional=True),
+            settings.ground.min_turning_radius_m,
+            is_valid,
+            variant.drive_planner,
+            settings.planner.segment_time_limit_s,
+            settings.planner.simplify_time_limit_s,
+            settings.planner.path_step_m,
+            settings.planner.check_step_m,
+        )
+    except PlannerTimeout as error:
+        raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
+
+
+def _drive_goal(segment, following, is_valid, label, variant) -> tuple[float, float, float]:
+    """The segment's end pose; a take-off point without room moves back along the path."""
+    points = [tuple(point) for point in segment.points_m]
+    heading = _heading_along(points, from_end=True)
+    end = points[-1]
+    if is_valid(end[0], end[1], heading):
+        return (float(end[0]), float(end[1]), heading)
+    if following is not None and following.mode == "fly":
+        for back in range(2, min(len(points), 8) + 1):
+            candidate = points[-back]
+            heading_there = _heading_along(points[: len(points) - back + 1], from_end=True)
+            if is_valid(candidate[0], candidate[1], heading_there):
+                return (float(candidate[0]), float(candidate[1]), heading_there)
+    raise CandidateFailure(
+        "collision",
+        f"{label}: end ({end[0]:.1f}, {end[1]:.1f}) has no room for the vehicle with "
+        f"{variant.extra_clearance_m:.2f} m extra clearance",
+    )
+
+
+def _mask_bounds(mask: PointMask, two_dimensional: bool):
+    low = [cell * mask.resolution_m for cell in mask.origin_cell]
+    high = [(cell + size) * mask.resolution_m for cell, size in zip(mask.origin_cell, mask.shape)]
+    if two_dimensional:
+        return (tuple(low[:2]), tuple(high[:2]))
+    return (tuple(low), tuple(high))
+
+
+def _arc_length(points: np.ndarray) -> np.ndarray:
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def _smooth_drive_path(path: np.ndarray, step_m: float, window_m: float) -> np.ndarray:
+    """Resample at ``step_m`` and spread every curvature change over ``window_m``.
+
+    Re-integrating the smoothed curvature from the start pose moves the end by a few
+    centimetres; the collision check runs on the result, not on the planner's path.
+    """
+    arc = _arc_length(path[:, :2])
+    length = float(arc[-1])
+    count = max(3, math.ceil(length / step_m) + 1)
+    grid = np.linspace(0.0, length, count)
+    yaw = np.interp(grid, arc, np.unwrap(path[:, 2]))
+    step = length / (count - 1)
+    curvature = np.diff(yaw) / step
+    width = max(1, round(window_m / step))
+    if width > 1:
+        padded = np.concatenate([np.full(width, curvature[0]), curvature, np.full(width, curvature[-1])])
+        kernel = np.ones(width) / width
+        curvature = np.convolve(padded, kernel, mode="same")[width:-width]
+    smoothed_yaw = np.concatenate([[yaw[0]], yaw[0] + np.cumsum(curvature) * step])
+    middle_yaw = 0.5 * (smoothed_yaw[1:] + smoothed_yaw[:-1])
+    x = path[0, 0] + np.concatenate([[0.0], np.cumsum(np.cos(middle_yaw) * step)])
+    y = path[0, 1] + np.concatenate([[0.0], np.cumsum(np.sin(middle_yaw) * step)])
+    return np.column_stack([x, y, smoothed_yaw])
+
+
+def _time_parametrise_drive(path, segment, start_speed, variant, context, number) -> _Phase:
+    settings = context.settings
+    ground = settings.ground
+    margin = settings.timing.limit_margin
+    speed_limit = min(segment.speed_limit_m_s, ground.speed_m_s) * variant.speed_scale * margin
+    # A curvature change spread over this window is steered through at the speed limit.
+    window = speed_limit * math.atan(
+        settings.vehicle.wheelbase_m / ground.min_turning_radius_m
+    ) / ground.steering_rate_rad_s
+    smooth = _smooth_drive_path(path, settings.planner.path_step_m, window)
+    arc = _arc_length(smooth[:, :2])
+    dense_caps = _drive_caps(smooth, arc, speed_limit, context)
+    count = settings.timing.ground_profile_points
+    length = float(arc[-1])
+    grid = np.linspace(0.0, length, count)
+    step = length / (count - 1)
+    # Each profile point takes the tightest cap of the dense points around it, then of its
+    # neighbours: v² is linear between points, so both ends of an interval must obey it.
+    edges = np.searchsorted(arc, np.concatenate([[0.0], 0.5 * (grid[1:] + grid[:-1])]))
+    caps = np.minimum.reduceat(dense_caps, np.minimum(edges, len(arc) - 1))
+    neighbours = np.minimum(caps[1:], caps[:-1])
+    caps[1:] = np.minimum(caps[1:], neighbours)
+    caps[:-1] = np.minimum(caps[:-1], neighbours)
+    try:
+        speeds = context.solvers.speed_profile(count).solve(
+            step,
+            caps,
+            ground.acceleration_m_s2 * margin,
+            ground.deceleration_m_s2 * margin,
+            min(start_speed, float(caps[0])),
+            0.0,
+        )
+    except SolverFailure as error:
+        raise CandidateFailure("failed", f"segment {number} (drive): {error}") from None
+    times, arcs, speeds_at = _sample_profile(grid, speeds, settings.timing.sample_dt_s)
+    headings = np.interp(arcs, arc, smooth[:, 2])
+    x = np.interp(arcs, arc, smooth[:, 0])
+    y = np.interp(arcs, arc, smooth[:, 1])
+    positions = np.column_stack([x, y, np.zeros_like(x)])
+    velocities = np.column_stack(
+        [speeds_at * np.cos(headings), speeds_at * np.sin(headings), np.zeros_like(x)]
+    )
+    return _Phase(times, positions, velocities, headings, False, number)
+
+
+def _drive_caps(smooth: np.ndarray, arc: np.ndarray, speed_limit: float, context: Context):
+    """Speed cap (m/s) at each dense path point: speed, lateral acceleration, steering rate."""
+    settings = context.settings
+    ground = settings.ground
+    margin = settings.timing.limit_margin
+    step = np.maximum(np.diff(arc), 1e-9)
+    curvature_between = np.diff(smooth[:, 2]) / step
+    curvature = np.concatenate([[curvature_between[0]], curvature_between])
+    caps = np.full(len(arc), speed_limit)
+    lateral = ground.lateral_acceleration_m_s2 * margin
+    caps = np.minimum(caps, np.sqrt(lateral / np.maximum(np.abs(curvature), 1e-9)))
+    steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
+    steering_change = np.abs(np.diff(steering)) / step
+    steering_cap = ground.steering_rate_rad_s * margin / np.maximum(steering_change, 1e-9)
+    caps[:-1] = np.minimum(caps[:-1], steering_cap)
+    caps[1:] = np.minimum(caps[1:], steering_cap)
+    return caps
+
+
+def _profile_times(arcs: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    """Time at each profile point, constant acceleration between points."""
+    steps = np.diff(arcs)
+    mean = 0.5 * (speeds[1:] + speeds[:-1])
+    with np.errstate(divide="ignore"):
+        durations = np.where(mean > 1e-9, steps / np.maximum(mean, 1e-12), np.inf)
+    if np.isinf(durations).any():
+        raise CandidateFailure("failed", "speed profile stalls (zero speed inside the path)")
+    return np.concatenate([[0.0], np.cumsum(durations)])
+
+
+def _sample_profile(arcs, speeds, dt_s):
+    """Arc length and speed at uniform times (step at most ``dt_s``) along a speed profile."""
+    times_at_points = _profile_times(arcs, speeds)
+    total = float(times_at_points[-1])
+    count = max(1, math.ceil(total / dt_s))
+    times = np.linspace(0.0, total, count + 1)
+    interval = np.clip(np.searchsorted(times_at_points, times, side="right") - 1, 0, len(arcs) - 2)
+    local = times - times_at_points[interval]
+    duration = times_at_points[interval + 1] - times_at_points[interval]
+    acceleration = (speeds[interval + 1] - speeds[interval]) / duration
+    speed = speeds[interval] + acceleration * local
+    arc = arcs[interval] + speeds[interval] * local + 0.5 * acceleration * local**2
+    return times, np.minimum(arc, arcs[-1]), np.maximum(speed, 0.0)
+
+
+# --- fly -----------------------------------------------------------------------------------
+
+
+def _fly(number, segment, following, position, velocity, yaw, variant, context, memo):
+    key = ("fly", number, variant.fly_planner, variant.extra_clearance_m,
+           _pose_key(position, yaw))
+    cruise, path, is_takeoff, is_landing = memo.get(
+        key, lambda: _plan_fly(number, segment, following, position, variant, context)
+    )
+    try:
+        phase = _time_parametrise_flight(
+            path, is_takeoff, is_landing, position, velocity, yaw, segment, variant, context, number
+        )
+    except SolverFailure as error:
+        raise CandidateFailure("failed", f"segment {number} (fly): {error}") from None
+    return [phase], cruise
+
+
+def _plan_fly(number, segment, following, position, variant, context):
+    """The flight's geometry: the OMPL cruise path and the whole path with vertical phases."""
+    settings = context.settings
+    air = settings.air
+    label = f"segment {number} (fly)"
+    half_height = 0.5 * settings.vehicle.height_m
+    sphere = 0.5 * math.sqrt(
+        settings.vehicle.length_m**2 + settings.vehicle.width_m**2 + settings.vehicle.height_m**2
+    )
+    end = np.array(segment.points_m[-1], dtype=float)
+    is_takeoff = position[2] < AIRBORNE_HEIGHT_M
+    is_landing = end[2] < AIRBORNE_HEIGHT_M
+    if is_landing:
+        end = _landing_point(end, following, variant, context, label)
+    hover_height = max(air.vertical_phase_height_m, air.minimum_altitude_m)
+    start_hover = position.copy()
+    if is_takeoff:
+        start_hover[2] = hover_height
+    end_hover = end.copy()
+    if is_landing:
+        end_hover[2] = hover_height
+    corridor_points = [tuple(position)] + [tuple(p) for p in segment.points_m]
+    mask = air_mask(
+        context.clearance,
+        corridor_points,
+        settings.planner.corridor_half_width_m,
+        sphere + variant.extra_clearance_m,
+        min(air.minimum_altitude_m, hover_height),
+    )
+    is_valid = mask.point_check(z_offset_m=half_height)
+    for name, point in (("start", start_hover), ("end", end_hover)):
+        if not is_valid(*point):
+            raise CandidateFailure(
+                "collision",
+                f"{label}: {name} hover point ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) "
+                f"has no room with {variant.extra_clearance_m:.2f} m extra clearance",
+            )
+    try:
+        cruise = plan_fly_path(
+            tuple(start_hover),
+            tuple(end_hover),
+            _mask_bounds(mask, two_dimensional=False),
+            is_valid,
+            variant.fly_planner,
+            settings.planner.segment_time_limit_s,
+            settings.planner.simplify_time_limit_s,
+            settings.planner.path_step_m,
+            settings.planner.check_step_m,
+        )
+    except PlannerTimeout as error:
+        raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
+    pieces = [position[None, :]] if is_takeoff else []
+    pieces.append(cruise)
+    if is_landing:
+        pieces.append(end[None, :])
+    return cruise, np.concatenate(pieces), is_takeoff, is_landing
+
+
+def _landing_point(end, following, variant, context, label) -> np.ndarray:
+    """The landing point; one without room for the car moves on along the next drive."""
+    settings = context.settings
+    offsets, disc_radius = body_discs(settings.vehicle.length_m, settings.vehicle.width_m)
+    ahead = [tuple(end)]
+    if following is not None and following.mode == "drive":
+        ahead += [tuple(point) for point in following.points_m[:8]]
+    mask = ground_mask(context.clearance, ahead, settings.planner.corridor_half_width_m,
+                       disc_radius + variant.extra_clearance_m)
+    is_valid = ground_validity(mask, offsets)
+    for number, point in enumerate(ahead):
+        heading = _heading_along(ahead[number:], from_end=False) if number + 1 < len(ahead) else 0.0
+        if is_valid(point[0], point[1], heading):
+            return np.array([point[0], point[1], 0.0])
+    raise CandidateFailure(
+        "collision",
+        f"{label}: landing point ({end[0]:.1f}, {end[1]:.1f}) has no room for the vehicle "
+        f"with {variant.extra_clearance_m:.2f} m extra clearance",
+    )
+
+
+def _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing, speed_limit, context):
+    """Speed cap (m/s) at each arc length of the flight path from direction and curvature."""
+    air = context.settings.air
+    margin = context.settings.timing.limit_margin
+    points = np.column_stack([np.interp(grid, arc, path[:, axis]) for axis in range(3)])
+    direction = np.gradient(points, axis=0)
+    norms = np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    direction = direction / norms
+    horizontal = np.hypot(direction[:, 0], direction[:, 1])
+    vertical = direction[:, 2]
+    low = points[:, 2] < air.vertical_phase_height_m - 1e-6
+    climb = np.where(low & is_vertical_takeoff, air.takeoff_speed_m_s, air.climb_speed_m_s)
+    descent = np.where(low & is_vertical_landing, air.landing_speed_m_s, air.descent_speed_m_s)
+    caps = np.full(len(grid), speed_limit)
+    caps = np.minimum(caps, air.horizontal_speed_m_s / np.maximum(horizontal, 1e-9))
+    vertical_limit = np.where(vertical > 0, climb, descent)
+    caps = np.minimum(caps, vertical_limit / np.maximum(np.abs(vertical), 1e-9))
+    step = grid[1] - grid[0]
+    turning = np.linalg.norm(np.gradient(direction, axis=0), axis=1) / step
+    acceleration = min(air.horizontal_acceleration_m_s2, air.vertical_acceleration_m_s2)
+    caps = np.minimum(caps, np.sqrt(acceleration / np.maximum(turning, 1e-9)))
+    return caps * margin, points
+
+
+def _time_parametrise_flight(path, is_takeoff, is_landing, start, start_velocity, start_yaw,
+                             segment, variant, context, number) -> _Phase:
+    settings = context.settings
+    air = settings.air
+    timing = settings.timing
+    margin = timing.limit_margin
+    arc = _arc_length(path)
+    count = timing.ground_profile_points
+    grid = np.linspace(0.0, float(arc[-1]), count)
+    speed_limit = min(segment.speed_limit_m_s, air.horizontal_speed_m_s) * variant.speed_scale
+    pinned_start = start[:2].copy() if is_takeoff else None
+    pinned_end = path[-1, :2].copy() if is_landing else None
+    is_vertical_takeoff = np.zeros(count, dtype=bool)
+    is_vertical_landing = np.zeros(count, dtype=bool)
+    if is_takeoff:
+        is_vertical_takeoff = grid <= arc[1] + 1e-6
+    if is_landing:
+        is_vertical_landing = grid >= arc[-2] - 1e-6
+    caps, _ = _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing,
+                           speed_limit, context)
+    acceleration = min(air.horizontal_acceleration_m_s2, air.vertical_acceleration_m_s2) * margin
+    start_speed = min(float(np.linalg.norm(start_velocity)), float(caps[0]))
+    speeds = context.solvers.speed_profile(count).solve(
+        grid[1] - grid[0], caps, acceleration, acceleration, start_speed, 0.0
+    )
+    profile_times = _profile_times(grid, speeds)
+    minimum_time = float(profile_times[-1])
+    knots = timing.air_knots
+    smoother = context.solvers.jerk_smoother(knots)
+    track = math.atan2(path[-1, 1] - path[0, 1], path[-1, 0] - path[0, 0])
+    rotation = np.array([[math.cos(track), math.sin(track)], [-math.sin(track), math.cos(track)]])
+    stretch = timing.air_time_stretch
+    for _ in range(timing.air_retries + 1):
+        duration = stretch * minimum_time
+        step = duration / knots
+        knot_times = np.linspace(0.0, duration, knots + 1)
+        reference_arc = np.interp(knot_times / stretch, profile_times, grid)
+        reference = np.column_stack([np.interp(reference_arc, arc, path[:, axis]) for axis in range(3)])
+        in_takeoff = reference_arc <= (arc[1] + 1e-6 if is_takeoff else -1.0)
+        in_landing = reference_arc >= (arc[-2] - 1e-6 if is_landing else np.inf)
+        try:
+            jerks = _solve_axes(smoother, step, start, start_velocity, reference, rotation,
+                                in_takeoff, in_landing, pinned_start, pinned_end, context)
+            break
+        except SolverFailure:
+            stretch *= 1.3
+    else:
+        raise SolverFailure(
+            f"jerk-limited QP infeasible up to {stretch / 1.3:.2f} times the minimum time"
+        )
+    return _sample_flight(jerks, step, start, start_velocity, rotation, start_yaw, number, context)
+
+
+def _axis_share(reference_rates: np.ndarray, limit: float) -> tuple[float, float]:
+    """Split a horizontal norm limit between the track axes by what the reference needs."""
+    need = np.maximum(np.abs(reference_rates).max(axis=0), 0.1 * limit)
+    share = need / np.linalg.norm(need)
+    return float(limit * share[0]), float(limit * share[1])
+
+
+def _solve_axes(smoother, step, start, start_velocity, reference, rotation, in_takeoff,
+                in_landing, pinned_start, pinned_end, context) -> np.ndarray:
+    settings = context.settings
+    air = settings.air
+    margin = settings.timing.limit_margin
+    knots = smoother.knot_count
+    local_reference = np.column_stack([reference[:, :2] @ rotation.T, reference[:, 2]])
+    local_start = np.concatenate([rotation @ start[:2], [start[2]]])
+    local_velocity = np.concatenate([rotation @ start_velocity[:2], [start_velocity[2]]])
+    rates = np.gradient(local_reference[:, :2], step, axis=0)
+    accelerations = np.gradient(rates, step, axis=0)
+    speed_x, speed_y = _axis_share(rates, air.horizontal_speed_m_s * margin)
+    accel_x, accel_y = _axis_share(accelerations, air.horizontal_acceleration_m_s2 * margin)
+    end = local_reference[-1]
+    unbounded = np.full(knots + 1, np.inf)
+    jerks = np.zeros((3, knots))
+    vertical_phase = in_takeoff | in_landing
+    climb = np.where(in_takeoff, air.takeoff_speed_m_s, air.climb_speed_m_s) * margin
+    descent = np.where(in_landing, air.landing_speed_m_s, air.descent_speed_m_s) * margin
+    for axis in range(3):
+        position_low = -unbounded.copy()
+        position_high = unbounded.copy()
+        if axis < 2:
+            speed = np.full(knots + 1, (speed_x, speed_y)[axis])
+            accel = np.full(knots + 1, (accel_x, accel_y)[axis])
+            velocity_low, velocity_high = -speed, speed.copy()
+            for pinned, phase in ((pinned_start, in_takeoff), (pinned_end, in_landing)):
+                if pinned is not None:
+                    value = float((rotation @ pinned)[axis])
+                    position_low[phase] = value
+                    position_high[phase] = value
+        else:
+            accel = np.full(knots + 1, air.vertical_acceleration_m_s2 * margin)
+            velocity_low, velocity_high = -descent, climb.copy()
+            position_low[:] = 0.0
+        acceleration_low, acceleration_high = -accel, accel.copy()
+        position_low[-1] = position_high[-1] = end[axis]
+        for bound in (velocity_low, velocity_high, acceleration_low, acceleration_high):
+            bound[-1] = 0.0
+        bounds = AxisBounds(position_low, position_high, velocity_low, velocity_high,
+                            acceleration_low, acceleration_high,
+                            air.jerk_m_s3 * margin / math.sqrt(3.0))
+        initial = np.array([local_start[axis], local_velocity[axis], 0.0])
+        jerks[axis] = smoother.solve(step, initial, local_reference[:, axis], bounds, 1.0, 0.05)
+    return jerks
+
+
+def _sample_flight(jerks, step, start, start_velocity, rotation, start_yaw, number, context) -> _Phase:
+    settings = context.settings
+    knots = jerks.shape[1]
+    duration = step * knots
+    count = max(1, math.ceil(duration / settings.timing.sample_dt_s))
+    times = np.linspace(0.0, duration, count + 1)
+    local_start = np.concatenate([rotation @ start[:2], [start[2]]])
+    local_velocity = np.concatenate([rotation @ start_velocity[:2], [start_velocity[2]]])
+    interval = np.minimum((times / step).astype(int), knots - 1)
+    tau = times - interval * step
+    positions = np.zeros((len(times), 3))
+    velocities = np.zeros((len(times), 3))
+    for axis in range(3):
+        # Knot states by exact integration of the piecewise-constant jerk.
+        state = np.array([local_start[axis], local_velocity[axis], 0.0])
+        knot_states = np.zeros((knots + 1, 3))
+        knot_states[0] = state
+        h = step
+        for knot in range(knots):
+            j = jerks[axis, knot]
+            p, v, a = state
+            state = np.array([p + v * h + a * h * h / 2 + j * h**3 / 6, v + a * h + j * h * h / 2,
+                              a + j * h])
+            knot_states[knot + 1] = state
+        p0, v0, a0 = knot_states[interval].T
+        j = jerks[axis, interval]
+        positions[:, axis] = p0 + v0 * tau + a0 * tau**2 / 2 + j * tau**3 / 6
+        velocities[:, axis] = v0 + a0 * tau + j * tau**2 / 2
+    inverse = rotation.T
+    positions[:, :2] = positions[:, :2] @ inverse.T
+    velocities[:, :2] = velocities[:, :2] @ inverse.T
+    positions[:, 2] = np.maximum(positions[:, 2], 0.0)
+    yaws = _follow_heading(times, velocities, start_yaw, settings.air.yaw_rate_rad_s)
+    return _Phase(times, positions, velocities, yaws, True, number)
+
+
+def _follow_heading(times, velocities, start_yaw, yaw_rate) -> np.ndarray:
+    """Yaw that turns toward the horizontal velocity at most at ``yaw_rate`` (rad/s)."""
+    yaws = np.empty(len(times))
+    current = start_yaw
+    for index, (moment, velocity) in enumerate(zip(times, velocities)):
+        if index > 0:
+            if math.hypot(velocity[0], velocity[1]) > 0.5:
+                target = math.atan2(velocity[1], velocity[0])
+                error = (target - current + math.pi) % (2 * math.pi) - math.pi
+                limit = yaw_rate * (moment - times[index - 1])
+                current += max(-limit, min(limit, error))
+        yaws[index] = current
+    return yaws
+
+
+def _concatenate(phases: list[_Phase], variant: Variant, planning_time_s: float,
+                 paths: list[np.ndarray]) -> Candidate:
+    times, positions, velocities, yaws, is_air, segment_indices = [], [], [], [], [], []
+    offset = 0.0
+    for number, phase in enumerate(phases):
+        # The first sample of a phase is the last of the previous one: keep it once.
+        skip = 1 if number > 0 else 0
+        times.append(phase.time_s[skip:] + offset)
+        positions.append(phase.position_m[skip:])
+        velocities.append(phase.velocity_m_s[skip:])
+        yaws.append(phase.yaw_rad[skip:])
+        is_air.append(np.full(len(phase.time_s) - skip, phase.is_air))
+        segment_indices.append(np.full(len(phase.time_s) - skip, phase.segment_index))
+        offset += float(phase.time_s[-1])
+    yaw = np.concatenate(yaws)
+    return Candidate(
+        variant=variant,
+        time_s=np.concatenate(times),
+        position_m=np.concatenate(positions),
+        velocity_m_s=np.concatenate(velocities),
+        yaw_rad=(yaw + math.pi) % (2 * math.pi) - math.pi,
+        is_air=np.concatenate(is_air),
+        segment_index=np.concatenate(segment_indices),
+        planning_time_s=planning_time_s,
+        geometric_paths=paths,
+    )

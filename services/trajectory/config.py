@@ -1,0 +1,162 @@
+"""Typed configuration of trajectory generation: vehicle, limits, planners, cost weights.
+
+Every limit is strictly positive in its type, so a zero or negative limit is rejected when the
+config is built, with the field's name in the message. Units are in the names (SI).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+from runtime.config import ServiceConfig, Settings
+
+PositiveFloat = Annotated[float, msgspec.Meta(gt=0.0, le=1e6)]
+NonNegativeFloat = Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
+PlannerName = Literal["RRTConnect", "RRT", "KPIECE1", "LBKPIECE1", "BKPIECE1"]
+DrivePlannerName = Literal["RRT", "KPIECE1"]
+"""Unidirectional planners only: the bidirectional ones grow the goal tree forward from the
+goal pose, which in the (asymmetric) Dubins space means driving away from it."""
+
+
+class VehicleBody(Settings):
+    """The vehicle's collision box (m). Trajectory positions are the box's bottom centre."""
+
+    length_m: PositiveFloat = 3.0
+    width_m: PositiveFloat = 1.6
+    height_m: PositiveFloat = 1.2
+    wheelbase_m: PositiveFloat = 2.0
+    """Front-to-rear axle distance: turns curvature into a steering angle (bicycle model)."""
+
+
+class GroundLimits(Settings):
+    """Kinematic-bicycle limits on the ground."""
+
+    min_turning_radius_m: PositiveFloat = 4.0
+    speed_m_s: PositiveFloat = 8.0
+    acceleration_m_s2: PositiveFloat = 1.5
+    deceleration_m_s2: PositiveFloat = 2.5
+    lateral_acceleration_m_s2: PositiveFloat = 2.0
+    steering_rate_rad_s: PositiveFloat = 0.6
+    """How fast the front wheels can turn; bounds speed where curvature changes."""
+
+
+class AirLimits(Settings):
+    """Multirotor point-mass limits in the air (horizontal and vertical separately)."""
+
+    horizontal_speed_m_s: PositiveFloat = 10.0
+    climb_speed_m_s: PositiveFloat = 3.0
+    descent_speed_m_s: PositiveFloat = 2.0
+    horizontal_acceleration_m_s2: PositiveFloat = 2.5
+    vertical_acceleration_m_s2: PositiveFloat = 1.5
+    jerk_m_s3: PositiveFloat = 4.0
+    """Limit on the norm of the jerk vector."""
+    takeoff_speed_m_s: PositiveFloat = 1.5
+    """Vertical speed of the take-off phase (below ``vertical_phase_height_m``)."""
+    landing_speed_m_s: PositiveFloat = 1.0
+    """Vertical speed of the landing phase (below ``vertical_phase_height_m``)."""
+    vertical_phase_height_m: PositiveFloat = 4.0
+    """Height of the purely vertical take-off and landing phases above the ground."""
+    minimum_altitude_m: PositiveFloat = 3.0
+    """Lowest altitude of the cruise part of a flight (outside the vertical phases)."""
+    yaw_rate_rad_s: PositiveFloat = 0.8
+
+
+class PlannerSettings(Settings):
+    """Candidate generation: how many, which planners, their time limits and corridors."""
+
+    candidate_count: Annotated[int, msgspec.Meta(ge=1, le=64)] = 8
+    fly_planners: Annotated[tuple[PlannerName, ...], msgspec.Meta(min_length=1)] = (
+        "RRTConnect",
+        "RRT",
+        "KPIECE1",
+        "LBKPIECE1",
+    )
+    """Candidate ``i`` flies with ``fly_planners[i % len(fly_planners)]``."""
+    drive_planners: Annotated[tuple[DrivePlannerName, ...], msgspec.Meta(min_length=1)] = (
+        "RRT",
+        "KPIECE1",
+    )
+    """Candidate ``i`` drives with ``drive_planners[i % len(drive_planners)]``."""
+    clearance_steps_m: Annotated[
+        tuple[NonNegativeFloat, ...], msgspec.Meta(min_length=1)
+    ] = (0.0, 0.5)
+    """Extra clearance per group of ``len(fly_planners)`` candidates, on top of the request's."""
+    speed_scales: Annotated[
+        tuple[Annotated[float, msgspec.Meta(gt=0.0, le=1.0)], ...], msgspec.Meta(min_length=1)
+    ] = (1.0, 0.8)
+    """Fraction of the speed limits, alternating between pairs of candidates."""
+    segment_time_limit_s: PositiveFloat = 0.03
+    """Time limit of each OMPL planner call (one segment of one candidate)."""
+    simplify_time_limit_s: PositiveFloat = 0.005
+    request_time_budget_s: PositiveFloat = 1.0
+    """Candidates not started within this time of the request are reported as timeouts."""
+    corridor_half_width_m: PositiveFloat = 6.0
+    """How far the candidates may stray from decision's path (m)."""
+    seed: Annotated[int, msgspec.Meta(ge=1, le=2**31 - 1)] = 7
+    max_rounds: Annotated[int, msgspec.Meta(ge=1, le=100)] = 5
+    """Rounds of re-issued motion indices answered; later rounds get verdict "none"."""
+    path_step_m: PositiveFloat = 0.1
+    """Spacing of the dense path the time parametrisation and the smoothing work on."""
+    check_step_m: PositiveFloat = 0.5
+    """Spacing of the planners' validity checks along a motion (a fraction of a cell)."""
+
+
+class TimingSettings(Settings):
+    """Time parametrisation resolution and the output sample period."""
+
+    ground_profile_points: Annotated[int, msgspec.Meta(ge=10, le=2000)] = 200
+    air_knots: Annotated[int, msgspec.Meta(ge=10, le=400)] = 50
+    air_time_stretch: Annotated[float, msgspec.Meta(ge=1.0, le=5.0)] = 1.2
+    """Minimum-time (speed and acceleration) duration times this gives the jerk room."""
+    air_retries: Annotated[int, msgspec.Meta(ge=0, le=10)] = 3
+    sample_dt_s: PositiveFloat = 0.1
+    limit_margin: Annotated[float, msgspec.Meta(gt=0.5, le=1.0)] = 0.97
+    """Generators aim at this fraction of each limit, so sampling never overshoots it."""
+    check_tolerance: Annotated[float, msgspec.Meta(ge=0.0, le=0.5)] = 0.05
+    """Relative slack of the limit re-check for finite-difference estimates."""
+
+
+class EnergyModel(Settings):
+    """Electrical energy model for the cost: ground rolling/acceleration, air hover power."""
+
+    mass_kg: PositiveFloat = 600.0
+    rolling_resistance: PositiveFloat = 0.015
+    drivetrain_efficiency: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.85
+    hover_power_w: PositiveFloat = 60_000.0
+    climb_efficiency: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.6
+
+
+class CostWeights(Settings):
+    """Weights of the candidate cost: time (per s), energy (per MJ), jerk, clearance."""
+
+    time_per_s: NonNegativeFloat = 1.0
+    energy_per_mj: NonNegativeFloat = 10.0
+    jerk: NonNegativeFloat = 0.05
+    """Per (m/s³)²·s of integrated squared jerk."""
+    clearance: NonNegativeFloat = 2.0
+    """Per second spent closer than ``clearance_target_m`` to an obstacle, per metre short."""
+    clearance_target_m: NonNegativeFloat = 2.0
+
+
+class TrajectorySettings(Settings):
+    """Everything the trajectory core needs, grouped."""
+
+    vehicle: VehicleBody = msgspec.field(default_factory=VehicleBody)
+    ground: GroundLimits = msgspec.field(default_factory=GroundLimits)
+    air: AirLimits = msgspec.field(default_factory=AirLimits)
+    planner: PlannerSettings = msgspec.field(default_factory=PlannerSettings)
+    timing: TimingSettings = msgspec.field(default_factory=TimingSettings)
+    energy: EnergyModel = msgspec.field(default_factory=EnergyModel)
+    cost: CostWeights = msgspec.field(default_factory=CostWeights)
+    moving_object_growth_m_s: NonNegativeFloat = 0.3
+    """Predicted moving-object radius grows by this per second of look-ahead (uncertainty)."""
+
+
+class TrajectoryServiceConfig(ServiceConfig):
+    """The service's config file: the bus part plus the core settings and the map."""
+
+    world_file: str | None = None
+    """World the candidates are checked against when a request carries no inline world."""
+    trajectory: TrajectorySettings = msgspec.field(default_factory=TrajectorySettings)

@@ -1,0 +1,240 @@
+"""The trajectory evaluation node: collision, dynamic limits and cost of one candidate.
+
+Checks run from the samples alone (not from the generator's internals), so they catch what
+generation got wrong: limits from finite differences of the sampled velocities, collisions of
+the vehicle's yawed box with FCL at every sample. A grid broad phase skips FCL where the box's
+bounding sphere is certainly clear of every obstacle cell.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas.planning import MotionIndices
+from services.trajectory.candidates import Candidate, Context
+from services.trajectory.config import TrajectorySettings
+from services.trajectory.fcl_adapter import CollisionModel
+from services.trajectory.occupancy import sample_clearance
+
+GRAVITY_M_S2 = 9.81
+
+
+@dataclass(frozen=True)
+class MovingObstacle:
+    """A predicted moving object: position (m) at time 0 of the request clock, velocity (m/s)."""
+
+    name: str
+    position_m: tuple[float, float, float]
+    velocity_m_s: tuple[float, float, float]
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """How a candidate fared: verdict ("feasible", "collision", "limit"), reason, cost terms."""
+
+    verdict: str
+    reason: str = ""
+    cost: float | None = None
+    cost_terms: dict[str, float] = field(default_factory=dict)
+    poses_checked: int = 0
+
+
+@dataclass
+class CollisionCounter:
+    """Poses checked so far (grid broad phase plus FCL), for throughput reports."""
+
+    poses: int = 0
+    fcl_calls: int = 0
+
+
+def body_sphere_radius_m(settings: TrajectorySettings) -> float:
+    """Radius (m) of the sphere around the vehicle box."""
+    body = settings.vehicle
+    return 0.5 * math.sqrt(body.length_m**2 + body.width_m**2 + body.height_m**2)
+
+
+def first_collision(
+    candidate: Candidate,
+    context: Context,
+    model: CollisionModel,
+    moving: list[MovingObstacle],
+    start_time_s: float,
+    settings: TrajectorySettings,
+    counter: CollisionCounter,
+) -> str | None:
+    """The reason of the first collision along ``candidate``, or None when it is clear."""
+    grid = context.grid
+    resolution = grid.resolution_m
+    half_height = 0.5 * settings.vehicle.height_m
+    centres = candidate.position_m + np.array([0.0, 0.0, half_height])
+    sphere = body_sphere_radius_m(settings)
+    clearance = sample_clearance(context.clearance.air, resolution, centres)
+    # Distance from a point to an obstacle cell's surface is at least the clearance minus
+    # 1.24 cells (both cells' half diagonals less the half cell already subtracted).
+    is_near = clearance - 1.24 * resolution <= sphere
+    counter.poses += len(centres)
+    for index in np.flatnonzero(is_near):
+        counter.fcl_calls += 1
+        if model.collides(candidate.position_m[index], float(candidate.yaw_rad[index])):
+            return _at("collision", candidate, index, "with an obstacle")
+    ground = np.flatnonzero(~candidate.is_air)
+    if len(ground):
+        cells = np.floor(candidate.position_m[ground, :2] / resolution).astype(int)
+        inside = np.all((cells >= 0) & (cells < np.array(grid.shape[:2])), axis=1)
+        drivable = np.zeros(len(ground), dtype=bool)
+        drivable[inside] = grid.drivable[cells[inside, 0], cells[inside, 1]]
+        if not drivable.all():
+            return _at("collision", candidate, ground[np.argmin(drivable)], "off drivable ground")
+    for obstacle in moving:
+        times = start_time_s + candidate.time_s
+        predicted = np.asarray(obstacle.position_m) + times[:, None] * np.asarray(obstacle.velocity_m_s)
+        radius = obstacle.radius_m + settings.moving_object_growth_m_s * candidate.time_s
+        distance = np.linalg.norm(predicted - centres, axis=1)
+        for index in np.flatnonzero(distance <= sphere + radius):
+            counter.fcl_calls += 1
+            if model.collides_with_sphere(candidate.position_m[index], float(candidate.yaw_rad[index]),
+                                          predicted[index], float(radius[index])):
+                return _at("collision", candidate, index, f"with moving object {obstacle.name}")
+    return None
+
+
+def _at(kind: str, candidate: Candidate, index: int, what: str) -> str:
+    x, y, z = candidate.position_m[index]
+    return f"{kind} at t={candidate.time_s[index]:.1f} s ({x:.1f}, {y:.1f}, {z:.1f}) {what}"
+
+
+def limit_violation(candidate: Candidate, indices: MotionIndices, settings: TrajectorySettings) -> str | None:
+    """The first dynamic limit the samples exceed (with tolerance), or None."""
+    slack = 1.0 + settings.timing.check_tolerance
+    ground = settings.ground
+    air = settings.air
+    time_s = candidate.time_s
+    velocity = candidate.velocity_m_s
+    is_air = candidate.is_air
+    segment_limits = np.array([segment.speed_limit_m_s for segment in indices.segments])
+    limit_at = segment_limits[candidate.segment_index]
+    horizontal = np.hypot(velocity[:, 0], velocity[:, 1])
+    checks: list[tuple[str, np.ndarray, np.ndarray]] = []
+    on_ground = ~is_air
+    checks.append(("ground speed", horizontal * on_ground,
+                   np.minimum(limit_at, ground.speed_m_s)))
+    checks.append(("air horizontal speed", horizontal * is_air,
+                   np.minimum(limit_at, air.horizontal_speed_m_s)))
+    checks.append(("climb speed", np.maximum(velocity[:, 2], 0.0), np.full(len(time_s), air.climb_speed_m_s)))
+    checks.append(("descent speed", np.maximum(-velocity[:, 2], 0.0), np.full(len(time_s), air.descent_speed_m_s)))
+    step = np.diff(time_s)
+    same_mode = is_air[1:] == is_air[:-1]
+    both_ground = same_mode & ~is_air[1:]
+    both_air = same_mode & is_air[1:]
+    acceleration = np.diff(velocity, axis=0) / step[:, None]
+    speed_change = np.diff(np.linalg.norm(velocity, axis=1)) / step
+    checks.append(("ground acceleration", np.maximum(speed_change, 0.0) * both_ground,
+                   np.full(len(step), ground.acceleration_m_s2)))
+    checks.append(("ground deceleration", np.maximum(-speed_change, 0.0) * both_ground,
+                   np.full(len(step), ground.deceleration_m_s2)))
+    checks.append(("air horizontal acceleration",
+                   np.hypot(acceleration[:, 0], acceleration[:, 1]) * both_air,
+                   np.full(len(step), air.horizontal_acceleration_m_s2)))
+    checks.append(("air vertical acceleration", np.abs(acceleration[:, 2]) * both_air,
+                   np.full(len(step), air.vertical_acceleration_m_s2)))
+    if len(step) > 1:
+        jerk = np.diff(acceleration, axis=0) / (0.5 * (step[1:] + step[:-1]))[:, None]
+        triple_air = both_air[1:] & both_air[:-1]
+        checks.append(("air jerk", np.linalg.norm(jerk, axis=1) * triple_air,
+                       np.full(len(jerk), air.jerk_m_s3)))
+    distance = np.linalg.norm(np.diff(candidate.position_m[:, :2], axis=0), axis=1)
+    yaw_change = np.abs((np.diff(candidate.yaw_rad) + math.pi) % (2 * math.pi) - math.pi)
+    moving = both_ground & (distance > 0.05)
+    curvature = np.where(moving, yaw_change / np.maximum(distance, 1e-9), 0.0)
+    checks.append(("ground curvature", curvature,
+                   np.full(len(step), 1.0 / ground.min_turning_radius_m)))
+    mean_speed = 0.5 * (horizontal[1:] + horizontal[:-1])
+    checks.append(("ground lateral acceleration", (yaw_change / step) * mean_speed * both_ground,
+                   np.full(len(step), ground.lateral_acceleration_m_s2)))
+    if len(step) > 1:
+        steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
+        steering_rate = np.abs(np.diff(steering)) / (0.5 * (step[1:] + step[:-1]))
+        valid = moving[1:] & moving[:-1]
+        checks.append(("ground steering rate", steering_rate * valid,
+                       np.full(len(steering_rate), ground.steering_rate_rad_s)))
+    for name, values, limits in checks:
+        over = values > limits * slack
+        if over.any():
+            index = int(np.argmax(over))
+            return (
+                f"limit exceeded: {name} {values[index]:.2f} > {limits[index]:.2f} "
+                f"at t={time_s[index]:.1f} s"
+            )
+    return None
+
+
+def cost_terms(candidate: Candidate, context: Context, settings: TrajectorySettings) -> dict[str, float]:
+    """Raw cost terms: time (s), energy (MJ), integrated squared jerk, clearance deficit (m·s)."""
+    energy_model = settings.energy
+    time_s = candidate.time_s
+    step = np.diff(time_s)
+    velocity = candidate.velocity_m_s
+    speed = np.linalg.norm(velocity, axis=1)
+    mass = energy_model.mass_kg
+    middle_speed = 0.5 * (speed[1:] + speed[:-1])
+    acceleration = np.diff(speed) / np.maximum(step, 1e-9)
+    is_air = candidate.is_air[1:]
+    ground_power = (
+        mass * GRAVITY_M_S2 * energy_model.rolling_resistance * middle_speed
+        + np.maximum(mass * acceleration * middle_speed, 0.0)
+    ) / energy_model.drivetrain_efficiency
+    climb = np.maximum(0.5 * (velocity[1:, 2] + velocity[:-1, 2]), 0.0)
+    air_power = energy_model.hover_power_w + mass * GRAVITY_M_S2 * climb / energy_model.climb_efficiency
+    energy_j = float(np.sum(np.where(is_air, air_power, ground_power) * step))
+    vector_acceleration = np.diff(velocity, axis=0) / np.maximum(step, 1e-9)[:, None]
+    jerk_integral = 0.0
+    if len(step) > 1:
+        jerk = np.diff(vector_acceleration, axis=0) / np.maximum(step[1:], 1e-9)[:, None]
+        same = (candidate.is_air[2:] == candidate.is_air[1:-1]) & (candidate.is_air[1:-1] == candidate.is_air[:-2])
+        jerk_integral = float(np.sum(np.sum(jerk**2, axis=1) * step[1:] * same))
+    centres = candidate.position_m + np.array([0.0, 0.0, 0.5 * settings.vehicle.height_m])
+    clearance = sample_clearance(context.clearance.air, context.grid.resolution_m, centres)
+    body_clearance = np.maximum(clearance - 0.5 * settings.vehicle.width_m, 0.0)
+    deficit = np.maximum(settings.cost.clearance_target_m - body_clearance, 0.0)
+    return {
+        "time_s": float(time_s[-1]),
+        "energy_mj": energy_j / 1e6,
+        "jerk_m2_s5": jerk_integral,
+        "clearance_deficit_m_s": float(np.sum(0.5 * (deficit[1:] + deficit[:-1]) * step)),
+    }
+
+
+def weighted_cost(terms: dict[str, float], settings: TrajectorySettings) -> float:
+    """The scalar cost the candidates are ranked by."""
+    weights = settings.cost
+    return (
+        weights.time_per_s * terms["time_s"]
+        + weights.energy_per_mj * terms["energy_mj"]
+        + weights.jerk * terms["jerk_m2_s5"]
+        + weights.clearance * terms["clearance_deficit_m_s"]
+    )
+
+
+def evaluate(
+    candidate: Candidate,
+    indices: MotionIndices,
+    context: Context,
+    model: CollisionModel,
+    moving: list[MovingObstacle],
+    counter: CollisionCounter,
+) -> Evaluation:
+    """Check limits, then collisions, then score: the evaluation node's verdict."""
+    settings = context.settings
+    terms = cost_terms(candidate, context, settings)
+    cost = weighted_cost(terms, settings)
+    violation = limit_violation(candidate, indices, settings)
+    if violation is not None:
+        return Evaluation("limit", violation, cost, terms)
+    collision = first_collision(candidate, context, model, moving, indices.stamp_s, settings, counter)
+    if collision is not None:
+        return Evaluation("collision", collision, cost, terms)
+    return Evaluation("feasible", "", cost, terms)

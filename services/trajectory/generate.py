@@ -1,0 +1,234 @@
+"""The generate-evaluate loop of claim 1: candidates, verdicts, the best one or "none".
+
+One call answers one round of motion indices: build ``candidate_count`` variants, evaluate
+each, return the cheapest feasible one as samples, or verdict "none" with every candidate's
+reason so that decision can issue new indices (more clearance, other segments). Rounds are
+counted by decision in ``MotionIndices.round``; from ``max_rounds`` on the answer is "none"
+without planning, so the loop always ends (and the vehicle holds).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import dataclass, field
+
+import msgspec
+import numpy as np
+
+from landlib.world import Grid, rasterise
+from schemas.planning import (
+    CandidateSummary,
+    MotionIndices,
+    Trajectory,
+    TrajectoryResult,
+    TrajectorySample,
+)
+from schemas.world import World
+from services.trajectory.candidates import (
+    Candidate,
+    CandidateFailure,
+    Context,
+    RequestMemo,
+    build_candidate,
+    variants,
+)
+from services.trajectory.casadi_adapter import SolverCache
+from services.trajectory.config import TrajectorySettings
+from services.trajectory.evaluate import (
+    CollisionCounter,
+    Evaluation,
+    MovingObstacle,
+    evaluate,
+)
+from services.trajectory.fcl_adapter import CollisionModel
+from services.trajectory.occupancy import compute_clearance
+
+
+class InputError(ValueError):
+    """Motion indices that cannot be planned at all (outside the world, malformed)."""
+
+
+@dataclass(frozen=True)
+class WorldModel:
+    """A rasterised world with everything the checks need, built once per world."""
+
+    grid: Grid
+    context: Context
+    collision: CollisionModel
+    moving: list[MovingObstacle]
+    size_m: tuple[float, float, float]
+
+
+@dataclass
+class Outcome:
+    """A round's result plus the candidates themselves (for plots and benchmarks)."""
+
+    result: TrajectoryResult
+    candidates: list[tuple[str, Candidate | None, Evaluation]]
+    winner: Candidate | None
+    counter: CollisionCounter = field(default_factory=CollisionCounter)
+
+
+class TrajectoryGenerator:
+    """Holds the solvers and the per-world models between requests."""
+
+    def __init__(self, settings: TrajectorySettings) -> None:
+        self.settings = settings
+        self._solvers = SolverCache()
+        self._worlds: dict[str, WorldModel] = {}
+
+    def world_model(self, world: World) -> WorldModel:
+        """The model of ``world`` (cached by content: rasterising and FCL setup take ~0.3 s)."""
+        key = hashlib.sha1(msgspec.json.encode(world)).hexdigest()
+        if key not in self._worlds:
+            if len(self._worlds) >= 4:
+                self._worlds.pop(next(iter(self._worlds)))
+            grid = rasterise(world, 0.0)
+            body = self.settings.vehicle
+            self._worlds[key] = WorldModel(
+                grid=grid,
+                context=Context(self.settings, grid, compute_clearance(grid), self._solvers),
+                collision=CollisionModel(
+                    grid.occupied | grid.no_fly,
+                    grid.resolution_m,
+                    (body.length_m, body.width_m, body.height_m),
+                ),
+                moving=[
+                    MovingObstacle(item.id, item.start_m, item.velocity_m_s, item.radius_m)
+                    for item in world.moving_objects
+                ],
+                size_m=world.size_m,
+            )
+        return self._worlds[key]
+
+    def generate(
+        self, indices: MotionIndices, world: WorldModel, time_budget_s: float | None = None
+    ) -> Outcome:
+        """Answer one round of ``indices`` on ``world``; raise ``InputError`` on bad input."""
+        started = time.perf_counter()
+        _check_inside(indices, world)
+        settings = self.settings
+        budget = time_budget_s if time_budget_s is not None else settings.planner.request_time_budget_s
+        maximum = settings.planner.max_rounds
+        if indices.round >= maximum:
+            return Outcome(
+                _result("none", None, [], indices, started,
+                        f"round {indices.round} reached the limit of {maximum} rounds: hold"),
+                [], None)
+        start = indices.segments[0].points_m[0]
+        if world.collision.collides(start, _start_yaw(indices)):
+            reason = f"start ({start[0]:.1f}, {start[1]:.1f}, {start[2]:.1f}) is in collision"
+            return Outcome(_result("none", None, [], indices, started, reason), [], None)
+        counter = CollisionCounter()
+        entries: list[tuple[str, Candidate | None, Evaluation]] = []
+        memo = RequestMemo()
+        for variant in variants(settings, indices.clearance_m, indices.round):
+            if time.perf_counter() - started > budget:
+                entries.append((variant.name, None, Evaluation(
+                    "timeout",
+                    f"request time budget of {budget:g} s exhausted before this candidate",
+                )))
+                continue
+            try:
+                candidate = build_candidate(indices, variant, world.context, memo)
+            except CandidateFailure as failure:
+                entries.append((variant.name, None, Evaluation(failure.verdict, failure.reason)))
+                continue
+            evaluation = evaluate(candidate, indices, world.context, world.collision,
+                                  world.moving, counter)
+            entries.append((variant.name, candidate, evaluation))
+        feasible = [
+            (evaluation.cost, candidate)
+            for _, candidate, evaluation in entries
+            if evaluation.verdict == "feasible" and candidate is not None
+        ]
+        summaries = [_summary(name, evaluation) for name, _, evaluation in entries]
+        if not feasible:
+            reason = f"no feasible trajectory among {len(entries)} candidates"
+            return Outcome(_result("none", None, summaries, indices, started, reason),
+                           entries, None, counter)
+        _, winner = min(feasible, key=lambda pair: pair[0] or 0.0)
+        trajectory = to_trajectory(winner, indices)
+        return Outcome(_result("ok", trajectory, summaries, indices, started, ""),
+                       entries, winner, counter)
+
+
+def _start_yaw(indices: MotionIndices) -> float:
+    velocity = indices.start_velocity_m_s
+    if math.hypot(velocity[0], velocity[1]) > 0.1:
+        return math.atan2(velocity[1], velocity[0])
+    points = indices.segments[0].points_m
+    for point in points[1:]:
+        dx, dy = point[0] - points[0][0], point[1] - points[0][1]
+        if math.hypot(dx, dy) > 1e-6:
+            return math.atan2(dy, dx)
+    return 0.0
+
+
+def _check_inside(indices: MotionIndices, world: WorldModel) -> None:
+    size = world.size_m
+    for number, segment in enumerate(indices.segments):
+        for point in segment.points_m:
+            if not all(0.0 <= value <= limit for value, limit in zip(point, size)):
+                raise InputError(
+                    f"segment {number} ({segment.mode}): point {tuple(point)} is outside the "
+                    f"world [0, {size}]"
+                )
+        if segment.mode == "drive" and any(abs(point[2]) > 1e-6 for point in segment.points_m):
+            raise InputError(f"segment {number} (drive): points must be on the ground (z = 0)")
+
+
+def _summary(name: str, evaluation: Evaluation) -> CandidateSummary:
+    return CandidateSummary(
+        planner=name,
+        verdict=evaluation.verdict,  # type: ignore[arg-type]
+        reason=evaluation.reason,
+        cost=evaluation.cost,
+        cost_terms=evaluation.cost_terms,
+    )
+
+
+def _result(verdict, trajectory, summaries, indices, started, reason) -> TrajectoryResult:
+    return TrajectoryResult(
+        verdict=verdict,
+        trajectory=trajectory,
+        candidates=summaries,
+        round=indices.round,
+        planning_time_s=time.perf_counter() - started,
+        reason=reason,
+    )
+
+
+def to_trajectory(candidate: Candidate, indices: MotionIndices) -> Trajectory:
+    """The candidate as the bus message (samples in the world frame)."""
+    samples = [
+        TrajectorySample(
+            t_s=float(moment),
+            position_m=(float(position[0]), float(position[1]), float(position[2])),
+            velocity_m_s=(float(velocity[0]), float(velocity[1]), float(velocity[2])),
+            yaw_rad=float(yaw),
+            mode="fly" if is_air else "drive",
+        )
+        for moment, position, velocity, yaw, is_air in zip(
+            candidate.time_s,
+            candidate.position_m,
+            candidate.velocity_m_s,
+            candidate.yaw_rad,
+            candidate.is_air,
+        )
+    ]
+    return Trajectory(plan_id=indices.plan_id, samples=samples, stamp_s=indices.stamp_s)
+
+
+def arrays_of(trajectory: Trajectory) -> dict[str, np.ndarray]:
+    """A trajectory message as arrays: ``t_s``, ``position_m``, ``velocity_m_s``, ``yaw_rad``."""
+    samples = trajectory.samples
+    return {
+        "t_s": np.array([sample.t_s for sample in samples]),
+        "position_m": np.array([sample.position_m for sample in samples]),
+        "velocity_m_s": np.array([sample.velocity_m_s for sample in samples]),
+        "yaw_rad": np.array([sample.yaw_rad for sample in samples]),
+        "is_air": np.array([sample.mode == "fly" for sample in samples]),
+    }
