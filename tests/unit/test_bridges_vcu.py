@@ -1,0 +1,191 @@
+"""The VCU bridge core and the python-can transport on the virtual bus."""
+
+from __future__ import annotations
+
+import threading
+
+import can
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from landlib.vcu_dbc import COMMAND, MCU_STATUS, VCU_STATUS, FrameError, VcuDatabase
+from schemas.vehicle import GroundCommand
+from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
+from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
+from tests.conftest import wait_until
+
+DATABASE = VcuDatabase()
+
+
+def _command(stamp_s: float, speed: float = 2.0) -> GroundCommand:
+    return GroundCommand(stamp_s=stamp_s, target_speed_m_s=speed, steering_angle_rad=-0.25)
+
+
+def _status_frames(
+    counter_source: dict[str, object], speed: float = 1.5
+) -> list[tuple[int, bytes]]:
+    frames = []
+    for name, signals in (
+        (
+            VCU_STATUS,
+            {
+                "Gear": "drive",
+                "DriveEnabled": 1,
+                "StopActive": 0,
+                "VehicleSpeed": speed,
+                "SteeringAngle": -0.2,
+                "FaultCommandTimeout": 0,
+                "FaultCommandE2E": 0,
+                "FaultMcu": 0,
+                "FaultSteering": 1,
+            },
+        ),
+        (
+            MCU_STATUS,
+            {
+                "MotorRpm": 380,
+                "MotorCurrent": 12.5,
+                "MotorTemperature": 55,
+                "FaultOvercurrent": 0,
+                "FaultOvertemperature": 1,
+                "FaultUndervoltage": 0,
+                "FaultEncoder": 0,
+            },
+        ),
+        (
+            "Steering_Status",
+            {
+                "SteeringAngleActual": -0.2,
+                "SteeringAngleTarget": -0.25,
+                "ServoCurrent": 1.0,
+                "FaultServoOverload": 0,
+                "FaultServoPosition": 0,
+            },
+        ),
+    ):
+        protector = counter_source.setdefault(name, DATABASE.protector(name))
+        frames.append((DATABASE.frame_id(name), DATABASE.encode(name, signals, protector)))  # type: ignore[arg-type]
+    return frames
+
+
+def test_fresh_command_is_packed_through_the_dbc() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings(command_timeout_s=0.2))
+    bridge.on_command(_command(10.0), now_s=10.0)
+    frame_id, data = bridge.next_command_frame(now_s=10.1)
+    decoded = DATABASE.decode(frame_id, data)
+    assert decoded.name == COMMAND
+    assert decoded.signals["TargetSpeed"] == pytest.approx(2.0)
+    assert decoded.signals["SteeringAngle"] == pytest.approx(-0.25)
+    assert decoded.signals["StopRequest"] == 0
+    assert not bridge.ground_state(10.1).is_stop_commanded
+
+
+def test_no_command_or_stale_command_sends_the_stop_frame() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings(command_timeout_s=0.2))
+    frame_id, data = bridge.next_command_frame(now_s=0.0)
+    assert DATABASE.decode(frame_id, data).signals["StopRequest"] == 1
+    bridge.on_command(_command(1.0), now_s=1.0)
+    frame_id, data = bridge.next_command_frame(now_s=1.25)
+    signals = DATABASE.decode(frame_id, data).signals
+    assert signals["StopRequest"] == 1
+    assert signals["TargetSpeed"] == 0.0
+    assert signals["BrakeRequest"] == 100.0
+    assert signals["DriveEnable"] == 0
+    assert bridge.ground_state(1.25).is_stop_commanded
+    assert bridge.counters["stop_frames"] == 2
+
+
+def test_out_of_order_command_is_dropped() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    bridge.on_command(_command(5.0, speed=3.0), now_s=5.0)
+    bridge.on_command(_command(4.0, speed=1.0), now_s=5.01)
+    frame_id, data = bridge.next_command_frame(now_s=5.02)
+    assert DATABASE.decode(frame_id, data).signals["TargetSpeed"] == pytest.approx(3.0)
+    assert bridge.counters["commands_out_of_order"] == 1
+
+
+def test_status_frames_become_ground_state_with_faults() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    protectors: dict[str, object] = {}
+    for frame_id, data in _status_frames(protectors):
+        bridge.on_frame(frame_id, data, now_s=2.0)
+    state = bridge.ground_state(2.01)
+    assert state.speed_m_s == pytest.approx(1.5)
+    assert state.motor_rpm == 380
+    assert state.motor_current_a == pytest.approx(12.5)
+    assert state.motor_temperature_c == 55
+    assert set(state.fault_codes) == {"vcu_steering_fault", "mcu_overtemperature"}
+    stale = bridge.ground_state(2.5)
+    assert "vcu_status_timeout" in stale.fault_codes
+    assert stale.speed_m_s == 0.0
+
+
+def test_repeated_status_frame_is_rejected_and_counted() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    frames = _status_frames({})
+    bridge.on_frame(*frames[0], now_s=0.0)
+    bridge.on_frame(*frames[0], now_s=0.02)
+    assert bridge.counters["e2e_repeated"] == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(frame_id=st.integers(0, 0x7FF), data=st.binary(max_size=8))
+def test_random_frames_never_raise(frame_id: int, data: bytes) -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    bridge.on_frame(frame_id, data, now_s=0.0)
+    bridge.ground_state(0.0)
+    counted = sum(bridge.counters.values())
+    assert counted >= 1  # every frame lands in exactly one counter
+
+
+@settings(max_examples=200, deadline=None)
+@given(position=st.integers(0, 7), flip=st.integers(1, 255))
+def test_damaged_status_frames_are_counted_and_good_ones_still_pass(
+    position: int, flip: int
+) -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    protectors: dict[str, object] = {}
+    frame_id, data = _status_frames(protectors)[0]
+    damaged = bytearray(data)
+    damaged[position] ^= flip
+    bridge.on_frame(frame_id, bytes(damaged), now_s=0.0)
+    assert bridge.counters["status_frames"] == 0
+    frame_id, good = _status_frames(protectors)[0]
+    bridge.on_frame(frame_id, good, now_s=0.02)
+    assert bridge.counters["status_frames"] == 1
+
+
+def test_decode_errors_name_the_problem() -> None:
+    with pytest.raises(FrameError, match="unknown CAN id 0x7FF"):
+        DATABASE.decode(0x7FF, bytes(8))
+    with pytest.raises(FrameError, match="3 data bytes"):
+        DATABASE.decode(DATABASE.frame_id(COMMAND), bytes(3))
+
+
+def test_transport_on_the_virtual_bus_delivers_and_reports_send_failures() -> None:
+    channel = f"unit-{threading.get_ident()}"
+    config = CanTransportConfig(interface="virtual", channel=channel)
+    far_end = can.Bus(interface="virtual", channel=channel)
+    received: list[tuple[int, bytes]] = []
+    transport = CanTransport(open_bus(config), lambda i, d, t: received.append((i, d)), lambda: 0.0)
+    try:
+        far_end.send(can.Message(arbitration_id=0x200, data=bytes(8), is_extended_id=False))
+        far_end.send(can.Message(arbitration_id=0x200, is_error_frame=True))
+        wait_until(lambda: received and transport.counters["error_frames"], 2.0, "frames")
+        assert received == [(0x200, bytes(8))]
+        assert "CAN error frame on the bus" in transport.faults()
+        assert transport.send(0x100, bytes(8))
+        assert far_end.recv(timeout=1.0) is not None
+    finally:
+        transport.close()
+        far_end.shutdown()
+    # A shut-down bus refuses to send: a counted fault, not an exception.
+    assert not transport.send(0x100, bytes(8))
+    assert transport.counters["send_errors"] == 1
+    assert any("CAN send failed" in fault for fault in transport.faults())
+
+
+def test_open_bus_rejects_an_empty_channel() -> None:
+    with pytest.raises(ValueError, match="must not be empty"):
+        open_bus(CanTransportConfig(interface="virtual", channel=""))

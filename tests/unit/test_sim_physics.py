@@ -1,0 +1,141 @@
+"""The simulator's physics: bicycle with lags and limits, point-mass flight, energy, collisions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from landlib.world import rasterise
+from schemas.world import decode_world
+from services.sim.physics import GRAVITY_M_S2, Physics, VehicleParameters
+
+WORLD = decode_world(
+    b'{"name":"t","size_m":[100,100,30],"resolution_m":1.0,'
+    b'"obstacles":[{"type":"box","min_m":[50,0,0],"max_m":[52,100,10]}],'
+    b'"no_drive":[{"type":"box","min_m":[0,60,0],"max_m":[40,80,0]}]}'
+)
+
+
+def _physics(start=(10.0, 10.0), yaw=0.0, **overrides) -> Physics:  # type: ignore[no-untyped-def]
+    return Physics(VehicleParameters(**overrides), rasterise(WORLD, 0.0), start, yaw)
+
+
+def _drive(
+    physics: Physics, seconds: float, speed: float, steering: float = 0.0, brake: float = 0.0
+) -> None:
+    for _ in range(int(seconds * 100)):
+        physics.step_ground(0.01, speed, steering, brake, True)
+
+
+def test_speed_follows_the_command_through_the_motor_lag() -> None:
+    physics = _physics()
+    _drive(physics, 0.4, 5.0)  # one time constant, but acceleration-limited at 3 m/s²
+    assert 0.5 < physics.state.speed_m_s < 1.25
+    _drive(physics, 6.0, 5.0)
+    assert physics.state.speed_m_s == pytest.approx(5.0, abs=0.05)
+
+
+def test_speed_and_steering_limits() -> None:
+    physics = _physics(max_speed_m_s=4.0, max_steering_rad=0.3)
+    _drive(physics, 8.0, 25.0, steering=0.7)
+    assert physics.state.speed_m_s == pytest.approx(4.0, abs=0.05)
+    assert physics.state.steering_angle_rad == pytest.approx(0.3, abs=1e-6)
+
+
+def test_steering_servo_is_rate_limited() -> None:
+    physics = _physics(max_steering_rate_rad_s=0.5)
+    _drive(physics, 0.2, 1.0, steering=0.6)
+    assert physics.state.steering_angle_rad <= 0.5 * 0.2 + 1e-9
+
+
+def test_bicycle_turns_with_radius_wheelbase_over_tan_steering() -> None:
+    physics = _physics(start=(30.0, 30.0))
+    _drive(physics, 3.0, 2.0, steering=0.3)  # settle speed and steering
+    yaw_before = physics.state.yaw_rad
+    _drive(physics, 1.0, 2.0, steering=0.3)
+    yaw_rate = (physics.state.yaw_rad - yaw_before) / 1.0
+    assert yaw_rate == pytest.approx(2.0 * math.tan(0.3) / 2.6, rel=0.02)
+
+
+def test_energy_is_spent_driving_and_brakes_stop_the_car() -> None:
+    physics = _physics()
+    _drive(physics, 3.0, 3.0)
+    used = physics.state.energy_used_j
+    assert used > 0.0
+    _drive(physics, 2.0, 3.0, brake=1.0)
+    assert physics.state.energy_used_j > used
+    physics.step_ground(0.01, 0.0, 0.0, 1.0, False)
+    _drive(physics, 2.0, 0.0, brake=1.0)
+    assert physics.state.speed_m_s == 0.0
+
+
+def test_driving_into_an_obstacle_is_a_collision_and_stops() -> None:
+    physics = _physics(start=(45.0, 20.0))
+    _drive(physics, 6.0, 5.0)
+    assert physics.state.collision_count >= 1
+    assert physics.state.events[0].startswith("collision_obstacle_at_50_20")
+    assert physics.state.position_m[0] < 50.0
+    assert physics.state.speed_m_s == 0.0
+
+
+def test_driving_into_no_drive_ground_is_reported() -> None:
+    physics = _physics(start=(10.0, 55.0), yaw=math.pi / 2)
+    _drive(physics, 6.0, 3.0)
+    assert any(event.startswith("collision_no_drive") for event in physics.state.events)
+    assert physics.state.position_m[1] < 60.0
+
+
+def test_start_must_be_on_drivable_ground() -> None:
+    with pytest.raises(ValueError, match="not on drivable ground"):
+        _physics(start=(10.0, 70.0))
+
+
+def test_hover_draws_hover_power_and_climb_more() -> None:
+    physics = _physics()
+    physics.step_air(0.01, np.array([0.0, 0.0, 2.0]), 0.0)
+    assert physics.state.is_airborne
+    for _ in range(200):
+        physics.step_air(0.01, -physics.state.velocity_m_s * 3.0, 0.0)
+    before = physics.state.energy_used_j
+    physics.step_air(1.0, np.zeros(3), 0.0)
+    hover = physics.state.energy_used_j - before
+    parameters = physics.parameters
+    assert hover == pytest.approx(parameters.hover_power_w + parameters.ground_power_w, rel=0.02)
+    assert physics.battery_fraction < 1.0
+
+
+def test_tilt_limits_horizontal_acceleration() -> None:
+    physics = _physics()
+    physics.step_air(0.01, np.array([0.0, 0.0, 2.0]), 0.0)
+    velocity_before = physics.state.velocity_m_s.copy()
+    physics.step_air(0.1, np.array([100.0, 0.0, 0.0]), 0.0)
+    gained = physics.state.velocity_m_s[0] - velocity_before[0]
+    assert gained == pytest.approx(GRAVITY_M_S2 * math.tan(0.45) * 0.1, rel=0.05)
+
+
+def test_flying_into_an_obstacle_is_a_collision() -> None:
+    physics = _physics(start=(45.0, 20.0))
+    physics.step_air(0.01, np.array([0.0, 0.0, 5.0]), 0.0)
+    for _ in range(300):
+        physics.step_air(0.01, np.array([5.0, 0.0, 0.0]), 0.0)
+    assert any(event.startswith("collision_obstacle") for event in physics.state.events)
+    assert physics.state.position_m[0] < 50.0
+
+
+def test_touch_down_outside_drivable_ground_is_reported() -> None:
+    physics = _physics(start=(10.0, 55.0))
+    physics.state.position_m = np.array([10.0, 70.0, 0.5])
+    physics.state.is_airborne = True
+    for _ in range(100):
+        physics.step_air(0.01, np.array([0.0, 0.0, -3.0]), 0.0)
+    assert not physics.state.is_airborne
+    assert any(event.startswith("touchdown_not_allowed") for event in physics.state.events)
+
+
+def test_take_off_only_where_the_world_allows() -> None:
+    physics = _physics()
+    assert physics.can_take_off() == ""
+    physics.state.position_m = np.array([10.0, 70.0, 0.0])
+    assert physics.can_take_off() == "not on drivable ground"
