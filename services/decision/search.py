@@ -516,8 +516,10 @@ class SearchOutcome:
 class SearchSpace:
     """Scratch arrays for one grid, allocated once and reused by every search on it.
 
-    Memory: 12 bytes per grid node (float32 g, int32 parent, int32 stamp), allocated lazily
-    by the OS as pages are touched, plus a heap that grows on demand.
+    Memory: 12 bytes per grid node (float32 g, int32 parent, int32 stamp), plus a heap that
+    grows on demand. The arrays are written once here so that the OS commits their pages now:
+    left lazy, the first queries on a large grid pay the faults (with transparent huge pages,
+    zeroing 2 MB per first touch: about 100 ms on a 1024 x 1024 x 64 grid).
     """
 
     chunk_expansions = 65_536
@@ -532,8 +534,11 @@ class SearchSpace:
         self.drivable = np.ascontiguousarray(grid.drivable).reshape(-1)
         count = nx * ny * nz
         self.g = np.empty(count, dtype=np.float32)
+        self.g.fill(0.0)
         self.parent = np.empty(count, dtype=np.int32)
-        self.stamp = np.zeros(count, dtype=np.int32)
+        self.parent.fill(-1)
+        self.stamp = np.empty(count, dtype=np.int32)
+        self.stamp.fill(0)
         self.heap = np.empty(1 << 16, dtype=np.int64)
         self.state_int = np.zeros(8, dtype=np.int64)
         self.state_float = np.zeros(4, dtype=np.float64)
@@ -562,7 +567,7 @@ class SearchSpace:
             chunk = min(self.chunk_expansions, node_budget - expanded)
             if chunk <= 0 or time.perf_counter() > deadline_s:
                 return SearchOutcome(BUDGET, -1, np.empty(0, np.int64), expanded)
-            status = kernel(*arguments, self.heap, self.g, self.parent, self.stamp, generation,
+            status = kernel(*arguments, self.heap, self.g, self.parent, self.stamp, int(generation),
                             self.state_int, self.state_float, chunk, self.float_buffer,
                             self.int_buffer)
             if status == PAUSED:
@@ -582,8 +587,9 @@ class SearchSpace:
                node_budget: int, deadline_s: float) -> SearchOutcome:
         """Run ``ground_search`` (see there) from ``start`` to ``goal``."""
         nx, ny, nz = self.shape
-        arguments = (self.blocked, self.drivable, nx, ny, nz, start, goal, goal % nz,
-                     direct_cells, kind, threshold)
+        # Fixed argument types: the signatures compiled by warm_up, never a new compilation.
+        arguments = (self.blocked, self.drivable, nx, ny, nz, int(start), int(goal),
+                     int(goal) % nz, float(direct_cells), int(kind), int(threshold))
         return self.run(ground_search, arguments, node_budget, deadline_s)
 
     def air(self, start: int, goal: int, kind: int, k_max: int, escape_cells: float,
@@ -591,15 +597,17 @@ class SearchSpace:
             deadline_s: float) -> SearchOutcome:
         """Run ``air_search`` (see there) from ``start`` to ``goal`` or a landing point."""
         nx, ny, nz = self.shape
-        arguments = (self.blocked, self.drivable, nx, ny, nz, k_max, start, goal, kind,
-                     escape_cells, landing_cells, climb_bias_cells)
+        arguments = (self.blocked, self.drivable, nx, ny, nz, int(k_max), int(start), int(goal),
+                     int(kind), float(escape_cells), float(landing_cells),
+                     float(climb_bias_cells))
         return self.run(air_search, arguments, node_budget, deadline_s)
 
     def joint(self, start: int, goal: int, k_max: int, costs: tuple[float, float, float, float,
               float], node_budget: int, deadline_s: float) -> SearchOutcome:
         """Run ``joint_search``; ``costs`` = (drive, fly, climb per cell; take-off, landing) J."""
         nx, ny, nz = self.shape
-        arguments = (self.blocked, self.drivable, nx, ny, nz, k_max, start, goal, *costs)
+        arguments = (self.blocked, self.drivable, nx, ny, nz, int(k_max), int(start), int(goal),
+                     *(float(cost) for cost in costs))
         return self.run(joint_search, arguments, node_budget, deadline_s)
 
 

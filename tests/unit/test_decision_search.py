@@ -142,3 +142,16 @@ def test_layer_zero_only_entered_vertically() -> None:
     assert points[1, :2].tolist() == points[0, :2].tolist()
     assert points[-2, :2].tolist() == points[-1, :2].tolist()
     assert (points[1:-1, 2] > 0).all()
+
+
+def test_first_query_compiles_nothing() -> None:
+    from services.decision import search
+
+    grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
+    planners = [HybridPlanner(grid, CONFIG), FlightOnlyPlanner(grid, CONFIG),
+                EnergyOptimalPlanner(grid, CONFIG)]
+    kernels = (search.ground_search, search.air_search, search.joint_search, search.trace)
+    compiled = [len(kernel.signatures) for kernel in kernels]
+    for planner in planners:
+        planner.plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
+    assert [len(kernel.signatures) for kernel in kernels] == compiled
