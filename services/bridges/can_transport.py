@@ -73,6 +73,14 @@ class CanTransport:
                 if self._stop.is_set():
                     return
                 self._count("receive_errors", f"CAN receive error: {error}")
+                # python-can's slcan keeps undecodable bytes in its line buffer and fails on
+                # every later read; flushing it resynchronises on the next line.
+                flush = getattr(self._bus, "flush", None)
+                if callable(flush):
+                    try:
+                        flush()
+                    except Exception as flush_error:
+                        self._count("receive_errors", f"CAN flush failed: {flush_error}")
                 # A dead adapter raises on every call: do not spin on it.
                 self._stop.wait(0.01)
                 continue

@@ -175,6 +175,13 @@ class MavlinkLink:
         self.send_failures = 0
         self.last_send_error = ""
 
+    @property
+    def bound_port(self) -> int | None:
+        """The local UDP port of a ``udpin:`` link (port 0 picks one), else None."""
+        port = getattr(self._connection, "port", None)
+        name = getattr(port, "getsockname", None)
+        return int(name()[1]) if callable(name) and self._connection.udp_server else None
+
     def receive(self, timeout_s: float) -> Event | None:
         """The next useful event from the target system, or None after ``timeout_s``."""
         try:

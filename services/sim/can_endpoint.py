@@ -154,6 +154,10 @@ class SlcanPtyDevice:
         self._write(format_frame_line(frame_id, data))
         return True
 
+    def inject_raw(self, data: bytes) -> None:
+        """Write ``data`` to the bridge unframed: fault injection (line noise, bad frames)."""
+        self._write(data)
+
     def close(self) -> None:
         """Stop the reader and close both ends of the pseudo-terminal."""
         self._stop.set()
