@@ -1,0 +1,144 @@
+"""Control's config: the mode gate, the ground MPC, air tracking, transitions, execution.
+
+Every value has its unit in the name; the defaults match the simulated vehicle
+(``services/sim/physics.py``: wheelbase 2.6 m, steering ±0.6 rad at 0.8 rad/s, 3 m/s²).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+from runtime.config import ServiceConfig, Settings
+
+PositiveSeconds = Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)]
+PositiveMetres = Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)]
+Weight = Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
+
+
+class VehicleLimits(Settings):
+    """What the wheels can do; the MPC, pure pursuit and the command shaper respect it."""
+
+    wheelbase_m: Annotated[float, msgspec.Meta(gt=0.1, le=20.0)] = 2.6
+    max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 10.0
+    max_reverse_speed_m_s: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] = 0.0
+    max_acceleration_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 2.5
+    max_steering_rad: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.6
+    max_steering_rate_rad_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.8
+    speed_time_constant_s: PositiveSeconds = 0.3
+    """First-order lag (s) from target speed to speed, as the MPC's model assumes."""
+    steering_time_constant_s: PositiveSeconds = 0.15
+    """First-order lag (s) from steering command to steering angle."""
+
+
+class GroundMpcSettings(Settings):
+    """The linear time-varying MPC: horizon, step and weights of the quadratic cost."""
+
+    horizon_steps: Annotated[int, msgspec.Meta(ge=2, le=100)] = 15
+    step_s: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.1
+    lateral_weight: Weight = 40.0
+    """Weight on the error across the path (1/m²): the cross-track error."""
+    longitudinal_weight: Weight = 4.0
+    """Weight on the error along the path (1/m²): being early or late."""
+    yaw_weight: Weight = 10.0
+    speed_weight: Weight = 1.0
+    steering_weight: Weight = 1.0
+    speed_command_weight: Weight = 0.5
+    steering_command_weight: Weight = 1.0
+    steering_change_weight: Weight = 50.0
+    """Weight on the step-to-step change of the steering command (1/rad²): smoothness."""
+    max_iterations: Annotated[int, msgspec.Meta(ge=10, le=100000)] = 200
+
+
+class PurePursuitSettings(Settings):
+    """The baseline: lookahead distance = max(minimum, gain × speed)."""
+
+    minimum_lookahead_m: PositiveMetres = 3.0
+    lookahead_gain_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.8
+
+
+class AirSettings(Settings):
+    """Air tracking: the setpoint leads the projection of the vehicle on the path."""
+
+    lead_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.3
+    minimum_yaw_speed_m_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.3
+    """Below this horizontal speed (m/s) the yaw is held instead of following the path."""
+    rate_hz: Annotated[float, msgspec.Meta(ge=10.0, le=100.0)] = 20.0
+
+
+class GateSettings(Settings):
+    """The mode gate's timeouts (s) and re-engage preconditions and limits."""
+
+    state_timeout_s: PositiveSeconds = 0.3
+    rc_timeout_s: PositiveSeconds = 0.5
+    trajectory_timeout_s: PositiveSeconds = 60.0
+    """How long (s) past a trajectory's last sample time it may still be followed: the time
+    the vehicle may lag its plan (transitions wait on the flight controller)."""
+    is_rc_required: bool = True
+    """False where no RC gateway runs (the sim profile): RC is then watched once heard."""
+    reengage_max_offset_m: PositiveMetres = 2.0
+    """Re-engage only when the vehicle is this close (m) to the trajectory."""
+    reengage_ramp_s: PositiveSeconds = 2.0
+    reengage_acceleration_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 1.0
+    reengage_steering_rate_rad_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.2
+    reengage_air_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 1.0
+    """How fast (m/s) the air setpoint may move from where the vehicle is, while ramping."""
+    manual_max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 5.0
+    """Full RC throttle as a target speed (m/s) when driving manually."""
+
+
+class TransitionSettings(Settings):
+    """Timeouts (s) of every take-off and landing step, and what counts as done."""
+
+    stop_timeout_s: PositiveSeconds = 10.0
+    park_timeout_s: PositiveSeconds = 3.0
+    guided_timeout_s: PositiveSeconds = 5.0
+    arm_timeout_s: PositiveSeconds = 5.0
+    climb_timeout_s: PositiveSeconds = 30.0
+    approach_timeout_s: PositiveSeconds = 30.0
+    land_timeout_s: PositiveSeconds = 40.0
+    disarm_timeout_s: PositiveSeconds = 10.0
+    drive_enable_timeout_s: PositiveSeconds = 3.0
+    stopped_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.1
+    altitude_tolerance_m: PositiveMetres = 0.3
+    approach_tolerance_m: PositiveMetres = 0.3
+    """Horizontal distance (m) to the landing point at which LAND is commanded."""
+    approach_speed_tolerance_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.3
+
+
+class ExecutionSettings(Settings):
+    """Following the trajectory: arrival, re-plan bounds, projection window."""
+
+    arrival_tolerance_m: PositiveMetres = 0.5
+    """A drive segment that ends in a take-off is reached this close (m) to its end."""
+    goal_tolerance_m: PositiveMetres = 0.5
+    ground_replan_error_m: PositiveMetres = 2.0
+    air_replan_error_m: PositiveMetres = 3.0
+    replan_persistence_s: PositiveSeconds = 1.0
+    """The error must stay above its bound this long (s) before a re-plan is asked for."""
+    replan_interval_s: PositiveSeconds = 5.0
+    projection_window_s: PositiveSeconds = 5.0
+    """How far ahead (s of trajectory time) the vehicle's projection may jump per cycle."""
+    takeoff_climb_radius_m: PositiveMetres = 1.0
+    """Fly samples this close (m, horizontally) to the take-off point are the vertical climb."""
+
+
+class ControlConfig(ServiceConfig):
+    """Everything control is configured with.
+
+    ``state_source``: "perception" (``perception/state``, the default; the sim profile's
+    perception relays ground truth there) or "simulation_truth" (``sim/truth`` directly,
+    simulation only). ``ground_controller``: "mpc", or "pure_pursuit" (the baseline).
+    """
+
+    state_source: Literal["perception", "simulation_truth"] = "perception"
+    ground_controller: Literal["mpc", "pure_pursuit"] = "mpc"
+    ground_rate_hz: Annotated[float, msgspec.Meta(ge=20.0, le=200.0)] = 50.0
+    vehicle: VehicleLimits = msgspec.field(default_factory=VehicleLimits)
+    mpc: GroundMpcSettings = msgspec.field(default_factory=GroundMpcSettings)
+    pure_pursuit: PurePursuitSettings = msgspec.field(default_factory=PurePursuitSettings)
+    air: AirSettings = msgspec.field(default_factory=AirSettings)
+    gate: GateSettings = msgspec.field(default_factory=GateSettings)
+    transitions: TransitionSettings = msgspec.field(default_factory=TransitionSettings)
+    execution: ExecutionSettings = msgspec.field(default_factory=ExecutionSettings)

@@ -1,0 +1,313 @@
+"""The mode gate: the one place that decides who commands the vehicle (design §8).
+
+Modes: ``autonomous`` (control's own tracking), ``manual`` (the RC, through the gate on the
+ground; the pilot directly on the flight controller in the air), ``hold`` (stop on the
+ground, hold position in the air). The gate is pure: the service hands it a snapshot of its
+inputs (``GateInputs``) and the operator's requests each cycle, on control's clock, and it
+returns a ``GateDecision``. Rules:
+
+- Start in hold: nothing moves before an explicit autonomous request.
+- Manual takeover (RC switch auto -> manual, a manual request, or the flight controller
+  reporting a pilot mode) switches to manual in the cycle that sees it and emits one
+  terminate ``TaskCommand`` for decision.
+- Manual needs a live RC: RC lost while manual -> hold, and the failsafe latches.
+- Autonomous needs fresh state, a trajectory that has not expired and, when the RC is
+  watched, a live RC: an input that is stale for its timeout or longer -> hold, exactly at the
+  timeout (age >= timeout is stale).
+- Re-engaging autonomous needs an explicit request (a ``requested_mode = "autonomous"``
+  command, or the RC switch going manual -> auto) while the preconditions hold: fresh state,
+  a trajectory that has not expired and starts near the vehicle, RC not lost, the RC switch
+  not at manual, no latched failsafe. Refused requests keep the mode and say why. For
+  ``reengage_ramp_s`` after it, ``is_ramping`` asks for the tighter rate limits of
+  ``GroundCommandShaper`` / ``AirSetpointShaper`` so that commands do not step.
+- A latched failsafe (a transition aborted, RC lost in manual) is cleared only by a manual
+  takeover with a live RC: someone must take responsibility before autonomy may resume.
+- The RC is watched when ``is_rc_required``, or once it has been heard at all; "lost" means
+  never heard (when required), stale, or the receiver reports no signal.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Literal, TypeVar
+
+import numpy as np
+
+from schemas.planning import TaskCommand
+from schemas.vehicle import FlightSetpoint, GroundCommand, OperatorModeCommand, RcInput
+from services.control.config import GateSettings, VehicleLimits
+
+Mode = Literal["autonomous", "manual", "hold"]
+CommandType = TypeVar("CommandType")
+
+
+@dataclass(frozen=True)
+class GateInputs:
+    """What the gate knows at one cycle; times are receive times on control's clock (s).
+
+    ``trajectory_end_s``: the last sample's time of the current trajectory on control's clock
+    (None: no trajectory); ``trajectory_offset_m``: the vehicle's distance to it (m).
+    ``is_flight_controller_manual``: the FCS bridge reports a pilot-selected mode.
+    """
+
+    state_received_s: float | None = None
+    rc: RcInput | None = None
+    rc_received_s: float | None = None
+    trajectory_end_s: float | None = None
+    trajectory_offset_m: float | None = None
+    is_flight_controller_manual: bool = False
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """The gate's verdict for one cycle: who commands, why, and what to tell decision."""
+
+    mode: Mode
+    reason: str
+    is_failsafe_latched: bool
+    is_ramping: bool
+    is_changed: bool
+    terminate_task: TaskCommand | None = None
+
+
+class ModeGate:
+    """Decides the commanding source each cycle from its inputs and the operator's requests."""
+
+    def __init__(self, settings: GateSettings) -> None:
+        self.settings = settings
+        self.mode: Mode = "hold"
+        self.reason = "waiting for an autonomous request"
+        self.is_failsafe_latched = False
+        self._ramp_until_s = -np.inf
+        self._previous_switch: str | None = None
+        self._previous_flight_controller_manual = False
+        self._requests: list[OperatorModeCommand] = []
+        self._pending_latch: str | None = None
+
+    def request(self, command: OperatorModeCommand) -> None:
+        """Queue an operator's mode request; the next ``step`` decides on it."""
+        self._requests.append(command)
+
+    def latch_failsafe(self, reason: str) -> None:
+        """Latch the failsafe (e.g. an aborted transition): hold until a manual takeover."""
+        self._pending_latch = reason
+
+    # --- freshness ---------------------------------------------------------------------------
+
+    def _is_stale(self, received_s: float | None, timeout_s: float, now_s: float) -> bool:
+        return received_s is None or now_s - received_s >= timeout_s
+
+    def _rc_problem(self, inputs: GateInputs, now_s: float) -> str | None:
+        """Why the RC counts as lost, or None when it is live or not watched."""
+        if inputs.rc is None:
+            return "RC never heard" if self.settings.is_rc_required else None
+        if self._is_stale(inputs.rc_received_s, self.settings.rc_timeout_s, now_s):
+            return f"RC stale (timeout {self.settings.rc_timeout_s} s)"
+        if not inputs.rc.is_signal_ok:
+            return "RC receiver reports signal lost"
+        return None
+
+    def _manual_rc_problem(self, inputs: GateInputs, now_s: float) -> str | None:
+        """Manual needs a live RC whether or not it is required for autonomy."""
+        if inputs.rc is None:
+            return "RC never heard"
+        return self._rc_problem(inputs, now_s)
+
+    def _autonomy_problem(self, inputs: GateInputs, now_s: float) -> str | None:
+        """Why autonomy cannot continue now (stale inputs), or None."""
+        if self._is_stale(inputs.state_received_s, self.settings.state_timeout_s, now_s):
+            return f"vehicle state stale (timeout {self.settings.state_timeout_s} s)"
+        if inputs.trajectory_end_s is None:
+            return "no trajectory"
+        if now_s - inputs.trajectory_end_s >= self.settings.trajectory_timeout_s:
+            return f"trajectory expired (timeout {self.settings.trajectory_timeout_s} s)"
+        return self._rc_problem(inputs, now_s)
+
+    def _reengage_problem(self, inputs: GateInputs, now_s: float) -> str | None:
+        """Why an autonomous request must be refused now, or None."""
+        if self.is_failsafe_latched:
+            return "failsafe latched (take over manually to clear it)"
+        if inputs.rc is not None and inputs.rc.mode_switch == "manual":
+            return "RC switch at manual"
+        problem = self._autonomy_problem(inputs, now_s)
+        if problem is not None:
+            return problem
+        offset = inputs.trajectory_offset_m
+        if offset is None or offset > self.settings.reengage_max_offset_m:
+            return (
+                f"trajectory does not start at the vehicle (offset {offset} m > "
+                f"{self.settings.reengage_max_offset_m} m)"
+            )
+        return None
+
+    # --- the decision ------------------------------------------------------------------------
+
+    def step(self, now_s: float, inputs: GateInputs) -> GateDecision:
+        """Decide the mode for the cycle at ``now_s`` (s) from ``inputs`` and queued requests."""
+        previous_mode = self.mode
+        terminate: TaskCommand | None = None
+        takeover_reason = self._takeover_reason(inputs)
+        reengage_requested = self._switch_went_auto(inputs)
+        for command in self._requests:
+            if command.requested_mode == "manual":
+                takeover_reason = takeover_reason or f"manual requested by {command.operator}"
+            elif command.requested_mode == "autonomous":
+                reengage_requested = True
+            else:
+                takeover_reason = None
+                reengage_requested = False
+                self._set("hold", f"hold requested by {command.operator}")
+        self._requests.clear()
+        self._remember_edges(inputs)
+
+        if self._pending_latch is not None:
+            self.is_failsafe_latched = True
+            self._set("hold", f"failsafe: {self._pending_latch}")
+            self._pending_latch = None
+
+        if takeover_reason is not None and self.mode != "manual":
+            rc_problem = self._manual_rc_problem(inputs, now_s)
+            if rc_problem is None:
+                self.is_failsafe_latched = False
+                self._set("manual", f"manual takeover: {takeover_reason}")
+            else:
+                self._set("hold", f"manual takeover without RC: {rc_problem}")
+            # Decision is told on every takeover: a task held by a stale input is still alive.
+            terminate = TaskCommand(
+                action="terminate", reason=f"manual takeover: {takeover_reason}", stamp_s=now_s
+            )
+        elif reengage_requested and self.mode != "autonomous":
+            problem = self._reengage_problem(inputs, now_s)
+            if problem is None:
+                self._set("autonomous", "autonomous engaged on request")
+                self._ramp_until_s = now_s + self.settings.reengage_ramp_s
+            else:
+                self.reason = f"autonomous refused: {problem}"
+
+        if self.mode == "autonomous":
+            problem = self._autonomy_problem(inputs, now_s)
+            if problem is not None:
+                self._set("hold", problem)
+        elif self.mode == "manual":
+            rc_problem = self._manual_rc_problem(inputs, now_s)
+            if rc_problem is not None:
+                self.is_failsafe_latched = True
+                self._set("hold", f"failsafe: {rc_problem} in manual")
+
+        return GateDecision(
+            mode=self.mode,
+            reason=self.reason,
+            is_failsafe_latched=self.is_failsafe_latched,
+            is_ramping=self.mode == "autonomous" and now_s < self._ramp_until_s,
+            is_changed=self.mode != previous_mode,
+            terminate_task=terminate,
+        )
+
+    def _set(self, mode: Mode, reason: str) -> None:
+        self.mode = mode
+        self.reason = reason
+
+    def _takeover_reason(self, inputs: GateInputs) -> str | None:
+        """A takeover is an edge: the RC switch or the flight controller going to manual."""
+        switch = inputs.rc.mode_switch if inputs.rc is not None else None
+        if switch == "manual" and self._previous_switch != "manual":
+            return "RC switch to manual"
+        if inputs.is_flight_controller_manual and not self._previous_flight_controller_manual:
+            return "pilot mode selected on the flight controller"
+        return None
+
+    def _switch_went_auto(self, inputs: GateInputs) -> bool:
+        switch = inputs.rc.mode_switch if inputs.rc is not None else None
+        return switch == "auto" and self._previous_switch == "manual"
+
+    def _remember_edges(self, inputs: GateInputs) -> None:
+        if inputs.rc is not None:
+            self._previous_switch = inputs.rc.mode_switch
+        self._previous_flight_controller_manual = inputs.is_flight_controller_manual
+
+
+def route(
+    decision: GateDecision, producers: Mapping[Mode, Callable[[], CommandType]]
+) -> CommandType:
+    """Build the command of the deciding source only: the others are never even computed."""
+    return producers[decision.mode]()
+
+
+def _limit(target: float, previous: float, max_step: float) -> float:
+    return previous + float(np.clip(target - previous, -max_step, max_step))
+
+
+class GroundCommandShaper:
+    """Rate-limits successive ground commands: the vehicle's limits, tighter while ramping.
+
+    Hold commands pass unchanged (braking at once is the safe thing) but are remembered, so
+    that a later autonomous command starts from them.
+    """
+
+    def __init__(self, limits: VehicleLimits, gate: GateSettings) -> None:
+        self.limits = limits
+        self.gate = gate
+        self._previous: GroundCommand | None = None
+
+    def shape(self, command: GroundCommand, dt_s: float, is_ramping: bool) -> GroundCommand:
+        """``command`` limited in speed and steering change over ``dt_s`` (s) since the last."""
+        previous = self._previous
+        if previous is not None and command.source != "hold" and dt_s > 0.0:
+            acceleration = (
+                self.gate.reengage_acceleration_m_s2
+                if is_ramping
+                else self.limits.max_acceleration_m_s2
+            )
+            steering_rate = (
+                self.gate.reengage_steering_rate_rad_s
+                if is_ramping
+                else self.limits.max_steering_rate_rad_s
+            )
+            command = GroundCommand(
+                stamp_s=command.stamp_s,
+                target_speed_m_s=_limit(
+                    command.target_speed_m_s, previous.target_speed_m_s, acceleration * dt_s
+                ),
+                steering_angle_rad=_limit(
+                    command.steering_angle_rad, previous.steering_angle_rad, steering_rate * dt_s
+                ),
+                gear=command.gear,
+                is_drive_enabled=command.is_drive_enabled,
+                brake_fraction=command.brake_fraction,
+                source=command.source,
+            )
+        self._previous = command
+        return command
+
+
+class AirSetpointShaper:
+    """While ramping, moves the setpoint from the last one at most ``reengage_air_speed_m_s``."""
+
+    def __init__(self, gate: GateSettings) -> None:
+        self.gate = gate
+        self._previous: FlightSetpoint | None = None
+
+    def reset(self, position_m: tuple[float, float, float]) -> None:
+        """Start the next ramp where the vehicle is (m): called when autonomy (re-)engages."""
+        self._previous = FlightSetpoint(stamp_s=0.0, position_m=position_m)
+
+    def shape(self, setpoint: FlightSetpoint, dt_s: float, is_ramping: bool) -> FlightSetpoint:
+        """``setpoint`` with its position step over ``dt_s`` (s) limited while ramping."""
+        previous = self._previous
+        if is_ramping and previous is not None and dt_s > 0.0:
+            start = np.asarray(previous.position_m)
+            step = np.asarray(setpoint.position_m) - start
+            max_step = self.gate.reengage_air_speed_m_s * dt_s
+            length = float(np.linalg.norm(step))
+            if length > max_step:
+                step *= max_step / length
+                setpoint = FlightSetpoint(
+                    stamp_s=setpoint.stamp_s,
+                    position_m=tuple(float(value) for value in start + step),  # type: ignore[arg-type]
+                    velocity_m_s=tuple(float(value) for value in step / dt_s),  # type: ignore[arg-type]
+                    yaw_rad=setpoint.yaw_rad,
+                    source=setpoint.source,
+                )
+        self._previous = setpoint
+        return setpoint
