@@ -40,6 +40,7 @@ from schemas.vehicle import (
     ModeStatus,
     OperatorModeCommand,
     RcInput,
+    SimulatorReport,
     VehicleState,
 )
 
@@ -95,6 +96,7 @@ def _key(service: str, name: str) -> str:
 
 # --- simulator (software in the loop) -----------------------------------------------------
 SIM_CLOCK = Topic(_key("sim", "clock"), ClockTick, 100.0)
+SIM_REPORT = Topic(_key("sim", "report"), SimulatorReport, 1.0, is_simulation_only=True)
 SIM_TRUTH = Topic(_key("sim", "truth"), VehicleState, 50.0, is_simulation_only=True)
 SIM_GPS = Topic(_key("sim", "gps"), GpsFix, 10.0, is_simulation_only=True)
 SIM_IMU = Topic(_key("sim", "imu"), ImuReading, 100.0, is_simulation_only=True)

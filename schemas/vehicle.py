@@ -133,3 +133,22 @@ class ModeStatus(Message):
     phase: Literal["idle", "ground", "takeoff", "air", "landing", "hold"]
     reason: Text
     is_failsafe_latched: bool = False
+
+
+class SimulatorReport(Message):
+    """Simulator -> bus (1 Hz): where its vehicle interfaces are, and what it ran into.
+
+    ``can_channel`` is what a VCU bridge opens with python-can's ``can_interface`` (a pty path
+    for slcan, ``vcan0`` for socketcan); ``mavlink_url`` is what an FCS bridge or a ground
+    station connects to. Collisions and geofence breaches are counted since start, with the
+    latest events (cell indices in the names).
+    """
+
+    stamp_s: Stamp
+    can_interface: Literal["slcan", "socketcan"]
+    can_channel: Annotated[str, msgspec.Meta(min_length=1, max_length=256)]
+    mavlink_url: Annotated[str, msgspec.Meta(min_length=1, max_length=256)]
+    speed_up: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 1.0
+    collision_count: Annotated[int, msgspec.Meta(ge=0)] = 0
+    geofence_breach_count: Annotated[int, msgspec.Meta(ge=0)] = 0
+    recent_events: Annotated[list[Name], msgspec.Meta(max_length=50)] = []

@@ -210,6 +210,12 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "ranges_m",
         [-1.0],
     ),
+    "SimulatorReport": (
+        {"stamp_s": 1.0, "can_interface": "slcan", "can_channel": "/dev/pts/3",
+         "mavlink_url": "udpout:127.0.0.1:14550"},
+        "can_interface",
+        "usb",
+    ),
     "VehicleState": (STATE, "mode", "swim"),
     "World": ({"name": "w", "size_m": [10.0, 10.0, 5.0], "resolution_m": 1.0}, "resolution_m", 0.0),
 }
