@@ -31,11 +31,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--world", required=True, help="world JSON file (design §5)")
     parser.add_argument("--start", required=True, type=_point, help="X,Y,Z start (m)")
     parser.add_argument("--goal", required=True, type=_point, help="X,Y,Z goal (m)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="KEY=VALUE",
-                        help="override a decision parameter, e.g. search.takeoff_threshold=40")
-    parser.add_argument("--planner", default="hybrid", choices=["hybrid", *PLANNERS],
-                        help="the patent's search (default) or a baseline")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a decision parameter, e.g. search.takeoff_threshold=40",
+    )
+    parser.add_argument(
+        "--planner",
+        default="hybrid",
+        choices=["hybrid", *PLANNERS],
+        help="the patent's search (default) or a baseline",
+    )
     parser.add_argument("--json", action="store_true", help="print the PlanResult as JSON")
     parser.add_argument("--png", help="draw the path over the world's top view and profile")
     parser.set_defaults(handler=run)
@@ -73,12 +82,16 @@ def run(arguments: argparse.Namespace) -> int:
             raise PlanError("invalid_world", f"cannot read {arguments.world}: {error}") from None
         except WorldError as error:
             raise PlanError("invalid_world", str(error)) from None
-        request = PlanRequest(start_m=arguments.start, goal_m=arguments.goal,
-                              parameters=_overrides(arguments.overrides))
+        request = PlanRequest(
+            start_m=arguments.start,
+            goal_m=arguments.goal,
+            parameters=_overrides(arguments.overrides),
+        )
         config = configured(DecisionConfig(), request)
         grid = grid_for(world, config)
-        planner_type = HybridPlanner if arguments.planner == "hybrid" else PLANNERS[
-            arguments.planner]
+        planner_type = (
+            HybridPlanner if arguments.planner == "hybrid" else PLANNERS[arguments.planner]
+        )
         result = planner_type(grid, config).plan(msgspec.structs.replace(request, parameters={}))
     except PlanError as error:
         print(json.dumps({"error": error.code, "detail": error.detail}))
@@ -104,8 +117,10 @@ def summary(result: PlanResult) -> str:
     ]
     for index, segment in enumerate(result.segments):
         first, last = segment.points_m[0], segment.points_m[-1]
-        lines.append(f"  {index}: {segment.mode:5s} {segment.length_m:7.1f} m  "
-                     f"{_text(first)} -> {_text(last)}")
+        lines.append(
+            f"  {index}: {segment.mode:5s} {segment.length_m:7.1f} m  "
+            f"{_text(first)} -> {_text(last)}"
+        )
     for point in result.takeoff_points_m:
         lines.append(f"  take-off at {_text(point)}")
     for point in result.landing_points_m:
@@ -132,14 +147,24 @@ def draw(world: World, grid: Grid, result: PlanResult) -> Figure:
         (result.landing_points_m, "v", "red", "landing"),
     ):
         if points:
-            top.scatter([p[0] for p in points], [p[1] for p in points], marker=marker,
-                        s=90, color=colour, edgecolor="black", zorder=5, label=label)
+            top.scatter(
+                [p[0] for p in points],
+                [p[1] for p in points],
+                marker=marker,
+                s=90,
+                color=colour,
+                edgecolor="black",
+                zorder=5,
+                label=label,
+            )
     handles, labels = top.get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
     if unique:
         top.legend(unique.values(), unique.keys(), loc="upper left")
-    top.set_title(f"{result.planner} plan on {world.name}: drive {result.length_m.drive_m:.0f} m, "
-                  f"fly {result.length_m.fly_m:.0f} m, {result.energy_j / 1000:.1f} kJ")
+    top.set_title(
+        f"{result.planner} plan on {world.name}: drive {result.length_m.drive_m:.0f} m, "
+        f"fly {result.length_m.fly_m:.0f} m, {result.energy_j / 1000:.1f} kJ"
+    )
     path = [point for segment in result.segments for point in segment.points_m]
     draw_side_profile(side, world, grid, path)
     if len(path) > 1:
