@@ -128,4 +128,9 @@ class CanTransport:
         """Stop the receive thread and shut the bus down."""
         self._stop.set()
         self._thread.join(timeout=2.0)
-        self._bus.shutdown()
+        try:
+            self._bus.shutdown()
+        except Exception as error:
+            # The far end may be gone already (an unplugged adapter, a closed pty): the
+            # bus is released either way, so record it rather than fail the shutdown.
+            self._count("send_errors", f"CAN shutdown: {error}")

@@ -149,7 +149,7 @@ class FcsBridge:
         self._setpoint: FlightSetpoint | None = None
         self._setpoint_received_s = 0.0
         self._hold_position_m: tuple[float, float, float] | None = None
-        self._is_landing_for_safety = False
+        self._is_holding = False
         self._next_heartbeat_s = 0.0
         self._next_setpoint_s = 0.0
         self._next_telemetry_request_s = 0.0
@@ -355,7 +355,10 @@ class FcsBridge:
             age = now_s - self._setpoint_received_s
             position_now = self._telemetry.position_m
             is_airborne = self._telemetry.landed_state in ("in_air", "takeoff")
-        if age <= self._settings.setpoint_timeout_s:
+        if self._is_holding and self._hold_position_m is not None:
+            position, velocity, yaw = self._hold_position_m, (0.0, 0.0, 0.0), setpoint.yaw_rad
+            self.counters["hold_setpoints_out"] += 1
+        elif age <= self._settings.setpoint_timeout_s:
             self._hold_position_m = None
             position, velocity, yaw = setpoint.position_m, setpoint.velocity_m_s, setpoint.yaw_rad
             self.counters["setpoints_out"] += 1
@@ -388,6 +391,21 @@ class FcsBridge:
                 return False
             self._setpoint = setpoint
             self._setpoint_received_s = now_s
+            self._is_holding = False
+            return True
+
+    def hold(self, now_s: float) -> bool:
+        """Hold where the vehicle is (a position target, kept until the next setpoint, with no
+        hover-then-land timeout: holding was asked for). False while not commanding."""
+        with self._changed:
+            if not self._is_commanding:
+                return False
+            position = self._telemetry.position_m
+            self._setpoint = FlightSetpoint(stamp_s=max(0.0, now_s), position_m=position)
+            self._setpoint_received_s = now_s
+            self._hold_position_m = position
+            self._is_holding = True
+            self.last_command_result = "hold: holding position"
             return True
 
     # --- commands (block the caller; not for the receive thread) -----------------------------

@@ -1,0 +1,97 @@
+"""The VCU bridge's bus shell: ground commands in, CAN frames at the DBC rate, state out.
+
+``python -m services.bridges.vcu_service --config FILE``. The CAN transport comes from
+``can`` (socketcan/slcan/virtual); with ``from_simulator`` the simulator's report names it.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import msgspec
+
+from landlib.vcu_dbc import VcuDatabase
+from runtime.config import ServiceConfig
+from runtime.service import ServiceContext, run_service
+from schemas import topics
+from schemas.vehicle import GroundCommand
+from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
+from services.bridges.simulator_discovery import wait_for_simulator
+from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
+
+
+class VcuServiceConfig(ServiceConfig):
+    """``command_timeout_s`` (s): no fresh command for this long -> the stop frame;
+    ``max_delta_counter``: status counter steps accepted (frames lost); ``from_simulator``:
+    take the CAN interface and channel from the simulator's report instead of ``can``."""
+
+    can: CanTransportConfig = msgspec.field(default_factory=CanTransportConfig)
+    command_timeout_s: float = 0.2
+    max_delta_counter: int = 2
+    from_simulator: bool = False
+    simulator_timeout_s: float = 30.0
+
+
+def main(context: ServiceContext[VcuServiceConfig]) -> None:
+    """Open the CAN bus, bridge until stopped, close it."""
+    config = context.config
+    can_config = config.can
+    if config.from_simulator:
+        report = wait_for_simulator(context, config.simulator_timeout_s)
+        if report is None:
+            context.log.error("no simulator report: cannot find the CAN channel")
+            raise SystemExit(1)
+        can_config = msgspec.structs.replace(
+            can_config, interface=report.can_interface, channel=report.can_channel
+        )
+    database = VcuDatabase()
+    bridge = VcuBridge(
+        database, VcuBridgeSettings(config.command_timeout_s, config.max_delta_counter)
+    )
+    lock = threading.Lock()
+    clock = context.clock
+
+    def on_frame(frame_id: int, data: bytes, now_s: float) -> None:
+        with lock:
+            bridge.on_frame(frame_id, data, now_s)
+
+    def on_command(command: GroundCommand) -> None:
+        with lock:
+            bridge.on_command(command, clock.now_s())
+
+    try:
+        bus = open_bus(can_config)
+    except Exception as error:  # python-can raises many types for a missing device
+        context.log.error("cannot open CAN", interface=can_config.interface, detail=str(error))
+        raise SystemExit(1) from None
+    transport = CanTransport(bus, on_frame, clock.now_s)
+    context.log.info("CAN open", interface=can_config.interface, channel=can_config.channel)
+    publisher = context.bus.publisher(topics.BRIDGE_GROUND_STATE)
+    context.bus.subscribe(topics.CONTROL_GROUND_COMMAND, on_command)
+
+    def step() -> None:
+        now = clock.now_s()
+        with lock:
+            frame_id, data = bridge.next_command_frame(now)
+            state = bridge.ground_state(now)
+        transport.send(frame_id, data)
+        publisher.put(state)
+        transport_faults = transport.faults()
+        faults = transport_faults + state.fault_codes
+        if transport_faults:
+            context.set_status("fault", "CAN transport failing", faults)
+            transport.clear_last_fault()
+        elif faults:
+            context.set_status("degraded", "VCU reports faults", faults)
+        else:
+            detail = "stop frame: no fresh command" if state.is_stop_commanded else "commanding"
+            context.set_status("ok", detail)
+
+    try:
+        context.rate_loop(1.0 / bridge.command_period_s, step)
+    finally:
+        transport.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_service("vcu_bridge", VcuServiceConfig, main))

@@ -1,0 +1,114 @@
+"""The simulator's bus shell: steps the simulation and publishes clock, truth and sensors.
+
+Topics are published at their registry rates in real time; stamps are simulation time, so
+with ``speed_up`` > 1 a subscriber sees more simulated seconds per message.
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+from runtime.config import ServiceConfig
+from runtime.service import ServiceContext
+from schemas import topics
+from schemas.status import ClockTick
+from schemas.vehicle import SimulatorReport
+from services.sim.simulation import RunningSimulation, Simulation, SimulatorError, SimulatorSettings
+
+PUBLISH_RATE_HZ = 100.0
+
+
+class SimServiceConfig(ServiceConfig):
+    """``simulator``: world, start, transports, physics and autopilot settings."""
+
+    simulator: SimulatorSettings = msgspec.field(default_factory=SimulatorSettings)
+
+
+def main(context: ServiceContext[SimServiceConfig]) -> None:
+    """Open the simulated vehicle's interfaces and publish until stopped."""
+    settings = context.config.simulator
+    if not context.config.is_simulation:
+        context.log.error("the simulator publishes simulation-only topics: set is_simulation=true")
+        raise SystemExit(2)
+    try:
+        simulation = Simulation(settings)
+    except SimulatorError as error:
+        context.log.error("cannot start the simulator", detail=str(error))
+        raise SystemExit(2) from None
+    running = RunningSimulation(simulation)
+    bus = context.bus
+    publishers = {
+        topic: bus.publisher(topic)
+        for topic in (
+            topics.SIM_CLOCK,
+            topics.SIM_TRUTH,
+            topics.SIM_GPS,
+            topics.SIM_IMU,
+            topics.SIM_MAGNETOMETER,
+            topics.SIM_BAROMETER,
+            topics.SIM_ULTRASONIC,
+            topics.SIM_AIRSPEED,
+            topics.SIM_REPORT,
+        )
+    }
+    context.log.info(
+        "simulator up",
+        world=simulation.world.name,
+        can_interface=simulation.can_interface,
+        can_channel=simulation.can_channel,
+        mavlink_url=simulation.autopilot.connection_url,
+    )
+    tick = 0
+    sensors = simulation.sensors
+    imu_dt_s = settings.speed_up / PUBLISH_RATE_HZ
+
+    def due(topic: topics.Topic) -> bool:
+        every = max(1, round(PUBLISH_RATE_HZ / topic.rate_hz))
+        return tick % every == 0
+
+    def step() -> None:
+        nonlocal tick
+        now = simulation.clock.now_s()
+        messages = [(topics.SIM_CLOCK, ClockTick(stamp_s=now, speed_factor=settings.speed_up))]
+        if due(topics.SIM_TRUTH):
+            messages.append((topics.SIM_TRUTH, simulation.truth()))
+        with simulation.lock:
+            state = simulation.physics.state
+            messages.append((topics.SIM_IMU, sensors.imu(now, imu_dt_s, state)))
+            if due(topics.SIM_GPS):
+                messages.append((topics.SIM_GPS, sensors.gps(now, state)))
+            if due(topics.SIM_MAGNETOMETER):
+                messages.append((topics.SIM_MAGNETOMETER, sensors.magnetometer(now, state)))
+            if due(topics.SIM_BAROMETER):
+                messages.append((topics.SIM_BAROMETER, sensors.barometer(now, state)))
+            if due(topics.SIM_ULTRASONIC):
+                messages.append((topics.SIM_ULTRASONIC, sensors.ultrasonic(now, state)))
+            if due(topics.SIM_AIRSPEED):
+                messages.append((topics.SIM_AIRSPEED, sensors.airspeed(now, state)))
+            if due(topics.SIM_REPORT):
+                report = SimulatorReport(
+                    stamp_s=now,
+                    can_interface=simulation.can_interface,  # type: ignore[arg-type]
+                    can_channel=simulation.can_channel,
+                    mavlink_url=simulation.autopilot.connection_url,
+                    speed_up=settings.speed_up,
+                    collision_count=state.collision_count,
+                    geofence_breach_count=state.geofence_breach_count,
+                    recent_events=list(state.events[-10:]),
+                )
+                messages.append((topics.SIM_REPORT, report))
+                if state.collision_count or state.geofence_breach_count:
+                    context.set_status(
+                        "degraded",
+                        f"{state.collision_count} collisions, "
+                        f"{state.geofence_breach_count} geofence breaches",
+                        [f"collision: {event}" for event in state.events[-5:]],
+                    )
+        for topic, message in messages:
+            publishers[topic].put(message)
+        tick += 1
+
+    try:
+        context.rate_loop(PUBLISH_RATE_HZ, step)
+    finally:
+        running.close()

@@ -1,0 +1,122 @@
+"""The simulator and both bridges as service processes on a real router: the bus end to end.
+
+The bridges find the simulator's pty and MAVLink port from its report (``from_simulator``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.vehicle import FlightState, GroundCommand, GroundState, SimulatorReport
+from tests.conftest import start_process, stop_process, wait_until
+
+
+def _start(module: str, endpoint: str, tmp_path: Path, *extra: str):  # type: ignore[no-untyped-def]
+    return start_process(
+        module,
+        "--set",
+        f"bus.connect=['{endpoint}']",
+        "--set",
+        "is_simulation=true",
+        *extra,
+        log_path=tmp_path / f"{module}.log",
+    )
+
+
+def _latest(bus: Bus, topic: topics.Topic) -> list[object]:
+    box: list[object] = []
+    bus.subscribe(topic, lambda message: box.append(message))
+    return box
+
+
+def test_sim_and_bridges_as_services(router_endpoint: str, tmp_path: Path) -> None:
+    processes = [
+        _start(
+            "services.sim",
+            router_endpoint,
+            tmp_path,
+            "--set",
+            "simulator.autopilot.ekf_ready_delay_s=1.0",
+        ),
+        _start(
+            "services.bridges.vcu_service",
+            router_endpoint,
+            tmp_path,
+            "--set",
+            "from_simulator=true",
+        ),
+        _start(
+            "services.bridges.fcs_service",
+            router_endpoint,
+            tmp_path,
+            "--set",
+            "from_simulator=true",
+        ),
+    ]
+    try:
+        with Bus.open(
+            BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
+        ) as bus:
+            reports = _latest(bus, topics.SIM_REPORT)
+            ground = _latest(bus, topics.BRIDGE_GROUND_STATE)
+            flight = _latest(bus, topics.BRIDGE_FLIGHT_STATE)
+            truth = _latest(bus, topics.SIM_TRUTH)
+            gps = _latest(bus, topics.SIM_GPS)
+            wait_until(lambda: reports, 20.0, "the simulator's report")
+            report = reports[-1]
+            assert isinstance(report, SimulatorReport)
+            print(
+                f"simulator: CAN {report.can_interface} {report.can_channel}, MAVLink {report.mavlink_url}"
+            )
+            wait_until(lambda: gps, 5.0, "simulated GPS")
+            wait_until(
+                lambda: (
+                    ground and isinstance(ground[-1], GroundState) and not ground[-1].fault_codes
+                ),
+                20.0,
+                "ground state without faults",
+            )
+            assert ground[-1].is_stop_commanded  # nobody commands yet: the stop frame
+            commands = bus.publisher(topics.CONTROL_GROUND_COMMAND)
+            stop = threading.Event()
+
+            def control() -> None:
+                while not stop.is_set():
+                    commands.put(
+                        GroundCommand(
+                            stamp_s=time.monotonic(), target_speed_m_s=2.0, steering_angle_rad=0.0
+                        )
+                    )
+                    stop.wait(0.02)
+
+            controller = threading.Thread(target=control, daemon=True)
+            controller.start()
+            try:
+                wait_until(lambda: ground[-1].speed_m_s > 1.0, 10.0, "speed over the bus")  # type: ignore[attr-defined]
+                wait_until(lambda: truth[-1].position_m[0] > 6.0, 5.0, "the vehicle moving")  # type: ignore[attr-defined]
+            finally:
+                stop.set()
+                controller.join()
+            wait_until(lambda: ground[-1].is_stop_commanded, 3.0, "stop frame after commands stop")  # type: ignore[attr-defined]
+            wait_until(
+                lambda: (
+                    flight
+                    and isinstance(flight[-1], FlightState)
+                    and flight[-1].is_connected
+                    and flight[-1].is_ready_to_arm
+                ),
+                20.0,
+                "flight state over the bus",
+            )
+    finally:
+        # Bridges first, then the simulator whose pty they hold.
+        codes = [stop_process(process) for process in reversed(processes)]
+    logs = {path.name: path.read_text()[-1500:] for path in tmp_path.glob("*.log")}
+    assert codes == [0, 0, 0], logs
