@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 from runtime.bus import Bus
@@ -73,7 +72,8 @@ def test_sim_and_bridges_as_services(router_endpoint: str, tmp_path: Path) -> No
             report = reports[-1]
             assert isinstance(report, SimulatorReport)
             print(
-                f"simulator: CAN {report.can_interface} {report.can_channel}, MAVLink {report.mavlink_url}"
+                f"simulator: CAN {report.can_interface} {report.can_channel},"
+                f" MAVLink {report.mavlink_url}"
             )
             wait_until(lambda: gps, 5.0, "simulated GPS")
             wait_until(
