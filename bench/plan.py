@@ -169,7 +169,7 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     worlds: list[tuple[str, World]] = []
     for path in sorted((ROOT / "worlds").glob("*.json")):
-        worlds.append((path.stem, decode_world(path.read_bytes())))
+        worlds.append((f"worlds/{path.stem}", decode_world(path.read_bytes())))
     for side, height in sizes:
         worlds.append((f"city{side}", city_world(side, height, SEED + side)))
     for name, world in worlds:

@@ -172,5 +172,10 @@ def draw(world: World, grid: Grid, result: PlanResult) -> Figure:
         for previous, point in zip(path, path[1:], strict=False):
             step = sum((a - b) ** 2 for a, b in zip(point, previous, strict=True)) ** 0.5
             distance.append(distance[-1] + step)
-        side.plot(distance, [point[2] for point in path], color="tab:orange", linewidth=2)
+        first = 0
+        for segment in result.segments:
+            last = first + len(segment.points_m)
+            side.plot(distance[first:last], [point[2] for point in path[first:last]],
+                      color=colours[segment.mode], linewidth=2)
+            first = last
     return figure
