@@ -9,6 +9,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -212,3 +213,25 @@ def test_random_and_damaged_mavlink_is_counted_and_valid_packets_still_parse() -
         finally:
             bridge.close()
             link.close()
+
+
+def test_speed_up_drives_the_simulation_clock_and_the_autopilot_timers() -> None:
+    autopilot = msgspec.structs.replace(FAST_AUTOPILOT, ekf_ready_delay_s=4.0)
+    settings = SimulatorSettings(start_m=(20.0, 20.0), speed_up=4.0, autopilot=autopilot)
+    running = RunningSimulation(Simulation(settings, FLAT))
+    link = MavlinkLink(running.simulation.autopilot.connection_url)
+    bridge = FcsBridge(link, FcsBridgeSettings())
+    bridge.start()
+    started = time.monotonic()
+    try:
+        # The bridge only needs heartbeats out for the autopilot to answer it.
+        wait_until(lambda: bridge.tick(time.monotonic()) or bridge.is_ready_to_arm(), 5.0, "ready")
+        elapsed = time.monotonic() - started
+        simulated = running.simulation.clock.now_s()
+    finally:
+        bridge.close()
+        link.close()
+        running.close()
+    print(f"EKF ready after {elapsed:.2f} s real, {simulated:.2f} s simulated (speed-up 4)")
+    assert simulated >= 4.0
+    assert elapsed < 2.5
