@@ -60,7 +60,9 @@ class MavlinkAutopilot:
         self._connection: Any = mavutil.mavlink_connection(
             url, source_system=1, source_component=1, dialect="ardupilotmega"
         )
-        self.port = int(self._connection.port.getsockname()[1])
+        # udpin binds ``port``; tcpin binds ``listen`` and accepts one client on it.
+        bound = getattr(self._connection, "listen", None) or self._connection.port
+        self.port = int(bound.getsockname()[1])
         self.url = url.rsplit(":", 1)[0] + f":{self.port}"
         self._intervals_s: dict[int, float] = {}
         self._next_send_s: dict[int, float] = {}

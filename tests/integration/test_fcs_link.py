@@ -235,3 +235,22 @@ def test_speed_up_drives_the_simulation_clock_and_the_autopilot_timers() -> None
     print(f"EKF ready after {elapsed:.2f} s real, {simulated:.2f} s simulated (speed-up 4)")
     assert simulated >= 4.0
     assert elapsed < 2.5
+
+
+def test_autopilot_on_tcp_like_ardupilot_sitl() -> None:
+    settings = SimulatorSettings(
+        start_m=(20.0, 20.0), mavlink_url="tcpin:127.0.0.1:0", autopilot=FAST_AUTOPILOT
+    )
+    running = RunningSimulation(Simulation(settings, FLAT))
+    url = running.simulation.autopilot.connection_url
+    assert url.startswith("tcp:127.0.0.1:")
+    link = MavlinkLink(url)
+    bridge = FcsBridge(link, FcsBridgeSettings())
+    bridge.start()
+    try:
+        wait_until(lambda: bridge.tick(time.monotonic()) or bridge.is_ready_to_arm(), 5.0, "ready")
+        assert bridge.mode == "STABILIZE"
+    finally:
+        bridge.close()
+        link.close()
+        running.close()
