@@ -48,7 +48,7 @@ class GroundMpcSettings(Settings):
     steering_command_weight: Weight = 1.0
     steering_change_weight: Weight = 50.0
     """Weight on the step-to-step change of the steering command (1/rad²): smoothness."""
-    max_iterations: Annotated[int, msgspec.Meta(ge=10, le=100000)] = 200
+    max_iterations: Annotated[int, msgspec.Meta(ge=10, le=100000)] = 4000
 
 
 class PurePursuitSettings(Settings):
@@ -56,6 +56,9 @@ class PurePursuitSettings(Settings):
 
     minimum_lookahead_m: PositiveMetres = 3.0
     lookahead_gain_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.8
+    speed_preview_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.5
+    """The target speed is the planned speed this far (s) ahead of the projection (the
+    motor's lag; and a plan that starts from rest would otherwise never start)."""
 
 
 class AirSettings(Settings):

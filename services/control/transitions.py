@@ -147,8 +147,16 @@ def _horizontal_distance(a: tuple[float, float, float], b: tuple[float, float, f
     return float(np.hypot(a[0] - b[0], a[1] - b[1]))
 
 
-def takeoff(settings: TransitionSettings, altitude_m: float, start_s: float) -> Transition:
-    """The take-off machine: stop, park, GUIDED, arm, climb to ``altitude_m`` (world z, m)."""
+def takeoff(
+    settings: TransitionSettings,
+    takeoff_point_m: tuple[float, float, float],
+    altitude_m: float,
+    start_s: float,
+) -> Transition:
+    """The take-off machine: stop, park, GUIDED, arm, climb to ``altitude_m`` (world z, m)
+    over ``takeoff_point_m``; the climb streams that point as the setpoint too, so that the
+    flight controller has a target the moment it leaves the ground."""
+    climb_target = (takeoff_point_m[0], takeoff_point_m[1], altitude_m)
     standing = GroundDemand(gear="drive", is_drive_enabled=True)
     parked = GroundDemand(gear="park", is_drive_enabled=False)
     steps = [
@@ -178,6 +186,7 @@ def takeoff(settings: TransitionSettings, altitude_m: float, start_s: float) -> 
             lambda i: i.position_m[2] >= altitude_m - settings.altitude_tolerance_m,
             action="takeoff",
             ground=parked,
+            hover_position_m=climb_target,
         ),
     ]
     return Transition("takeoff", steps, start_s, altitude_m)

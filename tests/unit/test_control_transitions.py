@@ -84,10 +84,10 @@ def run_through(
 
 
 def test_takeoff_step_by_step() -> None:
-    machine = takeoff(SETTINGS, altitude_m=8.0, start_s=0.0)
+    machine = takeoff(SETTINGS, (10.0, 5.0, 0.0), altitude_m=8.0, start_s=0.0)
     first = machine.step(0.0, ON_GROUND)
     assert first.ground is not None and first.ground.brake_fraction == 1.0
-    machine = takeoff(SETTINGS, altitude_m=8.0, start_s=0.0)
+    machine = takeoff(SETTINGS, (10.0, 5.0, 0.0), altitude_m=8.0, start_s=0.0)
     inputs, now_s = run_through(machine, ON_GROUND, TAKEOFF_PROGRESS)
     final = machine.step(now_s, inputs)
     assert final.status == "done" and machine.status == "done"
@@ -95,11 +95,12 @@ def test_takeoff_step_by_step() -> None:
 
 
 def test_takeoff_parks_with_drive_disabled_and_climbs_to_the_planned_height() -> None:
-    machine = takeoff(SETTINGS, altitude_m=8.0, start_s=0.0)
+    machine = takeoff(SETTINGS, (10.0, 5.0, 0.0), altitude_m=8.0, start_s=0.0)
     inputs, now_s = run_through(machine, ON_GROUND, TAKEOFF_PROGRESS, stop_before=4)
     output = machine.step(now_s, inputs)
     assert output.step == "climb" and output.flight_action == "takeoff"
     assert output.altitude_m == 8.0
+    assert output.hover_position_m == (10.0, 5.0, 8.0)
     assert output.ground is not None
     assert output.ground.gear == "park" and not output.ground.is_drive_enabled
 
@@ -107,7 +108,7 @@ def test_takeoff_parks_with_drive_disabled_and_climbs_to_the_planned_height() ->
 @pytest.mark.parametrize("failing", range(len(TAKEOFF_PROGRESS)))
 def test_each_takeoff_step_times_out_to_an_abort_naming_it(failing: int) -> None:
     name, changes, timeout_s, _action = TAKEOFF_PROGRESS[failing]
-    machine = takeoff(SETTINGS, altitude_m=8.0, start_s=0.0)
+    machine = takeoff(SETTINGS, (10.0, 5.0, 0.0), altitude_m=8.0, start_s=0.0)
     inputs, now_s = run_through(machine, ON_GROUND, TAKEOFF_PROGRESS, stop_before=failing)
     entered = machine.step(now_s, inputs)
     assert entered.step == name and entered.status == "running"
