@@ -28,6 +28,9 @@ from landlib.vcu_dbc import (
 )
 from schemas.vehicle import GroundCommand, GroundState
 
+E2E_FAULT_HOLD_S = 1.0
+"""A rejected status frame shows as a fault for this long (s), so a 1 Hz status sees it."""
+
 _FAULT_SIGNALS = {
     VCU_STATUS: {
         "FaultCommandTimeout": "vcu_command_timeout",
@@ -73,6 +76,7 @@ class VcuBridge:
             name: database.checker(name, settings.max_delta_counter) for name in STATUS_FRAMES
         }
         self._received = {name: _Received() for name in STATUS_FRAMES}
+        self._last_rejected_s = {name: -math.inf for name in STATUS_FRAMES}
         self._command: GroundCommand | None = None
         self._command_received_s = -math.inf
         self._is_stop_commanded = True
@@ -154,6 +158,7 @@ class VcuBridge:
         result = self._checkers[name].check(data, frame.crc, frame.counter, now_s)
         if not result.is_valid:
             self.counters[f"e2e_{result.value}"] += 1
+            self._last_rejected_s[name] = now_s
             return result
         self.counters["status_frames"] += 1
         self._received[name].signals = frame.signals
@@ -163,6 +168,8 @@ class VcuBridge:
         """Stale status streams and the faults the VCU, MCU and servo report."""
         faults = []
         for name in STATUS_FRAMES:
+            if now_s - self._last_rejected_s[name] <= E2E_FAULT_HOLD_S:
+                faults.append(f"{name.lower()}_e2e_error")
             if not self._checkers[name].is_fresh(now_s):
                 faults.append(f"{name.lower()}_timeout")
                 continue

@@ -19,6 +19,8 @@ from services.bridges.can_transport import CanTransport, CanTransportConfig, ope
 from services.bridges.simulator_discovery import wait_for_simulator
 from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
 
+TRANSPORT_FAULT_HOLD_S = 2.0
+
 
 class VcuServiceConfig(ServiceConfig):
     """``command_timeout_s`` (s): no fresh command for this long -> the stop frame;
@@ -69,6 +71,9 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
     publisher = context.bus.publisher(topics.BRIDGE_GROUND_STATE)
     context.bus.subscribe(topics.CONTROL_GROUND_COMMAND, on_command)
 
+    held_faults: list[str] = []
+    held_until = [-1.0]
+
     def step() -> None:
         now = clock.now_s()
         with lock:
@@ -77,12 +82,16 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
         transport.send(frame_id, data)
         publisher.put(state)
         transport_faults = transport.faults()
-        faults = transport_faults + state.fault_codes
         if transport_faults:
-            context.set_status("fault", "CAN transport failing", faults)
+            # Keep a transport fault visible for a while: the status heartbeat is slower
+            # than this loop, and one failed send must not vanish before it is seen.
+            held_faults[:] = transport_faults
+            held_until[0] = now + TRANSPORT_FAULT_HOLD_S
             transport.clear_last_fault()
-        elif faults:
-            context.set_status("degraded", "VCU reports faults", faults)
+        if now <= held_until[0]:
+            context.set_status("fault", "CAN transport failing", held_faults + state.fault_codes)
+        elif state.fault_codes:
+            context.set_status("degraded", "VCU reports faults", state.fault_codes)
         else:
             detail = "stop frame: no fresh command" if state.is_stop_commanded else "commanding"
             context.set_status("ok", detail)
