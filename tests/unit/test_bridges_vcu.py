@@ -127,6 +127,8 @@ def test_repeated_status_frame_is_rejected_and_counted() -> None:
     bridge.on_frame(*frames[0], now_s=0.0)
     bridge.on_frame(*frames[0], now_s=0.02)
     assert bridge.counters["e2e_repeated"] == 1
+    assert "vcu_status_e2e_error" in bridge.fault_codes(0.05)
+    assert "vcu_status_e2e_error" not in bridge.fault_codes(1.1)
 
 
 @settings(max_examples=300, deadline=None)
