@@ -1,6 +1,9 @@
 """``landair``: the command line. Each module of ``landair.commands`` adds its subcommands.
 
-A subcommand sets ``handler`` (``handler(arguments) -> exit code``) with ``set_defaults``.
+A module named like its subcommand (``plan.py`` adds ``plan``) has ``register(subparsers)``,
+which sets ``handler`` (``handler(arguments) -> exit code``) with ``set_defaults``. Only the
+module of the subcommand being run is imported, so ``landair status`` does not pay for
+numba, OMPL or matplotlib; ``--help`` imports them all to list them.
 Errors a user can make print one line naming the problem and exit non-zero.
 """
 
@@ -9,24 +12,35 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import sys
 from collections.abc import Sequence
 
 import landair.commands
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The parser with every subcommand module registered."""
-    parser = argparse.ArgumentParser(prog="landair", description=__doc__)
+def command_names() -> list[str]:
+    """The subcommand modules, by name."""
+    return sorted(info.name for info in pkgutil.iter_modules(landair.commands.__path__))
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every subcommand module registered (or just ``only``)."""
+    parser = argparse.ArgumentParser(
+        prog="landair", description="landair: the autonomy stack of a land-air flying car"
+    )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module_info in sorted(pkgutil.iter_modules(landair.commands.__path__), key=str):
-        module = importlib.import_module(f"landair.commands.{module_info.name}")
-        module.register(subparsers)
+    for name in command_names():
+        if only is None or name == only:
+            importlib.import_module(f"landair.commands.{name}").register(subparsers)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return its exit code."""
-    arguments = build_parser().parse_args(argv)
+    arguments_list = list(sys.argv[1:] if argv is None else argv)
+    first = arguments_list[0] if arguments_list else None
+    only = first if first in command_names() else None
+    arguments = build_parser(only).parse_args(arguments_list)
     return int(arguments.handler(arguments))
 
 
