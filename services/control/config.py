@@ -49,6 +49,8 @@ class GroundMpcSettings(Settings):
     steering_change_weight: Weight = 50.0
     """Weight on the step-to-step change of the steering command (1/rad²): smoothness."""
     max_iterations: Annotated[int, msgspec.Meta(ge=10, le=100000)] = 4000
+    tolerance: Annotated[float, msgspec.Meta(gt=0.0, le=0.1)] = 1e-3
+    """OSQP's absolute and relative tolerance: 1e-3 is centimetres and milliradians here."""
 
 
 class PurePursuitSettings(Settings):

@@ -26,7 +26,7 @@ from schemas.planning import Progress, TaskCommand, Trajectory
 from schemas.vehicle import FlightCommand, FlightSetpoint, GroundCommand, VehicleState
 from services.control.air_tracking import air_setpoint
 from services.control.config import ControlConfig
-from services.control.ground_mpc import GroundMpc
+from services.control.ground_mpc import GroundMpc, MpcResult
 from services.control.pure_pursuit import pure_pursuit
 from services.control.reference import Segment, TrajectoryReference, ground_preview
 from services.control.transitions import (
@@ -47,8 +47,8 @@ STEERING_COMMAND_LIMIT_RAD = 0.7
 class ExecutionOutput:
     """One cycle of execution: what to command (None: nothing of that kind) and how it goes.
 
-    ``tracking_error_m`` is set in the ground and air phases only; ``solve_time_s`` is the
-    ground MPC's wall time in this cycle.
+    ``tracking_error_m`` is set in the ground and air phases only; ``solve_time_s`` and
+    ``solve_cpu_time_s`` are the ground MPC's wall and CPU time in this cycle.
     """
 
     phase: Phase
@@ -60,6 +60,7 @@ class ExecutionOutput:
     tracking_error_m: float | None = None
     abort_reason: str | None = None
     solve_time_s: float | None = None
+    solve_cpu_time_s: float | None = None
     detail: str = ""
 
 
@@ -252,7 +253,7 @@ class Executor:
         measured = np.array(
             [position[0], position[1], state.yaw_rad, speed, state.steering_angle_rad]
         )
-        target_speed, steering, solve_time = self._ground_control(measured, segment)
+        target_speed, steering, result = self._ground_control(measured, segment)
         command = GroundCommand(
             stamp_s=now_s,
             target_speed_m_s=float(np.clip(target_speed, -5.0, 30.0)),
@@ -269,13 +270,14 @@ class Executor:
             progress=self._progress(now_s),
             replan=self._replan_check(now_s, error, execution.ground_replan_error_m),
             tracking_error_m=error,
-            solve_time_s=solve_time,
+            solve_time_s=result.solve_time_s if result else None,
+            solve_cpu_time_s=result.solve_cpu_time_s if result else None,
         )
 
     def _ground_control(
         self, measured: np.ndarray, segment: Segment
-    ) -> tuple[float, float, float | None]:
-        """Target speed (m/s), steering (rad) and the MPC's solve time (s) if it ran."""
+    ) -> tuple[float, float, MpcResult | None]:
+        """Target speed (m/s), steering (rad) and the MPC's result if it ran."""
         assert self.reference is not None
         limits = self.config.vehicle
         if self.mpc is not None:
@@ -289,7 +291,7 @@ class Executor:
                 float(measured[2]),
             )
             result = self.mpc.solve(measured, preview)
-            return result.target_speed_m_s, result.steering_rad, result.solve_time_s
+            return result.target_speed_m_s, result.steering_rad, result
         first = int(np.searchsorted(self.reference.t_s, self.progress_t_s))
         path = np.vstack(
             [

@@ -35,7 +35,9 @@ SOLVED_STATUSES = frozenset({"solved", "solved inaccurate"})
 class MpcResult:
     """One solve: the command to apply now, whether the QP was solved, and its wall time.
 
-    ``predicted_states`` ((N+1)×5) is the plan the command belongs to, for logs and tests.
+    ``solve_time_s`` is wall time, ``solve_cpu_time_s`` this thread's CPU time (they differ
+    when the process is preempted). ``predicted_states`` ((N+1)×5) is the plan the command
+    belongs to, for logs and tests.
     When the QP fails the command brakes as hard as allowed and keeps the steering.
     """
 
@@ -44,6 +46,7 @@ class MpcResult:
     is_solved: bool
     status: str
     solve_time_s: float
+    solve_cpu_time_s: float
     predicted_states: np.ndarray
 
 
@@ -100,8 +103,8 @@ class GroundMpc:
             warm_starting=True,
             polishing=False,
             max_iter=settings.max_iterations,
-            eps_abs=1e-4,
-            eps_rel=1e-4,
+            eps_abs=settings.tolerance,
+            eps_rel=settings.tolerance,
         )
 
     def _state(self, k: int) -> int:
@@ -125,52 +128,67 @@ class GroundMpc:
             if k < self.steps - 1:
                 pattern.add(base + 1, self._input(k + 1) + 1)
         size = self._variable_count
+        self._input_cost_values = self._input_cost_entries()
         self._cost_matrix, self._cost_order = pattern.matrix((size, size))
         self._cost_matrix.data[:] = self._cost_values(np.zeros(self.steps + 1))
+
+    def _position_weights(self, yaws: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The position-error weight ``[[xx, xy], [xy, yy]]`` for each reference yaw: the
+        along- and across-path weights turned into the world frame."""
+        s = self.settings
+        cosine, sine = np.cos(yaws), np.sin(yaws)
+        lon, lat = s.longitudinal_weight, s.lateral_weight
+        return (
+            lon * cosine**2 + lat * sine**2,
+            (lon - lat) * cosine * sine,
+            lon * sine**2 + lat * cosine**2,
+        )
 
     def _cost_values(self, yaws: np.ndarray) -> np.ndarray:
         """P's values in CSC order for reference yaws (N+1) (they orient the position error)."""
         s = self.settings
-        values: list[float] = []
-        for k in range(1, self.steps + 1):
-            cosine, sine = np.cos(yaws[k]), np.sin(yaws[k])
-            lon, lat = s.longitudinal_weight, s.lateral_weight
-            xx = lon * cosine**2 + lat * sine**2
-            xy = (lon - lat) * cosine * sine
-            yy = lon * sine**2 + lat * cosine**2
-            values += [2 * xx, 2 * xy, 2 * yy, 2 * s.yaw_weight, 2 * s.speed_weight]
-            values.append(2 * s.steering_weight)
+        xx, xy, yy = self._position_weights(yaws[1:])
+        constant = np.ones_like(xx)
+        states = 2 * np.column_stack(
+            [
+                xx,
+                xy,
+                yy,
+                s.yaw_weight * constant,
+                s.speed_weight * constant,
+                s.steering_weight * constant,
+            ]
+        )
+        return np.concatenate([states.ravel(), self._input_cost_values])[self._cost_order]
+
+    def _input_cost_entries(self) -> np.ndarray:
+        """P's input entries in pattern order: they do not change between solves."""
+        s = self.settings
         change = s.steering_change_weight
+        values: list[float] = []
         for k in range(self.steps):
+            terms = 2 if k < self.steps - 1 else 1  # δ_k is in the changes k and k + 1
             values.append(2 * s.speed_command_weight)
-            values.append(
-                2 * s.steering_command_weight + 2 * change * (2 if k < self.steps - 1 else 1)
-            )
+            values.append(2 * s.steering_command_weight + 2 * change * terms)
             if k < self.steps - 1:
                 values.append(-2 * change)
-        return np.asarray(values)[self._cost_order]
+        return np.asarray(values)
 
     def _linear_cost(self, preview: GroundPreview) -> np.ndarray:
         s = self.settings
-        q = np.zeros(self._variable_count)
-        for k in range(1, self.steps + 1):
-            cosine, sine = np.cos(preview.states[k, 2]), np.sin(preview.states[k, 2])
-            lon, lat = s.longitudinal_weight, s.lateral_weight
-            weight = np.array(
-                [
-                    [lon * cosine**2 + lat * sine**2, (lon - lat) * cosine * sine],
-                    [(lon - lat) * cosine * sine, lon * sine**2 + lat * cosine**2],
-                ]
-            )
-            base = self._state(k)
-            q[base : base + 2] = -2 * weight @ preview.states[k, :2]
-            q[base + 2] = -2 * s.yaw_weight * preview.states[k, 2]
-            q[base + 3] = -2 * s.speed_weight * preview.states[k, 3]
-            q[base + 4] = -2 * s.steering_weight * preview.states[k, 4]
-        for k in range(self.steps):
-            base = self._input(k)
-            q[base] = -2 * s.speed_command_weight * preview.inputs[k, 0]
-            q[base + 1] = -2 * s.steering_command_weight * preview.inputs[k, 1]
+        reference = preview.states[1:]
+        xx, xy, yy = self._position_weights(reference[:, 2])
+        states = -2 * np.column_stack(
+            [
+                xx * reference[:, 0] + xy * reference[:, 1],
+                xy * reference[:, 0] + yy * reference[:, 1],
+                s.yaw_weight * reference[:, 2],
+                s.speed_weight * reference[:, 3],
+                s.steering_weight * reference[:, 4],
+            ]
+        )
+        inputs = -2 * preview.inputs * np.array([s.speed_command_weight, s.steering_command_weight])
+        q = np.concatenate([np.zeros(STATE_SIZE), states.ravel(), inputs.ravel()])
         q[self._input(0) + 1] -= 2 * s.steering_change_weight * self._last_steering_command
         return q
 
@@ -245,6 +263,7 @@ class GroundMpc:
         """The command for the measured state ``[x, y, yaw, speed, steering]`` tracking
         ``preview`` (whose yaws must be unwrapped near the measured yaw)."""
         started = time.perf_counter()
+        started_cpu = time.thread_time()
         measured = np.asarray(measured, dtype=float)
         if measured.shape != (STATE_SIZE,) or not np.all(np.isfinite(measured)):
             raise ValueError(f"measured state must be 5 finite numbers, got {measured}")
@@ -291,6 +310,7 @@ class GroundMpc:
             is_solved=bool(is_solved),
             status=status,
             solve_time_s=time.perf_counter() - started,
+            solve_cpu_time_s=time.thread_time() - started_cpu,
             predicted_states=predicted,
         )
 

@@ -179,12 +179,11 @@ def ground_preview(
     velocities = reference.velocity_at(times)
     velocities[times >= end_t_s] = 0.0
     speeds = np.hypot(velocities[:, 0], velocities[:, 1])
-    yaws = np.empty(steps + 1)
-    previous = initial_yaw_rad
-    for k in range(steps + 1):
-        if speeds[k] > 0.1:
-            previous = float(np.arctan2(velocities[k, 1], velocities[k, 0]))
-        yaws[k] = previous
+    # Where the plan stands still the heading is the last one while moving (forward fill).
+    is_moving = speeds > 0.1
+    headings = np.where(is_moving, np.arctan2(velocities[:, 1], velocities[:, 0]), initial_yaw_rad)
+    last_moving = np.maximum.accumulate(np.where(is_moving, np.arange(steps + 1), -1))
+    yaws = np.where(last_moving >= 0, headings[np.maximum(last_moving, 0)], initial_yaw_rad)
     yaws = np.unwrap(yaws)
     yaws += 2.0 * np.pi * np.round((initial_yaw_rad - yaws[0]) / (2.0 * np.pi))
     distances = np.linalg.norm(np.diff(positions[:, :2], axis=0), axis=1)

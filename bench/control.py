@@ -1,0 +1,150 @@
+"""Benchmark of ground tracking: the LTV-MPC against pure pursuit on the standard route.
+
+Both controllers run in the same process, through the same execution code as the service
+(``services.control.execution``), at 50 Hz, on the same plant: the kinematic bicycle with
+actuator lag of ``services.control.plant``, deliberately *not* equal to the MPC's model
+(steering lag 0.2 s instead of 0.15 s, speed lag 0.35 s instead of 0.3 s) and with the
+command applied one control cycle late (bus and CAN latency). Prints per controller: MPC
+solve time p50/p95/max (wall clock, the whole solve: linearisation, QP update, OSQP) and
+its p95 in CPU time (without the time the process was preempted), the
+whole control step p50/p95, RMS and max cross-track error, distance to the goal at the end,
+and the time to finish, with the machine it ran on.
+
+    .venv/bin/python bench/control.py            # also: --laps N (repeat the route N times)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import casadi  # noqa: E402
+import msgspec  # noqa: E402
+
+from schemas.vehicle import VehicleState  # noqa: E402
+from services.control.config import ControlConfig  # noqa: E402
+from services.control.execution import Executor  # noqa: E402
+from services.control.plant import STANDARD_ROUTE, BicyclePlant, route_trajectory  # noqa: E402
+from services.control.transitions import TransitionInputs  # noqa: E402
+
+PERIOD_S = 0.02
+
+
+def machine() -> str:
+    """CPU model, core count, OS and library versions."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (
+        f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, "
+        f"Python {platform.python_version()}, numpy {np.__version__}, "
+        f"casadi {casadi.__version__}, osqp {metadata.version('osqp')}"
+    )
+
+
+def run(controller: str, laps: int) -> dict[str, float]:
+    """Drive the standard route ``laps`` times with ``controller``; the numbers."""
+    config = msgspec.structs.replace(ControlConfig(), ground_controller=controller)
+    executor = Executor(config)
+    trajectory = route_trajectory(STANDARD_ROUTE * laps)
+    executor.set_trajectory(trajectory)
+    plant = BicyclePlant(speed_time_constant_s=0.35, steering_time_constant_s=0.2)
+    pending = (0.0, 0.0)
+    errors: list[float] = []
+    solve_times: list[float] = []
+    solve_cpu_times: list[float] = []
+    step_times: list[float] = []
+    now_s = 0.0
+    for cycle in range(int(trajectory.samples[-1].t_s * 3 / PERIOD_S)):
+        now_s = cycle * PERIOD_S
+        state = VehicleState(
+            stamp_s=now_s,
+            position_m=(plant.x_m, plant.y_m, 0.0),
+            velocity_m_s=(
+                plant.speed_m_s * math.cos(plant.yaw_rad),
+                plant.speed_m_s * math.sin(plant.yaw_rad),
+                0.0,
+            ),
+            yaw_rad=math.remainder(plant.yaw_rad, 2 * math.pi),
+            steering_angle_rad=plant.steering_rad,
+            mode="drive",
+            is_airborne=False,
+        )
+        started = time.perf_counter()
+        output = executor.step(now_s, state, TransitionInputs(state.position_m, state.velocity_m_s))
+        step_times.append(time.perf_counter() - started)
+        if output.phase == "finished" or output.ground is None:
+            break
+        if output.tracking_error_m is not None:
+            errors.append(output.tracking_error_m)
+        if output.solve_time_s is not None and output.solve_cpu_time_s is not None:
+            solve_times.append(output.solve_time_s)
+            solve_cpu_times.append(output.solve_cpu_time_s)
+        plant.step(*pending, PERIOD_S)  # the previous cycle's command: one cycle of latency
+        pending = (output.ground.target_speed_m_s, output.ground.steering_angle_rad)
+    goal = trajectory.samples[-1].position_m
+    solve_ms = np.array(solve_times) * 1e3 if solve_times else np.array([math.nan])
+    solve_cpu_ms = np.array(solve_cpu_times) * 1e3 if solve_cpu_times else np.array([math.nan])
+    return {
+        "cycles": float(len(step_times)),
+        "solve_p50_ms": float(np.percentile(solve_ms, 50)),
+        "solve_p95_ms": float(np.percentile(solve_ms, 95)),
+        "solve_max_ms": float(np.max(solve_ms)),
+        "solve_cpu_p95_ms": float(np.percentile(solve_cpu_ms, 95)),
+        "step_p50_ms": float(np.percentile(step_times, 50) * 1e3),
+        "step_p95_ms": float(np.percentile(step_times, 95) * 1e3),
+        "rms_m": float(np.sqrt(np.mean(np.square(errors)))),
+        "max_m": float(np.max(errors)),
+        "goal_m": math.hypot(plant.x_m - goal[0], plant.y_m - goal[1]),
+        "finished_s": now_s if output.phase == "finished" else math.inf,
+        "planned_s": trajectory.samples[-1].t_s,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--laps", type=int, default=3, help="repeat the route this many times")
+    arguments = parser.parse_args()
+    print(f"machine: {machine()}, load average {os.getloadavg()[0]:.2f} at start")
+    length = sum(length for length, _ in STANDARD_ROUTE) * arguments.laps
+    print(
+        f"route: standard route x{arguments.laps} ({length:.0f} m; straights, R 15/10/8 m "
+        f"turns, S-bend), 50 Hz, plant lags 0.35/0.2 s vs model 0.3/0.15 s, 1 cycle latency"
+    )
+    header = (
+        "| controller | cycles | solve p50 ms | solve p95 ms | solve max ms | solve CPU p95 ms "
+        "| step p50 ms "
+        "| step p95 ms | cross-track RMS m | cross-track max m | goal error m | finished s "
+        "(planned) |"
+    )
+    print(header)
+    print("|" + "---|" * (header.count("|") - 1))
+    for controller in ("mpc", "pure_pursuit"):
+        r = run(controller, arguments.laps)
+        print(
+            f"| {controller} | {r['cycles']:.0f} | {r['solve_p50_ms']:.2f} | "
+            f"{r['solve_p95_ms']:.2f} | {r['solve_max_ms']:.2f} | {r['solve_cpu_p95_ms']:.2f} | "
+            f"{r['step_p50_ms']:.2f} | "
+            f"{r['step_p95_ms']:.2f} | {r['rms_m']:.3f} | {r['max_m']:.3f} | {r['goal_m']:.2f} | "
+            f"{r['finished_s']:.1f} ({r['planned_s']:.1f}) |"
+        )
+
+
+if __name__ == "__main__":
+    main()
