@@ -29,7 +29,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import casadi  # noqa: E402
 import msgspec  # noqa: E402
 
 from schemas.vehicle import VehicleState  # noqa: E402
@@ -54,7 +53,7 @@ def machine() -> str:
     return (
         f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, "
         f"Python {platform.python_version()}, numpy {np.__version__}, "
-        f"casadi {casadi.__version__}, osqp {metadata.version('osqp')}"
+        f"casadi {metadata.version('casadi')}, osqp {metadata.version('osqp')}"
     )
 
 
