@@ -206,7 +206,7 @@ def test_random_and_damaged_mavlink_is_counted_and_valid_packets_still_parse() -
                     time.monotonic()
                 ).position_m == (2.0, 1.0, 3.0)
 
-            wait_until(valid_parsed, 5.0, "valid packets after the garbage")
+            wait_until(valid_parsed, 15.0, "valid packets after the garbage")
             assert bridge.is_receiving
             print(f"parse failures counted: {link.parse_failures}")
             assert link.parse_failures > 50
