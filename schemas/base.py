@@ -32,6 +32,7 @@ Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 """A float that is finite and inside a sane range (JSON has no NaN; this bounds the rest)."""
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=1e12)]
 Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e12)]
+PositiveInteger = Annotated[int, msgspec.Meta(ge=1, le=2**53)]
 Stamp = Annotated[float, msgspec.Meta(ge=0.0)]
 """Seconds on the sender's clock (monotonic or simulation clock), never wall time."""
 Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]

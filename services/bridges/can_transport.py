@@ -15,6 +15,8 @@ from typing import Literal
 import can
 import msgspec
 
+from schemas.base import PositiveInteger
+
 FrameHandler = Callable[[int, bytes, float], None]
 """Called with (arbitration id, data, receive time from the transport's clock) per frame."""
 
@@ -25,7 +27,7 @@ class CanTransportConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unkno
 
     interface: Literal["socketcan", "slcan", "virtual"] = "socketcan"
     channel: str = "can0"
-    bitrate: int = 500_000
+    bitrate: PositiveInteger = 500_000
 
 
 def open_bus(config: CanTransportConfig) -> can.BusABC:

@@ -22,6 +22,7 @@ from typing import Literal, Protocol
 
 import msgspec
 
+from schemas.base import Positive, PositiveInteger
 from schemas.vehicle import FlightSetpoint, FlightState
 from services.bridges import frames
 from services.bridges.mavlink_link import (
@@ -89,14 +90,14 @@ class Link(Protocol):
 class FcsBridgeSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Timing (s), rates (Hz) and the autopilot's local origin in the world (ENU m)."""
 
-    command_timeout_s: float = 1.5
-    command_attempts: int = 3
-    telemetry_rate_hz: float = 10.0
-    setpoint_rate_hz: float = 20.0
-    setpoint_timeout_s: float = 0.5
-    hover_then_land_s: float = 10.0
-    heartbeat_period_s: float = 1.0
-    link_timeout_s: float = 3.0
+    command_timeout_s: Positive = 1.5
+    command_attempts: PositiveInteger = 3
+    telemetry_rate_hz: Positive = 10.0
+    setpoint_rate_hz: Positive = 20.0
+    setpoint_timeout_s: Positive = 0.5
+    hover_then_land_s: Positive = 10.0
+    heartbeat_period_s: Positive = 1.0
+    link_timeout_s: Positive = 3.0
     origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 

@@ -15,6 +15,7 @@ import msgspec
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from schemas import topics
+from schemas.base import Positive, PositiveInteger
 from schemas.vehicle import FlightCommand, FlightSetpoint
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.mavlink_link import MavlinkLink
@@ -29,13 +30,13 @@ class FcsServiceConfig(ServiceConfig):
     how long an ``arm`` waits for the EKF; ``from_simulator``: take the URL from the simulator."""
 
     url: str = "udpout:127.0.0.1:14550"
-    system_id: int = 255
-    component_id: int = 191
-    target_system: int = 1
-    ready_timeout_s: float = 90.0
+    system_id: PositiveInteger = 255
+    component_id: PositiveInteger = 191
+    target_system: PositiveInteger = 1
+    ready_timeout_s: Positive = 90.0
     fcs: FcsBridgeSettings = msgspec.field(default_factory=FcsBridgeSettings)
     from_simulator: bool = False
-    simulator_timeout_s: float = 30.0
+    simulator_timeout_s: Positive = 30.0
 
 
 def _execute(bridge: FcsBridge, command: FlightCommand, config: FcsServiceConfig) -> None:

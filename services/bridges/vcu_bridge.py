@@ -26,6 +26,7 @@ from landlib.vcu_dbc import (
     FrameError,
     VcuDatabase,
 )
+from schemas.base import Positive, PositiveInteger
 from schemas.vehicle import GroundCommand, GroundState
 
 E2E_FAULT_HOLD_S = 1.0
@@ -56,8 +57,8 @@ class VcuBridgeSettings:
     """``command_timeout_s``: how old (s) the last command may be before the stop frame;
     ``max_delta_counter``: counter steps a status frame may jump (frames lost) and pass."""
 
-    command_timeout_s: float = 0.2
-    max_delta_counter: int = 2
+    command_timeout_s: Positive = 0.2
+    max_delta_counter: PositiveInteger = 2
 
 
 @dataclass

@@ -14,6 +14,7 @@ from landlib.vcu_dbc import VcuDatabase
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from schemas import topics
+from schemas.base import Positive, PositiveInteger
 from schemas.vehicle import GroundCommand
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
 from services.bridges.simulator_discovery import wait_for_simulator
@@ -28,10 +29,10 @@ class VcuServiceConfig(ServiceConfig):
     take the CAN interface and channel from the simulator's report instead of ``can``."""
 
     can: CanTransportConfig = msgspec.field(default_factory=CanTransportConfig)
-    command_timeout_s: float = 0.2
-    max_delta_counter: int = 2
+    command_timeout_s: Positive = 0.2
+    max_delta_counter: PositiveInteger = 2
     from_simulator: bool = False
-    simulator_timeout_s: float = 30.0
+    simulator_timeout_s: Positive = 30.0
 
 
 def main(context: ServiceContext[VcuServiceConfig]) -> None:

@@ -29,6 +29,7 @@ from typing import Literal
 import msgspec
 import numpy as np
 
+from schemas.base import Positive, PositiveInteger
 from services.sim.physics import Physics
 
 
@@ -67,21 +68,21 @@ class LandedState(enum.IntEnum):
 class AutopilotSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Parameters in ArduPilot's spirit; times in s, speeds in m/s, heights in m."""
 
-    ekf_ready_delay_s: float = 5.0
-    guided_timeout_s: float = 3.0
+    ekf_ready_delay_s: Positive = 5.0
+    guided_timeout_s: Positive = 3.0
     gcs_failsafe: Literal["off", "rtl", "land"] = "land"
-    gcs_timeout_s: float = 5.0
-    gcs_system_id: int = 255
+    gcs_timeout_s: Positive = 5.0
+    gcs_system_id: PositiveInteger = 255
     rc_failsafe: Literal["off", "rtl", "land"] = "rtl"
-    battery_low_fraction: float = 0.2
-    battery_critical_fraction: float = 0.1
-    horizontal_speed_m_s: float = 5.0
-    climb_speed_m_s: float = 2.5
-    descent_speed_m_s: float = 1.5
-    land_speed_m_s: float = 1.0
-    rtl_altitude_m: float = 15.0
-    position_gain_per_s: float = 1.0
-    velocity_gain_per_s: float = 2.5
+    battery_low_fraction: Positive = 0.2
+    battery_critical_fraction: Positive = 0.1
+    horizontal_speed_m_s: Positive = 5.0
+    climb_speed_m_s: Positive = 2.5
+    descent_speed_m_s: Positive = 1.5
+    land_speed_m_s: Positive = 1.0
+    rtl_altitude_m: Positive = 15.0
+    position_gain_per_s: Positive = 1.0
+    velocity_gain_per_s: Positive = 2.5
 
 
 @dataclass

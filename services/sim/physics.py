@@ -24,6 +24,7 @@ import msgspec
 import numpy as np
 
 from landlib.world import Grid
+from schemas.base import Positive
 
 GRAVITY_M_S2 = 9.80665
 
@@ -31,32 +32,32 @@ GRAVITY_M_S2 = 9.80665
 class VehicleParameters(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Model parameters, SI units; defaults describe a two-seat flying car of 800 kg."""
 
-    mass_kg: float = 800.0
-    wheelbase_m: float = 2.6
-    wheel_radius_m: float = 0.3
-    gear_ratio: float = 8.0
-    max_speed_m_s: float = 15.0
-    max_reverse_speed_m_s: float = 3.0
+    mass_kg: Positive = 800.0
+    wheelbase_m: Positive = 2.6
+    wheel_radius_m: Positive = 0.3
+    gear_ratio: Positive = 8.0
+    max_speed_m_s: Positive = 15.0
+    max_reverse_speed_m_s: Positive = 3.0
     max_acceleration_m_s2: float = 3.0
     max_braking_m_s2: float = 6.0
-    motor_time_constant_s: float = 0.4
-    max_steering_rad: float = 0.6
-    max_steering_rate_rad_s: float = 0.8
-    steering_time_constant_s: float = 0.15
-    rolling_resistance: float = 0.015
-    drivetrain_efficiency: float = 0.85
-    motor_torque_constant_nm_a: float = 0.8
-    max_tilt_rad: float = 0.45
-    thrust_to_weight: float = 1.8
-    max_horizontal_speed_m_s: float = 12.0
-    max_climb_rate_m_s: float = 3.0
-    max_descent_rate_m_s: float = 2.0
-    drag_coefficient_per_m: float = 0.004
+    motor_time_constant_s: Positive = 0.4
+    max_steering_rad: Positive = 0.6
+    max_steering_rate_rad_s: Positive = 0.8
+    steering_time_constant_s: Positive = 0.15
+    rolling_resistance: Positive = 0.015
+    drivetrain_efficiency: Positive = 0.85
+    motor_torque_constant_nm_a: Positive = 0.8
+    max_tilt_rad: Positive = 0.45
+    thrust_to_weight: Positive = 1.8
+    max_horizontal_speed_m_s: Positive = 12.0
+    max_climb_rate_m_s: Positive = 3.0
+    max_descent_rate_m_s: Positive = 2.0
+    drag_coefficient_per_m: Positive = 0.004
     """Quadratic drag as acceleration per (speed²): a = -k·|v|·v (1/m)."""
-    hover_power_w: float = 45_000.0
-    battery_capacity_j: float = 1.8e8
+    hover_power_w: Positive = 45_000.0
+    battery_capacity_j: Positive = 1.8e8
     """50 kWh."""
-    ground_power_w: float = 300.0
+    ground_power_w: Positive = 300.0
     """Electronics and cooling, drawn in both modes (W)."""
 
 

@@ -14,6 +14,7 @@ import msgspec
 import numpy as np
 
 from landlib.world import Grid
+from schemas.base import Positive, PositiveInteger
 from schemas.sensors import (
     AirspeedReading,
     BarometerReading,
@@ -32,17 +33,17 @@ _EARTH_FIELD_ENU_UT = np.array([0.0, 33.0, -35.0])
 class SensorNoise(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Standard deviations of the sensor noise, and the ultrasonic geometry."""
 
-    gps_position_m: float = 0.5
-    gps_velocity_m_s: float = 0.1
+    gps_position_m: Positive = 0.5
+    gps_velocity_m_s: Positive = 0.1
     imu_acceleration_m_s2: float = 0.05
-    imu_angular_rate_rad_s: float = 0.005
-    magnetometer_ut: float = 0.5
-    barometer_altitude_m: float = 0.3
-    airspeed_m_s: float = 0.2
-    ultrasonic_m: float = 0.02
-    ultrasonic_max_range_m: float = 5.0
+    imu_angular_rate_rad_s: Positive = 0.005
+    magnetometer_ut: Positive = 0.5
+    barometer_altitude_m: Positive = 0.3
+    airspeed_m_s: Positive = 0.2
+    ultrasonic_m: Positive = 0.02
+    ultrasonic_max_range_m: Positive = 5.0
     ultrasonic_bearings_rad: tuple[float, ...] = (0.0, 0.785398, -0.785398, 3.141593)
-    seed: int = 1
+    seed: PositiveInteger = 1
 
 
 class SensorSuite:

@@ -18,6 +18,7 @@ import msgspec
 from landlib.vcu_dbc import VcuDatabase
 from landlib.world import Grid, rasterise
 from runtime.clock import SimulationClock
+from schemas.base import Positive
 from schemas.vehicle import VehicleState
 from schemas.world import World, WorldError, decode_world
 from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
@@ -41,12 +42,12 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     world_path: str = "worlds/river.json"
     start_m: tuple[float, float] = (5.0, 5.0)
     start_yaw_rad: float = 0.0
-    vehicle_radius_m: float = 1.0
+    vehicle_radius_m: Positive = 1.0
     can_transport: Literal["auto", "slcan", "socketcan"] = "auto"
     can_channel: str = "vcan0"
     mavlink_url: str = "udpin:127.0.0.1:0"
-    physics_rate_hz: float = 100.0
-    speed_up: float = 1.0
+    physics_rate_hz: Positive = 100.0
+    speed_up: Positive = 1.0
     vehicle: VehicleParameters = msgspec.field(default_factory=VehicleParameters)
     autopilot: AutopilotSettings = msgspec.field(default_factory=AutopilotSettings)
     sensors: SensorNoise = msgspec.field(default_factory=SensorNoise)
