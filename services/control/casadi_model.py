@@ -48,12 +48,12 @@ class BicycleModel:
         k4 = derivative(state + step_s * k3)
         following = state + step_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         self._step = casadi.Function("step", [state, control], [following])
-        jacobians = casadi.Function(
-            "jacobians",
-            [state, control],
-            [following, casadi.jacobian(following, state), casadi.jacobian(following, control)],
-        )
-        self._linearise = jacobians.map(horizon_steps)
+        a = casadi.jacobian(following, state)
+        b = casadi.jacobian(following, control)
+        offset = following - casadi.mtimes(a, state) - casadi.mtimes(b, control)
+        # One column per point, [vec(A); vec(B); c]: a single conversion to numpy per solve.
+        affine = casadi.vertcat(casadi.vec(a), casadi.vec(b), offset)
+        self._linearise = casadi.Function("affine", [state, control], [affine]).map(horizon_steps)
         self.horizon_steps = horizon_steps
 
     def step(self, state: np.ndarray, control: np.ndarray) -> np.ndarray:
@@ -65,13 +65,10 @@ class BicycleModel:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Affine models about ``states`` (N×5) and ``controls`` (N×2): A (N×5×5), B (N×5×2),
         c (N×5), such that the next state ≈ A x + B u + c near each point."""
-        following, a_flat, b_flat = self._linearise(states.T, controls.T)
-        following = np.asarray(following).T
+        columns = np.asarray(self._linearise(states.T, controls.T)).T
         n = self.horizon_steps
-        # map() concatenates the Jacobians column-wise: one 5×5 (5×2) block per point.
-        a = np.asarray(a_flat).reshape(STATE_SIZE, n, STATE_SIZE).transpose(1, 0, 2)
-        b = np.asarray(b_flat).reshape(STATE_SIZE, n, INPUT_SIZE).transpose(1, 0, 2)
-        offset = (
-            following - np.einsum("nij,nj->ni", a, states) - np.einsum("nij,nj->ni", b, controls)
-        )
-        return a, b, offset
+        a_size, b_size = STATE_SIZE * STATE_SIZE, STATE_SIZE * INPUT_SIZE
+        # casadi.vec stacks columns: reshape in Fortran order to get the matrices back.
+        a = columns[:, :a_size].reshape(n, STATE_SIZE, STATE_SIZE, order="F")
+        b = columns[:, a_size : a_size + b_size].reshape(n, STATE_SIZE, INPUT_SIZE, order="F")
+        return a, b, columns[:, a_size + b_size :]

@@ -153,3 +153,24 @@ def test_projection_is_monotone_and_segments_are_found() -> None:
     assert reference.project(np.array([1.0, 0.0, 0.0]), 3.0, 5.0).t_s >= 3.0
     with pytest.raises(ValueError, match="strictly increase"):
         TrajectoryReference(Trajectory(plan_id="p", samples=[samples[1], samples[0]], stamp_s=0.0))
+
+
+def test_the_casadi_linearisation_matches_finite_differences() -> None:
+    from services.control.casadi_model import BicycleModel
+
+    model = BicycleModel(2.6, 0.3, 0.15, 0.1, horizon_steps=2)
+    states = np.array([[0.0, 0.0, 0.1, 5.0, 0.1], [1.0, 2.0, 0.5, 3.0, -0.2]])
+    controls = np.array([[5.0, 0.1], [2.0, 0.3]])
+    a, b, offset = model.linearise(states, controls)
+    for k in range(2):
+        following = model.step(states[k], controls[k])
+        step = 1e-6
+        numeric_a = np.column_stack(
+            [(model.step(states[k] + step * e, controls[k]) - following) / step for e in np.eye(5)]
+        )
+        numeric_b = np.column_stack(
+            [(model.step(states[k], controls[k] + step * e) - following) / step for e in np.eye(2)]
+        )
+        assert np.allclose(a[k], numeric_a, atol=1e-5)
+        assert np.allclose(b[k], numeric_b, atol=1e-5)
+        assert np.allclose(a[k] @ states[k] + b[k] @ controls[k] + offset[k], following)
