@@ -1,0 +1,129 @@
+"""The control service's cycle without the bus: a fake bus records what would be published."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+from runtime.clock import SimulationClock
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.vehicle import OperatorModeCommand, RcInput, VehicleState
+from services.control.config import ControlConfig
+from services.control.service import ControlLoop, Inputs
+from tests.unit.test_control_execution import hybrid_trajectory
+
+
+class RecordingPublisher:
+    def __init__(self, sink: list[Any]) -> None:
+        self.sink = sink
+
+    def put(self, message: Any) -> None:
+        self.sink.append(message)
+
+
+class FakeBus:
+    def __init__(self) -> None:
+        self.published: dict[str, list[Any]] = defaultdict(list)
+
+    def publisher(self, topic: topics.Topic) -> RecordingPublisher:
+        return RecordingPublisher(self.published[topic.key_template])
+
+
+class FakeContext:
+    def __init__(self) -> None:
+        self.bus = FakeBus()
+        self.clock = SimulationClock()
+        self.log = EventLogger("control-test", "warning")
+        self.status: tuple[str, str] = ("starting", "")
+
+    def set_status(self, state: str, detail: str = "", faults: object = ()) -> None:
+        self.status = (state, detail)
+
+
+def state(now_s: float, x_m: float = 0.0, z_m: float = 0.0, y_m: float = 0.0) -> VehicleState:
+    return VehicleState(
+        stamp_s=now_s,
+        position_m=(x_m, y_m, z_m),
+        velocity_m_s=(0.0, 0.0, 0.0),
+        yaw_rad=0.0,
+        mode="fly" if z_m > 0 else "drive",
+        is_airborne=z_m > 0,
+    )
+
+
+def rc(switch: str) -> RcInput:
+    return RcInput(stamp_s=0.0, throttle=0.5, steering=0.0, mode_switch=switch, is_signal_ok=True)
+
+
+def setup(
+    z_m: float = 0.0, x_m: float = 0.0, y_m: float = 0.0
+) -> tuple[FakeContext, ControlLoop, Inputs]:
+    context = FakeContext()
+    loop = ControlLoop(ControlConfig(), context)  # type: ignore[arg-type]
+    inputs = Inputs()
+    inputs.trajectory = hybrid_trajectory()
+    inputs.keep(inputs.state, state(0.0, x_m, z_m, y_m), 0.0)
+    inputs.keep(inputs.rc, rc("auto"), 0.0)
+    inputs.requests.append(
+        OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="test")
+    )
+    return context, loop, inputs
+
+
+def cycle(context: FakeContext, loop: ControlLoop, inputs: Inputs, now_s: float) -> None:
+    context.clock.advance_to(now_s)
+    inputs.keep(inputs.state, inputs.state.message, now_s)
+    inputs.keep(inputs.rc, inputs.rc.message, now_s)
+    loop.step(inputs)
+
+
+def published(context: FakeContext, topic: topics.Topic) -> list[Any]:
+    return context.bus.published[topic.key_template]
+
+
+def test_rc_takeover_switches_the_very_next_command_to_manual() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+    ground = published(context, topics.CONTROL_GROUND_COMMAND)
+    assert ground[-1].source == "autonomous"
+    inputs.keep(inputs.rc, rc("manual"), 0.04)
+    cycle(context, loop, inputs, 0.04)
+    assert ground[-1].source == "manual"
+    tasks = published(context, topics.DECISION_TASK)
+    assert [task.action for task in tasks] == ["terminate"]
+    modes = published(context, topics.CONTROL_MODE)
+    assert modes[-1].mode == "manual" and "takeover" in modes[-1].reason
+
+
+def test_stale_state_holds_and_brakes() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+    context.clock.advance_to(1.0)
+    inputs.keep(inputs.rc, inputs.rc.message, 1.0)
+    loop.step(inputs)  # the state was last received at 0.02 s
+    command = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
+    assert command.source == "hold" and command.brake_fraction == 1.0
+    assert published(context, topics.CONTROL_MODE)[-1].phase == "hold"
+
+
+def test_a_transition_abort_latches_the_failsafe() -> None:
+    context, loop, inputs = setup(x_m=20.0)  # at the take-off point: the take-off starts
+    for step in range(1, 700):
+        cycle(context, loop, inputs, step * 0.02)  # no bridge feedback: "park" times out
+    modes = published(context, topics.CONTROL_MODE)
+    assert modes[-1].mode == "hold" and modes[-1].is_failsafe_latched
+    assert "park timed out" in modes[-1].reason
+    assert context.status[0] == "degraded"
+
+
+def test_manual_in_the_air_releases_the_flight_controller() -> None:
+    context, loop, inputs = setup(z_m=8.0, x_m=35.0, y_m=2.5)
+    cycle(context, loop, inputs, 0.02)
+    assert published(context, topics.CONTROL_FLIGHT_SETPOINT)[-1].source == "autonomous"
+    inputs.keep(inputs.rc, rc("manual"), 0.04)
+    cycle(context, loop, inputs, 0.04)
+    actions = [command.action for command in published(context, topics.CONTROL_FLIGHT_COMMAND)]
+    assert actions[-1] == "release"
+    ground = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
+    assert ground.source == "manual" and ground.gear == "park"
