@@ -58,7 +58,7 @@ class Variant:
     def name(self) -> str:
         """A short label for summaries and plots."""
         return (
-            f"{self.index}-{self.drive_planner}+{self.fly_planner}"
+            f"{self.index}-{self.drive_planner}_{self.fly_planner}"
             f"-c{self.extra_clearance_m:g}-s{self.speed_scale:g}"
         )
 
@@ -94,6 +94,8 @@ class CandidateFailure(Exception):
         super().__init__(reason)
         self.verdict = verdict
         self.reason = reason
+        self.segment: int | None = None
+        """Index of the segment that could not be realised (set by ``build_candidate``)."""
 
 
 @dataclass
@@ -171,12 +173,13 @@ def build_candidate(
     segments = indices.segments
     for number, segment in enumerate(segments):
         following = segments[number + 1] if number + 1 < len(segments) else None
-        if segment.mode == "drive":
-            new_phases, path = _drive(number, segment, following, position, velocity, yaw,
-                                      variant, context, memo)
-        else:
-            new_phases, path = _fly(number, segment, following, position, velocity, yaw,
-                                    variant, context, memo)
+        realise = _drive if segment.mode == "drive" else _fly
+        try:
+            new_phases, path = realise(number, segment, following, position, velocity, yaw,
+                                       variant, context, memo)
+        except CandidateFailure as failure:
+            failure.segment = number
+            raise
         if path is not None:
             paths.append(path)
         for phase in new_phases:
@@ -185,7 +188,7 @@ def build_candidate(
             velocity = phase.velocity_m_s[-1]
             yaw = float(phase.yaw_rad[-1])
     if not phases:
-        raise CandidateFailure("failed", "motion indices hold no distance to travel")
+        raise CandidateFailure("failed", "failed: motion indices hold no distance to travel")
     return _concatenate(phases, variant, time.perf_counter() - started, paths)
 
 
@@ -245,7 +248,7 @@ def _plan_drive(number, segment, following, position, yaw, variant, context):
     if not is_valid(position[0], position[1], yaw):
         raise CandidateFailure(
             "collision",
-            f"{label}: start ({position[0]:.1f}, {position[1]:.1f}) has no room for the vehicle "
+            f"collision: {label}: start ({position[0]:.1f}, {position[1]:.1f}) has no room for the vehicle "
             f"with {variant.extra_clearance_m:.2f} m extra clearance",
         )
     goal = _drive_goal(segment, following, is_valid, label, variant)
@@ -283,7 +286,7 @@ def _drive_goal(segment, following, is_valid, label, variant) -> tuple[float, fl
                 return (float(candidate[0]), float(candidate[1]), heading_there)
     raise CandidateFailure(
         "collision",
-        f"{label}: end ({end[0]:.1f}, {end[1]:.1f}) has no room for the vehicle with "
+        f"collision: {label}: end ({end[0]:.1f}, {end[1]:.1f}) has no room for the vehicle with "
         f"{variant.extra_clearance_m:.2f} m extra clearance",
     )
 
@@ -359,7 +362,7 @@ def _time_parametrise_drive(path, segment, start_speed, variant, context, number
             0.0,
         )
     except SolverFailure as error:
-        raise CandidateFailure("failed", f"segment {number} (drive): {error}") from None
+        raise CandidateFailure("failed", f"failed: segment {number} (drive): {error}") from None
     times, arcs, speeds_at = _sample_profile(grid, speeds, settings.timing.sample_dt_s)
     headings = np.interp(arcs, arc, smooth[:, 2])
     x = np.interp(arcs, arc, smooth[:, 0])
@@ -397,7 +400,7 @@ def _profile_times(arcs: np.ndarray, speeds: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore"):
         durations = np.where(mean > 1e-9, steps / np.maximum(mean, 1e-12), np.inf)
     if np.isinf(durations).any():
-        raise CandidateFailure("failed", "speed profile stalls (zero speed inside the path)")
+        raise CandidateFailure("failed", "failed: speed profile stalls (zero speed inside the path)")
     return np.concatenate([[0.0], np.cumsum(durations)])
 
 
@@ -430,7 +433,7 @@ def _fly(number, segment, following, position, velocity, yaw, variant, context, 
             path, is_takeoff, is_landing, position, velocity, yaw, segment, variant, context, number
         )
     except SolverFailure as error:
-        raise CandidateFailure("failed", f"segment {number} (fly): {error}") from None
+        raise CandidateFailure("failed", f"failed: segment {number} (fly): {error}") from None
     return [phase], cruise
 
 
@@ -468,7 +471,7 @@ def _plan_fly(number, segment, following, position, variant, context):
         if not is_valid(*point):
             raise CandidateFailure(
                 "collision",
-                f"{label}: {name} hover point ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) "
+                f"collision: {label}: {name} hover point ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) "
                 f"has no room with {variant.extra_clearance_m:.2f} m extra clearance",
             )
     try:
@@ -508,7 +511,7 @@ def _landing_point(end, following, variant, context, label) -> np.ndarray:
             return np.array([point[0], point[1], 0.0])
     raise CandidateFailure(
         "collision",
-        f"{label}: landing point ({end[0]:.1f}, {end[1]:.1f}) has no room for the vehicle "
+        f"collision: {label}: landing point ({end[0]:.1f}, {end[1]:.1f}) has no room for the vehicle "
         f"with {variant.extra_clearance_m:.2f} m extra clearance",
     )
 
@@ -547,8 +550,6 @@ def _time_parametrise_flight(path, is_takeoff, is_landing, start, start_velocity
     count = timing.ground_profile_points
     grid = np.linspace(0.0, float(arc[-1]), count)
     speed_limit = min(segment.speed_limit_m_s, air.horizontal_speed_m_s) * variant.speed_scale
-    pinned_start = start[:2].copy() if is_takeoff else None
-    pinned_end = path[-1, :2].copy() if is_landing else None
     is_vertical_takeoff = np.zeros(count, dtype=bool)
     is_vertical_landing = np.zeros(count, dtype=bool)
     if is_takeoff:
@@ -579,7 +580,7 @@ def _time_parametrise_flight(path, is_takeoff, is_landing, start, start_velocity
         in_landing = reference_arc >= (arc[-2] - 1e-6 if is_landing else np.inf)
         try:
             jerks = _solve_axes(smoother, step, start, start_velocity, reference, rotation,
-                                in_takeoff, in_landing, pinned_start, pinned_end, context)
+                                in_takeoff, in_landing, context)
             break
         except SolverFailure:
             stretch *= 1.3
@@ -598,7 +599,13 @@ def _axis_share(reference_rates: np.ndarray, limit: float) -> tuple[float, float
 
 
 def _solve_axes(smoother, step, start, start_velocity, reference, rotation, in_takeoff,
-                in_landing, pinned_start, pinned_end, context) -> np.ndarray:
+                in_landing, context) -> np.ndarray:
+    """Jerks (3 × knots, track frame) of the flight; vertical phases hold x and y still.
+
+    The take-off phase starts at rest, so zero horizontal jerk keeps it on its column; the
+    landing phase holds still from its first knot, which must reach the landing column at
+    rest, and zero jerk keeps it there.
+    """
     settings = context.settings
     air = settings.air
     margin = settings.timing.limit_margin
@@ -611,34 +618,36 @@ def _solve_axes(smoother, step, start, start_velocity, reference, rotation, in_t
     speed_x, speed_y = _axis_share(rates, air.horizontal_speed_m_s * margin)
     accel_x, accel_y = _axis_share(accelerations, air.horizontal_acceleration_m_s2 * margin)
     end = local_reference[-1]
-    unbounded = np.full(knots + 1, np.inf)
-    jerks = np.zeros((3, knots))
-    vertical_phase = in_takeoff | in_landing
+    jerk_limit = air.jerk_m_s3 * margin / math.sqrt(3.0)
     climb = np.where(in_takeoff, air.takeoff_speed_m_s, air.climb_speed_m_s) * margin
     descent = np.where(in_landing, air.landing_speed_m_s, air.descent_speed_m_s) * margin
+    landing_knots = np.flatnonzero(in_landing)
+    takeoff_knots = np.flatnonzero(in_takeoff)
+    jerks = np.zeros((3, knots))
     for axis in range(3):
-        position_low = -unbounded.copy()
-        position_high = unbounded.copy()
+        position_low = np.full(knots + 1, -np.inf)
+        position_high = np.full(knots + 1, np.inf)
+        jerk_low = np.full(knots, -jerk_limit)
+        jerk_high = np.full(knots, jerk_limit)
         if axis < 2:
-            speed = np.full(knots + 1, (speed_x, speed_y)[axis])
+            speed = (speed_x, speed_y)[axis]
             accel = np.full(knots + 1, (accel_x, accel_y)[axis])
-            velocity_low, velocity_high = -speed, speed.copy()
-            for pinned, phase in ((pinned_start, in_takeoff), (pinned_end, in_landing)):
-                if pinned is not None:
-                    value = float((rotation @ pinned)[axis])
-                    position_low[phase] = value
-                    position_high[phase] = value
+            velocity_low, velocity_high = np.full(knots + 1, -speed), np.full(knots + 1, speed)
+            arrival = int(landing_knots[0]) if len(landing_knots) else knots
+            if len(takeoff_knots):
+                jerk_low[: takeoff_knots[-1]] = jerk_high[: takeoff_knots[-1]] = 0.0
+            jerk_low[arrival:] = jerk_high[arrival:] = 0.0
         else:
             accel = np.full(knots + 1, air.vertical_acceleration_m_s2 * margin)
             velocity_low, velocity_high = -descent, climb.copy()
             position_low[:] = 0.0
+            arrival = knots
         acceleration_low, acceleration_high = -accel, accel.copy()
-        position_low[-1] = position_high[-1] = end[axis]
+        position_low[arrival] = position_high[arrival] = end[axis]
         for bound in (velocity_low, velocity_high, acceleration_low, acceleration_high):
-            bound[-1] = 0.0
+            bound[arrival] = 0.0
         bounds = AxisBounds(position_low, position_high, velocity_low, velocity_high,
-                            acceleration_low, acceleration_high,
-                            air.jerk_m_s3 * margin / math.sqrt(3.0))
+                            acceleration_low, acceleration_high, jerk_low, jerk_high)
         initial = np.array([local_start[axis], local_velocity[axis], 0.0])
         jerks[axis] = smoother.solve(step, initial, local_reference[:, axis], bounds, 1.0, 0.05)
     return jerks

@@ -23,6 +23,10 @@ import casadi
 import numpy as np
 
 
+HIGHS_TIME_LIMIT_S = 0.02
+"""Wall-clock limit of the fallback QP solve (s); a normal solve takes about 12 ms."""
+
+
 class SolverFailure(Exception):
     """The optimisation problem is infeasible or the solver did not converge."""
 
@@ -78,7 +82,12 @@ class SpeedProfileSolver:
 
 @dataclass(frozen=True)
 class AxisBounds:
-    """Per-knot bounds of one axis: arrays of ``knot_count + 1`` values (SI units, ±inf free)."""
+    """Bounds of one axis: per knot (``knot_count + 1`` values) on position, velocity and
+    acceleration, per interval (``knot_count`` values) on jerk; SI units, ±inf where free.
+
+    Hold an axis still by zero jerk bounds rather than by equal position bounds at successive
+    knots: the latter are linearly dependent equalities that make the active-set solvers cycle.
+    """
 
     position_low: np.ndarray
     position_high: np.ndarray
@@ -86,7 +95,8 @@ class AxisBounds:
     velocity_high: np.ndarray
     acceleration_low: np.ndarray
     acceleration_high: np.ndarray
-    jerk_limit: float
+    jerk_low: np.ndarray
+    jerk_high: np.ndarray
 
 
 class JerkSmoother:
@@ -105,13 +115,17 @@ class JerkSmoother:
             "h": casadi.Sparsity.dense(knot_count, knot_count),
             "a": casadi.Sparsity.dense(rows, knot_count),
         }
+        # Both get limits: DAQP cycles forever on some infeasible problems, and a flight
+        # that needs more time than the reference gives is infeasible (the caller stretches).
         self._solvers = [
-            casadi.conic("jerk_smoother_daqp", "daqp", sparsity, {"error_on_fail": False}),
+            casadi.conic("jerk_smoother_daqp", "daqp", sparsity,
+                         {"error_on_fail": False, "daqp": {"iter_limit": 2000}}),
             casadi.conic(
                 "jerk_smoother_highs",
                 "highs",
                 sparsity,
-                {"error_on_fail": False, "highs": {"output_flag": False}},
+                {"error_on_fail": False,
+                 "highs": {"output_flag": False, "time_limit": HIGHS_TIME_LIMIT_S}},
             ),
         ]
 
@@ -166,8 +180,8 @@ class JerkSmoother:
                 a=matrix,
                 lba=lower,
                 uba=upper,
-                lbx=np.full(count, -bounds.jerk_limit),
-                ubx=np.full(count, bounds.jerk_limit),
+                lbx=bounds.jerk_low,
+                ubx=bounds.jerk_high,
             )
             if solver.stats()["success"]:
                 return np.asarray(result["x"]).ravel()

@@ -152,6 +152,8 @@ class TrajectorySettings(Settings):
     cost: CostWeights = msgspec.field(default_factory=CostWeights)
     moving_object_growth_m_s: NonNegativeFloat = 0.3
     """Predicted moving-object radius grows by this per second of look-ahead (uncertainty)."""
+    moving_object_max_growth_m: NonNegativeFloat = 2.0
+    """Cap of that growth: predictions are refreshed long before it matters more."""
 
 
 class TrajectoryServiceConfig(ServiceConfig):

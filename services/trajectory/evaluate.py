@@ -40,7 +40,8 @@ class Evaluation:
     reason: str = ""
     cost: float | None = None
     cost_terms: dict[str, float] = field(default_factory=dict)
-    poses_checked: int = 0
+    segment: int | None = None
+    """Index of the segment where the candidate failed, when known."""
 
 
 @dataclass
@@ -65,8 +66,8 @@ def first_collision(
     start_time_s: float,
     settings: TrajectorySettings,
     counter: CollisionCounter,
-) -> str | None:
-    """The reason of the first collision along ``candidate``, or None when it is clear."""
+) -> tuple[str, int] | None:
+    """The first collision along ``candidate`` (reason, sample index), or None when clear."""
     grid = context.grid
     resolution = grid.resolution_m
     half_height = 0.5 * settings.vehicle.height_m
@@ -80,7 +81,7 @@ def first_collision(
     for index in np.flatnonzero(is_near):
         counter.fcl_calls += 1
         if model.collides(candidate.position_m[index], float(candidate.yaw_rad[index])):
-            return _at("collision", candidate, index, "with an obstacle")
+            return _at("collision", candidate, int(index), "with an obstacle")
     ground = np.flatnonzero(~candidate.is_air)
     if len(ground):
         cells = np.floor(candidate.position_m[ground, :2] / resolution).astype(int)
@@ -88,27 +89,34 @@ def first_collision(
         drivable = np.zeros(len(ground), dtype=bool)
         drivable[inside] = grid.drivable[cells[inside, 0], cells[inside, 1]]
         if not drivable.all():
-            return _at("collision", candidate, ground[np.argmin(drivable)], "off drivable ground")
+            return _at("collision", candidate, int(ground[np.argmin(drivable)]),
+                       "off drivable ground")
     for obstacle in moving:
         times = start_time_s + candidate.time_s
         predicted = np.asarray(obstacle.position_m) + times[:, None] * np.asarray(obstacle.velocity_m_s)
-        radius = obstacle.radius_m + settings.moving_object_growth_m_s * candidate.time_s
+        growth = np.minimum(settings.moving_object_growth_m_s * candidate.time_s,
+                            settings.moving_object_max_growth_m)
+        radius = obstacle.radius_m + growth
         distance = np.linalg.norm(predicted - centres, axis=1)
         for index in np.flatnonzero(distance <= sphere + radius):
             counter.fcl_calls += 1
             if model.collides_with_sphere(candidate.position_m[index], float(candidate.yaw_rad[index]),
                                           predicted[index], float(radius[index])):
-                return _at("collision", candidate, index, f"with moving object {obstacle.name}")
+                return _at("collision", candidate, int(index),
+                           f"with moving object {obstacle.name}")
     return None
 
 
-def _at(kind: str, candidate: Candidate, index: int, what: str) -> str:
+def _at(kind: str, candidate: Candidate, index: int, what: str) -> tuple[str, int]:
     x, y, z = candidate.position_m[index]
-    return f"{kind} at t={candidate.time_s[index]:.1f} s ({x:.1f}, {y:.1f}, {z:.1f}) {what}"
+    reason = f"{kind} at t={candidate.time_s[index]:.1f} s ({x:.1f}, {y:.1f}, {z:.1f}) {what}"
+    return reason, index
 
 
-def limit_violation(candidate: Candidate, indices: MotionIndices, settings: TrajectorySettings) -> str | None:
-    """The first dynamic limit the samples exceed (with tolerance), or None."""
+def limit_violation(
+    candidate: Candidate, indices: MotionIndices, settings: TrajectorySettings
+) -> tuple[str, int] | None:
+    """The first dynamic limit the samples exceed (with tolerance): reason, sample index."""
     slack = 1.0 + settings.timing.check_tolerance
     ground = settings.ground
     air = settings.air
@@ -167,7 +175,8 @@ def limit_violation(candidate: Candidate, indices: MotionIndices, settings: Traj
             index = int(np.argmax(over))
             return (
                 f"limit exceeded: {name} {values[index]:.2f} > {limits[index]:.2f} "
-                f"at t={time_s[index]:.1f} s"
+                f"at t={time_s[index]:.1f} s",
+                index,
             )
     return None
 
@@ -233,8 +242,11 @@ def evaluate(
     cost = weighted_cost(terms, settings)
     violation = limit_violation(candidate, indices, settings)
     if violation is not None:
-        return Evaluation("limit", violation, cost, terms)
-    collision = first_collision(candidate, context, model, moving, indices.stamp_s, settings, counter)
+        reason, index = violation
+        return Evaluation("limit", reason, cost, terms, int(candidate.segment_index[index]))
+    collision = first_collision(candidate, context, model, moving, indices.stamp_s, settings,
+                                counter)
     if collision is not None:
-        return Evaluation("collision", collision, cost, terms)
+        reason, index = collision
+        return Evaluation("collision", reason, cost, terms, int(candidate.segment_index[index]))
     return Evaluation("feasible", "", cost, terms)

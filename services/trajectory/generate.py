@@ -134,7 +134,8 @@ class TrajectoryGenerator:
             try:
                 candidate = build_candidate(indices, variant, world.context, memo)
             except CandidateFailure as failure:
-                entries.append((variant.name, None, Evaluation(failure.verdict, failure.reason)))
+                entries.append((variant.name, None, Evaluation(
+                    failure.verdict, failure.reason, segment=failure.segment)))
                 continue
             evaluation = evaluate(candidate, indices, world.context, world.collision,
                                   world.moving, counter)
@@ -147,8 +148,9 @@ class TrajectoryGenerator:
         summaries = [_summary(name, evaluation) for name, _, evaluation in entries]
         if not feasible:
             reason = f"no feasible trajectory among {len(entries)} candidates"
-            return Outcome(_result("none", None, summaries, indices, started, reason),
-                           entries, None, counter)
+            result = _result("none", None, summaries, indices, started, reason,
+                             _common_segment([evaluation for _, _, evaluation in entries]))
+            return Outcome(result, entries, None, counter)
         _, winner = min(feasible, key=lambda pair: pair[0] or 0.0)
         trajectory = to_trajectory(winner, indices)
         return Outcome(_result("ok", trajectory, summaries, indices, started, ""),
@@ -190,7 +192,16 @@ def _summary(name: str, evaluation: Evaluation) -> CandidateSummary:
     )
 
 
-def _result(verdict, trajectory, summaries, indices, started, reason) -> TrajectoryResult:
+def _common_segment(evaluations: list[Evaluation]) -> int | None:
+    """The segment every failed candidate failed in, if they agree (decision may forbid it)."""
+    segments = {evaluation.segment for evaluation in evaluations}
+    if len(segments) == 1:
+        return segments.pop()
+    return None
+
+
+def _result(verdict, trajectory, summaries, indices, started, reason,
+            failed_segment: int | None = None) -> TrajectoryResult:
     return TrajectoryResult(
         verdict=verdict,
         trajectory=trajectory,
@@ -198,6 +209,7 @@ def _result(verdict, trajectory, summaries, indices, started, reason) -> Traject
         round=indices.round,
         planning_time_s=time.perf_counter() - started,
         reason=reason,
+        failed_segment=failed_segment,
     )
 
 
