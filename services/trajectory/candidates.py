@@ -63,7 +63,9 @@ class Variant:
         )
 
 
-def variants(settings: TrajectorySettings, base_clearance_m: float, round_index: int) -> list[Variant]:
+def variants(
+    settings: TrajectorySettings, base_clearance_m: float, round_index: int
+) -> list[Variant]:
     """The candidate variants of one request (``candidate_count`` of them).
 
     Planners cycle fastest, speed scales alternate per pair, clearance steps per group of
@@ -175,8 +177,9 @@ def build_candidate(
         following = segments[number + 1] if number + 1 < len(segments) else None
         realise = _drive if segment.mode == "drive" else _fly
         try:
-            new_phases, path = realise(number, segment, following, position, velocity, yaw,
-                                       variant, context, memo)
+            new_phases, path = realise(
+                number, segment, following, position, velocity, yaw, variant, context, memo
+            )
         except CandidateFailure as failure:
             failure.segment = number
             raise
@@ -198,7 +201,9 @@ def _initial_yaw(segment: Segment, velocity: np.ndarray) -> float:
     return _heading_along(segment.points_m, from_end=False)
 
 
-def _heading_along(points: Sequence[Sequence[float]], from_end: bool, reach_m: float = 2.0) -> float:
+def _heading_along(
+    points: Sequence[Sequence[float]], from_end: bool, reach_m: float = 2.0
+) -> float:
     """Horizontal heading along ``points`` over about ``reach_m`` at its start (or end)."""
     ordered = list(points)[::-1] if from_end else list(points)
     anchor = np.array(ordered[0][:2], dtype=float)
@@ -216,15 +221,25 @@ def _heading_along(points: Sequence[Sequence[float]], from_end: bool, reach_m: f
 
 
 def _pose_key(position: np.ndarray, yaw: float) -> tuple[float, ...]:
-    return (round(float(position[0]), 3), round(float(position[1]), 3),
-            round(float(position[2]), 3), round(yaw, 4))
+    return (
+        round(float(position[0]), 3),
+        round(float(position[1]), 3),
+        round(float(position[2]), 3),
+        round(yaw, 4),
+    )
 
 
 def _drive(number, segment, following, position, velocity, yaw, variant, context, memo):
-    key = ("drive", number, variant.drive_planner, variant.extra_clearance_m,
-           _pose_key(position, yaw))
-    path = memo.get(key, lambda: _plan_drive(number, segment, following, position, yaw,
-                                             variant, context))
+    key = (
+        "drive",
+        number,
+        variant.drive_planner,
+        variant.extra_clearance_m,
+        _pose_key(position, yaw),
+    )
+    path = memo.get(
+        key, lambda: _plan_drive(number, segment, following, position, yaw, variant, context)
+    )
     if path is None:
         return [], None
     start_speed = float(np.dot(velocity[:2], (math.cos(yaw), math.sin(yaw))))
@@ -248,7 +263,8 @@ def _plan_drive(number, segment, following, position, yaw, variant, context):
     if not is_valid(position[0], position[1], yaw):
         raise CandidateFailure(
             "collision",
-            f"collision: {label}: start ({position[0]:.1f}, {position[1]:.1f}) has no room for the vehicle "
+            f"collision: {label}: start ({position[0]:.1f}, {position[1]:.1f}) has no room "
+            "for the vehicle "
             f"with {variant.extra_clearance_m:.2f} m extra clearance",
         )
     goal = _drive_goal(segment, following, is_valid, label, variant)
@@ -293,7 +309,10 @@ def _drive_goal(segment, following, is_valid, label, variant) -> tuple[float, fl
 
 def _mask_bounds(mask: PointMask, two_dimensional: bool):
     low = [cell * mask.resolution_m for cell in mask.origin_cell]
-    high = [(cell + size) * mask.resolution_m for cell, size in zip(mask.origin_cell, mask.shape)]
+    high = [
+        (cell + size) * mask.resolution_m
+        for cell, size in zip(mask.origin_cell, mask.shape, strict=True)
+    ]
     if two_dimensional:
         return (tuple(low[:2]), tuple(high[:2]))
     return (tuple(low), tuple(high))
@@ -319,7 +338,9 @@ def _smooth_drive_path(path: np.ndarray, step_m: float, window_m: float) -> np.n
     curvature = np.diff(yaw) / step
     width = max(1, round(window_m / step))
     if width > 1:
-        padded = np.concatenate([np.full(width, curvature[0]), curvature, np.full(width, curvature[-1])])
+        padded = np.concatenate(
+            [np.full(width, curvature[0]), curvature, np.full(width, curvature[-1])]
+        )
         kernel = np.ones(width) / width
         curvature = np.convolve(padded, kernel, mode="same")[width:-width]
     smoothed_yaw = np.concatenate([[yaw[0]], yaw[0] + np.cumsum(curvature) * step])
@@ -335,9 +356,11 @@ def _time_parametrise_drive(path, segment, start_speed, variant, context, number
     margin = settings.timing.limit_margin
     speed_limit = min(segment.speed_limit_m_s, ground.speed_m_s) * variant.speed_scale * margin
     # A curvature change spread over this window is steered through at the speed limit.
-    window = speed_limit * math.atan(
-        settings.vehicle.wheelbase_m / ground.min_turning_radius_m
-    ) / ground.steering_rate_rad_s
+    window = (
+        speed_limit
+        * math.atan(settings.vehicle.wheelbase_m / ground.min_turning_radius_m)
+        / ground.steering_rate_rad_s
+    )
     smooth = _smooth_drive_path(path, settings.planner.path_step_m, window)
     arc = _arc_length(smooth[:, :2])
     dense_caps = _drive_caps(smooth, arc, speed_limit, context)
@@ -400,7 +423,9 @@ def _profile_times(arcs: np.ndarray, speeds: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore"):
         durations = np.where(mean > 1e-9, steps / np.maximum(mean, 1e-12), np.inf)
     if np.isinf(durations).any():
-        raise CandidateFailure("failed", "failed: speed profile stalls (zero speed inside the path)")
+        raise CandidateFailure(
+            "failed", "failed: speed profile stalls (zero speed inside the path)"
+        )
     return np.concatenate([[0.0], np.cumsum(durations)])
 
 
@@ -423,8 +448,7 @@ def _sample_profile(arcs, speeds, dt_s):
 
 
 def _fly(number, segment, following, position, velocity, yaw, variant, context, memo):
-    key = ("fly", number, variant.fly_planner, variant.extra_clearance_m,
-           _pose_key(position, yaw))
+    key = ("fly", number, variant.fly_planner, variant.extra_clearance_m, _pose_key(position, yaw))
     cruise, path, is_takeoff, is_landing = memo.get(
         key, lambda: _plan_fly(number, segment, following, position, variant, context)
     )
@@ -471,7 +495,8 @@ def _plan_fly(number, segment, following, position, variant, context):
         if not is_valid(*point):
             raise CandidateFailure(
                 "collision",
-                f"collision: {label}: {name} hover point ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) "
+                f"collision: {label}: {name} hover point "
+                f"({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) "
                 f"has no room with {variant.extra_clearance_m:.2f} m extra clearance",
             )
     try:
@@ -502,8 +527,12 @@ def _landing_point(end, following, variant, context, label) -> np.ndarray:
     ahead = [tuple(end)]
     if following is not None and following.mode == "drive":
         ahead += [tuple(point) for point in following.points_m[:8]]
-    mask = ground_mask(context.clearance, ahead, settings.planner.corridor_half_width_m,
-                       disc_radius + variant.extra_clearance_m)
+    mask = ground_mask(
+        context.clearance,
+        ahead,
+        settings.planner.corridor_half_width_m,
+        disc_radius + variant.extra_clearance_m,
+    )
     is_valid = ground_validity(mask, offsets)
     for number, point in enumerate(ahead):
         heading = _heading_along(ahead[number:], from_end=False) if number + 1 < len(ahead) else 0.0
@@ -511,7 +540,8 @@ def _landing_point(end, following, variant, context, label) -> np.ndarray:
             return np.array([point[0], point[1], 0.0])
     raise CandidateFailure(
         "collision",
-        f"collision: {label}: landing point ({end[0]:.1f}, {end[1]:.1f}) has no room for the vehicle "
+        f"collision: {label}: landing point ({end[0]:.1f}, {end[1]:.1f}) has no room "
+        "for the vehicle "
         f"with {variant.extra_clearance_m:.2f} m extra clearance",
     )
 
@@ -540,8 +570,18 @@ def _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing, spee
     return caps * margin, points
 
 
-def _time_parametrise_flight(path, is_takeoff, is_landing, start, start_velocity, start_yaw,
-                             segment, variant, context, number) -> _Phase:
+def _time_parametrise_flight(
+    path,
+    is_takeoff,
+    is_landing,
+    start,
+    start_velocity,
+    start_yaw,
+    segment,
+    variant,
+    context,
+    number,
+) -> _Phase:
     settings = context.settings
     air = settings.air
     timing = settings.timing
@@ -556,8 +596,9 @@ def _time_parametrise_flight(path, is_takeoff, is_landing, start, start_velocity
         is_vertical_takeoff = grid <= arc[1] + 1e-6
     if is_landing:
         is_vertical_landing = grid >= arc[-2] - 1e-6
-    caps, _ = _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing,
-                           speed_limit, context)
+    caps, _ = _flight_caps(
+        path, grid, arc, is_vertical_takeoff, is_vertical_landing, speed_limit, context
+    )
     acceleration = min(air.horizontal_acceleration_m_s2, air.vertical_acceleration_m_s2) * margin
     start_speed = min(float(np.linalg.norm(start_velocity)), float(caps[0]))
     speeds = context.solvers.speed_profile(count).solve(
@@ -575,12 +616,23 @@ def _time_parametrise_flight(path, is_takeoff, is_landing, start, start_velocity
         step = duration / knots
         knot_times = np.linspace(0.0, duration, knots + 1)
         reference_arc = np.interp(knot_times / stretch, profile_times, grid)
-        reference = np.column_stack([np.interp(reference_arc, arc, path[:, axis]) for axis in range(3)])
+        reference = np.column_stack(
+            [np.interp(reference_arc, arc, path[:, axis]) for axis in range(3)]
+        )
         in_takeoff = reference_arc <= (arc[1] + 1e-6 if is_takeoff else -1.0)
         in_landing = reference_arc >= (arc[-2] - 1e-6 if is_landing else np.inf)
         try:
-            jerks = _solve_axes(smoother, step, start, start_velocity, reference, rotation,
-                                in_takeoff, in_landing, context)
+            jerks = _solve_axes(
+                smoother,
+                step,
+                start,
+                start_velocity,
+                reference,
+                rotation,
+                in_takeoff,
+                in_landing,
+                context,
+            )
             break
         except SolverFailure:
             stretch *= 1.3
@@ -598,8 +650,9 @@ def _axis_share(reference_rates: np.ndarray, limit: float) -> tuple[float, float
     return float(limit * share[0]), float(limit * share[1])
 
 
-def _solve_axes(smoother, step, start, start_velocity, reference, rotation, in_takeoff,
-                in_landing, context) -> np.ndarray:
+def _solve_axes(
+    smoother, step, start, start_velocity, reference, rotation, in_takeoff, in_landing, context
+) -> np.ndarray:
     """Jerks (3 × knots, track frame) of the flight; vertical phases hold x and y still.
 
     The take-off phase starts at rest, so zero horizontal jerk keeps it on its column; the
@@ -646,14 +699,24 @@ def _solve_axes(smoother, step, start, start_velocity, reference, rotation, in_t
         position_low[arrival] = position_high[arrival] = end[axis]
         for bound in (velocity_low, velocity_high, acceleration_low, acceleration_high):
             bound[arrival] = 0.0
-        bounds = AxisBounds(position_low, position_high, velocity_low, velocity_high,
-                            acceleration_low, acceleration_high, jerk_low, jerk_high)
+        bounds = AxisBounds(
+            position_low,
+            position_high,
+            velocity_low,
+            velocity_high,
+            acceleration_low,
+            acceleration_high,
+            jerk_low,
+            jerk_high,
+        )
         initial = np.array([local_start[axis], local_velocity[axis], 0.0])
         jerks[axis] = smoother.solve(step, initial, local_reference[:, axis], bounds, 1.0, 0.05)
     return jerks
 
 
-def _sample_flight(jerks, step, start, start_velocity, rotation, start_yaw, number, context) -> _Phase:
+def _sample_flight(
+    jerks, step, start, start_velocity, rotation, start_yaw, number, context
+) -> _Phase:
     settings = context.settings
     knots = jerks.shape[1]
     duration = step * knots
@@ -674,8 +737,9 @@ def _sample_flight(jerks, step, start, start_velocity, rotation, start_yaw, numb
         for knot in range(knots):
             j = jerks[axis, knot]
             p, v, a = state
-            state = np.array([p + v * h + a * h * h / 2 + j * h**3 / 6, v + a * h + j * h * h / 2,
-                              a + j * h])
+            state = np.array(
+                [p + v * h + a * h * h / 2 + j * h**3 / 6, v + a * h + j * h * h / 2, a + j * h]
+            )
             knot_states[knot + 1] = state
         p0, v0, a0 = knot_states[interval].T
         j = jerks[axis, interval]
@@ -693,7 +757,7 @@ def _follow_heading(times, velocities, start_yaw, yaw_rate) -> np.ndarray:
     """Yaw that turns toward the horizontal velocity at most at ``yaw_rate`` (rad/s)."""
     yaws = np.empty(len(times))
     current = start_yaw
-    for index, (moment, velocity) in enumerate(zip(times, velocities)):
+    for index, (moment, velocity) in enumerate(zip(times, velocities, strict=True)):
         if index > 0:
             if math.hypot(velocity[0], velocity[1]) > 0.5:
                 target = math.atan2(velocity[1], velocity[0])
@@ -704,8 +768,9 @@ def _follow_heading(times, velocities, start_yaw, yaw_rate) -> np.ndarray:
     return yaws
 
 
-def _concatenate(phases: list[_Phase], variant: Variant, planning_time_s: float,
-                 paths: list[np.ndarray]) -> Candidate:
+def _concatenate(
+    phases: list[_Phase], variant: Variant, planning_time_s: float, paths: list[np.ndarray]
+) -> Candidate:
     times, positions, velocities, yaws, is_air, segment_indices = [], [], [], [], [], []
     offset = 0.0
     for number, phase in enumerate(phases):

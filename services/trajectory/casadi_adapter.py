@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import casadi
 import numpy as np
 
-
 HIGHS_TIME_LIMIT_S = 0.02
 """Wall-clock limit of the fallback QP solve (s); a normal solve takes about 12 ms."""
 
@@ -118,14 +117,20 @@ class JerkSmoother:
         # Both get limits: DAQP cycles forever on some infeasible problems, and a flight
         # that needs more time than the reference gives is infeasible (the caller stretches).
         self._solvers = [
-            casadi.conic("jerk_smoother_daqp", "daqp", sparsity,
-                         {"error_on_fail": False, "daqp": {"iter_limit": 2000}}),
+            casadi.conic(
+                "jerk_smoother_daqp",
+                "daqp",
+                sparsity,
+                {"error_on_fail": False, "daqp": {"iter_limit": 2000}},
+            ),
             casadi.conic(
                 "jerk_smoother_highs",
                 "highs",
                 sparsity,
-                {"error_on_fail": False,
-                 "highs": {"output_flag": False, "time_limit": HIGHS_TIME_LIMIT_S}},
+                {
+                    "error_on_fail": False,
+                    "highs": {"output_flag": False, "time_limit": HIGHS_TIME_LIMIT_S},
+                },
             ),
         ]
 
@@ -167,12 +172,14 @@ class JerkSmoother:
             tracking_weight * position_rows.T @ position_rows + jerk_weight * step_s * np.eye(count)
         )
         gradient = 2.0 * tracking_weight * position_rows.T @ tracking_error
-        lower = np.concatenate(
-            [bounds.position_low, bounds.velocity_low, bounds.acceleration_low]
-        ) - offset
-        upper = np.concatenate(
-            [bounds.position_high, bounds.velocity_high, bounds.acceleration_high]
-        ) - offset
+        lower = (
+            np.concatenate([bounds.position_low, bounds.velocity_low, bounds.acceleration_low])
+            - offset
+        )
+        upper = (
+            np.concatenate([bounds.position_high, bounds.velocity_high, bounds.acceleration_high])
+            - offset
+        )
         for solver in self._solvers:
             result = solver(
                 h=hessian,

@@ -79,9 +79,10 @@ class PlannerSettings(Settings):
         "KPIECE1",
     )
     """Candidate ``i`` drives with ``drive_planners[i % len(drive_planners)]``."""
-    clearance_steps_m: Annotated[
-        tuple[NonNegativeFloat, ...], msgspec.Meta(min_length=1)
-    ] = (0.0, 0.5)
+    clearance_steps_m: Annotated[tuple[NonNegativeFloat, ...], msgspec.Meta(min_length=1)] = (
+        0.0,
+        0.5,
+    )
     """Extra clearance per group of ``len(fly_planners)`` candidates, on top of the request's."""
     speed_scales: Annotated[
         tuple[Annotated[float, msgspec.Meta(gt=0.0, le=1.0)], ...], msgspec.Meta(min_length=1)

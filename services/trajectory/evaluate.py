@@ -89,21 +89,31 @@ def first_collision(
         drivable = np.zeros(len(ground), dtype=bool)
         drivable[inside] = grid.drivable[cells[inside, 0], cells[inside, 1]]
         if not drivable.all():
-            return _at("collision", candidate, int(ground[np.argmin(drivable)]),
-                       "off drivable ground")
+            return _at(
+                "collision", candidate, int(ground[np.argmin(drivable)]), "off drivable ground"
+            )
     for obstacle in moving:
         times = start_time_s + candidate.time_s
-        predicted = np.asarray(obstacle.position_m) + times[:, None] * np.asarray(obstacle.velocity_m_s)
-        growth = np.minimum(settings.moving_object_growth_m_s * candidate.time_s,
-                            settings.moving_object_max_growth_m)
+        predicted = np.asarray(obstacle.position_m) + times[:, None] * np.asarray(
+            obstacle.velocity_m_s
+        )
+        growth = np.minimum(
+            settings.moving_object_growth_m_s * candidate.time_s,
+            settings.moving_object_max_growth_m,
+        )
         radius = obstacle.radius_m + growth
         distance = np.linalg.norm(predicted - centres, axis=1)
         for index in np.flatnonzero(distance <= sphere + radius):
             counter.fcl_calls += 1
-            if model.collides_with_sphere(candidate.position_m[index], float(candidate.yaw_rad[index]),
-                                          predicted[index], float(radius[index])):
-                return _at("collision", candidate, int(index),
-                           f"with moving object {obstacle.name}")
+            if model.collides_with_sphere(
+                candidate.position_m[index],
+                float(candidate.yaw_rad[index]),
+                predicted[index],
+                float(radius[index]),
+            ):
+                return _at(
+                    "collision", candidate, int(index), f"with moving object {obstacle.name}"
+                )
     return None
 
 
@@ -128,47 +138,94 @@ def limit_violation(
     horizontal = np.hypot(velocity[:, 0], velocity[:, 1])
     checks: list[tuple[str, np.ndarray, np.ndarray]] = []
     on_ground = ~is_air
-    checks.append(("ground speed", horizontal * on_ground,
-                   np.minimum(limit_at, ground.speed_m_s)))
-    checks.append(("air horizontal speed", horizontal * is_air,
-                   np.minimum(limit_at, air.horizontal_speed_m_s)))
-    checks.append(("climb speed", np.maximum(velocity[:, 2], 0.0), np.full(len(time_s), air.climb_speed_m_s)))
-    checks.append(("descent speed", np.maximum(-velocity[:, 2], 0.0), np.full(len(time_s), air.descent_speed_m_s)))
+    checks.append(("ground speed", horizontal * on_ground, np.minimum(limit_at, ground.speed_m_s)))
+    checks.append(
+        (
+            "air horizontal speed",
+            horizontal * is_air,
+            np.minimum(limit_at, air.horizontal_speed_m_s),
+        )
+    )
+    checks.append(
+        ("climb speed", np.maximum(velocity[:, 2], 0.0), np.full(len(time_s), air.climb_speed_m_s))
+    )
+    checks.append(
+        (
+            "descent speed",
+            np.maximum(-velocity[:, 2], 0.0),
+            np.full(len(time_s), air.descent_speed_m_s),
+        )
+    )
     step = np.diff(time_s)
     same_mode = is_air[1:] == is_air[:-1]
     both_ground = same_mode & ~is_air[1:]
     both_air = same_mode & is_air[1:]
     acceleration = np.diff(velocity, axis=0) / step[:, None]
     speed_change = np.diff(np.linalg.norm(velocity, axis=1)) / step
-    checks.append(("ground acceleration", np.maximum(speed_change, 0.0) * both_ground,
-                   np.full(len(step), ground.acceleration_m_s2)))
-    checks.append(("ground deceleration", np.maximum(-speed_change, 0.0) * both_ground,
-                   np.full(len(step), ground.deceleration_m_s2)))
-    checks.append(("air horizontal acceleration",
-                   np.hypot(acceleration[:, 0], acceleration[:, 1]) * both_air,
-                   np.full(len(step), air.horizontal_acceleration_m_s2)))
-    checks.append(("air vertical acceleration", np.abs(acceleration[:, 2]) * both_air,
-                   np.full(len(step), air.vertical_acceleration_m_s2)))
+    checks.append(
+        (
+            "ground acceleration",
+            np.maximum(speed_change, 0.0) * both_ground,
+            np.full(len(step), ground.acceleration_m_s2),
+        )
+    )
+    checks.append(
+        (
+            "ground deceleration",
+            np.maximum(-speed_change, 0.0) * both_ground,
+            np.full(len(step), ground.deceleration_m_s2),
+        )
+    )
+    checks.append(
+        (
+            "air horizontal acceleration",
+            np.hypot(acceleration[:, 0], acceleration[:, 1]) * both_air,
+            np.full(len(step), air.horizontal_acceleration_m_s2),
+        )
+    )
+    checks.append(
+        (
+            "air vertical acceleration",
+            np.abs(acceleration[:, 2]) * both_air,
+            np.full(len(step), air.vertical_acceleration_m_s2),
+        )
+    )
     if len(step) > 1:
         jerk = np.diff(acceleration, axis=0) / (0.5 * (step[1:] + step[:-1]))[:, None]
         triple_air = both_air[1:] & both_air[:-1]
-        checks.append(("air jerk", np.linalg.norm(jerk, axis=1) * triple_air,
-                       np.full(len(jerk), air.jerk_m_s3)))
+        checks.append(
+            (
+                "air jerk",
+                np.linalg.norm(jerk, axis=1) * triple_air,
+                np.full(len(jerk), air.jerk_m_s3),
+            )
+        )
     distance = np.linalg.norm(np.diff(candidate.position_m[:, :2], axis=0), axis=1)
     yaw_change = np.abs((np.diff(candidate.yaw_rad) + math.pi) % (2 * math.pi) - math.pi)
     moving = both_ground & (distance > 0.05)
     curvature = np.where(moving, yaw_change / np.maximum(distance, 1e-9), 0.0)
-    checks.append(("ground curvature", curvature,
-                   np.full(len(step), 1.0 / ground.min_turning_radius_m)))
+    checks.append(
+        ("ground curvature", curvature, np.full(len(step), 1.0 / ground.min_turning_radius_m))
+    )
     mean_speed = 0.5 * (horizontal[1:] + horizontal[:-1])
-    checks.append(("ground lateral acceleration", (yaw_change / step) * mean_speed * both_ground,
-                   np.full(len(step), ground.lateral_acceleration_m_s2)))
+    checks.append(
+        (
+            "ground lateral acceleration",
+            (yaw_change / step) * mean_speed * both_ground,
+            np.full(len(step), ground.lateral_acceleration_m_s2),
+        )
+    )
     if len(step) > 1:
         steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
         steering_rate = np.abs(np.diff(steering)) / (0.5 * (step[1:] + step[:-1]))
         valid = moving[1:] & moving[:-1]
-        checks.append(("ground steering rate", steering_rate * valid,
-                       np.full(len(steering_rate), ground.steering_rate_rad_s)))
+        checks.append(
+            (
+                "ground steering rate",
+                steering_rate * valid,
+                np.full(len(steering_rate), ground.steering_rate_rad_s),
+            )
+        )
     for name, values, limits in checks:
         over = values > limits * slack
         if over.any():
@@ -181,7 +238,9 @@ def limit_violation(
     return None
 
 
-def cost_terms(candidate: Candidate, context: Context, settings: TrajectorySettings) -> dict[str, float]:
+def cost_terms(
+    candidate: Candidate, context: Context, settings: TrajectorySettings
+) -> dict[str, float]:
     """Raw cost terms: time (s), energy (MJ), integrated squared jerk, clearance deficit (m·s)."""
     energy_model = settings.energy
     time_s = candidate.time_s
@@ -197,13 +256,17 @@ def cost_terms(candidate: Candidate, context: Context, settings: TrajectorySetti
         + np.maximum(mass * acceleration * middle_speed, 0.0)
     ) / energy_model.drivetrain_efficiency
     climb = np.maximum(0.5 * (velocity[1:, 2] + velocity[:-1, 2]), 0.0)
-    air_power = energy_model.hover_power_w + mass * GRAVITY_M_S2 * climb / energy_model.climb_efficiency
+    air_power = (
+        energy_model.hover_power_w + mass * GRAVITY_M_S2 * climb / energy_model.climb_efficiency
+    )
     energy_j = float(np.sum(np.where(is_air, air_power, ground_power) * step))
     vector_acceleration = np.diff(velocity, axis=0) / np.maximum(step, 1e-9)[:, None]
     jerk_integral = 0.0
     if len(step) > 1:
         jerk = np.diff(vector_acceleration, axis=0) / np.maximum(step[1:], 1e-9)[:, None]
-        same = (candidate.is_air[2:] == candidate.is_air[1:-1]) & (candidate.is_air[1:-1] == candidate.is_air[:-2])
+        same = (candidate.is_air[2:] == candidate.is_air[1:-1]) & (
+            candidate.is_air[1:-1] == candidate.is_air[:-2]
+        )
         jerk_integral = float(np.sum(np.sum(jerk**2, axis=1) * step[1:] * same))
     centres = candidate.position_m + np.array([0.0, 0.0, 0.5 * settings.vehicle.height_m])
     clearance = sample_clearance(context.clearance.air, context.grid.resolution_m, centres)
@@ -244,8 +307,9 @@ def evaluate(
     if violation is not None:
         reason, index = violation
         return Evaluation("limit", reason, cost, terms, int(candidate.segment_index[index]))
-    collision = first_collision(candidate, context, model, moving, indices.stamp_s, settings,
-                                counter)
+    collision = first_collision(
+        candidate, context, model, moving, indices.stamp_s, settings, counter
+    )
     if collision is not None:
         reason, index = collision
         return Evaluation("collision", reason, cost, terms, int(candidate.segment_index[index]))

@@ -40,8 +40,9 @@ def _column_runs(occupied: np.ndarray) -> list[tuple[int, int, int, int, int]]:
 class CollisionModel:
     """The static occupancy as FCL boxes plus the vehicle body (``length × width × height`` m)."""
 
-    def __init__(self, occupied: np.ndarray, resolution_m: float,
-                 body_size_m: tuple[float, float, float]) -> None:
+    def __init__(
+        self, occupied: np.ndarray, resolution_m: float, body_size_m: tuple[float, float, float]
+    ) -> None:
         self.box_count = 0
         self._manager = fcl.DynamicAABBTreeCollisionManager()
         objects = []
@@ -77,10 +78,17 @@ class CollisionModel:
         self._manager.collide(self._body, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
 
-    def collides_with_sphere(self, position_m: Iterable[float], yaw_rad: float,
-                             centre_m: Iterable[float], radius_m: float) -> bool:
+    def collides_with_sphere(
+        self,
+        position_m: Iterable[float],
+        yaw_rad: float,
+        centre_m: Iterable[float],
+        radius_m: float,
+    ) -> bool:
         """True when the body touches a sphere (a moving object's predicted volume)."""
         self._place(position_m, yaw_rad)
-        sphere = fcl.CollisionObject(fcl.Sphere(radius_m), fcl.Transform(np.asarray(centre_m, float)))
+        sphere = fcl.CollisionObject(
+            fcl.Sphere(radius_m), fcl.Transform(np.asarray(centre_m, float))
+        )
         result = fcl.CollisionResult()
         return fcl.collide(self._body, sphere, fcl.CollisionRequest(), result) > 0

@@ -110,13 +110,23 @@ class TrajectoryGenerator:
         started = time.perf_counter()
         _check_inside(indices, world)
         settings = self.settings
-        budget = time_budget_s if time_budget_s is not None else settings.planner.request_time_budget_s
+        budget = (
+            time_budget_s if time_budget_s is not None else settings.planner.request_time_budget_s
+        )
         maximum = settings.planner.max_rounds
         if indices.round >= maximum:
             return Outcome(
-                _result("none", None, [], indices, started,
-                        f"round {indices.round} reached the limit of {maximum} rounds: hold"),
-                [], None)
+                _result(
+                    "none",
+                    None,
+                    [],
+                    indices,
+                    started,
+                    f"round {indices.round} reached the limit of {maximum} rounds: hold",
+                ),
+                [],
+                None,
+            )
         start = indices.segments[0].points_m[0]
         if world.collision.collides(start, _start_yaw(indices)):
             reason = f"start ({start[0]:.1f}, {start[1]:.1f}, {start[2]:.1f}) is in collision"
@@ -126,19 +136,31 @@ class TrajectoryGenerator:
         memo = RequestMemo()
         for variant in variants(settings, indices.clearance_m, indices.round):
             if time.perf_counter() - started > budget:
-                entries.append((variant.name, None, Evaluation(
-                    "timeout",
-                    f"request time budget of {budget:g} s exhausted before this candidate",
-                )))
+                entries.append(
+                    (
+                        variant.name,
+                        None,
+                        Evaluation(
+                            "timeout",
+                            f"request time budget of {budget:g} s exhausted before this candidate",
+                        ),
+                    )
+                )
                 continue
             try:
                 candidate = build_candidate(indices, variant, world.context, memo)
             except CandidateFailure as failure:
-                entries.append((variant.name, None, Evaluation(
-                    failure.verdict, failure.reason, segment=failure.segment)))
+                entries.append(
+                    (
+                        variant.name,
+                        None,
+                        Evaluation(failure.verdict, failure.reason, segment=failure.segment),
+                    )
+                )
                 continue
-            evaluation = evaluate(candidate, indices, world.context, world.collision,
-                                  world.moving, counter)
+            evaluation = evaluate(
+                candidate, indices, world.context, world.collision, world.moving, counter
+            )
             entries.append((variant.name, candidate, evaluation))
         feasible = [
             (evaluation.cost, candidate)
@@ -148,13 +170,21 @@ class TrajectoryGenerator:
         summaries = [_summary(name, evaluation) for name, _, evaluation in entries]
         if not feasible:
             reason = f"no feasible trajectory among {len(entries)} candidates"
-            result = _result("none", None, summaries, indices, started, reason,
-                             _common_segment([evaluation for _, _, evaluation in entries]))
+            result = _result(
+                "none",
+                None,
+                summaries,
+                indices,
+                started,
+                reason,
+                _common_segment([evaluation for _, _, evaluation in entries]),
+            )
             return Outcome(result, entries, None, counter)
         _, winner = min(feasible, key=lambda pair: pair[0] or 0.0)
         trajectory = to_trajectory(winner, indices)
-        return Outcome(_result("ok", trajectory, summaries, indices, started, ""),
-                       entries, winner, counter)
+        return Outcome(
+            _result("ok", trajectory, summaries, indices, started, ""), entries, winner, counter
+        )
 
 
 def _start_yaw(indices: MotionIndices) -> float:
@@ -173,7 +203,7 @@ def _check_inside(indices: MotionIndices, world: WorldModel) -> None:
     size = world.size_m
     for number, segment in enumerate(indices.segments):
         for point in segment.points_m:
-            if not all(0.0 <= value <= limit for value, limit in zip(point, size)):
+            if not all(0.0 <= value <= limit for value, limit in zip(point, size, strict=True)):
                 raise InputError(
                     f"segment {number} ({segment.mode}): point {tuple(point)} is outside the "
                     f"world [0, {size}]"
@@ -200,8 +230,9 @@ def _common_segment(evaluations: list[Evaluation]) -> int | None:
     return None
 
 
-def _result(verdict, trajectory, summaries, indices, started, reason,
-            failed_segment: int | None = None) -> TrajectoryResult:
+def _result(
+    verdict, trajectory, summaries, indices, started, reason, failed_segment: int | None = None
+) -> TrajectoryResult:
     return TrajectoryResult(
         verdict=verdict,
         trajectory=trajectory,
@@ -229,6 +260,7 @@ def to_trajectory(candidate: Candidate, indices: MotionIndices) -> Trajectory:
             candidate.velocity_m_s,
             candidate.yaw_rad,
             candidate.is_air,
+            strict=True,
         )
     ]
     return Trajectory(plan_id=indices.plan_id, samples=samples, stamp_s=indices.stamp_s)

@@ -87,7 +87,7 @@ def corridor_cells(
 def _densify(points: np.ndarray, step_m: float) -> np.ndarray:
     """The polyline through ``points`` resampled at ``step_m`` or finer."""
     pieces = [points[:1]]
-    for start, end in zip(points[:-1], points[1:]):
+    for start, end in zip(points[:-1], points[1:], strict=True):
         count = max(1, math.ceil(float(np.linalg.norm(end - start)) / step_m))
         fractions = np.linspace(0.0, 1.0, count + 1)[1:, None]
         pieces.append(start + fractions * (end - start))

@@ -41,14 +41,22 @@ Bounds = tuple[tuple[float, ...], tuple[float, ...]]
 def _set_bounds(space, bounds: Bounds) -> None:
     low, high = bounds
     real_bounds = ob.RealVectorBounds(len(low))
-    for axis, (lower, upper) in enumerate(zip(low, high)):
+    for axis, (lower, upper) in enumerate(zip(low, high, strict=True)):
         real_bounds.setLow(axis, float(lower))
         real_bounds.setHigh(axis, float(upper))
     space.setBounds(real_bounds)
 
 
-def _solve(setup, planner: str, bounds: Bounds, step_m: float, check_step_m: float,
-           time_limit_s: float, simplify_time_s: float, what: str):
+def _solve(
+    setup,
+    planner: str,
+    bounds: Bounds,
+    step_m: float,
+    check_step_m: float,
+    time_limit_s: float,
+    simplify_time_s: float,
+    what: str,
+):
     """Run ``planner`` on ``setup``; return the simplified path interpolated every ``step_m``.
 
     Motions are checked every ``check_step_m`` (m), a fraction of a cell so that no wall is
@@ -93,8 +101,9 @@ def plan_drive_path(
     goal_state.setXY(*goal[:2])
     goal_state.setYaw(goal[2])
     setup.setStartAndGoalStates(start_state, goal_state, 0.05)
-    states = _solve(setup, planner, bounds, step_m, check_step_m, time_limit_s, simplify_time_s,
-                    "drive")
+    states = _solve(
+        setup, planner, bounds, step_m, check_step_m, time_limit_s, simplify_time_s, "drive"
+    )
     return np.array([(state.getX(), state.getY(), state.getYaw()) for state in states])
 
 
@@ -113,15 +122,14 @@ def plan_fly_path(
     space = ob.RealVectorStateSpace(3)
     _set_bounds(space, bounds)
     setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(
-        lambda state: bool(is_valid(state[0], state[1], state[2]))
-    )
+    setup.setStateValidityChecker(lambda state: bool(is_valid(state[0], state[1], state[2])))
     start_state = space.allocState()
     goal_state = space.allocState()
     for axis in range(3):
         start_state[axis] = float(start[axis])
         goal_state[axis] = float(goal[axis])
     setup.setStartAndGoalStates(start_state, goal_state, 1e-6)
-    states = _solve(setup, planner, bounds, step_m, check_step_m, time_limit_s, simplify_time_s,
-                    "fly")
+    states = _solve(
+        setup, planner, bounds, step_m, check_step_m, time_limit_s, simplify_time_s, "fly"
+    )
     return np.array([(state[0], state[1], state[2]) for state in states])

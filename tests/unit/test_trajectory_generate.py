@@ -28,8 +28,9 @@ REJECTION_PREFIXES = ("collision", "limit exceeded", "planner timeout")
 @pytest.fixture(scope="module")
 def passage_outcome():
     world = passage_world()
-    return world, generator().generate(drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0)),
-                                       model(world))
+    return world, generator().generate(
+        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0)), model(world)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -73,11 +74,20 @@ def test_extra_clearance_that_does_not_fit_the_gap_is_a_collision_reason():
 def test_none_when_every_candidate_collides_then_the_reissued_round_succeeds():
     # A parked van fills the gap. The occupancy does not hold it, so the planners go through
     # the gap and the evaluation finds every candidate hitting the van's predicted volume.
-    world = passage_world(moving_objects=[{
-        "id": "van", "kind": "vehicle", "start_m": [30.0, 15.0, 0.0],
-        "velocity_m_s": [0.0, 0.0, 0.0], "radius_m": 2.5}])
+    world = passage_world(
+        moving_objects=[
+            {
+                "id": "van",
+                "kind": "vehicle",
+                "start_m": [30.0, 15.0, 0.0],
+                "velocity_m_s": [0.0, 0.0, 0.0],
+                "radius_m": 2.5,
+            }
+        ]
+    )
     first = generator().generate(
-        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), plan_id="hybrid"), model(world))
+        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), plan_id="hybrid"), model(world)
+    )
     assert first.result.verdict == "none"
     assert first.result.round == 0
     assert first.result.reason
@@ -89,15 +99,25 @@ def test_none_when_every_candidate_collides_then_the_reissued_round_succeeds():
     # Decision re-issues: round 1 drives aside and flies over the wall, clear of the van.
     takeoff, landing = (18.0, 25.0, 0.0), (42.0, 25.0, 0.0)
     reissued = MotionIndices(
-        plan_id="hybrid", round=1,
+        plan_id="hybrid",
+        round=1,
         segments=[
-            segment("drive", line((5.0, 15.0, 0.0), (10.0, 15.0, 0.0))
-                    + line((10.0, 15.0, 0.0), takeoff)[1:]),
-            segment("fly", line(takeoff, (19.0, 25.0, 10.0)) + line((19.0, 25.0, 10.0),
-                    (41.0, 25.0, 10.0))[1:] + line((41.0, 25.0, 10.0), landing)[1:], 6.0),
+            segment(
+                "drive",
+                line((5.0, 15.0, 0.0), (10.0, 15.0, 0.0)) + line((10.0, 15.0, 0.0), takeoff)[1:],
+            ),
+            segment(
+                "fly",
+                line(takeoff, (19.0, 25.0, 10.0))
+                + line((19.0, 25.0, 10.0), (41.0, 25.0, 10.0))[1:]
+                + line((41.0, 25.0, 10.0), landing)[1:],
+                6.0,
+            ),
             segment("drive", line(landing, (55.0, 25.0, 0.0))),
         ],
-        takeoff_points_m=[takeoff], landing_points_m=[landing])
+        takeoff_points_m=[takeoff],
+        landing_points_m=[landing],
+    )
     second = generator().generate(reissued, model(world))
     assert second.result.verdict == "ok", second.result
     assert second.result.round == 1
@@ -127,8 +147,9 @@ def test_take_off_and_landing_are_vertical(hybrid_outcome):
     settings = generator().settings
     positions = arrays["position_m"]
     low_air = arrays["is_air"] & (positions[:, 2] < settings.air.vertical_phase_height_m - 0.5)
-    horizontal_speed = np.hypot(arrays["velocity_m_s"][low_air, 0],
-                                arrays["velocity_m_s"][low_air, 1])
+    horizontal_speed = np.hypot(
+        arrays["velocity_m_s"][low_air, 0], arrays["velocity_m_s"][low_air, 1]
+    )
     assert low_air.sum() > 10
     assert horizontal_speed.max() < 0.05
     vertical = arrays["velocity_m_s"][low_air, 2]
@@ -185,9 +206,11 @@ def test_limits_hold_at_every_sample(hybrid_outcome, passage_outcome):
         air_acceleration = np.diff(velocity, axis=0) / steps[:, None]
         horizontal_acceleration = np.hypot(air_acceleration[:, 0], air_acceleration[:, 1])
         assert horizontal_acceleration[air_pairs].max(initial=0.0) <= (
-            settings.air.horizontal_acceleration_m_s2 * tolerance)
+            settings.air.horizontal_acceleration_m_s2 * tolerance
+        )
         assert np.abs(air_acceleration[air_pairs, 2]).max(initial=0.0) <= (
-            settings.air.vertical_acceleration_m_s2 * tolerance)
+            settings.air.vertical_acceleration_m_s2 * tolerance
+        )
 
 
 def test_winner_is_the_cheapest_feasible(hybrid_outcome):
@@ -199,5 +222,9 @@ def test_winner_is_the_cheapest_feasible(hybrid_outcome):
     assert winner is not None
     winner_summary = next(s for s in outcome.result.candidates if s.planner == winner.variant.name)
     assert winner_summary.cost == best
-    assert set(winner_summary.cost_terms) == {"time_s", "energy_mj", "jerk_m2_s5",
-                                              "clearance_deficit_m_s"}
+    assert set(winner_summary.cost_terms) == {
+        "time_s",
+        "energy_mj",
+        "jerk_m2_s5",
+        "clearance_deficit_m_s",
+    }

@@ -7,37 +7,42 @@ from functools import cache
 
 import numpy as np
 
-from landlib.world import Grid, rasterise
+from landlib.world import Grid
 from schemas.planning import MotionIndices, Segment
 from schemas.world import World, world_from_object
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.generate import TrajectoryGenerator, WorldModel
 
 
-def passage_world(gap_low_m: float = 12.0, gap_high_m: float = 18.0,
-                  moving_objects: list[dict] | None = None) -> World:
+def passage_world(
+    gap_low_m: float = 12.0, gap_high_m: float = 18.0, moving_objects: list[dict] | None = None
+) -> World:
     """60 × 30 × 16 m; a wall across x = 28..32 with a gap from ``gap_low_m`` to ``gap_high_m``."""
-    return world_from_object({
-        "name": "passage",
-        "size_m": [60.0, 30.0, 16.0],
-        "resolution_m": 1.0,
-        "obstacles": [
-            {"type": "box", "min_m": [28.0, 0.0, 0.0], "max_m": [32.0, gap_low_m, 8.0]},
-            {"type": "box", "min_m": [28.0, gap_high_m, 0.0], "max_m": [32.0, 30.0, 8.0]},
-        ],
-        "moving_objects": moving_objects or [],
-    })
+    return world_from_object(
+        {
+            "name": "passage",
+            "size_m": [60.0, 30.0, 16.0],
+            "resolution_m": 1.0,
+            "obstacles": [
+                {"type": "box", "min_m": [28.0, 0.0, 0.0], "max_m": [32.0, gap_low_m, 8.0]},
+                {"type": "box", "min_m": [28.0, gap_high_m, 0.0], "max_m": [32.0, 30.0, 8.0]},
+            ],
+            "moving_objects": moving_objects or [],
+        }
+    )
 
 
 def river_world() -> World:
     """80 × 30 × 16 m; a river across x = 35..45 and a 6 m wall on its near bank."""
-    return world_from_object({
-        "name": "small-river",
-        "size_m": [80.0, 30.0, 16.0],
-        "resolution_m": 1.0,
-        "obstacles": [{"type": "box", "min_m": [30.0, 0.0, 0.0], "max_m": [31.0, 30.0, 6.0]}],
-        "no_drive": [{"type": "box", "min_m": [35.0, 0.0, 0.0], "max_m": [45.0, 30.0, 0.0]}],
-    })
+    return world_from_object(
+        {
+            "name": "small-river",
+            "size_m": [80.0, 30.0, 16.0],
+            "resolution_m": 1.0,
+            "obstacles": [{"type": "box", "min_m": [30.0, 0.0, 0.0], "max_m": [31.0, 30.0, 6.0]}],
+            "no_drive": [{"type": "box", "min_m": [35.0, 0.0, 0.0], "max_m": [45.0, 30.0, 0.0]}],
+        }
+    )
 
 
 def line(start: tuple[float, float, float], end: tuple[float, float, float], step_m: float = 1.0):
@@ -55,15 +60,27 @@ def segment(mode: str, points, speed_m_s: float = 5.0) -> Segment:
     return Segment(mode=mode, points_m=list(points), length_m=length, speed_limit_m_s=speed_m_s)
 
 
-def drive_indices(start, goal, plan_id: str = "drive", round_index: int = 0, **extra) -> MotionIndices:
+def drive_indices(
+    start, goal, plan_id: str = "drive", round_index: int = 0, **extra
+) -> MotionIndices:
     """One straight drive segment."""
-    return MotionIndices(plan_id=plan_id, round=round_index,
-                         segments=[segment("drive", line(start, goal))],
-                         takeoff_points_m=[], landing_points_m=[], **extra)
+    return MotionIndices(
+        plan_id=plan_id,
+        round=round_index,
+        segments=[segment("drive", line(start, goal))],
+        takeoff_points_m=[],
+        landing_points_m=[],
+        **extra,
+    )
 
 
-def hybrid_indices(round_index: int = 0, takeoff_x_m: float = 25.0, landing_x_m: float = 50.0,
-                   goal_x_m: float = 72.0, **extra) -> MotionIndices:
+def hybrid_indices(
+    round_index: int = 0,
+    takeoff_x_m: float = 25.0,
+    landing_x_m: float = 50.0,
+    goal_x_m: float = 72.0,
+    **extra,
+) -> MotionIndices:
     """Drive, take off, fly over what lies between, land, drive on, all along y = 15 m."""
     takeoff = (takeoff_x_m, 15.0, 0.0)
     landing = (landing_x_m, 15.0, 0.0)
@@ -103,8 +120,9 @@ def box_points(length_m: float, width_m: float, height_m: float, step_m: float =
     return np.array(np.meshgrid(xs, ys, zs, indexing="ij")).reshape(3, -1).T
 
 
-def grid_collisions(grid: Grid, arrays: dict[str, np.ndarray], settings: TrajectorySettings,
-                    substeps: int = 5) -> list[float]:
+def grid_collisions(
+    grid: Grid, arrays: dict[str, np.ndarray], settings: TrajectorySettings, substeps: int = 5
+) -> list[float]:
     """Times at which the box, interpolated ``substeps`` times finer, touches an occupied cell.
 
     Independent of FCL: points inside the box against the uninflated grid. Points on a cell's
@@ -112,8 +130,9 @@ def grid_collisions(grid: Grid, arrays: dict[str, np.ndarray], settings: Traject
     """
     times = arrays["t_s"]
     fine = np.linspace(times[0], times[-1], (len(times) - 1) * substeps + 1)
-    positions = np.column_stack([np.interp(fine, times, arrays["position_m"][:, axis])
-                                 for axis in range(3)])
+    positions = np.column_stack(
+        [np.interp(fine, times, arrays["position_m"][:, axis]) for axis in range(3)]
+    )
     yaw = np.interp(fine, times, np.unwrap(arrays["yaw_rad"]))
     body = settings.vehicle
     local = box_points(body.length_m - 0.02, body.width_m - 0.02, body.height_m - 0.02)
@@ -122,11 +141,13 @@ def grid_collisions(grid: Grid, arrays: dict[str, np.ndarray], settings: Traject
     r = grid.resolution_m
     for moment, position, heading in zip(fine, positions, yaw, strict=True):
         cosine, sine = math.cos(heading), math.sin(heading)
-        world_points = np.column_stack([
-            position[0] + cosine * local[:, 0] - sine * local[:, 1],
-            position[1] + sine * local[:, 0] + cosine * local[:, 1],
-            position[2] + local[:, 2],
-        ])
+        world_points = np.column_stack(
+            [
+                position[0] + cosine * local[:, 0] - sine * local[:, 1],
+                position[1] + sine * local[:, 0] + cosine * local[:, 1],
+                position[2] + local[:, 2],
+            ]
+        )
         cells = np.floor(world_points / r).astype(int)
         inside = np.all((cells >= 0) & (cells < np.array(grid.shape)), axis=1)
         if not inside.all() or grid.occupied[tuple(cells.T)].any():
