@@ -3,7 +3,7 @@
 Both controllers run in the same process, through the same execution code as the service
 (``services.control.execution``), at 50 Hz, on the same plant: the kinematic bicycle with
 actuator lag of ``services.control.plant``, deliberately *not* equal to the MPC's model
-(steering lag 0.2 s instead of 0.15 s, speed lag 0.35 s instead of 0.3 s) and with the
+(steering lag 0.2 s instead of 0.15 s, speed lag 0.5 s instead of 0.4 s) and with the
 command applied one control cycle late (bus and CAN latency). Prints per controller: MPC
 solve time p50/p95/max (wall clock, the whole solve: linearisation, QP update, OSQP) and
 its p95 in CPU time (without the time the process was preempted), the
@@ -38,6 +38,9 @@ from services.control.plant import STANDARD_ROUTE, BicyclePlant, route_trajector
 from services.control.transitions import TransitionInputs  # noqa: E402
 
 PERIOD_S = 0.02
+PLANT_SPEED_LAG_S = 0.5
+PLANT_STEERING_LAG_S = 0.2
+"""The bench plant's lags (s): deliberately not the MPC model's (0.4 s, 0.15 s)."""
 
 
 def machine() -> str:
@@ -63,7 +66,9 @@ def run(controller: str, laps: int) -> dict[str, float]:
     executor = Executor(config)
     trajectory = route_trajectory(STANDARD_ROUTE * laps)
     executor.set_trajectory(trajectory)
-    plant = BicyclePlant(speed_time_constant_s=0.35, steering_time_constant_s=0.2)
+    plant = BicyclePlant(
+        speed_time_constant_s=PLANT_SPEED_LAG_S, steering_time_constant_s=PLANT_STEERING_LAG_S
+    )
     pending = (0.0, 0.0)
     errors: list[float] = []
     solve_times: list[float] = []
@@ -122,9 +127,12 @@ def main() -> None:
     arguments = parser.parse_args()
     print(f"machine: {machine()}, load average {os.getloadavg()[0]:.2f} at start")
     length = sum(length for length, _ in STANDARD_ROUTE) * arguments.laps
+    limits = ControlConfig().vehicle
     print(
         f"route: standard route x{arguments.laps} ({length:.0f} m; straights, R 15/10/8 m "
-        f"turns, S-bend), 50 Hz, plant lags 0.35/0.2 s vs model 0.3/0.15 s, 1 cycle latency"
+        f"turns, S-bend), 50 Hz, plant lags {PLANT_SPEED_LAG_S}/{PLANT_STEERING_LAG_S} s vs "
+        f"model {limits.speed_time_constant_s}/{limits.steering_time_constant_s} s, "
+        "1 cycle latency"
     )
     header = (
         "| controller | cycles | solve p50 ms | solve p95 ms | solve max ms | solve CPU p95 ms "

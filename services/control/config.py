@@ -1,7 +1,8 @@
 """Control's config: the mode gate, the ground MPC, air tracking, transitions, execution.
 
 Every value has its unit in the name; the defaults match the simulated vehicle
-(``services/sim/physics.py``: wheelbase 2.6 m, steering ±0.6 rad at 0.8 rad/s, 3 m/s²).
+(``services/sim/physics.py``: wheelbase 2.6 m, steering ±0.6 rad at 0.8 rad/s with a
+0.15 s lag, 3 m/s², motor lag 0.4 s).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ class VehicleLimits(Settings):
     max_acceleration_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 2.5
     max_steering_rad: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.6
     max_steering_rate_rad_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.8
-    speed_time_constant_s: PositiveSeconds = 0.3
+    speed_time_constant_s: PositiveSeconds = 0.4
     """First-order lag (s) from target speed to speed, as the MPC's model assumes."""
     steering_time_constant_s: PositiveSeconds = 0.15
     """First-order lag (s) from steering command to steering angle."""
@@ -118,6 +119,9 @@ class ExecutionSettings(Settings):
     arrival_tolerance_m: PositiveMetres = 0.5
     """A drive segment that ends in a take-off is reached this close (m) to its end."""
     goal_tolerance_m: PositiveMetres = 0.5
+    goal_overshoot_m: PositiveMetres = 1.0
+    """Standing past the goal by less than this (m) also finishes: without reverse the
+    vehicle cannot come back, and the goal is as reached as it will be."""
     ground_replan_error_m: PositiveMetres = 2.0
     air_replan_error_m: PositiveMetres = 3.0
     replan_persistence_s: PositiveSeconds = 1.0

@@ -234,9 +234,15 @@ class Executor:
         following = self._next_segment()
         distance_to_end = _horizontal_distance(position, end)
         speed = signed_speed(state)
-        if following is None and (
-            distance_to_end <= execution.goal_tolerance_m
-            and abs(speed) <= self.config.transitions.stopped_speed_m_s
+        is_stopped = abs(speed) <= self.config.transitions.stopped_speed_m_s
+        is_past_end = self.progress_t_s >= segment.end_t_s
+        if (
+            following is None
+            and is_stopped
+            and (
+                distance_to_end <= execution.goal_tolerance_m
+                or (is_past_end and distance_to_end <= execution.goal_overshoot_m)
+            )
         ):
             self.phase = "finished"
             return ExecutionOutput(

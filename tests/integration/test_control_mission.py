@@ -20,7 +20,14 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import Trajectory, TrajectorySample
-from schemas.vehicle import FlightState, ModeStatus, OperatorModeCommand, VehicleState
+from schemas.vehicle import (
+    FlightState,
+    GroundCommand,
+    GroundState,
+    ModeStatus,
+    OperatorModeCommand,
+    VehicleState,
+)
 from tests.conftest import start_process, stop_process, wait_until
 
 SPEED_UP = 3.0
@@ -158,6 +165,8 @@ def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> 
     modes: list[ModeStatus] = []
     flight: list[FlightState] = []
     clock: list[float] = []
+    ground_states: list[GroundState] = []
+    ground_commands: list[GroundCommand] = []
     try:
         with Bus.open(
             BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
@@ -166,6 +175,8 @@ def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> 
             bus.subscribe(topics.CONTROL_MODE, modes.append)
             bus.subscribe(topics.BRIDGE_FLIGHT_STATE, flight.append)
             bus.subscribe(topics.SIM_CLOCK, lambda tick: clock.append(tick.stamp_s))
+            bus.subscribe(topics.BRIDGE_GROUND_STATE, ground_states.append)
+            bus.subscribe(topics.CONTROL_GROUND_COMMAND, ground_commands.append)
             wait_until(lambda: modes and truth, 30.0, "control's mode status and the truth")
             wait_until(
                 lambda: flight and flight[-1].is_connected and flight[-1].is_ready_to_arm,
@@ -190,7 +201,10 @@ def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> 
             started = len(truth)
 
             def arrived() -> bool:
-                assert modes[-1].mode == "autonomous", modes[-1].reason
+                assert modes[-1].mode == "autonomous", (
+                    f"{modes[-1].reason}; phases {phases(modes)}; truth {truth[-1]}; "
+                    f"VCU {ground_states[-1]}; command {ground_commands[-1]}"
+                )
                 # Execution's "finished" is reported as phase "idle" once it has run.
                 return modes[-1].phase == "idle" and "landing" in phases(modes)
 

@@ -231,3 +231,18 @@ def test_air_setpoint_feeds_forward_and_yaws_along_the_path() -> None:
     assert climb.yaw_rad == pytest.approx(0.4) and climb.velocity_m_s[2] == 1.5
     end = air_setpoint(reference, 29.9, 30.0, 0.4, settings, stamp_s=1.0)
     assert end.velocity_m_s == (0.0, 0.0, 0.0)
+
+
+def test_standing_just_past_the_goal_finishes() -> None:
+    config = ControlConfig()
+    executor = Executor(config)
+    executor.set_trajectory(hybrid_trajectory())
+    vehicle = FakeVehicle()
+    vehicle.plant.x_m, vehicle.plant.y_m = 65.8, 5.0  # 0.8 m past the goal, standing
+    state = vehicle.state(0.0)
+    assert executor.step(0.0, state, vehicle.inputs(state)).phase == "finished"
+    executor = Executor(config)
+    executor.set_trajectory(hybrid_trajectory())
+    vehicle.plant.x_m = 64.2  # 0.8 m short: not there yet, keep driving
+    state = vehicle.state(0.0)
+    assert executor.step(0.0, state, vehicle.inputs(state)).phase == "ground"
