@@ -160,6 +160,7 @@ class TrajectorySettings(Settings):
 class TrajectoryServiceConfig(ServiceConfig):
     """The service's config file: the bus part plus the core settings and the map."""
 
-    world_file: str | None = None
-    """World the candidates are checked against when a request carries no inline world."""
+    world_file: str | None = "worlds/river.json"
+    """The built-in map the candidates are checked against when a request has no inline world
+    (the same file perception and decision load; live map updates are not merged yet)."""
     trajectory: TrajectorySettings = msgspec.field(default_factory=TrajectorySettings)
