@@ -128,7 +128,22 @@ class ControlLoop:
         self.phase = "idle"
 
     def step(self, inputs: Inputs) -> None:
-        """Run one control cycle on the latest inputs."""
+        """Run one control cycle on the latest inputs; an internal error fails to hold."""
+        try:
+            self._step(inputs)
+        except Exception as error:
+            self.context.log.error("control cycle failed: holding", exc_info=True)
+            self.gate.latch_failsafe(f"internal error: {type(error).__name__}: {error}"[:500])
+            now_s = self.context.clock.now_s()
+            with inputs.lock:
+                state: VehicleState | None = inputs.state.message
+            is_airborne = bool(state and state.is_airborne)
+            self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne))
+            if is_airborne:
+                self._send(FlightCommand(stamp_s=now_s, action="hold"))
+            self.context.set_status("fault", f"internal error: {error}"[:200])
+
+    def _step(self, inputs: Inputs) -> None:
         now_s = self.context.clock.now_s()
         dt_s = 0.0 if self.previous_s is None else now_s - self.previous_s
         self.previous_s = now_s

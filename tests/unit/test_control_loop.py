@@ -10,6 +10,7 @@ from runtime.logging import EventLogger
 from schemas import topics
 from schemas.vehicle import OperatorModeCommand, RcInput, VehicleState
 from services.control.config import ControlConfig
+from services.control.execution import Executor
 from services.control.service import ControlLoop, Inputs
 from tests.unit.test_control_execution import hybrid_trajectory
 
@@ -127,3 +128,21 @@ def test_manual_in_the_air_releases_the_flight_controller() -> None:
     assert actions[-1] == "release"
     ground = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
     assert ground.source == "manual" and ground.gear == "park"
+
+
+def test_an_internal_error_fails_to_hold() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+
+    def broken(*_: object) -> None:
+        raise RuntimeError("solver exploded")
+
+    loop.executor.step = broken  # type: ignore[method-assign, assignment]
+    cycle(context, loop, inputs, 0.04)
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
+    assert context.status[0] == "fault"
+    loop.executor.step = Executor(ControlConfig()).step  # type: ignore[method-assign]
+    cycle(context, loop, inputs, 0.06)
+    modes = published(context, topics.CONTROL_MODE)
+    assert modes[-1].mode == "hold" and modes[-1].is_failsafe_latched
+    assert "solver exploded" in modes[-1].reason
