@@ -130,7 +130,8 @@ class RequestMemo:
     """Masks and geometric paths shared by the candidates of one request.
 
     Candidates that differ only in their speed scale drive and fly the same geometric path
-    (same planner, clearance and start pose), so each path is planned once per request.
+    (same planner, clearance and start pose), so each path is planned once per request; the
+    corridor masks depend on the clearance and start pose only and are shared by planners.
     """
 
     def __init__(self) -> None:
@@ -238,7 +239,8 @@ def _drive(number, segment, following, position, velocity, yaw, variant, context
         _pose_key(position, yaw),
     )
     path = memo.get(
-        key, lambda: _plan_drive(number, segment, following, position, yaw, variant, context)
+        key,
+        lambda: _plan_drive(number, segment, following, position, yaw, variant, context, memo),
     )
     if path is None:
         return [], None
@@ -247,16 +249,19 @@ def _drive(number, segment, following, position, velocity, yaw, variant, context
     return [phase], path
 
 
-def _plan_drive(number, segment, following, position, yaw, variant, context):
+def _plan_drive(number, segment, following, position, yaw, variant, context, memo):
     """The Dubins path of a drive segment (None when already at its end)."""
     settings = context.settings
     offsets, disc_radius = body_discs(settings.vehicle.length_m, settings.vehicle.width_m)
     points = [tuple(position)] + [tuple(point) for point in segment.points_m]
-    mask = ground_mask(
-        context.clearance,
-        points,
-        settings.planner.corridor_half_width_m,
-        disc_radius + variant.extra_clearance_m,
+    mask = memo.get(
+        ("drive mask", number, variant.extra_clearance_m, _pose_key(position, yaw)),
+        lambda: ground_mask(
+            context.clearance,
+            points,
+            settings.planner.corridor_half_width_m,
+            disc_radius + variant.extra_clearance_m,
+        ),
     )
     is_valid = ground_validity(mask, offsets)
     label = f"segment {number} (drive)"
@@ -362,6 +367,14 @@ def _time_parametrise_drive(path, segment, start_speed, variant, context, number
         / ground.steering_rate_rad_s
     )
     smooth = _smooth_drive_path(path, settings.planner.path_step_m, window)
+    return _drive_along(smooth, speed_limit, start_speed, context, number)
+
+
+def _drive_along(smooth, speed_limit, start_speed, context, number) -> _Phase:
+    """The minimum-time drive along a dense path (x, y, unwrapped yaw), stopping at its end."""
+    settings = context.settings
+    ground = settings.ground
+    margin = settings.timing.limit_margin
     arc = _arc_length(smooth[:, :2])
     dense_caps = _drive_caps(smooth, arc, speed_limit, context)
     count = settings.timing.ground_profile_points
@@ -410,7 +423,11 @@ def _drive_caps(smooth: np.ndarray, arc: np.ndarray, speed_limit: float, context
     caps = np.minimum(caps, np.sqrt(lateral / np.maximum(np.abs(curvature), 1e-9)))
     steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
     steering_change = np.abs(np.diff(steering)) / step
-    steering_cap = ground.steering_rate_rad_s * margin / np.maximum(steering_change, 1e-9)
+    steering_cap = (
+        ground.steering_rate_rad_s
+        * settings.timing.steering_margin
+        / np.maximum(steering_change, 1e-9)
+    )
     caps[:-1] = np.minimum(caps[:-1], steering_cap)
     caps[1:] = np.minimum(caps[1:], steering_cap)
     return caps
@@ -450,7 +467,7 @@ def _sample_profile(arcs, speeds, dt_s):
 def _fly(number, segment, following, position, velocity, yaw, variant, context, memo):
     key = ("fly", number, variant.fly_planner, variant.extra_clearance_m, _pose_key(position, yaw))
     cruise, path, is_takeoff, is_landing = memo.get(
-        key, lambda: _plan_fly(number, segment, following, position, variant, context)
+        key, lambda: _plan_fly(number, segment, following, position, variant, context, memo)
     )
     try:
         phase = _time_parametrise_flight(
@@ -461,7 +478,7 @@ def _fly(number, segment, following, position, velocity, yaw, variant, context, 
     return [phase], cruise
 
 
-def _plan_fly(number, segment, following, position, variant, context):
+def _plan_fly(number, segment, following, position, variant, context, memo):
     """The flight's geometry: the OMPL cruise path and the whole path with vertical phases."""
     settings = context.settings
     air = settings.air
@@ -483,12 +500,15 @@ def _plan_fly(number, segment, following, position, variant, context):
     if is_landing:
         end_hover[2] = hover_height
     corridor_points = [tuple(position)] + [tuple(p) for p in segment.points_m]
-    mask = air_mask(
-        context.clearance,
-        corridor_points,
-        settings.planner.corridor_half_width_m,
-        sphere + variant.extra_clearance_m,
-        min(air.minimum_altitude_m, hover_height),
+    mask = memo.get(
+        ("fly mask", number, variant.extra_clearance_m, _pose_key(position, 0.0)),
+        lambda: air_mask(
+            context.clearance,
+            corridor_points,
+            settings.planner.corridor_half_width_m,
+            sphere + variant.extra_clearance_m,
+            min(air.minimum_altitude_m, hover_height),
+        ),
     )
     is_valid = mask.point_check(z_offset_m=half_height)
     for name, point in (("start", start_hover), ("end", end_hover)):
@@ -728,20 +748,14 @@ def _sample_flight(
     tau = times - interval * step
     positions = np.zeros((len(times), 3))
     velocities = np.zeros((len(times), 3))
+    smoother = context.solvers.jerk_smoother(knots)
     for axis in range(3):
-        # Knot states by exact integration of the piecewise-constant jerk.
-        state = np.array([local_start[axis], local_velocity[axis], 0.0])
-        knot_states = np.zeros((knots + 1, 3))
-        knot_states[0] = state
-        h = step
-        for knot in range(knots):
-            j = jerks[axis, knot]
-            p, v, a = state
-            state = np.array(
-                [p + v * h + a * h * h / 2 + j * h**3 / 6, v + a * h + j * h * h / 2, a + j * h]
-            )
-            knot_states[knot + 1] = state
-        p0, v0, a0 = knot_states[interval].T
+        # Knot states by exact integration of the piecewise-constant jerk (the QP's own map).
+        offset, matrix = smoother.condensed(
+            step, np.array([local_start[axis], local_velocity[axis], 0.0])
+        )
+        knot_states = (offset + matrix @ jerks[axis]).reshape(3, knots + 1)
+        p0, v0, a0 = knot_states[:, interval]
         j = jerks[axis, interval]
         positions[:, axis] = p0 + v0 * tau + a0 * tau**2 / 2 + j * tau**3 / 6
         velocities[:, axis] = v0 + a0 * tau + j * tau**2 / 2
@@ -795,3 +809,71 @@ def _concatenate(
         planning_time_s=planning_time_s,
         geometric_paths=paths,
     )
+
+
+# --- baseline ------------------------------------------------------------------------------
+
+
+def baseline_candidate(indices: MotionIndices, context: Context) -> Candidate:
+    """Decision's grid path time-parametrised as it is: the benchmark's baseline.
+
+    No planner, no smoothing, no jerk QP: the polyline of each segment's points with the
+    minimum-time speed profile under the same limits (so the car slows to a crawl at every
+    45° corner of the grid path, where its steering must turn at once).
+    """
+    started = time.perf_counter()
+    settings = context.settings
+    variant = Variant(0, "grid", "grid", indices.clearance_m, 1.0)
+    phases: list[_Phase] = []
+    for number, segment in enumerate(indices.segments):
+        points = _densify_polyline(
+            np.array(segment.points_m, dtype=float), settings.planner.path_step_m
+        )
+        if len(points) < 2:
+            continue
+        if segment.mode == "drive":
+            steps = np.diff(points[:, :2], axis=0)
+            yaw = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))
+            dense = np.column_stack([points[:, :2], np.concatenate([yaw[:1], yaw])])
+            limit = min(segment.speed_limit_m_s, settings.ground.speed_m_s)
+            phases.append(
+                _drive_along(dense, limit * settings.timing.limit_margin, 0.0, context, number)
+            )
+        else:
+            phases.append(
+                _fly_polyline(
+                    points, segment, context, number, phases[-1].yaw_rad[-1] if phases else 0.0
+                )
+            )
+    return _concatenate(phases, variant, time.perf_counter() - started, [])
+
+
+def _densify_polyline(points: np.ndarray, step_m: float) -> np.ndarray:
+    pieces = [points[:1]]
+    for start, end in zip(points[:-1], points[1:], strict=True):
+        count = max(1, math.ceil(float(np.linalg.norm(end - start)) / step_m))
+        pieces.append(start + np.linspace(0.0, 1.0, count + 1)[1:, None] * (end - start))
+    return np.concatenate(pieces)
+
+
+def _fly_polyline(points, segment, context, number, start_yaw) -> _Phase:
+    """The minimum-time flight along a polyline (speed and acceleration limits only)."""
+    settings = context.settings
+    air = settings.air
+    arc = _arc_length(points)
+    count = settings.timing.ground_profile_points
+    grid = np.linspace(0.0, float(arc[-1]), count)
+    flags = np.zeros(count, dtype=bool)
+    limit = min(segment.speed_limit_m_s, air.horizontal_speed_m_s)
+    caps, _ = _flight_caps(points, grid, arc, flags, flags, limit, context)
+    acceleration = min(air.horizontal_acceleration_m_s2, air.vertical_acceleration_m_s2)
+    speeds = context.solvers.speed_profile(count).solve(
+        grid[1] - grid[0], caps, acceleration, acceleration, 0.0, 0.0
+    )
+    times, arcs, speeds_at = _sample_profile(grid, speeds, settings.timing.sample_dt_s)
+    positions = np.column_stack([np.interp(arcs, arc, points[:, axis]) for axis in range(3)])
+    direction = np.gradient(positions, axis=0)
+    norms = np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    velocities = direction / norms * speeds_at[:, None]
+    yaws = _follow_heading(times, velocities, start_yaw, air.yaw_rate_rad_s)
+    return _Phase(times, positions, velocities, yaws, True, number)

@@ -115,6 +115,9 @@ class TimingSettings(Settings):
     sample_dt_s: PositiveFloat = 0.1
     limit_margin: Annotated[float, msgspec.Meta(gt=0.5, le=1.0)] = 0.97
     """Generators aim at this fraction of each limit, so sampling never overshoots it."""
+    steering_margin: Annotated[float, msgspec.Meta(gt=0.5, le=1.0)] = 0.85
+    """Fraction of the steering-rate limit the generator aims at: steering rates estimated
+    from the samples (second differences of heading) read up to 10 % above the dense path's."""
     check_tolerance: Annotated[float, msgspec.Meta(ge=0.0, le=0.5)] = 0.05
     """Relative slack of the limit re-check for finite-difference estimates."""
 

@@ -61,20 +61,22 @@ class CollisionModel:
             self._manager.registerObjects(objects)
             self._manager.setup()
         self._body = fcl.CollisionObject(fcl.Box(*body_size_m), fcl.Transform())
+        self._request = fcl.CollisionRequest()
         self._half_height = 0.5 * body_size_m[2]
 
     def _place(self, position_m: Iterable[float], yaw_rad: float) -> None:
         x, y, z = position_m
         half = 0.5 * yaw_rad
-        rotation = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
-        self._body.setTransform(fcl.Transform(rotation, np.array([x, y, z + self._half_height])))
+        self._body.setTranslation(np.array([x, y, z + self._half_height]))
+        self._body.setQuatRotation(np.array([math.cos(half), 0.0, 0.0, math.sin(half)]))
 
     def collides(self, position_m: Iterable[float], yaw_rad: float) -> bool:
         """True when the body at ``position_m`` (bottom centre, m) and yaw touches an obstacle."""
         if not self._objects:
             return False
         self._place(position_m, yaw_rad)
-        data = fcl.CollisionData(fcl.CollisionRequest(), fcl.CollisionResult())
+        # A fresh result per query: FCL results accumulate contacts.
+        data = fcl.CollisionData(self._request, fcl.CollisionResult())
         self._manager.collide(self._body, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
 
@@ -90,5 +92,4 @@ class CollisionModel:
         sphere = fcl.CollisionObject(
             fcl.Sphere(radius_m), fcl.Transform(np.asarray(centre_m, float))
         )
-        result = fcl.CollisionResult()
-        return fcl.collide(self._body, sphere, fcl.CollisionRequest(), result) > 0
+        return fcl.collide(self._body, sphere, self._request, fcl.CollisionResult()) > 0

@@ -1,25 +1,38 @@
-"""Control as a process on real transports: the simulator (CAN on slcan/vcan, MAVLink on
-UDP), both bridges and control, on river.json, on the simulation clock (sped up).
+"""Control as a process on real transports, on river.json: the simulator (CAN on
+slcan/vcan, MAVLink on UDP), both bridges and control as processes, on the simulation clock
+(sped up). The vehicle drives to the take-off point before the river, takes off, flies over
+it, lands on the far bank and drives to the goal.
 
-The trajectory is built by this test and published on ``trajectory/chosen``: the trajectory
-service that would generate it is not there yet (see docs/control.md, "Status"). The route
-drives east along y = 60 to the river's bank, takes off, flies over the river, lands on
-the far bank and drives on to the goal.
+Two sources of the trajectory: ``test_control_follows_the_planned_river_mission`` runs
+decision and trajectory as processes too: the test asks ``decision/plan`` and hands the plan
+to ``trajectory/generate`` as round-0 motion indices (the step decision's behaviour layer
+will take over once its service issues them), and trajectory publishes the winner on
+``trajectory/chosen``. ``test_control_flies_the_river_route`` publishes a hand-built
+trajectory (8 m flight level), independent of the planners.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from runtime.bus import Bus
+from runtime.bus import Bus, QueryFailed
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
-from schemas.planning import Trajectory, TrajectorySample
+from schemas.planning import (
+    MotionIndices,
+    PlanRequest,
+    PlanResult,
+    Trajectory,
+    TrajectoryResult,
+    TrajectorySample,
+)
 from schemas.vehicle import (
     FlightState,
     GroundCommand,
@@ -39,7 +52,6 @@ LEGS = [  # (mode, end point, speed m/s): the take-off point is 3 m before the r
     ("fly", (122.0, 60.0, 0.0), 1.0),
     ("drive", (150.0, 60.0, 0.0), 5.0),
 ]
-GOAL = np.array(LEGS[-1][1])
 
 
 def route(stamp_s: float, period_s: float = 0.1) -> Trajectory:
@@ -120,38 +132,46 @@ def _start(module: str, endpoint: str, tmp_path: Path, *extra: str):  # type: ig
     )
 
 
-def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> None:
+@dataclass
+class Record:
+    """What the test saw on the bus."""
+
+    truth: list[VehicleState] = field(default_factory=list)
+    modes: list[ModeStatus] = field(default_factory=list)
+    flight: list[FlightState] = field(default_factory=list)
+    clock: list[float] = field(default_factory=list)
+    ground_states: list[GroundState] = field(default_factory=list)
+    ground_commands: list[GroundCommand] = field(default_factory=list)
+
+
+def fly_mission(
+    endpoint: str,
+    tmp_path: Path,
+    start: tuple[float, float],
+    get_trajectory: Callable[[Bus, float], Trajectory],
+    extra_processes: tuple[tuple[str, ...], ...] = (),
+) -> tuple[Trajectory, Record, int]:
+    """Start the processes, engage control on the trajectory, wait until it has finished;
+    the trajectory, what was seen, and the index of the first truth after engaging."""
     processes = [
         _start(
             "services.sim",
-            router_endpoint,
+            endpoint,
             tmp_path,
             "--config",
             "deploy/profiles/sim/sim.toml",
             "--set",
-            f"simulator.start_m=[{START[0]}, {START[1]}]",
+            f"simulator.start_m=[{start[0]}, {start[1]}]",
             "--set",
             f"simulator.speed_up={SPEED_UP}",
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
-        _start(
-            "services.bridges.vcu_service",
-            router_endpoint,
-            tmp_path,
-            "--set",
-            "from_simulator=true",
-        ),
-        _start(
-            "services.bridges.fcs_service",
-            router_endpoint,
-            tmp_path,
-            "--set",
-            "from_simulator=true",
-        ),
+        _start("services.bridges.vcu_service", endpoint, tmp_path, "--set", "from_simulator=true"),
+        _start("services.bridges.fcs_service", endpoint, tmp_path, "--set", "from_simulator=true"),
         _start(
             "services.control",
-            router_endpoint,
+            endpoint,
             tmp_path,
             "--set",
             "clock='simulation'",
@@ -160,30 +180,26 @@ def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> 
             "--set",
             "gate.is_rc_required=false",
         ),
+        *(_start(module, endpoint, tmp_path, *arguments) for module, *arguments in extra_processes),
     ]
-    truth: list[VehicleState] = []
-    modes: list[ModeStatus] = []
-    flight: list[FlightState] = []
-    clock: list[float] = []
-    ground_states: list[GroundState] = []
-    ground_commands: list[GroundCommand] = []
+    seen = Record()
     try:
-        with Bus.open(
-            BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
-        ) as bus:
-            bus.subscribe(topics.SIM_TRUTH, truth.append)
-            bus.subscribe(topics.CONTROL_MODE, modes.append)
-            bus.subscribe(topics.BRIDGE_FLIGHT_STATE, flight.append)
-            bus.subscribe(topics.SIM_CLOCK, lambda tick: clock.append(tick.stamp_s))
-            bus.subscribe(topics.BRIDGE_GROUND_STATE, ground_states.append)
-            bus.subscribe(topics.CONTROL_GROUND_COMMAND, ground_commands.append)
-            wait_until(lambda: modes and truth, 30.0, "control's mode status and the truth")
+        with Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test"), True) as bus:
+            bus.subscribe(topics.SIM_TRUTH, seen.truth.append)
+            bus.subscribe(topics.CONTROL_MODE, seen.modes.append)
+            bus.subscribe(topics.BRIDGE_FLIGHT_STATE, seen.flight.append)
+            bus.subscribe(topics.SIM_CLOCK, lambda tick: seen.clock.append(tick.stamp_s))
+            bus.subscribe(topics.BRIDGE_GROUND_STATE, seen.ground_states.append)
+            bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.ground_commands.append)
+            wait_until(lambda: seen.modes and seen.truth, 30.0, "control's status and the truth")
             wait_until(
-                lambda: flight and flight[-1].is_connected and flight[-1].is_ready_to_arm,
+                lambda: (
+                    seen.flight and seen.flight[-1].is_connected and seen.flight[-1].is_ready_to_arm
+                ),
                 30.0,
                 "the flight controller ready to arm",
             )
-            trajectory = route(stamp_s=clock[-1])
+            trajectory = get_trajectory(bus, seen.clock[-1])
             trajectory_publisher = bus.publisher(topics.TRAJECTORY_CHOSEN)
             request_publisher = bus.publisher(topics.CONTROL_MODE_REQUEST)
 
@@ -191,57 +207,138 @@ def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> 
                 trajectory_publisher.put(trajectory)
                 request_publisher.put(
                     OperatorModeCommand(
-                        stamp_s=clock[-1], requested_mode="autonomous", operator="test"
+                        stamp_s=seen.clock[-1], requested_mode="autonomous", operator="test"
                     )
                 )
                 time.sleep(0.2)
-                return modes[-1].mode == "autonomous"
+                return seen.modes[-1].mode == "autonomous"
 
-            wait_until(engaged, 10.0, f"autonomous mode (last: {modes[-1].reason})")
-            started = len(truth)
+            wait_until(engaged, 10.0, f"autonomous mode (last: {seen.modes[-1].reason})")
+            started = len(seen.truth)
 
             def arrived() -> bool:
-                assert modes[-1].mode == "autonomous", (
-                    f"{modes[-1].reason}; phases {phases(modes)}; truth {truth[-1]}; "
-                    f"VCU {ground_states[-1]}; command {ground_commands[-1]}"
+                assert seen.modes[-1].mode == "autonomous", (
+                    f"{seen.modes[-1].reason}; phases {phases(seen.modes)}; "
+                    f"truth {seen.truth[-1]}; VCU {seen.ground_states[-1]}; "
+                    f"command {seen.ground_commands[-1]}"
                 )
                 # Execution's "finished" is reported as phase "idle" once it has run.
-                return modes[-1].phase == "idle" and "landing" in phases(modes)
+                return seen.modes[-1].phase == "idle" and "landing" in phases(seen.modes)
 
             wait_until(arrived, 80.0, "control finished at the goal")
             time.sleep(1.0)
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
     logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
-    assert codes == [0, 0, 0, 0], logs
-    states = truth[started:]
+    assert all(code == 0 for code in codes), logs
+    return trajectory, seen, started
+
+
+def check_mission(trajectory: Trajectory, seen: Record, started: int) -> None:
+    """The acceptance numbers: phases in order, goal within 1 m, ground cross-track RMS
+    <= 0.3 m, air position error RMS <= 0.5 m (from the truth against the trajectory)."""
+    states = seen.truth[started:]
     positions = np.array([state.position_m for state in states])
     airborne = np.array([state.is_airborne for state in states])
-    ground_path = np.array(
-        [sample.position_m for sample in trajectory.samples if sample.mode == "drive"]
-    )
-    # The two drive legs are separate polylines: the gap between them is flown.
-    first_drive = ground_path[ground_path[:, 0] <= 88.0 + 1e-6]
-    second_drive = ground_path[ground_path[:, 0] >= 122.0 - 1e-6]
+    samples = trajectory.samples
+    is_fly = np.array([sample.mode == "fly" for sample in samples])
+    points = np.array([sample.position_m for sample in samples])
+    # Each drive segment is its own polyline: the gap between them is flown.
+    changes = np.flatnonzero(is_fly[1:] != is_fly[:-1]) + 1
+    pieces = np.split(np.arange(len(samples)), changes)
+    drive_pieces = [points[piece] for piece in pieces if not is_fly[piece[0]] and len(piece) > 1]
     on_ground = positions[~airborne]
-    cross_track = np.minimum(
-        distance_to_polyline(on_ground[:, :2], first_drive[:, :2]),
-        distance_to_polyline(on_ground[:, :2], second_drive[:, :2]),
+    cross_track = np.min(
+        [distance_to_polyline(on_ground[:, :2], piece[:, :2]) for piece in drive_pieces], axis=0
     )
-    air_path = np.array(
-        [sample.position_m for sample in trajectory.samples if sample.mode == "fly"]
-    )
-    air_error = distance_to_polyline(positions[airborne], air_path)
+    air_error = distance_to_polyline(positions[airborne], points[is_fly])
+    goal = points[-1]
     ground_rms = float(np.sqrt(np.mean(np.square(cross_track))))
     air_rms = float(np.sqrt(np.mean(np.square(air_error))))
-    goal_error = float(np.linalg.norm(positions[-1] - GOAL))
+    goal_error = float(np.linalg.norm(positions[-1] - goal))
     print(
         f"goal error {goal_error:.2f} m, ground cross-track RMS {ground_rms:.3f} m, "
         f"air position error RMS {air_rms:.3f} m, {airborne.sum()} airborne samples"
     )
     assert airborne.any(), "the vehicle never flew"
-    engaged_at = next(i for i, status in enumerate(modes) if status.mode == "autonomous")
-    assert phases(modes[engaged_at:]) == ["ground", "takeoff", "air", "landing", "ground", "idle"]
+    engaged_at = next(i for i, status in enumerate(seen.modes) if status.mode == "autonomous")
+    assert phases(seen.modes[engaged_at:]) == [
+        "ground",
+        "takeoff",
+        "air",
+        "landing",
+        "ground",
+        "idle",
+    ]
     assert goal_error < 1.0
     assert ground_rms <= 0.3
     assert air_rms <= 0.5
+
+
+def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> None:
+    trajectory, seen, started = fly_mission(
+        router_endpoint, tmp_path, START[:2], lambda _bus, now_s: route(stamp_s=now_s)
+    )
+    check_mission(trajectory, seen, started)
+
+
+PLANNED_START = (20.5, 60.5, 0.0)
+PLANNED_GOAL = (150.5, 60.5, 0.0)
+"""Cell centres of the 1 m grid, so that decision's path starts and ends exactly there."""
+
+
+def planned(bus: Bus, now_s: float) -> Trajectory:
+    """decision/plan, then trajectory/generate on its round-0 motion indices."""
+    request = PlanRequest(
+        start_m=PLANNED_START,
+        goal_m=PLANNED_GOAL,
+        parameters={"energy.drive_speed_m_s": 5.0, "energy.fly_speed_m_s": 3.0},
+        request_id="river",
+    )
+
+    def plan() -> PlanResult | None:
+        try:
+            return bus.request(topics.DECISION_PLAN, request, timeout_s=30.0)  # type: ignore[no-any-return]
+        except QueryFailed as failure:
+            assert failure.code == "timeout", failure  # not up yet, or a real refusal
+            time.sleep(0.5)
+            return None
+
+    result = wait_until(plan, 30.0, "decision's plan")
+    assert isinstance(result, PlanResult)
+    assert [segment.mode for segment in result.segments] == ["drive", "fly", "drive"]
+    indices = MotionIndices(
+        plan_id="river",
+        round=0,
+        segments=result.segments,
+        takeoff_points_m=result.takeoff_points_m,
+        landing_points_m=result.landing_points_m,
+        stamp_s=now_s,
+    )
+
+    def generate() -> TrajectoryResult | None:
+        try:
+            return bus.request(topics.TRAJECTORY_GENERATE, indices, timeout_s=30.0)  # type: ignore[no-any-return]
+        except QueryFailed as failure:
+            assert failure.code == "timeout", failure
+            time.sleep(0.5)
+            return None
+
+    generated = wait_until(generate, 30.0, "trajectory's verdict")
+    assert isinstance(generated, TrajectoryResult)
+    assert generated.verdict == "ok" and generated.trajectory is not None, generated.reason
+    return generated.trajectory
+
+
+def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_path: Path) -> None:
+    trajectory, seen, started = fly_mission(
+        router_endpoint,
+        tmp_path,
+        PLANNED_START[:2],
+        planned,
+        extra_processes=(
+            ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
+            ("services.trajectory",),
+        ),
+    )
+    check_mission(trajectory, seen, started)
