@@ -423,11 +423,7 @@ def _drive_caps(smooth: np.ndarray, arc: np.ndarray, speed_limit: float, context
     caps = np.minimum(caps, np.sqrt(lateral / np.maximum(np.abs(curvature), 1e-9)))
     steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
     steering_change = np.abs(np.diff(steering)) / step
-    steering_cap = (
-        ground.steering_rate_rad_s
-        * settings.timing.steering_margin
-        / np.maximum(steering_change, 1e-9)
-    )
+    steering_cap = ground.steering_rate_rad_s * margin / np.maximum(steering_change, 1e-9)
     caps[:-1] = np.minimum(caps[:-1], steering_cap)
     caps[1:] = np.minimum(caps[1:], steering_cap)
     return caps
@@ -651,6 +647,7 @@ def _time_parametrise_flight(
                 rotation,
                 in_takeoff,
                 in_landing,
+                speed_limit,
                 context,
             )
             break
@@ -671,9 +668,20 @@ def _axis_share(reference_rates: np.ndarray, limit: float) -> tuple[float, float
 
 
 def _solve_axes(
-    smoother, step, start, start_velocity, reference, rotation, in_takeoff, in_landing, context
+    smoother,
+    step,
+    start,
+    start_velocity,
+    reference,
+    rotation,
+    in_takeoff,
+    in_landing,
+    speed_limit,
+    context,
 ) -> np.ndarray:
     """Jerks (3 × knots, track frame) of the flight; vertical phases hold x and y still.
+
+    ``speed_limit`` (m/s) is the horizontal one: the segment's, scaled by the variant.
 
     The take-off phase starts at rest, so zero horizontal jerk keeps it on its column; the
     landing phase holds still from its first knot, which must reach the landing column at
@@ -688,7 +696,7 @@ def _solve_axes(
     local_velocity = np.concatenate([rotation @ start_velocity[:2], [start_velocity[2]]])
     rates = np.gradient(local_reference[:, :2], step, axis=0)
     accelerations = np.gradient(rates, step, axis=0)
-    speed_x, speed_y = _axis_share(rates, air.horizontal_speed_m_s * margin)
+    speed_x, speed_y = _axis_share(rates, speed_limit * margin)
     accel_x, accel_y = _axis_share(accelerations, air.horizontal_acceleration_m_s2 * margin)
     end = local_reference[-1]
     jerk_limit = air.jerk_m_s3 * margin / math.sqrt(3.0)

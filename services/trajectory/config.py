@@ -107,17 +107,14 @@ class PlannerSettings(Settings):
 class TimingSettings(Settings):
     """Time parametrisation resolution and the output sample period."""
 
-    ground_profile_points: Annotated[int, msgspec.Meta(ge=10, le=2000)] = 200
-    air_knots: Annotated[int, msgspec.Meta(ge=10, le=400)] = 50
+    ground_profile_points: Annotated[int, msgspec.Meta(ge=10, le=2000)] = 120
+    air_knots: Annotated[int, msgspec.Meta(ge=10, le=400)] = 40
     air_time_stretch: Annotated[float, msgspec.Meta(ge=1.0, le=5.0)] = 1.2
     """Minimum-time (speed and acceleration) duration times this gives the jerk room."""
     air_retries: Annotated[int, msgspec.Meta(ge=0, le=10)] = 3
     sample_dt_s: PositiveFloat = 0.1
     limit_margin: Annotated[float, msgspec.Meta(gt=0.5, le=1.0)] = 0.97
     """Generators aim at this fraction of each limit, so sampling never overshoots it."""
-    steering_margin: Annotated[float, msgspec.Meta(gt=0.5, le=1.0)] = 0.85
-    """Fraction of the steering-rate limit the generator aims at: steering rates estimated
-    from the samples (second differences of heading) read up to 10 % above the dense path's."""
     check_tolerance: Annotated[float, msgspec.Meta(ge=0.0, le=0.5)] = 0.05
     """Relative slack of the limit re-check for finite-difference estimates."""
 

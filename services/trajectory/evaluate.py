@@ -20,6 +20,8 @@ from services.trajectory.fcl_adapter import CollisionModel
 from services.trajectory.occupancy import sample_clearance
 
 GRAVITY_M_S2 = 9.81
+STEERING_SPAN_SAMPLES = 3
+"""Samples the steering rate is estimated over (0.3 s at the default sample period)."""
 
 
 @dataclass(frozen=True)
@@ -215,10 +217,14 @@ def limit_violation(
             np.full(len(step), ground.lateral_acceleration_m_s2),
         )
     )
-    if len(step) > 1:
+    span = STEERING_SPAN_SAMPLES
+    if len(step) > span:
+        # Over a few samples, not one: at low speed consecutive samples lie closer together
+        # than the dense path's points, and one-sample differences alias its steps.
         steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
-        steering_rate = np.abs(np.diff(steering)) / (0.5 * (step[1:] + step[:-1]))
-        valid = moving[1:] & moving[:-1]
+        elapsed = time_s[span + 1 :] - time_s[1:-span]
+        steering_rate = np.abs(steering[span:] - steering[:-span]) / elapsed
+        valid = moving[span:] & moving[:-span]
         checks.append(
             (
                 "ground steering rate",
