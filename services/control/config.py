@@ -25,6 +25,8 @@ class VehicleLimits(Settings):
     max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 10.0
     max_reverse_speed_m_s: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] = 0.0
     max_acceleration_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 2.5
+    max_braking_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 6.0
+    """What full brake adds to the motor's deceleration (m/s²): the stop supervisor's reserve."""
     max_steering_rad: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.6
     max_steering_rate_rad_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.8
     speed_time_constant_s: PositiveSeconds = 0.4

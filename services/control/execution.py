@@ -41,6 +41,8 @@ from services.control.transitions import (
 Phase = Literal["idle", "ground", "takeoff", "air", "landing", "finished", "aborted"]
 STEERING_COMMAND_LIMIT_RAD = 0.7
 """GroundCommand's own range (schemas.vehicle)."""
+STOP_MOTOR_SHARE = 0.8
+"""Share of the motor's deceleration the stop supervisor counts on before it brakes."""
 
 
 @dataclass(frozen=True)
@@ -260,14 +262,16 @@ class Executor:
             [position[0], position[1], state.yaw_rad, speed, state.steering_angle_rad]
         )
         target_speed, steering, result = self._ground_control(measured, segment)
+        brake = self._stop_brake(speed, distance_to_end, is_past_end)
         command = GroundCommand(
             stamp_s=now_s,
-            target_speed_m_s=float(np.clip(target_speed, -5.0, 30.0)),
+            target_speed_m_s=0.0 if is_past_end else float(np.clip(target_speed, -5.0, 30.0)),
             steering_angle_rad=float(
                 np.clip(steering, -STEERING_COMMAND_LIMIT_RAD, STEERING_COMMAND_LIMIT_RAD)
             ),
             gear="drive",
             is_drive_enabled=True,
+            brake_fraction=brake,
             source="autonomous",
         )
         return ExecutionOutput(
@@ -279,6 +283,21 @@ class Executor:
             solve_time_s=result.solve_time_s if result else None,
             solve_cpu_time_s=result.solve_cpu_time_s if result else None,
         )
+
+    def _stop_brake(self, speed_m_s: float, distance_m: float, is_past_end: bool) -> float:
+        """Brake (fraction) so the vehicle stops at the end of the drive segment (every drive
+        segment ends standing: at a take-off point or the goal). The controllers plan with
+        the motor's deceleration only; when stopping in the distance left needs more than
+        ``STOP_MOTOR_SHARE`` of it (lags and latency eat the rest), the brake adds the
+        difference; past the end it brakes fully."""
+        if speed_m_s <= 0.0:
+            return 0.0
+        if is_past_end:
+            return 1.0
+        limits = self.config.vehicle
+        needed = speed_m_s**2 / (2.0 * max(distance_m, 0.05))
+        extra = needed - STOP_MOTOR_SHARE * limits.max_acceleration_m_s2
+        return float(np.clip(extra / limits.max_braking_m_s2, 0.0, 1.0))
 
     def _ground_control(
         self, measured: np.ndarray, segment: Segment

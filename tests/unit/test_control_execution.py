@@ -246,3 +246,20 @@ def test_standing_just_past_the_goal_finishes() -> None:
     vehicle.plant.x_m = 64.2  # 0.8 m short: not there yet, keep driving
     state = vehicle.state(0.0)
     assert executor.step(0.0, state, vehicle.inputs(state)).phase == "ground"
+
+
+def test_the_stop_supervisor_brakes_when_the_motor_alone_overshoots() -> None:
+    executor = Executor(ControlConfig())
+    executor.set_trajectory(hybrid_trajectory())
+    vehicle = FakeVehicle()
+    vehicle.plant.x_m, vehicle.plant.y_m, vehicle.plant.speed_m_s = 62.0, 5.0, 3.0
+    state = vehicle.state(0.0)
+    executor.engage(state)
+    executor.progress_t_s = executor.reference.segments[-1].start_t_s  # type: ignore[union-attr]
+    near = executor.step(0.0, state, vehicle.inputs(state))
+    # 3 m/s with 3 m to go needs 1.5 m/s²: within the motor's share, no brake.
+    assert near.ground is not None and near.ground.brake_fraction == 0.0
+    vehicle.plant.x_m = 64.5  # 0.5 m to go at 3 m/s needs 9 m/s²: brake
+    state = vehicle.state(0.02)
+    late = executor.step(0.02, state, vehicle.inputs(state))
+    assert late.ground is not None and late.ground.brake_fraction > 0.5
