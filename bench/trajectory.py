@@ -60,9 +60,10 @@ def machine() -> str:
     versions = ", ".join(
         f"{name} {metadata.version(name)}" for name in ("ompl", "casadi", "python-fcl", "numpy")
     )
+    load = ", ".join(f"{value:.2f}" for value in os.getloadavg())
     return (
         f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, "
-        f"Python {platform.python_version()}, {versions}"
+        f"Python {platform.python_version()}, {versions}; load average {load} at start"
     )
 
 
@@ -106,10 +107,13 @@ def generated_river(seed: int) -> World:
     )
 
 
-def routes(quick: bool) -> list[tuple[str, World, tuple[float, ...], tuple[float, ...]]]:
+Route = tuple[str, World, tuple[float, float, float], tuple[float, float, float]]
+
+
+def routes(quick: bool) -> list[Route]:
     """(label, world, start, goal): the 100 m two-mode river route first."""
     river = decode_world((ROOT / "worlds" / "river.json").read_bytes())
-    chosen = [
+    chosen: list[Route] = [
         ("river 100 m", river, (60.0, 50.0, 0.0), (150.0, 60.0, 0.0)),
         ("river 170 m", river, (20.0, 60.0, 0.0), (185.0, 40.0, 0.0)),
     ]
