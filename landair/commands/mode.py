@@ -1,0 +1,85 @@
+"""``landair mode autonomous|manual|hold``: ask control's mode gate for a mode.
+
+Publishes an ``OperatorModeCommand`` on ``control/mode_request`` until control's
+``control/mode`` shows the request decided: granted (the mode is the requested one) or
+refused (the gate's reason, e.g. "autonomous refused: no trajectory"). Exit 0 granted, 1
+refused or no answer, 2 no router.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.vehicle import ModeStatus, OperatorModeCommand
+
+RESEND_PERIOD_S = 0.2
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``mode``."""
+    parser = subparsers.add_parser("mode", help="request autonomous, manual or hold from control")
+    parser.add_argument("requested_mode", choices=["autonomous", "manual", "hold"])
+    parser.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="router endpoint")
+    parser.add_argument("--vehicle-id", default="car1")
+    parser.add_argument("--operator", default="cli", help="who asks (a name)")
+    parser.add_argument("--reason", default="", help="why, for the log")
+    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for control")
+    parser.set_defaults(handler=run)
+
+
+def run(arguments: argparse.Namespace) -> int:
+    """Send the request until control answers; print its decision."""
+    try:
+        bus = Bus.open(
+            BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0),
+            arguments.vehicle_id,
+            EventLogger("cli", "warning"),
+        )
+    except ConnectionError:
+        print(f"mode: no router at {arguments.endpoint}")
+        return 2
+    statuses: list[ModeStatus] = []
+    arrived = threading.Event()
+
+    def on_status(status: ModeStatus) -> None:
+        statuses.append(status)
+        arrived.set()
+
+    with bus:
+        bus.subscribe(topics.CONTROL_MODE, on_status)
+        publisher = bus.publisher(topics.CONTROL_MODE_REQUEST)
+        deadline = time.monotonic() + arguments.timeout
+        sent_at = len(statuses)
+        while time.monotonic() < deadline:
+            publisher.put(
+                OperatorModeCommand(
+                    stamp_s=time.monotonic(),
+                    requested_mode=arguments.requested_mode,
+                    operator=arguments.operator,
+                    reason=arguments.reason,
+                )
+            )
+            arrived.clear()
+            arrived.wait(RESEND_PERIOD_S)
+            # Statuses after the request: granted, or refused with the gate's reason.
+            for status in statuses[sent_at:]:
+                if status.mode == arguments.requested_mode:
+                    print(f"mode: {status.mode} ({status.reason})")
+                    return 0
+                if "refused" in status.reason:
+                    print(f"mode: refused, still {status.mode}: {status.reason}")
+                    return 1
+        if statuses:
+            last = statuses[-1]
+            print(
+                f"mode: not granted within {arguments.timeout} s, still {last.mode}: {last.reason}"
+            )
+        else:
+            print(f"mode: no answer from control within {arguments.timeout} s")
+        return 1

@@ -1,0 +1,44 @@
+"""``landair mode`` against a control process on a real router."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.conftest import ROOT, start_process, stop_process
+
+
+def landair(*arguments: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "landair.cli", *arguments],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_mode_requests_are_granted_or_refused_with_the_reason(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    control = start_process(
+        "services.control",
+        "--set",
+        f"bus.connect=['{router_endpoint}']",
+        log_path=tmp_path / "control.log",
+    )
+    try:
+        refused = landair("mode", "autonomous", "--endpoint", router_endpoint, "--timeout", "20")
+        assert refused.returncode == 1, refused.stdout + refused.stderr
+        assert "refused" in refused.stdout and "state" in refused.stdout
+        granted = landair("mode", "hold", "--endpoint", router_endpoint, "--timeout", "20")
+        assert granted.returncode == 0, granted.stdout + granted.stderr
+        assert "hold requested by cli" in granted.stdout
+    finally:
+        assert stop_process(control) == 0, (tmp_path / "control.log").read_text()
+
+
+def test_mode_without_a_router() -> None:
+    result = landair("mode", "hold", "--endpoint", "tcp/127.0.0.1:1")
+    assert result.returncode == 2 and "no router" in result.stdout
