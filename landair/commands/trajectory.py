@@ -148,6 +148,15 @@ def draw(world: World, grid: Grid, outcome: Outcome) -> Figure:
             linewidth=2.5,
             label=f"winner {winner.variant.name}",
         )
+        for number, path in enumerate(winner.geometric_paths):
+            top.plot(
+                path[:, 0],
+                path[:, 1],
+                color="black",
+                linewidth=0.8,
+                linestyle="--",
+                label="winner's planner paths" if number == 0 else None,
+            )
         velocity = winner.velocity_m_s
         speed.plot(
             winner.time_s,

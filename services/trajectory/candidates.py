@@ -35,6 +35,7 @@ from services.trajectory.occupancy import (
     PointMask,
     air_mask,
     body_discs,
+    densify,
     ground_mask,
     ground_validity,
 )
@@ -197,6 +198,7 @@ def build_candidate(
 
 
 def _initial_yaw(segment: Segment, velocity: np.ndarray) -> float:
+    """Heading (rad) at the start: along the start velocity, else along the first points."""
     if math.hypot(velocity[0], velocity[1]) > 0.1:
         return math.atan2(velocity[1], velocity[0])
     return _heading_along(segment.points_m, from_end=False)
@@ -222,6 +224,7 @@ def _heading_along(
 
 
 def _pose_key(position: np.ndarray, yaw: float) -> tuple[float, ...]:
+    """A pose rounded for memo keys (mm, 0.1 mrad)."""
     return (
         round(float(position[0]), 3),
         round(float(position[1]), 3),
@@ -231,6 +234,7 @@ def _pose_key(position: np.ndarray, yaw: float) -> tuple[float, ...]:
 
 
 def _drive(number, segment, following, position, velocity, yaw, variant, context, memo):
+    """The drive phase of one segment (or none when already at its end) and its path."""
     key = (
         "drive",
         number,
@@ -313,6 +317,7 @@ def _drive_goal(segment, following, is_valid, label, variant) -> tuple[float, fl
 
 
 def _mask_bounds(mask: PointMask, two_dimensional: bool):
+    """The crop of ``mask`` in metres: the planner's state-space bounds."""
     low = [cell * mask.resolution_m for cell in mask.origin_cell]
     high = [
         (cell + size) * mask.resolution_m
@@ -324,6 +329,7 @@ def _mask_bounds(mask: PointMask, two_dimensional: bool):
 
 
 def _arc_length(points: np.ndarray) -> np.ndarray:
+    """Cumulative length (m) along a polyline, starting at 0."""
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(steps)])
 
@@ -356,6 +362,7 @@ def _smooth_drive_path(path: np.ndarray, step_m: float, window_m: float) -> np.n
 
 
 def _time_parametrise_drive(path, segment, start_speed, variant, context, number) -> _Phase:
+    """Smooth the planner's Dubins path and drive it in minimum time."""
     settings = context.settings
     ground = settings.ground
     margin = settings.timing.limit_margin
@@ -461,6 +468,7 @@ def _sample_profile(arcs, speeds, dt_s):
 
 
 def _fly(number, segment, following, position, velocity, yaw, variant, context, memo):
+    """The flight phase of one segment and its planner path."""
     key = ("fly", number, variant.fly_planner, variant.extra_clearance_m, _pose_key(position, yaw))
     cruise, path, is_takeoff, is_landing = memo.get(
         key, lambda: _plan_fly(number, segment, following, position, variant, context, memo)
@@ -598,6 +606,7 @@ def _time_parametrise_flight(
     context,
     number,
 ) -> _Phase:
+    """Minimum-time reference along the flight path, then the jerk-limited QP."""
     settings = context.settings
     air = settings.air
     timing = settings.timing
@@ -745,6 +754,7 @@ def _solve_axes(
 def _sample_flight(
     jerks, step, start, start_velocity, rotation, start_yaw, number, context
 ) -> _Phase:
+    """Samples (step at most ``sample_dt_s``) of the QP's piecewise-cubic motion."""
     settings = context.settings
     knots = jerks.shape[1]
     duration = step * knots
@@ -793,6 +803,7 @@ def _follow_heading(times, velocities, start_yaw, yaw_rate) -> np.ndarray:
 def _concatenate(
     phases: list[_Phase], variant: Variant, planning_time_s: float, paths: list[np.ndarray]
 ) -> Candidate:
+    """Join the phases into one candidate (time offsets, joint samples kept once)."""
     times, positions, velocities, yaws, is_air, segment_indices = [], [], [], [], [], []
     offset = 0.0
     for number, phase in enumerate(phases):
@@ -834,9 +845,7 @@ def baseline_candidate(indices: MotionIndices, context: Context) -> Candidate:
     variant = Variant(0, "grid", "grid", indices.clearance_m, 1.0)
     phases: list[_Phase] = []
     for number, segment in enumerate(indices.segments):
-        points = _densify_polyline(
-            np.array(segment.points_m, dtype=float), settings.planner.path_step_m
-        )
+        points = densify(np.array(segment.points_m, dtype=float), settings.planner.path_step_m)
         if len(points) < 2:
             continue
         if segment.mode == "drive":
@@ -854,14 +863,6 @@ def baseline_candidate(indices: MotionIndices, context: Context) -> Candidate:
                 )
             )
     return _concatenate(phases, variant, time.perf_counter() - started, [])
-
-
-def _densify_polyline(points: np.ndarray, step_m: float) -> np.ndarray:
-    pieces = [points[:1]]
-    for start, end in zip(points[:-1], points[1:], strict=True):
-        count = max(1, math.ceil(float(np.linalg.norm(end - start)) / step_m))
-        pieces.append(start + np.linspace(0.0, 1.0, count + 1)[1:, None] * (end - start))
-    return np.concatenate(pieces)
 
 
 def _fly_polyline(points, segment, context, number, start_yaw) -> _Phase:

@@ -95,7 +95,6 @@ class PlannerSettings(Settings):
     """Candidates not started within this time of the request are reported as timeouts."""
     corridor_half_width_m: PositiveFloat = 6.0
     """How far the candidates may stray from decision's path (m)."""
-    seed: Annotated[int, msgspec.Meta(ge=1, le=2**31 - 1)] = 7
     max_rounds: Annotated[int, msgspec.Meta(ge=1, le=100)] = 5
     """Rounds of re-issued motion indices answered; later rounds get verdict "none"."""
     path_step_m: PositiveFloat = 0.1

@@ -71,7 +71,7 @@ def corridor_cells(
     xs = slice(max(0, int(low[0])), min(nx, int(high[0])))
     ys = slice(max(0, int(low[1])), min(ny, int(high[1])))
     on_path = np.zeros((xs.stop - xs.start, ys.stop - ys.start), dtype=bool)
-    dense = _densify(points, 0.5 * resolution)
+    dense = densify(points, 0.5 * resolution)
     cells = np.floor(dense / resolution).astype(int) - np.array([xs.start, ys.start])
     inside = (
         (cells[:, 0] >= 0)
@@ -84,7 +84,7 @@ def corridor_cells(
     return xs, ys, distance <= half_width_m
 
 
-def _densify(points: np.ndarray, step_m: float) -> np.ndarray:
+def densify(points: np.ndarray, step_m: float) -> np.ndarray:
     """The polyline through ``points`` resampled at ``step_m`` or finer."""
     pieces = [points[:1]]
     for start, end in zip(points[:-1], points[1:], strict=True):
