@@ -6,7 +6,8 @@ Routes come from decision's search (the patent's hybrid planner) on the shipped
 map, seeded). Every route is answered ``--requests`` times with the default settings
 (8 candidates per request) in one process; the first request per world pays the world
 model (rasterising, distance transforms, FCL boxes) and is not counted. Prints per route:
-length by mode, time per request p50/p95/max (wall clock), candidates evaluated per second,
+length by mode, time per request p50/p95/max (wall clock) and p95 in CPU time (without the
+time the process was preempted: the machine may be shared), candidates evaluated per second,
 feasible candidates, the winner's cost against the baseline (decision's grid path
 time-parametrised as it is, same limits, same cost), and the collision check throughput:
 poses/s of the evaluation's check (grid broad phase, FCL for the near poses) and of plain
@@ -169,20 +170,23 @@ def main() -> int:
     print(f"machine: {machine()}")
     print(f"{requests} requests per route, {settings.planner.candidate_count} candidates each\n")
     print(
-        "| route | drive/fly m | request p50 ms | p95 ms | max ms | candidates/s | feasible "
+        "| route | drive/fly m | request p50 ms | p95 ms | max ms | CPU p95 ms | candidates/s | "
+        "feasible "
         "| winner cost | baseline cost | winner/baseline | check poses/s | FCL poses/s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label, world, start, goal in routes(arguments.quick):
         indices = indices_for(world, start, goal)
         model = generator.world_model(world)
         generator.generate(indices, model)  # warm: solvers of this size, caches
-        times, counts, feasible, costs = [], 0, [], []
+        times, cpu_times, counts, feasible, costs = [], [], 0, [], []
         outcome = None
         for _ in range(requests):
             started = time.perf_counter()
+            started_cpu = time.process_time()
             outcome = generator.generate(indices, model)
             times.append(time.perf_counter() - started)
+            cpu_times.append(time.process_time() - started_cpu)
             counts += len(outcome.result.candidates)
             feasible.append(sum(s.verdict == "feasible" for s in outcome.result.candidates))
             winner_costs = [
@@ -204,6 +208,7 @@ def main() -> int:
         print(
             f"| {label} | {drive:.0f}/{fly:.0f} | {np.percentile(milliseconds, 50):.0f} | "
             f"{np.percentile(milliseconds, 95):.0f} | {milliseconds.max():.0f} | "
+            f"{np.percentile(np.array(cpu_times) * 1000.0, 95):.0f} | "
             f"{counts / sum(times):.0f} | {np.median(feasible):.0f}/"
             f"{settings.planner.candidate_count} | {winner_cost:.1f} | {baseline_cost:.1f} | "
             f"{winner_cost / baseline_cost:.2f} | {checked / 1000:.0f}k | {plain / 1000:.0f}k |"
