@@ -20,8 +20,9 @@ from services.trajectory.fcl_adapter import CollisionModel
 from services.trajectory.occupancy import sample_clearance
 
 GRAVITY_M_S2 = 9.81
-STEERING_SPAN_SAMPLES = 3
-"""Samples the steering rate is estimated over (0.3 s at the default sample period)."""
+STEERING_SPAN_SAMPLES = 4
+"""Samples the steering rate is estimated over (0.4 s at the default sample period): an even
+span, since the aliasing of the dense path alternates from one sample to the next."""
 
 
 @dataclass(frozen=True)
