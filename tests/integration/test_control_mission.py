@@ -14,6 +14,7 @@ trajectory (8 m flight level), independent of the planners.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from schemas.planning import (
     MotionIndices,
     PlanRequest,
     PlanResult,
+    TaskCommand,
     Trajectory,
     TrajectoryResult,
     TrajectorySample,
@@ -39,6 +41,7 @@ from schemas.vehicle import (
     GroundState,
     ModeStatus,
     OperatorModeCommand,
+    RcInput,
     VehicleState,
 )
 from tests.conftest import start_process, stop_process, wait_until
@@ -142,6 +145,9 @@ class Record:
     clock: list[float] = field(default_factory=list)
     ground_states: list[GroundState] = field(default_factory=list)
     ground_commands: list[GroundCommand] = field(default_factory=list)
+    tasks: list[TaskCommand] = field(default_factory=list)
+    done: threading.Event = field(default_factory=threading.Event)
+    """Set before the test's session closes: helper threads stop publishing."""
 
 
 def fly_mission(
@@ -150,9 +156,11 @@ def fly_mission(
     start: tuple[float, float],
     get_trajectory: Callable[[Bus, float], Trajectory],
     extra_processes: tuple[tuple[str, ...], ...] = (),
+    meanwhile: Callable[[Bus, Record], None] | None = None,
 ) -> tuple[Trajectory, Record, int]:
-    """Start the processes, engage control on the trajectory, wait until it has finished;
-    the trajectory, what was seen, and the index of the first truth after engaging."""
+    """Start the processes, engage control on the trajectory, run ``meanwhile`` (if any),
+    wait until control has finished; the trajectory, what was seen, and the index of the
+    first truth after engaging."""
     processes = [
         _start(
             "services.sim",
@@ -191,6 +199,7 @@ def fly_mission(
             bus.subscribe(topics.SIM_CLOCK, lambda tick: seen.clock.append(tick.stamp_s))
             bus.subscribe(topics.BRIDGE_GROUND_STATE, seen.ground_states.append)
             bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.ground_commands.append)
+            bus.subscribe(topics.DECISION_TASK, seen.tasks.append)
             wait_until(lambda: seen.modes and seen.truth, 30.0, "control's status and the truth")
             wait_until(
                 lambda: (
@@ -215,23 +224,36 @@ def fly_mission(
 
             wait_until(engaged, 10.0, f"autonomous mode (last: {seen.modes[-1].reason})")
             started = len(seen.truth)
-
-            def arrived() -> bool:
-                assert seen.modes[-1].mode == "autonomous", (
-                    f"{seen.modes[-1].reason}; phases {phases(seen.modes)}; "
-                    f"truth {seen.truth[-1]}; VCU {seen.ground_states[-1]}; "
-                    f"command {seen.ground_commands[-1]}"
-                )
-                # Execution's "finished" is reported as phase "idle" once it has run.
-                return seen.modes[-1].phase == "idle" and "landing" in phases(seen.modes)
-
-            wait_until(arrived, 80.0, "control finished at the goal")
-            time.sleep(1.0)
+            try:
+                run_until_finished(bus, seen, meanwhile)
+            finally:
+                seen.done.set()
+                time.sleep(0.1)
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
     logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
     assert all(code == 0 for code in codes), logs
     return trajectory, seen, started
+
+
+def run_until_finished(
+    bus: Bus, seen: Record, meanwhile: Callable[[Bus, Record], None] | None
+) -> None:
+    """Run ``meanwhile``, then wait until control reports it has finished the mission."""
+    if meanwhile is not None:
+        meanwhile(bus, seen)
+
+    def arrived() -> bool:
+        assert seen.modes[-1].mode == "autonomous", (
+            f"{seen.modes[-1].reason}; phases {phases(seen.modes)}; "
+            f"truth {seen.truth[-1]}; VCU {seen.ground_states[-1]}; "
+            f"command {seen.ground_commands[-1]}"
+        )
+        # Execution's "finished" is reported as phase "idle" once it has run.
+        return seen.modes[-1].phase == "idle" and "landing" in phases(seen.modes)
+
+    wait_until(arrived, 80.0, "control finished at the goal")
+    time.sleep(1.0)
 
 
 def check_mission(trajectory: Trajectory, seen: Record, started: int) -> None:
@@ -261,8 +283,8 @@ def check_mission(trajectory: Trajectory, seen: Record, started: int) -> None:
         f"air position error RMS {air_rms:.3f} m, {airborne.sum()} airborne samples"
     )
     assert airborne.any(), "the vehicle never flew"
-    engaged_at = next(i for i, status in enumerate(seen.modes) if status.mode == "autonomous")
-    assert phases(seen.modes[engaged_at:]) == [
+    autonomous = [status for status in seen.modes if status.mode == "autonomous"]
+    assert phases(autonomous) == [
         "ground",
         "takeoff",
         "air",
@@ -275,11 +297,54 @@ def check_mission(trajectory: Trajectory, seen: Record, started: int) -> None:
     assert air_rms <= 0.5
 
 
+def take_over_and_give_back(bus: Bus, seen: Record) -> None:
+    """On the first drive leg: the RC switch to manual (sticks centred, throttle 0) for 1 s,
+    then back to auto. The RC keeps sending until the process ends: once heard, it is
+    watched."""
+    rc_publisher = bus.publisher(topics.RC_INPUT)
+    switch = ["auto"]
+
+    def send() -> None:
+        while not seen.done.is_set():
+            rc_publisher.put(
+                RcInput(
+                    stamp_s=seen.clock[-1],
+                    throttle=0.0,
+                    steering=0.0,
+                    mode_switch=switch[0],
+                    is_signal_ok=True,  # type: ignore[arg-type]
+                )
+            )
+            time.sleep(0.02)
+
+    threading.Thread(target=send, daemon=True).start()
+    wait_until(lambda: seen.truth[-1].position_m[0] > 40.0, 30.0, "the vehicle past x = 40 m")
+    switch[0] = "manual"
+    wait_until(lambda: seen.modes[-1].mode == "manual", 5.0, "manual mode after the switch")
+    time.sleep(1.0)
+    switch[0] = "auto"
+    wait_until(lambda: seen.modes[-1].mode == "autonomous", 5.0, "autonomous again")
+
+
 def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> None:
     trajectory, seen, started = fly_mission(
-        router_endpoint, tmp_path, START[:2], lambda _bus, now_s: route(stamp_s=now_s)
+        router_endpoint,
+        tmp_path,
+        START[:2],
+        lambda _bus, now_s: route(stamp_s=now_s),
+        meanwhile=take_over_and_give_back,
     )
     check_mission(trajectory, seen, started)
+    # The takeover: decision told to terminate, and from the first manual command until
+    # the re-engage no autonomous command; then autonomous again, ramped from the manual one.
+    assert [task.action for task in seen.tasks] == ["terminate"]
+    sources = [command.source for command in seen.ground_commands]
+    first_manual = sources.index("manual")
+    last_manual = len(sources) - 1 - sources[::-1].index("manual")
+    assert "autonomous" not in sources[first_manual:last_manual]
+    assert sources[-1] == "autonomous"
+    reasons = [status.reason for status in seen.modes if status.mode == "manual"]
+    assert reasons and "RC switch to manual" in reasons[0]
 
 
 PLANNED_START = (20.5, 60.5, 0.0)
