@@ -8,7 +8,8 @@ decision and trajectory as processes too: the test asks ``decision/plan`` and ha
 to ``trajectory/generate`` as round-0 motion indices (the step decision's behaviour layer
 will take over once its service issues them), and trajectory publishes the winner on
 ``trajectory/chosen``. ``test_control_flies_the_river_route`` publishes a hand-built
-trajectory (8 m flight level), independent of the planners.
+trajectory (8 m flight level), independent of the planners, and on the first drive leg
+takes over with the RC switch for a second and gives control back.
 """
 
 from __future__ import annotations
