@@ -65,11 +65,6 @@ class TrajectoryReference:
         """The last sample's time (s, trajectory time)."""
         return float(self.t_s[-1])
 
-    @property
-    def goal_m(self) -> np.ndarray:
-        """The last sample's position (m)."""
-        return self.position_m[-1]
-
     def _find_segments(self) -> list[Segment]:
         changes = np.flatnonzero(self.is_fly[1:] != self.is_fly[:-1]) + 1
         starts = [0, *changes.tolist()]

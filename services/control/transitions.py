@@ -101,11 +101,6 @@ class Transition:
         self._is_action_pending = True
         self._final: TransitionOutput | None = None
 
-    @property
-    def current_step(self) -> str:
-        """The name of the running step (the last one once done)."""
-        return self.steps[min(self.index, len(self.steps) - 1)].name
-
     def step(self, now_s: float, inputs: TransitionInputs) -> TransitionOutput:
         """Advance at most one step at ``now_s`` (s) and say what to command."""
         if self._final is not None:
