@@ -113,6 +113,7 @@ PERCEPTION_MAP = Topic(_key("perception", "map"), MapInfo, 1.0)
 
 # --- decision ------------------------------------------------------------------------------
 DECISION_PLAN = Query(_key("decision", "plan"), PlanRequest, PlanResult)
+DECISION_MISSION = Query(_key("decision", "mission"), Mission, MissionReply)
 DECISION_MOTION_INDICES = Topic(_key("decision", "motion_indices"), MotionIndices, 0.0)
 DECISION_TASK = Topic(_key("decision", "task"), TaskCommand, 0.0)
 

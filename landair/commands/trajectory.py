@@ -21,12 +21,11 @@ from matplotlib.figure import Figure
 
 from landair.plotting import draw_top_view
 from landlib.world import Grid
-from schemas.base import Vector3
-from schemas.planning import PlanRequest, PlanResult
+from schemas.planning import PlanRequest
 from schemas.world import World, WorldError, decode_world
 from services.decision.behaviour import Behaviour
 from services.decision.config import DecisionConfig
-from services.decision.planner import HybridPlanner, grid_for, with_forbidden
+from services.decision.planner import HybridPlanner, behaviour_plan_function, grid_for
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.generate import InputError, Outcome, TrajectoryGenerator
 
@@ -53,18 +52,6 @@ def _point(text: str) -> tuple[float, float, float]:
     return (x, y, z)
 
 
-def _plan_function(world: World):  # type: ignore[no-untyped-def]
-    """Decision's planner as the behaviour wants it: request, config, forbidden points."""
-
-    def plan(request: PlanRequest, config: DecisionConfig, forbidden: list[Vector3]) -> PlanResult:
-        grid = grid_for(world, config)
-        if forbidden:
-            grid = with_forbidden(grid, forbidden)
-        return HybridPlanner(grid, config).plan(request, config)
-
-    return plan
-
-
 def run(arguments: argparse.Namespace) -> int:
     """Plan, generate round by round, print; exit 0 with a trajectory, 1 without."""
     try:
@@ -72,7 +59,9 @@ def run(arguments: argparse.Namespace) -> int:
     except (OSError, WorldError) as error:
         print(json.dumps({"error": "invalid_world", "detail": str(error)}))
         return 1
-    behaviour = Behaviour(_plan_function(world), DecisionConfig())
+    config = DecisionConfig()
+    planner = HybridPlanner(grid_for(world, config), config)
+    behaviour = Behaviour(behaviour_plan_function(world, planner), config)
     generator = TrajectoryGenerator(TrajectorySettings())
     model = generator.world_model(world)
     decision = behaviour.begin(PlanRequest(start_m=arguments.start, goal_m=arguments.goal))

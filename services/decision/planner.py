@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import msgspec
 import numpy as np
 
 from landlib.world import Grid, rasterise
+from schemas.base import Vector3
 from schemas.planning import PathLength, PlanRequest, PlanResult, Segment
 from schemas.world import World, WorldError, world_from_object
 from services.decision import search
@@ -85,8 +87,12 @@ class GridPlanner:
 
     name = "grid"
 
-    def __init__(self, grid: Grid, config: DecisionConfig | None = None,
-                 space: search.SearchSpace | None = None) -> None:
+    def __init__(
+        self,
+        grid: Grid,
+        config: DecisionConfig | None = None,
+        space: search.SearchSpace | None = None,
+    ) -> None:
         """Plan on ``grid``; pass the ``space`` of another planner on it to share its arrays."""
         search.warm_up()
         self.grid = grid
@@ -108,29 +114,47 @@ class GridPlanner:
         top = self.grid.shape[2] - 1
         return max(1, min(top, math.floor(config.search.max_altitude_m / self.grid.resolution_m)))
 
-    def endpoint(self, position_m: tuple[float, float, float], role: str,
-                 config: DecisionConfig) -> tuple[int, int, int]:
+    def endpoint(
+        self, position_m: tuple[float, float, float], role: str, config: DecisionConfig
+    ) -> tuple[int, int, int]:
         """The cell of a start or goal position; ``PlanError`` if the vehicle cannot be there."""
         grid = self.grid
         cell = grid.cell_of(position_m)
         if not grid.contains(cell):
-            raise PlanError("outside_map", f"{role} {list(position_m)} m is outside the map "
-                            f"[0, {[s * grid.resolution_m for s in grid.shape]}] m")
+            raise PlanError(
+                "outside_map",
+                f"{role} {list(position_m)} m is outside the map "
+                f"[0, {[s * grid.resolution_m for s in grid.shape]}] m",
+            )
         if cell[2] > self.k_max(config):
-            raise PlanError("outside_map", f"{role} {list(position_m)} m is above the maximum "
-                            f"altitude {config.search.max_altitude_m} m")
+            raise PlanError(
+                "outside_map",
+                f"{role} {list(position_m)} m is above the maximum "
+                f"altitude {config.search.max_altitude_m} m",
+            )
         if grid.no_fly[cell]:
             raise PlanError("in_no_fly", f"{role} {list(position_m)} m is in no-fly airspace")
         if grid.blocked[cell]:
-            raise PlanError("in_obstacle", f"{role} {list(position_m)} m is inside an obstacle "
-                            "(inflated by the vehicle radius and clearance)")
+            raise PlanError(
+                "in_obstacle",
+                f"{role} {list(position_m)} m is inside an obstacle "
+                "(inflated by the vehicle radius and clearance)",
+            )
         if cell[2] == 0 and not grid.drivable[cell[0], cell[1]]:
-            raise PlanError("not_drivable", f"{role} {list(position_m)} m is on ground that "
-                            "cannot be driven (no_drive area)")
+            raise PlanError(
+                "not_drivable",
+                f"{role} {list(position_m)} m is on ground that cannot be driven (no_drive area)",
+            )
         return cell
 
-    def result(self, pieces: list[Piece], query: Query, config: DecisionConfig,
-               status: str = "ok", request_id: str | None = None) -> PlanResult:
+    def result(
+        self,
+        pieces: list[Piece],
+        query: Query,
+        config: DecisionConfig,
+        status: str = "ok",
+        request_id: str | None = None,
+    ) -> PlanResult:
         """The PlanResult of ``pieces``: segments, points, lengths, energy and time."""
         resolution = self.grid.resolution_m
         model = config.energy
@@ -144,8 +168,9 @@ class GridPlanner:
             length, piece_energy, piece_duration = segment_cost(
                 piece.mode, piece.cells, resolution, model
             )
-            points = [self.grid.node_position_m((int(i), int(j), int(k)))
-                      for i, j, k in piece.cells]
+            points = [
+                self.grid.node_position_m((int(i), int(j), int(k))) for i, j, k in piece.cells
+            ]
             if piece.mode == "drive":
                 drive_m += length
                 speed = model.drive_speed_m_s
@@ -158,8 +183,14 @@ class GridPlanner:
                     landings.append(points[-1])
             energy += piece_energy
             duration += piece_duration
-            segments.append(Segment(mode=piece.mode, points_m=points, length_m=length,  # type: ignore[arg-type]
-                                    speed_limit_m_s=speed))
+            segments.append(
+                Segment(
+                    mode=piece.mode,
+                    points_m=points,
+                    length_m=length,  # type: ignore[arg-type]
+                    speed_limit_m_s=speed,
+                )
+            )
         return PlanResult(
             status=status,  # type: ignore[arg-type]
             segments=segments,
@@ -183,12 +214,16 @@ class GridPlanner:
         try:
             pieces = self.search(start, goal, query, config)
         except BudgetHit:
-            return self.result([], query, config, status="budget",
-                               request_id=request.request_id)
+            return self.result([], query, config, status="budget", request_id=request.request_id)
         return self.result(pieces, query, config, request_id=request.request_id)
 
-    def search(self, start: tuple[int, int, int], goal: tuple[int, int, int], query: Query,
-               config: DecisionConfig) -> list[Piece]:
+    def search(
+        self,
+        start: tuple[int, int, int],
+        goal: tuple[int, int, int],
+        query: Query,
+        config: DecisionConfig,
+    ) -> list[Piece]:
         """The pieces of the path from ``start`` to ``goal``; each planner defines it."""
         raise NotImplementedError
 
@@ -203,8 +238,13 @@ class HybridPlanner(GridPlanner):
 
     name = "hybrid"
 
-    def search(self, start: tuple[int, int, int], goal: tuple[int, int, int], query: Query,
-               config: DecisionConfig) -> list[Piece]:
+    def search(
+        self,
+        start: tuple[int, int, int],
+        goal: tuple[int, int, int],
+        query: Query,
+        config: DecisionConfig,
+    ) -> list[Piece]:
         settings = config.search
         cell_m = self.grid.resolution_m
         k_max = self.k_max(config)
@@ -215,9 +255,17 @@ class HybridPlanner(GridPlanner):
         switches = 0
         while True:
             if current % self.grid.shape[2] == 0:
-                ground = query.account(self.space.ground(
-                    current, goal_node, search.GROUND_PATENT, settings.takeoff_threshold,
-                    direct_cells, query.remaining_nodes, query.deadline_s))
+                ground = query.account(
+                    self.space.ground(
+                        current,
+                        goal_node,
+                        search.GROUND_PATENT,
+                        settings.takeoff_threshold,
+                        direct_cells,
+                        query.remaining_nodes,
+                        query.deadline_s,
+                    )
+                )
                 pieces.append(Piece("drive", self.cells_of(ground.path)))
                 if ground.status == search.FOUND:
                     return pieces
@@ -225,10 +273,19 @@ class HybridPlanner(GridPlanner):
             here = self.cells_of(np.array([current]))[0]
             distance = float(np.linalg.norm(here - np.array(goal)))
             if distance >= direct_cells and switches < settings.max_mode_switches:
-                flight = query.account(self.space.air(
-                    current, goal_node, search.AIR_MODIFIED, k_max,
-                    settings.escape_progress_m / cell_m, settings.landing_progress_m / cell_m,
-                    settings.climb_bias_m / cell_m, query.remaining_nodes, query.deadline_s))
+                flight = query.account(
+                    self.space.air(
+                        current,
+                        goal_node,
+                        search.AIR_MODIFIED,
+                        k_max,
+                        settings.escape_progress_m / cell_m,
+                        settings.landing_progress_m / cell_m,
+                        settings.climb_bias_m / cell_m,
+                        query.remaining_nodes,
+                        query.deadline_s,
+                    )
+                )
                 if flight.status in (search.FOUND, search.LANDED):
                     pieces.append(Piece("fly", self.cells_of(flight.path)))
                     if flight.status == search.FOUND:
@@ -236,9 +293,19 @@ class HybridPlanner(GridPlanner):
                     current = flight.node
                     switches += 1
                     continue
-            direct = query.account(self.space.air(
-                current, goal_node, search.AIR_PLAIN, k_max, 0.0, 0.0, 0.0,
-                query.remaining_nodes, query.deadline_s))
+            direct = query.account(
+                self.space.air(
+                    current,
+                    goal_node,
+                    search.AIR_PLAIN,
+                    k_max,
+                    0.0,
+                    0.0,
+                    0.0,
+                    query.remaining_nodes,
+                    query.deadline_s,
+                )
+            )
             if direct.status != search.FOUND:
                 raise self.unreachable(goal)
             pieces.append(Piece("fly", self.cells_of(direct.path)))
@@ -268,9 +335,12 @@ def decode_request(data: bytes | str) -> PlanRequest:
         raise PlanError("bad_request", f"malformed plan request: {error}") from None
 
 
-def plan(world: World | Grid | None, request: PlanRequest,
-         config: DecisionConfig | None = None, planner: type[GridPlanner] = HybridPlanner
-         ) -> PlanResult:
+def plan(
+    world: World | Grid | None,
+    request: PlanRequest,
+    config: DecisionConfig | None = None,
+    planner: type[GridPlanner] = HybridPlanner,
+) -> PlanResult:
     """Plan ``request`` once: on ``request.world`` if given, else on ``world``.
 
     Builds a fresh planner (and search space) per call; keep a ``HybridPlanner`` for repeated
@@ -303,3 +373,36 @@ def with_forbidden(grid: Grid, points_m: list[tuple[float, float, float]]) -> Gr
             if cell[2] == 0:
                 drivable[cell[0], cell[1]] = False
     return Grid(grid.resolution_m, grid.shape, grid.occupied, grid.no_fly, blocked, drivable)
+
+
+def behaviour_plan_function(
+    world: World, planner: HybridPlanner
+) -> Callable[[PlanRequest, DecisionConfig, list[Vector3]], PlanResult]:
+    """Decision's planner as the behaviour decision calls it: request, config, forbidden points.
+
+    ``planner`` (already built on ``world`` with its config) answers when the round changes
+    nothing the grid depends on; a round with more clearance or forbidden points rasterises
+    ``world`` anew.
+    """
+
+    def plan_round(
+        request: PlanRequest, config: DecisionConfig, forbidden_m: list[Vector3]
+    ) -> PlanResult:
+        if request.world is not None:
+            try:
+                grid = grid_for(world_from_object(request.world), config)
+            except WorldError as error:
+                raise PlanError("invalid_world", str(error)) from None
+        elif not forbidden_m and _same_inflation(config, planner.config):
+            return planner.plan(request, config)
+        else:
+            grid = grid_for(world, config)
+        if forbidden_m:
+            grid = with_forbidden(grid, forbidden_m)
+        return HybridPlanner(grid, config).plan(request, config)
+
+    return plan_round
+
+
+def _same_inflation(first: DecisionConfig, second: DecisionConfig) -> bool:
+    return (first.vehicle, first.search.clearance_m) == (second.vehicle, second.search.clearance_m)

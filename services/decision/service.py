@@ -1,33 +1,66 @@
-"""Decision's bus shell: the ``decision/plan`` queryable on the built-in map.
+"""Decision's bus shell: the ``decision/plan`` and ``decision/mission`` queryables.
 
 The map is the world file of the config (the same built-in map perception loads; live sensor
 updates are not merged yet). A request with an inline ``world`` is planned on that world
-instead. ``PlanError`` becomes ``reply_err`` with ``{"error": code, "detail": text}``.
+instead. ``PlanError`` and ``MissionError`` become ``reply_err`` with ``{"error": code,
+"detail": text}``.
+
+Missions run in the service's loop, not on zenoh's threads: a mission query is queued and
+answered once its first leg has a trajectory (or cannot have one). The loop also takes the
+vehicle state (``perception/state``), control's progress (``control/progress``) and task
+commands (``decision/task``: terminate on a manual takeover, re-plan on a deviation).
 """
 
 from __future__ import annotations
 
+import queue
 import threading
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
+from typing import Annotated, Any
 
 import msgspec
 
-from runtime.bus import RequestError
+from runtime.bus import QueryFailed, RequestError
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext
 from schemas import topics
-from schemas.planning import PlanRequest, PlanResult
+from schemas.base import Vector3
+from schemas.planning import (
+    Mission,
+    MissionReply,
+    MotionIndices,
+    PlanRequest,
+    PlanResult,
+    TrajectoryResult,
+)
+from schemas.vehicle import VehicleState
 from schemas.world import World, decode_world
 from services.decision.config import DecisionConfig
-from services.decision.planner import HybridPlanner, PlanError, configured, grid_for, plan
+from services.decision.mission import MissionError, MissionRunner
+from services.decision.planner import (
+    HybridPlanner,
+    PlanError,
+    behaviour_plan_function,
+    configured,
+    grid_for,
+    plan,
+)
 
 
 class DecisionServiceConfig(ServiceConfig):
     """``world_file``: the built-in map (JSON world, design §5); ``decision``: the search,
-    vehicle, energy and behaviour settings (``services.decision.config``)."""
+    vehicle, energy and behaviour settings (``services.decision.config``);
+    ``arrival_tolerance_m``: a leg is done when control reports less than this to go (m);
+    ``generate_timeout_s``: how long one round waits for trajectory's verdict (s);
+    ``mission_reply_timeout_s``: how long a mission query waits for its first leg (s)."""
 
     world_file: str = "worlds/river.json"
     decision: DecisionConfig = msgspec.field(default_factory=DecisionConfig)
+    arrival_tolerance_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 1.0
+    generate_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 20.0
+    mission_reply_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 120.0
 
 
 class PlanHandler:
@@ -48,19 +81,106 @@ class PlanHandler:
                     return plan(None, request, self.config)
                 config = configured(self.config, request)
                 if (config.vehicle, config.search.clearance_m) != (
-                        self.config.vehicle, self.config.search.clearance_m):
+                    self.config.vehicle,
+                    self.config.search.clearance_m,
+                ):
                     # The inflation changed: the live grid does not fit, rasterise anew.
                     return HybridPlanner(grid_for(self.world, config), config).plan(
-                        msgspec.structs.replace(request, parameters={}), config)
+                        msgspec.structs.replace(request, parameters={}), config
+                    )
                 return self.planner.plan(request)
         except PlanError as error:
             raise RequestError(error.code, error.detail) from None
 
+    def plan_round(
+        self, request: PlanRequest, config: DecisionConfig, forbidden_m: list[Vector3]
+    ) -> PlanResult:
+        """One round of the behaviour decision, under the same lock as the plan queries."""
+        with self.lock:
+            return behaviour_plan_function(self.world, self.planner)(request, config, forbidden_m)
+
 
 def main(context: ServiceContext[DecisionServiceConfig]) -> None:
-    """Load the map, serve ``decision/plan`` until stopped."""
-    world = decode_world(Path(context.config.world_file).read_bytes())
-    handler = PlanHandler(world, context.config.decision)
-    context.bus.serve(topics.DECISION_PLAN, handler)
+    """Load the map, serve plans and missions until stopped."""
+    config = context.config
+    bus = context.bus
+    world = decode_world(Path(config.world_file).read_bytes())
+    handler = PlanHandler(world, config.decision)
+    bus.serve(topics.DECISION_PLAN, handler)
+    indices_publisher = bus.publisher(topics.DECISION_MOTION_INDICES)
+
+    def generate(indices: MotionIndices) -> TrajectoryResult:
+        try:
+            result: TrajectoryResult = bus.request(
+                topics.TRAJECTORY_GENERATE, indices, config.generate_timeout_s
+            )
+        except QueryFailed as failure:
+            raise MissionError(f"trajectory_{failure.code}", failure.detail) from None
+        return result
+
+    runner = MissionRunner(
+        handler.plan_round,
+        config.decision,
+        generate,
+        indices_publisher.put,
+        config.arrival_tolerance_m,
+        context.clock.now_s,
+    )
+    events: queue.Queue[tuple[str, Any]] = queue.Queue()
+    latest_state: list[VehicleState] = []
+
+    def on_state(state: VehicleState) -> None:
+        latest_state[:] = [state]
+
+    def on_mission(mission: Mission) -> MissionReply:
+        answer: Future[MissionReply] = Future()
+        events.put(("mission", (mission, answer)))
+        try:
+            return answer.result(timeout=config.mission_reply_timeout_s)
+        except FutureTimeout:
+            raise RequestError(
+                "timeout",
+                f"mission {mission.mission_id} not planned within "
+                f"{config.mission_reply_timeout_s} s",
+            ) from None
+        except MissionError as error:
+            raise RequestError(error.code, error.detail) from None
+
+    bus.subscribe(topics.PERCEPTION_STATE, on_state)
+    bus.subscribe(topics.CONTROL_PROGRESS, lambda progress: events.put(("progress", progress)))
+    bus.subscribe(topics.DECISION_TASK, lambda command: events.put(("task", command)))
+    bus.serve(topics.DECISION_MISSION, on_mission)
+
+    last_reported = [""]
+
+    def step() -> None:
+        if latest_state:
+            runner.on_position(latest_state[0].position_m)
+        while True:
+            try:
+                kind, payload = events.get_nowait()
+            except queue.Empty:
+                break
+            if kind == "mission":
+                mission, answer = payload
+                try:
+                    report = runner.start(mission)
+                    answer.set_result(
+                        MissionReply(
+                            mission_id=mission.mission_id, accepted=True, detail=report.summary
+                        )
+                    )
+                except MissionError as error:
+                    answer.set_exception(error)
+            elif kind == "progress":
+                runner.on_progress(payload)
+            else:
+                runner.on_task(payload)
+        summary = f"mission {runner.state}: {runner.detail}".strip()
+        if summary != last_reported[0]:
+            context.log.info("mission", state=runner.state, detail=runner.detail)
+            last_reported[0] = summary
+        context.set_status("ok", summary)
+
     context.log.info("serving plans", world=world.name, cells=list(handler.planner.grid.shape))
-    context.spin()
+    context.rate_loop(20.0, step)

@@ -1,0 +1,101 @@
+"""``landair mission --goal X,Y,Z [--goal ...] [--wait]``: send a mission to decision.
+
+Decision plans the first leg from where the vehicle is, has trajectory generate it, and
+answers; control then follows it (once autonomous: ``landair mode autonomous``). With
+``--wait`` the command follows decision's status until the mission is done, failed or
+terminated. Exit 0 accepted (and, with ``--wait``, done), 1 refused or not done, 2 no router.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+
+from runtime.bus import Bus, QueryFailed
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.planning import Mission, MissionReply
+from schemas.status import ServiceStatus
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``mission``."""
+    parser = subparsers.add_parser("mission", help="send a mission (waypoints) to decision")
+    parser.add_argument(
+        "--goal",
+        dest="goals",
+        action="append",
+        required=True,
+        type=_point,
+        metavar="X,Y,Z",
+        help="a waypoint (m, world frame); repeat for several, in order",
+    )
+    parser.add_argument("--id", default="mission", help="mission id (letters, digits, _.-)")
+    parser.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="router endpoint")
+    parser.add_argument("--vehicle-id", default="car1")
+    parser.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the plan")
+    parser.add_argument("--wait", type=float, metavar="S", help="then follow it for up to S s")
+    parser.set_defaults(handler=run)
+
+
+def _point(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, z = (float(value) for value in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z in metres") from None
+    return (x, y, z)
+
+
+def run(arguments: argparse.Namespace) -> int:
+    """Send the mission, print decision's answer, optionally follow it to the end."""
+    try:
+        bus = Bus.open(
+            BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0),
+            arguments.vehicle_id,
+            EventLogger("cli", "warning"),
+        )
+    except ConnectionError:
+        print(f"mission: no router at {arguments.endpoint}")
+        return 2
+    with bus:
+        statuses: list[ServiceStatus] = []
+        changed = threading.Event()
+
+        def on_status(status: ServiceStatus) -> None:
+            statuses.append(status)
+            changed.set()
+
+        bus.subscribe(topics.status_topic("decision"), on_status)
+        try:
+            mission = Mission(mission_id=arguments.id, waypoints_m=arguments.goals)
+            reply: MissionReply = bus.request(topics.DECISION_MISSION, mission, arguments.timeout)
+        except QueryFailed as failure:
+            print(json.dumps({"error": failure.code, "detail": failure.detail}))
+            return 1
+        except ValueError as error:  # msgspec validation of the waypoints
+            print(json.dumps({"error": "bad_request", "detail": str(error)}))
+            return 1
+        print(f"mission {reply.mission_id}: accepted; {reply.detail}")
+        if arguments.wait is None:
+            return 0
+        deadline = time.monotonic() + arguments.wait
+        last_detail = ""
+        while time.monotonic() < deadline:
+            changed.wait(0.5)
+            changed.clear()
+            detail = statuses[-1].detail if statuses else ""
+            if detail != last_detail:
+                print(f"  {detail}")
+                last_detail = detail
+            for ending, code in (
+                ("mission done", 0),
+                ("mission failed", 1),
+                ("mission terminated", 1),
+            ):
+                if detail.startswith(ending):
+                    return code
+        print(f"mission: not done within {arguments.wait} s")
+        return 1
