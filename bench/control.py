@@ -17,11 +17,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import platform
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import msgspec  # noqa: E402
+from machine import describe_machine  # noqa: E402
 
 from schemas.vehicle import VehicleState  # noqa: E402
 from services.control.config import ControlConfig  # noqa: E402
@@ -41,23 +39,6 @@ PERIOD_S = 0.02
 PLANT_SPEED_LAG_S = 0.5
 PLANT_STEERING_LAG_S = 0.2
 """The bench plant's lags (s): deliberately not the MPC model's (0.4 s, 0.15 s)."""
-
-
-def machine() -> str:
-    """CPU model, core count, OS and library versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (
-        f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, "
-        f"Python {platform.python_version()}, numpy {np.__version__}, "
-        f"casadi {metadata.version('casadi')}, osqp {metadata.version('osqp')}"
-    )
 
 
 def run(controller: str, laps: int) -> dict[str, float]:
@@ -125,7 +106,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--laps", type=int, default=3, help="repeat the route this many times")
     arguments = parser.parse_args()
-    print(f"machine: {machine()}, load average {os.getloadavg()[0]:.2f} at start")
+    print("machine: " + describe_machine(["numpy", "casadi", "osqp"]))
     length = sum(length for length, _ in STANDARD_ROUTE) * arguments.laps
     limits = ControlConfig().vehicle
     print(

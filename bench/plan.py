@@ -16,18 +16,17 @@ All planners of a world share one search space (the arrays are allocated once pe
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import resource
 import sys
 import time
 from pathlib import Path
 
-import numba
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from machine import describe_machine  # noqa: E402
 
 from landlib.world import Grid  # noqa: E402
 from schemas.planning import PlanRequest, PlanResult  # noqa: E402
@@ -138,17 +137,6 @@ def run_world(name: str, world: World, count: int, config: DecisionConfig,
     return rows
 
 
-def machine() -> str:
-    """CPU model, cores and versions of this run."""
-    model = "unknown"
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            model = line.split(":", 1)[1].strip()
-            break
-    return (f"{model}, {os.cpu_count()} cores; Python {platform.python_version()}, numba "
-            f"{numba.__version__}, numpy {np.__version__}")
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small worlds and 8 pairs")
@@ -161,7 +149,7 @@ def main() -> int:
                                               "search.node_budget": 1_500_000_000})
     sizes = [(128, 32), (256, 48)] if arguments.quick else [
         (128, 32), (256, 48), (512, 64), (1024, 64)]
-    print(f"machine: {machine()}")
+    print("machine: " + describe_machine(["numba", "numpy"]))
     print(f"seed {SEED}, {count} pairs per world; times are the plan query alone (warm JIT, "
           "grid rasterised beforehand)\n")
     print("| world | planner | solved | p50 ms | p95 ms | p50 expanded | energy/opt p50 | "

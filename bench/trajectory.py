@@ -19,17 +19,16 @@ FCL on every pose; with the machine it ran on.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from machine import describe_machine  # noqa: E402
 
 from schemas.planning import MotionIndices, PlanRequest  # noqa: E402
 from schemas.world import Box, Cylinder, World, decode_world  # noqa: E402
@@ -46,26 +45,6 @@ from services.trajectory.evaluate import (  # noqa: E402
 from services.trajectory.generate import TrajectoryGenerator, WorldModel  # noqa: E402
 
 SEED = 11
-
-
-def machine() -> str:
-    """CPU model, core count, OS and library versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    versions = ", ".join(
-        f"{name} {metadata.version(name)}" for name in ("ompl", "casadi", "python-fcl", "numpy")
-    )
-    load = ", ".join(f"{value:.2f}" for value in os.getloadavg())
-    return (
-        f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, "
-        f"Python {platform.python_version()}, {versions}; load average {load} at start"
-    )
 
 
 def generated_river(seed: int) -> World:
@@ -167,7 +146,7 @@ def main() -> int:
     requests = 5 if arguments.quick else arguments.requests
     settings = TrajectorySettings()
     generator = TrajectoryGenerator(settings)
-    print(f"machine: {machine()}")
+    print("machine: " + describe_machine(["ompl", "casadi", "python-fcl", "numpy"]))
     print(f"{requests} requests per route, {settings.planner.candidate_count} candidates each\n")
     print(
         "| route | drive/fly m | request p50 ms | p95 ms | max ms | CPU p95 ms | candidates/s | "

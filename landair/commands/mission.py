@@ -13,9 +13,8 @@ import json
 import threading
 import time
 
-from runtime.bus import Bus, QueryFailed
-from runtime.config import BusConfig
-from runtime.logging import EventLogger
+from landair.arguments import add_bus_arguments, open_command_bus, point_m
+from runtime.bus import QueryFailed
 from schemas import topics
 from schemas.planning import Mission, MissionReply
 from schemas.status import ServiceStatus
@@ -29,36 +28,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         dest="goals",
         action="append",
         required=True,
-        type=_point,
+        type=point_m,
         metavar="X,Y,Z",
         help="a waypoint (m, world frame); repeat for several, in order",
     )
     parser.add_argument("--id", default="mission", help="mission id (letters, digits, _.-)")
-    parser.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="router endpoint")
-    parser.add_argument("--vehicle-id", default="car1")
+    add_bus_arguments(parser)
     parser.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the plan")
     parser.add_argument("--wait", type=float, metavar="S", help="then follow it for up to S s")
     parser.set_defaults(handler=run)
 
 
-def _point(text: str) -> tuple[float, float, float]:
-    try:
-        x, y, z = (float(value) for value in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z in metres") from None
-    return (x, y, z)
 
 
 def run(arguments: argparse.Namespace) -> int:
     """Send the mission, print decision's answer, optionally follow it to the end."""
-    try:
-        bus = Bus.open(
-            BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0),
-            arguments.vehicle_id,
-            EventLogger("cli", "warning"),
-        )
-    except ConnectionError:
-        print(f"mission: no router at {arguments.endpoint}")
+    bus = open_command_bus(arguments, "mission")
+    if bus is None:
         return 2
     with bus:
         statuses: list[ServiceStatus] = []

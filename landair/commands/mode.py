@@ -12,9 +12,7 @@ import argparse
 import threading
 import time
 
-from runtime.bus import Bus
-from runtime.config import BusConfig
-from runtime.logging import EventLogger
+from landair.arguments import add_bus_arguments, open_command_bus
 from schemas import topics
 from schemas.vehicle import ModeStatus, OperatorModeCommand
 
@@ -25,8 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``mode``."""
     parser = subparsers.add_parser("mode", help="request autonomous, manual or hold from control")
     parser.add_argument("requested_mode", choices=["autonomous", "manual", "hold"])
-    parser.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="router endpoint")
-    parser.add_argument("--vehicle-id", default="car1")
+    add_bus_arguments(parser)
     parser.add_argument("--operator", default="cli", help="who asks (a name)")
     parser.add_argument("--reason", default="", help="why, for the log")
     parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for control")
@@ -35,14 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(arguments: argparse.Namespace) -> int:
     """Send the request until control answers; print its decision."""
-    try:
-        bus = Bus.open(
-            BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0),
-            arguments.vehicle_id,
-            EventLogger("cli", "warning"),
-        )
-    except ConnectionError:
-        print(f"mode: no router at {arguments.endpoint}")
+    bus = open_command_bus(arguments, "mode")
+    if bus is None:
         return 2
     statuses: list[ModeStatus] = []
     arrived = threading.Event()

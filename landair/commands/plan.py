@@ -16,6 +16,7 @@ from pathlib import Path
 import msgspec
 from matplotlib.figure import Figure
 
+from landair.arguments import point_m
 from landair.plotting import draw_side_profile, draw_top_view
 from landlib.world import Grid
 from schemas.planning import PlanRequest, PlanResult
@@ -29,8 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``plan``."""
     parser = subparsers.add_parser("plan", help="plan a hybrid drive/fly path on a world")
     parser.add_argument("--world", required=True, help="world JSON file (design §5)")
-    parser.add_argument("--start", required=True, type=_point, help="X,Y,Z start (m)")
-    parser.add_argument("--goal", required=True, type=_point, help="X,Y,Z goal (m)")
+    parser.add_argument("--start", required=True, type=point_m, help="X,Y,Z start (m)")
+    parser.add_argument("--goal", required=True, type=point_m, help="X,Y,Z goal (m)")
     parser.add_argument(
         "--set",
         dest="overrides",
@@ -50,13 +51,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-def _point(text: str) -> tuple[float, float, float]:
-    """Parse ``X,Y,Z`` (m)."""
-    try:
-        x, y, z = (float(value) for value in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from None
-    return (x, y, z)
 
 
 def _overrides(pairs: list[str]) -> dict[str, object]:

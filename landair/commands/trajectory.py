@@ -19,6 +19,7 @@ import msgspec
 import numpy as np
 from matplotlib.figure import Figure
 
+from landair.arguments import point_m
 from landair.plotting import draw_top_view
 from landlib.world import Grid
 from schemas.planning import PlanRequest
@@ -36,20 +37,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "trajectory", help="plan a path, then generate and evaluate trajectory candidates"
     )
     parser.add_argument("--world", required=True, help="world JSON file (design §5)")
-    parser.add_argument("--start", required=True, type=_point, help="X,Y,Z start (m)")
-    parser.add_argument("--goal", required=True, type=_point, help="X,Y,Z goal (m)")
+    parser.add_argument("--start", required=True, type=point_m, help="X,Y,Z start (m)")
+    parser.add_argument("--goal", required=True, type=point_m, help="X,Y,Z goal (m)")
     parser.add_argument("--json", action="store_true", help="print the TrajectoryResult as JSON")
     parser.add_argument("--png", help="draw the candidates and the winner's speed and altitude")
     parser.set_defaults(handler=run)
 
 
-def _point(text: str) -> tuple[float, float, float]:
-    """Parse ``X,Y,Z`` (m)."""
-    try:
-        x, y, z = (float(value) for value in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from None
-    return (x, y, z)
 
 
 def run(arguments: argparse.Namespace) -> int:

@@ -4,12 +4,12 @@ slcan/vcan, MAVLink on UDP), both bridges and control as processes, on the simul
 it, lands on the far bank and drives to the goal.
 
 Two sources of the trajectory: ``test_control_follows_the_planned_river_mission`` runs
-decision and trajectory as processes too: the test asks ``decision/plan`` and hands the plan
-to ``trajectory/generate`` as round-0 motion indices (the step decision's behaviour layer
-will take over once its service issues them), and trajectory publishes the winner on
-``trajectory/chosen``. ``test_control_flies_the_river_route`` publishes a hand-built
-trajectory (8 m flight level), independent of the planners, and on the first drive leg
-takes over with the RC switch for a second and gives control back.
+perception, decision and trajectory as processes too: the test sends a mission to
+``decision/mission``; decision plans it and has trajectory generate it round by round, and
+trajectory publishes the winner on ``trajectory/chosen``.
+``test_control_flies_the_river_route`` publishes a hand-built trajectory (8 m flight
+level), independent of the planners, and on the first drive leg takes over with the RC
+switch for a second and gives control back.
 """
 
 from __future__ import annotations
@@ -28,12 +28,10 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import (
-    MotionIndices,
-    PlanRequest,
-    PlanResult,
+    Mission,
+    MissionReply,
     TaskCommand,
     Trajectory,
-    TrajectoryResult,
     TrajectorySample,
 )
 from schemas.vehicle import (
@@ -354,46 +352,32 @@ PLANNED_GOAL = (150.5, 60.5, 0.0)
 
 
 def planned(bus: Bus, now_s: float) -> Trajectory:
-    """decision/plan, then trajectory/generate on its round-0 motion indices."""
-    request = PlanRequest(
-        start_m=PLANNED_START,
-        goal_m=PLANNED_GOAL,
-        parameters={"energy.drive_speed_m_s": 5.0, "energy.fly_speed_m_s": 3.0},
-        request_id="river",
-    )
+    """A mission to decision (``decision/mission``): decision plans from where perception
+    says the vehicle is, issues motion indices to trajectory round by round, and trajectory
+    publishes the winner on ``trajectory/chosen``."""
+    chosen: list[Trajectory] = []
+    bus.subscribe(topics.TRAJECTORY_CHOSEN, chosen.append)
+    mission = Mission(mission_id="river", waypoints_m=[PLANNED_GOAL])
 
-    def plan() -> PlanResult | None:
+    def send() -> MissionReply | None:
         try:
-            return bus.request(topics.DECISION_PLAN, request, timeout_s=30.0)  # type: ignore[no-any-return]
+            return bus.request(topics.DECISION_MISSION, mission, timeout_s=60.0)  # type: ignore[no-any-return]
         except QueryFailed as failure:
-            assert failure.code == "timeout", failure  # not up yet, or a real refusal
+            # not up yet, or perception's first state not in yet; anything else is a refusal
+            assert failure.code in ("timeout", "no_state"), failure
             time.sleep(0.5)
             return None
 
-    result = wait_until(plan, 30.0, "decision's plan")
-    assert isinstance(result, PlanResult)
-    assert [segment.mode for segment in result.segments] == ["drive", "fly", "drive"]
-    indices = MotionIndices(
-        plan_id="river",
-        round=0,
-        segments=result.segments,
-        takeoff_points_m=result.takeoff_points_m,
-        landing_points_m=result.landing_points_m,
-        stamp_s=now_s,
+    reply = wait_until(send, 60.0, "decision's answer to the mission")
+    assert isinstance(reply, MissionReply) and reply.accepted, reply
+    assert "1 take-off(s)" in reply.detail, reply.detail
+    found = wait_until(
+        lambda: [trajectory for trajectory in chosen if trajectory.plan_id == "river.0"],
+        10.0,
+        "the chosen trajectory of the mission's first leg",
     )
-
-    def generate() -> TrajectoryResult | None:
-        try:
-            return bus.request(topics.TRAJECTORY_GENERATE, indices, timeout_s=30.0)  # type: ignore[no-any-return]
-        except QueryFailed as failure:
-            assert failure.code == "timeout", failure
-            time.sleep(0.5)
-            return None
-
-    generated = wait_until(generate, 30.0, "trajectory's verdict")
-    assert isinstance(generated, TrajectoryResult)
-    assert generated.verdict == "ok" and generated.trajectory is not None, generated.reason
-    return generated.trajectory
+    assert isinstance(found, list)
+    return found[-1]
 
 
 def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_path: Path) -> None:
@@ -403,6 +387,7 @@ def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_pat
         PLANNED_START[:2],
         planned,
         extra_processes=(
+            ("services.perception", "--config", "deploy/profiles/sim/perception.toml"),
             ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
             ("services.trajectory",),
         ),

@@ -1,0 +1,37 @@
+"""What several subcommands share: point arguments, and the bus a command talks over."""
+
+from __future__ import annotations
+
+import argparse
+
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+
+
+def point_m(text: str) -> tuple[float, float, float]:
+    """Parse ``X,Y,Z`` (m, world frame) for argparse."""
+    try:
+        x, y, z = (float(value) for value in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from None
+    return (x, y, z)
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--endpoint`` and ``--vehicle-id`` of a command that talks to the stack."""
+    parser.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="router endpoint")
+    parser.add_argument("--vehicle-id", default="car1")
+
+
+def open_command_bus(arguments: argparse.Namespace, command: str) -> Bus | None:
+    """A client session to the router of ``arguments``; None (said on stdout) if none is there."""
+    try:
+        return Bus.open(
+            BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0),
+            arguments.vehicle_id,
+            EventLogger("cli", "warning"),
+        )
+    except ConnectionError:
+        print(f"{command}: no router at {arguments.endpoint}")
+        return None
