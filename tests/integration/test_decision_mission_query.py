@@ -1,0 +1,173 @@
+"""``decision/mission`` with decision as a process on a real router: every refusal has its
+code, and a mission runs its legs against a trajectory service played by the test."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import msgspec
+import pytest
+
+from runtime.bus import Bus, QueryFailed
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.planning import (
+    CandidateSummary,
+    Mission,
+    MissionReply,
+    MotionIndices,
+    Progress,
+    Trajectory,
+    TrajectoryResult,
+    TrajectorySample,
+)
+from schemas.status import ServiceStatus
+from schemas.vehicle import VehicleState
+from tests.conftest import start_process, stop_process, wait_until
+
+START = (20.5, 60.5, 0.0)
+ACROSS = (150.5, 60.5, 0.0)
+
+
+@pytest.fixture
+def decision(router_endpoint: str, tmp_path: Path) -> Iterator[Bus]:
+    """Decision on river.json (1 s for each trajectory verdict) and the test's own session."""
+    process = start_process(
+        "services.decision",
+        "--config",
+        "deploy/profiles/sim/decision.toml",
+        "--set",
+        f"bus.connect=['{router_endpoint}']",
+        "--set",
+        "generate_timeout_s=1.0",
+        log_path=tmp_path / "decision.log",
+    )
+    try:
+        with Bus.open(BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test")) as bus:
+            statuses: list[ServiceStatus] = []
+            bus.subscribe(topics.status_topic("decision"), statuses.append)
+            wait_until(lambda: statuses, 60.0, "decision's heartbeat")
+            yield bus
+    finally:
+        assert stop_process(process) == 0, (tmp_path / "decision.log").read_text()[-2000:]
+
+
+def refusal(bus: Bus, mission: Mission) -> QueryFailed:
+    with pytest.raises(QueryFailed) as refused:
+        bus.request(topics.DECISION_MISSION, mission, 30.0)
+    return refused.value
+
+
+def publish_state(bus: Bus, position_m: tuple[float, float, float]) -> threading.Event:
+    """Publish the vehicle at ``position_m`` at 20 Hz until the returned event is set."""
+    publisher = bus.publisher(topics.PERCEPTION_STATE)
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(0.05):
+            publisher.put(
+                VehicleState(
+                    stamp_s=0.0,
+                    position_m=position_m,
+                    velocity_m_s=(0.0, 0.0, 0.0),
+                    yaw_rad=0.0,
+                    mode="drive",
+                    is_airborne=False,
+                )
+            )
+
+    threading.Thread(target=loop, daemon=True).start()
+    return stop
+
+
+def test_refusals_name_their_cause(decision: Bus) -> None:
+    mission = Mission(mission_id="m1", waypoints_m=[ACROSS])
+    assert refusal(decision, mission).code == "no_state"
+    stop = publish_state(decision, START)
+    try:
+        wait_until(lambda: refusal(decision, mission).code != "no_state", 10.0, "the state in")
+        outside = refusal(decision, Mission(mission_id="m2", waypoints_m=[(500.0, 1.0, 0.0)]))
+        assert outside.code == "outside_map" and "outside the map" in outside.detail
+        walled = refusal(decision, Mission(mission_id="m3", waypoints_m=[(67.0, 80.0, 0.0)]))
+        assert walled.code == "in_obstacle"
+        # nobody serves trajectory/generate: the first round's verdict never comes
+        silent = refusal(decision, mission)
+        assert silent.code == "trajectory_timeout" and "trajectory/generate" in silent.detail
+    finally:
+        stop.set()
+    key = topics.DECISION_MISSION.key("car1")
+    replies = list(decision.session.get(key, payload=b'{"mission_id": "x"}', timeout=10.0))
+    assert replies[0].err is not None
+    body = msgspec.json.decode(replies[0].err.payload.to_bytes())
+    assert body["error"] == "bad_request" and "waypoints_m" in body["detail"]
+
+
+def test_a_mission_runs_rounds_until_a_verdict_and_ends_on_arrival(decision: Bus) -> None:
+    rounds: list[MotionIndices] = []
+
+    def trajectory_service(indices: MotionIndices) -> TrajectoryResult:
+        rounds.append(indices)
+        feasible = indices.round >= 1  # the first round is refused: decision must re-issue
+        end = indices.segments[-1].points_m[-1]
+        sample = TrajectorySample(
+            t_s=0.0, position_m=end, velocity_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0, mode="drive"
+        )
+        return TrajectoryResult(
+            verdict="ok" if feasible else "none",
+            trajectory=Trajectory(plan_id=indices.plan_id, samples=[sample], stamp_s=0.0)
+            if feasible
+            else None,
+            candidates=[
+                CandidateSummary(
+                    planner="test",
+                    verdict="feasible" if feasible else "collision",
+                    reason="collision at t=1.0 s",
+                )
+            ],
+            round=indices.round,
+            planning_time_s=0.0,
+        )
+
+    decision.serve(topics.TRAJECTORY_GENERATE, trajectory_service)
+    statuses: list[ServiceStatus] = []
+    decision.subscribe(topics.status_topic("decision"), statuses.append)
+    stop = publish_state(decision, START)
+    try:
+
+        def accepted() -> MissionReply | None:
+            try:
+                reply: MissionReply = decision.request(
+                    topics.DECISION_MISSION, Mission(mission_id="go", waypoints_m=[ACROSS]), 30.0
+                )
+            except QueryFailed as failure:
+                assert failure.code == "no_state", failure
+                return None
+            return reply
+
+        reply = wait_until(accepted, 10.0, "the mission accepted")
+        assert isinstance(reply, MissionReply) and reply.accepted
+        assert "2 round(s)" in reply.detail and "1 take-off(s)" in reply.detail
+        assert [indices.round for indices in rounds] == [0, 1]
+        assert rounds[1].clearance_m > rounds[0].clearance_m
+        progress = decision.publisher(topics.CONTROL_PROGRESS)
+        wait_until(
+            lambda: (
+                progress.put(
+                    Progress(
+                        plan_id="go.0",
+                        segment_index=2,
+                        distance_to_go_m=0.3,
+                        eta_s=0.0,
+                        stamp_s=1.0,
+                    )
+                )
+                or (statuses and statuses[-1].detail.startswith("mission done"))
+            ),
+            10.0,
+            "the mission done on arrival",
+        )
+    finally:
+        stop.set()
