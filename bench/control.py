@@ -29,7 +29,6 @@ sys.path.insert(0, str(ROOT))
 import msgspec  # noqa: E402
 from machine import describe_machine  # noqa: E402
 
-from schemas.vehicle import VehicleState  # noqa: E402
 from services.control.config import ControlConfig  # noqa: E402
 from services.control.execution import Executor  # noqa: E402
 from services.control.plant import STANDARD_ROUTE, BicyclePlant, route_trajectory  # noqa: E402
@@ -58,19 +57,7 @@ def run(controller: str, laps: int) -> dict[str, float]:
     now_s = 0.0
     for cycle in range(int(trajectory.samples[-1].t_s * 3 / PERIOD_S)):
         now_s = cycle * PERIOD_S
-        state = VehicleState(
-            stamp_s=now_s,
-            position_m=(plant.x_m, plant.y_m, 0.0),
-            velocity_m_s=(
-                plant.speed_m_s * math.cos(plant.yaw_rad),
-                plant.speed_m_s * math.sin(plant.yaw_rad),
-                0.0,
-            ),
-            yaw_rad=math.remainder(plant.yaw_rad, 2 * math.pi),
-            steering_angle_rad=plant.steering_rad,
-            mode="drive",
-            is_airborne=False,
-        )
+        state = plant.vehicle_state(now_s)
         started = time.perf_counter()
         output = executor.step(now_s, state, TransitionInputs(state.position_m, state.velocity_m_s))
         step_times.append(time.perf_counter() - started)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas.planning import Trajectory, TrajectorySample
+from schemas.vehicle import VehicleState
 
 
 @dataclass
@@ -36,6 +37,22 @@ class BicyclePlant:
     def state(self) -> np.ndarray:
         """``[x, y, yaw, speed, steering]``."""
         return np.array([self.x_m, self.y_m, self.yaw_rad, self.speed_m_s, self.steering_rad])
+
+    def vehicle_state(self, now_s: float) -> VehicleState:
+        """The plant as the ``VehicleState`` control receives at ``now_s`` (s): on the ground."""
+        return VehicleState(
+            stamp_s=now_s,
+            position_m=(self.x_m, self.y_m, 0.0),
+            velocity_m_s=(
+                self.speed_m_s * math.cos(self.yaw_rad),
+                self.speed_m_s * math.sin(self.yaw_rad),
+                0.0,
+            ),
+            yaw_rad=math.remainder(self.yaw_rad, 2 * math.pi),
+            steering_angle_rad=self.steering_rad,
+            mode="drive",
+            is_airborne=False,
+        )
 
     def step(
         self, target_speed_m_s: float, steering_command_rad: float, dt_s: float, substeps: int = 4

@@ -9,29 +9,12 @@ import numpy as np
 import pytest
 
 from schemas.planning import Trajectory, TrajectorySample
-from schemas.vehicle import VehicleState
 from services.control.config import ControlConfig, GroundMpcSettings, VehicleLimits
 from services.control.execution import Executor
 from services.control.ground_mpc import GroundMpc
 from services.control.plant import BicyclePlant, route_trajectory
 from services.control.reference import TrajectoryReference, ground_preview
 from services.control.transitions import TransitionInputs
-
-
-def vehicle_state(plant: BicyclePlant, now_s: float) -> VehicleState:
-    return VehicleState(
-        stamp_s=now_s,
-        position_m=(plant.x_m, plant.y_m, 0.0),
-        velocity_m_s=(
-            plant.speed_m_s * math.cos(plant.yaw_rad),
-            plant.speed_m_s * math.sin(plant.yaw_rad),
-            0.0,
-        ),
-        yaw_rad=math.remainder(plant.yaw_rad, 2 * math.pi),
-        steering_angle_rad=plant.steering_rad,
-        mode="drive",
-        is_airborne=False,
-    )
 
 
 def drive(controller: str, start_offset_m: float = 0.0) -> dict[str, float]:
@@ -46,7 +29,7 @@ def drive(controller: str, start_offset_m: float = 0.0) -> dict[str, float]:
     now_s, period_s = 0.0, 0.02
     for cycle in range(4000):
         now_s = cycle * period_s
-        state = vehicle_state(plant, now_s)
+        state = plant.vehicle_state(now_s)
         output = executor.step(now_s, state, TransitionInputs(state.position_m, state.velocity_m_s))
         if output.phase == "finished":
             break
