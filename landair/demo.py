@@ -114,10 +114,8 @@ def run_mission(deployment: Deployment, recorder: Recorder) -> int:
         step("landair mode autonomous")
         if landair_main(["mode", "autonomous"]):
             return 1
-        step("following the mission (landair mission --wait shows decision's status)")
-        return landair_main(
-            ["mission", "--goal", GOAL, "--id", "demo", "--wait", str(MISSION_TIMEOUT_S)]
-        )
+        step(f"landair mission --wait {MISSION_TIMEOUT_S:.0f} (decision's status until the end)")
+        return landair_main(["mission", "--wait", str(MISSION_TIMEOUT_S)])
 
 
 def main() -> int:

@@ -1,9 +1,10 @@
-"""``landair mission --goal X,Y,Z [--goal ...] [--wait]``: send a mission to decision.
+"""``landair mission --goal X,Y,Z [--goal ...] [--wait S]``: send a mission to decision.
 
 Decision plans the first leg from where the vehicle is, has trajectory generate it, and
 answers; control then follows it (once autonomous: ``landair mode autonomous``). With
 ``--wait`` the command follows decision's status until the mission is done, failed or
-terminated. Exit 0 accepted (and, with ``--wait``, done), 1 refused or not done, 2 no router.
+terminated; ``landair mission --wait S`` without a goal follows the running mission.
+Exit 0 accepted (and, with ``--wait``, done), 1 refused or not done, 2 no router.
 """
 
 from __future__ import annotations
@@ -39,10 +40,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-
-
 def run(arguments: argparse.Namespace) -> int:
     """Send the mission, print decision's answer, optionally follow it to the end."""
+    if not arguments.goals and arguments.wait is None:
+        print("mission: give at least one --goal, or --wait to follow the running mission")
+        return 1
     bus = open_command_bus(arguments, "mission")
     if bus is None:
         return 2
@@ -55,16 +57,19 @@ def run(arguments: argparse.Namespace) -> int:
             changed.set()
 
         bus.subscribe(topics.status_topic("decision"), on_status)
-        try:
-            mission = Mission(mission_id=arguments.id, waypoints_m=arguments.goals)
-            reply: MissionReply = bus.request(topics.DECISION_MISSION, mission, arguments.timeout)
-        except QueryFailed as failure:
-            print(json.dumps({"error": failure.code, "detail": failure.detail}))
-            return 1
-        except ValueError as error:  # msgspec validation of the waypoints
-            print(json.dumps({"error": "bad_request", "detail": str(error)}))
-            return 1
-        print(f"mission {reply.mission_id}: accepted; {reply.detail}")
+        if arguments.goals:
+            try:
+                mission = Mission(mission_id=arguments.id, waypoints_m=arguments.goals)
+                reply: MissionReply = bus.request(
+                    topics.DECISION_MISSION, mission, arguments.timeout
+                )
+            except QueryFailed as failure:
+                print(json.dumps({"error": failure.code, "detail": failure.detail}))
+                return 1
+            except ValueError as error:  # msgspec validation of the waypoints
+                print(json.dumps({"error": "bad_request", "detail": str(error)}))
+                return 1
+            print(f"mission {reply.mission_id}: accepted; {reply.detail}")
         if arguments.wait is None:
             return 0
         deadline = time.monotonic() + arguments.wait
