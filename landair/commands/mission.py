@@ -28,10 +28,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--goal",
         dest="goals",
         action="append",
-        required=True,
         type=point_m,
         metavar="X,Y,Z",
-        help="a waypoint (m, world frame); repeat for several, in order",
+        help="a waypoint (m, world frame); repeat for several, in order; none with --wait "
+        "follows the running mission",
     )
     parser.add_argument("--id", default="mission", help="mission id (letters, digits, _.-)")
     add_bus_arguments(parser)
