@@ -171,3 +171,24 @@ def test_a_mission_runs_rounds_until_a_verdict_and_ends_on_arrival(decision: Bus
         )
     finally:
         stop.set()
+
+
+def test_the_mission_command_prints_the_refusal(
+    decision: Bus, router_endpoint: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from landair.cli import main as landair_main
+
+    stop = publish_state(decision, START)
+    try:
+        arguments = ["mission", "--endpoint", router_endpoint, "--goal", "500,1,0"]
+        wait_until(
+            lambda: landair_main(arguments) == 1 and "outside_map" in capsys.readouterr().out,
+            10.0,
+            "the command to print decision's refusal",
+        )
+    finally:
+        stop.set()
+    assert landair_main(["mission"]) == 1
+    assert "give at least one --goal" in capsys.readouterr().out
+    assert landair_main(["mission", "--endpoint", "tcp/127.0.0.1:9", "--goal", "1,1,0"]) == 2
+    assert "no router at tcp/127.0.0.1:9" in capsys.readouterr().out
