@@ -59,8 +59,8 @@ class DecisionServiceConfig(ServiceConfig):
     world_file: str = "worlds/river.json"
     decision: DecisionConfig = msgspec.field(default_factory=DecisionConfig)
     arrival_tolerance_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 1.0
-    generate_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 20.0
-    mission_reply_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 120.0
+    generate_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 5.0
+    mission_reply_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 60.0
 
 
 class PlanHandler:
@@ -184,3 +184,8 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
 
     context.log.info("serving plans", world=world.name, cells=list(handler.planner.grid.shape))
     context.rate_loop(20.0, step)
+    # Stopping: answer the missions still queued, so that no query thread waits for them.
+    while not events.empty():
+        kind, payload = events.get_nowait()
+        if kind == "mission":
+            payload[1].set_exception(MissionError("stopping", "decision is stopping"))
