@@ -186,6 +186,13 @@ def fly_mission(
             "state_source='simulation_truth'",
             "--set",
             "gate.is_rc_required=false",
+            # Timeouts count simulation time, scheduling hiccups real time: at SPEED_UP x a
+            # 0.1 s stall of a loaded machine would look like 0.3 s. Scale the two short
+            # staleness timeouts so that they mean in real time what they mean on a vehicle.
+            "--set",
+            f"gate.state_timeout_s={0.3 * SPEED_UP}",
+            "--set",
+            f"gate.rc_timeout_s={0.5 * SPEED_UP}",
         ),
         *(_start(module, endpoint, tmp_path, *arguments) for module, *arguments in extra_processes),
     ]
