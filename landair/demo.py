@@ -33,6 +33,7 @@ OUT = ROOT / "out"
 WORLD = ROOT / "worlds" / "river.json"
 GOAL = "150.5,60.5,0"
 MISSION_TIMEOUT_S = 240.0
+STATE_TIMEOUT_S = 20.0
 
 
 def step(title: str) -> None:
@@ -47,6 +48,7 @@ class Recorder:
         self.trajectories: list[Trajectory] = []
         self.states: list[VehicleState] = []
         self.lock = threading.Lock()
+        self.first_state = threading.Event()
 
     def on_trajectory(self, trajectory: Trajectory) -> None:
         with self.lock:
@@ -55,6 +57,7 @@ class Recorder:
     def on_state(self, state: VehicleState) -> None:
         with self.lock:
             self.states.append(state)
+        self.first_state.set()
 
 
 def draw_mission(world: World, recorder: Recorder, path: Path) -> None:
@@ -108,6 +111,11 @@ def run_mission(deployment: Deployment, recorder: Recorder) -> int:
     ) as bus:
         bus.subscribe(topics.TRAJECTORY_CHOSEN, recorder.on_trajectory)
         bus.subscribe(topics.PERCEPTION_STATE, recorder.on_state)
+        # Declarations reach the router in order: once a state has arrived, the trajectory
+        # subscription is in place too, and the mission's trajectory cannot be missed.
+        if not recorder.first_state.wait(STATE_TIMEOUT_S):
+            print(f"demo: no vehicle state on the bus within {STATE_TIMEOUT_S:.0f} s")
+            return 1
         step(f"landair mission --goal {GOAL}")
         if landair_main(["mission", "--goal", GOAL, "--id", "demo"]):
             return 1
@@ -142,16 +150,21 @@ def main() -> int:
     if left:
         print(f"demo: processes left behind: {left}")
         return 1
-    if recorder.trajectories and recorder.states:
-        draw_mission(decode_world(WORLD.read_bytes()), recorder, OUT / "mission.png")
-        final = recorder.states[-1].position_m
-        goal = np.array([float(value) for value in GOAL.split(",")])
-        print(
-            f"\nwrote {OUT / 'mission.png'}; the vehicle stopped "
-            f"{float(np.linalg.norm(np.array(final) - goal)):.2f} m from the goal"
-        )
-    print("demo: done, no process left behind" if not mission_code else "demo: mission failed")
-    return status_code or mission_code
+    if mission_code:
+        print("demo: mission failed")
+        return mission_code
+    if not recorder.trajectories:
+        print("demo: the mission's trajectory was not seen on trajectory/chosen")
+        return 1
+    draw_mission(decode_world(WORLD.read_bytes()), recorder, OUT / "mission.png")
+    final = recorder.states[-1].position_m
+    goal = np.array([float(value) for value in GOAL.split(",")])
+    print(
+        f"\nwrote {OUT / 'mission.png'}; the vehicle stopped "
+        f"{float(np.linalg.norm(np.array(final) - goal)):.2f} m from the goal"
+    )
+    print("demo: done, no process left behind")
+    return status_code
 
 
 if __name__ == "__main__":

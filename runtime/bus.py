@@ -149,8 +149,17 @@ class Bus:
     def publisher(self, topic: Topic) -> Publisher:
         """A publisher for ``topic``."""
         self._check_topic(topic)
+        # Event topics (rate 0: a trajectory, a task command, a mode request) are never
+        # dropped under congestion; streams at a fixed rate drop a stale sample instead of
+        # blocking their loop, since the next one supersedes it.
+        congestion = (
+            zenoh.CongestionControl.BLOCK if topic.rate_hz == 0.0 else zenoh.CongestionControl.DROP
+        )
         publisher = self.session.declare_publisher(
-            topic.key(self.vehicle_id), encoding=zenoh.Encoding(topic.encoding)
+            topic.key(self.vehicle_id),
+            encoding=zenoh.Encoding(topic.encoding),
+            congestion_control=congestion,
+            reliability=zenoh.Reliability.RELIABLE,
         )
         self._declared.append(publisher)
         return Publisher(publisher, topic)

@@ -13,6 +13,7 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import PathLength, PlanRequest, PlanResult, TaskCommand
+from schemas.status import ServiceStatus
 from tests.conftest import wait_until
 
 
@@ -153,3 +154,26 @@ def test_simulation_only_topic_needs_a_simulated_process(bus_pair: tuple[Bus, Bu
         vehicle_bus.subscribe(topics.SIM_TRUTH, lambda state: None)
     with pytest.raises(SimulationOnlyError):
         vehicle_bus.publisher(topics.SIM_TRUTH)
+
+
+def test_event_topics_are_never_dropped_and_streams_may_be(bus_pair: tuple[Bus, Bus]) -> None:
+    import zenoh
+
+    sender, receiver = bus_pair
+    seen: dict[str, zenoh.CongestionControl] = {}
+
+    def record(sample: zenoh.Sample) -> None:
+        seen[str(sample.key_expr)] = sample.congestion_control
+
+    receiver._declared.append(receiver.session.declare_subscriber("landair/car1/**", record))
+    task = sender.publisher(topics.DECISION_TASK)
+    status = sender.publisher(topics.status_topic("test"))
+    event = TaskCommand(action="replan", reason="deviation", stamp_s=1.0)
+    heartbeat = msgspec.convert(
+        {"service": "test", "stamp_s": 1.0, "state": "ok"}, type=ServiceStatus
+    )
+    wait_until(
+        lambda: task.put(event) or status.put(heartbeat) or len(seen) == 2, 10.0, "both samples"
+    )
+    assert seen[topics.DECISION_TASK.key("car1")] == zenoh.CongestionControl.BLOCK
+    assert seen[topics.status_topic("test").key("car1")] == zenoh.CongestionControl.DROP
