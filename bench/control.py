@@ -113,12 +113,18 @@ def main() -> None:
     for controller in ("mpc", "pure_pursuit"):
         r = run(controller, arguments.laps)
         print(
-            f"| {controller} | {r['cycles']:.0f} | {r['solve_p50_ms']:.2f} | "
-            f"{r['solve_p95_ms']:.2f} | {r['solve_max_ms']:.2f} | {r['solve_cpu_p95_ms']:.2f} | "
+            f"| {controller} | {r['cycles']:.0f} | {solve(r['solve_p50_ms'])} | "
+            f"{solve(r['solve_p95_ms'])} | {solve(r['solve_max_ms'])} | "
+            f"{solve(r['solve_cpu_p95_ms'])} | "
             f"{r['step_p50_ms']:.2f} | "
             f"{r['step_p95_ms']:.2f} | {r['rms_m']:.3f} | {r['max_m']:.3f} | {r['goal_m']:.2f} | "
             f"{r['finished_s']:.1f} ({r['planned_s']:.1f}) |"
         )
+
+
+def solve(milliseconds: float) -> str:
+    """A solve time for the table; "—" for a controller that solves nothing (pure pursuit)."""
+    return "—" if math.isnan(milliseconds) else f"{milliseconds:.2f}"
 
 
 if __name__ == "__main__":
