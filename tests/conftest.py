@@ -49,6 +49,22 @@ def start_process(module: str, *arguments: str, log_path: Path) -> subprocess.Po
         )
 
 
+def start_simulated_service(
+    module: str, endpoint: str, tmp_path: Path, *extra: str
+) -> subprocess.Popen[bytes]:
+    """Start service ``module`` as a simulated-profile client of the router at ``endpoint``,
+    its log in ``tmp_path``."""
+    return start_process(
+        module,
+        "--set",
+        f"bus.connect=['{endpoint}']",
+        "--set",
+        "is_simulation=true",
+        *extra,
+        log_path=tmp_path / f"{module}.log",
+    )
+
+
 def stop_process(process: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
     """SIGTERM, then SIGKILL after ``timeout_s``; return the exit code."""
     if process.poll() is None:

@@ -43,7 +43,7 @@ from schemas.vehicle import (
     RcInput,
     VehicleState,
 )
-from tests.conftest import start_process, stop_process, wait_until
+from tests.conftest import start_simulated_service, stop_process, wait_until
 
 SPEED_UP = 3.0
 START = (20.0, 60.0, 0.0)
@@ -122,18 +122,6 @@ def distance_to_polyline(points: np.ndarray, polyline: np.ndarray) -> np.ndarray
     return result
 
 
-def _start(module: str, endpoint: str, tmp_path: Path, *extra: str):  # type: ignore[no-untyped-def]
-    return start_process(
-        module,
-        "--set",
-        f"bus.connect=['{endpoint}']",
-        "--set",
-        "is_simulation=true",
-        *extra,
-        log_path=tmp_path / f"{module}.log",
-    )
-
-
 @dataclass
 class Record:
     """What the test saw on the bus."""
@@ -161,7 +149,7 @@ def fly_mission(
     wait until control has finished; the trajectory, what was seen, and the index of the
     first truth after engaging."""
     processes = [
-        _start(
+        start_simulated_service(
             "services.sim",
             endpoint,
             tmp_path,
@@ -174,9 +162,13 @@ def fly_mission(
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
-        _start("services.bridges.vcu_service", endpoint, tmp_path, "--set", "from_simulator=true"),
-        _start("services.bridges.fcs_service", endpoint, tmp_path, "--set", "from_simulator=true"),
-        _start(
+        start_simulated_service(
+            "services.bridges.vcu_service", endpoint, tmp_path, "--set", "from_simulator=true"
+        ),
+        start_simulated_service(
+            "services.bridges.fcs_service", endpoint, tmp_path, "--set", "from_simulator=true"
+        ),
+        start_simulated_service(
             "services.control",
             endpoint,
             tmp_path,
@@ -194,7 +186,10 @@ def fly_mission(
             "--set",
             f"gate.rc_timeout_s={0.5 * SPEED_UP}",
         ),
-        *(_start(module, endpoint, tmp_path, *arguments) for module, *arguments in extra_processes),
+        *(
+            start_simulated_service(module, endpoint, tmp_path, *arguments)
+            for module, *arguments in extra_processes
+        ),
     ]
     seen = Record()
     try:

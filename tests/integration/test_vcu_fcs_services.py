@@ -14,19 +14,7 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.vehicle import FlightState, GroundCommand, GroundState, SimulatorReport
-from tests.conftest import start_process, stop_process, wait_until
-
-
-def _start(module: str, endpoint: str, tmp_path: Path, *extra: str):  # type: ignore[no-untyped-def]
-    return start_process(
-        module,
-        "--set",
-        f"bus.connect=['{endpoint}']",
-        "--set",
-        "is_simulation=true",
-        *extra,
-        log_path=tmp_path / f"{module}.log",
-    )
+from tests.conftest import start_simulated_service, stop_process, wait_until
 
 
 def _latest(bus: Bus, topic: topics.Topic) -> list[object]:
@@ -37,21 +25,21 @@ def _latest(bus: Bus, topic: topics.Topic) -> list[object]:
 
 def test_sim_and_bridges_as_services(router_endpoint: str, tmp_path: Path) -> None:
     processes = [
-        _start(
+        start_simulated_service(
             "services.sim",
             router_endpoint,
             tmp_path,
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
-        _start(
+        start_simulated_service(
             "services.bridges.vcu_service",
             router_endpoint,
             tmp_path,
             "--set",
             "from_simulator=true",
         ),
-        _start(
+        start_simulated_service(
             "services.bridges.fcs_service",
             router_endpoint,
             tmp_path,
