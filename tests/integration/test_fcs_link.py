@@ -91,7 +91,9 @@ def test_arm_refused_until_ready_then_take_off_fly_land_disarm(flight: Flight) -
     assert bridge.command(COMMAND_ARM_DISARM, (1.0,), "arm") in ("FAILED", "DENIED")
     wait_until(lambda: any("PreArm" in text for text in bridge.status_texts), 3.0, "pre-arm text")
     _take_off(flight, 5.0)
-    assert flight.state().landed_state == "in_air"
+    # The landed state is its own telemetry message, at its own interval: it may trail the
+    # position by one period.
+    wait_until(lambda: flight.state().landed_state == "in_air", 3.0, "landed state in the air")
     target = (30.0, 26.0, 6.0)
 
     def arrived() -> bool:
