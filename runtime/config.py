@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar
 import msgspec
 
 from schemas.base import KeywordOnlyMeta
+from schemas.vehicle_description import VehicleDescription
 
 if TYPE_CHECKING:
     # As for schemas.base.Message: mypy cannot see msgspec's inherited struct options.
@@ -58,6 +59,9 @@ class ServiceConfig(Settings):
     is_simulation: bool = False
     """True only in the sim profile: allows subscribing to simulation-only topics."""
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+    vehicle_file: str | None = None
+    """The vehicle description (TOML, ``schemas.vehicle_description``); None: the project's
+    ``deploy/vehicle.toml``. Every service reads the same one."""
 
 
 class ConfigError(ValueError):
@@ -150,3 +154,18 @@ def load_config(
     """The config of ``config_type`` from the TOML file at ``path`` (optional) and overrides."""
     document = read_toml(path) if path is not None else {}
     return build_config(config_type, document, overrides)
+
+
+DEFAULT_VEHICLE_FILE = Path(__file__).resolve().parents[1] / "deploy" / "vehicle.toml"
+"""The project's one vehicle description (design §11)."""
+
+
+def load_vehicle(
+    path: str | Path | None = None, overrides: Iterable[str] = ()
+) -> VehicleDescription:
+    """The vehicle description from ``path`` (default: ``deploy/vehicle.toml``).
+
+    Every field is required, so a file that lacks one is an error that names it, like an
+    unknown key or a value out of range.
+    """
+    return load_config(VehicleDescription, path or DEFAULT_VEHICLE_FILE, overrides)

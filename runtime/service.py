@@ -4,8 +4,9 @@ A service's ``__main__`` is one line::
 
     raise SystemExit(run_service("decision", DecisionConfig, main))
 
-and ``main(context)`` builds its logic from ``context.config``, wires it to ``context.bus``
-and then runs its loop with ``context.rate_loop(hz, step)`` (or ``context.spin()`` when it
+and ``main(context)`` builds its logic from ``context.config`` and ``context.vehicle`` (the
+one vehicle description: ``deploy/vehicle.toml`` unless ``vehicle_file`` names another),
+wires it to ``context.bus`` and then runs its loop with ``context.rate_loop(hz, step)`` (or ``context.spin()`` when it
 only serves queries). Both loops heartbeat the status and return when SIGINT/SIGTERM arrives;
 the harness then undeclares everything and closes the session, so the process really exits.
 The liveliness token is declared from the loop, so a service whose loop never starts (or
@@ -23,22 +24,25 @@ from typing import Generic, Literal, TypeVar
 
 from runtime.bus import Bus
 from runtime.clock import Clock, MonotonicClock, SimulationClock
-from runtime.config import ConfigError, ServiceConfig, load_config
+from runtime.config import ConfigError, ServiceConfig, load_config, load_vehicle
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.status import ServiceStatus
+from schemas.vehicle_description import VehicleDescription
 
 ConfigType = TypeVar("ConfigType", bound=ServiceConfig)
 State = Literal["starting", "ok", "degraded", "fault", "stopping"]
 
 
 class ServiceContext(Generic[ConfigType]):
-    """What a service's ``main`` receives: its config, bus, clock, logger and stop request."""
+    """What a service's ``main`` receives: its config, the vehicle description, bus, clock,
+    logger and stop request."""
 
     def __init__(
         self,
         name: str,
         config: ConfigType,
+        vehicle: VehicleDescription,
         bus: Bus,
         clock: Clock,
         log: EventLogger,
@@ -46,6 +50,7 @@ class ServiceContext(Generic[ConfigType]):
     ) -> None:
         self.name = name
         self.config = config
+        self.vehicle = vehicle
         self.bus = bus
         self.clock = clock
         self.log = log
@@ -137,6 +142,7 @@ def run_service(
     arguments = parse_arguments(name, argv)
     try:
         config = load_config(config_type, arguments.config, arguments.overrides)
+        vehicle = load_vehicle(config.vehicle_file)
     except ConfigError as error:
         EventLogger(name).error("bad config", detail=str(error))
         return 2
@@ -165,7 +171,7 @@ def run_service(
             clock = simulation_clock
         else:
             clock = MonotonicClock()
-        context = ServiceContext(name, config, bus, clock, log, stop_event)
+        context = ServiceContext(name, config, vehicle, bus, clock, log, stop_event)
         log.info("started", vehicle_id=config.vehicle_id, clock=config.clock)
         try:
             main(context)
