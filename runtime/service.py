@@ -4,11 +4,12 @@ A service's ``__main__`` is one line::
 
     raise SystemExit(run_service("decision", DecisionConfig, main))
 
-and ``main(context)`` builds its logic from ``context.config`` and ``context.vehicle`` (the
-one vehicle description: ``deploy/vehicle.toml`` unless ``vehicle_file`` names another),
-wires it to ``context.bus`` and then runs its loop with ``context.rate_loop(hz, step)`` (or
+and ``main(context)`` builds its logic from ``context.config`` and ``context.vehicle`` (the one
+vehicle description: ``deploy/vehicle.toml`` unless ``vehicle_file`` names another), wires it
+to ``context.bus`` and then runs its loop with ``context.rate_loop(hz, step)`` (or
 ``context.spin()`` when it only serves queries). Both loops heartbeat the status and return
-when SIGINT/SIGTERM arrives; the harness then undeclares everything and closes the session, so the process really exits.
+when SIGINT/SIGTERM arrives; the harness then undeclares everything and closes the session, so
+the process really exits.
 The liveliness token is declared from the loop, so a service whose loop never starts (or
 died) is not reported alive.
 """
