@@ -19,7 +19,8 @@ import zenoh
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas.base import Message
-from schemas.status import ErrorReply
+from schemas.interfaces import ServiceInterface
+from schemas.status import DeclaredKeys, ErrorReply
 from schemas.topics import Query, Topic
 
 MessageType = TypeVar("MessageType", bound=Message)
@@ -46,6 +47,10 @@ class QueryFailed(Exception):
 
 class SimulationOnlyError(RuntimeError):
     """A simulation-only topic used by a process that is not configured as simulated."""
+
+
+class UndeclaredKeyError(RuntimeError):
+    """A service used a key its interface (``schemas.interfaces``) does not declare."""
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
@@ -107,11 +112,16 @@ class Bus:
         vehicle_id: str,
         log: EventLogger,
         allow_simulation_topics: bool = False,
+        interface: ServiceInterface | None = None,
     ) -> None:
         self.session = session
         self.vehicle_id = vehicle_id
         self.log = log
         self.allow_simulation_topics = allow_simulation_topics
+        self.interface = interface
+        self._used: dict[str, list[str]] = {
+            "publishes": [], "subscribes": [], "serves": [], "queries": []
+        }
         self.counters: dict[str, int] = {"decode_errors": 0, "handler_errors": 0}
         self._counter_lock = threading.Lock()
         self._declared: list[Any] = []
@@ -124,9 +134,10 @@ class Bus:
         vehicle_id: str,
         log: EventLogger,
         allow_simulation_topics: bool = False,
+        interface: ServiceInterface | None = None,
     ) -> Bus:
-        """Open a session for ``bus`` and wrap it."""
-        return cls(open_session(bus), vehicle_id, log, allow_simulation_topics)
+        """Open a session for ``bus`` and wrap it; with an ``interface``, only its keys."""
+        return cls(open_session(bus), vehicle_id, log, allow_simulation_topics, interface)
 
     def __enter__(self) -> Bus:
         return self
@@ -146,9 +157,26 @@ class Bus:
                 "as simulated (is_simulation = false)"
             )
 
+    def _declare_use(self, role: str, entry: Topic | Query) -> None:
+        """Refuse a key the interface does not declare under ``role``; record the use."""
+        if entry.key_template.endswith("/status"):
+            return  # every service's heartbeat, outside the interfaces
+        if self.interface is not None and not self.interface.allows(role, entry):
+            raise UndeclaredKeyError(
+                f"{entry.key_template} is not declared under '{role}' of this service's "
+                "interface (schemas/interfaces.py)"
+            )
+        if entry.key_template not in self._used[role]:
+            self._used[role].append(entry.key_template)
+
+    def declared_keys(self) -> DeclaredKeys:
+        """The key templates this bus has published, subscribed, served and queried so far."""
+        return DeclaredKeys(**{role: list(keys) for role, keys in self._used.items()})
+
     def publisher(self, topic: Topic) -> Publisher:
         """A publisher for ``topic``."""
         self._check_topic(topic)
+        self._declare_use("publishes", topic)
         # Event topics (rate 0: a trajectory, a task command, a mode request) are never
         # dropped under congestion; streams at a fixed rate drop a stale sample instead of
         # blocking their loop, since the next one supersedes it.
@@ -173,6 +201,8 @@ class Bus:
         Callbacks run on zenoh's threads: keep them short and hand work to the main loop.
         """
         self._check_topic(topic)
+        if key is None:
+            self._declare_use("subscribes", topic)
         message_type = topic.message_type
         key_expression = key if key is not None else topic.key(self.vehicle_id)
 
@@ -200,6 +230,7 @@ class Bus:
         requests are answered with code "bad_request" without calling it; any other
         exception is answered with "internal" and logged.
         """
+        self._declare_use("serves", query)
         request_type = query.request_type
         encoding = zenoh.Encoding(query.encoding)
 
@@ -234,6 +265,7 @@ class Bus:
 
     def request(self, query: Query, message: Message, timeout_s: float) -> Any:
         """Send ``message`` to ``query`` and return the decoded reply, or raise ``QueryFailed``."""
+        self._declare_use("queries", query)
         return request_on(self.session, query.key(self.vehicle_id), query, message, timeout_s)
 
     def declare_token(self, key: str) -> Any:

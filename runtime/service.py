@@ -28,6 +28,7 @@ from runtime.clock import Clock, MonotonicClock, SimulationClock
 from runtime.config import ConfigError, ServiceConfig, load_config, load_vehicle
 from runtime.logging import EventLogger
 from schemas import topics
+from schemas.interfaces import INTERFACES
 from schemas.status import ServiceStatus
 from schemas.vehicle_description import VehicleDescription
 
@@ -93,6 +94,7 @@ class ServiceContext(Generic[ConfigType]):
                 faults=self._faults,
                 counters=dict(self.bus.counters),
                 uptime_s=now - self._started_s,
+                declared=self.bus.declared_keys(),
             )
         self._status_publisher.put(status)
 
@@ -157,7 +159,9 @@ def run_service(
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
     try:
-        bus = Bus.open(config.bus, config.vehicle_id, log, config.is_simulation)
+        bus = Bus.open(
+            config.bus, config.vehicle_id, log, config.is_simulation, INTERFACES[name]
+        )
     except ConnectionError as error:
         log.error("bus unavailable", detail=str(error))
         return 1

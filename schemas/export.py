@@ -1,7 +1,9 @@
-"""Generate the JSON Schemas of every bus message and of the world file.
+"""Generate the JSON Schemas of every bus message and of the world file, and the README's
+diagram and API table from the services' declared interfaces (``schemas.interfaces``).
 
-``python -m schemas.export`` rewrites ``schemas/json/``; a test fails when the committed files
-drift from the structs, so other-language clients can trust them.
+``python -m schemas.export`` rewrites ``schemas/json/`` and the generated parts of
+``README.md``; a test fails when the committed files drift from the code, so other-language
+clients (and readers) can trust them.
 """
 
 from __future__ import annotations
@@ -12,12 +14,30 @@ from pathlib import Path
 
 import msgspec
 
-from schemas import topics
+from schemas import interfaces, topics
 from schemas.base import Message
 from schemas.status import ErrorReply
 from schemas.world import World
 
 SCHEMA_DIR = Path(__file__).resolve().parent / "json"
+README = Path(__file__).resolve().parents[1] / "README.md"
+GENERATED = {
+    "diagram": lambda: "```mermaid\n" + interfaces.diagram() + "\n```",
+    "api-table": interfaces.api_table,
+}
+"""README parts between ``<!-- generated:NAME -->`` and ``<!-- end:NAME -->``."""
+
+
+def render_readme(text: str) -> str:
+    """``text`` (the README) with every generated part rewritten from the code."""
+    for name, render in GENERATED.items():
+        begin, end = f"<!-- generated:{name} -->", f"<!-- end:{name} -->"
+        if begin not in text or end not in text:
+            raise ValueError(f"README.md lacks the markers {begin} ... {end}")
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        text = f"{head}{begin}\n{render()}\n{end}{tail}"
+    return text
 
 
 def message_types() -> list[type[Message]]:
@@ -53,7 +73,8 @@ def main() -> int:
             stale.unlink()
     for name, text in rendered.items():
         (SCHEMA_DIR / name).write_text(text)
-    print(f"wrote {len(rendered)} schemas to {SCHEMA_DIR}", file=sys.stderr)
+    README.write_text(render_readme(README.read_text()))
+    print(f"wrote {len(rendered)} schemas to {SCHEMA_DIR} and {README.name}", file=sys.stderr)
     return 0
 
 

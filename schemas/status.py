@@ -8,9 +8,21 @@ import msgspec
 
 from schemas.base import Message, Name, NonNegative, Stamp, Text, Vector3
 
+KeyTemplate = Annotated[str, msgspec.Meta(min_length=1, max_length=200)]
+
+
+class DeclaredKeys(Message):
+    """The key templates a service has used on the bus, by role (``schemas.interfaces``)."""
+
+    publishes: list[KeyTemplate] = []
+    subscribes: list[KeyTemplate] = []
+    serves: list[KeyTemplate] = []
+    queries: list[KeyTemplate] = []
+
 
 class ServiceStatus(Message):
-    """A service's heartbeat (>= 1 Hz): health, faults, and counters of what it dropped."""
+    """A service's heartbeat (>= 1 Hz): health, faults, counters of what it dropped, and the
+    keys it has declared (to check against its interface)."""
 
     service: Name
     stamp_s: Stamp
@@ -19,6 +31,7 @@ class ServiceStatus(Message):
     faults: list[Text] = []
     counters: dict[Name, Annotated[int, msgspec.Meta(ge=0)]] = {}
     uptime_s: NonNegative = 0.0
+    declared: DeclaredKeys = DeclaredKeys()
 
 
 class ErrorReply(Message):

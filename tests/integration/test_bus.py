@@ -8,10 +8,11 @@ from collections.abc import Iterator
 import msgspec
 import pytest
 
-from runtime.bus import Bus, QueryFailed, RequestError, SimulationOnlyError
+from runtime.bus import Bus, QueryFailed, RequestError, SimulationOnlyError, UndeclaredKeyError
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
+from schemas.interfaces import INTERFACES
 from schemas.planning import PathLength, PlanRequest, PlanResult, TaskCommand
 from schemas.status import ServiceStatus
 from tests.conftest import wait_until
@@ -154,6 +155,20 @@ def test_simulation_only_topic_needs_a_simulated_process(bus_pair: tuple[Bus, Bu
         vehicle_bus.subscribe(topics.SIM_TRUTH, lambda state: None)
     with pytest.raises(SimulationOnlyError):
         vehicle_bus.publisher(topics.SIM_TRUTH)
+
+
+def test_a_service_bus_refuses_keys_its_interface_does_not_declare(router_endpoint: str) -> None:
+    config = BusConfig(connect=(router_endpoint,))
+    interface = INTERFACES["trajectory"]
+    with Bus.open(config, "car1", EventLogger("trajectory"), False, interface) as bus:
+        with pytest.raises(UndeclaredKeyError, match="control/ground_command.*publishes"):
+            bus.publisher(topics.CONTROL_GROUND_COMMAND)
+        with pytest.raises(UndeclaredKeyError, match="decision/plan.*serves"):
+            bus.serve(topics.DECISION_PLAN, lambda request: request)
+        bus.serve(topics.TRAJECTORY_GENERATE, lambda request: request)
+        bus.publisher(topics.status_topic("trajectory"))  # the heartbeat is always allowed
+        assert bus.declared_keys().serves == [topics.TRAJECTORY_GENERATE.key_template]
+        assert bus.declared_keys().publishes == []
 
 
 def test_event_topics_are_never_dropped_and_streams_may_be(bus_pair: tuple[Bus, Bus]) -> None:

@@ -11,8 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from runtime.config import ConfigError
+from runtime.bus import Bus
+from runtime.config import BusConfig, ConfigError
 from runtime.deploy import load_stack
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.interfaces import INTERFACES
+from schemas.status import ServiceStatus
 from tests.conftest import ROOT, free_tcp_port, wait_until
 
 SIM_SERVICES = load_stack(ROOT / "deploy" / "stack.toml").profiles["sim"].services
@@ -50,6 +55,39 @@ def sim_stack(tmp_path: Path) -> Iterator[tuple[str, Path]]:
 
 def status(endpoint: str) -> subprocess.CompletedProcess[str]:
     return run(str(ROOT / ".venv" / "bin" / "landair"), "status", "--endpoint", endpoint)
+
+
+def declared_keys(endpoint: str) -> dict[str, ServiceStatus]:
+    """Each running service's latest status, once every service of the profile sent one."""
+    statuses: dict[str, ServiceStatus] = {}
+    with Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test")) as bus:
+        bus.subscribe(
+            topics.status_topic("any"),
+            lambda status: statuses.__setitem__(status.service, status),
+            key=topics.STATUS_TEMPLATE.format(vehicle_id="car1", service="*"),
+        )
+        wanted = set(SIM_SERVICES) - {"router"}
+        wait_until(lambda: wanted <= set(statuses), 10.0, "a status from every service")
+    return statuses
+
+
+# Keys used only in some configurations or only when a mission runs (drawn, not yet declared).
+CONDITIONAL = {
+    ("control", "subscribes"): {topics.SIM_TRUTH.key_template},
+    ("decision", "queries"): {topics.TRAJECTORY_GENERATE.key_template},
+}
+
+
+def test_every_service_uses_exactly_the_keys_it_declares(sim_stack: tuple[str, Path]) -> None:
+    endpoint, _ = sim_stack
+    for service, status in declared_keys(endpoint).items():
+        interface = INTERFACES[service]
+        for role in ("publishes", "subscribes", "serves", "queries"):
+            declared = {entry.key_template for entry in getattr(interface, role)}
+            used = set(getattr(status.declared, role))
+            assert used <= declared, f"{service} {role} undeclared keys {used - declared}"
+            missing = declared - used - CONDITIONAL.get((service, role), set())
+            assert not missing, f"{service} declares {role} {missing} but does not use them"
 
 
 def test_up_status_second_up_kill_and_down(sim_stack: tuple[str, Path]) -> None:

@@ -1,0 +1,188 @@
+"""What each service publishes, subscribes to, serves and queries: declared once, here.
+
+The bus enforces it (``runtime.bus.Bus`` refuses a key its service did not declare), each
+service reports what it actually declared in its status heartbeat, and the README's diagram
+and API table are generated from it (``python -m schemas.export``; a test fails when they
+drift). The status heartbeat and the liveliness token every service has are left out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from schemas import topics
+from schemas.topics import Query, Topic
+
+
+@dataclass(frozen=True)
+class ServiceInterface:
+    """One service's keys. ``is_built`` is False for a planned service (drawn, not run)."""
+
+    description: str
+    publishes: tuple[Topic, ...] = ()
+    subscribes: tuple[Topic, ...] = ()
+    serves: tuple[Query, ...] = ()
+    queries: tuple[Query, ...] = ()
+    is_built: bool = True
+
+    @property
+    def has_keys(self) -> bool:
+        """False for a service that uses no key of its own (the router)."""
+        return bool(self.publishes or self.subscribes or self.serves or self.queries)
+
+    def allows(self, role: str, entry: Topic | Query) -> bool:
+        """True when ``entry`` is declared under ``role`` ("publishes", "subscribes", ...)."""
+        return entry in getattr(self, role)
+
+
+SIM_SENSORS = (
+    topics.SIM_GPS,
+    topics.SIM_IMU,
+    topics.SIM_MAGNETOMETER,
+    topics.SIM_BAROMETER,
+    topics.SIM_ULTRASONIC,
+    topics.SIM_AIRSPEED,
+)
+
+INTERFACES: dict[str, ServiceInterface] = {
+    "router": ServiceInterface("zenoh router"),
+    "sim": ServiceInterface(
+        "software-in-the-loop vehicle",
+        publishes=(topics.SIM_CLOCK, topics.SIM_TRUTH, *SIM_SENSORS, topics.SIM_REPORT),
+    ),
+    "perception": ServiceInterface(
+        "state and map",
+        publishes=(topics.PERCEPTION_STATE, topics.PERCEPTION_MAP),
+        subscribes=(topics.SIM_TRUTH,),
+    ),
+    "decision": ServiceInterface(
+        "graph search, behaviour",
+        publishes=(topics.DECISION_MOTION_INDICES,),
+        subscribes=(topics.PERCEPTION_STATE, topics.CONTROL_PROGRESS, topics.DECISION_TASK),
+        serves=(topics.DECISION_PLAN, topics.DECISION_MISSION),
+        queries=(topics.TRAJECTORY_GENERATE,),
+    ),
+    "trajectory": ServiceInterface(
+        "OMPL, CasADi, FCL",
+        publishes=(topics.TRAJECTORY_CHOSEN,),
+        serves=(topics.TRAJECTORY_GENERATE,),
+    ),
+    "control": ServiceInterface(
+        "MPC, mode gate",
+        publishes=(
+            topics.CONTROL_GROUND_COMMAND,
+            topics.CONTROL_FLIGHT_SETPOINT,
+            topics.CONTROL_FLIGHT_COMMAND,
+            topics.CONTROL_MODE,
+            topics.CONTROL_PROGRESS,
+            topics.DECISION_TASK,
+        ),
+        subscribes=(
+            topics.PERCEPTION_STATE,
+            topics.SIM_TRUTH,
+            topics.BRIDGE_GROUND_STATE,
+            topics.BRIDGE_FLIGHT_STATE,
+            topics.RC_INPUT,
+            topics.TRAJECTORY_CHOSEN,
+            topics.CONTROL_MODE_REQUEST,
+        ),
+    ),
+    "vcu_bridge": ServiceInterface(
+        "VCU over CAN",
+        publishes=(topics.BRIDGE_GROUND_STATE,),
+        subscribes=(topics.CONTROL_GROUND_COMMAND, topics.SIM_REPORT),
+    ),
+    "fcs_bridge": ServiceInterface(
+        "FCS over MAVLink",
+        publishes=(topics.BRIDGE_FLIGHT_STATE,),
+        subscribes=(
+            topics.CONTROL_FLIGHT_COMMAND,
+            topics.CONTROL_FLIGHT_SETPOINT,
+            topics.SIM_REPORT,
+        ),
+    ),
+    "rc_gateway": ServiceInterface(
+        "not built yet: landair mode stands in",
+        publishes=(topics.RC_INPUT,),
+        is_built=False,
+    ),
+    "gcs": ServiceInterface(
+        "ground station, not built yet",
+        publishes=(topics.CONTROL_MODE_REQUEST,),
+        subscribes=(topics.CONTROL_MODE, topics.CONTROL_PROGRESS),
+        serves=(topics.GCS_MISSION,),
+        queries=(topics.DECISION_PLAN,),
+        is_built=False,
+    ),
+    "user": ServiceInterface(
+        "the landair command line",
+        publishes=(topics.CONTROL_MODE_REQUEST,),
+        subscribes=(topics.CONTROL_MODE, topics.CONTROL_PROGRESS),
+        queries=(topics.DECISION_PLAN, topics.DECISION_MISSION, topics.GCS_MISSION),
+        is_built=False,
+    ),
+}
+
+
+def _short(entry: Topic | Query) -> str:
+    return entry.key_template.removeprefix(topics.KEY_PREFIX + "/")
+
+
+def diagram() -> str:
+    """The README's Mermaid flowchart: an arrow per producer and consumer, keys as labels."""
+    lines = ["flowchart LR"]
+    for name, interface in INTERFACES.items():
+        if not interface.has_keys:
+            continue
+        shape = ("((", "))") if name == "user" else ("[", "]")
+        lines.append(f"  {name}{shape[0]}{name}<br/>{interface.description}{shape[1]}")
+    for producer, source in INTERFACES.items():
+        for consumer, sink in INTERFACES.items():
+            if producer == consumer:
+                continue
+            carried = [_short(t) for t in source.publishes if t in sink.subscribes]
+            if carried:
+                lines.append(f'  {producer} -- "{", ".join(carried)}" --> {consumer}')
+            asked = [_short(q) + " ?>" for q in source.queries if q in sink.serves]
+            if asked:
+                lines.append(f'  {producer} -. "{", ".join(asked)}" .-> {consumer}')
+    lines.append('  vcu_bridge == "CAN (vcu.dbc)" === sim')
+    lines.append('  fcs_bridge == "MAVLink 2" === sim')
+    return "\n".join(lines)
+
+
+def _names(services: list[str]) -> str:
+    return ", ".join(services) if services else "—"
+
+
+def api_table() -> str:
+    """The README's API table: every key, its kind, payload, who sends and who receives it."""
+    rows = [
+        "| key (under `landair/<vehicle_id>/`) | kind | payload | from | to |",
+        "|---|---|---|---|---|",
+    ]
+    for entry in topics.registry().values():
+        if isinstance(entry, Query):
+            servers = [n for n, i in INTERFACES.items() if entry in i.serves]
+            callers = [n for n, i in INTERFACES.items() if entry in i.queries]
+            payload = f"`{entry.request_type.__name__}` -> `{entry.reply_type.__name__}`"
+            rows.append(
+                f"| `{_short(entry)}` | query | {payload} | {_names(callers)} | "
+                f"{_names(servers)} |"
+            )
+            continue
+        producers = [n for n, i in INTERFACES.items() if entry in i.publishes]
+        consumers = [n for n, i in INTERFACES.items() if entry in i.subscribes]
+        kind = "topic (simulation only)" if entry.is_simulation_only else "topic"
+        rows.append(
+            f"| `{_short(entry)}` | {kind} | `{entry.message_type.__name__}` | "
+            f"{_names(producers)} | {_names(consumers)} |"
+        )
+    rows.append(
+        "| `<service>/status`, `health/<service>` | topic, liveliness | `ServiceStatus` | "
+        "every service | — |"
+    )
+    return "\n".join(rows)
+
+
+__all__ = ["INTERFACES", "ServiceInterface", "api_table", "diagram"]
