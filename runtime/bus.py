@@ -19,7 +19,7 @@ import zenoh
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas.base import Message
-from schemas.interfaces import ServiceInterface
+from schemas.interfaces import HARNESS_SUBSCRIBES, ServiceInterface
 from schemas.status import DeclaredKeys, ErrorReply
 from schemas.topics import Query, Topic
 
@@ -159,8 +159,10 @@ class Bus:
 
     def _declare_use(self, role: str, entry: Topic | Query) -> None:
         """Refuse a key the interface does not declare under ``role``; record the use."""
-        if entry.key_template.endswith("/status"):
-            return  # every service's heartbeat, outside the interfaces
+        if entry.key_template.endswith("/status") or (
+            role == "subscribes" and entry in HARNESS_SUBSCRIBES
+        ):
+            return  # the harness's own keys (heartbeat, simulation clock), in every service
         if self.interface is not None and not self.interface.allows(role, entry):
             raise UndeclaredKeyError(
                 f"{entry.key_template} is not declared under '{role}' of this service's "

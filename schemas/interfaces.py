@@ -3,7 +3,8 @@
 The bus enforces it (``runtime.bus.Bus`` refuses a key its service did not declare), each
 service reports what it actually declared in its status heartbeat, and the README's diagram
 and API table are generated from it (``python -m schemas.export``; a test fails when they
-drift). The status heartbeat and the liveliness token every service has are left out.
+drift). The status heartbeat, the liveliness token and the simulation clock are the service
+harness's (``runtime.service``), any service may use them, and they are left out.
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ class ServiceInterface:
         """True when ``entry`` is declared under ``role`` ("publishes", "subscribes", ...)."""
         return entry in getattr(self, role)
 
+
+HARNESS_SUBSCRIBES = (topics.SIM_CLOCK,)
+"""What the harness itself subscribes to for any service (``clock = "simulation"``)."""
 
 SIM_SENSORS = (
     topics.SIM_GPS,
