@@ -2,8 +2,10 @@
 
 Both ends of the VCU link (the bridge and the simulated VCU) pack and unpack frames here, so
 every byte on the bus comes from the DBC. Frames that carry ``E2E_CRC`` and ``E2E_Counter``
-signals are protected and checked with ``landlib.can_e2e`` (AUTOSAR E2E profile 1 layout);
-their data IDs, cycle times and timeouts are DBC attributes.
+signals are protected and checked with ``landlib.can_e2e`` (AUTOSAR E2E profile 1, data ID
+mode "both"); their data IDs, cycle times and timeouts are DBC attributes. Loading checks
+that those two signals sit where the profile puts them (CRC byte 0, counter the low nibble
+of byte 1), since the profile's implementation writes and reads them there.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Any, cast
 
 import cantools
 
-from landlib.can_e2e import E2EChecker, E2EProtector, e2e_crc
+from landlib.can_e2e import E2ECheckSettings, E2EProtector, E2EReceiver, P01Checker
 
 COMMAND = "VCU_Command"
 VCU_STATUS = "VCU_Status"
@@ -24,31 +26,45 @@ STATUS_FRAMES = (VCU_STATUS, MCU_STATUS, STEERING_STATUS)
 
 CRC_SIGNAL = "E2E_CRC"
 COUNTER_SIGNAL = "E2E_Counter"
+_PROFILE_LAYOUT = {CRC_SIGNAL: (0, 8), COUNTER_SIGNAL: (8, 4)}
+"""Start bit and length (Intel, unsigned, raw) of each E2E signal in profile 1."""
 
 
 class FrameError(ValueError):
     """A CAN frame that the database cannot decode (unknown ID, wrong length, bad value)."""
 
 
+class DatabaseError(ValueError):
+    """The DBC declares E2E signals that profile 1 cannot protect as laid out."""
+
+
 @dataclass(frozen=True)
 class DecodedFrame:
-    """A decoded frame: its message name, physical signal values, and its E2E fields."""
+    """A decoded frame: its message name, physical signal values, and its E2E counter."""
 
     name: str
     signals: dict[str, float | int | str]
-    crc: int
     counter: int
 
 
 class VcuDatabase:
-    """The loaded DBC with encode/decode by message name (the DBC file ships in ``schemas``)."""
+    """The loaded DBC with encode/decode by message name (the DBC file ships in ``schemas``).
 
-    def __init__(self) -> None:
-        text = resources.files("schemas").joinpath("vcu.dbc").read_text(encoding="utf-8")
+    ``text`` is DBC source to load instead of the shipped file (a vehicle variant's database);
+    ``DatabaseError`` when its E2E signals are not laid out as profile 1 needs.
+    """
+
+    def __init__(self, text: str | None = None) -> None:
+        if text is None:
+            text = resources.files("schemas").joinpath("vcu.dbc").read_text(encoding="utf-8")
         # cantools' types are a union over every database format: hold them as Any here.
         self._database = cast(Any, cantools.database.load_string(text, database_format="dbc"))
         self._by_name: dict[str, Any] = {m.name: m for m in self._database.messages}
         self._by_id: dict[int, Any] = {m.frame_id: m for m in self._database.messages}
+        self.protected_messages = tuple(
+            str(m.name) for m in self._database.messages if _is_protected(m)
+        )
+        """The names of the E2E-protected messages, in DBC order."""
 
     @property
     def bitrate(self) -> int:
@@ -80,23 +96,26 @@ class VcuDatabase:
         return self._attribute(name, "E2EDataId")
 
     def protector(self, name: str) -> E2EProtector:
-        """A sender-side counter for message ``name``."""
+        """The sender side of message ``name``: its counter and data ID."""
         return E2EProtector(self.data_id(name))
 
-    def checker(self, name: str, max_delta_counter: int = 2) -> E2EChecker:
-        """A receiver-side checker whose timeout is the DBC's periods times the cycle time."""
-        timeout_s = self._attribute(name, "E2ETimeoutPeriods") * self.cycle_time_s(name)
-        return E2EChecker(self.data_id(name), max_delta_counter, timeout_s)
+    def receiver(self, name: str, settings: E2ECheckSettings) -> E2EReceiver:
+        """The receiver side of message ``name``: the profile's check state machine, fed per
+        DBC cycle time, and a timeout of the DBC's ``E2ETimeoutPeriods`` cycles."""
+        cycle_time_s = self.cycle_time_s(name)
+        timeout_s = self._attribute(name, "E2ETimeoutPeriods") * cycle_time_s
+        return E2EReceiver(P01Checker(self.data_id(name), settings), cycle_time_s, timeout_s)
 
     def encode(self, name: str, signals: dict[str, Any], protector: E2EProtector) -> bytes:
-        """Pack ``signals`` (physical values; gear by name) with the next counter and its CRC."""
+        """Pack ``signals`` (physical values; gear by name) with the next counter, then let
+        the profile write the CRC."""
         message = self._by_name[name]
         values = dict(signals)
         values[COUNTER_SIGNAL] = protector.next_counter()
         values[CRC_SIGNAL] = 0
-        packed = message.encode(values, strict=True)
-        values[CRC_SIGNAL] = e2e_crc(protector.data_id, packed)
-        return bytes(message.encode(values, strict=True))
+        data = bytearray(message.encode(values, strict=True))
+        protector.write_crc(data)
+        return bytes(data)
 
     def decode(self, frame_id: int, data: bytes) -> DecodedFrame:
         """Unpack a frame; raise ``FrameError`` naming the problem."""
@@ -114,9 +133,27 @@ class VcuDatabase:
         signals: dict[str, float | int | str] = {}
         for key, value in decoded.items():
             signals[key] = value if isinstance(value, int | float) else str(value)
-        return DecodedFrame(
-            name=str(message.name),
-            signals=signals,
-            crc=int(signals.pop(CRC_SIGNAL)),
-            counter=int(signals.pop(COUNTER_SIGNAL)),
-        )
+        signals.pop(CRC_SIGNAL)  # checked on the raw bytes; as a value it means nothing
+        counter = int(signals.pop(COUNTER_SIGNAL))
+        return DecodedFrame(name=str(message.name), signals=signals, counter=counter)
+
+
+def _is_protected(message: Any) -> bool:
+    """True when ``message`` carries the E2E signals; raise ``DatabaseError`` when they are
+    incomplete or not where profile 1 puts them."""
+    names = {signal.name for signal in message.signals}
+    present = names & _PROFILE_LAYOUT.keys()
+    if not present:
+        return False
+    if present != _PROFILE_LAYOUT.keys():
+        raise DatabaseError(f"{message.name}: E2E needs both {CRC_SIGNAL} and {COUNTER_SIGNAL}")
+    for name, (start, length) in _PROFILE_LAYOUT.items():
+        signal = message.get_signal_by_name(name)
+        layout = (signal.start, signal.length, signal.byte_order, signal.is_signed)
+        is_raw = signal.scale == 1 and signal.offset == 0
+        if layout != (start, length, "little_endian", False) or not is_raw:
+            raise DatabaseError(
+                f"{message.name}: {name} must be bits {start}..{start + length - 1}, Intel,"
+                f" unsigned and unscaled for E2E profile 1"
+            )
+    return True

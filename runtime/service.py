@@ -20,7 +20,7 @@ import argparse
 import signal
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Generic, Literal, TypeVar
 
 from runtime.bus import Bus
@@ -60,18 +60,28 @@ class ServiceContext(Generic[ConfigType]):
         self._state: State = "starting"
         self._detail = ""
         self._faults: list[str] = []
+        self._counters: dict[str, int] = {}
         self._status_lock = threading.Lock()
         self._status_publisher = bus.publisher(topics.status_topic(name))
         self._token_declared = False
         self._next_heartbeat_s = 0.0
         self._started_s = time.monotonic()
 
-    def set_status(self, state: State, detail: str = "", faults: Sequence[str] = ()) -> None:
-        """Set what the next heartbeats report (thread-safe)."""
+    def set_status(
+        self,
+        state: State,
+        detail: str = "",
+        faults: Sequence[str] = (),
+        counters: Mapping[str, int] | None = None,
+    ) -> None:
+        """Set what the next heartbeats report (thread-safe); ``counters``, when given, are
+        the service's own counts, reported beside the bus counters."""
         with self._status_lock:
             self._state = state
             self._detail = detail
             self._faults = list(faults)
+            if counters is not None:
+                self._counters = dict(counters)
 
     def heartbeat(self) -> None:
         """Declare the liveliness token (first call) and publish the status when it is due."""
@@ -92,7 +102,7 @@ class ServiceContext(Generic[ConfigType]):
                 state=self._state,
                 detail=self._detail,
                 faults=self._faults,
-                counters=dict(self.bus.counters),
+                counters=dict(self.bus.counters) | self._counters,
                 uptime_s=now - self._started_s,
                 declared=self.bus.declared_keys(),
             )

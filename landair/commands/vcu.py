@@ -12,6 +12,7 @@ import argparse
 import threading
 import time
 
+from landlib.can_e2e import CheckStatus
 from landlib.vcu_dbc import MCU_STATUS, STEERING_STATUS, VCU_STATUS, VcuDatabase
 from schemas.vehicle import GroundCommand
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
@@ -153,7 +154,9 @@ def run_selftest(arguments: argparse.Namespace) -> int:
         transport_faults = transport.faults()
         print(f"bridge counters: {counters}")
         print(f"transport counters: {transport.counters}, faults: {transport_faults or 'none'}")
-        e2e_errors = sum(value for key, value in counters.items() if key.startswith("e2e_"))
+        e2e_errors = sum(
+            counters[f"e2e_{status.value}"] for status in CheckStatus if status.is_error
+        )
         if e2e_errors:
             failures.append(f"{e2e_errors} status frames failed their E2E check")
         if transport_faults:

@@ -7,8 +7,10 @@ Safety behaviour:
 - a command older than ``command_timeout_s`` (by receive time) or none at all -> the stop
   frame: speed 0, full brake, drive disabled, ``StopRequest`` set; ``is_stop_commanded`` in
   the state says so;
-- status frames are checked (E2E CRC, counter) and time out after the DBC's missed periods;
-  a stale or invalid stream shows up in ``fault_codes``.
+- status frames run through AUTOSAR E2E profile 1's check state machine (``landlib.can_e2e``)
+  and only OK / OKSOMELOST frames are used; every check status is counted; a stream without
+  a usable frame for the DBC's missed periods is stale; stale streams and rejected frames
+  show up in ``fault_codes``.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from landlib.can_e2e import CheckResult
+from landlib.can_e2e import CheckStatus, E2ECheckSettings, status_counters
 from landlib.vcu_dbc import (
     COMMAND,
     MCU_STATUS,
@@ -26,7 +28,7 @@ from landlib.vcu_dbc import (
     FrameError,
     VcuDatabase,
 )
-from schemas.base import Positive, PositiveInteger
+from schemas.base import Positive
 from schemas.vehicle import GroundCommand, GroundState
 
 E2E_FAULT_HOLD_S = 1.0
@@ -55,10 +57,10 @@ _FAULT_SIGNALS = {
 @dataclass(frozen=True)
 class VcuBridgeSettings:
     """``command_timeout_s``: how old (s) the last command may be before the stop frame;
-    ``max_delta_counter``: counter steps a status frame may jump (frames lost) and pass."""
+    ``e2e``: the receive check parameters of the status frames."""
 
     command_timeout_s: Positive = 0.2
-    max_delta_counter: PositiveInteger = 2
+    e2e: E2ECheckSettings = field(default_factory=E2ECheckSettings)
 
 
 @dataclass
@@ -73,15 +75,13 @@ class VcuBridge:
         self._database = database
         self._settings = settings
         self._protector = database.protector(COMMAND)
-        self._checkers = {
-            name: database.checker(name, settings.max_delta_counter) for name in STATUS_FRAMES
-        }
+        self._receivers = {name: database.receiver(name, settings.e2e) for name in STATUS_FRAMES}
         self._received = {name: _Received() for name in STATUS_FRAMES}
         self._last_rejected_s = {name: -math.inf for name in STATUS_FRAMES}
         self._command: GroundCommand | None = None
         self._command_received_s = -math.inf
         self._is_stop_commanded = True
-        self.counters: dict[str, int] = {
+        self._counters: dict[str, int] = {
             "commands_in": 0,
             "commands_out_of_order": 0,
             "command_frames": 0,
@@ -90,9 +90,12 @@ class VcuBridge:
             "unknown_frames": 0,
             "undecodable_frames": 0,
         }
-        for result in CheckResult:
-            if not result.is_valid:
-                self.counters[f"e2e_{result.value}"] = 0
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """What the bridge counted (``status_frames``: used ones), and ``e2e_<status>``: each
+        E2E check status of the status frames, over all three messages."""
+        return self._counters | status_counters(self._receivers.values())
 
     @property
     def command_frame_id(self) -> int:
@@ -107,9 +110,9 @@ class VcuBridge:
     def on_command(self, command: GroundCommand, now_s: float) -> None:
         """Take a command received at ``now_s`` (s); an older stamp than the last is dropped."""
         if self._command is not None and command.stamp_s < self._command.stamp_s:
-            self.counters["commands_out_of_order"] += 1
+            self._counters["commands_out_of_order"] += 1
             return
-        self.counters["commands_in"] += 1
+        self._counters["commands_in"] += 1
         self._command = command
         self._command_received_s = now_s
 
@@ -122,7 +125,7 @@ class VcuBridge:
         command = self._command
         if command is not None and self.is_command_fresh(now_s):
             self._is_stop_commanded = False
-            self.counters["command_frames"] += 1
+            self._counters["command_frames"] += 1
             signals = {
                 "Gear": command.gear,
                 "DriveEnable": int(command.is_drive_enabled),
@@ -133,7 +136,7 @@ class VcuBridge:
             }
         else:
             self._is_stop_commanded = True
-            self.counters["stop_frames"] += 1
+            self._counters["stop_frames"] += 1
             signals = {
                 "Gear": command.gear if command is not None else "park",
                 "DriveEnable": 0,
@@ -145,25 +148,25 @@ class VcuBridge:
         data = self._database.encode(COMMAND, signals, self._protector)
         return self.command_frame_id, data
 
-    def on_frame(self, frame_id: int, data: bytes, now_s: float) -> CheckResult | None:
-        """Take one received frame; returns its E2E verdict (None when not a status frame)."""
+    def on_frame(self, frame_id: int, data: bytes, now_s: float) -> CheckStatus | None:
+        """Take one frame received at ``now_s`` (s); returns its E2E check status (None when
+        it is not a status frame)."""
         name = self._database.name_of(frame_id)
-        if name is None or name not in self._checkers:
-            self.counters["unknown_frames"] += 1
+        if name is None or name not in self._receivers:
+            self._counters["unknown_frames"] += 1
             return None
         try:
             frame = self._database.decode(frame_id, data)
         except FrameError:
-            self.counters["undecodable_frames"] += 1
+            self._counters["undecodable_frames"] += 1
             return None
-        result = self._checkers[name].check(data, frame.crc, frame.counter, now_s)
-        if not result.is_valid:
-            self.counters[f"e2e_{result.value}"] += 1
+        status = self._receivers[name].on_frame(data, frame.counter, now_s)
+        if status.is_error:
             self._last_rejected_s[name] = now_s
-            return result
-        self.counters["status_frames"] += 1
-        self._received[name].signals = frame.signals
-        return result
+        if status.is_usable:
+            self._counters["status_frames"] += 1
+            self._received[name].signals = frame.signals
+        return status
 
     def fault_codes(self, now_s: float) -> list[str]:
         """Stale status streams and the faults the VCU, MCU and servo report."""
@@ -171,7 +174,7 @@ class VcuBridge:
         for name in STATUS_FRAMES:
             if now_s - self._last_rejected_s[name] <= E2E_FAULT_HOLD_S:
                 faults.append(f"{name.lower()}_e2e_error")
-            if not self._checkers[name].is_fresh(now_s):
+            if not self._receivers[name].is_fresh(now_s):
                 faults.append(f"{name.lower()}_timeout")
                 continue
             signals = self._received[name].signals
@@ -181,7 +184,13 @@ class VcuBridge:
         return faults
 
     def ground_state(self, now_s: float) -> GroundState:
-        """The state to publish; values of a stale stream read 0 and its timeout is a fault."""
+        """The state to publish; values of a stale stream read 0 and its timeout is a fault.
+
+        Also runs the E2E check once for each status receive cycle that ended without a frame
+        (NONEWDATA), so the state machine and its counts are current at ``now_s`` (s).
+        """
+        for receiver in self._receivers.values():
+            receiver.catch_up(now_s)
         faults = self.fault_codes(now_s)
         vcu = self._fresh_signals(VCU_STATUS, now_s)
         mcu = self._fresh_signals(MCU_STATUS, now_s)
@@ -200,7 +209,7 @@ class VcuBridge:
         )
 
     def _fresh_signals(self, name: str, now_s: float) -> dict[str, float | int | str]:
-        return self._received[name].signals if self._checkers[name].is_fresh(now_s) else {}
+        return self._received[name].signals if self._receivers[name].is_fresh(now_s) else {}
 
     def status_signals(self, name: str) -> dict[str, float | int | str]:
         """The last valid signals of status frame ``name`` (for the self-test printout)."""

@@ -10,11 +10,12 @@ import threading
 
 import msgspec
 
+from landlib.can_e2e import E2ECheckSettings
 from landlib.vcu_dbc import VcuDatabase
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from schemas import topics
-from schemas.base import Positive, PositiveInteger
+from schemas.base import Positive
 from schemas.vehicle import GroundCommand
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
 from services.bridges.simulator_discovery import wait_for_simulator
@@ -24,13 +25,13 @@ TRANSPORT_FAULT_HOLD_S = 2.0
 
 
 class VcuServiceConfig(ServiceConfig):
-    """``command_timeout_s`` (s): no fresh command for this long -> the stop frame;
-    ``max_delta_counter``: status counter steps accepted (frames lost); ``from_simulator``:
+    """``command_timeout_s`` (s): no fresh command for this long -> the stop frame; ``e2e``:
+    the AUTOSAR E2E profile 1 receive parameters of the status frames; ``from_simulator``:
     take the CAN interface and channel from the simulator's report instead of ``can``."""
 
     can: CanTransportConfig = msgspec.field(default_factory=CanTransportConfig)
     command_timeout_s: Positive = 0.2
-    max_delta_counter: PositiveInteger = 2
+    e2e: E2ECheckSettings = msgspec.field(default_factory=E2ECheckSettings)
     from_simulator: bool = False
     simulator_timeout_s: Positive = 30.0
 
@@ -49,7 +50,7 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
         )
     database = VcuDatabase()
     bridge = VcuBridge(
-        database, VcuBridgeSettings(config.command_timeout_s, config.max_delta_counter)
+        database, VcuBridgeSettings(command_timeout_s=config.command_timeout_s, e2e=config.e2e)
     )
     lock = threading.Lock()
     clock = context.clock
@@ -80,6 +81,7 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
         with lock:
             frame_id, data = bridge.next_command_frame(now)
             state = bridge.ground_state(now)
+            counters = bridge.counters
         transport.send(frame_id, data)
         publisher.put(state)
         transport_faults = transport.faults()
@@ -89,13 +91,15 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
             held_faults[:] = transport_faults
             held_until[0] = now + TRANSPORT_FAULT_HOLD_S
             transport.clear_last_fault()
+        counters |= transport.counters
         if now <= held_until[0]:
-            context.set_status("fault", "CAN transport failing", held_faults + state.fault_codes)
+            faults = held_faults + state.fault_codes
+            context.set_status("fault", "CAN transport failing", faults, counters)
         elif state.fault_codes:
-            context.set_status("degraded", "VCU reports faults", state.fault_codes)
+            context.set_status("degraded", "VCU reports faults", state.fault_codes, counters)
         else:
             detail = "stop frame: no fresh command" if state.is_stop_commanded else "commanding"
-            context.set_status("ok", detail)
+            context.set_status("ok", detail, counters=counters)
 
     try:
         context.rate_loop(1.0 / bridge.command_period_s, step)

@@ -1,7 +1,9 @@
 """The simulated VCU, MCU and steering servo: the far end of the VCU bridge's CAN link.
 
-Receives ``VCU_Command`` frames and checks them as a real VCU must (E2E CRC and counter,
-its own command timeout -> stop and ``FaultCommandTimeout``); sends ``VCU_Status``,
+Receives ``VCU_Command`` frames and checks them as a real VCU must (AUTOSAR E2E profile 1's
+check state machine, the same ``landlib.can_e2e`` as the bridge; only OK / OKSOMELOST
+commands are used; its own command timeout -> stop and ``FaultCommandTimeout``); sends
+``VCU_Status``,
 ``MCU_Status`` and ``Steering_Status`` at their DBC rates from the physics state. For tests it
 can damage its own status frames on purpose (wrong CRC, repeated counter, silence) so the
 bridge's receive checks can be exercised over the real transport.
@@ -15,7 +17,7 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-from landlib.can_e2e import E2EProtector
+from landlib.can_e2e import E2ECheckSettings, E2EProtector, status_counters
 from landlib.vcu_dbc import (
     COMMAND,
     MCU_STATUS,
@@ -61,7 +63,8 @@ class SimulatedVcu:
         self._parameters = parameters
         self._lock = threading.Lock()
         self._endpoint: CanEndpoint | None = None
-        self._checker = database.checker(COMMAND)
+        # The bridge's default receive parameters: a VCU configured like its peer.
+        self._receiver = database.receiver(COMMAND, E2ECheckSettings())
         self._protectors: dict[str, E2EProtector] = {
             name: database.protector(name) for name in STATUS_FRAMES
         }
@@ -70,10 +73,17 @@ class SimulatedVcu:
         self._next_status_s = 0.0
         self._damage = Damage.NONE
         self._damage_frames_left = 0
-        self.counters = {"commands": 0, "stop_requests": 0, "rejected": 0, "undecodable": 0}
+        self._counters = {"commands": 0, "stop_requests": 0, "undecodable": 0}
         self.last_stop_request_s: float | None = None
         """Simulation time (s) of the latest command frame with ``StopRequest`` set."""
         self._now_s = 0.0
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Commands used, stop requests among them, undecodable frames, and ``e2e_<status>``:
+        each E2E check status of the command frames."""
+        with self._lock:
+            return self._counters | status_counters([self._receiver])
 
     def attach(self, endpoint: CanEndpoint) -> None:
         """Send status frames through ``endpoint`` from now on."""
@@ -94,20 +104,20 @@ class SimulatedVcu:
             frame = self._database.decode(frame_id, data)
         except FrameError:
             with self._lock:
-                self.counters["undecodable"] += 1
+                self._counters["undecodable"] += 1
             return
         with self._lock:
-            result = self._checker.check(data, frame.crc, frame.counter, self._now_s)
-            if not result.is_valid:
-                self.counters["rejected"] += 1
+            status = self._receiver.on_frame(data, frame.counter, self._now_s)
+            if status.is_error:
                 self._command_fault_e2e = True
+            if not status.is_usable:
                 return
             self._command_fault_e2e = False
-            self.counters["commands"] += 1
+            self._counters["commands"] += 1
             signals = frame.signals
             is_stop = bool(signals["StopRequest"])
             if is_stop:
-                self.counters["stop_requests"] += 1
+                self._counters["stop_requests"] += 1
                 self.last_stop_request_s = self._now_s
             self._command = GroundInput(
                 target_speed_m_s=0.0 if is_stop else float(signals["TargetSpeed"]),
@@ -122,7 +132,7 @@ class SimulatedVcu:
         """The input to drive the physics with at ``now_s`` (s): stopped when stale."""
         with self._lock:
             self._now_s = now_s
-            if not self._checker.is_fresh(now_s):
+            if not self._receiver.is_fresh(now_s):
                 return _STOPPED
             command = self._command
         if command.gear == "reverse":
@@ -147,7 +157,7 @@ class SimulatedVcu:
             period = self._database.cycle_time_s(VCU_STATUS)
             # Catch up without bursts after a pause: schedule from now when far behind.
             self._next_status_s = max(self._next_status_s + period, now_s - period)
-            is_fresh = self._checker.is_fresh(now_s)
+            is_fresh = self._receiver.is_fresh(now_s)
             command = self._command if is_fresh else _STOPPED
             fault_e2e = self._command_fault_e2e
             damage = self._damage if self._damage_frames_left > 0 else Damage.NONE

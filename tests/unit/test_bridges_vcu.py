@@ -5,10 +5,12 @@ from __future__ import annotations
 import threading
 
 import can
+import e2e.p01
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from landlib.can_e2e import CheckStatus
 from landlib.vcu_dbc import COMMAND, MCU_STATUS, VCU_STATUS, FrameError, VcuDatabase
 from schemas.vehicle import GroundCommand
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
@@ -75,6 +77,7 @@ def test_fresh_command_is_packed_through_the_dbc() -> None:
     frame_id, data = bridge.next_command_frame(now_s=10.1)
     decoded = DATABASE.decode(frame_id, data)
     assert decoded.name == COMMAND
+    assert e2e.p01.e2e_p01_check(bytearray(data), DATABASE.data_id(COMMAND))
     assert decoded.signals["TargetSpeed"] == pytest.approx(2.0)
     assert decoded.signals["SteeringAngle"] == pytest.approx(-0.25)
     assert decoded.signals["StopRequest"] == 0
@@ -108,8 +111,12 @@ def test_out_of_order_command_is_dropped() -> None:
 def test_status_frames_become_ground_state_with_faults() -> None:
     bridge = VcuBridge(DATABASE, VcuBridgeSettings())
     protectors: dict[str, object] = {}
+    for frame_id, data in _status_frames(protectors, speed=0.5):
+        assert bridge.on_frame(frame_id, data, now_s=1.98) is CheckStatus.INITIAL
+    # The first frame of each message only sets the E2E counter reference.
+    assert bridge.ground_state(1.99).speed_m_s == 0.0
     for frame_id, data in _status_frames(protectors):
-        bridge.on_frame(frame_id, data, now_s=2.0)
+        assert bridge.on_frame(frame_id, data, now_s=2.0) is CheckStatus.OK
     state = bridge.ground_state(2.01)
     assert state.speed_m_s == pytest.approx(1.5)
     assert state.motor_rpm == 380
@@ -129,6 +136,59 @@ def test_repeated_status_frame_is_rejected_and_counted() -> None:
     assert bridge.counters["e2e_repeated"] == 1
     assert "vcu_status_e2e_error" in bridge.fault_codes(0.05)
     assert "vcu_status_e2e_error" not in bridge.fault_codes(1.1)
+
+
+def test_status_frames_protected_by_the_package_become_ground_state() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    # The package as the VCU's E2E library: it increments the counter and writes the CRC.
+    buffers = [(frame_id, bytearray(data)) for frame_id, data in _status_frames({})]
+    for now_s in (0.0, 0.02):
+        for frame_id, buffer in buffers:
+            data_id = DATABASE.data_id(str(DATABASE.name_of(frame_id)))
+            e2e.p01.e2e_p01_protect(buffer, data_id, increment_counter=True)
+            bridge.on_frame(frame_id, bytes(buffer), now_s)
+    counters = bridge.counters
+    assert (counters["e2e_initial"], counters["e2e_ok"], counters["status_frames"]) == (3, 3, 3)
+    state = bridge.ground_state(0.03)
+    assert state.speed_m_s == pytest.approx(1.5)
+    assert state.motor_rpm == 380
+    assert set(state.fault_codes) == {"vcu_steering_fault", "mcu_overtemperature"}
+
+
+def test_frames_in_sync_after_a_sequence_error_are_not_used() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    protectors: dict[str, object] = {}
+    vcu_status = DATABASE.frame_id(VCU_STATUS)
+
+    def send(now_s: float, speed: float) -> CheckStatus | None:
+        frame_id, data = _status_frames(protectors, speed=speed)[0]
+        assert frame_id == vcu_status
+        return bridge.on_frame(frame_id, data, now_s)
+
+    assert [send(0.00, 0.5), send(0.02, 0.5)] == [CheckStatus.INITIAL, CheckStatus.OK]
+    for _ in range(5):
+        _status_frames(protectors)  # five frames lost: beyond the accepted jump
+    assert send(0.04, 3.0) is CheckStatus.WRONG_SEQUENCE
+    assert [send(0.06, 3.0), send(0.08, 3.0)] == [CheckStatus.SYNC, CheckStatus.SYNC]
+    assert bridge.ground_state(0.09).speed_m_s == pytest.approx(0.5)
+    assert "vcu_status_e2e_error" in bridge.ground_state(0.09).fault_codes
+    assert send(0.10, 3.0) is CheckStatus.OK
+    assert bridge.ground_state(0.11).speed_m_s == pytest.approx(3.0)
+
+
+def test_receive_cycles_without_a_frame_are_counted_as_no_new_data() -> None:
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    protectors: dict[str, object] = {}
+    for now_s in (0.0, 0.02):
+        for frame_id, data in _status_frames(protectors):
+            bridge.on_frame(frame_id, data, now_s)
+    assert {key for key in bridge.counters if key.startswith("e2e_")} == {
+        f"e2e_{status.value}" for status in CheckStatus
+    }
+    assert bridge.counters["e2e_no_new_data"] == 0
+    state = bridge.ground_state(0.1)  # cycles due at 0.04, 0.06, 0.08 brought nothing
+    assert bridge.counters["e2e_no_new_data"] == 3 * 3
+    assert state.speed_m_s == pytest.approx(1.5)  # not stale yet: 5 periods
 
 
 @settings(max_examples=300, deadline=None)
@@ -151,11 +211,13 @@ def test_damaged_status_frames_are_counted_and_good_ones_still_pass(
     frame_id, data = _status_frames(protectors)[0]
     damaged = bytearray(data)
     damaged[position] ^= flip
-    bridge.on_frame(frame_id, bytes(damaged), now_s=0.0)
+    assert bridge.on_frame(frame_id, bytes(damaged), now_s=0.0) is CheckStatus.WRONG_CRC
     assert bridge.counters["status_frames"] == 0
-    frame_id, good = _status_frames(protectors)[0]
-    bridge.on_frame(frame_id, good, now_s=0.02)
+    for now_s, status in ((0.02, CheckStatus.INITIAL), (0.04, CheckStatus.OK)):
+        frame_id, good = _status_frames(protectors)[0]
+        assert bridge.on_frame(frame_id, good, now_s=now_s) is status
     assert bridge.counters["status_frames"] == 1
+    assert bridge.counters["e2e_wrong_crc"] == 1
 
 
 def test_decode_errors_name_the_problem() -> None:
