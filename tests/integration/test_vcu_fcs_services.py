@@ -13,6 +13,7 @@ from runtime.bus import Bus
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
+from schemas.status import ServiceStatus
 from schemas.vehicle import FlightState, GroundCommand, GroundState, SimulatorReport
 from tests.conftest import start_simulated_service, stop_process, wait_until
 
@@ -55,6 +56,7 @@ def test_sim_and_bridges_as_services(router_endpoint: str, tmp_path: Path) -> No
             ground = _latest(bus, topics.BRIDGE_GROUND_STATE)
             flight = _latest(bus, topics.BRIDGE_FLIGHT_STATE)
             truth = _latest(bus, topics.SIM_TRUTH)
+            vcu_status = _latest(bus, topics.status_topic("vcu_bridge"))
             gps = _latest(bus, topics.SIM_GPS)
             wait_until(lambda: reports, 20.0, "the simulator's report")
             report = reports[-1]
@@ -93,6 +95,22 @@ def test_sim_and_bridges_as_services(router_endpoint: str, tmp_path: Path) -> No
                 stop.set()
                 controller.join()
             wait_until(lambda: ground[-1].is_stop_commanded, 3.0, "stop frame after commands stop")  # type: ignore[attr-defined]
+            # The bridge's E2E check statuses are in its status heartbeat.
+            wait_until(
+                lambda: vcu_status and vcu_status[-1].counters.get("e2e_ok", 0) > 50,  # type: ignore[attr-defined]
+                5.0,
+                "E2E counters in the VCU bridge's status",
+            )
+            latest_status = vcu_status[-1]
+            assert isinstance(latest_status, ServiceStatus)
+            e2e_counters = {
+                key: count
+                for key, count in latest_status.counters.items()
+                if key.startswith("e2e_")
+            }
+            print(f"VCU bridge E2E counters: {e2e_counters}")
+            assert e2e_counters["e2e_initial"] == 3
+            assert e2e_counters["e2e_wrong_crc"] == e2e_counters["e2e_wrong_sequence"] == 0
             wait_until(
                 lambda: (
                     flight

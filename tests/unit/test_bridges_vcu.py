@@ -10,11 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from landlib.can_e2e import CheckStatus
+from landlib.can_e2e import CheckStatus, E2ECheckSettings
 from landlib.vcu_dbc import COMMAND, MCU_STATUS, VCU_STATUS, FrameError, VcuDatabase
+from runtime.config import ConfigError, load_config
 from schemas.vehicle import GroundCommand
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
 from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
+from services.bridges.vcu_service import VcuServiceConfig
 from tests.conftest import wait_until
 
 DATABASE = VcuDatabase()
@@ -253,3 +255,14 @@ def test_transport_on_the_virtual_bus_delivers_and_reports_send_failures() -> No
 def test_open_bus_rejects_an_empty_channel() -> None:
     with pytest.raises(ValueError, match="must not be empty"):
         open_bus(CanTransportConfig(interface="virtual", channel=""))
+
+
+def test_service_config_takes_the_e2e_table_and_refuses_bad_keys() -> None:
+    config = load_config(VcuServiceConfig, None, ["e2e.sync_counter_init=3"])
+    assert config.e2e == E2ECheckSettings(sync_counter_init=3)
+    with pytest.raises(ConfigError, match="unknown field `max_delta_counter`"):
+        load_config(VcuServiceConfig, None, ["max_delta_counter=2"])
+    with pytest.raises(
+        ConfigError, match=r"Expected `int` >= 1 - at `\$.e2e.max_delta_counter_init`"
+    ):
+        load_config(VcuServiceConfig, None, ["e2e.max_delta_counter_init=0"])
