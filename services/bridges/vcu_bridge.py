@@ -9,8 +9,8 @@ Safety behaviour:
   the state says so;
 - status frames run through AUTOSAR E2E profile 1's check state machine (``landlib.can_e2e``)
   and only OK / OKSOMELOST frames are used; every check status is counted; a stream without
-  a usable frame for the DBC's missed periods is stale; stale streams and rejected frames
-  show up in ``fault_codes``.
+  a usable frame for the DBC's missed periods is stale; stale streams and frames with an
+  E2E error show up in ``fault_codes``.
 """
 
 from __future__ import annotations

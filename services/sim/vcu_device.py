@@ -1,12 +1,11 @@
 """The simulated VCU, MCU and steering servo: the far end of the VCU bridge's CAN link.
 
 Receives ``VCU_Command`` frames and checks them as a real VCU must (AUTOSAR E2E profile 1's
-check state machine, the same ``landlib.can_e2e`` as the bridge; only OK / OKSOMELOST
+check state machine, the same ``landlib.can_e2e`` as the bridge, so only OK / OKSOMELOST
 commands are used; its own command timeout -> stop and ``FaultCommandTimeout``); sends
-``VCU_Status``,
-``MCU_Status`` and ``Steering_Status`` at their DBC rates from the physics state. For tests it
-can damage its own status frames on purpose (wrong CRC, repeated counter, silence) so the
-bridge's receive checks can be exercised over the real transport.
+``VCU_Status``, ``MCU_Status`` and ``Steering_Status`` at their DBC rates from the physics
+state. For tests it can damage its own status frames on purpose (wrong CRC, repeated
+counter, silence) so the bridge's receive checks can be exercised over the real transport.
 """
 
 from __future__ import annotations
