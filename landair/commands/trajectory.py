@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 from landair.arguments import point_m
 from landair.plotting import draw_top_view
 from landlib.world import Grid
+from runtime.config import load_vehicle
 from schemas.planning import PlanRequest
 from schemas.world import World, WorldError, decode_world
 from services.decision.behaviour import Behaviour
@@ -56,7 +57,7 @@ def run(arguments: argparse.Namespace) -> int:
     config = DecisionConfig()
     planner = HybridPlanner(grid_for(world, config), config)
     behaviour = Behaviour(behaviour_plan_function(world, planner), config)
-    generator = TrajectoryGenerator(TrajectorySettings())
+    generator = TrajectoryGenerator(TrajectorySettings(), load_vehicle())
     model = generator.world_model(world)
     decision = behaviour.begin(PlanRequest(start_m=arguments.start, goal_m=arguments.goal))
     last: Outcome | None = None

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -28,6 +29,7 @@ import numpy as np
 
 from landlib.world import Grid
 from schemas.planning import MotionIndices, Segment
+from schemas.vehicle_description import VehicleDescription
 from services.trajectory.casadi_adapter import AxisBounds, SolverCache, SolverFailure
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.occupancy import (
@@ -35,11 +37,17 @@ from services.trajectory.occupancy import (
     PointMask,
     air_mask,
     body_discs,
+    body_sphere_radius_m,
     densify,
     ground_mask,
     ground_validity,
 )
-from services.trajectory.ompl_adapter import PlannerTimeout, plan_drive_path, plan_fly_path
+from services.trajectory.ompl_adapter import (
+    PlannerCall,
+    PlannerTimeout,
+    plan_drive_path,
+    plan_fly_path,
+)
 
 AIRBORNE_HEIGHT_M = 0.5
 """A fly segment starting (ending) above this height starts (ends) without a vertical phase."""
@@ -119,9 +127,10 @@ class Candidate:
 
 @dataclass(frozen=True)
 class Context:
-    """The collaborators of candidate generation: settings, grid, clearance, solvers."""
+    """The collaborators of candidate generation: settings, vehicle, grid, clearance, solvers."""
 
     settings: TrajectorySettings
+    vehicle: VehicleDescription
     grid: Grid
     clearance: Clearance
     solvers: SolverCache
@@ -253,10 +262,31 @@ def _drive(number, segment, following, position, velocity, yaw, variant, context
     return [phase], path
 
 
+def _planner_call(
+    settings: TrajectorySettings, planner: str, mode: str, number: int, variant: Variant
+) -> PlannerCall:
+    """The call of ``planner`` for segment ``number`` (``mode``) of ``variant``, with its seed.
+
+    The seed is a function of the configured ``random_seed`` and of what is planned, not of
+    the order of the calls, so a request's candidates are reproducible one by one.
+    """
+    label = f"{mode}/{number}/{planner}/{variant.extra_clearance_m:g}".encode()
+    sequence = np.random.SeedSequence([settings.planner.random_seed, zlib.crc32(label)])
+    return PlannerCall(
+        planner=planner,
+        time_limit_s=settings.planner.segment_time_limit_s,
+        simplify_steps=settings.planner.simplify_steps,
+        step_m=settings.planner.path_step_m,
+        check_step_m=settings.planner.check_step_m,
+        # OMPL takes 0 for "seed from the clock".
+        seed=max(1, int(sequence.generate_state(1)[0]) >> 1),
+    )
+
+
 def _plan_drive(number, segment, following, position, yaw, variant, context, memo):
     """The Dubins path of a drive segment (None when already at its end)."""
     settings = context.settings
-    offsets, disc_radius = body_discs(settings.vehicle.length_m, settings.vehicle.width_m)
+    offsets, disc_radius = body_discs(context.vehicle.body.length_m, context.vehicle.body.width_m)
     points = [tuple(position)] + [tuple(point) for point in segment.points_m]
     mask = memo.get(
         ("drive mask", number, variant.extra_clearance_m, _pose_key(position, yaw)),
@@ -284,13 +314,9 @@ def _plan_drive(number, segment, following, position, yaw, variant, context, mem
             (float(position[0]), float(position[1]), yaw),
             goal,
             _mask_bounds(mask, two_dimensional=True),
-            settings.ground.min_turning_radius_m,
+            context.vehicle.min_turning_radius_m,
             is_valid,
-            variant.drive_planner,
-            settings.planner.segment_time_limit_s,
-            settings.planner.simplify_time_limit_s,
-            settings.planner.path_step_m,
-            settings.planner.check_step_m,
+            _planner_call(settings, variant.drive_planner, "drive", number, variant),
         )
     except PlannerTimeout as error:
         raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
@@ -335,10 +361,13 @@ def _arc_length(points: np.ndarray) -> np.ndarray:
 
 
 def _smooth_drive_path(path: np.ndarray, step_m: float, window_m: float) -> np.ndarray:
-    """Resample at ``step_m`` and spread every curvature change over ``window_m``.
+    """Resample at ``step_m`` and spread every curvature change over ``window_m``; end where
+    ``path`` ends.
 
-    Re-integrating the smoothed curvature from the start pose moves the end by a few
-    centimetres; the collision check runs on the result, not on the planner's path.
+    Re-integrating the smoothed curvature from the start pose cuts every turn a little, so the
+    re-integrated end misses the planner's (by metres after a few turns at cruise speed). That
+    miss is taken out by ``_close_end``, which bends the path toward the planner's end without
+    moving the start pose or changing either end's heading.
     """
     arc = _arc_length(path[:, :2])
     length = float(arc[-1])
@@ -358,20 +387,43 @@ def _smooth_drive_path(path: np.ndarray, step_m: float, window_m: float) -> np.n
     middle_yaw = 0.5 * (smoothed_yaw[1:] + smoothed_yaw[:-1])
     x = path[0, 0] + np.concatenate([[0.0], np.cumsum(np.cos(middle_yaw) * step)])
     y = path[0, 1] + np.concatenate([[0.0], np.cumsum(np.sin(middle_yaw) * step)])
-    return np.column_stack([x, y, smoothed_yaw])
+    return _close_end(np.column_stack([x, y, smoothed_yaw]), path[-1, :2])
+
+
+def _close_end(smooth: np.ndarray, end_m: np.ndarray) -> np.ndarray:
+    """``smooth`` (x, y, yaw) bent so that it ends at ``end_m``.
+
+    The miss is added in proportion to the smoothstep ``3u² - 2u³`` of the fraction ``u`` of
+    the arc length: zero at the start, all of it at the end, with zero slope at both, so the
+    start pose and both headings stay; the heading is recomputed from the bent tangent.
+    """
+    miss = np.asarray(end_m, dtype=float) - smooth[-1, :2]
+    arc = _arc_length(smooth[:, :2])
+    if arc[-1] <= 0.0 or np.hypot(*miss) < 1e-9:
+        return smooth
+    fraction = arc / arc[-1]
+    weight = fraction**2 * (3.0 - 2.0 * fraction)
+    slope = 6.0 * fraction * (1.0 - fraction) / arc[-1]
+    positions = smooth[:, :2] + weight[:, None] * miss
+    tangent = np.column_stack([np.cos(smooth[:, 2]), np.sin(smooth[:, 2])]) + slope[:, None] * miss
+    # Add the wrapped change of direction, so the heading keeps its turns of 2π (unwrapped).
+    change = np.arctan2(tangent[:, 1], tangent[:, 0]) - smooth[:, 2]
+    heading = smooth[:, 2] + (change + math.pi) % (2.0 * math.pi) - math.pi
+    return np.column_stack([positions, heading])
 
 
 def _time_parametrise_drive(path, segment, start_speed, variant, context, number) -> _Phase:
     """Smooth the planner's Dubins path and drive it in minimum time."""
     settings = context.settings
-    ground = settings.ground
+    vehicle = context.vehicle
+    ground = vehicle.ground
     margin = settings.timing.limit_margin
-    speed_limit = min(segment.speed_limit_m_s, ground.speed_m_s) * variant.speed_scale * margin
+    speed_limit = min(segment.speed_limit_m_s, ground.max_speed_m_s) * variant.speed_scale * margin
     # A curvature change spread over this window is steered through at the speed limit.
     window = (
         speed_limit
-        * math.atan(settings.vehicle.wheelbase_m / ground.min_turning_radius_m)
-        / ground.steering_rate_rad_s
+        * math.atan(vehicle.body.wheelbase_m / vehicle.min_turning_radius_m)
+        / ground.max_steering_rate_rad_s
     )
     smooth = _smooth_drive_path(path, settings.planner.path_step_m, window)
     return _drive_along(smooth, speed_limit, start_speed, context, number)
@@ -380,7 +432,7 @@ def _time_parametrise_drive(path, segment, start_speed, variant, context, number
 def _drive_along(smooth, speed_limit, start_speed, context, number) -> _Phase:
     """The minimum-time drive along a dense path (x, y, unwrapped yaw), stopping at its end."""
     settings = context.settings
-    ground = settings.ground
+    ground = context.vehicle.ground
     margin = settings.timing.limit_margin
     arc = _arc_length(smooth[:, :2])
     dense_caps = _drive_caps(smooth, arc, speed_limit, context)
@@ -399,8 +451,8 @@ def _drive_along(smooth, speed_limit, start_speed, context, number) -> _Phase:
         speeds = context.solvers.speed_profile(count).solve(
             step,
             caps,
-            ground.acceleration_m_s2 * margin,
-            ground.deceleration_m_s2 * margin,
+            ground.max_acceleration_m_s2 * margin,
+            ground.max_deceleration_m_s2 * margin,
             min(start_speed, float(caps[0])),
             0.0,
         )
@@ -420,17 +472,17 @@ def _drive_along(smooth, speed_limit, start_speed, context, number) -> _Phase:
 def _drive_caps(smooth: np.ndarray, arc: np.ndarray, speed_limit: float, context: Context):
     """Speed cap (m/s) at each dense path point: speed, lateral acceleration, steering rate."""
     settings = context.settings
-    ground = settings.ground
+    ground = context.vehicle.ground
     margin = settings.timing.limit_margin
     step = np.maximum(np.diff(arc), 1e-9)
     curvature_between = np.diff(smooth[:, 2]) / step
     curvature = np.concatenate([[curvature_between[0]], curvature_between])
     caps = np.full(len(arc), speed_limit)
-    lateral = ground.lateral_acceleration_m_s2 * margin
+    lateral = ground.max_lateral_acceleration_m_s2 * margin
     caps = np.minimum(caps, np.sqrt(lateral / np.maximum(np.abs(curvature), 1e-9)))
-    steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
+    steering = np.arctan(context.vehicle.body.wheelbase_m * curvature)
     steering_change = np.abs(np.diff(steering)) / step
-    steering_cap = ground.steering_rate_rad_s * margin / np.maximum(steering_change, 1e-9)
+    steering_cap = ground.max_steering_rate_rad_s * margin / np.maximum(steering_change, 1e-9)
     caps[:-1] = np.minimum(caps[:-1], steering_cap)
     caps[1:] = np.minimum(caps[1:], steering_cap)
     return caps
@@ -485,18 +537,16 @@ def _fly(number, segment, following, position, velocity, yaw, variant, context, 
 def _plan_fly(number, segment, following, position, variant, context, memo):
     """The flight's geometry: the OMPL cruise path and the whole path with vertical phases."""
     settings = context.settings
-    air = settings.air
+    air = context.vehicle.air
     label = f"segment {number} (fly)"
-    half_height = 0.5 * settings.vehicle.height_m
-    sphere = 0.5 * math.sqrt(
-        settings.vehicle.length_m**2 + settings.vehicle.width_m**2 + settings.vehicle.height_m**2
-    )
+    half_height = 0.5 * context.vehicle.body.height_m
+    sphere = body_sphere_radius_m(context.vehicle)
     end = np.array(segment.points_m[-1], dtype=float)
     is_takeoff = position[2] < AIRBORNE_HEIGHT_M
     is_landing = end[2] < AIRBORNE_HEIGHT_M
     if is_landing:
         end = _landing_point(end, following, variant, context, label)
-    hover_height = max(air.vertical_phase_height_m, air.minimum_altitude_m)
+    hover_height = max(air.vertical_phase_height_m, air.minimum_cruise_altitude_m)
     start_hover = position.copy()
     if is_takeoff:
         start_hover[2] = hover_height
@@ -511,7 +561,7 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
             corridor_points,
             settings.planner.corridor_half_width_m,
             sphere + variant.extra_clearance_m,
-            min(air.minimum_altitude_m, hover_height),
+            min(air.minimum_cruise_altitude_m, hover_height),
         ),
     )
     is_valid = mask.point_check(z_offset_m=half_height)
@@ -529,11 +579,7 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
             tuple(end_hover),
             _mask_bounds(mask, two_dimensional=False),
             is_valid,
-            variant.fly_planner,
-            settings.planner.segment_time_limit_s,
-            settings.planner.simplify_time_limit_s,
-            settings.planner.path_step_m,
-            settings.planner.check_step_m,
+            _planner_call(settings, variant.fly_planner, "fly", number, variant),
         )
     except PlannerTimeout as error:
         raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
@@ -547,7 +593,7 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
 def _landing_point(end, following, variant, context, label) -> np.ndarray:
     """The landing point; one without room for the car moves on along the next drive."""
     settings = context.settings
-    offsets, disc_radius = body_discs(settings.vehicle.length_m, settings.vehicle.width_m)
+    offsets, disc_radius = body_discs(context.vehicle.body.length_m, context.vehicle.body.width_m)
     ahead = [tuple(end)]
     if following is not None and following.mode == "drive":
         ahead += [tuple(point) for point in following.points_m[:8]]
@@ -572,7 +618,7 @@ def _landing_point(end, following, variant, context, label) -> np.ndarray:
 
 def _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing, speed_limit, context):
     """Speed cap (m/s) at each arc length of the flight path from direction and curvature."""
-    air = context.settings.air
+    air = context.vehicle.air
     margin = context.settings.timing.limit_margin
     points = np.column_stack([np.interp(grid, arc, path[:, axis]) for axis in range(3)])
     direction = np.gradient(points, axis=0)
@@ -581,15 +627,15 @@ def _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing, spee
     horizontal = np.hypot(direction[:, 0], direction[:, 1])
     vertical = direction[:, 2]
     low = points[:, 2] < air.vertical_phase_height_m - 1e-6
-    climb = np.where(low & is_vertical_takeoff, air.takeoff_speed_m_s, air.climb_speed_m_s)
-    descent = np.where(low & is_vertical_landing, air.landing_speed_m_s, air.descent_speed_m_s)
+    climb = np.where(low & is_vertical_takeoff, air.takeoff_speed_m_s, air.max_climb_speed_m_s)
+    descent = np.where(low & is_vertical_landing, air.landing_speed_m_s, air.max_descent_speed_m_s)
     caps = np.full(len(grid), speed_limit)
-    caps = np.minimum(caps, air.horizontal_speed_m_s / np.maximum(horizontal, 1e-9))
+    caps = np.minimum(caps, air.max_horizontal_speed_m_s / np.maximum(horizontal, 1e-9))
     vertical_limit = np.where(vertical > 0, climb, descent)
     caps = np.minimum(caps, vertical_limit / np.maximum(np.abs(vertical), 1e-9))
     step = grid[1] - grid[0]
     turning = np.linalg.norm(np.gradient(direction, axis=0), axis=1) / step
-    acceleration = min(air.horizontal_acceleration_m_s2, air.vertical_acceleration_m_s2)
+    acceleration = min(air.max_horizontal_acceleration_m_s2, air.max_vertical_acceleration_m_s2)
     caps = np.minimum(caps, np.sqrt(acceleration / np.maximum(turning, 1e-9)))
     return caps * margin, points
 
@@ -608,13 +654,13 @@ def _time_parametrise_flight(
 ) -> _Phase:
     """Minimum-time reference along the flight path, then the jerk-limited QP."""
     settings = context.settings
-    air = settings.air
+    air = context.vehicle.air
     timing = settings.timing
     margin = timing.limit_margin
     arc = _arc_length(path)
     count = timing.ground_profile_points
     grid = np.linspace(0.0, float(arc[-1]), count)
-    speed_limit = min(segment.speed_limit_m_s, air.horizontal_speed_m_s) * variant.speed_scale
+    speed_limit = min(segment.speed_limit_m_s, air.max_horizontal_speed_m_s) * variant.speed_scale
     is_vertical_takeoff = np.zeros(count, dtype=bool)
     is_vertical_landing = np.zeros(count, dtype=bool)
     if is_takeoff:
@@ -624,7 +670,9 @@ def _time_parametrise_flight(
     caps, _ = _flight_caps(
         path, grid, arc, is_vertical_takeoff, is_vertical_landing, speed_limit, context
     )
-    acceleration = min(air.horizontal_acceleration_m_s2, air.vertical_acceleration_m_s2) * margin
+    acceleration = (
+        min(air.max_horizontal_acceleration_m_s2, air.max_vertical_acceleration_m_s2) * margin
+    )
     start_speed = min(float(np.linalg.norm(start_velocity)), float(caps[0]))
     speeds = context.solvers.speed_profile(count).solve(
         grid[1] - grid[0], caps, acceleration, acceleration, start_speed, 0.0
@@ -697,7 +745,7 @@ def _solve_axes(
     rest, and zero jerk keeps it there.
     """
     settings = context.settings
-    air = settings.air
+    air = context.vehicle.air
     margin = settings.timing.limit_margin
     knots = smoother.knot_count
     local_reference = np.column_stack([reference[:, :2] @ rotation.T, reference[:, 2]])
@@ -706,11 +754,11 @@ def _solve_axes(
     rates = np.gradient(local_reference[:, :2], step, axis=0)
     accelerations = np.gradient(rates, step, axis=0)
     speed_x, speed_y = _axis_share(rates, speed_limit * margin)
-    accel_x, accel_y = _axis_share(accelerations, air.horizontal_acceleration_m_s2 * margin)
+    accel_x, accel_y = _axis_share(accelerations, air.max_horizontal_acceleration_m_s2 * margin)
     end = local_reference[-1]
-    jerk_limit = air.jerk_m_s3 * margin / math.sqrt(3.0)
-    climb = np.where(in_takeoff, air.takeoff_speed_m_s, air.climb_speed_m_s) * margin
-    descent = np.where(in_landing, air.landing_speed_m_s, air.descent_speed_m_s) * margin
+    jerk_limit = air.max_jerk_m_s3 * margin / math.sqrt(3.0)
+    climb = np.where(in_takeoff, air.takeoff_speed_m_s, air.max_climb_speed_m_s) * margin
+    descent = np.where(in_landing, air.landing_speed_m_s, air.max_descent_speed_m_s) * margin
     landing_knots = np.flatnonzero(in_landing)
     takeoff_knots = np.flatnonzero(in_takeoff)
     jerks = np.zeros((3, knots))
@@ -728,7 +776,7 @@ def _solve_axes(
                 jerk_low[: takeoff_knots[-1]] = jerk_high[: takeoff_knots[-1]] = 0.0
             jerk_low[arrival:] = jerk_high[arrival:] = 0.0
         else:
-            accel = np.full(knots + 1, air.vertical_acceleration_m_s2 * margin)
+            accel = np.full(knots + 1, air.max_vertical_acceleration_m_s2 * margin)
             velocity_low, velocity_high = -descent, climb.copy()
             position_low[:] = 0.0
             arrival = knots
@@ -781,7 +829,7 @@ def _sample_flight(
     positions[:, :2] = positions[:, :2] @ inverse.T
     velocities[:, :2] = velocities[:, :2] @ inverse.T
     positions[:, 2] = np.maximum(positions[:, 2], 0.0)
-    yaws = _follow_heading(times, velocities, start_yaw, settings.air.yaw_rate_rad_s)
+    yaws = _follow_heading(times, velocities, start_yaw, context.vehicle.air.max_yaw_rate_rad_s)
     return _Phase(times, positions, velocities, yaws, True, number)
 
 
@@ -852,7 +900,7 @@ def baseline_candidate(indices: MotionIndices, context: Context) -> Candidate:
             steps = np.diff(points[:, :2], axis=0)
             yaw = np.unwrap(np.arctan2(steps[:, 1], steps[:, 0]))
             dense = np.column_stack([points[:, :2], np.concatenate([yaw[:1], yaw])])
-            limit = min(segment.speed_limit_m_s, settings.ground.speed_m_s)
+            limit = min(segment.speed_limit_m_s, context.vehicle.ground.max_speed_m_s)
             phases.append(
                 _drive_along(dense, limit * settings.timing.limit_margin, 0.0, context, number)
             )
@@ -868,14 +916,14 @@ def baseline_candidate(indices: MotionIndices, context: Context) -> Candidate:
 def _fly_polyline(points, segment, context, number, start_yaw) -> _Phase:
     """The minimum-time flight along a polyline (speed and acceleration limits only)."""
     settings = context.settings
-    air = settings.air
+    air = context.vehicle.air
     arc = _arc_length(points)
     count = settings.timing.ground_profile_points
     grid = np.linspace(0.0, float(arc[-1]), count)
     flags = np.zeros(count, dtype=bool)
-    limit = min(segment.speed_limit_m_s, air.horizontal_speed_m_s)
+    limit = min(segment.speed_limit_m_s, air.max_horizontal_speed_m_s)
     caps, _ = _flight_caps(points, grid, arc, flags, flags, limit, context)
-    acceleration = min(air.horizontal_acceleration_m_s2, air.vertical_acceleration_m_s2)
+    acceleration = min(air.max_horizontal_acceleration_m_s2, air.max_vertical_acceleration_m_s2)
     speeds = context.solvers.speed_profile(count).solve(
         grid[1] - grid[0], caps, acceleration, acceleration, 0.0, 0.0
     )
@@ -884,5 +932,5 @@ def _fly_polyline(points, segment, context, number, start_yaw) -> _Phase:
     direction = np.gradient(positions, axis=0)
     norms = np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
     velocities = direction / norms * speeds_at[:, None]
-    yaws = _follow_heading(times, velocities, start_yaw, air.yaw_rate_rad_s)
+    yaws = _follow_heading(times, velocities, start_yaw, air.max_yaw_rate_rad_s)
     return _Phase(times, positions, velocities, yaws, True, number)

@@ -1,7 +1,10 @@
-"""Typed configuration of trajectory generation: vehicle, limits, planners, cost weights.
+"""Typed configuration of trajectory generation: planners, timing, cost weights, seed.
 
-Every limit is strictly positive in its type, so a zero or negative limit is rejected when the
-config is built, with the field's name in the message. Units are in the names (SI).
+The vehicle itself (body box, wheelbase, turning radius, ground and air limits, vertical
+phases, minimum cruise altitude, energy model) is not configured here: it is the one
+``VehicleDescription`` (design §11) the generator receives. Every setting is range-checked
+in its type, so a zero or negative time limit is rejected when the config is built, with the
+field's name in the message. Units are in the names (SI).
 """
 
 from __future__ import annotations
@@ -18,49 +21,6 @@ PlannerName = Literal["RRTConnect", "RRT", "KPIECE1", "LBKPIECE1", "BKPIECE1"]
 DrivePlannerName = Literal["RRT", "KPIECE1"]
 """Unidirectional planners only: the bidirectional ones grow the goal tree forward from the
 goal pose, which in the (asymmetric) Dubins space means driving away from it."""
-
-
-class VehicleBody(Settings):
-    """The vehicle's collision box (m). Trajectory positions are the box's bottom centre."""
-
-    length_m: PositiveFloat = 3.0
-    width_m: PositiveFloat = 1.6
-    height_m: PositiveFloat = 1.2
-    wheelbase_m: PositiveFloat = 2.0
-    """Front-to-rear axle distance: turns curvature into a steering angle (bicycle model)."""
-
-
-class GroundLimits(Settings):
-    """Kinematic-bicycle limits on the ground."""
-
-    min_turning_radius_m: PositiveFloat = 4.0
-    speed_m_s: PositiveFloat = 8.0
-    acceleration_m_s2: PositiveFloat = 1.5
-    deceleration_m_s2: PositiveFloat = 2.5
-    lateral_acceleration_m_s2: PositiveFloat = 2.0
-    steering_rate_rad_s: PositiveFloat = 0.6
-    """How fast the front wheels can turn; bounds speed where curvature changes."""
-
-
-class AirLimits(Settings):
-    """Multirotor point-mass limits in the air (horizontal and vertical separately)."""
-
-    horizontal_speed_m_s: PositiveFloat = 10.0
-    climb_speed_m_s: PositiveFloat = 3.0
-    descent_speed_m_s: PositiveFloat = 2.0
-    horizontal_acceleration_m_s2: PositiveFloat = 2.5
-    vertical_acceleration_m_s2: PositiveFloat = 1.5
-    jerk_m_s3: PositiveFloat = 4.0
-    """Limit on the norm of the jerk vector."""
-    takeoff_speed_m_s: PositiveFloat = 1.5
-    """Vertical speed of the take-off phase (below ``vertical_phase_height_m``)."""
-    landing_speed_m_s: PositiveFloat = 1.0
-    """Vertical speed of the landing phase (below ``vertical_phase_height_m``)."""
-    vertical_phase_height_m: PositiveFloat = 4.0
-    """Height of the purely vertical take-off and landing phases above the ground."""
-    minimum_altitude_m: PositiveFloat = 3.0
-    """Lowest altitude of the cruise part of a flight (outside the vertical phases)."""
-    yaw_rate_rad_s: PositiveFloat = 0.8
 
 
 class PlannerSettings(Settings):
@@ -90,7 +50,11 @@ class PlannerSettings(Settings):
     """Fraction of the speed limits, alternating between pairs of candidates."""
     segment_time_limit_s: PositiveFloat = 0.03
     """Time limit of each OMPL planner call (one segment of one candidate)."""
-    simplify_time_limit_s: PositiveFloat = 0.005
+    simplify_steps: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 20
+    """Vertex-reduction attempts on each planner path: a fixed amount of work, not a time
+    limit, so that the simplified path does not depend on the machine's load."""
+    random_seed: Annotated[int, msgspec.Meta(ge=1, le=2**31 - 1)] = 1
+    """Root of every planner's random numbers: the same request gives the same trajectory."""
     request_time_budget_s: PositiveFloat = 1.0
     """Candidates not started within this time of the request are reported as timeouts."""
     corridor_half_width_m: PositiveFloat = 6.0
@@ -118,16 +82,6 @@ class TimingSettings(Settings):
     """Relative slack of the limit re-check for finite-difference estimates."""
 
 
-class EnergyModel(Settings):
-    """Electrical energy model for the cost: ground rolling/acceleration, air hover power."""
-
-    mass_kg: PositiveFloat = 600.0
-    rolling_resistance: PositiveFloat = 0.015
-    drivetrain_efficiency: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.85
-    hover_power_w: PositiveFloat = 60_000.0
-    climb_efficiency: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.6
-
-
 class CostWeights(Settings):
     """Weights of the candidate cost: time (per s), energy (per MJ), jerk, clearance."""
 
@@ -143,12 +97,8 @@ class CostWeights(Settings):
 class TrajectorySettings(Settings):
     """Everything the trajectory core needs, grouped."""
 
-    vehicle: VehicleBody = msgspec.field(default_factory=VehicleBody)
-    ground: GroundLimits = msgspec.field(default_factory=GroundLimits)
-    air: AirLimits = msgspec.field(default_factory=AirLimits)
     planner: PlannerSettings = msgspec.field(default_factory=PlannerSettings)
     timing: TimingSettings = msgspec.field(default_factory=TimingSettings)
-    energy: EnergyModel = msgspec.field(default_factory=EnergyModel)
     cost: CostWeights = msgspec.field(default_factory=CostWeights)
     moving_object_growth_m_s: NonNegativeFloat = 0.3
     """Predicted moving-object radius grows by this per second of look-ahead (uncertainty)."""

@@ -13,13 +13,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from landlib.energy import air_power_w, ground_power_w, hover_power_w
 from schemas.planning import MotionIndices
-from services.trajectory.candidates import Candidate, Context
+from schemas.vehicle_description import VehicleDescription
+from services.trajectory.candidates import AIRBORNE_HEIGHT_M, Candidate, Context
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.fcl_adapter import CollisionModel
-from services.trajectory.occupancy import sample_clearance
+from services.trajectory.occupancy import body_sphere_radius_m, sample_clearance
 
-GRAVITY_M_S2 = 9.81
 STEERING_SPAN_SAMPLES = 4
 """Samples the steering rate is estimated over (0.4 s at the default sample period): an even
 span, since the aliasing of the dense path alternates from one sample to the next."""
@@ -55,27 +56,20 @@ class CollisionCounter:
     fcl_calls: int = 0
 
 
-def body_sphere_radius_m(settings: TrajectorySettings) -> float:
-    """Radius (m) of the sphere around the vehicle box."""
-    body = settings.vehicle
-    return 0.5 * math.sqrt(body.length_m**2 + body.width_m**2 + body.height_m**2)
-
-
 def first_collision(
     candidate: Candidate,
     context: Context,
     model: CollisionModel,
     moving: list[MovingObstacle],
     start_time_s: float,
-    settings: TrajectorySettings,
     counter: CollisionCounter,
 ) -> tuple[str, int] | None:
     """The first collision along ``candidate`` (reason, sample index), or None when clear."""
     grid = context.grid
     resolution = grid.resolution_m
-    half_height = 0.5 * settings.vehicle.height_m
+    half_height = 0.5 * context.vehicle.body.height_m
     centres = candidate.position_m + np.array([0.0, 0.0, half_height])
-    sphere = body_sphere_radius_m(settings)
+    sphere = body_sphere_radius_m(context.vehicle)
     clearance = sample_clearance(context.clearance.air, resolution, centres)
     # Distance from a point to an obstacle cell's surface is at least the clearance minus
     # 1.24 cells (both cells' half diagonals less the half cell already subtracted).
@@ -101,8 +95,8 @@ def first_collision(
             obstacle.velocity_m_s
         )
         growth = np.minimum(
-            settings.moving_object_growth_m_s * candidate.time_s,
-            settings.moving_object_max_growth_m,
+            context.settings.moving_object_growth_m_s * candidate.time_s,
+            context.settings.moving_object_max_growth_m,
         )
         radius = obstacle.radius_m + growth
         distance = np.linalg.norm(predicted - centres, axis=1)
@@ -127,12 +121,16 @@ def _at(kind: str, candidate: Candidate, index: int, what: str) -> tuple[str, in
 
 
 def limit_violation(
-    candidate: Candidate, indices: MotionIndices, settings: TrajectorySettings
+    candidate: Candidate,
+    indices: MotionIndices,
+    settings: TrajectorySettings,
+    vehicle: VehicleDescription,
 ) -> tuple[str, int] | None:
-    """The first dynamic limit the samples exceed (with tolerance): reason, sample index."""
+    """The first limit of ``vehicle`` or of the segments the samples exceed (with the
+    settings' tolerance): reason, sample index."""
     slack = 1.0 + settings.timing.check_tolerance
-    ground = settings.ground
-    air = settings.air
+    ground = vehicle.ground
+    air = vehicle.air
     time_s = candidate.time_s
     velocity = candidate.velocity_m_s
     is_air = candidate.is_air
@@ -141,22 +139,28 @@ def limit_violation(
     horizontal = np.hypot(velocity[:, 0], velocity[:, 1])
     checks: list[tuple[str, np.ndarray, np.ndarray]] = []
     on_ground = ~is_air
-    checks.append(("ground speed", horizontal * on_ground, np.minimum(limit_at, ground.speed_m_s)))
+    checks.append(
+        ("ground speed", horizontal * on_ground, np.minimum(limit_at, ground.max_speed_m_s))
+    )
     checks.append(
         (
             "air horizontal speed",
             horizontal * is_air,
-            np.minimum(limit_at, air.horizontal_speed_m_s),
+            np.minimum(limit_at, air.max_horizontal_speed_m_s),
         )
     )
     checks.append(
-        ("climb speed", np.maximum(velocity[:, 2], 0.0), np.full(len(time_s), air.climb_speed_m_s))
+        (
+            "climb speed",
+            np.maximum(velocity[:, 2], 0.0),
+            np.full(len(time_s), air.max_climb_speed_m_s),
+        )
     )
     checks.append(
         (
             "descent speed",
             np.maximum(-velocity[:, 2], 0.0),
-            np.full(len(time_s), air.descent_speed_m_s),
+            np.full(len(time_s), air.max_descent_speed_m_s),
         )
     )
     step = np.diff(time_s)
@@ -169,28 +173,28 @@ def limit_violation(
         (
             "ground acceleration",
             np.maximum(speed_change, 0.0) * both_ground,
-            np.full(len(step), ground.acceleration_m_s2),
+            np.full(len(step), ground.max_acceleration_m_s2),
         )
     )
     checks.append(
         (
             "ground deceleration",
             np.maximum(-speed_change, 0.0) * both_ground,
-            np.full(len(step), ground.deceleration_m_s2),
+            np.full(len(step), ground.max_deceleration_m_s2),
         )
     )
     checks.append(
         (
             "air horizontal acceleration",
             np.hypot(acceleration[:, 0], acceleration[:, 1]) * both_air,
-            np.full(len(step), air.horizontal_acceleration_m_s2),
+            np.full(len(step), air.max_horizontal_acceleration_m_s2),
         )
     )
     checks.append(
         (
             "air vertical acceleration",
             np.abs(acceleration[:, 2]) * both_air,
-            np.full(len(step), air.vertical_acceleration_m_s2),
+            np.full(len(step), air.max_vertical_acceleration_m_s2),
         )
     )
     if len(step) > 1:
@@ -200,7 +204,7 @@ def limit_violation(
             (
                 "air jerk",
                 np.linalg.norm(jerk, axis=1) * triple_air,
-                np.full(len(jerk), air.jerk_m_s3),
+                np.full(len(jerk), air.max_jerk_m_s3),
             )
         )
     distance = np.linalg.norm(np.diff(candidate.position_m[:, :2], axis=0), axis=1)
@@ -208,21 +212,21 @@ def limit_violation(
     moving = both_ground & (distance > 0.05)
     curvature = np.where(moving, yaw_change / np.maximum(distance, 1e-9), 0.0)
     checks.append(
-        ("ground curvature", curvature, np.full(len(step), 1.0 / ground.min_turning_radius_m))
+        ("ground curvature", curvature, np.full(len(step), 1.0 / vehicle.min_turning_radius_m))
     )
     mean_speed = 0.5 * (horizontal[1:] + horizontal[:-1])
     checks.append(
         (
             "ground lateral acceleration",
             (yaw_change / step) * mean_speed * both_ground,
-            np.full(len(step), ground.lateral_acceleration_m_s2),
+            np.full(len(step), ground.max_lateral_acceleration_m_s2),
         )
     )
     span = STEERING_SPAN_SAMPLES
     if len(step) > span:
         # Over a few samples, not one: at low speed consecutive samples lie closer together
         # than the dense path's points, and one-sample differences alias its steps.
-        steering = np.arctan(settings.vehicle.wheelbase_m * curvature)
+        steering = np.arctan(vehicle.body.wheelbase_m * curvature)
         elapsed = time_s[span + 1 :] - time_s[1:-span]
         steering_rate = np.abs(steering[span:] - steering[:-span]) / elapsed
         valid = moving[span:] & moving[:-span]
@@ -230,7 +234,7 @@ def limit_violation(
             (
                 "ground steering rate",
                 steering_rate * valid,
-                np.full(len(steering_rate), ground.steering_rate_rad_s),
+                np.full(len(steering_rate), ground.max_steering_rate_rad_s),
             )
         )
     for name, values, limits in checks:
@@ -245,46 +249,58 @@ def limit_violation(
     return None
 
 
-def cost_terms(
-    candidate: Candidate, context: Context, settings: TrajectorySettings
-) -> dict[str, float]:
-    """Raw cost terms: time (s), energy (MJ), integrated squared jerk, clearance deficit (m·s)."""
-    energy_model = settings.energy
+def cost_terms(candidate: Candidate, context: Context) -> dict[str, float]:
+    """Raw cost terms: time (s), energy (MJ), integrated squared jerk, clearance deficit (m·s).
+
+    The energy is the one model of ``landlib.energy`` (the one decision estimates with)
+    integrated over the sample intervals: ground power from the speed and its rate, air power
+    from the velocity and acceleration vectors, each interval in the mode of its later sample;
+    plus the rotors' spin-up on the ground before each take-off and spin-down after each
+    landing at hover power, as ``takeoff_estimate`` / ``landing_estimate`` count them.
+    """
+    vehicle = context.vehicle
     time_s = candidate.time_s
     step = np.diff(time_s)
     velocity = candidate.velocity_m_s
     speed = np.linalg.norm(velocity, axis=1)
-    mass = energy_model.mass_kg
     middle_speed = 0.5 * (speed[1:] + speed[:-1])
-    acceleration = np.diff(speed) / np.maximum(step, 1e-9)
+    safe_step = np.maximum(step, 1e-9)
     is_air = candidate.is_air[1:]
-    ground_power = (
-        mass * GRAVITY_M_S2 * energy_model.rolling_resistance * middle_speed
-        + np.maximum(mass * acceleration * middle_speed, 0.0)
-    ) / energy_model.drivetrain_efficiency
-    climb = np.maximum(0.5 * (velocity[1:, 2] + velocity[:-1, 2]), 0.0)
-    air_power = (
-        energy_model.hover_power_w + mass * GRAVITY_M_S2 * climb / energy_model.climb_efficiency
-    )
+    vector_acceleration = np.diff(velocity, axis=0) / safe_step[:, None]
+    ground_power = ground_power_w(vehicle, middle_speed, np.diff(speed) / safe_step)
+    air_power = air_power_w(vehicle, 0.5 * (velocity[1:] + velocity[:-1]), vector_acceleration)
     energy_j = float(np.sum(np.where(is_air, air_power, ground_power) * step))
-    vector_acceleration = np.diff(velocity, axis=0) / np.maximum(step, 1e-9)[:, None]
+    takeoffs, landings = _takeoffs_and_landings(candidate)
+    energy_j += (takeoffs + landings) * hover_power_w(vehicle) * vehicle.air.spin_up_s
     jerk_integral = 0.0
     if len(step) > 1:
-        jerk = np.diff(vector_acceleration, axis=0) / np.maximum(step[1:], 1e-9)[:, None]
+        jerk = np.diff(vector_acceleration, axis=0) / safe_step[1:, None]
         same = (candidate.is_air[2:] == candidate.is_air[1:-1]) & (
             candidate.is_air[1:-1] == candidate.is_air[:-2]
         )
         jerk_integral = float(np.sum(np.sum(jerk**2, axis=1) * step[1:] * same))
-    centres = candidate.position_m + np.array([0.0, 0.0, 0.5 * settings.vehicle.height_m])
+    centres = candidate.position_m + np.array([0.0, 0.0, 0.5 * vehicle.body.height_m])
     clearance = sample_clearance(context.clearance.air, context.grid.resolution_m, centres)
-    body_clearance = np.maximum(clearance - 0.5 * settings.vehicle.width_m, 0.0)
-    deficit = np.maximum(settings.cost.clearance_target_m - body_clearance, 0.0)
+    body_clearance = np.maximum(clearance - 0.5 * vehicle.body.width_m, 0.0)
+    deficit = np.maximum(context.settings.cost.clearance_target_m - body_clearance, 0.0)
     return {
         "time_s": float(time_s[-1]),
         "energy_mj": energy_j / 1e6,
         "jerk_m2_s5": jerk_integral,
         "clearance_deficit_m_s": float(np.sum(0.5 * (deficit[1:] + deficit[:-1]) * step)),
     }
+
+
+def _takeoffs_and_landings(candidate: Candidate) -> tuple[int, int]:
+    """How many flights of ``candidate`` leave the ground and how many end on it."""
+    is_air = candidate.is_air.astype(int)
+    starts = np.flatnonzero(np.diff(np.concatenate([[0], is_air])) == 1)
+    ends = np.flatnonzero(np.diff(np.concatenate([is_air, [0]])) == -1)
+    height = candidate.position_m[:, 2]
+    return (
+        int(np.sum(height[starts] < AIRBORNE_HEIGHT_M)),
+        int(np.sum(height[ends] < AIRBORNE_HEIGHT_M)),
+    )
 
 
 def weighted_cost(terms: dict[str, float], settings: TrajectorySettings) -> float:
@@ -308,15 +324,13 @@ def evaluate(
 ) -> Evaluation:
     """Check limits, then collisions, then score: the evaluation node's verdict."""
     settings = context.settings
-    terms = cost_terms(candidate, context, settings)
+    terms = cost_terms(candidate, context)
     cost = weighted_cost(terms, settings)
-    violation = limit_violation(candidate, indices, settings)
+    violation = limit_violation(candidate, indices, settings, context.vehicle)
     if violation is not None:
         reason, index = violation
         return Evaluation("limit", reason, cost, terms, int(candidate.segment_index[index]))
-    collision = first_collision(
-        candidate, context, model, moving, indices.stamp_s, settings, counter
-    )
+    collision = first_collision(candidate, context, model, moving, indices.stamp_s, counter)
     if collision is not None:
         reason, index = collision
         return Evaluation("collision", reason, cost, terms, int(candidate.segment_index[index]))

@@ -25,6 +25,7 @@ from schemas.planning import (
     TrajectoryResult,
     TrajectorySample,
 )
+from schemas.vehicle_description import VehicleDescription
 from schemas.world import World
 from services.trajectory.candidates import (
     Candidate,
@@ -72,10 +73,15 @@ class Outcome:
 
 
 class TrajectoryGenerator:
-    """Holds the solvers and the per-world models between requests."""
+    """Holds the solvers and the per-world models between requests.
 
-    def __init__(self, settings: TrajectorySettings) -> None:
+    ``settings`` tune the planners, timing and cost; ``vehicle`` is the car the candidates
+    are made for and checked against (body box, limits, vertical phases, energy).
+    """
+
+    def __init__(self, settings: TrajectorySettings, vehicle: VehicleDescription) -> None:
         self.settings = settings
+        self.vehicle = vehicle
         self._solvers = SolverCache()
         self._worlds: dict[str, WorldModel] = {}
 
@@ -86,10 +92,12 @@ class TrajectoryGenerator:
             if len(self._worlds) >= 4:
                 self._worlds.pop(next(iter(self._worlds)))
             grid = rasterise(world, 0.0)
-            body = self.settings.vehicle
+            body = self.vehicle.body
             self._worlds[key] = WorldModel(
                 grid=grid,
-                context=Context(self.settings, grid, compute_clearance(grid), self._solvers),
+                context=Context(
+                    self.settings, self.vehicle, grid, compute_clearance(grid), self._solvers
+                ),
                 collision=CollisionModel(
                     grid.occupied | grid.no_fly,
                     grid.resolution_m,

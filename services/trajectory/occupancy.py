@@ -21,6 +21,7 @@ import numpy as np
 from scipy import ndimage
 
 from landlib.world import Grid
+from schemas.vehicle_description import VehicleDescription
 
 
 @dataclass(frozen=True)
@@ -176,6 +177,12 @@ def body_discs(length_m: float, width_m: float) -> tuple[tuple[float, ...], floa
     offset = length_m / 3.0
     radius = math.hypot(length_m / 6.0, width_m / 2.0)
     return (-offset, 0.0, offset), radius
+
+
+def body_sphere_radius_m(vehicle: VehicleDescription) -> float:
+    """Radius (m) of the sphere around the vehicle's box."""
+    body = vehicle.body
+    return 0.5 * math.sqrt(body.length_m**2 + body.width_m**2 + body.height_m**2)
 
 
 def ground_validity(mask: PointMask, offsets_m: Sequence[float]) -> Callable[..., bool]:

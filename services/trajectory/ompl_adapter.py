@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from ompl import base as ob
@@ -47,32 +48,63 @@ def _set_bounds(space, bounds: Bounds) -> None:
     space.setBounds(real_bounds)
 
 
-def _solve(
-    setup,
-    planner: str,
-    bounds: Bounds,
-    step_m: float,
-    check_step_m: float,
-    time_limit_s: float,
-    simplify_time_s: float,
-    what: str,
-):
-    """Run ``planner`` on ``setup``; return the simplified path interpolated every ``step_m``.
+@dataclass(frozen=True)
+class PlannerCall:
+    """How one planner call runs: which planner, its limits and resolutions, its seed."""
 
-    Motions are checked every ``check_step_m`` (m), a fraction of a cell so that no wall is
-    jumped over.
+    planner: str
+    time_limit_s: float
+    simplify_steps: int
+    """Vertex-reduction attempts after planning (fixed work, so the result is reproducible)."""
+    step_m: float
+    """Spacing (m) of the returned path's states."""
+    check_step_m: float
+    """Spacing (m) of the validity checks along a motion: a fraction of a cell."""
+    seed: int
+    """OMPL's root seed (> 0) for this call: the same call gives the same path."""
+
+
+def _solve(setup, start, goal, bounds: Bounds, call: PlannerCall, what: str):
+    """The path from ``start`` to ``goal`` with states ``call.step_m`` apart (the caller
+    reads its states while it holds the path: they belong to it).
+
+    The direct motion (a Dubins curve, a straight line) is taken when it is valid: it is the
+    shortest path, the one an open field calls for, and needs no random sampling. Otherwise
+    ``call.planner`` plans within its time limit and the path is simplified by a fixed number
+    of vertex reductions. The planners stop at their first exact solution, so with the seeded
+    ``setup`` (``_seeded_setup``) the path depends on the seed alone as long as the time limit
+    is not reached.
     """
     information = setup.getSpaceInformation()
     extent = max(1e-6, math.dist(bounds[0], bounds[1]))
-    information.setStateValidityCheckingResolution(min(0.5, check_step_m / extent))
-    setup.setPlanner(_PLANNERS[planner](information))
-    setup.solve(time_limit_s)
-    if not setup.haveExactSolutionPath():
-        raise PlannerTimeout(f"{planner} found no {what} path in {time_limit_s:g} s")
-    setup.simplifySolution(simplify_time_s)
-    path = setup.getSolutionPath()
-    path.interpolate(max(2, math.ceil(path.length() / step_m) + 1))
-    return path.getStates()
+    information.setStateValidityCheckingResolution(min(0.5, call.check_step_m / extent))
+    setup.setPlanner(_PLANNERS[call.planner](information))
+    setup.setup()
+    if information.checkMotion(start, goal):
+        path = og.PathGeometric(information, start, goal)
+    else:
+        setup.solve(call.time_limit_s)
+        if not setup.haveExactSolutionPath():
+            raise PlannerTimeout(f"{call.planner} found no {what} path in {call.time_limit_s:g} s")
+        path = setup.getSolutionPath()
+        if call.simplify_steps:
+            simplifier = setup.getPathSimplifier()
+            simplifier.reduceVertices(path, call.simplify_steps)
+            simplifier.collapseCloseVertices(path, call.simplify_steps)
+    path.interpolate(max(2, math.ceil(path.length() / call.step_m) + 1))
+    return path
+
+
+def _seeded_setup(space, call: PlannerCall):
+    """A ``SimpleSetup`` on ``space`` after re-seeding OMPL's seed generator with ``call.seed``.
+
+    Every random number generator OMPL creates from here on (simplifier, planner, samplers)
+    draws its seed from that generator, so the same call seeds them the same way each time.
+    (OMPL logs that re-seeding after the first draw is not deterministic across threads; this
+    adapter plans on one thread, and its log is off.)
+    """
+    ou.RNG.setSeed(call.seed)
+    return og.SimpleSetup(space)
 
 
 def plan_drive_path(
@@ -81,16 +113,12 @@ def plan_drive_path(
     bounds: Bounds,
     turning_radius_m: float,
     is_valid: Callable[[float, float, float], bool],
-    planner: str,
-    time_limit_s: float,
-    simplify_time_s: float,
-    step_m: float,
-    check_step_m: float,
+    call: PlannerCall,
 ) -> np.ndarray:
     """A Dubins path from ``start`` to ``goal`` poses (x m, y m, yaw rad) as an N×3 array."""
     space = ob.DubinsStateSpace(turning_radius_m)
     _set_bounds(space, bounds)
-    setup = og.SimpleSetup(space)
+    setup = _seeded_setup(space, call)
     setup.setStateValidityChecker(
         lambda state: bool(is_valid(state.getX(), state.getY(), state.getYaw()))
     )
@@ -101,10 +129,8 @@ def plan_drive_path(
     goal_state.setXY(*goal[:2])
     goal_state.setYaw(goal[2])
     setup.setStartAndGoalStates(start_state, goal_state, 0.05)
-    states = _solve(
-        setup, planner, bounds, step_m, check_step_m, time_limit_s, simplify_time_s, "drive"
-    )
-    return np.array([(state.getX(), state.getY(), state.getYaw()) for state in states])
+    path = _solve(setup, start_state, goal_state, bounds, call, "drive")
+    return np.array([(state.getX(), state.getY(), state.getYaw()) for state in path.getStates()])
 
 
 def plan_fly_path(
@@ -112,16 +138,12 @@ def plan_fly_path(
     goal: tuple[float, float, float],
     bounds: Bounds,
     is_valid: Callable[[float, float, float], bool],
-    planner: str,
-    time_limit_s: float,
-    simplify_time_s: float,
-    step_m: float,
-    check_step_m: float,
+    call: PlannerCall,
 ) -> np.ndarray:
     """A path in R^3 from ``start`` to ``goal`` (m) as an N×3 array of points."""
     space = ob.RealVectorStateSpace(3)
     _set_bounds(space, bounds)
-    setup = og.SimpleSetup(space)
+    setup = _seeded_setup(space, call)
     setup.setStateValidityChecker(lambda state: bool(is_valid(state[0], state[1], state[2])))
     start_state = space.allocState()
     goal_state = space.allocState()
@@ -129,7 +151,5 @@ def plan_fly_path(
         start_state[axis] = float(start[axis])
         goal_state[axis] = float(goal[axis])
     setup.setStartAndGoalStates(start_state, goal_state, 1e-6)
-    states = _solve(
-        setup, planner, bounds, step_m, check_step_m, time_limit_s, simplify_time_s, "fly"
-    )
-    return np.array([(state[0], state[1], state[2]) for state in states])
+    path = _solve(setup, start_state, goal_state, bounds, call, "fly")
+    return np.array([(state[0], state[1], state[2]) for state in path.getStates()])

@@ -64,7 +64,9 @@ def main(context: ServiceContext[TrajectoryServiceConfig]) -> None:
     config = context.config
     world = decode_world(Path(config.world_file).read_bytes()) if config.world_file else None
     chosen = context.bus.publisher(topics.TRAJECTORY_CHOSEN)
-    handler = GenerateHandler(TrajectoryGenerator(config.trajectory), world, chosen.put)
+    handler = GenerateHandler(
+        TrajectoryGenerator(config.trajectory, context.vehicle), world, chosen.put
+    )
     context.bus.serve(topics.TRAJECTORY_GENERATE, handler)
     context.log.info("serving trajectories", world=world.name if world else None)
     context.spin()

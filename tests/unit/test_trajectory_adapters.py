@@ -9,9 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from services.trajectory.casadi_adapter import AxisBounds, JerkSmoother, SpeedProfileSolver
-from services.trajectory.evaluate import body_sphere_radius_m
 from services.trajectory.fcl_adapter import CollisionModel
-from services.trajectory.occupancy import body_discs, sample_clearance
+from services.trajectory.occupancy import body_discs, body_sphere_radius_m, sample_clearance
 from tests.unit.trajectory_support import generator, model, passage_world
 
 BODY = (3.0, 1.6, 1.2)
@@ -61,7 +60,7 @@ def test_grid_broad_phase_never_skips_a_collision(x, y, z, yaw):
     resolution = world_model.grid.resolution_m
     centre = np.array([[x, y, z + BODY[2] / 2]])
     clearance = sample_clearance(world_model.context.clearance.air, resolution, centre)[0]
-    is_skipped = clearance - 1.24 * resolution > body_sphere_radius_m(generator().settings)
+    is_skipped = clearance - 1.24 * resolution > body_sphere_radius_m(generator().vehicle)
     if is_skipped:
         assert not world_model.collision.collides((x, y, z), yaw)
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import msgspec
 import pytest
 
-from services.trajectory.config import TrajectorySettings
+from runtime.config import ConfigError, load_config, load_vehicle
+from services.trajectory.config import TrajectoryServiceConfig, TrajectorySettings
 from services.trajectory.generate import InputError, TrajectoryGenerator
 from tests.unit.trajectory_support import (
     drive_indices,
@@ -17,6 +19,7 @@ from tests.unit.trajectory_support import (
     passage_world,
     river_world,
 )
+from tests.vehicle_support import VEHICLE
 
 
 def test_start_in_collision_is_none_with_the_reason():
@@ -56,17 +59,33 @@ def test_end_without_room_is_a_collision_reason():
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("ground.speed_m_s", 0.0),
-        ("ground.min_turning_radius_m", -1.0),
-        ("air.jerk_m_s3", 0.0),
-        ("air.horizontal_acceleration_m_s2", -2.0),
         ("planner.segment_time_limit_s", 0.0),
+        ("planner.random_seed", 0),
+        ("timing.sample_dt_s", -0.1),
+        ("cost.clearance_target_m", -1.0),
     ],
 )
-def test_zero_or_negative_limits_are_rejected_by_name(field, value):
+def test_zero_or_negative_settings_are_rejected_by_name(field, value):
     group, name = field.split(".")
     with pytest.raises(msgspec.ValidationError, match=rf"\$\.{group}\.{name}"):
         msgspec.convert({group: {name: value}}, type=TrajectorySettings)
+
+
+@pytest.mark.parametrize(
+    "key", ["ground.max_speed_m_s", "air.max_jerk_m_s3", "air.max_horizontal_acceleration_m_s2"]
+)
+def test_zero_vehicle_limits_are_rejected_by_name(key):
+    # Trajectory's limits are the vehicle description's: a zero one never reaches the planner.
+    with pytest.raises(ConfigError, match=re.escape(key)):
+        load_vehicle(None, [f"{key}=0.0"])
+
+
+@pytest.mark.parametrize(
+    "key", ["trajectory.ground.speed_m_s=8.0", "trajectory.vehicle.wheelbase_m=2.0"]
+)
+def test_service_config_does_not_repeat_the_vehicle(key):
+    with pytest.raises(ConfigError, match="unknown field"):
+        load_config(TrajectoryServiceConfig, None, [key])
 
 
 def test_zero_speed_limit_in_the_indices_is_rejected():
@@ -102,7 +121,7 @@ def test_drive_points_in_the_air_are_an_input_error():
 
 def test_rounds_are_bounded():
     settings = TrajectorySettings()
-    limited = TrajectoryGenerator(settings)
+    limited = TrajectoryGenerator(settings, VEHICLE)
     world = passage_world()
     outcome = limited.generate(
         drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), round_index=settings.planner.max_rounds),

@@ -21,6 +21,7 @@ from tests.unit.trajectory_support import (
     river_world,
     segment,
 )
+from tests.vehicle_support import VEHICLE
 
 REJECTION_PREFIXES = ("collision", "limit exceeded", "planner timeout")
 
@@ -48,7 +49,7 @@ def test_winner_threads_the_narrow_passage(passage_outcome):
     assert in_wall.any()
     assert np.all((positions[in_wall, 1] > 12.0) & (positions[in_wall, 1] < 18.0))
     assert math.dist(positions[-1][:2], (55.0, 15.0)) < 0.5
-    assert not grid_collisions(model(world).grid, arrays, generator().settings)
+    assert not grid_collisions(model(world).grid, arrays, generator().vehicle)
 
 
 def test_every_rejected_candidate_says_why(passage_outcome):
@@ -135,7 +136,7 @@ def test_two_mode_trajectory_flies_over_the_wall(hybrid_outcome):
     positions = arrays["position_m"]
     over_wall = (positions[:, 0] > 28.5) & (positions[:, 0] < 32.5)
     assert positions[over_wall, 2].min() > 6.0
-    assert not grid_collisions(model(world).grid, arrays, generator().settings)
+    assert not grid_collisions(model(world).grid, arrays, generator().vehicle)
     # the reply survives the bus encoding
     encoded = msgspec.json.encode(result)
     assert msgspec.json.decode(encoded, type=TrajectoryResult) == result
@@ -146,7 +147,7 @@ def test_take_off_and_landing_are_vertical(hybrid_outcome):
     arrays = arrays_of(outcome.result.trajectory)
     settings = generator().settings
     positions = arrays["position_m"]
-    low_air = arrays["is_air"] & (positions[:, 2] < settings.air.vertical_phase_height_m - 0.5)
+    low_air = arrays["is_air"] & (positions[:, 2] < VEHICLE.air.vertical_phase_height_m - 0.5)
     horizontal_speed = np.hypot(
         arrays["velocity_m_s"][low_air, 0], arrays["velocity_m_s"][low_air, 1]
     )
@@ -154,8 +155,8 @@ def test_take_off_and_landing_are_vertical(hybrid_outcome):
     assert horizontal_speed.max() < 0.05
     vertical = arrays["velocity_m_s"][low_air, 2]
     tolerance = 1.0 + settings.timing.check_tolerance
-    assert vertical.max() <= settings.air.takeoff_speed_m_s * tolerance
-    assert -vertical.min() <= settings.air.landing_speed_m_s * tolerance
+    assert vertical.max() <= VEHICLE.air.takeoff_speed_m_s * tolerance
+    assert -vertical.min() <= VEHICLE.air.landing_speed_m_s * tolerance
 
 
 def test_joints_are_continuous(hybrid_outcome):
@@ -166,10 +167,12 @@ def test_joints_are_continuous(hybrid_outcome):
     steps = np.diff(times)
     assert steps.min() > 0.0 and steps.max() <= settings.timing.sample_dt_s + 1e-9
     jumps = np.linalg.norm(np.diff(arrays["position_m"], axis=0), axis=1)
-    fastest = max(settings.ground.speed_m_s, settings.air.horizontal_speed_m_s)
+    fastest = max(VEHICLE.ground.max_speed_m_s, VEHICLE.air.max_horizontal_speed_m_s)
     assert np.all(jumps <= fastest * steps + 1e-6)
     velocity_jumps = np.linalg.norm(np.diff(arrays["velocity_m_s"], axis=0), axis=1)
-    strongest = max(settings.ground.deceleration_m_s2, settings.air.horizontal_acceleration_m_s2)
+    strongest = max(
+        VEHICLE.ground.max_deceleration_m_s2, VEHICLE.air.max_horizontal_acceleration_m_s2
+    )
     assert np.all(velocity_jumps <= strongest * steps * 1.1 + 1e-6)
     yaw_jumps = np.abs((np.diff(arrays["yaw_rad"]) + math.pi) % (2 * math.pi) - math.pi)
     assert yaw_jumps.max() < 0.2
@@ -187,29 +190,31 @@ def test_limits_hold_at_every_sample(hybrid_outcome, passage_outcome):
         velocity = arrays["velocity_m_s"]
         ground = ~arrays["is_air"]
         speed = np.linalg.norm(velocity, axis=1)
-        assert speed[ground].max() <= min(5.0, settings.ground.speed_m_s) * tolerance
+        assert speed[ground].max() <= min(5.0, VEHICLE.ground.max_speed_m_s) * tolerance
         horizontal = np.hypot(velocity[:, 0], velocity[:, 1])
         assert horizontal[~ground].max(initial=0.0) <= 6.0 * tolerance
         steps = np.diff(arrays["t_s"])
         both_ground = ground[1:] & ground[:-1]
         acceleration = np.diff(speed) / steps
-        assert acceleration[both_ground].max() <= settings.ground.acceleration_m_s2 * tolerance
-        assert -acceleration[both_ground].min() <= settings.ground.deceleration_m_s2 * tolerance
+        assert acceleration[both_ground].max() <= VEHICLE.ground.max_acceleration_m_s2 * tolerance
+        assert -acceleration[both_ground].min() <= VEHICLE.ground.max_deceleration_m_s2 * tolerance
         distance = np.linalg.norm(np.diff(arrays["position_m"][:, :2], axis=0), axis=1)
         turning = np.abs((np.diff(arrays["yaw_rad"]) + math.pi) % (2 * math.pi) - math.pi)
         moving = both_ground & (distance > 0.05)
         curvature = turning[moving] / distance[moving]
-        assert curvature.max(initial=0.0) <= tolerance / settings.ground.min_turning_radius_m
+        assert curvature.max(initial=0.0) <= tolerance / VEHICLE.min_turning_radius_m
         lateral = turning / steps * 0.5 * (speed[1:] + speed[:-1])
-        assert lateral[both_ground].max() <= settings.ground.lateral_acceleration_m_s2 * tolerance
+        assert (
+            lateral[both_ground].max() <= VEHICLE.ground.max_lateral_acceleration_m_s2 * tolerance
+        )
         air_pairs = ~ground[1:] & ~ground[:-1]
         air_acceleration = np.diff(velocity, axis=0) / steps[:, None]
         horizontal_acceleration = np.hypot(air_acceleration[:, 0], air_acceleration[:, 1])
         assert horizontal_acceleration[air_pairs].max(initial=0.0) <= (
-            settings.air.horizontal_acceleration_m_s2 * tolerance
+            VEHICLE.air.max_horizontal_acceleration_m_s2 * tolerance
         )
         assert np.abs(air_acceleration[air_pairs, 2]).max(initial=0.0) <= (
-            settings.air.vertical_acceleration_m_s2 * tolerance
+            VEHICLE.air.max_vertical_acceleration_m_s2 * tolerance
         )
 
 

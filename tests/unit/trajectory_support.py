@@ -9,9 +9,11 @@ import numpy as np
 
 from landlib.world import Grid
 from schemas.planning import MotionIndices, Segment
+from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, world_from_object
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.generate import TrajectoryGenerator, WorldModel
+from tests.vehicle_support import VEHICLE
 
 
 def passage_world(
@@ -104,7 +106,7 @@ def hybrid_indices(
 @cache
 def generator() -> TrajectoryGenerator:
     """One generator for all tests (its solvers and world models are reused)."""
-    return TrajectoryGenerator(TrajectorySettings())
+    return TrajectoryGenerator(TrajectorySettings(), VEHICLE)
 
 
 def model(world: World) -> WorldModel:
@@ -121,7 +123,7 @@ def box_points(length_m: float, width_m: float, height_m: float, step_m: float =
 
 
 def grid_collisions(
-    grid: Grid, arrays: dict[str, np.ndarray], settings: TrajectorySettings, substeps: int = 5
+    grid: Grid, arrays: dict[str, np.ndarray], vehicle: VehicleDescription, substeps: int = 5
 ) -> list[float]:
     """Times at which the box, interpolated ``substeps`` times finer, touches an occupied cell.
 
@@ -134,7 +136,7 @@ def grid_collisions(
         [np.interp(fine, times, arrays["position_m"][:, axis]) for axis in range(3)]
     )
     yaw = np.interp(fine, times, np.unwrap(arrays["yaw_rad"]))
-    body = settings.vehicle
+    body = vehicle.body
     local = box_points(body.length_m - 0.02, body.width_m - 0.02, body.height_m - 0.02)
     local[:, 2] += 0.01
     hits = []
