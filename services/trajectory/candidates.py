@@ -51,6 +51,8 @@ from services.trajectory.ompl_adapter import (
 
 AIRBORNE_HEIGHT_M = 0.5
 """A fly segment starting (ending) above this height starts (ends) without a vertical phase."""
+VERTICAL_PHASE_TOLERANCE_M = 0.05
+"""How far below the vertical phases' top a flight's knots may be while it moves sideways."""
 
 
 @dataclass(frozen=True)
@@ -546,13 +548,21 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
     is_landing = end[2] < AIRBORNE_HEIGHT_M
     if is_landing:
         end = _landing_point(end, following, variant, context, label)
-    hover_height = max(air.vertical_phase_height_m, air.minimum_cruise_altitude_m)
+    # Above its vertical phase the climb still has to stop (and the descent has to start), so
+    # the hover points sit that much higher: the car moves sideways while it does.
+    stopping_m = 0.5 / air.max_vertical_acceleration_m_s2
+    top = air.vertical_phase_height_m
     start_hover = position.copy()
     if is_takeoff:
-        start_hover[2] = hover_height
+        start_hover[2] = max(
+            top + stopping_m * air.takeoff_speed_m_s**2, air.minimum_cruise_altitude_m
+        )
     end_hover = end.copy()
     if is_landing:
-        end_hover[2] = hover_height
+        end_hover[2] = max(
+            top + stopping_m * air.landing_speed_m_s**2, air.minimum_cruise_altitude_m
+        )
+    hover_height = min(start_hover[2], end_hover[2]) if is_takeoff or is_landing else top
     corridor_points = [tuple(position)] + [tuple(p) for p in segment.points_m]
     mask = memo.get(
         ("fly mask", number, variant.extra_clearance_m, _pose_key(position, 0.0)),
@@ -640,6 +650,21 @@ def _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing, spee
     return caps * margin, points
 
 
+def _path_acceleration(path, grid, arc, context) -> np.ndarray:
+    """Acceleration (m/s²) along the flight path on each interval of ``grid``: as much as
+    keeps both its horizontal and its vertical component within the vehicle's limits."""
+    air = context.vehicle.air
+    points = np.column_stack([np.interp(grid, arc, path[:, axis]) for axis in range(3)])
+    steps = np.diff(points, axis=0)
+    length = np.maximum(np.linalg.norm(steps, axis=1), 1e-12)
+    horizontal = np.hypot(steps[:, 0], steps[:, 1]) / length
+    vertical = np.abs(steps[:, 2]) / length
+    return np.minimum(
+        air.max_horizontal_acceleration_m_s2 / np.maximum(horizontal, 1e-9),
+        air.max_vertical_acceleration_m_s2 / np.maximum(vertical, 1e-9),
+    )
+
+
 def _time_parametrise_flight(
     path,
     is_takeoff,
@@ -670,9 +695,7 @@ def _time_parametrise_flight(
     caps, _ = _flight_caps(
         path, grid, arc, is_vertical_takeoff, is_vertical_landing, speed_limit, context
     )
-    acceleration = (
-        min(air.max_horizontal_acceleration_m_s2, air.max_vertical_acceleration_m_s2) * margin
-    )
+    acceleration = _path_acceleration(path, grid, arc, context) * margin
     start_speed = min(float(np.linalg.norm(start_velocity)), float(caps[0]))
     speeds = context.solvers.speed_profile(count).solve(
         grid[1] - grid[0], caps, acceleration, acceleration, start_speed, 0.0
@@ -683,6 +706,10 @@ def _time_parametrise_flight(
     smoother = context.solvers.jerk_smoother(knots)
     track = math.atan2(path[-1, 1] - path[0, 1], path[-1, 0] - path[0, 0])
     rotation = np.array([[math.cos(track), math.sin(track)], [-math.sin(track), math.cos(track)]])
+    # The vertical phases are the parts of the columns below ``vertical_phase_height_m``.
+    top = air.vertical_phase_height_m
+    takeoff_top_arc = top - path[0, 2] + 1e-6 if is_takeoff else -1.0
+    landing_top_arc = arc[-1] - (top - path[-1, 2]) - 1e-6 if is_landing else np.inf
     stretch = timing.air_time_stretch
     for _ in range(timing.air_retries + 1):
         duration = stretch * minimum_time
@@ -692,8 +719,8 @@ def _time_parametrise_flight(
         reference = np.column_stack(
             [np.interp(reference_arc, arc, path[:, axis]) for axis in range(3)]
         )
-        in_takeoff = reference_arc <= (arc[1] + 1e-6 if is_takeoff else -1.0)
-        in_landing = reference_arc >= (arc[-2] - 1e-6 if is_landing else np.inf)
+        in_takeoff = reference_arc <= takeoff_top_arc
+        in_landing = reference_arc >= landing_top_arc
         try:
             jerks = _solve_axes(
                 smoother,
@@ -709,10 +736,11 @@ def _time_parametrise_flight(
             )
             break
         except SolverFailure:
-            stretch *= 1.3
+            stretch *= timing.air_retry_stretch
     else:
         raise SolverFailure(
-            f"jerk-limited QP infeasible up to {stretch / 1.3:.2f} times the minimum time"
+            "jerk-limited QP infeasible up to "
+            f"{stretch / timing.air_retry_stretch:.2f} times the minimum time"
         )
     return _sample_flight(jerks, step, start, start_velocity, rotation, start_yaw, number, context)
 
@@ -756,7 +784,14 @@ def _solve_axes(
     speed_x, speed_y = _axis_share(rates, speed_limit * margin)
     accel_x, accel_y = _axis_share(accelerations, air.max_horizontal_acceleration_m_s2 * margin)
     end = local_reference[-1]
-    jerk_limit = air.max_jerk_m_s3 * margin / math.sqrt(3.0)
+    # The jerk norm is split between the axes by what the reference asks of each, except in
+    # the vertical phases (the intervals that end in the take-off or start in the landing),
+    # where the horizontal axes are held still and the vertical one has all of it.
+    jerk_norm = air.max_jerk_m_s3 * margin
+    need = np.abs(np.gradient(np.gradient(local_reference, step, axis=0), step, axis=0)).max(axis=0)
+    need = np.maximum(need, 0.1 * max(float(need.max()), 1e-9))
+    jerk_share = need / np.linalg.norm(need)
+    is_vertical_interval = in_takeoff[1:] | in_landing[:-1]
     climb = np.where(in_takeoff, air.takeoff_speed_m_s, air.max_climb_speed_m_s) * margin
     descent = np.where(in_landing, air.landing_speed_m_s, air.max_descent_speed_m_s) * margin
     landing_knots = np.flatnonzero(in_landing)
@@ -765,8 +800,10 @@ def _solve_axes(
     for axis in range(3):
         position_low = np.full(knots + 1, -np.inf)
         position_high = np.full(knots + 1, np.inf)
-        jerk_low = np.full(knots, -jerk_limit)
-        jerk_high = np.full(knots, jerk_limit)
+        jerk_high = np.full(knots, jerk_norm * jerk_share[axis])
+        if axis == 2:
+            jerk_high[is_vertical_interval] = jerk_norm
+        jerk_low = -jerk_high
         if axis < 2:
             speed = (speed_x, speed_y)[axis]
             accel = np.full(knots + 1, (accel_x, accel_y)[axis])
@@ -779,6 +816,14 @@ def _solve_axes(
             accel = np.full(knots + 1, air.max_vertical_acceleration_m_s2 * margin)
             velocity_low, velocity_high = -descent, climb.copy()
             position_low[:] = 0.0
+            # Between the vertical phases the car moves sideways, so it keeps above them.
+            cruise = ~(in_takeoff | in_landing)
+            if (in_takeoff.any() or in_landing.any()) and cruise.any():
+                floor = min(
+                    context.vehicle.air.vertical_phase_height_m,
+                    float(local_reference[cruise, 2].min()),
+                )
+                position_low[cruise] = floor - VERTICAL_PHASE_TOLERANCE_M
             arrival = knots
         acceleration_low, acceleration_high = -accel, accel.copy()
         position_low[arrival] = position_high[arrival] = end[axis]

@@ -52,12 +52,14 @@ class SpeedProfileSolver:
         self,
         step_m: float,
         speed_cap_m_s: np.ndarray,
-        acceleration_m_s2: float,
-        deceleration_m_s2: float,
+        acceleration_m_s2: float | np.ndarray,
+        deceleration_m_s2: float | np.ndarray,
         start_speed_m_s: float,
         end_speed_m_s: float,
     ) -> np.ndarray:
-        """Speeds (m/s) at the points, under the caps and acceleration limits."""
+        """Speeds (m/s) at the points, under the caps and acceleration limits (one for the
+        whole path, or one per interval between points)."""
+        intervals = (self.point_count - 1,)
         squared_cap = np.square(np.asarray(speed_cap_m_s, dtype=float))
         lower = np.zeros(self.point_count)
         upper = squared_cap.copy()
@@ -68,8 +70,8 @@ class SpeedProfileSolver:
         result = self._solver(
             g=-np.ones(self.point_count),
             a=self._difference,
-            lba=np.full(self.point_count - 1, -2.0 * deceleration_m_s2 * step_m),
-            uba=np.full(self.point_count - 1, 2.0 * acceleration_m_s2 * step_m),
+            lba=np.broadcast_to(-2.0 * np.asarray(deceleration_m_s2) * step_m, intervals),
+            uba=np.broadcast_to(2.0 * np.asarray(acceleration_m_s2) * step_m, intervals),
             lbx=lower,
             ubx=upper,
         )

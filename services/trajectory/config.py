@@ -72,11 +72,15 @@ class TimingSettings(Settings):
 
     ground_profile_points: Annotated[int, msgspec.Meta(ge=10, le=2000)] = 120
     air_knots: Annotated[int, msgspec.Meta(ge=10, le=400)] = 40
-    air_time_stretch: Annotated[float, msgspec.Meta(ge=1.0, le=5.0)] = 1.2
-    """Minimum-time (speed and acceleration) duration times this gives the jerk room."""
-    air_retries: Annotated[int, msgspec.Meta(ge=0, le=10)] = 3
+    air_time_stretch: Annotated[float, msgspec.Meta(ge=0.5, le=5.0)] = 1.0
+    """The jerk-limited flight first gets the minimum-time (speed and acceleration) duration
+    times this; the time the vertical phases' overlap with the cruise saves gives the jerk
+    room, so 1.0 is feasible for most flights."""
+    air_retry_stretch: Annotated[float, msgspec.Meta(gt=1.0, le=3.0)] = 1.1
+    """Each retry of an infeasible flight QP multiplies its duration by this."""
+    air_retries: Annotated[int, msgspec.Meta(ge=0, le=10)] = 4
     sample_dt_s: PositiveFloat = 0.1
-    limit_margin: Annotated[float, msgspec.Meta(gt=0.5, le=1.0)] = 0.97
+    limit_margin: Annotated[float, msgspec.Meta(gt=0.5, le=1.0)] = 0.99
     """Generators aim at this fraction of each limit, so sampling never overshoots it."""
     check_tolerance: Annotated[float, msgspec.Meta(ge=0.0, le=0.5)] = 0.05
     """Relative slack of the limit re-check for finite-difference estimates."""
