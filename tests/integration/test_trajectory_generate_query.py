@@ -18,6 +18,7 @@ from services.trajectory.config import TrajectorySettings
 from services.trajectory.generate import TrajectoryGenerator
 from services.trajectory.service import GenerateHandler
 from tests.unit.trajectory_support import drive_indices, hybrid_indices, passage_world, river_world
+from tests.vehicle_support import VEHICLE
 
 
 @pytest.fixture
@@ -28,7 +29,7 @@ def buses(router_endpoint: str) -> Iterator[tuple[Bus, list[Trajectory], threadi
     with Bus.open(config, "car1", EventLogger("trajectory")) as server:
         chosen = server.publisher(topics.TRAJECTORY_CHOSEN)
         handler = GenerateHandler(
-            TrajectoryGenerator(TrajectorySettings()), river_world(), chosen.put
+            TrajectoryGenerator(TrajectorySettings(), VEHICLE), river_world(), chosen.put
         )
         server.serve(topics.TRAJECTORY_GENERATE, handler)
         with Bus.open(config, "car1", EventLogger("client")) as caller:

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from services.trajectory.casadi_adapter import AxisBounds, JerkSmoother, SpeedProfileSolver
 from services.trajectory.fcl_adapter import CollisionModel
 from services.trajectory.occupancy import body_discs, body_sphere_radius_m, sample_clearance
+from services.trajectory.ompl_adapter import PlannerCall, plan_drive_path, plan_fly_path
 from tests.unit.trajectory_support import generator, model, passage_world
 
 BODY = (3.0, 1.6, 1.2)
@@ -109,3 +110,51 @@ def test_jerk_smoother_moves_rest_to_rest_within_limits():
     assert np.abs(states[1]).max() <= 3.0 + 1e-6
     assert np.abs(states[2]).max() <= 1.0 + 1e-6
     assert np.abs(jerks).max() <= 1.0 + 1e-6
+
+
+def planner_call(seed: int) -> PlannerCall:
+    return PlannerCall("RRT", 0.5, 20, 0.1, 0.1, seed)
+
+
+def wall_with_a_gap(x: float, y: float, z: float) -> bool:
+    """Free space except a wall across x = 4..6 below y = 8."""
+    return not (4.0 < x < 6.0 and y < 8.0)
+
+
+def test_a_free_straight_line_is_flown_directly_without_sampling():
+    path = plan_fly_path(
+        (1.0, 1.0, 1.0), (9.0, 9.0, 1.0), ((0, 0, 0), (10, 10, 2)), lambda *_: True, planner_call(3)
+    )
+    assert np.allclose(path[0], (1.0, 1.0, 1.0)) and np.allclose(path[-1], (9.0, 9.0, 1.0))
+    direction = (path[-1] - path[0]) / np.linalg.norm(path[-1] - path[0])
+    offsets = path - path[0]
+    assert np.abs(offsets - np.outer(offsets @ direction, direction)).max() < 1e-9
+
+
+def test_the_same_seed_plans_the_same_path_another_seed_another():
+    def plan(seed: int) -> np.ndarray:
+        return plan_fly_path(
+            (1.0, 1.0, 1.0),
+            (9.0, 1.0, 1.0),
+            ((0, 0, 0), (10, 10, 2)),
+            wall_with_a_gap,
+            planner_call(seed),
+        )
+
+    first = plan(5)
+    assert np.array_equal(plan(5), first)
+    assert not np.array_equal(plan(6), first)
+    assert first[:, 1].max() > 8.0  # around the wall
+
+
+def test_a_drive_ends_at_its_goal_pose():
+    path = plan_drive_path(
+        (1.0, 5.0, 0.0),
+        (19.0, 8.0, 0.0),
+        ((0, 0), (20, 12)),
+        4.0,
+        lambda *_: True,
+        planner_call(1),
+    )
+    assert math.dist(path[-1, :2], (19.0, 8.0)) < 1e-6
+    assert abs(path[-1, 2]) < 1e-6

@@ -48,7 +48,7 @@ def test_winner_threads_the_narrow_passage(passage_outcome):
     in_wall = (positions[:, 0] > 27.0) & (positions[:, 0] < 33.0)
     assert in_wall.any()
     assert np.all((positions[in_wall, 1] > 12.0) & (positions[in_wall, 1] < 18.0))
-    assert math.dist(positions[-1][:2], (55.0, 15.0)) < 0.5
+    assert math.dist(positions[-1], (55.0, 15.0, 0.0)) <= 0.3
     assert not grid_collisions(model(world).grid, arrays, generator().vehicle)
 
 
@@ -136,6 +136,8 @@ def test_two_mode_trajectory_flies_over_the_wall(hybrid_outcome):
     positions = arrays["position_m"]
     over_wall = (positions[:, 0] > 28.5) & (positions[:, 0] < 32.5)
     assert positions[over_wall, 2].min() > 6.0
+    assert math.dist(positions[-1], (72.0, 15.0, 0.0)) <= 0.3
+    assert np.linalg.norm(arrays["velocity_m_s"][-1]) <= 1e-6
     assert not grid_collisions(model(world).grid, arrays, generator().vehicle)
     # the reply survives the bus encoding
     encoded = msgspec.json.encode(result)

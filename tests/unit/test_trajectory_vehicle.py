@@ -1,0 +1,185 @@
+"""Trajectories for the project's vehicle: its speeds, arrival at the goal, the same energy as
+decision's estimate (landlib.energy), and the same answer to the same request."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+
+from landlib import energy
+from schemas.planning import MotionIndices
+from schemas.world import World, world_from_object
+from services.trajectory.config import TrajectorySettings
+from services.trajectory.generate import Outcome, TrajectoryGenerator, arrays_of
+from tests.unit.trajectory_support import generator, line, model, passage_world, segment
+from tests.vehicle_support import VEHICLE
+
+GROUND_CRUISE_M_S = 9.0
+"""Decision's default cruise fraction (0.6) of the vehicle's 15 m/s on the ground."""
+AIR_CRUISE_M_S = 7.2
+"""The same fraction of its 12 m/s in the air."""
+
+
+def open_field() -> World:
+    """140 × 40 × 20 m with nothing on it."""
+    return world_from_object({"name": "field", "size_m": [140.0, 40.0, 20.0], "resolution_m": 1.0})
+
+
+def drive(start, goal, speed_m_s: float = GROUND_CRUISE_M_S) -> MotionIndices:
+    return MotionIndices(
+        plan_id="drive",
+        round=0,
+        segments=[segment("drive", line(start, goal), speed_m_s)],
+        takeoff_points_m=[],
+        landing_points_m=[],
+    )
+
+
+def flight_40_m() -> MotionIndices:
+    """Take off at x = 20 m, fly 40 m along y = 20 m at the vertical phases' top, land."""
+    takeoff, landing = (20.0, 20.0, 0.0), (60.0, 20.0, 0.0)
+    top = VEHICLE.air.vertical_phase_height_m
+    points = (
+        line(takeoff, (20.0, 20.0, top))
+        + line((20.0, 20.0, top), (60.0, 20.0, top))[1:]
+        + line((60.0, 20.0, top), landing)[1:]
+    )
+    return MotionIndices(
+        plan_id="flight",
+        round=0,
+        segments=[segment("fly", points, AIR_CRUISE_M_S)],
+        takeoff_points_m=[takeoff],
+        landing_points_m=[landing],
+    )
+
+
+def winner_energy_j(outcome: Outcome) -> float:
+    assert outcome.winner is not None, outcome.result
+    summary = next(
+        item for item in outcome.result.candidates if item.planner == outcome.winner.variant.name
+    )
+    return summary.cost_terms["energy_mj"] * 1e6
+
+
+@pytest.fixture(scope="module")
+def straight_drive() -> Outcome:
+    return generator().generate(drive((10.0, 20.0, 0.0), (110.0, 20.0, 0.0)), model(open_field()))
+
+
+@pytest.fixture(scope="module")
+def flight() -> Outcome:
+    return generator().generate(flight_40_m(), model(open_field()))
+
+
+def test_open_straight_drive_cruises_near_the_speed_limit(straight_drive):
+    arrays = arrays_of(straight_drive.result.trajectory)
+    speed = np.hypot(arrays["velocity_m_s"][:, 0], arrays["velocity_m_s"][:, 1])
+    assert speed.max() >= 5.0
+    assert speed.max() <= GROUND_CRUISE_M_S
+    # Rest to rest on 100 m at 9 m/s, 2.5 m/s² up and 3 m/s² down: 14.4 s at best.
+    assert arrays["t_s"][-1] < 15.0
+
+
+def test_forty_metre_flight_cruises_at_over_three_metres_a_second(flight):
+    arrays = arrays_of(flight.result.trajectory)
+    horizontal = np.hypot(arrays["velocity_m_s"][:, 0], arrays["velocity_m_s"][:, 1])
+    assert arrays["is_air"].all()
+    assert horizontal.max() >= 3.0
+    assert horizontal.max() <= AIR_CRUISE_M_S
+
+
+@pytest.mark.parametrize(
+    "start, goal",
+    [
+        ((10.0, 20.0, 0.0), (110.0, 20.0, 0.0)),  # straight ahead
+        ((10.0, 10.0, 0.0), (60.0, 30.0, 0.0)),  # diagonal
+        ((10.0, 10.0, 0.0), (40.0, 14.0, 0.0)),  # sideways offset: an S-bend
+    ],
+)
+def test_a_drive_ends_at_the_goal_at_rest(start, goal):
+    outcome = generator().generate(drive(start, goal), model(open_field()))
+    last = outcome.result.trajectory.samples[-1]
+    assert math.dist(last.position_m, goal) <= 0.3
+    assert math.hypot(*last.velocity_m_s) <= 1e-6
+
+
+def test_a_flight_lands_at_the_goal_at_rest(flight):
+    last = flight.result.trajectory.samples[-1]
+    assert math.dist(last.position_m, (60.0, 20.0, 0.0)) <= 0.3
+    assert math.hypot(*last.velocity_m_s) <= 1e-6
+
+
+def test_drive_energy_agrees_with_decisions_estimate(straight_drive):
+    estimate = energy.drive_estimate(VEHICLE, 100.0, GROUND_CRUISE_M_S)
+    assert winner_energy_j(straight_drive) == pytest.approx(estimate.energy_j, rel=0.10)
+
+
+def test_flight_energy_agrees_with_decisions_estimate(flight):
+    # The cruise stays at the vertical phases' top: no ascent or descent in the air.
+    estimate = energy.flight_estimate(
+        VEHICLE, 40.0, 0.0, 0.0, AIR_CRUISE_M_S, takes_off=True, lands=True
+    )
+    assert winner_energy_j(flight) == pytest.approx(estimate.energy_j, rel=0.10)
+
+
+def test_spin_up_and_spin_down_are_counted_once_per_take_off_and_landing(flight):
+    candidate = flight.winner
+    samples = winner_energy_j(flight)
+    spin_j = 2 * energy.hover_power_w(VEHICLE) * VEHICLE.air.spin_up_s
+    middle = 0.5 * (candidate.velocity_m_s[1:] + candidate.velocity_m_s[:-1])
+    acceleration = np.diff(candidate.velocity_m_s, axis=0) / np.diff(candidate.time_s)[:, None]
+    integrated = float(
+        np.sum(energy.air_power_w(VEHICLE, middle, acceleration) * np.diff(candidate.time_s))
+    )
+    assert samples == pytest.approx(integrated + spin_j, rel=1e-9)
+
+
+def detour() -> tuple[World, MotionIndices]:
+    """The passage world with its gap off the straight line: the planners must find a way."""
+    world = passage_world(20.0, 27.0)
+    points = (
+        line((5.0, 12.0, 0.0), (22.0, 23.5, 0.0))
+        + line((22.0, 23.5, 0.0), (38.0, 23.5, 0.0))[1:]
+        + line((38.0, 23.5, 0.0), (55.0, 12.0, 0.0))[1:]
+    )
+    indices = MotionIndices(
+        plan_id="detour",
+        round=0,
+        segments=[segment("drive", points, GROUND_CRUISE_M_S)],
+        takeoff_points_m=[],
+        landing_points_m=[],
+    )
+    return world, indices
+
+
+def test_the_same_request_gives_the_same_trajectory():
+    world, indices = detour()
+    first = generator().generate(indices, model(world))
+    assert first.result.verdict == "ok", first.result
+    again = generator().generate(indices, model(world))
+    fresh = TrajectoryGenerator(TrajectorySettings(), VEHICLE)
+    elsewhere = fresh.generate(indices, fresh.world_model(world))
+    assert again.result.trajectory.samples == first.result.trajectory.samples
+    assert elsewhere.result.trajectory.samples == first.result.trajectory.samples
+    assert [item.cost for item in again.result.candidates] == [
+        item.cost for item in first.result.candidates
+    ]
+    last = first.result.trajectory.samples[-1]
+    assert math.dist(last.position_m, (55.0, 12.0, 0.0)) <= 0.3
+
+
+def test_the_seed_is_config():
+    world, indices = detour()
+    settings = msgspec.convert({"planner": {"random_seed": 7}}, TrajectorySettings)
+    seeded = TrajectoryGenerator(settings, VEHICLE)
+    first = seeded.generate(indices, seeded.world_model(world))
+    again = seeded.generate(indices, seeded.world_model(world))
+    assert first.result.verdict == "ok", first.result
+    assert again.result.trajectory.samples == first.result.trajectory.samples
+    # No direct Dubins curve gets through the gap, so the planners sampled: another seed,
+    # another trajectory.
+    default = generator().generate(indices, model(world))
+    assert default.result.trajectory.samples != first.result.trajectory.samples
