@@ -9,9 +9,14 @@ model (rasterising, distance transforms, FCL boxes) and is not counted. Prints p
 length by mode, time per request p50/p95/max (wall clock) and p95 in CPU time (without the
 time the process was preempted: the machine may be shared), candidates evaluated per second,
 feasible candidates, the winner's cost against the baseline (decision's grid path
-time-parametrised as it is, same limits, same cost), and the collision check throughput:
-poses/s of the evaluation's check (grid broad phase, FCL for the near poses) and of plain
-FCL on every pose; with the machine it ran on.
+time-parametrised as it is, same limits, same cost), the winner's cruise speeds (maximum and
+mean horizontal speed on the ground and in the air, the mean over the samples in motion) and
+the distance of its last sample from the goal, and the collision check throughput: poses/s
+of the evaluation's check (grid broad phase, FCL for the near poses) and of plain FCL on
+every pose; with the machine it ran on. The vehicle is ``deploy/vehicle.toml``. The motion
+indices' speed limits are ``--cruise-fraction`` (0.6, decision's default under issue 9) of
+the vehicle's limits, in place of the ones decision's plan carries (``--decision-speeds``
+keeps those: decision's old energy model sends 1.5 m/s driving, 1.0 m/s flying).
 
     .venv/bin/python bench/trajectory.py            # --quick: 5 requests, 2 routes
 """
@@ -28,9 +33,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import msgspec  # noqa: E402
 from machine import describe_machine  # noqa: E402
 
+from runtime.config import load_vehicle  # noqa: E402
 from schemas.planning import MotionIndices, PlanRequest  # noqa: E402
+from schemas.vehicle_description import VehicleDescription  # noqa: E402
 from schemas.world import Box, Cylinder, World, decode_world  # noqa: E402
 from services.decision.config import DecisionConfig  # noqa: E402
 from services.decision.planner import plan  # noqa: E402
@@ -104,31 +112,37 @@ def routes(quick: bool) -> list[Route]:
     return chosen
 
 
-def indices_for(world: World, start, goal) -> MotionIndices:  # type: ignore[no-untyped-def]
-    """Decision's hybrid plan as round-0 motion indices."""
+def indices_for(  # type: ignore[no-untyped-def]
+    world: World, start, goal, vehicle: VehicleDescription, cruise_fraction: float | None
+) -> MotionIndices:
+    """Decision's hybrid plan as round-0 motion indices; with ``cruise_fraction``, its
+    segments' speed limits are that fraction of the vehicle's."""
     result = plan(world, PlanRequest(start_m=start, goal_m=goal), DecisionConfig())
+    segments = result.segments
+    if cruise_fraction is not None:
+        limits = {
+            "drive": vehicle.ground.max_speed_m_s,
+            "fly": vehicle.air.max_horizontal_speed_m_s,
+        }
+        segments = [
+            msgspec.structs.replace(segment, speed_limit_m_s=cruise_fraction * limits[segment.mode])
+            for segment in segments
+        ]
     return MotionIndices(
         plan_id="bench",
         round=0,
-        segments=result.segments,
+        segments=segments,
         takeoff_points_m=result.takeoff_points_m,
         landing_points_m=result.landing_points_m,
     )
 
 
-def collision_rates(
-    model: WorldModel,
-    winner,
-    settings: TrajectorySettings,  # type: ignore[no-untyped-def]
-    repeats: int,
-) -> tuple[float, float]:
+def collision_rates(model: WorldModel, winner, repeats: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
     """Poses/s of the evaluation's collision check and of plain FCL on every pose."""
     counter = CollisionCounter()
     started = time.perf_counter()
     for _ in range(repeats):
-        first_collision(
-            winner, model.context, model.collision, model.moving, 0.0, settings, counter
-        )
+        first_collision(winner, model.context, model.collision, model.moving, 0.0, counter)
     checked = counter.poses / (time.perf_counter() - started)
     started = time.perf_counter()
     for _ in range(repeats):
@@ -138,24 +152,60 @@ def collision_rates(
     return checked, plain
 
 
+MOVING_M_S = 0.1
+"""Samples slower than this (m/s) are stops, not cruise, for the mean speeds."""
+
+
+def cruise_speeds(winner) -> str:  # type: ignore[no-untyped-def]
+    """``max/mean`` horizontal speed (m/s) on the ground and in the air, as table cells."""
+    horizontal = np.hypot(winner.velocity_m_s[:, 0], winner.velocity_m_s[:, 1])
+    cells = []
+    for in_mode in (~winner.is_air, winner.is_air):
+        moving = horizontal[in_mode & (horizontal > MOVING_M_S)]
+        cells.append(f"{moving.max():.1f}/{moving.mean():.1f}" if len(moving) else "-")
+    return " | ".join(cells)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="5 requests, river routes only")
     parser.add_argument("--requests", type=int, default=20, help="requests per route")
+    parser.add_argument(
+        "--cruise-fraction",
+        type=float,
+        default=0.6,
+        help="speed limits as this fraction of the vehicle's (default 0.6)",
+    )
+    parser.add_argument(
+        "--decision-speeds", action="store_true", help="keep the speed limits decision sends"
+    )
     arguments = parser.parse_args()
     requests = 5 if arguments.quick else arguments.requests
     settings = TrajectorySettings()
-    generator = TrajectoryGenerator(settings)
+    vehicle = load_vehicle()
+    generator = TrajectoryGenerator(settings, vehicle)
+    fraction = None if arguments.decision_speeds else arguments.cruise_fraction
     print("machine: " + describe_machine(["ompl", "casadi", "python-fcl", "numpy"]))
-    print(f"{requests} requests per route, {settings.planner.candidate_count} candidates each\n")
+    speeds = (
+        "decision's speed limits"
+        if fraction is None
+        else f"speed limits {fraction:g} of the vehicle's "
+        f"({fraction * vehicle.ground.max_speed_m_s:g} m/s driving, "
+        f"{fraction * vehicle.air.max_horizontal_speed_m_s:g} m/s flying)"
+    )
+    print(
+        f"{requests} requests per route, {settings.planner.candidate_count} candidates each, "
+        f"{speeds}\n"
+    )
     print(
         "| route | drive/fly m | request p50 ms | p95 ms | max ms | CPU p95 ms | candidates/s | "
         "feasible "
-        "| winner cost | baseline cost | winner/baseline | check poses/s | FCL poses/s |"
+        "| winner cost | baseline cost | winner/baseline | ground max/mean m/s "
+        "| air max/mean m/s | goal miss m | check poses/s | FCL poses/s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label, world, start, goal in routes(arguments.quick):
-        indices = indices_for(world, start, goal)
+        indices = indices_for(world, start, goal, vehicle, fraction)
         model = generator.world_model(world)
         generator.generate(indices, model)  # warm: solvers of this size, caches
         times, cpu_times, counts, feasible, costs = [], [], 0, [], []
@@ -176,10 +226,14 @@ def main() -> int:
             if winner_costs:
                 costs.append(min(winner_costs))
         baseline = baseline_candidate(indices, model.context)
-        baseline_cost = weighted_cost(cost_terms(baseline, model.context, settings), settings)
+        baseline_cost = weighted_cost(cost_terms(baseline, model.context), settings)
         assert outcome is not None
         winner = outcome.winner
-        checked, plain = collision_rates(model, winner, settings, 20) if winner else (0, 0)
+        checked, plain = collision_rates(model, winner, 20) if winner else (0, 0)
+        speeds = cruise_speeds(winner) if winner else "- | -"
+        # From the goal trajectory was given: the last point of the motion indices.
+        target = np.asarray(indices.segments[-1].points_m[-1])
+        miss = f"{np.linalg.norm(winner.position_m[-1] - target):.2f}" if winner else "-"
         milliseconds = np.array(times) * 1000.0
         drive = sum(s.length_m for s in indices.segments if s.mode == "drive")
         fly = sum(s.length_m for s in indices.segments if s.mode == "fly")
@@ -190,7 +244,8 @@ def main() -> int:
             f"{np.percentile(np.array(cpu_times) * 1000.0, 95):.0f} | "
             f"{counts / sum(times):.0f} | {np.median(feasible):.0f}/"
             f"{settings.planner.candidate_count} | {winner_cost:.1f} | {baseline_cost:.1f} | "
-            f"{winner_cost / baseline_cost:.2f} | {checked / 1000:.0f}k | {plain / 1000:.0f}k |"
+            f"{winner_cost / baseline_cost:.2f} | {speeds} | {miss} | "
+            f"{checked / 1000:.0f}k | {plain / 1000:.0f}k |"
         )
     return 0
 
