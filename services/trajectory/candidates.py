@@ -1,18 +1,22 @@
 """One kinodynamic candidate trajectory from decision's motion indices and one variant.
 
 A candidate realises every segment in order, carrying the vehicle's pose from one to the next
-so that position, velocity and heading are continuous at every joint:
+so that position, velocity and heading are continuous at every joint. Every limit, the body
+and the vertical phases are the ``VehicleDescription``'s (``Context.vehicle``):
 
-- drive: OMPL Dubins path in the corridor (minimum turning radius), curvature smoothed over
-  a steering window (a Dubins path switches curvature instantly, which no steering servo
-  can follow), then the CasADi minimum-time speed profile under speed, longitudinal and
-  lateral acceleration and steering-rate limits; the car stops at the end of a segment
-  (joints with flight are at rest);
+- drive: OMPL Dubins path in the corridor (the vehicle's minimum turning radius), curvature
+  smoothed over a steering window (a Dubins path switches curvature instantly, which no
+  steering servo can follow) and the smoothed path bent back onto the planner's end, then the
+  CasADi minimum-time speed profile under speed, longitudinal and lateral acceleration and
+  steering-rate limits; the car stops at the end of a segment, at its end point (joints with
+  flight are at rest);
 - fly: a vertical take-off phase at the take-off point, an OMPL R^3 path between the hover
-  points above take-off and landing, a vertical landing phase; the speed profile along the
+  points above take-off and landing (as far above the vertical phases as the climb needs to
+  stop, and the descent to start), a vertical landing phase; the speed profile along the
   whole flight gives the minimum time under speed and acceleration limits, then a CasADi
-  minimum-jerk QP tracks it (slowed by ``air_time_stretch``) under velocity, acceleration and
-  jerk limits, with the vertical phases pinned to their columns.
+  minimum-jerk QP tracks it (in ``air_time_stretch`` times that time, longer on retries)
+  under velocity, acceleration and jerk limits, with the vertical phases pinned to their
+  columns and the car above them while it moves sideways.
 
 Trajectory positions are the bottom centre of the vehicle's box (the ground contact point).
 """

@@ -3,9 +3,13 @@
 Drive segments are planned in OMPL's Dubins space (forward-only car, curvature bounded by the
 minimum turning radius), fly segments in R^3. The validity callbacks receive plain floats and
 return a Python ``bool`` (OMPL 2.0.1's nanobind bindings raise ``std::bad_cast`` on
-``numpy.bool_``). Every call has a time limit; a planner that finds no exact path in time is
-reported as ``PlannerTimeout``. ``oc.SST``/``oc.PDST`` have no Python constructor in 2.0.1,
-so the geometric planners (RRTConnect, RRT, KPIECE1, LBKPIECE1, BKPIECE1) are the menu.
+``numpy.bool_``). A valid direct motion (Dubins curve, straight line) is taken without
+planning; otherwise every call has a time limit, and a planner that finds no exact path in
+time is reported as ``PlannerTimeout``. Each call re-seeds OMPL's seed generator
+(``ou.RNG.setSeed``) and simplifies by a fixed number of vertex reductions instead of for a
+time, so the same call gives the same path. ``oc.SST``/``oc.PDST`` have no Python
+constructor in 2.0.1, so the geometric planners (RRTConnect, RRT, KPIECE1, LBKPIECE1,
+BKPIECE1) are the menu.
 """
 
 from __future__ import annotations
