@@ -566,7 +566,6 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
         end_hover[2] = max(
             top + stopping_m * air.landing_speed_m_s**2, air.minimum_cruise_altitude_m
         )
-    hover_height = min(start_hover[2], end_hover[2]) if is_takeoff or is_landing else top
     corridor_points = [tuple(position)] + [tuple(p) for p in segment.points_m]
     mask = memo.get(
         ("fly mask", number, variant.extra_clearance_m, _pose_key(position, 0.0)),
@@ -575,7 +574,7 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
             corridor_points,
             settings.planner.corridor_half_width_m,
             sphere + variant.extra_clearance_m,
-            min(air.minimum_cruise_altitude_m, hover_height),
+            air.minimum_cruise_altitude_m,
         ),
     )
     is_valid = mask.point_check(z_offset_m=half_height)
