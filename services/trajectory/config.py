@@ -72,10 +72,11 @@ class TimingSettings(Settings):
 
     ground_profile_points: Annotated[int, msgspec.Meta(ge=10, le=2000)] = 120
     air_knots: Annotated[int, msgspec.Meta(ge=10, le=400)] = 40
-    air_time_stretch: Annotated[float, msgspec.Meta(ge=0.5, le=5.0)] = 1.0
+    air_time_stretch: Annotated[float, msgspec.Meta(ge=1.0, le=5.0)] = 1.0
     """The jerk-limited flight first gets the minimum-time (speed and acceleration) duration
-    times this; the time the vertical phases' overlap with the cruise saves gives the jerk
-    room, so 1.0 is feasible for most flights."""
+    times this. The time the vertical phases' overlap with the cruise saves gives the jerk
+    room on a straight flight, so 1.0 is feasible there; flights with climbs and turns of
+    their own need a retry (half of the bench's flights)."""
     air_retry_stretch: Annotated[float, msgspec.Meta(gt=1.0, le=3.0)] = 1.1
     """Each retry of an infeasible flight QP multiplies its duration by this."""
     air_retries: Annotated[int, msgspec.Meta(ge=0, le=10)] = 4
