@@ -13,7 +13,10 @@ on the body, ``max(T⃗·v⃗, 0)`` (climb, drag and acceleration; descending re
 paid over the rotor drive's efficiency, plus the electronics.
 
 Take-off and landing: ``spin_up_s`` at hover power on the ground, then the vertical phase
-(``vertical_phase_height_m`` at the take-off or landing speed); on landing the same spin-down.
+(``vertical_phase_height_m`` at the take-off or landing speed, from rest to rest at the
+vertical acceleration limit); on landing the same spin-down. A flight's cruise is a
+rest-to-rest run at the horizontal acceleration limit, stretched by ``a / j`` for the jerk
+limit.
 
 The estimates for a planned path (``drive_estimate``, ``flight_estimate``) use the same power
 functions on a trapezoidal speed profile at the planner's cruise speeds, so a grid plan's
@@ -110,18 +113,30 @@ def hover_power_w(vehicle: VehicleDescription) -> float:
 
 
 def takeoff_estimate(vehicle: VehicleDescription) -> Estimate:
-    """Spin-up on the ground, then the vertical climb of the take-off phase."""
+    """Spin-up on the ground, then the vertical climb of the take-off phase, from rest to
+    rest at the take-off speed and the vertical acceleration limit."""
     air = vehicle.air
     climb = air_power_w(vehicle, (0.0, 0.0, air.takeoff_speed_m_s), (0.0, 0.0, 0.0))[0]
-    climb_s = air.vertical_phase_height_m / air.takeoff_speed_m_s
+    climb_s, _ = _trapezoid_time_s(
+        air.vertical_phase_height_m,
+        air.takeoff_speed_m_s,
+        air.max_vertical_acceleration_m_s2,
+        air.max_vertical_acceleration_m_s2,
+    )
     hover = hover_power_w(vehicle)
     return Estimate(hover * air.spin_up_s + float(climb) * climb_s, air.spin_up_s + climb_s)
 
 
 def landing_estimate(vehicle: VehicleDescription) -> Estimate:
-    """The vertical descent of the landing phase, then spin-down on the ground."""
+    """The vertical descent of the landing phase (rest to rest at the landing speed), then
+    spin-down on the ground."""
     air = vehicle.air
-    descent_s = air.vertical_phase_height_m / air.landing_speed_m_s
+    descent_s, _ = _trapezoid_time_s(
+        air.vertical_phase_height_m,
+        air.landing_speed_m_s,
+        air.max_vertical_acceleration_m_s2,
+        air.max_vertical_acceleration_m_s2,
+    )
     hover = hover_power_w(vehicle)
     return Estimate(hover * (descent_s + air.spin_up_s), descent_s + air.spin_up_s)
 
@@ -186,6 +201,9 @@ def flight_estimate(
         air.max_horizontal_acceleration_m_s2,
         air.max_horizontal_acceleration_m_s2,
     )
+    if horizontal_m > 0.0:
+        # The jerk limit stretches a rest-to-rest run by a/j (its S-curve ramps).
+        cruise_s += air.max_horizontal_acceleration_m_s2 / air.max_jerk_m_s3
     vertical_s = ascent_m / air.max_climb_speed_m_s + descent_m / air.max_descent_speed_m_s
     duration_s = max(cruise_s, vertical_s)
     mean_speed = horizontal_m / duration_s if duration_s > 0.0 else 0.0

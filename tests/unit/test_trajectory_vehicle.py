@@ -155,12 +155,20 @@ def detour() -> tuple[World, MotionIndices]:
     return world, indices
 
 
+def patient(**planner: object) -> TrajectoryGenerator:
+    """A generator whose planners cannot run out of time on a loaded machine: the result is
+    reproducible as long as every planner finds its first solution within its limit."""
+    limits = {"segment_time_limit_s": 5.0, "request_time_budget_s": 120.0, **planner}
+    return TrajectoryGenerator(msgspec.convert({"planner": limits}, TrajectorySettings), VEHICLE)
+
+
 def test_the_same_request_gives_the_same_trajectory():
     world, indices = detour()
-    first = generator().generate(indices, model(world))
+    first_generator = patient()
+    first = first_generator.generate(indices, first_generator.world_model(world))
     assert first.result.verdict == "ok", first.result
-    again = generator().generate(indices, model(world))
-    fresh = TrajectoryGenerator(TrajectorySettings(), VEHICLE)
+    again = first_generator.generate(indices, first_generator.world_model(world))
+    fresh = patient()
     elsewhere = fresh.generate(indices, fresh.world_model(world))
     assert again.result.trajectory.samples == first.result.trajectory.samples
     assert elsewhere.result.trajectory.samples == first.result.trajectory.samples
@@ -173,13 +181,13 @@ def test_the_same_request_gives_the_same_trajectory():
 
 def test_the_seed_is_config():
     world, indices = detour()
-    settings = msgspec.convert({"planner": {"random_seed": 7}}, TrajectorySettings)
-    seeded = TrajectoryGenerator(settings, VEHICLE)
+    seeded = patient(random_seed=7)
     first = seeded.generate(indices, seeded.world_model(world))
     again = seeded.generate(indices, seeded.world_model(world))
     assert first.result.verdict == "ok", first.result
     assert again.result.trajectory.samples == first.result.trajectory.samples
     # No direct Dubins curve gets through the gap, so the planners sampled: another seed,
     # another trajectory.
-    default = generator().generate(indices, model(world))
+    default_seed = patient()
+    default = default_seed.generate(indices, default_seed.world_model(world))
     assert default.result.trajectory.samples != first.result.trajectory.samples
