@@ -23,8 +23,8 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from landlib.geodesy import enu_to_geodetic  # noqa: E402
 from services.sim.copter import CommandResult, SimulatedCopter  # noqa: E402
-from services.sim.geodesy import enu_to_geodetic  # noqa: E402
 
 _STREAM_MESSAGES = {
     # REQUEST_DATA_STREAM stream id -> the messages ArduPilot puts in it.

@@ -13,6 +13,7 @@ import math
 import msgspec
 import numpy as np
 
+from landlib.geodesy import enu_to_geodetic
 from landlib.world import Grid
 from schemas.base import Positive, PositiveInteger
 from schemas.sensors import (
@@ -23,7 +24,6 @@ from schemas.sensors import (
     MagnetometerReading,
     UltrasonicRanges,
 )
-from services.sim.geodesy import enu_to_geodetic
 from services.sim.physics import GRAVITY_M_S2, VehicleStateVector
 
 _EARTH_FIELD_ENU_UT = np.array([0.0, 33.0, -35.0])

@@ -15,6 +15,7 @@ from typing import Literal
 
 import msgspec
 
+from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC, GeodesyError, check_origin
 from landlib.vcu_dbc import VcuDatabase
 from landlib.world import Grid, rasterise
 from runtime.clock import SimulationClock
@@ -23,7 +24,6 @@ from schemas.vehicle import VehicleState
 from schemas.world import World, WorldError, decode_world
 from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
 from services.sim.copter import AutopilotSettings, SimulatedCopter
-from services.sim.geodesy import DEFAULT_ORIGIN
 from services.sim.mavlink_autopilot import MavlinkAutopilot
 from services.sim.physics import Physics, VehicleParameters
 from services.sim.sensors import SensorNoise, SensorSuite
@@ -82,7 +82,11 @@ class Simulation:
             )
         except ValueError as error:
             raise SimulatorError(str(error)) from None
-        origin = self.world.origin_geodetic or DEFAULT_ORIGIN
+        origin = self.world.origin_geodetic or DEFAULT_ORIGIN_GEODETIC
+        try:
+            check_origin(origin)
+        except GeodesyError as error:
+            raise SimulatorError(f"world {self.world.name!r}: {error}") from None
         self.sensors = SensorSuite(settings.sensors, self.grid, origin)
         self.copter = SimulatedCopter(settings.autopilot, self.physics, boot_s=0.0)
         self.vcu = SimulatedVcu(VcuDatabase(), settings.vehicle)

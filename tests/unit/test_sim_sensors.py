@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
+from landlib.geodesy import geodetic_to_enu
 from landlib.world import rasterise
 from schemas.world import decode_world
-from services.sim.geodesy import enu_to_geodetic
 from services.sim.physics import GRAVITY_M_S2, VehicleStateVector
 from services.sim.sensors import SensorNoise, SensorSuite
 
@@ -31,10 +29,15 @@ def _state(x: float = 10.0, y: float = 10.0, z: float = 0.0) -> VehicleStateVect
 def test_gps_is_the_geodetic_truth_plus_noise() -> None:
     suite = _suite(gps_position_m=0.5)
     fixes = [suite.gps(1.0, _state()) for _ in range(400)]
-    latitude, longitude, _ = enu_to_geodetic((10.0, 10.0, 0.0), ORIGIN)
-    north_error_m = [(fix.latitude_deg - latitude) * math.pi / 180 * 6_378_137.0 for fix in fixes]
-    assert abs(float(np.mean(north_error_m))) < 0.1
-    assert float(np.std(north_error_m)) == pytest.approx(0.5, rel=0.15)
+    positions_m = [
+        geodetic_to_enu((fix.latitude_deg, fix.longitude_deg, fix.altitude_m), ORIGIN)
+        for fix in fixes
+    ]
+    north_error_m = [position_m[1] - 10.0 for position_m in positions_m]
+    east_error_m = [position_m[0] - 10.0 for position_m in positions_m]
+    for error_m in (north_error_m, east_error_m):
+        assert abs(float(np.mean(error_m))) < 0.1
+        assert float(np.std(error_m)) == pytest.approx(0.5, rel=0.15)
     assert fixes[0].fix_type == 3
 
 

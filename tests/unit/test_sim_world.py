@@ -36,6 +36,15 @@ def test_start_outside_drivable_ground_is_refused(tmp_path: Path) -> None:
         Simulation(SimulatorSettings(world_path=str(path), start_m=(20.0, 20.0)))
 
 
+def test_world_placed_on_a_pole_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "pole.json"
+    path.write_text(
+        '{"name":"x","size_m":[10,10,10],"resolution_m":1.0,"origin_geodetic":[90,0,0]}'
+    )
+    with pytest.raises(SimulatorError, match="world 'x': origin_geodetic latitude must be in"):
+        Simulation(SimulatorSettings(world_path=str(path)))
+
+
 def test_slcan_line_round_trip_and_errors() -> None:
     line = format_frame_line(0x100, bytes(range(8)))
     assert line == b"t10080001020304050607\r"
