@@ -4,6 +4,10 @@ Payloads are JSON from msgspec structs. A payload that fails to decode never rea
 service: a query gets ``reply_err`` ``{"error": code, "detail": text}``, a subscription counts
 it (``counters["decode_errors"]``) and logs it. Callbacks that raise are caught, counted and
 logged too: an error in one message never kills the session's threads.
+
+Streams (a fixed rate) are published inline with congestion control DROP; event topics (rate
+0) with BLOCK, through the bus's ``EventQueue`` so that a blocked put never stalls the
+caller's loop (``runtime.event_queue``).
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ from typing import Any, TypeVar
 import msgspec
 import zenoh
 
-from runtime.config import BusConfig
+from runtime.config import DEFAULT_EVENT_QUEUE_CAPACITY, BusConfig
+from runtime.event_queue import EventQueue
 from runtime.logging import EventLogger
 from schemas.base import Message
 from schemas.interfaces import HARNESS_SUBSCRIBES, ServiceInterface
@@ -25,6 +30,9 @@ from schemas.topics import Query, Topic
 
 MessageType = TypeVar("MessageType", bound=Message)
 ReplyType = TypeVar("ReplyType", bound=Message)
+
+EVENT_FLUSH_TIMEOUT_S = 2.0
+"""How long ``Bus.close`` keeps publishing queued events before it abandons them."""
 
 
 class RequestError(Exception):
@@ -83,11 +91,17 @@ def open_session(bus: BusConfig) -> zenoh.Session:
 
 
 class Publisher:
-    """Publishes one topic's messages, encoded through the registry."""
+    """Publishes one topic's messages, encoded through the registry.
 
-    def __init__(self, publisher: Any, topic: Topic) -> None:
+    With an ``event_queue`` (event topics) ``put`` hands the encoded message to it and
+    returns at once; without one (streams) it publishes inline.
+    """
+
+    def __init__(self, publisher: Any, topic: Topic, event_queue: EventQueue | None) -> None:
         self._publisher = publisher
         self._topic = topic
+        self._event_queue = event_queue
+        self._key = str(publisher.key_expr)
 
     def put(self, message: Message) -> None:
         """Publish ``message``; it must be of the topic's message type."""
@@ -96,14 +110,19 @@ class Publisher:
                 f"{self._topic.key_template} carries {self._topic.message_type.__name__}, "
                 f"not {type(message).__name__}"
             )
-        self._publisher.put(msgspec.json.encode(message))
+        payload = msgspec.json.encode(message)
+        if self._event_queue is None:
+            self._publisher.put(payload)
+        else:
+            self._event_queue.submit(self._key, self._publisher.put, payload)
 
 
 class Bus:
     """One service's typed view of its zenoh session; ``close`` releases everything.
 
-    ``counters`` holds what was dropped (``decode_errors``, ``handler_errors``), for the
-    status heartbeat.
+    ``counters`` holds what was dropped (``decode_errors``, ``handler_errors``) and the event
+    queue's counts, for the status heartbeat; ``faults()`` the bus's alarms. It owns the
+    event queue's thread (``event_queue_capacity`` events) and ends it in ``close``.
     """
 
     def __init__(
@@ -113,6 +132,7 @@ class Bus:
         log: EventLogger,
         allow_simulation_topics: bool = False,
         interface: ServiceInterface | None = None,
+        event_queue_capacity: int = DEFAULT_EVENT_QUEUE_CAPACITY,
     ) -> None:
         self.session = session
         self.vehicle_id = vehicle_id
@@ -126,6 +146,7 @@ class Bus:
         self._counter_lock = threading.Lock()
         self._declared: list[Any] = []
         self._closed = False
+        self.event_queue = EventQueue(event_queue_capacity, log, self.count, self.record_highest)
 
     @classmethod
     def open(
@@ -137,7 +158,14 @@ class Bus:
         interface: ServiceInterface | None = None,
     ) -> Bus:
         """Open a session for ``bus`` and wrap it; with an ``interface``, only its keys."""
-        return cls(open_session(bus), vehicle_id, log, allow_simulation_topics, interface)
+        return cls(
+            open_session(bus),
+            vehicle_id,
+            log,
+            allow_simulation_topics,
+            interface,
+            bus.event_queue_capacity,
+        )
 
     def __enter__(self) -> Bus:
         return self
@@ -149,6 +177,15 @@ class Bus:
         """Add ``amount`` to counter ``name`` (thread-safe)."""
         with self._counter_lock:
             self.counters[name] = self.counters.get(name, 0) + amount
+
+    def record_highest(self, name: str, value: int) -> None:
+        """Raise counter ``name`` to ``value`` if it is lower (thread-safe)."""
+        with self._counter_lock:
+            self.counters[name] = max(self.counters.get(name, value), value)
+
+    def faults(self) -> list[str]:
+        """The bus's current alarms (an event queue that filled), for the status heartbeat."""
+        return self.event_queue.faults()
 
     def _check_topic(self, topic: Topic) -> None:
         if topic.is_simulation_only and not self.allow_simulation_topics:
@@ -180,11 +217,11 @@ class Bus:
         self._check_topic(topic)
         self._declare_use("publishes", topic)
         # Event topics (rate 0: a trajectory, a task command, a mode request) are never
-        # dropped under congestion; streams at a fixed rate drop a stale sample instead of
-        # blocking their loop, since the next one supersedes it.
-        congestion = (
-            zenoh.CongestionControl.BLOCK if topic.rate_hz == 0.0 else zenoh.CongestionControl.DROP
-        )
+        # dropped under congestion, and go through the event queue so that their blocking put
+        # never stalls the caller; streams at a fixed rate drop a stale sample instead, since
+        # the next one supersedes it.
+        is_event = topic.rate_hz == 0.0
+        congestion = zenoh.CongestionControl.BLOCK if is_event else zenoh.CongestionControl.DROP
         publisher = self.session.declare_publisher(
             topic.key(self.vehicle_id),
             encoding=zenoh.Encoding(topic.encoding),
@@ -192,7 +229,7 @@ class Bus:
             reliability=zenoh.Reliability.RELIABLE,
         )
         self._declared.append(publisher)
-        return Publisher(publisher, topic)
+        return Publisher(publisher, topic, self.event_queue if is_event else None)
 
     def subscribe(
         self, topic: Topic, callback: Callable[[Any], None], key: str | None = None
@@ -277,10 +314,12 @@ class Bus:
         return token
 
     def close(self) -> None:
-        """Undeclare everything and close the session (idempotent)."""
+        """Publish the queued events (for up to ``EVENT_FLUSH_TIMEOUT_S``), undeclare
+        everything, close the session and end the event thread (idempotent)."""
         if self._closed:
             return
         self._closed = True
+        self.event_queue.close(EVENT_FLUSH_TIMEOUT_S)
         for entity in reversed(self._declared):
             try:
                 entity.undeclare()
@@ -288,6 +327,8 @@ class Bus:
                 pass
         self._declared.clear()
         self.session.close()
+        if not self.event_queue.join(EVENT_FLUSH_TIMEOUT_S):
+            self.log.error("event thread still in a zenoh put after the session closed")
 
 
 def request_on(

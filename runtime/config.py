@@ -31,6 +31,10 @@ else:
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|udp|tls|quic)/[^\s]+:[0-9]{1,5}$")]
 
 
+DEFAULT_EVENT_QUEUE_CAPACITY = 512
+"""Over 5 s (zenoh's longest blocking put before it closes a link) at 100 events/s."""
+
+
 class BusConfig(Settings):
     """How a process reaches the bus.
 
@@ -46,6 +50,10 @@ class BusConfig(Settings):
     connect_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 10.0
     lease_s: Annotated[float, msgspec.Meta(ge=0.5, le=60.0)] = 2.0
     """How long the router waits for a silent peer before dropping it (and its tokens)."""
+    event_queue_capacity: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = (
+        DEFAULT_EVENT_QUEUE_CAPACITY
+    )
+    """Events (rate-0 topics) that may wait to be published before a publisher has to wait."""
 
 
 class ServiceConfig(Settings):

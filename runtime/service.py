@@ -95,13 +95,16 @@ class ServiceContext(Generic[ConfigType]):
         if now < self._next_heartbeat_s:
             return
         self._next_heartbeat_s = now + 1.0 / self.config.status_rate_hz
+        bus_faults = self.bus.faults()
         with self._status_lock:
+            # A bus alarm (an event queue that filled) degrades a service that is otherwise ok.
+            state: State = "degraded" if bus_faults and self._state == "ok" else self._state
             status = ServiceStatus(
                 service=self.name,
                 stamp_s=self.clock.now_s(),
-                state=self._state,
+                state=state,
                 detail=self._detail,
-                faults=self._faults,
+                faults=self._faults + bus_faults,
                 counters=dict(self.bus.counters) | self._counters,
                 uptime_s=now - self._started_s,
                 declared=self.bus.declared_keys(),

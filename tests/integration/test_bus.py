@@ -3,19 +3,31 @@
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
 
 import msgspec
 import pytest
+import zenoh
 
-from runtime.bus import Bus, QueryFailed, RequestError, SimulationOnlyError, UndeclaredKeyError
-from runtime.config import BusConfig
+from runtime.bus import (
+    Bus,
+    QueryFailed,
+    RequestError,
+    SimulationOnlyError,
+    UndeclaredKeyError,
+    open_session,
+)
+from runtime.clock import MonotonicClock
+from runtime.config import BusConfig, ServiceConfig
 from runtime.logging import EventLogger
+from runtime.service import ServiceContext
 from schemas import topics
 from schemas.interfaces import INTERFACES
 from schemas.planning import PathLength, PlanRequest, PlanResult, TaskCommand
 from schemas.status import ServiceStatus
 from tests.conftest import wait_until
+from tests.vehicle_support import VEHICLE
 
 
 @pytest.fixture
@@ -172,8 +184,6 @@ def test_a_service_bus_refuses_keys_its_interface_does_not_declare(router_endpoi
 
 
 def test_event_topics_are_never_dropped_and_streams_may_be(bus_pair: tuple[Bus, Bus]) -> None:
-    import zenoh
-
     sender, receiver = bus_pair
     seen: dict[str, zenoh.CongestionControl] = {}
 
@@ -192,3 +202,147 @@ def test_event_topics_are_never_dropped_and_streams_may_be(bus_pair: tuple[Bus, 
     )
     assert seen[topics.DECISION_TASK.key("car1")] == zenoh.CongestionControl.BLOCK
     assert seen[topics.status_topic("test").key("car1")] == zenoh.CongestionControl.DROP
+
+
+class StalledSubscriber:
+    """A subscriber of ``topic`` in ``bus``'s own session whose callback blocks until released.
+
+    Declared with a direct callback, zenoh runs it inside the publishing ``put``: while it
+    blocks, so does every put of the topic, as a put with congestion control BLOCK waits on a
+    link whose buffers are full.
+    """
+
+    def __init__(self, bus: Bus, topic: topics.Topic, stall_s: float = 5.0) -> None:
+        self.release = threading.Event()
+        self.received: list[TaskCommand] = []
+        self.timed_out = False
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            # Bounded, so that a put that does wait for it fails the test instead of hanging it.
+            if not self.release.wait(stall_s):
+                self.timed_out = True
+            self.received.append(msgspec.json.decode(sample.payload.to_bytes(), type=TaskCommand))
+
+        self._subscriber = bus.session.declare_subscriber(
+            topic.key(bus.vehicle_id), zenoh.handlers.Callback(on_sample, indirect=False)
+        )
+
+    def close(self) -> None:
+        self.release.set()
+        self._subscriber.undeclare()
+
+
+PROBE = TaskCommand(action="replan", reason="probe", stamp_s=0.0)
+
+
+def _probe_until_routed(sender: Bus, received: list[TaskCommand]) -> None:
+    publisher = sender.publisher(topics.DECISION_TASK)
+    wait_until(lambda: publisher.put(PROBE) or received, 10.0, "the route to the receiver")
+
+
+def _events(received: list[TaskCommand]) -> list[TaskCommand]:
+    """What arrived, without the probes (some may still be arriving)."""
+    return [message for message in received if message != PROBE]
+
+
+def test_a_stalled_subscriber_never_stalls_a_50_hz_publishing_loop(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    sender, receiver = bus_pair
+    received: list[TaskCommand] = []
+    receiver.subscribe(topics.DECISION_TASK, received.append)
+    _probe_until_routed(sender, received)
+    publisher = sender.publisher(topics.DECISION_TASK)
+    wait_until(lambda: sender.event_queue.depth == 0, 10.0, "the probes to be sent")
+    stalled = StalledSubscriber(sender, topics.DECISION_TASK)
+    try:
+        period_s, count = 0.02, 50
+        events = [
+            TaskCommand(action="replan", reason=f"event {number}", stamp_s=float(number))
+            for number in range(count)
+        ]
+        put_s: list[float] = []
+        started_s: list[float] = []
+        pacing = threading.Event()  # never set: its wait is the loop's sleep to the next period
+        next_s = time.perf_counter()
+        for event in events:
+            started_s.append(time.perf_counter())
+            publisher.put(event)
+            put_s.append(time.perf_counter() - started_s[-1])
+            assert put_s[-1] < 0.005, f"put of {event.reason} took {put_s[-1]:.3f} s"
+            next_s += period_s
+            pacing.wait(max(0.0, next_s - time.perf_counter()))
+        # The first event is still held in the stalled callback, the rest wait behind it.
+        assert sender.event_queue.depth == count
+        assert len(_events(received)) <= 1
+        stalled.release.set()
+        wait_until(lambda: len(_events(received)) == count, 20.0, "every event at the receiver")
+        wait_until(lambda: len(stalled.received) == count, 20.0, "every event at the stalled one")
+    finally:
+        stalled.close()
+    periods_s = [later - earlier for earlier, later in zip(started_s, started_s[1:], strict=False)]
+    mean_period_s = sum(periods_s) / len(periods_s)
+    print(
+        f"put max {max(put_s) * 1e3:.3f} ms; period mean {mean_period_s * 1e3:.2f} ms, "
+        f"min {min(periods_s) * 1e3:.2f} ms, max {max(periods_s) * 1e3:.2f} ms"
+    )
+    assert not stalled.timed_out
+    assert mean_period_s == pytest.approx(period_s, abs=0.002)
+    assert max(periods_s) < 2 * period_s
+    assert _events(received) == events and stalled.received == events
+    assert sender.counters["event_queue_depth_max"] == count
+    assert sender.counters["event_queue_full"] == 0 and sender.faults() == []
+
+
+def test_a_full_event_queue_makes_the_caller_wait_and_is_a_fault_in_the_status(
+    router_endpoint: str,
+) -> None:
+    config = ServiceConfig(bus=BusConfig(connect=(router_endpoint,)), status_rate_hz=50.0)
+    log = EventLogger("test-full")
+    with (
+        Bus(open_session(config.bus), "car1", log, event_queue_capacity=4) as sender,
+        Bus.open(config.bus, "car1", EventLogger("test-status")) as watcher,
+    ):
+        statuses: list[ServiceStatus] = []
+        received: list[TaskCommand] = []
+        watcher.subscribe(topics.status_topic("full"), statuses.append)
+        watcher.subscribe(topics.DECISION_TASK, received.append)
+        _probe_until_routed(sender, received)
+        context = ServiceContext(
+            "full", config, VEHICLE, sender, MonotonicClock(), log, threading.Event()
+        )
+        publisher = sender.publisher(topics.DECISION_TASK)
+        wait_until(lambda: sender.event_queue.depth == 0, 10.0, "the probes to be sent")
+        stalled = StalledSubscriber(sender, topics.DECISION_TASK)
+        events = [
+            TaskCommand(action="terminate", reason=f"event {number}", stamp_s=float(number))
+            for number in range(6)
+        ]
+        try:
+            for event in events[:4]:
+                publisher.put(event)
+            caller = threading.Thread(target=lambda: [publisher.put(e) for e in events[4:]])
+            caller.start()
+            wait_until(lambda: sender.counters["event_queue_full"] == 1, 10.0, "a full queue")
+            assert caller.is_alive()  # the fifth event waits for room: nothing is dropped
+            fault = "event queue filled (4): 4 events waiting to be published"
+            wait_until(
+                lambda: context.heartbeat() or (statuses and fault in statuses[-1].faults),
+                10.0,
+                "the fault in the status",
+            )
+            assert statuses[-1].state == "degraded"
+            assert statuses[-1].counters["event_queue_full"] == 1
+            stalled.release.set()
+            caller.join(10.0)
+            assert not caller.is_alive() and not stalled.timed_out
+            wait_until(lambda: len(_events(received)) == 6, 10.0, "every event at the receiver")
+            assert _events(received) == events
+            wait_until(
+                lambda: context.heartbeat() or (statuses and statuses[-1].state == "ok"),
+                10.0,
+                "the fault to clear once the queue drained",
+            )
+            assert statuses[-1].faults == []
+        finally:
+            stalled.close()
