@@ -1,16 +1,18 @@
 """Benchmark of ground tracking: the LTV-MPC against pure pursuit on the standard route.
 
 Both controllers run in the same process, through the same execution code as the service
-(``services.control.execution``), at 50 Hz, on the same plant: the kinematic bicycle with
-actuator lag of ``services.control.plant``, deliberately *not* equal to the MPC's model
-(steering lag 0.2 s instead of 0.15 s, speed lag 0.5 s instead of 0.4 s) and with the
-command applied one control cycle late (bus and CAN latency). Prints per controller: MPC
+(``services.control.execution``), at 50 Hz, for the vehicle of ``deploy/vehicle.toml``, on
+the same plant: the kinematic bicycle with actuator lag of ``services.control.plant``,
+deliberately *not* equal to the MPC's model (steering lag 0.2 s instead of the description's
+0.15 s, speed lag 0.5 s instead of 0.4 s) and with the command applied one control cycle late
+(bus and CAN latency). Prints per controller: MPC
 solve time p50/p95/max (wall clock, the whole solve: linearisation, QP update, OSQP) and
 its p95 in CPU time (without the time the process was preempted), the
 whole control step p50/p95, RMS and max cross-track error, distance to the goal at the end,
 and the time to finish, with the machine it ran on.
 
-    .venv/bin/python bench/control.py            # also: --laps N (repeat the route N times)
+    .venv/bin/python bench/control.py     # also: --laps N (repeat the route N times),
+                                          # --max-speed V (the route's cruise, m/s)
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ sys.path.insert(0, str(ROOT))
 import msgspec  # noqa: E402
 from machine import describe_machine  # noqa: E402
 
+from runtime.config import load_vehicle  # noqa: E402
+from schemas.vehicle_description import VehicleDescription  # noqa: E402
 from services.control.config import ControlConfig  # noqa: E402
 from services.control.execution import Executor  # noqa: E402
 from services.control.plant import STANDARD_ROUTE, BicyclePlant, route_trajectory  # noqa: E402
@@ -40,14 +44,22 @@ PLANT_STEERING_LAG_S = 0.2
 """The bench plant's lags (s): deliberately not the MPC model's (0.4 s, 0.15 s)."""
 
 
-def run(controller: str, laps: int) -> dict[str, float]:
+def run(
+    vehicle: VehicleDescription, controller: str, laps: int, max_speed_m_s: float
+) -> dict[str, float]:
     """Drive the standard route ``laps`` times with ``controller``; the numbers."""
     config = msgspec.structs.replace(ControlConfig(), ground_controller=controller)
-    executor = Executor(config)
-    trajectory = route_trajectory(STANDARD_ROUTE * laps)
+    executor = Executor(config, vehicle)
+    trajectory = route_trajectory(
+        STANDARD_ROUTE * laps,
+        max_speed_m_s=max_speed_m_s,
+        max_lateral_acceleration_m_s2=vehicle.ground.max_lateral_acceleration_m_s2,
+    )
     executor.set_trajectory(trajectory)
-    plant = BicyclePlant(
-        speed_time_constant_s=PLANT_SPEED_LAG_S, steering_time_constant_s=PLANT_STEERING_LAG_S
+    plant = BicyclePlant.of(
+        vehicle,
+        speed_time_constant_s=PLANT_SPEED_LAG_S,
+        steering_time_constant_s=PLANT_STEERING_LAG_S,
     )
     pending = (0.0, 0.0)
     errors: list[float] = []
@@ -92,14 +104,21 @@ def run(controller: str, laps: int) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--laps", type=int, default=3, help="repeat the route this many times")
+    parser.add_argument(
+        "--max-speed", type=float, default=9.0, help="the route's cruise speed (m/s)"
+    )
     arguments = parser.parse_args()
+    vehicle = load_vehicle()
     print("machine: " + describe_machine(["numpy", "casadi", "osqp"]))
     length = sum(length for length, _ in STANDARD_ROUTE) * arguments.laps
-    limits = ControlConfig().vehicle
+    limits = vehicle.ground
     print(
         f"route: standard route x{arguments.laps} ({length:.0f} m; straights, R 15/10/8 m "
-        f"turns, S-bend), 50 Hz, plant lags {PLANT_SPEED_LAG_S}/{PLANT_STEERING_LAG_S} s vs "
-        f"model {limits.speed_time_constant_s}/{limits.steering_time_constant_s} s, "
+        f"turns, S-bend) at up to {arguments.max_speed} m/s and "
+        f"{limits.max_lateral_acceleration_m_s2} m/s² lateral, vehicle {vehicle.name} "
+        f"(wheelbase {vehicle.body.wheelbase_m} m, steering ±{limits.max_steering_rad} rad), "
+        f"50 Hz, plant lags {PLANT_SPEED_LAG_S}/{PLANT_STEERING_LAG_S} s vs "
+        f"model {limits.motor_time_constant_s}/{limits.steering_time_constant_s} s, "
         "1 cycle latency"
     )
     header = (
@@ -111,7 +130,7 @@ def main() -> None:
     print(header)
     print("|" + "---|" * (header.count("|") - 1))
     for controller in ("mpc", "pure_pursuit"):
-        r = run(controller, arguments.laps)
+        r = run(vehicle, controller, arguments.laps, arguments.max_speed)
         print(
             f"| {controller} | {r['cycles']:.0f} | {solve(r['solve_p50_ms'])} | "
             f"{solve(r['solve_p95_ms'])} | {solve(r['solve_max_ms'])} | "

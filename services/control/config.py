@@ -1,8 +1,10 @@
 """Control's config: the mode gate, the ground MPC, air tracking, transitions, execution.
 
-Every value has its unit in the name; the defaults match the simulated vehicle
-(``services/sim/physics.py``: wheelbase 2.6 m, steering ±0.6 rad at 0.8 rad/s with a
-0.15 s lag, 3 m/s², motor lag 0.4 s).
+Only tuning lives here (weights, horizons, timeouts, the gate's ramp): the MPC's model
+(wheelbase, actuator lags) and every limit it, pure pursuit and the command shaper respect
+(speed, acceleration, deceleration, braking, steering and its rate) come from the vehicle
+description (``deploy/vehicle.toml``, design §11), which the service receives as
+``context.vehicle``. Every value has its unit in the name.
 """
 
 from __future__ import annotations
@@ -16,23 +18,6 @@ from runtime.config import ServiceConfig, Settings
 PositiveSeconds = Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)]
 PositiveMetres = Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)]
 Weight = Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
-
-
-class VehicleLimits(Settings):
-    """What the wheels can do; the MPC, pure pursuit and the command shaper respect it."""
-
-    wheelbase_m: Annotated[float, msgspec.Meta(gt=0.1, le=20.0)] = 2.6
-    max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 10.0
-    max_reverse_speed_m_s: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] = 0.0
-    max_acceleration_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 2.5
-    max_braking_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 6.0
-    """What full brake adds to the motor's deceleration (m/s²): the stop supervisor's reserve."""
-    max_steering_rad: Annotated[float, msgspec.Meta(gt=0.0, le=0.7)] = 0.6
-    max_steering_rate_rad_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.8
-    speed_time_constant_s: PositiveSeconds = 0.4
-    """First-order lag (s) from target speed to speed, as the MPC's model assumes."""
-    steering_time_constant_s: PositiveSeconds = 0.15
-    """First-order lag (s) from steering command to steering angle."""
 
 
 class GroundMpcSettings(Settings):
@@ -54,6 +39,10 @@ class GroundMpcSettings(Settings):
     max_iterations: Annotated[int, msgspec.Meta(ge=10, le=100000)] = 4000
     tolerance: Annotated[float, msgspec.Meta(gt=0.0, le=0.1)] = 1e-3
     """OSQP's absolute and relative tolerance: 1e-3 is centimetres and milliradians here."""
+    is_reverse_allowed: bool = False
+    """Whether the MPC may command reverse speeds (down to the vehicle's
+    ``max_reverse_speed_m_s``). Off: trajectories drive forwards, and a controller that
+    reverses to make up a longitudinal error would stop and restart the car."""
 
 
 class PurePursuitSettings(Settings):
@@ -92,8 +81,9 @@ class GateSettings(Settings):
     reengage_steering_rate_rad_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.2
     reengage_air_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 1.0
     """How fast (m/s) the air setpoint may move from where the vehicle is, while ramping."""
-    manual_max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 5.0
-    """Full RC throttle as a target speed (m/s) when driving manually."""
+    manual_full_throttle_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 5.0
+    """Full RC throttle as a target speed (m/s) when driving manually (a tuning value, kept
+    below the vehicle's ``max_speed_m_s``, which the command is also clipped to)."""
 
 
 class TransitionSettings(Settings):
@@ -146,10 +136,9 @@ class ControlConfig(ServiceConfig):
     state_source: Literal["perception", "simulation_truth"] = "perception"
     ground_controller: Literal["mpc", "pure_pursuit"] = "mpc"
     ground_rate_hz: Annotated[float, msgspec.Meta(ge=20.0, le=200.0)] = 50.0
-    vehicle: VehicleLimits = msgspec.field(default_factory=VehicleLimits)
     mpc: GroundMpcSettings = msgspec.field(default_factory=GroundMpcSettings)
     pure_pursuit: PurePursuitSettings = msgspec.field(default_factory=PurePursuitSettings)
-    air: AirSettings = msgspec.field(default_factory=AirSettings)
+    air_tracking: AirSettings = msgspec.field(default_factory=AirSettings)
     gate: GateSettings = msgspec.field(default_factory=GateSettings)
     transitions: TransitionSettings = msgspec.field(default_factory=TransitionSettings)
     execution: ExecutionSettings = msgspec.field(default_factory=ExecutionSettings)

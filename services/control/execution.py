@@ -24,6 +24,7 @@ import numpy as np
 
 from schemas.planning import Progress, TaskCommand, Trajectory
 from schemas.vehicle import FlightCommand, FlightSetpoint, GroundCommand, VehicleState
+from schemas.vehicle_description import VehicleDescription
 from services.control.air_tracking import air_setpoint
 from services.control.config import ControlConfig
 from services.control.ground_mpc import GroundMpc, MpcResult
@@ -83,13 +84,13 @@ def _point(values: np.ndarray) -> tuple[float, float, float]:
 
 
 class Executor:
-    """Follows trajectories with the ground controller of ``config`` and air setpoints."""
+    """Follows trajectories with the ground controller of ``config`` and air setpoints, for
+    ``vehicle`` (the MPC's model, the controllers' and the stop supervisor's limits)."""
 
-    def __init__(self, config: ControlConfig) -> None:
+    def __init__(self, config: ControlConfig, vehicle: VehicleDescription) -> None:
         self.config = config
-        self.mpc = (
-            GroundMpc(config.vehicle, config.mpc) if config.ground_controller == "mpc" else None
-        )
+        self.vehicle = vehicle
+        self.mpc = GroundMpc(vehicle, config.mpc) if config.ground_controller == "mpc" else None
         self.reference: TrajectoryReference | None = None
         self._pending: TrajectoryReference | None = None
         self.phase: Phase = "idle"
@@ -294,9 +295,9 @@ class Executor:
             return 0.0
         if is_past_end:
             return 1.0
-        limits = self.config.vehicle
+        limits = self.vehicle.ground
         needed = speed_m_s**2 / (2.0 * max(distance_m, 0.05))
-        extra = needed - STOP_MOTOR_SHARE * limits.max_acceleration_m_s2
+        extra = needed - STOP_MOTOR_SHARE * limits.max_deceleration_m_s2
         return float(np.clip(extra / limits.max_braking_m_s2, 0.0, 1.0))
 
     def _ground_control(
@@ -304,7 +305,6 @@ class Executor:
     ) -> tuple[float, float, MpcResult | None]:
         """Target speed (m/s), steering (rad) and the MPC's result if it ran."""
         assert self.reference is not None
-        limits = self.config.vehicle
         if self.mpc is not None:
             preview = ground_preview(
                 self.reference,
@@ -312,7 +312,7 @@ class Executor:
                 segment.end_t_s,
                 self.mpc.steps,
                 self.config.mpc.step_s,
-                limits.wheelbase_m,
+                self.vehicle.body.wheelbase_m,
                 float(measured[2]),
             )
             result = self.mpc.solve(measured, preview)
@@ -330,8 +330,9 @@ class Executor:
         planned = float(np.linalg.norm(self.reference.velocity_at(preview_t)[0, :2]))
         # Pure pursuit has no preview: cap the speed so it can still stop at the segment end.
         remaining = _horizontal_distance(measured, self.reference.position_m[segment.last])
-        planned = min(planned, math.sqrt(2.0 * 0.5 * limits.max_acceleration_m_s2 * remaining))
-        command = pure_pursuit(measured, path, planned, limits, self.config.pure_pursuit)
+        deceleration = self.vehicle.ground.max_deceleration_m_s2
+        planned = min(planned, math.sqrt(2.0 * 0.5 * deceleration * remaining))
+        command = pure_pursuit(measured, path, planned, self.vehicle, self.config.pure_pursuit)
         return command.target_speed_m_s, command.steering_rad, None
 
     def _step_air(self, now_s: float, state: VehicleState) -> ExecutionOutput:
@@ -352,7 +353,12 @@ class Executor:
             self.phase = "landing"
             return self._step_transition(now_s, state, self._inputs_from(state))
         setpoint = air_setpoint(
-            self.reference, self.progress_t_s, descent_t, self._yaw_rad, self.config.air, now_s
+            self.reference,
+            self.progress_t_s,
+            descent_t,
+            self._yaw_rad,
+            self.config.air_tracking,
+            now_s,
         )
         self._yaw_rad = setpoint.yaw_rad
         return ExecutionOutput(

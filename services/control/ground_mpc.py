@@ -10,9 +10,12 @@ Cost: the position error split into along and across the path (weights
 ``longitudinal_weight``, ``lateral_weight``), yaw, speed and steering errors, input errors
 against the reference inputs, and the change of the steering command between steps
 (``steering_change_weight``, also against the command applied last).
-Constraints: the dynamics; target speed in [-max_reverse, max_speed]; steering command
-within ±max_steering; acceleration (v_cmd - v)/τ_v within ±max_acceleration; steering rate
-(δ_cmd - δ)/τ_δ within ±max_steering_rate (the lags make these linear in the QP).
+Constraints: the dynamics; target speed in [-max_reverse (0 unless ``is_reverse_allowed``),
+max_speed]; steering command within ±max_steering; acceleration (v_cmd - v)/τ_v within
+[-max_deceleration, max_acceleration] (the motor's; the friction brake is the stop
+supervisor's reserve); steering rate (δ_cmd - δ)/τ_δ within ±max_steering_rate (the lags make
+these linear in the QP). Model and limits are the vehicle description's ``body`` and
+``ground`` (design §11).
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ import numpy as np
 import osqp
 from scipy import sparse
 
+from schemas.vehicle_description import VehicleDescription
 from services.control.casadi_model import INPUT_SIZE, STATE_SIZE, BicycleModel
-from services.control.config import GroundMpcSettings, VehicleLimits
+from services.control.config import GroundMpcSettings
 from services.control.reference import GroundPreview
 
 SOLVED_STATUSES = frozenset({"solved", "solved inaccurate"})
@@ -73,17 +77,17 @@ class _Pattern:
 
 
 class GroundMpc:
-    """The LTV-MPC for the vehicle ``limits`` with the horizon and weights of ``settings``."""
+    """The LTV-MPC for ``vehicle`` with the horizon and weights of ``settings``."""
 
-    def __init__(self, limits: VehicleLimits, settings: GroundMpcSettings) -> None:
-        self.limits = limits
+    def __init__(self, vehicle: VehicleDescription, settings: GroundMpcSettings) -> None:
+        self.limits = vehicle.ground
         self.settings = settings
         n = settings.horizon_steps
         self.steps = n
         self.model = BicycleModel(
-            limits.wheelbase_m,
-            limits.speed_time_constant_s,
-            limits.steering_time_constant_s,
+            vehicle.body.wheelbase_m,
+            vehicle.ground.motor_time_constant_s,
+            vehicle.ground.steering_time_constant_s,
             settings.step_s,
             n,
         )
@@ -245,13 +249,15 @@ class GroundMpc:
         row = STATE_SIZE
         lower[row : row + n * STATE_SIZE] = upper[row : row + n * STATE_SIZE] = offsets.ravel()
         row += n * STATE_SIZE
-        input_low = np.array([-limits.max_reverse_speed_m_s, -limits.max_steering_rad])
+        reverse = limits.max_reverse_speed_m_s if self.settings.is_reverse_allowed else 0.0
+        input_low = np.array([-reverse, -limits.max_steering_rad])
         input_high = np.array([limits.max_speed_m_s, limits.max_steering_rad])
         lower[row : row + n * INPUT_SIZE] = np.tile(input_low, n)
         upper[row : row + n * INPUT_SIZE] = np.tile(input_high, n)
         row += n * INPUT_SIZE
-        speed_step = limits.max_acceleration_m_s2 * limits.speed_time_constant_s
-        lower[row : row + n], upper[row : row + n] = -speed_step, speed_step
+        lag_s = limits.motor_time_constant_s
+        lower[row : row + n] = -limits.max_deceleration_m_s2 * lag_s
+        upper[row : row + n] = limits.max_acceleration_m_s2 * lag_s
         row += n
         steering_step = limits.max_steering_rate_rad_s * limits.steering_time_constant_s
         lower[row : row + n], upper[row : row + n] = -steering_step, steering_step
@@ -295,11 +301,11 @@ class GroundMpc:
             steering = float(u0[1])
             predicted = solution[: self._input(0)].reshape(self.steps + 1, STATE_SIZE)
         else:
-            # No plan: brake as hard as the model allows, keep the wheels where they point.
+            # No plan: brake as hard as the motor allows, keep the wheels where they point.
             self._previous_solution = None
             speed = max(
                 0.0,
-                measured[3] - self.limits.max_acceleration_m_s2 * self.limits.speed_time_constant_s,
+                measured[3] - self.limits.max_deceleration_m_s2 * self.limits.motor_time_constant_s,
             )
             steering = float(measured[4])
             predicted = np.tile(measured, (self.steps + 1, 1))

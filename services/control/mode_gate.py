@@ -36,7 +36,8 @@ import numpy as np
 
 from schemas.planning import TaskCommand
 from schemas.vehicle import FlightSetpoint, GroundCommand, OperatorModeCommand, RcInput
-from services.control.config import GateSettings, VehicleLimits
+from schemas.vehicle_description import VehicleDescription
+from services.control.config import GateSettings
 
 Mode = Literal["autonomous", "manual", "hold"]
 CommandType = TypeVar("CommandType")
@@ -241,12 +242,15 @@ def _limit(target: float, previous: float, max_step: float) -> float:
 class GroundCommandShaper:
     """Rate-limits successive ground commands: the vehicle's limits, tighter while ramping.
 
+    The target speed may rise at ``max_acceleration_m_s2`` and fall at
+    ``max_deceleration_m_s2`` (the motor's; hard stops are the brake's job), the steering
+    change at ``max_steering_rate_rad_s``, all from the vehicle's ``ground`` limits.
     Hold commands pass unchanged (braking at once is the safe thing) but are remembered, so
     that a later autonomous command starts from them.
     """
 
-    def __init__(self, limits: VehicleLimits, gate: GateSettings) -> None:
-        self.limits = limits
+    def __init__(self, vehicle: VehicleDescription, gate: GateSettings) -> None:
+        self.limits = vehicle.ground
         self.gate = gate
         self._previous: GroundCommand | None = None
 
@@ -254,10 +258,13 @@ class GroundCommandShaper:
         """``command`` limited in speed and steering change over ``dt_s`` (s) since the last."""
         previous = self._previous
         if previous is not None and command.source != "hold" and dt_s > 0.0:
+            rising = command.target_speed_m_s >= previous.target_speed_m_s
             acceleration = (
                 self.gate.reengage_acceleration_m_s2
                 if is_ramping
                 else self.limits.max_acceleration_m_s2
+                if rising
+                else self.limits.max_deceleration_m_s2
             )
             steering_rate = (
                 self.gate.reengage_steering_rate_rad_s

@@ -2,8 +2,10 @@
 
 Not the simulator (``services/sim`` has its own physics): a small, independent plant to
 close the loop around the ground controllers without the bus. Speed follows the target
-through a first-order lag with an acceleration limit, steering follows its command through
-a first-order lag with a rate limit; the bicycle is integrated with small Euler steps.
+through a first-order lag with acceleration and deceleration limits, steering follows its
+command through a first-order lag with a rate limit; the bicycle is integrated with small
+Euler steps. ``BicyclePlant.of`` builds it from the vehicle description, with lags that may
+differ from it on purpose (the MPC's model is the description's).
 """
 
 from __future__ import annotations
@@ -15,23 +17,47 @@ import numpy as np
 
 from schemas.planning import Trajectory, TrajectorySample
 from schemas.vehicle import VehicleState
+from schemas.vehicle_description import VehicleDescription
 
 
 @dataclass
 class BicyclePlant:
     """State ``x_m, y_m, yaw_rad, speed_m_s, steering_rad``; ``step`` advances it."""
 
-    wheelbase_m: float = 2.6
-    speed_time_constant_s: float = 0.3
-    steering_time_constant_s: float = 0.15
-    max_acceleration_m_s2: float = 3.0
-    max_steering_rad: float = 0.6
-    max_steering_rate_rad_s: float = 0.8
+    wheelbase_m: float
+    speed_time_constant_s: float
+    steering_time_constant_s: float
+    max_acceleration_m_s2: float
+    max_deceleration_m_s2: float
+    max_steering_rad: float
+    max_steering_rate_rad_s: float
     x_m: float = 0.0
     y_m: float = 0.0
     yaw_rad: float = 0.0
     speed_m_s: float = 0.0
     steering_rad: float = 0.0
+
+    @classmethod
+    def of(
+        cls,
+        vehicle: VehicleDescription,
+        speed_time_constant_s: float | None = None,
+        steering_time_constant_s: float | None = None,
+        y_m: float = 0.0,
+    ) -> BicyclePlant:
+        """The plant of ``vehicle`` at (0, ``y_m``) heading east; a lag given here (s)
+        replaces the description's, so the plant differs from the MPC's model."""
+        ground = vehicle.ground
+        return cls(
+            wheelbase_m=vehicle.body.wheelbase_m,
+            speed_time_constant_s=speed_time_constant_s or ground.motor_time_constant_s,
+            steering_time_constant_s=steering_time_constant_s or ground.steering_time_constant_s,
+            max_acceleration_m_s2=ground.max_acceleration_m_s2,
+            max_deceleration_m_s2=ground.max_deceleration_m_s2,
+            max_steering_rad=ground.max_steering_rad,
+            max_steering_rate_rad_s=ground.max_steering_rate_rad_s,
+            y_m=y_m,
+        )
 
     @property
     def state(self) -> np.ndarray:
@@ -62,7 +88,7 @@ class BicyclePlant:
         for _ in range(substeps):
             acceleration = (target_speed_m_s - self.speed_m_s) / self.speed_time_constant_s
             acceleration = float(
-                np.clip(acceleration, -self.max_acceleration_m_s2, self.max_acceleration_m_s2)
+                np.clip(acceleration, -self.max_deceleration_m_s2, self.max_acceleration_m_s2)
             )
             target = float(
                 np.clip(steering_command_rad, -self.max_steering_rad, self.max_steering_rad)

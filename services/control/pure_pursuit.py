@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.control.config import PurePursuitSettings, VehicleLimits
+from schemas.vehicle_description import VehicleDescription
+from services.control.config import PurePursuitSettings
 
 
 @dataclass(frozen=True)
@@ -27,11 +28,12 @@ def pure_pursuit(
     state: np.ndarray,
     path_m: np.ndarray,
     planned_speed_m_s: float,
-    limits: VehicleLimits,
+    vehicle: VehicleDescription,
     settings: PurePursuitSettings,
 ) -> PursuitCommand:
     """Steer ``state`` ``[x, y, yaw, speed, …]`` along ``path_m`` (k×2 or k×3, from the
-    vehicle's projection onwards)."""
+    vehicle's projection onwards) within ``vehicle``'s steering and speed limits."""
+    limits = vehicle.ground
     if len(path_m) == 0:
         raise ValueError("pure pursuit needs a path")
     x, y, yaw, speed = (float(value) for value in state[:4])
@@ -44,7 +46,7 @@ def pure_pursuit(
     if distance < 1e-6:
         return PursuitCommand(planned_speed_m_s, 0.0)
     bearing = float(np.arctan2(goal[1], goal[0])) - yaw
-    steering = float(np.arctan2(2.0 * limits.wheelbase_m * np.sin(bearing), distance))
+    steering = float(np.arctan2(2.0 * vehicle.body.wheelbase_m * np.sin(bearing), distance))
     steering = float(np.clip(steering, -limits.max_steering_rad, limits.max_steering_rad))
     speed_command = float(np.clip(planned_speed_m_s, 0.0, limits.max_speed_m_s))
     return PursuitCommand(speed_command, steering)

@@ -116,8 +116,9 @@ class ControlLoop:
         self.progress_publisher = bus.publisher(topics.CONTROL_PROGRESS)
         self.task_publisher = bus.publisher(topics.DECISION_TASK)
         self.gate = ModeGate(config.gate)
-        self.executor = Executor(config)
-        self.ground_shaper = GroundCommandShaper(config.vehicle, config.gate)
+        self.vehicle = context.vehicle
+        self.executor = Executor(config, context.vehicle)
+        self.ground_shaper = GroundCommandShaper(context.vehicle, config.gate)
         self.air_shaper = AirSetpointShaper(config.gate)
         self.trajectory: Trajectory | None = None
         self.previous_s: float | None = None
@@ -198,7 +199,7 @@ class ControlLoop:
         if ground_command is not None:
             self.ground_publisher.put(ground_command)
         if setpoint is not None and now_s >= self.next_setpoint_s:
-            self.next_setpoint_s = now_s + 1.0 / self.config.air.rate_hz
+            self.next_setpoint_s = now_s + 1.0 / self.config.air_tracking.rate_hz
             self.setpoint_publisher.put(setpoint)
         if output is not None:
             self._publish_execution(output, now_s)
@@ -279,10 +280,11 @@ class ControlLoop:
     ) -> tuple[GroundCommand | None, FlightSetpoint | None]:
         if rc is None or is_airborne:
             return self._standstill(now_s, "manual", is_airborne), None
-        limits = self.config.vehicle
+        limits = self.vehicle.ground
+        speed = rc.throttle * self.config.gate.manual_full_throttle_speed_m_s
         command = GroundCommand(
             stamp_s=now_s,
-            target_speed_m_s=rc.throttle * self.config.gate.manual_max_speed_m_s,
+            target_speed_m_s=min(speed, limits.max_speed_m_s),
             steering_angle_rad=rc.steering * limits.max_steering_rad,
             source="manual",
         )

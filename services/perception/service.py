@@ -17,7 +17,7 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
     """Publish the map description at ``map_rate_hz``; in simulation relay ground truth."""
     config = context.config
     world = decode_world(Path(config.world_file).read_bytes())
-    grid = rasterise(world, config.vehicle_radius_m)
+    grid = rasterise(world, context.vehicle.inflation_radius_m)
     map_publisher = context.bus.publisher(topics.PERCEPTION_MAP)
     if config.is_simulation:
         state_publisher = context.bus.publisher(topics.PERCEPTION_STATE)

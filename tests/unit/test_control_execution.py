@@ -17,6 +17,7 @@ from services.control.execution import Executor
 from services.control.plant import BicyclePlant
 from services.control.reference import TrajectoryReference
 from services.control.transitions import TransitionInputs
+from tests.vehicle_support import VEHICLE
 
 LEGS = [  # (mode, end point, speed m/s)
     ("drive", (20.0, 0.0, 0.0), 3.0),
@@ -66,7 +67,7 @@ class FakeVehicle:
     """Wheels (bicycle plant), VCU gear/drive, and an obedient flight controller."""
 
     refuse_arming: bool = False
-    plant: BicyclePlant = field(default_factory=BicyclePlant)
+    plant: BicyclePlant = field(default_factory=lambda: BicyclePlant.of(VEHICLE))
     z_m: float = 0.0
     air_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     gear: str = "drive"
@@ -153,7 +154,7 @@ class FakeVehicle:
 
 
 def fly_mission(vehicle: FakeVehicle, limit_s: float = 150.0) -> tuple[Executor, list[str], dict]:
-    executor = Executor(ControlConfig())
+    executor = Executor(ControlConfig(), VEHICLE)
     executor.set_trajectory(hybrid_trajectory())
     phases: list[str] = []
     errors: dict[str, list[float]] = {"ground": [], "air": []}
@@ -192,7 +193,7 @@ def test_a_transition_timeout_aborts_naming_the_step() -> None:
 
 def test_a_large_tracking_error_asks_for_one_replan() -> None:
     config = ControlConfig()
-    executor = Executor(config)
+    executor = Executor(config, VEHICLE)
     executor.set_trajectory(hybrid_trajectory())
     vehicle = FakeVehicle()
     vehicle.plant.y_m = 0.0
@@ -210,7 +211,7 @@ def test_a_large_tracking_error_asks_for_one_replan() -> None:
 
 
 def test_engage_in_the_air_resumes_the_flight() -> None:
-    executor = Executor(ControlConfig())
+    executor = Executor(ControlConfig(), VEHICLE)
     executor.set_trajectory(hybrid_trajectory())
     vehicle = FakeVehicle(flight_mode="GUIDED", is_armed=True, landed_state="in_air", z_m=8.0)
     vehicle.plant.x_m = 35.0
@@ -235,13 +236,13 @@ def test_air_setpoint_feeds_forward_and_yaws_along_the_path() -> None:
 
 def test_standing_just_past_the_goal_finishes() -> None:
     config = ControlConfig()
-    executor = Executor(config)
+    executor = Executor(config, VEHICLE)
     executor.set_trajectory(hybrid_trajectory())
     vehicle = FakeVehicle()
     vehicle.plant.x_m, vehicle.plant.y_m = 65.8, 5.0  # 0.8 m past the goal, standing
     state = vehicle.state(0.0)
     assert executor.step(0.0, state, vehicle.inputs(state)).phase == "finished"
-    executor = Executor(config)
+    executor = Executor(config, VEHICLE)
     executor.set_trajectory(hybrid_trajectory())
     vehicle.plant.x_m = 64.2  # 0.8 m short: not there yet, keep driving
     state = vehicle.state(0.0)
@@ -249,7 +250,7 @@ def test_standing_just_past_the_goal_finishes() -> None:
 
 
 def test_the_stop_supervisor_brakes_when_the_motor_alone_overshoots() -> None:
-    executor = Executor(ControlConfig())
+    executor = Executor(ControlConfig(), VEHICLE)
     executor.set_trajectory(hybrid_trajectory())
     vehicle = FakeVehicle()
     vehicle.plant.x_m, vehicle.plant.y_m, vehicle.plant.speed_m_s = 62.0, 5.0, 3.0

@@ -13,6 +13,7 @@ from services.control.config import ControlConfig
 from services.control.execution import Executor
 from services.control.service import ControlLoop, Inputs
 from tests.unit.test_control_execution import hybrid_trajectory
+from tests.vehicle_support import VEHICLE
 
 
 class RecordingPublisher:
@@ -37,6 +38,7 @@ class FakeContext:
         self.clock = SimulationClock()
         self.log = EventLogger("control-test", "warning")
         self.status: tuple[str, str] = ("starting", "")
+        self.vehicle = VEHICLE
 
     def set_status(self, state: str, detail: str = "", faults: object = ()) -> None:
         self.status = (state, detail)
@@ -141,7 +143,7 @@ def test_an_internal_error_fails_to_hold() -> None:
     cycle(context, loop, inputs, 0.04)
     assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
     assert context.status[0] == "fault"
-    loop.executor.step = Executor(ControlConfig()).step  # type: ignore[method-assign]
+    loop.executor.step = Executor(ControlConfig(), VEHICLE).step  # type: ignore[method-assign]
     cycle(context, loop, inputs, 0.06)
     modes = published(context, topics.CONTROL_MODE)
     assert modes[-1].mode == "hold" and modes[-1].is_failsafe_latched

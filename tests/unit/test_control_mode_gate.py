@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from schemas.vehicle import FlightSetpoint, GroundCommand, OperatorModeCommand, RcInput
-from services.control.config import GateSettings, VehicleLimits
+from services.control.config import GateSettings
 from services.control.mode_gate import (
     AirSetpointShaper,
     GateInputs,
@@ -19,6 +19,7 @@ from services.control.mode_gate import (
     ModeGate,
     route,
 )
+from tests.vehicle_support import VEHICLE
 
 SETTINGS = GateSettings(
     state_timeout_s=0.3, rc_timeout_s=0.5, trajectory_timeout_s=5.0, reengage_ramp_s=2.0
@@ -253,8 +254,8 @@ def test_a_random_sequence_never_yields_a_command_from_an_inactive_source(
 
 
 def test_ground_shaper_limits_steps_tighter_while_ramping() -> None:
-    limits = VehicleLimits()
-    shaper = GroundCommandShaper(limits, SETTINGS)
+    limits = VEHICLE.ground
+    shaper = GroundCommandShaper(VEHICLE, SETTINGS)
     hold = GroundCommand(stamp_s=0.0, target_speed_m_s=0.0, steering_angle_rad=0.0, source="hold")
     shaper.shape(hold, 0.02, False)
     wanted = GroundCommand(stamp_s=0.02, target_speed_m_s=5.0, steering_angle_rad=0.5)
@@ -262,7 +263,14 @@ def test_ground_shaper_limits_steps_tighter_while_ramping() -> None:
     assert ramped.target_speed_m_s == pytest.approx(SETTINGS.reengage_acceleration_m_s2 * 0.1)
     assert ramped.steering_angle_rad == pytest.approx(SETTINGS.reengage_steering_rate_rad_s * 0.1)
     normal = shaper.shape(wanted, 0.1, False)
-    assert normal.target_speed_m_s == pytest.approx(ramped.target_speed_m_s + 0.25)
+    assert normal.target_speed_m_s == pytest.approx(
+        ramped.target_speed_m_s + limits.max_acceleration_m_s2 * 0.1
+    )
+    # Slowing down follows the motor's deceleration, not its acceleration.
+    slower = GroundCommand(stamp_s=0.2, target_speed_m_s=0.0, steering_angle_rad=0.5)
+    assert shaper.shape(slower, 0.1, False).target_speed_m_s == pytest.approx(
+        normal.target_speed_m_s - limits.max_deceleration_m_s2 * 0.1
+    )
     # A hold command brakes at once, unshaped.
     assert shaper.shape(hold, 0.02, False) == hold
 
