@@ -9,8 +9,13 @@ NED and geodetic. What it copies from ArduPilot Copter, and where it is simpler:
   after boot) and where the world does not allow a take-off;
 - GUIDED: take-off to an altitude, position targets (held indefinitely) with velocity
   feed-forward, velocity targets that stop after ``guided_timeout_s`` (GUID_TIMEOUT);
-- LAND descends at ``land_speed_m_s`` and disarms on touch-down; RTL climbs to
-  ``rtl_altitude_m``, returns over home and lands; BRAKE stops and holds;
+- NAV_TAKEOFF spins the rotors up at hover power on the ground for the vehicle's
+  ``spin_up_s``, then climbs; after every touch-down they spin down as long (the phases
+  ``landlib.energy.takeoff_estimate`` / ``landing_estimate`` count);
+- LAND descends at the vehicle's ``max_descent_speed_m_s`` down to
+  ``vertical_phase_height_m``, then at ``landing_speed_m_s`` (Copter's LAND_SPEED_HIGH /
+  LAND_ALT_LOW / LAND_SPEED), and disarms on touch-down; RTL climbs to ``rtl_altitude_m``,
+  returns over home and lands; BRAKE stops and holds;
 - failsafes: GCS heartbeat loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT; only system id
   ``gcs_system_id`` counts as the GCS, as SYSID_MYGCS), RC loss (FS_THR_ENABLE, RTL) and
   battery low (RTL) / critical (LAND).
@@ -18,6 +23,13 @@ NED and geodetic. What it copies from ArduPilot Copter, and where it is simpler:
 The position controller is a cascade: velocity = feed-forward + gain x position error,
 limited to the waypoint speeds, then acceleration = gain x velocity error, which the physics
 limits by tilt and thrust.
+
+The waypoint speeds (Copter's WPNAV_SPEED, WPNAV_SPEED_UP, WPNAV_SPEED_DN, LAND_SPEED) are
+not settings here: on this vehicle they are set to what the vehicle description says it can
+fly (``max_horizontal_speed_m_s``, ``max_climb_speed_m_s``, ``max_descent_speed_m_s``; the
+take-off climb below ``vertical_phase_height_m`` at ``takeoff_speed_m_s``, the landing at
+``landing_speed_m_s``), so the autopilot never caps a trajectory planned within those limits
+and the flown phases are the ones the energy model counts.
 """
 
 from __future__ import annotations
@@ -66,7 +78,8 @@ class LandedState(enum.IntEnum):
 
 
 class AutopilotSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Parameters in ArduPilot's spirit; times in s, speeds in m/s, heights in m."""
+    """Parameters in ArduPilot's spirit; times in s, heights in m. The speed limits are the
+    vehicle description's (see the module docstring)."""
 
     ekf_ready_delay_s: Positive = 5.0
     guided_timeout_s: Positive = 3.0
@@ -76,10 +89,6 @@ class AutopilotSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     rc_failsafe: Literal["off", "rtl", "land"] = "rtl"
     battery_low_fraction: Positive = 0.2
     battery_critical_fraction: Positive = 0.1
-    horizontal_speed_m_s: Positive = 5.0
-    climb_speed_m_s: Positive = 2.5
-    descent_speed_m_s: Positive = 1.5
-    land_speed_m_s: Positive = 1.0
     rtl_altitude_m: Positive = 15.0
     position_gain_per_s: Positive = 1.0
     velocity_gain_per_s: Positive = 2.5
@@ -111,6 +120,8 @@ class SimulatedCopter:
         """Status texts (MAV_SEVERITY, text) not yet sent; the adapter drains it."""
         self._failsafes: set[str] = set()
         self._rtl_stage = "climb"
+        self._spin_up_left_s = 0.0
+        self._spin_down_left_s = 0.0
 
     # --- queries ---------------------------------------------------------------------------
     def is_ekf_ready(self, now_s: float) -> bool:
@@ -213,6 +224,7 @@ class SimulatedCopter:
         position[2] = altitude_m
         self._target = _Target(position, np.zeros(3))
         self.landed_state = LandedState.TAKEOFF
+        self._spin_up_left_s = self.physics.vehicle.air.spin_up_s
         return CommandResult.ACCEPTED
 
     def land(self) -> CommandResult:
@@ -275,13 +287,20 @@ class SimulatedCopter:
         elif battery <= s.battery_low_fraction:
             self._failsafe("battery_low", "rtl", "Failsafe: battery low")
 
+    def _land_speed_m_s(self) -> float:
+        """Descent speed of LAND (m/s): fast down to the vertical phase, then gently."""
+        air = self.physics.vehicle.air
+        if self.physics.state.position_m[2] > air.vertical_phase_height_m:
+            return air.max_descent_speed_m_s
+        return air.landing_speed_m_s
+
     def _desired_velocity(self, now_s: float) -> np.ndarray:
         s, state = self.settings, self.physics.state
         position = state.position_m
         if self.mode is CopterMode.LAND:
             hold = self._target.position_m if self._target is not None else position
             velocity = s.position_gain_per_s * (hold - position)
-            velocity[2] = -s.land_speed_m_s
+            velocity[2] = -self._land_speed_m_s()
             return velocity
         if self.mode is CopterMode.RTL:
             return self._rtl_velocity()
@@ -309,19 +328,23 @@ class SimulatedCopter:
                 self._rtl_stage = "land"
         else:
             velocity = s.position_gain_per_s * (self.home_m - position)
-            velocity[2] = -s.land_speed_m_s
+            velocity[2] = -self._land_speed_m_s()
             self.landed_state = LandedState.LANDING
             return velocity
         return s.position_gain_per_s * (target - position)
 
     def _limit(self, velocity: np.ndarray) -> np.ndarray:
-        s = self.settings
+        air = self.physics.vehicle.air
         horizontal = float(np.linalg.norm(velocity[:2]))
-        if horizontal > s.horizontal_speed_m_s:
-            velocity[:2] *= s.horizontal_speed_m_s / horizontal
-        velocity[2] = min(
-            s.climb_speed_m_s, max(-max(s.descent_speed_m_s, s.land_speed_m_s), velocity[2])
-        )
+        if horizontal > air.max_horizontal_speed_m_s:
+            velocity[:2] *= air.max_horizontal_speed_m_s / horizontal
+        climb = air.max_climb_speed_m_s
+        if (
+            self.landed_state == LandedState.TAKEOFF
+            and self.physics.state.position_m[2] < air.vertical_phase_height_m
+        ):
+            climb = air.takeoff_speed_m_s
+        velocity[2] = min(climb, max(-air.max_descent_speed_m_s, velocity[2]))
         return velocity
 
     def step(self, now_s: float, dt_s: float) -> bool:
@@ -329,8 +352,16 @@ class SimulatedCopter:
         self._check_failsafes(now_s)
         state = self.physics.state
         was_airborne = state.is_airborne
+        if self._spin_down_left_s > 0.0 and not was_airborne:
+            self._spin_down_left_s -= dt_s
+            self.physics.spin_on_ground(dt_s)
+            return True
         if not self.is_armed or not self.wants_air_physics:
             return False
+        if self._spin_up_left_s > 0.0 and not was_airborne:
+            self._spin_up_left_s -= dt_s
+            self.physics.spin_on_ground(dt_s)
+            return True
         velocity = self._limit(self._desired_velocity(now_s))
         acceleration = self.settings.velocity_gain_per_s * (velocity - state.velocity_m_s)
         self.physics.step_air(dt_s, acceleration, 0.0)
@@ -344,6 +375,8 @@ class SimulatedCopter:
     def _on_touchdown(self) -> None:
         self.landed_state = LandedState.ON_GROUND
         self._target = None
+        self._spin_up_left_s = 0.0
+        self._spin_down_left_s = self.physics.vehicle.air.spin_up_s
         if self.mode in (CopterMode.LAND, CopterMode.RTL):
             # Copter disarms on its own after a LAND or RTL touch-down.
             self.is_armed = False

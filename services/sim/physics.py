@@ -1,13 +1,23 @@
 """The simulated vehicle's physics: one state, two modes (drive on wheels, fly on rotors).
 
+The vehicle is the one description (``deploy/vehicle.toml``, design §11) with a configured
+deviation on purpose (``PlantDeviation``: mass and drag factors), so that control meets a
+plant that is not its model. The motor, brakes and rotors are force-limited: the
+description's acceleration limits hold for its mass, a heavier plant gets proportionally
+less.
+
 Ground: a kinematic bicycle (rear-axle reference) whose speed follows the commanded speed
 through a first-order motor lag, and whose steering angle follows the command through a
-first-order servo lag with a rate limit; speed, steering, acceleration and braking are
-limited; energy is rolling resistance plus the kinetic energy put in, over the drivetrain
-efficiency (no regeneration). Air: a multirotor point mass driven by a commanded
-acceleration (the autopilot's controller output), limited by tilt and thrust-to-weight,
-with quadratic drag, speed limits, and electric power that scales with thrust as
-``hover_power_w * (thrust / weight) ** 1.5`` (momentum theory).
+first-order servo lag with a rate limit; speed, steering, acceleration, motor deceleration
+and braking are limited. Air: a multirotor point mass driven by a commanded acceleration
+(the autopilot's controller output), limited by tilt and thrust-to-weight, with the
+aerodynamic drag ``½·ρ·C_dA·|v|·v`` and the speed limits.
+
+Electric power in both modes is ``landlib.energy.ground_power_w`` / ``air_power_w`` of the
+deviated vehicle at the state's speed and acceleration: the same physics as decision's and
+trajectory's estimates, so measured and estimated energy can be compared. The rotors can also
+spin at hover power on the ground (``spin_on_ground``: spin-up before lift-off, spin-down
+after touch-down).
 
 The world grid decides where the vehicle may be: entering an obstacle cell, leaving the
 world, driving into ``no_drive`` ground, or touching down outside drivable ground is a
@@ -19,46 +29,39 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import msgspec
 import numpy as np
 
+from landlib.energy import air_power_w, ground_power_w, hover_power_w
 from landlib.world import Grid
-from schemas.base import Positive
+from schemas.vehicle_description import GRAVITY_M_S2, VehicleDescription
 
-GRAVITY_M_S2 = 9.80665
+Factor = Annotated[float, msgspec.Meta(ge=0.5, le=2.0)]
 
 
-class VehicleParameters(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Model parameters, SI units; defaults describe a two-seat flying car of 800 kg."""
+class PlantDeviation(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How the simulated plant differs from the vehicle description on purpose (factors)."""
 
-    mass_kg: Positive = 800.0
-    wheelbase_m: Positive = 2.6
-    wheel_radius_m: Positive = 0.3
-    gear_ratio: Positive = 8.0
-    max_speed_m_s: Positive = 15.0
-    max_reverse_speed_m_s: Positive = 3.0
-    max_acceleration_m_s2: float = 3.0
-    max_braking_m_s2: float = 6.0
-    motor_time_constant_s: Positive = 0.4
-    max_steering_rad: Positive = 0.6
-    max_steering_rate_rad_s: Positive = 0.8
-    steering_time_constant_s: Positive = 0.15
-    rolling_resistance: Positive = 0.015
-    drivetrain_efficiency: Positive = 0.85
-    motor_torque_constant_nm_a: Positive = 0.8
-    max_tilt_rad: Positive = 0.45
-    thrust_to_weight: Positive = 1.8
-    max_horizontal_speed_m_s: Positive = 12.0
-    max_climb_rate_m_s: Positive = 3.0
-    max_descent_rate_m_s: Positive = 2.0
-    drag_coefficient_per_m: Positive = 0.004
-    """Quadratic drag as acceleration per (speed²): a = -k·|v|·v (1/m)."""
-    hover_power_w: Positive = 45_000.0
-    battery_capacity_j: Positive = 1.8e8
-    """50 kWh."""
-    ground_power_w: Positive = 300.0
-    """Electronics and cooling, drawn in both modes (W)."""
+    mass_factor: Factor = 1.0
+    """Plant mass over the description's: energy, and less acceleration from the same force."""
+    drag_factor: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] = 1.0
+    """Plant drag areas (driving and flying) over the description's."""
+
+
+def deviated(vehicle: VehicleDescription, deviation: PlantDeviation) -> VehicleDescription:
+    """``vehicle`` with the mass and drag areas of ``deviation`` applied."""
+    energy = vehicle.energy
+    return msgspec.structs.replace(
+        vehicle,
+        energy=msgspec.structs.replace(
+            energy,
+            mass_kg=energy.mass_kg * deviation.mass_factor,
+            ground_drag_area_m2=energy.ground_drag_area_m2 * deviation.drag_factor,
+            air_drag_area_m2=energy.air_drag_area_m2 * deviation.drag_factor,
+        ),
+    )
 
 
 @dataclass
@@ -86,12 +89,19 @@ class Physics:
 
     def __init__(
         self,
-        parameters: VehicleParameters,
+        vehicle: VehicleDescription,
+        deviation: PlantDeviation,
         grid: Grid,
         start_m: tuple[float, float],
         yaw_rad: float,
     ) -> None:
-        self.parameters = parameters
+        self.vehicle = vehicle
+        """The description: what the autopilot and the VCU are configured for."""
+        self.plant = deviated(vehicle, deviation)
+        """The vehicle the physics moves and the energy model pays for."""
+        self._force_share = 1.0 / deviation.mass_factor
+        """The description's accelerations scale by this for the plant's mass."""
+        self._hover_power_w = hover_power_w(self.plant)
         self.grid = grid
         cell = grid.cell_of((start_m[0], start_m[1], 0.0))
         if not grid.contains(cell) or not grid.drivable[cell[0], cell[1]]:
@@ -105,7 +115,7 @@ class Physics:
     @property
     def battery_fraction(self) -> float:
         """Remaining battery energy as a fraction of capacity."""
-        used = self.state.energy_used_j / self.parameters.battery_capacity_j
+        used = self.state.energy_used_j / self.plant.energy.battery_capacity_j
         return min(1.0, max(0.0, 1.0 - used))
 
     def _report(self, event: str, is_collision: bool = True) -> None:
@@ -146,14 +156,21 @@ class Physics:
         is_drive_enabled: bool,
     ) -> None:
         """Advance ``dt_s`` seconds on the wheels under a VCU command."""
-        p, s = self.parameters, self.state
+        p, s, share = self.vehicle.ground, self.state, self._force_share
         desired = target_speed_m_s if is_drive_enabled else 0.0
         desired = min(p.max_speed_m_s, max(-p.max_reverse_speed_m_s, desired))
         acceleration = (desired - s.speed_m_s) / p.motor_time_constant_s
-        acceleration = min(p.max_acceleration_m_s2, max(-p.max_acceleration_m_s2, acceleration))
+        # Forward: the motor pushes up to max_acceleration and holds back up to
+        # max_deceleration (mirrored when reversing); the plant's mass scales both.
+        push, hold_back = p.max_acceleration_m_s2 * share, p.max_deceleration_m_s2 * share
+        if s.speed_m_s < 0.0 or (s.speed_m_s == 0.0 and desired < 0.0):
+            push, hold_back = hold_back, push
+        acceleration = min(push, max(-hold_back, acceleration))
         if brake_fraction > 0.0 or not is_drive_enabled:
             # Brakes (and a disabled drive, which holds the parking brake) add deceleration.
-            braking = p.max_braking_m_s2 * max(brake_fraction, 0.0 if is_drive_enabled else 1.0)
+            braking = (
+                p.max_braking_m_s2 * share * max(brake_fraction, 0.0 if is_drive_enabled else 1.0)
+            )
             acceleration -= math.copysign(braking, s.speed_m_s) if s.speed_m_s else 0.0
         new_speed = s.speed_m_s + acceleration * dt_s
         if s.speed_m_s != 0.0 and new_speed * s.speed_m_s < 0.0 and desired * s.speed_m_s <= 0.0:
@@ -162,18 +179,25 @@ class Physics:
         rate = (target - s.steering_angle_rad) / p.steering_time_constant_s
         rate = min(p.max_steering_rate_rad_s, max(-p.max_steering_rate_rad_s, rate))
         s.steering_angle_rad += rate * dt_s
-        s.yaw_rate_rad_s = new_speed * math.tan(s.steering_angle_rad) / p.wheelbase_m
+        s.yaw_rate_rad_s = (
+            new_speed * math.tan(s.steering_angle_rad) / self.vehicle.body.wheelbase_m
+        )
         yaw = s.yaw_rad + s.yaw_rate_rad_s * dt_s
         velocity = np.array([new_speed * math.cos(yaw), new_speed * math.sin(yaw), 0.0])
         new_position = s.position_m + velocity * dt_s
-        traction_n = p.mass_kg * (max(0.0, acceleration) + GRAVITY_M_S2 * p.rolling_resistance)
-        power_w = traction_n * abs(new_speed) / p.drivetrain_efficiency if new_speed else 0.0
-        wheel_torque = traction_n * p.wheel_radius_m * (1.0 if new_speed >= 0.0 else -1.0)
+        actual_acceleration = (new_speed - s.speed_m_s) / dt_s
+        # Travelling backwards, slowing down is the motor pulling (sign along the motion).
+        along = actual_acceleration if new_speed >= 0.0 else -actual_acceleration
+        power_w = float(ground_power_w(self.plant, new_speed, along))
+        energy = self.plant.energy
+        traction_w = (power_w - energy.electronics_power_w) * energy.drivetrain_efficiency
         is_moving = abs(new_speed) > 1e-3
+        traction_n = traction_w / abs(new_speed) if is_moving else 0.0
+        wheel_torque = traction_n * self.vehicle.body.wheel_radius_m * math.copysign(1.0, new_speed)
         s.motor_current_a = (
             wheel_torque / p.gear_ratio / p.motor_torque_constant_nm_a if is_moving else 0.0
         )
-        s.energy_used_j += (power_w + p.ground_power_w) * dt_s
+        s.energy_used_j += power_w * dt_s
         event = self._check_move(new_position, on_ground=True)
         if event:
             self._report(event)
@@ -189,28 +213,35 @@ class Physics:
 
     def step_air(self, dt_s: float, acceleration_m_s2: np.ndarray, yaw_rate_rad_s: float) -> None:
         """Advance ``dt_s`` seconds flying under a commanded net acceleration (world ENU)."""
-        p, s = self.parameters, self.state
+        p, s = self.vehicle.air, self.state
         horizontal = np.array(acceleration_m_s2[:2], dtype=float)
         limit = GRAVITY_M_S2 * math.tan(p.max_tilt_rad)
         norm = float(np.linalg.norm(horizontal))
         if norm > limit:
             horizontal *= limit / norm
+        # The rotors' thrust is sized for the description's weight (thrust_to_weight).
         vertical = min(
-            (p.thrust_to_weight - 1.0) * GRAVITY_M_S2,
+            (p.thrust_to_weight * self._force_share - 1.0) * GRAVITY_M_S2,
             max(-0.8 * GRAVITY_M_S2, float(acceleration_m_s2[2])),
         )
-        drag = -p.drag_coefficient_per_m * float(np.linalg.norm(s.velocity_m_s)) * s.velocity_m_s
+        energy = self.plant.energy
+        drag = (
+            -0.5
+            * energy.air_density_kg_m3
+            * energy.air_drag_area_m2
+            / energy.mass_kg
+            * float(np.linalg.norm(s.velocity_m_s))
+            * s.velocity_m_s
+        )
         commanded = np.array([horizontal[0], horizontal[1], vertical])
         velocity = s.velocity_m_s + (commanded + drag) * dt_s
         speed_h = float(np.linalg.norm(velocity[:2]))
         if speed_h > p.max_horizontal_speed_m_s:
             velocity[:2] *= p.max_horizontal_speed_m_s / speed_h
-        velocity[2] = min(p.max_climb_rate_m_s, max(-p.max_descent_rate_m_s, velocity[2]))
-        # Thrust balances gravity, drag and the commanded acceleration.
-        thrust = p.mass_kg * (commanded - drag + np.array([0.0, 0.0, GRAVITY_M_S2]))
-        thrust_ratio = float(np.linalg.norm(thrust)) / (p.mass_kg * GRAVITY_M_S2)
-        power_w = p.hover_power_w * thrust_ratio**1.5 + p.ground_power_w
-        s.energy_used_j += power_w * dt_s
+        velocity[2] = min(p.max_climb_speed_m_s, max(-p.max_descent_speed_m_s, velocity[2]))
+        # The rotors pay for what the body does: its velocity and net acceleration.
+        acceleration = (velocity - s.velocity_m_s) / dt_s
+        s.energy_used_j += float(air_power_w(self.plant, velocity, acceleration)[0]) * dt_s
         s.yaw_rate_rad_s = yaw_rate_rad_s
         yaw = s.yaw_rad + yaw_rate_rad_s * dt_s
         s.yaw_rad = math.atan2(math.sin(yaw), math.cos(yaw))
@@ -236,6 +267,16 @@ class Physics:
         s.is_airborne = True
         s.velocity_m_s = velocity
         s.position_m = new_position
+
+    def spin_on_ground(self, dt_s: float) -> None:
+        """``dt_s`` seconds standing on the ground with the rotors at hover power (spin-up
+        before lift-off, spin-down after touch-down): energy only, the vehicle stays put."""
+        s = self.state
+        s.speed_m_s = 0.0
+        s.velocity_m_s = np.zeros(3)
+        s.yaw_rate_rad_s = 0.0
+        s.motor_current_a = 0.0
+        s.energy_used_j += self._hover_power_w * dt_s
 
     def _touch_down(self, position_m: np.ndarray) -> None:
         s = self.state

@@ -19,7 +19,8 @@ PUBLISH_RATE_HZ = 100.0
 
 
 class SimServiceConfig(ServiceConfig):
-    """``simulator``: world, start, transports, physics and autopilot settings."""
+    """``simulator``: world, start, transports, plant deviation and autopilot settings; the
+    vehicle is the description every service reads (``vehicle_file``)."""
 
     simulator: SimulatorSettings = msgspec.field(default_factory=SimulatorSettings)
 
@@ -31,7 +32,7 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
         context.log.error("the simulator publishes simulation-only topics: set is_simulation=true")
         raise SystemExit(2)
     try:
-        simulation = Simulation(settings)
+        simulation = Simulation(settings, context.vehicle)
     except SimulatorError as error:
         context.log.error("cannot start the simulator", detail=str(error))
         raise SystemExit(2) from None

@@ -20,12 +20,13 @@ from landlib.world import Grid, rasterise
 from runtime.clock import SimulationClock
 from schemas.base import Positive
 from schemas.vehicle import VehicleState
+from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, WorldError, decode_world
 from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
 from services.sim.copter import AutopilotSettings, SimulatedCopter
 from services.sim.geodesy import DEFAULT_ORIGIN
 from services.sim.mavlink_autopilot import MavlinkAutopilot
-from services.sim.physics import Physics, VehicleParameters
+from services.sim.physics import Physics, PlantDeviation
 from services.sim.sensors import SensorNoise, SensorSuite
 from services.sim.vcu_device import SimulatedVcu
 
@@ -37,18 +38,19 @@ class SimulatorError(RuntimeError):
 class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """``can_transport``: "auto" uses socketcan ``can_channel`` when it exists, else slcan on a
     pty; ``mavlink_url``: the autopilot's loopback endpoint (port 0 = ephemeral);
-    ``physics_rate_hz``: steps per simulated second; ``speed_up``: simulated per real second."""
+    ``physics_rate_hz``: steps per simulated second; ``speed_up``: simulated per real second;
+    ``plant``: how the simulated vehicle deviates from the vehicle description on purpose.
+    The vehicle itself is the description (``deploy/vehicle.toml``), given to ``Simulation``."""
 
     world_path: str = "worlds/river.json"
     start_m: tuple[float, float] = (5.0, 5.0)
     start_yaw_rad: float = 0.0
-    vehicle_radius_m: Positive = 1.0
     can_transport: Literal["auto", "slcan", "socketcan"] = "auto"
     can_channel: str = "vcan0"
     mavlink_url: str = "udpin:127.0.0.1:0"
     physics_rate_hz: Positive = 100.0
     speed_up: Positive = 1.0
-    vehicle: VehicleParameters = msgspec.field(default_factory=VehicleParameters)
+    plant: PlantDeviation = msgspec.field(default_factory=PlantDeviation)
     autopilot: AutopilotSettings = msgspec.field(default_factory=AutopilotSettings)
     sensors: SensorNoise = msgspec.field(default_factory=SensorNoise)
 
@@ -66,26 +68,36 @@ def load_world(path: str | Path) -> World:
 
 
 class Simulation:
-    """One simulated vehicle in one world, reachable over CAN and MAVLink."""
+    """One simulated ``vehicle`` in one world, reachable over CAN and MAVLink.
 
-    def __init__(self, settings: SimulatorSettings, world: World | None = None) -> None:
+    The collision check inflates the world's obstacles by the vehicle's
+    ``inflation_radius_m`` (half its width), as the planners do.
+    """
+
+    def __init__(
+        self,
+        settings: SimulatorSettings,
+        vehicle: VehicleDescription,
+        world: World | None = None,
+    ) -> None:
         if not settings.physics_rate_hz > 0 or not settings.speed_up > 0:
             raise SimulatorError("physics_rate_hz and speed_up must be positive")
         self.settings = settings
         self.world = world if world is not None else load_world(settings.world_path)
-        self.grid: Grid = rasterise(self.world, settings.vehicle_radius_m)
+        self.vehicle = vehicle
+        self.grid: Grid = rasterise(self.world, vehicle.inflation_radius_m)
         self.clock = SimulationClock(0.0)
         self.lock = threading.Lock()
         try:
             self.physics = Physics(
-                settings.vehicle, self.grid, settings.start_m, settings.start_yaw_rad
+                vehicle, settings.plant, self.grid, settings.start_m, settings.start_yaw_rad
             )
         except ValueError as error:
             raise SimulatorError(str(error)) from None
         origin = self.world.origin_geodetic or DEFAULT_ORIGIN
         self.sensors = SensorSuite(settings.sensors, self.grid, origin)
         self.copter = SimulatedCopter(settings.autopilot, self.physics, boot_s=0.0)
-        self.vcu = SimulatedVcu(VcuDatabase(), settings.vehicle)
+        self.vcu = SimulatedVcu(VcuDatabase(), vehicle)
         self.can_endpoint: CanEndpoint
         use_vcan = settings.can_transport == "socketcan" or (
             settings.can_transport == "auto" and vcan_exists(settings.can_channel)

@@ -26,8 +26,9 @@ from landlib.vcu_dbc import (
     FrameError,
     VcuDatabase,
 )
+from schemas.vehicle_description import VehicleDescription
 from services.sim.can_endpoint import CanEndpoint
-from services.sim.physics import VehicleParameters, VehicleStateVector
+from services.sim.physics import VehicleStateVector
 
 
 class Damage(enum.Enum):
@@ -57,9 +58,9 @@ _STOPPED = GroundInput(0.0, 0.0, 1.0, False, "park", True)
 class SimulatedVcu:
     """Thread-safe: ``on_frame`` runs on the transport's thread, ``tick`` on the sim loop."""
 
-    def __init__(self, database: VcuDatabase, parameters: VehicleParameters) -> None:
+    def __init__(self, database: VcuDatabase, vehicle: VehicleDescription) -> None:
         self._database = database
-        self._parameters = parameters
+        self._vehicle = vehicle
         self._lock = threading.Lock()
         self._endpoint: CanEndpoint | None = None
         # The bridge's default receive parameters: a VCU configured like its peer.
@@ -165,8 +166,11 @@ class SimulatedVcu:
             endpoint = self._endpoint
         if damage is Damage.SILENCE:
             return
-        p = self._parameters
-        motor_rpm = state.speed_m_s / p.wheel_radius_m * p.gear_ratio * 60.0 / (2.0 * math.pi)
+        wheel_radius_m, gear_ratio = (
+            self._vehicle.body.wheel_radius_m,
+            self._vehicle.ground.gear_ratio,
+        )
+        motor_rpm = state.speed_m_s / wheel_radius_m * gear_ratio * 60.0 / (2.0 * math.pi)
         values: dict[str, dict[str, Any]] = {
             VCU_STATUS: {
                 "Gear": command.gear,

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from landair.cli import main as landair_main
+from runtime.config import load_vehicle
 from schemas.vehicle import FlightSetpoint
 from schemas.world import decode_world
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
@@ -27,10 +28,10 @@ FAST_AUTOPILOT = AutopilotSettings(
     ekf_ready_delay_s=1.5,
     gcs_failsafe="land",
     gcs_timeout_s=2.5,
-    land_speed_m_s=2.5,
-    horizontal_speed_m_s=8.0,
     position_gain_per_s=1.5,
 )
+FAST_VEHICLE = load_vehicle(overrides=["air.landing_speed_m_s=2.0", "air.spin_up_s=0.5"])
+"""The vehicle landing at its descent speed and spinning up briefly: the link is under test."""
 
 
 @dataclass
@@ -46,7 +47,9 @@ class Flight:
 
 def _start_simulator() -> RunningSimulation:
     return RunningSimulation(
-        Simulation(SimulatorSettings(start_m=(20.0, 20.0), autopilot=FAST_AUTOPILOT), FLAT)
+        Simulation(
+            SimulatorSettings(start_m=(20.0, 20.0), autopilot=FAST_AUTOPILOT), FAST_VEHICLE, FLAT
+        )
     )
 
 
@@ -220,7 +223,7 @@ def test_random_and_damaged_mavlink_is_counted_and_valid_packets_still_parse() -
 def test_speed_up_drives_the_simulation_clock_and_the_autopilot_timers() -> None:
     autopilot = msgspec.structs.replace(FAST_AUTOPILOT, ekf_ready_delay_s=4.0)
     settings = SimulatorSettings(start_m=(20.0, 20.0), speed_up=4.0, autopilot=autopilot)
-    running = RunningSimulation(Simulation(settings, FLAT))
+    running = RunningSimulation(Simulation(settings, FAST_VEHICLE, FLAT))
     link = MavlinkLink(running.simulation.autopilot.connection_url)
     bridge = FcsBridge(link, FcsBridgeSettings())
     bridge.start()
@@ -243,7 +246,7 @@ def test_autopilot_on_tcp_like_ardupilot_sitl() -> None:
     settings = SimulatorSettings(
         start_m=(20.0, 20.0), mavlink_url="tcpin:127.0.0.1:0", autopilot=FAST_AUTOPILOT
     )
-    running = RunningSimulation(Simulation(settings, FLAT))
+    running = RunningSimulation(Simulation(settings, FAST_VEHICLE, FLAT))
     url = running.simulation.autopilot.connection_url
     assert url.startswith("tcp:127.0.0.1:")
     link = MavlinkLink(url)

@@ -24,6 +24,7 @@ from services.sim.can_endpoint import SlcanPtyDevice
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorSettings
 from services.sim.vcu_device import Damage
 from tests.conftest import wait_until
+from tests.vehicle_support import VEHICLE
 
 FLAT = decode_world(b'{"name":"flat","size_m":[80,80,20],"resolution_m":1.0}')
 COMMAND_TIMEOUT_S = 0.2
@@ -48,7 +49,7 @@ class Link:
 
 @pytest.fixture
 def link() -> Iterator[Link]:
-    running = RunningSimulation(Simulation(SimulatorSettings(start_m=(10.0, 10.0)), FLAT))
+    running = RunningSimulation(Simulation(SimulatorSettings(start_m=(10.0, 10.0)), VEHICLE, FLAT))
     simulation = running.simulation
     print(f"VCU link over {simulation.can_interface} on {simulation.can_channel}")
     bridge = VcuBridge(VcuDatabase(), VcuBridgeSettings(command_timeout_s=COMMAND_TIMEOUT_S))
@@ -173,7 +174,7 @@ def test_garbage_on_the_line_is_counted_and_valid_frames_still_parse(link: Link)
 
 
 def test_vcu_selftest_passes_against_the_simulator(capsys: pytest.CaptureFixture[str]) -> None:
-    running = RunningSimulation(Simulation(SimulatorSettings(start_m=(10.0, 10.0)), FLAT))
+    running = RunningSimulation(Simulation(SimulatorSettings(start_m=(10.0, 10.0)), VEHICLE, FLAT))
     try:
         simulation = running.simulation
         print(f"VCU selftest over {simulation.can_interface} on {simulation.can_channel}")

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from landlib.energy import hover_power_w
 from landlib.world import rasterise
+from runtime.config import load_vehicle
+from schemas.vehicle_description import VehicleDescription
 from schemas.world import decode_world
 from services.sim.copter import (
     AutopilotSettings,
@@ -13,7 +17,8 @@ from services.sim.copter import (
     LandedState,
     SimulatedCopter,
 )
-from services.sim.physics import Physics, VehicleParameters
+from services.sim.physics import Physics, PlantDeviation
+from tests.vehicle_support import VEHICLE
 
 WORLD = decode_world(b'{"name":"t","size_m":[100,100,40],"resolution_m":1.0}')
 
@@ -23,9 +28,11 @@ class Clock:
         self.now_s = 0.0
 
 
-def _copter(**overrides) -> tuple[SimulatedCopter, Clock]:  # type: ignore[no-untyped-def]
+def _copter(  # type: ignore[no-untyped-def]
+    vehicle: VehicleDescription = VEHICLE, **overrides
+) -> tuple[SimulatedCopter, Clock]:
     settings = AutopilotSettings(ekf_ready_delay_s=2.0, **overrides)
-    physics = Physics(VehicleParameters(), rasterise(WORLD, 0.0), (50.0, 50.0), 0.0)
+    physics = Physics(vehicle, PlantDeviation(), rasterise(WORLD, 0.0), (50.0, 50.0), 0.0)
     return SimulatedCopter(settings, physics, boot_s=0.0), Clock()
 
 
@@ -35,13 +42,15 @@ def _run(copter: SimulatedCopter, clock: Clock, seconds: float) -> None:
         copter.step(clock.now_s, 0.01)
 
 
-def _airborne(altitude: float = 5.0, **overrides) -> tuple[SimulatedCopter, Clock]:  # type: ignore[no-untyped-def]
-    copter, clock = _copter(**overrides)
+def _airborne(  # type: ignore[no-untyped-def]
+    altitude: float = 5.0, vehicle: VehicleDescription = VEHICLE, **overrides
+) -> tuple[SimulatedCopter, Clock]:
+    copter, clock = _copter(vehicle, **overrides)
     clock.now_s = 3.0
     assert copter.set_mode(CopterMode.GUIDED, clock.now_s) is CommandResult.ACCEPTED
     assert copter.arm(True, False, clock.now_s) is CommandResult.ACCEPTED
     assert copter.takeoff(altitude) is CommandResult.ACCEPTED
-    _run(copter, clock, 6.0)
+    _run(copter, clock, 10.0)
     assert copter.landed_state is LandedState.IN_AIR
     return copter, clock
 
@@ -61,6 +70,50 @@ def test_take_off_reaches_the_altitude_and_position_targets_are_held() -> None:
     assert copter.set_target(np.array([60.0, 55.0, 8.0]), None, clock.now_s)
     _run(copter, clock, 12.0)  # far longer than GUID_TIMEOUT: a position target is held
     assert np.linalg.norm(copter.physics.state.position_m - [60.0, 55.0, 8.0]) < 0.3
+
+
+def test_take_off_spins_up_on_the_ground_then_climbs_at_the_take_off_speed() -> None:
+    copter, clock = _copter()
+    clock.now_s = 3.0
+    copter.set_mode(CopterMode.GUIDED, clock.now_s)
+    copter.arm(True, False, clock.now_s)
+    assert copter.takeoff(20.0) is CommandResult.ACCEPTED
+    air = VEHICLE.air
+    energy_before = copter.physics.state.energy_used_j
+    _run(copter, clock, air.spin_up_s - 0.05)
+    state = copter.physics.state
+    assert not state.is_airborne and state.position_m[2] == 0.0
+    assert copter.landed_state is LandedState.TAKEOFF
+    spun_j = state.energy_used_j - energy_before
+    assert spun_j == pytest.approx(hover_power_w(VEHICLE) * (air.spin_up_s - 0.05), rel=0.01)
+    _run(copter, clock, 1.5)  # lifted off: the vertical phase climbs at takeoff_speed_m_s
+    assert state.is_airborne and state.position_m[2] < air.vertical_phase_height_m
+    assert state.velocity_m_s[2] == pytest.approx(air.takeoff_speed_m_s, abs=0.05)
+    _run(copter, clock, 3.0)  # above the vertical phase: the vehicle's climb speed
+    assert state.velocity_m_s[2] == pytest.approx(air.max_climb_speed_m_s, abs=0.05)
+
+
+def test_land_slows_to_the_landing_speed_and_spins_down_after_touch_down() -> None:
+    copter, clock = _airborne(12.0)
+    air = VEHICLE.air
+    copter.land()
+    _run(copter, clock, 3.0)
+    state = copter.physics.state
+    assert state.velocity_m_s[2] == pytest.approx(-air.max_descent_speed_m_s, abs=0.05)
+    while state.position_m[2] > air.vertical_phase_height_m - 2.0:
+        _run(copter, clock, 0.1)
+    assert state.velocity_m_s[2] == pytest.approx(-air.landing_speed_m_s, abs=0.05)
+    while state.is_airborne:
+        _run(copter, clock, 0.01)
+    energy_before = state.energy_used_j
+    # Spinning down: the rotors draw hover power and the ground physics is not stepped.
+    assert copter.step(clock.now_s + 0.01, 0.01)
+    _run(copter, clock, air.spin_up_s - 0.05)
+    assert state.energy_used_j - energy_before == pytest.approx(
+        hover_power_w(VEHICLE) * (air.spin_up_s - 0.04), rel=0.01
+    )
+    _run(copter, clock, 0.1)
+    assert not copter.step(clock.now_s + 0.01, 0.01)  # spun down: the wheels again
 
 
 def test_velocity_targets_stop_after_guided_timeout() -> None:
@@ -97,16 +150,17 @@ def test_rc_loss_returns_to_launch_and_battery_critical_lands() -> None:
     _run(copter, clock, 0.1)
     assert copter.mode is CopterMode.RTL
     copter, clock = _airborne()
-    copter.physics.state.energy_used_j = copter.physics.parameters.battery_capacity_j * 0.95
+    copter.physics.state.energy_used_j = VEHICLE.energy.battery_capacity_j * 0.95
     _run(copter, clock, 0.1)
     assert copter.mode is CopterMode.LAND
 
 
 def test_battery_low_returns_home_and_lands_there() -> None:
-    copter, clock = _airborne(rtl_altitude_m=8.0, land_speed_m_s=2.0)
+    fast_landing = load_vehicle(overrides=["air.landing_speed_m_s=2.0"])
+    copter, clock = _airborne(vehicle=fast_landing, rtl_altitude_m=8.0)
     copter.set_target(np.array([70.0, 50.0, 5.0]), None, clock.now_s)
     _run(copter, clock, 8.0)
-    copter.physics.state.energy_used_j = copter.physics.parameters.battery_capacity_j * 0.85
+    copter.physics.state.energy_used_j = VEHICLE.energy.battery_capacity_j * 0.85
     _run(copter, clock, 25.0)
     assert copter.mode is CopterMode.RTL
     assert not copter.physics.state.is_airborne

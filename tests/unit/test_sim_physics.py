@@ -1,4 +1,5 @@
-"""The simulator's physics: bicycle with lags and limits, point-mass flight, energy, collisions."""
+"""The simulator's physics: bicycle with lags and limits, point-mass flight, energy from the
+shared energy model, the plant's deviation from the description, collisions."""
 
 from __future__ import annotations
 
@@ -7,9 +8,13 @@ import math
 import numpy as np
 import pytest
 
+from landlib.energy import air_power_w, ground_power_w, hover_power_w
 from landlib.world import rasterise
+from runtime.config import load_vehicle
+from schemas.vehicle_description import GRAVITY_M_S2
 from schemas.world import decode_world
-from services.sim.physics import GRAVITY_M_S2, Physics, VehicleParameters
+from services.sim.physics import Physics, PlantDeviation, deviated
+from tests.vehicle_support import VEHICLE
 
 WORLD = decode_world(
     b'{"name":"t","size_m":[100,100,30],"resolution_m":1.0,'
@@ -18,8 +23,15 @@ WORLD = decode_world(
 )
 
 
-def _physics(start=(10.0, 10.0), yaw=0.0, **overrides) -> Physics:  # type: ignore[no-untyped-def]
-    return Physics(VehicleParameters(**overrides), rasterise(WORLD, 0.0), start, yaw)
+NOMINAL = PlantDeviation()
+
+
+def _physics(  # type: ignore[no-untyped-def]
+    start=(10.0, 10.0), yaw=0.0, overrides=(), deviation=NOMINAL
+) -> Physics:
+    """The physics of the project's vehicle, ``overrides`` (``key=value``) applied to it."""
+    vehicle = load_vehicle(overrides=overrides) if overrides else VEHICLE
+    return Physics(vehicle, deviation, rasterise(WORLD, 0.0), start, yaw)
 
 
 def _drive(
@@ -31,21 +43,21 @@ def _drive(
 
 def test_speed_follows_the_command_through_the_motor_lag() -> None:
     physics = _physics()
-    _drive(physics, 0.4, 5.0)  # one time constant, but acceleration-limited at 3 m/s²
+    _drive(physics, 0.4, 5.0)  # one time constant, but acceleration-limited at 2.5 m/s²
     assert 0.5 < physics.state.speed_m_s < 1.25
     _drive(physics, 6.0, 5.0)
     assert physics.state.speed_m_s == pytest.approx(5.0, abs=0.05)
 
 
 def test_speed_and_steering_limits() -> None:
-    physics = _physics(max_speed_m_s=4.0, max_steering_rad=0.3)
+    physics = _physics(overrides=("ground.max_speed_m_s=4.0", "ground.max_steering_rad=0.3"))
     _drive(physics, 8.0, 25.0, steering=0.7)
     assert physics.state.speed_m_s == pytest.approx(4.0, abs=0.05)
     assert physics.state.steering_angle_rad == pytest.approx(0.3, abs=1e-6)
 
 
 def test_steering_servo_is_rate_limited() -> None:
-    physics = _physics(max_steering_rate_rad_s=0.5)
+    physics = _physics(overrides=("ground.max_steering_rate_rad_s=0.5",))
     _drive(physics, 0.2, 1.0, steering=0.6)
     assert physics.state.steering_angle_rad <= 0.5 * 0.2 + 1e-9
 
@@ -56,7 +68,7 @@ def test_bicycle_turns_with_radius_wheelbase_over_tan_steering() -> None:
     yaw_before = physics.state.yaw_rad
     _drive(physics, 1.0, 2.0, steering=0.3)
     yaw_rate = (physics.state.yaw_rad - yaw_before) / 1.0
-    assert yaw_rate == pytest.approx(2.0 * math.tan(0.3) / 2.6, rel=0.02)
+    assert yaw_rate == pytest.approx(2.0 * math.tan(0.3) / VEHICLE.body.wheelbase_m, rel=0.02)
 
 
 def test_energy_is_spent_driving_and_brakes_stop_the_car() -> None:
@@ -69,6 +81,41 @@ def test_energy_is_spent_driving_and_brakes_stop_the_car() -> None:
     physics.step_ground(0.01, 0.0, 0.0, 1.0, False)
     _drive(physics, 2.0, 0.0, brake=1.0)
     assert physics.state.speed_m_s == 0.0
+
+
+def test_driving_energy_is_the_energy_model_of_the_vehicle() -> None:
+    physics = _physics(start=(60.0, 5.0), yaw=math.pi / 2)  # 95 m free ahead
+    _drive(physics, 8.0, 6.0)  # settled at 6 m/s
+    before = physics.state.energy_used_j
+    _drive(physics, 2.0, 6.0)
+    power_w = (physics.state.energy_used_j - before) / 2.0
+    assert power_w == pytest.approx(float(ground_power_w(VEHICLE, 6.0, 0.0)), rel=0.01)
+
+
+def test_a_heavier_plant_accelerates_less_and_costs_more() -> None:
+    nominal, heavy = _physics(), _physics(deviation=PlantDeviation(mass_factor=1.25))
+    for physics in (nominal, heavy):
+        _drive(physics, 1.0, 10.0)
+    # Motor force is sized for the description's mass: 2.5 m/s² for it, 2.0 for 1.25 x.
+    assert nominal.state.speed_m_s == pytest.approx(2.5, abs=0.05)
+    assert heavy.state.speed_m_s == pytest.approx(2.0, abs=0.05)
+    heavier = deviated(VEHICLE, PlantDeviation(mass_factor=1.25))
+    assert heavier.energy.mass_kg == pytest.approx(1.25 * VEHICLE.energy.mass_kg)
+    assert hover_power_w(heavier) > 1.3 * hover_power_w(VEHICLE)  # m^1.5: 1.40 x induced
+
+
+def test_braking_adds_to_the_motor_deceleration() -> None:
+    physics = _physics(start=(60.0, 5.0), yaw=math.pi / 2)
+    _drive(physics, 8.0, 8.0)
+    start = physics.state.speed_m_s
+    _drive(physics, 0.5, 0.0)  # motor only
+    motor = (start - physics.state.speed_m_s) / 0.5
+    assert motor == pytest.approx(VEHICLE.ground.max_deceleration_m_s2, rel=0.02)
+    start = physics.state.speed_m_s
+    _drive(physics, 0.25, 0.0, brake=1.0)
+    both = (start - physics.state.speed_m_s) / 0.25
+    ground = VEHICLE.ground
+    assert both == pytest.approx(ground.max_deceleration_m_s2 + ground.max_braking_m_s2, rel=0.02)
 
 
 def test_driving_into_an_obstacle_is_a_collision_and_stops() -> None:
@@ -101,9 +148,42 @@ def test_hover_draws_hover_power_and_climb_more() -> None:
     before = physics.state.energy_used_j
     physics.step_air(1.0, np.zeros(3), 0.0)
     hover = physics.state.energy_used_j - before
-    parameters = physics.parameters
-    assert hover == pytest.approx(parameters.hover_power_w + parameters.ground_power_w, rel=0.02)
+    assert hover == pytest.approx(hover_power_w(VEHICLE), rel=0.02)
     assert physics.battery_fraction < 1.0
+    climbing = _physics()
+    climbing.step_air(0.01, np.array([0.0, 0.0, 2.0]), 0.0)
+    for _ in range(600):  # settle at a 2 m/s climb
+        climbing.step_air(
+            0.01, np.array([0.0, 0.0, 5.0 * (2.0 - climbing.state.velocity_m_s[2])]), 0.0
+        )
+    before = climbing.state.energy_used_j
+    climbing.step_air(0.01, np.array([0.0, 0.0, 5.0 * (2.0 - climbing.state.velocity_m_s[2])]), 0.0)
+    climb_w = (climbing.state.energy_used_j - before) / 0.01
+    expected = air_power_w(VEHICLE, climbing.state.velocity_m_s, (0.0, 0.0, 0.0))[0]
+    assert climb_w == pytest.approx(float(expected), rel=0.01)
+    assert climb_w > hover_power_w(VEHICLE)
+
+
+def test_flying_drag_is_the_vehicle_s_and_the_drag_factor_scales_it() -> None:
+    speeds = []
+    for factor in (1.0, 2.0):
+        physics = _physics(deviation=PlantDeviation(drag_factor=factor))
+        physics.step_air(0.01, np.array([0.0, 0.0, 1.0]), 0.0)
+        physics.state.velocity_m_s = np.array([10.0, 0.0, 0.0])
+        physics.step_air(0.1, np.zeros(3), 0.0)
+        speeds.append(10.0 - physics.state.velocity_m_s[0])
+    energy = VEHICLE.energy
+    drag_m_s2 = 0.5 * energy.air_density_kg_m3 * energy.air_drag_area_m2 * 100.0 / energy.mass_kg
+    assert speeds[0] == pytest.approx(drag_m_s2 * 0.1, rel=0.01)
+    assert speeds[1] == pytest.approx(2.0 * speeds[0], rel=0.01)
+
+
+def test_spinning_on_the_ground_draws_hover_power_and_stays_put() -> None:
+    physics = _physics()
+    position = physics.state.position_m.copy()
+    physics.spin_on_ground(2.0)
+    assert physics.state.energy_used_j == pytest.approx(2.0 * hover_power_w(VEHICLE))
+    assert np.array_equal(physics.state.position_m, position)
 
 
 def test_tilt_limits_horizontal_acceleration() -> None:

@@ -8,6 +8,7 @@ import pytest
 
 from services.sim.can_endpoint import format_frame_line, parse_frame_line
 from services.sim.simulation import Simulation, SimulatorError, SimulatorSettings, load_world
+from tests.vehicle_support import VEHICLE
 
 
 def test_missing_world_file_is_named(tmp_path: Path) -> None:
@@ -26,14 +27,14 @@ def test_world_with_an_unknown_key_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "typo.json"
     path.write_text('{"name":"x","size_m":[10,10,10],"resolution_m":1.0,"obstacels":[]}')
     with pytest.raises(SimulatorError, match="obstacels"):
-        Simulation(SimulatorSettings(world_path=str(path)))
+        Simulation(SimulatorSettings(world_path=str(path)), VEHICLE)
 
 
 def test_start_outside_drivable_ground_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "small.json"
     path.write_text('{"name":"x","size_m":[10,10,10],"resolution_m":1.0}')
     with pytest.raises(SimulatorError, match="not on drivable ground"):
-        Simulation(SimulatorSettings(world_path=str(path), start_m=(20.0, 20.0)))
+        Simulation(SimulatorSettings(world_path=str(path), start_m=(20.0, 20.0)), VEHICLE)
 
 
 def test_slcan_line_round_trip_and_errors() -> None:
