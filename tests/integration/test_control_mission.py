@@ -48,17 +48,21 @@ from tests.conftest import start_simulated_service, stop_process, wait_until
 SPEED_UP = 3.0
 START = (20.0, 60.0, 0.0)
 LEGS = [  # (mode, end point, speed m/s): the take-off point is 3 m before the river (x 95)
-    ("drive", (88.0, 60.0, 0.0), 5.0),
+    ("drive", (88.0, 60.0, 0.0), 9.0),
     ("fly", (88.0, 60.0, 8.0), 1.5),
-    ("fly", (122.0, 60.0, 8.0), 4.0),
+    ("fly", (122.0, 60.0, 8.0), 7.2),
     ("fly", (122.0, 60.0, 0.0), 1.0),
-    ("drive", (150.0, 60.0, 0.0), 5.0),
+    ("drive", (185.0, 60.0, 0.0), 9.0),
 ]
+"""Cruise speeds as fast as trajectory plans them for this vehicle (issue 9): 9 m/s on the
+ground, 7.2 m/s in the air."""
+RAMP_M_S2 = 1.5
+"""Acceleration of the ramps (m/s²) of the drive and the horizontal flight legs."""
 
 
 def route(stamp_s: float, period_s: float = 0.1) -> Trajectory:
-    """LEGS from START, sampled every ``period_s``: drive legs from rest to rest with
-    1.5 m/s² ramps, fly legs at constant speed."""
+    """LEGS from START, sampled every ``period_s``: drive and horizontal fly legs from rest
+    to rest with ``RAMP_M_S2`` ramps, vertical fly legs at constant speed."""
     samples: list[TrajectorySample] = []
     start, t_s = np.array(START), 0.0
     for mode, end_point, cruise in LEGS:
@@ -69,9 +73,11 @@ def route(stamp_s: float, period_s: float = 0.1) -> Trajectory:
         while distance < length:
             remaining = length - distance
             speed = cruise
-            if mode == "drive":
+            if mode == "drive" or abs(direction[2]) < 0.5:
                 speed = min(
-                    cruise, math.sqrt(3.0 * max(distance, 0.05)), math.sqrt(3.0 * remaining)
+                    cruise,
+                    math.sqrt(2.0 * RAMP_M_S2 * max(distance, 0.05)),
+                    math.sqrt(2.0 * RAMP_M_S2 * remaining),
                 )
             samples.append(
                 TrajectorySample(
@@ -257,9 +263,10 @@ def run_until_finished(
     time.sleep(1.0)
 
 
-def check_mission(trajectory: Trajectory, seen: Record, started: int) -> None:
+def check_mission(trajectory: Trajectory, seen: Record, started: int) -> dict[str, float]:
     """The acceptance numbers: phases in order, goal within 1 m, ground cross-track RMS
-    <= 0.3 m, air position error RMS <= 0.5 m (from the truth against the trajectory)."""
+    <= 0.3 m, air position error RMS <= 0.5 m (from the truth against the trajectory).
+    Returns the top ground speed and horizontal air speed flown (m/s)."""
     states = seen.truth[started:]
     positions = np.array([state.position_m for state in states])
     airborne = np.array([state.is_airborne for state in states])
@@ -279,9 +286,15 @@ def check_mission(trajectory: Trajectory, seen: Record, started: int) -> None:
     ground_rms = float(np.sqrt(np.mean(np.square(cross_track))))
     air_rms = float(np.sqrt(np.mean(np.square(air_error))))
     goal_error = float(np.linalg.norm(positions[-1] - goal))
+    horizontal_speeds = np.hypot(*np.array([state.velocity_m_s[:2] for state in states]).T)
+    speeds = {
+        "ground_m_s": float(np.max(horizontal_speeds[~airborne])),
+        "air_m_s": float(np.max(horizontal_speeds[airborne], initial=0.0)),
+    }
     print(
         f"goal error {goal_error:.2f} m, ground cross-track RMS {ground_rms:.3f} m, "
-        f"air position error RMS {air_rms:.3f} m, {airborne.sum()} airborne samples"
+        f"air position error RMS {air_rms:.3f} m, {airborne.sum()} airborne samples, "
+        f"top speeds {speeds['ground_m_s']:.1f} m/s driving, {speeds['air_m_s']:.1f} m/s flying"
     )
     assert airborne.any(), "the vehicle never flew"
     autonomous = [status for status in seen.modes if status.mode == "autonomous"]
@@ -296,6 +309,7 @@ def check_mission(trajectory: Trajectory, seen: Record, started: int) -> None:
     assert goal_error < 1.0
     assert ground_rms <= 0.3
     assert air_rms <= 0.5
+    return speeds
 
 
 def take_over_and_give_back(bus: Bus, seen: Record) -> None:
@@ -335,7 +349,9 @@ def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> 
         lambda _bus, now_s: route(stamp_s=now_s),
         meanwhile=take_over_and_give_back,
     )
-    check_mission(trajectory, seen, started)
+    speeds = check_mission(trajectory, seen, started)
+    # At the speeds trajectory plans for this vehicle (LEGS): 9 m/s driving, 7.2 flying.
+    assert speeds["ground_m_s"] > 8.5 and speeds["air_m_s"] > 6.8
     # The takeover: decision told to terminate, and from the first manual command until
     # the re-engage no autonomous command; then autonomous again, ramped from the manual one.
     assert [task.action for task in seen.tasks] == ["terminate"]
