@@ -43,7 +43,7 @@ def test_world_placed_on_a_pole_is_refused(tmp_path: Path) -> None:
         '{"name":"x","size_m":[10,10,10],"resolution_m":1.0,"origin_geodetic":[90,0,0]}'
     )
     with pytest.raises(SimulatorError, match="world 'x': origin_geodetic latitude must be in"):
-        Simulation(SimulatorSettings(world_path=str(path)))
+        Simulation(SimulatorSettings(world_path=str(path)), VEHICLE)
 
 
 def test_slcan_line_round_trip_and_errors() -> None:
