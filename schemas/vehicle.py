@@ -67,13 +67,36 @@ class FlightSetpoint(Message):
     source: Literal["autonomous", "manual", "hold"] = "autonomous"
 
 
+FlightAction = Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release"]
+FlightCommandResult = Literal[
+    "none", "queued", "running", "succeeded", "failed", "cancelled", "expired"
+]
+
+
 class FlightCommand(Message):
-    """Control -> FCS bridge: a discrete flight action; ``altitude_m`` for take-off only."""
+    """Control -> FCS bridge: a discrete flight action; ``altitude_m`` for take-off only.
+
+    ``command_id`` names the command in ``FlightState``'s report. ``deadline_s`` (the
+    sender's clock, like ``stamp_s``, and later than it) is when the sender stops waiting:
+    the bridge gives the command ``deadline_s - stamp_s`` seconds from its arrival (so the
+    two clocks need not agree) and drops or stops it after that.
+    """
 
     stamp_s: Stamp
-    action: Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release"]
+    action: FlightAction
     altitude_m: Annotated[float, msgspec.Meta(ge=0.0, le=500.0)] = 0.0
-    command_id: Annotated[int, msgspec.Meta(ge=0)] = 0
+    command_id: Annotated[int, msgspec.Meta(ge=1)]
+    deadline_s: Stamp
+
+    def __post_init__(self) -> None:
+        if not self.deadline_s > self.stamp_s:
+            raise ValueError(
+                f"deadline_s ({self.deadline_s}) must be later than stamp_s ({self.stamp_s})"
+            )
+
+
+LandedStateName = Literal["unknown", "on_ground", "in_air", "takeoff", "landing"]
+"""MAV_LANDED_STATE by name (UNDEFINED is "unknown")."""
 
 
 class FlightState(Message):
@@ -83,7 +106,7 @@ class FlightState(Message):
     is_connected: bool
     is_armed: bool
     flight_mode: Name
-    landed_state: Literal["unknown", "on_ground", "in_air", "takeoff", "landing"]
+    landed_state: LandedStateName
     position_m: Vector3
     velocity_m_s: Vector3
     roll_rad: Angle
@@ -96,7 +119,15 @@ class FlightState(Message):
     is_ekf_position_ok: bool
     is_ready_to_arm: bool
     is_manual_takeover: bool = False
-    last_command_result: Text = ""
+    last_event: Text = ""
+    """The bridge's latest notable event: a mode change it did not ask for, a manual
+    takeover, a setpoint timeout."""
+    command_id: Annotated[int, msgspec.Meta(ge=0)] = 0
+    """The newest flight command the bridge received (0: none yet)."""
+    command_action: FlightAction | None = None
+    command_result: FlightCommandResult = "none"
+    command_reason: Text = ""
+    """Why the command ended as it did (the autopilot's answer, what cancelled it, ...)."""
 
 
 class RcInput(Message):

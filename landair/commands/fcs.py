@@ -2,9 +2,10 @@
 
 Connects, waits until the autopilot can arm (ArduPilot needs its EKF on GPS: about 40 s after
 a SITL boot), GUIDED, arms, takes off to 5 m, flies a 10 m square with position setpoints
-streamed at 20 Hz, lands, disarms, and prints each phase with its time. The same command runs
-against the simulator (``udpout:127.0.0.1:PORT``) and a real ArduPilot Copter SITL
-(``tcp:127.0.0.1:5760``).
+streamed at 20 Hz, lands, disarms, and prints each phase with its time. It speaks as the
+vehicle's companion computer (``--system-id``, component 191), as the FCS bridge does. The same
+command runs against the simulator (``tcp:127.0.0.1:PORT`` or ``udpout:127.0.0.1:PORT``) and a
+real ArduPilot Copter SITL (``tcp:127.0.0.1:5760``).
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("fcs", help="flight controller (MAVLink) bench tools")
     commands = parser.add_subparsers(dest="fcs_command", required=True, metavar="COMMAND")
     selftest = commands.add_parser("selftest", help="arm, take off, fly a square, land")
-    selftest.add_argument("--url", required=True, help="udpout:127.0.0.1:14550, tcp:127.0.0.1:5760")
+    selftest.add_argument("--url", required=True, help="tcp:127.0.0.1:5760, udpout:127.0.0.1:14550")
+    selftest.add_argument(
+        "--system-id", type=int, default=1, help="the vehicle's MAVLink system id (SYSID_THISMAV)"
+    )
     selftest.add_argument("--altitude", type=float, default=5.0, help="take-off height (m)")
     selftest.add_argument("--side", type=float, default=10.0, help="square side (m)")
     selftest.add_argument("--tolerance", type=float, default=0.5, help="arrival radius (m)")
@@ -83,12 +87,12 @@ def fly_selftest(bridge: FcsBridge, arguments: argparse.Namespace) -> list[str]:
     if not phase("ready to arm", bridge.wait_until_ready(arguments.ready_timeout)):
         return [f"not ready to arm: {bridge.status_texts[-3:]}"]
     if not phase("GUIDED", bridge.set_mode("GUIDED")):
-        return [f"GUIDED refused: {bridge.last_command_result}"]
+        return [f"GUIDED refused: {bridge.last_command_detail}"]
     if not phase("arm", bridge.arm(timeout_s=30.0)):
-        return [f"arming refused: {bridge.last_command_result} {bridge.status_texts[-3:]}"]
+        return [f"arming refused: {bridge.last_command_detail} {bridge.status_texts[-3:]}"]
     origin = now_state().position_m
     if not phase("take-off command", bridge.takeoff(arguments.altitude)):
-        return [f"take-off refused: {bridge.last_command_result}"]
+        return [f"take-off refused: {bridge.last_command_detail}"]
     altitude_target = origin[2] + arguments.altitude
     climbed = bridge.wait_for(
         lambda: now_state().position_m[2] >= altitude_target - 0.3, arguments.leg_timeout
@@ -115,7 +119,7 @@ def fly_selftest(bridge: FcsBridge, arguments: argparse.Namespace) -> list[str]:
             failures.append(f"setpoint {target} not reached: {error:.2f} m off")
             break
     if not phase("land command", bridge.land()):
-        failures.append(f"land refused: {bridge.last_command_result}")
+        failures.append(f"land refused: {bridge.last_command_detail}")
         return failures
     landed = bridge.wait_for(
         lambda: now_state().landed_state == "on_ground" or not now_state().is_armed,
@@ -126,15 +130,19 @@ def fly_selftest(bridge: FcsBridge, arguments: argparse.Namespace) -> list[str]:
         return failures
     disarmed = not now_state().is_armed or bridge.disarm()
     if not phase("disarm", disarmed):
-        failures.append(f"disarm refused: {bridge.last_command_result}")
+        failures.append(f"disarm refused: {bridge.last_command_detail}")
     print(f"{time.monotonic() - started:6.2f} s  total")
     return failures
 
 
 def run_selftest(arguments: argparse.Namespace) -> int:
-    """Exit 0 when every phase passed, 1 when one failed, 2 when the URL cannot be opened."""
+    """Exit 0 when every phase passed, 1 when one failed, 2 when the URL cannot be opened or
+    the system id is not one."""
+    if not 1 <= arguments.system_id <= 255:
+        print(f"fcs selftest: --system-id must be 1..255, got {arguments.system_id}")
+        return 2
     try:
-        link = MavlinkLink(arguments.url)
+        link = MavlinkLink(arguments.url, arguments.system_id)
     except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
         print(f"fcs selftest: cannot open {arguments.url}: {error}")
         return 2
@@ -147,7 +155,10 @@ def run_selftest(arguments: argparse.Namespace) -> int:
         ticker.close()
         bridge.close()
         link.close()
-    print(f"counters: {bridge.counters}, parse failures {link.parse_failures}")
+    print(
+        f"counters: {bridge.counters}, messages unused {link.unused_messages},"
+        f" from other systems {link.foreign_messages}, parse failures {link.parse_failures}"
+    )
     for failure in failures:
         print(f"FAIL: {failure}")
     print("fcs selftest: " + ("PASS" if not failures else "FAIL"))

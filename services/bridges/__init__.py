@@ -8,8 +8,9 @@ the timeout -> the stop frame (speed 0, full brake, stop request), reported in t
 FCS bridge — consumes ``CONTROL_FLIGHT_SETPOINT`` (FlightSetpoint, world ENU) and
 ``CONTROL_FLIGHT_COMMAND`` (FlightCommand); talks MAVLink 2 to an ArduPilot-Copter-style
 autopilot as a companion computer; produces ``BRIDGE_FLIGHT_STATE`` (FlightState, world ENU).
-ENU <-> NED conversion happens here (``frames``) and nowhere else in the stack.
+ENU <-> NED conversion is ``landlib.frames`` (shared with the simulated autopilot only).
 
 Pure cores: ``vcu_bridge`` (frames in, frames out), ``fcs_bridge`` (over a small link
-interface), ``frames``. Adapters: ``can_transport`` (python-can), ``mavlink_link`` (pymavlink).
+interface), ``fcs_commands`` (the flight-command executor). Adapters: ``can_transport``
+(python-can), ``mavlink_link`` (pymavlink).
 """

@@ -1,30 +1,33 @@
 """The FCS bridge's core: a companion computer for an ArduPilot-Copter-style autopilot.
 
 Runs over a ``MavlinkLink`` (or anything with its methods). It keeps the autopilot's
-telemetry (converted to world ENU by ``frames``), sends heartbeats from the caller's loop,
-asks for telemetry (ArduPilot streams nothing but HEARTBEAT until asked), runs commands
+telemetry (converted to world ENU by ``landlib.frames``), sends heartbeats from the caller's
+loop, asks for telemetry (ArduPilot streams nothing but HEARTBEAT until asked), runs commands
 against their COMMAND_ACK with a timeout and retries, streams position targets, and watches
 the mode: a mode change it did not ask for to a pilot mode (STABILIZE, LOITER, ...) is a
 manual takeover, after which it commands nothing until an explicit ``guided`` request.
 
 Safe state: setpoints older than ``setpoint_timeout_s`` -> hold (a position target where the
 vehicle is, which ArduPilot holds indefinitely); still none after ``hover_then_land_s`` while
-airborne -> LAND.
+airborne -> LAND. Mode names are pymavlink's (``mavutil.mode_mapping_acm``). Which command
+runs when, and for how long, is ``fcs_commands``' business.
 """
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Protocol
 
 import msgspec
 
+from landlib import frames
+from landlib.mavlink_dialect import COPTER_MODE_NUMBERS, copter_mode_name
 from schemas.base import Positive, PositiveInteger
-from schemas.vehicle import FlightSetpoint, FlightState
-from services.bridges import frames
+from schemas.vehicle import FlightSetpoint, FlightState, LandedStateName
 from services.bridges.mavlink_link import (
     COMMAND_ARM_DISARM,
     COMMAND_LAND,
@@ -45,26 +48,15 @@ from services.bridges.mavlink_link import (
     SystemStatus,
 )
 
-COPTER_MODES = {
-    "STABILIZE": 0,
-    "ACRO": 1,
-    "ALT_HOLD": 2,
-    "AUTO": 3,
-    "GUIDED": 4,
-    "LOITER": 5,
-    "RTL": 6,
-    "CIRCLE": 7,
-    "LAND": 9,
-    "DRIFT": 11,
-    "SPORT": 13,
-    "POSHOLD": 16,
-    "BRAKE": 17,
-    "SMART_RTL": 21,
-}
-"""ArduPilot Copter ``custom_mode`` numbers by name."""
-MODE_NAMES = {number: name for name, number in COPTER_MODES.items()}
 PILOT_MODES = frozenset({"STABILIZE", "ACRO", "ALT_HOLD", "LOITER", "DRIFT", "SPORT", "POSHOLD"})
 """Modes a pilot selects on the RC; switching to one of them is a manual takeover."""
+STOPPED = "STOPPED"
+"""``command``'s result when the caller stopped waiting (cancelled, or past its deadline)."""
+
+
+def never() -> bool:
+    """The default ``should_stop``: wait until done or timed out."""
+    return False
 
 
 class Link(Protocol):
@@ -118,15 +110,18 @@ class _Telemetry:
     gps_fix_type: int = 0
     satellites_visible: int = 0
     is_ekf_position_ok: bool = False
-    landed_state: str = "unknown"
+    landed_state: LandedStateName = "unknown"
     has_position: bool = False
 
 
-Outcome = Literal["ok", "failed"]
-
-
 class FcsBridge:
-    """Thread-safe; ``start`` runs the receive thread, the owner's loop calls ``tick``."""
+    """Thread-safe; ``start`` runs the receive thread, the owner's loop calls ``tick``.
+
+    The blocking commands (``command``, ``set_mode``, ``arm``, ...) take ``should_stop``, a
+    predicate checked at least every 0.1 s and whenever ``wake`` is called: when it turns
+    True they stop retrying and waiting and return failure. Each leaves what happened in
+    ``last_command_detail``; the receive thread and ``tick`` leave theirs in ``last_event``.
+    """
 
     def __init__(
         self,
@@ -146,7 +141,8 @@ class FcsBridge:
         self._requested_mode: str | None = None
         self._is_commanding = False
         self.is_manual_takeover = False
-        self.last_command_result = ""
+        self.last_event = ""
+        self.last_command_detail = ""
         self._setpoint: FlightSetpoint | None = None
         self._setpoint_received_s = 0.0
         self._hold_position_m: tuple[float, float, float] | None = None
@@ -161,8 +157,10 @@ class FcsBridge:
             "hold_setpoints_out": 0,
             "command_retries": 0,
             "telemetry_requests": 0,
+            "late_arms_undone": 0,
         }
         self.status_texts: list[str] = []
+        self._status_text_count = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._receive_loop, name="fcs-rx", daemon=True)
 
@@ -174,6 +172,7 @@ class FcsBridge:
     def close(self) -> None:
         """Stop the receive thread (the link's owner closes the link)."""
         self._stop.set()
+        self.wake()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
 
@@ -207,6 +206,7 @@ class FcsBridge:
             elif isinstance(event, StatusText):
                 self.status_texts.append(event.text)
                 del self.status_texts[:-20]
+                self._status_text_count += 1
                 self._log(f"autopilot: {event.text}")
             else:
                 telemetry.telemetry_s = now_s
@@ -220,7 +220,7 @@ class FcsBridge:
             telemetry.velocity_m_s = frames.ned_to_enu(event.velocity_ned_m_s)
             telemetry.has_position = True
         elif isinstance(event, Attitude):
-            telemetry.roll_rad, telemetry.pitch_rad = frames.attitude_ned_to_enu(
+            telemetry.roll_rad, telemetry.pitch_rad = frames.attitude_frd_to_flu(
                 event.roll_rad, event.pitch_rad
             )
             telemetry.yaw_rad = frames.yaw_ned_to_enu(event.yaw_rad)
@@ -238,7 +238,7 @@ class FcsBridge:
             telemetry.landed_state = event.name
 
     def _on_mode_change(self, old_number: int, new_number: int) -> None:
-        new_name = MODE_NAMES.get(new_number, f"MODE_{new_number}")
+        new_name = copter_mode_name(new_number)
         if old_number < 0 or new_name == self._requested_mode:
             return
         was_commanding = self._is_commanding
@@ -247,10 +247,10 @@ class FcsBridge:
         if new_name in PILOT_MODES:
             if was_commanding or self._requested_mode is not None:
                 self.is_manual_takeover = True
-                self.last_command_result = f"manual takeover: pilot selected {new_name}"
+                self.last_event = f"manual takeover: pilot selected {new_name}"
         else:
-            self.last_command_result = f"autopilot changed mode to {new_name} on its own"
-        self._log(self.last_command_result)
+            self.last_event = f"autopilot changed mode to {new_name} on its own"
+        self._log(self.last_event)
 
     # --- queries ---------------------------------------------------------------------------
     @property
@@ -258,7 +258,13 @@ class FcsBridge:
         """The autopilot's current mode name ("UNKNOWN" before the first heartbeat)."""
         with self._changed:
             number = self._telemetry.mode_number
-        return MODE_NAMES.get(number, "UNKNOWN" if number < 0 else f"MODE_{number}")
+        return "UNKNOWN" if number < 0 else copter_mode_name(number)
+
+    @property
+    def is_armed(self) -> bool:
+        """The armed flag of the last heartbeat."""
+        with self._changed:
+            return self._telemetry.is_armed
 
     def is_connected(self, now_s: float) -> bool:
         """True when a heartbeat arrived within the link timeout."""
@@ -278,18 +284,18 @@ class FcsBridge:
             )
 
     def flight_state(self, now_s: float) -> FlightState:
-        """The telemetry as a FlightState (world ENU)."""
+        """The telemetry as a FlightState (world ENU); the command report is the executor's."""
         connected = self.is_connected(now_s)
         ready = self.is_ready_to_arm()
+        mode = self.mode
         with self._changed:
             t = self._telemetry
-            number = t.mode_number
             return FlightState(
                 stamp_s=max(0.0, now_s),
                 is_connected=connected,
                 is_armed=t.is_armed,
-                flight_mode=MODE_NAMES.get(number, "UNKNOWN" if number < 0 else f"MODE_{number}"),
-                landed_state=t.landed_state,  # type: ignore[arg-type]
+                flight_mode=mode,
+                landed_state=t.landed_state,
                 position_m=t.position_m,
                 velocity_m_s=t.velocity_m_s,
                 roll_rad=t.roll_rad,
@@ -302,20 +308,32 @@ class FcsBridge:
                 is_ekf_position_ok=t.is_ekf_position_ok,
                 is_ready_to_arm=ready,
                 is_manual_takeover=self.is_manual_takeover,
-                last_command_result=self.last_command_result[:4000],
+                last_event=self.last_event[:4000],
             )
 
-    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        """Block until ``predicate()`` holds (checked on each telemetry change, and at least
-        every 0.1 s so that a change between check and wait costs no more) or the timeout."""
+    def wait_for(
+        self,
+        predicate: Callable[[], bool],
+        timeout_s: float,
+        should_stop: Callable[[], bool] = never,
+    ) -> bool:
+        """Block until ``predicate()`` holds (checked on each telemetry change, on ``wake``,
+        and at least every 0.1 s) or the timeout, or until ``should_stop()``; True when the
+        predicate held."""
         deadline = time.monotonic() + timeout_s
         while not predicate():
             remaining = deadline - time.monotonic()
-            if remaining <= 0 or self._stop.is_set():
+            if remaining <= 0 or self._stop.is_set() or should_stop():
                 return False
             with self._changed:
                 self._changed.wait(min(remaining, 0.1))
         return True
+
+    def wake(self) -> None:
+        """Make every ``wait_for`` check its predicates now (a caller's ``should_stop``
+        changed)."""
+        with self._changed:
+            self._changed.notify_all()
 
     # --- outbound: the owner's loop ----------------------------------------------------------
     def tick(self, now_s: float) -> None:
@@ -374,7 +392,7 @@ class FcsBridge:
                 with self._changed:
                     self._is_commanding = False
                     self._requested_mode = "LAND"
-                    self.last_command_result = "setpoint timeout: LAND"
+                    self.last_event = "setpoint timeout: LAND"
                 self._link.send_command(COMMAND_LAND, (), 0)
                 return
         self._link.send_position_target(
@@ -400,60 +418,86 @@ class FcsBridge:
         hover-then-land timeout: holding was asked for). False while not commanding."""
         with self._changed:
             if not self._is_commanding:
+                self.last_command_detail = "hold: nothing to hold, not commanding"
                 return False
             position = self._telemetry.position_m
             self._setpoint = FlightSetpoint(stamp_s=max(0.0, now_s), position_m=position)
             self._setpoint_received_s = now_s
             self._hold_position_m = position
             self._is_holding = True
-            self.last_command_result = "hold: holding position"
+            self.last_command_detail = "hold: holding position"
             return True
 
     # --- commands (block the caller; not for the receive thread) -----------------------------
-    def command(self, command: int, parameters: tuple[float, ...], name: str) -> str:
-        """Send COMMAND_LONG until its COMMAND_ACK arrives; the MAV_RESULT name or "TIMEOUT"."""
+    def command(
+        self,
+        command: int,
+        parameters: tuple[float, ...],
+        name: str,
+        should_stop: Callable[[], bool] = never,
+    ) -> str:
+        """Send COMMAND_LONG until its COMMAND_ACK arrives: the MAV_RESULT name, "TIMEOUT"
+        after every attempt, or ``STOPPED`` when ``should_stop`` turned True first."""
+        return self._command(command, parameters, name, should_stop)[0]
+
+    def _command(
+        self,
+        command: int,
+        parameters: tuple[float, ...],
+        name: str,
+        should_stop: Callable[[], bool],
+    ) -> tuple[str, int]:
+        """``command``'s result, and the acknowledgement sequence number before the last
+        attempt (an acknowledgement after it answers that attempt; -1: nothing was sent)."""
         settings = self._settings
+        sequence_before = -1
         for attempt in range(settings.command_attempts):
+            if should_stop():
+                return STOPPED, sequence_before
             with self._changed:
                 sequence_before = self._acks.get(command, (0, ""))[0]
             if attempt:
                 self.counters["command_retries"] += 1
             self._link.send_command(command, parameters, min(attempt, 255))
-
-            def acked(before: int = sequence_before) -> bool:
-                with self._changed:
-                    entry = self._acks.get(command)
-                    return entry is not None and entry[0] > before and entry[1] != "IN_PROGRESS"
-
-            if self.wait_for(acked, settings.command_timeout_s):
+            if self.wait_for(
+                functools.partial(self._is_answered, command, sequence_before),
+                settings.command_timeout_s,
+                should_stop,
+            ):
                 with self._changed:
                     result = self._acks[command][1]
-                    self.last_command_result = f"{name}: {result}"
-                return result
+                self.last_command_detail = f"{name}: {result}"
+                return result, sequence_before
+            if should_stop():
+                return STOPPED, sequence_before
+        self.last_command_detail = f"{name}: no COMMAND_ACK after {settings.command_attempts} tries"
+        return "TIMEOUT", sequence_before
+
+    def _is_answered(self, command: int, sequence_before: int) -> bool:
         with self._changed:
-            self.last_command_result = (
-                f"{name}: no COMMAND_ACK after {settings.command_attempts} tries"
-            )
-        return "TIMEOUT"
+            entry = self._acks.get(command)
+            return entry is not None and entry[0] > sequence_before and entry[1] != "IN_PROGRESS"
 
     def _refuse_during_takeover(self, name: str) -> bool:
         if self.is_manual_takeover:
-            with self._changed:
-                self.last_command_result = f"{name}: refused, manual takeover (request guided)"
+            self.last_command_detail = f"{name}: refused, manual takeover (request guided)"
             return True
         return False
 
-    def set_mode(self, name: str, timeout_s: float = 5.0) -> bool:
+    def set_mode(
+        self, name: str, timeout_s: float = 5.0, should_stop: Callable[[], bool] = never
+    ) -> bool:
         """Change mode and wait until the heartbeat shows it. GUIDED clears a takeover."""
-        if name not in COPTER_MODES:
+        if name not in COPTER_MODE_NUMBERS:
             raise ValueError(f"unknown Copter mode {name!r}")
-        number = COPTER_MODES[name]
         with self._changed:
             self._requested_mode = name
-        result = self.command(COMMAND_SET_MODE, (CUSTOM_MODE_FLAG, number), f"mode {name}")
+        parameters = (CUSTOM_MODE_FLAG, COPTER_MODE_NUMBERS[name])
+        result = self.command(COMMAND_SET_MODE, parameters, f"mode {name}", should_stop)
         if result != "ACCEPTED":
             return False
-        if not self.wait_for(lambda: self.mode == name, timeout_s):
+        if not self.wait_for(lambda: self.mode == name, timeout_s, should_stop):
+            self.last_command_detail = f"mode {name}: accepted, but the heartbeat shows {self.mode}"
             return False
         with self._changed:
             if name == "GUIDED":
@@ -461,50 +505,99 @@ class FcsBridge:
                 self._is_commanding = True
         return True
 
-    def wait_until_ready(self, timeout_s: float) -> bool:
+    def wait_until_ready(self, timeout_s: float, should_stop: Callable[[], bool] = never) -> bool:
         """Wait for a heartbeat, then for the pre-arm checks and EKF position."""
-        if not self.wait_for(lambda: self.is_connected(self._now_s()), timeout_s):
+        if not self.wait_for(lambda: self.is_connected(self._now_s()), timeout_s, should_stop):
+            self.last_command_detail = "no heartbeat from the autopilot"
             return False
-        return self.wait_for(self.is_ready_to_arm, timeout_s)
+        if not self.wait_for(self.is_ready_to_arm, timeout_s, should_stop):
+            self.last_command_detail = f"not ready to arm{self._latest_status_text(0)}"
+            return False
+        return True
 
-    def arm(self, timeout_s: float = 60.0) -> bool:
-        """Arm, retrying with back-off (0.5 s doubling to 4 s) while the autopilot refuses."""
+    def _latest_status_text(self, count_before: int) -> str:
+        """ ": <the autopilot's last STATUSTEXT>" when one arrived after ``count_before``."""
+        with self._changed:
+            if self._status_text_count > count_before and self.status_texts:
+                return f": {self.status_texts[-1]}"
+        return ""
+
+    def arm(self, timeout_s: float = 60.0, should_stop: Callable[[], bool] = never) -> bool:
+        """Arm, retrying with back-off (0.5 s doubling to 4 s) while the autopilot refuses.
+
+        An arm the caller gave up on (``should_stop``) must not arm the vehicle later: when
+        its last attempt is still unanswered, the answer is awaited, and an ACCEPTED one is
+        undone at once with a disarm (the vehicle is on the ground: it has just armed).
+        """
         if self._refuse_during_takeover("arm"):
             return False
+        if self.is_armed:
+            self.last_command_detail = "arm: already armed"
+            return True
         deadline = time.monotonic() + timeout_s
         delay = 0.5
+        texts_before = self._status_text_count
+        result, sequence_before = "TIMEOUT", -1
         while time.monotonic() < deadline and not self._stop.is_set():
-            result = self.command(COMMAND_ARM_DISARM, (1.0,), "arm")
-            if result == "ACCEPTED" and self.wait_for(lambda: self._telemetry.is_armed, 3.0):
-                return True
-            self._stop.wait(min(delay, max(0.0, deadline - time.monotonic())))
+            result, sequence_before = self._command(COMMAND_ARM_DISARM, (1.0,), "arm", should_stop)
+            if result == "ACCEPTED":
+                if self.wait_for(lambda: self.is_armed, 3.0, should_stop):
+                    return True
+                break
+            if result == STOPPED:
+                break
+            self.last_command_detail = f"arm: {result}{self._latest_status_text(texts_before)}"
+            pause = min(delay, max(0.0, deadline - time.monotonic()))
+            if self.wait_for(should_stop, pause) or should_stop():
+                result = STOPPED
+                break
             delay = min(delay * 2.0, 4.0)
+        if (
+            result == STOPPED
+            and sequence_before >= 0
+            and self.wait_for(
+                lambda: self._is_answered(COMMAND_ARM_DISARM, sequence_before),
+                self._settings.command_timeout_s,
+            )
+        ):
+            with self._changed:
+                result = self._acks[COMMAND_ARM_DISARM][1]
+        if result == "ACCEPTED":
+            # Accepted after the caller gave up, or never shown armed: it must not stay armed.
+            self.undo_arm()
         return False
 
-    def disarm(self) -> bool:
-        """Disarm (the autopilot refuses while flying); True once the heartbeat shows it."""
-        result = self.command(COMMAND_ARM_DISARM, (0.0,), "disarm")
-        return result == "ACCEPTED" and self.wait_for(lambda: not self._telemetry.is_armed, 3.0)
+    def undo_arm(self) -> None:
+        """Disarm after an arm that was accepted once its caller had given up on it (the
+        vehicle is on the ground: it has only just armed). Not interruptible."""
+        self.counters["late_arms_undone"] += 1
+        self._log("arm accepted after it was given up: disarming")
+        disarmed = self._command(COMMAND_ARM_DISARM, (0.0,), "disarm", never)[0]
+        self.last_command_detail = f"arm: accepted after it was given up; disarm {disarmed}"
 
-    def takeoff(self, altitude_m: float) -> bool:
+    def disarm(self, should_stop: Callable[[], bool] = never) -> bool:
+        """Disarm (the autopilot refuses while flying); True once the heartbeat shows it."""
+        result = self.command(COMMAND_ARM_DISARM, (0.0,), "disarm", should_stop)
+        return result == "ACCEPTED" and self.wait_for(lambda: not self.is_armed, 3.0, should_stop)
+
+    def takeoff(self, altitude_m: float, should_stop: Callable[[], bool] = never) -> bool:
         """MAV_CMD_NAV_TAKEOFF to ``altitude_m`` above the take-off point (GUIDED, armed)."""
         if self._refuse_during_takeover("takeoff"):
             return False
-        return (
-            self.command(COMMAND_TAKEOFF, (0, 0, 0, 0, 0, 0, altitude_m), "takeoff") == "ACCEPTED"
-        )
+        parameters = (0, 0, 0, 0, 0, 0, altitude_m)
+        return self.command(COMMAND_TAKEOFF, parameters, "takeoff", should_stop) == "ACCEPTED"
 
-    def land(self) -> bool:
+    def land(self, should_stop: Callable[[], bool] = never) -> bool:
         """MAV_CMD_NAV_LAND where the vehicle is; the bridge stops streaming setpoints."""
         with self._changed:
             self._requested_mode = "LAND"
             self._is_commanding = False
             self._setpoint = None
-        return self.command(COMMAND_LAND, (), "land") == "ACCEPTED"
+        return self.command(COMMAND_LAND, (), "land", should_stop) == "ACCEPTED"
 
     def release(self) -> None:
         """Stop commanding (hand the vehicle to the pilot or another GCS) without a mode change."""
         with self._changed:
             self._is_commanding = False
             self._setpoint = None
-            self.last_command_result = "released"
+        self.last_command_detail = "released"

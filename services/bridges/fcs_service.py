@@ -1,61 +1,43 @@
 """The FCS bridge's bus shell: setpoints and flight commands in, MAVLink out, state out.
 
 ``python -m services.bridges.fcs_service --config FILE``. Discrete commands (arm, take-off,
-land, ...) block on their COMMAND_ACK, so a worker thread runs them one at a time while the
-main loop keeps heartbeats and setpoints flowing.
+land, ...) block on the autopilot, so the executor (``fcs_commands``) runs them on its worker
+thread, with their deadlines and safety commands first, while the main loop keeps heartbeats
+and setpoints flowing.
 """
 
 from __future__ import annotations
 
-import queue
-import threading
+from typing import Annotated
 
 import msgspec
 
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from schemas import topics
-from schemas.base import Positive, PositiveInteger
+from schemas.base import Positive
 from schemas.vehicle import FlightCommand, FlightSetpoint
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
-from services.bridges.mavlink_link import MavlinkLink
+from services.bridges.fcs_commands import FlightCommandExecutor
+from services.bridges.mavlink_link import COMPANION_COMPONENT_ID, MavlinkLink
 from services.bridges.simulator_discovery import wait_for_simulator
 
 LOOP_RATE_HZ = 20.0
+MavlinkId = Annotated[int, msgspec.Meta(ge=1, le=255)]
 
 
 class FcsServiceConfig(ServiceConfig):
     """``url``: the MAVLink connection (``udpout:``/``udpin:``/``tcp:``/serial device);
-    ``system_id`` 255 makes the autopilot's GCS failsafe watch this bridge; ``ready_timeout_s``:
-    how long an ``arm`` waits for the EKF; ``from_simulator``: take the URL from the simulator."""
+    ``system_id``: the vehicle's MAVLink system id (the autopilot's SYSID_THISMAV), which the
+    bridge shares as the vehicle's companion computer, with ``component_id`` 191
+    (MAV_COMP_ID_ONBOARD_COMPUTER); ``from_simulator``: take the URL from the simulator."""
 
     url: str = "udpout:127.0.0.1:14550"
-    system_id: PositiveInteger = 255
-    component_id: PositiveInteger = 191
-    target_system: PositiveInteger = 1
-    ready_timeout_s: Positive = 90.0
+    system_id: MavlinkId = 1
+    component_id: MavlinkId = COMPANION_COMPONENT_ID
     fcs: FcsBridgeSettings = msgspec.field(default_factory=FcsBridgeSettings)
     from_simulator: bool = False
     simulator_timeout_s: Positive = 30.0
-
-
-def _execute(bridge: FcsBridge, command: FlightCommand, config: FcsServiceConfig) -> None:
-    action = command.action
-    if action == "arm":
-        if bridge.wait_until_ready(config.ready_timeout_s):
-            bridge.arm()
-    elif action == "disarm":
-        bridge.disarm()
-    elif action == "guided":
-        bridge.set_mode("GUIDED")
-    elif action == "takeoff":
-        bridge.takeoff(command.altitude_m)
-    elif action == "land":
-        bridge.land()
-    elif action == "hold":
-        bridge.hold(0.0)
-    elif action == "release":
-        bridge.release()
 
 
 def main(context: ServiceContext[FcsServiceConfig]) -> None:
@@ -70,35 +52,22 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         url = report.mavlink_url
     clock = context.clock
     try:
-        link = MavlinkLink(url, config.system_id, config.component_id, config.target_system)
+        link = MavlinkLink(url, config.system_id, config.component_id)
     except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
         context.log.error("cannot open MAVLink", url=url, detail=str(error))
         raise SystemExit(1) from None
     bridge = FcsBridge(link, config.fcs, clock.now_s, lambda text: context.log.info(text))
     bridge.start()
-    commands: queue.Queue[FlightCommand] = queue.Queue(maxsize=16)
+    executor = FlightCommandExecutor(bridge, clock.now_s, lambda text: context.log.info(text))
+    executor.start()
 
     def on_command(command: FlightCommand) -> None:
-        try:
-            commands.put_nowait(command)
-        except queue.Full:
-            context.bus.count("flight_commands_dropped")
+        executor.submit(command, clock.now_s())
 
     def on_setpoint(setpoint: FlightSetpoint) -> None:
         if not bridge.set_setpoint(setpoint, clock.now_s()):
             context.bus.count("setpoints_ignored")
 
-    def work() -> None:
-        while not context.stop_event.is_set():
-            try:
-                command = commands.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            context.log.info("flight command", action=command.action, id=command.command_id)
-            _execute(bridge, command, config)
-
-    worker = threading.Thread(target=work, name="fcs-commands", daemon=True)
-    worker.start()
     publisher = context.bus.publisher(topics.BRIDGE_FLIGHT_STATE)
     context.bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, on_command)
     context.bus.subscribe(topics.CONTROL_FLIGHT_SETPOINT, on_setpoint)
@@ -112,22 +81,31 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         tick += 1
         if tick % every:
             return
-        state = bridge.flight_state(now)
+        report = executor.report()
+        state = msgspec.structs.replace(
+            bridge.flight_state(now),
+            command_id=report.command_id,
+            command_action=report.action,
+            command_result=report.result,
+            command_reason=report.reason,
+        )
         publisher.put(state)
         if not bridge.is_receiving:
             context.set_status("fault", "MAVLink receive thread stopped")
+        elif not executor.is_working:
+            context.set_status("fault", "flight command worker stopped")
         elif not state.is_connected:
             context.set_status("degraded", f"no heartbeat from the autopilot at {url}")
         elif state.is_manual_takeover:
-            context.set_status("degraded", state.last_command_result)
+            context.set_status("degraded", state.last_event)
         else:
-            context.set_status("ok", f"{state.flight_mode}, {state.last_command_result}")
+            context.set_status("ok", f"{state.flight_mode}, {state.command_reason}")
 
     try:
         context.rate_loop(LOOP_RATE_HZ, step)
     finally:
+        executor.close()
         bridge.close()
-        worker.join(timeout=5.0)
         link.close()
 
 

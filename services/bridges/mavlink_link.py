@@ -1,22 +1,28 @@
 """The FCS bridge's one pymavlink adapter: a MAVLink 2 link that yields plain values.
 
 ``MavlinkLink`` opens the connection URL from config (``udpin:``/``udpout:``/``tcp:``/a serial
-device) and turns the messages the bridge uses into the small frozen records below; every
-other message is ignored, and every byte sequence that fails to parse is dropped and counted
-(``parse_failures``). Sending goes through pymavlink's generated encoders, never by hand.
+device) and turns the messages the bridge uses into the small frozen records below. What it
+does not use is counted by kind, never mixed up: a valid message of the dialect that the
+bridge has no use for (``unused_messages``), a valid message from another system or component
+(``foreign_messages``), a byte sequence that fails to parse or has an id the dialect does not
+define (``parse_failures``). Sending goes through pymavlink's generated encoders, never by
+hand.
 """
 
 from __future__ import annotations
 
-import os
 import threading
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")  # before pymavlink loads: speak MAVLink 2
-
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+from landlib.mavlink_dialect import (
+    LANDED_STATE_NAMES,
+    RESULT_NAMES,
+    is_corrupt,
+    mavlink,
+    mavutil,
+)
+from schemas.vehicle import LandedStateName
 
 PREARM_CHECK_BIT = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 EKF_POSITION_FLAGS = mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_VELOCITY_HORIZ
@@ -29,12 +35,8 @@ COMMAND_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
 COMMAND_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
 CUSTOM_MODE_FLAG = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
-RESULT_NAMES = {
-    value: entry.name.removeprefix("MAV_RESULT_")
-    for value, entry in mavlink.enums["MAV_RESULT"].items()
-    if entry.name != "MAV_RESULT_ENUM_END"
-}
-LANDED_STATE_NAMES = {0: "unknown", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
+COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+AUTOPILOT_COMPONENT_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 
 TELEMETRY_MESSAGE_IDS = {
     "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
@@ -121,7 +123,7 @@ class EkfStatus:
 class LandedState:
     """EXTENDED_SYS_STATE: ``unknown``/``on_ground``/``in_air``/``takeoff``/``landing``."""
 
-    name: str
+    name: LandedStateName
 
 
 @dataclass(frozen=True)
@@ -146,20 +148,17 @@ Event = (
 
 
 class MavlinkLink:
-    """A MAVLink 2 connection as this stack's companion computer (``system_id`` 255 by default,
-    which ArduPilot's SYSID_MYGCS treats as the GCS for its GCS failsafe).
+    """A MAVLink 2 connection as the vehicle's companion computer: the vehicle's own system id
+    (``system_id``, SYSID_THISMAV; 1 by default) and component 191
+    (MAV_COMP_ID_ONBOARD_COMPUTER), talking to its autopilot (component 1). The ground
+    station's identity (system 255, which ArduPilot's GCS failsafe watches) is not ours.
 
     Owns the pymavlink connection; ``close`` releases it. ``receive`` is for one thread,
     the send methods for any thread (a lock serialises them).
     """
 
     def __init__(
-        self,
-        url: str,
-        system_id: int = 255,
-        component_id: int = 191,
-        target_system: int = 1,
-        target_component: int = 1,
+        self, url: str, system_id: int = 1, component_id: int = COMPANION_COMPONENT_ID
     ) -> None:
         self._connection: Any = mavutil.mavlink_connection(
             url,
@@ -168,10 +167,12 @@ class MavlinkLink:
             dialect="ardupilotmega",
             autoreconnect=True,
         )
-        self.target_system = target_system
-        self.target_component = target_component
+        self.target_system = system_id
+        self.target_component = AUTOPILOT_COMPONENT_ID
         self._send_lock = threading.Lock()
         self.parse_failures = 0
+        self.unused_messages = 0
+        self.foreign_messages = 0
         self.send_failures = 0
         self.last_send_error = ""
 
@@ -191,16 +192,23 @@ class MavlinkLink:
             return None
         if message is None:
             return None
-        if message.get_type() == "BAD_DATA":
+        if is_corrupt(message):
             self.parse_failures += 1
             return None
-        if message.get_srcSystem() != self.target_system:
+        if (
+            message.get_srcSystem() != self.target_system
+            or message.get_srcComponent() != self.target_component
+        ):
+            self.foreign_messages += 1
             return None
         try:
-            return _translate(message)
+            event = _translate(message)
         except (AttributeError, TypeError, ValueError):
             self.parse_failures += 1
             return None
+        if event is None:
+            self.unused_messages += 1
+        return event
 
     def _send(self, method: str, *arguments: Any) -> bool:
         with self._send_lock:

@@ -11,14 +11,10 @@ from __future__ import annotations
 
 import math
 
+from landlib.frames import wrap_angle
 from schemas.vehicle import FlightSetpoint
 from services.control.config import AirSettings
 from services.control.reference import TrajectoryReference
-
-
-def wrap_angle(angle_rad: float) -> float:
-    """``angle_rad`` in [-π, π)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def air_setpoint(

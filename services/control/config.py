@@ -94,6 +94,9 @@ class GateSettings(Settings):
     """How fast (m/s) the air setpoint may move from where the vehicle is, while ramping."""
     manual_max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 5.0
     """Full RC throttle as a target speed (m/s) when driving manually."""
+    mode_command_deadline_s: PositiveSeconds = 5.0
+    """The deadline (s after sending) of the flight command a mode change sends: hold,
+    release, or guided when autonomy resumes in the air."""
 
 
 class TransitionSettings(Settings):

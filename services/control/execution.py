@@ -477,6 +477,7 @@ class Executor:
             action=output.flight_action,
             altitude_m=output.altitude_m if output.flight_action == "takeoff" else 0.0,
             command_id=self._command_id,
+            deadline_s=output.deadline_s,
         )
 
     def _progress(self, now_s: float) -> Progress:

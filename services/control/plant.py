@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from landlib.frames import wrap_angle
 from schemas.planning import Trajectory, TrajectorySample
 from schemas.vehicle import VehicleState
 
@@ -48,7 +49,7 @@ class BicyclePlant:
                 self.speed_m_s * math.sin(self.yaw_rad),
                 0.0,
             ),
-            yaw_rad=math.remainder(self.yaw_rad, 2 * math.pi),
+            yaw_rad=wrap_angle(self.yaw_rad),
             steering_angle_rad=self.steering_rad,
             mode="drive",
             is_airborne=False,

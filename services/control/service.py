@@ -10,12 +10,11 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
-import msgspec
-
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.planning import Progress, Trajectory
 from schemas.vehicle import (
+    FlightAction,
     FlightCommand,
     FlightSetpoint,
     FlightState,
@@ -139,8 +138,7 @@ class ControlLoop:
                 state: VehicleState | None = inputs.state.message
             is_airborne = bool(state and state.is_airborne)
             self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne))
-            if is_airborne:
-                self._send(FlightCommand(stamp_s=now_s, action="hold"))
+            self._send("hold", now_s)
             self.context.set_status("fault", f"internal error: {error}"[:200])
 
     def _step(self, inputs: Inputs) -> None:
@@ -244,17 +242,23 @@ class ControlLoop:
             self.air_shaper.reset(state.position_m)
             if state.is_airborne:
                 # Back from a pilot takeover in the air: the bridge commands again after GUIDED.
-                self._send(FlightCommand(stamp_s=now_s, action="guided"))
+                self._send("guided", now_s)
             return
         self.executor.disengage()
-        if state is not None and state.is_airborne:
-            # Manual in the air: the pilot flies the flight controller directly; hold: it holds.
-            action = "release" if decision.mode == "manual" else "hold"
-            self._send(FlightCommand(stamp_s=now_s, action=action))
+        # Manual: the pilot flies the flight controller directly; hold: it holds. On the
+        # ground too: either cancels a take-off's arm the bridge may still be working on.
+        self._send("release" if decision.mode == "manual" else "hold", now_s)
 
-    def _send(self, command: FlightCommand) -> None:
+    def _send(self, action: FlightAction, now_s: float) -> None:
         self.command_id += 1
-        self.command_publisher.put(msgspec.structs.replace(command, command_id=self.command_id))
+        self.command_publisher.put(
+            FlightCommand(
+                stamp_s=now_s,
+                action=action,
+                command_id=self.command_id,
+                deadline_s=now_s + self.config.gate.mode_command_deadline_s,
+            )
+        )
 
     def _autonomous(
         self, output: ExecutionOutput | None, now_s: float, dt_s: float, decision: GateDecision

@@ -8,9 +8,11 @@ until the flight controller reports on the ground), ``disarm`` (until disarmed),
 (gear to drive, drive enabled); then the ground trajectory is followed.
 
 Each step's flight action is sent once, when the step is entered (the FCS bridge retries a
-command against its acknowledgement itself). A step that is not done ``timeout`` seconds after
-it was entered (age >= timeout) aborts the machine: the caller holds (stop on the ground,
-hover in the air) and reports the step that failed. A finished or aborted machine stays so.
+command against its acknowledgement itself), with the step's timeout as its deadline: the
+bridge drops or stops it when this machine stops waiting for it. A step that is not done
+``timeout`` seconds after it was entered (age >= timeout) aborts the machine: the caller holds
+(stop on the ground, hover in the air) and reports the step that failed. A finished or aborted
+machine stays so.
 """
 
 from __future__ import annotations
@@ -21,10 +23,9 @@ from typing import Literal
 
 import numpy as np
 
-from schemas.vehicle import Gear
+from schemas.vehicle import FlightAction, Gear
 from services.control.config import TransitionSettings
 
-FlightAction = Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release"]
 Status = Literal["running", "done", "aborted"]
 
 
@@ -66,8 +67,9 @@ class Step:
 class TransitionOutput:
     """One cycle of a machine: status, current (or failed) step, what to command now.
 
-    ``flight_action`` is set only in the cycle a step is entered; ``ground`` and
-    ``hover_position_m`` hold for as long as the step runs.
+    ``flight_action`` is set only in the cycle a step is entered, with ``deadline_s``, when
+    the step times out (s, the machine's clock); ``ground`` and ``hover_position_m`` hold for
+    as long as the step runs.
     """
 
     kind: Literal["takeoff", "landing"]
@@ -76,6 +78,7 @@ class TransitionOutput:
     detail: str
     flight_action: FlightAction | None = None
     altitude_m: float = 0.0
+    deadline_s: float = 0.0
     ground: GroundDemand | None = None
     hover_position_m: tuple[float, float, float] | None = None
 
@@ -133,6 +136,7 @@ class Transition:
             f"{self.kind}: {step.name}",
             flight_action=action,
             altitude_m=self.altitude_m,
+            deadline_s=self._entered_s + step.timeout_s,
             ground=step.ground,
             hover_position_m=step.hover_position_m,
         )

@@ -1,19 +1,23 @@
 """The simulated autopilot's behaviour: ArduPilot Copter's modes, arming and failsafes.
 
-Plain values in world ENU; the MAVLink adapter (``mavlink_autopilot``) converts to and from
-NED and geodetic. What it copies from ArduPilot Copter, and where it is simpler:
+Plain values in world ENU, and names where MAVLink has numbers (modes as pymavlink names
+them, MAV_RESULT and MAV_LANDED_STATE names); the MAVLink adapter (``mavlink_autopilot``)
+converts to and from NED, geodetic and the dialect's numbers. What it copies from ArduPilot
+Copter, and where it is simpler:
 
-- modes by Copter number: STABILIZE 0, ALT_HOLD 2, GUIDED 4, LOITER 5, RTL 6, LAND 9,
-  POSHOLD 16, BRAKE 17; without a pilot on the sticks the manual modes hold position;
+- modes STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE (any other is
+  refused); without a pilot on the sticks the manual modes hold position;
 - pre-arm: refuses to arm until its simulated EKF has a position (``ekf_ready_delay_s``
   after boot) and where the world does not allow a take-off;
 - GUIDED: take-off to an altitude, position targets (held indefinitely) with velocity
   feed-forward, velocity targets that stop after ``guided_timeout_s`` (GUID_TIMEOUT);
 - LAND descends at ``land_speed_m_s`` and disarms on touch-down; RTL climbs to
   ``rtl_altitude_m``, returns over home and lands; BRAKE stops and holds;
-- failsafes: GCS heartbeat loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT; only system id
-  ``gcs_system_id`` counts as the GCS, as SYSID_MYGCS), RC loss (FS_THR_ENABLE, RTL) and
-  battery low (RTL) / critical (LAND).
+- failsafes: GCS loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT), RC loss (FS_THR_ENABLE, RTL) and
+  battery low (RTL) / critical (LAND). As in ArduPilot, only HEARTBEAT, RC_CHANNELS_OVERRIDE
+  and MANUAL_CONTROL from system ``gcs_system_id`` (SYSID_MYGCS, MAV_GCS_SYSID in newer
+  versions) count as the GCS: a companion computer (the vehicle's own system id) never
+  does, and the failsafe is not armed until the GCS was heard once.
 
 The position controller is a cascade: velocity = feed-forward + gain x position error,
 limited to the waypoint speeds, then acceleration = gain x velocity error, which the physics
@@ -22,57 +26,37 @@ limits by tilt and thrust.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import msgspec
 import numpy as np
 
-from schemas.base import Positive, PositiveInteger
+from schemas.base import Positive
+from schemas.vehicle import LandedStateName
 from services.sim.physics import Physics
 
-
-class CopterMode(enum.IntEnum):
-    """ArduPilot Copter ``custom_mode`` numbers (the subset simulated)."""
-
-    STABILIZE = 0
-    ALT_HOLD = 2
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
-    POSHOLD = 16
-    BRAKE = 17
-
-
-class CommandResult(enum.Enum):
-    """The MAV_RESULT the adapter sends in COMMAND_ACK."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-
-
-class LandedState(enum.IntEnum):
-    """MAV_LANDED_STATE values."""
-
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
+SIMULATED_MODES = frozenset(
+    {"STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE"}
+)
+"""The Copter modes simulated, by pymavlink's names (``mavutil.mode_mapping_acm``)."""
+ARMABLE_MODES = frozenset({"GUIDED", "LOITER", "STABILIZE", "ALT_HOLD", "POSHOLD"})
+CommandResult = Literal["ACCEPTED", "TEMPORARILY_REJECTED", "DENIED", "UNSUPPORTED", "FAILED"]
+"""The MAV_RESULT (by name) the adapter sends in COMMAND_ACK."""
 
 
 class AutopilotSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Parameters in ArduPilot's spirit; times in s, speeds in m/s, heights in m."""
+    """Parameters in ArduPilot's spirit; times in s, speeds in m/s, heights in m.
 
+    ``system_id`` is SYSID_THISMAV (the vehicle's, shared by its companion computer);
+    ``gcs_system_id`` is SYSID_MYGCS, the only system whose traffic feeds the GCS failsafe."""
+
+    system_id: Annotated[int, msgspec.Meta(ge=1, le=255)] = 1
     ekf_ready_delay_s: Positive = 5.0
     guided_timeout_s: Positive = 3.0
     gcs_failsafe: Literal["off", "rtl", "land"] = "land"
     gcs_timeout_s: Positive = 5.0
-    gcs_system_id: PositiveInteger = 255
+    gcs_system_id: Annotated[int, msgspec.Meta(ge=1, le=255)] = 255
     rc_failsafe: Literal["off", "rtl", "land"] = "rtl"
     battery_low_fraction: Positive = 0.2
     battery_critical_fraction: Positive = 0.1
@@ -100,9 +84,9 @@ class SimulatedCopter:
         self.settings = settings
         self.physics = physics
         self.boot_s = boot_s
-        self.mode = CopterMode.STABILIZE
+        self.mode = "STABILIZE"
         self.is_armed = False
-        self.landed_state = LandedState.ON_GROUND
+        self.landed_state: LandedStateName = "on_ground"
         self.home_m = physics.state.position_m.copy()
         self._target: _Target | None = None
         self._last_gcs_heartbeat_s: float | None = None
@@ -129,34 +113,31 @@ class SimulatedCopter:
     @property
     def wants_air_physics(self) -> bool:
         """True when the rotors carry the vehicle (airborne, or armed and climbing)."""
-        return self.physics.state.is_airborne or (
-            self.is_armed and self.landed_state == LandedState.TAKEOFF
-        )
+        return self.physics.state.is_airborne or (self.is_armed and self.landed_state == "takeoff")
 
     def _say(self, text: str, severity: int = 6) -> None:
         self.messages.append((severity, text))
         del self.messages[:-20]
 
     # --- inputs ----------------------------------------------------------------------------
-    def on_heartbeat(self, system_id: int, now_s: float) -> None:
-        """A HEARTBEAT arrived from ``system_id``; only the GCS id feeds the GCS failsafe."""
+    def on_gcs_message(self, system_id: int, now_s: float) -> None:
+        """A HEARTBEAT, RC_CHANNELS_OVERRIDE or MANUAL_CONTROL arrived from ``system_id``:
+        from the GCS's id it resets the GCS failsafe (ArduPilot's ``sysid_myggcs_seen``)."""
         if system_id == self.settings.gcs_system_id:
             self._last_gcs_heartbeat_s = now_s
             self._failsafes.discard("gcs")
 
-    def set_mode(self, mode: int, now_s: float) -> CommandResult:
-        """Change mode as a GCS or the pilot's switch asks; unknown modes are refused."""
-        try:
-            new_mode = CopterMode(mode)
-        except ValueError:
-            return CommandResult.DENIED
-        if new_mode is CopterMode.GUIDED and not self.is_ekf_ready(now_s):
+    def set_mode(self, mode: str, now_s: float) -> CommandResult:
+        """Change mode as a GCS or the pilot's switch asks; modes not simulated are refused."""
+        if mode not in SIMULATED_MODES:
+            return "DENIED"
+        if mode == "GUIDED" and not self.is_ekf_ready(now_s):
             self._say("Mode change failed: GUIDED requires position", 3)
-            return CommandResult.DENIED
-        self._enter(new_mode)
-        return CommandResult.ACCEPTED
+            return "DENIED"
+        self._enter(mode)
+        return "ACCEPTED"
 
-    def _enter(self, mode: CopterMode) -> None:
+    def _enter(self, mode: str) -> None:
         self.mode = mode
         self._rtl_stage = "climb"
         position = self.physics.state.position_m.copy()
@@ -164,66 +145,58 @@ class SimulatedCopter:
             self._target = _Target(position, np.zeros(3))
         else:
             self._target = None
-        if mode in (CopterMode.LAND, CopterMode.RTL) and self.physics.state.is_airborne:
-            self.landed_state = (
-                LandedState.LANDING if mode is CopterMode.LAND else LandedState.IN_AIR
-            )
+        if mode in ("LAND", "RTL") and self.physics.state.is_airborne:
+            self.landed_state = "landing" if mode == "LAND" else "in_air"
 
     def arm(self, is_arming: bool, force: bool, now_s: float) -> CommandResult:
         """MAV_CMD_COMPONENT_ARM_DISARM."""
         if not is_arming:
             if self.physics.state.is_airborne and not force:
                 self._say("Disarm: vehicle is flying", 3)
-                return CommandResult.DENIED
+                return "DENIED"
             self.is_armed = False
-            return CommandResult.ACCEPTED
+            return "ACCEPTED"
         if self.is_armed:
-            return CommandResult.ACCEPTED
+            return "ACCEPTED"
         failure = self.prearm_failure(now_s)
         if failure and not force:
             self._say(failure, 3)
-            return CommandResult.FAILED
-        if self.mode not in (
-            CopterMode.GUIDED,
-            CopterMode.LOITER,
-            CopterMode.STABILIZE,
-            CopterMode.ALT_HOLD,
-            CopterMode.POSHOLD,
-        ):
-            self._say(f"Arm: mode {self.mode.name} not armable", 3)
-            return CommandResult.DENIED
+            return "FAILED"
+        if self.mode not in ARMABLE_MODES:
+            self._say(f"Arm: mode {self.mode} not armable", 3)
+            return "DENIED"
         self.is_armed = True
         self.home_m = self.physics.state.position_m.copy()
         self._say("Arming motors")
-        return CommandResult.ACCEPTED
+        return "ACCEPTED"
 
     def takeoff(self, altitude_m: float) -> CommandResult:
         """MAV_CMD_NAV_TAKEOFF: GUIDED, armed and on the ground; climb to ``altitude_m``."""
-        if self.mode is not CopterMode.GUIDED or not self.is_armed:
-            return CommandResult.DENIED
+        if self.mode != "GUIDED" or not self.is_armed:
+            return "DENIED"
         if self.physics.state.is_airborne:
-            return CommandResult.FAILED
+            return "FAILED"
         if not 0.5 <= altitude_m <= 500.0:
-            return CommandResult.DENIED
+            return "DENIED"
         reason = self.physics.can_take_off()
         if reason:
             self._say(f"Takeoff refused: {reason}", 3)
-            return CommandResult.DENIED
+            return "DENIED"
         position = self.physics.state.position_m.copy()
         position[2] = altitude_m
         self._target = _Target(position, np.zeros(3))
-        self.landed_state = LandedState.TAKEOFF
-        return CommandResult.ACCEPTED
+        self.landed_state = "takeoff"
+        return "ACCEPTED"
 
     def land(self) -> CommandResult:
         """MAV_CMD_NAV_LAND at the current position."""
-        self._enter(CopterMode.LAND)
-        return CommandResult.ACCEPTED
+        self._enter("LAND")
+        return "ACCEPTED"
 
     def return_to_launch(self) -> CommandResult:
         """MAV_CMD_NAV_RETURN_TO_LAUNCH."""
-        self._enter(CopterMode.RTL)
-        return CommandResult.ACCEPTED
+        self._enter("RTL")
+        return "ACCEPTED"
 
     def set_target(
         self,
@@ -232,9 +205,9 @@ class SimulatedCopter:
         now_s: float,
     ) -> bool:
         """A GUIDED position (with optional feed-forward) or velocity target; False if ignored."""
-        if self.mode is not CopterMode.GUIDED or not self.is_armed:
+        if self.mode != "GUIDED" or not self.is_armed:
             return False
-        if not self.physics.state.is_airborne and self.landed_state != LandedState.TAKEOFF:
+        if not self.physics.state.is_airborne and self.landed_state != "takeoff":
             return False  # as Copter: a target does not take off; NAV_TAKEOFF does
         velocity = np.zeros(3) if velocity_m_s is None else np.asarray(velocity_m_s, dtype=float)
         if position_m is None:
@@ -257,10 +230,10 @@ class SimulatedCopter:
         self._say(text, 2)
         if not self.physics.state.is_airborne:
             return
-        if action == "rtl" and self.mode not in (CopterMode.RTL, CopterMode.LAND):
-            self._enter(CopterMode.RTL)
-        elif action == "land" and self.mode is not CopterMode.LAND:
-            self._enter(CopterMode.LAND)
+        if action == "rtl" and self.mode not in ("RTL", "LAND"):
+            self._enter("RTL")
+        elif action == "land" and self.mode != "LAND":
+            self._enter("LAND")
 
     def _check_failsafes(self, now_s: float) -> None:
         s = self.settings
@@ -278,12 +251,12 @@ class SimulatedCopter:
     def _desired_velocity(self, now_s: float) -> np.ndarray:
         s, state = self.settings, self.physics.state
         position = state.position_m
-        if self.mode is CopterMode.LAND:
+        if self.mode == "LAND":
             hold = self._target.position_m if self._target is not None else position
             velocity = s.position_gain_per_s * (hold - position)
             velocity[2] = -s.land_speed_m_s
             return velocity
-        if self.mode is CopterMode.RTL:
+        if self.mode == "RTL":
             return self._rtl_velocity()
         target = self._target
         if target is None:
@@ -310,7 +283,7 @@ class SimulatedCopter:
         else:
             velocity = s.position_gain_per_s * (self.home_m - position)
             velocity[2] = -s.land_speed_m_s
-            self.landed_state = LandedState.LANDING
+            self.landed_state = "landing"
             return velocity
         return s.position_gain_per_s * (target - position)
 
@@ -334,17 +307,17 @@ class SimulatedCopter:
         velocity = self._limit(self._desired_velocity(now_s))
         acceleration = self.settings.velocity_gain_per_s * (velocity - state.velocity_m_s)
         self.physics.step_air(dt_s, acceleration, 0.0)
-        if self.landed_state == LandedState.TAKEOFF and self._target is not None:
+        if self.landed_state == "takeoff" and self._target is not None:
             if state.position_m[2] >= self._target.position_m[2] - 0.3:
-                self.landed_state = LandedState.IN_AIR
+                self.landed_state = "in_air"
         if was_airborne and not state.is_airborne:
             self._on_touchdown()
         return True
 
     def _on_touchdown(self) -> None:
-        self.landed_state = LandedState.ON_GROUND
+        self.landed_state = "on_ground"
         self._target = None
-        if self.mode in (CopterMode.LAND, CopterMode.RTL):
+        if self.mode in ("LAND", "RTL"):
             # Copter disarms on its own after a LAND or RTL touch-down.
             self.is_armed = False
             self._say("Land complete, disarming")

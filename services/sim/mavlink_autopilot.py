@@ -1,40 +1,264 @@
 """The simulated autopilot's MAVLink 2 face (the one pymavlink adapter of the simulator).
 
-Listens on a loopback UDP (``udpin:127.0.0.1:PORT``, port 0 = ephemeral) or TCP
-(``tcpin:127.0.0.1:PORT``) endpoint and speaks as ArduPilot Copter does: HEARTBEAT at 1 Hz
-(type QUADROTOR, autopilot ARDUPILOTMEGA, the armed flag in ``base_mode``, the Copter mode
-number in ``custom_mode``), and no other telemetry until asked by MAV_CMD_SET_MESSAGE_INTERVAL
-or REQUEST_DATA_STREAM. Commands are answered with COMMAND_ACK. Its local NED frame has its
-origin at the world origin (its EKF origin), so world ENU (x east, y north, z up) maps to
-NED as (north = y, east = x, down = -z).
+Serves a loopback endpoint as ArduPilot SITL does, from config: ``tcpin:127.0.0.1:PORT`` (a
+TCP server, like SITL's ``tcp:5760``; every client that connects is served, any number at
+once, and may reconnect) or ``udpin:127.0.0.1:PORT`` (every address that sent a datagram
+within ``UDP_PEER_TIMEOUT_S``); port 0 picks a free one (``connection_url`` says which).
+Every client gets every message, as from a SITL serial port; packets are framed and parsed by
+pymavlink (one parser per client), the sockets are this module's because pymavlink's
+``tcpin`` serves one client once.
+
+It speaks as ArduPilot Copter: HEARTBEAT at 1 Hz (type QUADROTOR, autopilot ARDUPILOTMEGA,
+the armed flag in ``base_mode``, the Copter mode number in ``custom_mode``), and no other
+telemetry until asked by MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE or
+REQUEST_DATA_STREAM. Commands are answered with COMMAND_ACK. Its local NED frame has its
+origin at the world origin (its EKF origin); conversions are ``landlib.frames``. Received
+messages are counted apart: handled, valid but unused by the simulation, corrupt (including
+ids the dialect does not define).
 """
 
 from __future__ import annotations
 
 import math
-import os
+import select
+import socket
 import threading
+import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")  # before pymavlink loads: speak MAVLink 2
+import numpy as np
 
-import numpy as np  # noqa: E402
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+from landlib import frames
+from landlib.mavlink_dialect import (
+    COPTER_MODE_NUMBERS,
+    FORCE_ARM_MAGIC,
+    LANDED_STATE_NUMBERS,
+    RESULT_NUMBERS,
+    copter_mode_name,
+    is_corrupt,
+    mavlink,
+)
+from services.sim.copter import CommandResult, SimulatedCopter
+from services.sim.geodesy import enu_to_geodetic
 
-from services.sim.copter import CommandResult, SimulatedCopter  # noqa: E402
-from services.sim.geodesy import enu_to_geodetic  # noqa: E402
+UDP_PEER_TIMEOUT_S = 10.0
+"""A UDP client that sent nothing for this long (s) is no longer sent to."""
+TCP_OUTBOX_LIMIT_BYTES = 65536
+"""A TCP client that does not read loses whole packets beyond this backlog (as a full UART)."""
 
-_STREAM_MESSAGES = {
+_TELEMETRY_STREAMS = {
     # REQUEST_DATA_STREAM stream id -> the messages ArduPilot puts in it.
-    mavlink.MAV_DATA_STREAM_ALL: (1, 24, 30, 32, 33, 147, 193, 245),
-    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (1, 24, 193),
-    mavlink.MAV_DATA_STREAM_POSITION: (32, 33),
-    mavlink.MAV_DATA_STREAM_EXTRA1: (30,),
-    mavlink.MAV_DATA_STREAM_EXTRA3: (147, 245),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+        mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+        mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+    ),
+    mavlink.MAV_DATA_STREAM_POSITION: (
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    ),
+    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (
+        mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
+        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    ),
 }
-_SUPPORTED_TELEMETRY = {1, 24, 30, 32, 33, 147, 193, 242, 245}
+_TELEMETRY_STREAMS[mavlink.MAV_DATA_STREAM_ALL] = tuple(
+    message_id for stream in _TELEMETRY_STREAMS.values() for message_id in stream
+)
+_POSITION_IGNORED = (
+    mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+)
+_VELOCITY_IGNORED = (
+    mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+)
+_GCS_MESSAGES = frozenset({"HEARTBEAT", "RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL"})
+"""What resets ArduPilot's GCS failsafe when it comes from SYSID_MYGCS."""
+
+
+@dataclass
+class _Peer:
+    """One client: its parser (partial packets survive between reads) and what it was sent."""
+
+    parser: Any
+    connection: socket.socket | None = None
+    """TCP: the accepted connection; UDP: None (the server socket sends)."""
+    address: tuple[str, int] = ("", 0)
+    heard_s: float = 0.0
+    outbox: bytearray = field(default_factory=bytearray)
+
+
+def _parser() -> Any:
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True  # garbage becomes BAD_DATA messages, never an exception
+    return parser
+
+
+class _LoopbackServer:
+    """The sockets: accepts TCP clients or hears UDP peers, parses what they send, and
+    writes every packet pymavlink's encoder hands it to all of them (``write``)."""
+
+    def __init__(self, url: str) -> None:
+        scheme, host, port = _parse_url(url)
+        self.is_tcp = scheme == "tcpin"
+        kind = socket.SOCK_STREAM if self.is_tcp else socket.SOCK_DGRAM
+        self._socket = socket.socket(socket.AF_INET, kind)
+        try:
+            self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._socket.bind((host, port))
+            if self.is_tcp:
+                self._socket.listen(8)
+        except OSError:
+            self._socket.close()
+            raise
+        self._socket.setblocking(False)
+        self.port = int(self._socket.getsockname()[1])
+        self._peers: dict[object, _Peer] = {}
+        self._lock = threading.Lock()
+        self.dropped_packets = 0
+
+    @property
+    def peer_count(self) -> int:
+        """Clients served now (TCP: connected; UDP: heard from recently)."""
+        with self._lock:
+            return len(self._peers)
+
+    def receive(self, timeout_s: float) -> list[tuple[Any, int]]:
+        """What arrived within ``timeout_s``: (message, sender system id) pairs, where a
+        message may be pymavlink's BAD_DATA."""
+        with self._lock:
+            connections = [peer.connection for peer in self._peers.values() if peer.connection]
+        readable, _, _ = select.select([self._socket, *connections], [], [], timeout_s)
+        received: list[tuple[Any, int]] = []
+        for ready in readable:
+            if ready is self._socket and self.is_tcp:
+                self._accept()
+                continue
+            peer, data = self._read(ready)
+            if peer is None or not data:
+                continue
+            try:
+                messages = peer.parser.parse_buffer(data) or []
+            except Exception:  # a pymavlink decoder raising on a malformed payload
+                peer.parser = _parser()
+                messages = [mavlink.MAVLink_bad_data(bytearray(data), "undecodable")]
+            received.extend((message, int(message.get_srcSystem())) for message in messages)
+        self._flush()
+        return received
+
+    def _accept(self) -> None:
+        try:
+            connection, address = self._socket.accept()
+        except OSError:
+            return
+        connection.setblocking(False)
+        connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        with self._lock:
+            self._peers[connection] = _Peer(_parser(), connection, address, time.monotonic())
+
+    def _read(self, ready: socket.socket) -> tuple[_Peer | None, bytes]:
+        return self._read_tcp(ready) if self.is_tcp else self._read_udp()
+
+    def _read_udp(self) -> tuple[_Peer | None, bytes]:
+        try:
+            data, address = self._socket.recvfrom(65536)
+        except OSError:
+            return None, b""
+        now = time.monotonic()
+        with self._lock:
+            for key, old in list(self._peers.items()):
+                if now - old.heard_s > UDP_PEER_TIMEOUT_S:
+                    del self._peers[key]
+            peer = self._peers.get(address)
+            if peer is None:
+                peer = self._peers[address] = _Peer(_parser(), None, address)
+            peer.heard_s = now
+        return peer, data
+
+    def _read_tcp(self, connection: socket.socket) -> tuple[_Peer | None, bytes]:
+        try:
+            data = connection.recv(65536)
+        except BlockingIOError:
+            return None, b""
+        except OSError:
+            data = b""
+        with self._lock:
+            peer = self._peers.get(connection)
+        if peer is None:
+            return None, b""
+        if not data:  # the client closed the connection (or it broke)
+            self._drop(connection)
+            return None, b""
+        peer.heard_s = time.monotonic()
+        return peer, data
+
+    def _drop(self, connection: socket.socket) -> None:
+        with self._lock:
+            self._drop_locked(connection)
+
+    def _drop_locked(self, connection: socket.socket) -> None:
+        self._peers.pop(connection, None)
+        connection.close()
+
+    def write(self, packet: bytes) -> None:
+        """Send one packed message to every client (called by pymavlink's encoder; from the
+        simulator loop and the receive thread, hence the lock around the whole send)."""
+        with self._lock:
+            for peer in self._peers.values():
+                if peer.connection is None:
+                    try:
+                        self._socket.sendto(packet, peer.address)
+                    except OSError:
+                        self.dropped_packets += 1
+                elif len(peer.outbox) + len(packet) > TCP_OUTBOX_LIMIT_BYTES:
+                    self.dropped_packets += 1
+                else:
+                    peer.outbox.extend(packet)
+            self._flush_locked()
+
+    def _flush(self) -> None:
+        with self._lock:
+            self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        """Hand the TCP clients' backlogs to their sockets as far as they take them (never
+        blocks: what a full socket does not take waits for the next flush)."""
+        for peer in list(self._peers.values()):
+            if peer.connection is None or not peer.outbox:
+                continue
+            try:
+                sent = peer.connection.send(peer.outbox)
+            except BlockingIOError:
+                continue
+            except OSError:
+                self._drop_locked(peer.connection)
+                continue
+            del peer.outbox[:sent]
+
+    def close(self) -> None:
+        """Close every client connection and the server socket."""
+        with self._lock:
+            connections = [peer.connection for peer in self._peers.values() if peer.connection]
+            self._peers.clear()
+        for connection in connections:
+            connection.close()
+        self._socket.close()
+
+
+def _parse_url(url: str) -> tuple[str, str, int]:
+    scheme, _, rest = url.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme not in ("udpin", "tcpin") or host != "127.0.0.1" or not port.isdigit():
+        raise ValueError(
+            f"autopilot URL must be udpin:127.0.0.1:PORT or tcpin:127.0.0.1:PORT, got {url!r}"
+        )
+    return scheme, host, int(port)
 
 
 class MavlinkAutopilot:
@@ -51,76 +275,94 @@ class MavlinkAutopilot:
         origin_geodetic: tuple[float, float, float],
         lock: threading.Lock,
     ) -> None:
-        if not url.startswith(("udpin:127.0.0.1:", "tcpin:127.0.0.1:")):
-            raise ValueError(f"autopilot URL must be udpin:/tcpin: on 127.0.0.1, got {url!r}")
         self._copter = copter
         self._now_s = now_s
         self._origin = origin_geodetic
         self._lock = lock
-        self._connection: Any = mavutil.mavlink_connection(
-            url, source_system=1, source_component=1, dialect="ardupilotmega"
+        self._server = _LoopbackServer(url)
+        self.system_id = copter.settings.system_id
+        self._mav: Any = mavlink.MAVLink(
+            self._server, srcSystem=self.system_id, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1
         )
-        # udpin binds ``port``; tcpin binds ``listen`` and accepts one client on it.
-        bound = getattr(self._connection, "listen", None) or self._connection.port
-        self.port = int(bound.getsockname()[1])
-        self.url = url.rsplit(":", 1)[0] + f":{self.port}"
+        self.port = self._server.port
         self._intervals_s: dict[int, float] = {}
         self._next_send_s: dict[int, float] = {}
         self._next_heartbeat_s = 0.0
         self._stop = threading.Event()
-        self.counters = {"messages_in": 0, "bad_data": 0, "commands": 0}
+        self.counters = {"messages_in": 0, "unused_messages": 0, "bad_data": 0, "commands": 0}
+        self._telemetry: dict[int, Callable[[float], None]] = {
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_system_status,
+            mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_local_position,
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._send_global_position,
+            mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: self._send_battery,
+            mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: self._send_ekf_status,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_landed_state,
+        }
         self._thread = threading.Thread(target=self._receive_loop, name="sim-mavlink", daemon=True)
         self._thread.start()
 
     @property
     def connection_url(self) -> str:
         """What a bridge or ground station connects to (``udpout:``/``tcp:``)."""
-        scheme = "udpout" if self.url.startswith("udpin") else "tcp"
+        scheme = "tcp" if self._server.is_tcp else "udpout"
         return f"{scheme}:127.0.0.1:{self.port}"
+
+    @property
+    def client_count(self) -> int:
+        """Clients served now (TCP: connected; UDP: heard from recently)."""
+        return self._server.peer_count
 
     # --- receive ---------------------------------------------------------------------------
     def _receive_loop(self) -> None:
         while not self._stop.is_set():
             try:
-                message = self._connection.recv_match(blocking=True, timeout=0.05)
-            except Exception:  # pymavlink raises on some broken input and on a closed socket
-                self.counters["bad_data"] += 1
+                received = self._server.receive(0.05)
+            except OSError:  # the socket was closed under us: stopping
                 self._stop.wait(0.01)
                 continue
-            if message is None:
-                continue
-            if message.get_type() == "BAD_DATA":
-                self.counters["bad_data"] += 1
-                continue
-            self.counters["messages_in"] += 1
-            with self._lock:
-                self._handle(message)
+            for message, system_id in received:
+                if is_corrupt(message):
+                    self.counters["bad_data"] += 1
+                    continue
+                self.counters["messages_in"] += 1
+                with self._lock:
+                    if not self._handle(message, system_id):
+                        self.counters["unused_messages"] += 1
 
-    def _handle(self, message: Any) -> None:
+    def _is_for_me(self, message: Any) -> bool:
+        return int(message.target_system) in (0, self.system_id)
+
+    def _handle(self, message: Any, system_id: int) -> bool:
+        """Act on one valid message; False when the simulation has no use for it."""
         kind = message.get_type()
         now = self._now_s()
         copter = self._copter
-        if kind == "HEARTBEAT":
-            copter.on_heartbeat(message.get_srcSystem(), now)
-        elif kind == "COMMAND_LONG":
-            if message.target_system in (0, 1):
-                self._command(message, now)
-        elif kind == "SET_MODE":
-            if message.target_system in (0, 1):
-                copter.set_mode(int(message.custom_mode), now)
-        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+        if kind in _GCS_MESSAGES:
+            copter.on_gcs_message(system_id, now)
+            return True
+        if kind == "COMMAND_LONG" and self._is_for_me(message):
+            self._command(message, now)
+        elif kind == "SET_MODE" and self._is_for_me(message):
+            copter.set_mode(copter_mode_name(int(message.custom_mode)), now)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and self._is_for_me(message):
             self._position_target(message, now)
-        elif kind == "REQUEST_DATA_STREAM":
+        elif kind == "REQUEST_DATA_STREAM" and self._is_for_me(message):
             rate = float(message.req_message_rate)
-            for message_id in _STREAM_MESSAGES.get(message.req_stream_id, ()):
+            for message_id in _TELEMETRY_STREAMS.get(message.req_stream_id, ()):
                 self._set_interval(
                     message_id, 1.0 / rate if message.start_stop and rate > 0 else -1
                 )
-        elif kind == "PARAM_REQUEST_LIST":
+        elif kind == "PARAM_REQUEST_LIST" and self._is_for_me(message):
             self._send_parameters()
+        else:
+            return False
+        return True
 
     def _set_interval(self, message_id: int, interval_s: float) -> bool:
-        if message_id not in _SUPPORTED_TELEMETRY:
+        if message_id not in self._telemetry:
             return False
         if interval_s < 0:
             self._intervals_s.pop(message_id, None)
@@ -132,43 +374,39 @@ class MavlinkAutopilot:
     def _command(self, message: Any, now: float) -> None:
         copter, command = self._copter, int(message.command)
         self.counters["commands"] += 1
-        result = CommandResult.UNSUPPORTED
+        result: CommandResult = "UNSUPPORTED"
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             interval_us = float(message.param2)
             interval_s = 1.0 if interval_us == 0 else interval_us / 1e6
             ok = self._set_interval(int(message.param1), interval_s if interval_us >= 0 else -1)
-            result = CommandResult.ACCEPTED if ok else CommandResult.DENIED
+            result = "ACCEPTED" if ok else "DENIED"
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            message_id = int(message.param1)
-            result = (
-                CommandResult.ACCEPTED
-                if message_id in _SUPPORTED_TELEMETRY
-                else (CommandResult.DENIED)
-            )
-            if result is CommandResult.ACCEPTED:
-                self._send_telemetry(message_id, now)
+            send = self._telemetry.get(int(message.param1))
+            result = "DENIED" if send is None else "ACCEPTED"
+            if send is not None:
+                send(now)
         elif command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            result = copter.arm(message.param1 > 0.5, int(message.param2) == 21196, now)
+            force = int(message.param2) == FORCE_ARM_MAGIC
+            result = copter.arm(message.param1 > 0.5, force, now)
         elif command == mavlink.MAV_CMD_DO_SET_MODE:
-            result = copter.set_mode(int(message.param2), now)
+            result = copter.set_mode(copter_mode_name(int(message.param2)), now)
         elif command == mavlink.MAV_CMD_NAV_TAKEOFF:
             result = copter.takeoff(float(message.param7))
         elif command == mavlink.MAV_CMD_NAV_LAND:
             result = copter.land()
         elif command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             result = copter.return_to_launch()
-        self._connection.mav.command_ack_send(command, result.value)
+        self._mav.command_ack_send(command, RESULT_NUMBERS[result])
 
     def _position_target(self, message: Any, now: float) -> None:
         if message.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
             return
         mask = int(message.type_mask)
-        position = None
-        velocity = None
-        if not mask & 0b111:
-            position = (float(message.y), float(message.x), -float(message.z))
-        if not mask & 0b111000:
-            velocity = (float(message.vy), float(message.vx), -float(message.vz))
+        position = velocity = None
+        if not mask & _POSITION_IGNORED:
+            position = frames.ned_to_enu((message.x, message.y, message.z))
+        if not mask & _VELOCITY_IGNORED:
+            velocity = frames.ned_to_enu((message.vx, message.vy, message.vz))
         if position is None and velocity is None:
             return
         self._copter.set_target(
@@ -180,14 +418,15 @@ class MavlinkAutopilot:
     def _send_parameters(self) -> None:
         settings = self._copter.settings
         parameters = {
+            "SYSID_THISMAV": settings.system_id,
+            "SYSID_MYGCS": settings.gcs_system_id,
             "FS_GCS_ENABLE": {"off": 0, "rtl": 1, "land": 5}[settings.gcs_failsafe],
             "FS_GCS_TIMEOUT": settings.gcs_timeout_s,
             "GUID_TIMEOUT": settings.guided_timeout_s,
-            "SYSID_MYGCS": settings.gcs_system_id,
             "RTL_ALT": settings.rtl_altitude_m * 100.0,
         }
         for index, (name, value) in enumerate(parameters.items()):
-            self._connection.mav.param_value_send(
+            self._mav.param_value_send(
                 name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32, len(parameters), index
             )
 
@@ -196,124 +435,139 @@ class MavlinkAutopilot:
         """Send the heartbeat (1 Hz), status texts and the telemetry whose interval is due."""
         now = self._now_s()
         copter = self._copter
-        mav = self._connection.mav
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + 1.0
             base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if copter.is_armed:
                 base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             status = mavlink.MAV_STATE_ACTIVE if copter.is_armed else mavlink.MAV_STATE_STANDBY
-            mav.heartbeat_send(
+            self._mav.heartbeat_send(
                 mavlink.MAV_TYPE_QUADROTOR,
                 mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
                 base_mode,
-                int(copter.mode),
+                COPTER_MODE_NUMBERS[copter.mode],
                 status,
             )
         while copter.messages:
             severity, text = copter.messages.pop(0)
-            mav.statustext_send(severity, text.encode()[:50])
+            self._mav.statustext_send(severity, text.encode()[:50])
         for message_id, interval in list(self._intervals_s.items()):
             if now >= self._next_send_s.get(message_id, 0.0):
                 self._next_send_s[message_id] = now + interval
-                self._send_telemetry(message_id, now)
+                self._telemetry[message_id](now)
 
-    def _send_telemetry(self, message_id: int, now: float) -> None:
+    def _boot_ms(self, now: float) -> int:
+        return int(max(0.0, now - self._copter.boot_s) * 1000) & 0xFFFFFFFF
+
+    def _geodetic_e7(self, position_m: frames.Triple) -> tuple[int, int, int]:
+        """Latitude and longitude (1e-7 degrees) and altitude (mm) of a world position."""
+        latitude, longitude, altitude = enu_to_geodetic(position_m, self._origin)
+        return int(latitude * 1e7), int(longitude * 1e7), int(altitude * 1000)
+
+    def _send_system_status(self, now: float) -> None:
         copter = self._copter
-        state = copter.physics.state
-        mav = self._connection.mav
-        x, y, z = (float(value) for value in state.position_m)
-        vx, vy, vz = (float(value) for value in state.velocity_m_s)
-        boot_ms = int(max(0.0, now - copter.boot_s) * 1000) & 0xFFFFFFFF
-        ekf_ready = copter.is_ekf_ready(now)
-        # NED yaw is clockwise from north; ENU yaw counter-clockwise from east.
-        yaw_ned = _wrap(1.5707963267948966 - state.yaw_rad)
-        if message_id == 1:
-            sensors = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            healthy = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-            if not copter.prearm_failure(now):
-                healthy |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            remaining = int(round(copter.physics.battery_fraction * 100))
-            mav.sys_status_send(
-                sensors, sensors, healthy, 200, 48000, 1000, remaining, 0, 0, 0, 0, 0, 0
+        sensors = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        healthy = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+        if not copter.prearm_failure(now):
+            healthy |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        remaining = int(round(copter.physics.battery_fraction * 100))
+        self._mav.sys_status_send(
+            sensors, sensors, healthy, 200, 48000, 1000, remaining, 0, 0, 0, 0, 0, 0
+        )
+
+    def _send_gps(self, now: float) -> None:
+        state = self._copter.physics.state
+        ekf_ready = self._copter.is_ekf_ready(now)
+        latitude, longitude, altitude = self._geodetic_e7(_triple(state.position_m))
+        fix = mavlink.GPS_FIX_TYPE_3D_FIX if ekf_ready else mavlink.GPS_FIX_TYPE_NO_FIX
+        ground_speed_cm_s = int(math.hypot(state.velocity_m_s[0], state.velocity_m_s[1]) * 100)
+        self._mav.gps_raw_int_send(
+            int(now * 1e6),
+            fix,
+            latitude,
+            longitude,
+            altitude,
+            80,
+            120,
+            ground_speed_cm_s,
+            65535,  # course over ground: unknown
+            14 if ekf_ready else 3,
+        )
+
+    def _send_attitude(self, now: float) -> None:
+        state = self._copter.physics.state
+        roll, pitch = frames.attitude_flu_to_frd(state.roll_rad, state.pitch_rad)
+        rates = frames.body_rates_flu_to_frd((0.0, 0.0, state.yaw_rate_rad_s))
+        self._mav.attitude_send(
+            self._boot_ms(now), roll, pitch, frames.yaw_enu_to_ned(state.yaw_rad), *rates
+        )
+
+    def _send_local_position(self, now: float) -> None:
+        state = self._copter.physics.state
+        self._mav.local_position_ned_send(
+            self._boot_ms(now),
+            *frames.enu_to_ned(_triple(state.position_m)),
+            *frames.enu_to_ned(_triple(state.velocity_m_s)),
+        )
+
+    def _send_global_position(self, now: float) -> None:
+        state = self._copter.physics.state
+        position = _triple(state.position_m)
+        latitude, longitude, altitude = self._geodetic_e7(position)
+        velocity_cm_s = (
+            int(value * 100) for value in frames.enu_to_ned(_triple(state.velocity_m_s))
+        )
+        # hdg: centidegrees in [0, 36000), the message's own convention.
+        heading = int(round(math.degrees(frames.yaw_enu_to_ned(state.yaw_rad)) * 100)) % 36000
+        self._mav.global_position_int_send(
+            self._boot_ms(now),
+            latitude,
+            longitude,
+            altitude,
+            int(position[2] * 1000),
+            *velocity_cm_s,
+            heading,
+        )
+
+    def _send_battery(self, now: float) -> None:
+        remaining = int(round(self._copter.physics.battery_fraction * 100))
+        voltages = [4000] * 10
+        self._mav.battery_status_send(0, 0, 0, 32767, voltages, 1000, -1, -1, remaining)
+
+    def _send_ekf_status(self, now: float) -> None:
+        flags = mavlink.EKF_ATTITUDE
+        if self._copter.is_ekf_ready(now):
+            flags |= (
+                mavlink.EKF_VELOCITY_HORIZ
+                | mavlink.EKF_VELOCITY_VERT
+                | mavlink.EKF_POS_HORIZ_REL
+                | mavlink.EKF_POS_HORIZ_ABS
+                | mavlink.EKF_POS_VERT_ABS
+                | mavlink.EKF_PRED_POS_HORIZ_REL
+                | mavlink.EKF_PRED_POS_HORIZ_ABS
             )
-        elif message_id == 24:
-            latitude, longitude, altitude = enu_to_geodetic((x, y, z), self._origin)
-            mav.gps_raw_int_send(
-                int(now * 1e6),
-                3 if ekf_ready else 1,
-                int(latitude * 1e7),
-                int(longitude * 1e7),
-                int(altitude * 1000),
-                80,
-                120,
-                int(((vx**2 + vy**2) ** 0.5) * 100),
-                65535,
-                14 if ekf_ready else 3,
-            )
-        elif message_id == 30:
-            mav.attitude_send(
-                boot_ms, state.roll_rad, -state.pitch_rad, yaw_ned, 0.0, 0.0, -state.yaw_rate_rad_s
-            )
-        elif message_id == 32:
-            mav.local_position_ned_send(boot_ms, y, x, -z, vy, vx, -vz)
-        elif message_id == 33:
-            latitude, longitude, altitude = enu_to_geodetic((x, y, z), self._origin)
-            heading = int(((yaw_ned * 57.29577951308232) % 360.0) * 100)
-            mav.global_position_int_send(
-                boot_ms,
-                int(latitude * 1e7),
-                int(longitude * 1e7),
-                int(altitude * 1000),
-                int(z * 1000),
-                int(vy * 100),
-                int(vx * 100),
-                int(-vz * 100),
-                heading,
-            )
-        elif message_id == 147:
-            remaining = int(round(copter.physics.battery_fraction * 100))
-            voltages = [4000] * 10
-            mav.battery_status_send(0, 0, 0, 32767, voltages, 1000, -1, -1, remaining)
-        elif message_id == 193:
-            flags = mavlink.EKF_ATTITUDE
-            if ekf_ready:
-                flags |= (
-                    mavlink.EKF_VELOCITY_HORIZ
-                    | mavlink.EKF_VELOCITY_VERT
-                    | mavlink.EKF_POS_HORIZ_REL
-                    | mavlink.EKF_POS_HORIZ_ABS
-                    | mavlink.EKF_POS_VERT_ABS
-                    | mavlink.EKF_PRED_POS_HORIZ_REL
-                    | mavlink.EKF_PRED_POS_HORIZ_ABS
-                )
-            else:
-                flags |= mavlink.EKF_CONST_POS_MODE
-            mav.ekf_status_report_send(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
-        elif message_id == 242:
-            hx, hy, hz = (float(value) for value in copter.home_m)
-            latitude, longitude, altitude = enu_to_geodetic((hx, hy, hz), self._origin)
-            mav.home_position_send(
-                int(latitude * 1e7),
-                int(longitude * 1e7),
-                int(altitude * 1000),
-                hy,
-                hx,
-                -hz,
-                [1, 0, 0, 0],
-                0,
-                0,
-                0,
-            )
-        elif message_id == 245:
-            mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, int(copter.landed_state))
+        else:
+            flags |= mavlink.EKF_CONST_POS_MODE
+        self._mav.ekf_status_report_send(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
+
+    def _send_home(self, now: float) -> None:
+        home = _triple(self._copter.home_m)
+        latitude, longitude, altitude = self._geodetic_e7(home)
+        self._mav.home_position_send(
+            latitude, longitude, altitude, *frames.enu_to_ned(home), [1, 0, 0, 0], 0, 0, 0
+        )
+
+    def _send_landed_state(self, now: float) -> None:
+        self._mav.extended_sys_state_send(
+            mavlink.MAV_VTOL_STATE_UNDEFINED, LANDED_STATE_NUMBERS[self._copter.landed_state]
+        )
 
     def close(self) -> None:
-        """Stop the receive thread and close the socket."""
+        """Stop the receive thread and close the sockets."""
         self._stop.set()
         self._thread.join(timeout=2.0)
-        self._connection.close()
+        self._server.close()
 
 
-def _wrap(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
+def _triple(values: Any) -> frames.Triple:
+    return (float(values[0]), float(values[1]), float(values[2]))

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import msgspec
 import numpy as np
 
+from landlib.frames import wrap_angle
 from landlib.world import Grid
 from schemas.base import Positive
 
@@ -182,7 +183,7 @@ class Physics:
             s.yaw_rate_rad_s = 0.0
             return
         s.speed_m_s = new_speed
-        s.yaw_rad = math.atan2(math.sin(yaw), math.cos(yaw))
+        s.yaw_rad = wrap_angle(yaw)
         s.velocity_m_s = velocity
         s.position_m = new_position
         s.roll_rad = s.pitch_rad = 0.0
@@ -212,8 +213,7 @@ class Physics:
         power_w = p.hover_power_w * thrust_ratio**1.5 + p.ground_power_w
         s.energy_used_j += power_w * dt_s
         s.yaw_rate_rad_s = yaw_rate_rad_s
-        yaw = s.yaw_rad + yaw_rate_rad_s * dt_s
-        s.yaw_rad = math.atan2(math.sin(yaw), math.cos(yaw))
+        s.yaw_rad = wrap_angle(s.yaw_rad + yaw_rate_rad_s * dt_s)
         # Small-angle attitude from the horizontal acceleration in the body frame.
         forward = horizontal[0] * math.cos(s.yaw_rad) + horizontal[1] * math.sin(s.yaw_rad)
         left = -horizontal[0] * math.sin(s.yaw_rad) + horizontal[1] * math.cos(s.yaw_rad)

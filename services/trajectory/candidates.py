@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from landlib.frames import wrap_angle
 from landlib.world import Grid
 from schemas.planning import MotionIndices, Segment
 from schemas.vehicle_description import VehicleDescription
@@ -889,7 +890,7 @@ def _follow_heading(times, velocities, start_yaw, yaw_rate) -> np.ndarray:
         if index > 0:
             if math.hypot(velocity[0], velocity[1]) > 0.5:
                 target = math.atan2(velocity[1], velocity[0])
-                error = (target - current + math.pi) % (2 * math.pi) - math.pi
+                error = wrap_angle(target - current)
                 limit = yaw_rate * (moment - times[index - 1])
                 current += max(-limit, min(limit, error))
         yaws[index] = current
@@ -918,7 +919,7 @@ def _concatenate(
         time_s=np.concatenate(times),
         position_m=np.concatenate(positions),
         velocity_m_s=np.concatenate(velocities),
-        yaw_rad=(yaw + math.pi) % (2 * math.pi) - math.pi,
+        yaw_rad=wrap_angle(yaw),
         is_air=np.concatenate(is_air),
         segment_index=np.concatenate(segment_indices),
         planning_time_s=planning_time_s,

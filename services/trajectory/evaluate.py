@@ -8,12 +8,12 @@ bounding sphere is certainly clear of every obstacle cell.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from landlib.energy import air_power_w, ground_power_w, hover_power_w
+from landlib.frames import wrap_angle
 from schemas.planning import MotionIndices
 from schemas.vehicle_description import VehicleDescription
 from services.trajectory.candidates import AIRBORNE_HEIGHT_M, Candidate, Context
@@ -208,7 +208,7 @@ def limit_violation(
             )
         )
     distance = np.linalg.norm(np.diff(candidate.position_m[:, :2], axis=0), axis=1)
-    yaw_change = np.abs((np.diff(candidate.yaw_rad) + math.pi) % (2 * math.pi) - math.pi)
+    yaw_change = np.abs(wrap_angle(np.diff(candidate.yaw_rad)))
     moving = both_ground & (distance > 0.05)
     curvature = np.where(moving, yaw_change / np.maximum(distance, 1e-9), 0.0)
     checks.append(

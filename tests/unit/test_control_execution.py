@@ -9,9 +9,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from landlib.frames import wrap_angle
 from schemas.planning import Trajectory, TrajectorySample
 from schemas.vehicle import FlightCommand, FlightSetpoint, GroundCommand, VehicleState
-from services.control.air_tracking import air_setpoint, wrap_angle
+from services.control.air_tracking import air_setpoint
 from services.control.config import AirSettings, ControlConfig
 from services.control.execution import Executor
 from services.control.plant import BicyclePlant

@@ -43,7 +43,17 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
     ),
     "ClockTick": ({"stamp_s": 1.0, "speed_factor": 4.0}, "speed_factor", 0.0),
     "ErrorReply": ({"error": "bad_request", "detail": "start_m is outside the map"}, "error", ""),
-    "FlightCommand": ({"stamp_s": 1.0, "action": "takeoff", "altitude_m": 10.0}, "action", "jump"),
+    "FlightCommand": (
+        {
+            "stamp_s": 1.0,
+            "action": "takeoff",
+            "altitude_m": 10.0,
+            "command_id": 7,
+            "deadline_s": 31.0,
+        },
+        "action",
+        "jump",
+    ),
     "FlightSetpoint": (
         {"stamp_s": 1.0, "position_m": POINT, "velocity_m_s": [1.0, 0.0, 0.0], "yaw_rad": 0.5},
         "yaw_rad",
@@ -211,8 +221,12 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         [-1.0],
     ),
     "SimulatorReport": (
-        {"stamp_s": 1.0, "can_interface": "slcan", "can_channel": "/dev/pts/3",
-         "mavlink_url": "udpout:127.0.0.1:14550"},
+        {
+            "stamp_s": 1.0,
+            "can_interface": "slcan",
+            "can_channel": "/dev/pts/3",
+            "mavlink_url": "udpout:127.0.0.1:14550",
+        },
         "can_interface",
         "usb",
     ),
@@ -247,6 +261,12 @@ def test_unknown_field_is_rejected(name: str) -> None:
     document, _, _ = EXAMPLES[name]
     with pytest.raises(msgspec.ValidationError, match="unknown field `colour`"):
         msgspec.json.decode(msgspec.json.encode({**document, "colour": 1}), type=TYPES[name])
+
+
+def test_a_flight_command_deadline_must_follow_its_stamp() -> None:
+    document = {**EXAMPLES["FlightCommand"][0], "deadline_s": 1.0}
+    with pytest.raises(msgspec.ValidationError, match=r"deadline_s \(1.0\) must be later"):
+        msgspec.json.decode(msgspec.json.encode(document), type=TYPES["FlightCommand"])
 
 
 def test_messages_are_frozen_and_keyword_only() -> None:

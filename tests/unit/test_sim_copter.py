@@ -4,15 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from landlib.mavlink_dialect import COPTER_MODE_NUMBERS
 from landlib.world import rasterise
 from schemas.world import decode_world
-from services.sim.copter import (
-    AutopilotSettings,
-    CommandResult,
-    CopterMode,
-    LandedState,
-    SimulatedCopter,
-)
+from services.sim.copter import SIMULATED_MODES, AutopilotSettings, SimulatedCopter
 from services.sim.physics import Physics, VehicleParameters
 
 WORLD = decode_world(b'{"name":"t","size_m":[100,100,40],"resolution_m":1.0}')
@@ -38,21 +33,21 @@ def _run(copter: SimulatedCopter, clock: Clock, seconds: float) -> None:
 def _airborne(altitude: float = 5.0, **overrides) -> tuple[SimulatedCopter, Clock]:  # type: ignore[no-untyped-def]
     copter, clock = _copter(**overrides)
     clock.now_s = 3.0
-    assert copter.set_mode(CopterMode.GUIDED, clock.now_s) is CommandResult.ACCEPTED
-    assert copter.arm(True, False, clock.now_s) is CommandResult.ACCEPTED
-    assert copter.takeoff(altitude) is CommandResult.ACCEPTED
+    assert copter.set_mode("GUIDED", clock.now_s) == "ACCEPTED"
+    assert copter.arm(True, False, clock.now_s) == "ACCEPTED"
+    assert copter.takeoff(altitude) == "ACCEPTED"
     _run(copter, clock, 6.0)
-    assert copter.landed_state is LandedState.IN_AIR
+    assert copter.landed_state == "in_air"
     return copter, clock
 
 
 def test_arming_is_refused_until_the_ekf_has_a_position() -> None:
     copter, clock = _copter()
-    assert copter.arm(True, False, 1.0) is CommandResult.FAILED
+    assert copter.arm(True, False, 1.0) == "FAILED"
     assert "PreArm" in copter.messages[-1][1]
-    assert copter.set_mode(CopterMode.GUIDED, 1.0) is CommandResult.DENIED
-    assert copter.set_mode(CopterMode.GUIDED, 2.5) is CommandResult.ACCEPTED
-    assert copter.arm(True, False, 2.5) is CommandResult.ACCEPTED
+    assert copter.set_mode("GUIDED", 1.0) == "DENIED"
+    assert copter.set_mode("GUIDED", 2.5) == "ACCEPTED"
+    assert copter.arm(True, False, 2.5) == "ACCEPTED"
 
 
 def test_take_off_reaches_the_altitude_and_position_targets_are_held() -> None:
@@ -78,28 +73,28 @@ def test_land_descends_and_disarms_on_touch_down() -> None:
     _run(copter, clock, 8.0)
     assert not copter.physics.state.is_airborne
     assert not copter.is_armed
-    assert copter.landed_state is LandedState.ON_GROUND
+    assert copter.landed_state == "on_ground"
 
 
 def test_gcs_heartbeat_loss_lands_when_enabled() -> None:
     copter, clock = _airborne(gcs_failsafe="land", gcs_timeout_s=2.0)
-    copter.on_heartbeat(255, clock.now_s)
-    copter.on_heartbeat(42, clock.now_s + 1.9)  # not the GCS: does not count
+    copter.on_gcs_message(255, clock.now_s)
+    copter.on_gcs_message(1, clock.now_s + 1.9)  # the companion computer: not the GCS
     _run(copter, clock, 1.0)
-    assert copter.mode is CopterMode.GUIDED
+    assert copter.mode == "GUIDED"
     _run(copter, clock, 1.5)
-    assert copter.mode is CopterMode.LAND
+    assert copter.mode == "LAND"
 
 
 def test_rc_loss_returns_to_launch_and_battery_critical_lands() -> None:
     copter, clock = _airborne(rc_failsafe="rtl")
     copter.set_rc_signal(False)
     _run(copter, clock, 0.1)
-    assert copter.mode is CopterMode.RTL
+    assert copter.mode == "RTL"
     copter, clock = _airborne()
     copter.physics.state.energy_used_j = copter.physics.parameters.battery_capacity_j * 0.95
     _run(copter, clock, 0.1)
-    assert copter.mode is CopterMode.LAND
+    assert copter.mode == "LAND"
 
 
 def test_battery_low_returns_home_and_lands_there() -> None:
@@ -108,11 +103,28 @@ def test_battery_low_returns_home_and_lands_there() -> None:
     _run(copter, clock, 8.0)
     copter.physics.state.energy_used_j = copter.physics.parameters.battery_capacity_j * 0.85
     _run(copter, clock, 25.0)
-    assert copter.mode is CopterMode.RTL
+    assert copter.mode == "RTL"
     assert not copter.physics.state.is_airborne
     assert np.linalg.norm(copter.physics.state.position_m[:2] - [50.0, 50.0]) < 0.7
 
 
 def test_unknown_mode_is_denied() -> None:
     copter, _ = _copter()
-    assert copter.set_mode(99, 5.0) is CommandResult.DENIED
+    assert copter.set_mode("MODE_99", 5.0) == "DENIED"
+    assert copter.set_mode("AUTO", 5.0) == "DENIED"  # a Copter mode, but not simulated
+    assert copter.mode == "STABILIZE"
+
+
+def test_simulated_modes_are_pymavlink_copter_modes() -> None:
+    assert SIMULATED_MODES <= set(COPTER_MODE_NUMBERS)
+
+
+def test_gcs_failsafe_waits_for_the_gcs_to_be_heard_once() -> None:
+    # ArduPilot's never-seen guard: without a GCS ever heard, losing it cannot be detected.
+    copter, clock = _airborne(gcs_failsafe="land", gcs_timeout_s=1.0)
+    copter.on_gcs_message(1, clock.now_s)  # only the companion computer talks
+    _run(copter, clock, 3.0)
+    assert copter.mode == "GUIDED"
+    copter.on_gcs_message(255, clock.now_s)
+    _run(copter, clock, 1.5)
+    assert copter.mode == "LAND"

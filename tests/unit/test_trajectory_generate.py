@@ -8,6 +8,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from landlib.frames import wrap_angle
 from schemas.planning import MotionIndices, TrajectoryResult
 from services.trajectory.generate import arrays_of
 from tests.unit.trajectory_support import (
@@ -176,7 +177,7 @@ def test_joints_are_continuous(hybrid_outcome):
         VEHICLE.ground.max_deceleration_m_s2, VEHICLE.air.max_horizontal_acceleration_m_s2
     )
     assert np.all(velocity_jumps <= strongest * steps * 1.1 + 1e-6)
-    yaw_jumps = np.abs((np.diff(arrays["yaw_rad"]) + math.pi) % (2 * math.pi) - math.pi)
+    yaw_jumps = np.abs(wrap_angle(np.diff(arrays["yaw_rad"])))
     assert yaw_jumps.max() < 0.2
     for joint in np.flatnonzero(np.diff(arrays["is_air"].astype(int))):
         # the car stops to take off and lands at rest
@@ -201,7 +202,7 @@ def test_limits_hold_at_every_sample(hybrid_outcome, passage_outcome):
         assert acceleration[both_ground].max() <= VEHICLE.ground.max_acceleration_m_s2 * tolerance
         assert -acceleration[both_ground].min() <= VEHICLE.ground.max_deceleration_m_s2 * tolerance
         distance = np.linalg.norm(np.diff(arrays["position_m"][:, :2], axis=0), axis=1)
-        turning = np.abs((np.diff(arrays["yaw_rad"]) + math.pi) % (2 * math.pi) - math.pi)
+        turning = np.abs(wrap_angle(np.diff(arrays["yaw_rad"])))
         moving = both_ground & (distance > 0.05)
         curvature = turning[moving] / distance[moving]
         assert curvature.max(initial=0.0) <= tolerance / VEHICLE.min_turning_radius_m
