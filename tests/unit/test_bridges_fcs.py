@@ -1,17 +1,13 @@
-"""The FCS bridge core and its command executor over a fake link, and the frames module."""
+"""The FCS bridge core and its command executor over a fake link."""
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Iterator
 
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
-from landlib import frames
 from landlib.mavlink_dialect import COPTER_MODE_NUMBERS
 from schemas.vehicle import FlightAction, FlightCommand, FlightSetpoint
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
@@ -32,24 +28,6 @@ from services.bridges.mavlink_link import (
     SystemStatus,
 )
 from tests.conftest import wait_until
-
-finite = st.floats(-1e4, 1e4, allow_nan=False)
-
-
-@given(st.tuples(finite, finite, finite), st.tuples(finite, finite, finite))
-def test_enu_ned_round_trip(
-    vector: tuple[float, float, float], origin: tuple[float, float, float]
-) -> None:
-    back = frames.ned_to_enu(frames.enu_to_ned(vector, origin), origin)
-    assert back == pytest.approx(vector, abs=1e-6)
-
-
-def test_enu_to_ned_axes() -> None:
-    # East 1, north 2, up 3 -> north 2, east 1, down -3.
-    assert frames.enu_to_ned((1.0, 2.0, 3.0)) == (2.0, 1.0, -3.0)
-    assert frames.yaw_enu_to_ned(0.0) == pytest.approx(math.pi / 2)  # facing east
-    assert frames.yaw_enu_to_ned(math.pi / 2) == pytest.approx(0.0)  # facing north
-    assert frames.yaw_ned_to_enu(frames.yaw_enu_to_ned(0.3)) == pytest.approx(0.3)
 
 
 class FakeLink:

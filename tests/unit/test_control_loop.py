@@ -5,10 +5,12 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
+import pytest
+
 from runtime.clock import SimulationClock
 from runtime.logging import EventLogger
 from schemas import topics
-from schemas.vehicle import OperatorModeCommand, RcInput, VehicleState
+from schemas.vehicle import FlightState, GroundState, OperatorModeCommand, RcInput, VehicleState
 from services.control.config import ControlConfig
 from services.control.execution import Executor
 from services.control.service import ControlLoop, Inputs
@@ -146,3 +148,52 @@ def test_an_internal_error_fails_to_hold() -> None:
     modes = published(context, topics.CONTROL_MODE)
     assert modes[-1].mode == "hold" and modes[-1].is_failsafe_latched
     assert "solver exploded" in modes[-1].reason
+
+
+def test_an_arm_that_times_out_is_given_a_deadline_then_cancelled_by_hold() -> None:
+    # On the ground at the take-off point: stopped, parked, GUIDED; the autopilot never arms.
+    context, loop, inputs = setup(x_m=20.0)
+    parked = GroundState(
+        stamp_s=0.0,
+        speed_m_s=0.0,
+        steering_angle_rad=0.0,
+        gear="park",
+        is_drive_enabled=False,
+        motor_rpm=0.0,
+        motor_current_a=0.0,
+        motor_temperature_c=30.0,
+    )
+    guided = FlightState(
+        stamp_s=0.0,
+        is_connected=True,
+        is_armed=False,
+        flight_mode="GUIDED",
+        landed_state="on_ground",
+        position_m=(20.0, 0.0, 0.0),
+        velocity_m_s=(0.0, 0.0, 0.0),
+        roll_rad=0.0,
+        pitch_rad=0.0,
+        yaw_rad=0.0,
+        battery_voltage_v=48.0,
+        battery_fraction=0.9,
+        gps_fix_type=3,
+        satellites_visible=12,
+        is_ekf_position_ok=False,
+        is_ready_to_arm=False,
+    )
+    inputs.keep(inputs.ground, parked, 0.0)
+    inputs.keep(inputs.flight, guided, 0.0)
+    commands = published(context, topics.CONTROL_FLIGHT_COMMAND)
+    step = 1
+    while not any(command.action == "hold" for command in commands) and step < 1000:
+        cycle(context, loop, inputs, step * 0.02)
+        step += 1
+    by_action = {command.action: command for command in commands}
+    arm, hold = by_action["arm"], by_action["hold"]
+    timeout_s = loop.config.transitions.arm_timeout_s
+    assert arm.deadline_s == pytest.approx(arm.stamp_s + timeout_s)
+    # Control gives up exactly at the arm's deadline and tells the bridge at once.
+    assert hold.stamp_s == pytest.approx(arm.deadline_s)
+    assert hold.deadline_s == pytest.approx(hold.stamp_s + loop.config.gate.mode_command_deadline_s)
+    assert hold.command_id != arm.command_id
+    assert "arm timed out" in published(context, topics.CONTROL_MODE)[-1].reason

@@ -75,6 +75,8 @@ def run_through(
         output = machine.step(now_s, inputs)
         assert output.status == "running" and output.step == name
         assert output.flight_action == action
+        # Its deadline is when the machine stops waiting: the step's timeout from entry.
+        assert output.deadline_s == pytest.approx(now_s + _timeout)
         # The action is sent once, on entering the step.
         now_s += 0.1
         repeated = machine.step(now_s, inputs)
