@@ -215,7 +215,7 @@ class _LoopbackServer:
                     try:
                         self._socket.sendto(packet, peer.address)
                     except OSError:
-                        self.dropped_packets += 1
+                        self.dropped_packets += 1  # a peer that went away: as a radio would
                 elif len(peer.outbox) + len(packet) > TCP_OUTBOX_LIMIT_BYTES:
                     self.dropped_packets += 1
                 else:
@@ -290,6 +290,7 @@ class MavlinkAutopilot:
         self._next_heartbeat_s = 0.0
         self._stop = threading.Event()
         self.counters = {"messages_in": 0, "unused_messages": 0, "bad_data": 0, "commands": 0}
+        """Received: handled or unused valid messages, corrupt packets, COMMAND_LONGs."""
         self._telemetry: dict[int, Callable[[float], None]] = {
             mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_system_status,
             mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps,
@@ -315,12 +316,18 @@ class MavlinkAutopilot:
         """Clients served now (TCP: connected; UDP: heard from recently)."""
         return self._server.peer_count
 
+    @property
+    def dropped_packets(self) -> int:
+        """Packets not delivered: to a TCP client that stopped reading, or a UDP peer gone."""
+        return self._server.dropped_packets
+
     # --- receive ---------------------------------------------------------------------------
     def _receive_loop(self) -> None:
         while not self._stop.is_set():
             try:
                 received = self._server.receive(0.05)
-            except OSError:  # the socket was closed under us: stopping
+            except (OSError, ValueError):
+                # A socket closed under select: the endpoint is stopping, or a client left.
                 self._stop.wait(0.01)
                 continue
             for message, system_id in received:

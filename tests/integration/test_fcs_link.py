@@ -466,6 +466,7 @@ def test_autopilot_serves_tcp_like_ardupilot_sitl_to_every_client() -> None:
         wait_until(
             lambda: bridge.counters["heartbeats_in"] > heartbeats, 3.0, "bridge still served"
         )
+        assert running.simulation.autopilot.dropped_packets == 0
     finally:
         bridge.close()
         link.close()
