@@ -415,7 +415,7 @@ def _close_end(smooth: np.ndarray, end_m: np.ndarray) -> np.ndarray:
     tangent = np.column_stack([np.cos(smooth[:, 2]), np.sin(smooth[:, 2])]) + slope[:, None] * miss
     # Add the wrapped change of direction, so the heading keeps its turns of 2π (unwrapped).
     change = np.arctan2(tangent[:, 1], tangent[:, 0]) - smooth[:, 2]
-    heading = smooth[:, 2] + (change + math.pi) % (2.0 * math.pi) - math.pi
+    heading = smooth[:, 2] + wrap_angle(change)
     return np.column_stack([positions, heading])
 
 
