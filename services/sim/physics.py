@@ -35,6 +35,7 @@ import msgspec
 import numpy as np
 
 from landlib.energy import air_power_w, ground_power_w, hover_power_w
+from landlib.frames import wrap_angle
 from landlib.world import Grid
 from schemas.vehicle_description import GRAVITY_M_S2, VehicleDescription
 
@@ -206,7 +207,7 @@ class Physics:
             s.yaw_rate_rad_s = 0.0
             return
         s.speed_m_s = new_speed
-        s.yaw_rad = math.atan2(math.sin(yaw), math.cos(yaw))
+        s.yaw_rad = wrap_angle(yaw)
         s.velocity_m_s = velocity
         s.position_m = new_position
         s.roll_rad = s.pitch_rad = 0.0
@@ -243,8 +244,7 @@ class Physics:
         acceleration = (velocity - s.velocity_m_s) / dt_s
         s.energy_used_j += float(air_power_w(self.plant, velocity, acceleration)[0]) * dt_s
         s.yaw_rate_rad_s = yaw_rate_rad_s
-        yaw = s.yaw_rad + yaw_rate_rad_s * dt_s
-        s.yaw_rad = math.atan2(math.sin(yaw), math.cos(yaw))
+        s.yaw_rad = wrap_angle(s.yaw_rad + yaw_rate_rad_s * dt_s)
         # Small-angle attitude from the horizontal acceleration in the body frame.
         forward = horizontal[0] * math.cos(s.yaw_rad) + horizontal[1] * math.sin(s.yaw_rad)
         left = -horizontal[0] * math.sin(s.yaw_rad) + horizontal[1] * math.cos(s.yaw_rad)

@@ -6,17 +6,12 @@ import numpy as np
 import pytest
 
 from landlib.energy import hover_power_w
+from landlib.mavlink_dialect import COPTER_MODE_NUMBERS
 from landlib.world import rasterise
 from runtime.config import load_vehicle
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import decode_world
-from services.sim.copter import (
-    AutopilotSettings,
-    CommandResult,
-    CopterMode,
-    LandedState,
-    SimulatedCopter,
-)
+from services.sim.copter import SIMULATED_MODES, AutopilotSettings, SimulatedCopter
 from services.sim.physics import Physics, PlantDeviation
 from tests.vehicle_support import VEHICLE
 
@@ -47,21 +42,21 @@ def _airborne(  # type: ignore[no-untyped-def]
 ) -> tuple[SimulatedCopter, Clock]:
     copter, clock = _copter(vehicle, **overrides)
     clock.now_s = 3.0
-    assert copter.set_mode(CopterMode.GUIDED, clock.now_s) is CommandResult.ACCEPTED
-    assert copter.arm(True, False, clock.now_s) is CommandResult.ACCEPTED
-    assert copter.takeoff(altitude) is CommandResult.ACCEPTED
+    assert copter.set_mode("GUIDED", clock.now_s) == "ACCEPTED"
+    assert copter.arm(True, False, clock.now_s) == "ACCEPTED"
+    assert copter.takeoff(altitude) == "ACCEPTED"
     _run(copter, clock, 10.0)
-    assert copter.landed_state is LandedState.IN_AIR
+    assert copter.landed_state == "in_air"
     return copter, clock
 
 
 def test_arming_is_refused_until_the_ekf_has_a_position() -> None:
     copter, clock = _copter()
-    assert copter.arm(True, False, 1.0) is CommandResult.FAILED
+    assert copter.arm(True, False, 1.0) == "FAILED"
     assert "PreArm" in copter.messages[-1][1]
-    assert copter.set_mode(CopterMode.GUIDED, 1.0) is CommandResult.DENIED
-    assert copter.set_mode(CopterMode.GUIDED, 2.5) is CommandResult.ACCEPTED
-    assert copter.arm(True, False, 2.5) is CommandResult.ACCEPTED
+    assert copter.set_mode("GUIDED", 1.0) == "DENIED"
+    assert copter.set_mode("GUIDED", 2.5) == "ACCEPTED"
+    assert copter.arm(True, False, 2.5) == "ACCEPTED"
 
 
 def test_take_off_reaches_the_altitude_and_position_targets_are_held() -> None:
@@ -75,15 +70,15 @@ def test_take_off_reaches_the_altitude_and_position_targets_are_held() -> None:
 def test_take_off_spins_up_on_the_ground_then_climbs_at_the_take_off_speed() -> None:
     copter, clock = _copter()
     clock.now_s = 3.0
-    copter.set_mode(CopterMode.GUIDED, clock.now_s)
+    copter.set_mode("GUIDED", clock.now_s)
     copter.arm(True, False, clock.now_s)
-    assert copter.takeoff(20.0) is CommandResult.ACCEPTED
+    assert copter.takeoff(20.0) == "ACCEPTED"
     air = VEHICLE.air
     energy_before = copter.physics.state.energy_used_j
     _run(copter, clock, air.spin_up_s - 0.05)
     state = copter.physics.state
     assert not state.is_airborne and state.position_m[2] == 0.0
-    assert copter.landed_state is LandedState.TAKEOFF
+    assert copter.landed_state == "takeoff"
     spun_j = state.energy_used_j - energy_before
     assert spun_j == pytest.approx(hover_power_w(VEHICLE) * (air.spin_up_s - 0.05), rel=0.01)
     _run(copter, clock, 1.5)  # lifted off: the vertical phase climbs at takeoff_speed_m_s
@@ -131,28 +126,28 @@ def test_land_descends_and_disarms_on_touch_down() -> None:
     _run(copter, clock, 8.0)
     assert not copter.physics.state.is_airborne
     assert not copter.is_armed
-    assert copter.landed_state is LandedState.ON_GROUND
+    assert copter.landed_state == "on_ground"
 
 
 def test_gcs_heartbeat_loss_lands_when_enabled() -> None:
     copter, clock = _airborne(gcs_failsafe="land", gcs_timeout_s=2.0)
-    copter.on_heartbeat(255, clock.now_s)
-    copter.on_heartbeat(42, clock.now_s + 1.9)  # not the GCS: does not count
+    copter.on_gcs_message(255, clock.now_s)
+    copter.on_gcs_message(1, clock.now_s + 1.9)  # the companion computer: not the GCS
     _run(copter, clock, 1.0)
-    assert copter.mode is CopterMode.GUIDED
+    assert copter.mode == "GUIDED"
     _run(copter, clock, 1.5)
-    assert copter.mode is CopterMode.LAND
+    assert copter.mode == "LAND"
 
 
 def test_rc_loss_returns_to_launch_and_battery_critical_lands() -> None:
     copter, clock = _airborne(rc_failsafe="rtl")
     copter.set_rc_signal(False)
     _run(copter, clock, 0.1)
-    assert copter.mode is CopterMode.RTL
+    assert copter.mode == "RTL"
     copter, clock = _airborne()
     copter.physics.state.energy_used_j = VEHICLE.energy.battery_capacity_j * 0.95
     _run(copter, clock, 0.1)
-    assert copter.mode is CopterMode.LAND
+    assert copter.mode == "LAND"
 
 
 def test_battery_low_returns_home_and_lands_there() -> None:
@@ -162,11 +157,28 @@ def test_battery_low_returns_home_and_lands_there() -> None:
     _run(copter, clock, 8.0)
     copter.physics.state.energy_used_j = VEHICLE.energy.battery_capacity_j * 0.85
     _run(copter, clock, 25.0)
-    assert copter.mode is CopterMode.RTL
+    assert copter.mode == "RTL"
     assert not copter.physics.state.is_airborne
     assert np.linalg.norm(copter.physics.state.position_m[:2] - [50.0, 50.0]) < 0.7
 
 
 def test_unknown_mode_is_denied() -> None:
     copter, _ = _copter()
-    assert copter.set_mode(99, 5.0) is CommandResult.DENIED
+    assert copter.set_mode("MODE_99", 5.0) == "DENIED"
+    assert copter.set_mode("AUTO", 5.0) == "DENIED"  # a Copter mode, but not simulated
+    assert copter.mode == "STABILIZE"
+
+
+def test_simulated_modes_are_pymavlink_copter_modes() -> None:
+    assert SIMULATED_MODES <= set(COPTER_MODE_NUMBERS)
+
+
+def test_gcs_failsafe_waits_for_the_gcs_to_be_heard_once() -> None:
+    # ArduPilot's never-seen guard: without a GCS ever heard, losing it cannot be detected.
+    copter, clock = _airborne(gcs_failsafe="land", gcs_timeout_s=1.0)
+    copter.on_gcs_message(1, clock.now_s)  # only the companion computer talks
+    _run(copter, clock, 3.0)
+    assert copter.mode == "GUIDED"
+    copter.on_gcs_message(255, clock.now_s)
+    _run(copter, clock, 1.5)
+    assert copter.mode == "LAND"
