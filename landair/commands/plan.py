@@ -1,10 +1,12 @@
 """``landair plan``: plan a hybrid drive/fly path on a world file, print it, draw it.
 
     landair plan --world worlds/river.json --start 20,60,0 --goal 185,40,0 \\
-        [--set search.takeoff_threshold=100] [--planner hybrid] [--json] [--png out.png]
+        [--set search.takeoff_threshold=100] [--planner hybrid] [--vehicle deploy/vehicle.toml]
+        [--json] [--png out.png]
 
-The plan is the same as the ``decision/plan`` query's for the same world and request; an
-error prints the query's ``{"error": code, "detail": text}`` and exits 1.
+The plan is the same as the ``decision/plan`` query's for the same world, request and vehicle
+description (default: the project's ``deploy/vehicle.toml``); an error prints the query's
+``{"error": code, "detail": text}`` and exits 1.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from matplotlib.figure import Figure
 from landair.arguments import point_m
 from landair.plotting import draw_side_profile, draw_top_view
 from landlib.world import Grid
+from runtime.config import ConfigError, load_vehicle
 from schemas.planning import PlanRequest, PlanResult
 from schemas.world import World, WorldError, decode_world
 from services.decision.baselines import PLANNERS
@@ -46,11 +49,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=["hybrid", *PLANNERS],
         help="the patent's search (default) or a baseline",
     )
+    parser.add_argument(
+        "--vehicle", help="vehicle description TOML (default: the project's deploy/vehicle.toml)"
+    )
     parser.add_argument("--json", action="store_true", help="print the PlanResult as JSON")
     parser.add_argument("--png", help="draw the path over the world's top view and profile")
     parser.set_defaults(handler=run)
-
-
 
 
 def _overrides(pairs: list[str]) -> dict[str, object]:
@@ -76,17 +80,23 @@ def run(arguments: argparse.Namespace) -> int:
             raise PlanError("invalid_world", f"cannot read {arguments.world}: {error}") from None
         except WorldError as error:
             raise PlanError("invalid_world", str(error)) from None
+        try:
+            vehicle = load_vehicle(arguments.vehicle)
+        except ConfigError as error:
+            raise PlanError("invalid_vehicle", str(error)) from None
         request = PlanRequest(
             start_m=arguments.start,
             goal_m=arguments.goal,
             parameters=_overrides(arguments.overrides),
         )
         config = configured(DecisionConfig(), request)
-        grid = grid_for(world, config)
+        grid = grid_for(world, config, vehicle)
         planner_type = (
             HybridPlanner if arguments.planner == "hybrid" else PLANNERS[arguments.planner]
         )
-        result = planner_type(grid, config).plan(msgspec.structs.replace(request, parameters={}))
+        result = planner_type(grid, config, vehicle).plan(
+            msgspec.structs.replace(request, parameters={})
+        )
     except PlanError as error:
         print(json.dumps({"error": error.code, "detail": error.detail}))
         return 1

@@ -1,7 +1,7 @@
 """``landair trajectory``: plan with decision's search, then generate and pick a trajectory.
 
     landair trajectory --world worlds/river.json --start 60,50,0 --goal 150,60,0 \\
-        [--png out.png] [--json]
+        [--vehicle deploy/vehicle.toml] [--png out.png] [--json]
 
 Runs the loop of claim 1 in one process: decision's behaviour plans and issues motion indices,
 trajectory generates and evaluates its candidates, a "none" verdict makes decision re-issue,
@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 from landair.arguments import point_m
 from landair.plotting import draw_top_view
 from landlib.world import Grid
-from runtime.config import load_vehicle
+from runtime.config import ConfigError, load_vehicle
 from schemas.planning import PlanRequest
 from schemas.world import World, WorldError, decode_world
 from services.decision.behaviour import Behaviour
@@ -40,11 +40,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--world", required=True, help="world JSON file (design §5)")
     parser.add_argument("--start", required=True, type=point_m, help="X,Y,Z start (m)")
     parser.add_argument("--goal", required=True, type=point_m, help="X,Y,Z goal (m)")
+    parser.add_argument(
+        "--vehicle", help="vehicle description TOML (default: the project's deploy/vehicle.toml)"
+    )
     parser.add_argument("--json", action="store_true", help="print the TrajectoryResult as JSON")
     parser.add_argument("--png", help="draw the candidates and the winner's speed and altitude")
     parser.set_defaults(handler=run)
-
-
 
 
 def run(arguments: argparse.Namespace) -> int:
@@ -54,10 +55,15 @@ def run(arguments: argparse.Namespace) -> int:
     except (OSError, WorldError) as error:
         print(json.dumps({"error": "invalid_world", "detail": str(error)}))
         return 1
+    try:
+        vehicle = load_vehicle(arguments.vehicle)
+    except ConfigError as error:
+        print(json.dumps({"error": "invalid_vehicle", "detail": str(error)}))
+        return 1
     config = DecisionConfig()
-    planner = HybridPlanner(grid_for(world, config), config)
+    planner = HybridPlanner(grid_for(world, config, vehicle), config, vehicle)
     behaviour = Behaviour(behaviour_plan_function(world, planner), config)
-    generator = TrajectoryGenerator(TrajectorySettings(), load_vehicle())
+    generator = TrajectoryGenerator(TrajectorySettings(), vehicle)
     model = generator.world_model(world)
     decision = behaviour.begin(PlanRequest(start_m=arguments.start, goal_m=arguments.goal))
     last: Outcome | None = None

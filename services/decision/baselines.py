@@ -3,9 +3,12 @@
 - ``GroundOnlyPlanner``: shortest 8-connected drive (2D A*, octile heuristic).
 - ``FlightOnlyPlanner``: plain 26-connected 3D A* from start to goal, flying all the way
   (vertical take-off at a ground start, vertical landing at a ground goal).
-- ``EnergyOptimalPlanner``: A* over the joint ground + air graph with the energy model's move
-  costs and take-off/landing costs and an admissible, consistent heuristic: its energy is the
-  optimum every other planner is compared with.
+- ``EnergyOptimalPlanner``: A* over the joint ground + air graph with move costs from the
+  shared energy model (``costs.cell_costs``: steady-state drive and flight energy per metre
+  at the cruise speeds, climb, take-off and landing phases) and an admissible, consistent
+  heuristic: its energy is the optimum every other planner is compared with. The plans'
+  reported energies are the per-segment estimates (``costs.segment_cost``, with the
+  acceleration ramps), so another planner can come out a few per cent below it.
 
 They share ``GridPlanner`` (and so the compiled kernels, scratch arrays and budgets) with the
 hybrid planner, so a comparison measures the algorithms and not the plumbing.
@@ -17,6 +20,7 @@ import numpy as np
 
 from services.decision import search
 from services.decision.config import DecisionConfig
+from services.decision.costs import cell_costs, cruise_speeds
 from services.decision.planner import GridPlanner, Piece, PlanError, Query
 
 
@@ -32,7 +36,7 @@ class GroundOnlyPlanner(GridPlanner):
                             "the ground")
         outcome = query.account(self.space.ground(
             self.node_of(start), self.node_of(goal), search.GROUND_SHORTEST, 0, 0.0,
-            query.remaining_nodes, query.deadline_s))
+            self.takeoff_cells, np.inf, query.remaining_nodes, query.deadline_s))
         if outcome.status != search.FOUND:
             raise self.unreachable(goal)
         return [Piece("drive", self.cells_of(outcome.path))]
@@ -45,9 +49,11 @@ class FlightOnlyPlanner(GridPlanner):
 
     def search(self, start: tuple[int, int, int], goal: tuple[int, int, int], query: Query,
                config: DecisionConfig) -> list[Piece]:
+        landing_allowed = np.zeros(self.space.component_count + 1, dtype=np.uint8)
         outcome = query.account(self.space.air(
-            self.node_of(start), self.node_of(goal), search.AIR_PLAIN, self.k_max(config),
-            0.0, 0.0, 0.0, query.remaining_nodes, query.deadline_s))
+            self.node_of(start), self.node_of(goal), search.AIR_PLAIN, self.k_min,
+            self.k_max(config), 0.0, 0.0, 0.0, landing_allowed, query.remaining_nodes,
+            query.deadline_s))
         if outcome.status != search.FOUND:
             raise self.unreachable(goal)
         return [Piece("fly", self.cells_of(outcome.path))]
@@ -60,9 +66,10 @@ class EnergyOptimalPlanner(GridPlanner):
 
     def search(self, start: tuple[int, int, int], goal: tuple[int, int, int], query: Query,
                config: DecisionConfig) -> list[Piece]:
-        costs = config.energy.cell_costs(self.grid.resolution_m)
+        costs = cell_costs(self.vehicle, cruise_speeds(self.vehicle, config),
+                           self.grid.resolution_m)
         outcome = query.account(self.space.joint(
-            self.node_of(start), self.node_of(goal), self.k_max(config), costs,
+            self.node_of(start), self.node_of(goal), self.k_min, self.k_max(config), costs,
             query.remaining_nodes, query.deadline_s))
         if outcome.status != search.FOUND:
             raise self.unreachable(goal)

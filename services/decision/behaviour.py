@@ -6,10 +6,12 @@ Decisions: *ground* when the whole plan is driven; *air* when the vehicle starts
 - ``begin(request)`` plans and issues round 0 of motion indices;
 - ``on_verdict(result)`` accepts a feasible trajectory, or after a "none" verdict re-plans and
   issues the next round, cycling through three remedies: more clearance
-  (``clearance_step_m`` more), another take-off point (``thre`` times
-  ``takeoff_threshold_factor``, so the ground search goes on longer before it takes off), and
-  the failed segment forbidden (its interior cells blocked; only when the verdict names the
-  segment). After ``max_rounds`` re-issues the task fails with the verdict's reasons;
+  (``clearance_step_m`` more), another take-off point (the failed take-off point is
+  forbidden: the first air cell above it, which every take-off from it climbs through, is
+  blocked; and ``thre`` times ``takeoff_threshold_factor``, so the ground search goes on
+  longer before it takes off), and the failed segment forbidden (its interior cells
+  blocked; only when the verdict names the segment). After ``max_rounds`` re-issues the
+  task fails with the verdict's reasons;
 - ``on_manual_takeover(reason)`` terminates the task; later verdicts are ignored.
 
 Pure: the planner is passed in as a function, nothing here touches the bus or a clock.
@@ -106,6 +108,8 @@ class Behaviour:
         remedy = REMEDIES[self.round % len(REMEDIES)]
         if remedy == "forbid_segment" and not self._forbid(verdict.failed_segment):
             remedy = "clearance"
+        if remedy == "takeoff_point":
+            self._forbid_takeoffs(verdict.failed_segment)
         self.round += 1
         return self._issue(remedy)
 
@@ -126,6 +130,25 @@ class Behaviour:
             return False
         self.forbidden_m.extend(points)
         return True
+
+    def _forbid_takeoffs(self, segment_index: int | None) -> None:
+        """Forbid the take-off of the failed segment, or every take-off of the plan when the
+        verdict names no flight that starts on the ground.
+
+        Take-offs are vertical, so a flight's second point is the air cell straight above its
+        take-off point: blocking it removes that point from the ground search's choice.
+        """
+        result = self.last_result
+        if result is None:
+            return
+        flights = [segment for segment in result.segments
+                   if segment.mode == "fly" and len(segment.points_m) > 1
+                   and segment.points_m[0][2] == 0.0]
+        if segment_index is not None and segment_index < len(result.segments):
+            named = result.segments[segment_index]
+            if any(named is flight for flight in flights):
+                flights = [named]
+        self.forbidden_m.extend(flight.points_m[1] for flight in flights)
 
     def _issue(self, remedy: Remedy | None) -> Outcome:
         """Apply ``remedy`` to the config, plan, and turn the plan into motion indices."""

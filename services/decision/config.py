@@ -1,5 +1,8 @@
 """Decision's configuration: every threshold of the search with its default and unit.
 
+The vehicle itself (its size, speeds and energy) is not configured here: it is the one
+``VehicleDescription`` (design §11) that the planners receive as an argument.
+
 Overrides arrive by dotted name (``{"search.takeoff_threshold": 40}``) in a plan request or on
 the command line; ``with_overrides`` applies them and validates the result against the limits
 below, so a bad value is refused with the field named.
@@ -10,8 +13,6 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import msgspec
-
-from services.decision.energy import EnergyModel
 
 
 def _field(low: float, high: float, text: str, *, exclusive_low: bool = False) -> msgspec.Meta:
@@ -42,22 +43,28 @@ class SearchConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     max_altitude_m: Annotated[float, _field(0.0, 10_000.0, (
         "Highest flight level above the ground (m); the grid's top caps it as well."))] = 60.0
     clearance_m: Annotated[float, _field(0.0, 100.0, (
-        "Extra clearance (m) added to the vehicle radius when a world is rasterised."))] = 0.0
+        "Extra clearance (m) added to the vehicle's inflation radius when a world is "
+        "rasterised."))] = 0.0
     node_budget: Annotated[int, _field(1, 2_000_000_000, (
         "Most node expansions (count) per plan query, all sub-searches together."))] = 30_000_000
     time_budget_s: Annotated[float, _field(0.0, 3_600.0, (
         "Most wall-clock time per plan query (s); checked every 65 536 expansions."),
         exclusive_low=True)] = 10.0
-    max_mode_switches: Annotated[int, _field(0, 1_000, (
-        "Most take-off/landing rounds (count) of the s2 <-> s3 alternation before the "
-        "search flies straight to the goal (bounds cycles)."))] = 16
+    max_takeoffs: Annotated[int, _field(1, 1_000, (
+        "Most take-offs (count) in one plan: the last one allowed flies straight to the goal "
+        "with plain 3D A* (bounds the s2 <-> s3 alternation)."))] = 4
+    improvement_time_s: Annotated[float, _field(0.0, 60.0, (
+        "Time (s) after the patent's search for the anytime improvement: a ground-only A* "
+        "bounded by the patent plan's energy, kept when it is cheaper; 0 turns it off."))] = 0.02
 
 
-class VehicleConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """The vehicle as the search sees it."""
+class MotionConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How fast the motion indices let trajectory go, relative to the vehicle's limits."""
 
-    radius_m: Annotated[float, _field(0.0, 50.0, (
-        "Radius (m) by which obstacles are inflated before search."))] = 0.5
+    cruise_fraction: Annotated[float, _field(0.0, 1.0, (
+        "Cruise speed as a fraction (ratio) of the vehicle's max ground speed and max "
+        "horizontal air speed: the segments' speed limits and the plan's energy and time."),
+        exclusive_low=True)] = 0.6
 
 
 class BehaviourConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -76,8 +83,7 @@ class DecisionConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     """Everything decision is configured with."""
 
     search: SearchConfig = SearchConfig()
-    vehicle: VehicleConfig = VehicleConfig()
-    energy: EnergyModel = EnergyModel()
+    motion: MotionConfig = MotionConfig()
     behaviour: BehaviourConfig = BehaviourConfig()
 
 

@@ -9,10 +9,22 @@ reuse its arrays; ``plan`` is the one-shot form. The alternation (design §6):
    ``direct_flight_distance_m`` to the goal, plain 3D A* flies there (done); otherwise the
    modified 3D A* of fig. 4 searches a landing point and step 1 continues from it.
 
-*Readings:* if the modified search finds no landing point (no drivable ground ahead) or the
-alternation has switched ``max_mode_switches`` times, the vehicle flies straight to the goal
-with plain 3D A*; only when that fails too is the goal unreachable. The distance of s3 is the
-3D Euclidean distance from the take-off point to the goal.
+*Readings* (the patent does not cover these; ``docs/decision.md`` gives the reasons):
+
+- a landing point lies in a ground component (cells one drive connects) the plan has not
+  driven in yet, so a flight never lands where the vehicle could have driven and the
+  alternation cannot loop; a take-off point is used once per plan and needs a free column up
+  to the minimum cruise altitude;
+- the plan's ``max_takeoffs``-th take-off flies straight to the goal with plain 3D A*; a
+  flight that cannot go on from its take-off point (the air above it leads nowhere) is
+  dropped and the ground search goes on from where it started, without that point;
+- an empty ground open list without a take-off point, or no flight left, is
+  ``unreachable``; the distance of s3 is the 3D Euclidean distance to the goal.
+
+After the patent's search, an anytime improvement (``improvement_time_s``): when start and
+goal share a ground component, a ground-only A* bounded by the patent plan's energy; the
+cheaper plan is returned. Driving costs about 1/100 of flying per metre for this vehicle, so a
+drive around a block beats a hop over it unless the detour is kilometres long.
 """
 
 from __future__ import annotations
@@ -28,10 +40,16 @@ import numpy as np
 from landlib.world import Grid, rasterise
 from schemas.base import Vector3
 from schemas.planning import PathLength, PlanRequest, PlanResult, Segment
+from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, WorldError, world_from_object
 from services.decision import search
 from services.decision.config import ConfigError, DecisionConfig, with_overrides
-from services.decision.energy import segment_cost
+from services.decision.costs import (
+    SegmentCost,
+    cruise_speeds,
+    drive_length_bound_m,
+    segment_cost,
+)
 
 
 class PlanError(Exception):
@@ -39,7 +57,7 @@ class PlanError(Exception):
 
     Codes: ``outside_map``, ``in_obstacle``, ``in_no_fly``, ``not_drivable`` (start or goal
     on the ground layer where the vehicle cannot stand), ``unreachable``, ``bad_parameters``,
-    ``invalid_world``, ``bad_request``.
+    ``invalid_world``, ``bad_request``, ``invalid_vehicle`` (the CLI's ``--vehicle`` file).
     """
 
     def __init__(self, code: str, detail: str) -> None:
@@ -90,14 +108,26 @@ class GridPlanner:
     def __init__(
         self,
         grid: Grid,
-        config: DecisionConfig | None = None,
+        config: DecisionConfig,
+        vehicle: VehicleDescription,
         space: search.SearchSpace | None = None,
     ) -> None:
-        """Plan on ``grid``; pass the ``space`` of another planner on it to share its arrays."""
+        """Plan on ``grid`` for ``vehicle``; pass the ``space`` of another planner on it to
+        share its arrays."""
         search.warm_up()
         self.grid = grid
-        self.config = config or DecisionConfig()
+        self.config = config
+        self.vehicle = vehicle
         self.space = space or search.SearchSpace(grid)
+        self.k_min = max(1, math.ceil(vehicle.air.minimum_cruise_altitude_m / grid.resolution_m
+                                      - 1e-9))
+        """Lowest cruise layer: below it a flight moves only vertically."""
+        top = min(self.k_min, grid.shape[2] - 1)
+        column_free = ~grid.blocked[:, :, 1: top + 1].any(axis=2) if top >= 1 else np.zeros(
+            grid.shape[:2], dtype=np.bool_)
+        self.takeoff_cells = np.ascontiguousarray(
+            (grid.drivable & column_free).reshape(-1), dtype=np.uint8)
+        """1 per ground cell with a free column up to ``k_min``: where a take-off may be."""
 
     def node_of(self, cell: tuple[int, int, int]) -> int:
         """Flat node index of ``cell``."""
@@ -138,7 +168,7 @@ class GridPlanner:
             raise PlanError(
                 "in_obstacle",
                 f"{role} {list(position_m)} m is inside an obstacle "
-                "(inflated by the vehicle radius and clearance)",
+                "(inflated by the vehicle's inflation radius and the clearance)",
             )
         if cell[2] == 0 and not grid.drivable[cell[0], cell[1]]:
             raise PlanError(
@@ -146,6 +176,14 @@ class GridPlanner:
                 f"{role} {list(position_m)} m is on ground that cannot be driven (no_drive area)",
             )
         return cell
+
+    def piece_costs(self, pieces: list[Piece], config: DecisionConfig) -> list[SegmentCost]:
+        """Length, energy and duration of every piece (``landlib.energy`` at cruise speed)."""
+        speeds = cruise_speeds(self.vehicle, config)
+        return [
+            segment_cost(piece.mode, piece.cells, self.grid.resolution_m, self.vehicle, speeds)
+            for piece in pieces
+        ]
 
     def result(
         self,
@@ -156,38 +194,34 @@ class GridPlanner:
         request_id: str | None = None,
     ) -> PlanResult:
         """The PlanResult of ``pieces``: segments, points, lengths, energy and time."""
-        resolution = self.grid.resolution_m
-        model = config.energy
+        if len(pieces) > 1:
+            pieces = [piece for piece in pieces if len(piece.cells) >= 2]
+        speeds = cruise_speeds(self.vehicle, config)
         segments: list[Segment] = []
         takeoffs: list[tuple[float, float, float]] = []
         landings: list[tuple[float, float, float]] = []
         drive_m = fly_m = energy = duration = 0.0
-        for piece in pieces:
-            if len(piece.cells) < 2 and len(pieces) > 1:
-                continue
-            length, piece_energy, piece_duration = segment_cost(
-                piece.mode, piece.cells, resolution, model
-            )
+        for piece, cost in zip(pieces, self.piece_costs(pieces, config), strict=True):
             points = [
                 self.grid.node_position_m((int(i), int(j), int(k))) for i, j, k in piece.cells
             ]
             if piece.mode == "drive":
-                drive_m += length
-                speed = model.drive_speed_m_s
+                drive_m += cost.length_m
+                speed = speeds.drive_m_s
             else:
-                fly_m += length
-                speed = model.fly_speed_m_s
+                fly_m += cost.length_m
+                speed = speeds.fly_m_s
                 if piece.cells[0, 2] == 0:
                     takeoffs.append(points[0])
                 if piece.cells[-1, 2] == 0:
                     landings.append(points[-1])
-            energy += piece_energy
-            duration += piece_duration
+            energy += cost.energy_j
+            duration += cost.duration_s
             segments.append(
                 Segment(
                     mode=piece.mode,
                     points_m=points,
-                    length_m=length,  # type: ignore[arg-type]
+                    length_m=cost.length_m,  # type: ignore[arg-type]
                     speed_limit_m_s=speed,
                 )
             )
@@ -227,14 +261,17 @@ class GridPlanner:
         """The pieces of the path from ``start`` to ``goal``; each planner defines it."""
         raise NotImplementedError
 
-    def unreachable(self, goal: tuple[int, int, int]) -> PlanError:
+    def unreachable(self, goal: tuple[int, int, int], why: str = "") -> PlanError:
         """The error for a goal no search reached."""
         position = list(self.grid.node_position_m(goal))
-        return PlanError("unreachable", f"no {self.name} path reaches the goal {position} m")
+        return PlanError(
+            "unreachable", f"no {self.name} path reaches the goal {position} m{why}"
+        )
 
 
 class HybridPlanner(GridPlanner):
-    """The patent's take-off/landing graph search (claim 1 s2–s4, figs. 2–4)."""
+    """The patent's take-off/landing graph search (claim 1 s2–s4, figs. 2–4), then the
+    anytime improvement (module docstring)."""
 
     name = "hybrid"
 
@@ -245,71 +282,114 @@ class HybridPlanner(GridPlanner):
         query: Query,
         config: DecisionConfig,
     ) -> list[Piece]:
+        try:
+            pieces = self.patent_search(start, goal, query, config)
+        except PlanError:
+            improved = self.ground_improvement(start, goal, query, config, math.inf)
+            if improved is None:
+                raise
+            return improved
+        if config.search.improvement_time_s > 0.0:
+            energy = sum(cost.energy_j for cost in self.piece_costs(pieces, config))
+            improved = self.ground_improvement(start, goal, query, config, energy)
+            if improved is not None:
+                return improved
+        return pieces
+
+    def ground_improvement(
+        self,
+        start: tuple[int, int, int],
+        goal: tuple[int, int, int],
+        query: Query,
+        config: DecisionConfig,
+        energy_j: float,
+    ) -> list[Piece] | None:
+        """A drive from ``start`` to ``goal`` cheaper than ``energy_j``, found within
+        ``improvement_time_s``; None if there is none (or no time)."""
+        space = self.space
+        start_node, goal_node = self.node_of(start), self.node_of(goal)
+        if (
+            config.search.improvement_time_s <= 0.0
+            or start[2] != 0
+            or goal[2] != 0
+            or space.component_of(start_node) != space.component_of(goal_node)
+        ):
+            return None
+        speeds = cruise_speeds(self.vehicle, config)
+        bound_cells = drive_length_bound_m(self.vehicle, speeds, energy_j) / self.grid.resolution_m
+        deadline_s = min(query.deadline_s, time.perf_counter() + config.search.improvement_time_s)
+        outcome = space.ground(start_node, goal_node, search.GROUND_SHORTEST, 0, 0.0,
+                               self.takeoff_cells, bound_cells, query.remaining_nodes,
+                               deadline_s, chunk_expansions=4096)
+        query.expanded += outcome.expanded
+        if outcome.status != search.FOUND:
+            return None
+        drive = [Piece("drive", self.cells_of(outcome.path))]
+        if sum(cost.energy_j for cost in self.piece_costs(drive, config)) >= energy_j:
+            return None
+        return drive
+
+    def patent_search(
+        self,
+        start: tuple[int, int, int],
+        goal: tuple[int, int, int],
+        query: Query,
+        config: DecisionConfig,
+    ) -> list[Piece]:
+        """The s2 <-> s3 alternation of the patent with the readings of the module docstring."""
         settings = config.search
         cell_m = self.grid.resolution_m
+        nz = self.grid.shape[2]
         k_max = self.k_max(config)
         goal_node = self.node_of(goal)
         direct_cells = settings.direct_flight_distance_m / cell_m
+        takeoff_allowed = self.takeoff_cells.copy()
+        landing_allowed = np.ones(self.space.component_count + 1, dtype=np.uint8)
+        landing_allowed[0] = 0
         current = self.node_of(start)
         pieces: list[Piece] = []
-        switches = 0
+        takeoffs = failed_flights = 0
         while True:
-            if current % self.grid.shape[2] == 0:
-                ground = query.account(
-                    self.space.ground(
-                        current,
-                        goal_node,
-                        search.GROUND_PATENT,
-                        settings.takeoff_threshold,
-                        direct_cells,
-                        query.remaining_nodes,
-                        query.deadline_s,
-                    )
-                )
+            drive_from = current
+            if current % nz == 0:
+                landing_allowed[self.space.component_of(current)] = 0
+                ground = query.account(self.space.ground(
+                    current, goal_node, search.GROUND_PATENT, settings.takeoff_threshold,
+                    direct_cells, takeoff_allowed, math.inf, query.remaining_nodes,
+                    query.deadline_s))
+                if ground.status == search.EXHAUSTED:
+                    raise self.unreachable(goal, ": no drive reaches it and no take-off point "
+                                           "is left on the ground the vehicle can reach")
                 pieces.append(Piece("drive", self.cells_of(ground.path)))
                 if ground.status == search.FOUND:
                     return pieces
                 current = ground.node
+                takeoff_allowed[current // nz] = 0
+                takeoffs += 1
             here = self.cells_of(np.array([current]))[0]
             distance = float(np.linalg.norm(here - np.array(goal)))
-            if distance >= direct_cells and switches < settings.max_mode_switches:
-                flight = query.account(
-                    self.space.air(
-                        current,
-                        goal_node,
-                        search.AIR_MODIFIED,
-                        k_max,
-                        settings.escape_progress_m / cell_m,
-                        settings.landing_progress_m / cell_m,
-                        settings.climb_bias_m / cell_m,
-                        query.remaining_nodes,
-                        query.deadline_s,
-                    )
-                )
-                if flight.status in (search.FOUND, search.LANDED):
-                    pieces.append(Piece("fly", self.cells_of(flight.path)))
-                    if flight.status == search.FOUND:
-                        return pieces
-                    current = flight.node
-                    switches += 1
-                    continue
-            direct = query.account(
-                self.space.air(
-                    current,
-                    goal_node,
-                    search.AIR_PLAIN,
-                    k_max,
-                    0.0,
-                    0.0,
-                    0.0,
-                    query.remaining_nodes,
-                    query.deadline_s,
-                )
-            )
-            if direct.status != search.FOUND:
-                raise self.unreachable(goal)
-            pieces.append(Piece("fly", self.cells_of(direct.path)))
-            return pieces
+            is_last = takeoffs >= settings.max_takeoffs
+            kind = search.AIR_PLAIN if distance < direct_cells or is_last else search.AIR_MODIFIED
+            flight = query.account(self.space.air(
+                current, goal_node, kind, self.k_min, k_max,
+                settings.escape_progress_m / cell_m, settings.landing_progress_m / cell_m,
+                settings.climb_bias_m / cell_m, landing_allowed, query.remaining_nodes,
+                query.deadline_s))
+            if flight.status in (search.FOUND, search.LANDED):
+                pieces.append(Piece("fly", self.cells_of(flight.path)))
+                if flight.status == search.FOUND:
+                    return pieces
+                current = flight.node
+                continue
+            # No flight goes on from here: drop the drive to this take-off point and search
+            # the ground again from where it started, without this point.
+            failed_flights += 1
+            if current % nz != 0 or failed_flights > settings.max_takeoffs:
+                raise self.unreachable(goal, ": no flight from the take-off points tried "
+                                       "reaches it")
+            pieces.pop()
+            takeoffs -= 1
+            current = drive_from
 
 
 def configured(config: DecisionConfig, request: PlanRequest) -> DecisionConfig:
@@ -322,9 +402,10 @@ def configured(config: DecisionConfig, request: PlanRequest) -> DecisionConfig:
         raise PlanError("bad_parameters", str(error)) from None
 
 
-def grid_for(world: World, config: DecisionConfig) -> Grid:
-    """Rasterise ``world`` with the vehicle radius plus the clearance (claim 1 s1)."""
-    return rasterise(world, config.vehicle.radius_m + config.search.clearance_m)
+def grid_for(world: World, config: DecisionConfig, vehicle: VehicleDescription) -> Grid:
+    """Rasterise ``world`` with the vehicle's inflation radius plus the clearance (claim 1
+    s1)."""
+    return rasterise(world, vehicle.inflation_radius_m + config.search.clearance_m)
 
 
 def decode_request(data: bytes | str) -> PlanRequest:
@@ -338,7 +419,8 @@ def decode_request(data: bytes | str) -> PlanRequest:
 def plan(
     world: World | Grid | None,
     request: PlanRequest,
-    config: DecisionConfig | None = None,
+    config: DecisionConfig | None,
+    vehicle: VehicleDescription,
     planner: type[GridPlanner] = HybridPlanner,
 ) -> PlanResult:
     """Plan ``request`` once: on ``request.world`` if given, else on ``world``.
@@ -354,9 +436,9 @@ def plan(
             raise PlanError("invalid_world", str(error)) from None
     if world is None:
         raise PlanError("bad_request", "no world: the request has none and no map is loaded")
-    grid = world if isinstance(world, Grid) else grid_for(world, config)
+    grid = world if isinstance(world, Grid) else grid_for(world, config, vehicle)
     request = msgspec.structs.replace(request, parameters={})
-    return planner(grid, config).plan(request, config)
+    return planner(grid, config, vehicle).plan(request, config)
 
 
 def with_forbidden(grid: Grid, points_m: list[tuple[float, float, float]]) -> Grid:
@@ -388,21 +470,18 @@ def behaviour_plan_function(
     def plan_round(
         request: PlanRequest, config: DecisionConfig, forbidden_m: list[Vector3]
     ) -> PlanResult:
+        vehicle = planner.vehicle
         if request.world is not None:
             try:
-                grid = grid_for(world_from_object(request.world), config)
+                grid = grid_for(world_from_object(request.world), config, vehicle)
             except WorldError as error:
                 raise PlanError("invalid_world", str(error)) from None
-        elif not forbidden_m and _same_inflation(config, planner.config):
+        elif not forbidden_m and config.search.clearance_m == planner.config.search.clearance_m:
             return planner.plan(request, config)
         else:
-            grid = grid_for(world, config)
+            grid = grid_for(world, config, vehicle)
         if forbidden_m:
             grid = with_forbidden(grid, forbidden_m)
-        return HybridPlanner(grid, config).plan(request, config)
+        return HybridPlanner(grid, config, vehicle).plan(request, config)
 
     return plan_round
-
-
-def _same_inflation(first: DecisionConfig, second: DecisionConfig) -> bool:
-    return (first.vehicle, first.search.clearance_m) == (second.vehicle, second.search.clearance_m)

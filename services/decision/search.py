@@ -18,11 +18,14 @@ Move rules, shared by every search so that their costs are comparable:
   cells drivable (no cutting corners of obstacles);
 - in the air (k >= 1, k <= k_max), 26-connected over cells that are not blocked; only the
   target cell is tested (obstacles are inflated by the vehicle radius, rounded outward);
-- between ground and air only vertically: take-off from ``(i, j, 0)`` to ``(i, j, 1)`` and
-  landing from ``(i, j, 1)`` onto a drivable ``(i, j, 0)``. *Reading:* the patent's 3D A*
-  would move diagonally off the ground, but the vehicle takes off and lands vertically
-  (design §7), and a "flight" along layer 0 would be driving, so the air searches never move
-  along layer 0.
+- below the lowest cruise layer ``k_min`` (the vehicle's ``minimum_cruise_altitude_m``,
+  at least layer 1) only vertically: take-off climbs straight up from ``(i, j, 0)`` to
+  ``(i, j, k_min)`` and landing descends straight down onto a drivable ``(i, j, 0)``.
+  *Reading:* the patent's 3D A* would move diagonally off the ground, but the vehicle takes
+  off and lands vertically (design §7) and cruises no lower than its minimum altitude, and a
+  "flight" along layer 0 would be driving, so the air searches never move along layer 0;
+- a take-off needs the ground cell's ``takeoff_allowed`` flag (its column is free up to
+  ``k_min`` and the plan has not used it yet, see ``planner``).
 
 Readings of the patent taken here (see also ``docs/decision.md``):
 
@@ -44,9 +47,10 @@ Readings of the patent taken here (see also ``docs/decision.md``):
   A neighbour's ``ΔH`` may then be negative, which is the climb stage. The gap
   ``ΔH = C_landing`` that lines 7 and 9 both leave out belongs to the landing stage.
 - fig. 4, the landing point is the first drivable ground node *popped* from the open list
-  (ground nodes are pushed only in the landing stage), so landing competes on F like any
-  other node. The patent's searches are greedy (Manhattan over Euclidean steps, a
-  state-dependent H); a closed node is never reopened.
+  (ground nodes are pushed only in the landing stage, and only in a ground component whose
+  ``landing_allowed`` flag is set), so landing competes on F like any other node. The
+  patent's searches are greedy (Manhattan over Euclidean steps, a state-dependent H); a
+  closed node is never reopened.
 """
 
 from __future__ import annotations
@@ -132,15 +136,17 @@ def _pop(heap, size):
 
 
 @njit(cache=True)
-def ground_search(blocked, drivable, nx, ny, nz, start, goal, goal_k, direct_cells, kind, threshold,
-                  heap, g, parent, stamp, generation, state_int, state_float, chunk,
-                  float_buffer, int_buffer):
+def ground_search(drivable, takeoff_allowed, nx, ny, nz, start, goal, goal_k, direct_cells, kind,
+                  threshold, bound, heap, g, parent, stamp, generation, state_int, state_float,
+                  chunk, float_buffer, int_buffer):
     """2D A* over drivable ground nodes from ``start`` toward ``goal`` (flat node indices).
 
     ``kind`` GROUND_PATENT: Manhattan H, fig. 3 take-off decision with ``threshold`` loops;
     a goal in the air (``goal_k > 0``) is approached on the ground until a popped node is
     closer than ``direct_cells`` to it, where the vehicle takes off for the direct flight.
-    GROUND_SHORTEST: octile H, ends only at the goal. Returns a status code.
+    GROUND_SHORTEST: octile H, ends only at the goal; nodes whose F would exceed ``bound``
+    (cells) are not generated, so a goal dearer than that is EXHAUSTED. A take-off point is
+    a node whose ``takeoff_allowed[i * ny + j]`` is set. Returns a status code.
     """
     open_mark = 2 * generation
     closed_mark = open_mark + 1
@@ -160,7 +166,7 @@ def ground_search(blocked, drivable, nx, ny, nz, start, goal, goal_k, direct_cel
         state_float[_H_MIN] = dx + dy
         state_int[_TAKEOFF_NODE] = -1
         state_float[_H_TAKEOFF] = np.inf
-        if nz > 1 and not blocked[start + 1]:
+        if takeoff_allowed[start // nz]:
             state_int[_TAKEOFF_NODE] = start
             state_float[_H_TAKEOFF] = dx + dy
     size = state_int[_HEAP_SIZE]
@@ -190,7 +196,8 @@ def ground_search(blocked, drivable, nx, ny, nz, start, goal, goal_k, direct_cel
         if goal_k > 0 and kind == GROUND_PATENT:
             dx = goal_i - i
             dy = goal_j - j
-            if np.sqrt(dx * dx + dy * dy + goal_k * goal_k) < direct_cells:
+            if (np.sqrt(dx * dx + dy * dy + goal_k * goal_k) < direct_cells
+                    and takeoff_allowed[cell]):
                 state_int[_RESULT_NODE] = node
                 status = TAKEOFF
                 break
@@ -220,18 +227,20 @@ def ground_search(blocked, drivable, nx, ny, nz, start, goal, goal_k, direct_cel
                 g_new = g_node + step
                 if mark == open_mark and g_new >= g[neighbour]:
                     continue
-                g[neighbour] = g_new
-                parent[neighbour] = node
-                stamp[neighbour] = open_mark
                 dx = abs(goal_i - ii)
                 dy = abs(goal_j - jj)
                 if kind == GROUND_PATENT:
                     h = dx + dy
                 else:
                     h = dx + dy + (_SQRT2 - 2.0) * min(dx, dy)
+                    if g_new + h > bound:
+                        continue
+                g[neighbour] = g_new
+                parent[neighbour] = node
+                stamp[neighbour] = open_mark
                 size = _push(heap, size, _key(g_new + h, neighbour, float_buffer, int_buffer))
                 h_new = min(h_new, h)
-                if h < state_float[_H_TAKEOFF] and nz > 1 and not blocked[neighbour + 1]:
+                if h < state_float[_H_TAKEOFF] and takeoff_allowed[ii * ny + jj]:
                     state_float[_H_TAKEOFF] = h
                     state_int[_TAKEOFF_NODE] = neighbour
         if kind == GROUND_PATENT:
@@ -256,16 +265,17 @@ def ground_search(blocked, drivable, nx, ny, nz, start, goal, goal_k, direct_cel
 
 
 @njit(cache=True)
-def air_search(blocked, drivable, nx, ny, nz, k_max, start, goal, kind, escape_cells,
-               landing_cells, climb_bias_cells,
-               heap, g, parent, stamp, generation, state_int, state_float, chunk,
-               float_buffer, int_buffer):
+def air_search(blocked, drivable, component, landing_allowed, nx, ny, nz, k_min, k_max, start,
+               goal, kind, escape_cells, landing_cells, climb_bias_cells, heap, g, parent, stamp,
+               generation, state_int, state_float, chunk, float_buffer, int_buffer):
     """3D A* in the air from ``start`` (flat index, on the ground or in the air).
 
     ``kind`` AIR_PLAIN: Euclidean H, path length cost, ends at ``goal``.
     AIR_MODIFIED: the H of fig. 4 with stages set by ``escape_cells`` (C_escape) and
     ``landing_cells`` (C_landing) and the climb bias ``climb_bias_cells`` (ε); ends at the
-    goal or at the first drivable ground node popped (LANDED). Returns a status code.
+    goal or at the first drivable ground node popped (LANDED) whose ground component
+    (``component[i * ny + j]``) has ``landing_allowed`` set. Horizontal moves only at layers
+    ``k_min`` to ``k_max``. Returns a status code.
     """
     open_mark = 2 * generation
     closed_mark = open_mark + 1
@@ -330,8 +340,8 @@ def air_search(blocked, drivable, nx, ny, nz, k_max, start, goal, kind, escape_c
                         continue
                     if di == 0 and dj == 0 and dk == 0:
                         continue
-                    # Vertical only between the ground layer and the air.
-                    if (k == 0 or kk == 0) and (di != 0 or dj != 0):
+                    # Vertical only below the lowest cruise layer.
+                    if (k < k_min or kk < k_min) and (di != 0 or dj != 0):
                         continue
                     neighbour = node + di * row + dj * nz + dk
                     if blocked[neighbour]:
@@ -351,7 +361,8 @@ def air_search(blocked, drivable, nx, ny, nz, k_max, start, goal, kind, escape_c
                         else:
                             z_dummy = 0.0
                         if kk == 0 and neighbour != goal:
-                            if not (is_landing_stage and drivable[cell + di * ny + dj]):
+                            if not (is_landing_stage and drivable[cell]
+                                    and landing_allowed[component[cell]]):
                                 continue
                         h = h_2d + abs(z_dummy - kk)
                     else:
@@ -374,7 +385,7 @@ def air_search(blocked, drivable, nx, ny, nz, k_max, start, goal, kind, escape_c
 
 
 @njit(cache=True)
-def joint_search(blocked, drivable, nx, ny, nz, k_max, start, goal, drive_cost, fly_cost,
+def joint_search(blocked, drivable, nx, ny, nz, k_min, k_max, start, goal, drive_cost, fly_cost,
                  climb_cost, takeoff_cost, landing_cost,
                  heap, g, parent, stamp, generation, state_int, state_float, chunk,
                  float_buffer, int_buffer):
@@ -384,7 +395,8 @@ def joint_search(blocked, drivable, nx, ny, nz, k_max, start, goal, drive_cost, 
     ``climb_cost`` per cell of ascent, take-off adds ``takeoff_cost`` and landing
     ``landing_cost``. The heuristic (cheapest rate times the 3D distance, plus the climb to
     the goal and the one landing or take-off the goal still needs) is admissible and
-    consistent, so the first time the goal is popped its energy is minimal.
+    consistent, so the first time the goal is popped its energy is minimal. Below ``k_min``
+    only vertical moves, as in ``air_search``.
     """
     open_mark = 2 * generation
     closed_mark = open_mark + 1
@@ -440,6 +452,8 @@ def joint_search(blocked, drivable, nx, ny, nz, k_max, start, goal, drive_cost, 
                     if di == 0 and dj == 0 and dk == 0:
                         continue
                     horizontal = di != 0 or dj != 0
+                    if horizontal and (k < k_min or kk < k_min) and (k > 0 or kk > 0):
+                        continue
                     if k == 0 and kk == 0:
                         if not drivable[cell + di * ny + dj]:
                             continue
@@ -488,6 +502,44 @@ def joint_search(blocked, drivable, nx, ny, nz, k_max, start, goal, drive_cost, 
 
 
 @njit(cache=True)
+def label_components(drivable, nx, ny, labels, stack):
+    """Label the ground components: cells connected by 4-neighbour steps over drivable cells.
+
+    An 8-connected drive step may not cut a corner (both orthogonal cells drivable), so the
+    cells one drive can reach are exactly a 4-connected component. ``labels`` (``nx * ny``)
+    gets 0 for cells that are not drivable and 1..n for the components; returns n. ``stack``
+    is scratch of ``nx * ny`` entries.
+    """
+    count = 0
+    for seed in range(nx * ny):
+        labels[seed] = 0
+    for seed in range(nx * ny):
+        if not drivable[seed] or labels[seed] != 0:
+            continue
+        count += 1
+        labels[seed] = count
+        top = 0
+        stack[0] = seed
+        top = 1
+        while top > 0:
+            top -= 1
+            cell = stack[top]
+            i = cell // ny
+            j = cell % ny
+            for step in range(4):
+                ii = i + (1 if step == 0 else -1 if step == 1 else 0)
+                jj = j + (1 if step == 2 else -1 if step == 3 else 0)
+                if ii < 0 or ii >= nx or jj < 0 or jj >= ny:
+                    continue
+                neighbour = ii * ny + jj
+                if drivable[neighbour] and labels[neighbour] == 0:
+                    labels[neighbour] = count
+                    stack[top] = neighbour
+                    top += 1
+    return count
+
+
+@njit(cache=True)
 def trace(parent, node):
     """The path from the search's start to ``node`` as flat indices, start first."""
     count = 1
@@ -517,9 +569,15 @@ class SearchSpace:
     """Scratch arrays for one grid, allocated once and reused by every search on it.
 
     Memory: 12 bytes per grid node (float32 g, int32 parent, int32 stamp), plus a heap that
-    grows on demand. The arrays are written once here so that the OS commits their pages now:
-    left lazy, the first queries on a large grid pay the faults (with transparent huge pages,
-    zeroing 2 MB per first touch: about 100 ms on a 1024 x 1024 x 64 grid).
+    grows on demand and 4 bytes per ground cell for its component label (``components``,
+    ``component_count``; see ``label_components``). The arrays are written once here so that
+    the OS commits their pages now: left lazy, the first queries on a large grid pay the
+    faults (with transparent huge pages, zeroing 2 MB per first touch: about 100 ms on a
+    1024 x 1024 x 64 grid).
+
+    Every node index a kernel receives is checked here (``ValueError`` outside the grid), and
+    a kernel's result node is used only with a status that sets it, so no kernel indexes with
+    a negative or out-of-range node.
     """
 
     chunk_expansions = 65_536
@@ -545,6 +603,13 @@ class SearchSpace:
         self.float_buffer = np.zeros(1, dtype=np.float32)
         self.int_buffer = self.float_buffer.view(np.int32)
         self.generation = 0
+        self.components = np.zeros(nx * ny, dtype=np.int32)
+        self.component_count = int(label_components(
+            self.drivable, nx, ny, self.components, np.empty(nx * ny, dtype=np.int32)))
+
+    def component_of(self, node: int) -> int:
+        """Ground component label (1..n) of the column of ``node``; 0 if not drivable."""
+        return int(self.components[node // self.shape[2]])
 
     def _next_generation(self) -> int:
         self.generation += 1
@@ -553,18 +618,27 @@ class SearchSpace:
             self.generation = 1
         return self.generation
 
-    def run(self, kernel, arguments: tuple, node_budget: int, deadline_s: float) -> SearchOutcome:
+    def _check(self, *nodes: int) -> None:
+        count = self.shape[0] * self.shape[1] * self.shape[2]
+        for node in nodes:
+            if not 0 <= node < count:
+                raise ValueError(f"node {node} is outside the grid of {count} nodes")
+
+    def run(self, kernel, arguments: tuple, node_budget: int, deadline_s: float,
+            chunk_expansions: int | None = None) -> SearchOutcome:
         """Run ``kernel(*arguments, <scratch>)`` to the end or until a budget runs out.
 
         ``node_budget`` bounds the expansions, ``deadline_s`` is a ``time.perf_counter``
-        instant. A budget hit gives status BUDGET with the expansions made so far.
+        instant checked every ``chunk_expansions`` (default ``self.chunk_expansions``). A
+        budget hit gives status BUDGET with the expansions made so far.
         """
         generation = self._next_generation()
         self.state_int[:] = 0
         self.state_float[:] = 0.0
+        step = chunk_expansions or self.chunk_expansions
         while True:
             expanded = int(self.state_int[_EXPANDED])
-            chunk = min(self.chunk_expansions, node_budget - expanded)
+            chunk = min(step, node_budget - expanded)
             if chunk <= 0 or time.perf_counter() > deadline_s:
                 return SearchOutcome(BUDGET, -1, np.empty(0, np.int64), expanded)
             status = kernel(*arguments, self.heap, self.g, self.parent, self.stamp, int(generation),
@@ -578,36 +652,52 @@ class SearchSpace:
                 self.heap = grown
                 continue
             expanded = int(self.state_int[_EXPANDED])
-            if status == EXHAUSTED:
-                return SearchOutcome(status, -1, np.empty(0, np.int64), expanded)
             node = int(self.state_int[_RESULT_NODE])
+            if status == EXHAUSTED or node < 0:
+                return SearchOutcome(EXHAUSTED, -1, np.empty(0, np.int64), expanded)
+            self._check(node)
             return SearchOutcome(status, node, trace(self.parent, node), expanded)
 
     def ground(self, start: int, goal: int, kind: int, threshold: int, direct_cells: float,
-               node_budget: int, deadline_s: float) -> SearchOutcome:
-        """Run ``ground_search`` (see there) from ``start`` to ``goal``."""
+               takeoff_allowed: np.ndarray, bound_cells: float, node_budget: int,
+               deadline_s: float, chunk_expansions: int | None = None) -> SearchOutcome:
+        """Run ``ground_search`` (see there) from ``start`` to ``goal``.
+
+        ``takeoff_allowed``: ``uint8`` per ground cell (``nx * ny``); ``bound_cells``: the
+        GROUND_SHORTEST cost bound (``inf`` for none).
+        """
+        self._check(start, goal)
         nx, ny, nz = self.shape
         # Fixed argument types: the signatures compiled by warm_up, never a new compilation.
-        arguments = (self.blocked, self.drivable, nx, ny, nz, int(start), int(goal),
-                     int(goal) % nz, float(direct_cells), int(kind), int(threshold))
-        return self.run(ground_search, arguments, node_budget, deadline_s)
+        arguments = (self.drivable, takeoff_allowed, nx, ny, nz, int(start), int(goal),
+                     int(goal) % nz, float(direct_cells), int(kind), int(threshold),
+                     float(bound_cells))
+        return self.run(ground_search, arguments, node_budget, deadline_s, chunk_expansions)
 
-    def air(self, start: int, goal: int, kind: int, k_max: int, escape_cells: float,
-            landing_cells: float, climb_bias_cells: float, node_budget: int,
-            deadline_s: float) -> SearchOutcome:
-        """Run ``air_search`` (see there) from ``start`` to ``goal`` or a landing point."""
+    def air(self, start: int, goal: int, kind: int, k_min: int, k_max: int, escape_cells: float,
+            landing_cells: float, climb_bias_cells: float, landing_allowed: np.ndarray,
+            node_budget: int, deadline_s: float) -> SearchOutcome:
+        """Run ``air_search`` (see there) from ``start`` to ``goal`` or a landing point.
+
+        ``landing_allowed``: ``uint8`` per component label (``component_count + 1``).
+        """
+        self._check(start, goal)
+        if landing_allowed.shape != (self.component_count + 1,):
+            raise ValueError("landing_allowed needs one flag per component label")
         nx, ny, nz = self.shape
-        arguments = (self.blocked, self.drivable, nx, ny, nz, int(k_max), int(start), int(goal),
-                     int(kind), float(escape_cells), float(landing_cells),
-                     float(climb_bias_cells))
+        arguments = (self.blocked, self.drivable, self.components, landing_allowed, nx, ny, nz,
+                     int(k_min), int(k_max), int(start), int(goal), int(kind),
+                     float(escape_cells), float(landing_cells), float(climb_bias_cells))
         return self.run(air_search, arguments, node_budget, deadline_s)
 
-    def joint(self, start: int, goal: int, k_max: int, costs: tuple[float, float, float, float,
-              float], node_budget: int, deadline_s: float) -> SearchOutcome:
+    def joint(self, start: int, goal: int, k_min: int, k_max: int,
+              costs: tuple[float, float, float, float, float], node_budget: int,
+              deadline_s: float) -> SearchOutcome:
         """Run ``joint_search``; ``costs`` = (drive, fly, climb per cell; take-off, landing) J."""
+        self._check(start, goal)
         nx, ny, nz = self.shape
-        arguments = (self.blocked, self.drivable, nx, ny, nz, int(k_max), int(start), int(goal),
-                     *(float(cost) for cost in costs))
+        arguments = (self.blocked, self.drivable, nx, ny, nz, int(k_min), int(k_max), int(start),
+                     int(goal), *(float(cost) for cost in costs))
         return self.run(joint_search, arguments, node_budget, deadline_s)
 
 
@@ -624,9 +714,11 @@ def warm_up() -> None:
     grid = Grid(1.0, shape, blocked, blocked, blocked, np.ones(shape[:2], dtype=np.bool_))
     space = SearchSpace(grid)
     start, goal = 0, (3 * 4 + 3) * 3
+    takeoff_allowed = np.ones(16, dtype=np.uint8)
+    landing_allowed = np.ones(space.component_count + 1, dtype=np.uint8)
     for kind in (GROUND_PATENT, GROUND_SHORTEST):
-        space.ground(start, goal, kind, 10, 2.0, 1000, float("inf"))
+        space.ground(start, goal, kind, 10, 2.0, takeoff_allowed, np.inf, 1000, float("inf"))
     for kind in (AIR_PLAIN, AIR_MODIFIED):
-        space.air(start, goal, kind, 2, 1.0, 2.0, 1.0, 1000, float("inf"))
-    space.joint(start, goal, 2, (1.0, 5.0, 1.0, 10.0, 10.0), 1000, float("inf"))
+        space.air(start, goal, kind, 1, 2, 1.0, 2.0, 1.0, landing_allowed, 1000, float("inf"))
+    space.joint(start, goal, 1, 2, (1.0, 5.0, 1.0, 10.0, 10.0), 1000, float("inf"))
     _warmed = True

@@ -36,6 +36,7 @@ from schemas.planning import (
     TrajectoryResult,
 )
 from schemas.vehicle import VehicleState
+from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, decode_world
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionError, MissionRunner
@@ -51,7 +52,8 @@ from services.decision.planner import (
 
 class DecisionServiceConfig(ServiceConfig):
     """``world_file``: the built-in map (JSON world, design §5); ``decision``: the search,
-    vehicle, energy and behaviour settings (``services.decision.config``);
+    motion and behaviour settings (``services.decision.config``; the vehicle is the harness's
+    ``context.vehicle``);
     ``arrival_tolerance_m``: a leg is done when control reports less than this to go (m);
     ``generate_timeout_s``: how long one round waits for trajectory's verdict (s);
     ``mission_reply_timeout_s``: how long a mission query waits for its first leg (s)."""
@@ -66,11 +68,14 @@ class DecisionServiceConfig(ServiceConfig):
 class PlanHandler:
     """Answers plan requests; one at a time, since a planner's scratch arrays are shared."""
 
-    def __init__(self, world: World, config: DecisionConfig) -> None:
+    def __init__(
+        self, world: World, config: DecisionConfig, vehicle: VehicleDescription
+    ) -> None:
         """Rasterise ``world`` and warm the JIT, so the first query pays neither."""
         self.world = world
         self.config = config
-        self.planner = HybridPlanner(grid_for(world, config), config)
+        self.vehicle = vehicle
+        self.planner = HybridPlanner(grid_for(world, config, vehicle), config, vehicle)
         self.lock = threading.Lock()
 
     def __call__(self, request: PlanRequest) -> PlanResult:
@@ -78,14 +83,12 @@ class PlanHandler:
         try:
             with self.lock:
                 if request.world is not None:
-                    return plan(None, request, self.config)
+                    return plan(None, request, self.config, self.vehicle)
                 config = configured(self.config, request)
-                if (config.vehicle, config.search.clearance_m) != (
-                    self.config.vehicle,
-                    self.config.search.clearance_m,
-                ):
+                if config.search.clearance_m != self.config.search.clearance_m:
                     # The inflation changed: the live grid does not fit, rasterise anew.
-                    return HybridPlanner(grid_for(self.world, config), config).plan(
+                    grid = grid_for(self.world, config, self.vehicle)
+                    return HybridPlanner(grid, config, self.vehicle).plan(
                         msgspec.structs.replace(request, parameters={}), config
                     )
                 return self.planner.plan(request)
@@ -105,7 +108,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     config = context.config
     bus = context.bus
     world = decode_world(Path(config.world_file).read_bytes())
-    handler = PlanHandler(world, config.decision)
+    handler = PlanHandler(world, config.decision, context.vehicle)
     bus.serve(topics.DECISION_PLAN, handler)
     indices_publisher = bus.publisher(topics.DECISION_MOTION_INDICES)
 

@@ -18,6 +18,7 @@ from schemas.planning import PlanRequest, PlanResult
 from schemas.world import decode_world
 from services.decision.config import DecisionConfig
 from services.decision.service import PlanHandler
+from tests.vehicle_support import VEHICLE
 
 ROOT = Path(__file__).resolve().parents[2]
 RIVER = ROOT / "worlds" / "river.json"
@@ -25,7 +26,7 @@ RIVER = ROOT / "worlds" / "river.json"
 
 @pytest.fixture(scope="module")
 def handler() -> PlanHandler:
-    return PlanHandler(decode_world(RIVER.read_bytes()), DecisionConfig())
+    return PlanHandler(decode_world(RIVER.read_bytes()), DecisionConfig(), VEHICLE)
 
 
 @pytest.fixture

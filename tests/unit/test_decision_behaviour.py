@@ -8,8 +8,10 @@ from services.decision.behaviour import Behaviour
 from services.decision.config import DecisionConfig, with_overrides
 from services.decision.planner import HybridPlanner, PlanError, with_forbidden
 from tests.unit.decision_worlds import grid_from_ascii
+from tests.vehicle_support import VEHICLE
 
-GRID = grid_from_ascii("\n".join(["." * 60] + ["." * 20 + "#" + "." * 39] * 10), 12, 6)
+# A 6 m wall across the map at x = 20: every trip across it flies.
+GRID = grid_from_ascii("\n".join(["." * 20 + "#" + "." * 39] * 11), 12, 6)
 CONFIG = with_overrides(DecisionConfig(), {
     "search.takeoff_threshold": 20, "search.direct_flight_distance_m": 5.0,
     "behaviour.max_rounds": 3,
@@ -30,7 +32,7 @@ class Recorder:
     def __call__(self, request: PlanRequest, config: DecisionConfig,
                  forbidden: list[Vector3]) -> PlanResult:
         self.calls.append((config, forbidden))
-        return HybridPlanner(with_forbidden(GRID, forbidden), config).plan(request)
+        return HybridPlanner(with_forbidden(GRID, forbidden), config, VEHICLE).plan(request)
 
 
 def test_first_round_issues_the_plan_with_its_decisions() -> None:
@@ -60,6 +62,11 @@ def test_none_verdicts_cycle_remedies_then_fail_clearly() -> None:
     second = behaviour.on_verdict(NONE)
     assert second.indices is not None and second.indices.round == 2
     assert recorder.calls[2][0].search.takeoff_threshold == 40
+    # "Another take-off point" really is another one: the failed one is forbidden.
+    assert first.indices.takeoff_points_m == [(19.5, 5.5, 0.0)]
+    assert second.indices.takeoff_points_m and (19.5, 5.5, 0.0) not in (
+        second.indices.takeoff_points_m)
+    assert (19.5, 5.5, 1.0) in recorder.calls[2][1]
     third = behaviour.on_verdict(NONE)
     assert third.indices is not None and third.indices.round == 3
     assert recorder.calls[3][1], "the failed fly segment is forbidden"

@@ -13,6 +13,7 @@ from landair.commands import plan as plan_command
 from schemas.planning import PlanRequest, PlanResult
 from schemas.world import decode_world
 from services.decision.planner import plan
+from tests.vehicle_support import VEHICLE
 
 RIVER = Path(__file__).resolve().parents[2] / "worlds" / "river.json"
 
@@ -35,7 +36,7 @@ def test_cli_and_api_give_the_same_plan(capsys: pytest.CaptureFixture[str],
     from_cli = msgspec.json.decode(out, type=PlanResult)
     request = PlanRequest(start_m=(20.0, 60.0, 0.0), goal_m=(185.0, 40.0, 0.0),
                           parameters={"search.takeoff_threshold": 300})
-    from_api = plan(decode_world(RIVER.read_bytes()), request)
+    from_api = plan(decode_world(RIVER.read_bytes()), request, None, VEHICLE)
     assert from_cli.segments == from_api.segments
     assert from_cli.energy_j == from_api.energy_j
     assert picture.stat().st_size > 10_000

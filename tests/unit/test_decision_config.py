@@ -21,9 +21,9 @@ def test_every_setting_is_documented_with_a_unit() -> None:
 
 def test_overrides_apply_and_validate() -> None:
     config = with_overrides(DecisionConfig(), {"search.escape_progress_m": 4,
-                                               "energy.fly_power_w": 300.0})
+                                               "motion.cruise_fraction": 0.5})
     assert config.search.escape_progress_m == 4.0
-    assert config.energy.fly_energy_j_per_m == 300.0
+    assert config.motion.cruise_fraction == 0.5
     with pytest.raises(ConfigError):
         with_overrides(config, {"search.time_budget_s": 0.0})
     with pytest.raises(ConfigError):

@@ -9,6 +9,7 @@ from schemas.planning import PlanRequest
 from schemas.world import Box, World
 from services.decision.config import DecisionConfig
 from services.decision.planner import PlanError, decode_request, plan
+from tests.vehicle_support import VEHICLE
 
 WORLD = World(
     name="errors",
@@ -32,7 +33,7 @@ def code_of(start: tuple[float, float, float], goal: tuple[float, float, float],
             **extra: object) -> PlanError:
     request = PlanRequest(start_m=start, goal_m=goal, world=DOCUMENT, **extra)  # type: ignore[arg-type]
     with pytest.raises(PlanError) as caught:
-        plan(None, request, DecisionConfig())
+        plan(None, request, DecisionConfig(), VEHICLE)
     return caught.value
 
 
@@ -64,7 +65,7 @@ def test_invalid_world() -> None:
     broken = dict(DOCUMENT, resolution_m=0.0)
     request = PlanRequest(start_m=(5.0, 2.0, 0.0), goal_m=(8.0, 2.0, 0.0), world=broken)
     with pytest.raises(PlanError) as caught:
-        plan(None, request)
+        plan(None, request, None, VEHICLE)
     assert caught.value.code == "invalid_world"
 
 
@@ -73,12 +74,12 @@ def test_malformed_request_and_missing_world() -> None:
         decode_request(b'{"start_m": [1, 2], "goal_m": [0, 0, 0]}')
     assert caught.value.code == "bad_request"
     with pytest.raises(PlanError) as caught:
-        plan(None, PlanRequest(start_m=(1.0, 1.0, 0.0), goal_m=(2.0, 2.0, 0.0)))
+        plan(None, PlanRequest(start_m=(1.0, 1.0, 0.0), goal_m=(2.0, 2.0, 0.0)), None, VEHICLE)
     assert caught.value.code == "bad_request"
 
 
 def test_good_request_on_the_same_world_plans() -> None:
     request = PlanRequest(start_m=(5.0, 2.0, 0.0), goal_m=(28.0, 2.0, 0.0), world=DOCUMENT)
-    result = plan(None, request)
+    result = plan(None, request, None, VEHICLE)
     assert result.status == "ok"
     assert result.takeoff_points_m and result.landing_points_m

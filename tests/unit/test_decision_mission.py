@@ -18,6 +18,7 @@ from services.decision.config import DecisionConfig
 from services.decision.mission import MissionError, MissionRunner
 from services.decision.planner import HybridPlanner
 from tests.unit.decision_worlds import grid_from_ascii
+from tests.vehicle_support import VEHICLE
 
 # A river (~) across the map: every leg from the left bank to the right one flies.
 RIVER = """
@@ -59,7 +60,7 @@ class Trajectory_:
 
 def runner_for(trajectory: Trajectory_, published: list[MotionIndices]) -> MissionRunner:
     config = DecisionConfig()
-    planner = HybridPlanner(grid_from_ascii(RIVER, layers=6, wall_layers=3), config)
+    planner = HybridPlanner(grid_from_ascii(RIVER, layers=6, wall_layers=3), config, VEHICLE)
 
     def plan_round(request, round_config, forbidden):  # type: ignore[no-untyped-def]
         assert forbidden == [] or round_config is not None

@@ -16,13 +16,13 @@ from services.decision.baselines import (
 )
 from services.decision.config import DecisionConfig, with_overrides
 from services.decision.planner import GridPlanner, HybridPlanner, PlanError, grid_for
+from tests.vehicle_support import VEHICLE
 
 CONFIG = with_overrides(DecisionConfig(), {
     "search.takeoff_threshold": 15,
     "search.direct_flight_distance_m": 6.0,
     "search.landing_progress_m": 4.0,
     "search.max_altitude_m": 7.0,
-    "vehicle.radius_m": 0.4,
 })
 PLANNERS: list[type[GridPlanner]] = [
     HybridPlanner, GroundOnlyPlanner, FlightOnlyPlanner, EnergyOptimalPlanner,
@@ -80,7 +80,7 @@ def check_path(grid: Grid, result: PlanResult) -> None:
 @given(world=worlds(), data=st.data())
 def test_every_path_is_valid_and_the_optimum_is_never_beaten(world: World,
                                                              data: st.DataObject) -> None:
-    grid = grid_for(world, CONFIG)
+    grid = grid_for(world, CONFIG, VEHICLE)
     ground = np.argwhere(grid.drivable)
     if len(ground) < 2:
         return
@@ -92,7 +92,7 @@ def test_every_path_is_valid_and_the_optimum_is_never_beaten(world: World,
     energies: dict[str, float] = {}
     for planner in PLANNERS:
         try:
-            result = planner(grid, CONFIG).plan(trip)
+            result = planner(grid, CONFIG, VEHICLE).plan(trip)
         except PlanError as error:
             assert error.code == "unreachable"
             continue

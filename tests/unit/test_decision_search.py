@@ -7,12 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from landlib import energy
 from schemas.planning import PlanRequest, PlanResult
 from schemas.world import decode_world
 from services.decision.baselines import EnergyOptimalPlanner, FlightOnlyPlanner
 from services.decision.config import DecisionConfig, with_overrides
 from services.decision.planner import HybridPlanner, grid_for
 from tests.unit.decision_worlds import grid_from_ascii
+from tests.vehicle_support import VEHICLE
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -21,9 +23,11 @@ WALL_ACROSS = "\n".join(["." * 20 + "#" + "." * 39] * 11)
 # The same wall with a one-cell gap at the top row (y = 10).
 WALL_WITH_GAP = "\n".join(["." * 60] + ["." * 20 + "#" + "." * 39] * 10)
 
+# The patent's search alone (no anytime improvement), as claim 1 describes it.
 CONFIG = with_overrides(DecisionConfig(), {
     "search.direct_flight_distance_m": 5.0,
     "search.takeoff_threshold": 20,
+    "search.improvement_time_s": 0.0,
 })
 
 
@@ -37,7 +41,7 @@ def modes(result: PlanResult) -> list[str]:
 
 def test_wall_across_forces_one_takeoff_at_h_min_node_and_one_landing() -> None:
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
-    result = HybridPlanner(grid, CONFIG).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
+    result = HybridPlanner(grid, CONFIG, VEHICLE).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
     assert result.status == "ok"
     assert modes(result) == ["drive", "fly", "drive"]
     # Fig. 3: the smallest Manhattan heuristic on the near side is the cell before the wall
@@ -58,40 +62,60 @@ def test_wall_across_forces_one_takeoff_at_h_min_node_and_one_landing() -> None:
 def test_large_threshold_detours_through_the_gap_on_the_ground() -> None:
     grid = grid_from_ascii(WALL_WITH_GAP, layers=12, wall_layers=6)
     trip = request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0))
-    eager = HybridPlanner(grid, CONFIG).plan(trip)
+    eager = HybridPlanner(grid, CONFIG, VEHICLE).plan(trip)
     assert "fly" in modes(eager)
     patient = with_overrides(CONFIG, {"search.takeoff_threshold": 100_000})
-    detour = HybridPlanner(grid, patient).plan(trip)
+    detour = HybridPlanner(grid, patient, VEHICLE).plan(trip)
     assert modes(detour) == ["drive"]
     assert detour.takeoff_points_m == [] and detour.landing_points_m == []
     assert (20.5, 10.5, 0.0) in detour.segments[0].points_m  # through the gap
 
 
+def test_anytime_improvement_drives_through_the_gap_instead_of_hopping_the_wall() -> None:
+    grid = grid_from_ascii(WALL_WITH_GAP, layers=12, wall_layers=6)
+    trip = request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0))
+    patent = HybridPlanner(grid, CONFIG, VEHICLE).plan(trip)
+    improving = with_overrides(CONFIG, {"search.improvement_time_s": 0.02})
+    improved = HybridPlanner(grid, improving, VEHICLE).plan(trip)
+    assert modes(improved) == ["drive"]
+    assert (20.5, 10.5, 0.0) in improved.segments[0].points_m
+    # A 53 m hop costs a take-off, a flight and a landing (megajoules); the 63 m drive
+    # round the wall's end costs tens of kilojoules.
+    assert improved.energy_j < 0.1 * patent.energy_j
+    assert improved.takeoff_points_m == []
+
+
 def test_goal_reachable_on_the_ground_gives_no_flight() -> None:
     grid = grid_from_ascii("\n".join(["." * 30] * 10), layers=8, wall_layers=4)
-    result = HybridPlanner(grid, CONFIG).plan(request((1.5, 1.5, 0.0), (28.5, 8.5, 0.0)))
+    result = HybridPlanner(grid, CONFIG, VEHICLE).plan(request((1.5, 1.5, 0.0), (28.5, 8.5, 0.0)))
     assert modes(result) == ["drive"]
     assert result.length_m.fly_m == 0.0
-    assert result.energy_j == pytest.approx(result.length_m.drive_m * 50.0)
+    cruise = 0.6 * VEHICLE.ground.max_speed_m_s
+    expected = energy.drive_estimate(VEHICLE, result.length_m.drive_m, cruise)
+    assert result.energy_j == pytest.approx(expected.energy_j)
+    assert result.duration_s == pytest.approx(expected.duration_s)
+    assert result.segments[0].speed_limit_m_s == pytest.approx(cruise)
 
 
 def test_start_in_the_air_near_the_goal_flies_directly() -> None:
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
     config = with_overrides(CONFIG, {"search.direct_flight_distance_m": 30.0})
-    result = HybridPlanner(grid, config).plan(request((15.5, 5.5, 8.0), (30.5, 5.5, 0.0)))
+    result = HybridPlanner(grid, config, VEHICLE).plan(request((15.5, 5.5, 8.0), (30.5, 5.5, 0.0)))
     assert modes(result) == ["fly"]
     assert result.takeoff_points_m == []
     assert result.landing_points_m == [(30.5, 5.5, 0.0)]
     # Plain 3D A* is optimal in length: the same as the flight-only baseline.
-    baseline = FlightOnlyPlanner(grid, config).plan(request((15.5, 5.5, 8.0), (30.5, 5.5, 0.0)))
+    baseline = FlightOnlyPlanner(grid, config, VEHICLE).plan(
+        request((15.5, 5.5, 8.0), (30.5, 5.5, 0.0)))
     assert result.length_m.fly_m == pytest.approx(baseline.length_m.fly_m)
 
 
 def test_river_landing_point_is_drivable_on_the_far_bank() -> None:
     world = decode_world((ROOT / "worlds" / "river.json").read_bytes())
     config = DecisionConfig()
-    grid = grid_for(world, config)
-    result = HybridPlanner(grid, config).plan(request((20.5, 60.5, 0.0), (185.5, 40.5, 0.0)))
+    grid = grid_for(world, config, VEHICLE)
+    trip = request((20.5, 60.5, 0.0), (185.5, 40.5, 0.0))
+    result = HybridPlanner(grid, config, VEHICLE).plan(trip)
     assert result.status == "ok"
     assert len(result.takeoff_points_m) >= 1
     takeoff = result.takeoff_points_m[0]
@@ -105,8 +129,8 @@ def test_river_landing_point_is_drivable_on_the_far_bank() -> None:
 
 def test_repeated_queries_on_one_planner_give_the_same_plan() -> None:
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
-    planner = HybridPlanner(grid, CONFIG)
-    optimal = EnergyOptimalPlanner(grid, CONFIG)
+    planner = HybridPlanner(grid, CONFIG, VEHICLE)
+    optimal = EnergyOptimalPlanner(grid, CONFIG, VEHICLE)
     trip = request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0))
     first = planner.plan(trip)
     optimal.plan(trip)
@@ -118,8 +142,8 @@ def test_repeated_queries_on_one_planner_give_the_same_plan() -> None:
 def test_energy_optimal_hops_the_wall_and_beats_the_hybrid() -> None:
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
     trip = request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0))
-    optimal = EnergyOptimalPlanner(grid, CONFIG).plan(trip)
-    hybrid = HybridPlanner(grid, CONFIG).plan(trip)
+    optimal = EnergyOptimalPlanner(grid, CONFIG, VEHICLE).plan(trip)
+    hybrid = HybridPlanner(grid, CONFIG, VEHICLE).plan(trip)
     assert modes(optimal) == ["drive", "fly", "drive"]
     assert optimal.energy_j <= hybrid.energy_j
     # The optimum flies as little as possible: up 6 m over the wall and down again.
@@ -129,7 +153,7 @@ def test_energy_optimal_hops_the_wall_and_beats_the_hybrid() -> None:
 def test_node_budget_hit_is_reported() -> None:
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
     tight = with_overrides(CONFIG, {"search.node_budget": 10})
-    result = HybridPlanner(grid, tight).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
+    result = HybridPlanner(grid, tight, VEHICLE).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
     assert result.status == "budget"
     assert result.expanded_nodes <= 10
     assert result.segments == []
@@ -137,7 +161,8 @@ def test_node_budget_hit_is_reported() -> None:
 
 def test_layer_zero_only_entered_vertically() -> None:
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
-    result = FlightOnlyPlanner(grid, CONFIG).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
+    trip = request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0))
+    result = FlightOnlyPlanner(grid, CONFIG, VEHICLE).plan(trip)
     points = np.array(result.segments[0].points_m)
     assert points[1, :2].tolist() == points[0, :2].tolist()
     assert points[-2, :2].tolist() == points[-1, :2].tolist()
@@ -148,8 +173,8 @@ def test_first_query_compiles_nothing() -> None:
     from services.decision import search
 
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
-    planners = [HybridPlanner(grid, CONFIG), FlightOnlyPlanner(grid, CONFIG),
-                EnergyOptimalPlanner(grid, CONFIG)]
+    planners = [HybridPlanner(grid, CONFIG, VEHICLE), FlightOnlyPlanner(grid, CONFIG, VEHICLE),
+                EnergyOptimalPlanner(grid, CONFIG, VEHICLE)]
     kernels = (search.ground_search, search.air_search, search.joint_search, search.trace)
     compiled = [len(kernel.signatures) for kernel in kernels]
     for planner in planners:
