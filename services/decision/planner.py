@@ -285,49 +285,17 @@ class HybridPlanner(GridPlanner):
         try:
             pieces = self.patent_search(start, goal, query, config)
         except PlanError:
-            improved = self.ground_improvement(start, goal, query, config, math.inf)
-            if improved is None:
+            if config.search.improvement_time_s <= 0.0:
                 raise
-            return improved
-        if config.search.improvement_time_s > 0.0:
-            energy = sum(cost.energy_j for cost in self.piece_costs(pieces, config))
-            improved = self.ground_improvement(start, goal, query, config, energy)
-            if improved is not None:
-                return improved
-        return pieces
-
-    def ground_improvement(
-        self,
-        start: tuple[int, int, int],
-        goal: tuple[int, int, int],
-        query: Query,
-        config: DecisionConfig,
-        energy_j: float,
-    ) -> list[Piece] | None:
-        """A drive from ``start`` to ``goal`` cheaper than ``energy_j``, found within
-        ``improvement_time_s``; None if there is none (or no time)."""
-        space = self.space
-        start_node, goal_node = self.node_of(start), self.node_of(goal)
-        if (
-            config.search.improvement_time_s <= 0.0
-            or start[2] != 0
-            or goal[2] != 0
-            or space.component_of(start_node) != space.component_of(goal_node)
-        ):
-            return None
-        speeds = cruise_speeds(self.vehicle, config)
-        bound_cells = drive_length_bound_m(self.vehicle, speeds, energy_j) / self.grid.resolution_m
-        deadline_s = min(query.deadline_s, time.perf_counter() + config.search.improvement_time_s)
-        outcome = space.ground(start_node, goal_node, search.GROUND_SHORTEST, 0, 0.0,
-                               self.takeoff_cells, bound_cells, query.remaining_nodes,
-                               deadline_s, chunk_expansions=4096)
-        query.expanded += outcome.expanded
-        if outcome.status != search.FOUND:
-            return None
-        drive = [Piece("drive", self.cells_of(outcome.path))]
-        if sum(cost.energy_j for cost in self.piece_costs(drive, config)) >= energy_j:
-            return None
-        return drive
+            driven = Improvement(self, query, config).drive(
+                self.node_of(start), self.node_of(goal), math.inf
+            )
+            if driven is None:
+                raise
+            return [driven]
+        if config.search.improvement_time_s <= 0.0:
+            return pieces
+        return Improvement(self, query, config).improve(pieces)
 
     def patent_search(
         self,
@@ -390,6 +358,121 @@ class HybridPlanner(GridPlanner):
             pieces.pop()
             takeoffs -= 1
             current = drive_from
+
+
+class Improvement:
+    """The anytime improvement of a patent plan, within ``improvement_time_s``.
+
+    Candidates, each kept only when the whole plan's energy drops:
+
+    1. start and goal in one ground component: the shortest drive (ground-only A*, pruned
+       at the length whose cheapest drive would already cost the plan's energy);
+    2. for every flight between two drives: the shortest hop along its ground track, from
+       the last cell of the take-off's component it passes over to the first cell of the
+       landing's component after it, with the drives before and after re-planned to it
+       (the patent takes off where the ground search got stuck, which may be well before
+       the river or block it must cross, and lands where the landing stage pulls it down).
+
+    Each sub-search gets the time left; one that runs out leaves the plan as it is.
+    """
+
+    def __init__(self, planner: HybridPlanner, query: Query, config: DecisionConfig) -> None:
+        self.planner = planner
+        self.query = query
+        self.config = config
+        self.deadline_s = min(
+            query.deadline_s, time.perf_counter() + config.search.improvement_time_s
+        )
+
+    def energy_j(self, pieces: list[Piece]) -> float:
+        """The plan's energy (J) under the shared model."""
+        return sum(cost.energy_j for cost in self.planner.piece_costs(pieces, self.config))
+
+    def drive(self, start: int, goal: int, energy_j: float) -> Piece | None:
+        """The shortest drive from ``start`` to ``goal`` (flat ground nodes), if one costs
+        less than ``energy_j`` and is found in time."""
+        planner = self.planner
+        space = planner.space
+        nz = planner.grid.shape[2]
+        if start % nz != 0 or goal % nz != 0:
+            return None
+        label = space.component_of(start)
+        if label == 0 or label != space.component_of(goal):
+            return None
+        speeds = cruise_speeds(planner.vehicle, self.config)
+        bound_cells = drive_length_bound_m(planner.vehicle, speeds, energy_j) / (
+            planner.grid.resolution_m
+        )
+        outcome = space.ground(start, goal, search.GROUND_SHORTEST, 0, 0.0,
+                               planner.takeoff_cells, bound_cells, self.query.remaining_nodes,
+                               self.deadline_s, chunk_expansions=4096)
+        self.query.expanded += outcome.expanded
+        if outcome.status != search.FOUND:
+            return None
+        return Piece("drive", planner.cells_of(outcome.path))
+
+    def hop(self, start: int, goal: int) -> Piece | None:
+        """The shortest flight (plain 3D A*) from ground node ``start`` to ``goal``."""
+        planner = self.planner
+        landing_allowed = np.zeros(planner.space.component_count + 1, dtype=np.uint8)
+        outcome = planner.space.air(start, goal, search.AIR_PLAIN, planner.k_min,
+                                    planner.k_max(self.config), 0.0, 0.0, 0.0, landing_allowed,
+                                    self.query.remaining_nodes, self.deadline_s)
+        self.query.expanded += outcome.expanded
+        if outcome.status != search.FOUND:
+            return None
+        return Piece("fly", planner.cells_of(outcome.path))
+
+    def improve(self, pieces: list[Piece]) -> list[Piece]:
+        """``pieces`` or a cheaper plan from the candidates of the class docstring."""
+        planner = self.planner
+        energy = self.energy_j(pieces)
+        first, last = pieces[0].cells[0], pieces[-1].cells[-1]
+        driven = self.drive(planner.node_of(tuple(first)), planner.node_of(tuple(last)), energy)
+        if driven is not None and self.energy_j([driven]) < energy:
+            return [driven]
+        index = 1
+        while index < len(pieces) - 1 and time.perf_counter() < self.deadline_s:
+            before, flight, after = pieces[index - 1: index + 2]
+            if flight.mode == "fly" and before.mode == "drive" and after.mode == "drive":
+                shorter = self.shorter_hop(before, flight, after)
+                if shorter is not None:
+                    candidate = pieces[: index - 1] + shorter + pieces[index + 2:]
+                    candidate_energy = self.energy_j(candidate)
+                    if candidate_energy < energy:
+                        pieces, energy = candidate, candidate_energy
+            index += 1
+        return pieces
+
+    def shorter_hop(self, before: Piece, flight: Piece, after: Piece) -> list[Piece] | None:
+        """Drive, hop, drive replacing ``before``, ``flight``, ``after`` (see the class
+        docstring); None if the track offers no shorter hop or a sub-search fails."""
+        planner = self.planner
+        _, ny, _ = planner.grid.shape
+        columns = flight.cells[:, 0] * ny + flight.cells[:, 1]
+        labels = planner.space.components[columns]
+        usable = planner.takeoff_cells[columns].astype(bool)
+        leaving = np.flatnonzero((labels == labels[0]) & usable)
+        arriving = np.flatnonzero((labels == labels[-1]) & usable)
+        if not len(leaving):
+            return None
+        arriving = arriving[arriving > leaving[-1]]
+        if not len(arriving):
+            return None
+        takeoff_index, landing_index = int(leaving[-1]), int(arriving[0])
+        if takeoff_index == 0 and landing_index == len(columns) - 1:
+            return None
+        takeoff = planner.node_of((*flight.cells[takeoff_index, :2], 0))
+        landing = planner.node_of((*flight.cells[landing_index, :2], 0))
+        to_takeoff = self.drive(planner.node_of(tuple(before.cells[0])), takeoff, math.inf)
+        hop = self.hop(takeoff, landing) if to_takeoff is not None else None
+        from_landing = (
+            self.drive(landing, planner.node_of(tuple(after.cells[-1])), math.inf)
+            if hop is not None else None
+        )
+        if to_takeoff is None or hop is None or from_landing is None:
+            return None
+        return [to_takeoff, hop, from_landing]
 
 
 def configured(config: DecisionConfig, request: PlanRequest) -> DecisionConfig:
