@@ -38,8 +38,10 @@ class SearchConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
         "C_landing of fig. 4 (m of H_2D): from this progress on the search is attracted to "
         "the ground (z_dummy = z_ground) and lands on the first drivable node."))] = 8.0
     climb_bias_m: Annotated[float, _field(0.0, 1_000.0, (
-        "ε of fig. 4 (m): z_dummy = z_curr + ε in the climb stage; above half a cell it makes "
-        "the search prefer climbing."))] = 1.0
+        "ε of fig. 4 (m): z_dummy = z_curr + ε in the climb stage, so H is lowest ε above the "
+        "node expanded; from about 1.5 cells a climbing step beats a level one and the flight "
+        "leaves the climb stage above the minimum cruise altitude (2 cells: one layer above, "
+        "docs/decision.md)."))] = 1.0
     max_altitude_m: Annotated[float, _field(0.0, 10_000.0, (
         "Highest flight level above the ground (m); the grid's top caps it as well."))] = 60.0
     clearance_m: Annotated[float, _field(0.0, 100.0, (

@@ -149,3 +149,39 @@ CAR_PARK = World(
       +-------+          ~
 """
 CAR_PARK_TRIP = ((40.0, 60.0, 0.0), (160.0, 60.0, 0.0))
+
+
+def plan_batch(cases_file: str) -> int:
+    """Run ``landair plan ... --json`` for every case of ``cases_file`` in this process.
+
+    A case is a JSON line ``{"world": <world document>, "arguments": [...]}`` (the CLI
+    arguments after ``--world FILE``). Prints one JSON line per case, ``{"index", "exit",
+    "output"}``, flushed before the next case starts, so a case that kills the process with a
+    signal is the one after the last line printed. The CLI is run in-process (``landair.cli``)
+    so that hundreds of cases pay the interpreter and JIT start once.
+    """
+    import contextlib
+    import io
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from landair.cli import main
+
+    with tempfile.TemporaryDirectory() as directory:
+        world_file = Path(directory) / "world.json"
+        for index, line in enumerate(Path(cases_file).read_text().splitlines()):
+            case = json.loads(line)
+            world_file.write_text(json.dumps(case["world"]))
+            output = io.StringIO()
+            with contextlib.redirect_stdout(output):
+                code = main(["plan", "--world", str(world_file), *case["arguments"], "--json"])
+            print(json.dumps({"index": index, "exit": code, "output": output.getvalue()}),
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    raise SystemExit(plan_batch(sys.argv[1]))

@@ -10,6 +10,7 @@ import msgspec
 import pytest
 
 from landair.commands import plan as plan_command
+from runtime.config import DEFAULT_VEHICLE_FILE
 from schemas.planning import PlanRequest, PlanResult
 from schemas.world import decode_world
 from services.decision.planner import plan
@@ -50,3 +51,25 @@ def test_cli_error_is_the_query_error(capsys: pytest.CaptureFixture[str]) -> Non
     code, out = run(["plan", "--world", "/nonexistent.json", "--start", "1,1,0", "--goal",
                      "2,2,0"], capsys)
     assert code == 1 and json.loads(out)["error"] == "invalid_world"
+
+
+def test_cli_plans_for_the_vehicle_file_it_is_given(capsys: pytest.CaptureFixture[str],
+                                                    tmp_path: Path) -> None:
+    trip = ["plan", "--world", str(RIVER), "--start", "20,60,0", "--goal", "60,60,0", "--json"]
+    code, out = run(trip, capsys)
+    assert code == 0
+    default = msgspec.json.decode(out, type=PlanResult)
+    assert default.segments[0].speed_limit_m_s == pytest.approx(0.6 * 15.0)
+    slower = tmp_path / "vehicle.toml"
+    text = Path(DEFAULT_VEHICLE_FILE).read_text()
+    slower.write_text(text.replace("max_speed_m_s = 15.0", "max_speed_m_s = 5.0"))
+    code, out = run([*trip, "--vehicle", str(slower)], capsys)
+    assert code == 0
+    assert msgspec.json.decode(out, type=PlanResult).segments[0].speed_limit_m_s == (
+        pytest.approx(0.6 * 5.0))
+    broken = tmp_path / "broken.toml"
+    broken.write_text(text.replace("max_speed_m_s = 15.0", "max_speed_m_s = -1.0"))
+    code, out = run([*trip, "--vehicle", str(broken)], capsys)
+    assert code == 1
+    error = json.loads(out)
+    assert error["error"] == "invalid_vehicle" and "max_speed_m_s" in error["detail"]

@@ -28,3 +28,11 @@ def test_overrides_apply_and_validate() -> None:
         with_overrides(config, {"search.time_budget_s": 0.0})
     with pytest.raises(ConfigError):
         with_overrides(config, {"vehicle": 1})
+
+
+@pytest.mark.parametrize("name", ["vehicle.radius_m", "energy.fly_power_w",
+                                  "search.max_mode_switches"])
+def test_the_vehicle_is_not_configured_here(name: str) -> None:
+    """Size and energy come from the vehicle description (design §11), not decision's config."""
+    with pytest.raises(ConfigError, match="unknown parameter"):
+        with_overrides(DecisionConfig(), {name: 1.0})

@@ -1,4 +1,10 @@
-"""Property test on random small worlds: every planner's path is valid; the optimum is optimal."""
+"""Property test on random small worlds: every planner's path is valid; the optimum is optimal.
+
+The energy-optimal search minimises the joint graph's edge costs (``costs.cell_costs``); no
+planner's path costs less under them. The plans' reported energies are per-segment estimates
+with acceleration ramps and take-off/landing phases, which the edge costs approximate, so on
+them the optimum is allowed a few per cent.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +21,7 @@ from services.decision.baselines import (
     GroundOnlyPlanner,
 )
 from services.decision.config import DecisionConfig, with_overrides
+from services.decision.costs import CellCosts, cell_costs, cruise_speeds
 from services.decision.planner import GridPlanner, HybridPlanner, PlanError, grid_for
 from tests.vehicle_support import VEHICLE
 
@@ -76,6 +83,26 @@ def check_path(grid: Grid, result: PlanResult) -> None:
         assert k == 0 and grid.drivable[i, j]
 
 
+def edge_cost_j(grid: Grid, result: PlanResult, costs: CellCosts) -> float:
+    """The plan's cost under the joint search's edge costs (its kernel's move costs)."""
+    cells = np.concatenate([np.array([grid.cell_of(point) for point in segment.points_m])
+                            for segment in result.segments])
+    total = 0.0
+    for first, second in zip(cells, cells[1:], strict=False):
+        step = float(np.linalg.norm(second - first))
+        if step == 0.0:
+            continue
+        if first[2] == 0 and second[2] == 0:
+            total += costs.drive_j * step
+        elif first[2] == 0:
+            total += costs.takeoff_j + costs.fly_j + costs.climb_j
+        elif second[2] == 0:
+            total += costs.landing_j + costs.fly_j
+        else:
+            total += costs.fly_j * step + (costs.climb_j if second[2] > first[2] else 0.0)
+    return total
+
+
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(world=worlds(), data=st.data())
 def test_every_path_is_valid_and_the_optimum_is_never_beaten(world: World,
@@ -90,6 +117,8 @@ def test_every_path_is_valid_and_the_optimum_is_never_beaten(world: World,
     goal = grid.node_position_m((int(ground[second][0]), int(ground[second][1]), 0))
     trip = PlanRequest(start_m=start, goal_m=goal)
     energies: dict[str, float] = {}
+    edge_costs: dict[str, float] = {}
+    costs = cell_costs(VEHICLE, cruise_speeds(VEHICLE, CONFIG), grid.resolution_m)
     for planner in PLANNERS:
         try:
             result = planner(grid, CONFIG, VEHICLE).plan(trip)
@@ -101,10 +130,12 @@ def test_every_path_is_valid_and_the_optimum_is_never_beaten(world: World,
         assert result.segments[0].points_m[0] == start
         assert result.segments[-1].points_m[-1] == goal
         energies[planner.name] = result.energy_j
+        edge_costs[planner.name] = edge_cost_j(grid, result, costs)
     if "energy_optimal" not in energies:
         assert not energies, "another planner found a path the joint search did not"
         return
-    optimum = energies["energy_optimal"]
-    for name, energy in energies.items():
+    optimum = edge_costs["energy_optimal"]
+    for name, cost in edge_costs.items():
         # float32 g in the search: a relative 1e-5 covers its rounding.
-        assert optimum <= energy * (1.0 + 1e-5), (name, energy, optimum)
+        assert optimum <= cost * (1.0 + 1e-5), (name, cost, optimum)
+        assert energies["energy_optimal"] <= energies[name] * 1.05, (name, energies)

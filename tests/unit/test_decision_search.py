@@ -180,3 +180,34 @@ def test_first_query_compiles_nothing() -> None:
     for planner in planners:
         planner.plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
     assert [len(kernel.signatures) for kernel in kernels] == compiled
+
+
+OPEN_WATER = "\n".join(["." * 10 + "~" * 40 + "." * 10] * 11)
+
+
+def test_flights_cruise_no_lower_than_the_vehicle_minimum_altitude() -> None:
+    grid = grid_from_ascii(OPEN_WATER, layers=20, wall_layers=6)
+    result = HybridPlanner(grid, CONFIG, VEHICLE).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
+    (flight,) = [segment for segment in result.segments if segment.mode == "fly"]
+    points = np.array(flight.points_m)
+    cruise = VEHICLE.air.minimum_cruise_altitude_m
+    horizontal = np.any(points[1:, :2] != points[:-1, :2], axis=1)
+    assert horizontal.any()
+    assert (np.minimum(points[1:, 2], points[:-1, 2])[horizontal] >= cruise).all()
+    # Straight up from the take-off point to the cruise altitude, straight down to land.
+    climb = int(cruise / grid.resolution_m) + 1
+    assert (points[:climb, :2] == points[0, :2]).all()
+    assert (points[-climb:, :2] == points[-1, :2]).all()
+
+
+@pytest.mark.parametrize(("climb_bias_m", "cruise_m"), [(0.0, 3.0), (2.0, 4.0)])
+def test_climb_bias_lifts_the_flight_above_the_minimum_in_the_climb_stage(
+    climb_bias_m: float, cruise_m: float
+) -> None:
+    grid = grid_from_ascii(OPEN_WATER, layers=20, wall_layers=6)
+    config = with_overrides(CONFIG, {"search.climb_bias_m": climb_bias_m,
+                                     "search.escape_progress_m": 2.0,
+                                     "search.landing_progress_m": 12.0})
+    result = HybridPlanner(grid, config, VEHICLE).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
+    (flight,) = [segment for segment in result.segments if segment.mode == "fly"]
+    assert max(point[2] for point in flight.points_m) == cruise_m
