@@ -1,13 +1,15 @@
 """Benchmark of the plan query: the hybrid search of the patent against the baselines.
 
 Runs every planner (hybrid, ground-only 2D A*, flight-only 3D A*, energy-optimal joint
-search) on the shipped worlds (``worlds/*.json``) and on generated city worlds of growing
-size, with the same start/goal pairs (fixed seed), and prints per world and planner: solved
-pairs, p50/p95 planning time, median expansions, energy relative to the energy-optimal plan
-(p50/p95), median length, median take-offs, the speed-up of the median time over the
-energy-optimal search, and the process's peak RSS after that planner ran (planners run in
-table order, so the hybrid row is the memory the hybrid search needs).
-All planners of a world share one search space (the arrays are allocated once per grid).
+search) for the vehicle description (``deploy/vehicle.toml``, or ``--vehicle``) on the shipped
+worlds (``worlds/*.json``) and on generated city worlds of growing size, with the same
+start/goal pairs (fixed seed), and prints per world and planner: solved pairs, p50/p95
+planning time, median expansions, energy relative to the energy-optimal plan (p50/p95, both
+plans' energies from ``landlib.energy``), median length, median take-offs, the speed-up of
+the median time over the energy-optimal search, and the process's peak RSS after that
+planner ran (planners run in table order, so the hybrid row is the memory the hybrid search
+needs). All planners of a world share one search space (the arrays are allocated once per
+grid).
 
     .venv/bin/python bench/plan.py            # full run (minutes)
     .venv/bin/python bench/plan.py --quick    # small worlds, few pairs
@@ -29,7 +31,9 @@ sys.path.insert(0, str(ROOT))
 from machine import describe_machine  # noqa: E402
 
 from landlib.world import Grid  # noqa: E402
+from runtime.config import load_vehicle  # noqa: E402
 from schemas.planning import PlanRequest, PlanResult  # noqa: E402
+from schemas.vehicle_description import VehicleDescription  # noqa: E402
 from schemas.world import Box, World, decode_world  # noqa: E402
 from services.decision.baselines import PLANNERS  # noqa: E402
 from services.decision.config import DecisionConfig, with_overrides  # noqa: E402
@@ -88,16 +92,16 @@ def pairs(grid: Grid, count: int, seed: int) -> list[tuple[tuple[float, float, f
 
 
 def run_world(name: str, world: World, count: int, config: DecisionConfig,
-              baseline_config: DecisionConfig) -> list[str]:
+              baseline_config: DecisionConfig, vehicle: VehicleDescription) -> list[str]:
     """Plan every pair with every planner; the table rows of this world."""
-    grid = grid_for(world, config)
+    grid = grid_for(world, config, vehicle)
     space = SearchSpace(grid)
     trips = pairs(grid, count, SEED)
     results: dict[str, list[PlanResult | None]] = {}
     memory_mb: dict[str, float] = {}
     for planner_type in ORDER:
         planner = planner_type(grid, config if planner_type is HybridPlanner
-                               else baseline_config, space)
+                               else baseline_config, vehicle, space)
         outcomes: list[PlanResult | None] = []
         for start, goal in trips:
             try:
@@ -141,7 +145,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small worlds and 8 pairs")
     parser.add_argument("--pairs", type=int, help="start/goal pairs per world (default 20)")
+    parser.add_argument("--vehicle", help="vehicle description TOML (default deploy/vehicle.toml)")
     arguments = parser.parse_args()
+    vehicle = load_vehicle(arguments.vehicle)
     count = arguments.pairs or (8 if arguments.quick else 20)
     config = DecisionConfig()
     # Baselines get room to finish: their searches are the reference, not the product.
@@ -162,7 +168,7 @@ def main() -> int:
         worlds.append((f"city{side}", city_world(side, height, SEED + side)))
     for name, world in worlds:
         began = time.perf_counter()
-        for row in run_world(name, world, count, config, baseline_config):
+        for row in run_world(name, world, count, config, baseline_config, vehicle):
             print(row, flush=True)
         print(f"<!-- {name}: {time.perf_counter() - began:.1f} s -->", flush=True)
     return 0

@@ -56,8 +56,8 @@ class SearchConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
         "Most take-offs (count) in one plan: the last one allowed flies straight to the goal "
         "with plain 3D A* (bounds the s2 <-> s3 alternation)."))] = 4
     improvement_time_s: Annotated[float, _field(0.0, 60.0, (
-        "Time (s) after the patent's search for the anytime improvement: a ground-only A* "
-        "bounded by the patent plan's energy, kept when it is cheaper; 0 turns it off."))] = 0.02
+        "Time (s) after the patent's search for the anytime improvement (the shortest drive, "
+        "shorter hops; planner.Improvement), kept when it is cheaper; 0 turns it off."))] = 0.05
 
 
 class MotionConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

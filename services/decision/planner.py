@@ -12,9 +12,11 @@ reuse its arrays; ``plan`` is the one-shot form. The alternation (design §6):
 *Readings* (the patent does not cover these; ``docs/decision.md`` gives the reasons):
 
 - a landing point lies in a ground component (cells one drive connects) the plan has not
-  driven in yet, so a flight never lands where the vehicle could have driven and the
-  alternation cannot loop; a take-off point is used once per plan and needs a free column up
-  to the minimum cruise altitude;
+  driven in yet, or in the goal's: a flight never lands back where it could have driven
+  from, so the alternation cannot loop between components; a take-off point is used once
+  per plan and needs a free column up to the minimum cruise altitude (hops within the
+  goal's component, the patent's hop over a block, are bounded by that and
+  ``max_takeoffs``);
 - the plan's ``max_takeoffs``-th take-off flies straight to the goal with plain 3D A*; a
   flight that cannot go on from its take-off point (the air above it leads nowhere) is
   dropped and the ground search goes on from where it started, without that point;
@@ -314,13 +316,16 @@ class HybridPlanner(GridPlanner):
         takeoff_allowed = self.takeoff_cells.copy()
         landing_allowed = np.ones(self.space.component_count + 1, dtype=np.uint8)
         landing_allowed[0] = 0
+        goal_label = self.space.component_of(goal_node) if goal[2] == 0 else 0
         current = self.node_of(start)
         pieces: list[Piece] = []
         takeoffs = failed_flights = 0
         while True:
             drive_from = current
             if current % nz == 0:
-                landing_allowed[self.space.component_of(current)] = 0
+                label = self.space.component_of(current)
+                if label != goal_label:
+                    landing_allowed[label] = 0
                 ground = query.account(self.space.ground(
                     current, goal_node, search.GROUND_PATENT, settings.takeoff_threshold,
                     direct_cells, takeoff_allowed, math.inf, query.remaining_nodes,
@@ -367,9 +372,9 @@ class Improvement:
 
     1. start and goal in one ground component: the shortest drive (ground-only A*, pruned
        at the length whose cheapest drive would already cost the plan's energy);
-    2. for every flight between two drives: the shortest hop along its ground track, from
-       the last cell of the take-off's component it passes over to the first cell of the
-       landing's component after it, with the drives before and after re-planned to it
+    2. for every flight that takes off and lands: the shortest hop along its ground track,
+       from the last cell of the take-off's component it passes over to the first cell of
+       the landing's component after it, with the drives before and after re-planned to it
        (the patent takes off where the ground search got stuck, which may be well before
        the river or block it must cross, and lands where the landing stage pulls it down).
 
@@ -431,22 +436,30 @@ class Improvement:
         driven = self.drive(planner.node_of(tuple(first)), planner.node_of(tuple(last)), energy)
         if driven is not None and self.energy_j([driven]) < energy:
             return [driven]
-        index = 1
-        while index < len(pieces) - 1 and time.perf_counter() < self.deadline_s:
-            before, flight, after = pieces[index - 1: index + 2]
-            if flight.mode == "fly" and before.mode == "drive" and after.mode == "drive":
-                shorter = self.shorter_hop(before, flight, after)
+        index = 0
+        while index < len(pieces) and time.perf_counter() < self.deadline_s:
+            flight = pieces[index]
+            if flight.mode == "fly" and flight.cells[0, 2] == 0 == flight.cells[-1, 2]:
+                # The drives next to the flight are replaced too (re-planned to the new hop).
+                first = index - 1 if index > 0 and pieces[index - 1].mode == "drive" else index
+                last = index + 1 if index + 1 < len(pieces) and pieces[
+                    index + 1].mode == "drive" else index
+                shorter = self.shorter_hop(pieces[first].cells[0], flight, pieces[last].cells[-1])
                 if shorter is not None:
-                    candidate = pieces[: index - 1] + shorter + pieces[index + 2:]
+                    candidate = pieces[:first] + shorter + pieces[last + 1:]
                     candidate_energy = self.energy_j(candidate)
                     if candidate_energy < energy:
                         pieces, energy = candidate, candidate_energy
+                        index = first + 1
             index += 1
         return pieces
 
-    def shorter_hop(self, before: Piece, flight: Piece, after: Piece) -> list[Piece] | None:
-        """Drive, hop, drive replacing ``before``, ``flight``, ``after`` (see the class
-        docstring); None if the track offers no shorter hop or a sub-search fails."""
+    def shorter_hop(
+        self, begin: np.ndarray, flight: Piece, end: np.ndarray
+    ) -> list[Piece] | None:
+        """Drive from ``begin``, hop, drive to ``end`` (ground cells) replacing ``flight`` and
+        the drives next to it (see the class docstring); None if the track offers no
+        shorter hop or a sub-search fails."""
         planner = self.planner
         _, ny, _ = planner.grid.shape
         columns = flight.cells[:, 0] * ny + flight.cells[:, 1]
@@ -464,10 +477,10 @@ class Improvement:
             return None
         takeoff = planner.node_of((*flight.cells[takeoff_index, :2], 0))
         landing = planner.node_of((*flight.cells[landing_index, :2], 0))
-        to_takeoff = self.drive(planner.node_of(tuple(before.cells[0])), takeoff, math.inf)
+        to_takeoff = self.drive(planner.node_of(tuple(begin)), takeoff, math.inf)
         hop = self.hop(takeoff, landing) if to_takeoff is not None else None
         from_landing = (
-            self.drive(landing, planner.node_of(tuple(after.cells[-1])), math.inf)
+            self.drive(landing, planner.node_of(tuple(end)), math.inf)
             if hop is not None else None
         )
         if to_takeoff is None or hop is None or from_landing is None:
