@@ -23,10 +23,13 @@ reuse its arrays; ``plan`` is the one-shot form. The alternation (design §6):
 - an empty ground open list without a take-off point, or no flight left, is
   ``unreachable``; the distance of s3 is the 3D Euclidean distance to the goal.
 
-After the patent's search, an anytime improvement (``improvement_time_s``): when start and
-goal share a ground component, a ground-only A* bounded by the patent plan's energy; the
-cheaper plan is returned. Driving costs about 1/100 of flying per metre for this vehicle, so a
-drive around a block beats a hop over it unless the detour is kilometres long.
+With ``improvement_time_s`` > 0 (the default), energy decides (see ``docs/decision.md``):
+
+- start and goal in one ground component: the shortest drive (ground-only A*) first; if it
+  costs less than a take-off and a landing alone, no plan that flies can beat it and it is
+  the answer (driving costs about 1/100 of flying per metre for this vehicle, so a drive
+  round a block beats a hop over it unless the detour is kilometres long);
+- otherwise the patent's search, then the anytime ``Improvement`` of its plan.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
+from landlib.energy import landing_estimate, takeoff_estimate
 from landlib.world import Grid, rasterise
 from schemas.base import Vector3
 from schemas.planning import PathLength, PlanRequest, PlanResult, Segment
@@ -284,19 +288,24 @@ class HybridPlanner(GridPlanner):
         query: Query,
         config: DecisionConfig,
     ) -> list[Piece]:
+        if config.search.improvement_time_s <= 0.0:
+            return self.patent_search(start, goal, query, config)
+        # Every plan that flies from the ground to the ground pays a take-off and a landing:
+        # a drive cheaper than those two phases beats whatever the patent's search returns.
+        phases_j = takeoff_estimate(self.vehicle).energy_j + landing_estimate(
+            self.vehicle).energy_j
+        shortest = Improvement(self, query, config, query.deadline_s)
+        start_node, goal_node = self.node_of(start), self.node_of(goal)
+        driven = shortest.drive(start_node, goal_node, phases_j)
+        if driven is not None and shortest.energy_j([driven]) < phases_j:
+            return [driven]
         try:
             pieces = self.patent_search(start, goal, query, config)
         except PlanError:
-            if config.search.improvement_time_s <= 0.0:
-                raise
-            driven = Improvement(self, query, config).drive(
-                self.node_of(start), self.node_of(goal), math.inf
-            )
+            driven = driven or shortest.drive(start_node, goal_node, math.inf)
             if driven is None:
                 raise
             return [driven]
-        if config.search.improvement_time_s <= 0.0:
-            return pieces
         return Improvement(self, query, config).improve(pieces)
 
     def patent_search(
@@ -381,11 +390,18 @@ class Improvement:
     Each sub-search gets the time left; one that runs out leaves the plan as it is.
     """
 
-    def __init__(self, planner: HybridPlanner, query: Query, config: DecisionConfig) -> None:
+    def __init__(
+        self,
+        planner: HybridPlanner,
+        query: Query,
+        config: DecisionConfig,
+        deadline_s: float | None = None,
+    ) -> None:
+        """Improve within ``improvement_time_s`` from now, or until ``deadline_s``."""
         self.planner = planner
         self.query = query
         self.config = config
-        self.deadline_s = min(
+        self.deadline_s = deadline_s if deadline_s is not None else min(
             query.deadline_s, time.perf_counter() + config.search.improvement_time_s
         )
 
