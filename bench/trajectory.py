@@ -117,7 +117,7 @@ def indices_for(  # type: ignore[no-untyped-def]
 ) -> MotionIndices:
     """Decision's hybrid plan as round-0 motion indices; with ``cruise_fraction``, its
     segments' speed limits are that fraction of the vehicle's."""
-    result = plan(world, PlanRequest(start_m=start, goal_m=goal), DecisionConfig())
+    result = plan(world, PlanRequest(start_m=start, goal_m=goal), DecisionConfig(), vehicle)
     segments = result.segments
     if cruise_fraction is not None:
         limits = {
