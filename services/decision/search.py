@@ -668,6 +668,8 @@ class SearchSpace:
         """
         self._check(start, goal)
         nx, ny, nz = self.shape
+        if takeoff_allowed.shape != (nx * ny,):
+            raise ValueError("takeoff_allowed needs one flag per ground cell")
         # Fixed argument types: the signatures compiled by warm_up, never a new compilation.
         arguments = (self.drivable, takeoff_allowed, nx, ny, nz, int(start), int(goal),
                      int(goal) % nz, float(direct_cells), int(kind), int(threshold),

@@ -211,3 +211,18 @@ def test_climb_bias_lifts_the_flight_above_the_minimum_in_the_climb_stage(
     result = HybridPlanner(grid, config, VEHICLE).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
     (flight,) = [segment for segment in result.segments if segment.mode == "fly"]
     assert max(point[2] for point in flight.points_m) == cruise_m
+
+
+def test_search_space_refuses_node_indices_outside_the_grid() -> None:
+    from services.decision import search
+
+    grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
+    planner = HybridPlanner(grid, CONFIG, VEHICLE)
+    space, inside = planner.space, planner.node_of((3, 5, 0))
+    flags = planner.takeoff_cells
+    for node in (-1, grid.shape[0] * grid.shape[1] * grid.shape[2]):
+        with pytest.raises(ValueError, match="outside the grid"):
+            space.ground(node, inside, search.GROUND_PATENT, 10, 1.0, flags, np.inf, 100, np.inf)
+        with pytest.raises(ValueError, match="outside the grid"):
+            space.air(inside, node, search.AIR_PLAIN, 3, 11, 0.0, 0.0, 0.0,
+                      np.ones(space.component_count + 1, np.uint8), 100, np.inf)
