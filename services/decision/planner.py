@@ -409,9 +409,13 @@ class Improvement:
         """The plan's energy (J) under the shared model."""
         return sum(cost.energy_j for cost in self.planner.piece_costs(pieces, self.config))
 
-    def drive(self, start: int, goal: int, energy_j: float) -> Piece | None:
+    def drive(
+        self, start: int, goal: int, energy_j: float, greedy: bool = False
+    ) -> Piece | None:
         """The shortest drive from ``start`` to ``goal`` (flat ground nodes), if one costs
-        less than ``energy_j`` and is found in time."""
+        less than ``energy_j`` and is found in time; ``greedy``: s2's Manhattan search
+        without its take-off decision instead (a few per cent longer, far fewer expansions:
+        for drives next to a hop, where a metre driven costs 1/100 of one flown)."""
         planner = self.planner
         space = planner.space
         nz = planner.grid.shape[2]
@@ -424,9 +428,12 @@ class Improvement:
         bound_cells = drive_length_bound_m(planner.vehicle, speeds, energy_j) / (
             planner.grid.resolution_m
         )
-        outcome = space.ground(start, goal, search.GROUND_SHORTEST, 0, 0.0,
-                               planner.takeoff_cells, bound_cells, self.query.remaining_nodes,
-                               self.deadline_s, chunk_expansions=4096)
+        kind, threshold = (
+            (search.GROUND_PATENT, 10_000_000) if greedy else (search.GROUND_SHORTEST, 0)
+        )
+        outcome = space.ground(start, goal, kind, threshold, 0.0, planner.takeoff_cells,
+                               bound_cells, self.query.remaining_nodes, self.deadline_s,
+                               chunk_expansions=4096)
         self.query.expanded += outcome.expanded
         if outcome.status != search.FOUND:
             return None
@@ -493,10 +500,10 @@ class Improvement:
             return None
         takeoff = planner.node_of((*flight.cells[takeoff_index, :2], 0))
         landing = planner.node_of((*flight.cells[landing_index, :2], 0))
-        to_takeoff = self.drive(planner.node_of(tuple(begin)), takeoff, math.inf)
+        to_takeoff = self.drive(planner.node_of(tuple(begin)), takeoff, math.inf, greedy=True)
         hop = self.hop(takeoff, landing) if to_takeoff is not None else None
         from_landing = (
-            self.drive(landing, planner.node_of(tuple(end)), math.inf)
+            self.drive(landing, planner.node_of(tuple(end)), math.inf, greedy=True)
             if hop is not None else None
         )
         if to_takeoff is None or hop is None or from_landing is None:
