@@ -26,8 +26,9 @@ from __future__ import annotations
 import math
 import time
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar, cast
 
 import numpy as np
 
@@ -35,7 +36,8 @@ from landlib.frames import wrap_angle
 from landlib.world import Grid
 from schemas.planning import MotionIndices, Segment
 from schemas.vehicle_description import VehicleDescription
-from services.trajectory.casadi_adapter import AxisBounds, SolverCache, SolverFailure
+from services.trajectory.aliases import BoolArray, FloatArray, IndexArray, StateCheck
+from services.trajectory.casadi_adapter import AxisBounds, JerkSmoother, SolverCache, SolverFailure
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.occupancy import (
     Clearance,
@@ -48,6 +50,7 @@ from services.trajectory.occupancy import (
     ground_validity,
 )
 from services.trajectory.ompl_adapter import (
+    Bounds,
     PlannerCall,
     PlannerTimeout,
     plan_drive_path,
@@ -58,6 +61,8 @@ AIRBORNE_HEIGHT_M = 0.5
 """A fly segment starting (ending) above this height starts (ends) without a vertical phase."""
 VERTICAL_PHASE_TOLERANCE_M = 0.05
 """How far below the vertical phases' top a flight's knots may be while it moves sideways."""
+
+_Made = TypeVar("_Made")
 
 
 @dataclass(frozen=True)
@@ -121,14 +126,14 @@ class Candidate:
     """A time-parametrised candidate: arrays over samples (SI units, world frame)."""
 
     variant: Variant
-    time_s: np.ndarray
-    position_m: np.ndarray
-    velocity_m_s: np.ndarray
-    yaw_rad: np.ndarray
-    is_air: np.ndarray
-    segment_index: np.ndarray
+    time_s: FloatArray
+    position_m: FloatArray
+    velocity_m_s: FloatArray
+    yaw_rad: FloatArray
+    is_air: BoolArray
+    segment_index: IndexArray
     planning_time_s: float
-    geometric_paths: list[np.ndarray] = field(default_factory=list)
+    geometric_paths: list[FloatArray] = field(default_factory=list)
     """The planners' raw paths (for plots)."""
 
 
@@ -152,10 +157,14 @@ class RequestMemo:
     """
 
     def __init__(self) -> None:
-        self._entries: dict[tuple, object] = {}
+        self._entries: dict[tuple[object, ...], object] = {}
 
-    def get(self, key: tuple, make):  # type: ignore[no-untyped-def]
-        """The value under ``key``, made by ``make()`` the first time (failures too)."""
+    def get(self, key: tuple[object, ...], make: Callable[[], _Made]) -> _Made:
+        """The value under ``key``, made by ``make()`` the first time (failures too).
+
+        A key's first word names what it holds, so every ``get`` with that key makes the same
+        type.
+        """
         if key not in self._entries:
             try:
                 self._entries[key] = make()
@@ -164,17 +173,17 @@ class RequestMemo:
         value = self._entries[key]
         if isinstance(value, CandidateFailure):
             raise value
-        return value
+        return cast(_Made, value)
 
 
 @dataclass
 class _Phase:
     """One time-parametrised piece; samples start at local time 0."""
 
-    time_s: np.ndarray
-    position_m: np.ndarray
-    velocity_m_s: np.ndarray
-    yaw_rad: np.ndarray
+    time_s: FloatArray
+    position_m: FloatArray
+    velocity_m_s: FloatArray
+    yaw_rad: FloatArray
     is_air: bool
     segment_index: int
 
@@ -189,7 +198,7 @@ def build_candidate(
     velocity = np.array(indices.start_velocity_m_s, dtype=float)
     yaw = _initial_yaw(indices.segments[0], velocity)
     phases: list[_Phase] = []
-    paths: list[np.ndarray] = []
+    paths: list[FloatArray] = []
     segments = indices.segments
     for number, segment in enumerate(segments):
         following = segments[number + 1] if number + 1 < len(segments) else None
@@ -213,7 +222,7 @@ def build_candidate(
     return _concatenate(phases, variant, time.perf_counter() - started, paths)
 
 
-def _initial_yaw(segment: Segment, velocity: np.ndarray) -> float:
+def _initial_yaw(segment: Segment, velocity: FloatArray) -> float:
     """Heading (rad) at the start: along the start velocity, else along the first points."""
     if math.hypot(velocity[0], velocity[1]) > 0.1:
         return math.atan2(velocity[1], velocity[0])
@@ -239,7 +248,7 @@ def _heading_along(
 # --- drive ---------------------------------------------------------------------------------
 
 
-def _pose_key(position: np.ndarray, yaw: float) -> tuple[float, ...]:
+def _pose_key(position: FloatArray, yaw: float) -> tuple[float, ...]:
     """A pose rounded for memo keys (mm, 0.1 mrad)."""
     return (
         round(float(position[0]), 3),
@@ -249,7 +258,17 @@ def _pose_key(position: np.ndarray, yaw: float) -> tuple[float, ...]:
     )
 
 
-def _drive(number, segment, following, position, velocity, yaw, variant, context, memo):
+def _drive(
+    number: int,
+    segment: Segment,
+    following: Segment | None,
+    position: FloatArray,
+    velocity: FloatArray,
+    yaw: float,
+    variant: Variant,
+    context: Context,
+    memo: RequestMemo,
+) -> tuple[list[_Phase], FloatArray | None]:
     """The drive phase of one segment (or none when already at its end) and its path."""
     key = (
         "drive",
@@ -290,7 +309,16 @@ def _planner_call(
     )
 
 
-def _plan_drive(number, segment, following, position, yaw, variant, context, memo):
+def _plan_drive(
+    number: int,
+    segment: Segment,
+    following: Segment | None,
+    position: FloatArray,
+    yaw: float,
+    variant: Variant,
+    context: Context,
+    memo: RequestMemo,
+) -> FloatArray | None:
     """The Dubins path of a drive segment (None when already at its end)."""
     settings = context.settings
     offsets, disc_radius = body_discs(context.vehicle.body.length_m, context.vehicle.body.width_m)
@@ -329,7 +357,13 @@ def _plan_drive(number, segment, following, position, yaw, variant, context, mem
         raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
 
 
-def _drive_goal(segment, following, is_valid, label, variant) -> tuple[float, float, float]:
+def _drive_goal(
+    segment: Segment,
+    following: Segment | None,
+    is_valid: StateCheck,
+    label: str,
+    variant: Variant,
+) -> tuple[float, float, float]:
     """The segment's end pose; a take-off point without room moves back along the path."""
     points = [tuple(point) for point in segment.points_m]
     heading = _heading_along(points, from_end=True)
@@ -349,7 +383,7 @@ def _drive_goal(segment, following, is_valid, label, variant) -> tuple[float, fl
     )
 
 
-def _mask_bounds(mask: PointMask, two_dimensional: bool):
+def _mask_bounds(mask: PointMask, two_dimensional: bool) -> Bounds:
     """The crop of ``mask`` in metres: the planner's state-space bounds."""
     low = [cell * mask.resolution_m for cell in mask.origin_cell]
     high = [
@@ -361,13 +395,13 @@ def _mask_bounds(mask: PointMask, two_dimensional: bool):
     return (tuple(low), tuple(high))
 
 
-def _arc_length(points: np.ndarray) -> np.ndarray:
+def _arc_length(points: FloatArray) -> FloatArray:
     """Cumulative length (m) along a polyline, starting at 0."""
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def _smooth_drive_path(path: np.ndarray, step_m: float, window_m: float) -> np.ndarray:
+def _smooth_drive_path(path: FloatArray, step_m: float, window_m: float) -> FloatArray:
     """Resample at ``step_m`` and spread every curvature change over ``window_m``; end where
     ``path`` ends.
 
@@ -397,7 +431,7 @@ def _smooth_drive_path(path: np.ndarray, step_m: float, window_m: float) -> np.n
     return _close_end(np.column_stack([x, y, smoothed_yaw]), path[-1, :2])
 
 
-def _close_end(smooth: np.ndarray, end_m: np.ndarray) -> np.ndarray:
+def _close_end(smooth: FloatArray, end_m: FloatArray) -> FloatArray:
     """``smooth`` (x, y, yaw) bent so that it ends at ``end_m``.
 
     The miss is added in proportion to the smoothstep ``3u² - 2u³`` of the fraction ``u`` of
@@ -419,7 +453,14 @@ def _close_end(smooth: np.ndarray, end_m: np.ndarray) -> np.ndarray:
     return np.column_stack([positions, heading])
 
 
-def _time_parametrise_drive(path, segment, start_speed, variant, context, number) -> _Phase:
+def _time_parametrise_drive(
+    path: FloatArray,
+    segment: Segment,
+    start_speed: float,
+    variant: Variant,
+    context: Context,
+    number: int,
+) -> _Phase:
     """Smooth the planner's Dubins path and drive it in minimum time."""
     settings = context.settings
     vehicle = context.vehicle
@@ -436,7 +477,9 @@ def _time_parametrise_drive(path, segment, start_speed, variant, context, number
     return _drive_along(smooth, speed_limit, start_speed, context, number)
 
 
-def _drive_along(smooth, speed_limit, start_speed, context, number) -> _Phase:
+def _drive_along(
+    smooth: FloatArray, speed_limit: float, start_speed: float, context: Context, number: int
+) -> _Phase:
     """The minimum-time drive along a dense path (x, y, unwrapped yaw), stopping at its end."""
     settings = context.settings
     ground = context.vehicle.ground
@@ -476,7 +519,9 @@ def _drive_along(smooth, speed_limit, start_speed, context, number) -> _Phase:
     return _Phase(times, positions, velocities, headings, False, number)
 
 
-def _drive_caps(smooth: np.ndarray, arc: np.ndarray, speed_limit: float, context: Context):
+def _drive_caps(
+    smooth: FloatArray, arc: FloatArray, speed_limit: float, context: Context
+) -> FloatArray:
     """Speed cap (m/s) at each dense path point: speed, lateral acceleration, steering rate."""
     settings = context.settings
     ground = context.vehicle.ground
@@ -495,7 +540,7 @@ def _drive_caps(smooth: np.ndarray, arc: np.ndarray, speed_limit: float, context
     return caps
 
 
-def _profile_times(arcs: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+def _profile_times(arcs: FloatArray, speeds: FloatArray) -> FloatArray:
     """Time at each profile point, constant acceleration between points."""
     steps = np.diff(arcs)
     mean = 0.5 * (speeds[1:] + speeds[:-1])
@@ -508,7 +553,9 @@ def _profile_times(arcs: np.ndarray, speeds: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(durations)])
 
 
-def _sample_profile(arcs, speeds, dt_s):
+def _sample_profile(
+    arcs: FloatArray, speeds: FloatArray, dt_s: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Arc length and speed at uniform times (step at most ``dt_s``) along a speed profile."""
     times_at_points = _profile_times(arcs, speeds)
     total = float(times_at_points[-1])
@@ -526,7 +573,17 @@ def _sample_profile(arcs, speeds, dt_s):
 # --- fly -----------------------------------------------------------------------------------
 
 
-def _fly(number, segment, following, position, velocity, yaw, variant, context, memo):
+def _fly(
+    number: int,
+    segment: Segment,
+    following: Segment | None,
+    position: FloatArray,
+    velocity: FloatArray,
+    yaw: float,
+    variant: Variant,
+    context: Context,
+    memo: RequestMemo,
+) -> tuple[list[_Phase], FloatArray]:
     """The flight phase of one segment and its planner path."""
     key = ("fly", number, variant.fly_planner, variant.extra_clearance_m, _pose_key(position, yaw))
     cruise, path, is_takeoff, is_landing = memo.get(
@@ -541,7 +598,15 @@ def _fly(number, segment, following, position, velocity, yaw, variant, context, 
     return [phase], cruise
 
 
-def _plan_fly(number, segment, following, position, variant, context, memo):
+def _plan_fly(
+    number: int,
+    segment: Segment,
+    following: Segment | None,
+    position: FloatArray,
+    variant: Variant,
+    context: Context,
+    memo: RequestMemo,
+) -> tuple[FloatArray, FloatArray, bool, bool]:
     """The flight's geometry: the OMPL cruise path and the whole path with vertical phases."""
     settings = context.settings
     air = context.vehicle.air
@@ -549,8 +614,8 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
     half_height = 0.5 * context.vehicle.body.height_m
     sphere = body_sphere_radius_m(context.vehicle)
     end = np.array(segment.points_m[-1], dtype=float)
-    is_takeoff = position[2] < AIRBORNE_HEIGHT_M
-    is_landing = end[2] < AIRBORNE_HEIGHT_M
+    is_takeoff = bool(position[2] < AIRBORNE_HEIGHT_M)
+    is_landing = bool(end[2] < AIRBORNE_HEIGHT_M)
     if is_landing:
         end = _landing_point(end, following, variant, context, label)
     # Above its vertical phase the climb still has to stop (and the descent has to start), so
@@ -604,7 +669,9 @@ def _plan_fly(number, segment, following, position, variant, context, memo):
     return cruise, np.concatenate(pieces), is_takeoff, is_landing
 
 
-def _landing_point(end, following, variant, context, label) -> np.ndarray:
+def _landing_point(
+    end: FloatArray, following: Segment | None, variant: Variant, context: Context, label: str
+) -> FloatArray:
     """The landing point; one without room for the car moves on along the next drive."""
     settings = context.settings
     offsets, disc_radius = body_discs(context.vehicle.body.length_m, context.vehicle.body.width_m)
@@ -630,7 +697,15 @@ def _landing_point(end, following, variant, context, label) -> np.ndarray:
     )
 
 
-def _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing, speed_limit, context):
+def _flight_caps(
+    path: FloatArray,
+    grid: FloatArray,
+    arc: FloatArray,
+    is_vertical_takeoff: BoolArray,
+    is_vertical_landing: BoolArray,
+    speed_limit: float,
+    context: Context,
+) -> tuple[FloatArray, FloatArray]:
     """Speed cap (m/s) at each arc length of the flight path from direction and curvature."""
     air = context.vehicle.air
     margin = context.settings.timing.limit_margin
@@ -654,7 +729,9 @@ def _flight_caps(path, grid, arc, is_vertical_takeoff, is_vertical_landing, spee
     return caps * margin, points
 
 
-def _path_acceleration(path, grid, arc, context) -> np.ndarray:
+def _path_acceleration(
+    path: FloatArray, grid: FloatArray, arc: FloatArray, context: Context
+) -> FloatArray:
     """Acceleration (m/s²) along the flight path on each interval of ``grid``: as much as
     keeps both its horizontal and its vertical component within the vehicle's limits."""
     air = context.vehicle.air
@@ -670,16 +747,16 @@ def _path_acceleration(path, grid, arc, context) -> np.ndarray:
 
 
 def _time_parametrise_flight(
-    path,
-    is_takeoff,
-    is_landing,
-    start,
-    start_velocity,
-    start_yaw,
-    segment,
-    variant,
-    context,
-    number,
+    path: FloatArray,
+    is_takeoff: bool,
+    is_landing: bool,
+    start: FloatArray,
+    start_velocity: FloatArray,
+    start_yaw: float,
+    segment: Segment,
+    variant: Variant,
+    context: Context,
+    number: int,
 ) -> _Phase:
     """Minimum-time reference along the flight path, then the jerk-limited QP."""
     settings = context.settings
@@ -749,7 +826,7 @@ def _time_parametrise_flight(
     return _sample_flight(jerks, step, start, start_velocity, rotation, start_yaw, number, context)
 
 
-def _axis_share(reference_rates: np.ndarray, limit: float) -> tuple[float, float]:
+def _axis_share(reference_rates: FloatArray, limit: float) -> tuple[float, float]:
     """Split a horizontal norm limit between the track axes by what the reference needs."""
     need = np.maximum(np.abs(reference_rates).max(axis=0), 0.1 * limit)
     share = need / np.linalg.norm(need)
@@ -757,17 +834,17 @@ def _axis_share(reference_rates: np.ndarray, limit: float) -> tuple[float, float
 
 
 def _solve_axes(
-    smoother,
-    step,
-    start,
-    start_velocity,
-    reference,
-    rotation,
-    in_takeoff,
-    in_landing,
-    speed_limit,
-    context,
-) -> np.ndarray:
+    smoother: JerkSmoother,
+    step: float,
+    start: FloatArray,
+    start_velocity: FloatArray,
+    reference: FloatArray,
+    rotation: FloatArray,
+    in_takeoff: BoolArray,
+    in_landing: BoolArray,
+    speed_limit: float,
+    context: Context,
+) -> FloatArray:
     """Jerks (3 × knots, track frame) of the flight; vertical phases hold x and y still.
 
     ``speed_limit`` (m/s) is the horizontal one: the segment's, scaled by the variant.
@@ -849,7 +926,14 @@ def _solve_axes(
 
 
 def _sample_flight(
-    jerks, step, start, start_velocity, rotation, start_yaw, number, context
+    jerks: FloatArray,
+    step: float,
+    start: FloatArray,
+    start_velocity: FloatArray,
+    rotation: FloatArray,
+    start_yaw: float,
+    number: int,
+    context: Context,
 ) -> _Phase:
     """Samples (step at most ``sample_dt_s``) of the QP's piecewise-cubic motion."""
     settings = context.settings
@@ -882,7 +966,9 @@ def _sample_flight(
     return _Phase(times, positions, velocities, yaws, True, number)
 
 
-def _follow_heading(times, velocities, start_yaw, yaw_rate) -> np.ndarray:
+def _follow_heading(
+    times: FloatArray, velocities: FloatArray, start_yaw: float, yaw_rate: float
+) -> FloatArray:
     """Yaw that turns toward the horizontal velocity at most at ``yaw_rate`` (rad/s)."""
     yaws = np.empty(len(times))
     current = start_yaw
@@ -898,7 +984,7 @@ def _follow_heading(times, velocities, start_yaw, yaw_rate) -> np.ndarray:
 
 
 def _concatenate(
-    phases: list[_Phase], variant: Variant, planning_time_s: float, paths: list[np.ndarray]
+    phases: list[_Phase], variant: Variant, planning_time_s: float, paths: list[FloatArray]
 ) -> Candidate:
     """Join the phases into one candidate (time offsets, joint samples kept once)."""
     times, positions, velocities, yaws, is_air, segment_indices = [], [], [], [], [], []
@@ -962,7 +1048,9 @@ def baseline_candidate(indices: MotionIndices, context: Context) -> Candidate:
     return _concatenate(phases, variant, time.perf_counter() - started, [])
 
 
-def _fly_polyline(points, segment, context, number, start_yaw) -> _Phase:
+def _fly_polyline(
+    points: FloatArray, segment: Segment, context: Context, number: int, start_yaw: float
+) -> _Phase:
     """The minimum-time flight along a polyline (speed and acceleration limits only)."""
     settings = context.settings
     air = context.vehicle.air

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import casadi
 import numpy as np
 
+from services.trajectory.aliases import FloatArray
+
 HIGHS_TIME_LIMIT_S = 0.02
 """Wall-clock limit of the fallback QP solve (s); a normal solve takes about 12 ms."""
 
@@ -51,12 +53,12 @@ class SpeedProfileSolver:
     def solve(
         self,
         step_m: float,
-        speed_cap_m_s: np.ndarray,
-        acceleration_m_s2: float | np.ndarray,
-        deceleration_m_s2: float | np.ndarray,
+        speed_cap_m_s: FloatArray,
+        acceleration_m_s2: float | FloatArray,
+        deceleration_m_s2: float | FloatArray,
         start_speed_m_s: float,
         end_speed_m_s: float,
-    ) -> np.ndarray:
+    ) -> FloatArray:
         """Speeds (m/s) at the points, under the caps and acceleration limits (one for the
         whole path, or one per interval between points)."""
         intervals = (self.point_count - 1,)
@@ -90,14 +92,14 @@ class AxisBounds:
     knots: the latter are linearly dependent equalities that make the active-set solvers cycle.
     """
 
-    position_low: np.ndarray
-    position_high: np.ndarray
-    velocity_low: np.ndarray
-    velocity_high: np.ndarray
-    acceleration_low: np.ndarray
-    acceleration_high: np.ndarray
-    jerk_low: np.ndarray
-    jerk_high: np.ndarray
+    position_low: FloatArray
+    position_high: FloatArray
+    velocity_low: FloatArray
+    velocity_high: FloatArray
+    acceleration_low: FloatArray
+    acceleration_high: FloatArray
+    jerk_low: FloatArray
+    jerk_high: FloatArray
 
 
 class JerkSmoother:
@@ -136,7 +138,7 @@ class JerkSmoother:
             ),
         ]
 
-    def condensed(self, step_s: float, initial_state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def condensed(self, step_s: float, initial_state: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Matrices with ``states = offset + matrix @ jerks``, states stacked [p; v; a]."""
         count = self.knot_count
         h = step_s
@@ -159,12 +161,12 @@ class JerkSmoother:
     def solve(
         self,
         step_s: float,
-        initial_state: np.ndarray,
-        reference_m: np.ndarray,
+        initial_state: FloatArray,
+        reference_m: FloatArray,
         bounds: AxisBounds,
         tracking_weight: float,
         jerk_weight: float,
-    ) -> np.ndarray:
+    ) -> FloatArray:
         """The jerks (m/s³) of each interval; raise ``SolverFailure`` when infeasible."""
         count = self.knot_count
         offset, matrix = self.condensed(step_s, initial_state)

@@ -16,6 +16,7 @@ from landlib.energy import air_power_w, ground_power_w, hover_power_w
 from landlib.frames import wrap_angle
 from schemas.planning import MotionIndices
 from schemas.vehicle_description import VehicleDescription
+from services.trajectory.aliases import FloatArray
 from services.trajectory.candidates import AIRBORNE_HEIGHT_M, Candidate, Context
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.fcl_adapter import CollisionModel
@@ -137,7 +138,7 @@ def limit_violation(
     segment_limits = np.array([segment.speed_limit_m_s for segment in indices.segments])
     limit_at = segment_limits[candidate.segment_index]
     horizontal = np.hypot(velocity[:, 0], velocity[:, 1])
-    checks: list[tuple[str, np.ndarray, np.ndarray]] = []
+    checks: list[tuple[str, FloatArray, FloatArray]] = []
     on_ground = ~is_air
     checks.append(
         ("ground speed", horizontal * on_ground, np.minimum(limit_at, ground.max_speed_m_s))

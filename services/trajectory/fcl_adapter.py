@@ -14,8 +14,10 @@ from collections.abc import Iterable
 import fcl
 import numpy as np
 
+from services.trajectory.aliases import BoolArray
 
-def _column_runs(occupied: np.ndarray) -> list[tuple[int, int, int, int, int]]:
+
+def _column_runs(occupied: BoolArray) -> list[tuple[int, int, int, int, int]]:
     """Boxes ``(i, j_first, j_last, k_first, k_last)`` of vertical runs merged along y."""
     boxes = []
     nx, ny, _ = occupied.shape
@@ -41,7 +43,7 @@ class CollisionModel:
     """The static occupancy as FCL boxes plus the vehicle body (``length × width × height`` m)."""
 
     def __init__(
-        self, occupied: np.ndarray, resolution_m: float, body_size_m: tuple[float, float, float]
+        self, occupied: BoolArray, resolution_m: float, body_size_m: tuple[float, float, float]
     ) -> None:
         self.box_count = 0
         self._manager = fcl.DynamicAABBTreeCollisionManager()

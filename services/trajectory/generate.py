@@ -13,6 +13,7 @@ import hashlib
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import msgspec
 import numpy as np
@@ -239,7 +240,13 @@ def _common_segment(evaluations: list[Evaluation]) -> int | None:
 
 
 def _result(
-    verdict, trajectory, summaries, indices, started, reason, failed_segment: int | None = None
+    verdict: Literal["ok", "none"],
+    trajectory: Trajectory | None,
+    summaries: list[CandidateSummary],
+    indices: MotionIndices,
+    started: float,
+    reason: str,
+    failed_segment: int | None = None,
 ) -> TrajectoryResult:
     return TrajectoryResult(
         verdict=verdict,

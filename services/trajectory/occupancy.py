@@ -14,14 +14,19 @@ the obstacle's surface, good enough to steer the planners.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy import ndimage
 
 from landlib.world import Grid
 from schemas.vehicle_description import VehicleDescription
+from services.trajectory.aliases import BoolArray, FloatArray, StateCheck
+
+ClearanceMap = npt.NDArray[np.float32]
+"""Clearance (m) per cell, in single precision (a million cells per map)."""
 
 
 @dataclass(frozen=True)
@@ -33,8 +38,8 @@ class Clearance:
     """
 
     grid: Grid
-    ground: np.ndarray
-    air: np.ndarray
+    ground: ClearanceMap
+    air: ClearanceMap
 
 
 def compute_clearance(grid: Grid) -> Clearance:
@@ -49,7 +54,7 @@ def compute_clearance(grid: Grid) -> Clearance:
     )
 
 
-def _clearance_m(obstacle: np.ndarray, resolution: float) -> np.ndarray:
+def _clearance_m(obstacle: BoolArray, resolution: float) -> ClearanceMap:
     if not obstacle.any():
         return np.full(obstacle.shape, 1e6, dtype=np.float32)
     distance = ndimage.distance_transform_edt(~obstacle).astype(np.float32)
@@ -58,7 +63,7 @@ def _clearance_m(obstacle: np.ndarray, resolution: float) -> np.ndarray:
 
 def corridor_cells(
     grid: Grid, points_m: Sequence[Sequence[float]], half_width_m: float
-) -> tuple[slice, slice, np.ndarray]:
+) -> tuple[slice, slice, BoolArray]:
     """Cells within ``half_width_m`` (horizontally) of the polyline ``points_m``.
 
     Returns the x and y slices of the crop that holds the corridor and its boolean mask.
@@ -85,7 +90,7 @@ def corridor_cells(
     return xs, ys, distance <= half_width_m
 
 
-def densify(points: np.ndarray, step_m: float) -> np.ndarray:
+def densify(points: FloatArray, step_m: float) -> FloatArray:
     """The polyline through ``points`` resampled at ``step_m`` or finer."""
     pieces = [points[:1]]
     for start, end in zip(points[:-1], points[1:], strict=True):
@@ -104,7 +109,7 @@ class PointMask:
     shape: tuple[int, int, int]
     resolution_m: float
 
-    def point_check(self, z_offset_m: float = 0.0) -> Callable[[float, float, float], bool]:
+    def point_check(self, z_offset_m: float = 0.0) -> StateCheck:
         """``is_free(x, y, z)``: the cell of the point ``z_offset_m`` above is in and allowed.
 
         A closure over plain locals: OMPL calls it for every state it checks.
@@ -126,7 +131,9 @@ class PointMask:
         return is_free
 
 
-def make_point_mask(allowed: np.ndarray, origin_cell: tuple[int, int, int], resolution_m: float):
+def make_point_mask(
+    allowed: BoolArray, origin_cell: tuple[int, int, int], resolution_m: float
+) -> PointMask:
     """Pack a 3D boolean array (a crop starting at ``origin_cell``) into a ``PointMask``."""
     allowed3 = allowed if allowed.ndim == 3 else allowed[:, :, None]
     shape = (int(allowed3.shape[0]), int(allowed3.shape[1]), int(allowed3.shape[2]))
@@ -185,7 +192,7 @@ def body_sphere_radius_m(vehicle: VehicleDescription) -> float:
     return 0.5 * math.sqrt(body.length_m**2 + body.width_m**2 + body.height_m**2)
 
 
-def ground_validity(mask: PointMask, offsets_m: Sequence[float]) -> Callable[..., bool]:
+def ground_validity(mask: PointMask, offsets_m: Sequence[float]) -> StateCheck:
     """``is_valid(x, y, yaw)``: every body disc centre lies on an allowed cell of ``mask``."""
     inverse = 1.0 / mask.resolution_m
     origin_i, origin_j, _ = mask.origin_cell
@@ -207,7 +214,9 @@ def ground_validity(mask: PointMask, offsets_m: Sequence[float]) -> Callable[...
     return is_valid
 
 
-def sample_clearance(clearance_map: np.ndarray, resolution_m: float, points_m: np.ndarray):
+def sample_clearance(
+    clearance_map: ClearanceMap, resolution_m: float, points_m: FloatArray
+) -> FloatArray:
     """Clearance (m) at each of ``points_m`` (N×2 or N×3); 0 outside the map."""
     cells = np.floor(points_m / resolution_m + 1e-9).astype(int)
     shape = np.array(clearance_map.shape)

@@ -15,13 +15,15 @@ BKPIECE1) are the menu.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
+
+from services.trajectory.aliases import FloatArray, StateCheck
 
 # Planner chatter would flood the service log at 8 candidates per request; failures come back
 # as return values instead.
@@ -42,8 +44,19 @@ class PlannerTimeout(Exception):
 
 Bounds = tuple[tuple[float, ...], tuple[float, ...]]
 
+# OMPL's Python bindings have no type information mypy reads (no ``py.typed``), so its objects
+# are ``Any`` under the name of what they are.
+StateSpace = Any
+"""An ``ob.StateSpace`` (Dubins or R^n)."""
+State = Any
+"""An ``ob.State`` allocated by its state space."""
+SimpleSetup = Any
+"""An ``og.SimpleSetup``."""
+PathGeometric = Any
+"""An ``og.PathGeometric`` (valid while its setup lives)."""
 
-def _set_bounds(space, bounds: Bounds) -> None:
+
+def _set_bounds(space: StateSpace, bounds: Bounds) -> None:
     low, high = bounds
     real_bounds = ob.RealVectorBounds(len(low))
     for axis, (lower, upper) in enumerate(zip(low, high, strict=True)):
@@ -68,7 +81,9 @@ class PlannerCall:
     """OMPL's root seed (> 0) for this call: the same call gives the same path."""
 
 
-def _solve(setup, start, goal, bounds: Bounds, call: PlannerCall, what: str):
+def _solve(
+    setup: SimpleSetup, start: State, goal: State, bounds: Bounds, call: PlannerCall, what: str
+) -> PathGeometric:
     """The path from ``start`` to ``goal`` with states ``call.step_m`` apart (the caller
     reads its states while it holds the path: they belong to it).
 
@@ -99,7 +114,7 @@ def _solve(setup, start, goal, bounds: Bounds, call: PlannerCall, what: str):
     return path
 
 
-def _seeded_setup(space, call: PlannerCall):
+def _seeded_setup(space: StateSpace, call: PlannerCall) -> SimpleSetup:
     """A ``SimpleSetup`` on ``space`` after re-seeding OMPL's seed generator with ``call.seed``.
 
     Every random number generator OMPL creates from here on (simplifier, planner, samplers)
@@ -116,9 +131,9 @@ def plan_drive_path(
     goal: tuple[float, float, float],
     bounds: Bounds,
     turning_radius_m: float,
-    is_valid: Callable[[float, float, float], bool],
+    is_valid: StateCheck,
     call: PlannerCall,
-) -> np.ndarray:
+) -> FloatArray:
     """A Dubins path from ``start`` to ``goal`` poses (x m, y m, yaw rad) as an N×3 array."""
     space = ob.DubinsStateSpace(turning_radius_m)
     _set_bounds(space, bounds)
@@ -141,9 +156,9 @@ def plan_fly_path(
     start: tuple[float, float, float],
     goal: tuple[float, float, float],
     bounds: Bounds,
-    is_valid: Callable[[float, float, float], bool],
+    is_valid: StateCheck,
     call: PlannerCall,
-) -> np.ndarray:
+) -> FloatArray:
     """A path in R^3 from ``start`` to ``goal`` (m) as an N×3 array of points."""
     space = ob.RealVectorStateSpace(3)
     _set_bounds(space, bounds)
