@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -120,9 +121,13 @@ def test_up_status_second_up_kill_and_down(sim_stack: tuple[str, Path]) -> None:
 
 
 def test_up_fails_with_the_failing_services_log(tmp_path: Path) -> None:
+    # The sim profile as shipped, but perception's world file is missing: only it fails.
     config_dir = tmp_path / "profile"
-    config_dir.mkdir()
-    (config_dir / "perception.toml").write_text('world_file = "worlds/nowhere.json"\n')
+    shutil.copytree(ROOT / "deploy" / "profiles" / "sim", config_dir)
+    perception = config_dir / "perception.toml"
+    perception.write_text(
+        perception.read_text().replace("worlds/river.json", "worlds/nowhere.json")
+    )
     stack = tmp_path / "stack.toml"
     stack.write_text(
         (ROOT / "deploy" / "stack.toml")
