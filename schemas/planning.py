@@ -106,11 +106,38 @@ class CandidateSummary(Message):
 
 
 class Trajectory(Message):
-    """The chosen trajectory, published for control and returned by ``trajectory/generate``."""
+    """A time-parametrised trajectory: trajectory's winner, and what decision commits."""
 
     plan_id: Name
     samples: Annotated[list[TrajectorySample], msgspec.Meta(min_length=1)]
     stamp_s: Stamp
+
+
+LegIndex = Annotated[int, msgspec.Meta(ge=0, le=99)]
+"""A mission's leg: the index of the waypoint it goes to (a mission has at most 100)."""
+
+
+class CommittedTrajectory(Message):
+    """Decision's authorisation of a trajectory ([0057]): the one control is to follow.
+
+    Published by decision on ``decision/trajectory`` once trajectory has accepted a leg's
+    motion indices. ``mission_id`` and ``leg_index`` name the mission and its leg (the
+    trajectory's ``plan_id`` is ``<mission_id>.<leg_index>``); ``stamp_s`` is when decision
+    committed it (decision's clock, s). ``decision/committed`` returns the same message for
+    as long as decision stands behind it.
+    """
+
+    mission_id: Name
+    leg_index: LegIndex
+    trajectory: Trajectory
+    stamp_s: Stamp
+
+
+class CommitQuery(Message):
+    """A request to ``decision/committed``: decision's current commit for this mission's leg."""
+
+    mission_id: Name
+    leg_index: LegIndex
 
 
 class TrajectoryResult(Message):

@@ -12,6 +12,8 @@ from typing import Any
 
 from schemas.base import Message
 from schemas.planning import (
+    CommitQuery,
+    CommittedTrajectory,
     Mission,
     MissionReply,
     MotionIndices,
@@ -19,7 +21,6 @@ from schemas.planning import (
     PlanResult,
     Progress,
     TaskCommand,
-    Trajectory,
     TrajectoryResult,
 )
 from schemas.sensors import (
@@ -116,10 +117,12 @@ DECISION_PLAN = Query(_key("decision", "plan"), PlanRequest, PlanResult)
 DECISION_MISSION = Query(_key("decision", "mission"), Mission, MissionReply)
 DECISION_MOTION_INDICES = Topic(_key("decision", "motion_indices"), MotionIndices, 0.0)
 DECISION_TASK = Topic(_key("decision", "task"), TaskCommand, 0.0)
+# Decision's authorisation ([0057]): the only trajectory control follows, and its check.
+DECISION_TRAJECTORY = Topic(_key("decision", "trajectory"), CommittedTrajectory, 0.0)
+DECISION_COMMITTED = Query(_key("decision", "committed"), CommitQuery, CommittedTrajectory)
 
 # --- trajectory ----------------------------------------------------------------------------
 TRAJECTORY_GENERATE = Query(_key("trajectory", "generate"), MotionIndices, TrajectoryResult)
-TRAJECTORY_CHOSEN = Topic(_key("trajectory", "chosen"), Trajectory, 0.0)
 
 # --- control -------------------------------------------------------------------------------
 CONTROL_GROUND_COMMAND = Topic(_key("control", "ground_command"), GroundCommand, 50.0)

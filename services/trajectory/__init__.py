@@ -3,8 +3,8 @@
 Consumes ``MotionIndices`` (decision's segments, modes, speed limits, take-off and landing
 points) on the ``trajectory/generate`` query; produces a ``TrajectoryResult`` (the best
 time-parametrised trajectory of several kinodynamic candidates, or verdict "none" with every
-candidate's reason) and publishes the chosen ``Trajectory`` on ``trajectory/chosen`` for
-control.
+candidate's reason). It publishes nothing: decision authorises the winner and commits it
+for control on ``decision/trajectory`` ([0057]).
 
 Modules: ``config`` (limits, weights, budgets), ``ompl_adapter`` (geometric path planning),
 ``casadi_adapter`` (time parametrisation), ``fcl_adapter`` (collision), ``occupancy``

@@ -1,61 +1,73 @@
-"""``trajectory/generate`` over a real zenoh router: a winner replied and published, bad input
-refused with an error body, "none" verdicts replied (not errors)."""
+"""``trajectory/generate`` over a real zenoh router: a winner replied and nothing published
+(the query is pure), bad input refused with an error body, "none" verdicts replied (not
+errors)."""
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterator
 
 import msgspec
 import pytest
+import zenoh
 
 from runtime.bus import Bus, QueryFailed
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
-from schemas.planning import MotionIndices, Trajectory, TrajectoryResult
+from schemas.planning import MotionIndices, TrajectoryResult
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.generate import TrajectoryGenerator
 from services.trajectory.service import GenerateHandler
+from tests.conftest import wait_until
 from tests.unit.trajectory_support import drive_indices, hybrid_indices, passage_world, river_world
 from tests.vehicle_support import VEHICLE
 
+VEHICLE_KEYS = topics.KEY_PREFIX.format(vehicle_id="car1")
+MARKER_KEY = f"{VEHICLE_KEYS}/test/marker"
+"""Not a stack key: the test's own end-of-stream marker."""
+
 
 @pytest.fixture
-def buses(router_endpoint: str) -> Iterator[tuple[Bus, list[Trajectory], threading.Event]]:
+def buses(router_endpoint: str) -> Iterator[tuple[Bus, Bus, list[str]]]:
+    """The server's bus (the handler serving), the caller's bus, and the key of every
+    sample the caller sees under ``landair/car1/``."""
     config = BusConfig(connect=(router_endpoint,))
-    received: list[Trajectory] = []
-    arrived = threading.Event()
+    seen: list[str] = []
     with Bus.open(config, "car1", EventLogger("trajectory")) as server:
-        chosen = server.publisher(topics.TRAJECTORY_CHOSEN)
         handler = GenerateHandler(
-            TrajectoryGenerator(TrajectorySettings(), VEHICLE), river_world(), chosen.put
+            TrajectoryGenerator(TrajectorySettings(), VEHICLE), river_world()
         )
         server.serve(topics.TRAJECTORY_GENERATE, handler)
         with Bus.open(config, "car1", EventLogger("client")) as caller:
 
-            def on_trajectory(trajectory: Trajectory) -> None:
-                received.append(trajectory)
-                arrived.set()
+            def on_sample(sample: zenoh.Sample) -> None:
+                seen.append(str(sample.key_expr))
 
-            caller.subscribe(topics.TRAJECTORY_CHOSEN, on_trajectory)
-            yield caller, received, arrived
+            subscriber = caller.session.declare_subscriber(f"{VEHICLE_KEYS}/**", on_sample)
+            try:
+                yield server, caller, seen
+            finally:
+                subscriber.undeclare()
 
 
 def ask(client: Bus, indices: MotionIndices) -> TrajectoryResult:
     return client.request(topics.TRAJECTORY_GENERATE, indices, timeout_s=20.0)  # type: ignore[no-any-return]
 
 
-def test_winner_is_replied_and_published(buses) -> None:  # type: ignore[no-untyped-def]
-    client, received, arrived = buses
+def test_winner_is_replied_and_nothing_is_published(buses) -> None:  # type: ignore[no-untyped-def]
+    server, client, seen = buses
     result = ask(client, hybrid_indices())
-    assert result.verdict == "ok"
-    assert arrived.wait(5.0)
-    assert received[0] == result.trajectory
+    assert result.verdict == "ok" and result.trajectory is not None
+    # Samples of one session arrive in order: once the server's marker is in, anything the
+    # handler had published would be in too.
+    server.session.put(MARKER_KEY, b"end")
+    wait_until(lambda: MARKER_KEY in seen, 5.0, "the server's marker")
+    # (the router's heartbeat on router/status is the only other traffic)
+    assert [key for key in seen if not key.endswith("/status")] == [MARKER_KEY]
 
 
 def test_inline_world_replaces_the_map_and_none_is_a_reply(buses) -> None:  # type: ignore[no-untyped-def]
-    client, _, _ = buses
+    _, client, _ = buses
     closed = msgspec.to_builtins(passage_world(15.0, 15.0))
     result = ask(client, drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), world=closed))
     assert result.verdict == "none"
@@ -77,7 +89,7 @@ def test_inline_world_replaces_the_map_and_none_is_a_reply(buses) -> None:  # ty
     ],
 )
 def test_bad_input_is_refused_with_a_code(buses, indices: MotionIndices, code: str) -> None:  # type: ignore[no-untyped-def]
-    client, _, _ = buses
+    _, client, _ = buses
     with pytest.raises(QueryFailed) as failure:
         ask(client, indices)
     assert failure.value.code == code
