@@ -24,7 +24,7 @@ from runtime.config import BusConfig
 from runtime.deploy import Deployment, load_stack
 from runtime.logging import EventLogger
 from schemas import topics
-from schemas.planning import Trajectory
+from schemas.planning import CommittedTrajectory, Trajectory
 from schemas.vehicle import VehicleState
 from schemas.world import World, decode_world
 
@@ -42,7 +42,7 @@ def step(title: str) -> None:
 
 
 class Recorder:
-    """What the demo sees on the bus: the chosen trajectories and the vehicle's states."""
+    """What the demo sees on the bus: decision's committed trajectories and the states."""
 
     def __init__(self) -> None:
         self.trajectories: list[Trajectory] = []
@@ -50,9 +50,9 @@ class Recorder:
         self.lock = threading.Lock()
         self.first_state = threading.Event()
 
-    def on_trajectory(self, trajectory: Trajectory) -> None:
+    def on_commit(self, commit: CommittedTrajectory) -> None:
         with self.lock:
-            self.trajectories.append(trajectory)
+            self.trajectories.append(commit.trajectory)
 
     def on_state(self, state: VehicleState) -> None:
         with self.lock:
@@ -109,7 +109,7 @@ def run_mission(deployment: Deployment, recorder: Recorder) -> int:
         deployment.profile.vehicle_id,
         EventLogger("demo", "warning"),
     ) as bus:
-        bus.subscribe(topics.TRAJECTORY_CHOSEN, recorder.on_trajectory)
+        bus.subscribe(topics.DECISION_TRAJECTORY, recorder.on_commit)
         bus.subscribe(topics.PERCEPTION_STATE, recorder.on_state)
         # Declarations reach the router in order: once a state has arrived, the trajectory
         # subscription is in place too, and the mission's trajectory cannot be missed.
@@ -154,7 +154,7 @@ def main() -> int:
         print("demo: mission failed")
         return mission_code
     if not recorder.trajectories:
-        print("demo: the mission's trajectory was not seen on trajectory/chosen")
+        print("demo: the mission's trajectory was not seen on decision/trajectory")
         return 1
     draw_mission(decode_world(WORLD.read_bytes()), recorder, OUT / "mission.png")
     final = recorder.states[-1].position_m

@@ -61,14 +61,13 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "decision": ServiceInterface(
         "graph search, behaviour",
-        publishes=(topics.DECISION_MOTION_INDICES,),
+        publishes=(topics.DECISION_MOTION_INDICES, topics.DECISION_TRAJECTORY),
         subscribes=(topics.PERCEPTION_STATE, topics.CONTROL_PROGRESS, topics.DECISION_TASK),
-        serves=(topics.DECISION_PLAN, topics.DECISION_MISSION),
+        serves=(topics.DECISION_PLAN, topics.DECISION_MISSION, topics.DECISION_COMMITTED),
         queries=(topics.TRAJECTORY_GENERATE,),
     ),
     "trajectory": ServiceInterface(
         "OMPL, CasADi, FCL",
-        publishes=(topics.TRAJECTORY_CHOSEN,),
         serves=(topics.TRAJECTORY_GENERATE,),
     ),
     "control": ServiceInterface(
@@ -87,9 +86,11 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.BRIDGE_GROUND_STATE,
             topics.BRIDGE_FLIGHT_STATE,
             topics.RC_INPUT,
-            topics.TRAJECTORY_CHOSEN,
+            topics.DECISION_TRAJECTORY,
+            topics.DECISION_TASK,
             topics.CONTROL_MODE_REQUEST,
         ),
+        queries=(topics.DECISION_COMMITTED,),
     ),
     "vcu_bridge": ServiceInterface(
         "VCU over CAN",

@@ -134,11 +134,14 @@ class ControlConfig(ServiceConfig):
     ``state_source``: "perception" (``perception/state``, the default; the sim profile's
     perception relays ground truth there) or "simulation_truth" (``sim/truth`` directly,
     simulation only). ``ground_controller``: "mpc", or "pure_pursuit" (the baseline).
+    ``commit_check_timeout_s``: how long control waits for decision to confirm a commit
+    (``decision/committed``) before it ignores the commit (s).
     """
 
     state_source: Literal["perception", "simulation_truth"] = "perception"
     ground_controller: Literal["mpc", "pure_pursuit"] = "mpc"
     ground_rate_hz: Annotated[float, msgspec.Meta(ge=20.0, le=200.0)] = 50.0
+    commit_check_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 2.0
     mpc: GroundMpcSettings = msgspec.field(default_factory=GroundMpcSettings)
     pure_pursuit: PurePursuitSettings = msgspec.field(default_factory=PurePursuitSettings)
     air_tracking: AirSettings = msgspec.field(default_factory=AirSettings)

@@ -115,6 +115,13 @@ class Executor:
         if self.phase not in ("idle", "aborted"):
             self.phase = "idle"  # re-derived from the vehicle's situation at the next step
 
+    def clear_trajectory(self) -> None:
+        """Drop the trajectory (its mission ended): nothing to follow until the next one."""
+        self.reference = None
+        self._pending = None
+        self.transition = None
+        self.phase = "idle"
+
     @property
     def trajectory_end_s(self) -> float | None:
         """The current trajectory's last sample time on the sender's clock (s), or None."""

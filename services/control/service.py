@@ -2,17 +2,23 @@
 
 Callbacks (zenoh threads) only store the latest message with its receive time on control's
 clock; the rate loop does everything else, so the gate and execution run on one thread.
+Commits from ``decision/trajectory`` go through a checker thread first: it asks decision
+(``decision/committed``) whether it stands behind each one, and only a confirmed commit
+becomes the trajectory the loop follows (``authority``); the others are counted
+(``trajectories_ignored`` in the status counters) and logged.
 """
 
 from __future__ import annotations
 
+import queue
 import threading
 from dataclasses import dataclass
 from typing import Any
 
+from runtime.bus import QueryFailed
 from runtime.service import ServiceContext
 from schemas import topics
-from schemas.planning import Progress, Trajectory
+from schemas.planning import CommitQuery, CommittedTrajectory, Progress, TaskCommand, Trajectory
 from schemas.vehicle import (
     FlightAction,
     FlightCommand,
@@ -25,6 +31,7 @@ from schemas.vehicle import (
     RcInput,
     VehicleState,
 )
+from services.control.authority import MissionAuthority
 from services.control.config import ControlConfig
 from services.control.execution import ExecutionOutput, Executor
 from services.control.mode_gate import (
@@ -52,7 +59,11 @@ class Latest:
 
 
 class Inputs:
-    """Thread-safe store of the latest inputs and the queue of operator requests."""
+    """Thread-safe store of the latest inputs and the queue of operator requests.
+
+    ``trajectory`` is the trajectory of the active mission's accepted commit (None: none,
+    or the mission ended); ``authority`` decides which commits are accepted.
+    """
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
@@ -62,10 +73,17 @@ class Inputs:
         self.rc = Latest()
         self.trajectory: Trajectory | None = None
         self.requests: list[OperatorModeCommand] = []
+        self.authority = MissionAuthority()
 
     def keep(self, slot: Latest, message: Any, now_s: float) -> None:
         with self.lock:
             slot.message, slot.received_s = message, now_s
+
+    def end_mission(self) -> None:
+        """The active mission ended (terminate): its trajectory is no longer followed."""
+        with self.lock:
+            self.authority.end()
+            self.trajectory = None
 
 
 def main(context: ServiceContext[ControlConfig]) -> None:
@@ -77,9 +95,51 @@ def main(context: ServiceContext[ControlConfig]) -> None:
         topics.SIM_TRUTH if config.state_source == "simulation_truth" else topics.PERCEPTION_STATE
     )
 
-    def on_trajectory(trajectory: Trajectory) -> None:
+    commits: queue.Queue[tuple[CommittedTrajectory, int]] = queue.Queue()
+
+    def on_commit(commit: CommittedTrajectory) -> None:
         with inputs.lock:
-            inputs.trajectory = trajectory
+            generation = inputs.authority.generation
+        commits.put((commit, generation))
+
+    def on_task(command: TaskCommand) -> None:
+        if command.action == "terminate":
+            inputs.end_mission()
+
+    def check_commits() -> None:
+        while not context.stop_event.is_set():
+            try:
+                commit, generation = commits.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            check_commit(commit, generation)
+
+    def check_commit(commit: CommittedTrajectory, generation: int) -> None:
+        confirmed: CommittedTrajectory | None = None
+        refusal = ""
+        try:
+            confirmed = bus.request(
+                topics.DECISION_COMMITTED,
+                CommitQuery(mission_id=commit.mission_id, leg_index=commit.leg_index),
+                config.commit_check_timeout_s,
+            )
+        except QueryFailed as failure:
+            refusal = f"{failure.code}: {failure.detail}"
+        with inputs.lock:
+            verdict = inputs.authority.consider(commit, confirmed, refusal, generation)
+            if verdict.is_accepted:
+                inputs.trajectory = commit.trajectory
+        about = {
+            "mission_id": commit.mission_id,
+            "leg_index": commit.leg_index,
+            "plan_id": commit.trajectory.plan_id,
+            "reason": verdict.reason,
+        }
+        if verdict.is_accepted:
+            log.info("trajectory committed", **about)
+        else:
+            bus.count("trajectories_ignored")
+            log.warning("trajectory ignored", **about)
 
     def on_request(command: OperatorModeCommand) -> None:
         with inputs.lock:
@@ -93,12 +153,17 @@ def main(context: ServiceContext[ControlConfig]) -> None:
         topics.BRIDGE_FLIGHT_STATE, lambda m: inputs.keep(inputs.flight, m, clock.now_s())
     )
     bus.subscribe(topics.RC_INPUT, lambda m: inputs.keep(inputs.rc, m, clock.now_s()))
-    bus.subscribe(topics.TRAJECTORY_CHOSEN, on_trajectory)
+    bus.subscribe(topics.DECISION_TRAJECTORY, on_commit)
+    bus.subscribe(topics.DECISION_TASK, on_task)
     bus.subscribe(topics.CONTROL_MODE_REQUEST, on_request)
+    bus.count("trajectories_ignored", 0)  # in the status from the start: zero is news too
 
+    checker = threading.Thread(target=check_commits, name="commit-check", daemon=True)
+    checker.start()
     loop = ControlLoop(config, context)
     log.info("control up", state_topic=state_topic.key(config.vehicle_id))
     context.rate_loop(config.ground_rate_hz, lambda: loop.step(inputs))
+    checker.join(timeout=config.commit_check_timeout_s + 1.0)
 
 
 class ControlLoop:
@@ -155,6 +220,10 @@ class ControlLoop:
             rc_received_s = inputs.rc.received_s
             trajectory = inputs.trajectory
             requests, inputs.requests = inputs.requests, []
+        if trajectory is None and self.trajectory is not None:
+            self.trajectory = None
+            self.executor.clear_trajectory()
+            self.context.log.info("trajectory dropped: the mission ended")
         if trajectory is not None and trajectory is not self.trajectory:
             # A re-sent copy of the current trajectory must not restart its execution.
             is_new = trajectory != self.trajectory
@@ -184,6 +253,7 @@ class ControlLoop:
                 output = None
         if decision.terminate_task is not None:
             self.task_publisher.put(decision.terminate_task)
+            inputs.end_mission()
         is_airborne = bool(state and state.is_airborne)
         commands = route(
             decision,

@@ -3,8 +3,9 @@
 Consumes: plan requests on the queryable ``decision/plan`` (``schemas.planning.PlanRequest``,
 optionally with an inline world), trajectory verdicts and manual-takeover notices.
 Produces: plan results (``PlanResult``: drive/fly segments with take-off and landing points,
-length, energy, time, search statistics) and motion indices (``MotionIndices``) for the
-trajectory service.
+length, energy, time, search statistics), motion indices (``MotionIndices``) for the
+trajectory service, and the trajectories it authorises for control (``CommittedTrajectory``
+on ``decision/trajectory``, checked through ``decision/committed``).
 
 Pure core modules: ``search`` (compiled kernels), ``planner`` (the hybrid plan query),
 ``baselines``, ``energy``, ``config``, ``behaviour``; ``service`` is the only bus shell.

@@ -1,11 +1,13 @@
 """Missions: visit waypoints leg by leg, each leg the behaviour decision's task (claim 1).
 
 A leg is planned from where the vehicle is to its waypoint; the behaviour decision issues
-rounds of motion indices until trajectory accepts one (trajectory publishes the winner for
-control) or the rounds run out. The runner then waits until control reports the leg's
-trajectory driven to within ``arrival_tolerance_m`` and starts the next leg. A manual
-takeover (``TaskCommand`` "terminate") ends the mission; "replan" plans the current leg again
-from the vehicle's position.
+rounds of motion indices until trajectory accepts one or the rounds run out. Trajectory only
+answers; decision authorises the winner ([0057]): it commits it for control
+(``CommittedTrajectory``: mission id, leg, trajectory) and stands behind it (``committed``)
+until the next commit or the end of the task. The runner then waits until control reports
+the leg's trajectory driven to within ``arrival_tolerance_m`` and starts the next leg. A
+manual takeover (``TaskCommand`` "terminate") ends the mission and withdraws the commit;
+"replan" plans the current leg again from the vehicle's position and commits anew.
 
 Pure: planning, trajectory generation and publishing are collaborators passed in; the bus
 shell calls every method from one thread.
@@ -22,11 +24,14 @@ import msgspec
 
 from schemas.base import Vector3
 from schemas.planning import (
+    CommitQuery,
+    CommittedTrajectory,
     Mission,
     MotionIndices,
     PlanRequest,
     Progress,
     TaskCommand,
+    Trajectory,
     TrajectoryResult,
 )
 from services.decision.behaviour import Behaviour, Outcome, PlanFunction
@@ -61,7 +66,8 @@ class MissionRunner:
     """Runs one mission at a time; ``state`` says where it is, ``detail`` why.
 
     ``arrival_tolerance_m``: a leg is done when control reports less than this to go (m);
-    ``now_s``: the service's clock (s), which stamps the motion indices.
+    ``now_s``: the service's clock (s), which stamps the motion indices and commits;
+    ``publish_commit``: hands an authorised trajectory to control.
     """
 
     def __init__(
@@ -72,12 +78,17 @@ class MissionRunner:
         publish_indices: Callable[[MotionIndices], None],
         arrival_tolerance_m: float,
         now_s: Callable[[], float],
+        *,
+        publish_commit: Callable[[CommittedTrajectory], None],
     ) -> None:
         self.plan_function = plan_function
         self.now_s = now_s
         self.config = config
         self.generate = generate
         self.publish_indices = publish_indices
+        self.publish_commit = publish_commit
+        self.committed: CommittedTrajectory | None = None
+        """The trajectory decision stands behind (None: none, or the task ended)."""
         self.arrival_tolerance_m = arrival_tolerance_m
         self.state: MissionState = "idle"
         self.detail = ""
@@ -134,6 +145,7 @@ class MissionRunner:
         if command.action == "terminate":
             self.state = "terminated"
             self.detail = f"terminated: {command.reason}"
+            self.committed = None
             return None
         try:
             return self._plan_leg()
@@ -163,6 +175,7 @@ class MissionRunner:
             request_id=self.leg_id,
         )
         outcome: Outcome = behaviour.begin(request)
+        verdict: TrajectoryResult | None = None
         while outcome.kind == "indices" and outcome.indices is not None:
             # Stamped now: control refuses a trajectory whose stamp is older than its timeout.
             indices = msgspec.structs.replace(
@@ -176,6 +189,8 @@ class MissionRunner:
             outcome = behaviour.on_verdict(verdict)
         if outcome.kind != "accepted" or outcome.result is None:
             raise self._failure(outcome.error_code or "no_trajectory", outcome.detail)
+        assert verdict is not None and verdict.trajectory is not None  # accepted: an "ok" verdict
+        self._commit(verdict.trajectory)
         self.state = "driving"
         result = outcome.result
         self.detail = f"leg {self.leg + 1}/{len(self.mission.waypoints_m)} ({self.leg_id})"
@@ -186,6 +201,36 @@ class MissionRunner:
             f"{behaviour.round + 1} round(s)"
         )
         return LegReport(self.leg_id, behaviour.round + 1, summary)
+
+    def _commit(self, trajectory: Trajectory) -> None:
+        """Authorise ``trajectory`` for the current leg and hand it to control."""
+        assert self.mission is not None
+        commit = CommittedTrajectory(
+            mission_id=self.mission.mission_id,
+            leg_index=self.leg,
+            trajectory=trajectory,
+            stamp_s=self.now_s(),
+        )
+        # Stand behind it before control can ask (control checks every commit it receives).
+        self.committed = commit
+        self.publish_commit(commit)
+
+    def commit_for(self, query: CommitQuery) -> CommittedTrajectory:
+        """The commit decision stands behind for ``query``'s mission and leg, for control's
+        check; raises ``MissionError`` "not_committed" naming what decision has instead.
+
+        Safe from any thread: it reads ``committed`` once.
+        """
+        committed = self.committed
+        if committed is None:
+            raise MissionError("not_committed", "decision has no committed trajectory")
+        if (committed.mission_id, committed.leg_index) != (query.mission_id, query.leg_index):
+            raise MissionError(
+                "not_committed",
+                f"decision's commit is mission {committed.mission_id!r} leg "
+                f"{committed.leg_index}, not mission {query.mission_id!r} leg {query.leg_index}",
+            )
+        return committed
 
     def _failure(self, code: str, detail: str) -> MissionError:
         """Mark the mission failed; the error to raise."""

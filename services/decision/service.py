@@ -1,4 +1,5 @@
-"""Decision's bus shell: the ``decision/plan`` and ``decision/mission`` queryables.
+"""Decision's bus shell: the ``decision/plan``, ``decision/mission`` and
+``decision/committed`` queryables, and the commits on ``decision/trajectory``.
 
 The map is the world file of the config (the same built-in map perception loads; live sensor
 updates are not merged yet). A request with an inline ``world`` is planned on that world
@@ -9,6 +10,11 @@ Missions run in the service's loop, not on zenoh's threads: a mission query is q
 answered once its first leg has a trajectory (or cannot have one). The loop also takes the
 vehicle state (``perception/state``), control's progress (``control/progress``) and task
 commands (``decision/task``: terminate on a manual takeover, re-plan on a deviation).
+
+Decision authorises trajectories ([0057]): each leg's winner is published on
+``decision/trajectory`` (a ``CommittedTrajectory``), and ``decision/committed`` answers
+control's check of a commit it received with the commit decision stands behind (or
+``not_committed``), so that control follows decision's trajectories and nobody else's.
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ from runtime.service import ServiceContext
 from schemas import topics
 from schemas.base import Vector3
 from schemas.planning import (
+    CommitQuery,
+    CommittedTrajectory,
     Mission,
     MissionReply,
     MotionIndices,
@@ -111,6 +119,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     handler = PlanHandler(world, config.decision, context.vehicle)
     bus.serve(topics.DECISION_PLAN, handler)
     indices_publisher = bus.publisher(topics.DECISION_MOTION_INDICES)
+    commit_publisher = bus.publisher(topics.DECISION_TRAJECTORY)
 
     def generate(indices: MotionIndices) -> TrajectoryResult:
         try:
@@ -128,6 +137,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         indices_publisher.put,
         config.arrival_tolerance_m,
         context.clock.now_s,
+        publish_commit=commit_publisher.put,
     )
     events: queue.Queue[tuple[str, Any]] = queue.Queue()
     latest_state: list[VehicleState] = []
@@ -153,6 +163,14 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     bus.subscribe(topics.CONTROL_PROGRESS, lambda progress: events.put(("progress", progress)))
     bus.subscribe(topics.DECISION_TASK, lambda command: events.put(("task", command)))
     bus.serve(topics.DECISION_MISSION, on_mission)
+
+    def on_commit_query(query: CommitQuery) -> CommittedTrajectory:
+        try:
+            return runner.commit_for(query)
+        except MissionError as error:
+            raise RequestError(error.code, error.detail) from None
+
+    bus.serve(topics.DECISION_COMMITTED, on_commit_query)
 
     last_reported = [""]
 

@@ -1,4 +1,5 @@
-"""Missions leg by leg: planning rounds until trajectory accepts, arrival, takeover, re-plan."""
+"""Missions leg by leg: planning rounds until trajectory accepts, the commit of the winner,
+arrival, takeover, re-plan."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import pytest
 
 from schemas.planning import (
     CandidateSummary,
+    CommitQuery,
+    CommittedTrajectory,
     Mission,
     MotionIndices,
     Progress,
@@ -58,7 +61,11 @@ class Trajectory_:
         return verdict(indices, feasible=indices.round >= self.refusals)
 
 
-def runner_for(trajectory: Trajectory_, published: list[MotionIndices]) -> MissionRunner:
+def runner_for(
+    trajectory: Trajectory_,
+    published: list[MotionIndices],
+    commits: list[CommittedTrajectory] | None = None,
+) -> MissionRunner:
     config = DecisionConfig()
     planner = HybridPlanner(grid_from_ascii(RIVER, layers=6, wall_layers=3), config, VEHICLE)
 
@@ -66,7 +73,15 @@ def runner_for(trajectory: Trajectory_, published: list[MotionIndices]) -> Missi
         assert forbidden == [] or round_config is not None
         return planner.plan(request, round_config)
 
-    return MissionRunner(plan_round, config, trajectory, published.append, 1.0, lambda: 42.0)
+    return MissionRunner(
+        plan_round,
+        config,
+        trajectory,
+        published.append,
+        1.0,
+        lambda: 42.0,
+        publish_commit=(commits if commits is not None else []).append,
+    )
 
 
 def progress(plan_id: str, to_go_m: float) -> Progress:
@@ -93,6 +108,47 @@ def test_two_legs_run_one_after_the_other() -> None:
     assert [segment.mode for segment in published[-1].segments] == ["drive"]
     runner.on_progress(progress("m.1", 0.2))
     assert runner.state == "done"
+
+
+def not_committed(runner: MissionRunner, mission_id: str, leg_index: int) -> str:
+    """The detail of decision's refusal to confirm ``mission_id`` leg ``leg_index``."""
+    with pytest.raises(MissionError) as refused:
+        runner.commit_for(CommitQuery(mission_id=mission_id, leg_index=leg_index))
+    assert refused.value.code == "not_committed"
+    return refused.value.detail
+
+
+def test_each_accepted_leg_is_committed_and_stood_behind_until_the_task_ends() -> None:
+    trajectory, published, commits = Trajectory_(refusals=1), [], []
+    runner = runner_for(trajectory, published, commits)
+    runner.on_position((1.5, 2.5, 0.0))
+    assert not_committed(runner, "m", 0) == "decision has no committed trajectory"
+    runner.start(Mission(mission_id="m", waypoints_m=[(45.5, 2.5, 0.0), (45.5, 0.5, 0.0)]))
+    # Two rounds, one commit: the refused round commits nothing; the winner of the accepted
+    # one is committed with the mission, the leg and decision's clock.
+    assert len(published) == 2 and len(commits) == 1
+    first = commits[0]
+    assert (first.mission_id, first.leg_index, first.stamp_s) == ("m", 0, 42.0)
+    assert first.trajectory == verdict(published[-1], feasible=True).trajectory
+    assert runner.commit_for(CommitQuery(mission_id="m", leg_index=0)) == first
+    assert not_committed(runner, "stranger", 0) == (
+        "decision's commit is mission 'm' leg 0, not mission 'stranger' leg 0"
+    )
+    assert "not mission 'm' leg 1" in not_committed(runner, "m", 1)
+    runner.on_position((45.5, 2.5, 0.0))
+    runner.on_progress(progress("m.0", 0.4))
+    assert [(commit.leg_index, commit.trajectory.plan_id) for commit in commits] == [
+        (0, "m.0"),
+        (1, "m.1"),
+    ]
+    assert "not mission 'm' leg 0" in not_committed(runner, "m", 0), "the next leg replaces it"
+    assert runner.commit_for(CommitQuery(mission_id="m", leg_index=1)) == commits[1]
+    runner.on_task(TaskCommand(action="replan", reason="deviation", stamp_s=1.0))
+    assert len(commits) == 3, "a re-plan commits anew"
+    assert runner.commit_for(CommitQuery(mission_id="m", leg_index=1)) == commits[2]
+    runner.on_task(TaskCommand(action="terminate", reason="manual takeover", stamp_s=2.0))
+    assert not_committed(runner, "m", 1) == "decision has no committed trajectory"
+    assert len(commits) == 3
 
 
 def test_none_verdicts_are_answered_with_new_rounds() -> None:

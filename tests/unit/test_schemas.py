@@ -203,7 +203,12 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "action",
         "pause",
     ),
-    "Trajectory": (TRAJECTORY, "samples", []),
+    "CommittedTrajectory": (
+        {"mission_id": "river", "leg_index": 0, "trajectory": TRAJECTORY, "stamp_s": 1.0},
+        "leg_index",
+        -1,
+    ),
+    "CommitQuery": ({"mission_id": "river", "leg_index": 2}, "leg_index", 100),
     "TrajectoryResult": (
         {
             "verdict": "ok",
