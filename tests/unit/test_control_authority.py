@@ -11,7 +11,10 @@ from services.control.authority import MissionAuthority
 
 def commit(mission_id: str, leg_index: int, stamp_s: float = 1.0) -> CommittedTrajectory:
     sample = TrajectorySample(
-        t_s=0.0, position_m=(1.0, 2.0, 0.0), velocity_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0,
+        t_s=0.0,
+        position_m=(1.0, 2.0, 0.0),
+        velocity_m_s=(0.0, 0.0, 0.0),
+        yaw_rad=0.0,
         mode="drive",
     )
     trajectory = Trajectory(plan_id=f"{mission_id}.{leg_index}", samples=[sample], stamp_s=0.0)
@@ -31,7 +34,9 @@ def test_a_confirmed_commit_becomes_the_active_mission() -> None:
     assert authority.active == second
     other = commit("harbour", 0)
     verdict = authority.consider(other, other, "", authority.generation)
-    assert verdict.is_accepted and verdict.reason == "committed by decision; replaces mission 'river'"
+    assert (
+        verdict.is_accepted and verdict.reason == "committed by decision; replaces mission 'river'"
+    )
     assert authority.active_mission_id == "harbour"
 
 
@@ -40,7 +45,9 @@ def test_what_decision_does_not_confirm_is_ignored_and_changes_nothing() -> None
     real = commit("river", 0)
     authority.consider(real, real, "", authority.generation)
     stranger = commit("made_up", 0)
-    refusal = "not_committed: decision's commit is mission 'river' leg 0, not mission 'made_up' leg 0"
+    refusal = (
+        "not_committed: decision's commit is mission 'river' leg 0, not mission 'made_up' leg 0"
+    )
     verdict = authority.consider(stranger, None, refusal, authority.generation)
     assert not verdict.is_accepted
     assert verdict.reason == f"decision does not stand behind it: {refusal}"
