@@ -219,6 +219,7 @@ class ControlLoop:
             rc: RcInput | None = inputs.rc.message
             rc_received_s = inputs.rc.received_s
             trajectory = inputs.trajectory
+            active = inputs.authority.active
             requests, inputs.requests = inputs.requests, []
         if trajectory is None and self.trajectory is not None:
             self.trajectory = None
@@ -283,8 +284,14 @@ class ControlLoop:
                     is_failsafe_latched=decision.is_failsafe_latched,
                 )
             )
+        following = (
+            f"following mission {active.mission_id} leg {active.leg_index}"
+            if active is not None
+            else "no committed trajectory"
+        )
         self.context.set_status(
-            "degraded" if decision.is_failsafe_latched else "ok", decision.reason[:200]
+            "degraded" if decision.is_failsafe_latched else "ok",
+            f"{decision.reason[:200]}; {following}",
         )
 
     def _phase_name(self, output: ExecutionOutput | None) -> str:

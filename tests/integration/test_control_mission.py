@@ -5,11 +5,13 @@ it, lands on the far bank and drives to the goal.
 
 Two sources of the trajectory: ``test_control_follows_the_planned_river_mission`` runs
 perception, decision and trajectory as processes too: the test sends a mission to
-``decision/mission``; decision plans it and has trajectory generate it round by round, and
-trajectory publishes the winner on ``trajectory/chosen``.
-``test_control_flies_the_river_route`` publishes a hand-built trajectory (8 m flight
-level), independent of the planners, and on the first drive leg takes over with the RC
-switch for a second and gives control back.
+``decision/mission``; decision plans it, has trajectory generate it round by round, and
+commits the winner on ``decision/trajectory``. On the first drive leg a stranger publishes
+trajectories of its own and asks ``trajectory/generate`` a what-if: control ignores all of
+it and the course stays the committed one. ``test_control_flies_the_river_route`` plays
+decision with a hand-built trajectory (8 m flight level), independent of the planners, and
+on the first drive leg takes over with the RC switch for a second: the takeover ends the
+mission, the test commits the route again and gives control back.
 """
 
 from __future__ import annotations
@@ -21,19 +23,26 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
-from runtime.bus import Bus, QueryFailed
+from runtime.bus import Bus, QueryFailed, RequestError
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import (
+    CommitQuery,
+    CommittedTrajectory,
     Mission,
     MissionReply,
+    MotionIndices,
+    Progress,
     TaskCommand,
     Trajectory,
+    TrajectoryResult,
     TrajectorySample,
 )
+from schemas.status import ServiceStatus
 from schemas.vehicle import (
     FlightState,
     GroundCommand,
@@ -139,6 +148,10 @@ class Record:
     ground_states: list[GroundState] = field(default_factory=list)
     ground_commands: list[GroundCommand] = field(default_factory=list)
     tasks: list[TaskCommand] = field(default_factory=list)
+    commits: list[CommittedTrajectory] = field(default_factory=list)
+    indices: list[MotionIndices] = field(default_factory=list)
+    progress: list[Progress] = field(default_factory=list)
+    control: list[ServiceStatus] = field(default_factory=list)
     done: threading.Event = field(default_factory=threading.Event)
     """Set before the test's session closes: helper threads stop publishing."""
 
@@ -147,13 +160,13 @@ def fly_mission(
     endpoint: str,
     tmp_path: Path,
     start: tuple[float, float],
-    get_trajectory: Callable[[Bus, float], Trajectory],
+    get_trajectory: Callable[[Bus, Record], Trajectory],
     extra_processes: tuple[tuple[str, ...], ...] = (),
     meanwhile: Callable[[Bus, Record], None] | None = None,
 ) -> tuple[Trajectory, Record, int]:
-    """Start the processes, engage control on the trajectory, run ``meanwhile`` (if any),
-    wait until control has finished; the trajectory, what was seen, and the index of the
-    first truth after engaging."""
+    """Start the processes, have ``get_trajectory`` commit a trajectory, engage control on
+    it, run ``meanwhile`` (if any), wait until control has finished; the trajectory, what was
+    seen, and the index of the first truth after engaging."""
     processes = [
         start_simulated_service(
             "services.sim",
@@ -207,6 +220,10 @@ def fly_mission(
             bus.subscribe(topics.BRIDGE_GROUND_STATE, seen.ground_states.append)
             bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.ground_commands.append)
             bus.subscribe(topics.DECISION_TASK, seen.tasks.append)
+            bus.subscribe(topics.DECISION_TRAJECTORY, seen.commits.append)
+            bus.subscribe(topics.DECISION_MOTION_INDICES, seen.indices.append)
+            bus.subscribe(topics.CONTROL_PROGRESS, seen.progress.append)
+            bus.subscribe(topics.status_topic("control"), seen.control.append)
             wait_until(lambda: seen.modes and seen.truth, 30.0, "control's status and the truth")
             wait_until(
                 lambda: (
@@ -215,12 +232,10 @@ def fly_mission(
                 30.0,
                 "the flight controller ready to arm",
             )
-            trajectory = get_trajectory(bus, seen.clock[-1])
-            trajectory_publisher = bus.publisher(topics.TRAJECTORY_CHOSEN)
+            trajectory = get_trajectory(bus, seen)
             request_publisher = bus.publisher(topics.CONTROL_MODE_REQUEST)
 
             def engaged() -> bool:
-                trajectory_publisher.put(trajectory)
                 request_publisher.put(
                     OperatorModeCommand(
                         stamp_s=seen.clock[-1], requested_mode="autonomous", operator="test"
@@ -312,10 +327,45 @@ def check_mission(trajectory: Trajectory, seen: Record, started: int) -> dict[st
     return speeds
 
 
-def take_over_and_give_back(bus: Bus, seen: Record) -> None:
+class DecisionStandIn:
+    """The test in decision's role: commits trajectories for mission ``river_test`` and
+    confirms its latest commit when control asks (``decision/committed``)."""
+
+    MISSION_ID = "river_test"
+
+    def __init__(self, bus: Bus) -> None:
+        self.committed: CommittedTrajectory | None = None
+        self.publisher = bus.publisher(topics.DECISION_TRAJECTORY)
+        bus.serve(topics.DECISION_COMMITTED, self.confirm)
+
+    def confirm(self, query: CommitQuery) -> CommittedTrajectory:
+        committed = self.committed
+        if committed is None or (committed.mission_id, committed.leg_index) != (
+            query.mission_id,
+            query.leg_index,
+        ):
+            raise RequestError("not_committed", "not the test's commit")
+        return committed
+
+    def commit(self, trajectory: Trajectory, stamp_s: float) -> Trajectory:
+        """Commit ``trajectory`` as leg 0 at ``stamp_s``; return it."""
+        self.committed = CommittedTrajectory(
+            mission_id=self.MISSION_ID, leg_index=0, trajectory=trajectory, stamp_s=stamp_s
+        )
+        self.publisher.put(self.committed)
+        return trajectory
+
+
+def control_detail(seen: Record) -> str:
+    """The detail of control's latest heartbeat (its gate's reason and what it follows)."""
+    return seen.control[-1].detail if seen.control else ""
+
+
+def take_over_and_give_back(bus: Bus, seen: Record, decision: DecisionStandIn) -> None:
     """On the first drive leg: the RC switch to manual (sticks centred, throttle 0) for 1 s,
-    then back to auto. The RC keeps sending until the process ends: once heard, it is
-    watched."""
+    then back to auto. The takeover ends the mission: control drops its trajectory, and the
+    test (as decision) commits the route again before the switch goes back. The RC keeps
+    sending until the process ends: once heard, it is watched."""
     rc_publisher = bus.publisher(topics.RC_INPUT)
     switch = ["auto"]
 
@@ -336,23 +386,42 @@ def take_over_and_give_back(bus: Bus, seen: Record) -> None:
     wait_until(lambda: seen.truth[-1].position_m[0] > 40.0, 30.0, "the vehicle past x = 40 m")
     switch[0] = "manual"
     wait_until(lambda: seen.modes[-1].mode == "manual", 5.0, "manual mode after the switch")
+    wait_until(
+        lambda: control_detail(seen).endswith("; no committed trajectory"),
+        5.0,
+        "control to drop the terminated mission's trajectory",
+    )
+    assert decision.committed is not None
+    decision.commit(decision.committed.trajectory, seen.clock[-1])
+    wait_until(
+        lambda: control_detail(seen).endswith("; following mission river_test leg 0"),
+        5.0,
+        "control to follow the new commit",
+    )
     time.sleep(1.0)
     switch[0] = "auto"
     wait_until(lambda: seen.modes[-1].mode == "autonomous", 5.0, "autonomous again")
 
 
 def test_control_flies_the_river_route(router_endpoint: str, tmp_path: Path) -> None:
+    decision: list[DecisionStandIn] = []
+
+    def commit_route(bus: Bus, seen: Record) -> Trajectory:
+        decision.append(DecisionStandIn(bus))
+        return decision[0].commit(route(stamp_s=seen.clock[-1]), seen.clock[-1])
+
     trajectory, seen, started = fly_mission(
         router_endpoint,
         tmp_path,
         START[:2],
-        lambda _bus, now_s: route(stamp_s=now_s),
-        meanwhile=take_over_and_give_back,
+        commit_route,
+        meanwhile=lambda bus, seen: take_over_and_give_back(bus, seen, decision[0]),
     )
     speeds = check_mission(trajectory, seen, started)
     # At the speeds trajectory plans for this vehicle (LEGS): 9 m/s driving, 7.2 flying
     # (tracked to 9.0 and 7.1-7.5 m/s on an idle machine; a loaded one loses a little).
     assert speeds["ground_m_s"] > 8.0 and speeds["air_m_s"] > 6.5
+    assert seen.control[-1].counters["trajectories_ignored"] == 0
     # The takeover: decision told to terminate, and from the first manual command until
     # the re-engage no autonomous command; then autonomous again, ramped from the manual one.
     assert [task.action for task in seen.tasks] == ["terminate"]
@@ -370,12 +439,10 @@ PLANNED_GOAL = (150.5, 60.5, 0.0)
 """Cell centres of the 1 m grid, so that decision's path starts and ends exactly there."""
 
 
-def planned(bus: Bus, now_s: float) -> Trajectory:
+def planned(bus: Bus, seen: Record) -> Trajectory:
     """A mission to decision (``decision/mission``): decision plans from where perception
-    says the vehicle is, issues motion indices to trajectory round by round, and trajectory
-    publishes the winner on ``trajectory/chosen``."""
-    chosen: list[Trajectory] = []
-    bus.subscribe(topics.TRAJECTORY_CHOSEN, chosen.append)
+    says the vehicle is, issues motion indices to trajectory round by round, and commits the
+    winner on ``decision/trajectory``; the trajectory of that commit."""
     mission = Mission(mission_id="river", waypoints_m=[PLANNED_GOAL])
 
     def send() -> MissionReply | None:
@@ -390,13 +457,70 @@ def planned(bus: Bus, now_s: float) -> Trajectory:
     reply = wait_until(send, 60.0, "decision's answer to the mission")
     assert isinstance(reply, MissionReply) and reply.accepted, reply
     assert "1 take-off(s)" in reply.detail, reply.detail
-    found = wait_until(
-        lambda: [trajectory for trajectory in chosen if trajectory.plan_id == "river.0"],
+    wait_until(lambda: seen.commits, 10.0, "decision's commit of the mission's first leg")
+    assert [(commit.mission_id, commit.leg_index) for commit in seen.commits] == [("river", 0)]
+    committed = seen.commits[0].trajectory
+    assert committed.plan_id == "river.0"
+    wait_until(
+        lambda: control_detail(seen).endswith("; following mission river leg 0"),
         10.0,
-        "the chosen trajectory of the mission's first leg",
+        "control to follow decision's commit",
     )
-    assert isinstance(found, list)
-    return found[-1]
+    return committed
+
+
+def strangers_and_a_what_if(bus: Bus, seen: Record) -> None:
+    """On the first drive leg, while mission ``river`` is active: a stranger commits a
+    made-up mission, forges decision's mission and leg on a trajectory of its own, publishes
+    on the old ``trajectory/chosen`` key, and asks trajectory a what-if (decision's own motion
+    indices under another plan id). Control counts the two commits it ignores; the mode and
+    the trajectory control follows stay as they were."""
+    wait_until(lambda: seen.truth[-1].position_m[0] > 40.0, 30.0, "the vehicle past x = 40 m")
+    assert seen.control[-1].counters["trajectories_ignored"] == 0
+    real = seen.commits[-1]
+    # Heading back west from where the vehicle is: followed, it would turn the car round.
+    position = seen.truth[-1].position_m
+    samples = [
+        TrajectorySample(
+            t_s=float(step),
+            position_m=(position[0] - 2.0 * step, position[1], 0.0),
+            velocity_m_s=(-2.0, 0.0, 0.0),
+            yaw_rad=math.pi,
+            mode="drive",
+        )
+        for step in range(10)
+    ]
+    elsewhere = Trajectory(plan_id="made_up.0", samples=samples, stamp_s=seen.clock[-1])
+    commits = bus.publisher(topics.DECISION_TRAJECTORY)
+    commits.put(
+        CommittedTrajectory(
+            mission_id="made_up", leg_index=0, trajectory=elsewhere, stamp_s=seen.clock[-1]
+        )
+    )
+    commits.put(
+        msgspec.structs.replace(
+            real,
+            trajectory=msgspec.structs.replace(elsewhere, plan_id=real.trajectory.plan_id),
+        )
+    )
+    old_key = f"{topics.KEY_PREFIX.format(vehicle_id='car1')}/trajectory/chosen"
+    bus.session.put(old_key, msgspec.json.encode(elsewhere))
+    what_if = msgspec.structs.replace(seen.indices[-1], plan_id="what_if")
+    answer: TrajectoryResult = bus.request(topics.TRAJECTORY_GENERATE, what_if, 30.0)
+    assert answer.verdict == "ok" and answer.trajectory is not None
+    assert answer.trajectory.plan_id == "what_if"
+    wait_until(
+        lambda: seen.control[-1].counters["trajectories_ignored"] == 2,
+        10.0,
+        "control to count both strangers' commits",
+    )
+    assert seen.modes[-1].mode == "autonomous"
+    assert control_detail(seen).endswith("; following mission river leg 0")
+    assert [(commit.mission_id, commit.leg_index) for commit in seen.commits[-3:]] == [
+        ("river", 0),
+        ("made_up", 0),
+        ("river", 0),
+    ]
 
 
 def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_path: Path) -> None:
@@ -410,5 +534,9 @@ def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_pat
             ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
             ("services.trajectory",),
         ),
+        meanwhile=strangers_and_a_what_if,
     )
     check_mission(trajectory, seen, started)
+    # The course stayed the committed one: every progress report is on decision's trajectory.
+    assert {progress.plan_id for progress in seen.progress} == {"river.0"}
+    assert seen.control[-1].counters["trajectories_ignored"] == 2

@@ -1,5 +1,7 @@
 """``decision/mission`` with decision as a process on a real router: every refusal has its
-code, and a mission runs its legs against a trajectory service played by the test."""
+code, and a mission runs its legs against a trajectory service played by the test; decision
+commits the winner on ``decision/trajectory`` and confirms it (only it) on
+``decision/committed``."""
 
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import (
     CandidateSummary,
+    CommitQuery,
+    CommittedTrajectory,
     Mission,
     MissionReply,
     MotionIndices,
@@ -132,6 +136,8 @@ def test_a_mission_runs_rounds_until_a_verdict_and_ends_on_arrival(decision: Bus
         )
 
     decision.serve(topics.TRAJECTORY_GENERATE, trajectory_service)
+    commits: list[CommittedTrajectory] = []
+    decision.subscribe(topics.DECISION_TRAJECTORY, commits.append)
     statuses: list[ServiceStatus] = []
     decision.subscribe(topics.status_topic("decision"), statuses.append)
     stop = publish_state(decision, START)
@@ -152,6 +158,28 @@ def test_a_mission_runs_rounds_until_a_verdict_and_ends_on_arrival(decision: Bus
         assert "2 round(s)" in reply.detail and "1 take-off(s)" in reply.detail
         assert [indices.round for indices in rounds] == [0, 1]
         assert rounds[1].clearance_m > rounds[0].clearance_m
+        # Only the accepted round's winner is committed, with the mission and the leg.
+        wait_until(lambda: commits, 5.0, "decision's commit")
+        assert len(commits) == 1
+        commit = commits[0]
+        assert (commit.mission_id, commit.leg_index, commit.trajectory.plan_id) == ("go", 0, "go.0")
+        assert commit.trajectory.samples[-1].position_m == rounds[1].segments[-1].points_m[-1]
+        confirmed = decision.request(
+            topics.DECISION_COMMITTED, CommitQuery(mission_id="go", leg_index=0), 5.0
+        )
+        assert confirmed == commit
+        for mission_id, leg_index in (("made_up", 0), ("go", 1)):
+            with pytest.raises(QueryFailed) as refused:
+                decision.request(
+                    topics.DECISION_COMMITTED,
+                    CommitQuery(mission_id=mission_id, leg_index=leg_index),
+                    5.0,
+                )
+            assert refused.value.code == "not_committed"
+            assert refused.value.detail == (
+                f"decision's commit is mission 'go' leg 0, not mission {mission_id!r} leg "
+                f"{leg_index}"
+            )
         progress = decision.publisher(topics.CONTROL_PROGRESS)
         wait_until(
             lambda: (

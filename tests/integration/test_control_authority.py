@@ -1,0 +1,152 @@
+"""Control follows only what decision committed (description [0057]): control and decision
+as processes on a real router, no mission active, and the test as a stranger publishing
+trajectories. (``test_control_mission`` does the same while a mission is active.)"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import msgspec
+import pytest
+
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.planning import CommittedTrajectory, Trajectory, TrajectorySample
+from schemas.status import ServiceStatus
+from schemas.vehicle import ModeStatus, OperatorModeCommand, VehicleState
+from tests.conftest import start_process, stop_process, wait_until
+
+OLD_TRAJECTORY_KEY = f"{topics.KEY_PREFIX.format(vehicle_id='car1')}/trajectory/chosen"
+"""Where trajectory used to publish every winner, and control used to follow it."""
+
+
+def stranger_trajectory(plan_id: str) -> Trajectory:
+    """A drive from where the vehicle stands to 30 m east of it."""
+    samples = [
+        TrajectorySample(
+            t_s=float(step),
+            position_m=(20.0 + 3.0 * step, 60.0, 0.0),
+            velocity_m_s=(3.0, 0.0, 0.0),
+            yaw_rad=0.0,
+            mode="drive",
+        )
+        for step in range(11)
+    ]
+    return Trajectory(plan_id=plan_id, samples=samples, stamp_s=0.0)
+
+
+@pytest.fixture
+def stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Bus, Path]]:
+    """Decision and control as processes (control without RC, 0.5 s for decision's check),
+    the vehicle's state published by the test at 20 Hz; the test's bus and control's log."""
+    control_log = tmp_path / "control.log"
+    processes = [
+        start_process(
+            "services.decision",
+            "--config",
+            "deploy/profiles/sim/decision.toml",
+            "--set",
+            f"bus.connect=['{router_endpoint}']",
+            log_path=tmp_path / "decision.log",
+        ),
+        start_process(
+            "services.control",
+            "--set",
+            f"bus.connect=['{router_endpoint}']",
+            "--set",
+            "gate.is_rc_required=false",
+            "--set",
+            "commit_check_timeout_s=0.5",
+            log_path=control_log,
+        ),
+    ]
+    stop = threading.Event()
+    try:
+        with Bus.open(BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test")) as bus:
+            state = bus.publisher(topics.PERCEPTION_STATE)
+
+            def publish_state() -> None:
+                while not stop.wait(0.05):
+                    state.put(
+                        VehicleState(
+                            stamp_s=0.0,
+                            position_m=(20.0, 60.0, 0.0),
+                            velocity_m_s=(0.0, 0.0, 0.0),
+                            yaw_rad=0.0,
+                            mode="drive",
+                            is_airborne=False,
+                        )
+                    )
+
+            threading.Thread(target=publish_state, daemon=True).start()
+            try:
+                yield bus, control_log
+            finally:
+                stop.set()
+    finally:
+        codes = [stop_process(process) for process in reversed(processes)]
+        logs = {path.name: path.read_text()[-2000:] for path in tmp_path.glob("*.log")}
+        assert codes == [0, 0], logs
+
+
+def test_a_strangers_trajectory_is_ignored_while_no_mission_is_active(
+    stack: tuple[Bus, Path],
+) -> None:
+    bus, control_log = stack
+    control: list[ServiceStatus] = []
+    decision: list[ServiceStatus] = []
+    modes: list[ModeStatus] = []
+    bus.subscribe(topics.status_topic("control"), control.append)
+    bus.subscribe(topics.status_topic("decision"), decision.append)
+    bus.subscribe(topics.CONTROL_MODE, modes.append)
+    wait_until(lambda: control and decision and modes, 60.0, "control's and decision's heartbeats")
+    assert control[-1].counters["trajectories_ignored"] == 0
+    assert control[-1].detail.endswith("; no committed trajectory")
+
+    # A made-up mission on decision's topic: control asks decision, decision has committed
+    # nothing, control ignores it.
+    commits = bus.publisher(topics.DECISION_TRAJECTORY)
+    stranger = CommittedTrajectory(
+        mission_id="made_up",
+        leg_index=0,
+        trajectory=stranger_trajectory("made_up.0"),
+        stamp_s=0.0,
+    )
+    commits.put(stranger)
+    wait_until(
+        lambda: control[-1].counters["trajectories_ignored"] == 1,
+        10.0,
+        "control to count the stranger's trajectory",
+    )
+    # The same from anyone on the old key: nobody listens there any more.
+    bus.session.put(OLD_TRAJECTORY_KEY, msgspec.json.encode(stranger.trajectory))
+    commits.put(msgspec.structs.replace(stranger, leg_index=3))
+    wait_until(
+        lambda: control[-1].counters["trajectories_ignored"] == 2,
+        10.0,
+        "control to count the second stranger's trajectory",
+    )
+    assert control[-1].detail.endswith("; no committed trajectory")
+
+    # Nothing to follow: the mode is still hold, and autonomy is refused for want of one.
+    assert {status.mode for status in modes} == {"hold"}
+    requests = bus.publisher(topics.CONTROL_MODE_REQUEST)
+
+    def refused() -> bool:
+        requests.put(OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="x"))
+        return modes[-1].reason == "autonomous refused: no trajectory"
+
+    wait_until(refused, 10.0, f"autonomy refused (last: {modes[-1].reason})")
+    assert {status.mode for status in modes} == {"hold"}
+    lines = control_log.read_text().splitlines()
+    ignored = [line for line in lines if "trajectory ignored" in line]
+    assert len(ignored) == 2
+    assert 'mission_id="made_up"' in ignored[0] and "leg_index=0" in ignored[0]
+    assert (
+        'reason="decision does not stand behind it: not_committed: decision has no committed '
+        'trajectory"'
+    ) in ignored[0]
