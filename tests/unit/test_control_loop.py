@@ -101,6 +101,25 @@ def test_rc_takeover_switches_the_very_next_command_to_manual() -> None:
     assert modes[-1].mode == "manual" and "takeover" in modes[-1].reason
 
 
+def test_the_takeover_ends_the_mission_and_autonomy_waits_for_a_new_commit() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+    inputs.keep(inputs.rc, rc("manual"), 0.04)
+    cycle(context, loop, inputs, 0.04)
+    cycle(context, loop, inputs, 0.06)
+    assert inputs.trajectory is None and loop.executor.reference is None
+    assert context.status[1].endswith("; no committed trajectory")
+    inputs.keep(inputs.rc, rc("auto"), 0.08)
+    cycle(context, loop, inputs, 0.08)
+    assert loop.gate.mode == "manual" and loop.gate.reason == "autonomous refused: no trajectory"
+    inputs.trajectory = hybrid_trajectory()  # decision committed again
+    inputs.requests.append(
+        OperatorModeCommand(stamp_s=0.1, requested_mode="autonomous", operator="test")
+    )
+    cycle(context, loop, inputs, 0.1)
+    assert published(context, topics.CONTROL_MODE)[-1].mode == "autonomous"
+
+
 def test_stale_state_holds_and_brakes() -> None:
     context, loop, inputs = setup()
     cycle(context, loop, inputs, 0.02)
