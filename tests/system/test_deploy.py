@@ -75,6 +75,7 @@ def declared_keys(endpoint: str) -> dict[str, ServiceStatus]:
 CONDITIONAL = {
     ("control", "subscribes"): {topics.SIM_TRUTH.key_template},
     ("decision", "queries"): {topics.TRAJECTORY_GENERATE.key_template},
+    ("control", "queries"): {topics.DECISION_COMMITTED.key_template},  # once a commit arrives
 }
 
 
