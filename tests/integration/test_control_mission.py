@@ -53,6 +53,7 @@ from schemas.vehicle import (
     VehicleState,
 )
 from tests.conftest import start_simulated_service, stop_process, wait_until
+from tests.integration.test_control_authority import OLD_TRAJECTORY_KEY
 
 SPEED_UP = 3.0
 START = (20.0, 60.0, 0.0)
@@ -503,8 +504,7 @@ def strangers_and_a_what_if(bus: Bus, seen: Record) -> None:
             trajectory=msgspec.structs.replace(elsewhere, plan_id=real.trajectory.plan_id),
         )
     )
-    old_key = f"{topics.KEY_PREFIX.format(vehicle_id='car1')}/trajectory/chosen"
-    bus.session.put(old_key, msgspec.json.encode(elsewhere))
+    bus.session.put(OLD_TRAJECTORY_KEY, msgspec.json.encode(elsewhere))
     what_if = msgspec.structs.replace(seen.indices[-1], plan_id="what_if")
     answer: TrajectoryResult = bus.request(topics.TRAJECTORY_GENERATE, what_if, 30.0)
     assert answer.verdict == "ok" and answer.trajectory is not None
