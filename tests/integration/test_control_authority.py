@@ -103,9 +103,18 @@ def test_a_strangers_trajectory_is_ignored_while_no_mission_is_active(
     bus.subscribe(topics.status_topic("control"), control.append)
     bus.subscribe(topics.status_topic("decision"), decision.append)
     bus.subscribe(topics.CONTROL_MODE, modes.append)
-    wait_until(lambda: control and decision and modes, 60.0, "control's and decision's heartbeats")
+    # Control's first heartbeats may come from the harness before its loop runs.
+    wait_until(
+        lambda: (
+            decision
+            and modes
+            and control
+            and control[-1].detail.endswith("; no committed trajectory")
+        ),
+        60.0,
+        "control's loop and decision's heartbeat",
+    )
     assert control[-1].counters["trajectories_ignored"] == 0
-    assert control[-1].detail.endswith("; no committed trajectory")
 
     # A made-up mission on decision's topic: control asks decision, decision has committed
     # nothing, control ignores it.
