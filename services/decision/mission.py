@@ -10,7 +10,7 @@ manual takeover (``TaskCommand`` "terminate") ends the mission and withdraws the
 "replan" plans the current leg again from the vehicle's position and commits anew.
 
 Pure: planning, trajectory generation and publishing are collaborators passed in; the bus
-shell calls every method from one thread.
+shell calls every method from one thread, except ``commit_for`` (safe from any thread).
 """
 
 from __future__ import annotations
