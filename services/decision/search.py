@@ -56,9 +56,12 @@ Readings of the patent taken here (see also ``docs/decision.md``):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from landlib.world import Grid
@@ -87,6 +90,28 @@ AIR_PLAIN = 0
 AIR_MODIFIED = 1
 """The modified 3D A* of fig. 4, ending at the first drivable ground node of the landing stage."""
 
+BoolArray = npt.NDArray[np.bool_]
+"""Per node or per ground cell: ``blocked``, ``drivable`` (flattened ``Grid`` arrays)."""
+FlagArray = npt.NDArray[np.uint8]
+"""Per ground cell or per component label: ``takeoff_allowed``, ``landing_allowed`` (0 or 1)."""
+Int32Array = npt.NDArray[np.int32]
+"""Per node or per ground cell: ``parent``, ``stamp``, component labels; the key buffer."""
+Int64Array = npt.NDArray[np.int64]
+"""The heap of packed keys, the integer search state, paths of flat node indices."""
+Float32Array = npt.NDArray[np.float32]
+"""Per node: ``g`` (cost so far, cells or J); the key buffer."""
+Float64Array = npt.NDArray[np.float64]
+"""The floating search state (heuristics in cells)."""
+Integer = int | np.int64
+"""A node index or cell offset: a Python ``int`` from a caller, ``np.int64`` when computed
+from the heap's keys (inside a compiled kernel both are int64)."""
+KernelArgument = npt.NDArray[Any] | int | float
+"""One leading argument of a kernel, the part that ``SearchSpace.run`` passes through."""
+Kernel = Callable[..., int]
+"""A search kernel: ``kernel(*arguments, heap, g, parent, stamp, generation, state_int,
+state_float, chunk, float_buffer, int_buffer) -> status``. ``Callable[..., int]`` because the
+leading arguments differ per kernel and a parameter list cannot be typed by its tail."""
+
 _SQRT2 = np.sqrt(2.0)
 _LOW32 = np.int64(0xFFFFFFFF)
 
@@ -96,13 +121,13 @@ _H_MIN, _H_2D0, _H_TAKEOFF = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
-def _key(f, node, float_buffer, int_buffer):
+def _key(f: float, node: Integer, float_buffer: Float32Array, int_buffer: Int32Array) -> np.int64:
     float_buffer[0] = f
     return (np.int64(int_buffer[0]) << 32) | np.int64(node)
 
 
 @njit(cache=True)
-def _push(heap, size, key):
+def _push(heap: Int64Array, size: int, key: np.int64) -> int:
     position = size
     while position > 0:
         up = (position - 1) >> 1
@@ -115,7 +140,7 @@ def _push(heap, size, key):
 
 
 @njit(cache=True)
-def _pop(heap, size):
+def _pop(heap: Int64Array, size: int) -> tuple[np.int64, int]:
     top = heap[0]
     size -= 1
     last = heap[size]
@@ -136,9 +161,12 @@ def _pop(heap, size):
 
 
 @njit(cache=True)
-def ground_search(drivable, takeoff_allowed, nx, ny, nz, start, goal, goal_k, direct_cells, kind,
-                  threshold, bound, heap, g, parent, stamp, generation, state_int, state_float,
-                  chunk, float_buffer, int_buffer):
+def ground_search(drivable: BoolArray, takeoff_allowed: FlagArray, nx: int, ny: int, nz: int,
+                  start: int, goal: int, goal_k: int, direct_cells: float, kind: int,
+                  threshold: int, bound: float, heap: Int64Array, g: Float32Array,
+                  parent: Int32Array, stamp: Int32Array, generation: int, state_int: Int64Array,
+                  state_float: Float64Array, chunk: int, float_buffer: Float32Array,
+                  int_buffer: Int32Array) -> int:
     """2D A* over drivable ground nodes from ``start`` toward ``goal`` (flat node indices).
 
     ``kind`` GROUND_PATENT: Manhattan H, fig. 3 take-off decision with ``threshold`` loops;
@@ -158,8 +186,9 @@ def ground_search(drivable, takeoff_allowed, nx, ny, nz, start, goal, goal_k, di
         parent[start] = -1
         stamp[start] = open_mark
         start_cell = start // nz
-        dx = abs(goal_i - start_cell // ny)
-        dy = abs(goal_j - start_cell % ny)
+        # Annotated because the loop below reassigns them from heap nodes (np.int64).
+        dx: Integer = abs(goal_i - start_cell // ny)
+        dy: Integer = abs(goal_j - start_cell % ny)
         state_int[_HEAP_SIZE] = _push(heap, 0, _key(0.0, start, float_buffer, int_buffer))
         state_int[_STARTED] = 1
         state_int[_COUNT] = 0
@@ -230,7 +259,7 @@ def ground_search(drivable, takeoff_allowed, nx, ny, nz, start, goal, goal_k, di
                 dx = abs(goal_i - ii)
                 dy = abs(goal_j - jj)
                 if kind == GROUND_PATENT:
-                    h = dx + dy
+                    h = float(dx + dy)
                 else:
                     h = dx + dy + (_SQRT2 - 2.0) * min(dx, dy)
                     if g_new + h > bound:
@@ -265,9 +294,13 @@ def ground_search(drivable, takeoff_allowed, nx, ny, nz, start, goal, goal_k, di
 
 
 @njit(cache=True)
-def air_search(blocked, drivable, component, landing_allowed, nx, ny, nz, k_min, k_max, start,
-               goal, kind, escape_cells, landing_cells, climb_bias_cells, heap, g, parent, stamp,
-               generation, state_int, state_float, chunk, float_buffer, int_buffer):
+def air_search(blocked: BoolArray, drivable: BoolArray, component: Int32Array,
+               landing_allowed: FlagArray, nx: int, ny: int, nz: int, k_min: int, k_max: int,
+               start: int, goal: int, kind: int, escape_cells: float, landing_cells: float,
+               climb_bias_cells: float, heap: Int64Array, g: Float32Array, parent: Int32Array,
+               stamp: Int32Array, generation: int, state_int: Int64Array,
+               state_float: Float64Array, chunk: int, float_buffer: Float32Array,
+               int_buffer: Int32Array) -> int:
     """3D A* in the air from ``start`` (flat index, on the ground or in the air).
 
     ``kind`` AIR_PLAIN: Euclidean H, path length cost, ends at ``goal``.
@@ -355,7 +388,7 @@ def air_search(blocked, drivable, component, landing_allowed, nx, ny, nz, k_min,
                         progress = state_float[_H_2D0] - h_2d
                         is_landing_stage = progress >= landing_cells
                         if progress < escape_cells:
-                            z_dummy = k + climb_bias_cells
+                            z_dummy: float = k + climb_bias_cells
                         elif not is_landing_stage:
                             z_dummy = float(k)
                         else:
@@ -385,10 +418,12 @@ def air_search(blocked, drivable, component, landing_allowed, nx, ny, nz, k_min,
 
 
 @njit(cache=True)
-def joint_search(blocked, drivable, nx, ny, nz, k_min, k_max, start, goal, drive_cost, fly_cost,
-                 climb_cost, takeoff_cost, landing_cost,
-                 heap, g, parent, stamp, generation, state_int, state_float, chunk,
-                 float_buffer, int_buffer):
+def joint_search(blocked: BoolArray, drivable: BoolArray, nx: int, ny: int, nz: int, k_min: int,
+                 k_max: int, start: int, goal: int, drive_cost: float, fly_cost: float,
+                 climb_cost: float, takeoff_cost: float, landing_cost: float,
+                 heap: Int64Array, g: Float32Array, parent: Int32Array, stamp: Int32Array,
+                 generation: int, state_int: Int64Array, state_float: Float64Array, chunk: int,
+                 float_buffer: Float32Array, int_buffer: Int32Array) -> int:
     """Energy-optimal A* over the joint ground + air graph (costs in J; per cell step).
 
     Drive steps cost ``drive_cost`` per cell, air steps ``fly_cost`` per cell of length plus
@@ -502,7 +537,8 @@ def joint_search(blocked, drivable, nx, ny, nz, k_min, k_max, start, goal, drive
 
 
 @njit(cache=True)
-def label_components(drivable, nx, ny, labels, stack):
+def label_components(drivable: BoolArray, nx: int, ny: int, labels: Int32Array,
+                     stack: Int32Array) -> int:
     """Label the ground components: cells connected by 4-neighbour steps over drivable cells.
 
     An 8-connected drive step may not cut a corner (both orthogonal cells drivable), so the
@@ -540,7 +576,7 @@ def label_components(drivable, nx, ny, labels, stack):
 
 
 @njit(cache=True)
-def trace(parent, node):
+def trace(parent: Int32Array, node: int) -> Int64Array:
     """The path from the search's start to ``node`` as flat indices, start first."""
     count = 1
     cursor = node
@@ -561,7 +597,7 @@ class SearchOutcome:
 
     status: int
     node: int
-    path: np.ndarray
+    path: Int64Array
     expanded: int
 
 
@@ -624,8 +660,8 @@ class SearchSpace:
             if not 0 <= node < count:
                 raise ValueError(f"node {node} is outside the grid of {count} nodes")
 
-    def run(self, kernel, arguments: tuple, node_budget: int, deadline_s: float,
-            chunk_expansions: int | None = None) -> SearchOutcome:
+    def run(self, kernel: Kernel, arguments: tuple[KernelArgument, ...], node_budget: int,
+            deadline_s: float, chunk_expansions: int | None = None) -> SearchOutcome:
         """Run ``kernel(*arguments, <scratch>)`` to the end or until a budget runs out.
 
         ``node_budget`` bounds the expansions, ``deadline_s`` is a ``time.perf_counter``
@@ -659,7 +695,7 @@ class SearchSpace:
             return SearchOutcome(status, node, trace(self.parent, node), expanded)
 
     def ground(self, start: int, goal: int, kind: int, threshold: int, direct_cells: float,
-               takeoff_allowed: np.ndarray, bound_cells: float, node_budget: int,
+               takeoff_allowed: FlagArray, bound_cells: float, node_budget: int,
                deadline_s: float, chunk_expansions: int | None = None) -> SearchOutcome:
         """Run ``ground_search`` (see there) from ``start`` to ``goal``.
 
@@ -677,7 +713,7 @@ class SearchSpace:
         return self.run(ground_search, arguments, node_budget, deadline_s, chunk_expansions)
 
     def air(self, start: int, goal: int, kind: int, k_min: int, k_max: int, escape_cells: float,
-            landing_cells: float, climb_bias_cells: float, landing_allowed: np.ndarray,
+            landing_cells: float, climb_bias_cells: float, landing_allowed: FlagArray,
             node_budget: int, deadline_s: float) -> SearchOutcome:
         """Run ``air_search`` (see there) from ``start`` to ``goal`` or a landing point.
 
@@ -698,8 +734,9 @@ class SearchSpace:
         """Run ``joint_search``; ``costs`` = (drive, fly, climb per cell; take-off, landing) J."""
         self._check(start, goal)
         nx, ny, nz = self.shape
-        arguments = (self.blocked, self.drivable, nx, ny, nz, int(k_min), int(k_max), int(start),
-                     int(goal), *(float(cost) for cost in costs))
+        arguments: tuple[KernelArgument, ...] = (
+            self.blocked, self.drivable, nx, ny, nz, int(k_min), int(k_max), int(start),
+            int(goal), *(float(cost) for cost in costs))
         return self.run(joint_search, arguments, node_budget, deadline_s)
 
 
