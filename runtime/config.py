@@ -10,22 +10,16 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 
-from schemas.base import KeywordOnlyMeta
 from schemas.vehicle_description import VehicleDescription
 
-if TYPE_CHECKING:
-    # As for schemas.base.Message: mypy cannot see msgspec's inherited struct options.
-    Settings = Any
-else:
 
-    class Settings(
-        msgspec.Struct, metaclass=KeywordOnlyMeta, frozen=True, forbid_unknown_fields=True
-    ):
-        """Base of every config struct: frozen, keyword-only, unknown keys rejected."""
+class Settings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Base of every config struct: frozen, keyword-only, unknown keys rejected (subclasses
+    repeat ``frozen=True, kw_only=True``, as ``schemas.base.Message`` explains)."""
 
 
 Endpoint = Annotated[str, msgspec.Meta(pattern=r"^(tcp|udp|tls|quic)/[^\s]+:[0-9]{1,5}$")]
@@ -35,7 +29,7 @@ DEFAULT_EVENT_QUEUE_CAPACITY = 512
 """Over 5 s (zenoh's longest blocking put before it closes a link) at 100 events/s."""
 
 
-class BusConfig(Settings):
+class BusConfig(Settings, frozen=True, kw_only=True):
     """How a process reaches the bus.
 
     ``mode`` is "client" for services (they connect to the router) and "router" for the
@@ -56,7 +50,7 @@ class BusConfig(Settings):
     """Events (rate-0 topics) that may wait to be published before a publisher has to wait."""
 
 
-class ServiceConfig(Settings):
+class ServiceConfig(Settings, frozen=True, kw_only=True):
     """What every service has; each service's config struct subclasses this."""
 
     vehicle_id: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_\-]{1,32}$")] = "car1"
@@ -76,7 +70,7 @@ class ConfigError(ValueError):
     """A config file or override that cannot be applied; the message names the key."""
 
 
-ConfigType = TypeVar("ConfigType", bound=Settings)
+ConfigType = TypeVar("ConfigType", bound=msgspec.Struct)
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

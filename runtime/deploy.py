@@ -30,14 +30,14 @@ from schemas import topics
 ROOT = Path(__file__).resolve().parent.parent
 
 
-class ServiceEntry(Settings):
+class ServiceEntry(Settings, frozen=True, kw_only=True):
     """One service of the stack: the module that runs it and its human description."""
 
     module: Annotated[str, msgspec.Meta(pattern=r"^[a-z_][a-z0-9_.]*$")]
     description: str = ""
 
 
-class Profile(Settings):
+class Profile(Settings, frozen=True, kw_only=True):
     """A way to run the stack: which services on which machine, with which config folder."""
 
     machine: str
@@ -48,7 +48,7 @@ class Profile(Settings):
     description: str = ""
 
 
-class Stack(Settings):
+class Stack(Settings, frozen=True, kw_only=True):
     """``deploy/stack.toml``: the services and the profiles."""
 
     services: dict[str, ServiceEntry]

@@ -15,7 +15,7 @@ from runtime.config import BusConfig, ServiceConfig
 from runtime.service import ServiceContext, run_service
 
 
-class RouterConfig(ServiceConfig):
+class RouterConfig(ServiceConfig, frozen=True, kw_only=True):
     """The router's config: a router-mode bus that listens on the profile's endpoint."""
 
     bus: BusConfig = msgspec.field(

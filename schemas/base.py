@@ -2,30 +2,18 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated
 
 import msgspec
 
 
-class KeywordOnlyMeta(type(msgspec.Struct)):  # type: ignore[misc]
-    """Make every subclass keyword-only: msgspec applies ``kw_only`` per class, uninherited."""
+class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A frozen, keyword-only struct that rejects unknown fields: every payload is one.
 
-    def __new__(mcls, name, bases, namespace, **options):  # type: ignore[no-untyped-def]
-        options.setdefault("kw_only", True)
-        return super().__new__(mcls, name, bases, namespace, **options)
-
-
-if TYPE_CHECKING:
-    # mypy's dataclass_transform support inherits neither ``kw_only`` nor ``frozen``, so it
-    # would misreport every message; to it a message is opaque, and msgspec validates at run
-    # time (construction, decoding) anyway.
-    Message = Any
-else:
-
-    class Message(
-        msgspec.Struct, metaclass=KeywordOnlyMeta, frozen=True, forbid_unknown_fields=True
-    ):
-        """A frozen, keyword-only struct that rejects unknown fields: every payload is one."""
+    msgspec inherits ``frozen`` and ``forbid_unknown_fields`` but not ``kw_only``, and mypy's
+    dataclass_transform inherits neither, so every subclass repeats ``frozen=True,
+    kw_only=True`` in its class statement (a test checks that all of them do).
+    """
 
 
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]

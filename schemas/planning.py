@@ -12,7 +12,7 @@ Mode = Literal["drive", "fly"]
 """How the vehicle moves along a segment: on its wheels or on its rotors."""
 
 
-class PlanRequest(Message):
+class PlanRequest(Message, frozen=True, kw_only=True):
     """A request to ``decision/plan``: plan a hybrid path from ``start_m`` to ``goal_m``.
 
     ``world`` is an inline world document (``schemas.world.World`` as JSON object) to plan on
@@ -27,7 +27,7 @@ class PlanRequest(Message):
     request_id: Name | None = None
 
 
-class Segment(Message):
+class Segment(Message, frozen=True, kw_only=True):
     """One stretch of a path in one mode; ``points_m`` are node positions, world metres."""
 
     mode: Mode
@@ -36,14 +36,14 @@ class Segment(Message):
     speed_limit_m_s: Positive
 
 
-class PathLength(Message):
+class PathLength(Message, frozen=True, kw_only=True):
     """Path length split by mode (m)."""
 
     drive_m: NonNegative
     fly_m: NonNegative
 
 
-class PlanResult(Message):
+class PlanResult(Message, frozen=True, kw_only=True):
     """The hybrid path of claim 1 s4, with its costs and the search statistics.
 
     ``budget_hit`` is set (with ``status`` "budget") when the search ran out of nodes or time.
@@ -62,7 +62,7 @@ class PlanResult(Message):
     request_id: Name | None = None
 
 
-class MotionIndices(Message):
+class MotionIndices(Message, frozen=True, kw_only=True):
     """Decision's order to trajectory (claim 1): the segments to realise, round by round.
 
     ``round`` counts re-issues after "no feasible trajectory" verdicts (0 = first).
@@ -85,7 +85,7 @@ class MotionIndices(Message):
     time_budget_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] | None = None
 
 
-class TrajectorySample(Message):
+class TrajectorySample(Message, frozen=True, kw_only=True):
     """One sample of a time-parametrised trajectory (world frame)."""
 
     t_s: NonNegative
@@ -95,7 +95,7 @@ class TrajectorySample(Message):
     mode: Mode
 
 
-class CandidateSummary(Message):
+class CandidateSummary(Message, frozen=True, kw_only=True):
     """How one candidate fared: planner, cost terms, verdict and the reason if rejected."""
 
     planner: Name
@@ -105,7 +105,7 @@ class CandidateSummary(Message):
     cost_terms: dict[str, float] = {}
 
 
-class Trajectory(Message):
+class Trajectory(Message, frozen=True, kw_only=True):
     """A time-parametrised trajectory: trajectory's winner, and what decision commits."""
 
     plan_id: Name
@@ -117,7 +117,7 @@ LegIndex = Annotated[int, msgspec.Meta(ge=0, le=99)]
 """A mission's leg: the index of the waypoint it goes to (a mission has at most 100)."""
 
 
-class CommittedTrajectory(Message):
+class CommittedTrajectory(Message, frozen=True, kw_only=True):
     """Decision's authorisation of a trajectory ([0057]): the one control is to follow.
 
     Published by decision on ``decision/trajectory`` once trajectory has accepted a leg's
@@ -133,14 +133,14 @@ class CommittedTrajectory(Message):
     stamp_s: Stamp
 
 
-class CommitQuery(Message):
+class CommitQuery(Message, frozen=True, kw_only=True):
     """A request to ``decision/committed``: decision's current commit for this mission's leg."""
 
     mission_id: Name
     leg_index: LegIndex
 
 
-class TrajectoryResult(Message):
+class TrajectoryResult(Message, frozen=True, kw_only=True):
     """Reply of ``trajectory/generate``: the winner, or verdict "none" with every reason.
 
     ``reason`` says in one sentence why the verdict is "none" (round limit reached, start in
@@ -157,7 +157,7 @@ class TrajectoryResult(Message):
     """Index of the motion-indices segment no candidate could realise, when one is to blame."""
 
 
-class Mission(Message):
+class Mission(Message, frozen=True, kw_only=True):
     """A mission from the ground station: visit ``waypoints_m`` in order, then stop."""
 
     mission_id: Name
@@ -165,7 +165,7 @@ class Mission(Message):
     world: dict[str, Any] | None = None
 
 
-class MissionReply(Message):
+class MissionReply(Message, frozen=True, kw_only=True):
     """Reply of ``gcs/mission``: accepted with the plan, or refused (as an error reply)."""
 
     mission_id: Name
@@ -173,7 +173,7 @@ class MissionReply(Message):
     detail: Text = ""
 
 
-class TaskCommand(Message):
+class TaskCommand(Message, frozen=True, kw_only=True):
     """Tell decision to terminate (or re-plan) the current task, with the reason."""
 
     action: Literal["terminate", "replan"]
@@ -181,7 +181,7 @@ class TaskCommand(Message):
     stamp_s: Stamp
 
 
-class Progress(Message):
+class Progress(Message, frozen=True, kw_only=True):
     """Control's execution progress along the current trajectory."""
 
     plan_id: Name

@@ -9,7 +9,7 @@ import msgspec
 from schemas.base import Finite, Message, NonNegative, Stamp, Vector3
 
 
-class GpsFix(Message):
+class GpsFix(Message, frozen=True, kw_only=True):
     """A GNSS fix: geodetic position (deg, deg, m above MSL) and ENU velocity (m/s)."""
 
     stamp_s: Stamp
@@ -21,7 +21,7 @@ class GpsFix(Message):
     fix_type: Annotated[int, msgspec.Meta(ge=0, le=8)]
 
 
-class ImuReading(Message):
+class ImuReading(Message, frozen=True, kw_only=True):
     """Body-frame specific force (m/s²) and angular rate (rad/s)."""
 
     stamp_s: Stamp
@@ -29,14 +29,14 @@ class ImuReading(Message):
     angular_rate_rad_s: Vector3
 
 
-class MagnetometerReading(Message):
+class MagnetometerReading(Message, frozen=True, kw_only=True):
     """Body-frame magnetic field (microtesla)."""
 
     stamp_s: Stamp
     field_ut: Vector3
 
 
-class BarometerReading(Message):
+class BarometerReading(Message, frozen=True, kw_only=True):
     """Static pressure (Pa) and the altitude it implies (m above the world origin)."""
 
     stamp_s: Stamp
@@ -44,7 +44,7 @@ class BarometerReading(Message):
     altitude_m: Finite
 
 
-class UltrasonicRanges(Message):
+class UltrasonicRanges(Message, frozen=True, kw_only=True):
     """Ranges (m) of the ultrasonic sensors, in the order of ``bearings_rad`` (body frame)."""
 
     stamp_s: Stamp
@@ -53,7 +53,7 @@ class UltrasonicRanges(Message):
     max_range_m: NonNegative
 
 
-class AirspeedReading(Message):
+class AirspeedReading(Message, frozen=True, kw_only=True):
     """True airspeed (m/s)."""
 
     stamp_s: Stamp

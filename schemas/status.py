@@ -11,7 +11,7 @@ from schemas.base import Message, Name, NonNegative, Stamp, Text, Vector3
 KeyTemplate = Annotated[str, msgspec.Meta(min_length=1, max_length=200)]
 
 
-class DeclaredKeys(Message):
+class DeclaredKeys(Message, frozen=True, kw_only=True):
     """The key templates a service has used on the bus, by role (``schemas.interfaces``)."""
 
     publishes: list[KeyTemplate] = []
@@ -20,7 +20,7 @@ class DeclaredKeys(Message):
     queries: list[KeyTemplate] = []
 
 
-class ServiceStatus(Message):
+class ServiceStatus(Message, frozen=True, kw_only=True):
     """A service's heartbeat (>= 1 Hz): health, faults, counters of what it dropped, and the
     keys it has declared (to check against its interface)."""
 
@@ -34,14 +34,14 @@ class ServiceStatus(Message):
     declared: DeclaredKeys = DeclaredKeys()
 
 
-class ErrorReply(Message):
+class ErrorReply(Message, frozen=True, kw_only=True):
     """The body of every ``reply_err``: a machine-readable code and a sentence for a person."""
 
     error: Name
     detail: Text
 
 
-class MapInfo(Message):
+class MapInfo(Message, frozen=True, kw_only=True):
     """Perception -> bus: the grid decision plans on (its world and its size)."""
 
     stamp_s: Stamp
@@ -54,7 +54,7 @@ class MapInfo(Message):
     version: Annotated[int, msgspec.Meta(ge=0)] = 0
 
 
-class ClockTick(Message):
+class ClockTick(Message, frozen=True, kw_only=True):
     """The simulator's clock (s), for services that run on simulation time."""
 
     stamp_s: Stamp

@@ -9,7 +9,7 @@ import msgspec
 from schemas.base import Angle, Fraction, Message, Name, NonNegative, Stamp, Text, Vector3
 
 
-class VehicleState(Message):
+class VehicleState(Message, frozen=True, kw_only=True):
     """The vehicle's state in the world frame (local ENU), fused or simulated ground truth."""
 
     stamp_s: Stamp
@@ -30,7 +30,7 @@ class VehicleState(Message):
 Gear = Literal["park", "drive", "reverse", "neutral"]
 
 
-class GroundCommand(Message):
+class GroundCommand(Message, frozen=True, kw_only=True):
     """Control -> VCU bridge: what the wheels should do. ``stamp_s`` is checked for staleness."""
 
     stamp_s: Stamp
@@ -42,7 +42,7 @@ class GroundCommand(Message):
     source: Literal["autonomous", "manual", "hold"] = "autonomous"
 
 
-class GroundState(Message):
+class GroundState(Message, frozen=True, kw_only=True):
     """VCU bridge -> bus: what the VCU, MCU and steering servo report over CAN."""
 
     stamp_s: Stamp
@@ -57,7 +57,7 @@ class GroundState(Message):
     is_stop_commanded: bool = False
 
 
-class FlightSetpoint(Message):
+class FlightSetpoint(Message, frozen=True, kw_only=True):
     """Control -> FCS bridge: a position target with velocity feed-forward (world ENU)."""
 
     stamp_s: Stamp
@@ -73,7 +73,7 @@ FlightCommandResult = Literal[
 ]
 
 
-class FlightCommand(Message):
+class FlightCommand(Message, frozen=True, kw_only=True):
     """Control -> FCS bridge: a discrete flight action; ``altitude_m`` for take-off only.
 
     ``command_id`` names the command in ``FlightState``'s report. ``deadline_s`` (the
@@ -99,7 +99,7 @@ LandedStateName = Literal["unknown", "on_ground", "in_air", "takeoff", "landing"
 """MAV_LANDED_STATE by name (UNDEFINED is "unknown")."""
 
 
-class FlightState(Message):
+class FlightState(Message, frozen=True, kw_only=True):
     """FCS bridge -> bus: telemetry of the flight controller, converted to world ENU."""
 
     stamp_s: Stamp
@@ -130,7 +130,7 @@ class FlightState(Message):
     """Why the command ended as it did (the autopilot's answer, what cancelled it, ...)."""
 
 
-class RcInput(Message):
+class RcInput(Message, frozen=True, kw_only=True):
     """RC gateway -> bus: the land-air remote's sticks and switches, normalised.
 
     Sticks in [-1, 1] (throttle in [0, 1]); ``mode_switch`` is the auto/manual switch.
@@ -147,7 +147,7 @@ class RcInput(Message):
     channels_us: list[Annotated[int, msgspec.Meta(ge=800, le=2200)]] = []
 
 
-class OperatorModeCommand(Message):
+class OperatorModeCommand(Message, frozen=True, kw_only=True):
     """Operator (GCS or RC) -> control: request a mode; the mode gate decides."""
 
     stamp_s: Stamp
@@ -156,7 +156,7 @@ class OperatorModeCommand(Message):
     reason: Text = ""
 
 
-class ModeStatus(Message):
+class ModeStatus(Message, frozen=True, kw_only=True):
     """Control's mode gate -> bus: who commands the vehicle now, and why."""
 
     stamp_s: Stamp
@@ -166,7 +166,7 @@ class ModeStatus(Message):
     is_failsafe_latched: bool = False
 
 
-class SimulatorReport(Message):
+class SimulatorReport(Message, frozen=True, kw_only=True):
     """Simulator -> bus (1 Hz): where its vehicle interfaces are, and what it ran into.
 
     ``can_channel`` is what a VCU bridge opens with python-can's ``can_interface`` (a pty path

@@ -10,22 +10,15 @@ Units are SI and in the names.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated
 
 import msgspec
 
-from schemas.base import KeywordOnlyMeta
-
 GRAVITY_M_S2 = 9.80665
 
-if TYPE_CHECKING:
-    Description = Any
-else:
-
-    class Description(
-        msgspec.Struct, metaclass=KeywordOnlyMeta, frozen=True, forbid_unknown_fields=True
-    ):
-        """A frozen, keyword-only table of the description; unknown keys are errors."""
+class Description(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A frozen, keyword-only table of the description; unknown keys are errors (subclasses
+    repeat ``frozen=True, kw_only=True``, as ``schemas.base.Message`` explains)."""
 
 
 Length = Annotated[float, msgspec.Meta(gt=0.0, le=100.0)]
@@ -36,7 +29,7 @@ TimeConstant = Annotated[float, msgspec.Meta(gt=0.0, le=10.0)]
 Efficiency = Annotated[float, msgspec.Meta(gt=0.0, le=1.0)]
 
 
-class Body(Description):
+class Body(Description, frozen=True, kw_only=True):
     """The body as a box (m); positions are the box's bottom centre, at the rear axle."""
 
     length_m: Length
@@ -47,7 +40,7 @@ class Body(Description):
     wheel_radius_m: Length
 
 
-class GroundLimits(Description):
+class GroundLimits(Description, frozen=True, kw_only=True):
     """What the wheels can do."""
 
     max_speed_m_s: Speed
@@ -68,7 +61,7 @@ class GroundLimits(Description):
     motor_torque_constant_nm_a: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)]
 
 
-class AirLimits(Description):
+class AirLimits(Description, frozen=True, kw_only=True):
     """What the rotors can do, horizontally and vertically apart."""
 
     max_horizontal_speed_m_s: Speed
@@ -93,7 +86,7 @@ class AirLimits(Description):
     """Rotors at hover power on the ground before lift-off, and again after touch-down (s)."""
 
 
-class Energy(Description):
+class Energy(Description, frozen=True, kw_only=True):
     """Mass and what turns electric energy into motion, for the energy model and the plant."""
 
     mass_kg: Annotated[float, msgspec.Meta(gt=0.0, le=100_000.0)]
@@ -117,7 +110,7 @@ class Energy(Description):
     air_density_kg_m3: Annotated[float, msgspec.Meta(gt=0.0, le=2.0)]
 
 
-class VehicleDescription(Description):
+class VehicleDescription(Description, frozen=True, kw_only=True):
     """The whole car; ``deploy/vehicle.toml`` is its one instance."""
 
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=64)]

@@ -20,14 +20,14 @@ WorldSize = tuple[
 ]
 
 
-class Box(Message, tag="box", tag_field="type"):  # type: ignore[call-arg]
+class Box(Message, frozen=True, kw_only=True, tag="box", tag_field="type"):
     """An axis-aligned box from ``min_m`` to ``max_m`` (metres, world frame)."""
 
     min_m: Vector3
     max_m: Vector3
 
 
-class Cylinder(Message, tag="cylinder", tag_field="type"):  # type: ignore[call-arg]
+class Cylinder(Message, frozen=True, kw_only=True, tag="cylinder", tag_field="type"):
     """A vertical cylinder standing on the ground at ``center_m`` [x, y], ``height_m`` tall."""
 
     center_m: Vector2
@@ -38,7 +38,7 @@ class Cylinder(Message, tag="cylinder", tag_field="type"):  # type: ignore[call-
 Shape = Box | Cylinder
 
 
-class MovingObject(Message):
+class MovingObject(Message, frozen=True, kw_only=True):
     """An object moving at constant velocity from ``start_m`` (for simulation and prediction)."""
 
     id: Name
@@ -48,7 +48,7 @@ class MovingObject(Message):
     radius_m: Positive
 
 
-class World(Message):
+class World(Message, frozen=True, kw_only=True):
     """A world spanning [0, size_m] on each axis in the local ENU frame; the ground is z = 0."""
 
     name: Name

@@ -26,7 +26,7 @@ LOOP_RATE_HZ = 20.0
 MavlinkId = Annotated[int, msgspec.Meta(ge=1, le=255)]
 
 
-class FcsServiceConfig(ServiceConfig):
+class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """``url``: the MAVLink connection (``udpout:``/``udpin:``/``tcp:``/serial device);
     ``system_id``: the vehicle's MAVLink system id (the autopilot's SYSID_THISMAV), which the
     bridge shares as the vehicle's companion computer, with ``component_id`` 191

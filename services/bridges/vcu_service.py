@@ -24,7 +24,7 @@ from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
 TRANSPORT_FAULT_HOLD_S = 2.0
 
 
-class VcuServiceConfig(ServiceConfig):
+class VcuServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """``command_timeout_s`` (s): no fresh command for this long -> the stop frame; ``e2e``:
     the AUTOSAR E2E profile 1 receive parameters of the status frames; ``from_simulator``:
     take the CAN interface and channel from the simulator's report instead of ``can``."""

@@ -20,7 +20,7 @@ PositiveMetres = Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)]
 Weight = Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
 
 
-class GroundMpcSettings(Settings):
+class GroundMpcSettings(Settings, frozen=True, kw_only=True):
     """The linear time-varying MPC: horizon, step and weights of the quadratic cost."""
 
     horizon_steps: Annotated[int, msgspec.Meta(ge=2, le=100)] = 15
@@ -45,7 +45,7 @@ class GroundMpcSettings(Settings):
     reverses to make up a longitudinal error would stop and restart the car."""
 
 
-class PurePursuitSettings(Settings):
+class PurePursuitSettings(Settings, frozen=True, kw_only=True):
     """The baseline: lookahead distance = max(minimum, gain × speed)."""
 
     minimum_lookahead_m: PositiveMetres = 3.0
@@ -55,7 +55,7 @@ class PurePursuitSettings(Settings):
     motor's lag; and a plan that starts from rest would otherwise never start)."""
 
 
-class AirSettings(Settings):
+class AirSettings(Settings, frozen=True, kw_only=True):
     """Air tracking: the setpoint leads the projection of the vehicle on the path."""
 
     lead_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.3
@@ -64,7 +64,7 @@ class AirSettings(Settings):
     rate_hz: Annotated[float, msgspec.Meta(ge=10.0, le=100.0)] = 20.0
 
 
-class GateSettings(Settings):
+class GateSettings(Settings, frozen=True, kw_only=True):
     """The mode gate's timeouts (s) and re-engage preconditions and limits."""
 
     state_timeout_s: PositiveSeconds = 0.3
@@ -89,7 +89,7 @@ class GateSettings(Settings):
     release, or guided when autonomy resumes in the air."""
 
 
-class TransitionSettings(Settings):
+class TransitionSettings(Settings, frozen=True, kw_only=True):
     """Timeouts (s) of every take-off and landing step, and what counts as done."""
 
     stop_timeout_s: PositiveSeconds = 10.0
@@ -108,7 +108,7 @@ class TransitionSettings(Settings):
     approach_speed_tolerance_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.3
 
 
-class ExecutionSettings(Settings):
+class ExecutionSettings(Settings, frozen=True, kw_only=True):
     """Following the trajectory: arrival, re-plan bounds, projection window."""
 
     arrival_tolerance_m: PositiveMetres = 0.5
@@ -128,7 +128,7 @@ class ExecutionSettings(Settings):
     """Fly samples this close (m, horizontally) to the take-off point are the vertical climb."""
 
 
-class ControlConfig(ServiceConfig):
+class ControlConfig(ServiceConfig, frozen=True, kw_only=True):
     """Everything control is configured with.
 
     ``state_source``: "perception" (``perception/state``, the default; the sim profile's

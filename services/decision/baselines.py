@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from schemas.planning import Mode
 from services.decision import search
 from services.decision.config import DecisionConfig
 from services.decision.costs import cell_costs, cruise_speeds
@@ -89,7 +90,7 @@ def split_modes(cells: np.ndarray) -> list[Piece]:
     first = 0
     for step in range(1, len(is_drive_step) + 1):
         if step == len(is_drive_step) or is_drive_step[step] != is_drive_step[first]:
-            mode = "drive" if is_drive_step[first] else "fly"
+            mode: Mode = "drive" if is_drive_step[first] else "fly"
             pieces.append(Piece(mode, cells[first: step + 1]))
             first = step
     return pieces

@@ -45,7 +45,7 @@ import numpy as np
 from landlib.energy import landing_estimate, takeoff_estimate
 from landlib.world import Grid, rasterise
 from schemas.base import Vector3
-from schemas.planning import PathLength, PlanRequest, PlanResult, Segment
+from schemas.planning import Mode, PathLength, PlanRequest, PlanResult, Segment
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, WorldError, world_from_object
 from services.decision import search
@@ -76,7 +76,7 @@ class PlanError(Exception):
 class Piece:
     """A stretch of path in one mode as grid cells (``N x 3`` int array)."""
 
-    mode: str
+    mode: Mode
     cells: np.ndarray
 
 
@@ -227,7 +227,7 @@ class GridPlanner:
                 Segment(
                     mode=piece.mode,
                     points_m=points,
-                    length_m=cost.length_m,  # type: ignore[arg-type]
+                    length_m=cost.length_m,
                     speed_limit_m_s=speed,
                 )
             )

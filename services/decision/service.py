@@ -58,7 +58,7 @@ from services.decision.planner import (
 )
 
 
-class DecisionServiceConfig(ServiceConfig):
+class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """``world_file``: the built-in map (JSON world, design §5); ``decision``: the search,
     motion and behaviour settings (``services.decision.config``; the vehicle is the harness's
     ``context.vehicle``);

@@ -9,7 +9,7 @@ import msgspec
 from runtime.config import ServiceConfig
 
 
-class PerceptionConfig(ServiceConfig):
+class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     """``world_file``: the built-in map (JSON world, design §5); ``map_rate_hz``: how often the
     map description is published. Obstacles are inflated by the vehicle's
     ``inflation_radius_m`` (half its width, ``deploy/vehicle.toml``), as decision's are."""

@@ -11,6 +11,7 @@ import msgspec
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext
 from schemas import topics
+from schemas.base import Message
 from schemas.status import ClockTick
 from schemas.vehicle import SimulatorReport
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorError, SimulatorSettings
@@ -18,7 +19,7 @@ from services.sim.simulation import RunningSimulation, Simulation, SimulatorErro
 PUBLISH_RATE_HZ = 100.0
 
 
-class SimServiceConfig(ServiceConfig):
+class SimServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """``simulator``: world, start, transports, plant deviation and autopilot settings; the
     vehicle is the description every service reads (``vehicle_file``)."""
 
@@ -70,7 +71,9 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
     def step() -> None:
         nonlocal tick
         now = simulation.clock.now_s()
-        messages = [(topics.SIM_CLOCK, ClockTick(stamp_s=now, speed_factor=settings.speed_up))]
+        messages: list[tuple[topics.Topic, Message]] = [
+            (topics.SIM_CLOCK, ClockTick(stamp_s=now, speed_factor=settings.speed_up))
+        ]
         if due(topics.SIM_TRUTH):
             messages.append((topics.SIM_TRUTH, simulation.truth()))
         with simulation.lock:

@@ -23,7 +23,7 @@ DrivePlannerName = Literal["RRT", "KPIECE1"]
 goal pose, which in the (asymmetric) Dubins space means driving away from it."""
 
 
-class PlannerSettings(Settings):
+class PlannerSettings(Settings, frozen=True, kw_only=True):
     """Candidate generation: how many, which planners, their time limits and corridors."""
 
     candidate_count: Annotated[int, msgspec.Meta(ge=1, le=64)] = 8
@@ -67,7 +67,7 @@ class PlannerSettings(Settings):
     """Spacing of the planners' validity checks along a motion (a fraction of a cell)."""
 
 
-class TimingSettings(Settings):
+class TimingSettings(Settings, frozen=True, kw_only=True):
     """Time parametrisation resolution and the output sample period."""
 
     ground_profile_points: Annotated[int, msgspec.Meta(ge=10, le=2000)] = 120
@@ -87,7 +87,7 @@ class TimingSettings(Settings):
     """Relative slack of the limit re-check for finite-difference estimates."""
 
 
-class CostWeights(Settings):
+class CostWeights(Settings, frozen=True, kw_only=True):
     """Weights of the candidate cost: time (per s), energy (per MJ), jerk, clearance."""
 
     time_per_s: NonNegativeFloat = 1.0
@@ -99,7 +99,7 @@ class CostWeights(Settings):
     clearance_target_m: NonNegativeFloat = 2.0
 
 
-class TrajectorySettings(Settings):
+class TrajectorySettings(Settings, frozen=True, kw_only=True):
     """Everything the trajectory core needs, grouped."""
 
     planner: PlannerSettings = msgspec.field(default_factory=PlannerSettings)
@@ -111,7 +111,7 @@ class TrajectorySettings(Settings):
     """Cap of that growth: predictions are refreshed long before it matters more."""
 
 
-class TrajectoryServiceConfig(ServiceConfig):
+class TrajectoryServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """The service's config file: the bus part plus the core settings and the map."""
 
     world_file: str | None = "worlds/river.json"
