@@ -111,6 +111,9 @@ class Trajectory(Message, frozen=True, kw_only=True):
     plan_id: Name
     samples: Annotated[list[TrajectorySample], msgspec.Meta(min_length=1)]
     stamp_s: Stamp
+    energy_j: NonNegative | None = None
+    """Electric energy (J) the trajectory needs by the vehicle's energy model (spin-up and
+    spin-down included), as trajectory's evaluation estimated it; None if not estimated."""
 
 
 LegIndex = Annotated[int, msgspec.Meta(ge=0, le=99)]

@@ -172,7 +172,7 @@ class TrajectoryGenerator:
             )
             entries.append((variant.name, candidate, evaluation))
         feasible = [
-            (evaluation.cost, candidate)
+            (evaluation.cost, candidate, evaluation)
             for _, candidate, evaluation in entries
             if evaluation.verdict == "feasible" and candidate is not None
         ]
@@ -189,8 +189,8 @@ class TrajectoryGenerator:
                 _common_segment([evaluation for _, _, evaluation in entries]),
             )
             return Outcome(result, entries, None, counter)
-        _, winner = min(feasible, key=lambda pair: pair[0] or 0.0)
-        trajectory = to_trajectory(winner, indices)
+        _, winner, winning = min(feasible, key=lambda entry: entry[0] or 0.0)
+        trajectory = to_trajectory(winner, indices, winning.cost_terms["energy_mj"] * 1e6)
         return Outcome(
             _result("ok", trajectory, summaries, indices, started, ""), entries, winner, counter
         )
@@ -259,8 +259,9 @@ def _result(
     )
 
 
-def to_trajectory(candidate: Candidate, indices: MotionIndices) -> Trajectory:
-    """The candidate as the bus message (samples in the world frame)."""
+def to_trajectory(candidate: Candidate, indices: MotionIndices, energy_j: float) -> Trajectory:
+    """The candidate as the bus message (samples in the world frame), with the energy (J)
+    its evaluation estimated."""
     samples = [
         TrajectorySample(
             t_s=float(moment),
@@ -278,7 +279,9 @@ def to_trajectory(candidate: Candidate, indices: MotionIndices) -> Trajectory:
             strict=True,
         )
     ]
-    return Trajectory(plan_id=indices.plan_id, samples=samples, stamp_s=indices.stamp_s)
+    return Trajectory(
+        plan_id=indices.plan_id, samples=samples, stamp_s=indices.stamp_s, energy_j=energy_j
+    )
 
 
 def arrays_of(trajectory: Trajectory) -> dict[str, np.ndarray]:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+import pytest
 
 from runtime.bus import Bus, QueryFailed, RequestError
 from runtime.config import BusConfig
@@ -36,6 +37,8 @@ from schemas.planning import (
     Mission,
     MissionReply,
     MotionIndices,
+    PlanRequest,
+    PlanResult,
     Progress,
     TaskCommand,
     Trajectory,
@@ -153,6 +156,7 @@ class Record:
     indices: list[MotionIndices] = field(default_factory=list)
     progress: list[Progress] = field(default_factory=list)
     control: list[ServiceStatus] = field(default_factory=list)
+    plans: list[PlanResult] = field(default_factory=list)
     done: threading.Event = field(default_factory=threading.Event)
     """Set before the test's session closes: helper threads stop publishing."""
 
@@ -457,6 +461,9 @@ def planned(bus: Bus, seen: Record) -> Trajectory:
 
     reply = wait_until(send, 60.0, "decision's answer to the mission")
     assert isinstance(reply, MissionReply) and reply.accepted, reply
+    # The same route as a plan query: decision's own estimate of its energy.
+    request = PlanRequest(start_m=PLANNED_START, goal_m=PLANNED_GOAL)
+    seen.plans.append(bus.request(topics.DECISION_PLAN, request, timeout_s=30.0))
     assert "1 take-off(s)" in reply.detail, reply.detail
     wait_until(lambda: seen.commits, 10.0, "decision's commit of the mission's first leg")
     assert [(commit.mission_id, commit.leg_index) for commit in seen.commits] == [("river", 0)]
@@ -523,6 +530,22 @@ def strangers_and_a_what_if(bus: Bus, seen: Record) -> None:
     ]
 
 
+def check_energy(trajectory: Trajectory, seen: Record, started: int) -> None:
+    """One energy model (design §11): for the same route decision's estimate and
+    trajectory's agree within 10 %, and the simulator's measured energy for the flown
+    mission is within 20 % of both."""
+    (plan,) = seen.plans
+    assert plan.takeoff_points_m and trajectory.energy_j is not None
+    measured_j = seen.truth[-1].energy_used_j - seen.truth[started].energy_used_j
+    print(
+        f"energy: decision {plan.energy_j / 1e6:.2f} MJ, trajectory "
+        f"{trajectory.energy_j / 1e6:.2f} MJ, simulator {measured_j / 1e6:.2f} MJ"
+    )
+    assert trajectory.energy_j == pytest.approx(plan.energy_j, rel=0.10)
+    assert measured_j == pytest.approx(plan.energy_j, rel=0.20)
+    assert measured_j == pytest.approx(trajectory.energy_j, rel=0.20)
+
+
 def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_path: Path) -> None:
     trajectory, seen, started = fly_mission(
         router_endpoint,
@@ -537,6 +560,7 @@ def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_pat
         meanwhile=strangers_and_a_what_if,
     )
     check_mission(trajectory, seen, started)
+    check_energy(trajectory, seen, started)
     # The course stayed the committed one: every progress report is on decision's trajectory.
     assert {progress.plan_id for progress in seen.progress} == {"river.0"}
     assert seen.control[-1].counters["trajectories_ignored"] == 2
