@@ -1,10 +1,13 @@
 """``landair mission --goal X,Y,Z [--goal ...] [--wait S]``: send a mission to decision.
 
-Decision plans the first leg from where the vehicle is, has trajectory generate it, and
-answers; control then follows it (once autonomous: ``landair mode autonomous``). With
+Decision plans the first leg from where the vehicle is, has trajectory generate it, commits
+it and answers; the command then waits (up to ``--follow-timeout``) until control reports
+that it follows the commit, so a ``landair mode autonomous`` right after it finds the
+trajectory there (control confirms each commit with decision first). With
 ``--wait`` the command follows decision's status until the mission is done, failed or
 terminated; ``landair mission --wait S`` without a goal follows the running mission.
-Exit 0 accepted (and, with ``--wait``, done), 1 refused or not done, 2 no router.
+Exit 0 accepted and followed by control (and, with ``--wait``, done), 1 refused, not
+followed or not done, 2 no router.
 """
 
 from __future__ import annotations
@@ -37,6 +40,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_bus_arguments(parser)
     parser.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the plan")
     parser.add_argument("--wait", type=float, metavar="S", help="then follow it for up to S s")
+    parser.add_argument(
+        "--follow-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for control to follow the committed leg",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -57,6 +67,8 @@ def run(arguments: argparse.Namespace) -> int:
             changed.set()
 
         bus.subscribe(topics.status_topic("decision"), on_status)
+        control: list[ServiceStatus] = []
+        bus.subscribe(topics.status_topic("control"), control.append)
         if arguments.goals:
             try:
                 mission = Mission(mission_id=arguments.id, waypoints_m=arguments.goals)
@@ -70,6 +82,15 @@ def run(arguments: argparse.Namespace) -> int:
                 print(json.dumps({"error": "bad_request", "detail": str(error)}))
                 return 1
             print(f"mission {reply.mission_id}: accepted; {reply.detail}")
+            following = f"following mission {reply.mission_id} leg "
+            deadline = time.monotonic() + arguments.follow_timeout
+            while not (control and following in control[-1].detail):
+                if time.monotonic() > deadline:
+                    seen = control[-1].detail if control else "no status from control"
+                    print(f"mission {reply.mission_id}: control does not follow it yet ({seen})")
+                    return 1
+                time.sleep(0.05)
+            print(f"mission {reply.mission_id}: control follows it")
         if arguments.wait is None:
             return 0
         deadline = time.monotonic() + arguments.wait
