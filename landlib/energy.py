@@ -117,12 +117,7 @@ def takeoff_estimate(vehicle: VehicleDescription) -> Estimate:
     rest at the take-off speed and the vertical acceleration limit."""
     air = vehicle.air
     climb = air_power_w(vehicle, (0.0, 0.0, air.takeoff_speed_m_s), (0.0, 0.0, 0.0))[0]
-    climb_s, _ = _trapezoid_time_s(
-        air.vertical_phase_height_m,
-        air.takeoff_speed_m_s,
-        air.max_vertical_acceleration_m_s2,
-        air.max_vertical_acceleration_m_s2,
-    )
+    climb_s = _vertical_phase_s(vehicle, air.takeoff_speed_m_s)
     hover = hover_power_w(vehicle)
     return Estimate(hover * air.spin_up_s + float(climb) * climb_s, air.spin_up_s + climb_s)
 
@@ -131,14 +126,21 @@ def landing_estimate(vehicle: VehicleDescription) -> Estimate:
     """The vertical descent of the landing phase (rest to rest at the landing speed), then
     spin-down on the ground."""
     air = vehicle.air
-    descent_s, _ = _trapezoid_time_s(
+    descent_s = _vertical_phase_s(vehicle, air.landing_speed_m_s)
+    hover = hover_power_w(vehicle)
+    return Estimate(hover * (descent_s + air.spin_up_s), descent_s + air.spin_up_s)
+
+
+def _vertical_phase_s(vehicle: VehicleDescription, speed_m_s: float) -> float:
+    """Duration (s) of a vertical phase flown rest to rest at ``speed_m_s``."""
+    air = vehicle.air
+    duration_s, _ = _trapezoid_time_s(
         air.vertical_phase_height_m,
-        air.landing_speed_m_s,
+        speed_m_s,
         air.max_vertical_acceleration_m_s2,
         air.max_vertical_acceleration_m_s2,
     )
-    hover = hover_power_w(vehicle)
-    return Estimate(hover * (descent_s + air.spin_up_s), descent_s + air.spin_up_s)
+    return duration_s
 
 
 def _trapezoid_time_s(

@@ -12,6 +12,7 @@ from runtime.config import ServiceConfig
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.base import Message
+from schemas.interfaces import INTERFACES
 from schemas.status import ClockTick
 from schemas.vehicle import SimulatorReport
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorError, SimulatorSettings
@@ -39,20 +40,7 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
         raise SystemExit(2) from None
     running = RunningSimulation(simulation)
     bus = context.bus
-    publishers = {
-        topic: bus.publisher(topic)
-        for topic in (
-            topics.SIM_CLOCK,
-            topics.SIM_TRUTH,
-            topics.SIM_GPS,
-            topics.SIM_IMU,
-            topics.SIM_MAGNETOMETER,
-            topics.SIM_BAROMETER,
-            topics.SIM_ULTRASONIC,
-            topics.SIM_AIRSPEED,
-            topics.SIM_REPORT,
-        )
-    }
+    publishers = {topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes}
     context.log.info(
         "simulator up",
         world=simulation.world.name,

@@ -186,8 +186,17 @@ def fly_mission(
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
+        # The simulated VCU checks its E2E receive cycle in simulation time: a bridge sending
+        # every 20 ms of real time would miss two of its cycles per frame at SPEED_UP x and
+        # keep its check in SYNC. On the simulation clock the bridge keeps the DBC's cycle.
         start_simulated_service(
-            "services.bridges.vcu_service", endpoint, tmp_path, "--set", "from_simulator=true"
+            "services.bridges.vcu_service",
+            endpoint,
+            tmp_path,
+            "--set",
+            "from_simulator=true",
+            "--set",
+            "clock='simulation'",
         ),
         start_simulated_service(
             "services.bridges.fcs_service", endpoint, tmp_path, "--set", "from_simulator=true"
