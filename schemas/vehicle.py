@@ -28,10 +28,24 @@ class VehicleState(Message, frozen=True, kw_only=True):
 
 
 Gear = Literal["park", "drive", "reverse", "neutral"]
+CommandMode = Literal["autonomous", "manual", "hold"]
+"""The mode of control's gate a command was issued in; "hold" commands a standstill."""
+CommandSequence = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+"""A per-sender, per-topic command counter: 1 for the first command, then increasing (a gap
+is a lost command)."""
+SenderId = Annotated[str, msgspec.Meta(max_length=64, pattern=r"^[A-Za-z0-9_.\-]*$")]
+"""Who sent a command: one service instance (control: ``control-`` and a random hex id drawn
+at start); "" is anonymous."""
 
 
 class GroundCommand(Message, frozen=True, kw_only=True):
-    """Control -> VCU bridge: what the wheels should do. ``stamp_s`` is checked for staleness."""
+    """Control -> VCU bridge: what the wheels should do. ``stamp_s`` is checked for staleness.
+
+    ``sender`` names the sending instance (control draws a random id at start; "" is
+    anonymous and never obeyed) and ``sequence`` counts its commands on this topic: the
+    bridges obey only their owner's commands, in sequence, and a ``source`` "hold" command
+    wins over moves (``services/bridges/command_authority``).
+    """
 
     stamp_s: Stamp
     target_speed_m_s: Annotated[float, msgspec.Meta(ge=-5.0, le=30.0)]
@@ -39,7 +53,9 @@ class GroundCommand(Message, frozen=True, kw_only=True):
     gear: Gear = "drive"
     is_drive_enabled: bool = True
     brake_fraction: Fraction = 0.0
-    source: Literal["autonomous", "manual", "hold"] = "autonomous"
+    source: CommandMode = "autonomous"
+    sender: SenderId = ""
+    sequence: CommandSequence = 0
 
 
 class GroundState(Message, frozen=True, kw_only=True):
@@ -58,13 +74,18 @@ class GroundState(Message, frozen=True, kw_only=True):
 
 
 class FlightSetpoint(Message, frozen=True, kw_only=True):
-    """Control -> FCS bridge: a position target with velocity feed-forward (world ENU)."""
+    """Control -> FCS bridge: a position target with velocity feed-forward (world ENU).
+
+    ``sender``, ``sequence`` and ``source``: as in ``GroundCommand``.
+    """
 
     stamp_s: Stamp
     position_m: Vector3
     velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
     yaw_rad: Angle = 0.0
-    source: Literal["autonomous", "manual", "hold"] = "autonomous"
+    source: CommandMode = "autonomous"
+    sender: SenderId = ""
+    sequence: CommandSequence = 0
 
 
 FlightAction = Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release"]
@@ -79,7 +100,8 @@ class FlightCommand(Message, frozen=True, kw_only=True):
     ``command_id`` names the command in ``FlightState``'s report. ``deadline_s`` (the
     sender's clock, like ``stamp_s``, and later than it) is when the sender stops waiting:
     the bridge gives the command ``deadline_s - stamp_s`` seconds from its arrival (so the
-    two clocks need not agree) and drops or stops it after that.
+    two clocks need not agree) and drops or stops it after that. ``sender``, ``sequence``
+    and ``source`` (the mode it was issued in): as in ``GroundCommand``.
     """
 
     stamp_s: Stamp
@@ -87,6 +109,9 @@ class FlightCommand(Message, frozen=True, kw_only=True):
     altitude_m: Annotated[float, msgspec.Meta(ge=0.0, le=500.0)] = 0.0
     command_id: Annotated[int, msgspec.Meta(ge=1)]
     deadline_s: Stamp
+    source: CommandMode = "autonomous"
+    sender: SenderId = ""
+    sequence: CommandSequence = 0
 
     def __post_init__(self) -> None:
         if not self.deadline_s > self.stamp_s:
@@ -160,7 +185,7 @@ class ModeStatus(Message, frozen=True, kw_only=True):
     """Control's mode gate -> bus: who commands the vehicle now, and why."""
 
     stamp_s: Stamp
-    mode: Literal["autonomous", "manual", "hold"]
+    mode: CommandMode
     phase: Literal["idle", "ground", "takeoff", "air", "landing", "hold"]
     reason: Text
     is_failsafe_latched: bool = False

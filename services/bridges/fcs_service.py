@@ -3,11 +3,15 @@
 ``python -m services.bridges.fcs_service --config FILE``. Discrete commands (arm, take-off,
 land, ...) block on the autopilot, so the executor (``fcs_commands``) runs them on its worker
 thread, with their deadlines and safety commands first, while the main loop keeps heartbeats
-and setpoints flowing.
+and setpoints flowing. Only the owner's setpoints and commands reach the bridge, each topic
+with its own ``command_authority`` (the holds-win rule for setpoints only: the executor ranks
+safety commands itself); the others are counted (``setpoints_<drop>``, ``flight_commands_<drop>``
+in the status) and logged once per episode.
 """
 
 from __future__ import annotations
 
+import threading
 from typing import Annotated
 
 import msgspec
@@ -17,6 +21,13 @@ from runtime.service import ServiceContext, run_service
 from schemas import topics
 from schemas.base import Positive
 from schemas.vehicle import FlightCommand, FlightSetpoint
+from services.bridges.command_authority import (
+    DROPS,
+    AuthoritySettings,
+    CommandAuthority,
+    Verdict,
+    log_verdict,
+)
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.fcs_commands import FlightCommandExecutor
 from services.bridges.mavlink_link import COMPANION_COMPONENT_ID, MavlinkLink
@@ -38,6 +49,7 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     fcs: FcsBridgeSettings = msgspec.field(default_factory=FcsBridgeSettings)
     from_simulator: bool = False
     simulator_timeout_s: Positive = 30.0
+    authority: AuthoritySettings = msgspec.field(default_factory=AuthoritySettings)
 
 
 def main(context: ServiceContext[FcsServiceConfig]) -> None:
@@ -61,14 +73,39 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
     executor = FlightCommandExecutor(bridge, clock.now_s, lambda text: context.log.info(text))
     executor.start()
 
+    setpoint_authority = CommandAuthority(config.authority)
+    command_authority = CommandAuthority(
+        msgspec.structs.replace(config.authority, hold_priority_s=0.0)
+    )
+    lock = threading.Lock()
+
+    def admit(
+        authority: CommandAuthority, what: str, command: FlightCommand | FlightSetpoint
+    ) -> tuple[Verdict, float]:
+        with lock:
+            now_s = clock.now_s()
+            verdict = authority.admit(
+                command.sender, command.sequence, command.stamp_s, command.source == "hold", now_s
+            )
+        log_verdict(context.log, verdict, command.sender, what.replace("_", " "))
+        if not verdict.is_taken:
+            context.bus.count(f"{what}s_{verdict.outcome}")
+        return verdict, now_s
+
     def on_command(command: FlightCommand) -> None:
-        executor.submit(command, clock.now_s())
+        verdict, now_s = admit(command_authority, "flight_command", command)
+        if verdict.is_taken:
+            executor.submit(command, now_s)
 
     def on_setpoint(setpoint: FlightSetpoint) -> None:
-        if not bridge.set_setpoint(setpoint, clock.now_s()):
+        verdict, now_s = admit(setpoint_authority, "setpoint", setpoint)
+        if verdict.is_taken and not bridge.set_setpoint(setpoint, now_s):
             context.bus.count("setpoints_ignored")
 
     publisher = context.bus.publisher(topics.BRIDGE_FLIGHT_STATE)
+    for what in ("setpoint", "flight_command"):
+        for outcome in DROPS:
+            context.bus.count(f"{what}s_{outcome}", 0)  # in the status from the start
     context.bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, on_command)
     context.bus.subscribe(topics.CONTROL_FLIGHT_SETPOINT, on_setpoint)
     every = max(1, round(LOOP_RATE_HZ / topics.BRIDGE_FLIGHT_STATE.rate_hz))

@@ -2,6 +2,8 @@
 
 ``python -m services.bridges.vcu_service --config FILE``. The CAN transport comes from
 ``can`` (socketcan/slcan/virtual); with ``from_simulator`` the simulator's report names it.
+Only the owner's ground commands reach the bridge (``command_authority``); the others are
+counted in the status and logged once per episode.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from schemas import topics
 from schemas.base import Positive
 from schemas.vehicle import GroundCommand
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
+from services.bridges.command_authority import AuthoritySettings, CommandAuthority, log_verdict
 from services.bridges.simulator_discovery import wait_for_simulator
 from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
 
@@ -27,13 +30,20 @@ TRANSPORT_FAULT_HOLD_S = 2.0
 class VcuServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """``command_timeout_s`` (s): no fresh command for this long -> the stop frame; ``e2e``:
     the AUTOSAR E2E profile 1 receive parameters of the status frames; ``from_simulator``:
-    take the CAN interface and channel from the simulator's report instead of ``can``."""
+    take the CAN interface and channel from the simulator's report instead of ``can``;
+    ``authority``: whose commands are obeyed (``command_authority``)."""
 
     can: CanTransportConfig = msgspec.field(default_factory=CanTransportConfig)
     command_timeout_s: Positive = 0.2
     e2e: E2ECheckSettings = msgspec.field(default_factory=E2ECheckSettings)
     from_simulator: bool = False
     simulator_timeout_s: Positive = 30.0
+    authority: AuthoritySettings = msgspec.field(default_factory=AuthoritySettings)
+
+
+def is_stop(command: GroundCommand) -> bool:
+    """True for a command that holds the vehicle: issued in hold, or drive disabled."""
+    return command.source == "hold" or not command.is_drive_enabled
 
 
 def main(context: ServiceContext[VcuServiceConfig]) -> None:
@@ -52,6 +62,7 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
     bridge = VcuBridge(
         database, VcuBridgeSettings(command_timeout_s=config.command_timeout_s, e2e=config.e2e)
     )
+    authority = CommandAuthority(config.authority)
     lock = threading.Lock()
     clock = context.clock
 
@@ -61,7 +72,13 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
 
     def on_command(command: GroundCommand) -> None:
         with lock:
-            bridge.on_command(command, clock.now_s())
+            now_s = clock.now_s()
+            verdict = authority.admit(
+                command.sender, command.sequence, command.stamp_s, is_stop(command), now_s
+            )
+            if verdict.is_taken:
+                bridge.on_command(command, now_s)
+        log_verdict(context.log, verdict, command.sender, "ground command")
 
     try:
         bus = open_bus(can_config)
@@ -81,7 +98,7 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
         with lock:
             frame_id, data = bridge.next_command_frame(now)
             state = bridge.ground_state(now)
-            counters = bridge.counters
+            counters = bridge.counters | authority.counters
         transport.send(frame_id, data)
         publisher.put(state)
         transport_faults = transport.faults()

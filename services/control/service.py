@@ -6,20 +6,29 @@ Commits from ``decision/trajectory`` go through a checker thread first: it asks 
 (``decision/committed``) whether it stands behind each one, and only a confirmed commit
 becomes the trajectory the loop follows (``authority``); the others are counted
 (``trajectories_ignored`` in the status counters) and logged.
+
+Every actuation command goes out stamped (``CommandPublisher``) with control's ``sender``
+id, drawn at random at start (so a restarted control is a new sender, and the bridges let
+it take over only once the old one's ownership has timed out), a ``sequence`` per topic and
+the mode it was issued in (``source``): the bridges obey only their owner, in sequence.
 """
 
 from __future__ import annotations
 
 import queue
+import secrets
 import threading
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
-from runtime.bus import QueryFailed
+import msgspec
+
+from runtime.bus import Publisher, QueryFailed
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.planning import CommitQuery, CommittedTrajectory, Progress, TaskCommand, Trajectory
 from schemas.vehicle import (
+    CommandMode,
     FlightAction,
     FlightCommand,
     FlightSetpoint,
@@ -48,6 +57,28 @@ PROGRESS_PERIOD_S = 0.5
 MODE_PERIOD_S = 0.1
 PHASES = {"idle": "idle", "finished": "idle", "aborted": "hold"}
 """Execution phases that ModeStatus names differently (the rest map to themselves)."""
+
+
+Command = TypeVar("Command", GroundCommand, FlightSetpoint, FlightCommand)
+
+
+class CommandPublisher:
+    """Publishes control's commands on one topic, stamped with ``sender``, the next sequence
+    number (from 1) and the mode they were issued in."""
+
+    def __init__(self, publisher: Publisher, sender: str) -> None:
+        self._publisher = publisher
+        self._sender = sender
+        self._sequence = 0
+
+    def put(self, command: Command, mode: CommandMode) -> None:
+        """Stamp ``command`` and publish it."""
+        self._sequence += 1
+        self._publisher.put(
+            msgspec.structs.replace(
+                command, sender=self._sender, sequence=self._sequence, source=mode
+            )
+        )
 
 
 @dataclass
@@ -161,7 +192,7 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     checker = threading.Thread(target=check_commits, name="commit-check", daemon=True)
     checker.start()
     loop = ControlLoop(config, context)
-    log.info("control up", state_topic=state_topic.key(config.vehicle_id))
+    log.info("control up", state_topic=state_topic.key(config.vehicle_id), sender=loop.sender)
     context.rate_loop(config.ground_rate_hz, lambda: loop.step(inputs))
     checker.join(timeout=config.commit_check_timeout_s + 1.0)
 
@@ -173,9 +204,16 @@ class ControlLoop:
         self.config = config
         self.context = context
         bus = context.bus
-        self.ground_publisher = bus.publisher(topics.CONTROL_GROUND_COMMAND)
-        self.setpoint_publisher = bus.publisher(topics.CONTROL_FLIGHT_SETPOINT)
-        self.command_publisher = bus.publisher(topics.CONTROL_FLIGHT_COMMAND)
+        self.sender = f"control-{secrets.token_hex(8)}"
+        self.ground_publisher = CommandPublisher(
+            bus.publisher(topics.CONTROL_GROUND_COMMAND), self.sender
+        )
+        self.setpoint_publisher = CommandPublisher(
+            bus.publisher(topics.CONTROL_FLIGHT_SETPOINT), self.sender
+        )
+        self.command_publisher = CommandPublisher(
+            bus.publisher(topics.CONTROL_FLIGHT_COMMAND), self.sender
+        )
         self.mode_publisher = bus.publisher(topics.CONTROL_MODE)
         self.progress_publisher = bus.publisher(topics.CONTROL_PROGRESS)
         self.task_publisher = bus.publisher(topics.DECISION_TASK)
@@ -203,8 +241,8 @@ class ControlLoop:
             with inputs.lock:
                 state: VehicleState | None = inputs.state.message
             is_airborne = bool(state and state.is_airborne)
-            self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne))
-            self._send("hold", now_s)
+            self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne), "hold")
+            self._send("hold", "hold", now_s)
             self.context.set_status("fault", f"internal error: {error}"[:200])
 
     def _step(self, inputs: Inputs) -> None:
@@ -266,10 +304,10 @@ class ControlLoop:
         )
         ground_command, setpoint = commands
         if ground_command is not None:
-            self.ground_publisher.put(ground_command)
+            self.ground_publisher.put(ground_command, decision.mode)
         if setpoint is not None and now_s >= self.next_setpoint_s:
             self.next_setpoint_s = now_s + 1.0 / self.config.air_tracking.rate_hz
-            self.setpoint_publisher.put(setpoint)
+            self.setpoint_publisher.put(setpoint, decision.mode)
         if output is not None:
             self._publish_execution(output, now_s)
         self.phase = "hold" if decision.mode == "hold" else self._phase_name(output)
@@ -320,14 +358,14 @@ class ControlLoop:
             self.air_shaper.reset(state.position_m)
             if state.is_airborne:
                 # Back from a pilot takeover in the air: the bridge commands again after GUIDED.
-                self._send("guided", now_s)
+                self._send("guided", decision.mode, now_s)
             return
         self.executor.disengage()
         # Manual: the pilot flies the flight controller directly; hold: it holds. On the
         # ground too: either cancels a take-off's arm the bridge may still be working on.
-        self._send("release" if decision.mode == "manual" else "hold", now_s)
+        self._send("release" if decision.mode == "manual" else "hold", decision.mode, now_s)
 
-    def _send(self, action: FlightAction, now_s: float) -> None:
+    def _send(self, action: FlightAction, mode: CommandMode, now_s: float) -> None:
         self.command_id += 1
         self.command_publisher.put(
             FlightCommand(
@@ -335,7 +373,8 @@ class ControlLoop:
                 action=action,
                 command_id=self.command_id,
                 deadline_s=now_s + self.config.gate.mode_command_deadline_s,
-            )
+            ),
+            mode,
         )
 
     def _autonomous(
@@ -353,7 +392,7 @@ class ControlLoop:
         if setpoint is not None:
             setpoint = self.air_shaper.shape(setpoint, dt_s, decision.is_ramping)
         if output.flight_command is not None:
-            self.command_publisher.put(output.flight_command)
+            self.command_publisher.put(output.flight_command, decision.mode)
         return ground, setpoint
 
     def _manual(
