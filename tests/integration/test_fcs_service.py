@@ -18,7 +18,12 @@ from tests.conftest import start_simulated_service, stop_process, wait_until
 def _command(action: FlightAction, command_id: int, budget_s: float) -> FlightCommand:
     now = time.monotonic()
     return FlightCommand(
-        stamp_s=now, action=action, command_id=command_id, deadline_s=now + budget_s
+        stamp_s=now,
+        action=action,
+        command_id=command_id,
+        deadline_s=now + budget_s,
+        sender="test",
+        sequence=command_id,
     )
 
 

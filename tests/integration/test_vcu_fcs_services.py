@@ -78,10 +78,16 @@ def test_sim_and_bridges_as_services(router_endpoint: str, tmp_path: Path) -> No
             stop = threading.Event()
 
             def control() -> None:
+                sequence = 0
                 while not stop.is_set():
+                    sequence += 1
                     commands.put(
                         GroundCommand(
-                            stamp_s=time.monotonic(), target_speed_m_s=2.0, steering_angle_rad=0.0
+                            stamp_s=time.monotonic(),
+                            target_speed_m_s=2.0,
+                            steering_angle_rad=0.0,
+                            sender="test",
+                            sequence=sequence,
                         )
                     )
                     stop.wait(0.02)

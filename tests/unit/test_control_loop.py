@@ -218,3 +218,24 @@ def test_an_arm_that_times_out_is_given_a_deadline_then_cancelled_by_hold() -> N
     assert hold.deadline_s == pytest.approx(hold.stamp_s + loop.config.gate.mode_command_deadline_s)
     assert hold.command_id != arm.command_id
     assert "arm timed out" in published(context, topics.CONTROL_MODE)[-1].reason
+
+
+def test_commands_carry_controls_id_a_sequence_per_topic_and_the_mode() -> None:
+    context, loop, inputs = setup(z_m=8.0, x_m=35.0, y_m=2.5)
+    cycle(context, loop, inputs, 0.02)
+    inputs.keep(inputs.rc, rc("manual"), 0.04)
+    cycle(context, loop, inputs, 0.04)
+    other = ControlLoop(ControlConfig(), FakeContext())  # type: ignore[arg-type]
+    assert loop.sender.startswith("control-") and other.sender != loop.sender  # drawn at start
+    for topic in (
+        topics.CONTROL_GROUND_COMMAND,
+        topics.CONTROL_FLIGHT_SETPOINT,
+        topics.CONTROL_FLIGHT_COMMAND,
+    ):
+        commands = published(context, topic)
+        assert {command.sender for command in commands} == {loop.sender}
+        assert [command.sequence for command in commands] == list(range(1, len(commands) + 1))
+    ground = published(context, topics.CONTROL_GROUND_COMMAND)
+    assert [command.source for command in ground] == ["autonomous", "manual"]
+    release = published(context, topics.CONTROL_FLIGHT_COMMAND)[-1]
+    assert release.action == "release" and release.source == "manual"
