@@ -213,9 +213,12 @@ def fly_mission(
             "gate.is_rc_required=false",
             # Timeouts count simulation time, scheduling hiccups real time: at SPEED_UP x a
             # 0.1 s stall of a loaded machine would look like 0.3 s. Scale the two short
-            # staleness timeouts so that they mean in real time what they mean on a vehicle.
+            # staleness timeouts so that they mean real time; the state's gets 0.5 s (the
+            # vehicle's 0.3 s): on two loaded cores the simulator, both bridges, control,
+            # decision, trajectory and the router do stall a truth stream for 0.3 s, and
+            # this test judges tracking and the mission, not the staleness failsafe.
             "--set",
-            f"gate.state_timeout_s={0.3 * SPEED_UP}",
+            f"gate.state_timeout_s={0.5 * SPEED_UP}",
             "--set",
             f"gate.rc_timeout_s={0.5 * SPEED_UP}",
         ),
