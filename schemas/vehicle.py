@@ -197,7 +197,9 @@ class SimulatorReport(Message, frozen=True, kw_only=True):
     ``can_channel`` is what a VCU bridge opens with python-can's ``can_interface`` (a pty path
     for slcan, ``vcan0`` for socketcan); ``mavlink_url`` is what an FCS bridge or a ground
     station connects to. Collisions and geofence breaches are counted since start, with the
-    latest events (cell indices in the names).
+    latest events (cell indices in the names). ``can_overflow_count``: status frames dropped
+    since start because no CAN peer took them (a dead or stalled VCU bridge); the simulator
+    never waits for its peer.
     """
 
     stamp_s: Stamp
@@ -208,3 +210,4 @@ class SimulatorReport(Message, frozen=True, kw_only=True):
     collision_count: Annotated[int, msgspec.Meta(ge=0)] = 0
     geofence_breach_count: Annotated[int, msgspec.Meta(ge=0)] = 0
     recent_events: Annotated[list[Name], msgspec.Meta(max_length=50)] = []
+    can_overflow_count: Annotated[int, msgspec.Meta(ge=0)] = 0

@@ -8,6 +8,12 @@ protocol handled here is the subset python-can speaks: ``O``/``L`` open, ``C`` c
 frames; each command is answered with CR (ok) or BEL (error), as adapters do. Frame payloads
 themselves are DBC-packed by the caller; this file only moves them.
 
+The simulator never waits for its peer: writes to the pty are non-blocking, what the kernel
+does not take waits in a small bounded buffer, and a frame that does not fit is dropped and
+counted (``overflow``) — a dead bridge is a dead CAN peer, as on a real bus, not a stalled
+simulation. The slave side stays open in the simulator, so the master never sees the hang-up
+(EIO on read) when the bridge dies, and a restarted bridge opens the same path and works.
+
 Where ``vcan0`` exists, ``SocketCanEndpoint`` uses it through python-can instead.
 """
 
@@ -15,6 +21,7 @@ from __future__ import annotations
 
 import os
 import select
+import termios
 import threading
 import tty
 from collections.abc import Callable
@@ -25,13 +32,23 @@ FrameHandler = Callable[[int, bytes], None]
 _OK = b"\r"
 _ERROR = b"\a"
 _MAX_LINE = 64
+PENDING_CAPACITY_BYTES = 2048
+"""What the pty device keeps beyond the kernel's own buffer (about 20 KiB, 6 s of status
+frames) while its peer does not read: about 90 status lines, 0.6 s more."""
 
 
 class CanEndpoint(Protocol):
     """What the simulated VCU needs from its transport."""
 
     def send(self, frame_id: int, data: bytes) -> bool:
-        """Put one standard data frame on the bus; False when the channel is closed."""
+        """Put one standard data frame on the bus without waiting; False when it was dropped
+        (channel closed, transmit buffer full)."""
+        ...
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """The transport's counts; ``overflow``: frames dropped because the peer did not take
+        them (transmit buffer full)."""
         ...
 
     def close(self) -> None:
@@ -58,11 +75,71 @@ def format_frame_line(frame_id: int, data: bytes) -> bytes:
     return f"t{frame_id:03X}{len(data)}{data.hex().upper()}\r".encode("ascii")
 
 
+class BoundedWriter:
+    """Writes whole records to a non-blocking file descriptor, never waiting for it.
+
+    What the descriptor does not take at once (a full pty buffer, a partial write) waits in a
+    buffer of at most ``capacity_bytes`` and goes out on the next ``write`` or ``drain``; a
+    record that does not fit is dropped whole (so the line framing survives) and counted in
+    ``overflow_count``. A write error other than "would block" drops what is pending and is
+    counted in ``error_count``. Not thread-safe: the caller serialises.
+    """
+
+    def __init__(self, descriptor: int, capacity_bytes: int) -> None:
+        if capacity_bytes <= 0:
+            raise ValueError(f"capacity_bytes must be positive, got {capacity_bytes}")
+        os.set_blocking(descriptor, False)
+        self._descriptor = descriptor
+        self._capacity_bytes = capacity_bytes
+        self._pending = bytearray()
+        self.overflow_count = 0
+        self.error_count = 0
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes written by the caller that the descriptor has not taken yet."""
+        return len(self._pending)
+
+    def write(self, record: bytes) -> bool:
+        """Queue ``record`` and send what the descriptor takes; False when it was dropped (no
+        room, or a write error)."""
+        self.drain()
+        if len(self._pending) + len(record) > self._capacity_bytes:
+            self.overflow_count += 1
+            return False
+        errors_before = self.error_count
+        self._pending += record
+        self.drain()
+        return self.error_count == errors_before
+
+    def drain(self) -> None:
+        """Send as much of the pending bytes as the descriptor takes now."""
+        while self._pending:
+            try:
+                written = os.write(self._descriptor, self._pending)
+            except BlockingIOError:
+                return
+            except OSError:
+                self.error_count += 1
+                self._pending.clear()
+                return
+            if written == 0:
+                return
+            del self._pending[:written]
+
+    def discard(self) -> None:
+        """Forget the pending bytes (a peer that reopens wants no stale frames)."""
+        self._pending.clear()
+
+
 class SlcanPtyDevice:
     """An SLCAN adapter on a new pseudo-terminal; ``path`` is what the bridge opens.
 
-    Owns the pty's both ends (keeping the slave open means the master never sees EOF when the
-    bridge closes and reopens) and one reader thread; ``close`` releases all of them.
+    Owns the pty's both ends (keeping the slave open means the master never sees the hang-up
+    when the bridge closes, dies or reopens) and one reader thread; ``close`` releases all of
+    them. ``counters``: ``bad_lines``, ``frames_in``, ``frames_out`` (taken for sending),
+    ``dropped_closed`` (frames while the adapter was closed), ``overflow`` (frames dropped
+    because the peer did not read), ``write_errors``.
     """
 
     def __init__(self, on_frame: FrameHandler) -> None:
@@ -72,19 +149,33 @@ class SlcanPtyDevice:
         tty.setraw(self._slave)
         self.path = os.ttyname(self._slave)
         self._write_lock = threading.Lock()
+        self._writer = BoundedWriter(self._master, PENDING_CAPACITY_BYTES)
         self._stop = threading.Event()
         self.is_open = False
         self.bitrate_code = ""
-        self.counters = {"bad_lines": 0, "frames_in": 0, "frames_out": 0, "dropped_closed": 0}
+        self._counters = {"bad_lines": 0, "frames_in": 0, "frames_out": 0, "dropped_closed": 0}
         self._thread = threading.Thread(target=self._read_loop, name="slcan-pty", daemon=True)
         self._thread.start()
 
-    def _write(self, data: bytes) -> None:
+    @property
+    def counters(self) -> dict[str, int]:
+        """The device's counts (see the class)."""
         with self._write_lock:
-            try:
-                os.write(self._master, data)
-            except OSError:
-                self.counters["dropped_closed"] += 1
+            return self._counters | {
+                "overflow": self._writer.overflow_count,
+                "write_errors": self._writer.error_count,
+            }
+
+    def _write(self, data: bytes) -> bool:
+        with self._write_lock:
+            return self._writer.write(data)
+
+    def _forget_unread(self) -> None:
+        # Whatever the previous peer left unread (a killed bridge: seconds of status frames)
+        # is stale for the one that opens now: drop the kernel's queue and our own.
+        with self._write_lock:
+            termios.tcflush(self._slave, termios.TCIFLUSH)
+            self._writer.discard()
 
     def _handle_line(self, line: bytes) -> None:
         if not line:
@@ -95,7 +186,10 @@ class SlcanPtyDevice:
             self.is_open = True
             self._write(_OK)
         elif command == b"C":
+            # python-can sends C first when it opens the adapter (and last when it shuts
+            # down): a new peer starts at a line boundary without stale frames.
             self.is_open = False
+            self._forget_unread()
             self._write(_OK)
         elif command == b"S" and len(line) == 2 and line[1:2] in b"012345678":
             self.bitrate_code = line.decode("ascii")
@@ -108,25 +202,31 @@ class SlcanPtyDevice:
             try:
                 frame_id, data = parse_frame_line(line)
             except ValueError:
-                self.counters["bad_lines"] += 1
+                self._count("bad_lines")
                 self._write(_ERROR)
                 return
             if not self.is_open:
-                self.counters["dropped_closed"] += 1
+                self._count("dropped_closed")
                 self._write(_ERROR)
                 return
-            self.counters["frames_in"] += 1
+            self._count("frames_in")
             # SLCAN acknowledges a transmit with "z"; python-can skips the reply line.
             self._write(b"z\r")
             self._on_frame(frame_id, data)
         else:
-            self.counters["bad_lines"] += 1
+            self._count("bad_lines")
             self._write(_ERROR)
+
+    def _count(self, name: str) -> None:
+        with self._write_lock:
+            self._counters[name] += 1
 
     def _read_loop(self) -> None:
         buffer = b""
         while not self._stop.is_set():
             ready, _, _ = select.select([self._master], [], [], 0.05)
+            with self._write_lock:
+                self._writer.drain()  # what a slow peer left pending, without waiting
             if not ready:
                 continue
             try:
@@ -142,16 +242,18 @@ class SlcanPtyDevice:
                 self._handle_line(line.strip(b"\n"))
             if len(buffer) > _MAX_LINE:
                 # Garbage without a line end: drop it rather than grow without bound.
-                self.counters["bad_lines"] += 1
+                self._count("bad_lines")
                 buffer = b""
 
     def send(self, frame_id: int, data: bytes) -> bool:
-        """Send a frame to the bridge, as an adapter forwards bus traffic while open."""
+        """Send a frame to the bridge, as an adapter forwards bus traffic while open; never
+        waits (False when closed or the peer has not read the buffer's worth)."""
         if not self.is_open:
-            self.counters["dropped_closed"] += 1
+            self._count("dropped_closed")
             return False
-        self.counters["frames_out"] += 1
-        self._write(format_frame_line(frame_id, data))
+        if not self._write(format_frame_line(frame_id, data)):
+            return False
+        self._count("frames_out")
         return True
 
     def inject_raw(self, data: bytes) -> None:
@@ -173,6 +275,7 @@ class SocketCanEndpoint:
         import can  # only here: the pty device needs no python-can
 
         self.path = channel
+        self._overflow_count = 0
         self._bus = can.Bus(interface="socketcan", channel=channel)
         self._notifier = can.Notifier(self._bus, [self._receive])
         self._on_frame = on_frame
@@ -185,14 +288,22 @@ class SocketCanEndpoint:
             self._on_frame(frame_id, bytes(data))
 
     def send(self, frame_id: int, data: bytes) -> bool:
-        """Send one frame; False when the kernel refuses it."""
+        """Send one frame without waiting; False (counted) when the kernel refuses it (its
+        transmit queue full: nobody acknowledges)."""
         try:
             self._bus.send(
-                self._message_type(arbitration_id=frame_id, data=data, is_extended_id=False)
+                self._message_type(arbitration_id=frame_id, data=data, is_extended_id=False),
+                timeout=0.0,
             )
         except Exception:  # python-can raises CanError subclasses and OSError
+            self._overflow_count += 1
             return False
         return True
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """``overflow``: frames the kernel refused (transmit queue full)."""
+        return {"overflow": self._overflow_count}
 
     def close(self) -> None:
         """Stop the notifier and shut the bus down."""

@@ -78,6 +78,7 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
             if due(topics.SIM_AIRSPEED):
                 messages.append((topics.SIM_AIRSPEED, sensors.airspeed(now, state)))
             if due(topics.SIM_REPORT):
+                can_counters = simulation.can_endpoint.counters
                 report = SimulatorReport(
                     stamp_s=now,
                     can_interface=simulation.can_interface,  # type: ignore[arg-type]
@@ -87,15 +88,20 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
                     collision_count=state.collision_count,
                     geofence_breach_count=state.geofence_breach_count,
                     recent_events=list(state.events[-10:]),
+                    can_overflow_count=can_counters["overflow"],
                 )
                 messages.append((topics.SIM_REPORT, report))
+                counters = {f"can_{name}": count for name, count in can_counters.items()}
                 if state.collision_count or state.geofence_breach_count:
                     context.set_status(
                         "degraded",
                         f"{state.collision_count} collisions, "
                         f"{state.geofence_breach_count} geofence breaches",
                         [f"collision: {event}" for event in state.events[-5:]],
+                        counters,
                     )
+                else:
+                    context.set_status("ok", counters=counters)
         for topic, message in messages:
             publishers[topic].put(message)
         tick += 1
