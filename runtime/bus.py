@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Callable
+from concurrent.futures import Future
 from typing import Any, TypeVar
 
 import msgspec
@@ -262,28 +263,30 @@ class Bus:
 
         self._declared.append(self.session.declare_subscriber(key_expression, on_sample))
 
-    def serve(self, query: Query, handler: Callable[[Any], Message]) -> None:
+    def serve(
+        self, query: Query, handler: Callable[[Any], Message | Future[Any]]
+    ) -> None:
         """Answer ``query`` with ``handler(request)``; errors become ``reply_err`` bodies.
 
         The handler raises ``RequestError(code, detail)`` to refuse a request. Undecodable
         requests are answered with code "bad_request" without calling it; any other
-        exception is answered with "internal" and logged.
+        exception is answered with "internal" and logged. A handler that returns a ``Future``
+        of the reply (work it submitted to a worker of its own) is answered when the future
+        is done: zenoh runs one query of a queryable at a time, so a long request answered in
+        zenoh's callback would hold up every later request to the same queryable.
         """
         self._declare_use("serves", query)
         request_type = query.request_type
         encoding = zenoh.Encoding(query.encoding)
 
-        def on_query(incoming: zenoh.Query) -> None:
+        def answer(incoming: zenoh.Query, produce: Callable[[], Any]) -> None:
+            answered = True
             try:
-                payload = incoming.payload
-                if payload is None:
-                    raise RequestError("bad_request", "the query has no payload")
-                try:
-                    request = msgspec.json.decode(payload.to_bytes(), type=request_type)
-                except (msgspec.ValidationError, msgspec.DecodeError) as error:
-                    self.count("decode_errors")
-                    raise RequestError("bad_request", f"{request_type.__name__}: {error}") from None
-                reply = handler(request)
+                reply = produce()
+                if isinstance(reply, Future):
+                    answered = False
+                    reply.add_done_callback(lambda done: answer(incoming, done.result))
+                    return
                 incoming.reply(incoming.key_expr, msgspec.json.encode(reply), encoding=encoding)
             except RequestError as error:
                 body = ErrorReply(error=error.code, detail=error.detail[:4000])
@@ -296,7 +299,22 @@ class Bus:
             finally:
                 # Finalise the query now rather than when Python collects it, so the caller
                 # gets its answer without waiting for the garbage collector.
-                incoming.drop()
+                if answered:
+                    incoming.drop()
+
+        def on_query(incoming: zenoh.Query) -> None:
+            def handle() -> Message | Future[Any]:
+                payload = incoming.payload
+                if payload is None:
+                    raise RequestError("bad_request", "the query has no payload")
+                try:
+                    request = msgspec.json.decode(payload.to_bytes(), type=request_type)
+                except (msgspec.ValidationError, msgspec.DecodeError) as error:
+                    self.count("decode_errors")
+                    raise RequestError("bad_request", f"{request_type.__name__}: {error}") from None
+                return handler(request)
+
+            answer(incoming, handle)
 
         self._declared.append(
             self.session.declare_queryable(query.key(self.vehicle_id), on_query, complete=True)

@@ -72,6 +72,33 @@ class WorldError(ValueError):
     """A world document that does not validate; the message names the problem."""
 
 
+class WorldTooLarge(WorldError):
+    """A valid world with more cells than the service's budget (``cell_budget``)."""
+
+
+def cell_counts(world: World) -> tuple[int, int, int]:
+    """Cells along x, y and z: ``size_m / resolution_m`` per axis, rounded."""
+    x, y, z = (round(length / world.resolution_m) for length in world.size_m)
+    return (x, y, z)
+
+
+def check_cell_budget(world: World, max_cells: int) -> World:
+    """``world`` if it has at most ``max_cells`` cells, else ``WorldTooLarge`` with the sum.
+
+    Services call it on inline worlds before rasterising, so that a request for a huge world
+    is refused in microseconds instead of taking gigabytes and seconds from everyone else.
+    """
+    counts = cell_counts(world)
+    cells = counts[0] * counts[1] * counts[2]
+    if cells > max_cells:
+        raise WorldTooLarge(
+            f"world {world.name!r} has {cells} cells > budget {max_cells} "
+            f"(size_m {list(world.size_m)} / resolution_m {world.resolution_m} = "
+            f"{counts[0]} x {counts[1]} x {counts[2]} cells)"
+        )
+    return world
+
+
 def _check_shape(shape: Shape, where: str, world: World) -> None:
     """Raise ``WorldError`` if ``shape`` has a negative extent or lies outside the world."""
     size = world.size_m
@@ -99,9 +126,8 @@ def validate_world(world: World) -> World:
                 f"size_m[{axis}] = {length} is not a whole number of cells of "
                 f"resolution_m = {world.resolution_m}"
             )
-    cell_count = 1
-    for length in world.size_m:
-        cell_count *= round(length / world.resolution_m)
+    counts = cell_counts(world)
+    cell_count = counts[0] * counts[1] * counts[2]
     if cell_count > 600_000_000:
         raise WorldError(f"world has {cell_count} cells, more than the 600 000 000 supported")
     for group in ("obstacles", "no_drive", "no_fly"):
@@ -121,10 +147,12 @@ def decode_world(data: bytes | str) -> World:
     return validate_world(world)
 
 
-def world_from_object(document: object) -> World:
-    """Validate an already-parsed world (e.g. inline in a plan request)."""
+def world_from_object(document: object, max_cells: int | None = None) -> World:
+    """Validate an already-parsed world (e.g. inline in a plan request); with ``max_cells``,
+    also its size against that budget (``WorldTooLarge``)."""
     try:
         world = msgspec.convert(document, type=World)
     except msgspec.ValidationError as error:
         raise WorldError(f"invalid world: {error}") from None
-    return validate_world(world)
+    validate_world(world)
+    return world if max_cells is None else check_cell_budget(world, max_cells)

@@ -47,7 +47,7 @@ from landlib.world import Grid, rasterise
 from schemas.base import Vector3
 from schemas.planning import Mode, PathLength, PlanRequest, PlanResult, Segment
 from schemas.vehicle_description import VehicleDescription
-from schemas.world import World, WorldError, world_from_object
+from schemas.world import World, WorldError, WorldTooLarge, world_from_object
 from services.decision import search
 from services.decision.config import ConfigError, DecisionConfig, with_overrides
 from services.decision.costs import (
@@ -63,7 +63,8 @@ class PlanError(Exception):
 
     Codes: ``outside_map``, ``in_obstacle``, ``in_no_fly``, ``not_drivable`` (start or goal
     on the ground layer where the vehicle cannot stand), ``unreachable``, ``bad_parameters``,
-    ``invalid_world``, ``bad_request``, ``invalid_vehicle`` (the CLI's ``--vehicle`` file).
+    ``invalid_world``, ``world_too_large`` (an inline world over the service's cell budget),
+    ``bad_request``, ``invalid_vehicle`` (the CLI's ``--vehicle`` file).
     """
 
     def __init__(self, code: str, detail: str) -> None:
@@ -527,6 +528,18 @@ def grid_for(world: World, config: DecisionConfig, vehicle: VehicleDescription) 
     return rasterise(world, vehicle.inflation_radius_m + config.search.clearance_m)
 
 
+def inline_world(document: object, max_cells: int | None = None) -> World:
+    """The inline world ``document`` validated (and, with ``max_cells``, checked against that
+    cell budget before anything is rasterised); ``PlanError`` "invalid_world" or
+    "world_too_large" naming the problem."""
+    try:
+        return world_from_object(document, max_cells)
+    except WorldTooLarge as error:
+        raise PlanError("world_too_large", str(error)) from None
+    except WorldError as error:
+        raise PlanError("invalid_world", str(error)) from None
+
+
 def decode_request(data: bytes | str) -> PlanRequest:
     """Decode a JSON plan request; ``PlanError("bad_request")`` naming the problem."""
     try:
@@ -549,10 +562,7 @@ def plan(
     """
     config = configured(config or DecisionConfig(), request)
     if request.world is not None:
-        try:
-            world = world_from_object(request.world)
-        except WorldError as error:
-            raise PlanError("invalid_world", str(error)) from None
+        world = inline_world(request.world)
     if world is None:
         raise PlanError("bad_request", "no world: the request has none and no map is loaded")
     grid = world if isinstance(world, Grid) else grid_for(world, config, vehicle)
@@ -591,10 +601,7 @@ def behaviour_plan_function(
     ) -> PlanResult:
         vehicle = planner.vehicle
         if request.world is not None:
-            try:
-                grid = grid_for(world_from_object(request.world), config, vehicle)
-            except WorldError as error:
-                raise PlanError("invalid_world", str(error)) from None
+            grid = grid_for(inline_world(request.world), config, vehicle)
         elif not forbidden_m and config.search.clearance_m == planner.config.search.clearance_m:
             return planner.plan(request, config)
         else:

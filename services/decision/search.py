@@ -4,7 +4,9 @@ All searches work in *cell units* (one unit = one resolution step); the planner 
 metres to cells. Node index ``n = (i * ny + j) * nz + k`` is the flat index of
 ``Grid.blocked``; ground nodes are those with ``k = 0``.
 
-Speed: every kernel is ``numba.njit(cache=True)``, works on arrays that a ``SearchSpace``
+Speed: every kernel is ``numba.njit(cache=True, nogil=True)`` (without the GIL, so that a
+long search of an inline world on decision's worker thread does not starve the live map's
+queries and the mission loop of the interpreter), works on arrays that a ``SearchSpace``
 allocates once per grid and reuses for every query (a generation stamp replaces clearing),
 and keeps its open list in a binary heap of packed ``int64`` keys: the high 32 bits are the
 IEEE bits of ``float32(f)`` (monotonic for f >= 0), the low 32 bits the node index, so no
@@ -120,13 +122,13 @@ _STARTED, _HEAP_SIZE, _EXPANDED, _COUNT, _TAKEOFF_NODE, _RESULT_NODE = 0, 1, 2, 
 _H_MIN, _H_2D0, _H_TAKEOFF = 0, 1, 2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _key(f: float, node: Integer, float_buffer: Float32Array, int_buffer: Int32Array) -> np.int64:
     float_buffer[0] = f
     return (np.int64(int_buffer[0]) << 32) | np.int64(node)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _push(heap: Int64Array, size: int, key: np.int64) -> int:
     position = size
     while position > 0:
@@ -139,7 +141,7 @@ def _push(heap: Int64Array, size: int, key: np.int64) -> int:
     return size + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pop(heap: Int64Array, size: int) -> tuple[np.int64, int]:
     top = heap[0]
     size -= 1
@@ -160,7 +162,7 @@ def _pop(heap: Int64Array, size: int) -> tuple[np.int64, int]:
     return top, size
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ground_search(drivable: BoolArray, takeoff_allowed: FlagArray, nx: int, ny: int, nz: int,
                   start: int, goal: int, goal_k: int, direct_cells: float, kind: int,
                   threshold: int, bound: float, heap: Int64Array, g: Float32Array,
@@ -293,7 +295,7 @@ def ground_search(drivable: BoolArray, takeoff_allowed: FlagArray, nx: int, ny: 
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def air_search(blocked: BoolArray, drivable: BoolArray, component: Int32Array,
                landing_allowed: FlagArray, nx: int, ny: int, nz: int, k_min: int, k_max: int,
                start: int, goal: int, kind: int, escape_cells: float, landing_cells: float,
@@ -417,7 +419,7 @@ def air_search(blocked: BoolArray, drivable: BoolArray, component: Int32Array,
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def joint_search(blocked: BoolArray, drivable: BoolArray, nx: int, ny: int, nz: int, k_min: int,
                  k_max: int, start: int, goal: int, drive_cost: float, fly_cost: float,
                  climb_cost: float, takeoff_cost: float, landing_cost: float,
@@ -536,7 +538,7 @@ def joint_search(blocked: BoolArray, drivable: BoolArray, nx: int, ny: int, nz: 
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def label_components(drivable: BoolArray, nx: int, ny: int, labels: Int32Array,
                      stack: Int32Array) -> int:
     """Label the ground components: cells connected by 4-neighbour steps over drivable cells.
@@ -575,7 +577,7 @@ def label_components(drivable: BoolArray, nx: int, ny: int, labels: Int32Array,
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def trace(parent: Int32Array, node: int) -> Int64Array:
     """The path from the search's start to ``node`` as flat indices, start first."""
     count = 1

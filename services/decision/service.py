@@ -6,6 +6,12 @@ updates are not merged yet). A request with an inline ``world`` is planned on th
 instead. ``PlanError`` and ``MissionError`` become ``reply_err`` with ``{"error": code,
 "detail": text}``.
 
+An inline world is refused with ``world_too_large`` before anything is rasterised when it has
+more cells than ``max_inline_world_cells``. Plan queries with an inline world run on their own
+worker thread, one at a time (so at most one inline world's grid and search space is in memory)
+and outside the lock of the live map's planner, which the missions share: a long what-if query
+on a big world never delays a mission.
+
 Missions run in the service's loop, not on zenoh's threads: a mission query is queued and
 answered once its first leg has a trajectory (or cannot have one). The loop also takes the
 vehicle state (``perception/state``), control's progress (``control/progress``) and task
@@ -21,7 +27,7 @@ from __future__ import annotations
 
 import queue
 import threading
-from concurrent.futures import Future
+from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 from typing import Annotated, Any
@@ -54,6 +60,7 @@ from services.decision.planner import (
     behaviour_plan_function,
     configured,
     grid_for,
+    inline_world,
     plan,
 )
 
@@ -64,34 +71,54 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``context.vehicle``);
     ``arrival_tolerance_m``: a leg is done when control reports less than this to go (m);
     ``generate_timeout_s``: how long one round waits for trajectory's verdict (s);
-    ``mission_reply_timeout_s``: how long a mission query waits for its first leg (s)."""
+    ``mission_reply_timeout_s``: how long a mission query waits for its first leg (s);
+    ``max_inline_world_cells``: the most cells (count) an inline world of a plan or mission
+    may have; larger ones are refused with ``world_too_large``. 10 M cells (1 km x 200 m x
+    50 m at 1 m) peak at 0.4 GB and plan in 0.9 s here, and trajectory builds them in 2.5 s,
+    within ``generate_timeout_s`` (docs/decision.md)."""
 
     world_file: str = "worlds/river.json"
     decision: DecisionConfig = msgspec.field(default_factory=DecisionConfig)
     arrival_tolerance_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 1.0
     generate_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 5.0
     mission_reply_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 60.0
+    max_inline_world_cells: Annotated[int, msgspec.Meta(ge=1, le=600_000_000)] = 10_000_000
 
 
 class PlanHandler:
-    """Answers plan requests; one at a time, since a planner's scratch arrays are shared."""
+    """Answers plan requests: those on the live map one at a time, since its planner's scratch
+    arrays are shared; those with an inline world one at a time on their own worker thread.
+
+    ``max_inline_world_cells`` is the cell budget of inline worlds (count).
+    """
 
     def __init__(
-        self, world: World, config: DecisionConfig, vehicle: VehicleDescription
+        self,
+        world: World,
+        config: DecisionConfig,
+        vehicle: VehicleDescription,
+        max_inline_world_cells: int,
     ) -> None:
         """Rasterise ``world`` and warm the JIT, so the first query pays neither."""
         self.world = world
         self.config = config
         self.vehicle = vehicle
+        self.max_inline_world_cells = max_inline_world_cells
         self.planner = HybridPlanner(grid_for(world, config, vehicle), config, vehicle)
         self.lock = threading.Lock()
+        self.inline_worker = ThreadPoolExecutor(1, thread_name_prefix="decision-inline-world")
 
-    def __call__(self, request: PlanRequest) -> PlanResult:
-        """The plan of ``request``; raises ``RequestError`` with the planner's error code."""
+    def __call__(self, request: PlanRequest) -> PlanResult | Future[PlanResult]:
+        """The plan of ``request``, or for an inline world the future of it on the worker
+        (``Bus.serve`` answers when it is done); ``RequestError`` with the planner's error
+        code."""
         try:
+            if request.world is not None:
+                world = inline_world(request.world, self.max_inline_world_cells)
+                return self.inline_worker.submit(
+                    self.plan_inline, world, msgspec.structs.replace(request, world=None)
+                )
             with self.lock:
-                if request.world is not None:
-                    return plan(None, request, self.config, self.vehicle)
                 config = configured(self.config, request)
                 if config.search.clearance_m != self.config.search.clearance_m:
                     # The inflation changed: the live grid does not fit, rasterise anew.
@@ -100,6 +127,13 @@ class PlanHandler:
                         msgspec.structs.replace(request, parameters={}), config
                     )
                 return self.planner.plan(request)
+        except PlanError as error:
+            raise RequestError(error.code, error.detail) from None
+
+    def plan_inline(self, world: World, request: PlanRequest) -> PlanResult:
+        """The plan of ``request`` on the inline ``world`` (on the worker thread)."""
+        try:
+            return plan(world, request, self.config, self.vehicle)
         except PlanError as error:
             raise RequestError(error.code, error.detail) from None
 
@@ -116,7 +150,9 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     config = context.config
     bus = context.bus
     world = decode_world(Path(config.world_file).read_bytes())
-    handler = PlanHandler(world, config.decision, context.vehicle)
+    handler = PlanHandler(
+        world, config.decision, context.vehicle, config.max_inline_world_cells
+    )
     bus.serve(topics.DECISION_PLAN, handler)
     indices_publisher = bus.publisher(topics.DECISION_MOTION_INDICES)
     commit_publisher = bus.publisher(topics.DECISION_TRAJECTORY)
@@ -146,6 +182,11 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         latest_state[:] = [state]
 
     def on_mission(mission: Mission) -> MissionReply:
+        if mission.world is not None:
+            try:
+                inline_world(mission.world, config.max_inline_world_cells)
+            except PlanError as error:
+                raise RequestError(error.code, error.detail) from None
         answer: Future[MissionReply] = Future()
         events.put(("mission", (mission, answer)))
         try:
@@ -206,6 +247,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     context.log.info("serving plans", world=world.name, cells=list(handler.planner.grid.shape))
     context.rate_loop(20.0, step)
     # Stopping: answer the missions still queued, so that no query thread waits for them.
+    handler.inline_worker.shutdown(wait=False, cancel_futures=True)
     while not events.empty():
         kind, payload = events.get_nowait()
         if kind == "mission":

@@ -109,6 +109,10 @@ class TrajectorySettings(Settings, frozen=True, kw_only=True):
     """Predicted moving-object radius grows by this per second of look-ahead (uncertainty)."""
     moving_object_max_growth_m: NonNegativeFloat = 2.0
     """Cap of that growth: predictions are refreshed long before it matters more."""
+    world_cache_bytes: Annotated[int, msgspec.Meta(ge=0, le=2**40)] = 1_000_000_000
+    """Most bytes (grids and clearance maps) of the world models kept between requests; the
+    least recently used are dropped first. A model takes 7.1 bytes a cell: 1 GB holds the
+    built-in map (1 M cells) and 13 worlds of the inline budget (10 M cells, 71 MB each)."""
 
 
 class TrajectoryServiceConfig(ServiceConfig, frozen=True, kw_only=True):
@@ -118,3 +122,8 @@ class TrajectoryServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """The built-in map the candidates are checked against when a request has no inline world
     (the same file perception and decision load; live map updates are not merged yet)."""
     trajectory: TrajectorySettings = msgspec.field(default_factory=TrajectorySettings)
+    max_inline_world_cells: Annotated[int, msgspec.Meta(ge=1, le=600_000_000)] = 10_000_000
+    """The most cells (count) of an inline world; larger ones are refused with
+    ``world_too_large`` before anything is rasterised. 10 M cells take 2.5 s and peak at
+    0.7 GB to build (rasterise, distance transforms, FCL), within decision's 5 s
+    ``generate_timeout_s``; 50 M take 21 s and 2.7 GB (docs/trajectory.md)."""

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -62,6 +64,16 @@ class WorldModel:
     moving: list[MovingObstacle]
     size_m: tuple[float, float, float]
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the model's arrays: the grid's masks and the clearance maps (the bulk)."""
+        grid = self.grid
+        clearance = self.context.clearance
+        arrays = (grid.occupied, grid.no_fly, grid.blocked, grid.drivable)
+        return sum(array.nbytes for array in arrays) + clearance.ground.nbytes + (
+            clearance.air.nbytes
+        )
+
 
 @dataclass
 class Outcome:
@@ -84,33 +96,59 @@ class TrajectoryGenerator:
         self.settings = settings
         self.vehicle = vehicle
         self._solvers = SolverCache()
-        self._worlds: dict[str, WorldModel] = {}
+        self._worlds: OrderedDict[str, WorldModel] = OrderedDict()
+        self._worlds_lock = threading.Lock()
+
+    def cached_bytes(self) -> int:
+        """Bytes of the world models in the cache (``WorldModel.nbytes``)."""
+        with self._worlds_lock:
+            return sum(model.nbytes for model in self._worlds.values())
 
     def world_model(self, world: World) -> WorldModel:
-        """The model of ``world`` (cached by content: rasterising and FCL setup take ~0.3 s)."""
+        """The model of ``world``, cached by content (rasterising and FCL setup take ~0.3 s
+        for the built-in map) in a least-recently-used cache of at most
+        ``settings.world_cache_bytes``; a model larger than that is built but not kept.
+
+        Safe to call from several threads: a model is built outside the cache's lock, so a
+        big world being rasterised does not hold up a request on a cached one.
+        """
         key = hashlib.sha1(msgspec.json.encode(world)).hexdigest()
-        if key not in self._worlds:
-            if len(self._worlds) >= 4:
-                self._worlds.pop(next(iter(self._worlds)))
-            grid = rasterise(world, 0.0)
-            body = self.vehicle.body
-            self._worlds[key] = WorldModel(
-                grid=grid,
-                context=Context(
-                    self.settings, self.vehicle, grid, compute_clearance(grid), self._solvers
-                ),
-                collision=CollisionModel(
-                    grid.occupied | grid.no_fly,
-                    grid.resolution_m,
-                    (body.length_m, body.width_m, body.height_m),
-                ),
-                moving=[
-                    MovingObstacle(item.id, item.start_m, item.velocity_m_s, item.radius_m)
-                    for item in world.moving_objects
-                ],
-                size_m=world.size_m,
-            )
-        return self._worlds[key]
+        with self._worlds_lock:
+            cached = self._worlds.get(key)
+            if cached is not None:
+                self._worlds.move_to_end(key)
+                return cached
+        model = self._build_model(world)
+        budget = self.settings.world_cache_bytes
+        with self._worlds_lock:
+            if model.nbytes <= budget:
+                self._worlds[key] = model
+                total = sum(entry.nbytes for entry in self._worlds.values())
+                while total > budget:
+                    _, evicted = self._worlds.popitem(last=False)
+                    total -= evicted.nbytes
+        return model
+
+    def _build_model(self, world: World) -> WorldModel:
+        """Rasterise ``world`` and build its clearance maps and collision model."""
+        grid = rasterise(world, 0.0)
+        body = self.vehicle.body
+        return WorldModel(
+            grid=grid,
+            context=Context(
+                self.settings, self.vehicle, grid, compute_clearance(grid), self._solvers
+            ),
+            collision=CollisionModel(
+                grid.occupied | grid.no_fly,
+                grid.resolution_m,
+                (body.length_m, body.width_m, body.height_m),
+            ),
+            moving=[
+                MovingObstacle(item.id, item.start_m, item.velocity_m_s, item.radius_m)
+                for item in world.moving_objects
+            ],
+            size_m=world.size_m,
+        )
 
     def generate(
         self, indices: MotionIndices, world: WorldModel, time_budget_s: float | None = None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterator
+from concurrent.futures import Future
 
 import msgspec
 import pytest
@@ -119,6 +120,50 @@ def test_query_replies_and_errors(bus_pair: tuple[Bus, Bus]) -> None:
         )
     assert crashed.value.code == "internal" and "ZeroDivisionError: boom" in crashed.value.detail
     assert server.counters["handler_errors"] == 1
+
+
+def test_a_handler_answering_later_does_not_hold_up_the_queryable(
+    bus_pair: tuple[Bus, Bus],
+) -> None:
+    """A handler returning a Future is answered when it is done (value or RequestError),
+    and later requests to the same queryable are answered meanwhile."""
+    server, client = bus_pair
+    pending: list[Future[PlanResult]] = []
+
+    def handler(request: PlanRequest) -> PlanResult | Future[PlanResult]:
+        if request.goal_m[0] == 0.0:
+            return plan_result(0.0)
+        answer: Future[PlanResult] = Future()
+        pending.append(answer)
+        return answer
+
+    server.serve(topics.DECISION_PLAN, handler)
+    quick = PlanRequest(start_m=(0.0, 0.0, 0.0), goal_m=(0.0, 0.0, 0.0))
+    wait_until(lambda: _try_request(client, quick), 10.0, "the queryable to answer")
+    replies: list[object] = []
+
+    def ask_later(goal_x_m: float) -> None:
+        request = PlanRequest(start_m=(0.0, 0.0, 0.0), goal_m=(goal_x_m, 0.0, 0.0))
+        try:
+            replies.append(client.request(topics.DECISION_PLAN, request, 10.0))
+        except QueryFailed as failure:
+            replies.append((failure.code, failure.detail))
+
+    askers = [threading.Thread(target=ask_later, args=(goal,)) for goal in (7.0, 8.0)]
+    for asker in askers:
+        asker.start()
+    wait_until(lambda: len(pending) == 2, 5.0, "both slow requests pending")
+    started = time.monotonic()
+    assert client.request(topics.DECISION_PLAN, quick, 5.0) == plan_result(0.0)
+    assert time.monotonic() - started < 0.5
+    assert replies == []
+    pending[0].set_result(plan_result(7.0))
+    pending[1].set_exception(RequestError("world_too_large", "later"))
+    for asker in askers:
+        asker.join(10.0)
+    assert sorted(replies, key=str) == sorted(
+        [plan_result(7.0), ("world_too_large", "later")], key=str
+    )
 
 
 def _try_request(client: Bus, request: PlanRequest) -> PlanResult | None:

@@ -6,6 +6,7 @@ commits the winner on ``decision/trajectory`` and confirms it (only it) on
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -23,6 +24,8 @@ from schemas.planning import (
     Mission,
     MissionReply,
     MotionIndices,
+    PlanRequest,
+    PlanResult,
     Progress,
     Trajectory,
     TrajectoryResult,
@@ -220,3 +223,81 @@ def test_the_mission_command_prints_the_refusal(
     assert "give at least one --goal" in capsys.readouterr().out
     assert landair_main(["mission", "--endpoint", "tcp/127.0.0.1:9", "--goal", "1,1,0"]) == 2
     assert "no router at tcp/127.0.0.1:9" in capsys.readouterr().out
+
+
+HUGE_WORLD = {"name": "huge", "size_m": [2000.0, 2000.0, 150.0], "resolution_m": 1.0}
+"""600 M cells: the most the world format takes, 60 times decision's default budget."""
+
+
+def timed_refusal(bus: Bus, query: topics.Query, message: object) -> tuple[QueryFailed, float]:
+    started = time.monotonic()
+    with pytest.raises(QueryFailed) as refused:
+        bus.request(query, message, 30.0)
+    return refused.value, time.monotonic() - started
+
+
+def test_a_600_million_cell_inline_world_is_refused_at_once(decision: Bus) -> None:
+    expected = (
+        "world 'huge' has 600000000 cells > budget 10000000 "
+        "(size_m [2000.0, 2000.0, 150.0] / resolution_m 1.0 = 2000 x 2000 x 150 cells)"
+    )
+    request = PlanRequest(start_m=START, goal_m=ACROSS, world=HUGE_WORLD)
+    for _ in range(3):
+        refused, elapsed_s = timed_refusal(decision, topics.DECISION_PLAN, request)
+        assert (refused.code, refused.detail) == ("world_too_large", expected)
+        assert elapsed_s < 1.0
+    mission = Mission(mission_id="huge", waypoints_m=[ACROSS], world=HUGE_WORLD)
+    refused, elapsed_s = timed_refusal(decision, topics.DECISION_MISSION, mission)
+    assert (refused.code, refused.detail) == ("world_too_large", expected)
+    assert elapsed_s < 1.0
+    # Still answering: a plan on the live map.
+    result = decision.request(topics.DECISION_PLAN, PlanRequest(start_m=START, goal_m=ACROSS), 30.0)
+    assert isinstance(result, PlanResult) and result.status == "ok"
+
+
+def test_an_inline_world_query_does_not_delay_missions_or_plans_on_the_map(
+    decision: Bus,
+) -> None:
+    # 10 M cells, the budget, and a goal walled in to the top: the search runs until its
+    # time budget of 3 s on its own worker.
+    sealed = {
+        "name": "sealed",
+        "size_m": [1000.0, 200.0, 50.0],
+        "resolution_m": 1.0,
+        "obstacles": [
+            {"type": "box", "min_m": [970.0, 0.0, 0.0], "max_m": [972.0, 32.0, 50.0]},
+            {"type": "box", "min_m": [970.0, 30.0, 0.0], "max_m": [1000.0, 32.0, 50.0]},
+        ],
+    }
+    inline = PlanRequest(
+        start_m=(10.5, 10.5, 0.0),
+        goal_m=(990.5, 10.5, 0.0),
+        world=sealed,
+        parameters={"search.time_budget_s": 3.0},
+    )
+    answers: list[PlanResult] = []
+    thread = threading.Thread(
+        target=lambda: answers.append(decision.request(topics.DECISION_PLAN, inline, 60.0))
+    )
+    stop = publish_state(decision, START)
+    try:
+        walled = Mission(mission_id="walled", waypoints_m=[(67.0, 80.0, 0.0)])
+        wait_until(lambda: refusal(decision, walled).code == "in_obstacle", 10.0, "state in")
+        thread.start()
+        slowest_s = 0.0
+        answered_meanwhile = 0
+        while thread.is_alive():
+            started = time.monotonic()
+            assert refusal(decision, walled).code == "in_obstacle"
+            plan = decision.request(
+                topics.DECISION_PLAN, PlanRequest(start_m=START, goal_m=ACROSS), 30.0
+            )
+            assert plan.status == "ok"
+            slowest_s = max(slowest_s, time.monotonic() - started)
+            answered_meanwhile += thread.is_alive()
+        thread.join()
+    finally:
+        stop.set()
+    assert answers and answers[0].status == "budget"
+    assert answered_meanwhile >= 4
+    assert slowest_s < 0.5

@@ -26,7 +26,7 @@ RIVER = ROOT / "worlds" / "river.json"
 
 @pytest.fixture(scope="module")
 def handler() -> PlanHandler:
-    return PlanHandler(decode_world(RIVER.read_bytes()), DecisionConfig(), VEHICLE)
+    return PlanHandler(decode_world(RIVER.read_bytes()), DecisionConfig(), VEHICLE, 10_000_000)
 
 
 @pytest.fixture

@@ -4,6 +4,7 @@ errors)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import msgspec
@@ -35,7 +36,7 @@ def buses(router_endpoint: str) -> Iterator[tuple[Bus, Bus, list[str]]]:
     seen: list[str] = []
     with Bus.open(config, "car1", EventLogger("trajectory")) as server:
         handler = GenerateHandler(
-            TrajectoryGenerator(TrajectorySettings(), VEHICLE), river_world()
+            TrajectoryGenerator(TrajectorySettings(), VEHICLE), river_world(), 10_000_000
         )
         server.serve(topics.TRAJECTORY_GENERATE, handler)
         with Bus.open(config, "car1", EventLogger("client")) as caller:
@@ -93,3 +94,19 @@ def test_bad_input_is_refused_with_a_code(buses, indices: MotionIndices, code: s
     with pytest.raises(QueryFailed) as failure:
         ask(client, indices)
     assert failure.value.code == code
+
+
+def test_a_600_million_cell_inline_world_is_refused_at_once(buses) -> None:  # type: ignore[no-untyped-def]
+    _, client, _ = buses
+    huge = {"name": "huge", "size_m": [2000.0, 2000.0, 150.0], "resolution_m": 1.0}
+    started = time.monotonic()
+    with pytest.raises(QueryFailed) as failure:
+        ask(client, drive_indices((5.0, 15.0, 0.0), (20.0, 15.0, 0.0), world=huge))
+    assert time.monotonic() - started < 1.0
+    assert (failure.value.code, failure.value.detail) == (
+        "world_too_large",
+        "world 'huge' has 600000000 cells > budget 10000000 "
+        "(size_m [2000.0, 2000.0, 150.0] / resolution_m 1.0 = 2000 x 2000 x 150 cells)",
+    )
+    # Still answering, on the map.
+    assert ask(client, hybrid_indices()).verdict == "ok"
