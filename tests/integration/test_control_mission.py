@@ -197,6 +197,11 @@ def fly_mission(
             "from_simulator=true",
             "--set",
             "clock='simulation'",
+            # Staleness by control's clock, in simulation time: 0.5 s of real time, as the
+            # gate's below (the processes' simulation clocks lag the ticks by different
+            # amounts on a loaded machine, and at SPEED_UP x that spread triples).
+            "--set",
+            f"authority.max_age_s={0.5 * SPEED_UP}",
         ),
         start_simulated_service(
             "services.bridges.fcs_service", endpoint, tmp_path, "--set", "from_simulator=true"
