@@ -3,9 +3,12 @@
 ``deploy/up PROFILE`` starts the zenoh router and the profile's services (``deploy/stack.toml``)
 in the background, with pid and log files under ``run/PROFILE/``; it waits until every
 service's liveliness token is up, and if one does not come up in time it prints that
-service's last log lines, stops what it started and exits non-zero. A second ``up`` starts
-only what is not already running. ``deploy/down`` sends SIGTERM, then SIGKILL after a grace
-period, services first and the router last.
+service's last log lines, stops what this call started (never what was already running)
+and exits non-zero. A second ``up`` starts only what is not already running. Once all are
+alive it starts the supervisor (``runtime.supervisor``, pid and log file ``supervisor`` in the
+same folder) unless one runs already. ``deploy/down`` stops the supervisor first (so it
+restarts nothing), then sends SIGTERM, then SIGKILL after a grace period, services first and
+the router last.
 """
 
 from __future__ import annotations
@@ -28,6 +31,9 @@ from runtime.config import BusConfig, ConfigError, Settings, build_config, read_
 from schemas import topics
 
 ROOT = Path(__file__).resolve().parent.parent
+SUPERVISOR = "supervisor"
+"""The supervisor's name in the run directory (``supervisor.pid``, ``supervisor.log``)."""
+SUPERVISOR_MODULE = "runtime.supervisor"
 
 
 class ServiceEntry(Settings, frozen=True, kw_only=True):
@@ -48,11 +54,33 @@ class Profile(Settings, frozen=True, kw_only=True):
     description: str = ""
 
 
+Seconds = Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)]
+
+
+class Supervision(Settings, frozen=True, kw_only=True):
+    """How the supervisor (``runtime.supervisor``) judges and restarts services (s)."""
+
+    heartbeat_timeout_s: Seconds = 3.0
+    """A live process whose status heartbeat (2 Hz) is missing this long is frozen."""
+    startup_timeout_s: Seconds = 60.0
+    """A restarted process that sends no first heartbeat in this time is frozen."""
+    restart_initial_s: Seconds = 0.5
+    """The delay before the first restart; each further restart doubles it..."""
+    restart_max_s: Seconds = 30.0
+    """...up to this."""
+    stable_s: Seconds = 60.0
+    """A service that ran this long since its last start is restarted after the initial delay
+    again."""
+    check_period_s: Annotated[float, msgspec.Meta(gt=0.0, le=5.0)] = 0.2
+    """How often processes and heartbeats are checked."""
+
+
 class Stack(Settings, frozen=True, kw_only=True):
-    """``deploy/stack.toml``: the services and the profiles."""
+    """``deploy/stack.toml``: the services, the profiles and the supervision."""
 
     services: dict[str, ServiceEntry]
     profiles: dict[str, Profile]
+    supervision: Supervision = Supervision()
 
 
 def load_stack(path: Path) -> Stack:
@@ -82,7 +110,14 @@ def _pid_alive(pid: int, module: str) -> bool:
 class Deployment:
     """One profile of one stack, with its run directory of pid and log files."""
 
-    def __init__(self, stack: Stack, profile_name: str, run_dir: Path, endpoint: str | None):
+    def __init__(
+        self,
+        stack: Stack,
+        profile_name: str,
+        run_dir: Path,
+        endpoint: str | None,
+        stack_path: Path = ROOT / "deploy" / "stack.toml",
+    ):
         if profile_name not in stack.profiles:
             raise ConfigError(f"unknown profile {profile_name!r}; known: {sorted(stack.profiles)}")
         self.stack = stack
@@ -90,6 +125,8 @@ class Deployment:
         self.profile = stack.profiles[profile_name]
         self.run_dir = run_dir
         self.endpoint = endpoint or self.profile.endpoint
+        self.stack_path = stack_path
+        """The manifest ``stack`` was read from (the supervisor reads it again)."""
 
     def _pid_file(self, service: str) -> Path:
         return self.run_dir / f"{service}.pid"
@@ -98,14 +135,18 @@ class Deployment:
         """Where ``service`` writes its log."""
         return self.run_dir / f"{service}.log"
 
-    def running_pid(self, service: str) -> int | None:
-        """The pid of ``service`` if it is running from this run directory, else None."""
+    def pid_file_pid(self, service: str) -> int | None:
+        """The pid in ``service``'s pid file (running or not), None without one."""
         try:
-            pid = int(self._pid_file(service).read_text().strip())
+            return int(self._pid_file(service).read_text().strip())
         except (FileNotFoundError, ValueError):
             return None
-        module = self.stack.services[service].module
-        return pid if _pid_alive(pid, module) else None
+
+    def running_pid(self, service: str) -> int | None:
+        """The pid of ``service`` if it is running from this run directory, else None."""
+        pid = self.pid_file_pid(service)
+        module = SUPERVISOR_MODULE if service == SUPERVISOR else self.stack.services[service].module
+        return pid if pid is not None and _pid_alive(pid, module) else None
 
     def _command(self, service: str) -> list[str]:
         module = self.stack.services[service].module
@@ -120,11 +161,26 @@ class Deployment:
             command += ["--set", f"bus.connect=[{self.endpoint!r}]"]
         return command
 
-    def _start(self, service: str) -> subprocess.Popen[bytes]:
+    def _supervisor_command(self) -> list[str]:
+        return [
+            sys.executable,
+            "-m",
+            SUPERVISOR_MODULE,
+            self.profile_name,
+            "--stack",
+            str(self.stack_path),
+            "--run-dir",
+            str(self.run_dir),
+            "--endpoint",
+            self.endpoint,
+        ]
+
+    def spawn(self, service: str, command: Sequence[str]) -> subprocess.Popen[bytes]:
+        """Start ``command`` as ``service`` in its own session: log and pid file."""
         log_path = self.log_file(service)
         with open(log_path, "ab") as log:
             process = subprocess.Popen(
-                self._command(service),
+                list(command),
                 cwd=ROOT,
                 stdin=subprocess.DEVNULL,
                 stdout=log,
@@ -143,11 +199,19 @@ class Deployment:
             if self.running_pid(service) is not None:
                 print(f"{service}: already running (pid {self.running_pid(service)})")
                 continue
-            started[service] = self._start(service)
+            started[service] = self.spawn(service, self._command(service))
         missing = self.wait_alive(self.profile.services, timeout_s, started)
         if not missing:
             print(f"profile {self.profile_name}: {len(self.profile.services)} services alive")
-            return 0
+            supervisor_pid = self.running_pid(SUPERVISOR)
+            if supervisor_pid is not None:
+                print(f"supervisor: already running (pid {supervisor_pid})")
+                return 0
+            started[SUPERVISOR] = self.spawn(SUPERVISOR, self._supervisor_command())
+            missing = self.wait_alive([SUPERVISOR], timeout_s, started)
+            if not missing:
+                print(f"supervisor: pid {started[SUPERVISOR].pid}")
+                return 0
         for service in missing:
             process = started.get(service)
             code = process.poll() if process is not None else None
@@ -155,8 +219,30 @@ class Deployment:
             print(f"{service}: did not come up within {timeout_s:.0f} s ({state}); last log lines:")
             for line in self._tail(service, 20):
                 print(f"  | {line}")
-        self.stop(list(started))
+        self.stop_started(started)
         return 1
+
+    def stop_started(
+        self, started: Mapping[str, subprocess.Popen[bytes]], grace_s: float = 3.0
+    ) -> None:
+        """Stop the processes this call started, by their handles (never a pid file's pid, which
+        may be another ``up``'s): SIGTERM, SIGKILL after ``grace_s``; router last."""
+        groups = [[s for s in started if s != "router"], [s for s in started if s == "router"]]
+        for group in groups:
+            for service in group:
+                if started[service].poll() is None:
+                    started[service].terminate()
+            deadline = time.monotonic() + grace_s
+            for service in group:
+                process = started[service]
+                try:
+                    process.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    print(f"{service}: did not stop within {grace_s} s, killing pid {process.pid}")
+                    process.kill()
+                    process.wait()
+                if self.pid_file_pid(service) == process.pid:
+                    self._pid_file(service).unlink()
 
     def _tail(self, service: str, count: int) -> list[str]:
         try:
@@ -191,7 +277,7 @@ class Deployment:
                     return exited
                 if session is None:
                     try:
-                        session = open_session(self._client_bus(connect_timeout_s=1.0))
+                        session = open_session(self.client_bus(connect_timeout_s=1.0))
                     except ConnectionError:
                         session = None
                 alive = live_services(session, self.profile.vehicle_id) if session else set()
@@ -203,7 +289,8 @@ class Deployment:
             if session is not None:
                 session.close()
 
-    def _client_bus(self, connect_timeout_s: float) -> BusConfig:
+    def client_bus(self, connect_timeout_s: float) -> BusConfig:
+        """A client of this deployment's router."""
         return BusConfig(connect=(self.endpoint,), connect_timeout_s=connect_timeout_s)
 
     def stop(self, services: Iterable[str], grace_s: float = 3.0) -> None:
@@ -226,7 +313,8 @@ class Deployment:
                 self._pid_file(service).unlink(missing_ok=True)
 
     def down(self) -> int:
-        """Stop every service of the profile."""
+        """Stop the supervisor, then every service of the profile."""
+        self.stop([SUPERVISOR])
         self.stop(self.profile.services)
         print(f"profile {self.profile_name}: stopped")
         return 0
@@ -255,7 +343,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         stack = load_stack(Path(arguments.stack))
         run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
-        deployment = Deployment(stack, arguments.profile, run_dir, arguments.endpoint)
+        deployment = Deployment(
+            stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack)
+        )
     except ConfigError as error:
         print(f"deploy: {error}", file=sys.stderr)
         return 2

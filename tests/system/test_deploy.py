@@ -21,7 +21,12 @@ from schemas.interfaces import INTERFACES
 from schemas.status import ServiceStatus
 from tests.conftest import ROOT, free_tcp_port, wait_until
 
-SIM_SERVICES = load_stack(ROOT / "deploy" / "stack.toml").profiles["sim"].services
+STACK = load_stack(ROOT / "deploy" / "stack.toml")
+SIM_SERVICES = STACK.profiles["sim"].services
+SUPERVISION = STACK.supervision
+RESTART_BOUND_S = 10.0
+"""From a crash (or a freeze's kill) to ``landair status`` showing the service alive again:
+detection (0.2 s), the first back-off (0.5 s), a Python service's start-up, one status call."""
 
 
 def run(*command: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
@@ -92,7 +97,24 @@ def test_every_service_uses_exactly_the_keys_it_declares(sim_stack: tuple[str, P
             assert not missing, f"{service} declares {role} {missing} but does not use them"
 
 
-def test_up_status_second_up_kill_and_down(sim_stack: tuple[str, Path]) -> None:
+def supervisor_events(run_dir: Path, event: str) -> list[str]:
+    """The supervisor's log lines of ``event`` (e.g. "service restarted")."""
+    return [
+        line
+        for line in (run_dir / "supervisor.log").read_text().splitlines()
+        if f" supervisor {event} " in line
+    ]
+
+
+def restarted_alive(endpoint: str, run_dir: Path, service: str, old_pid: int) -> bool:
+    """True once ``service`` runs under a new pid and ``landair status`` shows it alive."""
+    new_pid = pids(run_dir).get(service)
+    if new_pid in (None, old_pid) or not is_running(new_pid):
+        return False
+    return f"  {service:<14} alive" in status(endpoint).stdout
+
+
+def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> None:
     endpoint, run_dir = sim_stack
     shown = status(endpoint)
     assert shown.returncode == 0, shown.stdout
@@ -100,24 +122,55 @@ def test_up_status_second_up_kill_and_down(sim_stack: tuple[str, Path]) -> None:
         assert f"  {service:<14} alive" in shown.stdout
 
     first_pids = pids(run_dir)
-    assert sorted(first_pids) == sorted(SIM_SERVICES)
+    assert sorted(first_pids) == sorted([*SIM_SERVICES, "supervisor"])
     again = run("deploy/up", "sim", "--endpoint", endpoint, "--run-dir", str(run_dir))
     assert again.returncode == 0 and "already running" in again.stdout
-    assert pids(run_dir) == first_pids
+    assert pids(run_dir) == first_pids, "a second up starts no second supervisor"
 
-    victim = next(service for service in SIM_SERVICES if service != "router")
-    os.kill(first_pids[victim], signal.SIGKILL)
+    # A crash: control SIGKILLed is restarted and shown alive again.
+    os.kill(first_pids["control"], signal.SIGKILL)
     killed = time.monotonic()
     wait_until(
-        lambda: f"  {victim:<14} down" in status(endpoint).stdout, 5.0, f"{victim} shown down"
+        lambda: restarted_alive(endpoint, run_dir, "control", first_pids["control"]),
+        RESTART_BOUND_S,
+        "control restarted and alive",
     )
-    assert time.monotonic() - killed < 2.5  # 2 s, plus one `landair status` start-up
+    print(f"control: SIGKILL -> alive again in {time.monotonic() - killed:.2f} s")
+    (exited,) = supervisor_events(run_dir, "service down")
+    assert '"control"' in exited and 'reason="exited"' in exited
 
+    # A freeze: perception SIGSTOPped is judged frozen after the heartbeat timeout, killed
+    # with SIGKILL and restarted.
+    frozen_pid = first_pids["perception"]
+    os.kill(frozen_pid, signal.SIGSTOP)
+    stopped = time.monotonic()
+    wait_until(
+        lambda: not is_running(frozen_pid),
+        SUPERVISION.heartbeat_timeout_s + 2.0,
+        "frozen perception killed",
+    )
+    detected_s = time.monotonic() - stopped
+    assert detected_s > SUPERVISION.heartbeat_timeout_s - 0.5, "not judged before the timeout"
+    wait_until(
+        lambda: restarted_alive(endpoint, run_dir, "perception", frozen_pid),
+        RESTART_BOUND_S,
+        "perception restarted and alive",
+    )
+    print(
+        f"perception: SIGSTOP -> killed in {detected_s:.2f} s, "
+        f"alive again in {time.monotonic() - stopped:.2f} s"
+    )
+    frozen = supervisor_events(run_dir, "service frozen")
+    assert len(frozen) == 1 and '"perception"' in frozen[0]
+    assert len(supervisor_events(run_dir, "service restarted")) == 2
+
+    every_pid = [*first_pids.values(), *pids(run_dir).values()]
     started = time.monotonic()
     down = run("deploy/down", "sim", "--run-dir", str(run_dir))
     assert down.returncode == 0
-    assert time.monotonic() - started < 5.0
-    assert not any(is_running(pid) for pid in first_pids.values())
+    assert time.monotonic() - started < 6.0
+    assert not any(is_running(pid) for pid in every_pid), "no process left, supervisor included"
+    assert pids(run_dir) == {}
     assert status(endpoint).returncode == 1
 
 
@@ -153,6 +206,41 @@ def test_up_fails_with_the_failing_services_log(tmp_path: Path) -> None:
     assert "perception: did not come up" in up.stdout
     assert "nowhere.json" in up.stdout, "the failing service's last log lines are shown"
     assert not any(is_running(pid) for pid in pids(run_dir).values())
+    assert "supervisor" not in pids(run_dir), "a failed up starts no supervisor"
+
+
+def test_a_failing_up_leaves_what_runs_alone(tmp_path: Path) -> None:
+    # A small stack: `base` is up; `more` adds decision with a bad config key and fails.
+    config_dir = tmp_path / "profile"
+    shutil.copytree(ROOT / "deploy" / "profiles" / "sim", config_dir)
+    (config_dir / "decision.toml").write_text("no_such_key = 1\n")
+    stack = tmp_path / "stack.toml"
+    stack.write_text(
+        (ROOT / "deploy" / "stack.toml").read_text().split("[profiles.sim]")[0]
+        + f'[profiles.base]\nmachine = "m"\nservices = ["router", "perception"]\n'
+        f'config_dir = "{config_dir}"\n'
+        f'[profiles.more]\nmachine = "m"\nservices = ["router", "perception", "decision"]\n'
+        f'config_dir = "{config_dir}"\n'
+    )
+    run_dir = tmp_path / "run"
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    arguments = ("--stack", str(stack), "--endpoint", endpoint, "--run-dir", str(run_dir))
+    try:
+        base = run("deploy/up", "base", *arguments)
+        assert base.returncode == 0, base.stdout + base.stderr
+        running = pids(run_dir)
+        assert sorted(running) == ["perception", "router", "supervisor"]
+
+        more = run("deploy/up", "more", *arguments, "--timeout", "20")
+        assert more.returncode == 1
+        assert "decision: did not come up" in more.stdout and "no_such_key" in more.stdout
+        assert pids(run_dir) == running, "only what the failed up started is gone"
+        assert all(is_running(pid) for pid in running.values())
+        shown = status(endpoint).stdout
+        assert all(f"  {service:<14} alive" in shown for service in ("router", "perception"))
+    finally:
+        run("deploy/down", "more", *arguments)
+    assert not any(is_running(pid) for pid in running.values())
 
 
 def test_unknown_profile_and_bad_manifest_are_refused(tmp_path: Path) -> None:

@@ -1,0 +1,279 @@
+"""The supervisor ``deploy/up`` starts beside the stack: it restarts crashed and frozen services.
+
+``python -m runtime.supervisor PROFILE --stack S --run-dir D --endpoint E`` watches every
+service of the stack that has a pid file in the run directory (whichever ``deploy/up`` started
+it) once that service has sent its first status heartbeat: from then on it is the
+supervisor's. A service whose process is gone is restarted; one whose process lives but whose
+heartbeat has been missing for ``heartbeat_timeout_s`` (frozen: SIGSTOP, a hung loop) is
+killed with SIGKILL and restarted. Restarts back off exponentially (``restart_initial_s``
+doubling up to ``restart_max_s``, back to the start after ``stable_s`` of good running). A
+restart runs the very command line the process had, read from ``/proc``. Each exit, freeze
+and restart is one log line (``run/PROFILE/supervisor.log``).
+
+It never stops a process it does not supervise, and a service whose pid file disappears
+(``deploy/down``, a failed ``deploy/up`` cleaning up after itself) is dropped, not restarted.
+While the router's own heartbeat is missing no other service is judged frozen (their
+heartbeats travel through it); after the router is back each gets a fresh timeout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from runtime.bus import open_session
+from runtime.config import ConfigError
+from runtime.deploy import ROOT, SUPERVISOR, Deployment, Supervision, load_stack
+from runtime.logging import EventLogger
+from schemas import topics
+
+
+class Backoff:
+    """The delay (s) before a service's next restart: doubles per restart up to a maximum,
+    and starts again from the initial delay once the service has run ``stable_s``."""
+
+    def __init__(self, supervision: Supervision) -> None:
+        self._supervision = supervision
+        self._next_delay_s = supervision.restart_initial_s
+
+    def next_delay_s(self, ran_s: float) -> float:
+        """The delay before restarting a service that ran ``ran_s`` since its last start."""
+        if ran_s >= self._supervision.stable_s:
+            self._next_delay_s = self._supervision.restart_initial_s
+        delay_s = self._next_delay_s
+        self._next_delay_s = min(2.0 * delay_s, self._supervision.restart_max_s)
+        return delay_s
+
+
+class Supervised:
+    """What the supervisor knows of one service it supervises."""
+
+    def __init__(self, pid: int, command: list[str], started_s: float, supervision: Supervision):
+        self.pid = pid
+        self.command = command
+        self.process: subprocess.Popen[bytes] | None = None
+        """Set when the supervisor started the process itself (its child, to reap)."""
+        self.started_s = started_s
+        self.heartbeat_s: float | None = None
+        """When its latest heartbeat since ``started_s`` arrived (monotonic s); None: none yet."""
+        self.restart_at_s: float | None = None
+        """When the next restart is due; None while the process runs."""
+        self.restarts = 0
+        self.backoff = Backoff(supervision)
+
+
+class Supervisor:
+    """Watches the run directory's services and restarts them; ``run`` until SIGTERM."""
+
+    def __init__(self, deployment: Deployment, supervision: Supervision, log: EventLogger):
+        self.deployment = deployment
+        self.supervision = supervision
+        self.log = log
+        self.services: dict[str, Supervised] = {}
+        self._heartbeats: dict[str, float] = {}
+        self._heartbeat_lock = threading.Lock()
+        self._session: zenoh.Session | None = None
+        self._subscriber: object | None = None
+        self._token: object | None = None
+        self._status_prefix = topics.STATUS_TEMPLATE.format(
+            vehicle_id=deployment.profile.vehicle_id, service=""
+        ).removesuffix("/status")
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        service = str(sample.key_expr).removeprefix(self._status_prefix).removesuffix("/status")
+        with self._heartbeat_lock:
+            self._heartbeats[service] = time.monotonic()
+
+    def _connect(self) -> None:
+        """Open the session that hears the status heartbeats, if it is not open."""
+        if self._session is not None:
+            return
+        try:
+            self._session = open_session(self.deployment.client_bus(connect_timeout_s=1.0))
+        except ConnectionError:
+            return
+        key = topics.STATUS_TEMPLATE.format(
+            vehicle_id=self.deployment.profile.vehicle_id, service="*"
+        )
+        self._subscriber = self._session.declare_subscriber(key, self._on_status)
+        # Its own token: deploy/up waits for it, and `landair status` shows the supervisor.
+        self._token = self._session.liveliness().declare_token(
+            topics.health_key(self.deployment.profile.vehicle_id, SUPERVISOR)
+        )
+
+    def _disconnect(self) -> None:
+        if self._session is not None:
+            self._session.close()
+        self._session = None
+        self._subscriber = None
+        self._token = None
+
+    def _is_alive(self, service: Supervised, name: str) -> bool:
+        if service.process is not None:
+            # Its own child: poll it (and reap it), since a just-forked child shows the
+            # supervisor's command line for a moment.
+            return service.process.poll() is None
+        return self.deployment.running_pid(name) == service.pid
+
+    def _adopt(self, now_s: float, is_first: bool = False) -> None:
+        """Take on every service with a pid file whose process has sent a heartbeat; on the
+        first round every running one (``deploy/up`` has just seen them all alive)."""
+        with self._heartbeat_lock:
+            heard = dict(self._heartbeats)
+        for name in self.deployment.stack.services:
+            if name in self.services or not (is_first or name in heard):
+                continue
+            pid = self.deployment.running_pid(name)
+            if pid is None:
+                continue
+            try:
+                command_line = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except FileNotFoundError:
+                continue
+            command = [part.decode() for part in command_line.split(b"\0") if part]
+            service = Supervised(pid, command, now_s, self.supervision)
+            service.heartbeat_s = heard.get(name, now_s)
+            self.services[name] = service
+            self.log.info("supervising", service=name, pid=pid)
+
+    def _router_is_fresh(self, now_s: float) -> bool:
+        router = self.services.get("router")
+        if router is None or router.restart_at_s is not None:
+            return False
+        return (
+            router.heartbeat_s is not None
+            and now_s - router.heartbeat_s <= self.supervision.heartbeat_timeout_s
+        )
+
+    def check(self, now_s: float) -> None:
+        """One round: note heartbeats, detect exits and freezes, start restarts that are due."""
+        self._connect()
+        self._adopt(now_s)
+        with self._heartbeat_lock:
+            heard = dict(self._heartbeats)
+        was_router_fresh = self._router_is_fresh(now_s)
+        for name, service in self.services.items():
+            if name in heard and heard[name] > service.started_s:
+                service.heartbeat_s = heard[name]
+        router_fresh = self._router_is_fresh(now_s)
+        if router_fresh and not was_router_fresh:
+            # Heartbeats could not arrive while the router was away: a fresh timeout for all.
+            for name, service in self.services.items():
+                if name != "router" and service.heartbeat_s is not None:
+                    service.heartbeat_s = now_s
+        for name in list(self.services):
+            self._check_service(name, self.services[name], now_s, router_fresh)
+
+    def _check_service(self, name: str, service: Supervised, now_s: float, bus_ok: bool) -> None:
+        pid_file_pid = self.deployment.pid_file_pid(name)
+        if pid_file_pid != service.pid:
+            # deploy/down or a deploy/up took this service back: not the supervisor's any more.
+            self.log.info("not supervising", service=name, pid=service.pid, pid_file=pid_file_pid)
+            del self.services[name]
+            return
+        if service.restart_at_s is not None:
+            if now_s >= service.restart_at_s:
+                self._restart(name, service, now_s)
+            return
+        if not self._is_alive(service, name):
+            self._schedule_restart(name, service, now_s, "exited")
+            return
+        if name != "router" and not bus_ok:
+            return
+        timeout_s = self.supervision.heartbeat_timeout_s
+        if service.heartbeat_s is None:
+            silent_s = now_s - service.started_s
+            timeout_s = self.supervision.startup_timeout_s
+        else:
+            silent_s = now_s - service.heartbeat_s
+        if silent_s > timeout_s:
+            self.log.warning(
+                "service frozen",
+                service=name,
+                pid=service.pid,
+                silent_s=round(silent_s, 2),
+                timeout_s=timeout_s,
+            )
+            try:
+                os.kill(service.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass  # it went by itself meanwhile: restarted all the same
+            if service.process is not None:
+                service.process.wait()
+            self._schedule_restart(name, service, now_s, "frozen")
+
+    def _schedule_restart(self, name: str, service: Supervised, now_s: float, reason: str) -> None:
+        delay_s = service.backoff.next_delay_s(now_s - service.started_s)
+        service.restart_at_s = now_s + delay_s
+        if name == "router":
+            self._disconnect()
+        self.log.warning(
+            "service down", service=name, pid=service.pid, reason=reason, restart_in_s=delay_s
+        )
+
+    def _restart(self, name: str, service: Supervised, now_s: float) -> None:
+        process = self.deployment.spawn(name, service.command)
+        service.pid = process.pid
+        service.process = process
+        service.started_s = now_s
+        service.heartbeat_s = None
+        service.restart_at_s = None
+        service.restarts += 1
+        self.log.warning(
+            "service restarted", service=name, pid=process.pid, restarts=service.restarts
+        )
+
+    def run(self, stop: threading.Event) -> None:
+        """Check every ``check_period_s`` until ``stop`` is set."""
+        self.log.info("started", run_dir=str(self.deployment.run_dir))
+        self._adopt(time.monotonic(), is_first=True)
+        try:
+            while not stop.is_set():
+                self.check(time.monotonic())
+                stop.wait(self.supervision.check_period_s)
+        finally:
+            self._disconnect()
+            self.log.info("stopped")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m runtime.supervisor PROFILE [--stack S] [--run-dir D] [--endpoint E]``."""
+    parser = argparse.ArgumentParser(prog="supervisor", description=__doc__)
+    parser.add_argument("profile")
+    parser.add_argument("--stack", default=str(ROOT / "deploy" / "stack.toml"))
+    parser.add_argument("--run-dir", help="pid and log files (default run/PROFILE)")
+    parser.add_argument("--endpoint", help="router endpoint, e.g. tcp/127.0.0.1:7447")
+    arguments = parser.parse_args(argv)
+    log = EventLogger("supervisor")
+    try:
+        stack = load_stack(Path(arguments.stack))
+        run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
+        deployment = Deployment(
+            stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack)
+        )
+    except ConfigError as error:
+        log.error("bad config", detail=str(error))
+        return 2
+    stop = threading.Event()
+
+    def request_stop(signal_number: int, _frame: object) -> None:
+        log.info("stop requested", signal=signal.Signals(signal_number).name)
+        stop.set()
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    Supervisor(deployment, stack.supervision, log).run(stop)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
