@@ -2,10 +2,11 @@
 
 ``python -m runtime.supervisor PROFILE --stack S --run-dir D --endpoint E`` watches every
 service of the stack that has a pid file in the run directory (whichever ``deploy/up`` started
-it) once that service has sent its first status heartbeat: from then on it is the
-supervisor's. A service whose process is gone is restarted; one whose process lives but whose
-heartbeat has been missing for ``heartbeat_timeout_s`` (frozen: SIGSTOP, a hung loop) is
-killed with SIGKILL and restarted. Restarts back off exponentially (``restart_initial_s``
+it): those running when it starts (``deploy/up`` starts it once all are alive), and later ones
+once they have sent their first status heartbeat (until then a service is ``deploy/up``'s).
+A service whose process is gone is restarted; one whose process lives but whose heartbeat
+has been missing for ``heartbeat_timeout_s`` (frozen: SIGSTOP, a hung loop) is killed with
+SIGKILL and restarted. Restarts back off exponentially (``restart_initial_s``
 doubling up to ``restart_max_s``, back to the start after ``stable_s`` of good running). A
 restart runs the very command line the process had, read from ``/proc``. Each exit, freeze
 and restart is one log line (``run/PROFILE/supervisor.log``).
@@ -154,19 +155,24 @@ class Supervisor:
             and now_s - router.heartbeat_s <= self.supervision.heartbeat_timeout_s
         )
 
-    def check(self, now_s: float) -> None:
+    def check(self) -> None:
         """One round: note heartbeats, detect exits and freezes, start restarts that are due."""
-        self._connect()
+        router = self.services.get("router")
+        if router is None or router.restart_at_s is None:
+            self._connect()  # not while the router is known to be away: it would only wait
+        now_s = time.monotonic()
         self._adopt(now_s)
         with self._heartbeat_lock:
             heard = dict(self._heartbeats)
         was_router_fresh = self._router_is_fresh(now_s)
         for name, service in self.services.items():
-            if name in heard and heard[name] > service.started_s:
+            latest_s = max(service.heartbeat_s or service.started_s, service.started_s)
+            if heard.get(name, 0.0) > latest_s:
                 service.heartbeat_s = heard[name]
         router_fresh = self._router_is_fresh(now_s)
-        if router_fresh and not was_router_fresh:
+        if router_fresh and not was_router_fresh and len(self.services) > 1:
             # Heartbeats could not arrive while the router was away: a fresh timeout for all.
+            self.log.info("router back: heartbeat timeouts restart", services=len(self.services))
             for name, service in self.services.items():
                 if name != "router" and service.heartbeat_s is not None:
                     service.heartbeat_s = now_s
@@ -238,7 +244,7 @@ class Supervisor:
         self._adopt(time.monotonic(), is_first=True)
         try:
             while not stop.is_set():
-                self.check(time.monotonic())
+                self.check()
                 stop.wait(self.supervision.check_period_s)
         finally:
             self._disconnect()

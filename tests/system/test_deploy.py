@@ -150,7 +150,8 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
         "frozen perception killed",
     )
     detected_s = time.monotonic() - stopped
-    assert detected_s > SUPERVISION.heartbeat_timeout_s - 0.5, "not judged before the timeout"
+    # The last heartbeat may have left up to one status period (0.5 s) before the SIGSTOP.
+    assert detected_s > SUPERVISION.heartbeat_timeout_s - 0.75, "not judged before the timeout"
     wait_until(
         lambda: restarted_alive(endpoint, run_dir, "perception", frozen_pid),
         RESTART_BOUND_S,
@@ -163,6 +164,22 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
     frozen = supervisor_events(run_dir, "service frozen")
     assert len(frozen) == 1 and '"perception"' in frozen[0]
     assert len(supervisor_events(run_dir, "service restarted")) == 2
+
+    # The router: restarted, and every service reconnects by itself (zenoh clients retry),
+    # so none is restarted for it.
+    before = pids(run_dir)
+    os.kill(before["router"], signal.SIGKILL)
+    killed = time.monotonic()
+    wait_until(
+        lambda: restarted_alive(endpoint, run_dir, "router", before["router"])
+        and status(endpoint).returncode == 0,
+        RESTART_BOUND_S,
+        "router restarted and every service alive",
+    )
+    print(f"router: SIGKILL -> all alive again in {time.monotonic() - killed:.2f} s")
+    after = pids(run_dir)
+    assert {s: pid for s, pid in after.items() if before[s] != pid} == {"router": after["router"]}
+    assert len(supervisor_events(run_dir, "service restarted")) == 3
 
     every_pid = [*first_pids.values(), *pids(run_dir).values()]
     started = time.monotonic()
