@@ -137,7 +137,7 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
     )
     print(f"control: SIGKILL -> alive again in {time.monotonic() - killed:.2f} s")
     (exited,) = supervisor_events(run_dir, "service down")
-    assert '"control"' in exited and 'reason="exited"' in exited
+    assert 'service="control"' in exited and 'reason="exited"' in exited
 
     # A freeze: perception SIGSTOPped is judged frozen after the heartbeat timeout, killed
     # with SIGKILL and restarted.
@@ -150,8 +150,6 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
         "frozen perception killed",
     )
     detected_s = time.monotonic() - stopped
-    # The last heartbeat may have left up to one status period (0.5 s) before the SIGSTOP.
-    assert detected_s > SUPERVISION.heartbeat_timeout_s - 0.75, "not judged before the timeout"
     wait_until(
         lambda: restarted_alive(endpoint, run_dir, "perception", frozen_pid),
         RESTART_BOUND_S,
@@ -161,8 +159,11 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
         f"perception: SIGSTOP -> killed in {detected_s:.2f} s, "
         f"alive again in {time.monotonic() - stopped:.2f} s"
     )
-    frozen = supervisor_events(run_dir, "service frozen")
-    assert len(frozen) == 1 and '"perception"' in frozen[0]
+    (frozen,) = supervisor_events(run_dir, "service frozen")
+    assert 'service="perception"' in frozen
+    # Judged on the silence since its last heartbeat (which left before the SIGSTOP), not before.
+    silent_s = float(frozen.split("silent_s=")[1].split()[0])
+    assert SUPERVISION.heartbeat_timeout_s <= silent_s < SUPERVISION.heartbeat_timeout_s + 1.0
     assert len(supervisor_events(run_dir, "service restarted")) == 2
 
     # The router: restarted, and every service reconnects by itself (zenoh clients retry),
