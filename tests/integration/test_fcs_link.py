@@ -389,7 +389,15 @@ def test_random_damaged_unused_and_foreign_mavlink_are_counted_apart() -> None:
                     time.monotonic()
                 ).position_m == (2.0, 1.0, 3.0)
 
-            wait_until(valid_parsed, 15.0, "valid packets after the garbage")
+            try:
+                wait_until(valid_parsed, 15.0, "valid packets after the garbage")
+            except AssertionError as error:
+                state = bridge.flight_state(time.monotonic())
+                raise AssertionError(
+                    f"{error}: mode {bridge.mode!r}, position {state.position_m}, receiving "
+                    f"{bridge.is_receiving}, parse failures {link.parse_failures}, unused "
+                    f"{link.unused_messages}, foreign {link.foreign_messages}"
+                ) from None
             failures = link.parse_failures
             unused_before, foreign_before = link.unused_messages, link.foreign_messages
             for _ in range(10):
