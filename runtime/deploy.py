@@ -330,22 +330,34 @@ def live_services(session: zenoh.Session, vehicle_id: str, timeout_s: float = 1.
     return alive
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m runtime.deploy up|down PROFILE [--endpoint E] [--run-dir D]``."""
-    parser = argparse.ArgumentParser(prog="deploy", description=__doc__)
-    parser.add_argument("action", choices=["up", "down"])
+def add_deployment_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments that name a deployment: profile, ``--stack``, ``--run-dir``,
+    ``--endpoint`` (shared by ``deploy`` and the supervisor it starts)."""
     parser.add_argument("profile")
     parser.add_argument("--stack", default=str(ROOT / "deploy" / "stack.toml"))
     parser.add_argument("--run-dir", help="pid and log files (default run/PROFILE)")
     parser.add_argument("--endpoint", help="router endpoint, e.g. tcp/127.0.0.1:7447")
+
+
+def deployment_from(arguments: argparse.Namespace) -> tuple[Stack, Deployment]:
+    """The stack and the deployment those arguments name; ``ConfigError`` if they are bad."""
+    stack = load_stack(Path(arguments.stack))
+    run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
+    deployment = Deployment(
+        stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack)
+    )
+    return stack, deployment
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m runtime.deploy up|down PROFILE [--endpoint E] [--run-dir D]``."""
+    parser = argparse.ArgumentParser(prog="deploy", description=__doc__)
+    parser.add_argument("action", choices=["up", "down"])
+    add_deployment_arguments(parser)
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for tokens")
     arguments = parser.parse_args(argv)
     try:
-        stack = load_stack(Path(arguments.stack))
-        run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
-        deployment = Deployment(
-            stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack)
-        )
+        _, deployment = deployment_from(arguments)
     except ConfigError as error:
         print(f"deploy: {error}", file=sys.stderr)
         return 2

@@ -33,7 +33,13 @@ import zenoh
 
 from runtime.bus import open_session
 from runtime.config import ConfigError
-from runtime.deploy import ROOT, SUPERVISOR, Deployment, Supervision, load_stack
+from runtime.deploy import (
+    SUPERVISOR,
+    Deployment,
+    Supervision,
+    add_deployment_arguments,
+    deployment_from,
+)
 from runtime.logging import EventLogger
 from schemas import topics
 
@@ -254,18 +260,11 @@ class Supervisor:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m runtime.supervisor PROFILE [--stack S] [--run-dir D] [--endpoint E]``."""
     parser = argparse.ArgumentParser(prog="supervisor", description=__doc__)
-    parser.add_argument("profile")
-    parser.add_argument("--stack", default=str(ROOT / "deploy" / "stack.toml"))
-    parser.add_argument("--run-dir", help="pid and log files (default run/PROFILE)")
-    parser.add_argument("--endpoint", help="router endpoint, e.g. tcp/127.0.0.1:7447")
+    add_deployment_arguments(parser)
     arguments = parser.parse_args(argv)
     log = EventLogger("supervisor")
     try:
-        stack = load_stack(Path(arguments.stack))
-        run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
-        deployment = Deployment(
-            stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack)
-        )
+        stack, deployment = deployment_from(arguments)
     except ConfigError as error:
         log.error("bad config", detail=str(error))
         return 2
