@@ -358,7 +358,6 @@ def test_random_damaged_unused_and_foreign_mavlink_are_counted_apart() -> None:
     assert port is not None
     autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
     heartbeat = autopilot.heartbeat_encode(2, 3, 0, 4, 3).pack(autopilot)
-    position = autopilot.local_position_ned_encode(0, 1.0, 2.0, -3.0, 0.0, 0.0, 0.0).pack(autopilot)
     # Valid messages of the dialect the bridge has no use for, from its autopilot ...
     unused = [
         autopilot.vfr_hud_encode(0.0, 0.0, 90, 0, 0.0, 0.0).pack(autopilot),
@@ -384,7 +383,17 @@ def test_random_damaged_unused_and_foreign_mavlink_are_counted_apart() -> None:
                 )
 
             def valid_parsed() -> bool:
-                sender.sendto(heartbeat + position, ("127.0.0.1", port))
+                # Fresh packets, as an autopilot sends (its sequence number and boot time
+                # move on): the very same bytes over and over can hold pymavlink's resync
+                # after the garbage in a cycle that never lands on a packet start (seen
+                # once in a few runs, when the kernel dropped some of the garbage).
+                boot_ms = int(time.monotonic() * 1000) % 2**32
+                fresh = autopilot.heartbeat_encode(2, 3, 0, 4, 3).pack(
+                    autopilot
+                ) + autopilot.local_position_ned_encode(
+                    boot_ms, 1.0, 2.0, -3.0, 0.0, 0.0, 0.0
+                ).pack(autopilot)
+                sender.sendto(fresh, ("127.0.0.1", port))
                 return bridge.mode == "GUIDED" and bridge.flight_state(
                     time.monotonic()
                 ).position_m == (2.0, 1.0, 3.0)
