@@ -65,6 +65,16 @@ def start_simulated_service(
     )
 
 
+def start_simulated_bridge(
+    module: str, endpoint: str, tmp_path: Path, *extra: str
+) -> subprocess.Popen[bytes]:
+    """Start bridge ``module`` (``services.bridges.vcu_service`` or ``fcs_service``) like
+    ``start_simulated_service``, finding its transport in the simulator's report."""
+    return start_simulated_service(
+        module, endpoint, tmp_path, "--set", "from_simulator=true", *extra
+    )
+
+
 def stop_process(process: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
     """SIGTERM, then SIGKILL after ``timeout_s``; return the exit code."""
     if process.poll() is None:

@@ -18,7 +18,7 @@ from runtime.logging import EventLogger
 from schemas import topics
 from schemas.status import ServiceStatus
 from schemas.vehicle import GroundCommand, GroundState, ModeStatus, VehicleState
-from tests.conftest import start_simulated_service, stop_process, wait_until
+from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 
 STRANGER_PERIOD_S = 0.02
 FOREIGN_COMMANDS = 150
@@ -34,13 +34,7 @@ def test_a_strangers_commands_do_not_move_the_car_while_control_holds(
 ) -> None:
     processes = [
         start_simulated_service("services.sim", router_endpoint, tmp_path),
-        start_simulated_service(
-            "services.bridges.vcu_service",
-            router_endpoint,
-            tmp_path,
-            "--set",
-            "from_simulator=true",
-        ),
+        start_simulated_bridge("services.bridges.vcu_service", router_endpoint, tmp_path),
         start_simulated_service(
             "services.control",
             router_endpoint,

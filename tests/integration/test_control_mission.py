@@ -55,7 +55,7 @@ from schemas.vehicle import (
     RcInput,
     VehicleState,
 )
-from tests.conftest import start_simulated_service, stop_process, wait_until
+from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 from tests.integration.test_control_authority import OLD_TRAJECTORY_KEY
 
 SPEED_UP = 3.0
@@ -189,12 +189,10 @@ def fly_mission(
         # The simulated VCU checks its E2E receive cycle in simulation time: a bridge sending
         # every 20 ms of real time would miss two of its cycles per frame at SPEED_UP x and
         # keep its check in SYNC. On the simulation clock the bridge keeps the DBC's cycle.
-        start_simulated_service(
+        start_simulated_bridge(
             "services.bridges.vcu_service",
             endpoint,
             tmp_path,
-            "--set",
-            "from_simulator=true",
             "--set",
             "clock='simulation'",
             # Staleness by control's clock, in simulation time: 0.5 s of real time, as the
@@ -203,9 +201,7 @@ def fly_mission(
             "--set",
             f"authority.max_age_s={0.5 * SPEED_UP}",
         ),
-        start_simulated_service(
-            "services.bridges.fcs_service", endpoint, tmp_path, "--set", "from_simulator=true"
-        ),
+        start_simulated_bridge("services.bridges.fcs_service", endpoint, tmp_path),
         start_simulated_service(
             "services.control",
             endpoint,

@@ -12,7 +12,7 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.vehicle import FlightAction, FlightCommand, FlightState
-from tests.conftest import start_simulated_service, stop_process, wait_until
+from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 
 
 def _command(action: FlightAction, command_id: int, budget_s: float) -> FlightCommand:
@@ -40,13 +40,7 @@ def test_flight_commands_over_the_bus_report_their_id_result_and_reason(
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=8.0",
         ),
-        start_simulated_service(
-            "services.bridges.fcs_service",
-            router_endpoint,
-            tmp_path,
-            "--set",
-            "from_simulator=true",
-        ),
+        start_simulated_bridge("services.bridges.fcs_service", router_endpoint, tmp_path),
     ]
     try:
         with Bus.open(

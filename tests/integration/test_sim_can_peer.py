@@ -20,16 +20,14 @@ from runtime.logging import EventLogger
 from schemas import topics
 from schemas.status import ServiceStatus
 from schemas.vehicle import GroundState, SimulatorReport, VehicleState
-from tests.conftest import start_simulated_service, stop_process, wait_until
+from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 
 WATCH_S = 10.0
 MAX_GAP_S = 0.5
 
 
 def _start_bridge(router_endpoint: str, tmp_path: Path) -> subprocess.Popen[bytes]:
-    return start_simulated_service(
-        "services.bridges.vcu_service", router_endpoint, tmp_path, "--set", "from_simulator=true"
-    )
+    return start_simulated_bridge("services.bridges.vcu_service", router_endpoint, tmp_path)
 
 
 def test_simulator_outlives_a_killed_vcu_bridge_and_a_new_one_finds_it(

@@ -15,7 +15,7 @@ from runtime.logging import EventLogger
 from schemas import topics
 from schemas.status import ServiceStatus
 from schemas.vehicle import FlightState, GroundCommand, GroundState, SimulatorReport
-from tests.conftest import start_simulated_service, stop_process, wait_until
+from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 
 
 def _latest(bus: Bus, topic: topics.Topic) -> list[object]:
@@ -33,20 +33,8 @@ def test_sim_and_bridges_as_services(router_endpoint: str, tmp_path: Path) -> No
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
-        start_simulated_service(
-            "services.bridges.vcu_service",
-            router_endpoint,
-            tmp_path,
-            "--set",
-            "from_simulator=true",
-        ),
-        start_simulated_service(
-            "services.bridges.fcs_service",
-            router_endpoint,
-            tmp_path,
-            "--set",
-            "from_simulator=true",
-        ),
+        start_simulated_bridge("services.bridges.vcu_service", router_endpoint, tmp_path),
+        start_simulated_bridge("services.bridges.fcs_service", router_endpoint, tmp_path),
     ]
     try:
         with Bus.open(
