@@ -242,11 +242,16 @@ def test_event_topics_are_never_dropped_and_streams_may_be(bus_pair: tuple[Bus, 
     heartbeat = msgspec.convert(
         {"service": "test", "stamp_s": 1.0, "state": "ok"}, type=ServiceStatus
     )
+    task_key = topics.DECISION_TASK.key("car1")
+    status_key = topics.status_topic("test").key("car1")
+    # Wait for these two keys, whatever else the router carries for car1 meanwhile.
     wait_until(
-        lambda: task.put(event) or status.put(heartbeat) or len(seen) == 2, 10.0, "both samples"
+        lambda: task.put(event) or status.put(heartbeat) or {task_key, status_key} <= seen.keys(),
+        10.0,
+        "both samples",
     )
-    assert seen[topics.DECISION_TASK.key("car1")] == zenoh.CongestionControl.BLOCK
-    assert seen[topics.status_topic("test").key("car1")] == zenoh.CongestionControl.DROP
+    assert seen[task_key] == zenoh.CongestionControl.BLOCK
+    assert seen[status_key] == zenoh.CongestionControl.DROP
 
 
 class StalledSubscriber:
