@@ -61,8 +61,17 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "decision": ServiceInterface(
         "graph search, behaviour",
-        publishes=(topics.DECISION_MOTION_INDICES, topics.DECISION_TRAJECTORY),
-        subscribes=(topics.PERCEPTION_STATE, topics.CONTROL_PROGRESS, topics.DECISION_TASK),
+        publishes=(
+            topics.DECISION_MOTION_INDICES,
+            topics.DECISION_TRAJECTORY,
+            topics.DECISION_MISSION_STATUS,
+        ),
+        subscribes=(
+            topics.PERCEPTION_STATE,
+            topics.CONTROL_PROGRESS,
+            topics.DECISION_TASK,
+            topics.CONTROL_MODE,
+        ),
         serves=(topics.DECISION_PLAN, topics.DECISION_MISSION, topics.DECISION_COMMITTED),
         queries=(topics.TRAJECTORY_GENERATE,),
     ),
@@ -78,6 +87,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_FLIGHT_COMMAND,
             topics.CONTROL_MODE,
             topics.CONTROL_PROGRESS,
+            topics.CONTROL_FAILSAFE,
             topics.DECISION_TASK,
         ),
         subscribes=(
@@ -89,6 +99,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.DECISION_TRAJECTORY,
             topics.DECISION_TASK,
             topics.CONTROL_MODE_REQUEST,
+            topics.GCS_HEARTBEAT,
         ),
         queries=(topics.DECISION_COMMITTED,),
     ),
@@ -113,8 +124,13 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "gcs": ServiceInterface(
         "ground station, not built yet",
-        publishes=(topics.CONTROL_MODE_REQUEST,),
-        subscribes=(topics.CONTROL_MODE, topics.CONTROL_PROGRESS),
+        publishes=(topics.CONTROL_MODE_REQUEST, topics.GCS_HEARTBEAT),
+        subscribes=(
+            topics.CONTROL_MODE,
+            topics.CONTROL_PROGRESS,
+            topics.CONTROL_FAILSAFE,
+            topics.DECISION_MISSION_STATUS,
+        ),
         serves=(topics.GCS_MISSION,),
         queries=(topics.DECISION_PLAN,),
         is_built=False,
@@ -122,7 +138,12 @@ INTERFACES: dict[str, ServiceInterface] = {
     "user": ServiceInterface(
         "the landair command line",
         publishes=(topics.CONTROL_MODE_REQUEST,),
-        subscribes=(topics.CONTROL_MODE, topics.CONTROL_PROGRESS),
+        subscribes=(
+            topics.CONTROL_MODE,
+            topics.CONTROL_PROGRESS,
+            topics.CONTROL_FAILSAFE,
+            topics.DECISION_MISSION_STATUS,
+        ),
         queries=(topics.DECISION_PLAN, topics.DECISION_MISSION, topics.GCS_MISSION),
         is_built=False,
     ),

@@ -177,11 +177,36 @@ class MissionReply(Message, frozen=True, kw_only=True):
 
 
 class TaskCommand(Message, frozen=True, kw_only=True):
-    """Tell decision to terminate (or re-plan) the current task, with the reason."""
+    """Tell decision what became of the current task, with the reason.
 
-    action: Literal["terminate", "replan"]
+    ``terminate``: a manual takeover ended it; ``replan``: the vehicle deviated, plan the leg
+    again from where it is; ``abort``: control aborted the leg to its safe state (stuck,
+    collision, tracking error, stale feedback): re-plan from where the vehicle is, or fail the
+    mission with the reason; ``return``: a failsafe (battery low) asks for a plan back to the
+    mission's start; ``land``: a failsafe in the air asks for a plan to the nearest safe
+    landing point.
+    """
+
+    action: Literal["terminate", "replan", "abort", "return", "land"]
     reason: Text
     stamp_s: Stamp
+
+
+MissionState = Literal["idle", "driving", "done", "failed", "terminated", "returning", "landing"]
+
+
+class MissionStatus(Message, frozen=True, kw_only=True):
+    """Decision -> bus: where the mission stands (on every change, and at 1 Hz).
+
+    ``leg_index`` counts from 0; ``detail`` says why (for ``failed``: what failed and how).
+    """
+
+    stamp_s: Stamp
+    mission_id: str = ""
+    state: MissionState
+    leg_index: Annotated[int, msgspec.Meta(ge=0)] = 0
+    leg_count: Annotated[int, msgspec.Meta(ge=0)] = 0
+    detail: Text = ""
 
 
 class Progress(Message, frozen=True, kw_only=True):

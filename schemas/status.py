@@ -59,3 +59,11 @@ class ClockTick(Message, frozen=True, kw_only=True):
 
     stamp_s: Stamp
     speed_factor: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 1.0
+
+
+class GcsHeartbeat(Message, frozen=True, kw_only=True):
+    """The ground station's link heartbeat (>= 1 Hz): control watches it once it has been
+    heard, and raises ``gcs_link_loss`` when it stops."""
+
+    stamp_s: Stamp
+    operator: Name

@@ -16,6 +16,7 @@ from schemas.planning import (
     CommittedTrajectory,
     Mission,
     MissionReply,
+    MissionStatus,
     MotionIndices,
     PlanRequest,
     PlanResult,
@@ -31,8 +32,9 @@ from schemas.sensors import (
     MagnetometerReading,
     UltrasonicRanges,
 )
-from schemas.status import ClockTick, MapInfo, ServiceStatus
+from schemas.status import ClockTick, GcsHeartbeat, MapInfo, ServiceStatus
 from schemas.vehicle import (
+    FailsafeEvent,
     FlightCommand,
     FlightSetpoint,
     FlightState,
@@ -120,6 +122,7 @@ DECISION_TASK = Topic(_key("decision", "task"), TaskCommand, 0.0)
 # Decision's authorisation ([0057]): the only trajectory control follows, and its check.
 DECISION_TRAJECTORY = Topic(_key("decision", "trajectory"), CommittedTrajectory, 0.0)
 DECISION_COMMITTED = Query(_key("decision", "committed"), CommitQuery, CommittedTrajectory)
+DECISION_MISSION_STATUS = Topic(_key("decision", "mission_status"), MissionStatus, 1.0)
 
 # --- trajectory ----------------------------------------------------------------------------
 TRAJECTORY_GENERATE = Query(_key("trajectory", "generate"), MotionIndices, TrajectoryResult)
@@ -131,6 +134,7 @@ CONTROL_FLIGHT_COMMAND = Topic(_key("control", "flight_command"), FlightCommand,
 CONTROL_MODE = Topic(_key("control", "mode"), ModeStatus, 10.0)
 CONTROL_MODE_REQUEST = Topic(_key("control", "mode_request"), OperatorModeCommand, 0.0)
 CONTROL_PROGRESS = Topic(_key("control", "progress"), Progress, 2.0)
+CONTROL_FAILSAFE = Topic(_key("control", "failsafe"), FailsafeEvent, 0.0)
 
 # --- bridges -------------------------------------------------------------------------------
 BRIDGE_GROUND_STATE = Topic(_key("bridges", "ground_state"), GroundState, 50.0)
@@ -139,6 +143,7 @@ BRIDGE_FLIGHT_STATE = Topic(_key("bridges", "flight_state"), FlightState, 10.0)
 # --- RC gateway and ground station -----------------------------------------------------------
 RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)
 GCS_MISSION = Query(_key("gcs", "mission"), Mission, MissionReply)
+GCS_HEARTBEAT = Topic(_key("gcs", "heartbeat"), GcsHeartbeat, 1.0)
 
 # --- every service -------------------------------------------------------------------------
 STATUS_TEMPLATE = KEY_PREFIX + "/{service}/status"

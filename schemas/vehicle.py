@@ -181,14 +181,63 @@ class OperatorModeCommand(Message, frozen=True, kw_only=True):
     reason: Text = ""
 
 
+FailsafeKind = Literal[
+    "rc_loss",
+    "gcs_link_loss",
+    "flight_controller_loss",
+    "vcu_timeout",
+    "vcu_fault",
+    "service_loss",
+    "state_invalid",
+    "battery_low",
+    "battery_critical",
+    "geofence",
+    "no_progress",
+    "tracking_error",
+    "loop_overrun",
+    "transition_aborted",
+    "internal_error",
+]
+"""Every failsafe the stack raises (docs/failsafes.md: trigger, timeout, action, clearing)."""
+FailsafeAction = Literal["continue", "stop", "hold", "return", "land", "manual"]
+"""What a failsafe does: ``continue`` (report only), ``stop`` (controlled stop on the ground,
+hover in the air), ``hold`` (the gate's hold), ``return`` (decision plans back to the
+mission's start), ``land`` (the air safe state: hover, then land at the nearest safe landing
+point, or straight down), ``manual`` (hand over to the pilot)."""
+
+
 class ModeStatus(Message, frozen=True, kw_only=True):
-    """Control's mode gate -> bus: who commands the vehicle now, and why."""
+    """Control's mode gate -> bus: who commands the vehicle now, and why.
+
+    ``sender`` is control's instance id (new at every start: decision sees a restart by it);
+    ``failsafes`` the failsafe kinds raised and not yet cleared (latched ones stay until an
+    operator's explicit action).
+    """
 
     stamp_s: Stamp
     mode: CommandMode
     phase: Literal["idle", "ground", "takeoff", "air", "landing", "hold"]
     reason: Text
     is_failsafe_latched: bool = False
+    sender: SenderId = ""
+    failsafes: Annotated[list[FailsafeKind], msgspec.Meta(max_length=32)] = []
+
+
+class FailsafeEvent(Message, frozen=True, kw_only=True):
+    """A failsafe raised or cleared, by ``service`` (an event: never dropped on the bus).
+
+    ``action`` is what the stack does about it; ``is_latched``: it stays raised until an
+    explicit operator action (a manual takeover, or a re-engage request once its cause is
+    gone), even when the cause clears by itself.
+    """
+
+    stamp_s: Stamp
+    service: Name
+    kind: FailsafeKind
+    state: Literal["raised", "cleared"]
+    action: FailsafeAction
+    detail: Text
+    is_latched: bool
 
 
 class SimulatorReport(Message, frozen=True, kw_only=True):

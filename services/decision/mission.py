@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import msgspec
 
@@ -27,6 +26,7 @@ from schemas.planning import (
     CommitQuery,
     CommittedTrajectory,
     Mission,
+    MissionState,
     MotionIndices,
     PlanRequest,
     Progress,
@@ -58,8 +58,6 @@ class LegReport:
     rounds: int
     summary: str
 
-
-MissionState = Literal["idle", "driving", "done", "failed", "terminated"]
 
 
 class MissionRunner:

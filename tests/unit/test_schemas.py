@@ -143,6 +143,25 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "mode",
         "party",
     ),
+    "MissionStatus": (
+        {"stamp_s": 1.0, "mission_id": "m1", "state": "failed", "detail": "no landing point"},
+        "state",
+        "lost",
+    ),
+    "FailsafeEvent": (
+        {
+            "stamp_s": 1.0,
+            "service": "control",
+            "kind": "vcu_timeout",
+            "state": "raised",
+            "action": "stop",
+            "detail": "no ground state for 0.5 s",
+            "is_latched": True,
+        },
+        "kind",
+        "bad_luck",
+    ),
+    "GcsHeartbeat": ({"stamp_s": 1.0, "operator": "ops"}, "operator", "has space"),
     "MotionIndices": (
         {
             "plan_id": "p1",
