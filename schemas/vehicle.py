@@ -170,6 +170,18 @@ class RcInput(Message, frozen=True, kw_only=True):
     mode_switch: Literal["auto", "manual"]
     is_signal_ok: bool
     channels_us: list[Annotated[int, msgspec.Meta(ge=800, le=2200)]] = []
+    brake: Fraction = 0.0
+    climb: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    """The climb-rate stick in the air (up positive); ``yaw`` is the yaw-rate stick."""
+    flight_switch: Literal["ground", "air"] = "ground"
+    """The ground/air switch: "air" requests a take-off, "ground" a landing."""
+    is_kill: bool = False
+    source: Literal["none", "sbus", "mavlink", "ground_stream"] = "none"
+    """Which input the frames came from ("none": none yet)."""
+    link_quality: Fraction = 0.0
+    """The receiver's RSSI when it reports one, else the share of valid recent frames."""
+    loss_reason: Text = ""
+    """Why ``is_signal_ok`` is False ("" when it is True)."""
 
 
 class OperatorModeCommand(Message, frozen=True, kw_only=True):

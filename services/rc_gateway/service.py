@@ -1,0 +1,55 @@
+"""The RC gateway's bus shell: open the configured input, publish ``RcInput`` at its rate."""
+
+from __future__ import annotations
+
+import threading
+
+from runtime.service import ServiceContext, State
+from schemas import topics
+from services.rc_gateway.config import RcGatewayConfig
+from services.rc_gateway.frames import RcFrame
+from services.rc_gateway.gateway import RcGateway
+from services.rc_gateway.inputs import open_input
+
+
+def main(context: ServiceContext[RcGatewayConfig]) -> None:
+    """Receive frames on the input's thread; publish ``RcInput`` every cycle, as loss when
+    the gateway says so; log each loss and each recovery once."""
+    config = context.config
+    clock = context.clock
+    gateway = RcGateway(config.mapping, config.rc_timeout_s)
+    lock = threading.Lock()
+
+    def take(frame: RcFrame) -> None:
+        with lock:
+            gateway.on_frame(frame, clock.now_s())
+
+    transport = open_input(config, take, clock.now_s)
+    port = getattr(transport, "bound_port", None)
+    context.log.info("input open", input=config.input, port=port)
+    publisher = context.bus.publisher(topics.RC_INPUT)
+    previous_reason = ["not started"]
+
+    def step() -> None:
+        now_s = clock.now_s()
+        with lock:
+            message = gateway.output(now_s)
+            counters = gateway.counters | transport.counters()
+            rejection = gateway.last_rejection
+        publisher.put(message)
+        if message.loss_reason != previous_reason[0]:
+            if message.is_signal_ok:
+                context.log.info("RC signal ok", source=message.source)
+            else:
+                context.log.warning("RC lost", reason=message.loss_reason)
+            previous_reason[0] = message.loss_reason
+        faults = [fault for fault in (transport.fault,) if fault]
+        state: State = "ok" if message.is_signal_ok and not faults else "degraded"
+        detail = message.loss_reason or (f"last bad frame: {rejection}" if rejection else "")
+        context.set_status(state, detail, faults, counters)
+
+    transport.start()
+    try:
+        context.rate_loop(config.publish_rate_hz, step)
+    finally:
+        transport.close()

@@ -1,0 +1,232 @@
+"""The virtual transmitter: plays a script of timed stick positions as SBUS or the UDP stream.
+
+For tests and the simulator. A script is a list of steps; each step holds from its ``at_s``
+(s after the start) until the next one. A step gives raw stick positions (before the
+gateway's dead band and expo) per function, the three switches, and whether the transmitter
+is ``silent`` (sends nothing: a lost link) or the receiver reports ``failsafe``. Functions
+that share a channel (throttle, brake and climb on one stick) may not both be given in one
+step. The pulses come from the same ``ChannelMapping`` the gateway reads, so a script means
+the same on any mapping.
+
+``python -m services.rc_gateway.transmitter --script FILE.toml (--sbus-pty | --sbus-port
+PATH | --udp HOST:PORT) [--config GATEWAY.toml]`` plays a TOML script (``[[steps]]``);
+``--sbus-pty`` opens a pseudo-terminal and prints the path for the gateway's ``sbus.port``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable, Sequence
+from typing import Annotated, Literal
+
+import msgspec
+
+from landlib.sbus import SbusFrame, encode_frame, us_to_count
+from runtime.config import ConfigError, Settings, build_config, read_toml
+from services.rc_gateway.config import RcGatewayConfig
+from services.rc_gateway.ground_stream import GroundRcPacket, encode_packet
+from services.rc_gateway.mapping import AxisChannel, ChannelMapping, SwitchChannel, pulse_of
+
+Stick = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
+CHANNELS = 18
+NEUTRAL_US = 1500
+SBUS_PERIOD_S = 0.014
+"""FrSky receivers send a frame every 9 ms (high speed) or 14 ms (normal); 14 ms here."""
+
+
+class StickStep(Settings, frozen=True, kw_only=True):
+    """One step of a script; unset sticks are centred (throttle, brake: released)."""
+
+    at_s: Annotated[float, msgspec.Meta(ge=0.0)]
+    throttle: Stick | None = None
+    brake: Stick | None = None
+    steering: Stick | None = None
+    roll: Stick | None = None
+    pitch: Stick | None = None
+    yaw: Stick | None = None
+    climb: Stick | None = None
+    mode: Literal["auto", "manual"] = "auto"
+    flight: Literal["ground", "air"] = "ground"
+    is_kill: bool = False
+    is_silent: bool = False
+    is_failsafe: bool = False
+
+
+class TransmitterScript(Settings, frozen=True, kw_only=True):
+    """``steps`` in increasing ``at_s``; ``period_s`` (s) between frames."""
+
+    steps: list[StickStep]
+    period_s: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = SBUS_PERIOD_S
+
+    def __post_init__(self) -> None:
+        times = [step.at_s for step in self.steps]
+        if not times or times != sorted(times):
+            raise ValueError("steps must be given, in increasing at_s")
+
+    def step_at(self, elapsed_s: float) -> StickStep | None:
+        """The step in force ``elapsed_s`` (s) after the start; None before the first."""
+        current = None
+        for step in self.steps:
+            if step.at_s > elapsed_s:
+                break
+            current = step
+        return current
+
+
+def channels_for(step: StickStep, mapping: ChannelMapping) -> list[int]:
+    """The 18 channel pulses (µs) of ``step`` on ``mapping``; unmapped channels centred."""
+    pulses = [NEUTRAL_US] * CHANNELS
+    given: dict[int, str] = {}
+    axes: list[tuple[str, AxisChannel | None, float | None]] = [
+        ("throttle", mapping.throttle, step.throttle),
+        ("brake", mapping.brake, None if step.brake is None else -step.brake),
+        ("steering", mapping.steering, step.steering),
+        ("roll", mapping.roll, step.roll),
+        ("pitch", mapping.pitch, step.pitch),
+        ("yaw", mapping.yaw, step.yaw),
+        ("climb", mapping.climb, step.climb),
+    ]
+    for _, axis, _ in axes:
+        if axis is not None:
+            pulses[axis.channel - 1] = axis.center_us
+    for name, axis, value in axes:
+        if axis is None or value is None:
+            continue
+        if axis.channel in given:
+            raise ValueError(f"{name} and {given[axis.channel]} share channel {axis.channel}")
+        given[axis.channel] = name
+        pulses[axis.channel - 1] = pulse_of(value, axis)
+    switches: list[tuple[SwitchChannel | None, bool]] = [
+        (mapping.mode, step.mode == "manual"),
+        (mapping.flight, step.flight == "air"),
+        (mapping.kill, step.is_kill),
+    ]
+    for switch, is_on in switches:
+        if switch is not None:
+            pulses[switch.channel - 1] = 2000 if is_on != switch.is_reversed else 1000
+    return pulses
+
+
+def sbus_frame_for(pulses: Sequence[int], is_failsafe: bool) -> bytes:
+    """The SBUS bytes of 18 pulses (µs): 1..16 proportional, 17 and 18 digital (on above
+    1500 µs)."""
+    frame = SbusFrame(
+        channels=tuple(us_to_count(pulse) for pulse in pulses[:16]),
+        digital_17=pulses[16] > NEUTRAL_US,
+        digital_18=pulses[17] > NEUTRAL_US,
+        is_failsafe=is_failsafe,
+    )
+    return encode_frame(frame)
+
+
+class GroundStreamSender:
+    """Sends the ground station's UDP stream to ``address`` as one sender (a fresh id)."""
+
+    def __init__(self, address: tuple[str, int], now_s: Callable[[], float]) -> None:
+        self._address = address
+        self._now_s = now_s
+        self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sender = f"gcs-{uuid.uuid4().hex[:8]}"
+        self.sequence = 0
+
+    def send(self, pulses: Sequence[int], is_failsafe: bool) -> None:
+        """One packet of ``pulses`` (µs)."""
+        self.sequence += 1
+        packet = GroundRcPacket(
+            sender=self.sender,
+            sequence=self.sequence,
+            stamp_s=self._now_s(),
+            channels_us=list(pulses),
+            is_failsafe=is_failsafe,
+        )
+        self._socket.sendto(encode_packet(packet), self._address)
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._socket.close()
+
+
+def play(
+    script: TransmitterScript,
+    mapping: ChannelMapping,
+    send: Callable[[list[int], bool], None],
+    stop: threading.Event,
+    repeat_last_s: float = 0.0,
+) -> None:
+    """Send a frame every ``script.period_s`` per the step in force, until ``repeat_last_s``
+    (s) after the last step starts, or ``stop``."""
+    start_s = time.monotonic()
+    end_s = script.steps[-1].at_s + repeat_last_s
+    next_s = start_s
+    while not stop.is_set():
+        elapsed_s = time.monotonic() - start_s
+        if elapsed_s > end_s:
+            return
+        step = script.step_at(elapsed_s)
+        if step is not None and not step.is_silent:
+            send(channels_for(step, mapping), step.is_failsafe)
+        next_s += script.period_s
+        stop.wait(max(0.0, next_s - time.monotonic()))
+
+
+def write_all(descriptor: int, data: bytes) -> None:
+    """Write all of ``data`` to a file descriptor (a pty master or a serial device)."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(descriptor, view) :]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (see the module docstring); 2 on a bad script or config."""
+    parser = argparse.ArgumentParser(prog="rc-transmitter", description=__doc__)
+    parser.add_argument("--script", required=True, help="TOML script ([[steps]])")
+    parser.add_argument("--config", help="the gateway's TOML config (for its mapping)")
+    target = parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("--sbus-pty", action="store_true", help="open a pty, print its path")
+    target.add_argument("--sbus-port", help="write SBUS to this device")
+    target.add_argument("--udp", help="send the ground stream to HOST:PORT")
+    arguments = parser.parse_args(argv)
+    try:
+        script = build_config(TransmitterScript, read_toml(arguments.script))
+        gateway = build_config(
+            RcGatewayConfig, read_toml(arguments.config) if arguments.config else {}
+        )
+    except ConfigError as error:
+        print(f"bad script or config: {error}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    if arguments.udp:
+        host, _, port = arguments.udp.rpartition(":")
+        sender = GroundStreamSender((host, int(port)), time.monotonic)
+        try:
+            play(script, gateway.mapping, sender.send, stop)
+        finally:
+            sender.close()
+        return 0
+    if arguments.sbus_pty:
+        descriptor, follower = os.openpty()
+        print(os.ttyname(follower), flush=True)
+    else:
+        descriptor = os.open(arguments.sbus_port, os.O_WRONLY | os.O_NOCTTY)
+    try:
+        play(
+            script,
+            gateway.mapping,
+            lambda pulses, is_failsafe: write_all(descriptor, sbus_frame_for(pulses, is_failsafe)),
+            stop,
+        )
+    except KeyboardInterrupt:
+        pass
+    finally:
+        os.close(descriptor)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
