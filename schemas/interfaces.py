@@ -118,9 +118,8 @@ INTERFACES: dict[str, ServiceInterface] = {
         ),
     ),
     "rc_gateway": ServiceInterface(
-        "not built yet: landair mode stands in",
+        "land-air remote: SBUS, MAVLink RC, UDP",
         publishes=(topics.RC_INPUT,),
-        is_built=False,
     ),
     "gcs": ServiceInterface(
         "ground station, not built yet",

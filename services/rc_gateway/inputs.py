@@ -96,6 +96,8 @@ class SbusSerialInput(RcTransport):
                 continue
             self._set_fault("")
             try:
+                # What waited in the port before it was opened is old: never sticks to obey.
+                port.reset_input_buffer()
                 while not self._stop.is_set():
                     data = port.read(port.in_waiting or 1)
                     for frame in self.decoder.feed(data):

@@ -21,6 +21,7 @@ import socket
 import sys
 import threading
 import time
+import tty
 import uuid
 from collections.abc import Callable, Sequence
 from typing import Annotated, Literal
@@ -159,8 +160,8 @@ def play(
     stop: threading.Event,
     repeat_last_s: float = 0.0,
 ) -> None:
-    """Send a frame every ``script.period_s`` per the step in force, until ``repeat_last_s``
-    (s) after the last step starts, or ``stop``."""
+    """Send a frame every ``script.period_s`` (s) per the step in force, until
+    ``repeat_last_s`` (s) after the last step starts, or ``stop``."""
     start_s = time.monotonic()
     end_s = script.steps[-1].at_s + repeat_last_s
     next_s = start_s
@@ -171,15 +172,36 @@ def play(
         step = script.step_at(elapsed_s)
         if step is not None and not step.is_silent:
             send(channels_for(step, mapping), step.is_failsafe)
-        next_s += script.period_s
+        # A late frame is not made up: no burst of old positions after a stall.
+        next_s = max(next_s + script.period_s, time.monotonic())
         stop.wait(max(0.0, next_s - time.monotonic()))
 
 
 def write_all(descriptor: int, data: bytes) -> None:
-    """Write all of ``data`` to a file descriptor (a pty master or a serial device)."""
+    """Write all of ``data`` to a blocking file descriptor (a serial device, a test's pty)."""
     view = memoryview(data)
     while view:
         view = view[os.write(descriptor, view) :]
+
+
+class PtyWriter:
+    """Writes frames to a non-blocking descriptor and drops what does not fit: a receiver
+    sends whether or not anyone reads, and a reader that starts late must not get seconds of
+    old frames queued in the pty. ``dropped`` counts frames (or their torn tails) not sent."""
+
+    def __init__(self, descriptor: int) -> None:
+        os.set_blocking(descriptor, False)
+        self._descriptor = descriptor
+        self.dropped = 0
+
+    def write(self, data: bytes) -> None:
+        """Send ``data`` now, or as much as the pty takes."""
+        try:
+            written = os.write(self._descriptor, data)
+        except BlockingIOError:
+            written = 0
+        if written < len(data):
+            self.dropped += 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -211,20 +233,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if arguments.sbus_pty:
         descriptor, follower = os.openpty()
+        tty.setraw(follower)  # SBUS is binary: no line discipline, no echo
         print(os.ttyname(follower), flush=True)
     else:
         descriptor = os.open(arguments.sbus_port, os.O_WRONLY | os.O_NOCTTY)
+    writer = PtyWriter(descriptor)
     try:
         play(
             script,
             gateway.mapping,
-            lambda pulses, is_failsafe: write_all(descriptor, sbus_frame_for(pulses, is_failsafe)),
+            lambda pulses, is_failsafe: writer.write(sbus_frame_for(pulses, is_failsafe)),
             stop,
         )
     except KeyboardInterrupt:
         pass
     finally:
         os.close(descriptor)
+        if arguments.sbus_pty:
+            os.close(follower)
     return 0
 
 
