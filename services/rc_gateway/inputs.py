@@ -157,9 +157,14 @@ class GroundStreamInput(RcTransport):
         super().__init__(sink)
         self._now_s = now_s
         self.gate = PacketGate(config.max_age_s, config.sender_timeout_s)
-        self.last_rejection = ""
         self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._socket.bind((config.host, config.port))
+        try:
+            self._socket.bind((config.host, config.port))
+        except OSError as error:
+            self._socket.close()
+            raise OSError(
+                f"ground stream: cannot listen on {config.host}:{config.port}: {error}"
+            ) from None
         self._socket.settimeout(READ_TIMEOUT_S * 5)
 
     @property
@@ -179,12 +184,10 @@ class GroundStreamInput(RcTransport):
                 self._set_fault(f"ground stream socket: {error}")
                 self._stop.wait(RETRY_S)
                 continue
-            outcome, frame, reason = self.gate.admit(data, self._now_s())
+            # Rejections are counted by the gate (``packets_<kind>`` in the status).
+            _, frame, _ = self.gate.admit(data, self._now_s())
             if frame is not None:
                 self._sink(frame)
-            else:
-                with self._lock:
-                    self.last_rejection = f"{outcome}: {reason}"
 
     def counters(self) -> dict[str, int]:
         return dict(self.gate.counters)

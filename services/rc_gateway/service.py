@@ -25,8 +25,12 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
             gateway.on_frame(frame, clock.now_s())
 
     transport = open_input(config, take, clock.now_s)
-    port = getattr(transport, "bound_port", None)
-    context.log.info("input open", input=config.input, port=port)
+    where = {
+        "sbus": config.sbus.port,
+        "mavlink": config.mavlink.url,
+        "ground_stream": f"udp {config.ground_stream.host}:{getattr(transport, 'bound_port', '')}",
+    }[config.input]
+    context.log.info("input", input=config.input, where=where)
     publisher = context.bus.publisher(topics.RC_INPUT)
     previous_reason = ["not started"]
 

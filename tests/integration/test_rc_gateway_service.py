@@ -19,6 +19,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from landlib.mavlink_dialect import mavutil
 from landlib.sbus import SbusFrame, encode_frame
 from runtime.bus import open_session
 from runtime.config import BusConfig
@@ -362,3 +363,40 @@ def test_transmitter_command_plays_a_script_into_the_gateway(
         if gateway is not None:
             assert stop_process(gateway) == 0, (tmp_path / "rc_gateway.log").read_text()
         stop_process(transmitter)
+
+
+def test_mavlink_rc_override_from_the_ground_station_over_udp(
+    router_endpoint: str, received: Received, tmp_path: Path
+) -> None:
+    port = free_udp_port()
+    gateway = start_gateway(
+        router_endpoint, tmp_path, "input='mavlink'", f"mavlink.url='udpin:127.0.0.1:{port}'"
+    )
+    ground = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
+    stranger = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=7)
+    pulses = channels_for(StickStep(at_s=0.0, steering=1.0, climb=0.5, mode="manual"), MAPPING)
+    try:
+
+        def live() -> object:
+            # Another system's sticks are never taken, even interleaved with the real ones.
+            stranger.mav.rc_channels_override_send(1, 1, *([1000] * 18))
+            ground.mav.rc_channels_override_send(1, 1, *pulses)
+            return received.first_after(0.0, lambda message: message.is_signal_ok)
+
+        _, message = wait_until(live, 30.0, "a live RcInput from MAVLink")
+        assert (message.steering, message.climb, message.mode_switch, message.source) == (
+            1.0,
+            0.5,
+            "manual",
+            "mavlink",
+        )
+        for _ in range(10):
+            live()
+            time.sleep(0.02)
+        assert all(
+            message.steering == 1.0 for message in received.since(0.0) if message.is_signal_ok
+        )
+    finally:
+        ground.close()
+        stranger.close()
+        assert stop_process(gateway) == 0, (tmp_path / "rc_gateway.log").read_text()
