@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import os
 import socket
-import sys
 import threading
 import time
 import tty
@@ -204,30 +203,44 @@ class PtyWriter:
             self.dropped += 1
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """The command line (see the module docstring); 2 on a bad script or config."""
-    parser = argparse.ArgumentParser(prog="rc-transmitter", description=__doc__)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The transmitter's arguments (this module's command line and ``landair rc``)."""
     parser.add_argument("--script", required=True, help="TOML script ([[steps]])")
     parser.add_argument("--config", help="the gateway's TOML config (for its mapping)")
     target = parser.add_mutually_exclusive_group(required=True)
     target.add_argument("--sbus-pty", action="store_true", help="open a pty, print its path")
     target.add_argument("--sbus-port", help="write SBUS to this device")
     target.add_argument("--udp", help="send the ground stream to HOST:PORT")
-    arguments = parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (see the module docstring)."""
+    parser = argparse.ArgumentParser(prog="rc-transmitter", description=__doc__)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+def run(arguments: argparse.Namespace) -> int:
+    """Play the script of ``arguments``; 0 when it ended, 2 on a bad script or config."""
     try:
         script = build_config(TransmitterScript, read_toml(arguments.script))
         gateway = build_config(
             RcGatewayConfig, read_toml(arguments.config) if arguments.config else {}
         )
     except ConfigError as error:
-        print(f"bad script or config: {error}", file=sys.stderr)
+        print(f"rc: {error}")
         return 2
     stop = threading.Event()
     if arguments.udp:
         host, _, port = arguments.udp.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            print(f"rc: --udp {arguments.udp!r} is not HOST:PORT")
+            return 2
         sender = GroundStreamSender((host, int(port)), time.monotonic)
         try:
             play(script, gateway.mapping, sender.send, stop)
+        except KeyboardInterrupt:
+            pass
         finally:
             sender.close()
         return 0
@@ -236,7 +249,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         tty.setraw(follower)  # SBUS is binary: no line discipline, no echo
         print(os.ttyname(follower), flush=True)
     else:
-        descriptor = os.open(arguments.sbus_port, os.O_WRONLY | os.O_NOCTTY)
+        try:
+            descriptor = os.open(arguments.sbus_port, os.O_WRONLY | os.O_NOCTTY)
+        except OSError as error:
+            print(f"rc: cannot open {arguments.sbus_port}: {error.strerror}")
+            return 2
     writer = PtyWriter(descriptor)
     try:
         play(

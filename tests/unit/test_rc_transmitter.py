@@ -94,3 +94,17 @@ def test_pty_writer_drops_rather_than_blocks_when_nobody_reads() -> None:
     finally:
         os.close(master)
         os.close(follower)
+
+
+def test_landair_rc_errors_name_the_problem(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from landair.cli import main
+
+    script = tmp_path / "script.toml"
+    script.write_text("[[steps]]\nat_s = 0.0\nsteering = 1.0\n")
+    assert main(["rc", "--script", str(script), "--udp", "nohost"]) == 2
+    assert capsys.readouterr().out == "rc: --udp 'nohost' is not HOST:PORT\n"
+    assert main(["rc", "--script", str(tmp_path / "missing.toml"), "--udp", "127.0.0.1:9"]) == 2
+    assert "missing.toml does not exist" in capsys.readouterr().out
+    assert main(["rc", "--script", str(script), "--sbus-port", str(tmp_path / "tty")]) == 2
+    assert "No such file or directory" in capsys.readouterr().out
+    assert main(["rc", "--script", str(script), "--udp", "127.0.0.1:9"]) == 0
