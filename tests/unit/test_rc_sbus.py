@@ -29,6 +29,54 @@ def test_all_channels_centred_frame_decodes_to_992() -> None:
     assert encode_frame(frame) == CENTRED
 
 
+def test_frames_from_other_implementations_decode_to_their_expected_values() -> None:
+    # Independent vectors: the test data of two other SBUS decoders (the Rust crate
+    # zklapow/sbus, tests/parse_tester.rs, with a stray byte before the frame; the C
+    # LapochnihIvan/SBUSParser, tests/src/parsing_test.c), with the values they expect.
+    decoder = SbusStreamDecoder()
+    rust = decoder.feed(
+        bytes.fromhex(
+            "00 0F E0 03 1F 58 C0 07 16 B0 80 05 2C 60 01 0B F8 C0 07 00 00 00 00 00 03 00"
+        )
+    )
+    assert rust == [
+        SbusFrame(
+            channels=(992, 992, 352, 992, 352, 352, 352, 352, 352, 352, 992, 992, 0, 0, 0, 0),
+            digital_17=True,
+            digital_18=True,
+        )
+    ]
+    assert (decoder.skipped_bytes, decoder.bad_frames) == (1, 0)
+    c_packet = bytes(
+        [15, 41, 107, 214, 235, 44, 169, 3, 33, 187, 239, 95, 95, 76, 252, 16, 236, 190, 212]
+        + [237, 81, 6, 69, 77, 0]
+    )
+    # Its flags byte 0x4D (random test data) sets bit 6, which SBUS does not define: refused
+    # here (it also helps resynchronisation); with bits 0..3 alone it is the expected frame.
+    with pytest.raises(SbusError, match="flags 0x4D"):
+        decode_frame(c_packet)
+    frame = decode_frame(c_packet[:23] + bytes([0x4D & 0x0F, 0]))
+    assert frame.channels == (
+        809,
+        717,
+        943,
+        1174,
+        58,
+        1602,
+        1006,
+        767,
+        1119,
+        1929,
+        67,
+        1910,
+        1355,
+        987,
+        404,
+        552,
+    )
+    assert (frame.digital_17, frame.digital_18) == (True, False)  # their 2047 and 0
+
+
 def test_single_channel_bits_land_where_the_format_puts_them() -> None:
     # Channel 1 at 2047: bits 0..10 -> byte 1 = 0xFF, byte 2 low 3 bits = 0x07.
     first = encode_frame(SbusFrame(channels=(2047,) + (0,) * 15))
