@@ -37,6 +37,8 @@ from services.rc_gateway.mapping import (
 )
 
 QUALITY_WINDOW = 50
+CHANNEL_LOW_US, CHANNEL_HIGH_US = 800, 2200
+"""The range ``RcInput.channels_us`` admits."""
 FrameOutcome = Literal["valid", "bad", "frame_lost", "failsafe_flag", "failsafe_values"]
 
 
@@ -146,10 +148,11 @@ class RcGateway:
 
 
 def _provided(frame: RcFrame) -> list[int]:
-    """The channels up to the first one the frame does not provide."""
+    """The channels up to the first one the frame does not provide or that lies outside
+    ``RcInput``'s 800..2200 µs (an unmapped channel of a MAVLink frame may)."""
     provided: list[int] = []
     for pulse in frame.channels_us:
-        if pulse is None:
+        if pulse is None or not CHANNEL_LOW_US <= pulse <= CHANNEL_HIGH_US:
             break
         provided.append(pulse)
     return provided

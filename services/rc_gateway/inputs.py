@@ -49,6 +49,12 @@ class RcTransport:
     def _run(self) -> None:
         raise NotImplementedError
 
+    def _deliver(self, frame: RcFrame) -> None:
+        try:
+            self._sink(frame)
+        except Exception as error:  # the sink is ours; a bug there must not end the input
+            self._set_fault(f"frame handler failed: {error!r}")
+
     def _set_fault(self, text: str) -> None:
         with self._lock:
             self.fault = text
@@ -101,7 +107,7 @@ class SbusSerialInput(RcTransport):
                 while not self._stop.is_set():
                     data = port.read(port.in_waiting or 1)
                     for frame in self.decoder.feed(data):
-                        self._sink(frame_from_sbus(frame))
+                        self._deliver(frame_from_sbus(frame))
             except (serial.SerialException, OSError) as error:
                 self._set_fault(f"SBUS port {self._config.port} failed: {error}")
                 self._stop.wait(RETRY_S)
@@ -136,7 +142,7 @@ class MavlinkInput(RcTransport):
                 self._stop.wait(RETRY_S)
                 continue
             if frame is not None:
-                self._sink(frame)
+                self._deliver(frame)
 
     def counters(self) -> dict[str, int]:
         return {f"mavlink_{name}": count for name, count in self.link.counters.items()}
@@ -187,7 +193,7 @@ class GroundStreamInput(RcTransport):
             # Rejections are counted by the gate (``packets_<kind>`` in the status).
             _, frame, _ = self.gate.admit(data, self._now_s())
             if frame is not None:
-                self._sink(frame)
+                self._deliver(frame)
 
     def counters(self) -> dict[str, int]:
         return dict(self.gate.counters)

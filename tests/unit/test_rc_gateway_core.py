@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import msgspec
+
+from schemas.vehicle import RcInput
 from services.rc_gateway.frames import RcFrame
 from services.rc_gateway.gateway import RcGateway
 from services.rc_gateway.mapping import ChannelMapping
@@ -100,3 +103,13 @@ def test_receiver_rssi_is_the_link_quality() -> None:
     core = gateway()
     core.on_frame(RcFrame(channels_us=pulses(), source="mavlink", link_quality=0.25), 1.0)
     assert core.output(1.0).link_quality == 0.25
+
+
+def test_published_channels_stop_at_the_first_missing_or_out_of_range_one() -> None:
+    core = gateway()
+    values = pulses()[:8] + (3000,) + pulses()[9:]
+    core.on_frame(RcFrame(channels_us=values, source="mavlink"), 1.0)
+    message = core.output(1.0)
+    assert message.is_signal_ok and message.channels_us == list(pulses()[:8])
+    # What is published decodes under the schema's bounds.
+    assert msgspec.json.decode(msgspec.json.encode(message), type=RcInput) == message
