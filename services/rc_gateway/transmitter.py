@@ -8,9 +8,10 @@ that share a channel (throttle, brake and climb on one stick) may not both be gi
 step. The pulses come from the same ``ChannelMapping`` the gateway reads, so a script means
 the same on any mapping.
 
-``python -m services.rc_gateway.transmitter --script FILE.toml (--sbus-pty | --sbus-port
-PATH | --udp HOST:PORT) [--config GATEWAY.toml]`` plays a TOML script (``[[steps]]``);
-``--sbus-pty`` opens a pseudo-terminal and prints the path for the gateway's ``sbus.port``.
+``landair rc`` (or ``python -m services.rc_gateway.transmitter``) ``--script FILE.toml
+(--sbus-pty | --sbus-port PATH | --udp HOST:PORT | --mavlink URL) [--config GATEWAY.toml]``
+plays a TOML script (``[[steps]]``); ``--sbus-pty`` opens a pseudo-terminal and prints the
+path for the gateway's ``sbus.port``.
 """
 
 from __future__ import annotations
@@ -23,10 +24,11 @@ import time
 import tty
 import uuid
 from collections.abc import Callable, Sequence
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, Protocol
 
 import msgspec
 
+from landlib.mavlink_dialect import mavlink, mavutil
 from landlib.sbus import SbusFrame, encode_frame, us_to_count
 from runtime.config import ConfigError, Settings, build_config, read_toml
 from services.rc_gateway.config import RcGatewayConfig
@@ -36,6 +38,8 @@ from services.rc_gateway.mapping import AxisChannel, ChannelMapping, SwitchChann
 Stick = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
 CHANNELS = 18
 NEUTRAL_US = 1500
+GROUND_STATION_SYSTEM = 255
+GROUND_STATION_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
 SBUS_PERIOD_S = 0.014
 """FrSky receivers send a frame every 9 ms (high speed) or 14 ms (normal); 14 ms here."""
 
@@ -125,6 +129,16 @@ def sbus_frame_for(pulses: Sequence[int], is_failsafe: bool) -> bytes:
     return encode_frame(frame)
 
 
+class Sender(Protocol):
+    """Where a script's frames go: SBUS on a pty or device, the UDP stream, MAVLink."""
+
+    def send(self, pulses: Sequence[int], is_failsafe: bool) -> None:
+        """Send one frame of 18 ``pulses`` (µs)."""
+
+    def close(self) -> None:
+        """Release the target."""
+
+
 class GroundStreamSender:
     """Sends the ground station's UDP stream to ``address`` as one sender (a fresh id)."""
 
@@ -152,6 +166,29 @@ class GroundStreamSender:
         self._socket.close()
 
 
+class MavlinkRcSender:
+    """Sends RC_CHANNELS_OVERRIDE as a ground station (system 255) on a pymavlink ``url``
+    (e.g. ``udpout:127.0.0.1:14560``). MAVLink has no failsafe flag: a failsafe step sends
+    nothing, which the gateway sees as silence."""
+
+    def __init__(self, url: str, target_system: int = 1) -> None:
+        self._connection: Any = mavutil.mavlink_connection(
+            url, source_system=GROUND_STATION_SYSTEM, source_component=GROUND_STATION_COMPONENT
+        )
+        self._target_system = target_system
+
+    def send(self, pulses: Sequence[int], is_failsafe: bool) -> None:
+        """One RC_CHANNELS_OVERRIDE with the 18 ``pulses`` (µs)."""
+        if not is_failsafe:
+            self._connection.mav.rc_channels_override_send(
+                self._target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, *list(pulses)[:CHANNELS]
+            )
+
+    def close(self) -> None:
+        """Close the connection."""
+        self._connection.close()
+
+
 def play(
     script: TransmitterScript,
     mapping: ChannelMapping,
@@ -176,31 +213,42 @@ def play(
         stop.wait(max(0.0, next_s - time.monotonic()))
 
 
-def write_all(descriptor: int, data: bytes) -> None:
-    """Write all of ``data`` to a blocking file descriptor (a serial device, a test's pty)."""
-    view = memoryview(data)
-    while view:
-        view = view[os.write(descriptor, view) :]
+class SbusPtySender:
+    """Writes SBUS frames to a non-blocking descriptor (a pty master, a serial device) and
+    drops what does not fit: a receiver sends whether or not anyone reads, and a reader that
+    starts late must not get seconds of old frames queued in the pty. ``dropped`` counts
+    frames (or their torn tails) not sent."""
 
-
-class PtyWriter:
-    """Writes frames to a non-blocking descriptor and drops what does not fit: a receiver
-    sends whether or not anyone reads, and a reader that starts late must not get seconds of
-    old frames queued in the pty. ``dropped`` counts frames (or their torn tails) not sent."""
-
-    def __init__(self, descriptor: int) -> None:
+    def __init__(self, descriptor: int, follower: int | None = None) -> None:
         os.set_blocking(descriptor, False)
         self._descriptor = descriptor
+        self._follower = follower
         self.dropped = 0
 
-    def write(self, data: bytes) -> None:
-        """Send ``data`` now, or as much as the pty takes."""
+    @classmethod
+    def open_pty(cls) -> SbusPtySender:
+        """A new pseudo-terminal; prints the path the gateway's ``sbus.port`` takes."""
+        descriptor, follower = os.openpty()
+        tty.setraw(follower)  # SBUS is binary: no line discipline, no echo
+        print(os.ttyname(follower), flush=True)
+        # Keeping the follower open keeps the pty alive while the gateway reopens it.
+        return cls(descriptor, follower)
+
+    def send(self, pulses: Sequence[int], is_failsafe: bool) -> None:
+        """One SBUS frame of ``pulses`` (µs), now, or as much of it as the pty takes."""
+        data = sbus_frame_for(pulses, is_failsafe)
         try:
             written = os.write(self._descriptor, data)
         except BlockingIOError:
             written = 0
         if written < len(data):
             self.dropped += 1
+
+    def close(self) -> None:
+        """Close the descriptors."""
+        os.close(self._descriptor)
+        if self._follower is not None:
+            os.close(self._follower)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -211,6 +259,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     target.add_argument("--sbus-pty", action="store_true", help="open a pty, print its path")
     target.add_argument("--sbus-port", help="write SBUS to this device")
     target.add_argument("--udp", help="send the ground stream to HOST:PORT")
+    target.add_argument("--mavlink", help="send RC_CHANNELS_OVERRIDE on this pymavlink URL")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -221,54 +270,42 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run(arguments: argparse.Namespace) -> int:
-    """Play the script of ``arguments``; 0 when it ended, 2 on a bad script or config."""
+    """Play the script of ``arguments``; 0 when it ended, 2 on a bad script, config or
+    target."""
     try:
         script = build_config(TransmitterScript, read_toml(arguments.script))
         gateway = build_config(
             RcGatewayConfig, read_toml(arguments.config) if arguments.config else {}
         )
-    except ConfigError as error:
+        sender = open_sender(arguments)
+    except (ConfigError, OSError, ValueError) as error:
         print(f"rc: {error}")
         return 2
-    stop = threading.Event()
-    if arguments.udp:
-        host, _, port = arguments.udp.rpartition(":")
-        if not host or not port.isdigit() or not 0 < int(port) < 65536:
-            print(f"rc: --udp {arguments.udp!r} is not HOST:PORT")
-            return 2
-        sender = GroundStreamSender((host, int(port)), time.monotonic)
-        try:
-            play(script, gateway.mapping, sender.send, stop)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            sender.close()
-        return 0
-    if arguments.sbus_pty:
-        descriptor, follower = os.openpty()
-        tty.setraw(follower)  # SBUS is binary: no line discipline, no echo
-        print(os.ttyname(follower), flush=True)
-    else:
-        try:
-            descriptor = os.open(arguments.sbus_port, os.O_WRONLY | os.O_NOCTTY)
-        except OSError as error:
-            print(f"rc: cannot open {arguments.sbus_port}: {error.strerror}")
-            return 2
-    writer = PtyWriter(descriptor)
     try:
-        play(
-            script,
-            gateway.mapping,
-            lambda pulses, is_failsafe: writer.write(sbus_frame_for(pulses, is_failsafe)),
-            stop,
-        )
+        play(script, gateway.mapping, sender.send, threading.Event())
     except KeyboardInterrupt:
         pass
     finally:
-        os.close(descriptor)
-        if arguments.sbus_pty:
-            os.close(follower)
+        sender.close()
     return 0
+
+
+def open_sender(arguments: argparse.Namespace) -> Sender:
+    """The target the arguments name; raise ``ValueError``/``OSError`` naming the problem."""
+    if arguments.udp:
+        host, _, port = arguments.udp.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"--udp {arguments.udp!r} is not HOST:PORT")
+        return GroundStreamSender((host, int(port)), time.monotonic)
+    if arguments.mavlink:
+        return MavlinkRcSender(arguments.mavlink)
+    if arguments.sbus_pty:
+        return SbusPtySender.open_pty()
+    try:
+        descriptor = os.open(arguments.sbus_port, os.O_WRONLY | os.O_NOCTTY)
+    except OSError as error:
+        raise OSError(f"cannot open {arguments.sbus_port}: {error.strerror}") from None
+    return SbusPtySender(descriptor)
 
 
 if __name__ == "__main__":

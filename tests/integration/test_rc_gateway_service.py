@@ -32,7 +32,6 @@ from services.rc_gateway.transmitter import (
     StickStep,
     channels_for,
     sbus_frame_for,
-    write_all,
 )
 from tests.conftest import start_process, stop_process, wait_until
 
@@ -73,6 +72,13 @@ class Received:
     def close(self) -> None:
         self._subscriber.undeclare()
         self._session.close()
+
+
+def write_all(descriptor: int, data: bytes) -> None:
+    """Write all of ``data`` (the test's pty is blocking: every frame arrives whole)."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(descriptor, view) :]
 
 
 class PtyTransmitter:

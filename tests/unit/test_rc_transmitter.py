@@ -13,14 +13,17 @@ from landlib.sbus import SbusStreamDecoder
 from runtime.config import ConfigError, build_config
 from services.rc_gateway.frames import frame_from_sbus
 from services.rc_gateway.mapping import ChannelMapping, map_frame
+from services.rc_gateway.mavlink_input import MavlinkRcLink
 from services.rc_gateway.transmitter import (
-    PtyWriter,
+    MavlinkRcSender,
+    SbusPtySender,
     StickStep,
     TransmitterScript,
     channels_for,
     play,
     sbus_frame_for,
 )
+from tests.conftest import wait_until
 
 MAPPING = ChannelMapping()
 
@@ -86,14 +89,12 @@ def test_pty_writer_drops_rather_than_blocks_when_nobody_reads() -> None:
     master, follower = os.openpty()
     tty.setraw(follower)  # as the transmitter's pty: no line discipline to discard input
     try:
-        writer = PtyWriter(master)
-        frame = sbus_frame_for([1500] * 18, is_failsafe=False)
+        sender = SbusPtySender(master, follower)
         for _ in range(2000):  # 50 kB: far beyond a pty's buffer
-            writer.write(frame)
-        assert writer.dropped > 0
+            sender.send([1500] * 18, is_failsafe=False)
+        assert sender.dropped > 0
     finally:
-        os.close(master)
-        os.close(follower)
+        sender.close()
 
 
 def test_landair_rc_errors_name_the_problem(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
@@ -108,3 +109,21 @@ def test_landair_rc_errors_name_the_problem(tmp_path, capsys) -> None:  # type: 
     assert main(["rc", "--script", str(script), "--sbus-port", str(tmp_path / "tty")]) == 2
     assert "No such file or directory" in capsys.readouterr().out
     assert main(["rc", "--script", str(script), "--udp", "127.0.0.1:9"]) == 0
+
+
+def test_mavlink_sender_reaches_the_gateways_link_as_the_ground_station() -> None:
+    link = MavlinkRcLink("udpin:127.0.0.1:0", ground_system_id=255, system_id=1)
+    sender = MavlinkRcSender(f"udpout:127.0.0.1:{link.bound_port}")
+    pulses = channels_for(StickStep(at_s=0.0, steering=0.5, mode="manual"), MAPPING)
+    try:
+
+        def received() -> object:
+            sender.send(pulses, is_failsafe=False)
+            return link.receive(0.05)
+
+        frame = wait_until(received, 5.0, "RC_CHANNELS_OVERRIDE from the sender")
+        sticks = map_frame(frame, MAPPING)  # type: ignore[arg-type]
+        assert (sticks.steering, sticks.mode_switch) == (0.5, "manual")
+    finally:
+        sender.close()
+        link.close()
