@@ -1,4 +1,5 @@
-"""The virtual transmitter: plays a script of timed stick positions as SBUS or the UDP stream.
+"""The virtual transmitter: plays a script of timed stick positions as SBUS, the UDP stream
+or MAVLink RC override.
 
 For tests and the simulator. A script is a list of steps; each step holds from its ``at_s``
 (s after the start) until the next one. A step gives raw stick positions (before the
