@@ -65,6 +65,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.DECISION_MOTION_INDICES,
             topics.DECISION_TRAJECTORY,
             topics.DECISION_MISSION_STATUS,
+            topics.DECISION_FAILSAFE,
         ),
         subscribes=(
             topics.PERCEPTION_STATE,
@@ -129,6 +130,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,
             topics.DECISION_MISSION_STATUS,
+            topics.DECISION_FAILSAFE,
         ),
         serves=(topics.GCS_MISSION,),
         queries=(topics.DECISION_PLAN,),
@@ -142,6 +144,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,
             topics.DECISION_MISSION_STATUS,
+            topics.DECISION_FAILSAFE,
         ),
         queries=(topics.DECISION_PLAN, topics.DECISION_MISSION, topics.GCS_MISSION),
         is_built=False,

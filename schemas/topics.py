@@ -123,6 +123,8 @@ DECISION_TASK = Topic(_key("decision", "task"), TaskCommand, 0.0)
 DECISION_TRAJECTORY = Topic(_key("decision", "trajectory"), CommittedTrajectory, 0.0)
 DECISION_COMMITTED = Query(_key("decision", "committed"), CommitQuery, CommittedTrajectory)
 DECISION_MISSION_STATUS = Topic(_key("decision", "mission_status"), MissionStatus, 1.0)
+# Decision's own failsafes (the geofence breach): an event, like control/failsafe.
+DECISION_FAILSAFE = Topic(_key("decision", "failsafe"), FailsafeEvent, 0.0)
 
 # --- trajectory ----------------------------------------------------------------------------
 TRAJECTORY_GENERATE = Query(_key("trajectory", "generate"), MotionIndices, TrajectoryResult)

@@ -5,12 +5,29 @@ rounds of motion indices until trajectory accepts one or the rounds run out. Tra
 answers; decision authorises the winner ([0057]): it commits it for control
 (``CommittedTrajectory``: mission id, leg, trajectory) and stands behind it (``committed``)
 until the next commit or the end of the task. The runner then waits until control reports
-the leg's trajectory driven to within ``arrival_tolerance_m`` and starts the next leg. A
-manual takeover (``TaskCommand`` "terminate") ends the mission and withdraws the commit;
-"replan" plans the current leg again from the vehicle's position and commits anew.
+the leg's trajectory driven to within ``arrival_tolerance_m`` and starts the next leg.
 
-Pure: planning, trajectory generation and publishing are collaborators passed in; the bus
-shell calls every method from one thread, except ``commit_for`` (safe from any thread).
+What becomes of the task (``TaskCommand`` from control, issue 11):
+
+- "terminate" (a manual takeover) ends the mission and withdraws the commit;
+- "replan" (a deviation) plans the current task again from the vehicle's position;
+- "abort" (control went to its safe state: stuck, collision, tracking error, stale
+  feedback) re-plans the current task from the vehicle's position and commits it, for the
+  operator to re-engage; at most ``max_abort_replans`` times per task, then (or when the
+  re-plan fails) the mission is "failed" with the reason and the commit withdrawn;
+- "return" (battery low) plans back to where the mission started: state "returning", then
+  "done" with "returned to start";
+- "land" (a failsafe in the air) plans to the nearest landing point: state "landing", then
+  "done" with "landed".
+
+A restarted control (``ModeStatus.sender`` changes during a mission) gets the current task
+re-planned and committed again, so that it can be re-engaged. A vehicle inside a no-fly
+volume during a mission raises the "geofence" failsafe and returns to the start from the
+nearest point outside the volume.
+
+Pure: planning, trajectory generation, the airspace and publishing are collaborators passed
+in; the bus shell calls every method from one thread, except ``commit_for`` (safe from any
+thread).
 """
 
 from __future__ import annotations
@@ -27,6 +44,7 @@ from schemas.planning import (
     CommittedTrajectory,
     Mission,
     MissionState,
+    MissionStatus,
     MotionIndices,
     PlanRequest,
     Progress,
@@ -34,11 +52,16 @@ from schemas.planning import (
     Trajectory,
     TrajectoryResult,
 )
+from schemas.vehicle import FailsafeEvent, ModeStatus
 from services.decision.behaviour import Behaviour, Outcome, PlanFunction
 from services.decision.config import DecisionConfig
+from services.decision.planner import Airspace
 
 Generate = Callable[[MotionIndices], TrajectoryResult]
 """Asks trajectory for a verdict on one round of motion indices; raises ``MissionError``."""
+
+ACTIVE_STATES: tuple[MissionState, ...] = ("driving", "returning", "landing")
+"""The states in which decision stands behind a task and acts on task commands."""
 
 
 class MissionError(Exception):
@@ -59,13 +82,20 @@ class LegReport:
     summary: str
 
 
+def _position(position_m: Vector3) -> str:
+    """A position for people: ``[x, y, z] m`` to 0.1 m."""
+    return "[" + ", ".join(f"{value:.1f}" for value in position_m) + "] m"
+
 
 class MissionRunner:
     """Runs one mission at a time; ``state`` says where it is, ``detail`` why.
 
     ``arrival_tolerance_m``: a leg is done when control reports less than this to go (m);
     ``now_s``: the service's clock (s), which stamps the motion indices and commits;
-    ``publish_commit``: hands an authorised trajectory to control.
+    ``publish_commit``: hands an authorised trajectory to control; ``airspace``: the
+    geofence and the landing points of the mission's world; ``publish_failsafe``: raises
+    decision's failsafe events; ``max_abort_replans``: re-plans after control's aborts per
+    task (count).
     """
 
     def __init__(
@@ -78,6 +108,9 @@ class MissionRunner:
         now_s: Callable[[], float],
         *,
         publish_commit: Callable[[CommittedTrajectory], None],
+        airspace: Airspace,
+        publish_failsafe: Callable[[FailsafeEvent], None],
+        max_abort_replans: int,
     ) -> None:
         self.plan_function = plan_function
         self.now_s = now_s
@@ -85,24 +118,98 @@ class MissionRunner:
         self.generate = generate
         self.publish_indices = publish_indices
         self.publish_commit = publish_commit
+        self.airspace = airspace
+        self.publish_failsafe = publish_failsafe
+        self.max_abort_replans = max_abort_replans
         self.committed: CommittedTrajectory | None = None
         """The trajectory decision stands behind (None: none, or the task ended)."""
         self.arrival_tolerance_m = arrival_tolerance_m
         self.state: MissionState = "idle"
         self.detail = ""
+        self.failure_code = ""
+        """The error code of a failed mission ("" otherwise)."""
         self.mission: Mission | None = None
         self.leg = 0
         self.position_m: Vector3 | None = None
+        self.start_m: Vector3 | None = None
+        """Where the vehicle was when the mission started: the goal of a return (m)."""
+        self.goal_m: Vector3 | None = None
+        """The goal of the task under way: the leg's waypoint, the start or a landing point."""
+        self.reason = ""
+        """Why the return or landing under way was asked for."""
+        self.abort_replans = 0
+        """Re-plans after an abort in the task under way (count)."""
+        self.control_sender: str | None = None
+        """Control's instance id in the latest mode status (None: none seen yet)."""
+        self.is_in_no_fly = False
+
+    @property
+    def is_active(self) -> bool:
+        """True while a task runs (driving a leg, returning or landing)."""
+        return self.mission is not None and self.state in ACTIVE_STATES
 
     @property
     def leg_id(self) -> str:
-        """The id of the current leg: the plan id its motion indices and trajectory carry."""
+        """The id of the current task: the plan id its motion indices and trajectory carry
+        (``<mission>.<leg>`` for a leg, ``<mission>.return`` and ``<mission>.land``)."""
         assert self.mission is not None
+        if self.state == "returning":
+            return f"{self.mission.mission_id}.return"
+        if self.state == "landing":
+            return f"{self.mission.mission_id}.land"
         return f"{self.mission.mission_id}.{self.leg}"
 
-    def on_position(self, position_m: Vector3) -> None:
-        """The vehicle's latest position (m, world frame)."""
+    def status(self) -> MissionStatus:
+        """Where the mission stands, for ``decision/mission_status``; a failed mission's
+        detail starts with its error code."""
+        mission = self.mission
+        detail = f"{self.failure_code}: {self.detail}" if self.state == "failed" else self.detail
+        return MissionStatus(
+            stamp_s=self.now_s(),
+            mission_id=mission.mission_id if mission is not None else "",
+            state=self.state,
+            leg_index=self.leg,
+            leg_count=len(mission.waypoints_m) if mission is not None else 0,
+            detail=detail,
+        )
+
+    def on_position(self, position_m: Vector3) -> LegReport | None:
+        """The vehicle's latest position (m, world frame); inside a no-fly volume during a
+        mission it raises the geofence failsafe and returns (the return's report, or None)."""
         self.position_m = position_m
+        if not self.is_active:
+            return None
+        assert self.mission is not None
+        inside = self.airspace.in_no_fly(position_m, self.mission.world)
+        if inside == self.is_in_no_fly:
+            return None
+        self.is_in_no_fly = inside
+        if not inside:
+            self._geofence_event("cleared", f"vehicle at {_position(position_m)} left the "
+                                 "no-fly volume")
+            return None
+        if self.state == "landing":
+            # Landing is the graver failsafe: it goes on (its plan leaves the volume first).
+            self._geofence_event("raised", f"vehicle at {_position(position_m)} is inside a "
+                                 "no-fly volume while landing")
+            return None
+        self._geofence_event("raised", f"vehicle at {_position(position_m)} is inside a "
+                             "no-fly volume: returning to the mission's start")
+        try:
+            return self._begin_return("geofence breached")
+        except MissionError:
+            return None  # state and detail say why
+
+    def _geofence_event(self, state: str, detail: str) -> None:
+        self.publish_failsafe(FailsafeEvent(
+            stamp_s=self.now_s(),
+            service="decision",
+            kind="geofence",
+            state=state,  # type: ignore[arg-type]
+            action="return",
+            detail=detail,
+            is_latched=False,
+        ))
 
     def start(self, mission: Mission) -> LegReport:
         """Start ``mission`` with its first leg; raise ``MissionError`` if it cannot start.
@@ -113,6 +220,11 @@ class MissionRunner:
             raise MissionError("no_state", "the vehicle's position is not known yet")
         self.mission = mission
         self.leg = 0
+        self.start_m = self.position_m
+        self.abort_replans = 0
+        self.is_in_no_fly = False
+        self.failure_code = ""
+        self.state = "driving"
         return self._plan_leg()
 
     def _reached(self, waypoint_m: Vector3) -> bool:
@@ -122,23 +234,38 @@ class MissionRunner:
 
     def on_progress(self, progress: Progress) -> LegReport | None:
         """Control's progress; at the end of a leg start the next (its report, or None)."""
-        if self.state != "driving" or self.mission is None or progress.plan_id != self.leg_id:
+        if not self.is_active or progress.plan_id != self.leg_id:
             return None
+        assert self.mission is not None
         if progress.distance_to_go_m > self.arrival_tolerance_m:
             return None
+        mission_id = self.mission.mission_id
+        if self.state == "returning":
+            self._finish(f"mission {mission_id} returned to start")
+            return None
+        if self.state == "landing":
+            assert self.goal_m is not None
+            self._finish(f"mission {mission_id} landed at {_position(self.goal_m)}")
+            return None
         if self.leg + 1 >= len(self.mission.waypoints_m):
-            self.state = "done"
-            self.detail = f"mission {self.mission.mission_id} done"
+            self._finish(f"mission {mission_id} done")
             return None
         self.leg += 1
+        self.abort_replans = 0
         try:
             return self._plan_leg()
         except MissionError:
             return None  # state and detail say why
 
+    def _finish(self, detail: str) -> None:
+        """The mission is done, saying ``detail``."""
+        self.state = "done"
+        self.detail = detail
+
     def on_task(self, command: TaskCommand) -> LegReport | None:
-        """A task command from control: terminate the mission, or plan the leg again."""
-        if self.state != "driving":
+        """A task command from control (module docstring); the new task's report, or None
+        (ignored with no task under way, or it failed: state and detail say why)."""
+        if not self.is_active:
             return None
         if command.action == "terminate":
             self.state = "terminated"
@@ -146,11 +273,110 @@ class MissionRunner:
             self.committed = None
             return None
         try:
-            return self._plan_leg()
+            if command.action == "replan":
+                return self._plan_current()
+            if command.action == "abort":
+                return self._replan_after_abort(command.reason)
+            if command.action == "return":
+                if self.state == "landing":
+                    return None  # landing is the graver failsafe: it goes on
+                return self._begin_return(command.reason)
+            return self._begin_landing(command.reason)
         except MissionError:
             return None
 
-    def _plan_leg(self) -> LegReport:
+    def on_mode(self, status: ModeStatus) -> LegReport | None:
+        """Control's mode status: a new ``sender`` during a mission is a restarted control,
+        which gets the current task re-planned and committed again (its report, or None).
+
+        The first sender seen is not a restart; an empty one (no identity) is ignored.
+        """
+        if not status.sender or status.sender == self.control_sender:
+            return None
+        previous, self.control_sender = self.control_sender, status.sender
+        if previous is None or not self.is_active:
+            return None
+        note = f"re-sent after control restarted ({previous} -> {status.sender})"
+        try:
+            report = self._plan_current(withdraw_on_failure=True)
+        except MissionError:
+            self.detail = f"{self.detail} ({note})"
+            return None
+        self.detail = f"{self.detail}, {note}"
+        return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
+
+    def _replan_after_abort(self, reason: str) -> LegReport:
+        """Re-plan the current task after control aborted it; fail past the limit."""
+        if self.abort_replans >= self.max_abort_replans:
+            self.committed = None
+            raise self._failure(
+                "abort_limit",
+                f"control aborted it {self.abort_replans + 1} times, more than the "
+                f"{self.max_abort_replans} re-plans allowed: {reason}",
+            )
+        self.abort_replans += 1
+        report = self._plan_current(
+            withdraw_on_failure=True, why=f"re-plan after control's abort ({reason})"
+        )
+        note = f"re-planned after abort {self.abort_replans}/{self.max_abort_replans}: {reason}"
+        self.detail = f"{self.detail}, {note}"
+        return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
+
+    def _plan_current(self, withdraw_on_failure: bool = False, why: str = "") -> LegReport:
+        """Plan the task under way again from the vehicle's position."""
+        try:
+            if self.state == "driving":
+                return self._plan_leg(why)
+            assert self.goal_m is not None
+            return self._plan_to(self.goal_m, why)
+        except MissionError:
+            if withdraw_on_failure:
+                self.committed = None
+            raise
+
+    def _begin_return(self, reason: str) -> LegReport | None:
+        """Plan back to where the mission started: state "returning"."""
+        assert self.mission is not None and self.position_m is not None
+        assert self.start_m is not None
+        self.state = "returning"
+        self.goal_m = self.start_m
+        self.reason = reason
+        self.abort_replans = 0
+        if self._reached(self.start_m):
+            self.committed = None
+            self._finish(f"mission {self.mission.mission_id} returned to start: already there "
+                         f"({reason})")
+            return None
+        try:
+            return self._plan_to(self.start_m, "return")
+        except MissionError:
+            self.committed = None
+            raise
+
+    def _begin_landing(self, reason: str) -> LegReport | None:
+        """Plan to the nearest landing point: state "landing"."""
+        assert self.mission is not None and self.position_m is not None
+        self.state = "landing"
+        self.reason = reason
+        self.abort_replans = 0
+        point = self.airspace.landing_point_m(self.position_m, self.mission.world)
+        if point is None:
+            self.committed = None
+            raise self._failure("no_landing_point", "the map has no ground to land on "
+                                f"({reason})")
+        self.goal_m = point
+        if self._reached(point):
+            self.committed = None
+            self._finish(f"mission {self.mission.mission_id} landed at {_position(point)}: "
+                         f"already on the ground ({reason})")
+            return None
+        try:
+            return self._plan_to(point, "landing")
+        except MissionError:
+            self.committed = None
+            raise
+
+    def _plan_leg(self, why: str = "") -> LegReport:
         """Plan the current leg from the vehicle's position through every round.
 
         Waypoints the vehicle is already at are passed; with all of them passed the mission
@@ -162,15 +388,26 @@ class MissionRunner:
             self.leg += 1
         if self.leg == len(waypoints):
             self.leg -= 1
-            self.state = "done"
-            self.detail = f"mission {self.mission.mission_id} done: already at its waypoints"
+            self._finish(f"mission {self.mission.mission_id} done: already at its waypoints")
             return LegReport(self.leg_id, 0, self.detail)
+        return self._plan_to(waypoints[self.leg], why)
+
+    def _plan_to(self, goal_m: Vector3, why: str = "") -> LegReport:
+        """Plan the task under way (``state``) to ``goal_m`` through every round and commit
+        the winner; ``why`` says what the plan is for (in a failure's detail)."""
+        assert self.mission is not None and self.position_m is not None
+        self.goal_m = goal_m
+        start_m = self.position_m
+        if self.airspace.in_no_fly(start_m, self.mission.world):
+            # No plan starts inside a geofence: leave it by the nearest point outside.
+            exit_m = self.airspace.exit_point_m(start_m, self.mission.world)
+            if exit_m is None:
+                raise self._failure("in_no_fly", f"{why or 'plan'}: no way out of the no-fly "
+                                    f"volume at {_position(start_m)}")
+            start_m = exit_m
         behaviour = Behaviour(self.plan_function, self.config)
         request = PlanRequest(
-            start_m=self.position_m,
-            goal_m=self.mission.waypoints_m[self.leg],
-            world=self.mission.world,
-            request_id=self.leg_id,
+            start_m=start_m, goal_m=goal_m, world=self.mission.world, request_id=self.leg_id
         )
         outcome: Outcome = behaviour.begin(request)
         verdict: TrajectoryResult | None = None
@@ -183,15 +420,23 @@ class MissionRunner:
             try:
                 verdict = self.generate(indices)
             except MissionError as error:
-                raise self._failure(error.code, error.detail) from None
+                raise self._failure(error.code, self._about(error.detail, why)) from None
             outcome = behaviour.on_verdict(verdict)
         if outcome.kind != "accepted" or outcome.result is None:
-            raise self._failure(outcome.error_code or "no_trajectory", outcome.detail)
+            raise self._failure(outcome.error_code or "no_trajectory",
+                                self._about(outcome.detail, why))
         assert verdict is not None and verdict.trajectory is not None  # accepted: an "ok" verdict
         self._commit(verdict.trajectory)
-        self.state = "driving"
         result = outcome.result
-        self.detail = f"leg {self.leg + 1}/{len(self.mission.waypoints_m)} ({self.leg_id})"
+        count = len(self.mission.waypoints_m)
+        if self.state == "returning":
+            self.detail = (
+                f"returning to the start {_position(goal_m)} ({self.leg_id}): {self.reason}"
+            )
+        elif self.state == "landing":
+            self.detail = f"landing at {_position(goal_m)} ({self.leg_id}): {self.reason}"
+        else:
+            self.detail = f"leg {self.leg + 1}/{count} ({self.leg_id})"
         summary = (
             f"{self.detail}: drive {result.length_m.drive_m:.0f} m, fly "
             f"{result.length_m.fly_m:.0f} m, {len(result.takeoff_points_m)} take-off(s), "
@@ -199,6 +444,10 @@ class MissionRunner:
             f"{behaviour.round + 1} round(s)"
         )
         return LegReport(self.leg_id, behaviour.round + 1, summary)
+
+    @staticmethod
+    def _about(detail: str, why: str) -> str:
+        return f"{why}: {detail}" if why else detail
 
     def _commit(self, trajectory: Trajectory) -> None:
         """Authorise ``trajectory`` for the current leg and hand it to control."""
@@ -232,6 +481,8 @@ class MissionRunner:
 
     def _failure(self, code: str, detail: str) -> MissionError:
         """Mark the mission failed; the error to raise."""
+        task = {"returning": "return", "landing": "landing"}.get(self.state, f"leg {self.leg + 1}")
+        self.detail = f"{task} ({self.leg_id}): {detail}"
         self.state = "failed"
-        self.detail = f"leg {self.leg + 1} ({self.leg_id}): {detail}"
+        self.failure_code = code
         return MissionError(code, self.detail)

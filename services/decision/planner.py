@@ -38,6 +38,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -107,6 +108,21 @@ class Query:
         return max(0, self.node_budget - self.expanded)
 
 
+def cruise_layer(grid: Grid, vehicle: VehicleDescription) -> int:
+    """The lowest cruise layer of ``vehicle`` on ``grid``: below it a flight moves only
+    vertically (``air.minimum_cruise_altitude_m`` in cells, at least 1)."""
+    return max(1, math.ceil(vehicle.air.minimum_cruise_altitude_m / grid.resolution_m - 1e-9))
+
+
+def takeoff_columns(grid: Grid, k_min: int) -> np.ndarray:
+    """``nx x ny`` bool: drivable ground cells with a free column up to layer ``k_min``, where
+    the vehicle may take off and land."""
+    top = min(k_min, grid.shape[2] - 1)
+    if top < 1:
+        return np.zeros(grid.shape[:2], dtype=np.bool_)
+    return grid.drivable & ~grid.blocked[:, :, 1: top + 1].any(axis=2)
+
+
 class GridPlanner:
     """What every planner on one grid shares: the search space and the query checks."""
 
@@ -126,14 +142,10 @@ class GridPlanner:
         self.config = config
         self.vehicle = vehicle
         self.space = space or search.SearchSpace(grid)
-        self.k_min = max(1, math.ceil(vehicle.air.minimum_cruise_altitude_m / grid.resolution_m
-                                      - 1e-9))
+        self.k_min = cruise_layer(grid, vehicle)
         """Lowest cruise layer: below it a flight moves only vertically."""
-        top = min(self.k_min, grid.shape[2] - 1)
-        column_free = ~grid.blocked[:, :, 1: top + 1].any(axis=2) if top >= 1 else np.zeros(
-            grid.shape[:2], dtype=np.bool_)
         self.takeoff_cells = np.ascontiguousarray(
-            (grid.drivable & column_free).reshape(-1), dtype=np.uint8)
+            takeoff_columns(grid, self.k_min).reshape(-1), dtype=np.uint8)
         """1 per ground cell with a free column up to ``k_min``: where a take-off may be."""
 
     def node_of(self, cell: tuple[int, int, int]) -> int:
@@ -611,3 +623,75 @@ def behaviour_plan_function(
         return HybridPlanner(grid, config, vehicle).plan(request, config)
 
     return plan_round
+
+
+class Airspace:
+    """Where the vehicle is allowed to be, for the missions' failsafes: the geofence check,
+    the nearest way out of a no-fly volume and the nearest landing point.
+
+    ``grid_of`` gives the grid of a mission's world (None: the live map; an inline world
+    document otherwise), rasterised for ``vehicle``.
+    """
+
+    def __init__(
+        self, grid_of: Callable[[dict[str, Any] | None], Grid], vehicle: VehicleDescription
+    ) -> None:
+        self.grid_of = grid_of
+        self.vehicle = vehicle
+
+    def in_no_fly(self, position_m: Vector3, world: dict[str, Any] | None) -> bool:
+        """True when ``position_m`` (m) lies in a no-fly cell of ``world`` (the geofence)."""
+        grid = self.grid_of(world)
+        cell = grid.cell_of(position_m)
+        return grid.contains(cell) and bool(grid.no_fly[cell])
+
+    def exit_point_m(self, position_m: Vector3, world: dict[str, Any] | None) -> Vector3 | None:
+        """The node nearest to ``position_m`` (3D distance, m) where the vehicle may be: a
+        free air cell or a drivable ground cell, on the ground only the latter (a vehicle on
+        its wheels leaves a fence that closes the road by driving); None if there is none."""
+        grid = self.grid_of(world)
+        free = ~grid.blocked
+        free[:, :, 0] = grid.drivable
+        if grid.cell_of(position_m)[2] <= 0:
+            free[:, :, 1:] = False
+        return self._nearest(grid, free, position_m)
+
+    def landing_point_m(
+        self, position_m: Vector3, world: dict[str, Any] | None
+    ) -> Vector3 | None:
+        """The nearest landing point (m) to ``position_m`` by horizontal distance: the node of
+        a drivable ground cell with a free column up to the cruise layer (where the patent's
+        search lands too); None if the world has none."""
+        grid = self.grid_of(world)
+        free = np.zeros(grid.shape, dtype=np.bool_)
+        free[:, :, 0] = takeoff_columns(grid, cruise_layer(grid, self.vehicle))
+        return self._nearest(grid, free, (position_m[0], position_m[1], 0.0))
+
+    @staticmethod
+    def _nearest(grid: Grid, free: np.ndarray, position_m: Vector3) -> Vector3 | None:
+        """The node of the ``free`` cell nearest to ``position_m``; None if none is free.
+
+        Searched in cubes of growing half-width around the position's cell: a nearest node
+        within the half-width is the nearest of all, and the usual case (a fence just
+        crossed, a landing point close by) looks at a few thousand cells, not the grid.
+        """
+        r = grid.resolution_m
+        centre = np.clip(np.array(grid.cell_of(position_m)), 0, np.array(grid.shape) - 1)
+        position = np.array(position_m)
+        half_width = 4
+        while True:
+            low = np.maximum(centre - half_width, 0)
+            high = np.minimum(centre + half_width + 1, grid.shape)
+            block = free[low[0]:high[0], low[1]:high[1], low[2]:high[2]]
+            cells = np.argwhere(block) + low
+            covers_grid = bool((low == 0).all() and (high == np.array(grid.shape)).all())
+            if len(cells):
+                nodes = (cells + np.array([0.5, 0.5, 0.0])) * r
+                distances = np.sqrt(((nodes - position) ** 2).sum(axis=1))
+                index = int(np.argmin(distances))
+                if distances[index] <= half_width * r or covers_grid:
+                    i, j, k = (int(value) for value in cells[index])
+                    return grid.node_position_m((i, j, k))
+            if covers_grid:
+                return None
+            half_width *= 4

@@ -14,8 +14,11 @@ on a big world never delays a mission.
 
 Missions run in the service's loop, not on zenoh's threads: a mission query is queued and
 answered once its first leg has a trajectory (or cannot have one). The loop also takes the
-vehicle state (``perception/state``), control's progress (``control/progress``) and task
-commands (``decision/task``: terminate on a manual takeover, re-plan on a deviation).
+vehicle state (``perception/state``), control's progress (``control/progress``), task
+commands (``decision/task``: terminate, replan, abort, return, land) and control's mode
+status (``control/mode``: a new sender is a restarted control, which gets the task re-sent).
+It publishes the mission's ``MissionStatus`` on ``decision/mission_status`` on every change
+and at 1 Hz, and the geofence failsafe on ``decision/failsafe``.
 
 Decision authorises trajectories ([0057]): each leg's winner is published on
 ``decision/trajectory`` (a ``CommittedTrajectory``), and ``decision/committed`` answers
@@ -34,6 +37,7 @@ from typing import Annotated, Any
 
 import msgspec
 
+from landlib.world import Grid
 from runtime.bus import QueryFailed, RequestError
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext
@@ -44,17 +48,19 @@ from schemas.planning import (
     CommittedTrajectory,
     Mission,
     MissionReply,
+    MissionStatus,
     MotionIndices,
     PlanRequest,
     PlanResult,
     TrajectoryResult,
 )
-from schemas.vehicle import VehicleState
+from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, decode_world
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionError, MissionRunner
 from services.decision.planner import (
+    Airspace,
     HybridPlanner,
     PlanError,
     behaviour_plan_function,
@@ -72,6 +78,8 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``arrival_tolerance_m``: a leg is done when control reports less than this to go (m);
     ``generate_timeout_s``: how long one round waits for trajectory's verdict (s);
     ``mission_reply_timeout_s``: how long a mission query waits for its first leg (s);
+    ``max_abort_replans``: how often one task (leg, return or landing) is re-planned after
+    control aborted it before the mission fails (count);
     ``max_inline_world_cells``: the most cells (count) an inline world of a plan or mission
     may have; larger ones are refused with ``world_too_large``. 10 M cells (1 km x 200 m x
     50 m at 1 m) peak at 0.4 GB and plan in 0.9 s here, and trajectory builds them in 2.5 s,
@@ -82,6 +90,7 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     arrival_tolerance_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 1.0
     generate_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 5.0
     mission_reply_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 60.0
+    max_abort_replans: Annotated[int, msgspec.Meta(ge=0, le=100)] = 2
     max_inline_world_cells: Annotated[int, msgspec.Meta(ge=1, le=600_000_000)] = 10_000_000
 
 
@@ -107,6 +116,8 @@ class PlanHandler:
         self.planner = HybridPlanner(grid_for(world, config, vehicle), config, vehicle)
         self.lock = threading.Lock()
         self.inline_worker = ThreadPoolExecutor(1, thread_name_prefix="decision-inline-world")
+        self.inline_grid: tuple[dict[str, Any], Grid] | None = None
+        """The latest mission's inline world document and its grid (missions' loop only)."""
 
     def __call__(self, request: PlanRequest) -> PlanResult | Future[PlanResult]:
         """The plan of ``request``, or for an inline world the future of it on the worker
@@ -144,6 +155,16 @@ class PlanHandler:
         with self.lock:
             return behaviour_plan_function(self.world, self.planner)(request, config, forbidden_m)
 
+    def mission_grid(self, document: dict[str, Any] | None) -> Grid:
+        """The grid of a mission's world: the live map's, or its inline world's (the latest
+        one rasterised once and kept: the airspace asks at every loop step)."""
+        if document is None:
+            return self.planner.grid
+        if self.inline_grid is None or self.inline_grid[0] is not document:
+            world = inline_world(document, self.max_inline_world_cells)
+            self.inline_grid = (document, grid_for(world, self.config, self.vehicle))
+        return self.inline_grid[1]
+
 
 def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     """Load the map, serve plans and missions until stopped."""
@@ -156,6 +177,13 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     bus.serve(topics.DECISION_PLAN, handler)
     indices_publisher = bus.publisher(topics.DECISION_MOTION_INDICES)
     commit_publisher = bus.publisher(topics.DECISION_TRAJECTORY)
+    status_publisher = bus.publisher(topics.DECISION_MISSION_STATUS)
+    failsafe_publisher = bus.publisher(topics.DECISION_FAILSAFE)
+
+    def publish_failsafe(event: FailsafeEvent) -> None:
+        context.log.warning("failsafe", kind=event.kind, state=event.state,
+                            action=event.action, detail=event.detail)
+        failsafe_publisher.put(event)
 
     def generate(indices: MotionIndices) -> TrajectoryResult:
         try:
@@ -174,12 +202,23 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         config.arrival_tolerance_m,
         context.clock.now_s,
         publish_commit=commit_publisher.put,
+        airspace=Airspace(handler.mission_grid, context.vehicle),
+        publish_failsafe=publish_failsafe,
+        max_abort_replans=config.max_abort_replans,
     )
     events: queue.Queue[tuple[str, Any]] = queue.Queue()
     latest_state: list[VehicleState] = []
 
     def on_state(state: VehicleState) -> None:
         latest_state[:] = [state]
+
+    control_sender = [""]
+
+    def on_mode(status: ModeStatus) -> None:
+        # At 10 Hz: only a change of sender is news for the loop.
+        if status.sender != control_sender[0]:
+            control_sender[0] = status.sender
+            events.put(("mode", status))
 
     def on_mission(mission: Mission) -> MissionReply:
         if mission.world is not None:
@@ -203,6 +242,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     bus.subscribe(topics.PERCEPTION_STATE, on_state)
     bus.subscribe(topics.CONTROL_PROGRESS, lambda progress: events.put(("progress", progress)))
     bus.subscribe(topics.DECISION_TASK, lambda command: events.put(("task", command)))
+    bus.subscribe(topics.CONTROL_MODE, on_mode)
     bus.serve(topics.DECISION_MISSION, on_mission)
 
     def on_commit_query(query: CommitQuery) -> CommittedTrajectory:
@@ -214,6 +254,18 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     bus.serve(topics.DECISION_COMMITTED, on_commit_query)
 
     last_reported = [""]
+    last_status: list[tuple[MissionStatus, float]] = []
+
+    def publish_status() -> None:
+        """The mission status on every change and at 1 Hz."""
+        status = runner.status()
+        if last_status:
+            previous, sent_s = last_status[0]
+            changed = msgspec.structs.replace(previous, stamp_s=status.stamp_s) != status
+            if not changed and status.stamp_s - sent_s < 1.0:
+                return
+        status_publisher.put(status)
+        last_status[:] = [(status, status.stamp_s)]
 
     def step() -> None:
         if latest_state:
@@ -236,13 +288,23 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
                     answer.set_exception(error)
             elif kind == "progress":
                 runner.on_progress(payload)
+            elif kind == "mode":
+                previous = runner.control_sender
+                resent = runner.on_mode(payload)
+                if previous is not None and payload.sender not in ("", previous):
+                    context.log.warning("control restarted", sender=payload.sender,
+                                        previous=previous, is_replanned=resent is not None,
+                                        state=runner.state, detail=runner.detail)
             else:
+                context.log.info("task", action=payload.action, reason=payload.reason,
+                                 state=runner.state)
                 runner.on_task(payload)
         summary = f"mission {runner.state}: {runner.detail}".strip()
         if summary != last_reported[0]:
             context.log.info("mission", state=runner.state, detail=runner.detail)
             last_reported[0] = summary
         context.set_status("ok", summary)
+        publish_status()
 
     context.log.info("serving plans", world=world.name, cells=list(handler.planner.grid.shape))
     context.rate_loop(20.0, step)

@@ -2,7 +2,8 @@
 town shapes as world files.
 
 Legend: ``.`` drivable ground, ``#`` a wall from the ground to ``wall_layers`` cells high,
-``~`` water (free air, not drivable), ``T`` a wall to the top of the grid. The first line is
+``~`` water (free air, not drivable), ``T`` a wall to the top of the grid, ``N`` no-fly from
+the ground to the top (a geofence that closes the road too). The first line is
 the far (highest y) row, as on a map; x runs to the right. Cells are 1 m.
 """
 
@@ -20,6 +21,7 @@ def grid_from_ascii(drawing: str, layers: int, wall_layers: int) -> Grid:
     ny, nx = len(rows), len(rows[0])
     blocked = np.zeros((nx, ny, layers), dtype=np.bool_)
     water = np.zeros((nx, ny), dtype=np.bool_)
+    no_fly = np.zeros_like(blocked)
     for row_index, row in enumerate(rows):
         j = ny - 1 - row_index
         for i, symbol in enumerate(row):
@@ -29,9 +31,12 @@ def grid_from_ascii(drawing: str, layers: int, wall_layers: int) -> Grid:
                 blocked[i, j, :] = True
             elif symbol == "~":
                 water[i, j] = True
-    no_fly = np.zeros_like(blocked)
+            elif symbol == "N":
+                no_fly[i, j, :] = True
+    occupied = blocked.copy()
+    blocked |= no_fly
     drivable = ~blocked[:, :, 0] & ~water
-    return Grid(1.0, (nx, ny, layers), blocked.copy(), no_fly, blocked, drivable)
+    return Grid(1.0, (nx, ny, layers), occupied, no_fly, blocked, drivable)
 
 
 # Drawn worlds of town shapes (issue 9 item 5), as world files (design §5) so that they go

@@ -19,7 +19,7 @@ from schemas.planning import (
 )
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionError, MissionRunner
-from services.decision.planner import HybridPlanner
+from services.decision.planner import Airspace, HybridPlanner
 from tests.unit.decision_worlds import grid_from_ascii
 from tests.vehicle_support import VEHICLE
 
@@ -81,6 +81,9 @@ def runner_for(
         1.0,
         lambda: 42.0,
         publish_commit=(commits if commits is not None else []).append,
+        airspace=Airspace(lambda world: planner.grid, VEHICLE),
+        publish_failsafe=lambda event: None,
+        max_abort_replans=2,
     )
 
 
