@@ -33,6 +33,7 @@ thread).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -141,6 +142,8 @@ class MissionRunner:
         """Re-plans after an abort in the task under way (count)."""
         self.control_sender: str | None = None
         """Control's instance id in the latest mode status (None: none seen yet)."""
+        self.past_senders: deque[str] = deque(maxlen=16)
+        """Control instance ids seen before the current one (the newest 16)."""
         self.is_in_no_fly = False
 
     @property
@@ -289,11 +292,18 @@ class MissionRunner:
         """Control's mode status: a new ``sender`` during a mission is a restarted control,
         which gets the current task re-planned and committed again (its report, or None).
 
-        The first sender seen is not a restart; an empty one (no identity) is ignored.
+        The first sender seen is not a restart; an empty one (no identity) is ignored, and so
+        is one seen before: an instance id is new at every start, so an old one is a late
+        message of a dead control (or a stranger), and two senders taking turns cost one
+        re-plan, not one per message.
         """
         if not status.sender or status.sender == self.control_sender:
             return None
+        if status.sender in self.past_senders:
+            return None
         previous, self.control_sender = self.control_sender, status.sender
+        if previous is not None:
+            self.past_senders.append(previous)
         if previous is None or not self.is_active:
             return None
         note = f"re-sent after control restarted ({previous} -> {status.sender})"

@@ -291,7 +291,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
             elif kind == "mode":
                 previous = runner.control_sender
                 resent = runner.on_mode(payload)
-                if previous is not None and payload.sender not in ("", previous):
+                if previous is not None and runner.control_sender not in (previous, None):
                     context.log.warning("control restarted", sender=payload.sender,
                                         previous=previous, is_replanned=resent is not None,
                                         state=runner.state, detail=runner.detail)

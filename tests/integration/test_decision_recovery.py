@@ -1,5 +1,6 @@
 """Decision as a process on a real router when things break (issue 11): control's abort, a
-restarted control, the return failsafe, the geofence breach and the abort limit, as
+restarted control, the return failsafe, the geofence breach, the abort limit and the land
+failsafe, as
 ``decision/mission_status``, ``decision/trajectory``, ``decision/committed`` and
 ``decision/failsafe`` show them. The test plays perception, control and trajectory."""
 
@@ -9,6 +10,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from runtime.bus import Bus, QueryFailed
@@ -39,6 +41,8 @@ ACROSS = (150.5, 60.5, 0.0)
 EAST = (180.5, 60.5, 0.0)
 IN_NO_FLY = (161.2, 95.5, 0.0)
 """Inside river.json's no-fly block (x 160..200, y 90..120), 1.7 m from its west edge."""
+OVER_RIVER = (105.3, 60.5, 5.0)
+"""Airborne over river.json's river (no-drive x 95..115): the east bank is 0.6 m nearer."""
 
 
 class Repeater:
@@ -150,6 +154,10 @@ def test_decision_recovers_the_mission_through_abort_restart_return_and_geofence
         # At 1 Hz when nothing changes.
         wait_until(lambda: mission_statuses[-1].stamp_s >= driving.stamp_s + 1.9, 5.0,
                    "two more statuses a second apart")
+        repeats = [status.stamp_s for status in mission_statuses
+                   if msgspec.structs.replace(status, stamp_s=driving.stamp_s) == driving]
+        gaps = [later - earlier for earlier, later in zip(repeats, repeats[1:], strict=False)]
+        assert len(gaps) >= 2 and all(0.99 <= gap < 1.5 for gap in gaps), gaps
         assert len(commits) == 1
 
         # The vehicle moves on; "replan" (unlimited) until decision plans from there, so
@@ -243,6 +251,26 @@ def test_decision_recovers_the_mission_through_abort_restart_return_and_geofence
                         5.0)
         assert (withdrawn.value.code, withdrawn.value.detail) == (
             "not_committed", "decision has no committed trajectory")
+
+        # A failsafe in the air: land at the nearest landing point, the east bank. The
+        # mission is sent again until decision plans it from the new position.
+        state.message = state_at(OVER_RIVER)
+
+        def air_mission_from_over_river() -> bool:
+            start(Mission(mission_id="air", waypoints_m=[EAST]))
+            return wait_until(lambda: indices[-1].plan_id == "air.0", 5.0, "air.0") and (
+                indices[-1].segments[0].points_m[0] == (105.5, 60.5, 5.0))
+
+        wait_until(air_mission_from_over_river, 20.0, "a mission from over the river")
+        task.put(TaskCommand(action="land", reason="flight controller lost", stamp_s=6.0))
+        landing = "landing at [115.5, 60.5, 0.0] m (air.land): flight controller lost"
+        wait_until(lambda: status_is("landing", landing, "air"), 5.0, "landing")
+        assert [segment.mode for segment in indices[-1].segments] == ["fly"]
+        assert indices[-1].segments[-1].points_m[-1] == (115.5, 60.5, 0.0)
+        landed = Progress(plan_id="air.land", segment_index=0, distance_to_go_m=0.0,
+                          eta_s=0.0, stamp_s=7.0)
+        wait_until(lambda: progress.put(landed) or status_is(
+            "done", "mission air landed at [115.5, 60.5, 0.0] m", "air"), 10.0, "landed")
     finally:
         state.stop.set()
         mode.stop.set()

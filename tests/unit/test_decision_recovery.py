@@ -263,6 +263,8 @@ def test_a_restarted_control_gets_the_leg_re_planned_and_committed_again() -> No
         "(control-a -> control-b)",
     )
     assert accepted_by_control(bench.runner, bench.commits[-1])
+    assert bench.runner.on_mode(mode("control-a")) is None, "a late message of the dead one"
+    assert bench.runner.on_mode(mode("control-b")) is None and len(bench.commits) == 2
     bench.runner.on_progress(progress("m.0", 0.0))
     assert bench.status()[1] == "done"
     assert bench.runner.on_mode(mode("control-c")) is None and len(bench.commits) == 2
