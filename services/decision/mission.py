@@ -36,6 +36,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import msgspec
 
@@ -203,12 +204,13 @@ class MissionRunner:
         except MissionError:
             return None  # state and detail say why
 
-    def _geofence_event(self, state: str, detail: str) -> None:
+    def _geofence_event(self, state: Literal["raised", "cleared"], detail: str) -> None:
+        """Publish decision's geofence failsafe event (its action: return to the start)."""
         self.publish_failsafe(FailsafeEvent(
             stamp_s=self.now_s(),
             service="decision",
             kind="geofence",
-            state=state,  # type: ignore[arg-type]
+            state=state,
             action="return",
             detail=detail,
             is_latched=False,
@@ -457,6 +459,7 @@ class MissionRunner:
 
     @staticmethod
     def _about(detail: str, why: str) -> str:
+        """``detail`` prefixed with what the plan was for, if anything."""
         return f"{why}: {detail}" if why else detail
 
     def _commit(self, trajectory: Trajectory) -> None:
