@@ -323,8 +323,8 @@ class MissionRunner:
             self.committed = None
             raise self._failure(
                 "abort_limit",
-                f"control aborted it {self.abort_replans + 1} times, more than the "
-                f"{self.max_abort_replans} re-plans allowed: {reason}",
+                f"{self.abort_replans + 1} abort(s) by control, {self.max_abort_replans} "
+                f"re-plan(s) allowed: {reason}",
             )
         self.abort_replans += 1
         report = self._plan_current(

@@ -243,8 +243,8 @@ def test_decision_recovers_the_mission_through_abort_restart_return_and_geofence
                    5.0, "the return's commit and its two re-plans")
         task.put(TaskCommand(action="abort", reason="stuck", stamp_s=5.0))
         failed = wait_until(lambda: status_is(
-            "failed", "abort_limit: return (fence.return): control aborted it 3 times, more "
-            "than the 2 re-plans allowed: stuck", "fence"), 10.0, "the mission failed")
+            "failed", "abort_limit: return (fence.return): 3 abort(s) by control, 2 "
+            "re-plan(s) allowed: stuck", "fence"), 10.0, "the mission failed")
         assert isinstance(failed, MissionStatus) and failed.leg_index == 0
         with pytest.raises(QueryFailed) as withdrawn:
             bus.request(topics.DECISION_COMMITTED, CommitQuery(mission_id="fence", leg_index=0),

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from landlib.world import Grid
+from runtime.config import ConfigError, load_config
 from schemas.base import Vector3
 from schemas.planning import (
     CommitQuery,
@@ -30,6 +31,7 @@ from services.control.authority import MissionAuthority
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionRunner
 from services.decision.planner import Airspace, HybridPlanner, PlanError, grid_for, plan
+from services.decision.service import DecisionServiceConfig
 from tests.unit.decision_worlds import grid_from_ascii
 from tests.unit.test_decision_mission import RIVER, verdict
 from tests.vehicle_support import VEHICLE
@@ -118,8 +120,8 @@ def test_an_abort_is_re_planned_from_where_the_vehicle_is_twice_then_the_mission
     assert bench.status()[4] == "leg 1/1 (m.0), re-planned after abort 2/2: collision reported"
     bench.task("abort", "collision reported")
     assert bench.status() == (
-        "m", "failed", 0, 1, "abort_limit: leg 1 (m.0): control aborted it 3 times, more than "
-        "the 2 re-plans allowed: collision reported",
+        "m", "failed", 0, 1, "abort_limit: leg 1 (m.0): 3 abort(s) by control, 2 re-plan(s) "
+        "allowed: collision reported",
     )
     assert bench.runner.committed is None and len(bench.commits) == 3
     bench.task("abort", "again")
@@ -341,3 +343,23 @@ def test_a_plan_goes_round_a_no_fly_block_never_through_it() -> None:
     assert result.status == "ok" and [s.mode for s in result.segments] == ["drive"]
     assert not any(grid.no_fly[cell] for cell in cells)
     assert max(point[1] for segment in result.segments for point in segment.points_m) >= 12.0
+
+
+def test_max_abort_replans_is_a_typed_setting_of_the_service() -> None:
+    assert load_config(DecisionServiceConfig, None).max_abort_replans == 2
+    assert load_config(DecisionServiceConfig, None, ["max_abort_replans=0"]).max_abort_replans == 0
+    with pytest.raises(ConfigError, match=r"\$\.max_abort_replans"):
+        load_config(DecisionServiceConfig, None, ["max_abort_replans=-1"])
+    with pytest.raises(ConfigError, match="unknown field `max_abort_replan`"):
+        load_config(DecisionServiceConfig, None, ["max_abort_replan=3"])
+
+
+def test_with_no_abort_re_plans_allowed_the_first_abort_fails_the_mission() -> None:
+    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
+    bench.runner.max_abort_replans = 0
+    bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
+    bench.task("abort", "stale ground state")
+    assert bench.status()[1:] == (
+        "failed", 0, 1, "abort_limit: leg 1 (m.0): 1 abort(s) by control, 0 re-plan(s) "
+        "allowed: stale ground state",
+    )
