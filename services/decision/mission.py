@@ -308,12 +308,12 @@ class MissionRunner:
             self.past_senders.append(previous)
         if previous is None or not self.is_active:
             return None
-        note = f"re-sent after control restarted ({previous} -> {status.sender})"
+        restart = f"control restarted ({previous} -> {status.sender})"
         try:
-            report = self._plan_current(withdraw_on_failure=True)
+            report = self._plan_current(withdraw_on_failure=True, why=f"re-plan: {restart}")
         except MissionError:
-            self.detail = f"{self.detail} ({note})"
-            return None
+            return None  # state and detail say why
+        note = f"re-sent after {restart}"
         self.detail = f"{self.detail}, {note}"
         return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
 

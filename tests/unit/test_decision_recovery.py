@@ -272,6 +272,21 @@ def test_a_restarted_control_gets_the_leg_re_planned_and_committed_again() -> No
     assert bench.runner.on_mode(mode("control-c")) is None and len(bench.commits) == 2
 
 
+def test_a_failed_re_plan_for_a_restarted_control_fails_the_mission_and_withdraws() -> None:
+    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
+    bench.runner.on_mode(mode("control-a"))
+    bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
+    bench.refuse = True
+    assert bench.runner.on_mode(mode("control-b")) is None
+    mission_id, state, _, _, detail = bench.status()
+    assert (mission_id, state) == ("m", "failed")
+    assert detail.startswith(
+        "no_trajectory: leg 1 (m.0): re-plan: control restarted (control-a -> control-b): no "
+        "feasible trajectory after 5 rounds"
+    )
+    assert bench.runner.committed is None
+
+
 def test_inside_no_fly_during_a_mission_raises_the_geofence_failsafe_and_returns() -> None:
     bench = Bench(grid_from_ascii(FENCED, layers=6, wall_layers=3))
     bench.start((1.5, 0.5, 0.0), (45.5, 0.5, 0.0))
