@@ -661,10 +661,12 @@ class Airspace:
     ) -> Vector3 | None:
         """The nearest landing point (m) to ``position_m`` by horizontal distance: the node of
         a drivable ground cell with a free column up to the cruise layer (where the patent's
-        search lands too); None if the world has none."""
+        search lands too) and up to the vehicle's own layer, so that no roof or overhang
+        lies between the vehicle's altitude and the point; None if the world has none."""
         grid = self.grid_of(world)
+        top = max(cruise_layer(grid, self.vehicle), grid.cell_of(position_m)[2])
         free = np.zeros(grid.shape, dtype=np.bool_)
-        free[:, :, 0] = takeoff_columns(grid, cruise_layer(grid, self.vehicle))
+        free[:, :, 0] = takeoff_columns(grid, top)
         return self._nearest(grid, free, (position_m[0], position_m[1], 0.0))
 
     @staticmethod

@@ -214,6 +214,20 @@ def test_land_plans_to_the_nearest_landing_point_and_return_does_not_override_it
     assert bench.status() == ("m", "done", 0, 1, "mission m landed at [9.5, 2.5, 0.0] m")
 
 
+def test_the_landing_point_has_a_free_column_up_to_the_vehicle() -> None:
+    river = grid_from_ascii(RIVER, layers=6, wall_layers=3)
+    blocked = river.blocked.copy()
+    blocked[9, :, 4] = True  # an overhang above the west bank, below the vehicle
+    overhung = Grid(river.resolution_m, river.shape, blocked.copy(), river.no_fly, blocked,
+                    river.drivable)
+    assert Airspace(lambda world: river, VEHICLE).landing_point_m((11.2, 2.5, 5.0), None) == (
+        9.5, 2.5, 0.0)
+    assert Airspace(lambda world: overhung, VEHICLE).landing_point_m(
+        (11.2, 2.5, 5.0), None) == (13.5, 2.5, 0.0), "the east bank, not under the overhang"
+    assert Airspace(lambda world: overhung, VEHICLE).landing_point_m(
+        (11.2, 2.5, 3.0), None) == (9.5, 2.5, 0.0), "below the overhang the west bank is free"
+
+
 class NoGround(Airspace):
     """An airspace without a landing point."""
 
