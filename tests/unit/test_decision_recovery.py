@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import msgspec
 import pytest
 
 from landlib.world import Grid
@@ -31,7 +32,7 @@ from services.control.authority import MissionAuthority
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionRunner
 from services.decision.planner import Airspace, HybridPlanner, PlanError, grid_for, plan
-from services.decision.service import DecisionServiceConfig
+from services.decision.service import DecisionServiceConfig, PlanHandler
 from tests.unit.decision_worlds import grid_from_ascii
 from tests.unit.test_decision_mission import RIVER, verdict
 from tests.vehicle_support import VEHICLE
@@ -392,3 +393,18 @@ def test_with_no_abort_re_plans_allowed_the_first_abort_fails_the_mission() -> N
         "failed", 0, 1, "abort_limit: leg 1 (m.0): 1 abort(s) by control, 0 re-plan(s) "
         "allowed: stale ground state",
     )
+
+
+def test_the_airspace_of_an_inline_world_mission_is_rasterised_once() -> None:
+    handler = PlanHandler(FENCE, DecisionConfig(), VEHICLE, 1_000_000)
+    assert handler.mission_grid(None) is handler.planner.grid
+    document = msgspec.to_builtins(FENCE)
+    first = handler.mission_grid(document)
+    assert handler.mission_grid(document) is first, "kept for the mission's loop steps"
+    other = dict(document, name="other")
+    assert handler.mission_grid(other) is not first
+    airspace = Airspace(handler.mission_grid, VEHICLE)
+    assert airspace.in_no_fly((19.0, 5.0, 3.0), other)
+    assert not airspace.in_no_fly((5.0, 5.0, 3.0), other)
+    assert airspace.exit_point_m((18.3, 5.2, 3.0), other) == (17.5, 5.5, 3.0)
+    handler.inline_worker.shutdown()
