@@ -65,9 +65,9 @@ class AirSettings(Settings, frozen=True, kw_only=True):
 
 
 class GateSettings(Settings, frozen=True, kw_only=True):
-    """The mode gate's timeouts (s) and re-engage preconditions and limits."""
+    """The mode gate's timeouts (s) and re-engage preconditions and limits (the RC's loss
+    is the gate's own rule; every other failsafe is in ``FailsafeSettings``)."""
 
-    state_timeout_s: PositiveSeconds = 0.3
     rc_timeout_s: PositiveSeconds = 0.5
     trajectory_timeout_s: PositiveSeconds = 60.0
     """How long (s) past a trajectory's last sample time it may still be followed: the time
@@ -128,6 +128,59 @@ class ExecutionSettings(Settings, frozen=True, kw_only=True):
     """Fly samples this close (m, horizontally) to the take-off point are the vertical climb."""
 
 
+HoldingGround = Literal["stop", "hold"]
+HoldingAir = Literal["hold", "land"]
+Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+
+
+class FailsafeSettings(Settings, frozen=True, kw_only=True):
+    """Every failsafe control raises besides the RC's: its timeout or threshold and its
+    action on the ground and in the air (docs/failsafes.md: the anchors of the defaults).
+
+    Actions: ``continue`` (report only), ``return`` / ``land`` as a plan request to decision
+    (autonomy goes on), ``stop`` / ``hold`` (the gate's hold: controlled stop on the ground,
+    hover in the air) and, in the air for a holding failsafe, ``land`` (hover, then
+    FlightCommand land: straight down). A failsafe whose action holds is latched.
+    """
+
+    state_timeout_s: PositiveSeconds = 0.3
+    """The vehicle state is invalid when its newest stamp is this old (s, sender's clock)."""
+    state_max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 60.0
+    """A state faster than this (m/s), or one that jumped further than this speed allows
+    since the previous one, is implausible."""
+    state_air: HoldingAir = "hold"
+    gcs_timeout_s: PositiveSeconds = 5.0
+    """Ground-station link loss: no ``gcs/heartbeat`` for this long (s), once heard."""
+    gcs_action: Literal["continue", "return"] = "continue"
+    flight_controller_timeout_s: PositiveSeconds = 1.5
+    """Flight-controller loss: the FCS bridge's state this old (s) or not connected, once
+    it has been heard connected."""
+    flight_controller_ground: Literal["continue", "stop"] = "continue"
+    flight_controller_air: HoldingAir = "hold"
+    vcu_timeout_s: PositiveSeconds = 0.5
+    """VCU status timeout: the VCU bridge's state this old (s, sender's clock)."""
+    vcu_fault_timeout_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 0.2
+    """VCU faults (``fault_codes``, the E2E errors among them) must persist this long (s)."""
+    battery_low_fraction: Fraction = 0.25
+    battery_critical_fraction: Fraction = 0.10
+    battery_hysteresis_fraction: Fraction = 0.05
+    """A battery failsafe clears only this far (fraction) above its threshold."""
+    land_plan_timeout_s: PositiveSeconds = 10.0
+    """In the air, a land request that brings no new trajectory in this long (s) lands
+    straight down."""
+    no_progress_timeout_s: PositiveSeconds = 3.0
+    """No progress: commanding motion while the progress along the trajectory does not
+    advance by ``no_progress_distance_m`` for this long (s)."""
+    no_progress_distance_m: PositiveMetres = 0.1
+    moving_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.2
+    """A commanded speed above this (m/s) is commanding motion."""
+    ground_tracking_error_m: PositiveMetres = 3.0
+    air_tracking_error_m: PositiveMetres = 8.0
+    """Hard bounds (m) of the tracking error (above the re-plan bounds of ``execution``)."""
+    loop_overrun_periods: Annotated[float, msgspec.Meta(gt=1.0, le=10000.0)] = 5.0
+    """A gap in control's own loop longer than this many periods is a loop overrun."""
+
+
 class ControlConfig(ServiceConfig, frozen=True, kw_only=True):
     """Everything control is configured with.
 
@@ -148,3 +201,4 @@ class ControlConfig(ServiceConfig, frozen=True, kw_only=True):
     gate: GateSettings = msgspec.field(default_factory=GateSettings)
     transitions: TransitionSettings = msgspec.field(default_factory=TransitionSettings)
     execution: ExecutionSettings = msgspec.field(default_factory=ExecutionSettings)
+    failsafes: FailsafeSettings = msgspec.field(default_factory=FailsafeSettings)

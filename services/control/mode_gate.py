@@ -11,17 +11,20 @@ returns a ``GateDecision``. Rules:
   reporting a pilot mode) switches to manual in the cycle that sees it and emits one
   terminate ``TaskCommand`` for decision.
 - Manual needs a live RC: RC lost while manual -> hold, and the failsafe latches.
-- Autonomous needs fresh state, a trajectory that has not expired and, when the RC is
-  watched, a live RC: an input that is stale for its timeout or longer -> hold, exactly at the
-  timeout (age >= timeout is stale).
+- Autonomous needs no holding failsafe with its cause present (``failsafe_causes``, from
+  ``failsafes.FailsafeMonitor``: stale or implausible state, stale VCU, ...), a trajectory
+  that has not expired and, when the RC is watched, a live RC: an input that is stale for its
+  timeout or longer -> hold, exactly at the timeout (age >= timeout is stale).
 - Re-engaging autonomous needs an explicit request (a ``requested_mode = "autonomous"``
-  command, or the RC switch going manual -> auto) while the preconditions hold: fresh state,
-  a trajectory that has not expired and starts near the vehicle, RC not lost, the RC switch
-  not at manual, no latched failsafe. Refused requests keep the mode and say why. For
+  command, or the RC switch going manual -> auto) while the preconditions hold: no failsafe
+  cause present, a trajectory that has not expired and starts near the vehicle, RC not lost,
+  the RC switch not at manual. Refused requests keep the mode and say why. For
   ``reengage_ramp_s`` after it, ``is_ramping`` asks for the tighter rate limits of
   ``GroundCommandShaper`` / ``AirSetpointShaper`` so that commands do not step.
-- A latched failsafe (a transition aborted, RC lost in manual) is cleared only by a manual
-  takeover with a live RC: someone must take responsibility before autonomy may resume.
+- A latched failsafe (``latch_failsafe``: the service latches every holding failsafe; the
+  gate latches RC lost in manual itself) holds until an explicit operator action: a manual
+  takeover with a live RC, or an autonomous request granted once every cause is gone. Either
+  sets ``is_failsafe_acknowledged``, and the service clears the monitor's latched kinds.
 - The RC is watched when ``is_rc_required``, or once it has been heard at all; "lost" means
   never heard (when required), stale, or the receiver reports no signal.
 """
@@ -47,12 +50,14 @@ CommandType = TypeVar("CommandType")
 class GateInputs:
     """What the gate knows at one cycle; times are receive times on control's clock (s).
 
+    ``failsafe_causes``: the holding failsafes whose cause is present (each "kind (why)").
+
     ``trajectory_end_s``: the last sample's time of the current trajectory on control's clock
     (None: no trajectory); ``trajectory_offset_m``: the vehicle's distance to it (m).
     ``is_flight_controller_manual``: the FCS bridge reports a pilot-selected mode.
     """
 
-    state_received_s: float | None = None
+    failsafe_causes: tuple[str, ...] = ()
     rc: RcInput | None = None
     rc_received_s: float | None = None
     trajectory_end_s: float | None = None
@@ -70,6 +75,8 @@ class GateDecision:
     is_ramping: bool
     is_changed: bool
     terminate_task: TaskCommand | None = None
+    is_failsafe_acknowledged: bool = False
+    is_takeover: bool = False
 
 
 class ModeGate:
@@ -91,13 +98,20 @@ class ModeGate:
         self._requests.append(command)
 
     def latch_failsafe(self, reason: str) -> None:
-        """Latch the failsafe (e.g. an aborted transition): hold until a manual takeover."""
+        """Latch the failsafe (e.g. an aborted transition): hold until an operator's action."""
         self._pending_latch = reason
 
     # --- freshness ---------------------------------------------------------------------------
 
     def _is_stale(self, received_s: float | None, timeout_s: float, now_s: float) -> bool:
         return received_s is None or now_s - received_s >= timeout_s
+
+    def rc_loss(self, inputs: GateInputs, now_s: float) -> str | None:
+        """Why the RC counts as lost in the current mode (manual needs it even when it is not
+        required), or None: the ``rc_loss`` failsafe's cause."""
+        if self.mode == "manual":
+            return self._manual_rc_problem(inputs, now_s)
+        return self._rc_problem(inputs, now_s)
 
     def _rc_problem(self, inputs: GateInputs, now_s: float) -> str | None:
         """Why the RC counts as lost, or None when it is live or not watched."""
@@ -116,9 +130,9 @@ class ModeGate:
         return self._rc_problem(inputs, now_s)
 
     def _autonomy_problem(self, inputs: GateInputs, now_s: float) -> str | None:
-        """Why autonomy cannot continue now (stale inputs), or None."""
-        if self._is_stale(inputs.state_received_s, self.settings.state_timeout_s, now_s):
-            return f"vehicle state stale (timeout {self.settings.state_timeout_s} s)"
+        """Why autonomy cannot continue now (failsafes, stale inputs), or None."""
+        if inputs.failsafe_causes:
+            return "failsafe " + "; ".join(inputs.failsafe_causes)
         if inputs.trajectory_end_s is None:
             return "no trajectory"
         if now_s - inputs.trajectory_end_s >= self.settings.trajectory_timeout_s:
@@ -127,8 +141,6 @@ class ModeGate:
 
     def _reengage_problem(self, inputs: GateInputs, now_s: float) -> str | None:
         """Why an autonomous request must be refused now, or None."""
-        if self.is_failsafe_latched:
-            return "failsafe latched (take over manually to clear it)"
         if inputs.rc is not None and inputs.rc.mode_switch == "manual":
             return "RC switch at manual"
         problem = self._autonomy_problem(inputs, now_s)
@@ -148,6 +160,7 @@ class ModeGate:
         """Decide the mode for the cycle at ``now_s`` (s) from ``inputs`` and queued requests."""
         previous_mode = self.mode
         terminate: TaskCommand | None = None
+        is_acknowledged = False
         takeover_reason = self._takeover_reason(inputs)
         reengage_requested = self._switch_went_auto(inputs)
         for command in self._requests:
@@ -171,6 +184,7 @@ class ModeGate:
             rc_problem = self._manual_rc_problem(inputs, now_s)
             if rc_problem is None:
                 self.is_failsafe_latched = False
+                is_acknowledged = True
                 self._set("manual", f"manual takeover: {takeover_reason}")
             else:
                 self._set("hold", f"manual takeover without RC: {rc_problem}")
@@ -181,6 +195,9 @@ class ModeGate:
         elif reengage_requested and self.mode != "autonomous":
             problem = self._reengage_problem(inputs, now_s)
             if problem is None:
+                # The request is the explicit re-engage: it clears the latched failsafes.
+                is_acknowledged = True
+                self.is_failsafe_latched = False
                 self._set("autonomous", "autonomous engaged on request")
                 self._ramp_until_s = now_s + self.settings.reengage_ramp_s
             else:
@@ -203,6 +220,8 @@ class ModeGate:
             is_ramping=self.mode == "autonomous" and now_s < self._ramp_until_s,
             is_changed=self.mode != previous_mode,
             terminate_task=terminate,
+            is_failsafe_acknowledged=is_acknowledged,
+            is_takeover=terminate is not None,
         )
 
     def _set(self, mode: Mode, reason: str) -> None:

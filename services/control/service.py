@@ -18,10 +18,11 @@ from __future__ import annotations
 import queue
 import secrets
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, TypeVar
 
 import msgspec
+import numpy as np
 
 from runtime.bus import Publisher, QueryFailed
 from runtime.service import ServiceContext
@@ -29,6 +30,8 @@ from schemas import topics
 from schemas.planning import CommitQuery, CommittedTrajectory, Progress, TaskCommand, Trajectory
 from schemas.vehicle import (
     CommandMode,
+    FailsafeEvent,
+    FailsafeKind,
     FlightAction,
     FlightCommand,
     FlightSetpoint,
@@ -43,6 +46,7 @@ from schemas.vehicle import (
 from services.control.authority import MissionAuthority
 from services.control.config import ControlConfig
 from services.control.execution import ExecutionOutput, Executor
+from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 from services.control.mode_gate import (
     AirSetpointShaper,
     GateDecision,
@@ -55,6 +59,8 @@ from services.control.transitions import TransitionInputs
 
 PROGRESS_PERIOD_S = 0.5
 MODE_PERIOD_S = 0.1
+MAX_SHAPING_PERIODS = 2.0
+"""The rate limiters step by at most this many loop periods, however long the cycle was."""
 PHASES = {"idle": "idle", "finished": "idle", "aborted": "hold"}
 """Execution phases that ModeStatus names differently (the rest map to themselves)."""
 
@@ -89,6 +95,37 @@ class Latest:
     received_s: float | None = None
 
 
+@dataclass(frozen=True)
+class Watch:
+    """What the failsafe monitor watches of execution, from the previous cycle: whether it
+    tracked (ground or air phase), its distance to go (m), tracking error (m) and the speed
+    commanded (m/s)."""
+
+    is_executing: bool = False
+    remaining_m: float | None = None
+    tracking_error_m: float | None = None
+    commanded_speed_m_s: float = 0.0
+
+
+def _watch(
+    output: ExecutionOutput | None,
+    ground: GroundCommand | None,
+    setpoint: FlightSetpoint | None,
+) -> Watch:
+    if output is None or output.phase not in ("ground", "air"):
+        return Watch()
+    if output.phase == "ground":
+        speed = abs(ground.target_speed_m_s) if ground is not None else 0.0
+    else:
+        speed = float(np.linalg.norm(setpoint.velocity_m_s)) if setpoint is not None else 0.0
+    return Watch(
+        is_executing=True,
+        remaining_m=output.progress.distance_to_go_m if output.progress is not None else None,
+        tracking_error_m=output.tracking_error_m,
+        commanded_speed_m_s=speed,
+    )
+
+
 class Inputs:
     """Thread-safe store of the latest inputs and the queue of operator requests.
 
@@ -102,6 +139,7 @@ class Inputs:
         self.ground = Latest()
         self.flight = Latest()
         self.rc = Latest()
+        self.gcs = Latest()
         self.trajectory: Trajectory | None = None
         self.requests: list[OperatorModeCommand] = []
         self.authority = MissionAuthority()
@@ -184,6 +222,7 @@ def main(context: ServiceContext[ControlConfig]) -> None:
         topics.BRIDGE_FLIGHT_STATE, lambda m: inputs.keep(inputs.flight, m, clock.now_s())
     )
     bus.subscribe(topics.RC_INPUT, lambda m: inputs.keep(inputs.rc, m, clock.now_s()))
+    bus.subscribe(topics.GCS_HEARTBEAT, lambda m: inputs.keep(inputs.gcs, m, clock.now_s()))
     bus.subscribe(topics.DECISION_TRAJECTORY, on_commit)
     bus.subscribe(topics.DECISION_TASK, on_task)
     bus.subscribe(topics.CONTROL_MODE_REQUEST, on_request)
@@ -222,6 +261,14 @@ class ControlLoop:
         self.executor = Executor(config, context.vehicle)
         self.ground_shaper = GroundCommandShaper(context.vehicle, config.gate)
         self.air_shaper = AirSetpointShaper(config.gate)
+        self.monitor = FailsafeMonitor(config.failsafes, 1.0 / config.ground_rate_hz)
+        self.failsafe_publisher = bus.publisher(topics.CONTROL_FAILSAFE)
+        self.watch = Watch()
+        self.reported_failsafes: list[FailsafeKind] = []
+        self.land_request_s: float | None = None
+        """When a land request went to decision (None: none waiting)."""
+        self.land_now_reason: str | None = None
+        """Why control lands straight down this cycle (None: it does not)."""
         self.trajectory: Trajectory | None = None
         self.previous_s: float | None = None
         self.next_progress_s = 0.0
@@ -236,24 +283,31 @@ class ControlLoop:
             self._step(inputs)
         except Exception as error:
             self.context.log.error("control cycle failed: holding", exc_info=True)
-            self.gate.latch_failsafe(f"internal error: {type(error).__name__}: {error}"[:500])
             now_s = self.context.clock.now_s()
             with inputs.lock:
                 state: VehicleState | None = inputs.state.message
             is_airborne = bool(state and state.is_airborne)
+            detail = f"{type(error).__name__}: {error}"[:500]
+            self._act_on(self.monitor.report("internal_error", detail, now_s, is_airborne), now_s)
             self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne), "hold")
             self._send("hold", "hold", now_s)
             self.context.set_status("fault", f"internal error: {error}"[:200])
 
     def _step(self, inputs: Inputs) -> None:
         now_s = self.context.clock.now_s()
-        dt_s = 0.0 if self.previous_s is None else now_s - self.previous_s
+        gap_s = None if self.previous_s is None else now_s - self.previous_s
         self.previous_s = now_s
+        # The rate limiters step by the cycle's time: after a gap (a freeze) they must not
+        # allow a step as large as the gap.
+        dt_s = min(gap_s or 0.0, MAX_SHAPING_PERIODS / self.config.ground_rate_hz)
         with inputs.lock:
             state: VehicleState | None = inputs.state.message
             state_received_s = inputs.state.received_s
             ground: GroundState | None = inputs.ground.message
+            ground_received_s = inputs.ground.received_s
             flight: FlightState | None = inputs.flight.message
+            flight_received_s = inputs.flight.received_s
+            gcs_received_s = inputs.gcs.received_s
             rc: RcInput | None = inputs.rc.message
             rc_received_s = inputs.rc.received_s
             trajectory = inputs.trajectory
@@ -269,31 +323,61 @@ class ControlLoop:
             self.trajectory = trajectory
             if is_new:
                 self._take_trajectory(trajectory)
+                self.land_request_s = None  # decision answered a land request
         for request in requests:
             self.gate.request(request)
+        is_airborne = bool(state and state.is_airborne)
         gate_inputs = GateInputs(
-            state_received_s=state_received_s,
             rc=rc,
             rc_received_s=rc_received_s,
             trajectory_end_s=self.executor.trajectory_end_s,
             trajectory_offset_m=self.executor.offset_m(state) if state is not None else None,
             is_flight_controller_manual=bool(flight and flight.is_manual_takeover),
         )
+        watch = self.watch
+        events = self.monitor.update(
+            FailsafeInputs(
+                now_s=now_s,
+                is_airborne=is_airborne,
+                loop_gap_s=gap_s,
+                state=state,
+                state_received_s=state_received_s,
+                ground=ground,
+                ground_received_s=ground_received_s,
+                flight=flight,
+                flight_received_s=flight_received_s,
+                gcs_received_s=gcs_received_s,
+                rc_problem=self.gate.rc_loss(gate_inputs, now_s),
+                is_executing=watch.is_executing,
+                remaining_m=watch.remaining_m,
+                tracking_error_m=watch.tracking_error_m,
+                commanded_speed_m_s=watch.commanded_speed_m_s,
+            )
+        )
+        self._act_on(events, now_s)
+        self._check_land_request(now_s, is_airborne)
+        gate_inputs = replace(gate_inputs, failsafe_causes=self.monitor.causes())
         decision = self.gate.step(now_s, gate_inputs)
+        if decision.is_failsafe_acknowledged:
+            self._act_on(self.monitor.acknowledge(now_s, decision.is_takeover), now_s)
         if decision.is_changed:
             self._on_mode_change(decision, state, now_s)
         output: ExecutionOutput | None = None
         if decision.mode == "autonomous" and state is not None:
             output = self.executor.step(now_s, state, transition_inputs(state, ground, flight))
             if output.phase == "aborted":
-                self.gate.latch_failsafe(output.abort_reason or "execution aborted")
+                reason = output.abort_reason or "execution aborted"
+                self._act_on(
+                    self.monitor.report("transition_aborted", reason, now_s, is_airborne), now_s
+                )
                 decision = self.gate.step(now_s, gate_inputs)
                 self._on_mode_change(decision, state, now_s)
                 output = None
+        if self.land_now_reason is not None:
+            self._land_now(now_s)
         if decision.terminate_task is not None:
             self.task_publisher.put(decision.terminate_task)
             inputs.end_mission()
-        is_airborne = bool(state and state.is_airborne)
         commands = route(
             decision,
             {
@@ -308,18 +392,24 @@ class ControlLoop:
         if setpoint is not None and now_s >= self.next_setpoint_s:
             self.next_setpoint_s = now_s + 1.0 / self.config.air_tracking.rate_hz
             self.setpoint_publisher.put(setpoint, decision.mode)
+        self.watch = _watch(output, ground_command, setpoint)
         if output is not None:
             self._publish_execution(output, now_s)
         self.phase = "hold" if decision.mode == "hold" else self._phase_name(output)
-        if decision.is_changed or now_s >= self.next_mode_s:
+        is_latched = decision.is_failsafe_latched or self.monitor.is_latched
+        failsafes = self.monitor.kinds
+        if decision.is_changed or failsafes != self.reported_failsafes or now_s >= self.next_mode_s:
             self.next_mode_s = now_s + MODE_PERIOD_S
+            self.reported_failsafes = failsafes
             self.mode_publisher.put(
                 ModeStatus(
                     stamp_s=now_s,
                     mode=decision.mode,
                     phase=self.phase,  # type: ignore[arg-type]
                     reason=decision.reason[:4000],
-                    is_failsafe_latched=decision.is_failsafe_latched,
+                    is_failsafe_latched=is_latched,
+                    sender=self.sender,
+                    failsafes=failsafes[:32],
                 )
             )
         following = (
@@ -328,9 +418,60 @@ class ControlLoop:
             else "no committed trajectory"
         )
         self.context.set_status(
-            "degraded" if decision.is_failsafe_latched else "ok",
+            "degraded" if is_latched or failsafes else "ok",
             f"{decision.reason[:200]}; {following}",
         )
+
+    def _act_on(self, events: list[FailsafeEvent], now_s: float) -> None:
+        """Publish and log each failsafe event, and do what a raised one asks: latch the gate
+        (holding kinds; the pilot stays in charge in manual), tell decision (abort when it
+        stops an autonomous leg, return or land when it asks for a plan), land now."""
+        for event in events:
+            self.failsafe_publisher.put(event)
+            about = {"kind": event.kind, "action": event.action, "latched": event.is_latched}
+            if event.state == "cleared":
+                self.context.log.info("failsafe cleared", detail=event.detail, **about)
+                continue
+            self.context.log.warning("failsafe raised", detail=event.detail, **about)
+            raised = self.monitor.raised[event.kind]
+            reason = f"{event.kind}: {event.detail}"[:4000]
+            if raised.is_holding:
+                if self.gate.mode != "manual":
+                    self.gate.latch_failsafe(reason)
+                if self.gate.mode == "autonomous":
+                    self.task_publisher.put(
+                        TaskCommand(action="abort", reason=reason, stamp_s=now_s)
+                    )
+                if event.action == "land":
+                    self.land_now_reason = reason
+            elif event.action in ("return", "land"):
+                self.task_publisher.put(
+                    TaskCommand(action=event.action, reason=reason, stamp_s=now_s)
+                )
+                if event.action == "land":
+                    self.land_request_s = now_s
+
+    def _check_land_request(self, now_s: float, is_airborne: bool) -> None:
+        """A land request to decision that brought no new trajectory within
+        ``land_plan_timeout_s`` lands straight down (on the ground it is done)."""
+        if self.land_request_s is None:
+            return
+        if not is_airborne:
+            self.land_request_s = None
+            return
+        timeout = self.config.failsafes.land_plan_timeout_s
+        if now_s - self.land_request_s >= timeout:
+            self.land_request_s = None
+            reason = f"no landing plan from decision within {timeout} s: landing straight down"
+            self.context.log.warning(reason)
+            self.gate.latch_failsafe(reason)
+            self.land_now_reason = reason
+
+    def _land_now(self, now_s: float) -> None:
+        """Hover, then FlightCommand land: the flight controller descends where it is."""
+        self.context.log.warning("landing now", reason=self.land_now_reason)
+        self.land_now_reason = None
+        self._send("land", "hold", now_s)
 
     def _phase_name(self, output: ExecutionOutput | None) -> str:
         if output is None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
+import msgspec
 import pytest
 
 from runtime.clock import SimulationClock
@@ -70,16 +71,36 @@ def setup(
     inputs.trajectory = hybrid_trajectory()
     inputs.keep(inputs.state, state(0.0, x_m, z_m, y_m), 0.0)
     inputs.keep(inputs.rc, rc("auto"), 0.0)
+    inputs.keep(inputs.ground, ground_state(), 0.0)
     inputs.requests.append(
         OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="test")
     )
     return context, loop, inputs
 
 
+def ground_state(gear: str = "drive", is_drive_enabled: bool = True) -> GroundState:
+    return GroundState(
+        stamp_s=0.0,
+        speed_m_s=0.0,
+        steering_angle_rad=0.0,
+        gear=gear,  # type: ignore[arg-type]
+        is_drive_enabled=is_drive_enabled,
+        motor_rpm=0.0,
+        motor_current_a=0.0,
+        motor_temperature_c=30.0,
+    )
+
+
+def restamp(inputs: Inputs, now_s: float) -> None:
+    """Every input heard again at ``now_s``, stamped then by its sender."""
+    for slot in (inputs.state, inputs.ground, inputs.flight, inputs.rc):
+        if slot.message is not None:
+            inputs.keep(slot, msgspec.structs.replace(slot.message, stamp_s=now_s), now_s)
+
+
 def cycle(context: FakeContext, loop: ControlLoop, inputs: Inputs, now_s: float) -> None:
     context.clock.advance_to(now_s)
-    inputs.keep(inputs.state, inputs.state.message, now_s)
-    inputs.keep(inputs.rc, inputs.rc.message, now_s)
+    restamp(inputs, now_s)
     loop.step(inputs)
 
 
@@ -125,6 +146,7 @@ def test_stale_state_holds_and_brakes() -> None:
     cycle(context, loop, inputs, 0.02)
     context.clock.advance_to(1.0)
     inputs.keep(inputs.rc, inputs.rc.message, 1.0)
+    inputs.keep(inputs.ground, inputs.ground.message, 1.0)
     loop.step(inputs)  # the state was last received at 0.02 s
     command = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
     assert command.source == "hold" and command.brake_fraction == 1.0
@@ -174,16 +196,7 @@ def test_an_internal_error_fails_to_hold() -> None:
 def test_an_arm_that_times_out_is_given_a_deadline_then_cancelled_by_hold() -> None:
     # On the ground at the take-off point: stopped, parked, GUIDED; the autopilot never arms.
     context, loop, inputs = setup(x_m=20.0)
-    parked = GroundState(
-        stamp_s=0.0,
-        speed_m_s=0.0,
-        steering_angle_rad=0.0,
-        gear="park",
-        is_drive_enabled=False,
-        motor_rpm=0.0,
-        motor_current_a=0.0,
-        motor_temperature_c=30.0,
-    )
+    parked = ground_state("park", is_drive_enabled=False)
     guided = FlightState(
         stamp_s=0.0,
         is_connected=True,

@@ -21,9 +21,8 @@ from services.control.mode_gate import (
 )
 from tests.vehicle_support import VEHICLE
 
-SETTINGS = GateSettings(
-    state_timeout_s=0.3, rc_timeout_s=0.5, trajectory_timeout_s=5.0, reengage_ramp_s=2.0
-)
+SETTINGS = GateSettings(rc_timeout_s=0.5, trajectory_timeout_s=5.0, reengage_ramp_s=2.0)
+CAUSE = ("vcu_timeout (VCU status 0.52 s old (timeout 0.5 s))",)
 
 
 def rc(switch: str = "auto", is_signal_ok: bool = True) -> RcInput:
@@ -35,7 +34,6 @@ def rc(switch: str = "auto", is_signal_ok: bool = True) -> RcInput:
 def fresh(now_s: float, **changes: object) -> GateInputs:
     """Inputs that allow autonomy at ``now_s``: trajectory ends 10 s later, vehicle on it."""
     inputs = GateInputs(
-        state_received_s=now_s,
         rc=rc(),
         rc_received_s=now_s,
         trajectory_end_s=now_s + 10.0,
@@ -94,7 +92,7 @@ def test_takeover_without_rc_holds() -> None:
     [
         ({"rc": rc(is_signal_ok=False)}, "signal lost"),
         ({"rc_received_s": -0.5}, "RC stale"),
-        ({"state_received_s": -0.3}, "state stale"),
+        ({"failsafe_causes": CAUSE}, "failsafe vcu_timeout (VCU status 0.52 s old"),
         ({"trajectory_end_s": None}, "no trajectory"),
         ({"trajectory_offset_m": 2.5}, "does not start at the vehicle"),
     ],
@@ -109,15 +107,34 @@ def test_reengage_is_refused_while_a_precondition_fails(
     assert why in decision.reason
 
 
-def test_reengage_is_refused_while_the_failsafe_is_latched_until_a_manual_takeover() -> None:
+def test_a_latched_failsafe_holds_until_a_request_once_its_cause_is_gone() -> None:
+    gate = engaged()
+    gate.latch_failsafe("vcu_timeout: VCU status 0.52 s old")
+    decision = gate.step(0.02, fresh(0.02, failsafe_causes=CAUSE))
+    assert decision.mode == "hold" and decision.is_failsafe_latched
+    assert decision.reason == "failsafe: vcu_timeout: VCU status 0.52 s old"
+    gate.request(request("autonomous"))
+    decision = gate.step(0.04, fresh(0.04, failsafe_causes=CAUSE))
+    assert decision.mode == "hold" and decision.is_failsafe_latched
+    assert decision.reason.startswith("autonomous refused: failsafe vcu_timeout")
+    # The cause is gone: still held, nothing moves by itself.
+    for cycle in range(3, 50):
+        decision = gate.step(cycle * 0.02, fresh(cycle * 0.02))
+        assert decision.mode == "hold" and decision.is_failsafe_latched
+    gate.request(request("autonomous"))
+    decision = gate.step(1.0, fresh(1.0))
+    assert decision.mode == "autonomous" and not decision.is_failsafe_latched
+    assert decision.is_failsafe_acknowledged and not decision.is_takeover
+
+
+def test_a_manual_takeover_clears_a_latched_failsafe() -> None:
     gate = engaged()
     gate.latch_failsafe("takeoff step arm timed out after 5.0 s")
-    decision = gate.step(0.02, fresh(0.02))
-    assert decision.mode == "hold" and decision.is_failsafe_latched
-    gate.request(request("autonomous"))
-    assert "failsafe latched" in gate.step(0.04, fresh(0.04)).reason
+    assert gate.step(0.02, fresh(0.02)).is_failsafe_latched
     # The switch to manual clears the latch; back to auto is then an explicit re-engage.
-    assert gate.step(0.06, fresh(0.06, rc=rc("manual"))).mode == "manual"
+    decision = gate.step(0.06, fresh(0.06, rc=rc("manual")))
+    assert decision.mode == "manual" and decision.is_failsafe_acknowledged
+    assert decision.is_takeover
     decision = gate.step(0.08, fresh(0.08, rc=rc("auto")))
     assert decision.mode == "autonomous" and not decision.is_failsafe_latched
 
@@ -133,13 +150,24 @@ def test_rc_switch_at_manual_refuses_a_gcs_request() -> None:
 def test_rc_lost_in_manual_holds_and_latches() -> None:
     gate = engaged()
     gate.step(0.02, fresh(0.02, rc=rc("manual")))
-    decision = gate.step(0.04, fresh(0.04, rc=rc("manual", is_signal_ok=False)))
+    lost = fresh(0.04, rc=rc("manual", is_signal_ok=False))
+    assert gate.rc_loss(lost, 0.04) == "RC receiver reports signal lost"
+    decision = gate.step(0.04, lost)
     assert decision.mode == "hold" and decision.is_failsafe_latched
+
+
+def test_rc_loss_is_the_manual_rule_in_manual() -> None:
+    gate = ModeGate(msgspec.structs.replace(SETTINGS, is_rc_required=False))
+    assert gate.rc_loss(fresh(0.0, rc=None, rc_received_s=None), 0.0) is None
+    gate.request(request("manual"))
+    gate.step(0.0, fresh(0.0))
+    assert gate.mode == "manual"
+    assert gate.rc_loss(fresh(0.02, rc=None, rc_received_s=None), 0.02) == "RC never heard"
 
 
 @pytest.mark.parametrize(
     ("field", "timeout_s"),
-    [("state_received_s", 0.3), ("rc_received_s", 0.5), ("trajectory_end_s", 5.0)],
+    [("rc_received_s", 0.5), ("trajectory_end_s", 5.0)],
 )
 def test_a_stale_input_holds_at_exactly_its_timeout(field: str, timeout_s: float) -> None:
     gate = engaged()
@@ -191,8 +219,8 @@ EVENTS = st.sampled_from(
         "fcs_auto",
         "rc_lost",
         "rc_back",
-        "state_stale",
-        "state_fresh",
+        "cause",
+        "cause_gone",
         "latch",
         "tick",
     ]
@@ -228,15 +256,15 @@ def test_a_random_sequence_never_yields_a_command_from_an_inactive_source(
             fcs_manual = False
         elif event in ("rc_lost", "rc_back"):
             signal_ok = event == "rc_back"
-        elif event in ("state_stale", "state_fresh"):
-            state_fresh = event == "state_fresh"
+        elif event in ("cause", "cause_gone"):
+            state_fresh = event == "cause_gone"
         elif event == "latch":
             gate.latch_failsafe("test")
         inputs = fresh(
             now_s,
             rc=rc(switch, signal_ok),
             is_flight_controller_manual=fcs_manual,
-            state_received_s=now_s if state_fresh else -1.0,
+            failsafe_causes=() if state_fresh else CAUSE,
         )
         decision = gate.step(now_s, inputs)
         built: list[str] = []
