@@ -62,11 +62,18 @@ def rc(switch: str) -> RcInput:
     return RcInput(stamp_s=0.0, throttle=0.5, steering=0.0, mode_switch=switch, is_signal_ok=True)
 
 
+STANDING_STILL = msgspec.structs.replace(
+    ControlConfig(),
+    failsafes=msgspec.structs.replace(ControlConfig().failsafes, no_progress_timeout_s=3600.0),
+)
+"""The vehicle of these tests never moves: commanding motion, it would make no progress."""
+
+
 def setup(
-    z_m: float = 0.0, x_m: float = 0.0, y_m: float = 0.0
+    z_m: float = 0.0, x_m: float = 0.0, y_m: float = 0.0, config: ControlConfig = STANDING_STILL
 ) -> tuple[FakeContext, ControlLoop, Inputs]:
     context = FakeContext()
-    loop = ControlLoop(ControlConfig(), context)  # type: ignore[arg-type]
+    loop = ControlLoop(config, context)  # type: ignore[arg-type]
     inputs = Inputs()
     inputs.trajectory = hybrid_trajectory()
     inputs.keep(inputs.state, state(0.0, x_m, z_m, y_m), 0.0)
@@ -252,3 +259,183 @@ def test_commands_carry_controls_id_a_sequence_per_topic_and_the_mode() -> None:
     assert [command.source for command in ground] == ["autonomous", "manual"]
     release = published(context, topics.CONTROL_FLIGHT_COMMAND)[-1]
     assert release.action == "release" and release.source == "manual"
+
+
+def failsafe_events(context: FakeContext) -> list[tuple[str, str]]:
+    return [(event.kind, event.state) for event in published(context, topics.CONTROL_FAILSAFE)]
+
+
+def test_a_started_control_never_moves_before_an_explicit_request() -> None:
+    # A restarted control: fresh inputs and a committed trajectory, but no request.
+    context = FakeContext()
+    loop = ControlLoop(ControlConfig(), context)  # type: ignore[arg-type]
+    inputs = Inputs()
+    inputs.trajectory = hybrid_trajectory()
+    inputs.keep(inputs.state, state(0.0), 0.0)
+    inputs.keep(inputs.rc, rc("auto"), 0.0)
+    inputs.keep(inputs.ground, ground_state(), 0.0)
+    for step in range(1, 250):
+        cycle(context, loop, inputs, step * 0.02)
+    commands = published(context, topics.CONTROL_GROUND_COMMAND)
+    assert len(commands) == 249
+    assert all(command.source == "hold" and command.target_speed_m_s == 0.0 for command in commands)
+    assert all(command.brake_fraction == 1.0 for command in commands)
+    modes = published(context, topics.CONTROL_MODE)
+    assert {status.mode for status in modes} == {"hold"}
+    assert {status.sender for status in modes} == {loop.sender}
+    assert published(context, topics.CONTROL_FLIGHT_SETPOINT) == []
+
+
+def test_a_stale_vcu_holds_tells_decision_and_stays_held_until_a_request() -> None:
+    context, loop, inputs = setup()
+    for step in range(1, 10):
+        cycle(context, loop, inputs, step * 0.02)
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "autonomous"
+    frozen = inputs.ground.message  # the bridge died: its last state stays the newest
+    step = 10
+    while loop.gate.mode == "autonomous":
+        inputs.keep(inputs.ground, frozen, inputs.ground.received_s)
+        context.clock.advance_to(step * 0.02)
+        for slot in (inputs.state, inputs.rc):
+            inputs.keep(
+                slot, msgspec.structs.replace(slot.message, stamp_s=step * 0.02), step * 0.02
+            )
+        loop.step(inputs)
+        step += 1
+    # Raised in the cycle its age reached 0.5 s: the last state was stamped at 0.18 s.
+    assert context.clock.now_s() == pytest.approx(0.18 + loop.config.failsafes.vcu_timeout_s)
+    assert failsafe_events(context) == [("vcu_timeout", "raised")]
+    event = published(context, topics.CONTROL_FAILSAFE)[0]
+    assert event.action == "stop" and event.is_latched and event.service == "control"
+    (task,) = published(context, topics.DECISION_TASK)
+    assert task.action == "abort" and task.reason.startswith("vcu_timeout: VCU status")
+    command = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
+    assert command.source == "hold" and command.brake_fraction == 1.0
+    status = published(context, topics.CONTROL_MODE)[-1]
+    assert status.failsafes == ["vcu_timeout"] and status.is_failsafe_latched
+    # The bridge is back: still held, nothing moves.
+    for later in range(step, step + 100):
+        cycle(context, loop, inputs, later * 0.02)
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
+    assert published(context, topics.CONTROL_MODE)[-1].failsafes == ["vcu_timeout"]
+    inputs.requests.append(
+        OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="test")
+    )
+    cycle(context, loop, inputs, (step + 100) * 0.02)
+    assert failsafe_events(context) == [("vcu_timeout", "raised"), ("vcu_timeout", "cleared")]
+    status = published(context, topics.CONTROL_MODE)[-1]
+    assert status.mode == "autonomous" and status.failsafes == [] and not status.is_failsafe_latched
+
+
+def test_a_request_is_refused_while_the_cause_persists() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+    inputs.ground.message = None
+    inputs.ground.received_s = None
+    loop_two = ControlLoop(ControlConfig(), context)  # type: ignore[arg-type]
+    for step in range(2, 40):
+        cycle(context, loop_two, inputs, step * 0.02)
+    inputs.requests.append(
+        OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="test")
+    )
+    cycle(context, loop_two, inputs, 0.8)
+    assert loop_two.gate.mode == "hold"
+    assert loop_two.gate.reason.startswith(
+        "autonomous refused: failsafe vcu_timeout (VCU status never heard"
+    )
+
+
+def test_a_gap_in_the_loop_latches_a_hold_and_the_limiter_does_not_step() -> None:
+    context, loop, inputs = setup()
+    for step in range(1, 10):
+        cycle(context, loop, inputs, step * 0.02)
+    cycle(context, loop, inputs, 3.18)  # frozen for 3 s (SIGSTOP, SIGCONT)
+    assert failsafe_events(context) == [("loop_overrun", "raised")]
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
+    for step in range(160, 200):
+        cycle(context, loop, inputs, step * 0.02)
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
+    assert published(context, topics.CONTROL_MODE)[-1].failsafes == ["loop_overrun"]
+
+
+def test_the_rate_limiter_steps_by_at_most_two_periods_after_a_gap() -> None:
+    config = msgspec.structs.replace(
+        ControlConfig(),
+        failsafes=msgspec.structs.replace(ControlConfig().failsafes, loop_overrun_periods=1000.0),
+    )
+    context = FakeContext()
+    loop = ControlLoop(config, context)  # type: ignore[arg-type]
+    inputs = Inputs()
+    inputs.trajectory = hybrid_trajectory()
+    inputs.keep(inputs.state, state(0.0, x_m=1.0), 0.0)
+    inputs.keep(inputs.rc, rc("auto"), 0.0)
+    inputs.keep(inputs.ground, ground_state(), 0.0)
+    inputs.requests.append(
+        OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="test")
+    )
+    cycle(context, loop, inputs, 0.02)
+    before = published(context, topics.CONTROL_GROUND_COMMAND)[-1].target_speed_m_s
+    cycle(context, loop, inputs, 3.02)
+    after = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
+    assert after.source == "autonomous"
+    # Ramping after the engage: at most reengage_acceleration_m_s2 over two periods.
+    assert after.target_speed_m_s - before <= config.gate.reengage_acceleration_m_s2 * 0.04 + 1e-9
+
+
+def test_battery_low_on_the_ground_asks_decision_to_return_and_drives_on() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+    low = msgspec.structs.replace(inputs.state.message, battery_fraction=0.2)
+    inputs.keep(inputs.state, low, 0.04)
+    cycle(context, loop, inputs, 0.04)
+    assert failsafe_events(context) == [("battery_low", "raised")]
+    (task,) = published(context, topics.DECISION_TASK)
+    assert task.action == "return" and "battery at 0.20" in task.reason
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "autonomous"
+    assert published(context, topics.CONTROL_MODE)[-1].failsafes == ["battery_low"]
+
+
+def test_battery_critical_in_the_air_lands_now() -> None:
+    context, loop, inputs = setup(z_m=8.0, x_m=35.0, y_m=2.5)
+    cycle(context, loop, inputs, 0.02)
+    critical = msgspec.structs.replace(inputs.state.message, battery_fraction=0.05)
+    inputs.keep(inputs.state, critical, 0.04)
+    cycle(context, loop, inputs, 0.04)
+    assert failsafe_events(context) == [("battery_low", "raised"), ("battery_critical", "raised")]
+    assert [task.action for task in published(context, topics.DECISION_TASK)] == ["land", "abort"]
+    actions = [command.action for command in published(context, topics.CONTROL_FLIGHT_COMMAND)]
+    assert actions[-2:] == ["hold", "land"]
+    assert published(context, topics.CONTROL_MODE)[-1].mode == "hold"
+
+
+def test_battery_low_in_the_air_lands_straight_down_without_a_landing_plan() -> None:
+    context, loop, inputs = setup(z_m=8.0, x_m=35.0, y_m=2.5)
+    cycle(context, loop, inputs, 0.02)
+    low = msgspec.structs.replace(inputs.state.message, battery_fraction=0.2)
+    inputs.keep(inputs.state, low, 0.04)
+    cycle(context, loop, inputs, 0.04)
+    assert [task.action for task in published(context, topics.DECISION_TASK)] == ["land"]
+    timeout_s = loop.config.failsafes.land_plan_timeout_s
+    step = 3
+    while published(context, topics.CONTROL_MODE)[-1].mode == "autonomous":
+        cycle(context, loop, inputs, step * 0.02)
+        step += 1
+    assert context.clock.now_s() == pytest.approx(0.04 + timeout_s)
+    actions = [command.action for command in published(context, topics.CONTROL_FLIGHT_COMMAND)]
+    assert actions[-2:] == ["hold", "land"]
+
+
+def test_commanding_motion_without_progress_aborts_and_tells_decision() -> None:
+    context, loop, inputs = setup(config=ControlConfig())  # the vehicle stands against a wall
+    cycle(context, loop, inputs, 0.02)
+    step = 2
+    while loop.gate.mode == "autonomous":
+        cycle(context, loop, inputs, step * 0.02)
+        step += 1
+    assert failsafe_events(context) == [("no_progress", "raised")]
+    (task,) = published(context, topics.DECISION_TASK)
+    assert task.action == "abort" and task.reason.startswith("no_progress: commanding")
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
+    # Commanding motion from the first cycles (the ramp), stuck for exactly the timeout.
+    timeout_s = ControlConfig().failsafes.no_progress_timeout_s
+    assert timeout_s < context.clock.now_s() < timeout_s + 0.5

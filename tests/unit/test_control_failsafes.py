@@ -1,0 +1,380 @@
+"""Control's failsafe monitor: each kind raised exactly at its timeout or threshold, with its
+action on the ground and in the air, latched or not, and cleared only as specified."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import msgspec
+import pytest
+
+from landlib.freshness import StampAge
+from schemas.vehicle import FailsafeEvent, FlightState, GroundState, VehicleState
+from services.control.config import FailsafeSettings
+from services.control.failsafes import FailsafeInputs, FailsafeMonitor
+
+SETTINGS = FailsafeSettings()
+PERIOD_S = 0.02
+OFFSET_S = 64.0
+"""The senders' clocks run 64 s behind control's: only their rates must agree (a power of
+two, so that "exactly at the timeout" is exact in binary floating point too)."""
+
+
+def vehicle(
+    stamp_s: float, x_m: float = 0.0, battery: float = 0.9, z_m: float = 0.0
+) -> VehicleState:
+    return VehicleState(
+        stamp_s=stamp_s,
+        position_m=(x_m, 0.0, z_m),
+        velocity_m_s=(1.0, 0.0, 0.0),
+        yaw_rad=0.0,
+        mode="fly" if z_m > 0 else "drive",
+        is_airborne=z_m > 0,
+        battery_fraction=battery,
+    )
+
+
+def ground(stamp_s: float, faults: tuple[str, ...] = ()) -> GroundState:
+    return GroundState(
+        stamp_s=stamp_s,
+        speed_m_s=1.0,
+        steering_angle_rad=0.0,
+        gear="drive",
+        is_drive_enabled=True,
+        motor_rpm=100.0,
+        motor_current_a=1.0,
+        motor_temperature_c=30.0,
+        fault_codes=list(faults),
+    )
+
+
+def flight(stamp_s: float, is_connected: bool = True) -> FlightState:
+    return FlightState(
+        stamp_s=stamp_s,
+        is_connected=is_connected,
+        is_armed=False,
+        flight_mode="GUIDED",
+        landed_state="on_ground",
+        position_m=(0.0, 0.0, 0.0),
+        velocity_m_s=(0.0, 0.0, 0.0),
+        roll_rad=0.0,
+        pitch_rad=0.0,
+        yaw_rad=0.0,
+        battery_voltage_v=48.0,
+        battery_fraction=0.9,
+        gps_fix_type=3,
+        satellites_visible=12,
+        is_ekf_position_ok=True,
+        is_ready_to_arm=True,
+    )
+
+
+def healthy(now_s: float, **changes: object) -> FailsafeInputs:
+    """Every feed heard just now (stamped on its sender's clock), the loop on time."""
+    stamp_s = now_s - OFFSET_S
+    inputs = FailsafeInputs(
+        now_s=now_s,
+        loop_gap_s=PERIOD_S,
+        state=vehicle(stamp_s, x_m=now_s),
+        state_received_s=now_s,
+        ground=ground(stamp_s),
+        ground_received_s=now_s,
+        flight=flight(stamp_s),
+        flight_received_s=now_s,
+    )
+    return replace(inputs, **changes)  # type: ignore[arg-type]
+
+
+def started(settings: FailsafeSettings = SETTINGS) -> FailsafeMonitor:
+    monitor = FailsafeMonitor(settings, PERIOD_S)
+    assert monitor.update(healthy(OFFSET_S + 1.0)) == []
+    return monitor
+
+
+def kinds(events: list[FailsafeEvent]) -> list[tuple[str, str]]:
+    return [(event.kind, event.state) for event in events]
+
+
+def test_stamp_age_is_judged_by_the_senders_clock() -> None:
+    age = StampAge()
+    age.observe(stamp_s=5.0, received_s=105.02)  # quickest delivery: offset 100.02 s
+    assert age.age_s(5.0, 105.02) == pytest.approx(0.0)
+    # A backlog after a freeze: received now, stamped long ago.
+    age.observe(stamp_s=6.0, received_s=109.0)
+    assert age.age_s(6.0, 109.0) == pytest.approx(2.98)
+    assert age.age_s(5.0, 105.52) == pytest.approx(0.5)  # silence ages too
+
+
+def test_a_healthy_cycle_raises_nothing() -> None:
+    monitor = started()
+    for cycle in range(1, 200):
+        assert monitor.update(healthy(OFFSET_S + 1.0 + cycle * PERIOD_S)) == []
+    assert monitor.kinds == [] and monitor.causes() == ()
+
+
+@pytest.mark.parametrize(
+    ("kind", "feed", "timeout_s"),
+    [
+        ("state_invalid", "state", 0.25),
+        ("vcu_timeout", "ground", SETTINGS.vcu_timeout_s),
+        ("flight_controller_loss", "flight", SETTINGS.flight_controller_timeout_s),
+    ],
+)
+def test_a_feed_stale_by_its_senders_clock_raises_exactly_at_its_timeout(
+    kind: str, feed: str, timeout_s: float
+) -> None:
+    monitor = started(msgspec.structs.replace(SETTINGS, state_timeout_s=0.25))
+    last_s = OFFSET_S + 1.0
+    held = healthy(last_s)
+    stamped = getattr(held, feed)
+
+    def at(now_s: float) -> FailsafeInputs:
+        # The feed's newest message is the one from last_s, however recently received.
+        return replace(healthy(now_s), **{feed: stamped, f"{feed}_received_s": now_s})
+
+    assert monitor.update(at(last_s + timeout_s - 1e-6)) == []
+    events = monitor.update(at(last_s + timeout_s))
+    assert kinds(events) == [(kind, "raised")]
+    assert f"old (timeout {timeout_s} s)" in events[0].detail
+
+
+def test_a_backlog_delivered_after_a_freeze_is_stale() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 4.0
+    # Received just now, but stamped 3 s ago on the sender's clock (queued while frozen).
+    events = monitor.update(
+        healthy(now_s, state=vehicle(now_s - OFFSET_S - 3.0, x_m=1.0), state_received_s=now_s)
+    )
+    assert kinds(events) == [("state_invalid", "raised")]
+    assert events[0].action == "stop" and events[0].is_latched
+
+
+def test_the_vcu_and_the_state_never_heard_count_as_stale_from_the_start() -> None:
+    monitor = FailsafeMonitor(SETTINGS, PERIOD_S)
+    nothing = FailsafeInputs(now_s=10.0)
+    assert monitor.update(nothing) == []
+    events = monitor.update(FailsafeInputs(now_s=10.0 + SETTINGS.state_timeout_s))
+    assert kinds(events) == [("state_invalid", "raised")]
+    events = monitor.update(FailsafeInputs(now_s=10.0 + SETTINGS.vcu_timeout_s))
+    assert kinds(events) == [("vcu_timeout", "raised")]
+    assert "never heard" in events[0].detail
+    # The flight controller and the ground station are watched only once heard.
+    assert "flight_controller_loss" not in monitor.kinds
+    assert "gcs_link_loss" not in monitor.kinds
+
+
+def test_a_latched_failsafe_stays_until_acknowledged_once_its_cause_is_gone() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    stale = replace(healthy(now_s), ground=ground(now_s - OFFSET_S - 0.5))
+    assert kinds(monitor.update(stale)) == [("vcu_timeout", "raised")]
+    assert monitor.causes() == ("vcu_timeout (VCU status 0.50 s old (timeout 0.5 s))",)
+    assert monitor.acknowledge(now_s, is_takeover=False) == []  # the cause persists
+    # The bridge is back: the cause is gone, the failsafe stays raised and latched.
+    for cycle in range(1, 100):
+        assert monitor.update(healthy(now_s + cycle * PERIOD_S)) == []
+    assert monitor.kinds == ["vcu_timeout"] and monitor.is_latched and monitor.causes() == ()
+    events = monitor.acknowledge(now_s + 2.0, is_takeover=False)
+    assert kinds(events) == [("vcu_timeout", "cleared")]
+    assert monitor.kinds == [] and not monitor.is_latched
+
+
+def test_a_takeover_unlatches_what_persists_and_clears_what_is_gone() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    monitor.report("transition_aborted", "takeoff step arm timed out", now_s, False)
+    stale = replace(healthy(now_s), ground=ground(now_s - OFFSET_S - 0.5))
+    monitor.update(stale)
+    events = monitor.acknowledge(now_s, is_takeover=True)
+    assert kinds(events) == [("transition_aborted", "cleared")]
+    assert monitor.kinds == ["vcu_timeout"] and not monitor.is_latched
+    # Unlatched, it clears with its cause.
+    assert kinds(monitor.update(healthy(now_s + PERIOD_S))) == [("vcu_timeout", "cleared")]
+
+
+def test_vcu_faults_must_persist_for_their_timeout() -> None:
+    monitor = started()
+    start_s = OFFSET_S + 2.0
+
+    def faulty(now_s: float) -> FailsafeInputs:
+        return healthy(now_s, ground=ground(now_s - OFFSET_S, ("vcu_status_e2e_error",)))
+
+    assert monitor.update(faulty(start_s)) == []
+    assert monitor.update(faulty(start_s + SETTINGS.vcu_fault_timeout_s - 1e-6)) == []
+    events = monitor.update(faulty(start_s + SETTINGS.vcu_fault_timeout_s))
+    assert kinds(events) == [("vcu_fault", "raised")]
+    assert events[0].detail == "VCU faults: vcu_status_e2e_error"
+    assert events[0].action == "stop" and events[0].is_latched
+
+
+def test_vcu_failsafes_continue_in_the_air() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    stale = replace(healthy(now_s), ground=ground(now_s - OFFSET_S - 0.5), is_airborne=True)
+    (event,) = monitor.update(stale)
+    assert event.kind == "vcu_timeout" and event.action == "continue" and not event.is_latched
+    assert monitor.causes() == ()
+    assert kinds(monitor.update(healthy(now_s + PERIOD_S))) == [("vcu_timeout", "cleared")]
+
+
+def test_flight_controller_loss_when_the_bridge_reports_it_disconnected() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    lost = healthy(now_s, flight=flight(now_s - OFFSET_S, is_connected=False), is_airborne=True)
+    (event,) = monitor.update(lost)
+    assert event.kind == "flight_controller_loss" and event.action == "hold" and event.is_latched
+    on_the_ground = FailsafeMonitor(SETTINGS, PERIOD_S)
+    on_the_ground.update(healthy(now_s))
+    (event,) = on_the_ground.update(replace(lost, is_airborne=False))
+    assert event.action == "continue" and not event.is_latched
+
+
+def test_gcs_link_loss_only_after_its_first_heartbeat() -> None:
+    settings = msgspec.structs.replace(SETTINGS, gcs_action="return")
+    monitor = started(settings)
+    heard_s = OFFSET_S + 2.0
+    assert monitor.update(healthy(heard_s + 60.0)) == []  # never heard: not watched
+    assert monitor.update(healthy(heard_s + 60.0, gcs_received_s=heard_s + 60.0)) == []
+    timeout_s = SETTINGS.gcs_timeout_s
+    later = heard_s + 60.0 + timeout_s
+    assert monitor.update(healthy(later - 1e-6, gcs_received_s=heard_s + 60.0)) == []
+    (event,) = monitor.update(healthy(later, gcs_received_s=heard_s + 60.0))
+    assert event.kind == "gcs_link_loss" and event.action == "return" and not event.is_latched
+    assert monitor.causes() == ()  # autonomy goes on
+    (event,) = monitor.update(healthy(later + 0.1, gcs_received_s=later + 0.1))
+    assert event.kind == "gcs_link_loss" and event.state == "cleared"
+
+
+def test_the_default_gcs_action_is_continue() -> None:
+    assert SETTINGS.gcs_action == "continue"
+
+
+def test_battery_low_then_critical_on_the_ground_and_in_the_air() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+
+    def battery(fraction: float, is_airborne: bool = False) -> FailsafeInputs:
+        stamp_s = now_s - OFFSET_S
+        return healthy(
+            now_s, state=vehicle(stamp_s, x_m=now_s, battery=fraction), is_airborne=is_airborne
+        )
+
+    assert monitor.update(battery(0.2501)) == []
+    (low,) = monitor.update(battery(0.25))
+    assert (low.kind, low.action, low.is_latched) == ("battery_low", "return", False)
+    assert monitor.causes() == ()
+    (critical,) = monitor.update(battery(0.10))
+    assert (critical.kind, critical.action, critical.is_latched) == (
+        "battery_critical",
+        "stop",
+        True,
+    )
+    # Hysteresis: above the threshold by less than the margin, still low.
+    assert monitor.update(battery(0.29)) == []
+    assert kinds(monitor.update(battery(0.31))) == [("battery_low", "cleared")]
+    air = FailsafeMonitor(SETTINGS, PERIOD_S)
+    air.update(healthy(now_s))
+    (low,) = air.update(battery(0.2, is_airborne=True))
+    assert (low.action, low.is_latched) == ("land", False)  # a plan request to decision
+    (critical,) = air.update(battery(0.05, is_airborne=True))
+    assert (critical.action, critical.is_latched) == ("land", True)  # land now
+
+
+def test_implausible_state() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    stamp_s = now_s - OFFSET_S
+    fast = msgspec.structs.replace(vehicle(stamp_s, x_m=now_s), velocity_m_s=(70.0, 0.0, 0.0))
+    (event,) = monitor.update(healthy(now_s, state=fast))
+    assert event.kind == "state_invalid" and "speed 70.0 m/s" in event.detail
+    jumped = FailsafeMonitor(SETTINGS, PERIOD_S)
+    jumped.update(healthy(now_s))
+    (event,) = jumped.update(
+        healthy(now_s + PERIOD_S, state=vehicle(stamp_s + PERIOD_S, x_m=now_s + 5.0))
+    )
+    assert event.kind == "state_invalid" and "jumped 5.0 m" in event.detail
+
+
+def driving(now_s: float, remaining_m: float, speed_m_s: float = 1.0) -> FailsafeInputs:
+    return healthy(
+        now_s,
+        is_executing=True,
+        remaining_m=remaining_m,
+        tracking_error_m=0.1,
+        commanded_speed_m_s=speed_m_s,
+    )
+
+
+def test_no_progress_while_commanding_motion_raises_exactly_at_its_timeout() -> None:
+    monitor = started()
+    start_s = OFFSET_S + 2.0
+    timeout_s = SETTINGS.no_progress_timeout_s
+    assert monitor.update(driving(start_s, 50.0)) == []
+    # Creeping by less than no_progress_distance_m is no progress.
+    assert monitor.update(driving(start_s + 1.0, 49.95)) == []
+    assert monitor.update(driving(start_s + timeout_s - 1e-6, 49.92)) == []
+    (event,) = monitor.update(driving(start_s + timeout_s, 49.92))
+    assert (event.kind, event.action, event.is_latched) == ("no_progress", "stop", True)
+    assert "commanding 1.00 m/s without progress for 3.0 s" in event.detail
+
+
+def test_standing_still_or_progressing_is_not_stuck() -> None:
+    monitor = started()
+    start_s = OFFSET_S + 2.0
+    for cycle in range(400):
+        now_s = start_s + cycle * PERIOD_S
+        remaining = 50.0 - 0.02 * cycle if cycle < 200 else 46.0
+        speed = 1.0 if cycle < 200 else 0.1  # then commanding (almost) nothing
+        assert monitor.update(driving(now_s, remaining, speed)) == []
+
+
+def test_tracking_error_over_its_hard_bound() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    bound = SETTINGS.ground_tracking_error_m
+    assert monitor.update(replace(driving(now_s, 50.0), tracking_error_m=bound)) == []
+    (event,) = monitor.update(replace(driving(now_s, 49.0), tracking_error_m=bound + 0.01))
+    assert (event.kind, event.action, event.is_latched) == ("tracking_error", "stop", True)
+    air = started()
+    air_bound = SETTINGS.air_tracking_error_m
+    flying = replace(driving(now_s, 50.0), is_airborne=True)
+    assert air.update(replace(flying, tracking_error_m=air_bound)) == []
+    (event,) = air.update(replace(flying, tracking_error_m=air_bound + 0.01))
+    assert event.action == "hold"
+
+
+def test_loop_overrun_is_latched_at_more_than_its_periods() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    limit_s = SETTINGS.loop_overrun_periods * PERIOD_S
+    assert monitor.update(healthy(now_s, loop_gap_s=limit_s)) == []
+    (event,) = monitor.update(healthy(now_s + 3.0, loop_gap_s=3.0))
+    assert (event.kind, event.action, event.is_latched) == ("loop_overrun", "hold", True)
+    assert monitor.update(healthy(now_s + 3.02)) == []
+    assert monitor.kinds == ["loop_overrun"] and monitor.causes() == ()
+
+
+def test_reported_failsafes_are_momentary_and_latched() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    (event,) = monitor.report("internal_error", "RuntimeError: boom", now_s, is_airborne=True)
+    assert (event.kind, event.action, event.is_latched) == ("internal_error", "hold", True)
+    assert monitor.causes() == ("internal_error (RuntimeError: boom)",)
+    monitor.update(healthy(now_s + PERIOD_S))
+    assert monitor.causes() == () and monitor.is_latched
+
+
+def test_rc_loss_follows_the_gates_verdict() -> None:
+    monitor = started()
+    now_s = OFFSET_S + 2.0
+    (event,) = monitor.update(healthy(now_s, rc_problem="RC stale (timeout 0.5 s)"))
+    assert (event.kind, event.action, event.is_latched) == ("rc_loss", "hold", True)
+    assert monitor.update(healthy(now_s + PERIOD_S)) == []
+    assert kinds(monitor.acknowledge(now_s + 0.1, is_takeover=False)) == [("rc_loss", "cleared")]
+
+
+def test_unknown_failsafe_settings_are_errors() -> None:
+    with pytest.raises(msgspec.ValidationError, match="no_such_timeout_s"):
+        msgspec.convert({"no_such_timeout_s": 1.0}, FailsafeSettings)
+    with pytest.raises(msgspec.ValidationError, match="gcs_action"):
+        msgspec.convert({"gcs_action": "land"}, FailsafeSettings)
