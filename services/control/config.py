@@ -149,6 +149,9 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     """A state faster than this (m/s), or one that jumped further than this speed allows
     since the previous one, is implausible."""
     state_air: HoldingAir = "hold"
+    clock_drift_allowance: Annotated[float, msgspec.Meta(ge=0.0, le=0.1)] = 0.01
+    """How much (s per s) a sender's clock may fall behind control's before its messages
+    age (``landlib.freshness``): the state's and the VCU bridge's."""
     gcs_timeout_s: PositiveSeconds = 5.0
     """Ground-station link loss: no ``gcs/heartbeat`` for this long (s), once heard."""
     gcs_action: Literal["continue", "return"] = "continue"
@@ -177,8 +180,9 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     ground_tracking_error_m: PositiveMetres = 3.0
     air_tracking_error_m: PositiveMetres = 8.0
     """Hard bounds (m) of the tracking error (above the re-plan bounds of ``execution``)."""
-    loop_overrun_periods: Annotated[float, msgspec.Meta(gt=1.0, le=10000.0)] = 5.0
-    """A gap in control's own loop longer than this many periods is a loop overrun."""
+    loop_overrun_periods: Annotated[float, msgspec.Meta(gt=1.0, le=10000.0)] = 15.0
+    """A gap in control's own loop longer than this many periods is a loop overrun (15 at
+    50 Hz: 0.3 s; a loaded 2-core machine stalls the Python loop for 0.17 s now and then)."""
 
 
 class ControlConfig(ServiceConfig, frozen=True, kw_only=True):

@@ -10,12 +10,13 @@ picked when it is raised from where the vehicle is (ground or air). Rules:
   request once every cause is gone, or a manual takeover (the pilot takes responsibility;
   kinds whose cause persists then stay raised, unlatched, until it goes). The others
   (``continue``, ``return``, battery low's ``land`` plan request) clear with their cause.
-- Feeds are judged by their sender's clock (``landlib.freshness``): the vehicle state, the
-  VCU bridge's and the FCS bridge's state are stale when their newest stamp is as old as the
-  timeout (age >= timeout), so a backlog delivered after a freeze does not count as fresh.
-  The VCU's and the state's absence since control's start counts as stale; the flight
-  controller is watched once heard connected, the ground station's heartbeat (by receive
-  time: a link's silence) once heard.
+- The feeds that move the vehicle are judged by their sender's clock (``landlib.freshness``):
+  the vehicle state and the VCU bridge's state are stale when their newest stamp is as old
+  as the timeout (age >= timeout), so a backlog delivered after a freeze does not count as
+  fresh; their absence since control's start counts as stale too. The flight controller
+  (the FCS bridge's state, once heard connected) and the ground station's heartbeat (once
+  heard) are links: judged by their silence (receive time) and, for the flight controller,
+  the bridge's own ``is_connected``.
 - ``loop_overrun``, ``transition_aborted`` and ``internal_error`` are momentary causes:
   raised and latched at once, their cause gone by the next cycle.
 
@@ -26,7 +27,7 @@ events and on ``causes`` (the gate's reasons to refuse or leave autonomy).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from landlib.freshness import StampAge
 from schemas.vehicle import (
@@ -98,9 +99,8 @@ class _Battery:
 
 @dataclass
 class _Feeds:
-    state: StampAge = field(default_factory=StampAge)
-    ground: StampAge = field(default_factory=StampAge)
-    flight: StampAge = field(default_factory=StampAge)
+    state: StampAge
+    ground: StampAge
 
 
 class FailsafeMonitor:
@@ -112,7 +112,9 @@ class FailsafeMonitor:
         self.period_s = period_s
         self.raised: dict[FailsafeKind, Raised] = {}
         self._started_s: float | None = None
-        self._feeds = _Feeds()
+        self._feeds = _Feeds(
+            StampAge(settings.clock_drift_allowance), StampAge(settings.clock_drift_allowance)
+        )
         self._is_flight_controller_heard = False
         self._is_gcs_heard = False
         self._previous_state: VehicleState | None = None
@@ -283,9 +285,11 @@ class FailsafeMonitor:
         if not self._is_flight_controller_heard or flight is None:
             return None
         timeout = self.settings.flight_controller_timeout_s
-        age = self._feed_age_s(
-            self._feeds.flight, flight.stamp_s, inputs.flight_received_s, inputs.now_s
-        )
+        # By receive time: the bridge judges the autopilot's heartbeat by its own clock
+        # (is_connected), and it may run on another clock than control (real time beside a
+        # sped-up simulation); a backlog after a freeze of control is a loop overrun anyway.
+        received_s = inputs.flight_received_s
+        age = 0.0 if received_s is None else inputs.now_s - received_s
         if age >= timeout:
             return f"flight controller state {age:.2f} s old (timeout {timeout} s)"
         if not flight.is_connected:
@@ -380,7 +384,8 @@ class FailsafeMonitor:
         progress = self._progress
         remaining = inputs.remaining_m
         if (
-            not inputs.is_executing
+            self._loop_overrun(inputs) is not None  # no time to progress in: control stalled
+            or not inputs.is_executing
             or remaining is None
             or inputs.commanded_speed_m_s <= settings.moving_speed_m_s
         ):

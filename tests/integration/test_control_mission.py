@@ -213,15 +213,27 @@ def fly_mission(
             "--set",
             "gate.is_rc_required=false",
             # Timeouts count simulation time, scheduling hiccups real time: at SPEED_UP x a
-            # 0.1 s stall of a loaded machine would look like 0.3 s. Scale the two short
+            # 0.1 s stall of a loaded machine would look like 0.3 s. Scale the short
             # staleness timeouts so that they mean real time; the state's gets 0.5 s (the
             # vehicle's 0.3 s): on two loaded cores the simulator, both bridges, control,
             # decision, trajectory and the router do stall a truth stream for 0.3 s, and
-            # this test judges tracking and the mission, not the staleness failsafe.
+            # this test judges tracking and the mission, not the failsafes
+            # (tests/integration/test_control_failsafes.py does, in real time).
             "--set",
-            f"gate.state_timeout_s={0.5 * SPEED_UP}",
+            f"failsafes.state_timeout_s={0.5 * SPEED_UP}",
             "--set",
             f"gate.rc_timeout_s={0.5 * SPEED_UP}",
+            "--set",
+            f"failsafes.vcu_timeout_s={0.5 * SPEED_UP}",
+            "--set",
+            f"failsafes.vcu_fault_timeout_s={0.5 * SPEED_UP}",
+            "--set",
+            f"failsafes.flight_controller_timeout_s={1.5 * SPEED_UP}",
+            "--set",
+            f"failsafes.no_progress_timeout_s={3.0 * SPEED_UP}",
+            # A loop stall of 0.5 s of real time (the 50 Hz loop's period is 1/150 s).
+            "--set",
+            f"failsafes.loop_overrun_periods={25 * SPEED_UP}",
         ),
         *(
             start_simulated_service(module, endpoint, tmp_path, *arguments)

@@ -13,7 +13,8 @@ from schemas.vehicle import FailsafeEvent, FlightState, GroundState, VehicleStat
 from services.control.config import FailsafeSettings
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 
-SETTINGS = FailsafeSettings()
+SETTINGS = FailsafeSettings(clock_drift_allowance=0.0)
+"""Exact ages: no allowance for a sender's clock falling behind."""
 PERIOD_S = 0.02
 OFFSET_S = 64.0
 """The senders' clocks run 64 s behind control's: only their rates must agree (a power of
@@ -96,13 +97,25 @@ def kinds(events: list[FailsafeEvent]) -> list[tuple[str, str]]:
 
 
 def test_stamp_age_is_judged_by_the_senders_clock() -> None:
-    age = StampAge()
+    age = StampAge(drift_allowance=0.0)
     age.observe(stamp_s=5.0, received_s=105.02)  # quickest delivery: offset 100.02 s
     assert age.age_s(5.0, 105.02) == pytest.approx(0.0)
     # A backlog after a freeze: received now, stamped long ago.
     age.observe(stamp_s=6.0, received_s=109.0)
     assert age.age_s(6.0, 109.0) == pytest.approx(2.98)
     assert age.age_s(5.0, 105.52) == pytest.approx(0.5)  # silence ages too
+
+
+def test_stamp_age_forgives_a_sender_that_fell_behind_for_good_but_not_a_backlog() -> None:
+    age = StampAge(drift_allowance=0.01)
+    age.observe(stamp_s=0.0, received_s=100.0)
+    # A 3 s backlog: 3 s old but for the 1 % allowance.
+    age.observe(stamp_s=1.0, received_s=104.0)
+    assert age.age_s(1.0, 104.0) == pytest.approx(3.0 - 0.04)
+    # The sender lost 0.5 s for good (its clock stepped back): fresh again after 50 s.
+    for second in range(5, 60):
+        age.observe(stamp_s=second - 0.5, received_s=100.0 + second)
+    assert age.age_s(58.5, 159.0) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_a_healthy_cycle_raises_nothing() -> None:
@@ -117,7 +130,6 @@ def test_a_healthy_cycle_raises_nothing() -> None:
     [
         ("state_invalid", "state", 0.25),
         ("vcu_timeout", "ground", SETTINGS.vcu_timeout_s),
-        ("flight_controller_loss", "flight", SETTINGS.flight_controller_timeout_s),
     ],
 )
 def test_a_feed_stale_by_its_senders_clock_raises_exactly_at_its_timeout(
@@ -215,6 +227,20 @@ def test_vcu_failsafes_continue_in_the_air() -> None:
     assert event.kind == "vcu_timeout" and event.action == "continue" and not event.is_latched
     assert monitor.causes() == ()
     assert kinds(monitor.update(healthy(now_s + PERIOD_S))) == [("vcu_timeout", "cleared")]
+
+
+def test_flight_controller_silent_for_its_timeout() -> None:
+    monitor = started()
+    heard_s = OFFSET_S + 1.0
+    last = healthy(heard_s)
+    timeout_s = SETTINGS.flight_controller_timeout_s
+
+    def at(now_s: float) -> FailsafeInputs:
+        return replace(healthy(now_s), flight=last.flight, flight_received_s=heard_s)
+
+    assert monitor.update(at(heard_s + timeout_s - 1e-6)) == []
+    (event,) = monitor.update(at(heard_s + timeout_s))
+    assert event.kind == "flight_controller_loss" and "old (timeout 1.5 s)" in event.detail
 
 
 def test_flight_controller_loss_when_the_bridge_reports_it_disconnected() -> None:
@@ -347,8 +373,9 @@ def test_loop_overrun_is_latched_at_more_than_its_periods() -> None:
     monitor = started()
     now_s = OFFSET_S + 2.0
     limit_s = SETTINGS.loop_overrun_periods * PERIOD_S
-    assert monitor.update(healthy(now_s, loop_gap_s=limit_s)) == []
-    (event,) = monitor.update(healthy(now_s + 3.0, loop_gap_s=3.0))
+    assert monitor.update(replace(driving(now_s, 50.0), loop_gap_s=limit_s)) == []
+    # Frozen while driving: no progress in those 3 s is the freeze's, not a wall's.
+    (event,) = monitor.update(replace(driving(now_s + 3.0, 50.0), loop_gap_s=3.0))
     assert (event.kind, event.action, event.is_latched) == ("loop_overrun", "hold", True)
     assert monitor.update(healthy(now_s + 3.02)) == []
     assert monitor.kinds == ["loop_overrun"] and monitor.causes() == ()
