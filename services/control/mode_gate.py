@@ -130,14 +130,20 @@ class ModeGate:
         return self._rc_problem(inputs, now_s)
 
     def _autonomy_problem(self, inputs: GateInputs, now_s: float) -> str | None:
-        """Why autonomy cannot continue now (failsafes, stale inputs), or None."""
-        if inputs.failsafe_causes:
-            return "failsafe " + "; ".join(inputs.failsafe_causes)
+        """Why autonomy cannot continue now (the trajectory, failsafes, the RC: every problem
+        there is), or None."""
+        problems = []
         if inputs.trajectory_end_s is None:
-            return "no trajectory"
-        if now_s - inputs.trajectory_end_s >= self.settings.trajectory_timeout_s:
-            return f"trajectory expired (timeout {self.settings.trajectory_timeout_s} s)"
-        return self._rc_problem(inputs, now_s)
+            problems.append("no trajectory")
+        elif now_s - inputs.trajectory_end_s >= self.settings.trajectory_timeout_s:
+            problems.append(f"trajectory expired (timeout {self.settings.trajectory_timeout_s} s)")
+        problems.extend(f"failsafe {cause}" for cause in inputs.failsafe_causes)
+        rc_problem = self._rc_problem(inputs, now_s)
+        if rc_problem is not None and not any(
+            c.startswith("rc_loss") for c in inputs.failsafe_causes
+        ):
+            problems.append(rc_problem)
+        return "; ".join(problems) if problems else None
 
     def _reengage_problem(self, inputs: GateInputs, now_s: float) -> str | None:
         """Why an autonomous request must be refused now, or None."""

@@ -147,7 +147,8 @@ def test_a_strangers_trajectory_is_ignored_while_no_mission_is_active(
 
     def refused() -> bool:
         requests.put(OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="x"))
-        return modes[-1].reason == "autonomous refused: no trajectory"
+        # (the vehicle's state and VCU are not there either: their failsafes follow)
+        return modes[-1].reason.startswith("autonomous refused: no trajectory; failsafe ")
 
     wait_until(refused, 10.0, f"autonomy refused (last: {modes[-1].reason})")
     assert {status.mode for status in modes} == {"hold"}

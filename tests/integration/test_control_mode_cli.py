@@ -31,7 +31,8 @@ def test_mode_requests_are_granted_or_refused_with_the_reason(
     try:
         refused = landair("mode", "autonomous", "--endpoint", router_endpoint, "--timeout", "20")
         assert refused.returncode == 1, refused.stdout + refused.stderr
-        assert "refused" in refused.stdout and "state" in refused.stdout
+        # No simulator, no bridges: no state, no VCU (and no RC, which the default requires).
+        assert "refused" in refused.stdout and "no trajectory; failsafe rc_loss" in refused.stdout
         granted = landair("mode", "hold", "--endpoint", router_endpoint, "--timeout", "20")
         assert granted.returncode == 0, granted.stdout + granted.stderr
         assert "hold requested by cli" in granted.stdout

@@ -42,14 +42,14 @@ def ask(client: Bus, request: PlanRequest) -> PlanResult:
     return client.request(topics.DECISION_PLAN, request, timeout_s=20.0)  # type: ignore[no-any-return]
 
 
-def test_query_and_cli_give_the_same_plan(client: Bus, capsys: pytest.CaptureFixture[str]
-                                          ) -> None:
+def test_query_and_cli_give_the_same_plan(client: Bus, capsys: pytest.CaptureFixture[str]) -> None:
     request = PlanRequest(start_m=(20.0, 60.0, 0.0), goal_m=(185.0, 40.0, 0.0))
     from_query = ask(client, request)
     parser = argparse.ArgumentParser()
     plan_command.register(parser.add_subparsers(dest="command"))
-    arguments = parser.parse_args(["plan", "--world", str(RIVER), "--start", "20,60,0",
-                                   "--goal", "185,40,0", "--json"])
+    arguments = parser.parse_args(
+        ["plan", "--world", str(RIVER), "--start", "20,60,0", "--goal", "185,40,0", "--json"]
+    )
     assert arguments.handler(arguments) == 0
     from_cli = msgspec.json.decode(capsys.readouterr().out, type=PlanResult)
     assert from_query.segments == from_cli.segments
@@ -65,23 +65,50 @@ def test_inline_world_is_planned_instead_of_the_map(client: Bus) -> None:
     assert result.segments[-1].points_m[-1] == (180.5, 100.5, 0.0)
 
 
-@pytest.mark.parametrize(("request_fields", "code"), [
-    ({"start_m": (-5.0, 10.0, 0.0), "goal_m": (20.0, 10.0, 0.0)}, "outside_map"),
-    ({"start_m": (40.0, 30.0, 0.0), "goal_m": (20.0, 10.0, 0.0)}, "in_obstacle"),
-    ({"start_m": (20.0, 10.0, 0.0), "goal_m": (180.0, 110.0, 5.0)}, "in_no_fly"),
-    ({"start_m": (100.0, 10.0, 0.0), "goal_m": (20.0, 10.0, 0.0)}, "not_drivable"),
-    ({"start_m": (20.0, 10.0, 0.0), "goal_m": (20.0, 30.0, 0.0),
-      "parameters": {"search.max_altitude_m": "high"}}, "bad_parameters"),
-    ({"start_m": (20.0, 10.0, 0.0), "goal_m": (20.0, 30.0, 0.0),
-      "world": {"name": "bad", "size_m": [10, 10, 10], "resolution_m": 3.0}}, "invalid_world"),
-    ({"start_m": (2.0, 2.0, 0.0), "goal_m": (15.0, 15.0, 0.0),
-      "world": {"name": "courtyard", "size_m": [20, 20, 5], "resolution_m": 1.0,
-                "obstacles": [{"type": "box", "min_m": [10, 10, 0], "max_m": [20, 11, 5]},
-                              {"type": "box", "min_m": [10, 10, 0], "max_m": [11, 20, 5]}]}},
-     "unreachable"),
-])
-def test_each_bad_input_gets_its_error_code(client: Bus, request_fields: dict[str, object],
-                                            code: str) -> None:
+@pytest.mark.parametrize(
+    ("request_fields", "code"),
+    [
+        ({"start_m": (-5.0, 10.0, 0.0), "goal_m": (20.0, 10.0, 0.0)}, "outside_map"),
+        ({"start_m": (40.0, 30.0, 0.0), "goal_m": (20.0, 10.0, 0.0)}, "in_obstacle"),
+        ({"start_m": (20.0, 10.0, 0.0), "goal_m": (180.0, 110.0, 5.0)}, "in_no_fly"),
+        ({"start_m": (100.0, 10.0, 0.0), "goal_m": (20.0, 10.0, 0.0)}, "not_drivable"),
+        (
+            {
+                "start_m": (20.0, 10.0, 0.0),
+                "goal_m": (20.0, 30.0, 0.0),
+                "parameters": {"search.max_altitude_m": "high"},
+            },
+            "bad_parameters",
+        ),
+        (
+            {
+                "start_m": (20.0, 10.0, 0.0),
+                "goal_m": (20.0, 30.0, 0.0),
+                "world": {"name": "bad", "size_m": [10, 10, 10], "resolution_m": 3.0},
+            },
+            "invalid_world",
+        ),
+        (
+            {
+                "start_m": (2.0, 2.0, 0.0),
+                "goal_m": (15.0, 15.0, 0.0),
+                "world": {
+                    "name": "courtyard",
+                    "size_m": [20, 20, 5],
+                    "resolution_m": 1.0,
+                    "obstacles": [
+                        {"type": "box", "min_m": [10, 10, 0], "max_m": [20, 11, 5]},
+                        {"type": "box", "min_m": [10, 10, 0], "max_m": [11, 20, 5]},
+                    ],
+                },
+            },
+            "unreachable",
+        ),
+    ],
+)
+def test_each_bad_input_gets_its_error_code(
+    client: Bus, request_fields: dict[str, object], code: str
+) -> None:
     with pytest.raises(QueryFailed) as caught:
         ask(client, PlanRequest(**request_fields))  # type: ignore[arg-type]
     assert caught.value.code == code
@@ -89,8 +116,9 @@ def test_each_bad_input_gets_its_error_code(client: Bus, request_fields: dict[st
 
 
 def test_malformed_request_is_refused(client: Bus) -> None:
-    replies = client.session.get(topics.DECISION_PLAN.key("car1"),
-                                 payload=b'{"start_m": [1, 2]}', timeout=10.0)
+    replies = client.session.get(
+        topics.DECISION_PLAN.key("car1"), payload=b'{"start_m": [1, 2]}', timeout=10.0
+    )
     reply = next(iter(replies))
     assert reply.err is not None
     body = msgspec.json.decode(reply.err.payload.to_bytes())

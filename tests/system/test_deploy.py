@@ -172,8 +172,10 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
     os.kill(before["router"], signal.SIGKILL)
     killed = time.monotonic()
     wait_until(
-        lambda: restarted_alive(endpoint, run_dir, "router", before["router"])
-        and status(endpoint).returncode == 0,
+        lambda: (
+            restarted_alive(endpoint, run_dir, "router", before["router"])
+            and status(endpoint).returncode == 0
+        ),
         RESTART_BOUND_S,
         "router restarted and every service alive",
     )

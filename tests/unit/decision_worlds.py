@@ -181,8 +181,9 @@ def plan_batch(cases_file: str) -> int:
             output = io.StringIO()
             with contextlib.redirect_stdout(output):
                 code = main(["plan", "--world", str(world_file), *case["arguments"], "--json"])
-            print(json.dumps({"index": index, "exit": code, "output": output.getvalue()}),
-                  flush=True)
+            print(
+                json.dumps({"index": index, "exit": code, "output": output.getvalue()}), flush=True
+            )
     return 0
 
 

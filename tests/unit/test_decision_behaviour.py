@@ -12,15 +12,23 @@ from tests.vehicle_support import VEHICLE
 
 # A 6 m wall across the map at x = 20: every trip across it flies.
 GRID = grid_from_ascii("\n".join(["." * 20 + "#" + "." * 39] * 11), 12, 6)
-CONFIG = with_overrides(DecisionConfig(), {
-    "search.takeoff_threshold": 20, "search.direct_flight_distance_m": 5.0,
-    "behaviour.max_rounds": 3,
-})
+CONFIG = with_overrides(
+    DecisionConfig(),
+    {
+        "search.takeoff_threshold": 20,
+        "search.direct_flight_distance_m": 5.0,
+        "behaviour.max_rounds": 3,
+    },
+)
 TRIP = PlanRequest(start_m=(3.5, 5.5, 0.0), goal_m=(56.5, 5.5, 0.0), request_id="trip")
-NONE = TrajectoryResult(verdict="none", trajectory=None, round=0, planning_time_s=0.1,
-                        candidates=[CandidateSummary(planner="ompl", verdict="collision",
-                                                     reason="hits the wall")],
-                        failed_segment=1)
+NONE = TrajectoryResult(
+    verdict="none",
+    trajectory=None,
+    round=0,
+    planning_time_s=0.1,
+    candidates=[CandidateSummary(planner="ompl", verdict="collision", reason="hits the wall")],
+    failed_segment=1,
+)
 
 
 class Recorder:
@@ -29,8 +37,9 @@ class Recorder:
     def __init__(self) -> None:
         self.calls: list[tuple[DecisionConfig, list[Vector3]]] = []
 
-    def __call__(self, request: PlanRequest, config: DecisionConfig,
-                 forbidden: list[Vector3]) -> PlanResult:
+    def __call__(
+        self, request: PlanRequest, config: DecisionConfig, forbidden: list[Vector3]
+    ) -> PlanResult:
         self.calls.append((config, forbidden))
         return HybridPlanner(with_forbidden(GRID, forbidden), config, VEHICLE).plan(request)
 
@@ -65,7 +74,8 @@ def test_none_verdicts_cycle_remedies_then_fail_clearly() -> None:
     # "Another take-off point" really is another one: the failed one is forbidden.
     assert first.indices.takeoff_points_m == [(19.5, 5.5, 0.0)]
     assert second.indices.takeoff_points_m and (19.5, 5.5, 0.0) not in (
-        second.indices.takeoff_points_m)
+        second.indices.takeoff_points_m
+    )
     assert (19.5, 5.5, 1.0) in recorder.calls[2][1]
     third = behaviour.on_verdict(NONE)
     assert third.indices is not None and third.indices.round == 3
@@ -80,8 +90,9 @@ def test_none_verdicts_cycle_remedies_then_fail_clearly() -> None:
 def test_feasible_verdict_accepts() -> None:
     behaviour = Behaviour(Recorder(), CONFIG)
     behaviour.begin(TRIP)
-    ok = TrajectoryResult(verdict="ok", trajectory=None, candidates=[], round=0,
-                          planning_time_s=0.1)
+    ok = TrajectoryResult(
+        verdict="ok", trajectory=None, candidates=[], round=0, planning_time_s=0.1
+    )
     assert behaviour.on_verdict(ok).kind == "accepted"
 
 
@@ -95,8 +106,9 @@ def test_manual_takeover_terminates_the_task() -> None:
 
 
 def test_planning_error_fails_the_task_with_its_code() -> None:
-    def refuse(request: PlanRequest, config: DecisionConfig,
-               forbidden: list[Vector3]) -> PlanResult:
+    def refuse(
+        request: PlanRequest, config: DecisionConfig, forbidden: list[Vector3]
+    ) -> PlanResult:
         raise PlanError("unreachable", "no path")
 
     outcome = Behaviour(refuse, CONFIG).begin(TRIP)

@@ -27,16 +27,32 @@ def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
     return code, capsys.readouterr().out
 
 
-def test_cli_and_api_give_the_same_plan(capsys: pytest.CaptureFixture[str],
-                                        tmp_path: Path) -> None:
+def test_cli_and_api_give_the_same_plan(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     picture = tmp_path / "plan.png"
-    code, out = run(["plan", "--world", str(RIVER), "--start", "20,60,0", "--goal",
-                     "185,40,0", "--set", "search.takeoff_threshold=300", "--json",
-                     "--png", str(picture)], capsys)
+    code, out = run(
+        [
+            "plan",
+            "--world",
+            str(RIVER),
+            "--start",
+            "20,60,0",
+            "--goal",
+            "185,40,0",
+            "--set",
+            "search.takeoff_threshold=300",
+            "--json",
+            "--png",
+            str(picture),
+        ],
+        capsys,
+    )
     assert code == 0
     from_cli = msgspec.json.decode(out, type=PlanResult)
-    request = PlanRequest(start_m=(20.0, 60.0, 0.0), goal_m=(185.0, 40.0, 0.0),
-                          parameters={"search.takeoff_threshold": 300})
+    request = PlanRequest(
+        start_m=(20.0, 60.0, 0.0),
+        goal_m=(185.0, 40.0, 0.0),
+        parameters={"search.takeoff_threshold": 300},
+    )
     from_api = plan(decode_world(RIVER.read_bytes()), request, None, VEHICLE)
     assert from_cli.segments == from_api.segments
     assert from_cli.energy_j == from_api.energy_j
@@ -44,17 +60,20 @@ def test_cli_and_api_give_the_same_plan(capsys: pytest.CaptureFixture[str],
 
 
 def test_cli_error_is_the_query_error(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out = run(["plan", "--world", str(RIVER), "--start", "100,60,0", "--goal",
-                     "185,40,0"], capsys)
+    code, out = run(
+        ["plan", "--world", str(RIVER), "--start", "100,60,0", "--goal", "185,40,0"], capsys
+    )
     assert code == 1
     assert json.loads(out)["error"] == "not_drivable"
-    code, out = run(["plan", "--world", "/nonexistent.json", "--start", "1,1,0", "--goal",
-                     "2,2,0"], capsys)
+    code, out = run(
+        ["plan", "--world", "/nonexistent.json", "--start", "1,1,0", "--goal", "2,2,0"], capsys
+    )
     assert code == 1 and json.loads(out)["error"] == "invalid_world"
 
 
-def test_cli_plans_for_the_vehicle_file_it_is_given(capsys: pytest.CaptureFixture[str],
-                                                    tmp_path: Path) -> None:
+def test_cli_plans_for_the_vehicle_file_it_is_given(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     trip = ["plan", "--world", str(RIVER), "--start", "20,60,0", "--goal", "60,60,0", "--json"]
     code, out = run(trip, capsys)
     assert code == 0
@@ -66,7 +85,8 @@ def test_cli_plans_for_the_vehicle_file_it_is_given(capsys: pytest.CaptureFixtur
     code, out = run([*trip, "--vehicle", str(slower)], capsys)
     assert code == 0
     assert msgspec.json.decode(out, type=PlanResult).segments[0].speed_limit_m_s == (
-        pytest.approx(0.6 * 5.0))
+        pytest.approx(0.6 * 5.0)
+    )
     broken = tmp_path / "broken.toml"
     broken.write_text(text.replace("max_speed_m_s = 15.0", "max_speed_m_s = -1.0"))
     code, out = run([*trip, "--vehicle", str(broken)], capsys)

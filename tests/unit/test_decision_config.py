@@ -20,8 +20,9 @@ def test_every_setting_is_documented_with_a_unit() -> None:
 
 
 def test_overrides_apply_and_validate() -> None:
-    config = with_overrides(DecisionConfig(), {"search.escape_progress_m": 4,
-                                               "motion.cruise_fraction": 0.5})
+    config = with_overrides(
+        DecisionConfig(), {"search.escape_progress_m": 4, "motion.cruise_fraction": 0.5}
+    )
     assert config.search.escape_progress_m == 4.0
     assert config.motion.cruise_fraction == 0.5
     with pytest.raises(ConfigError):
@@ -30,8 +31,9 @@ def test_overrides_apply_and_validate() -> None:
         with_overrides(config, {"vehicle": 1})
 
 
-@pytest.mark.parametrize("name", ["vehicle.radius_m", "energy.fly_power_w",
-                                  "search.max_mode_switches"])
+@pytest.mark.parametrize(
+    "name", ["vehicle.radius_m", "energy.fly_power_w", "search.max_mode_switches"]
+)
 def test_the_vehicle_is_not_configured_here(name: str) -> None:
     """Size and energy come from the vehicle description (design §11), not decision's config."""
     with pytest.raises(ConfigError, match="unknown parameter"):

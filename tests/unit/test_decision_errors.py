@@ -29,33 +29,36 @@ WORLD = World(
 DOCUMENT = msgspec.to_builtins(WORLD)
 
 
-def code_of(start: tuple[float, float, float], goal: tuple[float, float, float],
-            **extra: object) -> PlanError:
+def code_of(
+    start: tuple[float, float, float], goal: tuple[float, float, float], **extra: object
+) -> PlanError:
     request = PlanRequest(start_m=start, goal_m=goal, world=DOCUMENT, **extra)  # type: ignore[arg-type]
     with pytest.raises(PlanError) as caught:
         plan(None, request, DecisionConfig(), VEHICLE)
     return caught.value
 
 
-@pytest.mark.parametrize(("start", "goal", "code", "words"), [
-    ((-1.0, 2.0, 0.0), (5.0, 2.0, 0.0), "outside_map", "start"),
-    ((5.0, 2.0, 0.0), (5.0, 2.0, 12.0), "outside_map", "goal"),
-    ((11.0, 6.0, 0.0), (5.0, 2.0, 0.0), "in_obstacle", "start"),
-    ((5.0, 2.0, 0.0), (2.0, 18.0, 3.0), "in_no_fly", "goal"),
-    ((22.0, 2.0, 0.0), (5.0, 2.0, 0.0), "not_drivable", "start"),
-    ((5.0, 2.0, 0.0), (34.0, 14.0, 0.0), "unreachable", "goal"),
-])
-def test_each_bad_endpoint_has_its_code(start: tuple[float, float, float],
-                                        goal: tuple[float, float, float], code: str,
-                                        words: str) -> None:
+@pytest.mark.parametrize(
+    ("start", "goal", "code", "words"),
+    [
+        ((-1.0, 2.0, 0.0), (5.0, 2.0, 0.0), "outside_map", "start"),
+        ((5.0, 2.0, 0.0), (5.0, 2.0, 12.0), "outside_map", "goal"),
+        ((11.0, 6.0, 0.0), (5.0, 2.0, 0.0), "in_obstacle", "start"),
+        ((5.0, 2.0, 0.0), (2.0, 18.0, 3.0), "in_no_fly", "goal"),
+        ((22.0, 2.0, 0.0), (5.0, 2.0, 0.0), "not_drivable", "start"),
+        ((5.0, 2.0, 0.0), (34.0, 14.0, 0.0), "unreachable", "goal"),
+    ],
+)
+def test_each_bad_endpoint_has_its_code(
+    start: tuple[float, float, float], goal: tuple[float, float, float], code: str, words: str
+) -> None:
     error = code_of(start, goal)
     assert error.code == code
     assert words in error.detail
 
 
 def test_bad_parameters() -> None:
-    error = code_of((5.0, 2.0, 0.0), (8.0, 2.0, 0.0),
-                    parameters={"search.takeoff_threshold": -3})
+    error = code_of((5.0, 2.0, 0.0), (8.0, 2.0, 0.0), parameters={"search.takeoff_threshold": -3})
     assert error.code == "bad_parameters" and "takeoff_threshold" in error.detail
     error = code_of((5.0, 2.0, 0.0), (8.0, 2.0, 0.0), parameters={"search.nonsense": 1})
     assert error.code == "bad_parameters" and "nonsense" in error.detail

@@ -42,8 +42,13 @@ def verdict(indices: MotionIndices, feasible: bool) -> TrajectoryResult:
     return TrajectoryResult(
         verdict="ok" if feasible else "none",
         trajectory=trajectory if feasible else None,
-        candidates=[CandidateSummary(planner="dubins", verdict="feasible" if feasible else
-                                     "collision", reason="" if feasible else "collision at t=3")],
+        candidates=[
+            CandidateSummary(
+                planner="dubins",
+                verdict="feasible" if feasible else "collision",
+                reason="" if feasible else "collision at t=3",
+            )
+        ],
         round=indices.round,
         planning_time_s=0.01,
     )
@@ -88,8 +93,9 @@ def runner_for(
 
 
 def progress(plan_id: str, to_go_m: float) -> Progress:
-    return Progress(plan_id=plan_id, segment_index=0, distance_to_go_m=to_go_m, eta_s=1.0,
-                    stamp_s=0.0)
+    return Progress(
+        plan_id=plan_id, segment_index=0, distance_to_go_m=to_go_m, eta_s=1.0, stamp_s=0.0
+    )
 
 
 def test_two_legs_run_one_after_the_other() -> None:

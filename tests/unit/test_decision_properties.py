@@ -25,14 +25,20 @@ from services.decision.costs import CellCosts, cell_costs, cruise_speeds
 from services.decision.planner import GridPlanner, HybridPlanner, PlanError, grid_for
 from tests.vehicle_support import VEHICLE
 
-CONFIG = with_overrides(DecisionConfig(), {
-    "search.takeoff_threshold": 15,
-    "search.direct_flight_distance_m": 6.0,
-    "search.landing_progress_m": 4.0,
-    "search.max_altitude_m": 7.0,
-})
+CONFIG = with_overrides(
+    DecisionConfig(),
+    {
+        "search.takeoff_threshold": 15,
+        "search.direct_flight_distance_m": 6.0,
+        "search.landing_progress_m": 4.0,
+        "search.max_altitude_m": 7.0,
+    },
+)
 PLANNERS: list[type[GridPlanner]] = [
-    HybridPlanner, GroundOnlyPlanner, FlightOnlyPlanner, EnergyOptimalPlanner,
+    HybridPlanner,
+    GroundOnlyPlanner,
+    FlightOnlyPlanner,
+    EnergyOptimalPlanner,
 ]
 
 
@@ -85,8 +91,12 @@ def check_path(grid: Grid, result: PlanResult) -> None:
 
 def edge_cost_j(grid: Grid, result: PlanResult, costs: CellCosts) -> float:
     """The plan's cost under the joint search's edge costs (its kernel's move costs)."""
-    cells = np.concatenate([np.array([grid.cell_of(point) for point in segment.points_m])
-                            for segment in result.segments])
+    cells = np.concatenate(
+        [
+            np.array([grid.cell_of(point) for point in segment.points_m])
+            for segment in result.segments
+        ]
+    )
     total = 0.0
     for first, second in zip(cells, cells[1:], strict=False):
         step = float(np.linalg.norm(second - first))
@@ -105,14 +115,16 @@ def edge_cost_j(grid: Grid, result: PlanResult, costs: CellCosts) -> float:
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(world=worlds(), data=st.data())
-def test_every_path_is_valid_and_the_optimum_is_never_beaten(world: World,
-                                                             data: st.DataObject) -> None:
+def test_every_path_is_valid_and_the_optimum_is_never_beaten(
+    world: World, data: st.DataObject
+) -> None:
     grid = grid_for(world, CONFIG, VEHICLE)
     ground = np.argwhere(grid.drivable)
     if len(ground) < 2:
         return
-    first, second = data.draw(st.lists(st.integers(0, len(ground) - 1), min_size=2,
-                                       max_size=2, unique=True))
+    first, second = data.draw(
+        st.lists(st.integers(0, len(ground) - 1), min_size=2, max_size=2, unique=True)
+    )
     start = grid.node_position_m((int(ground[first][0]), int(ground[first][1]), 0))
     goal = grid.node_position_m((int(ground[second][0]), int(ground[second][1]), 0))
     trip = PlanRequest(start_m=start, goal_m=goal)

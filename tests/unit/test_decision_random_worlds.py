@@ -43,8 +43,13 @@ def volumes(draw: st.DrawFn, size: tuple[float, float, float], flat: bool) -> Bo
     return Box(min_m=(x0, y0, z0), max_m=(x1, y1, z1))
 
 
-def enclosure(centre: tuple[float, float], half_m: float, height_m: float,
-              roofed: bool, size: tuple[float, float, float]) -> list[Box]:
+def enclosure(
+    centre: tuple[float, float],
+    half_m: float,
+    height_m: float,
+    roofed: bool,
+    size: tuple[float, float, float],
+) -> list[Box]:
     """Four 1 m walls around ``centre``, optionally with a 1 m roof on top, cut to the map."""
     x, y = centre
     low_x, high_x, low_y, high_y = x - half_m, x + half_m, y - half_m, y + half_m
@@ -55,38 +60,53 @@ def enclosure(centre: tuple[float, float], half_m: float, height_m: float,
         Box(min_m=(high_x, low_y - 1, 0.0), max_m=(high_x + 1, high_y + 1, height_m)),
     ]
     if roofed:
-        walls.append(Box(min_m=(low_x - 1, low_y - 1, height_m - 1.0),
-                         max_m=(high_x + 1, high_y + 1, height_m)))
+        walls.append(
+            Box(
+                min_m=(low_x - 1, low_y - 1, height_m - 1.0),
+                max_m=(high_x + 1, high_y + 1, height_m),
+            )
+        )
 
     def cut(corner: tuple[float, float, float]) -> tuple[float, float, float]:
-        return tuple(min(max(value, 0.0), limit)  # type: ignore[return-value]
-                     for value, limit in zip(corner, size, strict=True))
+        return tuple(
+            min(max(value, 0.0), limit)  # type: ignore[return-value]
+            for value, limit in zip(corner, size, strict=True)
+        )
 
     return [Box(min_m=cut(wall.min_m), max_m=cut(wall.max_m)) for wall in walls]
 
 
 @st.composite
 def cases(draw: st.DrawFn) -> dict[str, Any]:
-    size = (float(draw(st.integers(8, 48))), float(draw(st.integers(8, 48))),
-            float(draw(st.integers(4, 16))))
+    size = (
+        float(draw(st.integers(8, 48))),
+        float(draw(st.integers(8, 48))),
+        float(draw(st.integers(4, 16))),
+    )
     resolution = draw(st.sampled_from([1.0, 1.0, 1.0, 2.0]))
     size = tuple(max(2 * resolution, resolution * round(value / resolution)) for value in size)
 
     def point() -> tuple[float, float, float]:
         """Mostly on the ground inside the map; sometimes in the air or outside."""
         if draw(st.integers(0, 9)) == 0:
-            return (draw(st.floats(-1.0, size[0] + 1.0)), draw(st.floats(-1.0, size[1] + 1.0)),
-                    draw(st.floats(-1.0, size[2] + 1.0)))
+            return (
+                draw(st.floats(-1.0, size[0] + 1.0)),
+                draw(st.floats(-1.0, size[1] + 1.0)),
+                draw(st.floats(-1.0, size[2] + 1.0)),
+            )
         height = draw(st.sampled_from([0.0] * 4 + [draw(st.floats(0.0, size[2] - 1.0))]))
-        return (draw(st.floats(0.0, size[0] - 0.01)), draw(st.floats(0.0, size[1] - 0.01)),
-                height)
+        return (draw(st.floats(0.0, size[0] - 0.01)), draw(st.floats(0.0, size[1] - 0.01)), height)
 
     start, goal = point(), point()
     obstacles = draw(st.lists(volumes(size, False), max_size=4))
     if draw(st.booleans()):
-        obstacles += enclosure((start[0], start[1]), draw(st.floats(2.5, 8.0)),
-                               draw(st.floats(min(3.5, size[2]), size[2])), draw(st.booleans()),
-                               size)
+        obstacles += enclosure(
+            (start[0], start[1]),
+            draw(st.floats(2.5, 8.0)),
+            draw(st.floats(min(3.5, size[2]), size[2])),
+            draw(st.booleans()),
+            size,
+        )
     world = World(
         name="random",
         size_m=size,  # type: ignore[arg-type]
@@ -102,20 +122,30 @@ def cases(draw: st.DrawFn) -> dict[str, Any]:
         f"search.direct_flight_distance_m={draw(st.floats(0.0, 20.0))}",
         f"search.improvement_time_s={draw(st.sampled_from([0.0, 0.02]))}",
     ]
-    arguments = [f"--start={start[0]},{start[1]},{start[2]}",
-                 f"--goal={goal[0]},{goal[1]},{goal[2]}"]
+    arguments = [
+        f"--start={start[0]},{start[1]},{start[2]}",
+        f"--goal={goal[0]},{goal[1]},{goal[2]}",
+    ]
     for setting in settings_:
         arguments += ["--set", setting]
-    return {"world": msgspec.to_builtins(world), "arguments": arguments,
-            "max_takeoffs": max_takeoffs}
+    return {
+        "world": msgspec.to_builtins(world),
+        "arguments": arguments,
+        "max_takeoffs": max_takeoffs,
+    }
 
 
 def draw_cases(count: int) -> list[dict[str, Any]]:
     """``count`` cases drawn by hypothesis (generation only: the check runs on the batch)."""
     drawn: list[dict[str, Any]] = []
 
-    @settings(max_examples=count, deadline=None, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=count,
+        deadline=None,
+        database=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
     @given(case=cases())
     def collect(case: dict[str, Any]) -> None:
         drawn.append(case)
@@ -148,18 +178,26 @@ def test_random_worlds_plan_or_fail_cleanly_and_never_crash(tmp_path: Path) -> N
     drawn = draw_cases(EXAMPLES)
     assert len(drawn) == EXAMPLES
     cases_file = tmp_path / "cases.jsonl"
-    cases_file.write_text("\n".join(json.dumps({"world": case["world"],
-                                                "arguments": case["arguments"]})
-                                    for case in drawn))
+    cases_file.write_text(
+        "\n".join(
+            json.dumps({"world": case["world"], "arguments": case["arguments"]}) for case in drawn
+        )
+    )
     finished = subprocess.run(
         [sys.executable, "-m", "tests.unit.decision_worlds", str(cases_file)],
-        cwd=ROOT, capture_output=True, text=True, timeout=600, check=False,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
     )
     reports = [json.loads(line) for line in finished.stdout.splitlines() if line.strip()]
     if finished.returncode != 0:
         culprit = drawn[len(reports)] if len(reports) < len(drawn) else None
-        raise AssertionError(f"the batch died with {finished.returncode} at case "
-                             f"{len(reports)}: {json.dumps(culprit)}\n{finished.stderr[-2000:]}")
+        raise AssertionError(
+            f"the batch died with {finished.returncode} at case "
+            f"{len(reports)}: {json.dumps(culprit)}\n{finished.stderr[-2000:]}"
+        )
     assert len(reports) == len(drawn)
     outcomes = {"plan": 0, "error": 0}
     codes: dict[str, int] = {}
@@ -179,6 +217,8 @@ def test_random_worlds_plan_or_fail_cleanly_and_never_crash(tmp_path: Path) -> N
                 raise AssertionError(f"{failure}: {context}") from None
             outcomes["plan"] += 1
     # Both kinds of outcome occur, so the cases exercise the planner and its refusals.
-    assert outcomes["plan"] > EXAMPLES // 5 and outcomes["error"] > EXAMPLES // 10, (outcomes,
-                                                                                  codes)
+    assert outcomes["plan"] > EXAMPLES // 5 and outcomes["error"] > EXAMPLES // 10, (
+        outcomes,
+        codes,
+    )
     assert codes.get("unreachable", 0) > 0, codes

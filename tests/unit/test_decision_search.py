@@ -24,11 +24,14 @@ WALL_ACROSS = "\n".join(["." * 20 + "#" + "." * 39] * 11)
 WALL_WITH_GAP = "\n".join(["." * 60] + ["." * 20 + "#" + "." * 39] * 10)
 
 # The patent's search alone (no anytime improvement), as claim 1 describes it.
-CONFIG = with_overrides(DecisionConfig(), {
-    "search.direct_flight_distance_m": 5.0,
-    "search.takeoff_threshold": 20,
-    "search.improvement_time_s": 0.0,
-})
+CONFIG = with_overrides(
+    DecisionConfig(),
+    {
+        "search.direct_flight_distance_m": 5.0,
+        "search.takeoff_threshold": 20,
+        "search.improvement_time_s": 0.0,
+    },
+)
 
 
 def request(start: tuple[float, float, float], goal: tuple[float, float, float]) -> PlanRequest:
@@ -106,7 +109,8 @@ def test_start_in_the_air_near_the_goal_flies_directly() -> None:
     assert result.landing_points_m == [(30.5, 5.5, 0.0)]
     # Plain 3D A* is optimal in length: the same as the flight-only baseline.
     baseline = FlightOnlyPlanner(grid, config, VEHICLE).plan(
-        request((15.5, 5.5, 8.0), (30.5, 5.5, 0.0)))
+        request((15.5, 5.5, 8.0), (30.5, 5.5, 0.0))
+    )
     assert result.length_m.fly_m == pytest.approx(baseline.length_m.fly_m)
 
 
@@ -173,8 +177,11 @@ def test_first_query_compiles_nothing() -> None:
     from services.decision import search
 
     grid = grid_from_ascii(WALL_ACROSS, layers=12, wall_layers=6)
-    planners = [HybridPlanner(grid, CONFIG, VEHICLE), FlightOnlyPlanner(grid, CONFIG, VEHICLE),
-                EnergyOptimalPlanner(grid, CONFIG, VEHICLE)]
+    planners = [
+        HybridPlanner(grid, CONFIG, VEHICLE),
+        FlightOnlyPlanner(grid, CONFIG, VEHICLE),
+        EnergyOptimalPlanner(grid, CONFIG, VEHICLE),
+    ]
     kernels = (search.ground_search, search.air_search, search.joint_search, search.trace)
     compiled = [len(kernel.signatures) for kernel in kernels]
     for planner in planners:
@@ -205,9 +212,14 @@ def test_climb_bias_lifts_the_flight_above_the_minimum_in_the_climb_stage(
     climb_bias_m: float, cruise_m: float
 ) -> None:
     grid = grid_from_ascii(OPEN_WATER, layers=20, wall_layers=6)
-    config = with_overrides(CONFIG, {"search.climb_bias_m": climb_bias_m,
-                                     "search.escape_progress_m": 2.0,
-                                     "search.landing_progress_m": 12.0})
+    config = with_overrides(
+        CONFIG,
+        {
+            "search.climb_bias_m": climb_bias_m,
+            "search.escape_progress_m": 2.0,
+            "search.landing_progress_m": 12.0,
+        },
+    )
     result = HybridPlanner(grid, config, VEHICLE).plan(request((3.5, 5.5, 0.0), (56.5, 5.5, 0.0)))
     (flight,) = [segment for segment in result.segments if segment.mode == "fly"]
     assert max(point[2] for point in flight.points_m) == cruise_m
@@ -224,5 +236,16 @@ def test_search_space_refuses_node_indices_outside_the_grid() -> None:
         with pytest.raises(ValueError, match="outside the grid"):
             space.ground(node, inside, search.GROUND_PATENT, 10, 1.0, flags, np.inf, 100, np.inf)
         with pytest.raises(ValueError, match="outside the grid"):
-            space.air(inside, node, search.AIR_PLAIN, 3, 11, 0.0, 0.0, 0.0,
-                      np.ones(space.component_count + 1, np.uint8), 100, np.inf)
+            space.air(
+                inside,
+                node,
+                search.AIR_PLAIN,
+                3,
+                11,
+                0.0,
+                0.0,
+                0.0,
+                np.ones(space.component_count + 1, np.uint8),
+                100,
+                np.inf,
+            )

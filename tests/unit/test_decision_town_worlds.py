@@ -26,8 +26,9 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIG = DecisionConfig()
 
 
-def plan_on(world: World, trip: tuple[tuple[float, float, float], ...],
-            config: DecisionConfig = CONFIG) -> PlanResult:
+def plan_on(
+    world: World, trip: tuple[tuple[float, float, float], ...], config: DecisionConfig = CONFIG
+) -> PlanResult:
     planner = HybridPlanner(grid_for(world, config, VEHICLE), config, VEHICLE)
     return planner.plan(PlanRequest(start_m=trip[0], goal_m=trip[1]))
 
@@ -63,9 +64,24 @@ def test_enclosed_start_is_unreachable_and_the_cli_says_so(tmp_path: Path) -> No
     world_file.write_bytes(msgspec.json.encode(drawn.ENCLOSED))
     start, goal = drawn.ENCLOSED_TRIP
     finished = subprocess.run(
-        [sys.executable, "-m", "landair.cli", "plan", "--world", str(world_file),
-         "--start", ",".join(map(str, start)), "--goal", ",".join(map(str, goal)), "--json"],
-        cwd=ROOT, capture_output=True, text=True, timeout=120, check=False,
+        [
+            sys.executable,
+            "-m",
+            "landair.cli",
+            "plan",
+            "--world",
+            str(world_file),
+            "--start",
+            ",".join(map(str, start)),
+            "--goal",
+            ",".join(map(str, goal)),
+            "--json",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert finished.returncode == 1, finished.stderr  # not 139: no segmentation fault
     assert json.loads(finished.stdout)["error"] == "unreachable"
@@ -105,7 +121,8 @@ def test_car_park_roof_is_left_before_taking_off() -> None:
     x, y, _ = result.takeoff_points_m[0]
     inflation = VEHICLE.inflation_radius_m
     under_roof = 20.0 - inflation <= x <= 60.0 + inflation and (
-        40.0 - inflation <= y <= 80.0 + inflation)
+        40.0 - inflation <= y <= 80.0 + inflation
+    )
     assert not under_roof, (x, y)
     assert 90.0 < x < 100.0  # at the river, where the ground ends
     assert result.segments[0].mode == "drive"

@@ -42,8 +42,8 @@ def test_one_kilometre_north_is_one_kilometre_on_the_ellipsoid() -> None:
 def test_one_kilometre_east_is_one_kilometre_on_the_ellipsoid() -> None:
     latitude, longitude, _ = enu_to_geodetic((1000.0, 0.0, 0.0), ORIGIN)
     _, prime_vertical_m = radii_of_curvature_m(ORIGIN[0])
-    east_m = math.radians(longitude - ORIGIN[1]) * prime_vertical_m * math.cos(
-        math.radians(ORIGIN[0])
+    east_m = (
+        math.radians(longitude - ORIGIN[1]) * prime_vertical_m * math.cos(math.radians(ORIGIN[0]))
     )
     assert east_m == pytest.approx(1000.0, abs=0.002)
     distance_m, _ = pymap3d.vincenty.vdist(ORIGIN[0], ORIGIN[1], latitude, longitude)

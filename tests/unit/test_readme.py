@@ -27,8 +27,12 @@ def test_every_declared_key_is_registered_and_every_consumed_topic_has_a_produce
     produced = {t for i in interfaces.INTERFACES.values() for t in i.publishes}
     served = {q for i in interfaces.INTERFACES.values() for q in i.serves}
     for name, interface in interfaces.INTERFACES.items():
-        for entry in (*interface.publishes, *interface.subscribes, *interface.serves,
-                      *interface.queries):
+        for entry in (
+            *interface.publishes,
+            *interface.subscribes,
+            *interface.serves,
+            *interface.queries,
+        ):
             assert entry in registered, f"{name} declares an unregistered key"
         for topic in interface.subscribes:
             assert topic in produced, f"{name} subscribes {topic.key_template}: nobody sends it"

@@ -145,4 +145,3 @@ def test_pty_device_overflows_while_its_peer_sleeps_and_a_reopen_starts_fresh(
         assert device.counters["write_errors"] == 0
     finally:
         os.close(peer)
-

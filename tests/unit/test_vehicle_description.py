@@ -84,11 +84,13 @@ def test_drive_estimate_matches_the_integrated_profile() -> None:
     cruise_s = (length - 0.5 * cruise * (accelerate_s + decelerate_s)) / cruise
     assert estimate.duration_s == pytest.approx(accelerate_s + cruise_s + decelerate_s)
     time = np.linspace(0.0, estimate.duration_s, 200_001)
-    speed = np.minimum.reduce([
-        ground.max_acceleration_m_s2 * time,
-        np.full_like(time, cruise),
-        ground.max_deceleration_m_s2 * (estimate.duration_s - time),
-    ])
+    speed = np.minimum.reduce(
+        [
+            ground.max_acceleration_m_s2 * time,
+            np.full_like(time, cruise),
+            ground.max_deceleration_m_s2 * (estimate.duration_s - time),
+        ]
+    )
     acceleration = np.gradient(speed, time)
     power = energy.ground_power_w(VEHICLE, speed, acceleration)
     integrated = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(time)))
