@@ -23,6 +23,7 @@ import zenoh
 
 from runtime.config import DEFAULT_EVENT_QUEUE_CAPACITY, BusConfig
 from runtime.event_queue import EventQueue
+from runtime.link_watch import LinkWatch
 from runtime.logging import EventLogger
 from schemas.base import Message
 from schemas.interfaces import HARNESS_SUBSCRIBES, ServiceInterface
@@ -123,7 +124,9 @@ class Bus:
 
     ``counters`` holds what was dropped (``decode_errors``, ``handler_errors``) and the event
     queue's counts, for the status heartbeat; ``faults()`` the bus's alarms. It owns the
-    event queue's thread (``event_queue_capacity`` events) and ends it in ``close``.
+    event queue's thread (``event_queue_capacity`` events) and ends it in ``close``. With the
+    session's ``lease_s`` (s; a client's), events wait for the link after a freeze of the
+    process or while no router is connected (``runtime.link_watch``).
     """
 
     def __init__(
@@ -134,6 +137,7 @@ class Bus:
         allow_simulation_topics: bool = False,
         interface: ServiceInterface | None = None,
         event_queue_capacity: int = DEFAULT_EVENT_QUEUE_CAPACITY,
+        lease_s: float | None = None,
     ) -> None:
         self.session = session
         self.vehicle_id = vehicle_id
@@ -147,7 +151,15 @@ class Bus:
         self._counter_lock = threading.Lock()
         self._declared: list[Any] = []
         self._closed = False
-        self.event_queue = EventQueue(event_queue_capacity, log, self.count, self.record_highest)
+        # A client's events wait for its link after a freeze or while the router is away.
+        self._link_watch = LinkWatch(session, lease_s) if lease_s is not None else None
+        self.event_queue = EventQueue(
+            event_queue_capacity,
+            log,
+            self.count,
+            self.record_highest,
+            self._link_watch.wait_until_usable if self._link_watch is not None else None,
+        )
 
     @classmethod
     def open(
@@ -166,6 +178,7 @@ class Bus:
             allow_simulation_topics,
             interface,
             bus.event_queue_capacity,
+            bus.lease_s if bus.mode == "client" else None,
         )
 
     def __enter__(self) -> Bus:
@@ -338,6 +351,8 @@ class Bus:
             return
         self._closed = True
         self.event_queue.close(EVENT_FLUSH_TIMEOUT_S)
+        if self._link_watch is not None:
+            self._link_watch.close()
         for entity in reversed(self._declared):
             try:
                 entity.undeclare()

@@ -16,8 +16,14 @@ queue has drained empty.
 Counters (through the bus's ``count``/``record_highest``): ``events_queued``,
 ``events_published``, ``event_publish_errors`` (zenoh refused the put; logged),
 ``event_queue_depth_max`` (the highest depth, counting the event being sent),
-``event_queue_full`` (submissions that found the queue full and waited), and
-``events_unpublished`` (still waiting when the bus closed after its flush time).
+``event_queue_full`` (submissions that found the queue full and waited),
+``events_unpublished`` (still waiting when the bus closed after its flush time) and
+``events_sent_unsure`` (sent although ``link_ready`` gave up waiting for the link: it may be
+lost).
+
+``link_ready`` (``runtime.link_watch.LinkWatch.wait_until_usable``) runs before each put and
+holds the event while the session's link is known to be down (after a freeze, or without a
+router), for a bounded time.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ class EventQueue:
         log: EventLogger,
         count: Callable[[str, int], None],
         record_highest: Callable[[str, int], None],
+        link_ready: Callable[[], str] | None = None,
     ) -> None:
         if capacity < 1:
             raise ValueError(f"event queue capacity must be at least 1, got {capacity}")
@@ -49,6 +56,7 @@ class EventQueue:
         self._log = log
         self._count = count
         self._record_highest = record_highest
+        self._link_ready = link_ready
         self._waiting: deque[tuple[str, Send, bytes]] = deque()
         self._sending = 0
         self._condition = threading.Condition()
@@ -60,6 +68,7 @@ class EventQueue:
             "event_publish_errors",
             "event_queue_full",
             "events_unpublished",
+            "events_sent_unsure",
         ):
             count(name, 0)
         record_highest("event_queue_depth_max", 0)
@@ -155,6 +164,11 @@ class EventQueue:
                     return
                 key, send, payload = self._waiting.popleft()
                 self._sending = 1
+            if self._link_ready is not None:
+                verdict = self._link_ready()
+                if verdict != "usable":
+                    self._count("events_sent_unsure", 1)
+                    self._log.warning("event sent on a doubtful link", key=key, link=verdict)
             try:
                 send(payload)
             except Exception:

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import Future
+from pathlib import Path
 
 import msgspec
 import pytest
@@ -27,7 +30,7 @@ from schemas import topics
 from schemas.interfaces import INTERFACES
 from schemas.planning import PathLength, PlanRequest, PlanResult, TaskCommand
 from schemas.status import ServiceStatus
-from tests.conftest import wait_until
+from tests.conftest import start_process, stop_process, wait_until
 from tests.vehicle_support import VEHICLE
 
 
@@ -396,3 +399,34 @@ def test_a_full_event_queue_makes_the_caller_wait_and_is_a_fault_in_the_status(
             assert statuses[-1].faults == []
         finally:
             stalled.close()
+
+
+def test_events_after_a_freeze_longer_than_the_lease_are_not_lost(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    # A publisher frozen for longer than its lease is expired by the router; the first puts
+    # after the resume used to go down the dead link (exactly one lost, every time).
+    received: list[int] = []
+    config = BusConfig(connect=(router_endpoint,))
+    with Bus.open(config, "car1", EventLogger("test-receiver")) as receiver:
+        receiver.subscribe(
+            topics.DECISION_TASK, lambda command: received.append(int(command.reason.split()[1]))
+        )
+        publisher = start_process(
+            "tests.integration.event_publisher",
+            router_endpoint,
+            "1.0",
+            log_path=tmp_path / "publisher.log",
+        )
+        try:
+            wait_until(lambda: len(received) >= 10, 20.0, "the first events")
+            os.kill(publisher.pid, signal.SIGSTOP)
+            time.sleep(2.5)  # the fault itself: frozen for 2.5 leases
+            frozen_at = received[-1]
+            os.kill(publisher.pid, signal.SIGCONT)
+            wait_until(lambda: received[-1] >= frozen_at + 20, 20.0, "events after the resume")
+        finally:
+            stop_process(publisher)
+    first, last = received[0], received[-1]
+    assert sorted(set(range(first, last + 1)) - set(received)) == []
+    assert received == sorted(received)
