@@ -285,6 +285,8 @@ def test_a_frozen_control_stays_stopped_until_an_explicit_request(
         )
         print(f"loop_overrun reported {time.monotonic() - resumed_s:.3f} s after SIGCONT")
         assert seen.modes[-1].mode == "hold" and seen.modes[-1].is_failsafe_latched
+        # The event too: published right after the resume, it waits for the re-established link.
+        wait_until(lambda: seen.raised("loop_overrun"), 5.0, "the loop_overrun event")
         first_hold = seen.first_hold_after(stopped_s)
         print(f"control resumed: first command a hold {first_hold.stamp_s - resumed_s:.3f} s later")
         # Nothing control sent after the freeze moved: its first command was the hold.

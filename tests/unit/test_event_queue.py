@@ -80,6 +80,7 @@ def test_events_are_published_in_order_while_the_caller_never_waits(
         "event_publish_errors": 0,
         "event_queue_full": 0,
         "events_unpublished": 0,
+        "events_sent_unsure": 0,
         "event_queue_depth_max": 20,
     }
     assert queue.close(1.0) == 0 and queue.join(1.0)
@@ -178,3 +179,26 @@ def test_an_event_published_from_the_publishing_thread_never_deadlocks(
 def test_capacity_must_be_positive(counters: Counters) -> None:
     with pytest.raises(ValueError, match="capacity must be at least 1, got 0"):
         make_queue(counters, capacity=0)
+
+
+def test_events_wait_for_the_link_and_one_sent_on_a_doubtful_link_is_counted(
+    counters: Counters, sink: GatedSink
+) -> None:
+    link_up = threading.Event()
+    verdicts = iter(["usable", "no_router"])
+
+    def link_ready() -> str:
+        assert link_up.wait(30.0), "the test never brought the link up"
+        return next(verdicts)
+
+    log = EventLogger(f"test-event-queue-{next(_logger_numbers)}")
+    queue = EventQueue(4, log, counters.count, counters.record_highest, link_ready)
+    queue.submit("a/b", sink.send, b"first")
+    queue.submit("a/b", sink.send, b"second")
+    # Held while the link is down: nothing sent, the caller did not wait.
+    assert queue.depth == 2 and sink.sent == []
+    link_up.set()
+    wait_until(lambda: len(sink.sent) == 2, 5.0, "both events")
+    assert sink.sent == [b"first", b"second"]
+    assert counters.values["events_sent_unsure"] == 1
+    assert queue.close(1.0) == 0 and queue.join(1.0)
