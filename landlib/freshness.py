@@ -13,8 +13,8 @@ sender whose clock falls behind for good (a simulator that lost time on a slow m
 clock step) is judged fresh again after a while instead of stale for ever, while a backlog
 of a few seconds still shows its full age (a 3 s freeze: 3 s less 0.03 s at 1 %). A sender
 whose clock runs slower than that ages steadily and ends up stale, which fails safe. The
-command authority of the bridges judges control's commands by the same rule (without the
-allowance).
+bridges' command authority judges control's commands with it too (without the allowance, and
+observing only the commands it takes).
 """
 
 from __future__ import annotations

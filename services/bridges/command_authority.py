@@ -18,10 +18,11 @@ Rules, in this order:
 4. Stale: the command arrived more than ``max_age_s`` later than its stamp says, judged by
    the sender's clock, so the two clocks need not agree: the bridge keeps the least
    ``receive - stamp`` over the owner's commands (the clock offset plus the quickest
-   delivery) and a command's age is its own ``receive - stamp`` minus that. Queued commands
-   of a sender that was frozen arrive with old stamps and are dropped. This assumes both
-   clocks run at the same rate (both monotonic, or both the simulation clock); a sender
-   whose clock runs slower than the bridge's ends up stale, which stops the vehicle.
+   delivery; ``landlib.freshness.StampAge``) and a command's age is its own
+   ``receive - stamp`` minus that. Queued commands of a sender that was frozen arrive with
+   old stamps and are dropped. This assumes both clocks run at the same rate (both
+   monotonic, or both the simulation clock); a sender whose clock runs slower than the
+   bridge's ends up stale, which stops the vehicle.
 5. Holds win: a move (not a stop) from the owner taken less than ``hold_priority_s`` after
    the owner's last stop is dropped as overridden, so a stop is executed for at least that
    long (one command frame for the VCU) even when a move follows it at once. The move still
@@ -41,6 +42,7 @@ from typing import Literal
 
 import msgspec
 
+from landlib.freshness import StampAge
 from runtime.logging import EventLogger
 from schemas.base import NonNegative, Positive
 
@@ -83,7 +85,7 @@ class CommandAuthority:
         self.owner: str | None = None
         self._last_sequence = 0
         self._last_taken_s = -math.inf
-        self._least_delay_s = math.inf
+        self._age = StampAge(drift_allowance=0.0)
         self._last_stop_s = -math.inf
         self._last_drop_s: dict[Outcome, float] = dict.fromkeys(DROPS, -math.inf)
         self._counters = {f"commands_{outcome}": 0 for outcome in DROPS} | {"owner_changes": 0}
@@ -111,7 +113,7 @@ class CommandAuthority:
                 )
             self.owner = sender
             self._last_sequence = 0
-            self._least_delay_s = math.inf
+            self._age = StampAge(drift_allowance=0.0)
             self._last_stop_s = -math.inf
             self._counters["owner_changes"] += 1
             is_new_owner = True
@@ -121,13 +123,12 @@ class CommandAuthority:
                 f"sequence {sequence} from {sender!r} after {self._last_sequence}",
                 now_s,
             )
-        delay_s = now_s - stamp_s
-        age_s = delay_s - self._least_delay_s
+        age_s = self._age.age_s(stamp_s, now_s)
         if age_s > settings.max_age_s:
             return self._drop(
                 "stale", f"from {sender!r} {age_s:.3f} s late (sequence {sequence})", now_s
             )
-        self._least_delay_s = min(self._least_delay_s, delay_s)
+        self._age.observe(stamp_s, now_s)
         self._last_sequence = sequence
         self._last_taken_s = now_s
         if not is_stop and now_s - self._last_stop_s < settings.hold_priority_s:
