@@ -8,7 +8,8 @@ and exits non-zero. A second ``up`` starts only what is not already running. Onc
 alive it starts the supervisor (``runtime.supervisor``, pid and log file ``supervisor`` in the
 same folder) unless one runs already. ``deploy/down`` stops the supervisor first (so it
 restarts nothing), then sends SIGTERM, then SIGKILL after a grace period, services first and
-the router last.
+the router last. ``deploy/systemd PROFILE --out DIR`` writes the profile's systemd units
+instead (``runtime.systemd``), for the vehicle, where systemd supervises.
 """
 
 from __future__ import annotations
@@ -148,9 +149,10 @@ class Deployment:
         module = SUPERVISOR_MODULE if service == SUPERVISOR else self.stack.services[service].module
         return pid if pid is not None and _pid_alive(pid, module) else None
 
-    def _command(self, service: str) -> list[str]:
+    def command(self, service: str, python: str = sys.executable) -> list[str]:
+        """The command line that runs ``service`` of this profile with ``python``."""
         module = self.stack.services[service].module
-        command = [sys.executable, "-m", module]
+        command = [python, "-m", module]
         config_file = ROOT / self.profile.config_dir / f"{service}.toml"
         if config_file.exists():
             command += ["--config", str(config_file)]
@@ -199,7 +201,7 @@ class Deployment:
             if self.running_pid(service) is not None:
                 print(f"{service}: already running (pid {self.running_pid(service)})")
                 continue
-            started[service] = self.spawn(service, self._command(service))
+            started[service] = self.spawn(service, self.command(service))
         missing = self.wait_alive(self.profile.services, timeout_s, started)
         if not missing:
             print(f"profile {self.profile_name}: {len(self.profile.services)} services alive")
@@ -350,11 +352,18 @@ def deployment_from(arguments: argparse.Namespace) -> tuple[Stack, Deployment]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m runtime.deploy up|down PROFILE [--endpoint E] [--run-dir D]``."""
+    """``python -m runtime.deploy up|down|systemd PROFILE [--endpoint E] [--run-dir D]
+    [--out DIR] [--python P]``."""
     parser = argparse.ArgumentParser(prog="deploy", description=__doc__)
-    parser.add_argument("action", choices=["up", "down"])
+    parser.add_argument("action", choices=["up", "down", "systemd"])
     add_deployment_arguments(parser)
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for tokens")
+    parser.add_argument("--out", help="systemd: the folder to write the unit files into")
+    parser.add_argument(
+        "--python",
+        default=str(ROOT / ".venv" / "bin" / "python"),
+        help="systemd: the interpreter the units run (default the project's venv)",
+    )
     arguments = parser.parse_args(argv)
     try:
         _, deployment = deployment_from(arguments)
@@ -363,6 +372,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if arguments.action == "up":
         return deployment.up(arguments.timeout)
+    if arguments.action == "systemd":
+        # Imported here: up and down do not need it, and it imports this module.
+        from runtime.systemd import describe, write_units
+
+        if arguments.out is None:
+            print("deploy: systemd needs --out DIR", file=sys.stderr)
+            return 2
+        print(describe(write_units(deployment, Path(arguments.out), arguments.python)))
+        return 0
     return deployment.down()
 
 

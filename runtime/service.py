@@ -11,7 +11,9 @@ to ``context.bus`` and then runs its loop with ``context.rate_loop(hz, step)`` (
 when SIGINT/SIGTERM arrives; the harness then undeclares everything and closes the session, so
 the process really exits.
 The liveliness token is declared from the loop, so a service whose loop never starts (or
-died) is not reported alive.
+died) is not reported alive. Under systemd (``NOTIFY_SOCKET`` set, ``runtime.systemd``) the
+harness also sends READY=1 when the token is declared, WATCHDOG=1 with each status heartbeat
+(a frozen loop sends none, and systemd restarts the service) and STOPPING=1 on a stop.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from runtime.bus import Bus
 from runtime.clock import Clock, MonotonicClock, SimulationClock
 from runtime.config import ConfigError, ServiceConfig, load_config, load_vehicle
 from runtime.logging import EventLogger
+from runtime.notify import Notifier
 from schemas import topics
 from schemas.interfaces import INTERFACES
 from schemas.status import ServiceStatus
@@ -49,6 +52,7 @@ class ServiceContext(Generic[ConfigType]):
         clock: Clock,
         log: EventLogger,
         stop_event: threading.Event,
+        notifier: Notifier | None = None,
     ) -> None:
         self.name = name
         self.config = config
@@ -57,6 +61,8 @@ class ServiceContext(Generic[ConfigType]):
         self.clock = clock
         self.log = log
         self.stop_event = stop_event
+        self.notifier = notifier if notifier is not None else Notifier({})
+        """The service manager's socket (systemd), a no-op when not started by one."""
         self._state: State = "starting"
         self._detail = ""
         self._faults: list[str] = []
@@ -91,6 +97,7 @@ class ServiceContext(Generic[ConfigType]):
             with self._status_lock:
                 if self._state == "starting":
                     self._state = "ok"
+            self.notifier.notify("READY=1")
         now = time.monotonic()
         if now < self._next_heartbeat_s:
             return
@@ -110,21 +117,30 @@ class ServiceContext(Generic[ConfigType]):
                 declared=self.bus.declared_keys(),
             )
         self._status_publisher.put(status)
+        # The watchdog follows the heartbeat the supervisor watches: both stop together.
+        self.notifier.notify("WATCHDOG=1")
 
     def rate_loop(self, rate_hz: float, step: Callable[[], None]) -> None:
         """Call ``step()`` at ``rate_hz`` (on the service's clock) until a stop is requested.
 
         A step that overruns is not made up: the next one starts one period after it was due
-        or now, whichever is later, so a slow step never causes a burst.
+        or now, whichever is later, so a slow step never causes a burst. A loop slower than
+        ``status_rate_hz`` still heartbeats at that rate while it waits (the supervisor's and
+        systemd's watchdog timeouts are shorter than a slow loop's period could be); a step
+        that hangs stops the heartbeat.
         """
         period_s = 1.0 / rate_hz
+        heartbeat_period_s = 1.0 / self.config.status_rate_hz
         next_s = self.clock.now_s()
         while not self.stop_event.is_set():
             self.heartbeat()
             step()
             next_s = max(next_s + period_s, self.clock.now_s())
-            if not self.clock.wait_until(next_s, self.stop_event):
-                break
+            while (now_s := self.clock.now_s()) < next_s:
+                wake_s = min(next_s, now_s + heartbeat_period_s)
+                if not self.clock.wait_until(wake_s, self.stop_event):
+                    return
+                self.heartbeat()
 
     def spin(self) -> None:
         """Heartbeat until a stop is requested (for services driven by callbacks only)."""
@@ -178,6 +194,7 @@ def run_service(
     except ConnectionError as error:
         log.error("bus unavailable", detail=str(error))
         return 1
+    notifier = Notifier()
     with bus:
         clock: Clock
         if config.clock == "simulation":
@@ -189,7 +206,7 @@ def run_service(
             clock = simulation_clock
         else:
             clock = MonotonicClock()
-        context = ServiceContext(name, config, vehicle, bus, clock, log, stop_event)
+        context = ServiceContext(name, config, vehicle, bus, clock, log, stop_event, notifier)
         log.info("started", vehicle_id=config.vehicle_id, clock=config.clock)
         try:
             main(context)
@@ -198,6 +215,8 @@ def run_service(
             return 1
         finally:
             log.info("stopping")
+            notifier.notify("STOPPING=1")
+            notifier.close()
     log.info("stopped")
     return 0
 
