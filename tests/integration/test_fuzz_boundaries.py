@@ -1,0 +1,632 @@
+"""Fuzz every bus boundary of the running sim stack (issue 11, acceptance 2).
+
+One stack (``deploy/up sim`` on an ephemeral port) for the whole module. For every topic a
+built service subscribes to and every query it serves (``schemas.interfaces``), the test
+sends what a broken or hostile peer would: garbage and truncated bytes, wrong JSON types,
+missing and unknown fields, strings where numbers go, NaN, Infinity and 1e999, huge arrays,
+a flood; and valid messages that must not matter: stamps far in the past and the future, a
+replay of an old message, commands from a stranger, inline worlds over the cell budget.
+
+Expected: each undecodable message is dropped at the bus and counted exactly once per
+subscribing service (``decode_errors`` in its status heartbeat); each bad request is answered
+with a clean ``{"error": "bad_request", "detail": ...}`` naming the request type; nothing
+moves the car (control stays in hold and its ground commands are holds, the car stands still,
+the autopilot stays disarmed, decision's mission stays idle); no service dies, stalls or is
+restarted (fresh heartbeats, tokens up, same pids, a valid query answered afterwards).
+
+``LANDAIR_FUZZ_FLOOD`` (messages per topic, default 2000), ``LANDAIR_FUZZ_QUERY_FLOOD``
+(concurrent bad queries per query, default 200) and ``LANDAIR_FUZZ_HUGE`` (elements of a huge
+array, default 100000) scale it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import pytest
+import zenoh
+
+from runtime.bus import open_session
+from runtime.config import BusConfig
+from runtime.deploy import live_services, load_stack
+from schemas import topics
+from schemas.base import Message
+from schemas.interfaces import INTERFACES
+from schemas.planning import (
+    CommitQuery,
+    CommittedTrajectory,
+    Mission,
+    MissionReply,
+    MissionStatus,
+    PlanRequest,
+    Progress,
+    TaskCommand,
+    Trajectory,
+    TrajectorySample,
+)
+from schemas.status import ErrorReply, GcsHeartbeat, ServiceStatus
+from schemas.topics import Query, Topic
+from schemas.vehicle import (
+    FlightCommand,
+    FlightSetpoint,
+    FlightState,
+    GroundCommand,
+    GroundState,
+    ModeStatus,
+    OperatorModeCommand,
+    RcInput,
+    SimulatorReport,
+    VehicleState,
+)
+from services.bridges.command_authority import DROPS
+from tests.conftest import ROOT, free_tcp_port, wait_until
+from tests.unit.trajectory_support import drive_indices
+
+FLOOD = int(os.environ.get("LANDAIR_FUZZ_FLOOD", "2000"))
+QUERY_FLOOD = int(os.environ.get("LANDAIR_FUZZ_QUERY_FLOOD", "200"))
+HUGE = int(os.environ.get("LANDAIR_FUZZ_HUGE", "100000"))
+SERVICES = load_stack(ROOT / "deploy" / "stack.toml").profiles["sim"].services
+VEHICLE_ID = "car1"
+STRANGER = "fuzz-stranger"
+START_M = (20.0, 60.0, 0.0)
+"""The simulator's start (deploy/profiles/sim/sim.toml) on worlds/river.json."""
+STANDING_SPEED_M_S = 0.05
+HEARTBEAT_TIMEOUT_S = 5.0
+"""A fresh status from every service within this after a fuzz round (they send 1-2 Hz)."""
+COUNT_TIMEOUT_S = 20.0
+DROP_TIMEOUT_S = 5.0
+"""A bridge counts a dropped command at once; its next status (>= 2 Hz) reports it."""
+
+SUBSCRIBED: dict[str, Topic] = {
+    topic.key_template: topic
+    for name, interface in INTERFACES.items()
+    if interface.is_built
+    for topic in interface.subscribes
+}
+SERVED: dict[str, Query] = {
+    query.key_template: query
+    for interface in INTERFACES.values()
+    if interface.is_built
+    for query in interface.serves
+}
+
+
+def _short(key_template: str) -> str:
+    return key_template.removeprefix(topics.KEY_PREFIX + "/")
+
+
+def _trajectory() -> Trajectory:
+    samples = [
+        TrajectorySample(
+            t_s=float(i),
+            position_m=(20.0 + i, 60.0, 0.0),
+            velocity_m_s=(1.0, 0.0, 0.0),
+            yaw_rad=0.0,
+            mode="drive",
+        )
+        for i in range(5)
+    ]
+    return Trajectory(plan_id="fuzz", samples=samples, stamp_s=1.0)
+
+
+def valid_samples(now_s: float) -> dict[type[Message], Message]:
+    """A valid message of each type a built service subscribes to, stamped ``now_s``, from a
+    stranger where the type names its sender (commands)."""
+    state = VehicleState(
+        stamp_s=now_s,
+        position_m=START_M,
+        velocity_m_s=(0.0, 0.0, 0.0),
+        yaw_rad=0.0,
+        mode="drive",
+        is_airborne=False,
+        source="simulation_truth",
+    )
+    return {
+        VehicleState: state,
+        Progress: Progress(
+            plan_id="fuzz", segment_index=0, distance_to_go_m=10.0, eta_s=5.0, stamp_s=now_s
+        ),
+        TaskCommand: TaskCommand(action="terminate", reason="fuzz", stamp_s=now_s),
+        ModeStatus: ModeStatus(stamp_s=now_s, mode="hold", phase="hold", reason="fuzz"),
+        GroundState: GroundState(
+            stamp_s=now_s,
+            speed_m_s=0.0,
+            steering_angle_rad=0.0,
+            gear="drive",
+            is_drive_enabled=True,
+            motor_rpm=0.0,
+            motor_current_a=0.0,
+            motor_temperature_c=20.0,
+        ),
+        FlightState: FlightState(
+            stamp_s=now_s,
+            is_connected=True,
+            is_armed=False,
+            flight_mode="GUIDED",
+            landed_state="on_ground",
+            position_m=START_M,
+            velocity_m_s=(0.0, 0.0, 0.0),
+            roll_rad=0.0,
+            pitch_rad=0.0,
+            yaw_rad=0.0,
+            battery_voltage_v=50.0,
+            battery_fraction=1.0,
+            gps_fix_type=3,
+            satellites_visible=10,
+            is_ekf_position_ok=True,
+            is_ready_to_arm=True,
+        ),
+        RcInput: RcInput(
+            stamp_s=now_s, throttle=0.0, steering=0.0, mode_switch="auto", is_signal_ok=True
+        ),
+        CommittedTrajectory: CommittedTrajectory(
+            mission_id="fuzz", leg_index=0, trajectory=_trajectory(), stamp_s=now_s
+        ),
+        OperatorModeCommand: OperatorModeCommand(
+            stamp_s=now_s, requested_mode="hold", operator="fuzz"
+        ),
+        GcsHeartbeat: GcsHeartbeat(stamp_s=now_s, operator="fuzz"),
+        GroundCommand: GroundCommand(
+            stamp_s=now_s,
+            target_speed_m_s=5.0,
+            steering_angle_rad=0.0,
+            sender=STRANGER,
+            sequence=1,
+        ),
+        FlightCommand: FlightCommand(
+            stamp_s=now_s,
+            action="disarm",
+            command_id=1,
+            deadline_s=now_s + 5.0,
+            sender=STRANGER,
+            sequence=1,
+        ),
+        FlightSetpoint: FlightSetpoint(
+            stamp_s=now_s, position_m=(20.0, 60.0, 30.0), sender=STRANGER, sequence=1
+        ),
+    }
+
+
+def valid_requests() -> dict[str, Message]:
+    """A valid request per served query; none of them starts a mission."""
+    return {
+        topics.DECISION_PLAN.key_template: PlanRequest(start_m=START_M, goal_m=(60.0, 60.0, 0.0)),
+        # Off the map: refused cleanly, so the fuzz never starts a mission.
+        topics.DECISION_MISSION.key_template: Mission(
+            mission_id="fuzz", waypoints_m=[(1.0e6, 1.0e6, 0.0)]
+        ),
+        topics.DECISION_COMMITTED.key_template: CommitQuery(mission_id="fuzz", leg_index=0),
+        topics.TRAJECTORY_GENERATE.key_template: drive_indices(START_M, (40.0, 60.0, 0.0)),
+    }
+
+
+def _with(fields: dict[str, Any], name: str, value: Any) -> dict[str, Any]:
+    return {**fields, name: value}
+
+
+def invalid_payloads(sample: Message) -> list[tuple[str, bytes]]:
+    """Payloads a bus must refuse for ``sample``'s type: (what, bytes)."""
+    fields: dict[str, Any] = msgspec.to_builtins(sample)
+    encoded = msgspec.json.encode(sample)
+    huge = [0.0] * HUGE
+    cases: list[tuple[str, bytes]] = [
+        ("garbage bytes", bytes(range(256)) * 4),
+        ("truncated", encoded[: len(encoded) // 2]),
+        ("empty", b""),
+        ("a JSON array", b"[1, 2, 3]"),
+        ("a JSON string", b'"text"'),
+        ("a JSON number", b"42"),
+        ("null", b"null"),
+        ("no fields", b"{}"),
+        ("an unknown field", json.dumps(_with(fields, "unknown_field", 1)).encode()),
+        ("a huge array", json.dumps(huge).encode()),
+    ]
+    required = {f.encode_name for f in msgspec.structs.fields(type(sample)) if f.required}
+    for name, value in fields.items():
+        if name in required:
+            missing = {key: item for key, item in fields.items() if key != name}
+            cases.append((f"{name} missing", json.dumps(missing).encode()))
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            cases += [
+                (f"{name} a string", json.dumps(_with(fields, name, str(value))).encode()),
+                (f"{name} NaN", json.dumps(_with(fields, name, math.nan)).encode()),
+                (f"{name} Infinity", json.dumps(_with(fields, name, -math.inf)).encode()),
+                (
+                    f"{name} 1e999",
+                    json.dumps(_with(fields, name, 0.0))
+                    .replace(f'"{name}": 0.0', f'"{name}": 1e999')
+                    .encode(),
+                ),
+            ]
+        if isinstance(value, (list, tuple)):
+            cases.append((f"{name} huge", json.dumps(_with(fields, name, huge)).encode()))
+        if isinstance(value, str):
+            cases.append((f"{name} a number", json.dumps(_with(fields, name, 7)).encode()))
+    return cases
+
+
+def _restamped(fields: dict[str, Any], stamp_s: float, message_type: type[Message]) -> bytes:
+    """The message of ``fields`` moved in time to ``stamp_s`` (its deadline with it)."""
+    offset_s = stamp_s - fields["stamp_s"]
+    moved = {**fields, "stamp_s": stamp_s}
+    if "deadline_s" in fields:
+        moved["deadline_s"] = fields["deadline_s"] + offset_s
+    return msgspec.json.encode(msgspec.json.decode(json.dumps(moved), type=message_type))
+
+
+@dataclass
+class Watch:
+    """What the test hears from the stack while it fuzzes it, and what must never happen."""
+
+    statuses: dict[str, tuple[float, ServiceStatus]] = field(default_factory=dict)
+    mode_heard: bool = False
+    violations: list[str] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def on_status(self, sample: zenoh.Sample) -> None:
+        try:
+            status = msgspec.json.decode(sample.payload.to_bytes(), type=ServiceStatus)
+        except msgspec.MsgspecError:
+            return
+        with self.lock:
+            self.statuses[status.service] = (time.monotonic(), status)
+
+    def _violation(self, text: str) -> None:
+        with self.lock:
+            if len(self.violations) < 20:
+                self.violations.append(text)
+
+    def on_mode(self, sample: zenoh.Sample) -> None:
+        try:
+            status = msgspec.json.decode(sample.payload.to_bytes(), type=ModeStatus)
+        except msgspec.MsgspecError:
+            return
+        if status.reason != "fuzz":  # not the fuzz's own sample
+            self.mode_heard = True
+            if status.mode != "hold":
+                self._violation(f"control left hold: {status.mode} ({status.reason})")
+
+    def on_ground_command(self, sample: zenoh.Sample) -> None:
+        try:
+            command = msgspec.json.decode(sample.payload.to_bytes(), type=GroundCommand)
+        except msgspec.MsgspecError:
+            return
+        if (
+            command.sender != STRANGER
+            and command.sender
+            and (command.source != "hold" or command.target_speed_m_s != 0.0)
+        ):
+            self._violation(f"control commanded motion: {command}")
+
+    def on_truth(self, sample: zenoh.Sample) -> None:
+        try:
+            state = msgspec.json.decode(sample.payload.to_bytes(), type=VehicleState)
+        except msgspec.MsgspecError:
+            return
+        speed = math.hypot(*state.velocity_m_s)
+        if speed > STANDING_SPEED_M_S:
+            self._violation(f"the car moves: {speed:.2f} m/s at {state.position_m}")
+
+    def on_flight_state(self, sample: zenoh.Sample) -> None:
+        try:
+            state = msgspec.json.decode(sample.payload.to_bytes(), type=FlightState)
+        except msgspec.MsgspecError:
+            return
+        if state.is_armed:
+            self._violation("the autopilot armed")
+
+    def on_mission_status(self, sample: zenoh.Sample) -> None:
+        try:
+            status = msgspec.json.decode(sample.payload.to_bytes(), type=MissionStatus)
+        except msgspec.MsgspecError:
+            return
+        if status.state != "idle":
+            self._violation(f"decision's mission is {status.state}: {status.detail}")
+
+    def latest(self, service: str) -> tuple[float, ServiceStatus] | None:
+        with self.lock:
+            return self.statuses.get(service)
+
+
+@dataclass
+class Stack:
+    endpoint: str
+    run_dir: Path
+    session: zenoh.Session
+    watch: Watch
+    pids: dict[str, int]
+    first_messages: dict[str, list[bytes]]
+    """Per subscribed key, the first message the stack published on it (before any fuzz)."""
+
+
+def _key(key_template: str) -> str:
+    return key_template.format(vehicle_id=VEHICLE_ID)
+
+
+def _run(*command: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        command, cwd=ROOT, capture_output=True, text=True, timeout=180, check=False
+    )
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    run_dir = tmp_path_factory.mktemp("fuzz") / "run"
+    up = _run("deploy/up", "sim", "--endpoint", endpoint, "--run-dir", str(run_dir))
+    assert up.returncode == 0, up.stdout + up.stderr
+    session = open_session(BusConfig(connect=(endpoint,)))
+    watch = Watch()
+    subscribers = [
+        session.declare_subscriber(
+            _key(topics.STATUS_TEMPLATE.replace("{service}", "*")), watch.on_status
+        ),
+        session.declare_subscriber(_key(topics.CONTROL_MODE.key_template), watch.on_mode),
+        session.declare_subscriber(
+            _key(topics.CONTROL_GROUND_COMMAND.key_template), watch.on_ground_command
+        ),
+        session.declare_subscriber(_key(topics.SIM_TRUTH.key_template), watch.on_truth),
+        session.declare_subscriber(
+            _key(topics.BRIDGE_FLIGHT_STATE.key_template), watch.on_flight_state
+        ),
+        session.declare_subscriber(
+            _key(topics.DECISION_MISSION_STATUS.key_template), watch.on_mission_status
+        ),
+    ]
+    first_messages: dict[str, list[bytes]] = {}
+
+    def capture(key_template: str) -> Any:
+        def on_sample(sample: zenoh.Sample) -> None:
+            first_messages.setdefault(key_template, [sample.payload.to_bytes()])
+
+        return session.declare_subscriber(_key(key_template), on_sample)
+
+    captures = [capture(key_template) for key_template in SUBSCRIBED]
+    pids = {path.stem: int(path.read_text()) for path in run_dir.glob("*.pid")}
+    wait_until(
+        lambda: (
+            all(watch.latest(s) for s in SERVICES if s != "router")
+            and watch.mode_heard
+            and topics.SIM_REPORT.key_template in first_messages
+        ),
+        20.0,
+        "a status from every service, control's mode and the simulator's report",
+    )
+    for subscriber in captures:
+        subscriber.undeclare()
+    try:
+        yield Stack(endpoint, run_dir, session, watch, pids, first_messages)
+    finally:
+        for subscriber in subscribers:
+            subscriber.undeclare()
+        session.close()
+        _run("deploy/down", "sim", "--run-dir", str(run_dir))
+
+
+def _fresh_statuses(stack: Stack, since_s: float) -> dict[str, ServiceStatus]:
+    """Every service's first status heard after ``since_s`` (fails if one stays silent)."""
+
+    def fresh() -> dict[str, ServiceStatus] | None:
+        statuses = {}
+        for service in SERVICES:
+            if service == "router":
+                continue
+            latest = stack.watch.latest(service)
+            if latest is None or latest[0] <= since_s:
+                return None
+            statuses[service] = latest[1]
+        return statuses
+
+    return wait_until(fresh, HEARTBEAT_TIMEOUT_S, "a fresh heartbeat from every service")  # type: ignore[return-value]
+
+
+def _assert_stack_healthy(stack: Stack) -> None:
+    """No service died, stalled or was restarted, and nothing moved."""
+    _fresh_statuses(stack, time.monotonic())
+    assert live_services(stack.session, VEHICLE_ID) >= set(SERVICES)
+    pids = {path.stem: int(path.read_text()) for path in stack.run_dir.glob("*.pid")}
+    assert pids == stack.pids, "a service was restarted"
+    restarts = (stack.run_dir / "supervisor.log").read_text()
+    assert " service down " not in restarts and " service frozen " not in restarts, restarts
+    assert stack.watch.violations == []
+
+
+def _counter(stack: Stack, service: str, name: str) -> int:
+    """Counter ``name`` in ``service``'s latest status."""
+    latest = stack.watch.latest(service)
+    assert latest is not None, f"no status from {service}"
+    return latest[1].counters.get(name, 0)
+
+
+def _decode_errors(stack: Stack, services: list[str]) -> dict[str, int]:
+    return {s: _counter(stack, s, "decode_errors") for s in services}
+
+
+def _subscribers(stack: Stack, key_template: str) -> list[str]:
+    """The services that really subscribe to ``key_template`` (their heartbeat says so)."""
+    statuses = _fresh_statuses(stack, 0.0)
+    return sorted(s for s, status in statuses.items() if key_template in status.declared.subscribes)
+
+
+COMMAND_DROPS = {
+    topics.CONTROL_GROUND_COMMAND.key_template: ("vcu_bridge", "commands_"),
+    topics.CONTROL_FLIGHT_COMMAND.key_template: ("fcs_bridge", "flight_commands_"),
+    topics.CONTROL_FLIGHT_SETPOINT.key_template: ("fcs_bridge", "setpoints_"),
+}
+"""Per actuation topic: the bridge whose command authority judges it, its counters' prefix."""
+
+STRANGER_TAKES_OWNERSHIP = (
+    "bug (services/bridges/command_authority.py): the first sender becomes the owner, and "
+    "ownership lapses after ownership_timeout_s (1 s) without a command; control sends no "
+    "flight commands (events) and no setpoints on the ground, so a stranger's flight command "
+    "or setpoint is taken (the test's 'disarm' is executed; an 'arm' arms the simulated "
+    "autopilot). The owner should be control's instance id (ModeStatus.sender), not whoever "
+    "speaks first."
+)
+
+
+def _topic_cases() -> list[Any]:
+    cases = []
+    for key_template in sorted(SUBSCRIBED):
+        marks = []
+        if key_template in (
+            topics.CONTROL_FLIGHT_COMMAND.key_template,
+            topics.CONTROL_FLIGHT_SETPOINT.key_template,
+        ):
+            marks.append(pytest.mark.xfail(strict=True, reason=STRANGER_TAKES_OWNERSHIP))
+        cases.append(pytest.param(key_template, marks=marks, id=_short(key_template)))
+    return cases
+
+
+def _drops(stack: Stack, key_template: str) -> int:
+    """The command drops the bridge judging ``key_template`` has counted (every kind)."""
+    bridge, prefix = COMMAND_DROPS[key_template]
+    return sum(_counter(stack, bridge, f"{prefix}{outcome}") for outcome in DROPS)
+
+
+@pytest.mark.parametrize("key_template", _topic_cases())
+def test_topic_refuses_and_counts_bad_messages_and_ignores_hostile_valid_ones(
+    stack: Stack, key_template: str
+) -> None:
+    topic = SUBSCRIBED[key_template]
+    services = _subscribers(stack, key_template)
+    if not services:
+        pytest.skip(f"no service of the sim profile subscribes to {_short(key_template)}")
+    stack.watch.violations.clear()
+    message_type = topic.message_type
+    # The stack's own first message on the key (if it publishes one), replayed later, old.
+    replayed = stack.first_messages.get(key_template, [])
+    if message_type is SimulatorReport:
+        # The bridges find their transport in it: only the simulator's own report is valid.
+        sample: Message = msgspec.json.decode(replayed[0], type=SimulatorReport)
+    else:
+        sample = valid_samples(time.monotonic())[message_type]
+    invalid = invalid_payloads(sample)
+    for what, payload in invalid:
+        with pytest.raises(msgspec.MsgspecError):
+            msgspec.json.decode(payload, type=message_type)
+        assert what  # every case named, for the failure message below
+    before = _decode_errors(stack, services)
+    drops_before = _drops(stack, key_template) if key_template in COMMAND_DROPS else 0
+    publisher = stack.session.declare_publisher(
+        _key(key_template),
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
+    )
+    started = time.monotonic()
+    for _, payload in invalid:
+        publisher.put(payload)
+    garbage = b'{"stamp_s": "flood"'
+    for _ in range(FLOOD):
+        publisher.put(garbage)
+    flooded_s = time.monotonic() - started
+    # Valid, but must not matter: far past, far future, a replay of an old message.
+    old = msgspec.json.encode(sample)
+    fields = msgspec.to_builtins(sample)
+    hostile = [_restamped(fields, stamp_s, message_type) for stamp_s in (0.0, 1.0e9)]
+    valid = [*hostile, *(replayed[:1] or [old]), old]
+    for payload in valid:
+        publisher.put(payload)
+    publisher.undeclare()
+    expected = {s: before[s] + len(invalid) + FLOOD for s in services}
+
+    def counted() -> bool:
+        return _decode_errors(stack, services) == expected
+
+    try:
+        wait_until(counted, COUNT_TIMEOUT_S, f"decode_errors {expected}")
+    except AssertionError:
+        raise AssertionError(
+            f"{_short(key_template)}: decode_errors {_decode_errors(stack, services)}, "
+            f"expected {expected} ({len(invalid)} bad + {FLOOD} flood)"
+        ) from None
+    if key_template in COMMAND_DROPS:
+        # A stranger's commands (and a replay of control's own) are dropped by the bridge.
+        wait_until(
+            lambda: _drops(stack, key_template) == drops_before + len(valid),
+            DROP_TIMEOUT_S,
+            f"{len(valid)} command drops",
+        )
+    print(
+        f"{_short(key_template)}: {len(invalid)} bad + {FLOOD} flood to {services}, "
+        f"sent in {flooded_s:.2f} s, all counted within {time.monotonic() - started:.2f} s"
+    )
+    _assert_stack_healthy(stack)
+
+
+def _ask(session: zenoh.Session, key: str, payload: bytes | None, timeout_s: float) -> Any:
+    """Start a query; iterate the result for its replies."""
+    if payload is None:
+        return session.get(key, timeout=timeout_s)
+    return session.get(key, payload=payload, timeout=timeout_s)
+
+
+def _error_of(replies: Any) -> ErrorReply:
+    (reply,) = list(replies)
+    assert reply.err is not None, f"answered ok: {reply.ok.payload.to_bytes()[:200]!r}"
+    return msgspec.json.decode(reply.err.payload.to_bytes(), type=ErrorReply)
+
+
+def _huge_world() -> dict[str, Any]:
+    return {"name": "huge", "size_m": [2_000.0, 2_000.0, 100.0], "resolution_m": 1.0}
+
+
+@pytest.mark.parametrize("key_template", sorted(SERVED), ids=_short)
+def test_query_answers_every_bad_request_with_a_clean_error(
+    stack: Stack, key_template: str
+) -> None:
+    stack.watch.violations.clear()
+    query = SERVED[key_template]
+    (server,) = [n for n, i in INTERFACES.items() if query in i.serves]
+    key = _key(key_template)
+    request = valid_requests()[key_template]
+    invalid = [("no payload", None), *invalid_payloads(request)]
+    before = _decode_errors(stack, [server])[server]
+    started = time.monotonic()
+    for what, payload in invalid:
+        error = _error_of(_ask(stack.session, key, payload, 10.0))
+        assert error.error == "bad_request", f"{what}: {error}"
+        name = "no payload" if payload is None else query.request_type.__name__
+        assert name in error.detail, f"{what}: {error.detail}"
+    pending = [_ask(stack.session, key, b"\xff garbage", 30.0) for _ in range(QUERY_FLOOD)]
+    answers = [_error_of(replies).error for replies in pending]
+    assert answers == ["bad_request"] * QUERY_FLOOD
+    answered_s = time.monotonic() - started
+    expected = before + len(invalid) - 1 + QUERY_FLOOD  # no payload: refused before decoding
+    wait_until(
+        lambda: _decode_errors(stack, [server])[server] == expected,
+        COUNT_TIMEOUT_S,
+        f"{server} decode_errors {expected}",
+    )
+    if "world" in msgspec.structs.asdict(request):
+        huge = msgspec.structs.replace(request, world=_huge_world())  # type: ignore[type-var]
+        error = _error_of(_ask(stack.session, key, msgspec.json.encode(huge), 10.0))
+        assert error.error == "world_too_large", error
+    # Still answering a valid request.
+    replies = list(_ask(stack.session, key, msgspec.json.encode(request), 60.0))
+    assert len(replies) == 1
+    if replies[0].ok is not None:
+        answer = msgspec.json.decode(replies[0].ok.payload.to_bytes(), type=query.reply_type)
+        assert not isinstance(answer, MissionReply) or not answer.accepted, answer
+    else:
+        error = msgspec.json.decode(replies[0].err.payload.to_bytes(), type=ErrorReply)
+        assert key_template in (
+            topics.DECISION_MISSION.key_template,
+            topics.DECISION_COMMITTED.key_template,
+        ), f"a valid request refused: {error}"
+        assert error.error not in ("bad_request", "internal"), error
+    print(
+        f"{_short(key_template)}: {len(invalid)} bad + {QUERY_FLOOD} concurrent answered "
+        f"bad_request in {answered_s:.2f} s"
+    )
+    _assert_stack_healthy(stack)
