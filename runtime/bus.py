@@ -2,8 +2,9 @@
 
 Payloads are JSON from msgspec structs. A payload that fails to decode never reaches the
 service: a query gets ``reply_err`` ``{"error": code, "detail": text}``, a subscription counts
-it (``counters["decode_errors"]``) and logs it. Callbacks that raise are caught, counted and
-logged too: an error in one message never kills the session's threads.
+it (``counters["decode_errors"]``) and logs it (the first at once, then one line per key and
+second with the number left out, so a flood does not flood the log). Callbacks that raise are
+caught, counted and logged too: an error in one message never kills the session's threads.
 
 Streams (a fixed rate) are published inline with congestion control DROP; event topics (rate
 0) with BLOCK, through the bus's ``EventQueue`` so that a blocked put never stalls the
@@ -13,7 +14,9 @@ caller's loop (``runtime.event_queue``).
 from __future__ import annotations
 
 import json
+import math
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, TypeVar
@@ -33,6 +36,8 @@ from schemas.topics import Query, Topic
 MessageType = TypeVar("MessageType", bound=Message)
 ReplyType = TypeVar("ReplyType", bound=Message)
 
+DROP_LOG_PERIOD_S = 1.0
+"""At most one log line per key per this period for undecodable messages (s)."""
 EVENT_FLUSH_TIMEOUT_S = 2.0
 """How long ``Bus.close`` keeps publishing queued events before it abandons them."""
 
@@ -145,10 +150,15 @@ class Bus:
         self.allow_simulation_topics = allow_simulation_topics
         self.interface = interface
         self._used: dict[str, list[str]] = {
-            "publishes": [], "subscribes": [], "serves": [], "queries": []
+            "publishes": [],
+            "subscribes": [],
+            "serves": [],
+            "queries": [],
         }
         self.counters: dict[str, int] = {"decode_errors": 0, "handler_errors": 0}
         self._counter_lock = threading.Lock()
+        self._drop_logs: dict[str, tuple[float, int]] = {}
+        """Per key: when the latest drop was logged (monotonic s), and drops not logged since."""
         self._declared: list[Any] = []
         self._closed = False
         # A client's events wait for its link after a freeze or while the router is away.
@@ -196,6 +206,21 @@ class Bus:
         """Raise counter ``name`` to ``value`` if it is lower (thread-safe)."""
         with self._counter_lock:
             self.counters[name] = max(self.counters.get(name, value), value)
+
+    def _log_drop(self, key: str, error: str) -> None:
+        """Log an undecodable message on ``key``: the first at once, then at most one line per
+        ``DROP_LOG_PERIOD_S`` per key with the number left out (a flood must not flood the
+        log; ``decode_errors`` counts every one)."""
+        now_s = time.monotonic()
+        with self._counter_lock:
+            last_s, left_out = self._drop_logs.get(key, (-math.inf, 0))
+            if now_s - last_s < DROP_LOG_PERIOD_S:
+                self._drop_logs[key] = (last_s, left_out + 1)
+                return
+            self._drop_logs[key] = (now_s, 0)
+        self.log.warning(
+            "dropped undecodable message", key=key, error=error[:500], not_logged=left_out
+        )
 
     def faults(self) -> list[str]:
         """The bus's current alarms (an event queue that filled), for the status heartbeat."""
@@ -264,9 +289,7 @@ class Bus:
                 message = msgspec.json.decode(sample.payload.to_bytes(), type=message_type)
             except (msgspec.ValidationError, msgspec.DecodeError) as error:
                 self.count("decode_errors")
-                self.log.warning(
-                    "dropped undecodable message", key=str(sample.key_expr), error=str(error)
-                )
+                self._log_drop(str(sample.key_expr), str(error))
                 return
             try:
                 callback(message)
@@ -276,9 +299,7 @@ class Bus:
 
         self._declared.append(self.session.declare_subscriber(key_expression, on_sample))
 
-    def serve(
-        self, query: Query, handler: Callable[[Any], Message | Future[Any]]
-    ) -> None:
+    def serve(self, query: Query, handler: Callable[[Any], Message | Future[Any]]) -> None:
         """Answer ``query`` with ``handler(request)``; errors become ``reply_err`` bodies.
 
         The handler raises ``RequestError(code, detail)`` to refuse a request. Undecodable

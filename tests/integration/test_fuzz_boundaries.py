@@ -36,7 +36,7 @@ import msgspec
 import pytest
 import zenoh
 
-from runtime.bus import open_session
+from runtime.bus import DROP_LOG_PERIOD_S, open_session
 from runtime.config import BusConfig
 from runtime.deploy import live_services, load_stack
 from schemas import topics
@@ -270,6 +270,8 @@ class Watch:
 
     statuses: dict[str, tuple[float, ServiceStatus]] = field(default_factory=dict)
     mode_heard: bool = False
+    heard: dict[str, int] = field(default_factory=dict)
+    """How many of the stack's own messages each check judged (none judged: a vacuous pass)."""
     violations: list[str] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -280,6 +282,10 @@ class Watch:
             return
         with self.lock:
             self.statuses[status.service] = (time.monotonic(), status)
+
+    def _judged(self, what: str) -> None:
+        with self.lock:
+            self.heard[what] = self.heard.get(what, 0) + 1
 
     def _violation(self, text: str) -> None:
         with self.lock:
@@ -293,6 +299,7 @@ class Watch:
             return
         if status.reason != "fuzz":  # not the fuzz's own sample
             self.mode_heard = True
+            self._judged("control/mode")
             if status.mode != "hold":
                 self._violation(f"control left hold: {status.mode} ({status.reason})")
 
@@ -301,11 +308,10 @@ class Watch:
             command = msgspec.json.decode(sample.payload.to_bytes(), type=GroundCommand)
         except msgspec.MsgspecError:
             return
-        if (
-            command.sender != STRANGER
-            and command.sender
-            and (command.source != "hold" or command.target_speed_m_s != 0.0)
-        ):
+        if command.sender in (STRANGER, ""):
+            return  # the fuzz's own
+        self._judged("control/ground_command")
+        if command.source != "hold" or command.target_speed_m_s != 0.0:
             self._violation(f"control commanded motion: {command}")
 
     def on_truth(self, sample: zenoh.Sample) -> None:
@@ -313,6 +319,7 @@ class Watch:
             state = msgspec.json.decode(sample.payload.to_bytes(), type=VehicleState)
         except msgspec.MsgspecError:
             return
+        self._judged("sim/truth")
         speed = math.hypot(*state.velocity_m_s)
         if speed > STANDING_SPEED_M_S:
             self._violation(f"the car moves: {speed:.2f} m/s at {state.position_m}")
@@ -322,6 +329,7 @@ class Watch:
             state = msgspec.json.decode(sample.payload.to_bytes(), type=FlightState)
         except msgspec.MsgspecError:
             return
+        self._judged("bridges/flight_state")
         if state.is_armed:
             self._violation("the autopilot armed")
 
@@ -330,6 +338,7 @@ class Watch:
             status = msgspec.json.decode(sample.payload.to_bytes(), type=MissionStatus)
         except msgspec.MsgspecError:
             return
+        self._judged("decision/mission_status")
         if status.state != "idle":
             self._violation(f"decision's mission is {status.state}: {status.detail}")
 
@@ -439,6 +448,8 @@ def _assert_stack_healthy(stack: Stack) -> None:
     restarts = (stack.run_dir / "supervisor.log").read_text()
     assert " service down " not in restarts and " service frozen " not in restarts, restarts
     assert stack.watch.violations == []
+    judged = set(stack.watch.heard)
+    assert judged >= {"control/mode", "control/ground_command", "sim/truth"}, judged
 
 
 def _counter(stack: Stack, service: str, name: str) -> int:
@@ -488,6 +499,13 @@ def _topic_cases() -> list[Any]:
     return cases
 
 
+def _drop_log_lines(stack: Stack, service: str, key_template: str) -> int:
+    """How many "dropped undecodable message" lines ``service`` logged for the key."""
+    marker = f'key="{_key(key_template)}"'
+    text = (stack.run_dir / f"{service}.log").read_text(errors="replace")
+    return sum(1 for line in text.splitlines() if "dropped undecodable" in line and marker in line)
+
+
 def _drops(stack: Stack, key_template: str) -> int:
     """The command drops the bridge judging ``key_template`` has counted (every kind)."""
     bridge, prefix = COMMAND_DROPS[key_template]
@@ -517,6 +535,7 @@ def test_topic_refuses_and_counts_bad_messages_and_ignores_hostile_valid_ones(
             msgspec.json.decode(payload, type=message_type)
         assert what  # every case named, for the failure message below
     before = _decode_errors(stack, services)
+    log_lines_before = {s: _drop_log_lines(stack, s, key_template) for s in services}
     drops_before = _drops(stack, key_template) if key_template in COMMAND_DROPS else 0
     publisher = stack.session.declare_publisher(
         _key(key_template),
@@ -550,6 +569,11 @@ def test_topic_refuses_and_counts_bad_messages_and_ignores_hostile_valid_ones(
             f"{_short(key_template)}: decode_errors {_decode_errors(stack, services)}, "
             f"expected {expected} ({len(invalid)} bad + {FLOOD} flood)"
         ) from None
+    # Every drop is counted, but a flood is not a flood of log lines: one per key and second.
+    elapsed_s = time.monotonic() - started
+    for service in services:
+        logged = _drop_log_lines(stack, service, key_template) - log_lines_before[service]
+        assert 1 <= logged <= 2 + elapsed_s / DROP_LOG_PERIOD_S, f"{service}: {logged} lines"
     if key_template in COMMAND_DROPS:
         # A stranger's commands (and a replay of control's own) are dropped by the bridge.
         wait_until(
