@@ -11,7 +11,7 @@ Expected: each undecodable message is dropped at the bus and counted exactly onc
 subscribing service (``decode_errors`` in its status heartbeat); each bad request is answered
 with a clean ``{"error": "bad_request", "detail": ...}`` naming the request type; nothing
 moves the car (control stays in hold and its ground commands are holds, the car stands still,
-the autopilot stays disarmed, decision's mission stays idle); no service dies, stalls or is
+the autopilot stays disarmed, decision never has a mission under way); no service dies, stalls or is
 restarted (fresh heartbeats, tokens up, same pids, a valid query answered afterwards).
 
 ``LANDAIR_FUZZ_FLOOD`` (messages per topic, default 2000), ``LANDAIR_FUZZ_QUERY_FLOOD``
@@ -81,6 +81,8 @@ STRANGER = "fuzz-stranger"
 START_M = (20.0, 60.0, 0.0)
 """The simulator's start (deploy/profiles/sim/sim.toml) on worlds/river.json."""
 STANDING_SPEED_M_S = 0.05
+MOVING_MISSION_STATES = ("driving", "returning", "landing")
+"""Decision's mission states with the car under way; the fuzz's refused mission is "failed"."""
 HEARTBEAT_TIMEOUT_S = 5.0
 """A fresh status from every service within this after a fuzz round (they send 1-2 Hz)."""
 COUNT_TIMEOUT_S = 20.0
@@ -339,7 +341,7 @@ class Watch:
         except msgspec.MsgspecError:
             return
         self._judged("decision/mission_status")
-        if status.state != "idle":
+        if status.state in MOVING_MISSION_STATES:
             self._violation(f"decision's mission is {status.state}: {status.detail}")
 
     def latest(self, service: str) -> tuple[float, ServiceStatus] | None:
