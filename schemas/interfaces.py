@@ -107,7 +107,7 @@ INTERFACES: dict[str, ServiceInterface] = {
     "vcu_bridge": ServiceInterface(
         "VCU over CAN",
         publishes=(topics.BRIDGE_GROUND_STATE,),
-        subscribes=(topics.CONTROL_GROUND_COMMAND, topics.SIM_REPORT),
+        subscribes=(topics.CONTROL_GROUND_COMMAND, topics.CONTROL_MODE, topics.SIM_REPORT),
     ),
     "fcs_bridge": ServiceInterface(
         "FCS over MAVLink",
@@ -115,6 +115,7 @@ INTERFACES: dict[str, ServiceInterface] = {
         subscribes=(
             topics.CONTROL_FLIGHT_COMMAND,
             topics.CONTROL_FLIGHT_SETPOINT,
+            topics.CONTROL_MODE,
             topics.SIM_REPORT,
         ),
     ),

@@ -7,15 +7,21 @@ start), ``sequence`` (increasing per sender and topic) and ``stamp_s`` (the send
 Rules, in this order:
 
 1. Anonymous (``sender`` "") -> dropped as foreign.
-2. The owner is the sender of the first command taken. It stays the owner while its
+2. The commander: control announces its instance id at 10 Hz (``ModeStatus.sender`` on
+   ``control/mode``; the bridge calls ``announce``). Once a commander has been announced, a
+   command from any other sender is dropped as foreign, even on a topic the commander is
+   not using now (control sends no flight setpoints on the ground, and a stranger's must
+   not fill the gap). Another id becomes the commander only after the current one has not
+   announced itself for ``ownership_timeout_s`` (a restarted control).
+3. The owner is the sender of the first command taken. It stays the owner while its
    commands keep being taken at least every ``ownership_timeout_s``; a command from anyone
    else meanwhile is dropped as foreign. After that timeout the next sender to send a
    command becomes the owner: a restarted control draws a new id, and must be able to
    command again without restarting the bridge. The bridge's own command timeout (the stop
    frame) is much shorter, so the vehicle is already stopped when ownership can change.
-3. A sequence not above the owner's last one taken -> dropped as out of sequence (a
+4. A sequence not above the owner's last one taken -> dropped as out of sequence (a
    replay, or a late copy overtaken on the way).
-4. Stale: the command arrived more than ``max_age_s`` later than its stamp says, judged by
+5. Stale: the command arrived more than ``max_age_s`` later than its stamp says, judged by
    the sender's clock, so the two clocks need not agree: the bridge keeps the least
    ``receive - stamp`` over the owner's commands (the clock offset plus the quickest
    delivery; ``landlib.freshness.StampAge``) and a command's age is its own
@@ -23,7 +29,7 @@ Rules, in this order:
    old stamps and are dropped. This assumes both clocks run at the same rate (both
    monotonic, or both the simulation clock); a sender whose clock runs slower than the
    bridge's ends up stale, which stops the vehicle.
-5. Holds win: a move (not a stop) from the owner taken less than ``hold_priority_s`` after
+6. Holds win: a move (not a stop) from the owner taken less than ``hold_priority_s`` after
    the owner's last stop is dropped as overridden, so a stop is executed for at least that
    long (one command frame for the VCU) even when a move follows it at once. The move still
    counts for the sequence and keeps the owner. 0 turns the rule off (discrete flight
@@ -83,6 +89,8 @@ class CommandAuthority:
     def __init__(self, settings: AuthoritySettings) -> None:
         self._settings = settings
         self.owner: str | None = None
+        self.commander: str | None = None
+        self._last_announced_s = -math.inf
         self._last_sequence = 0
         self._last_taken_s = -math.inf
         self._age = StampAge(drift_allowance=0.0)
@@ -96,6 +104,17 @@ class CommandAuthority:
         ``commands_overridden`` (drops) and ``owner_changes``."""
         return dict(self._counters)
 
+    def announce(self, sender: str, now_s: float) -> None:
+        """Control's announcement of its instance id ``sender`` at ``now_s`` (s, the bridge's
+        clock); an anonymous one is ignored."""
+        if not sender:
+            return
+        if sender != self.commander:
+            if now_s - self._last_announced_s <= self._settings.ownership_timeout_s:
+                return  # the current commander is alive: a second claimant is not taken
+            self.commander = sender
+        self._last_announced_s = now_s
+
     def admit(
         self, sender: str, sequence: int, stamp_s: float, is_stop: bool, now_s: float
     ) -> Verdict:
@@ -105,6 +124,10 @@ class CommandAuthority:
         is_new_owner = False
         if not sender:
             return self._drop("foreign", "anonymous command (no sender)", now_s)
+        if self.commander is not None and sender != self.commander:
+            return self._drop(
+                "foreign", f"from {sender!r}, but control announced {self.commander!r}", now_s
+            )
         if sender != self.owner:
             idle_s = now_s - self._last_taken_s
             if self.owner is not None and idle_s <= settings.ownership_timeout_s:

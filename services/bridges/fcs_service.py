@@ -3,8 +3,9 @@
 ``python -m services.bridges.fcs_service --config FILE``. Discrete commands (arm, take-off,
 land, ...) block on the autopilot, so the executor (``fcs_commands``) runs them on its worker
 thread, with their deadlines and safety commands first, while the main loop keeps heartbeats
-and setpoints flowing. Only the owner's setpoints and commands reach the bridge, each topic
-with its own ``command_authority`` (the holds-win rule for setpoints only: the executor ranks
+and setpoints flowing. Only the owner's setpoints and commands reach the bridge (the
+commander control announces on ``control/mode``), each topic with its own
+``command_authority`` (the holds-win rule for setpoints only: the executor ranks
 safety commands itself); the others are counted (``setpoints_<drop>``, ``flight_commands_<drop>``
 in the status) and logged once per episode.
 """
@@ -20,7 +21,7 @@ from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from schemas import topics
 from schemas.base import Positive
-from schemas.vehicle import FlightCommand, FlightSetpoint
+from schemas.vehicle import FlightCommand, FlightSetpoint, ModeStatus
 from services.bridges.command_authority import (
     DROPS,
     AuthoritySettings,
@@ -106,6 +107,13 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
     for what in ("setpoint", "flight_command"):
         for outcome in DROPS:
             context.bus.count(f"{what}s_{outcome}", 0)  # in the status from the start
+    def on_mode(mode: ModeStatus) -> None:
+        with lock:
+            now_s = clock.now_s()
+            for authority in (setpoint_authority, command_authority):
+                authority.announce(mode.sender, now_s)
+
+    context.bus.subscribe(topics.CONTROL_MODE, on_mode)
     context.bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, on_command)
     context.bus.subscribe(topics.CONTROL_FLIGHT_SETPOINT, on_setpoint)
     every = max(1, round(LOOP_RATE_HZ / topics.BRIDGE_FLIGHT_STATE.rate_hz))

@@ -2,8 +2,9 @@
 
 ``python -m services.bridges.vcu_service --config FILE``. The CAN transport comes from
 ``can`` (socketcan/slcan/virtual); with ``from_simulator`` the simulator's report names it.
-Only the owner's ground commands reach the bridge (``command_authority``); the others are
-counted in the status and logged once per episode.
+Only the owner's ground commands reach the bridge (``command_authority``: the commander
+control announces on ``control/mode``, in sequence, fresh); the others are counted in the
+status and logged once per episode.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from schemas import topics
 from schemas.base import Positive
-from schemas.vehicle import GroundCommand
+from schemas.vehicle import GroundCommand, ModeStatus
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
 from services.bridges.command_authority import AuthoritySettings, CommandAuthority, log_verdict
 from services.bridges.simulator_discovery import wait_for_simulator
@@ -88,6 +89,11 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
     transport = CanTransport(bus, on_frame, clock.now_s)
     context.log.info("CAN open", interface=can_config.interface, channel=can_config.channel)
     publisher = context.bus.publisher(topics.BRIDGE_GROUND_STATE)
+    def on_mode(mode: ModeStatus) -> None:
+        with lock:
+            authority.announce(mode.sender, clock.now_s())
+
+    context.bus.subscribe(topics.CONTROL_MODE, on_mode)
     context.bus.subscribe(topics.CONTROL_GROUND_COMMAND, on_command)
 
     held_faults: list[str] = []

@@ -478,26 +478,10 @@ COMMAND_DROPS = {
 }
 """Per actuation topic: the bridge whose command authority judges it, its counters' prefix."""
 
-STRANGER_TAKES_OWNERSHIP = (
-    "bug (services/bridges/command_authority.py): the first sender becomes the owner, and "
-    "ownership lapses after ownership_timeout_s (1 s) without a command; control sends no "
-    "flight commands (events) and no setpoints on the ground, so a stranger's flight command "
-    "or setpoint is taken (the test's 'disarm' is executed; an 'arm' arms the simulated "
-    "autopilot). The owner should be control's instance id (ModeStatus.sender), not whoever "
-    "speaks first."
-)
-
-
 def _topic_cases() -> list[Any]:
     cases = []
     for key_template in sorted(SUBSCRIBED):
-        marks = []
-        if key_template in (
-            topics.CONTROL_FLIGHT_COMMAND.key_template,
-            topics.CONTROL_FLIGHT_SETPOINT.key_template,
-        ):
-            marks.append(pytest.mark.xfail(strict=True, reason=STRANGER_TAKES_OWNERSHIP))
-        cases.append(pytest.param(key_template, marks=marks, id=_short(key_template)))
+        cases.append(pytest.param(key_template, id=_short(key_template)))
     return cases
 
 

@@ -58,6 +58,31 @@ def test_a_new_sender_takes_over_only_after_the_ownership_timeout() -> None:
     assert authority.counters["owner_changes"] == 2
 
 
+def test_only_the_announced_commander_may_command_even_on_an_idle_topic() -> None:
+    # Control sends no flight setpoints on the ground: the topic is idle, but announced.
+    authority = CommandAuthority(SETTINGS)
+    for step in range(30):
+        authority.announce(CONTROL, 0.1 * step)
+    verdict = authority.admit(STRANGER, 1, 3.0, False, 3.0)
+    assert verdict.outcome == "foreign" and CONTROL in verdict.reason
+    assert authority.owner is None
+    assert authority.admit(CONTROL, 1, 3.0, False, 3.0).is_taken
+
+
+def test_a_second_claimant_is_not_announced_while_the_commander_is_alive() -> None:
+    authority = CommandAuthority(SETTINGS)
+    authority.announce(CONTROL, 0.0)
+    authority.announce(STRANGER, 0.5)  # a forged announcement while control speaks
+    authority.announce(CONTROL, 0.6)
+    assert authority.commander == CONTROL
+    # Control restarted: its old id silent for longer than the timeout, the new one is taken.
+    authority.announce("control-new", 1.7)
+    assert authority.commander == "control-new"
+    assert authority.admit(CONTROL, 5, 1.7, True, 1.7).outcome == "foreign"
+    authority.announce("", 1.8)  # anonymous announcements are ignored
+    assert authority.commander == "control-new"
+
+
 def test_dropped_commands_do_not_keep_ownership() -> None:
     authority = _owned()
     # Only taken commands keep the owner: a stream of replays does not.
