@@ -479,8 +479,9 @@ def planned(bus: Bus, seen: Record) -> Trajectory:
         try:
             return bus.request(topics.DECISION_MISSION, mission, timeout_s=60.0)  # type: ignore[no-any-return]
         except QueryFailed as failure:
-            # not up yet, or perception's first state not in yet; anything else is a refusal
-            assert failure.code in ("timeout", "no_state"), failure
+            # decision or trajectory not up (or still warming up on a loaded machine) yet, or
+            # perception's first state not in yet; anything else is a refusal
+            assert failure.code in ("timeout", "no_state", "trajectory_timeout"), failure
             time.sleep(0.5)
             return None
 
