@@ -24,13 +24,17 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vehicle-id", default="car1")
 
 
-def open_command_bus(arguments: argparse.Namespace, command: str) -> Bus | None:
-    """A client session to the router of ``arguments``; None (said on stdout) if none is there."""
+def open_command_bus(
+    arguments: argparse.Namespace, command: str, allow_simulation_topics: bool = False
+) -> Bus | None:
+    """A client session to the router of ``arguments``; None (said on stdout) if none is there.
+    ``allow_simulation_topics`` for a command that talks to the simulator itself."""
     try:
         return Bus.open(
             BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0),
             arguments.vehicle_id,
             EventLogger("cli", "warning"),
+            allow_simulation_topics,
         )
     except ConnectionError:
         print(f"{command}: no router at {arguments.endpoint}")

@@ -27,6 +27,9 @@ once here as arithmetic on one integer (no per-channel bit twiddling).
 
 from __future__ import annotations
 
+import os
+import tty
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 FRAME_LENGTH = 25
@@ -169,3 +172,60 @@ class SbusStreamDecoder:
             del self._buffer[:FRAME_LENGTH]
             self.frames += 1
             frames.append(frame)
+
+
+DIGITAL_THRESHOLD_US = 1500
+"""Channels 17 and 18 are on/off: on above this pulse (µs)."""
+
+
+def sbus_frame_for(pulses: Sequence[int], is_failsafe: bool) -> bytes:
+    """The SBUS bytes of 18 ``pulses`` (µs): 1..16 proportional, 17 and 18 digital (on above
+    ``DIGITAL_THRESHOLD_US``); ``is_failsafe`` sets the receiver's failsafe flag."""
+    if len(pulses) != CHANNEL_COUNT + 2:
+        raise SbusError(f"SBUS carries {CHANNEL_COUNT + 2} channels, not {len(pulses)}")
+    frame = SbusFrame(
+        channels=tuple(us_to_count(pulse) for pulse in pulses[:CHANNEL_COUNT]),
+        digital_17=pulses[16] > DIGITAL_THRESHOLD_US,
+        digital_18=pulses[17] > DIGITAL_THRESHOLD_US,
+        is_failsafe=is_failsafe,
+    )
+    return encode_frame(frame)
+
+
+class SbusPtySender:
+    """Writes SBUS frames to a non-blocking descriptor (a pty master, a serial device) and
+    drops what does not fit: a receiver sends whether or not anyone reads, and a reader that
+    starts late must not get seconds of old frames queued in the pty. ``dropped`` counts
+    frames (or their torn tails) not sent; ``path`` is the pty's follower, what a reader
+    opens (empty for a device opened by its path)."""
+
+    def __init__(self, descriptor: int, follower: int | None = None) -> None:
+        os.set_blocking(descriptor, False)
+        self._descriptor = descriptor
+        self._follower = follower
+        self.path = os.ttyname(follower) if follower is not None else ""
+        self.dropped = 0
+
+    @classmethod
+    def open_pty(cls) -> SbusPtySender:
+        """A new pseudo-terminal; its ``path`` is what the gateway's ``sbus.port`` takes."""
+        descriptor, follower = os.openpty()
+        tty.setraw(follower)  # SBUS is binary: no line discipline, no echo
+        # Keeping the follower open keeps the pty alive while the gateway reopens it.
+        return cls(descriptor, follower)
+
+    def send(self, pulses: Sequence[int], is_failsafe: bool) -> None:
+        """One SBUS frame of ``pulses`` (µs), now, or as much of it as the pty takes."""
+        data = sbus_frame_for(pulses, is_failsafe)
+        try:
+            written = os.write(self._descriptor, data)
+        except BlockingIOError:
+            written = 0
+        if written < len(data):
+            self.dropped += 1
+
+    def close(self) -> None:
+        """Close the descriptors."""
+        os.close(self._descriptor)
+        if self._follower is not None:
+            os.close(self._follower)

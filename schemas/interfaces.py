@@ -53,6 +53,7 @@ INTERFACES: dict[str, ServiceInterface] = {
     "sim": ServiceInterface(
         "software-in-the-loop vehicle",
         publishes=(topics.SIM_CLOCK, topics.SIM_TRUTH, *SIM_SENSORS, topics.SIM_REPORT),
+        subscribes=(topics.SIM_TRANSMITTER,),
     ),
     "perception": ServiceInterface(
         "state and map",
@@ -122,6 +123,7 @@ INTERFACES: dict[str, ServiceInterface] = {
     "rc_gateway": ServiceInterface(
         "land-air remote: SBUS, MAVLink RC, UDP",
         publishes=(topics.RC_INPUT,),
+        subscribes=(topics.SIM_REPORT,),
     ),
     "gcs": ServiceInterface(
         "ground station, not built yet",
@@ -139,7 +141,7 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "user": ServiceInterface(
         "the landair command line",
-        publishes=(topics.CONTROL_MODE_REQUEST,),
+        publishes=(topics.CONTROL_MODE_REQUEST, topics.SIM_TRANSMITTER),
         subscribes=(
             topics.CONTROL_MODE,
             topics.CONTROL_PROGRESS,
@@ -196,8 +198,7 @@ def api_table() -> str:
             callers = [n for n, i in INTERFACES.items() if entry in i.queries]
             payload = f"`{entry.request_type.__name__}` -> `{entry.reply_type.__name__}`"
             rows.append(
-                f"| `{_short(entry)}` | query | {payload} | {_names(callers)} | "
-                f"{_names(servers)} |"
+                f"| `{_short(entry)}` | query | {payload} | {_names(callers)} | {_names(servers)} |"
             )
             continue
         producers = [n for n, i in INTERFACES.items() if entry in i.publishes]

@@ -44,6 +44,7 @@ from schemas.vehicle import (
     OperatorModeCommand,
     RcInput,
     SimulatorReport,
+    TransmitterControl,
     VehicleState,
 )
 
@@ -109,6 +110,10 @@ SIM_MAGNETOMETER = Topic(
 SIM_BAROMETER = Topic(_key("sim", "barometer"), BarometerReading, 20.0, is_simulation_only=True)
 SIM_ULTRASONIC = Topic(_key("sim", "ultrasonic"), UltrasonicRanges, 10.0, is_simulation_only=True)
 SIM_AIRSPEED = Topic(_key("sim", "airspeed"), AirspeedReading, 10.0, is_simulation_only=True)
+# The simulated remote's sticks (on change): the simulator's receiver sends them as SBUS.
+SIM_TRANSMITTER = Topic(
+    _key("sim", "transmitter"), TransmitterControl, 0.0, is_simulation_only=True
+)
 
 # --- perception ----------------------------------------------------------------------------
 PERCEPTION_STATE = Topic(_key("perception", "state"), VehicleState, 50.0)

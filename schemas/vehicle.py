@@ -184,6 +184,25 @@ class RcInput(Message, frozen=True, kw_only=True):
     """Why ``is_signal_ok`` is False ("" when it is True)."""
 
 
+class TransmitterControl(Message, frozen=True, kw_only=True):
+    """A test or ``landair rc --simulator`` -> simulator: where the simulated land-air
+    remote's sticks and switches are, as the 18 channel pulses (µs) its radio carries.
+
+    The positions hold until the next message, as a real transmitter's sticks stay where
+    they were left. ``is_powered`` False switches the transmitter off: the receiver then
+    does what a real one does on a lost link (the simulator's ``rc.on_link_loss``).
+    ``is_failsafe`` makes the receiver report its failsafe flag while it still hears them.
+    """
+
+    stamp_s: Stamp
+    channels_us: Annotated[
+        list[Annotated[int, msgspec.Meta(ge=800, le=2200)]],
+        msgspec.Meta(min_length=18, max_length=18),
+    ]
+    is_powered: bool = True
+    is_failsafe: bool = False
+
+
 class OperatorModeCommand(Message, frozen=True, kw_only=True):
     """Operator (GCS or RC) -> control: request a mode; the mode gate decides."""
 
@@ -272,3 +291,6 @@ class SimulatorReport(Message, frozen=True, kw_only=True):
     geofence_breach_count: Annotated[int, msgspec.Meta(ge=0)] = 0
     recent_events: Annotated[list[Name], msgspec.Meta(max_length=50)] = []
     can_overflow_count: Annotated[int, msgspec.Meta(ge=0)] = 0
+    rc_sbus_port: Annotated[str, msgspec.Meta(max_length=256)] = ""
+    """The pty the simulated RC receiver writes SBUS to, what an RC gateway's ``sbus.port``
+    opens ("" when the simulator plays no remote)."""

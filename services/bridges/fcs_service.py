@@ -19,6 +19,7 @@ import msgspec
 
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
+from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
 from schemas.base import Positive
 from schemas.vehicle import FlightCommand, FlightSetpoint, ModeStatus
@@ -32,7 +33,6 @@ from services.bridges.command_authority import (
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.fcs_commands import FlightCommandExecutor
 from services.bridges.mavlink_link import COMPANION_COMPONENT_ID, MavlinkLink
-from services.bridges.simulator_discovery import wait_for_simulator
 
 LOOP_RATE_HZ = 20.0
 MavlinkId = Annotated[int, msgspec.Meta(ge=1, le=255)]

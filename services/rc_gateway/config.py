@@ -47,7 +47,9 @@ class GroundStreamInputConfig(Settings, frozen=True, kw_only=True):
 
 class RcGatewayConfig(ServiceConfig, frozen=True, kw_only=True):
     """``input`` picks one of the three inputs; ``rc_timeout_s`` (s): no valid frame for
-    this long is RC loss; ``publish_rate_hz``: how often ``RcInput`` is published."""
+    this long is RC loss; ``publish_rate_hz``: how often ``RcInput`` is published;
+    ``from_simulator``: take ``sbus.port`` from the simulator's report (its receiver's pty),
+    waiting up to ``simulator_timeout_s`` (s) for it."""
 
     input: Literal["sbus", "mavlink", "ground_stream"] = "sbus"
     sbus: SbusInputConfig = msgspec.field(default_factory=SbusInputConfig)
@@ -56,3 +58,11 @@ class RcGatewayConfig(ServiceConfig, frozen=True, kw_only=True):
     mapping: ChannelMapping = msgspec.field(default_factory=ChannelMapping)
     rc_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.5
     publish_rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=500.0)] = topics.RC_INPUT.rate_hz
+    from_simulator: bool = False
+    simulator_timeout_s: Positive = 30.0
+
+    def __post_init__(self) -> None:
+        if self.from_simulator and self.input != "sbus":
+            raise ValueError(
+                f"from_simulator needs input 'sbus' (the simulator's), not {self.input!r}"
+            )

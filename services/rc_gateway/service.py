@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import threading
 
+import msgspec
+
 from runtime.service import ServiceContext, State
+from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
 from services.rc_gateway.config import RcGatewayConfig
 from services.rc_gateway.frames import RcFrame
@@ -16,6 +19,17 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
     """Receive frames on the input's thread; publish ``RcInput`` every cycle, as loss when
     the gateway says so; log each loss and each recovery once."""
     config = context.config
+    if config.from_simulator:
+        report = wait_for_simulator(context, config.simulator_timeout_s)
+        if report is None or not report.rc_sbus_port:
+            context.log.error(
+                "no simulated RC receiver: cannot find the SBUS port",
+                report_received=report is not None,
+            )
+            raise SystemExit(1)
+        config = msgspec.structs.replace(
+            config, sbus=msgspec.structs.replace(config.sbus, port=report.rc_sbus_port)
+        )
     clock = context.clock
     gateway = RcGateway(config.mapping, config.rc_timeout_s)
     lock = threading.Lock()

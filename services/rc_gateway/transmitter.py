@@ -22,7 +22,6 @@ import os
 import socket
 import threading
 import time
-import tty
 import uuid
 from collections.abc import Callable, Sequence
 from typing import Annotated, Any, Literal, Protocol
@@ -30,7 +29,7 @@ from typing import Annotated, Any, Literal, Protocol
 import msgspec
 
 from landlib.mavlink_dialect import mavlink, mavutil
-from landlib.sbus import SbusFrame, encode_frame, us_to_count
+from landlib.sbus import SbusPtySender
 from runtime.config import ConfigError, Settings, build_config, read_toml
 from services.rc_gateway.config import RcGatewayConfig
 from services.rc_gateway.ground_stream import GroundRcPacket, encode_packet
@@ -118,20 +117,10 @@ def channels_for(step: StickStep, mapping: ChannelMapping) -> list[int]:
     return pulses
 
 
-def sbus_frame_for(pulses: Sequence[int], is_failsafe: bool) -> bytes:
-    """The SBUS bytes of 18 pulses (µs): 1..16 proportional, 17 and 18 digital (on above
-    1500 µs)."""
-    frame = SbusFrame(
-        channels=tuple(us_to_count(pulse) for pulse in pulses[:16]),
-        digital_17=pulses[16] > NEUTRAL_US,
-        digital_18=pulses[17] > NEUTRAL_US,
-        is_failsafe=is_failsafe,
-    )
-    return encode_frame(frame)
-
-
 class Sender(Protocol):
-    """Where a script's frames go: SBUS on a pty or device, the UDP stream, MAVLink."""
+    """Where a script's frames go: SBUS on a pty or device, the UDP stream, MAVLink. A
+    sender that must be told of a silent step (the simulator's remote, whose sticks hold
+    until moved) also has ``silence()``."""
 
     def send(self, pulses: Sequence[int], is_failsafe: bool) -> None:
         """Send one frame of 18 ``pulses`` (µs)."""
@@ -196,9 +185,11 @@ def play(
     send: Callable[[list[int], bool], None],
     stop: threading.Event,
     repeat_last_s: float = 0.0,
+    on_silent: Callable[[], None] | None = None,
 ) -> None:
     """Send a frame every ``script.period_s`` (s) per the step in force, until
-    ``repeat_last_s`` (s) after the last step starts, or ``stop``."""
+    ``repeat_last_s`` (s) after the last step starts, or ``stop``. In a silent step nothing
+    is sent; ``on_silent`` (if given) is called instead, for a target that must be told."""
     start_s = time.monotonic()
     end_s = script.steps[-1].at_s + repeat_last_s
     next_s = start_s
@@ -209,51 +200,16 @@ def play(
         step = script.step_at(elapsed_s)
         if step is not None and not step.is_silent:
             send(channels_for(step, mapping), step.is_failsafe)
+        elif step is not None and on_silent is not None:
+            on_silent()
         # A late frame is not made up: no burst of old positions after a stall.
         next_s = max(next_s + script.period_s, time.monotonic())
         stop.wait(max(0.0, next_s - time.monotonic()))
 
 
-class SbusPtySender:
-    """Writes SBUS frames to a non-blocking descriptor (a pty master, a serial device) and
-    drops what does not fit: a receiver sends whether or not anyone reads, and a reader that
-    starts late must not get seconds of old frames queued in the pty. ``dropped`` counts
-    frames (or their torn tails) not sent."""
-
-    def __init__(self, descriptor: int, follower: int | None = None) -> None:
-        os.set_blocking(descriptor, False)
-        self._descriptor = descriptor
-        self._follower = follower
-        self.dropped = 0
-
-    @classmethod
-    def open_pty(cls) -> SbusPtySender:
-        """A new pseudo-terminal; prints the path the gateway's ``sbus.port`` takes."""
-        descriptor, follower = os.openpty()
-        tty.setraw(follower)  # SBUS is binary: no line discipline, no echo
-        print(os.ttyname(follower), flush=True)
-        # Keeping the follower open keeps the pty alive while the gateway reopens it.
-        return cls(descriptor, follower)
-
-    def send(self, pulses: Sequence[int], is_failsafe: bool) -> None:
-        """One SBUS frame of ``pulses`` (µs), now, or as much of it as the pty takes."""
-        data = sbus_frame_for(pulses, is_failsafe)
-        try:
-            written = os.write(self._descriptor, data)
-        except BlockingIOError:
-            written = 0
-        if written < len(data):
-            self.dropped += 1
-
-    def close(self) -> None:
-        """Close the descriptors."""
-        os.close(self._descriptor)
-        if self._follower is not None:
-            os.close(self._follower)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The transmitter's arguments (this module's command line and ``landair rc``)."""
+def add_arguments(parser: argparse.ArgumentParser) -> argparse._MutuallyExclusiveGroup:
+    """The transmitter's arguments (this module's command line and ``landair rc``); the
+    group of targets, to which ``landair rc`` adds the simulator."""
     parser.add_argument("--script", required=True, help="TOML script ([[steps]])")
     parser.add_argument("--config", help="the gateway's TOML config (for its mapping)")
     target = parser.add_mutually_exclusive_group(required=True)
@@ -261,6 +217,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     target.add_argument("--sbus-port", help="write SBUS to this device")
     target.add_argument("--udp", help="send the ground stream to HOST:PORT")
     target.add_argument("--mavlink", help="send RC_CHANNELS_OVERRIDE on this pymavlink URL")
+    return target
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -270,20 +227,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run(parser.parse_args(argv))
 
 
-def run(arguments: argparse.Namespace) -> int:
-    """Play the script of ``arguments``; 0 when it ended, 2 on a bad script, config or
-    target."""
+def run(
+    arguments: argparse.Namespace,
+    open_target: Callable[[argparse.Namespace], Sender] | None = None,
+) -> int:
+    """Play the script of ``arguments`` to ``open_target``'s sender (default: the target the
+    arguments name); 0 when it ended, 2 on a bad script, config or target."""
     try:
         script = build_config(TransmitterScript, read_toml(arguments.script))
         gateway = build_config(
             RcGatewayConfig, read_toml(arguments.config) if arguments.config else {}
         )
-        sender = open_sender(arguments)
+        sender = (open_target or open_sender)(arguments)
     except (ConfigError, OSError, ValueError) as error:
         print(f"rc: {error}")
         return 2
     try:
-        play(script, gateway.mapping, sender.send, threading.Event())
+        play(
+            script,
+            gateway.mapping,
+            sender.send,
+            threading.Event(),
+            on_silent=getattr(sender, "silence", None),
+        )
     except KeyboardInterrupt:
         pass
     finally:
@@ -301,7 +267,9 @@ def open_sender(arguments: argparse.Namespace) -> Sender:
     if arguments.mavlink:
         return MavlinkRcSender(arguments.mavlink)
     if arguments.sbus_pty:
-        return SbusPtySender.open_pty()
+        sender = SbusPtySender.open_pty()
+        print(sender.path, flush=True)
+        return sender
     try:
         descriptor = os.open(arguments.sbus_port, os.O_WRONLY | os.O_NOCTTY)
     except OSError as error:

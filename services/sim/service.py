@@ -41,12 +41,16 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
     running = RunningSimulation(simulation)
     bus = context.bus
     publishers = {topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes}
+    receiver = simulation.rc_receiver
+    if receiver is not None:
+        bus.subscribe(topics.SIM_TRANSMITTER, receiver.control)
     context.log.info(
         "simulator up",
         world=simulation.world.name,
         can_interface=simulation.can_interface,
         can_channel=simulation.can_channel,
         mavlink_url=simulation.autopilot.connection_url,
+        rc_sbus_port=receiver.path if receiver is not None else "",
     )
     tick = 0
     sensors = simulation.sensors
@@ -89,9 +93,12 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
                     geofence_breach_count=state.geofence_breach_count,
                     recent_events=list(state.events[-10:]),
                     can_overflow_count=can_counters["overflow"],
+                    rc_sbus_port=receiver.path if receiver is not None else "",
                 )
                 messages.append((topics.SIM_REPORT, report))
                 counters = {f"can_{name}": count for name, count in can_counters.items()}
+                if receiver is not None:
+                    counters |= receiver.counters
                 if state.collision_count or state.geofence_breach_count:
                     context.set_status(
                         "degraded",

@@ -27,6 +27,7 @@ from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndp
 from services.sim.copter import AutopilotSettings, SimulatedCopter
 from services.sim.mavlink_autopilot import MavlinkAutopilot
 from services.sim.physics import Physics, PlantDeviation
+from services.sim.rc_receiver import RcReceiverSettings, SimulatedRcReceiver
 from services.sim.sensors import SensorNoise, SensorSuite
 from services.sim.vcu_device import SimulatedVcu
 
@@ -39,7 +40,8 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     """``can_transport``: "auto" uses socketcan ``can_channel`` when it exists, else slcan on a
     pty; ``mavlink_url``: the autopilot's loopback endpoint (port 0 = ephemeral);
     ``physics_rate_hz``: steps per simulated second; ``speed_up``: simulated per real second;
-    ``plant``: how the simulated vehicle deviates from the vehicle description on purpose.
+    ``plant``: how the simulated vehicle deviates from the vehicle description on purpose;
+    ``rc``: the simulated land-air remote and its SBUS receiver.
     The vehicle itself is the description (``deploy/vehicle.toml``), given to ``Simulation``."""
 
     world_path: str = "worlds/river.json"
@@ -53,6 +55,7 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     plant: PlantDeviation = msgspec.field(default_factory=PlantDeviation)
     autopilot: AutopilotSettings = msgspec.field(default_factory=AutopilotSettings)
     sensors: SensorNoise = msgspec.field(default_factory=SensorNoise)
+    rc: RcReceiverSettings = msgspec.field(default_factory=RcReceiverSettings)
 
 
 def load_world(path: str | Path) -> World:
@@ -122,6 +125,12 @@ class Simulation:
         except (OSError, ValueError) as error:
             endpoint.close()
             raise SimulatorError(f"cannot open the autopilot endpoint: {error}") from None
+        try:
+            self.rc_receiver = SimulatedRcReceiver(settings.rc) if settings.rc.is_enabled else None
+        except OSError as error:
+            self.autopilot.close()
+            endpoint.close()
+            raise SimulatorError(f"cannot open the RC receiver's pty: {error}") from None
         self._steering_target_rad = 0.0
 
     def step(self) -> None:
@@ -142,6 +151,8 @@ class Simulation:
                 )
             self.vcu.tick(now, self.physics.state, self._steering_target_rad)
             self.autopilot.tick()
+            if self.rc_receiver is not None:
+                self.rc_receiver.tick(now)
 
     def run(self, stop: threading.Event) -> None:
         """Step in real time x ``speed_up`` until ``stop`` is set."""
@@ -177,9 +188,11 @@ class Simulation:
             )
 
     def close(self) -> None:
-        """Close the MAVLink endpoint and the CAN endpoint."""
+        """Close the MAVLink endpoint, the CAN endpoint and the RC receiver's pty."""
         self.autopilot.close()
         self.can_endpoint.close()
+        if self.rc_receiver is not None:
+            self.rc_receiver.close()
 
 
 def _triple(vector: object) -> tuple[float, float, float]:

@@ -20,7 +20,7 @@ import msgspec
 import pytest
 
 from landlib.mavlink_dialect import mavutil
-from landlib.sbus import SbusFrame, encode_frame
+from landlib.sbus import SbusFrame, encode_frame, sbus_frame_for
 from runtime.bus import open_session
 from runtime.config import BusConfig
 from schemas import topics
@@ -31,7 +31,6 @@ from services.rc_gateway.transmitter import (
     GroundStreamSender,
     StickStep,
     channels_for,
-    sbus_frame_for,
 )
 from tests.conftest import start_process, stop_process, wait_until
 

@@ -9,19 +9,17 @@ import tty
 
 import pytest
 
-from landlib.sbus import SbusStreamDecoder
+from landlib.sbus import SbusPtySender, SbusStreamDecoder, sbus_frame_for
 from runtime.config import ConfigError, build_config
 from services.rc_gateway.frames import frame_from_sbus
 from services.rc_gateway.mapping import ChannelMapping, map_frame
 from services.rc_gateway.mavlink_input import MavlinkRcLink
 from services.rc_gateway.transmitter import (
     MavlinkRcSender,
-    SbusPtySender,
     StickStep,
     TransmitterScript,
     channels_for,
     play,
-    sbus_frame_for,
 )
 from tests.conftest import wait_until
 

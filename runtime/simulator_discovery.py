@@ -1,7 +1,8 @@
 """Where the simulator's vehicle interfaces are: its ``SIM_REPORT`` on the bus.
 
-In the sim profile the pty path and the autopilot's port are chosen at start-up, so a bridge
-configured with ``from_simulator = true`` waits for one report and uses what it says.
+In the sim profile the pty paths and the autopilot's port are chosen at start-up, so a bridge
+or the RC gateway configured with ``from_simulator = true`` waits for one report and uses what
+it says.
 """
 
 from __future__ import annotations

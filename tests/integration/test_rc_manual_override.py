@@ -1,0 +1,442 @@
+"""Manual override end to end over real transports: the router, the simulator (its VCU on
+slcan, its autopilot on MAVLink/UDP, its land-air remote's receiver writing SBUS to a pty),
+both bridges, control and the RC gateway as processes, on the simulation clock (sped up).
+
+The test moves the simulator's remote (``sim/transmitter``), never ``RcInput`` itself: the
+sticks travel as SBUS frames on the pty, the gateway decodes them, control's mode gate acts.
+Each run: an autonomous drive on a straight trajectory from where the car is; the mode switch
+to manual with the sticks deflected makes control's next ground command come from the sticks
+(source "manual") within one control cycle of the ``RcInput`` that carries the switch, and
+control terminates the task; the sticks turn and drive the simulated car; the transmitter
+switched off (RC loss in manual) stops the car on the ground: hold, failsafe latched. Then
+the operator recovers (switch to auto and back to manual clears the latch) for the next run.
+
+``RC_OVERRIDE_RUNS`` (default 2) sets how many runs; the worst latencies are printed (the
+numbers in docs/rc_gateway.md are from ``RC_OVERRIDE_RUNS=10``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from runtime.bus import Bus, RequestError
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.planning import (
+    CommitQuery,
+    CommittedTrajectory,
+    TaskCommand,
+    Trajectory,
+    TrajectorySample,
+)
+from schemas.vehicle import (
+    FlightState,
+    GroundCommand,
+    ModeStatus,
+    OperatorModeCommand,
+    RcInput,
+    TransmitterControl,
+    VehicleState,
+)
+from services.rc_gateway.mapping import ChannelMapping
+from services.rc_gateway.transmitter import StickStep, channels_for
+from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
+from tests.vehicle_support import VEHICLE
+
+SPEED_UP = float(os.environ.get("RC_OVERRIDE_SPEED_UP", "3"))
+START = (25.0, 60.0)
+RUNS = int(os.environ.get("RC_OVERRIDE_RUNS", "2"))
+CYCLE_S = max(1.0 / 50.0, SPEED_UP / 100.0)
+"""Control's cycle in simulated seconds: ``ground_rate_hz`` 50, but on the simulation clock
+a process's time moves only with the clock ticks, 100 per real second, so above 2x speed-up
+a cycle is one tick (0.03 s at 3x)."""
+THROTTLE, STEERING = 0.6, 0.8
+"""The raw stick positions of the manual drive (the gateway's dead band and expo apply)."""
+MAPPING = ChannelMapping()
+MISSION_ID = "rc_test"
+
+
+def straight_drive(state: VehicleState, stamp_s: float, length_m: float = 14.0) -> Trajectory:
+    """A drive from ``state``'s position along its heading: 1.5 m/s² ramps, 4 m/s cruise."""
+    x, y, _ = state.position_m
+    direction = np.array([math.cos(state.yaw_rad), math.sin(state.yaw_rad)])
+    samples, t_s, distance = [], 0.0, 0.0
+    while distance < length_m:
+        speed = min(
+            4.0, math.sqrt(3.0 * max(distance, 0.05)), math.sqrt(3.0 * (length_m - distance))
+        )
+        point = np.array([x, y]) + direction * distance
+        samples.append(
+            TrajectorySample(
+                t_s=t_s,
+                position_m=(float(point[0]), float(point[1]), 0.0),
+                velocity_m_s=(float(direction[0] * speed), float(direction[1] * speed), 0.0),
+                yaw_rad=state.yaw_rad,
+                mode="drive",
+            )
+        )
+        distance = min(length_m, distance + max(speed, 0.05) * 0.1)
+        t_s += 0.1
+    end = np.array([x, y]) + direction * length_m
+    samples.append(
+        TrajectorySample(
+            t_s=t_s,
+            position_m=(float(end[0]), float(end[1]), 0.0),
+            velocity_m_s=(0.0, 0.0, 0.0),
+            yaw_rad=state.yaw_rad,
+            mode="drive",
+        )
+    )
+    return Trajectory(plan_id=f"{MISSION_ID}.0", samples=samples, stamp_s=stamp_s)
+
+
+@dataclass
+class Seen:
+    """What the test saw on the bus, each with its arrival time (monotonic s)."""
+
+    truth: list[VehicleState] = field(default_factory=list)
+    modes: list[ModeStatus] = field(default_factory=list)
+    flight: list[FlightState] = field(default_factory=list)
+    clock: list[float] = field(default_factory=list)
+    rc: list[tuple[float, RcInput]] = field(default_factory=list)
+    commands: list[tuple[float, GroundCommand]] = field(default_factory=list)
+    tasks: list[TaskCommand] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def keeper(self, into: list) -> object:  # type: ignore[type-arg]
+        def keep(message: object) -> None:
+            with self.lock:
+                into.append((time.monotonic(), message))
+
+        return keep
+
+
+class Remote:
+    """The simulator's remote, moved by publishing ``TransmitterControl``; re-sent every
+    0.1 s, so that a late subscriber still gets the positions (they hold anyway)."""
+
+    def __init__(self, bus: Bus, seen: Seen) -> None:
+        self.publisher = bus.publisher(topics.SIM_TRANSMITTER)
+        self.seen = seen
+        self.step = StickStep(at_s=0.0)
+        self.is_powered = True
+        self.moved_s = 0.0
+        self.stop = threading.Event()
+        threading.Thread(target=self._resend, daemon=True).start()
+
+    def move(self, step: StickStep, is_powered: bool = True) -> None:
+        """Set the sticks and switches (and the power) now."""
+        self.step, self.is_powered = step, is_powered
+        self.moved_s = time.monotonic()
+        self._send()
+
+    def _send(self) -> None:
+        self.publisher.put(
+            TransmitterControl(
+                stamp_s=self.seen.clock[-1] if self.seen.clock else 0.0,
+                channels_us=channels_for(self.step, MAPPING),
+                is_powered=self.is_powered,
+            )
+        )
+
+    def _resend(self) -> None:
+        while not self.stop.wait(0.1):
+            self._send()
+
+
+class DecisionStandIn:
+    """The test in decision's role: commits a trajectory as mission ``rc_test`` leg 0 and
+    confirms it when control asks (``decision/committed``)."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.committed: CommittedTrajectory | None = None
+        self.publisher = bus.publisher(topics.DECISION_TRAJECTORY)
+        bus.serve(topics.DECISION_COMMITTED, self.confirm)
+
+    def confirm(self, query: CommitQuery) -> CommittedTrajectory:
+        committed = self.committed
+        if committed is None or (committed.mission_id, committed.leg_index) != (
+            query.mission_id,
+            query.leg_index,
+        ):
+            raise RequestError("not_committed", "not the test's commit")
+        return committed
+
+    def commit(self, trajectory: Trajectory, stamp_s: float) -> None:
+        self.committed = CommittedTrajectory(
+            mission_id=MISSION_ID, leg_index=0, trajectory=trajectory, stamp_s=stamp_s
+        )
+        self.publisher.put(self.committed)
+
+
+@dataclass
+class RunNumbers:
+    """One run's measurements (s)."""
+
+    switch_sim_s: float
+    """``RcInput`` carrying the switch (its stamp) -> the first manual ground command (its
+    stamp), both on the simulation clock."""
+    switch_real_s: float
+    """The same at the test's subscriber, in real time."""
+    remote_to_command_real_s: float
+    """The remote's switch flip published -> the first manual ground command arrives."""
+    loss_sim_s: float
+    """``RcInput`` with the loss -> the first hold ground command (simulation time)."""
+    stop_sim_s: float
+    """The loss -> the car at standstill (simulation time)."""
+    deceleration_m_s2: float
+    """The mean deceleration of that stop (m/s²)."""
+    yaw_change_rad: float
+    distance_m: float
+
+
+def mode_is(seen: Seen, mode: str) -> bool:
+    return bool(seen.modes) and seen.modes[-1].mode == mode
+
+
+def one_run(
+    bus: Bus, seen: Seen, remote: Remote, decision: DecisionStandIn, index: int
+) -> RunNumbers:
+    """From autonomous driving (engaged by the caller) through takeover, stick driving and RC
+    loss, to the latched hold."""
+    start = seen.truth[-1]
+    wait_until(
+        lambda: math.dist(seen.truth[-1].position_m[:2], start.position_m[:2]) > 3.0,
+        20.0,
+        f"run {index}: the autonomous drive under way",
+    )
+    with seen.lock:
+        commands_before = len(seen.commands)
+        rc_before = len(seen.rc)
+        tasks_before = len(seen.tasks)
+    assert all(command.source == "autonomous" for _, command in seen.commands[-10:])
+    remote.move(StickStep(at_s=0.0, mode="manual", throttle=THROTTLE, steering=STEERING))
+    flipped_s = remote.moved_s
+
+    def first_manual() -> tuple[float, GroundCommand] | None:
+        with seen.lock:
+            return next(
+                (c for c in seen.commands[commands_before:] if c[1].source == "manual"), None
+            )
+
+    arrived_s, command = wait_until(first_manual, 5.0, f"run {index}: a manual ground command")  # type: ignore[misc]
+    with seen.lock:
+        carrier_arrived_s, carrier = next(
+            r for r in seen.rc[rc_before:] if r[1].mode_switch == "manual"
+        )
+        between = [c for _, c in seen.commands[commands_before:] if c.stamp_s > carrier.stamp_s]
+    # The carrier's own cycle may already be under way when it arrives: at most that one
+    # cycle's command is still autonomous; the next is the sticks'.
+    assert [c.source for c in between[:2]].count("manual") >= 1, [c.source for c in between[:3]]
+    switch_sim_s = command.stamp_s - carrier.stamp_s
+    assert 0.0 <= switch_sim_s <= 2 * CYCLE_S + 1e-6, switch_sim_s
+    # The sticks, as control maps them (full throttle 5 m/s, full stick full lock).
+    assert command.target_speed_m_s == pytest.approx(carrier.throttle * 5.0)
+    assert command.steering_angle_rad == pytest.approx(
+        carrier.steering * VEHICLE.ground.max_steering_rad
+    )
+    assert carrier.throttle > 0.3 and carrier.steering > 0.5
+    wait_until(lambda: mode_is(seen, "manual"), 5.0, f"run {index}: manual mode")
+    wait_until(lambda: len(seen.tasks) > tasks_before, 5.0, f"run {index}: decision told")
+    assert [task.action for task in seen.tasks[tasks_before:]] == ["terminate"]
+    assert "RC switch to manual" in next(m.reason for m in seen.modes if m.mode == "manual")
+
+    # The sticks drive the car: full-ish throttle and left steering turn it (yaw grows).
+    at_takeover = seen.truth[-1]
+    wait_until(
+        lambda: (
+            seen.truth[-1].yaw_rad - at_takeover.yaw_rad > 0.6
+            or seen.truth[-1].yaw_rad - at_takeover.yaw_rad < -math.pi
+        ),  # wrapped past +pi
+        10.0,
+        f"run {index}: the car turning on the sticks",
+    )
+    turned = seen.truth[-1]
+    yaw_change = math.remainder(turned.yaw_rad - at_takeover.yaw_rad, math.tau)
+    distance = math.dist(turned.position_m[:2], at_takeover.position_m[:2])
+    assert yaw_change > 0.6 and distance > 1.0
+    with seen.lock:
+        manual = [c for _, c in seen.commands[commands_before:] if c.source == "manual"]
+    assert manual[-1].steering_angle_rad > 0.0 and manual[-1].target_speed_m_s > 1.0
+
+    # RC loss in manual: the transmitter switched off.
+    with seen.lock:
+        commands_before = len(seen.commands)
+        rc_before = len(seen.rc)
+    remote.move(remote.step, is_powered=False)
+
+    def first_hold() -> tuple[float, GroundCommand] | None:
+        with seen.lock:
+            return next((c for c in seen.commands[commands_before:] if c[1].source == "hold"), None)
+
+    _, hold = wait_until(first_hold, 5.0, f"run {index}: a hold ground command")  # type: ignore[misc]
+    with seen.lock:
+        _, lost = next(r for r in seen.rc[rc_before:] if not r[1].is_signal_ok)
+    assert lost.loss_reason == "receiver failsafe flag"
+    assert hold.target_speed_m_s == 0.0 and hold.brake_fraction == 1.0
+    wait_until(
+        lambda: mode_is(seen, "hold") and seen.modes[-1].is_failsafe_latched,
+        5.0,
+        f"run {index}: hold with the failsafe latched",
+    )
+    wait_until(
+        lambda: math.hypot(*seen.truth[-1].velocity_m_s[:2]) < 0.05,
+        10.0,
+        f"run {index}: the car stopped",
+    )
+    at_loss = next(state for state in seen.truth if state.stamp_s >= lost.stamp_s)
+    stopped = next(
+        s
+        for s in seen.truth
+        if s.stamp_s >= lost.stamp_s and math.hypot(*s.velocity_m_s[:2]) < 0.05
+    )
+    with seen.lock:
+        after = [c for _, c in seen.commands[commands_before:] if c.stamp_s > hold.stamp_s]
+    assert after and all(c.source == "hold" for c in after)
+    return RunNumbers(
+        switch_sim_s=switch_sim_s,
+        switch_real_s=arrived_s - carrier_arrived_s,
+        remote_to_command_real_s=arrived_s - flipped_s,
+        loss_sim_s=hold.stamp_s - lost.stamp_s,
+        stop_sim_s=stopped.stamp_s - lost.stamp_s,
+        deceleration_m_s2=math.hypot(*at_loss.velocity_m_s[:2])
+        / max(stopped.stamp_s - at_loss.stamp_s, 1e-3),
+        yaw_change_rad=yaw_change,
+        distance_m=distance,
+    )
+
+
+def engage(bus: Bus, seen: Seen, decision: DecisionStandIn) -> None:
+    """Commit a straight drive from where the car is and ask for autonomous mode."""
+    decision.commit(straight_drive(seen.truth[-1], seen.clock[-1]), seen.clock[-1])
+    requests = bus.publisher(topics.CONTROL_MODE_REQUEST)
+
+    def engaged() -> bool:
+        requests.put(
+            OperatorModeCommand(
+                stamp_s=seen.clock[-1], requested_mode="autonomous", operator="test"
+            )
+        )
+        time.sleep(0.2)
+        return mode_is(seen, "autonomous")
+
+    wait_until(engaged, 10.0, f"autonomous mode (last: {seen.modes[-1].reason})")
+
+
+def recover(seen: Seen, remote: Remote) -> None:
+    """After the latched hold: the remote on again with the switch at auto, then a takeover
+    (switch to manual, sticks centred) clears the latch."""
+    remote.move(StickStep(at_s=0.0, mode="auto"))
+    wait_until(
+        lambda: seen.rc[-1][1].is_signal_ok and seen.rc[-1][1].mode_switch == "auto",
+        5.0,
+        "the RC back, switch at auto",
+    )
+    remote.move(StickStep(at_s=0.0, mode="manual"))
+    wait_until(lambda: mode_is(seen, "manual"), 5.0, "manual again (the latch cleared)")
+    remote.move(StickStep(at_s=0.0, mode="auto"))
+    wait_until(lambda: seen.rc[-1][1].mode_switch == "auto", 5.0, "the switch back at auto")
+
+
+def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_path: Path) -> None:
+    endpoint = router_endpoint
+    processes = [
+        start_simulated_service(
+            "services.sim",
+            endpoint,
+            tmp_path,
+            "--config",
+            "deploy/profiles/sim/sim.toml",
+            "--set",
+            f"simulator.start_m=[{START[0]}, {START[1]}]",
+            "--set",
+            f"simulator.speed_up={SPEED_UP}",
+            "--set",
+            "simulator.autopilot.ekf_ready_delay_s=1.0",
+        ),
+        # As in test_control_mission: the VCU bridge and control on the simulation clock,
+        # their staleness timeouts scaled to mean real time on a loaded machine.
+        start_simulated_bridge(
+            "services.bridges.vcu_service",
+            endpoint,
+            tmp_path,
+            "--set",
+            "clock='simulation'",
+            "--set",
+            f"authority.max_age_s={0.5 * SPEED_UP}",
+        ),
+        start_simulated_bridge("services.bridges.fcs_service", endpoint, tmp_path),
+        start_simulated_service(
+            "services.control",
+            endpoint,
+            tmp_path,
+            "--set",
+            "clock='simulation'",
+            "--set",
+            "state_source='simulation_truth'",
+            "--set",
+            "gate.is_rc_required=true",
+            "--set",
+            f"gate.state_timeout_s={0.5 * SPEED_UP}",
+            "--set",
+            f"gate.rc_timeout_s={0.5 * SPEED_UP}",
+        ),
+        # The gateway as the sim profile runs it (the pty from the simulator's report), on
+        # the simulation clock: its RcInput stamps compare with control's command stamps.
+        start_simulated_service(
+            "services.rc_gateway",
+            endpoint,
+            tmp_path,
+            "--config",
+            "deploy/profiles/sim/rc_gateway.toml",
+            "--set",
+            "clock='simulation'",
+            "--set",
+            f"rc_timeout_s={0.5 * SPEED_UP}",
+        ),
+    ]
+    seen = Seen()
+    numbers: list[RunNumbers] = []
+    try:
+        with Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test"), True) as bus:
+            bus.subscribe(topics.SIM_TRUTH, seen.truth.append)
+            bus.subscribe(topics.CONTROL_MODE, seen.modes.append)
+            bus.subscribe(topics.BRIDGE_FLIGHT_STATE, seen.flight.append)
+            bus.subscribe(topics.SIM_CLOCK, lambda tick: seen.clock.append(tick.stamp_s))
+            bus.subscribe(topics.RC_INPUT, seen.keeper(seen.rc))
+            bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.keeper(seen.commands))
+            bus.subscribe(topics.DECISION_TASK, seen.tasks.append)
+            decision = DecisionStandIn(bus)
+            wait_until(lambda: seen.modes and seen.truth, 30.0, "control's status and the truth")
+            wait_until(
+                lambda: seen.rc and seen.rc[-1][1].is_signal_ok and seen.rc[-1][1].source == "sbus",
+                30.0,
+                "the simulated remote heard over SBUS",
+            )
+            remote = Remote(bus, seen)
+            try:
+                for index in range(RUNS):
+                    if index:
+                        recover(seen, remote)
+                    engage(bus, seen, decision)
+                    numbers.append(one_run(bus, seen, remote, decision, index))
+            finally:
+                remote.stop.set()
+    finally:
+        codes = [stop_process(process) for process in reversed(processes)]
+    logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
+    assert all(code == 0 for code in codes), logs
+    for name in RunNumbers.__dataclass_fields__:
+        values = [getattr(run, name) for run in numbers]
+        scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, name.rsplit("_", 1)[1])
+        print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
+    assert len(numbers) == RUNS

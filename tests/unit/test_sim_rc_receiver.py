@@ -1,0 +1,78 @@
+"""The simulator's remote and receiver: SBUS frames on a pty, paced on simulation time,
+sticks set by ``TransmitterControl``, and what the receiver sends with the remote off."""
+
+from __future__ import annotations
+
+import os
+import select
+
+import pytest
+
+from landlib.sbus import SbusFrame, SbusStreamDecoder, us_to_count
+from schemas.vehicle import TransmitterControl
+from services.sim.rc_receiver import RcReceiverSettings, SimulatedRcReceiver
+
+
+def read_frames(receiver: SimulatedRcReceiver) -> list[SbusFrame]:
+    """Every frame waiting in the receiver's pty (what the gateway would read)."""
+    descriptor = os.open(receiver.path, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK)
+    decoder = SbusStreamDecoder()
+    frames: list[SbusFrame] = []
+    try:
+        while select.select([descriptor], [], [], 0.05)[0]:
+            frames += decoder.feed(os.read(descriptor, 4096))
+    finally:
+        os.close(descriptor)
+    return frames
+
+
+@pytest.fixture
+def receiver() -> SimulatedRcReceiver:
+    return SimulatedRcReceiver(RcReceiverSettings())
+
+
+def test_frames_follow_simulation_time_at_the_sbus_period(receiver: SimulatedRcReceiver) -> None:
+    # One simulated second on a 10 ms physics grid: frames stay on the 14 ms lattice.
+    for step in range(100):
+        receiver.tick(step * 0.01)
+    frames = read_frames(receiver)
+    receiver.close()
+    assert len(frames) == receiver.frames == 71  # k * 14 ms <= 0.99 s
+    # Switched on with the sticks centred and every switch down.
+    assert frames[0].channels == (us_to_count(1500),) * 4 + (us_to_count(1000),) * 12
+    assert not frames[0].digital_17 and not frames[0].is_failsafe
+
+
+def test_the_sticks_hold_until_moved_and_power_off_is_the_failsafe_flag(
+    receiver: SimulatedRcReceiver,
+) -> None:
+    channels = [1900, 1500, 1500, 1500, 2000] + [1000] * 13
+    receiver.control(TransmitterControl(stamp_s=0.0, channels_us=channels))
+    receiver.tick(0.0)
+    receiver.tick(0.02)
+    receiver.control(TransmitterControl(stamp_s=0.03, channels_us=channels, is_powered=False))
+    receiver.tick(0.04)
+    frames = read_frames(receiver)
+    receiver.close()
+    assert [frame.channels[0] for frame in frames] == [us_to_count(1900)] * 3
+    assert [frame.channels[4] for frame in frames] == [us_to_count(2000)] * 3
+    assert [frame.is_failsafe for frame in frames] == [False, False, True]
+
+
+def test_no_pulses_sends_nothing_with_the_remote_off() -> None:
+    receiver = SimulatedRcReceiver(RcReceiverSettings(on_link_loss="no_pulses"))
+    receiver.control(TransmitterControl(stamp_s=0.0, channels_us=[1500] * 18, is_powered=False))
+    for step in range(10):
+        receiver.tick(step * 0.01)
+    assert receiver.frames == 0
+    receiver.control(TransmitterControl(stamp_s=0.1, channels_us=[1500] * 18))
+    receiver.tick(0.1)
+    assert receiver.frames == 1
+    receiver.close()
+
+
+def test_transmitter_control_needs_all_eighteen_channels() -> None:
+    import msgspec
+
+    with pytest.raises(msgspec.ValidationError, match="length >= 18"):
+        msgspec.convert({"stamp_s": 0.0, "channels_us": [1500] * 16}, TransmitterControl)
