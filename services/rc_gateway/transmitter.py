@@ -188,20 +188,21 @@ def play(
     on_silent: Callable[[], None] | None = None,
 ) -> None:
     """Send a frame every ``script.period_s`` (s) per the step in force, until
-    ``repeat_last_s`` (s) after the last step starts, or ``stop``. In a silent step nothing
-    is sent; ``on_silent`` (if given) is called instead, for a target that must be told."""
+    ``repeat_last_s`` (s) after the last step starts (that step at least once), or ``stop``.
+    In a silent step nothing is sent; ``on_silent`` (if given) is called instead, for a
+    target that must be told."""
     start_s = time.monotonic()
     end_s = script.steps[-1].at_s + repeat_last_s
     next_s = start_s
     while not stop.is_set():
         elapsed_s = time.monotonic() - start_s
-        if elapsed_s > end_s:
-            return
         step = script.step_at(elapsed_s)
         if step is not None and not step.is_silent:
             send(channels_for(step, mapping), step.is_failsafe)
         elif step is not None and on_silent is not None:
             on_silent()
+        if elapsed_s > end_s:
+            return  # the last step was sent at least once
         # A late frame is not made up: no burst of old positions after a stall.
         next_s = max(next_s + script.period_s, time.monotonic())
         stop.wait(max(0.0, next_s - time.monotonic()))

@@ -49,7 +49,13 @@ from schemas.vehicle import (
 )
 from services.rc_gateway.mapping import ChannelMapping
 from services.rc_gateway.transmitter import StickStep, channels_for
-from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
+from tests.conftest import (
+    start_process,
+    start_simulated_bridge,
+    start_simulated_service,
+    stop_process,
+    wait_until,
+)
 from tests.vehicle_support import VEHICLE
 
 SPEED_UP = float(os.environ.get("RC_OVERRIDE_SPEED_UP", "3"))
@@ -440,3 +446,33 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
         scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, name.rsplit("_", 1)[1])
         print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
     assert len(numbers) == RUNS
+
+
+def test_landair_rc_moves_the_simulated_remote(router_endpoint: str, tmp_path: Path) -> None:
+    """``landair rc --simulator`` publishes a script's steps on ``sim/transmitter`` as the
+    pulses of the gateway's mapping; a silent step switches the remote off."""
+    script = tmp_path / "script.toml"
+    script.write_text(
+        "[[steps]]\nat_s = 0.0\nsteering = 0.5\nmode = 'manual'\n"
+        "[[steps]]\nat_s = 0.3\nis_silent = true\n"
+    )
+    received: list[TransmitterControl] = []
+    with Bus.open(BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True) as bus:
+        bus.subscribe(topics.SIM_TRANSMITTER, received.append)
+        command = start_process(
+            "landair.cli",
+            "rc",
+            "--script",
+            str(script),
+            "--simulator",
+            "--endpoint",
+            router_endpoint,
+            log_path=tmp_path / "rc.log",
+        )
+        assert command.wait(30.0) == 0, (tmp_path / "rc.log").read_text()
+        wait_until(lambda: received and not received[-1].is_powered, 5.0, "the remote off")
+    on = [message for message in received if message.is_powered]
+    expected = channels_for(StickStep(at_s=0.0, steering=0.5, mode="manual"), MAPPING)
+    assert on and all(message.channels_us == expected for message in on)
+    assert expected[0] == 1750 and expected[4] == 2000
+    assert all(not message.is_powered for message in received[len(on) :])
