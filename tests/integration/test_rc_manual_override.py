@@ -1,6 +1,8 @@
 """Manual override end to end over real transports: the router, the simulator (its VCU on
 slcan, its autopilot on MAVLink/UDP, its land-air remote's receiver writing SBUS to a pty),
-both bridges, control and the RC gateway as processes, on the simulation clock (sped up).
+both bridges, control and the RC gateway as processes, as the sim profile runs them: real
+time (speed-up 1), every service on the monotonic clock, so the stamps of the gateway's
+``RcInput`` and of control's commands are on one clock (CLOCK_MONOTONIC, system-wide).
 
 The test moves the simulator's remote (``sim/transmitter``), never ``RcInput`` itself: the
 sticks travel as SBUS frames on the pty, the gateway decodes them, control's mode gate acts.
@@ -58,13 +60,8 @@ from tests.conftest import (
 )
 from tests.vehicle_support import VEHICLE
 
-SPEED_UP = float(os.environ.get("RC_OVERRIDE_SPEED_UP", "3"))
 START = (25.0, 60.0)
 RUNS = int(os.environ.get("RC_OVERRIDE_RUNS", "2"))
-CYCLE_S = max(1.0 / 50.0, SPEED_UP / 100.0)
-"""Control's cycle in simulated seconds: ``ground_rate_hz`` 50, but on the simulation clock
-a process's time moves only with the clock ticks, 100 per real second, so above 2x speed-up
-a cycle is one tick (0.03 s at 3x)."""
 THROTTLE, STEERING = 0.6, 0.8
 """The raw stick positions of the manual drive (the gateway's dead band and expo apply)."""
 MAPPING = ChannelMapping()
@@ -109,10 +106,9 @@ def straight_drive(state: VehicleState, stamp_s: float, length_m: float = 14.0) 
 class Seen:
     """What the test saw on the bus, each with its arrival time (monotonic s)."""
 
-    truth: list[VehicleState] = field(default_factory=list)
+    truth: list[tuple[float, VehicleState]] = field(default_factory=list)
     modes: list[ModeStatus] = field(default_factory=list)
     flight: list[FlightState] = field(default_factory=list)
-    clock: list[float] = field(default_factory=list)
     rc: list[tuple[float, RcInput]] = field(default_factory=list)
     commands: list[tuple[float, GroundCommand]] = field(default_factory=list)
     tasks: list[TaskCommand] = field(default_factory=list)
@@ -148,7 +144,7 @@ class Remote:
     def _send(self) -> None:
         self.publisher.put(
             TransmitterControl(
-                stamp_s=self.seen.clock[-1] if self.seen.clock else 0.0,
+                stamp_s=time.monotonic(),
                 channels_us=channels_for(self.step, MAPPING),
                 is_powered=self.is_powered,
             )
@@ -188,17 +184,20 @@ class DecisionStandIn:
 class RunNumbers:
     """One run's measurements (s)."""
 
-    switch_sim_s: float
+    cycles_late: int
+    """Control's commands after the ``RcInput`` carrying the switch (by stamp) before the
+    first manual one: 0, or 1 when a cycle was under way as it arrived."""
+    switch_s: float
     """``RcInput`` carrying the switch (its stamp) -> the first manual ground command (its
-    stamp), both on the simulation clock."""
+    stamp), both on the monotonic clock."""
     switch_real_s: float
     """The same at the test's subscriber, in real time."""
     remote_to_command_real_s: float
     """The remote's switch flip published -> the first manual ground command arrives."""
-    loss_sim_s: float
-    """``RcInput`` with the loss -> the first hold ground command (simulation time)."""
-    stop_sim_s: float
-    """The loss -> the car at standstill (simulation time)."""
+    loss_s: float
+    """``RcInput`` with the loss -> the first hold ground command (their stamps)."""
+    stop_real_s: float
+    """The loss's ``RcInput`` -> the first standstill truth, as they arrive at the test."""
     deceleration_m_s2: float
     """The mean deceleration of that stop (m/s²)."""
     yaw_change_rad: float
@@ -214,9 +213,9 @@ def one_run(
 ) -> RunNumbers:
     """From autonomous driving (engaged by the caller) through takeover, stick driving and RC
     loss, to the latched hold."""
-    start = seen.truth[-1]
+    start = seen.truth[-1][1]
     wait_until(
-        lambda: math.dist(seen.truth[-1].position_m[:2], start.position_m[:2]) > 3.0,
+        lambda: math.dist(seen.truth[-1][1].position_m[:2], start.position_m[:2]) > 3.0,
         20.0,
         f"run {index}: the autonomous drive under way",
     )
@@ -240,11 +239,13 @@ def one_run(
             r for r in seen.rc[rc_before:] if r[1].mode_switch == "manual"
         )
         between = [c for _, c in seen.commands[commands_before:] if c.stamp_s > carrier.stamp_s]
-    # The carrier's own cycle may already be under way when it arrives: at most that one
-    # cycle's command is still autonomous; the next is the sticks'.
-    assert [c.source for c in between[:2]].count("manual") >= 1, [c.source for c in between[:3]]
-    switch_sim_s = command.stamp_s - carrier.stamp_s
-    assert 0.0 <= switch_sim_s <= 2 * CYCLE_S + 1e-6, switch_sim_s
+    # Control's commands stamped after the carrier (one clock): a cycle that started while
+    # the carrier was on its way to control may still be autonomous, the next is the sticks'.
+    sources = [c.source for c in between]
+    cycles_late = sources.index("manual")
+    assert cycles_late <= 1, sources[:3]
+    switch_s = command.stamp_s - carrier.stamp_s
+    assert switch_s >= 0.0
     # The sticks, as control maps them (full throttle 5 m/s, full stick full lock).
     assert command.target_speed_m_s == pytest.approx(carrier.throttle * 5.0)
     assert command.steering_angle_rad == pytest.approx(
@@ -257,16 +258,13 @@ def one_run(
     assert "RC switch to manual" in next(m.reason for m in seen.modes if m.mode == "manual")
 
     # The sticks drive the car: full-ish throttle and left steering turn it (yaw grows).
-    at_takeover = seen.truth[-1]
-    wait_until(
-        lambda: (
-            seen.truth[-1].yaw_rad - at_takeover.yaw_rad > 0.6
-            or seen.truth[-1].yaw_rad - at_takeover.yaw_rad < -math.pi
-        ),  # wrapped past +pi
-        10.0,
-        f"run {index}: the car turning on the sticks",
-    )
-    turned = seen.truth[-1]
+    at_takeover = seen.truth[-1][1]
+
+    def turned_by() -> float:
+        return math.remainder(seen.truth[-1][1].yaw_rad - at_takeover.yaw_rad, math.tau)
+
+    wait_until(lambda: turned_by() > 0.6, 10.0, f"run {index}: the car turning on the sticks")
+    turned = seen.truth[-1][1]
     yaw_change = math.remainder(turned.yaw_rad - at_takeover.yaw_rad, math.tau)
     distance = math.dist(turned.position_m[:2], at_takeover.position_m[:2])
     assert yaw_change > 0.6 and distance > 1.0
@@ -286,7 +284,7 @@ def one_run(
 
     _, hold = wait_until(first_hold, 5.0, f"run {index}: a hold ground command")  # type: ignore[misc]
     with seen.lock:
-        _, lost = next(r for r in seen.rc[rc_before:] if not r[1].is_signal_ok)
+        lost_arrived_s, lost = next(r for r in seen.rc[rc_before:] if not r[1].is_signal_ok)
     assert lost.loss_reason == "receiver failsafe flag"
     assert hold.target_speed_m_s == 0.0 and hold.brake_fraction == 1.0
     wait_until(
@@ -295,25 +293,26 @@ def one_run(
         f"run {index}: hold with the failsafe latched",
     )
     wait_until(
-        lambda: math.hypot(*seen.truth[-1].velocity_m_s[:2]) < 0.05,
+        lambda: math.hypot(*seen.truth[-1][1].velocity_m_s[:2]) < 0.05,
         10.0,
         f"run {index}: the car stopped",
     )
-    at_loss = next(state for state in seen.truth if state.stamp_s >= lost.stamp_s)
-    stopped = next(
-        s
-        for s in seen.truth
-        if s.stamp_s >= lost.stamp_s and math.hypot(*s.velocity_m_s[:2]) < 0.05
+    with seen.lock:
+        truth = [(arrived, state) for arrived, state in seen.truth if arrived >= lost_arrived_s]
+    at_loss = truth[0][1]
+    stopped_arrived_s, stopped = next(
+        (arrived, state) for arrived, state in truth if math.hypot(*state.velocity_m_s[:2]) < 0.05
     )
     with seen.lock:
         after = [c for _, c in seen.commands[commands_before:] if c.stamp_s > hold.stamp_s]
     assert after and all(c.source == "hold" for c in after)
     return RunNumbers(
-        switch_sim_s=switch_sim_s,
+        cycles_late=cycles_late,
+        switch_s=switch_s,
         switch_real_s=arrived_s - carrier_arrived_s,
         remote_to_command_real_s=arrived_s - flipped_s,
-        loss_sim_s=hold.stamp_s - lost.stamp_s,
-        stop_sim_s=stopped.stamp_s - lost.stamp_s,
+        loss_s=hold.stamp_s - lost.stamp_s,
+        stop_real_s=stopped_arrived_s - lost_arrived_s,
         deceleration_m_s2=math.hypot(*at_loss.velocity_m_s[:2])
         / max(stopped.stamp_s - at_loss.stamp_s, 1e-3),
         yaw_change_rad=yaw_change,
@@ -323,13 +322,14 @@ def one_run(
 
 def engage(bus: Bus, seen: Seen, decision: DecisionStandIn) -> None:
     """Commit a straight drive from where the car is and ask for autonomous mode."""
-    decision.commit(straight_drive(seen.truth[-1], seen.clock[-1]), seen.clock[-1])
+    now_s = time.monotonic()
+    decision.commit(straight_drive(seen.truth[-1][1], now_s), now_s)
     requests = bus.publisher(topics.CONTROL_MODE_REQUEST)
 
     def engaged() -> bool:
         requests.put(
             OperatorModeCommand(
-                stamp_s=seen.clock[-1], requested_mode="autonomous", operator="test"
+                stamp_s=time.monotonic(), requested_mode="autonomous", operator="test"
             )
         )
         time.sleep(0.2)
@@ -365,59 +365,39 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
             "--set",
             f"simulator.start_m=[{START[0]}, {START[1]}]",
             "--set",
-            f"simulator.speed_up={SPEED_UP}",
-            "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
-        # As in test_control_mission: the VCU bridge and control on the simulation clock,
-        # their staleness timeouts scaled to mean real time on a loaded machine.
-        start_simulated_bridge(
-            "services.bridges.vcu_service",
-            endpoint,
-            tmp_path,
-            "--set",
-            "clock='simulation'",
-            "--set",
-            f"authority.max_age_s={0.5 * SPEED_UP}",
-        ),
+        start_simulated_bridge("services.bridges.vcu_service", endpoint, tmp_path),
         start_simulated_bridge("services.bridges.fcs_service", endpoint, tmp_path),
         start_simulated_service(
             "services.control",
             endpoint,
             tmp_path,
             "--set",
-            "clock='simulation'",
-            "--set",
             "state_source='simulation_truth'",
             "--set",
             "gate.is_rc_required=true",
+            # As in test_control_mission: on two loaded cores a truth stream does stall for
+            # 0.3 s; this test judges the override, not the staleness failsafe.
             "--set",
-            f"gate.state_timeout_s={0.5 * SPEED_UP}",
-            "--set",
-            f"gate.rc_timeout_s={0.5 * SPEED_UP}",
+            "gate.state_timeout_s=0.5",
         ),
-        # The gateway as the sim profile runs it (the pty from the simulator's report), on
-        # the simulation clock: its RcInput stamps compare with control's command stamps.
+        # The gateway as the sim profile runs it: the pty from the simulator's report.
         start_simulated_service(
             "services.rc_gateway",
             endpoint,
             tmp_path,
             "--config",
             "deploy/profiles/sim/rc_gateway.toml",
-            "--set",
-            "clock='simulation'",
-            "--set",
-            f"rc_timeout_s={0.5 * SPEED_UP}",
         ),
     ]
     seen = Seen()
     numbers: list[RunNumbers] = []
     try:
         with Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test"), True) as bus:
-            bus.subscribe(topics.SIM_TRUTH, seen.truth.append)
+            bus.subscribe(topics.SIM_TRUTH, seen.keeper(seen.truth))
             bus.subscribe(topics.CONTROL_MODE, seen.modes.append)
             bus.subscribe(topics.BRIDGE_FLIGHT_STATE, seen.flight.append)
-            bus.subscribe(topics.SIM_CLOCK, lambda tick: seen.clock.append(tick.stamp_s))
             bus.subscribe(topics.RC_INPUT, seen.keeper(seen.rc))
             bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.keeper(seen.commands))
             bus.subscribe(topics.DECISION_TASK, seen.tasks.append)
@@ -443,7 +423,7 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
     assert all(code == 0 for code in codes), logs
     for name in RunNumbers.__dataclass_fields__:
         values = [getattr(run, name) for run in numbers]
-        scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, name.rsplit("_", 1)[1])
+        scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, "")
         print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
     assert len(numbers) == RUNS
 

@@ -244,6 +244,11 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "ranges_m",
         [-1.0],
     ),
+    "TransmitterControl": (
+        {"stamp_s": 1.0, "channels_us": [1500] * 4 + [2000] + [1000] * 13, "is_powered": False},
+        "channels_us",
+        [1500] * 17,
+    ),
     "SimulatorReport": (
         {
             "stamp_s": 1.0,
