@@ -25,7 +25,8 @@ def wait_for_simulator(context: ServiceContext[Any], timeout_s: float) -> Simula
     arrived = threading.Event()
 
     def on_report(report: SimulatorReport) -> None:
-        received.append(report)
+        if not received:  # the subscription stays: later reports (1 Hz) are not kept
+            received.append(report)
         arrived.set()
 
     context.bus.subscribe(topics.SIM_REPORT, on_report)

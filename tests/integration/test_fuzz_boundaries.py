@@ -66,6 +66,7 @@ from schemas.vehicle import (
     OperatorModeCommand,
     RcInput,
     SimulatorReport,
+    TransmitterControl,
     VehicleState,
 )
 from services.bridges.command_authority import DROPS
@@ -170,6 +171,10 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
         ),
         RcInput: RcInput(
             stamp_s=now_s, throttle=0.0, steering=0.0, mode_switch="auto", is_signal_ok=True
+        ),
+        # The simulated remote as it is switched on: sticks centred, every switch down.
+        TransmitterControl: TransmitterControl(
+            stamp_s=now_s, channels_us=[1500] * 4 + [1000] * 14
         ),
         CommittedTrajectory: CommittedTrajectory(
             mission_id="fuzz", leg_index=0, trajectory=_trajectory(), stamp_s=now_s

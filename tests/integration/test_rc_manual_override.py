@@ -380,7 +380,7 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
             # As in test_control_mission: on two loaded cores a truth stream does stall for
             # 0.3 s; this test judges the override, not the staleness failsafe.
             "--set",
-            "gate.state_timeout_s=0.5",
+            "failsafes.state_timeout_s=0.5",
         ),
         # The gateway as the sim profile runs it: the pty from the simulator's report.
         start_simulated_service(
