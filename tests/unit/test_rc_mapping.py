@@ -136,3 +136,9 @@ def test_config_from_toml_document_and_its_errors() -> None:
         build_config(RcGatewayConfig, {"mapping": {"roll": {"channel": 21}}})
     with pytest.raises(ConfigError, match="input"):
         build_config(RcGatewayConfig, {"input": "bluetooth"})
+
+
+def test_the_simulator_serves_only_sbus() -> None:
+    assert build_config(RcGatewayConfig, {"from_simulator": True}).from_simulator
+    with pytest.raises(ConfigError, match="from_simulator needs input 'sbus'.*not 'mavlink'"):
+        build_config(RcGatewayConfig, {"from_simulator": True, "input": "mavlink"})
