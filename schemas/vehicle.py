@@ -158,7 +158,10 @@ class FlightState(Message, frozen=True, kw_only=True):
 class RcInput(Message, frozen=True, kw_only=True):
     """RC gateway -> bus: the land-air remote's sticks and switches, normalised.
 
-    Sticks in [-1, 1] (throttle in [0, 1]); ``mode_switch`` is the auto/manual switch.
+    Sticks in [-1, 1] (throttle and brake in [0, 1]), as the pilot moves them: ``steering``
+    +1 is full right (control turns it into a negative steering angle: positive angles turn
+    left, as the yaw of the ENU frame), ``roll`` +1 right, ``pitch`` +1 forward;
+    ``mode_switch`` is the auto/manual switch.
     """
 
     stamp_s: Stamp

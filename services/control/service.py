@@ -45,7 +45,7 @@ from schemas.vehicle import (
 )
 from services.control.authority import MissionAuthority
 from services.control.config import ControlConfig
-from services.control.execution import ExecutionOutput, Executor
+from services.control.execution import ExecutionOutput, Executor, signed_speed
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 from services.control.mode_gate import (
     AirSetpointShaper,
@@ -383,7 +383,7 @@ class ControlLoop:
             {
                 "autonomous": lambda: self._autonomous(output, now_s, dt_s, decision),
                 "manual": lambda: self._manual(rc, is_airborne, now_s),
-                "hold": lambda: self._hold(is_airborne, now_s),
+                "hold": lambda: self._hold(state, now_s),
             },
         )
         ground_command, setpoint = commands
@@ -546,16 +546,32 @@ class ControlLoop:
         command = GroundCommand(
             stamp_s=now_s,
             target_speed_m_s=min(speed, limits.max_speed_m_s),
-            steering_angle_rad=rc.steering * limits.max_steering_rad,
+            # The stick's right is the pilot's right: a negative (clockwise) steering angle.
+            steering_angle_rad=-rc.steering * limits.max_steering_rad,
+            brake_fraction=rc.brake,
             source="manual",
         )
         return self.ground_shaper.shape(command, 0.0, False), None
 
     def _hold(
-        self, is_airborne: bool, now_s: float
+        self, state: VehicleState | None, now_s: float
     ) -> tuple[GroundCommand | None, FlightSetpoint | None]:
+        is_airborne = bool(state and state.is_airborne)
         command = self._standstill(now_s, "hold", is_airborne)
+        if state is not None and not is_airborne:
+            command = msgspec.structs.replace(
+                command, brake_fraction=self._controlled_stop_brake(abs(signed_speed(state)))
+            )
         return self.ground_shaper.shape(command, 0.0, False), None
+
+    def _controlled_stop_brake(self, speed_m_s: float) -> float:
+        """The brake (fraction) of a controlled stop at ``speed_m_s`` (m/s): the motor's
+        deceleration and the brake's share of ``stop_deceleration_m_s2``; full once stopped."""
+        if speed_m_s <= self.config.transitions.stopped_speed_m_s:
+            return 1.0
+        limits = self.vehicle.ground
+        extra = self.config.gate.stop_deceleration_m_s2 - limits.max_deceleration_m_s2
+        return float(np.clip(extra / limits.max_braking_m_s2, 0.0, 1.0))
 
     def _standstill(self, now_s: float, source: str, is_airborne: bool) -> GroundCommand:
         return GroundCommand(

@@ -248,8 +248,9 @@ def one_run(
     assert switch_s >= 0.0
     # The sticks, as control maps them (full throttle 5 m/s, full stick full lock).
     assert command.target_speed_m_s == pytest.approx(carrier.throttle * 5.0)
+    # Stick right is the pilot's right: a clockwise (negative) steering angle.
     assert command.steering_angle_rad == pytest.approx(
-        carrier.steering * VEHICLE.ground.max_steering_rad
+        -carrier.steering * VEHICLE.ground.max_steering_rad
     )
     assert carrier.throttle > 0.3 and carrier.steering > 0.5
     wait_until(lambda: mode_is(seen, "manual"), 5.0, f"run {index}: manual mode")
@@ -257,20 +258,21 @@ def one_run(
     assert [task.action for task in seen.tasks[tasks_before:]] == ["terminate"]
     assert "RC switch to manual" in next(m.reason for m in seen.modes if m.mode == "manual")
 
-    # The sticks drive the car: full-ish throttle and left steering turn it (yaw grows).
+    # The sticks drive the car: full-ish throttle and right steering turn it clockwise (yaw
+    # falls).
     at_takeover = seen.truth[-1][1]
 
     def turned_by() -> float:
         return math.remainder(seen.truth[-1][1].yaw_rad - at_takeover.yaw_rad, math.tau)
 
-    wait_until(lambda: turned_by() > 0.6, 10.0, f"run {index}: the car turning on the sticks")
+    wait_until(lambda: turned_by() < -0.6, 10.0, f"run {index}: the car turning on the sticks")
     turned = seen.truth[-1][1]
     yaw_change = math.remainder(turned.yaw_rad - at_takeover.yaw_rad, math.tau)
     distance = math.dist(turned.position_m[:2], at_takeover.position_m[:2])
-    assert yaw_change > 0.6 and distance > 1.0
+    assert yaw_change < -0.6 and distance > 1.0
     with seen.lock:
         manual = [c for _, c in seen.commands[commands_before:] if c.source == "manual"]
-    assert manual[-1].steering_angle_rad > 0.0 and manual[-1].target_speed_m_s > 1.0
+    assert manual[-1].steering_angle_rad < 0.0 and manual[-1].target_speed_m_s > 1.0
 
     # RC loss in manual: the transmitter switched off.
     with seen.lock:
@@ -286,7 +288,8 @@ def one_run(
     with seen.lock:
         lost_arrived_s, lost = next(r for r in seen.rc[rc_before:] if not r[1].is_signal_ok)
     assert lost.loss_reason == "receiver failsafe flag"
-    assert hold.target_speed_m_s == 0.0 and hold.brake_fraction == 1.0
+    # A controlled stop: the motor's 3 m/s² and a third of the brake, 5 m/s² in all.
+    assert hold.target_speed_m_s == 0.0 and hold.brake_fraction == pytest.approx(1.0 / 3.0)
     wait_until(
         lambda: mode_is(seen, "hold") and seen.modes[-1].is_failsafe_latched,
         5.0,
@@ -426,6 +429,8 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
         scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, "")
         print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
     assert len(numbers) == RUNS
+    # RC loss in manual stops the car under control: bounded, not the 9 m/s² of full braking.
+    assert all(run.deceleration_m_s2 < 6.0 for run in numbers), numbers
 
 
 def test_landair_rc_moves_the_simulated_remote(router_endpoint: str, tmp_path: Path) -> None:

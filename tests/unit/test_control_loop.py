@@ -439,3 +439,33 @@ def test_commanding_motion_without_progress_aborts_and_tells_decision() -> None:
     # Commanding motion from the first cycles (the ramp), stuck for exactly the timeout.
     timeout_s = ControlConfig().failsafes.no_progress_timeout_s
     assert timeout_s < context.clock.now_s() < timeout_s + 0.5
+
+
+def test_a_hold_while_moving_is_a_controlled_stop_then_the_full_brake() -> None:
+    context, loop, inputs = setup()
+    inputs.requests.clear()
+    moving = msgspec.structs.replace(state(0.0), velocity_m_s=(6.0, 0.0, 0.0))
+    inputs.keep(inputs.state, moving, 0.0)
+    cycle(context, loop, inputs, 0.02)
+    command = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
+    # 5 m/s² in all: the motor's 3 m/s² and a third of the brake's 6 m/s².
+    assert command.source == "hold" and command.target_speed_m_s == 0.0
+    assert command.brake_fraction == pytest.approx((5.0 - 3.0) / 6.0)
+    inputs.keep(inputs.state, state(0.02), 0.02)  # stopped
+    cycle(context, loop, inputs, 0.04)
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].brake_fraction == 1.0
+
+
+def test_manual_steering_follows_the_pilots_right_and_the_brake_stick() -> None:
+    context, loop, inputs = setup()
+    inputs.requests[:] = [OperatorModeCommand(stamp_s=0.0, requested_mode="manual", operator="t")]
+    right = RcInput(
+        stamp_s=0.0, throttle=0.0, steering=0.5, brake=0.4, mode_switch="auto", is_signal_ok=True
+    )
+    inputs.keep(inputs.rc, right, 0.0)
+    cycle(context, loop, inputs, 0.02)
+    command = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
+    assert command.source == "manual"
+    # Stick right: a clockwise (negative) steering angle, half the vehicle's limit.
+    assert command.steering_angle_rad == pytest.approx(-0.5 * VEHICLE.ground.max_steering_rad)
+    assert command.brake_fraction == 0.4
