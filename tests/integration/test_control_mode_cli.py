@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tests.conftest import ROOT, start_process, stop_process
+from tests.conftest import ROOT, start_process, stop_process, wait_until
 
 
 def landair(*arguments: str) -> subprocess.CompletedProcess[str]:
@@ -29,9 +29,18 @@ def test_mode_requests_are_granted_or_refused_with_the_reason(
         log_path=tmp_path / "control.log",
     )
     try:
-        refused = landair("mode", "autonomous", "--endpoint", router_endpoint, "--timeout", "20")
-        assert refused.returncode == 1, refused.stdout + refused.stderr
+
+        def refusal_naming_the_vcu() -> subprocess.CompletedProcess[str] | None:
+            refused = landair(
+                "mode", "autonomous", "--endpoint", router_endpoint, "--timeout", "20"
+            )
+            assert refused.returncode == 1, refused.stdout + refused.stderr
+            # The VCU counts as lost 0.5 s after control's start: until then it is not named.
+            return refused if "vcu_timeout" in refused.stdout else None
+
+        refused = wait_until(refusal_naming_the_vcu, 30.0, "a refusal naming the VCU")
         # No simulator, no bridges: no state, no VCU (and no RC, which the default requires).
+        assert isinstance(refused, subprocess.CompletedProcess)
         assert "refused" in refused.stdout and "no trajectory; failsafe rc_loss" in refused.stdout
         granted = landair("mode", "hold", "--endpoint", router_endpoint, "--timeout", "20")
         assert granted.returncode == 0, granted.stdout + granted.stderr
