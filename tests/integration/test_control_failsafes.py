@@ -45,7 +45,7 @@ from tests.conftest import (
     stop_process,
     wait_until,
 )
-from tests.integration.test_control_mission import DecisionStandIn
+from tests.stand_ins import DecisionStandIn
 
 START = (20.0, 60.0)
 CRUISE_M_S = 3.0

@@ -27,12 +27,11 @@ import msgspec
 import numpy as np
 import pytest
 
-from runtime.bus import Bus, QueryFailed, RequestError
+from runtime.bus import Bus, QueryFailed
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import (
-    CommitQuery,
     CommittedTrajectory,
     Mission,
     MissionReply,
@@ -57,6 +56,7 @@ from schemas.vehicle import (
 )
 from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 from tests.integration.test_control_authority import OLD_TRAJECTORY_KEY
+from tests.stand_ins import DecisionStandIn
 
 SPEED_UP = 3.0
 START = (20.0, 60.0, 0.0)
@@ -355,35 +355,6 @@ def check_mission(trajectory: Trajectory, seen: Record, started: int) -> dict[st
     assert ground_rms <= 0.3
     assert air_rms <= 0.5
     return speeds
-
-
-class DecisionStandIn:
-    """The test in decision's role: commits trajectories for mission ``river_test`` and
-    confirms its latest commit when control asks (``decision/committed``)."""
-
-    MISSION_ID = "river_test"
-
-    def __init__(self, bus: Bus) -> None:
-        self.committed: CommittedTrajectory | None = None
-        self.publisher = bus.publisher(topics.DECISION_TRAJECTORY)
-        bus.serve(topics.DECISION_COMMITTED, self.confirm)
-
-    def confirm(self, query: CommitQuery) -> CommittedTrajectory:
-        committed = self.committed
-        if committed is None or (committed.mission_id, committed.leg_index) != (
-            query.mission_id,
-            query.leg_index,
-        ):
-            raise RequestError("not_committed", "not the test's commit")
-        return committed
-
-    def commit(self, trajectory: Trajectory, stamp_s: float) -> Trajectory:
-        """Commit ``trajectory`` as leg 0 at ``stamp_s``; return it."""
-        self.committed = CommittedTrajectory(
-            mission_id=self.MISSION_ID, leg_index=0, trajectory=trajectory, stamp_s=stamp_s
-        )
-        self.publisher.put(self.committed)
-        return trajectory
 
 
 def control_detail(seen: Record) -> str:

@@ -29,13 +29,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.bus import Bus, RequestError
+from runtime.bus import Bus
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import (
-    CommitQuery,
-    CommittedTrajectory,
     TaskCommand,
     Trajectory,
     TrajectorySample,
@@ -58,6 +56,7 @@ from tests.conftest import (
     stop_process,
     wait_until,
 )
+from tests.stand_ins import DecisionStandIn
 from tests.vehicle_support import VEHICLE
 
 START = (25.0, 60.0)
@@ -153,31 +152,6 @@ class Remote:
     def _resend(self) -> None:
         while not self.stop.wait(0.1):
             self._send()
-
-
-class DecisionStandIn:
-    """The test in decision's role: commits a trajectory as mission ``rc_test`` leg 0 and
-    confirms it when control asks (``decision/committed``)."""
-
-    def __init__(self, bus: Bus) -> None:
-        self.committed: CommittedTrajectory | None = None
-        self.publisher = bus.publisher(topics.DECISION_TRAJECTORY)
-        bus.serve(topics.DECISION_COMMITTED, self.confirm)
-
-    def confirm(self, query: CommitQuery) -> CommittedTrajectory:
-        committed = self.committed
-        if committed is None or (committed.mission_id, committed.leg_index) != (
-            query.mission_id,
-            query.leg_index,
-        ):
-            raise RequestError("not_committed", "not the test's commit")
-        return committed
-
-    def commit(self, trajectory: Trajectory, stamp_s: float) -> None:
-        self.committed = CommittedTrajectory(
-            mission_id=MISSION_ID, leg_index=0, trajectory=trajectory, stamp_s=stamp_s
-        )
-        self.publisher.put(self.committed)
 
 
 @dataclass
@@ -404,7 +378,7 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
             bus.subscribe(topics.RC_INPUT, seen.keeper(seen.rc))
             bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.keeper(seen.commands))
             bus.subscribe(topics.DECISION_TASK, seen.tasks.append)
-            decision = DecisionStandIn(bus)
+            decision = DecisionStandIn(bus, MISSION_ID)
             wait_until(lambda: seen.modes and seen.truth, 30.0, "control's status and the truth")
             wait_until(
                 lambda: seen.rc and seen.rc[-1][1].is_signal_ok and seen.rc[-1][1].source == "sbus",
