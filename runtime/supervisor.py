@@ -9,7 +9,10 @@ has been missing for ``heartbeat_timeout_s`` (frozen: SIGSTOP, a hung loop) is k
 SIGKILL and restarted. Restarts back off exponentially (``restart_initial_s``
 doubling up to ``restart_max_s``, back to the start after ``stable_s`` of good running). A
 restart runs the very command line the process had, read from ``/proc``. Each exit, freeze
-and restart is one log line (``run/PROFILE/supervisor.log``).
+and restart is one log line (``run/PROFILE/supervisor.log``) and, on the bus, a
+``FailsafeEvent`` of kind ``service_loss`` on ``supervisor/failsafe``: raised when the
+service goes down, cleared when its restart sends its first heartbeat. Events the supervisor
+cannot publish at once (the router is the one that went down) wait until it is back.
 
 It never stops a process it does not supervise, and a service whose pid file disappears
 (``deploy/down``, a failed ``deploy/up`` cleaning up after itself) is dropped, not restarted.
@@ -29,6 +32,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import msgspec
 import zenoh
 
 from runtime.bus import open_session
@@ -42,6 +46,7 @@ from runtime.deploy import (
 )
 from runtime.logging import EventLogger
 from schemas import topics
+from schemas.vehicle import FailsafeEvent
 
 
 class Backoff:
@@ -91,6 +96,9 @@ class Supervisor:
         self._session: zenoh.Session | None = None
         self._subscriber: object | None = None
         self._token: object | None = None
+        self._pending_events: list[FailsafeEvent] = []
+        self._lost: set[str] = set()
+        self._failsafe_key = topics.SUPERVISOR_FAILSAFE.key(deployment.profile.vehicle_id)
         self._status_prefix = topics.STATUS_TEMPLATE.format(
             vehicle_id=deployment.profile.vehicle_id, service=""
         ).removesuffix("/status")
@@ -116,6 +124,41 @@ class Supervisor:
         self._token = self._session.liveliness().declare_token(
             topics.health_key(self.deployment.profile.vehicle_id, SUPERVISOR)
         )
+
+    def _report(self, service: str, state: str, detail: str) -> None:
+        """Queue a ``service_loss`` event about ``service`` and publish what is queued."""
+        self._pending_events.append(
+            FailsafeEvent(
+                stamp_s=time.monotonic(),
+                service=SUPERVISOR,
+                kind="service_loss",
+                state=state,  # type: ignore[arg-type]
+                # The supervisor restarts it; what the vehicle does meanwhile is the failsafes
+                # of the services that lose its messages (control's vcu_timeout, ...).
+                action="continue",
+                detail=f"{service}: {detail}"[:4000],
+                is_latched=False,
+            )
+        )
+        self._publish_pending()
+
+    def _publish_pending(self) -> None:
+        if self._session is None or not self._pending_events:
+            return
+        encoding = zenoh.Encoding(topics.SUPERVISOR_FAILSAFE.encoding)
+        while self._pending_events:
+            event = self._pending_events[0]
+            try:
+                self._session.put(
+                    self._failsafe_key,
+                    msgspec.json.encode(event),
+                    encoding=encoding,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
+            except Exception as error:  # zenoh refused: keep it for the next round
+                self.log.warning("failsafe event not published", detail=str(error))
+                return
+            self._pending_events.pop(0)
 
     def _disconnect(self) -> None:
         if self._session is not None:
@@ -184,6 +227,14 @@ class Supervisor:
                     service.heartbeat_s = now_s
         for name in list(self.services):
             self._check_service(name, self.services[name], now_s, router_fresh)
+        for name in sorted(self._lost):
+            lost = self.services.get(name)
+            if lost is None:
+                self._lost.discard(name)  # no longer supervised (deploy/down)
+            elif lost.restart_at_s is None and lost.heartbeat_s is not None:
+                self._lost.discard(name)
+                self._report(name, "cleared", f"restarted (pid {lost.pid}), heard again")
+        self._publish_pending()
 
     def _check_service(self, name: str, service: Supervised, now_s: float, bus_ok: bool) -> None:
         pid_file_pid = self.deployment.pid_file_pid(name)
@@ -231,6 +282,8 @@ class Supervisor:
         self.log.warning(
             "service down", service=name, pid=service.pid, reason=reason, restart_in_s=delay_s
         )
+        self._lost.add(name)
+        self._report(name, "raised", f"{reason} (pid {service.pid}), restart in {delay_s:.1f} s")
 
     def _restart(self, name: str, service: Supervised, now_s: float) -> None:
         process = self.deployment.spawn(name, service.command)

@@ -50,6 +50,9 @@ SIM_SENSORS = (
 
 INTERFACES: dict[str, ServiceInterface] = {
     "router": ServiceInterface("zenoh router"),
+    "supervisor": ServiceInterface(
+        "restarts crashed and frozen services", publishes=(topics.SUPERVISOR_FAILSAFE,)
+    ),
     "sim": ServiceInterface(
         "software-in-the-loop vehicle",
         publishes=(topics.SIM_CLOCK, topics.SIM_TRUTH, *SIM_SENSORS, topics.SIM_REPORT),
@@ -132,6 +135,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_MODE,
             topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,
+            topics.SUPERVISOR_FAILSAFE,
             topics.DECISION_MISSION_STATUS,
             topics.DECISION_FAILSAFE,
         ),
@@ -146,6 +150,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_MODE,
             topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,
+            topics.SUPERVISOR_FAILSAFE,
             topics.DECISION_MISSION_STATUS,
             topics.DECISION_FAILSAFE,
         ),

@@ -152,6 +152,11 @@ RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)
 GCS_MISSION = Query(_key("gcs", "mission"), Mission, MissionReply)
 GCS_HEARTBEAT = Topic(_key("gcs", "heartbeat"), GcsHeartbeat, 1.0)
 
+# --- the supervisor (deploy side) ----------------------------------------------------------
+# A service found dead or frozen (kind service_loss), raised when it goes down and cleared
+# when its restart sends its first heartbeat.
+SUPERVISOR_FAILSAFE = Topic(_key("supervisor", "failsafe"), FailsafeEvent, 0.0)
+
 # --- every service -------------------------------------------------------------------------
 STATUS_TEMPLATE = KEY_PREFIX + "/{service}/status"
 HEALTH_TEMPLATE = KEY_PREFIX + "/health/{service}"

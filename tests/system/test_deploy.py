@@ -19,6 +19,7 @@ from runtime.logging import EventLogger
 from schemas import topics
 from schemas.interfaces import INTERFACES
 from schemas.status import ServiceStatus
+from schemas.vehicle import FailsafeEvent
 from tests.conftest import ROOT, free_tcp_port, wait_until
 
 STACK = load_stack(ROOT / "deploy" / "stack.toml")
@@ -114,12 +115,25 @@ def restarted_alive(endpoint: str, run_dir: Path, service: str, old_pid: int) ->
     return f"  {service:<14} alive" in status(endpoint).stdout
 
 
-def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> None:
+def test_up_status_second_up_restarts_and_down(
+    sim_stack: tuple[str, Path], request: pytest.FixtureRequest
+) -> None:
     endpoint, run_dir = sim_stack
     shown = status(endpoint)
     assert shown.returncode == 0, shown.stdout
     for service in SIM_SERVICES:
         assert f"  {service:<14} alive" in shown.stdout
+
+    failsafes: list[FailsafeEvent] = []
+    watcher = Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test-watcher"))
+    request.addfinalizer(watcher.close)
+    watcher.subscribe(topics.SUPERVISOR_FAILSAFE, failsafes.append)
+
+    def reported(service: str, state: str) -> bool:
+        return any(
+            e.detail.startswith(f"{service}: ") and e.state == state and e.kind == "service_loss"
+            for e in failsafes
+        )
 
     first_pids = pids(run_dir)
     assert sorted(first_pids) == sorted([*SIM_SERVICES, "supervisor"])
@@ -138,6 +152,9 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
     print(f"control: SIGKILL -> alive again in {time.monotonic() - killed:.2f} s")
     (exited,) = supervisor_events(run_dir, "service down")
     assert 'service="control"' in exited and 'reason="exited"' in exited
+    # On the bus too: a service_loss raised, then cleared once the restart is heard.
+    wait_until(lambda: reported("control", "cleared"), 10.0, "control's service_loss cleared")
+    assert reported("control", "raised")
 
     # A freeze: perception SIGSTOPped is judged frozen after the heartbeat timeout, killed
     # with SIGKILL and restarted.
@@ -165,6 +182,8 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
     silent_s = float(frozen.split("silent_s=")[1].split()[0])
     assert SUPERVISION.heartbeat_timeout_s <= silent_s < SUPERVISION.heartbeat_timeout_s + 1.0
     assert len(supervisor_events(run_dir, "service restarted")) == 2
+    wait_until(lambda: reported("perception", "cleared"), 10.0, "perception's loss cleared")
+    assert "frozen" in next(e.detail for e in failsafes if e.detail.startswith("perception: "))
 
     # The router: restarted, and every service reconnects by itself (zenoh clients retry),
     # so none is restarted for it.
@@ -183,6 +202,9 @@ def test_up_status_second_up_restarts_and_down(sim_stack: tuple[str, Path]) -> N
     after = pids(run_dir)
     assert {s: pid for s, pid in after.items() if before[s] != pid} == {"router": after["router"]}
     assert len(supervisor_events(run_dir, "service restarted")) == 3
+    # The router's loss could only be published once it was back: held, then both sent.
+    wait_until(lambda: reported("router", "cleared"), 10.0, "the router's loss cleared")
+    assert reported("router", "raised")
 
     every_pid = [*first_pids.values(), *pids(run_dir).values()]
     started = time.monotonic()
