@@ -184,10 +184,11 @@ class TaskCommand(Message, frozen=True, kw_only=True):
     collision, tracking error, stale feedback): re-plan from where the vehicle is, or fail the
     mission with the reason; ``return``: a failsafe (battery low) asks for a plan back to the
     mission's start; ``land``: a failsafe in the air asks for a plan to the nearest safe
-    landing point.
+    landing point; ``resume``: the operator asked for autonomy again after a manual takeover
+    ended the mission: plan its current leg from where the vehicle is now and commit it.
     """
 
-    action: Literal["terminate", "replan", "abort", "return", "land"]
+    action: Literal["terminate", "replan", "abort", "return", "land", "resume"]
     reason: Text
     stamp_s: Stamp
 

@@ -84,6 +84,9 @@ class GateSettings(Settings, frozen=True, kw_only=True):
     manual_full_throttle_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=30.0)] = 5.0
     """Full RC throttle as a target speed (m/s) when driving manually (a tuning value, kept
     below the vehicle's ``max_speed_m_s``, which the command is also clipped to)."""
+    resume_wait_s: PositiveSeconds = 10.0
+    """After a manual takeover, how long (s) a refused request for autonomy waits for
+    decision's plan from where the vehicle is (``services.control.resume``)."""
     stop_deceleration_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 5.0
     """The controlled stop's deceleration (m/s²) in hold on the ground (a failsafe, RC loss in
     manual, an operator's hold): the motor's deceleration plus as much brake as that needs;

@@ -77,6 +77,8 @@ class GateDecision:
     terminate_task: TaskCommand | None = None
     is_failsafe_acknowledged: bool = False
     is_takeover: bool = False
+    is_refused_without_trajectory: bool = False
+    """A request for autonomy was refused in this cycle, and there was no trajectory."""
 
 
 class ModeGate:
@@ -167,6 +169,7 @@ class ModeGate:
         previous_mode = self.mode
         terminate: TaskCommand | None = None
         is_acknowledged = False
+        is_refused_without_trajectory = False
         takeover_reason = self._takeover_reason(inputs)
         reengage_requested = self._switch_went_auto(inputs)
         for command in self._requests:
@@ -208,6 +211,7 @@ class ModeGate:
                 self._ramp_until_s = now_s + self.settings.reengage_ramp_s
             else:
                 self.reason = f"autonomous refused: {problem}"
+                is_refused_without_trajectory = inputs.trajectory_end_s is None
 
         if self.mode == "autonomous":
             problem = self._autonomy_problem(inputs, now_s)
@@ -228,6 +232,7 @@ class ModeGate:
             terminate_task=terminate,
             is_failsafe_acknowledged=is_acknowledged,
             is_takeover=terminate is not None,
+            is_refused_without_trajectory=is_refused_without_trajectory,
         )
 
     def _set(self, mode: Mode, reason: str) -> None:

@@ -55,6 +55,7 @@ from services.control.mode_gate import (
     ModeGate,
     route,
 )
+from services.control.resume import Resume
 from services.control.transitions import TransitionInputs
 
 PROGRESS_PERIOD_S = 0.5
@@ -262,6 +263,7 @@ class ControlLoop:
         self.ground_shaper = GroundCommandShaper(context.vehicle, config.gate)
         self.air_shaper = AirSetpointShaper(config.gate)
         self.monitor = FailsafeMonitor(config.failsafes, 1.0 / config.ground_rate_hz)
+        self.resume = Resume(config.gate.resume_wait_s)
         self.failsafe_publisher = bus.publisher(topics.CONTROL_FAILSAFE)
         self.watch = Watch()
         self.reported_failsafes: list[FailsafeKind] = []
@@ -325,7 +327,13 @@ class ControlLoop:
                 self._take_trajectory(trajectory)
                 self.land_request_s = None  # decision answered a land request
         for request in requests:
+            if request.requested_mode != "autonomous":
+                self.resume.on_other_request()
             self.gate.request(request)
+        resumed = self.resume.step(now_s, self.executor.trajectory_end_s is not None)
+        if resumed is not None:
+            self.context.log.info("resuming after the takeover: autonomy requested again")
+            self.gate.request(resumed)
         is_airborne = bool(state and state.is_airborne)
         gate_inputs = GateInputs(
             rc=rc,
@@ -378,6 +386,12 @@ class ControlLoop:
         if decision.terminate_task is not None:
             self.task_publisher.put(decision.terminate_task)
             inputs.end_mission()
+            self.resume.on_takeover()
+        if decision.is_refused_without_trajectory:
+            resume = self.resume.on_refused_without_trajectory(now_s)
+            if resume is not None:
+                self.context.log.info("asking decision to resume the mission from here")
+                self.task_publisher.put(resume)
         commands = route(
             decision,
             {

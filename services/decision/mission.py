@@ -10,6 +10,9 @@ the leg's trajectory driven to within ``arrival_tolerance_m`` and starts the nex
 What becomes of the task (``TaskCommand`` from control, issue 11):
 
 - "terminate" (a manual takeover) ends the mission and withdraws the commit;
+- "resume" (the operator asks for autonomy again after that takeover) plans the task the
+  takeover ended (a leg, a return or a landing) again from where the vehicle is now and
+  commits it: the mission goes on from there;
 - "replan" (a deviation) plans the current task again from the vehicle's position;
 - "abort" (control went to its safe state: stuck, collision, tracking error, stale
   feedback) re-plans the current task from the vehicle's position and commits it, for the
@@ -141,6 +144,8 @@ class MissionRunner:
         """Why the return or landing under way was asked for."""
         self.abort_replans = 0
         """Re-plans after an abort in the task under way (count)."""
+        self.terminated_from: MissionState | None = None
+        """The state a takeover terminated (what "resume" goes back to; None: nothing)."""
         self.control_sender: str | None = None
         """Control's instance id in the latest mode status (None: none seen yet)."""
         self.past_senders: deque[str] = deque(maxlen=16)
@@ -227,6 +232,7 @@ class MissionRunner:
         self.leg = 0
         self.start_m = self.position_m
         self.abort_replans = 0
+        self.terminated_from = None
         self.is_in_no_fly = False
         self.failure_code = ""
         self.state = "driving"
@@ -270,9 +276,12 @@ class MissionRunner:
     def on_task(self, command: TaskCommand) -> LegReport | None:
         """A task command from control (module docstring); the new task's report, or None
         (ignored with no task under way, or it failed: state and detail say why)."""
+        if command.action == "resume":
+            return self._resume(command.reason)
         if not self.is_active:
             return None
         if command.action == "terminate":
+            self.terminated_from = self.state
             self.state = "terminated"
             self.detail = f"terminated: {command.reason}"
             self.committed = None
@@ -287,6 +296,17 @@ class MissionRunner:
                     return None  # landing is the graver failsafe: it goes on
                 return self._begin_return(command.reason)
             return self._begin_landing(command.reason)
+        except MissionError:
+            return None
+
+    def _resume(self, reason: str) -> LegReport | None:
+        """Go on with the task a takeover terminated, planned from the vehicle's position."""
+        if self.mission is None or self.state != "terminated" or self.terminated_from is None:
+            return None
+        self.state, self.terminated_from = self.terminated_from, None
+        self.abort_replans = 0
+        try:
+            return self._plan_current(withdraw_on_failure=True, why=f"resumed ({reason})")
         except MissionError:
             return None
 

@@ -148,6 +148,51 @@ def test_the_takeover_ends_the_mission_and_autonomy_waits_for_a_new_commit() -> 
     assert published(context, topics.CONTROL_MODE)[-1].mode == "autonomous"
 
 
+def test_the_switch_back_after_a_takeover_asks_decision_to_resume_then_engages() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+    inputs.keep(inputs.rc, rc("manual"), 0.04)
+    cycle(context, loop, inputs, 0.04)
+    inputs.keep(inputs.rc, rc("auto"), 0.06)
+    cycle(context, loop, inputs, 0.06)  # refused: the takeover ended the mission
+    tasks = published(context, topics.DECISION_TASK)
+    assert [task.action for task in tasks] == ["terminate", "resume"]
+    cycle(context, loop, inputs, 0.08)
+    assert loop.gate.mode == "manual" and len(tasks) == 2, "one resume per request"
+    inputs.trajectory = hybrid_trajectory()  # decision's plan from here, confirmed
+    cycle(context, loop, inputs, 0.1)
+    cycle(context, loop, inputs, 0.12)
+    assert published(context, topics.CONTROL_MODE)[-1].mode == "autonomous"
+
+
+def test_a_resume_lapses_without_a_plan_and_a_hold_cancels_it() -> None:
+    context, loop, inputs = setup()
+    cycle(context, loop, inputs, 0.02)
+    inputs.keep(inputs.rc, rc("manual"), 0.04)
+    cycle(context, loop, inputs, 0.04)
+    inputs.keep(inputs.rc, rc("auto"), 0.06)
+    cycle(context, loop, inputs, 0.06)
+    inputs.requests.append(OperatorModeCommand(stamp_s=0.08, requested_mode="hold", operator="t"))
+    cycle(context, loop, inputs, 0.08)
+    inputs.trajectory = hybrid_trajectory()
+    cycle(context, loop, inputs, 0.1)
+    cycle(context, loop, inputs, 0.12)
+    assert loop.gate.mode == "hold", "the hold cancelled the resume"
+    wait = loop.config.gate.resume_wait_s
+    # Another takeover and switch back, and no plan within the wait: it lapses.
+    inputs.trajectory = None
+    inputs.keep(inputs.rc, rc("manual"), 0.14)
+    cycle(context, loop, inputs, 0.14)
+    inputs.keep(inputs.rc, rc("auto"), 0.16)
+    cycle(context, loop, inputs, 0.16)
+    assert [t.action for t in published(context, topics.DECISION_TASK)][-1] == "resume"
+    cycle(context, loop, inputs, 0.16 + wait + 0.02)
+    inputs.trajectory = hybrid_trajectory()
+    cycle(context, loop, inputs, 0.16 + wait + 0.04)
+    cycle(context, loop, inputs, 0.16 + wait + 0.06)
+    assert loop.gate.mode == "manual"
+
+
 def test_stale_state_holds_and_brakes() -> None:
     context, loop, inputs = setup()
     cycle(context, loop, inputs, 0.02)

@@ -287,6 +287,22 @@ def test_a_restarted_control_gets_the_leg_re_planned_and_committed_again() -> No
     assert bench.runner.on_mode(mode("control-c")) is None and len(bench.commits) == 2
 
 
+def test_resume_after_a_takeover_plans_the_leg_from_where_the_vehicle_is_now() -> None:
+    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
+    bench.task("resume", "nothing to resume")
+    assert bench.commits == [], "no mission: nothing resumed"
+    bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
+    bench.task("terminate", "manual takeover: RC switch to manual")
+    assert bench.status()[1] == "terminated" and bench.runner.committed is None
+    bench.runner.on_position((5.5, 1.5, 0.0))  # where the pilot drove it
+    bench.task("resume", "autonomous requested by rc")
+    assert len(bench.commits) == 2 and bench.first_point() == (5.5, 1.5, 0.0)
+    assert bench.status()[:4] == ("m", "driving", 0, 1)
+    assert accepted_by_control(bench.runner, bench.commits[-1])
+    bench.task("resume", "again")
+    assert len(bench.commits) == 2, "a driving mission is not resumed twice"
+
+
 def test_a_failed_re_plan_for_a_restarted_control_fails_the_mission_and_withdraws() -> None:
     bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
     bench.runner.on_mode(mode("control-a"))
