@@ -1,5 +1,5 @@
 """Decision as a process on a real router when things break (issue 11): control's abort, a
-restarted control, the return failsafe, the geofence breach, the abort limit and the land
+restarted control, a takeover and its resume, the return failsafe, the geofence breach, the abort limit and the land
 failsafe, as
 ``decision/mission_status``, ``decision/trajectory``, ``decision/committed`` and
 ``decision/failsafe`` show them. The test plays perception, control and trajectory."""
@@ -46,16 +46,19 @@ OVER_RIVER = (105.3, 60.5, 5.0)
 
 
 class Repeater:
-    """Publishes ``message`` on ``topic`` at 20 Hz until stopped; set ``message`` to change."""
+    """Publishes ``message`` on ``topic`` at 20 Hz until stopped; set ``message`` to change.
+    ``sent`` counts the publications."""
 
     def __init__(self, bus: Bus, topic: topics.Topic, message: Message) -> None:
         self.message = message
+        self.sent = 0
         self.stop = threading.Event()
         publisher = bus.publisher(topic)
 
         def loop() -> None:
             while not self.stop.wait(0.05):
                 publisher.put(self.message)
+                self.sent += 1
 
         threading.Thread(target=loop, daemon=True).start()
 
@@ -202,6 +205,22 @@ def test_decision_recovers_the_mission_through_abort_restart_return_and_geofence
         assert bus.request(topics.DECISION_COMMITTED,
                            CommitQuery(mission_id="go", leg_index=0), 5.0) == commits[-1]
 
+        # A manual takeover ends the mission; the switch back to autonomous asks decision to
+        # resume it from where the pilot left the vehicle.
+        task.put(TaskCommand(action="terminate", reason="manual takeover", stamp_s=1.5))
+        wait_until(lambda: mission_statuses[-1].state == "terminated", 10.0, "terminated")
+        piloted = (62.5, 50.5, 0.0)
+        state.message = state_at(piloted)
+        sent = state.sent
+        wait_until(lambda: state.sent >= sent + 5, 5.0, "the piloted position sent a few times")
+        task.put(TaskCommand(action="resume", reason="autonomous requested", stamp_s=1.6))
+        wait_until(lambda: status_is("driving", "leg 1/1 (go.0)"), 10.0, "the mission resumed")
+        wait_until(lambda: len(commits) == committed + 3, 5.0, "the resumed leg's commit")
+        assert indices[-1].segments[0].points_m[0] == piloted
+        assert bus.request(topics.DECISION_COMMITTED,
+                           CommitQuery(mission_id="go", leg_index=0), 5.0) == commits[-1]
+        committed += 1
+
         # Battery low: back to where the mission started.
         task.put(TaskCommand(action="return", reason="battery low: 24 %", stamp_s=2.0))
         wait_until(lambda: status_is(
@@ -226,7 +245,7 @@ def test_decision_recovers_the_mission_through_abort_restart_return_and_geofence
             "decision", "geofence", "raised", "return", False)
         assert event.detail == ("vehicle at [161.2, 95.5, 0.0] m is inside a no-fly volume: "
                                 "returning to the mission's start")
-        returning = ("returning to the start [60.5, 50.5, 0.0] m (fence.return): geofence "
+        returning = ("returning to the start [62.5, 50.5, 0.0] m (fence.return): geofence "
                      "breached")
         wait_until(lambda: status_is("returning", returning, "fence"), 10.0, "returning")
         assert indices[-1].plan_id == "fence.return"
