@@ -1,6 +1,6 @@
 """Decision as a process on a real router when things break (issue 11): control's abort, a
-restarted control, a takeover and its resume, the return failsafe, the geofence breach, the abort limit and the land
-failsafe, as
+restarted control, a takeover and its resume, the return failsafe, the geofence breach, the
+abort limit and the land failsafe, as
 ``decision/mission_status``, ``decision/trajectory``, ``decision/committed`` and
 ``decision/failsafe`` show them. The test plays perception, control and trajectory."""
 
