@@ -1,0 +1,860 @@
+"""The fault-injection harness: the sim stack as ``deploy/up sim`` runs it, watched on the wire.
+
+``FaultStack`` starts the whole sim profile with ``runtime.deploy`` (router, simulator,
+perception, decision, trajectory, both bridges, control, and the supervisor that restarts
+crashed and frozen services), on an ephemeral loopback port, in a temporary run directory,
+with the shipped configs and two changes: the vehicle starts at the south-west corner of
+river.json's west bank, and the VCU bridge's CAN channel is a ``CanTap``. The tap is a
+pseudo-terminal between the bridge and the simulated VCU's slcan device: it relays every
+byte both ways and records every command frame the VCU receives (decoded with the DBC), so
+the test sees what the vehicle is told independently of the bus and the router; it can also
+cut the cable or corrupt the command frames.
+
+Missions drive a loop round the west bank (``LOOP``), planned by decision and trajectory;
+``ensure_driving`` brings the vehicle to cruise on a leg, sending a new mission and
+re-engaging as an operator would. ``run_episode`` injects one fault and records what
+followed (``Episode``): the first safe command the VCU received, every move it received
+before the operator's re-engage, the failsafe events and mode changes, and the recovery.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+import tty
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from landlib.vcu_dbc import COMMAND, FrameError, VcuDatabase
+from runtime.bus import Bus, QueryFailed
+from runtime.config import BusConfig
+from runtime.deploy import ROOT
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.planning import Mission, MissionReply, MissionStatus, Progress
+from schemas.status import ServiceStatus
+from schemas.vehicle import (
+    FailsafeEvent,
+    GroundCommand,
+    GroundState,
+    ModeStatus,
+    OperatorModeCommand,
+    SimulatorReport,
+    VehicleState,
+)
+
+SAFE_STATE_BOUND_S = 0.5
+"""Issue 11's anchor: the first safe ground command within 0.5 s of a fault (Autoware's
+vehicle command gate times its heartbeat out after 0.5 s)."""
+LOOP = [(88.5, 5.5, 0.0), (88.5, 112.5, 0.0), (5.5, 112.5, 0.0), (5.5, 5.5, 0.0)]
+"""Corners of a loop round river.json's west bank (cell centres), anticlockwise from the
+start: clear of the cylinder at (40, 30), the box at (60-75, 70-90), the pedestrian who
+walks north from (60, 10), and the river (x >= 95)."""
+START = (5.5, 5.5)
+CRUISE_M_S = 2.0
+"""A fault is injected on a leg at this speed or faster (m/s)..."""
+ROOM_M = 30.0
+"""...with at least this much of the leg to go (m)."""
+MOVING_M_S = 1.0
+"""Driving again after a re-engage: this fast (m/s)."""
+STOPPED_M_S = 0.3
+STALL_S = 3.0
+"""Autonomous but not getting going for this long (s): the harness sends a new mission."""
+LEG_AGE_S = 40.0
+"""A leg followed this long (s) is replaced by a new mission before the next fault."""
+ENGAGED = "autonomous engaged on request"
+"""Control's reason when it grants an autonomous request."""
+SERVICES = ("sim", "perception", "decision", "trajectory", "vcu_bridge", "fcs_bridge", "control")
+VCU_TIMEOUT_S = 0.1
+"""The VCU's command timeout: the DBC's 5 missed 20 ms periods (docs/vehicle.md); after it
+the VCU stops the vehicle by itself."""
+STRANGER = "stranger-1"
+
+
+def now() -> float:
+    """The test's clock (s): every time in an episode is on it."""
+    return time.monotonic()
+
+
+def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> Any:
+    """Poll ``predicate`` until truthy; fail naming ``what`` after ``timeout_s``."""
+    deadline = now() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if now() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)
+
+
+def is_safe_command(signals: dict[str, Any]) -> bool:
+    """A VCU_Command that stops the vehicle: the stop request, or target 0 with full brake
+    (control's hold)."""
+    if int(signals["StopRequest"]):
+        return True
+    return abs(float(signals["TargetSpeed"])) < 0.01 and float(signals["BrakeRequest"]) >= 99.0
+
+
+class CanTap:
+    """A pty cable between the VCU bridge (``path``) and the simulated VCU's slcan device.
+
+    ``frames`` holds (time, is_safe) of every command frame delivered intact to the VCU.
+    ``mode``: "pass"; "cut" (no frame either way: a cable cut; slcan's setup commands still
+    pass); "corrupt" (command frames reach the VCU with a wrong CRC). Lines the bridge sends
+    before ``attach`` (slcan setup) are held and replayed; its frames are dropped meanwhile.
+    """
+
+    def __init__(self) -> None:
+        self.database = VcuDatabase()
+        self.command_id = self.database.frame_id(COMMAND)
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self.path = os.ttyname(self._slave)
+        self._device: int | None = None
+        self.mode = "pass"
+        self.frames: list[tuple[float, bool]] = []
+        self.counters = {"relayed": 0, "cut": 0, "corrupted": 0, "dropped": 0}
+        self._held: list[bytes] = []
+        self._from_bridge = bytearray()
+        self._from_device = bytearray()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="can-tap", daemon=True)
+        self._thread.start()
+
+    def attach(self, device_path: str) -> None:
+        """Connect to the simulated VCU's pty at ``device_path``."""
+        device = os.open(device_path, os.O_RDWR | os.O_NOCTTY)
+        tty.setraw(device)
+        os.set_blocking(device, False)
+        for line in self._held:
+            self._write(device, line)
+        self._held.clear()
+        self._device = device
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        for descriptor in (self._master, self._slave, self._device):
+            if descriptor is not None:
+                os.close(descriptor)
+
+    def _write(self, descriptor: int, data: bytes) -> None:
+        try:
+            os.write(descriptor, data)
+        except (BlockingIOError, OSError):
+            self.counters["dropped"] += 1  # a peer that does not read: a dead bridge
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            descriptors = [self._master] + ([self._device] if self._device is not None else [])
+            readable, _, _ = select.select(descriptors, [], [], 0.05)
+            for descriptor in readable:
+                try:
+                    data = os.read(descriptor, 4096)
+                except (BlockingIOError, OSError):
+                    continue
+                if descriptor == self._master:
+                    self._from_bridge += data
+                    self._relay_from_bridge()
+                else:
+                    self._from_device += data
+                    self._relay_from_device()
+
+    def _lines(self, buffer: bytearray) -> list[bytes]:
+        lines: list[bytes] = []
+        while True:
+            cut = min((i for i in (buffer.find(b"\r"), buffer.find(b"\a")) if i >= 0), default=-1)
+            if cut < 0:
+                return lines
+            lines.append(bytes(buffer[: cut + 1]))
+            del buffer[: cut + 1]
+
+    def _relay_from_bridge(self) -> None:
+        for line in self._lines(self._from_bridge):
+            if not line.startswith(b"t"):
+                if self._device is None:
+                    self._held.append(line)
+                else:
+                    self._write(self._device, line)
+                continue
+            if self._device is None:
+                continue
+            if self.mode == "cut":
+                self.counters["cut"] += 1
+                continue
+            frame_id, data = int(line[1:4], 16), bytes.fromhex(line[5:-1].decode())
+            if frame_id == self.command_id:
+                if self.mode == "corrupt":
+                    self.counters["corrupted"] += 1
+                    data = bytes([data[0] ^ 0x5A]) + data[1:]
+                    line = f"t{frame_id:03X}{len(data)}{data.hex().upper()}\r".encode()
+                else:
+                    try:
+                        signals = self.database.decode(frame_id, data).signals
+                    except FrameError:
+                        signals = None
+                    if signals is not None:
+                        self.frames.append((now(), is_safe_command(signals)))
+            self.counters["relayed"] += 1
+            self._write(self._device, line)
+
+    def _relay_from_device(self) -> None:
+        for line in self._lines(self._from_device):
+            if line.startswith(b"t") and self.mode == "cut":
+                self.counters["cut"] += 1
+                continue
+            self._write(self._master, line)
+
+    def safe_time(self, after_s: float) -> tuple[float, str] | None:
+        """When the VCU was first safe after ``after_s``: a safe command frame delivered, or
+        its own command timeout after the last frame it took (no frame for
+        ``VCU_TIMEOUT_S``); with how. None while it still drives."""
+        previous = after_s
+        for time_s, is_safe in list(self.frames):
+            if time_s < after_s:
+                previous = time_s
+                continue
+            if time_s - max(previous, after_s) > VCU_TIMEOUT_S:
+                return max(previous, after_s) + VCU_TIMEOUT_S, "VCU command timeout"
+            if is_safe:
+                return time_s, "safe command frame"
+            previous = time_s
+        if now() - max(previous, after_s) > VCU_TIMEOUT_S + 0.05:
+            return max(previous, after_s) + VCU_TIMEOUT_S, "VCU command timeout"
+        return None
+
+    def moves(self, start_s: float, end_s: float) -> list[float]:
+        """Times of the move (not safe) command frames the VCU received in [start, end)."""
+        frames = list(self.frames)
+        return [time_s for time_s, safe in frames if start_s <= time_s < end_s and not safe]
+
+
+class MavlinkTap:
+    """A UDP relay between the FCS bridge (``url``) and the simulated autopilot.
+
+    The bridge sends to ``url``'s port; the tap forwards each datagram to the autopilot from
+    a socket of its own and the autopilot's answers back to the bridge's last address. While
+    ``is_silent`` the autopilot's datagrams (heartbeats, telemetry, acknowledgements) are
+    dropped: to the bridge the flight controller has gone quiet.
+    """
+
+    def __init__(self) -> None:
+        self._bridge_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._bridge_side.bind(("127.0.0.1", 0))
+        self._autopilot_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._autopilot_side.bind(("127.0.0.1", 0))
+        self.url = f"udpout:127.0.0.1:{self._bridge_side.getsockname()[1]}"
+        self._autopilot: tuple[str, int] | None = None
+        self._bridge: tuple[str, int] | None = None
+        self.is_silent = False
+        self.dropped = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mavlink-tap", daemon=True)
+        self._thread.start()
+
+    def attach(self, autopilot_url: str) -> None:
+        """Relay to the autopilot at ``autopilot_url`` (``udpin:127.0.0.1:PORT``)."""
+        host, port = autopilot_url.split(":", 1)[1].rsplit(":", 1)
+        self._autopilot = (host, int(port))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self._bridge_side.close()
+        self._autopilot_side.close()
+
+    def _run(self) -> None:
+        sides = [self._bridge_side, self._autopilot_side]
+        while not self._stop.is_set():
+            readable, _, _ = select.select(sides, [], [], 0.05)
+            for side in readable:
+                data, address = side.recvfrom(65536)
+                if side is self._bridge_side:
+                    self._bridge = address
+                    if self._autopilot is not None:
+                        self._autopilot_side.sendto(data, self._autopilot)
+                elif self.is_silent:
+                    self.dropped += 1
+                elif self._bridge is not None:
+                    self._bridge_side.sendto(data, self._bridge)
+
+
+@dataclass
+class Record:
+    """What the test heard on the bus, each message with its receive time (``now``)."""
+
+    truth: list[tuple[float, VehicleState]] = field(default_factory=list)
+    modes: list[tuple[float, ModeStatus]] = field(default_factory=list)
+    commands: list[tuple[float, GroundCommand]] = field(default_factory=list)
+    ground: list[tuple[float, GroundState]] = field(default_factory=list)
+    failsafes: list[tuple[float, FailsafeEvent]] = field(default_factory=list)
+    missions: list[tuple[float, MissionStatus]] = field(default_factory=list)
+    progress: list[tuple[float, Progress]] = field(default_factory=list)
+    statuses: dict[str, list[tuple[float, ServiceStatus]]] = field(default_factory=dict)
+    plan_first_seen_s: dict[str, float] = field(default_factory=dict)
+
+    def on_progress(self, progress: Progress) -> None:
+        self.progress.append((now(), progress))
+        self.plan_first_seen_s.setdefault(progress.plan_id, now())
+
+    def plan_age_s(self) -> float:
+        """How long ago (s) control first reported progress on the plan it follows now."""
+        if not self.progress:
+            return 0.0
+        return now() - self.plan_first_seen_s[self.progress[-1][1].plan_id]
+
+    def on_status(self, status: ServiceStatus) -> None:
+        self.statuses.setdefault(status.service, []).append((now(), status))
+
+    def speed_m_s(self) -> float:
+        if not self.truth:
+            return 0.0
+        velocity = self.truth[-1][1].velocity_m_s
+        return math.hypot(velocity[0], velocity[1])
+
+    def mode(self) -> ModeStatus | None:
+        return self.modes[-1][1] if self.modes else None
+
+    def status(self, service: str) -> ServiceStatus | None:
+        entries = self.statuses.get(service)
+        return entries[-1][1] if entries else None
+
+
+@dataclass
+class Episode:
+    """One injected fault and what followed (times in s from the fault's injection)."""
+
+    fault: str
+    repeat: int
+    safe_after_s: float | None = None
+    safe_via: str = ""
+    moves_before_reengage: list[float] = field(default_factory=list)
+    """Move commands the VCU received after its safe state and before the re-engage."""
+    speed_before_reengage_m_s: float = 0.0
+    """The vehicle's top speed in the last 0.5 s before the re-engage (m/s)."""
+    failsafes: list[FailsafeEvent] = field(default_factory=list)
+    mode_changes: list[str] = field(default_factory=list)
+    """Control's modes after the fault, with their reasons."""
+    restarted: list[str] = field(default_factory=list)
+    """Services running under a new pid after the fault."""
+    is_back: bool = False
+    """The fault cleared: every service alive (heartbeats) after it."""
+    reengage_reason: str = ""
+    """Control's reason after the re-engage request ("autonomous engaged on request")."""
+    is_driving_again: bool = False
+    counters: dict[str, int] = field(default_factory=dict)
+    """Status counters that moved during the episode (service.counter: increase)."""
+    supervisor_lines: list[str] = field(default_factory=list)
+    """What the supervisor logged during the episode."""
+    notes: list[str] = field(default_factory=list)
+
+    def brief(self) -> str:
+        """The episode in a few lines (for a failing check)."""
+        moves = self.moves_before_reengage
+        fields = {
+            "safe after s": self.safe_after_s,
+            "via": self.safe_via,
+            "moves before re-engage": f"{len(moves)}, first at {moves[0]:.3f} s" if moves else 0,
+            "speed before re-engage m/s": round(self.speed_before_reengage_m_s, 2),
+            "failsafes": [f"{event.kind} {event.state}" for event in self.failsafes],
+            "modes": self.mode_changes,
+            "restarted": self.restarted,
+            "back": self.is_back,
+            "re-engage": self.reengage_reason,
+            "driving again": self.is_driving_again,
+            "counters": self.counters,
+            "notes": self.notes,
+        }
+        return f"{self.fault} (repeat {self.repeat}): " + "; ".join(
+            f"{name} {value}" for name, value in fields.items()
+        )
+
+    @property
+    def is_reengaged(self) -> bool:
+        return self.reengage_reason == ENGAGED
+
+
+class FaultStack:
+    """The running sim stack (``start`` once, ``stop`` at the end) and its faults."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = directory
+        self.run_dir = directory / "run"
+        self.endpoint = ""
+        self.tap = CanTap()
+        self.mavlink = MavlinkTap()
+        self.seen = Record()
+        self.bus: Bus | None = None
+        self.missions = 0
+        self.stack_file = directory / "stack.toml"
+
+    # --- the stack -------------------------------------------------------------------------
+
+    def _deploy(self, action: str, *extra: str) -> subprocess.CompletedProcess[str]:
+        command = [sys.executable, "-m", "runtime.deploy", action, "sim", "--stack"]
+        command += [str(self.stack_file), "--run-dir", str(self.run_dir), *extra]
+        return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=180)
+
+    def start(self) -> None:
+        """Write the profile, deploy it, open the test's session, attach the tap."""
+        from tests.conftest import free_tcp_port
+
+        self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        profile = self.directory / "profile"
+        shutil.copytree(ROOT / "deploy" / "profiles" / "sim", profile)
+        sim = profile / "sim.toml"
+        sim.write_text(
+            sim.read_text().replace("start_m = [20.0, 60.0]", f"start_m = [{START[0]}, {START[1]}]")
+        )
+        (profile / "fcs_bridge.toml").write_text(
+            f'is_simulation = true\nurl = "{self.mavlink.url}"\n'
+        )
+        (profile / "vcu_bridge.toml").write_text(
+            f'is_simulation = true\n[can]\ninterface = "slcan"\nchannel = "{self.tap.path}"\n'
+        )
+        self.stack_file.write_text(
+            (ROOT / "deploy" / "stack.toml")
+            .read_text()
+            .replace('config_dir = "deploy/profiles/sim"', f'config_dir = "{profile}"')
+        )
+        up = self._deploy("up", "--endpoint", self.endpoint, "--timeout", "90")
+        assert up.returncode == 0, up.stdout + up.stderr
+        bus = Bus.open(BusConfig(connect=(self.endpoint,)), "car1", EventLogger("faults"), True)
+        self.bus = bus
+        seen = self.seen
+        reports: list[SimulatorReport] = []
+        bus.subscribe(topics.SIM_REPORT, reports.append)
+        bus.subscribe(topics.SIM_TRUTH, lambda m: seen.truth.append((now(), m)))
+        bus.subscribe(topics.CONTROL_MODE, lambda m: seen.modes.append((now(), m)))
+        bus.subscribe(topics.CONTROL_GROUND_COMMAND, lambda m: seen.commands.append((now(), m)))
+        bus.subscribe(topics.BRIDGE_GROUND_STATE, lambda m: seen.ground.append((now(), m)))
+        bus.subscribe(topics.CONTROL_FAILSAFE, lambda m: seen.failsafes.append((now(), m)))
+        bus.subscribe(topics.DECISION_MISSION_STATUS, lambda m: seen.missions.append((now(), m)))
+        bus.subscribe(topics.CONTROL_PROGRESS, seen.on_progress)
+        bus.subscribe(
+            topics.status_topic("any"),
+            seen.on_status,
+            key=topics.STATUS_TEMPLATE.format(vehicle_id="car1", service="*"),
+        )
+        wait_for(lambda: reports, 30.0, "the simulator's report")
+        self.tap.attach(reports[0].can_channel)
+        self.mavlink.attach(reports[0].mavlink_url)
+        wait_for(lambda: self.seen.ground and self.seen.modes, 30.0, "the VCU bridge and control")
+        self.mode_requests = bus.publisher(topics.CONTROL_MODE_REQUEST)
+
+    def stop(self) -> None:
+        if self.bus is not None:
+            self.bus.close()
+        self._deploy("down")
+        self.tap.close()
+        self.mavlink.close()
+
+    def pids(self) -> dict[str, int]:
+        """The pid file of every service (and the supervisor)."""
+        pids = {}
+        for path in self.run_dir.glob("*.pid"):
+            text = path.read_text().strip()
+            if text.isdigit():  # a pid file being rewritten reads empty for a moment
+                pids[path.stem] = int(text)
+        return pids
+
+    def log_tail(self, service: str, lines: int = 30) -> str:
+        try:
+            text = (self.run_dir / f"{service}.log").read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+        return "\n".join(text.splitlines()[-lines:])
+
+    def all_alive_since(self, since_s: float) -> bool:
+        """Every service has sent a heartbeat since ``since_s`` (it runs and the bus works)."""
+        return all(
+            any(time_s > since_s for time_s, _ in self.seen.statuses.get(service, [])[-5:])
+            for service in SERVICES
+        )
+
+    # --- driving ---------------------------------------------------------------------------
+
+    def request_mode(self, mode: str) -> None:
+        self.mode_requests.put(
+            OperatorModeCommand(stamp_s=now(), requested_mode=mode, operator="fault_test")  # type: ignore[arg-type]
+        )
+
+    def control_detail(self) -> str:
+        status = self.seen.status("control")
+        return status.detail if status is not None else ""
+
+    def next_corners(self) -> list[tuple[float, float, float]]:
+        """The loop's corners from the end of the side the vehicle is on, all four."""
+        x, y, _ = self.seen.truth[-1][1].position_m
+        sides = [(LOOP[index - 1], LOOP[index]) for index in range(len(LOOP))]
+
+        def distance(side: tuple[tuple[float, ...], tuple[float, ...]]) -> float:
+            (ax, ay, _), (bx, by, _) = side
+            length2 = (bx - ax) ** 2 + (by - ay) ** 2
+            t = max(0.0, min(1.0, ((x - ax) * (bx - ax) + (y - ay) * (by - ay)) / length2))
+            return math.hypot(ax + t * (bx - ax) - x, ay + t * (by - ay) - y)
+
+        nearest = min(range(len(sides)), key=lambda index: distance(sides[index]))
+        end = LOOP[nearest]
+        if math.hypot(end[0] - x, end[1] - y) < ROOM_M + 5.0:
+            nearest = (nearest + 1) % len(LOOP)  # at its end already: the next side
+        return [LOOP[(nearest + step) % len(LOOP)] for step in range(len(LOOP))]
+
+    def send_mission(self) -> None:
+        assert self.bus is not None
+        self.missions += 1
+        mission = Mission(mission_id=f"loop{self.missions}", waypoints_m=self.next_corners())
+
+        def send() -> MissionReply | None:
+            assert self.bus is not None
+            try:
+                return self.bus.request(topics.DECISION_MISSION, mission, timeout_s=30.0)
+            except QueryFailed as failure:
+                assert failure.code in ("timeout", "no_state", "unavailable"), failure
+                time.sleep(0.3)
+                return None
+
+        reply = wait_for(send, 45.0, f"decision's answer to {mission.mission_id}")
+        assert reply.accepted, reply
+        wait_for(
+            lambda: f"following mission {mission.mission_id} " in self.control_detail(),
+            10.0,
+            f"control to follow {mission.mission_id} (control: {self.control_detail()!r})",
+        )
+
+    def room_m(self) -> float:
+        """The distance to go on the leg control follows (m; 0 without progress)."""
+        if not self.seen.progress:
+            return 0.0
+        time_s, progress = self.seen.progress[-1]
+        return progress.distance_to_go_m if now() - time_s < 1.5 else 0.0
+
+    def engage(self, timeout_s: float) -> str:
+        """Request autonomous every 0.3 s until granted or ``timeout_s``; control's reason."""
+        deadline = now() + timeout_s
+        while now() < deadline:
+            self.request_mode("autonomous")
+            time.sleep(0.3)
+            mode = self.seen.mode()
+            if mode is not None and mode.mode == "autonomous":
+                return ENGAGED
+        mode = self.seen.mode()
+        return mode.reason if mode is not None else "no mode status"
+
+    def ensure_driving(self, timeout_s: float = 60.0) -> None:
+        """Bring the vehicle to ``CRUISE_M_S`` autonomous on a leg with ``ROOM_M`` to go, as
+        an operator would: re-engage; and when that is refused, or the leg ends, or nothing
+        gets going for ``STALL_S``, send a new mission round the loop."""
+        deadline = now() + timeout_s
+        progressing_s = now()
+        while now() < deadline:
+            mode = self.seen.mode()
+            speed = self.seen.speed_m_s()
+            room = self.room_m()
+            is_autonomous = mode is not None and mode.mode == "autonomous"
+            if self.seen.plan_age_s() > LEG_AGE_S:
+                # Faults stop the vehicle again and again: before its trajectory's times run
+                # out (the gate's trajectory timeout), a new mission from where it is.
+                self.send_mission()
+                progressing_s = now()
+                continue
+            if is_autonomous and speed >= CRUISE_M_S and room >= ROOM_M:
+                return
+            if is_autonomous and room >= ROOM_M and speed > STOPPED_M_S:
+                progressing_s = now()  # on its way to cruise
+            elif not is_autonomous:
+                if self.engage(2.0) != ENGAGED:
+                    self.send_mission()
+                progressing_s = now()
+                continue
+            if now() - progressing_s > STALL_S:
+                self.send_mission()  # the leg has ended, or the vehicle stands on it
+                progressing_s = now()
+            time.sleep(0.05)
+        raise AssertionError(
+            f"not driving after {timeout_s} s: mode {self.seen.mode()}, speed "
+            f"{self.seen.speed_m_s():.2f} m/s, room {self.room_m():.1f} m, "
+            f"control {self.control_detail()!r}"
+        )
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault: ``inject`` it (returns the injection time), ``clear`` it (returns when
+    it has cleared; the stack may still be recovering)."""
+
+    name: str
+    inject: Callable[[FaultStack], float]
+    clear: Callable[[FaultStack, float], None]
+    restarts: tuple[str, ...] = ()
+    """Services the supervisor must restart after it."""
+
+
+FREEZE_S = 1.0
+"""How long a SIGSTOPped service stays frozen: shorter than the supervisor's 3 s heartbeat
+timeout, so it resumes by itself with its queued input (finding 3)."""
+CUT_S = 1.0
+"""How long the CAN cable is cut or corrupting."""
+
+
+def kill(service: str) -> Fault:
+    victim: dict[str, int] = {}
+
+    def inject(stack: FaultStack) -> float:
+        victim["pid"] = stack.pids()[service]
+        time_s = now()
+        os.kill(victim["pid"], signal.SIGKILL)
+        return time_s
+
+    def clear(stack: FaultStack, fault_s: float) -> None:
+        old = victim["pid"]
+        wait_for(
+            lambda: stack.pids().get(service, old) != old,
+            15.0,
+            f"the supervisor to restart {service}\n{stack.log_tail('supervisor')}",
+        )
+
+    return Fault(f"SIGKILL {service}", inject, clear, restarts=(service,))
+
+
+def freeze(service: str) -> Fault:
+    victim: dict[str, int] = {}
+
+    def inject(stack: FaultStack) -> float:
+        victim["pid"] = stack.pids()[service]
+        time_s = now()
+        os.kill(victim["pid"], signal.SIGSTOP)
+        return time_s
+
+    def clear(stack: FaultStack, fault_s: float) -> None:
+        time.sleep(max(0.0, fault_s + FREEZE_S - now()))  # the fault's length, not a wait
+        os.kill(victim["pid"], signal.SIGCONT)
+
+    return Fault(f"SIGSTOP {service} {FREEZE_S:.0f} s", inject, clear)
+
+
+def can_fault(mode: str, label: str) -> Fault:
+    def inject(stack: FaultStack) -> float:
+        time_s = now()
+        stack.tap.mode = mode
+        return time_s
+
+    def clear(stack: FaultStack, fault_s: float) -> None:
+        time.sleep(max(0.0, fault_s + CUT_S - now()))
+        stack.tap.mode = "pass"
+
+    return Fault(label, inject, clear)
+
+
+def autopilot_silent() -> Fault:
+    """The flight controller's MAVLink goes quiet (heartbeats and all) for ``CUT_S``."""
+
+    def inject(stack: FaultStack) -> float:
+        time_s = now()
+        stack.mavlink.is_silent = True
+        return time_s
+
+    def clear(stack: FaultStack, fault_s: float) -> None:
+        time.sleep(max(0.0, fault_s + CUT_S - now()))
+        stack.mavlink.is_silent = False
+
+    return Fault(f"MAVLink heartbeats stopped {CUT_S:.0f} s", inject, clear)
+
+
+def stranger_commands() -> Fault:
+    """Finding 1: the operator holds, and a stranger publishes 5 m/s ground commands of its
+    own (fresh, in sequence) for a second: control's hold must win."""
+
+    threads: list[threading.Thread] = []
+
+    def inject(stack: FaultStack) -> float:
+        time_s = now()
+        stack.request_mode("hold")
+        assert stack.bus is not None
+        publisher = stack.bus.publisher(topics.CONTROL_GROUND_COMMAND)
+
+        def publish() -> None:
+            start = now()
+            sequence = 0
+            while now() - start < 1.5:
+                sequence += 1
+                publisher.put(
+                    GroundCommand(
+                        stamp_s=now(),
+                        target_speed_m_s=5.0,
+                        steering_angle_rad=0.0,
+                        sender=STRANGER,
+                        sequence=sequence,
+                    )
+                )
+                time.sleep(0.02)
+
+        threads[:] = [threading.Thread(target=publish, daemon=True)]
+        threads[0].start()
+        return time_s
+
+    def clear(stack: FaultStack, fault_s: float) -> None:
+        threads[0].join(5.0)
+
+    return Fault("stranger commands during hold", inject, clear)
+
+
+def router_kill() -> Fault:
+    fault = kill("router")
+    return Fault("SIGKILL router", fault.inject, fault.clear, restarts=("router",))
+
+
+FAULTS: dict[str, Fault] = {
+    fault.name: fault
+    for fault in [
+        *(kill(service) for service in SERVICES if service != "sim"),
+        *(freeze(service) for service in SERVICES),
+        router_kill(),
+        can_fault("cut", f"CAN cable cut {CUT_S:.0f} s"),
+        can_fault("corrupt", f"CAN command CRC corrupted {CUT_S:.0f} s"),
+        autopilot_silent(),
+        stranger_commands(),
+    ]
+}
+"""Every fault the suite injects, by name. The simulator is frozen but never killed: it is
+the vehicle, and a killed simulator is a vehicle that vanishes and reappears at its start."""
+
+ROUTINE_COUNTERS = (
+    "e2e_",
+    "can_",
+    "command_frames",
+    "commands_in",
+    "stop_frames",
+    "status_frames",
+    "frames_in",
+    "events_",
+)
+"""Counters that move in normal running: not part of an episode's record."""
+SETTLE_S = 1.0
+SETTLE_BACK_S = 0.5
+"""The operator re-engages ``SETTLE_S`` after the fault cleared and at least
+``SETTLE_BACK_S`` after every service is back: the window in which a control that resumes
+by itself, or a restarted bridge that takes an old command, would drive off."""
+NO_SAFE_STATE_S = 1.0
+"""How long an episode waits for the safe state (twice the bound) before the operator holds."""
+
+
+def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
+    """Drive, inject ``fault``, wait for the safe state, clear it, wait for the stack, watch
+    for ``SETTLE_S``, re-engage, and record it all."""
+    stack.ensure_driving()
+    episode = Episode(fault.name, repeat)
+    before = stack.pids()
+    counters_before = {
+        service: dict(status.counters)
+        for service in SERVICES
+        if (status := stack.seen.status(service)) is not None
+    }
+    modes_from = len(stack.seen.modes)
+    failsafes_from = len(stack.seen.failsafes)
+    supervisor_log = stack.run_dir / "supervisor.log"
+    supervisor_from = len(supervisor_log.read_text().splitlines())
+    fault_s = fault.inject(stack)
+    safe = None
+    try:
+        safe = wait_for(lambda: stack.tap.safe_time(fault_s), NO_SAFE_STATE_S, "a safe command")
+    except AssertionError:
+        # Still driving: the operator sees it and holds (the fault has failed its check).
+        episode.notes.append(f"no safe command within {NO_SAFE_STATE_S} s: the operator holds")
+        stack.request_mode("hold")
+    fault.clear(stack, fault_s)
+    cleared_s = now()
+    back_s = cleared_s
+    try:
+        wait_for(lambda: stack.all_alive_since(cleared_s), 20.0, "every service's heartbeat")
+        episode.is_back = True
+        back_s = now()
+    except AssertionError as error:
+        episode.notes.append(str(error))
+    # An observation window: nothing may move in it.
+    time.sleep(max(0.0, cleared_s + SETTLE_S - now(), back_s + SETTLE_BACK_S - now()))
+    reengage_s = now()
+    if safe is not None:
+        episode.safe_after_s = safe[0] - fault_s
+        episode.safe_via = safe[1]
+        episode.moves_before_reengage = [
+            time_s - fault_s for time_s in stack.tap.moves(safe[0], reengage_s)
+        ]
+    recent = [
+        math.hypot(*state.velocity_m_s[:2])
+        for time_s, state in stack.seen.truth[-100:]
+        if reengage_s - 0.5 <= time_s <= reengage_s
+    ]
+    episode.speed_before_reengage_m_s = max(recent, default=0.0)
+    episode.reengage_reason = stack.engage(8.0)
+    if episode.is_reengaged:
+        try:
+            wait_for(lambda: stack.seen.speed_m_s() > MOVING_M_S, 8.0, "driving again")
+            episode.is_driving_again = True
+        except AssertionError as error:
+            episode.notes.append(str(error))
+    episode.failsafes = [event for _, event in stack.seen.failsafes[failsafes_from:]]
+    episode.mode_changes = [
+        f"{status.mode}: {status.reason}"
+        for index, (_, status) in enumerate(stack.seen.modes[modes_from:], start=modes_from)
+        if status.mode != stack.seen.modes[index - 1][1].mode
+    ]
+    episode.supervisor_lines = supervisor_log.read_text().splitlines()[supervisor_from:]
+    after = stack.pids()
+    episode.restarted = sorted(s for s, pid in after.items() if before.get(s) != pid)
+    for service, counters in counters_before.items():
+        status = stack.seen.status(service)
+        for name, value in status.counters.items() if status is not None else ():
+            if value > counters.get(name, 0) and not name.startswith(ROUTINE_COUNTERS):
+                episode.counters[f"{service}.{name}"] = value - counters.get(name, 0)
+    return episode
+
+
+def summary(episodes: list[Episode]) -> str:
+    """The table of time to the safe state per fault (worst and median of its repeats), with
+    the anchor's bound and the worst's ratio to it, and how the VCU got safe."""
+    by_fault: dict[str, list[Episode]] = {}
+    for episode in episodes:
+        by_fault.setdefault(episode.fault, []).append(episode)
+    lines = [
+        f"{'fault':<40} {'N':>2} {'worst s':>8} {'median s':>8} {'bound s':>7} {'ratio':>6}  "
+        "first safe command (VCU side); after"
+    ]
+    for fault, runs in by_fault.items():
+        times = sorted(run.safe_after_s for run in runs if run.safe_after_s is not None)
+        missing = len(runs) - len(times)
+        if missing:
+            worst_text, median_text, ratio = "never", "-", "-"
+        else:
+            worst = times[-1]
+            worst_text, median_text = f"{worst:.3f}", f"{statistics.median(times):.3f}"
+            ratio = f"{worst / SAFE_STATE_BOUND_S:.2f}"
+        vias = sorted({run.safe_via for run in runs if run.safe_via}) or ["none"]
+        if missing:
+            after = "still driving: the operator held"
+        elif any(run.moves_before_reengage for run in runs):
+            after = "moved again before the re-engage"
+        else:
+            after = "held until the re-engage"
+        if not all(run.is_driving_again for run in runs):
+            after += "; not driving again: " + "; ".join(
+                sorted({run.reengage_reason for run in runs if not run.is_driving_again})
+            )
+        lines.append(
+            f"{fault:<40} {len(runs):>2} {worst_text:>8} {median_text:>8} "
+            f"{SAFE_STATE_BOUND_S:>7.1f} {ratio:>6}  {', '.join(vias)}; {after}"
+        )
+    return "\n".join(lines)
