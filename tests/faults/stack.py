@@ -99,18 +99,22 @@ def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> An
         time.sleep(0.02)
 
 
-def is_safe_command(signals: dict[str, Any]) -> bool:
-    """A VCU_Command that stops the vehicle: the stop request, or target 0 with full brake
-    (control's hold)."""
+def command_kind(signals: dict[str, Any]) -> str:
+    """What a VCU_Command tells the vehicle: "stop frame" (the stop request: the VCU bridge's
+    own, without a fresh command), "hold" (target 0 with full brake: control's hold) or
+    "move"."""
     if int(signals["StopRequest"]):
-        return True
-    return abs(float(signals["TargetSpeed"])) < 0.01 and float(signals["BrakeRequest"]) >= 99.0
+        return "stop frame"
+    if abs(float(signals["TargetSpeed"])) < 0.01 and float(signals["BrakeRequest"]) >= 99.0:
+        return "hold"
+    return "move"
 
 
 class CanTap:
     """A pty cable between the VCU bridge (``path``) and the simulated VCU's slcan device.
 
-    ``frames`` holds (time, is_safe) of every command frame delivered intact to the VCU.
+    ``frames`` holds (time, ``command_kind``) of every command frame delivered intact to the
+    VCU.
     ``mode``: "pass"; "cut" (no frame either way: a cable cut; slcan's setup commands still
     pass); "corrupt" (command frames reach the VCU with a wrong CRC). Lines the bridge sends
     before ``attach`` (slcan setup) are held and replayed; its frames are dropped meanwhile.
@@ -125,7 +129,7 @@ class CanTap:
         self.path = os.ttyname(self._slave)
         self._device: int | None = None
         self.mode = "pass"
-        self.frames: list[tuple[float, bool]] = []
+        self.frames: list[tuple[float, str]] = []
         self.counters = {"relayed": 0, "cut": 0, "corrupted": 0, "dropped": 0}
         self._held: list[bytes] = []
         self._from_bridge = bytearray()
@@ -207,7 +211,7 @@ class CanTap:
                     except FrameError:
                         signals = None
                     if signals is not None:
-                        self.frames.append((now(), is_safe_command(signals)))
+                        self.frames.append((now(), command_kind(signals)))
             self.counters["relayed"] += 1
             self._write(self._device, line)
 
@@ -219,18 +223,18 @@ class CanTap:
             self._write(self._master, line)
 
     def safe_time(self, after_s: float) -> tuple[float, str] | None:
-        """When the VCU was first safe after ``after_s``: a safe command frame delivered, or
-        its own command timeout after the last frame it took (no frame for
-        ``VCU_TIMEOUT_S``); with how. None while it still drives."""
+        """When the VCU was first safe after ``after_s``, and how: a stop frame or a hold
+        delivered, or its own command timeout (no frame for ``VCU_TIMEOUT_S``, counted from
+        the later of ``after_s`` and its last frame: an upper bound). None while it drives."""
         previous = after_s
-        for time_s, is_safe in list(self.frames):
+        for time_s, kind in list(self.frames):
             if time_s < after_s:
                 previous = time_s
                 continue
             if time_s - max(previous, after_s) > VCU_TIMEOUT_S:
                 return max(previous, after_s) + VCU_TIMEOUT_S, "VCU command timeout"
-            if is_safe:
-                return time_s, "safe command frame"
+            if kind != "move":
+                return time_s, kind
             previous = time_s
         if now() - max(previous, after_s) > VCU_TIMEOUT_S + 0.05:
             return max(previous, after_s) + VCU_TIMEOUT_S, "VCU command timeout"
@@ -239,7 +243,7 @@ class CanTap:
     def moves(self, start_s: float, end_s: float) -> list[float]:
         """Times of the move (not safe) command frames the VCU received in [start, end)."""
         frames = list(self.frames)
-        return [time_s for time_s, safe in frames if start_s <= time_s < end_s and not safe]
+        return [time_s for time_s, kind in frames if start_s <= time_s < end_s and kind == "move"]
 
 
 class MavlinkTap:
