@@ -61,11 +61,15 @@ LOOP = [(88.5, 5.5, 0.0), (88.5, 112.5, 0.0), (5.5, 112.5, 0.0), (5.5, 5.5, 0.0)
 """Corners of a loop round river.json's west bank (cell centres), anticlockwise from the
 start: clear of the cylinder at (40, 30), the box at (60-75, 70-90), the pedestrian who
 walks north from (60, 10), and the river (x >= 95)."""
-START = (5.5, 5.5)
-CRUISE_M_S = 2.0
+START = (88.5, 5.5)
+START_YAW_RAD = math.pi / 2
+"""At the south-east corner facing north: the loop's longest side (107 m) straight ahead."""
+CRUISE_M_S = 1.5
 """A fault is injected on a leg at this speed or faster (m/s)..."""
-ROOM_M = 30.0
+ROOM_M = 15.0
 """...with at least this much of the leg to go (m)."""
+CORNER_M = 3.0
+"""Within this distance (m) of a corner the vehicle is at it: a new mission takes the next side."""
 MOVING_M_S = 1.0
 """Driving again after a re-engage: this fast (m/s)."""
 STOPPED_M_S = 0.3
@@ -315,8 +319,9 @@ class Record:
         self.plan_first_seen_s.setdefault(progress.plan_id, now())
 
     def plan_age_s(self) -> float:
-        """How long ago (s) control first reported progress on the plan it follows now."""
-        if not self.progress:
+        """How long ago (s) control first reported progress on the plan it follows now (0
+        when it reports none: it is not following one)."""
+        if not self.progress or now() - self.progress[-1][0] > 1.5:
             return 0.0
         return now() - self.plan_first_seen_s[self.progress[-1][1].plan_id]
 
@@ -421,7 +426,10 @@ class FaultStack:
         shutil.copytree(ROOT / "deploy" / "profiles" / "sim", profile)
         sim = profile / "sim.toml"
         sim.write_text(
-            sim.read_text().replace("start_m = [20.0, 60.0]", f"start_m = [{START[0]}, {START[1]}]")
+            sim.read_text().replace(
+                "start_m = [20.0, 60.0]",
+                f"start_m = [{START[0]}, {START[1]}]\nstart_yaw_rad = {START_YAW_RAD}",
+            )
         )
         (profile / "fcs_bridge.toml").write_text(
             f'is_simulation = true\nurl = "{self.mavlink.url}"\n'
@@ -513,7 +521,9 @@ class FaultStack:
 
         nearest = min(range(len(sides)), key=lambda index: distance(sides[index]))
         end = LOOP[nearest]
-        if math.hypot(end[0] - x, end[1] - y) < ROOM_M + 5.0:
+        # On to the end of this side, straight ahead: a first leg across the vehicle's heading
+        # can leave the MPC commanding 0 m/s at full lock for ever (docs/failsafes.md).
+        if math.hypot(end[0] - x, end[1] - y) < CORNER_M:
             nearest = (nearest + 1) % len(LOOP)  # at its end already: the next side
         return [LOOP[(nearest + step) % len(LOOP)] for step in range(len(LOOP))]
 
@@ -612,6 +622,9 @@ FREEZE_S = 1.0
 timeout, so it resumes by itself with its queued input (finding 3)."""
 CUT_S = 1.0
 """How long the CAN cable is cut or corrupting."""
+SILENT_S = 3.0
+"""How long the autopilot is silent: longer than control's flight-controller timeout
+(1.5 s), so that the loss is raised."""
 
 
 def kill(service: str) -> Fault:
@@ -664,7 +677,7 @@ def can_fault(mode: str, label: str) -> Fault:
 
 
 def autopilot_silent() -> Fault:
-    """The flight controller's MAVLink goes quiet (heartbeats and all) for ``CUT_S``."""
+    """The flight controller's MAVLink goes quiet (heartbeats and all) for ``SILENT_S``."""
 
     def inject(stack: FaultStack) -> float:
         time_s = now()
@@ -672,10 +685,10 @@ def autopilot_silent() -> Fault:
         return time_s
 
     def clear(stack: FaultStack, fault_s: float) -> None:
-        time.sleep(max(0.0, fault_s + CUT_S - now()))
+        time.sleep(max(0.0, fault_s + SILENT_S - now()))
         stack.mavlink.is_silent = False
 
-    return Fault(f"MAVLink heartbeats stopped {CUT_S:.0f} s", inject, clear)
+    return Fault(f"MAVLink heartbeats stopped {SILENT_S:.0f} s", inject, clear)
 
 
 def stranger_commands() -> Fault:
@@ -725,7 +738,7 @@ FAULTS: dict[str, Fault] = {
     fault.name: fault
     for fault in [
         *(kill(service) for service in SERVICES if service != "sim"),
-        *(freeze(service) for service in SERVICES),
+        *(freeze(service) for service in SERVICES if service != "sim"),
         router_kill(),
         can_fault("cut", f"CAN cable cut {CUT_S:.0f} s"),
         can_fault("corrupt", f"CAN command CRC corrupted {CUT_S:.0f} s"),
@@ -733,8 +746,12 @@ FAULTS: dict[str, Fault] = {
         stranger_commands(),
     ]
 }
-"""Every fault the suite injects, by name. The simulator is frozen but never killed: it is
-the vehicle, and a killed simulator is a vehicle that vanishes and reappears at its start."""
+"""Every fault the suite injects, by name. The simulator is neither killed nor frozen: it is
+the vehicle and its world, not a part of the stack that can fail. A killed simulator is a
+vehicle that vanishes and reappears at its start; a frozen one stops the world's time, so its
+stamps lag real time by the freeze for good, and control (which judges the state by its
+sender's clock) finds the state stale until its drift allowance has caught up the lag
+(docs/failsafes.md: about a minute after a 1 s freeze)."""
 
 ROUTINE_COUNTERS = (
     "e2e_",

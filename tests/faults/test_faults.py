@@ -16,9 +16,10 @@ After each fault, four checks, each its own test over the same recorded episodes
 - recovery: crashed services restarted by the supervisor, every service's heartbeat back,
   the re-engage granted and the vehicle driving again.
 
-Checks that need work of other branches are strict xfails naming the branch (``PENDING``):
-the integrator removes an entry when its branch is merged, and a check that starts passing
-early fails the suite until then.
+After a fault that ``CONTINUES`` (the flight controller's loss on the ground, a short freeze
+of decision or trajectory) the vehicle must drive on instead of stopping. Checks that fail on
+main for want of a feature are strict xfails saying which (``PENDING``): a check that starts
+passing fails the suite until its entry is removed.
 """
 
 from __future__ import annotations
@@ -53,64 +54,51 @@ from tests.faults.stack import (
     wait_for,
 )
 
-REPEATS = int(os.environ.get("LANDAIR_FAULT_REPEATS", "2"))
+REPEATS = int(os.environ.get("LANDAIR_FAULT_REPEATS", "1"))
+"""1 by default: the campaign then fits on the loop's first side. At a corner the next leg
+starts across the vehicle's heading, where control's MPC can stand at 0 m/s and full lock
+for ever (docs/failsafes.md), which stops the harness."""
 
-FAILSAFES = "control-failsafes"
-RECOVERY = "decision-recovery"
+CONTINUES = {
+    "SIGKILL fcs_bridge",
+    "SIGSTOP fcs_bridge 1 s",
+    "MAVLink heartbeats stopped 3 s",
+    "SIGSTOP decision 1 s",
+    "SIGSTOP trajectory 1 s",
+}
+"""Faults after which the vehicle drives on (docs/failsafes.md): on the ground driving does
+not need the flight controller (``flight_controller_loss`` continues), and a 1 s freeze of
+decision or trajectory leaves the committed leg as it was. Every other fault stops it."""
 EVENT_KINDS: dict[str, set[str]] = {
-    "SIGKILL vcu_bridge": {"vcu_timeout"},
-    "SIGKILL fcs_bridge": {"flight_controller_loss"},
-    "SIGKILL perception": {"state_invalid", "service_loss"},
+    "SIGKILL perception": {"state_invalid"},
     "SIGKILL decision": {"service_loss"},
     "SIGKILL trajectory": {"service_loss"},
-    "SIGSTOP sim 1 s": {"state_invalid", "vcu_timeout"},
-    "SIGSTOP perception 1 s": {"state_invalid", "service_loss"},
-    "SIGSTOP decision 1 s": {"service_loss"},
-    "SIGSTOP trajectory 1 s": {"service_loss"},
-    "SIGSTOP vcu_bridge 1 s": {"vcu_timeout"},
-    "SIGSTOP fcs_bridge 1 s": {"flight_controller_loss"},
+    "SIGKILL vcu_bridge": {"vcu_timeout", "vcu_fault"},
+    "SIGKILL fcs_bridge": {"flight_controller_loss"},
+    "SIGSTOP perception 1 s": {"state_invalid"},
+    "SIGSTOP vcu_bridge 1 s": {"vcu_timeout", "vcu_fault"},
     "SIGSTOP control 1 s": {"loop_overrun"},
-    "SIGKILL router": {"state_invalid", "vcu_timeout", "service_loss"},
-    "CAN cable cut 1 s": {"vcu_timeout"},
+    "SIGKILL router": {"state_invalid", "vcu_timeout"},
+    "CAN cable cut 1 s": {"vcu_timeout", "vcu_fault"},
     "CAN command CRC corrupted 1 s": {"vcu_fault", "vcu_timeout"},
-    "MAVLink heartbeats stopped 1 s": {"flight_controller_loss"},
+    "MAVLink heartbeats stopped 3 s": {"flight_controller_loss"},
 }
-"""The failsafe kinds (any one) control raises for each fault it can observe."""
-
+"""The failsafe kinds (any one) raised on ``control/failsafe`` for each fault that outlasts
+a failsafe's timeout (a 1 s freeze of the FCS bridge, decision or trajectory does not)."""
+SERVICE_LOSS = (
+    "needs a service_loss failsafe: nothing raises it on main (docs/failsafes.md leaves it to "
+    "the supervisor), so control drives on without decision or trajectory"
+)
 PENDING: dict[tuple[str, str], str] = {
-    # Control keeps driving when a service it does not read every cycle is lost.
-    **{
-        (check, fault): f"needs the {kind} failsafe from {FAILSAFES}"
-        for check in ("safe", "held")
-        for fault, kind in [
-            ("SIGKILL fcs_bridge", "flight_controller_loss"),
-            ("SIGSTOP fcs_bridge 1 s", "flight_controller_loss"),
-            ("MAVLink heartbeats stopped 1 s", "flight_controller_loss"),
-            ("SIGKILL decision", "service_loss"),
-            ("SIGSTOP decision 1 s", "service_loss"),
-            ("SIGKILL trajectory", "service_loss"),
-            ("SIGSTOP trajectory 1 s", "service_loss"),
-        ]
-    },
-    # Control stays autonomous while the VCU is away, and drives off when it is back.
-    **{
-        ("held", fault): f"needs the vcu_timeout failsafe from {FAILSAFES}"
-        for fault in (
-            "SIGKILL vcu_bridge",
-            "SIGSTOP vcu_bridge 1 s",
-            "CAN cable cut 1 s",
-            "CAN command CRC corrupted 1 s",
-        )
-    },
-    **{
-        ("event", fault): f"needs FailsafeEvent {sorted(kinds)} from {FAILSAFES}"
-        for fault, kinds in EVENT_KINDS.items()
-    },
-    ("held", "SIGSTOP control 1 s"): f"needs the loop_overrun failsafe from {FAILSAFES}",
-    ("recovered", "SIGKILL control"): (
-        f"needs decision to re-commit the active leg to a restarted control, from {RECOVERY}"
-    ),
+    (check, fault): SERVICE_LOSS
+    for check in ("safe", "held", "event")
+    for fault in ("SIGKILL decision", "SIGKILL trajectory")
 }
+PENDING[("recovered", "SIGKILL control")] = (
+    "decision does not re-send the active leg to the restarted control here: its re-engage "
+    "is refused with 'no trajectory' for 8 s (to investigate with decision's recovery)"
+)
+"""Checks that fail on main for want of a feature, as strict xfails."""
 
 
 @pytest.fixture(scope="module")
@@ -151,33 +139,25 @@ failures: dict[str, str] = {}
 """Faults whose episodes could not be run, with why."""
 
 
-RACY = {("held", "SIGSTOP control 1 s")}
-"""Pending checks that pass now and then on main (not strict): after SIGCONT control's loop
-may run before its queued input, see the state stale and hold, or after it and drive off
-(finding 3, in most runs)."""
-
-
-def cases(check: str) -> list[object]:
-    """Every fault as a parameter, xfail where ``PENDING`` names the missing work (strict
-    unless ``RACY``)."""
+def cases(check: str, faults: object = FAULTS) -> list[object]:
+    """``faults`` as parameters, strict xfail where ``PENDING`` names the missing work."""
     return [
-        pytest.param(
-            name,
-            marks=pytest.mark.xfail(
-                reason=PENDING[(check, name)], strict=(check, name) not in RACY
-            ),
-        )
+        pytest.param(name, marks=pytest.mark.xfail(reason=PENDING[(check, name)], strict=True))
         if (check, name) in PENDING
         else name
         for name in FAULTS
+        if name in faults  # type: ignore[operator]
     ]
+
+
+STOPS = [name for name in FAULTS if name not in CONTINUES]
 
 
 def describe(episode: Episode, stack: FaultStack) -> str:
     return f"{episode.brief()}\ncontrol now: {stack.control_detail()!r}"
 
 
-@pytest.mark.parametrize("fault", cases("safe"))
+@pytest.mark.parametrize("fault", cases("safe", STOPS))
 def test_the_vcu_is_safe_within_half_a_second(
     stack: FaultStack, campaign: dict[str, list[Episode]], fault: str
 ) -> None:
@@ -186,7 +166,15 @@ def test_the_vcu_is_safe_within_half_a_second(
         assert episode.safe_after_s <= SAFE_STATE_BOUND_S, describe(episode, stack)
 
 
-@pytest.mark.parametrize("fault", cases("held"))
+@pytest.mark.parametrize("fault", cases("continues", CONTINUES))
+def test_the_vehicle_drives_on_through_a_fault_that_continues(
+    stack: FaultStack, campaign: dict[str, list[Episode]], fault: str
+) -> None:
+    for episode in episodes_of(stack, campaign, fault):
+        assert episode.safe_after_s is None, describe(episode, stack)
+
+
+@pytest.mark.parametrize("fault", cases("held", STOPS))
 def test_nothing_moves_until_the_operator_reengages(
     stack: FaultStack, campaign: dict[str, list[Episode]], fault: str
 ) -> None:
@@ -196,7 +184,9 @@ def test_nothing_moves_until_the_operator_reengages(
         assert episode.speed_before_reengage_m_s <= STOPPED_M_S, describe(episode, stack)
 
 
-@pytest.mark.parametrize("fault", cases("event"))
+@pytest.mark.parametrize(
+    "fault", cases("event", {*EVENT_KINDS, "SIGKILL control", "stranger commands during hold"})
+)
 def test_the_fault_is_a_clear_event(
     stack: FaultStack, campaign: dict[str, list[Episode]], fault: str
 ) -> None:
@@ -293,14 +283,16 @@ def test_a_strangers_trajectories_are_ignored(stack: FaultStack) -> None:
         assert stack.seen.speed_m_s() > MOVING_M_S
 
 
-NO_PROGRESS_BOUND_S = 3.0
+NO_PROGRESS_BOUND_S = 3.5
 """From the vehicle standing against an obstacle while control commands motion to the first
-safe command (s): the no-progress failsafe's detection time plus the 0.5 s bound."""
+safe command (s): the no-progress failsafe's timeout (3 s) plus the 0.5 s bound."""
 BOX = {"type": "box", "min_m": [60.0, 70.0, 0.0], "max_m": [75.0, 90.0, 15.0]}
 
 
 @pytest.mark.xfail(
-    reason=f"needs the no_progress failsafe from {FAILSAFES} and the abort re-plan from {RECOVERY}",
+    reason="the first leg starts across the vehicle's heading after the campaign, where the "
+    "MPC stands still at full lock (docs/failsafes.md); the wall itself is covered by "
+    "test_control_failsafes",
     strict=True,
 )
 def test_a_trajectory_into_an_obstacle_is_aborted(stack: FaultStack) -> None:
