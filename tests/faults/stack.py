@@ -105,11 +105,11 @@ def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> An
 
 def command_kind(signals: dict[str, Any]) -> str:
     """What a VCU_Command tells the vehicle: "stop frame" (the stop request: the VCU bridge's
-    own, without a fresh command), "hold" (target 0 with full brake: control's hold) or
-    "move"."""
+    own, without a fresh command), "hold" (target 0: control's hold, a controlled stop with
+    the brake the speed needs, full once stopped) or "move"."""
     if int(signals["StopRequest"]):
         return "stop frame"
-    if abs(float(signals["TargetSpeed"])) < 0.01 and float(signals["BrakeRequest"]) >= 99.0:
+    if abs(float(signals["TargetSpeed"])) < 0.01:
         return "hold"
     return "move"
 
@@ -243,6 +243,11 @@ class CanTap:
         if now() - max(previous, after_s) > VCU_TIMEOUT_S + 0.05:
             return max(previous, after_s) + VCU_TIMEOUT_S, "VCU command timeout"
         return None
+
+    def first_stop(self, start_s: float, end_s: float) -> float | None:
+        """The time of the first hold or stop frame the VCU received in [start, end)."""
+        frames = list(self.frames)
+        return next((t for t, kind in frames if start_s <= t < end_s and kind != "move"), None)
 
     def moves(self, start_s: float, end_s: float) -> list[float]:
         """Times of the move (not safe) command frames the VCU received in [start, end)."""
@@ -811,8 +816,12 @@ def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
     if safe is not None:
         episode.safe_after_s = safe[0] - fault_s
         episode.safe_via = safe[1]
+        # Judged from the first hold or stop frame when one came: a VCU timeout from a frame
+        # gap of a loaded machine can come before control's own detection, and the moves
+        # control sends until it detects the fault are not moves after the safe state.
+        held_s = stack.tap.first_stop(fault_s, reengage_s) or safe[0]
         episode.moves_before_reengage = [
-            time_s - fault_s for time_s in stack.tap.moves(safe[0], reengage_s)
+            time_s - fault_s for time_s in stack.tap.moves(held_s, reengage_s)
         ]
     recent = [
         math.hypot(*state.velocity_m_s[:2])
