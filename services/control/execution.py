@@ -42,6 +42,9 @@ from services.control.transitions import (
 Phase = Literal["idle", "ground", "takeoff", "air", "landing", "finished", "aborted"]
 STEERING_COMMAND_LIMIT_RAD = 0.7
 """GroundCommand's own range (schemas.vehicle)."""
+PLANNED_SPEED_LOOKAHEAD_S = 2.0
+"""How far ahead of the progress (s of trajectory time) the planned speed is read: a leg
+starts at rest, so the speed at the progress itself is 0 while the vehicle has not moved."""
 STOP_MOTOR_SHARE = 0.8
 """Share of the motor's deceleration the stop supervisor counts on before it brakes."""
 
@@ -51,7 +54,10 @@ class ExecutionOutput:
     """One cycle of execution: what to command (None: nothing of that kind) and how it goes.
 
     ``tracking_error_m`` is set in the ground and air phases only; ``solve_time_s`` and
-    ``solve_cpu_time_s`` are the ground MPC's wall and CPU time in this cycle.
+    ``solve_cpu_time_s`` are the ground MPC's wall and CPU time in this cycle;
+    ``planned_speed_ahead_m_s`` the plan's speed ``PLANNED_SPEED_LOOKAHEAD_S`` ahead of the
+    vehicle's progress (m/s; ground and air phases): the plan expects motion there, whatever
+    the controller commands.
     """
 
     phase: Phase
@@ -64,6 +70,7 @@ class ExecutionOutput:
     abort_reason: str | None = None
     solve_time_s: float | None = None
     solve_cpu_time_s: float | None = None
+    planned_speed_ahead_m_s: float = 0.0
     detail: str = ""
 
 
@@ -290,6 +297,7 @@ class Executor:
             tracking_error_m=error,
             solve_time_s=result.solve_time_s if result else None,
             solve_cpu_time_s=result.solve_cpu_time_s if result else None,
+            planned_speed_ahead_m_s=self._planned_speed_ahead(segment, horizontal=True),
         )
 
     def _stop_brake(self, speed_m_s: float, distance_m: float, is_past_end: bool) -> float:
@@ -374,7 +382,16 @@ class Executor:
             progress=self._progress(now_s),
             replan=self._replan_check(now_s, error, self.config.execution.air_replan_error_m),
             tracking_error_m=error,
+            planned_speed_ahead_m_s=self._planned_speed_ahead(segment, horizontal=False),
         )
+
+    def _planned_speed_ahead(self, segment: Segment, horizontal: bool) -> float:
+        """The plan's speed (m/s) ``PLANNED_SPEED_LOOKAHEAD_S`` ahead of the progress, within
+        ``segment``."""
+        assert self.reference is not None
+        ahead_t = min(self.progress_t_s + PLANNED_SPEED_LOOKAHEAD_S, segment.end_t_s)
+        velocity = self.reference.velocity_at(ahead_t)[0]
+        return float(np.linalg.norm(velocity[:2] if horizontal else velocity))
 
     def _descent_top_t(self, segment: Segment) -> float:
         """Trajectory time where the final vertical descent of fly ``segment`` starts."""

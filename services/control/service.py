@@ -100,7 +100,8 @@ class Latest:
 class Watch:
     """What the failsafe monitor watches of execution, from the previous cycle: whether it
     tracked (ground or air phase), its distance to go (m), tracking error (m) and the speed
-    commanded (m/s)."""
+    commanded (m/s), or the plan's just ahead when that is higher (a controller standing
+    still where the plan moves is stuck too)."""
 
     is_executing: bool = False
     remaining_m: float | None = None
@@ -123,7 +124,7 @@ def _watch(
         is_executing=True,
         remaining_m=output.progress.distance_to_go_m if output.progress is not None else None,
         tracking_error_m=output.tracking_error_m,
-        commanded_speed_m_s=speed,
+        commanded_speed_m_s=max(speed, output.planned_speed_ahead_m_s),
     )
 
 
@@ -606,7 +607,9 @@ class ControlLoop:
         if progress is not None and now_s >= self.next_progress_s:
             self.next_progress_s = now_s + PROGRESS_PERIOD_S
             self.progress_publisher.put(progress)
-        if output.phase != self.phase:
+        # self.phase holds the ModeStatus name ("finished" is "idle" there): compare alike, or
+        # "finished" is logged every cycle until the next trajectory.
+        if self._phase_name(output) != self.phase:
             self.context.log.info("phase", phase=output.phase, detail=output.detail)
 
 

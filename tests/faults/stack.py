@@ -459,6 +459,7 @@ class FaultStack:
         bus.subscribe(topics.CONTROL_GROUND_COMMAND, lambda m: seen.commands.append((now(), m)))
         bus.subscribe(topics.BRIDGE_GROUND_STATE, lambda m: seen.ground.append((now(), m)))
         bus.subscribe(topics.CONTROL_FAILSAFE, lambda m: seen.failsafes.append((now(), m)))
+        bus.subscribe(topics.SUPERVISOR_FAILSAFE, lambda m: seen.failsafes.append((now(), m)))
         bus.subscribe(topics.DECISION_MISSION_STATUS, lambda m: seen.missions.append((now(), m)))
         bus.subscribe(topics.CONTROL_PROGRESS, seen.on_progress)
         bus.subscribe(

@@ -63,12 +63,16 @@ CONTINUES = {
     "SIGKILL fcs_bridge",
     "SIGSTOP fcs_bridge 1 s",
     "MAVLink heartbeats stopped 3 s",
+    "SIGKILL decision",
+    "SIGKILL trajectory",
     "SIGSTOP decision 1 s",
     "SIGSTOP trajectory 1 s",
 }
 """Faults after which the vehicle drives on (docs/failsafes.md): on the ground driving does
-not need the flight controller (``flight_controller_loss`` continues), and a 1 s freeze of
-decision or trajectory leaves the committed leg as it was. Every other fault stops it."""
+not need the flight controller (``flight_controller_loss`` continues), and losing decision or
+trajectory (killed and restarted by the supervisor, or frozen 1 s) leaves the committed leg,
+which control already confirmed, as it was: the supervisor's ``service_loss`` says so, with
+action "continue". Every other fault stops it."""
 EVENT_KINDS: dict[str, set[str]] = {
     "SIGKILL perception": {"state_invalid"},
     "SIGKILL decision": {"service_loss"},
@@ -83,17 +87,10 @@ EVENT_KINDS: dict[str, set[str]] = {
     "CAN command CRC corrupted 1 s": {"vcu_fault", "vcu_timeout"},
     "MAVLink heartbeats stopped 3 s": {"flight_controller_loss"},
 }
-"""The failsafe kinds (any one) raised on ``control/failsafe`` for each fault that outlasts
-a failsafe's timeout (a 1 s freeze of the FCS bridge, decision or trajectory does not)."""
-SERVICE_LOSS = (
-    "needs a service_loss failsafe: nothing raises it on main (docs/failsafes.md leaves it to "
-    "the supervisor), so control drives on without decision or trajectory"
-)
-PENDING: dict[tuple[str, str], str] = {
-    (check, fault): SERVICE_LOSS
-    for check in ("safe", "held", "event")
-    for fault in ("SIGKILL decision", "SIGKILL trajectory")
-}
+"""The failsafe kinds (any one) raised on ``control/failsafe`` (``service_loss``: on
+``supervisor/failsafe``) for each fault that outlasts a failsafe's timeout (a 1 s freeze of
+the FCS bridge, decision or trajectory does not)."""
+PENDING: dict[tuple[str, str], str] = {}
 PENDING[("recovered", "SIGKILL control")] = (
     "decision does not re-send the active leg to the restarted control here: its re-engage "
     "is refused with 'no trajectory' for 8 s (to investigate with decision's recovery)"

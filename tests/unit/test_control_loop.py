@@ -11,10 +11,18 @@ import pytest
 from runtime.clock import SimulationClock
 from runtime.logging import EventLogger
 from schemas import topics
-from schemas.vehicle import FlightState, GroundState, OperatorModeCommand, RcInput, VehicleState
+from schemas.vehicle import (
+    FlightState,
+    GroundCommand,
+    GroundState,
+    OperatorModeCommand,
+    RcInput,
+    VehicleState,
+)
 from services.control.config import ControlConfig
 from services.control.execution import Executor
-from services.control.service import ControlLoop, Inputs
+from services.control.service import ControlLoop, Inputs, _watch
+from services.control.transitions import TransitionInputs
 from tests.unit.test_control_execution import hybrid_trajectory
 from tests.vehicle_support import VEHICLE
 
@@ -514,3 +522,17 @@ def test_manual_steering_follows_the_pilots_right_and_the_brake_stick() -> None:
     # Stick right: a clockwise (negative) steering angle, half the vehicle's limit.
     assert command.steering_angle_rad == pytest.approx(-0.5 * VEHICLE.ground.max_steering_rad)
     assert command.brake_fraction == 0.4
+
+
+def test_a_controller_standing_still_where_the_plan_moves_counts_as_commanding_motion() -> None:
+    # The MPC stall found by the fault suite: ~0 m/s at full lock at a leg's start across
+    # the heading. The plan's speed just ahead makes the no-progress failsafe judge it.
+    executor = Executor(ControlConfig(), VEHICLE)
+    executor.set_trajectory(hybrid_trajectory())
+    output = executor.step(
+        0.0, state(0.0), TransitionInputs(position_m=(0.0, 0.0, 0.0), velocity_m_s=(0.0, 0.0, 0.0))
+    )
+    assert output.phase == "ground" and output.planned_speed_ahead_m_s > 1.0
+    crawl = GroundCommand(stamp_s=0.0, target_speed_m_s=0.001, steering_angle_rad=0.7)
+    watch = _watch(output, crawl, None)
+    assert watch.is_executing and watch.commanded_speed_m_s == output.planned_speed_ahead_m_s
