@@ -188,6 +188,10 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     ground_tracking_error_m: PositiveMetres = 3.0
     air_tracking_error_m: PositiveMetres = 8.0
     """Hard bounds (m) of the tracking error (above the re-plan bounds of ``execution``)."""
+    tracking_error_persistence_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 1.0
+    """How long (s) the error must stay above its bound: a new trajectory taken while the
+    vehicle moves (a mission replaced mid-drive) starts a little off it, and the controller
+    closes that within a second."""
     loop_overrun_periods: Annotated[float, msgspec.Meta(gt=1.0, le=10000.0)] = 15.0
     """A gap in control's own loop longer than this many periods is a loop overrun (15 at
     50 Hz: 0.3 s; a loaded 2-core machine stalls the Python loop for 0.17 s now and then)."""

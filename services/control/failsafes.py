@@ -120,6 +120,7 @@ class FailsafeMonitor:
         self._previous_state: VehicleState | None = None
         self._faults_since_s: float | None = None
         self._progress = _Progress()
+        self._tracking_above_since_s: float | None = None
         self._battery = _Battery()
 
     # --- what the gate and the service ask ---------------------------------------------------
@@ -407,15 +408,19 @@ class FailsafeMonitor:
 
     def _tracking_error(self, inputs: FailsafeInputs) -> str | None:
         error = inputs.tracking_error_m
-        if error is None or not inputs.is_executing:
-            return None
         bound = (
             self.settings.air_tracking_error_m
             if inputs.is_airborne
             else self.settings.ground_tracking_error_m
         )
-        if error > bound:
-            return f"tracking error {error:.2f} m above {bound} m"
+        if error is None or not inputs.is_executing or error <= bound:
+            self._tracking_above_since_s = None
+            return None
+        if self._tracking_above_since_s is None:
+            self._tracking_above_since_s = inputs.now_s
+        above_s = inputs.now_s - self._tracking_above_since_s
+        if above_s >= self.settings.tracking_error_persistence_s:
+            return f"tracking error {error:.2f} m above {bound} m for {above_s:.1f} s"
         return None
 
     def _loop_overrun(self, inputs: FailsafeInputs) -> str | None:

@@ -362,6 +362,8 @@ class Episode:
     failsafes: list[FailsafeEvent] = field(default_factory=list)
     mode_changes: list[str] = field(default_factory=list)
     """Control's modes after the fault, with their reasons."""
+    mode_failsafes: set[str] = field(default_factory=set)
+    """The failsafe kinds control's mode status listed after the fault."""
     restarted: list[str] = field(default_factory=list)
     """Services running under a new pid after the fault."""
     is_back: bool = False
@@ -843,6 +845,9 @@ def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
         for index, (_, status) in enumerate(stack.seen.modes[modes_from:], start=modes_from)
         if status.mode != stack.seen.modes[index - 1][1].mode
     ]
+    episode.mode_failsafes = {
+        kind for _, status in stack.seen.modes[modes_from:] for kind in status.failsafes
+    }
     episode.supervisor_lines = supervisor_log.read_text().splitlines()[supervisor_from:]
     after = stack.pids()
     episode.restarted = sorted(s for s, pid in after.items() if before.get(s) != pid)

@@ -91,10 +91,6 @@ EVENT_KINDS: dict[str, set[str]] = {
 ``supervisor/failsafe``) for each fault that outlasts a failsafe's timeout (a 1 s freeze of
 the FCS bridge, decision or trajectory does not)."""
 PENDING: dict[tuple[str, str], str] = {}
-PENDING[("recovered", "SIGKILL control")] = (
-    "decision does not re-send the active leg to the restarted control here: its re-engage "
-    "is refused with 'no trajectory' for 8 s (to investigate with decision's recovery)"
-)
 """Checks that fail on main for want of a feature, as strict xfails."""
 
 
@@ -200,6 +196,11 @@ def test_the_fault_is_a_clear_event(
             )
         else:
             raised = {event.kind for event in episode.failsafes if event.state == "raised"}
+            if fault == "SIGKILL router":
+                # Control's events wait for a router, but reach only the subscribers that
+                # have reconnected by then (docs/failsafes.md): the mode status (10 Hz) lists
+                # the latched kinds too.
+                raised |= episode.mode_failsafes
             assert raised & EVENT_KINDS[fault], describe(episode, stack)
 
 
@@ -286,12 +287,6 @@ safe command (s): the no-progress failsafe's timeout (3 s) plus the 0.5 s bound.
 BOX = {"type": "box", "min_m": [60.0, 70.0, 0.0], "max_m": [75.0, 90.0, 15.0]}
 
 
-@pytest.mark.xfail(
-    reason="the first leg starts across the vehicle's heading after the campaign, where the "
-    "MPC stands still at full lock (docs/failsafes.md); the wall itself is covered by "
-    "test_control_failsafes",
-    strict=True,
-)
 def test_a_trajectory_into_an_obstacle_is_aborted(stack: FaultStack) -> None:
     """Finding 2 as a stale map: a mission planned on river.json without its box (an inline
     world) is committed by decision through the box the simulator has. The vehicle hits it;
@@ -331,11 +326,16 @@ def test_a_trajectory_into_an_obstacle_is_aborted(stack: FaultStack) -> None:
         print(f"stuck against the box -> safe command after {safe[0] - stuck_s:.3f} s")
         kinds = {event.kind for _, event in stack.seen.failsafes[failsafes_from:]}
         assert "no_progress" in kinds, kinds
+        # Decision re-plans the leg from where the vehicle stands (on its stale map, into the
+        # box again: the next abort, and past the limit the mission fails) or fails it.
         wait_for(
             lambda: (
                 stack.seen.missions
-                and stack.seen.missions[-1][1].state != "driving"
-                or "stale_map leg 1" not in stack.control_detail()
+                and stack.seen.missions[-1][1].mission_id == "stale_map"
+                and (
+                    stack.seen.missions[-1][1].state == "failed"
+                    or "re-planned after abort" in stack.seen.missions[-1][1].detail
+                )
             ),
             10.0,
             "decision to re-plan or fail the leg",

@@ -358,14 +358,28 @@ def test_tracking_error_over_its_hard_bound() -> None:
     monitor = started()
     now_s = OFFSET_S + 2.0
     bound = SETTINGS.ground_tracking_error_m
+    persistence_s = SETTINGS.tracking_error_persistence_s
     assert monitor.update(replace(driving(now_s, 50.0), tracking_error_m=bound)) == []
-    (event,) = monitor.update(replace(driving(now_s, 49.0), tracking_error_m=bound + 0.01))
+    # Above the bound: raised once it has stayed above for the persistence, not before.
+    above = replace(driving(now_s, 49.0), tracking_error_m=bound + 0.01)
+    assert monitor.update(above) == []
+    later = replace(driving(now_s + persistence_s - 0.02, 48.0), tracking_error_m=bound + 0.5)
+    assert monitor.update(later) == []
+    (event,) = monitor.update(
+        replace(driving(now_s + persistence_s, 47.9), tracking_error_m=bound + 0.5)
+    )
     assert (event.kind, event.action, event.is_latched) == ("tracking_error", "stop", True)
     air = started()
     air_bound = SETTINGS.air_tracking_error_m
     flying = replace(driving(now_s, 50.0), is_airborne=True)
     assert air.update(replace(flying, tracking_error_m=air_bound)) == []
-    (event,) = air.update(replace(flying, tracking_error_m=air_bound + 0.01))
+    assert air.update(replace(flying, tracking_error_m=air_bound + 0.01)) == []
+    def flying_at(time_s: float, error_m: float) -> FailsafeInputs:
+        return replace(driving(time_s, 50.0 - time_s), is_airborne=True, tracking_error_m=error_m)
+
+    assert air.update(flying_at(now_s + 0.5, 1.0)) == [], "back under: the persistence restarts"
+    assert air.update(flying_at(now_s + 0.6, air_bound + 1.0)) == []
+    (event,) = air.update(flying_at(now_s + 0.6 + persistence_s, air_bound + 1.0))
     assert event.action == "hold"
 
 
