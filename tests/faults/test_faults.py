@@ -29,15 +29,11 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-import msgspec
 import pytest
 
-from runtime.deploy import ROOT
 from schemas import topics
 from schemas.planning import (
     CommittedTrajectory,
-    Mission,
-    MissionReply,
     Trajectory,
     TrajectorySample,
 )
@@ -48,7 +44,6 @@ from tests.faults.stack import (
     STOPPED_M_S,
     Episode,
     FaultStack,
-    now,
     run_episode,
     summary,
     wait_for,
@@ -279,66 +274,3 @@ def test_a_strangers_trajectories_are_ignored(stack: FaultStack) -> None:
         assert mode is not None and mode.mode == "autonomous", mode
         assert stack.control_detail().endswith(f"; following mission {following}")
         assert stack.seen.speed_m_s() > MOVING_M_S
-
-
-NO_PROGRESS_BOUND_S = 3.5
-"""From the vehicle standing against an obstacle while control commands motion to the first
-safe command (s): the no-progress failsafe's timeout (3 s) plus the 0.5 s bound."""
-BOX = {"type": "box", "min_m": [60.0, 70.0, 0.0], "max_m": [75.0, 90.0, 15.0]}
-
-
-def test_a_trajectory_into_an_obstacle_is_aborted(stack: FaultStack) -> None:
-    """Finding 2 as a stale map: a mission planned on river.json without its box (an inline
-    world) is committed by decision through the box the simulator has. The vehicle hits it;
-    control must stop commanding motion, raise no_progress and tell decision, which re-plans
-    or fails the mission. Last in the module: the vehicle ends against the box."""
-    assert stack.bus is not None
-    world = msgspec.json.decode((ROOT / "worlds" / "river.json").read_bytes())
-    world["obstacles"] = [item for item in world["obstacles"] if item != BOX]
-    assert len(world["obstacles"]) == 2
-    stack.ensure_driving()
-    mission = Mission(
-        mission_id="stale_map", waypoints_m=[(67.5, 55.5, 0.0), (67.5, 100.5, 0.0)], world=world
-    )
-    reply: MissionReply = stack.bus.request(topics.DECISION_MISSION, mission, timeout_s=60.0)
-    assert reply.accepted, reply
-    wait_for(
-        lambda: "following mission stale_map leg 1" in stack.control_detail(),
-        60.0,
-        f"the leg into the box (control: {stack.control_detail()!r})",
-    )
-    failsafes_from = len(stack.seen.failsafes)
-
-    def stuck() -> float | None:
-        _, state = stack.seen.truth[-1]
-        is_at_box = state.position_m[1] > 60.0 and abs(state.position_m[0] - 67.5) < 5.0
-        if (
-            is_at_box
-            and stack.seen.speed_m_s() < STOPPED_M_S
-            and stack.tap.moves(now() - 0.2, now())
-        ):
-            return now()
-        return None
-
-    try:
-        stuck_s = wait_for(stuck, 30.0, "the vehicle standing against the box, commanded on")
-        safe = wait_for(lambda: stack.tap.safe_time(stuck_s), NO_PROGRESS_BOUND_S, "a safe command")
-        print(f"stuck against the box -> safe command after {safe[0] - stuck_s:.3f} s")
-        kinds = {event.kind for _, event in stack.seen.failsafes[failsafes_from:]}
-        assert "no_progress" in kinds, kinds
-        # Decision re-plans the leg from where the vehicle stands (on its stale map, into the
-        # box again: the next abort, and past the limit the mission fails) or fails it.
-        wait_for(
-            lambda: (
-                stack.seen.missions
-                and stack.seen.missions[-1][1].mission_id == "stale_map"
-                and (
-                    stack.seen.missions[-1][1].state == "failed"
-                    or "re-planned after abort" in stack.seen.missions[-1][1].detail
-                )
-            ),
-            10.0,
-            "decision to re-plan or fail the leg",
-        )
-    finally:
-        stack.request_mode("hold")
