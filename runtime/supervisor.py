@@ -11,8 +11,8 @@ doubling up to ``restart_max_s``, back to the start after ``stable_s`` of good r
 restart runs the very command line the process had, read from ``/proc``. Each exit, freeze
 and restart is one log line (``run/PROFILE/supervisor.log``) and, on the bus, a
 ``FailsafeEvent`` of kind ``service_loss`` on ``supervisor/failsafe``: raised when the
-service goes down, cleared when its restart sends its first heartbeat. Events the supervisor
-cannot publish at once (the router is the one that went down) wait until it is back.
+service goes down, cleared when its restart sends its first heartbeat. Events wait while the
+router is away (it is the one that went down) until its first heartbeat after the restart.
 
 It never stops a process it does not supervise, and a service whose pid file disappears
 (``deploy/down``, a failed ``deploy/up`` cleaning up after itself) is dropped, not restarted.
@@ -143,7 +143,11 @@ class Supervisor:
         self._publish_pending()
 
     def _publish_pending(self) -> None:
+        # After the router's loss, not before its first heartbeat: the subscribers reconnect
+        # meanwhile, so the "raised" reaches them (with the "cleared" of the same round).
         if self._session is None or not self._pending_events:
+            return
+        if "router" in self.services and not self._router_is_fresh(time.monotonic()):
             return
         encoding = zenoh.Encoding(topics.SUPERVISOR_FAILSAFE.encoding)
         while self._pending_events:
