@@ -1,6 +1,6 @@
 """Issue 11's fault-injection suite: each fault, during an autonomous mission, on the whole
 sim stack as ``deploy/up sim`` runs it (``tests/faults/stack.py``), repeated
-``LANDAIR_FAULT_REPEATS`` times (default 2) and judged on the worst repeat.
+``LANDAIR_FAULT_REPEATS`` times (default 1, see ``REPEATS``) and judged on the worst repeat.
 
 After each fault, four checks, each its own test over the same recorded episodes:
 
@@ -51,8 +51,9 @@ from tests.faults.stack import (
 
 REPEATS = int(os.environ.get("LANDAIR_FAULT_REPEATS", "1"))
 """1 by default: the campaign then fits on the loop's first side. At a corner the next leg
-starts across the vehicle's heading, where control's MPC can stand at 0 m/s and full lock
-for ever (docs/failsafes.md), which stops the harness."""
+starts across the vehicle's heading (the plan's start heading is not the vehicle's), where
+control's MPC stands at 0 m/s and full lock; no_progress now aborts it and decision fails
+the leg after two re-plans, so the harness cannot drive on (docs/failsafes.md)."""
 
 CONTINUES = {
     "SIGKILL fcs_bridge",
