@@ -12,7 +12,6 @@ from runtime.clock import SimulationClock
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.vehicle import (
-    FlightState,
     GroundCommand,
     GroundState,
     OperatorModeCommand,
@@ -24,6 +23,7 @@ from services.control.execution import Executor
 from services.control.service import ControlLoop, Inputs, _watch
 from services.control.transitions import TransitionInputs
 from tests.unit.test_control_execution import hybrid_trajectory
+from tests.unit.test_control_failsafes import flight
 from tests.vehicle_support import VEHICLE
 
 
@@ -257,21 +257,9 @@ def test_an_arm_that_times_out_is_given_a_deadline_then_cancelled_by_hold() -> N
     # On the ground at the take-off point: stopped, parked, GUIDED; the autopilot never arms.
     context, loop, inputs = setup(x_m=20.0)
     parked = ground_state("park", is_drive_enabled=False)
-    guided = FlightState(
-        stamp_s=0.0,
-        is_connected=True,
-        is_armed=False,
-        flight_mode="GUIDED",
-        landed_state="on_ground",
+    guided = msgspec.structs.replace(
+        flight(0.0),
         position_m=(20.0, 0.0, 0.0),
-        velocity_m_s=(0.0, 0.0, 0.0),
-        roll_rad=0.0,
-        pitch_rad=0.0,
-        yaw_rad=0.0,
-        battery_voltage_v=48.0,
-        battery_fraction=0.9,
-        gps_fix_type=3,
-        satellites_visible=12,
         is_ekf_position_ok=False,
         is_ready_to_arm=False,
     )
