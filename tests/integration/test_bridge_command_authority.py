@@ -75,6 +75,7 @@ def test_a_strangers_commands_do_not_move_the_car_while_control_holds(
                 5.0,
                 "control owning the ground commands",
             )
+            wait_until(lambda: len(control_commands) >= 20, 5.0, "20 of control's commands")
             owner = control_commands[-1].sender
             assert owner.startswith("control-") and control_commands[-1].source == "hold"
             sequences = [command.sequence for command in control_commands[-20:]]
