@@ -6,7 +6,7 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
-from schemas.base import Message, Name, NonNegative, Positive, Stamp, Text, Vector3
+from schemas.base import Angle, Message, Name, NonNegative, Positive, Stamp, Text, Vector3
 
 Mode = Literal["drive", "fly"]
 """How the vehicle moves along a segment: on its wheels or on its rotors."""
@@ -70,6 +70,10 @@ class MotionIndices(Message, frozen=True, kw_only=True):
     lists indices of segments of the previous round that failed. ``world`` is an inline world
     document to check against instead of the live map (as in ``PlanRequest``);
     ``time_budget_s`` caps trajectory's planning time for this round (its config otherwise).
+    ``start_yaw_rad`` is the vehicle's heading at the start (rad, ENU, from east), which the
+    first drive curve leaves along (a car cannot start across its heading); None when the
+    indices are not for the vehicle where it stands (a plan query): then the start velocity's
+    direction, or the first segment's.
     """
 
     plan_id: Name
@@ -83,6 +87,7 @@ class MotionIndices(Message, frozen=True, kw_only=True):
     stamp_s: Stamp = 0.0
     world: dict[str, Any] | None = None
     time_budget_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] | None = None
+    start_yaw_rad: Angle | None = None
 
 
 class TrajectorySample(Message, frozen=True, kw_only=True):

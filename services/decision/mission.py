@@ -136,6 +136,8 @@ class MissionRunner:
         self.mission: Mission | None = None
         self.leg = 0
         self.position_m: Vector3 | None = None
+        self.yaw_rad: float | None = None
+        """The vehicle's heading (rad, ENU), where known: the start heading of every plan."""
         self.start_m: Vector3 | None = None
         """Where the vehicle was when the mission started: the goal of a return (m)."""
         self.goal_m: Vector3 | None = None
@@ -182,10 +184,12 @@ class MissionRunner:
             detail=detail,
         )
 
-    def on_position(self, position_m: Vector3) -> LegReport | None:
-        """The vehicle's latest position (m, world frame); inside a no-fly volume during a
-        mission it raises the geofence failsafe and returns (the return's report, or None)."""
+    def on_position(self, position_m: Vector3, yaw_rad: float | None = None) -> LegReport | None:
+        """The vehicle's latest position (m, world frame) and heading (rad, ENU; None:
+        unknown); inside a no-fly volume during a mission it raises the geofence failsafe and
+        returns (the return's report, or None)."""
         self.position_m = position_m
+        self.yaw_rad = yaw_rad
         if not self.is_active:
             return None
         assert self.mission is not None
@@ -445,8 +449,13 @@ class MissionRunner:
         verdict: TrajectoryResult | None = None
         while outcome.kind == "indices" and outcome.indices is not None:
             # Stamped now: control refuses a trajectory whose stamp is older than its timeout.
+            # The vehicle's heading: a leg that starts where the last one turned away (a
+            # corner, a resume after manual driving) must leave along it, not across it.
             indices = msgspec.structs.replace(
-                outcome.indices, stamp_s=self.now_s(), world=self.mission.world
+                outcome.indices,
+                stamp_s=self.now_s(),
+                world=self.mission.world,
+                start_yaw_rad=self.yaw_rad,
             )
             self.publish_indices(indices)
             try:

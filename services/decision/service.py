@@ -269,7 +269,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
 
     def step() -> None:
         if latest_state:
-            runner.on_position(latest_state[0].position_m)
+            runner.on_position(latest_state[0].position_m, latest_state[0].yaw_rad)
         while True:
             try:
                 kind, payload = events.get_nowait()

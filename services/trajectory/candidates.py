@@ -196,7 +196,7 @@ def build_candidate(
     started = time.perf_counter()
     position = np.array(indices.segments[0].points_m[0], dtype=float)
     velocity = np.array(indices.start_velocity_m_s, dtype=float)
-    yaw = _initial_yaw(indices.segments[0], velocity)
+    yaw = start_yaw(indices)
     phases: list[_Phase] = []
     paths: list[FloatArray] = []
     segments = indices.segments
@@ -222,11 +222,15 @@ def build_candidate(
     return _concatenate(phases, variant, time.perf_counter() - started, paths)
 
 
-def _initial_yaw(segment: Segment, velocity: FloatArray) -> float:
-    """Heading (rad) at the start: along the start velocity, else along the first points."""
+def start_yaw(indices: MotionIndices) -> float:
+    """Heading (rad) at the start: the vehicle's (``start_yaw_rad``) when given, else along
+    the start velocity, else along the first segment's first points."""
+    if indices.start_yaw_rad is not None:
+        return indices.start_yaw_rad
+    velocity = indices.start_velocity_m_s
     if math.hypot(velocity[0], velocity[1]) > 0.1:
         return math.atan2(velocity[1], velocity[0])
-    return _heading_along(segment.points_m, from_end=False)
+    return _heading_along(indices.segments[0].points_m, from_end=False)
 
 
 def _heading_along(

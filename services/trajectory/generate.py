@@ -10,7 +10,6 @@ without planning, so the loop always ends (and the vehicle holds).
 from __future__ import annotations
 
 import hashlib
-import math
 import threading
 import time
 from collections import OrderedDict
@@ -36,6 +35,7 @@ from services.trajectory.candidates import (
     Context,
     RequestMemo,
     build_candidate,
+    start_yaw,
     variants,
 )
 from services.trajectory.casadi_adapter import SolverCache
@@ -175,7 +175,7 @@ class TrajectoryGenerator:
                 None,
             )
         start = indices.segments[0].points_m[0]
-        if world.collision.collides(start, _start_yaw(indices)):
+        if world.collision.collides(start, start_yaw(indices)):
             reason = f"start ({start[0]:.1f}, {start[1]:.1f}, {start[2]:.1f}) is in collision"
             return Outcome(_result("none", None, [], indices, started, reason), [], None)
         counter = CollisionCounter()
@@ -232,18 +232,6 @@ class TrajectoryGenerator:
         return Outcome(
             _result("ok", trajectory, summaries, indices, started, ""), entries, winner, counter
         )
-
-
-def _start_yaw(indices: MotionIndices) -> float:
-    velocity = indices.start_velocity_m_s
-    if math.hypot(velocity[0], velocity[1]) > 0.1:
-        return math.atan2(velocity[1], velocity[0])
-    points = indices.segments[0].points_m
-    for point in points[1:]:
-        dx, dy = point[0] - points[0][0], point[1] - points[0][1]
-        if math.hypot(dx, dy) > 1e-6:
-            return math.atan2(dy, dx)
-    return 0.0
 
 
 def _check_inside(indices: MotionIndices, world: WorldModel) -> None:

@@ -424,3 +424,15 @@ def test_the_airspace_of_an_inline_world_mission_is_rasterised_once() -> None:
     assert not airspace.in_no_fly((5.0, 5.0, 3.0), other)
     assert airspace.exit_point_m((18.3, 5.2, 3.0), other) == (17.5, 5.5, 3.0)
     handler.inline_worker.shutdown()
+
+
+def test_every_round_starts_at_the_vehicles_heading() -> None:
+    """A re-plan from where the vehicle stands (here after an abort, facing north) tells
+    trajectory the vehicle's heading; before the state gives one, none is claimed."""
+    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
+    bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
+    assert bench.rounds[-1].start_yaw_rad is None
+    bench.runner.on_position((5.5, 4.5, 0.0), 1.5708)
+    bench.task("abort", "no progress for 3.0 s")
+    assert bench.first_point() == (5.5, 4.5, 0.0)
+    assert bench.rounds[-1].start_yaw_rad == 1.5708

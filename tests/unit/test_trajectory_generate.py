@@ -236,3 +236,25 @@ def test_winner_is_the_cheapest_feasible(hybrid_outcome):
         "jerk_m2_s5",
         "clearance_deficit_m_s",
     }
+
+
+def test_a_leg_that_starts_across_the_vehicles_heading_leaves_along_it():
+    """At a corner of a loop the vehicle stands heading north (+y) and the next leg runs east:
+    the first curve leaves northwards and turns, it does not start sideways."""
+    world = passage_world(gap_low_m=0.0, gap_high_m=30.0)  # no wall: open ground
+    heading_north = math.pi / 2
+    outcome = generator().generate(
+        drive_indices((5.0, 10.0, 0.0), (25.0, 10.0, 0.0), start_yaw_rad=heading_north),
+        model(world),
+    )
+    assert outcome.result.verdict == "ok", outcome.result
+    arrays = arrays_of(outcome.result.trajectory)
+    assert arrays["yaw_rad"][0] == pytest.approx(heading_north, abs=1e-6)
+    # Forward-only at a 3.66 m minimum radius: it gains northing before it heads east.
+    positions = arrays["position_m"]
+    assert positions[:, 1].max() > 10.0 + 0.8 * VEHICLE.min_turning_radius_m
+    assert math.dist(positions[-1], (25.0, 10.0, 0.0)) <= 0.3
+    assert not grid_collisions(model(world).grid, arrays, generator().vehicle)
+    # Without the vehicle's heading the leg would start along the path instead.
+    along = generator().generate(drive_indices((5.0, 10.0, 0.0), (25.0, 10.0, 0.0)), model(world))
+    assert arrays_of(along.result.trajectory)["yaw_rad"][0] == pytest.approx(0.0, abs=1e-6)
