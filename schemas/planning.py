@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from schemas.base import Angle, Message, Name, NonNegative, Positive, Stamp, Text, Vector3
+from schemas.vehicle import FailsafeKind
 
 Mode = Literal["drive", "fly"]
 """How the vehicle moves along a segment: on its wheels or on its rotors."""
@@ -191,11 +192,13 @@ class TaskCommand(Message, frozen=True, kw_only=True):
     mission's start; ``land``: a failsafe in the air asks for a plan to the nearest safe
     landing point; ``resume``: the operator asked for autonomy again after a manual takeover
     ended the mission: plan its current leg from where the vehicle is now and commit it.
+    ``failsafe`` names the failsafe behind an abort, return or land (None: none, or unknown).
     """
 
     action: Literal["terminate", "replan", "abort", "return", "land", "resume"]
     reason: Text
     stamp_s: Stamp
+    failsafe: FailsafeKind | None = None
 
 
 MissionState = Literal["idle", "driving", "done", "failed", "terminated", "returning", "landing"]

@@ -455,13 +455,17 @@ class ControlLoop:
                     self.gate.latch_failsafe(reason)
                 if self.gate.mode == "autonomous":
                     self.task_publisher.put(
-                        TaskCommand(action="abort", reason=reason, stamp_s=now_s)
+                        TaskCommand(
+                            action="abort", reason=reason, stamp_s=now_s, failsafe=event.kind
+                        )
                     )
                 if event.action == "land":
                     self.land_now_reason = reason
             elif event.action in ("return", "land"):
                 self.task_publisher.put(
-                    TaskCommand(action=event.action, reason=reason, stamp_s=now_s)
+                    TaskCommand(
+                        action=event.action, reason=reason, stamp_s=now_s, failsafe=event.kind
+                    )
                 )
                 if event.action == "land":
                     self.land_request_s = now_s

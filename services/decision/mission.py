@@ -16,8 +16,12 @@ What becomes of the task (``TaskCommand`` from control, issue 11):
 - "replan" (a deviation) plans the current task again from the vehicle's position;
 - "abort" (control went to its safe state: stuck, collision, tracking error, stale
   feedback) re-plans the current task from the vehicle's position and commits it, for the
-  operator to re-engage; at most ``max_abort_replans`` times per task, then (or when the
-  re-plan fails) the mission is "failed" with the reason and the commit withdrawn;
+  operator to re-engage; when the plan itself could not be followed (``PLAN_FAULTS``, or an
+  abort that names no failsafe) at most ``max_abort_replans`` times per task, then (or when
+  the re-plan fails) the mission is "failed" with the reason and the commit withdrawn. An
+  abort for a fault of the plant or the stack (a stale state, a VCU timeout, ...) is not the
+  plan's failure and is not counted: the operator's re-engage after each one already keeps
+  it from looping;
 - "return" (battery low) plans back to where the mission started: state "returning", then
   "done" with "returned to start";
 - "land" (a failsafe in the air) plans to the nearest landing point: state "landing", then
@@ -57,7 +61,7 @@ from schemas.planning import (
     Trajectory,
     TrajectoryResult,
 )
-from schemas.vehicle import FailsafeEvent, ModeStatus
+from schemas.vehicle import FailsafeEvent, FailsafeKind, ModeStatus
 from services.decision.behaviour import Behaviour, Outcome, PlanFunction
 from services.decision.config import DecisionConfig
 from services.decision.planner import Airspace
@@ -66,6 +70,11 @@ Generate = Callable[[MotionIndices], TrajectoryResult]
 """Asks trajectory for a verdict on one round of motion indices; raises ``MissionError``."""
 
 ACTIVE_STATES: tuple[MissionState, ...] = ("driving", "returning", "landing")
+PLAN_FAULTS: frozenset[FailsafeKind] = frozenset(
+    {"no_progress", "tracking_error", "transition_aborted"}
+)
+"""Failsafes that say the plan could not be followed: their aborts count toward
+``max_abort_replans`` (a plan that keeps failing must not be re-planned for ever)."""
 """The states in which decision stands behind a task and acts on task commands."""
 
 
@@ -294,7 +303,7 @@ class MissionRunner:
             if command.action == "replan":
                 return self._plan_current()
             if command.action == "abort":
-                return self._replan_after_abort(command.reason)
+                return self._replan_after_abort(command.reason, command.failsafe)
             if command.action == "return":
                 if self.state == "landing":
                     return None  # landing is the graver failsafe: it goes on
@@ -341,20 +350,24 @@ class MissionRunner:
         self.detail = f"{self.detail}, {note}"
         return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
 
-    def _replan_after_abort(self, reason: str) -> LegReport:
-        """Re-plan the current task after control aborted it; fail past the limit."""
-        if self.abort_replans >= self.max_abort_replans:
+    def _replan_after_abort(self, reason: str, failsafe: FailsafeKind | None) -> LegReport:
+        """Re-plan the current task after control aborted it for ``failsafe``; fail past the
+        limit of aborts the plan is to blame for (module docstring)."""
+        is_counted = failsafe is None or failsafe in PLAN_FAULTS
+        if is_counted and self.abort_replans >= self.max_abort_replans:
             self.committed = None
             raise self._failure(
                 "abort_limit",
                 f"{self.abort_replans + 1} abort(s) by control, {self.max_abort_replans} "
                 f"re-plan(s) allowed: {reason}",
             )
-        self.abort_replans += 1
+        if is_counted:
+            self.abort_replans += 1
         report = self._plan_current(
             withdraw_on_failure=True, why=f"re-plan after control's abort ({reason})"
         )
-        note = f"re-planned after abort {self.abort_replans}/{self.max_abort_replans}: {reason}"
+        count = f" {self.abort_replans}/{self.max_abort_replans}" if is_counted else ""
+        note = f"re-planned after abort{count}: {reason}"
         self.detail = f"{self.detail}, {note}"
         return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
 

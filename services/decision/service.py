@@ -79,7 +79,8 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``generate_timeout_s``: how long one round waits for trajectory's verdict (s);
     ``mission_reply_timeout_s``: how long a mission query waits for its first leg (s);
     ``max_abort_replans``: how often one task (leg, return or landing) is re-planned after
-    control aborted it before the mission fails (count);
+    control aborted it because its plan could not be followed (stuck, tracking error) before
+    the mission fails (count; aborts for faults of the plant or the stack do not count);
     ``max_inline_world_cells``: the most cells (count) an inline world of a plan or mission
     may have; larger ones are refused with ``world_too_large``. 10 M cells (1 km x 200 m x
     50 m at 1 m) peak at 0.4 GB and plan in 0.9 s here, and trajectory builds them in 2.5 s,

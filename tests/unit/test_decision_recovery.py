@@ -436,3 +436,29 @@ def test_every_round_starts_at_the_vehicles_heading() -> None:
     bench.task("abort", "no progress for 3.0 s")
     assert bench.first_point() == (5.5, 4.5, 0.0)
     assert bench.rounds[-1].start_yaw_rad == 1.5708
+
+
+def test_aborts_for_faults_of_the_stack_do_not_count_against_the_plan() -> None:
+    """Five stale-state aborts on one leg re-plan it five times and the mission drives on;
+    the plan's own failures still count, and the third fails the mission."""
+    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
+    bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
+    for number in range(5):
+        bench.runner.on_position((2.5 + number, 2.5, 0.0))
+        bench.runner.on_task(TaskCommand(action="abort", reason="state_invalid: 0.31 s old",
+                                         stamp_s=1.0, failsafe="state_invalid"))
+        assert bench.first_point() == (2.5 + number, 2.5, 0.0)
+    assert bench.status() == (
+        "m", "driving", 0, 1, "leg 1/1 (m.0), re-planned after abort: state_invalid: 0.31 s old"
+    )
+    assert len(bench.commits) == 6
+    for _ in range(2):
+        bench.runner.on_task(TaskCommand(action="abort", reason="no_progress: 3 s",
+                                         stamp_s=1.0, failsafe="no_progress"))
+    assert bench.status()[1:4] == ("driving", 0, 1)
+    bench.runner.on_task(TaskCommand(action="abort", reason="tracking_error: 8.1 m",
+                                     stamp_s=1.0, failsafe="tracking_error"))
+    assert bench.status() == (
+        "m", "failed", 0, 1, "abort_limit: leg 1 (m.0): 3 abort(s) by control, 2 re-plan(s) "
+        "allowed: tracking_error: 8.1 m",
+    )
