@@ -1,6 +1,8 @@
 """Missions: visit waypoints leg by leg, each leg the behaviour decision's task (claim 1).
 
-A leg is planned from where the vehicle is to its waypoint; the behaviour decision issues
+A leg is planned from where the vehicle is, at its heading, to its waypoint (the next leg of
+a finished one from where that one's trajectory stops, at its final heading, which is where
+the vehicle stops while the next is planned); the behaviour decision issues
 rounds of motion indices until trajectory accepts one or the rounds run out. Trajectory only
 answers; decision authorises the winner ([0057]): it commits it for control
 (``CommittedTrajectory``: mission id, leg, trajectory) and stands behind it (``committed``)
@@ -274,10 +276,16 @@ class MissionRunner:
         if self.leg + 1 >= len(self.mission.waypoints_m):
             self._finish(f"mission {mission_id} done")
             return None
+        # The next leg starts where this one's trajectory ends, at its final heading: control
+        # follows it to that stop while the next is planned, so a leg planned from where the
+        # vehicle was when it arrived would start up to the arrival tolerance behind it, with
+        # its first curve already turning away from where the vehicle stops.
+        assert self.committed is not None
+        end = self.committed.trajectory.samples[-1]
         self.leg += 1
         self.abort_replans = 0
         try:
-            return self._plan_leg()
+            return self._plan_leg(start=(end.position_m, end.yaw_rad))
         except MissionError:
             return None  # state and detail say why
 
@@ -425,8 +433,11 @@ class MissionRunner:
             self.committed = None
             raise
 
-    def _plan_leg(self, why: str = "") -> LegReport:
-        """Plan the current leg from the vehicle's position through every round.
+    def _plan_leg(
+        self, why: str = "", start: tuple[Vector3, float | None] | None = None
+    ) -> LegReport:
+        """Plan the current leg through every round, from ``start`` (position m, heading rad)
+        or else from the vehicle's position and heading.
 
         Waypoints the vehicle is already at are passed; with all of them passed the mission
         is done at once.
@@ -439,14 +450,17 @@ class MissionRunner:
             self.leg -= 1
             self._finish(f"mission {self.mission.mission_id} done: already at its waypoints")
             return LegReport(self.leg_id, 0, self.detail)
-        return self._plan_to(waypoints[self.leg], why)
+        return self._plan_to(waypoints[self.leg], why, start)
 
-    def _plan_to(self, goal_m: Vector3, why: str = "") -> LegReport:
+    def _plan_to(
+        self, goal_m: Vector3, why: str = "", start: tuple[Vector3, float | None] | None = None
+    ) -> LegReport:
         """Plan the task under way (``state``) to ``goal_m`` through every round and commit
-        the winner; ``why`` says what the plan is for (in a failure's detail)."""
+        the winner, from ``start`` (position m, heading rad) or else from the vehicle's
+        position and heading; ``why`` says what the plan is for (in a failure's detail)."""
         assert self.mission is not None and self.position_m is not None
         self.goal_m = goal_m
-        start_m = self.position_m
+        start_m, start_yaw_rad = start if start is not None else (self.position_m, self.yaw_rad)
         if self.airspace.in_no_fly(start_m, self.mission.world):
             # No plan starts inside a geofence: leave it by the nearest point outside.
             exit_m = self.airspace.exit_point_m(start_m, self.mission.world)
@@ -468,7 +482,7 @@ class MissionRunner:
                 outcome.indices,
                 stamp_s=self.now_s(),
                 world=self.mission.world,
-                start_yaw_rad=self.yaw_rad,
+                start_yaw_rad=start_yaw_rad,
             )
             self.publish_indices(indices)
             try:

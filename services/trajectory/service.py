@@ -15,6 +15,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 from runtime.bus import RequestError
+from runtime.logging import EventLogger
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.planning import MotionIndices, TrajectoryResult
@@ -30,12 +31,18 @@ class GenerateHandler:
     most one inline world is being built at once), and their world model is built before they
     take their turn at the solvers: a big inline world being rasterised holds up neither the
     queryable nor the requests on the map. ``max_inline_world_cells`` is the cell budget of
-    inline worlds (count).
+    inline worlds (count). Every "none" verdict is logged on ``log`` with where the first
+    segment starts and at which heading: what an operator needs to see why a leg failed.
     """
 
     def __init__(
-        self, generator: TrajectoryGenerator, world: World | None, max_inline_world_cells: int
+        self,
+        generator: TrajectoryGenerator,
+        world: World | None,
+        max_inline_world_cells: int,
+        log: EventLogger,
     ) -> None:
+        self.log = log
         self.generator = generator
         self.world = world
         self.max_inline_world_cells = max_inline_world_cells
@@ -68,7 +75,17 @@ class GenerateHandler:
                 outcome = self.generator.generate(indices, model, indices.time_budget_s)
             except InputError as error:
                 raise RequestError("bad_request", str(error)) from None
-        return outcome.result
+        result = outcome.result
+        if result.verdict == "none":
+            self.log.warning(
+                "no trajectory",
+                plan_id=indices.plan_id,
+                round=indices.round,
+                start_m=[round(value, 2) for value in indices.segments[0].points_m[0]],
+                start_yaw_rad=indices.start_yaw_rad,
+                reason=result.reason,
+            )
+        return result
 
 
 def main(context: ServiceContext[TrajectoryServiceConfig]) -> None:
@@ -79,6 +96,7 @@ def main(context: ServiceContext[TrajectoryServiceConfig]) -> None:
         TrajectoryGenerator(config.trajectory, context.vehicle),
         world,
         config.max_inline_world_cells,
+        context.log,
     )
     context.bus.serve(topics.TRAJECTORY_GENERATE, handler)
     context.log.info("serving trajectories", world=world.name if world else None)

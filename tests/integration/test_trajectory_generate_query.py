@@ -36,7 +36,10 @@ def buses(router_endpoint: str) -> Iterator[tuple[Bus, Bus, list[str]]]:
     seen: list[str] = []
     with Bus.open(config, "car1", EventLogger("trajectory")) as server:
         handler = GenerateHandler(
-            TrajectoryGenerator(TrajectorySettings(), VEHICLE), river_world(), 10_000_000
+            TrajectoryGenerator(TrajectorySettings(), VEHICLE),
+            river_world(),
+            10_000_000,
+            EventLogger("trajectory"),
         )
         server.serve(topics.TRAJECTORY_GENERATE, handler)
         with Bus.open(config, "car1", EventLogger("client")) as caller:

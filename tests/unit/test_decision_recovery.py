@@ -462,3 +462,16 @@ def test_aborts_for_faults_of_the_stack_do_not_count_against_the_plan() -> None:
         "m", "failed", 0, 1, "abort_limit: leg 1 (m.0): 3 abort(s) by control, 2 re-plan(s) "
         "allowed: tracking_error: 8.1 m",
     )
+
+
+def test_the_next_leg_starts_where_the_last_trajectory_ends_at_its_heading() -> None:
+    """Arrived within the tolerance (0.6 m short, heading a little off), the vehicle still
+    stops at the trajectory's end: the next leg is planned from there, at its final heading
+    (the fake trajectory ends heading east, yaw 0)."""
+    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
+    bench.start((1.5, 2.5, 0.0), (20.5, 2.5, 0.0), (30.5, 2.5, 0.0))
+    bench.runner.on_position((19.9, 2.5, 0.0), 0.2)
+    bench.runner.on_progress(progress("m.0", 0.6))
+    assert bench.status()[1:4] == ("driving", 1, 2)
+    assert bench.first_point() == (20.5, 2.5, 0.0)
+    assert bench.rounds[-1].start_yaw_rad == 0.0

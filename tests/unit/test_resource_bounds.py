@@ -10,6 +10,7 @@ import msgspec
 import pytest
 
 from runtime.bus import RequestError
+from runtime.logging import EventLogger
 from schemas.planning import MotionIndices, Segment
 from schemas.world import WorldTooLarge, check_cell_budget, world_from_object
 from services.decision.planner import PlanError, inline_world
@@ -85,7 +86,7 @@ def indices_on(world: dict[str, object]) -> MotionIndices:
 
 def test_trajectory_refuses_an_inline_world_over_the_budget_before_rasterising():
     generator = TrajectoryGenerator(TrajectorySettings(), VEHICLE)
-    handler = GenerateHandler(generator, None, BUDGET)
+    handler = GenerateHandler(generator, None, BUDGET, EventLogger("trajectory"))
     with pytest.raises(RequestError) as refused:
         handler(indices_on(line_world(BUDGET + 1)))
     assert refused.value.code == "world_too_large"
