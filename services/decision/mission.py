@@ -149,6 +149,8 @@ class MissionRunner:
         self.position_m: Vector3 | None = None
         self.yaw_rad: float | None = None
         """The vehicle's heading (rad, ENU), where known: the start heading of every plan."""
+        self.velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
+        """The vehicle's velocity (m/s): a plan from where it is starts at its speed."""
         self.start_m: Vector3 | None = None
         """Where the vehicle was when the mission started: the goal of a return (m)."""
         self.goal_m: Vector3 | None = None
@@ -195,12 +197,18 @@ class MissionRunner:
             detail=detail,
         )
 
-    def on_position(self, position_m: Vector3, yaw_rad: float | None = None) -> LegReport | None:
-        """The vehicle's latest position (m, world frame) and heading (rad, ENU; None:
-        unknown); inside a no-fly volume during a mission it raises the geofence failsafe and
-        returns (the return's report, or None)."""
+    def on_position(
+        self,
+        position_m: Vector3,
+        yaw_rad: float | None = None,
+        velocity_m_s: Vector3 = (0.0, 0.0, 0.0),
+    ) -> LegReport | None:
+        """The vehicle's latest position (m, world frame), heading (rad, ENU; None: unknown)
+        and velocity (m/s); inside a no-fly volume during a mission it raises the geofence
+        failsafe and returns (the return's report, or None)."""
         self.position_m = position_m
         self.yaw_rad = yaw_rad
+        self.velocity_m_s = velocity_m_s
         if not self.is_active:
             return None
         assert self.mission is not None
@@ -460,7 +468,10 @@ class MissionRunner:
         position and heading; ``why`` says what the plan is for (in a failure's detail)."""
         assert self.mission is not None and self.position_m is not None
         self.goal_m = goal_m
+        # From where the vehicle is: at its speed too (a mission replaced while driving must
+        # not start from a standstill behind it); from a finished leg's end: at rest there.
         start_m, start_yaw_rad = start if start is not None else (self.position_m, self.yaw_rad)
+        start_velocity_m_s = self.velocity_m_s if start is None else (0.0, 0.0, 0.0)
         if self.airspace.in_no_fly(start_m, self.mission.world):
             # No plan starts inside a geofence: leave it by the nearest point outside.
             exit_m = self.airspace.exit_point_m(start_m, self.mission.world)
@@ -483,6 +494,7 @@ class MissionRunner:
                 stamp_s=self.now_s(),
                 world=self.mission.world,
                 start_yaw_rad=start_yaw_rad,
+                start_velocity_m_s=start_velocity_m_s,
             )
             self.publish_indices(indices)
             try:

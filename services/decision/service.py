@@ -270,7 +270,8 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
 
     def step() -> None:
         if latest_state:
-            runner.on_position(latest_state[0].position_m, latest_state[0].yaw_rad)
+            state = latest_state[0]
+            runner.on_position(state.position_m, state.yaw_rad, state.velocity_m_s)
         while True:
             try:
                 kind, payload = events.get_nowait()

@@ -426,16 +426,18 @@ def test_the_airspace_of_an_inline_world_mission_is_rasterised_once() -> None:
     handler.inline_worker.shutdown()
 
 
-def test_every_round_starts_at_the_vehicles_heading() -> None:
-    """A re-plan from where the vehicle stands (here after an abort, facing north) tells
-    trajectory the vehicle's heading; before the state gives one, none is claimed."""
+def test_every_round_starts_at_the_vehicles_heading_and_speed() -> None:
+    """A re-plan from where the vehicle is (here after a deviation, rolling north at
+    1.2 m/s) tells trajectory the vehicle's heading and velocity; before the state gives a
+    heading, none is claimed."""
     bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
     bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
     assert bench.rounds[-1].start_yaw_rad is None
-    bench.runner.on_position((5.5, 4.5, 0.0), 1.5708)
-    bench.task("abort", "no progress for 3.0 s")
+    bench.runner.on_position((5.5, 4.5, 0.0), 1.5708, (0.0, 1.2, 0.0))
+    bench.task("replan", "deviated")
     assert bench.first_point() == (5.5, 4.5, 0.0)
     assert bench.rounds[-1].start_yaw_rad == 1.5708
+    assert bench.rounds[-1].start_velocity_m_s == (0.0, 1.2, 0.0)
 
 
 def test_aborts_for_faults_of_the_stack_do_not_count_against_the_plan() -> None:
@@ -467,11 +469,12 @@ def test_aborts_for_faults_of_the_stack_do_not_count_against_the_plan() -> None:
 def test_the_next_leg_starts_where_the_last_trajectory_ends_at_its_heading() -> None:
     """Arrived within the tolerance (0.6 m short, heading a little off), the vehicle still
     stops at the trajectory's end: the next leg is planned from there, at its final heading
-    (the fake trajectory ends heading east, yaw 0)."""
+    (the fake trajectory ends heading east, yaw 0), at rest."""
     bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3))
     bench.start((1.5, 2.5, 0.0), (20.5, 2.5, 0.0), (30.5, 2.5, 0.0))
-    bench.runner.on_position((19.9, 2.5, 0.0), 0.2)
+    bench.runner.on_position((19.9, 2.5, 0.0), 0.2, (0.5, 0.1, 0.0))
     bench.runner.on_progress(progress("m.0", 0.6))
     assert bench.status()[1:4] == ("driving", 1, 2)
     assert bench.first_point() == (20.5, 2.5, 0.0)
     assert bench.rounds[-1].start_yaw_rad == 0.0
+    assert bench.rounds[-1].start_velocity_m_s == (0.0, 0.0, 0.0), "it stops there"
