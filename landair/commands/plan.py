@@ -179,7 +179,11 @@ def draw(world: World, grid: Grid, result: PlanResult) -> Figure:
         first = 0
         for segment in result.segments:
             last = first + len(segment.points_m)
-            side.plot(distance[first:last], [point[2] for point in path[first:last]],
-                      color=colours[segment.mode], linewidth=2)
+            side.plot(
+                distance[first:last],
+                [point[2] for point in path[first:last]],
+                color=colours[segment.mode],
+                linewidth=2,
+            )
             first = last
     return figure

@@ -1,26 +1,48 @@
-"""``landair rc``: the virtual transmitter, playing a script into the RC gateway, or into the
-simulator's remote (``--simulator``: its sticks on ``sim/transmitter``, which the simulated
-receiver sends to the gateway as SBUS)."""
+"""``landair rc``: the virtual transmitter, playing a script, the keys of the terminal
+(``--keyboard``) or a gamepad (``--gamepad``) into the RC gateway, or into the simulator's
+remote (``--simulator``: its sticks on ``sim/transmitter``, which the simulated receiver
+sends to the gateway as SBUS). The keys and the gamepad are bound by ``--controls FILE.toml``
+(``[keyboard]``, ``[gamepad]``) and ``--set``; docs/rc_gateway.md has the defaults."""
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 from collections.abc import Sequence
 
+import msgspec
+
 from landair.arguments import add_bus_arguments, open_command_bus
 from runtime.bus import Publisher
+from runtime.config import Settings, build_config, read_toml
 from schemas import topics
 from schemas.vehicle import TransmitterControl
 from services.rc_gateway import transmitter
+from services.rc_gateway.keyboard import KeyBindings, KeyboardSticks
+from services.rc_gateway.terminal import play_keyboard
+
+
+class RcControls(Settings, frozen=True, kw_only=True):
+    """The bindings of the live inputs."""
+
+    keyboard: KeyBindings = msgspec.field(default_factory=KeyBindings)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``rc``."""
     parser = subparsers.add_parser(
         "rc",
-        help="play a transmitter script as SBUS (a pty or device), the ground UDP stream, "
-        "MAVLink RC override, or the simulator's remote",
+        help="play a transmitter script, the keys or a gamepad as SBUS (a pty or device), the "
+        "ground UDP stream, MAVLink RC override, or the simulator's remote",
+    )
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--script", help="TOML script ([[steps]])")
+    source.add_argument("--keyboard", action="store_true", help="the keys of this terminal")
+    parser.add_argument("--controls", help="TOML bindings of the keys and the gamepad")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="a binding override"
     )
     targets = transmitter.add_arguments(parser)
     targets.add_argument(
@@ -58,13 +80,26 @@ class SimulatorRemote:
         """Nothing to release: the bus session is the command's."""
 
 
+def live_player(arguments: argparse.Namespace) -> transmitter.Player:
+    """The player of the keys (``--keyboard``); raise ``ConfigError`` on bad bindings,
+    ``OSError`` without a terminal on stdin."""
+    controls = build_config(
+        RcControls, read_toml(arguments.controls) if arguments.controls else {}, arguments.set
+    )
+    if not os.isatty(sys.stdin.fileno()):
+        raise OSError("--keyboard needs a terminal on stdin")
+    sticks = KeyboardSticks(controls.keyboard)
+    return lambda mapping, send, on_silent: play_keyboard(sticks, mapping, send, on_silent)
+
+
 def run(arguments: argparse.Namespace) -> int:
-    """Play the script to the target the arguments name."""
+    """Play the script or the live input to the target the arguments name."""
+    make_player = transmitter.script_player if arguments.script else live_player
     if not arguments.simulator:
-        return transmitter.run(arguments)
+        return transmitter.run(arguments, make_player=make_player)
     bus = open_command_bus(arguments, "rc", allow_simulation_topics=True)
     if bus is None:
         return 2
     with bus:
         remote = SimulatorRemote(bus.publisher(topics.SIM_TRANSMITTER))
-        return transmitter.run(arguments, lambda _: remote)
+        return transmitter.run(arguments, lambda _: remote, make_player)

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import select
+import signal
 import socket
 import threading
 import time
@@ -196,11 +198,7 @@ def play(
     next_s = start_s
     while not stop.is_set():
         elapsed_s = time.monotonic() - start_s
-        step = script.step_at(elapsed_s)
-        if step is not None and not step.is_silent:
-            send(channels_for(step, mapping), step.is_failsafe)
-        elif step is not None and on_silent is not None:
-            on_silent()
+        _send_step(script.step_at(elapsed_s), mapping, send, on_silent)
         if elapsed_s > end_s:
             return  # the last step was sent at least once
         # A late frame is not made up: no burst of old positions after a stall.
@@ -208,10 +206,82 @@ def play(
         stop.wait(max(0.0, next_s - time.monotonic()))
 
 
+class LiveSource(Protocol):
+    """Sticks moved live (keys, a gamepad): a file to wait on and what it means."""
+
+    def fileno(self) -> int | None:
+        """The descriptor whose input moves the sticks; None while there is none (a gamepad
+        unplugged)."""
+
+    def read(self, now_s: float) -> bool:
+        """Take what the descriptor has at ``now_s`` (s); False to stop (quit, end of
+        input)."""
+
+    def step(self, now_s: float) -> StickStep:
+        """The frame to send at ``now_s`` (s); a silent one sends nothing."""
+
+    def status(self, now_s: float) -> str:
+        """A one-line display of the state at ``now_s`` (s)."""
+
+
+def play_live(
+    source: LiveSource,
+    mapping: ChannelMapping,
+    send: Callable[[list[int], bool], None],
+    period_s: float = SBUS_PERIOD_S,
+    on_silent: Callable[[], None] | None = None,
+    show: Callable[[str], None] | None = None,
+    show_period_s: float = 0.1,
+) -> None:
+    """Send ``source``'s step every ``period_s`` (s) until it says stop; between frames wait
+    on its descriptor, so a key moves the sticks in the next frame. ``on_silent`` as in
+    ``play``; ``show`` gets the status line every ``show_period_s`` (s) when it changed."""
+    next_s = next_show_s = time.monotonic()
+    shown = ""
+    while True:
+        descriptor = source.fileno()
+        wait_s = max(0.0, next_s - time.monotonic())
+        if descriptor is None:
+            time.sleep(wait_s)
+        elif select.select([descriptor], [], [], wait_s)[0] and not source.read(time.monotonic()):
+            return
+        now_s = time.monotonic()
+        if now_s < next_s:
+            continue
+        step = source.step(now_s)
+        _send_step(step, mapping, send, on_silent)
+        next_s = max(next_s + period_s, now_s)
+        if show is not None and now_s >= next_show_s:
+            line = source.status(now_s)
+            if line != shown:
+                show(line)
+                shown = line
+            next_show_s = now_s + show_period_s
+
+
+def _send_step(
+    step: StickStep | None,
+    mapping: ChannelMapping,
+    send: Callable[[list[int], bool], None],
+    on_silent: Callable[[], None] | None,
+) -> None:
+    """One frame of ``step`` (before the first step, nothing)."""
+    if step is not None and not step.is_silent:
+        send(channels_for(step, mapping), step.is_failsafe)
+    elif step is not None and on_silent is not None:
+        on_silent()
+
+
+Player = Callable[
+    [ChannelMapping, Callable[[list[int], bool], None], Callable[[], None] | None], None
+]
+"""Plays sticks into a sender: ``player(mapping, send, on_silent)`` until done or
+``KeyboardInterrupt``."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> argparse._MutuallyExclusiveGroup:
-    """The transmitter's arguments (this module's command line and ``landair rc``); the
-    group of targets, to which ``landair rc`` adds the simulator."""
-    parser.add_argument("--script", required=True, help="TOML script ([[steps]])")
+    """The transmitter's arguments but the source of the sticks (this module's command line
+    and ``landair rc``); the group of targets, to which ``landair rc`` adds the simulator."""
     parser.add_argument("--config", help="the gateway's TOML config (for its mapping)")
     target = parser.add_mutually_exclusive_group(required=True)
     target.add_argument("--sbus-pty", action="store_true", help="open a pty, print its path")
@@ -224,18 +294,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse._MutuallyExclusiv
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="rc-transmitter", description=__doc__)
+    parser.add_argument("--script", required=True, help="TOML script ([[steps]])")
     add_arguments(parser)
     return run(parser.parse_args(argv))
+
+
+def script_player(arguments: argparse.Namespace) -> Player:
+    """The player of ``arguments.script``; raise ``ConfigError`` on a bad script."""
+    script = build_config(TransmitterScript, read_toml(arguments.script))
+
+    def player(
+        mapping: ChannelMapping,
+        send: Callable[[list[int], bool], None],
+        on_silent: Callable[[], None] | None,
+    ) -> None:
+        play(script, mapping, send, threading.Event(), on_silent=on_silent)
+
+    return player
+
+
+def _interrupt(signal_number: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def run(
     arguments: argparse.Namespace,
     open_target: Callable[[argparse.Namespace], Sender] | None = None,
+    make_player: Callable[[argparse.Namespace], Player] = script_player,
 ) -> int:
-    """Play the script of ``arguments`` to ``open_target``'s sender (default: the target the
-    arguments name); 0 when it ended, 2 on a bad script, config or target."""
+    """Play ``make_player``'s sticks (default: the script of ``arguments``) to
+    ``open_target``'s sender (default: the target the arguments name); 0 when it ended or
+    was stopped (Ctrl-C, SIGTERM, SIGHUP), 2 on a bad script, config or target."""
     try:
-        script = build_config(TransmitterScript, read_toml(arguments.script))
+        player = make_player(arguments)
         gateway = build_config(
             RcGatewayConfig, read_toml(arguments.config) if arguments.config else {}
         )
@@ -243,18 +334,19 @@ def run(
     except (ConfigError, OSError, ValueError) as error:
         print(f"rc: {error}")
         return 2
+    # SIGTERM and SIGHUP (the terminal closed) end the playing as Ctrl-C does, so the
+    # sender and a raw terminal are released on the way out.
+    previous = {
+        number: signal.signal(number, _interrupt) for number in (signal.SIGTERM, signal.SIGHUP)
+    }
     try:
-        play(
-            script,
-            gateway.mapping,
-            sender.send,
-            threading.Event(),
-            on_silent=getattr(sender, "silence", None),
-        )
+        player(gateway.mapping, sender.send, getattr(sender, "silence", None))
     except KeyboardInterrupt:
         pass
     finally:
         sender.close()
+        for number, handler in previous.items():
+            signal.signal(number, handler)
     return 0
 
 
