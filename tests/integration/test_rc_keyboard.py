@@ -41,7 +41,9 @@ class Keys:
     def __init__(self, leader: int) -> None:
         self.leader = leader
         self.held = b""
+        self.lock = threading.Lock()
         self.last_s = 0.0
+        self.repeats = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._repeat, daemon=True)
         self._thread.start()
@@ -50,14 +52,17 @@ class Keys:
         os.write(self.leader, keys)
 
     def hold(self, keys: bytes) -> None:
-        """Hold ``keys`` (b"" releases them)."""
-        self.held = keys
+        """Hold ``keys`` (b"" releases them: no write after this returns)."""
+        with self.lock:
+            self.held = keys
 
     def _repeat(self) -> None:
         while not self._stop.wait(REPEAT_S):
-            if self.held:
-                os.write(self.leader, self.held)
-                self.last_s = time.monotonic()
+            with self.lock:
+                if self.held:
+                    os.write(self.leader, self.held)
+                    self.last_s = time.monotonic()
+                    self.repeats += 1
 
     def close(self) -> None:
         self._stop.set()
@@ -158,17 +163,32 @@ def test_keys_drive_the_simulated_remote(router_endpoint: str, tmp_path: Path) -
                     "full right and throttle", mode_switch="manual", steering=1.0, throttle=1.0
                 )
                 assert (held.brake, held.flight_switch, held.is_kill) == (0.0, "ground", False)
+                repeats = keys.repeats
+                wait_until(lambda: keys.repeats >= repeats + 3, 2.0, "three more repeats")
                 keys.hold(b"")
-                wait_until(lambda: keys.last_s, 1.0, "the last repeat")
                 last_repeat_s = keys.last_s
                 inputs.wait("the sticks centred", steering=0.0, throttle=0.0, mode_switch="manual")
                 with inputs.lock:
+                    # The first centred message after the last one still deflected after the
+                    # release (those before it were on their way when the keys were written).
+                    released_s = max(
+                        arrived
+                        for arrived, message in inputs.messages
+                        if arrived > last_repeat_s and message.steering != 0.0
+                    )
                     centred_s = next(
                         arrived
                         for arrived, message in inputs.messages
-                        if arrived > last_repeat_s and message.steering == 0.0
+                        if arrived > released_s and message.steering == 0.0
                     )
+                    centring = [
+                        message.steering
+                        for arrived, message in inputs.messages
+                        if last_repeat_s < arrived < centred_s
+                    ]
                 assert centred_s - last_repeat_s >= CENTRE_S
+                # Self-centring is a ramp (8/s over 50 Hz publishing), not a jump.
+                assert any(0.0 < steering < 1.0 for steering in centring), centring
                 keys.press(b"s")
                 inputs.wait("the brake", brake=1.0, throttle=0.0)
                 keys.press(b"f")
