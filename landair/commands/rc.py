@@ -20,6 +20,7 @@ from runtime.config import Settings, build_config, read_toml
 from schemas import topics
 from schemas.vehicle import TransmitterControl
 from services.rc_gateway import transmitter
+from services.rc_gateway.gamepad import GamepadConfig, play_gamepad
 from services.rc_gateway.keyboard import KeyBindings, KeyboardSticks
 from services.rc_gateway.terminal import play_keyboard
 
@@ -28,6 +29,7 @@ class RcControls(Settings, frozen=True, kw_only=True):
     """The bindings of the live inputs."""
 
     keyboard: KeyBindings = msgspec.field(default_factory=KeyBindings)
+    gamepad: GamepadConfig = msgspec.field(default_factory=GamepadConfig)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -40,6 +42,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--script", help="TOML script ([[steps]])")
     source.add_argument("--keyboard", action="store_true", help="the keys of this terminal")
+    source.add_argument(
+        "--gamepad",
+        nargs="?",
+        const="",
+        metavar="DEVICE",
+        help="a gamepad on the Linux joystick API (default gamepad.device, /dev/input/js0)",
+    )
     parser.add_argument("--controls", help="TOML bindings of the keys and the gamepad")
     parser.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="a binding override"
@@ -81,11 +90,22 @@ class SimulatorRemote:
 
 
 def live_player(arguments: argparse.Namespace) -> transmitter.Player:
-    """The player of the keys (``--keyboard``); raise ``ConfigError`` on bad bindings,
-    ``OSError`` without a terminal on stdin."""
+    """The player of the keys (``--keyboard``) or the gamepad (``--gamepad``); raise
+    ``ConfigError`` on bad bindings, ``OSError`` for the keys without a terminal on stdin."""
     controls = build_config(
         RcControls, read_toml(arguments.controls) if arguments.controls else {}, arguments.set
     )
+    if arguments.gamepad is not None:
+        gamepad = controls.gamepad
+        if arguments.gamepad:
+            gamepad = msgspec.structs.replace(gamepad, device=arguments.gamepad)
+
+        def show(line: str) -> None:
+            print(f"\r{line}\x1b[K", end="", flush=True)
+
+        return lambda mapping, send, on_silent: play_gamepad(
+            gamepad, mapping, send, on_silent, show
+        )
     if not os.isatty(sys.stdin.fileno()):
         raise OSError("--keyboard needs a terminal on stdin")
     sticks = KeyboardSticks(controls.keyboard)

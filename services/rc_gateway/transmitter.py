@@ -324,7 +324,8 @@ def run(
 ) -> int:
     """Play ``make_player``'s sticks (default: the script of ``arguments``) to
     ``open_target``'s sender (default: the target the arguments name); 0 when it ended or
-    was stopped (Ctrl-C, SIGTERM, SIGHUP), 2 on a bad script, config or target."""
+    was stopped (Ctrl-C, SIGTERM, SIGHUP), 2 on a bad script, config, target or input
+    device."""
     try:
         player = make_player(arguments)
         gateway = build_config(
@@ -343,6 +344,9 @@ def run(
         player(gateway.mapping, sender.send, getattr(sender, "silence", None))
     except KeyboardInterrupt:
         pass
+    except OSError as error:  # a live input's device or terminal
+        print(f"\r\nrc: {error}")
+        return 2
     finally:
         sender.close()
         for number, handler in previous.items():
