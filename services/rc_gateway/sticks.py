@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import msgspec
+
 from services.rc_gateway.transmitter import StickStep
 
 Command = Literal["toggle_mode", "toggle_flight", "kill", "confirm", "quit", "none"]
@@ -75,22 +77,22 @@ def step_of(values: dict[str, float], switches: Switches, is_silent: bool = Fals
     functions of the current flight mode (the other mode's share the same sticks), and on the
     ground the brake wins over the throttle (they share the left stick on the default
     mapping, and both pressed is a stop)."""
-    if switches.flight == "ground":
-        brake = values.get("brake", 0.0)
-        sticks: dict[str, float | None] = {
-            "throttle": None if brake > 0.0 else values.get("throttle", 0.0),
-            "brake": brake if brake > 0.0 else None,
-            "steering": values.get("steering", 0.0),
-        }
-    else:
-        sticks = {name: values.get(name, 0.0) for name in AIR_FUNCTIONS}
-    return StickStep(
+    switched = StickStep(
         at_s=0.0,
         mode=switches.mode,
         flight=switches.flight,
         is_kill=switches.is_kill,
         is_silent=is_silent,
-        **sticks,
+    )
+    if switches.flight == "air":
+        air = {name: values.get(name, 0.0) for name in AIR_FUNCTIONS}
+        return msgspec.structs.replace(switched, **air)
+    brake = values.get("brake", 0.0)
+    return msgspec.structs.replace(
+        switched,
+        throttle=None if brake > 0.0 else values.get("throttle", 0.0),
+        brake=brake if brake > 0.0 else None,
+        steering=values.get("steering", 0.0),
     )
 
 

@@ -4,7 +4,9 @@ the router, the simulator (its remote's receiver writing SBUS to a pty) and the 
 as processes. The test checks the ``RcInput`` the gateway publishes: the switches flip, the
 sticks reach full deflection and centre after release, and when the command ends the
 transmitter stops (the simulator's remote off: RC loss). A second test sends the ground
-UDP stream straight to the gateway (the vehicle's path) and kills the command with SIGTERM.
+UDP stream straight to the gateway (the vehicle's path) and kills the command with SIGTERM;
+a third plays ``--gamepad`` from a FIFO the test writes in the kernel's ``js_event`` layout
+(unplugged: RC loss).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import termios
@@ -26,6 +29,7 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.vehicle import RcInput
+from services.rc_gateway.gamepad import JS_EVENT_AXIS, JS_EVENT_BUTTON
 from tests.conftest import ROOT, start_process, start_simulated_service, stop_process, wait_until
 
 REPEAT_S = 0.04
@@ -208,12 +212,13 @@ def test_keys_drive_the_simulated_remote(router_endpoint: str, tmp_path: Path) -
     assert codes == [0, 0], [path.read_text()[-2000:] for path in tmp_path.glob("*.log")]
 
 
-def test_keys_as_the_ground_stream_and_a_killed_command(
+def start_stream_gateway(
     router_endpoint: str, tmp_path: Path
-) -> None:
+) -> tuple[subprocess.Popen[bytes], int]:
+    """The gateway on the ground stream (the vehicle's beyond-line-of-sight input)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
+        port = int(probe.getsockname()[1])
     gateway = start_process(
         "services.rc_gateway",
         "--set",
@@ -224,6 +229,13 @@ def test_keys_as_the_ground_stream_and_a_killed_command(
         f"ground_stream.port={port}",
         log_path=tmp_path / "rc_gateway.log",
     )
+    return gateway, port
+
+
+def test_keys_as_the_ground_stream_and_a_killed_command(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    gateway, port = start_stream_gateway(router_endpoint, tmp_path)
     try:
         with Bus.open(
             BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
@@ -245,4 +257,44 @@ def test_keys_as_the_ground_stream_and_a_killed_command(
                 assert lost.loss_reason == "no valid frame for 0.5 s"
                 assert is_restored()
     finally:
+        assert stop_process(gateway) == 0, (tmp_path / "rc_gateway.log").read_text()[-2000:]
+
+
+def test_a_gamepad_as_the_ground_stream(router_endpoint: str, tmp_path: Path) -> None:
+    gateway, port = start_stream_gateway(router_endpoint, tmp_path)
+    device = tmp_path / "js0"
+    os.mkfifo(device)
+    writer = os.open(device, os.O_RDWR)  # the pad plugged in before the command starts
+    command = start_process(
+        "landair.cli",
+        "rc",
+        "--gamepad",
+        str(device),
+        "--udp",
+        f"127.0.0.1:{port}",
+        log_path=tmp_path / "rc.log",
+    )
+    try:
+        with Bus.open(
+            BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
+        ) as bus:
+            inputs = Inputs(bus)
+            inputs.wait("the stream", 30.0, is_signal_ok=True, source="ground_stream")
+            # Left stick full right (axis 0), right trigger half (axis 5), Y pressed (3).
+            events = [
+                (0, 32767, JS_EVENT_AXIS, 0),
+                (0, 0, JS_EVENT_AXIS, 5),
+                (0, 1, JS_EVENT_BUTTON, 3),
+            ]
+            os.write(writer, b"".join(struct.pack("=IhBB", *event) for event in events))
+            pad = inputs.wait("the pad's sticks", mode_switch="manual", steering=1.0)
+            assert (pad.throttle, pad.brake) == (0.5, 0.0)
+            os.close(writer)
+            writer = -1
+            lost = inputs.wait("RC loss on the pad unplugged", is_signal_ok=False)
+            assert lost.loss_reason == "no valid frame for 0.5 s"
+    finally:
+        if writer >= 0:
+            os.close(writer)
+        assert stop_process(command) == 0, (tmp_path / "rc.log").read_text()[-2000:]
         assert stop_process(gateway) == 0, (tmp_path / "rc_gateway.log").read_text()[-2000:]
