@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from collections.abc import Sequence
 
@@ -22,7 +21,7 @@ from schemas.vehicle import TransmitterControl
 from services.rc_gateway import transmitter
 from services.rc_gateway.gamepad import GamepadConfig, play_gamepad
 from services.rc_gateway.keyboard import KeyBindings, KeyboardSticks
-from services.rc_gateway.terminal import play_keyboard
+from services.rc_gateway.terminal import STDIN, play_keyboard
 
 
 class RcControls(Settings, frozen=True, kw_only=True):
@@ -106,7 +105,7 @@ def live_player(arguments: argparse.Namespace) -> transmitter.Player:
         return lambda mapping, send, on_silent: play_gamepad(
             gamepad, mapping, send, on_silent, show
         )
-    if not os.isatty(sys.stdin.fileno()):
+    if not os.isatty(STDIN):
         raise OSError("--keyboard needs a terminal on stdin")
     sticks = KeyboardSticks(controls.keyboard)
     return lambda mapping, send, on_silent: play_keyboard(sticks, mapping, send, on_silent)

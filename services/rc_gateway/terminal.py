@@ -22,6 +22,8 @@ from services.rc_gateway.keyboard import KeyboardSticks, key_names
 from services.rc_gateway.mapping import ChannelMapping
 from services.rc_gateway.transmitter import StickStep, play_live
 
+STDIN = 0
+"""The descriptor of standard input (whatever ``sys.stdin`` was replaced by)."""
 FOCUS_REPORTS_ON, FOCUS_REPORTS_OFF = "\x1b[?1004h", "\x1b[?1004l"
 
 
@@ -91,7 +93,7 @@ def play_keyboard(
 ) -> None:
     """Play the keys of the terminal ``descriptor`` (default stdin) until quit; the status
     line on ``output`` (default stdout). Raise ``OSError`` when it is not a terminal."""
-    descriptor = sys.stdin.fileno() if descriptor is None else descriptor
+    descriptor = STDIN if descriptor is None else descriptor
     output = sys.stdout if output is None else output
 
     def show(line: str) -> None:
