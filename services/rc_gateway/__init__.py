@@ -10,5 +10,6 @@ at its rate, as loss (``is_signal_ok`` False, neutral sticks) when the RC is los
 Core modules are pure (``frames``, ``mapping``, ``gateway``, ``ground_stream``); ``inputs``
 owns the transports' threads; ``service`` is the only bus code. ``transmitter`` is the
 virtual transmitter for tests and the simulator; ``sticks``, ``keyboard`` (pure),
-``terminal`` and ``gamepad`` are its live inputs for ``landair rc``. docs/rc_gateway.md has the details.
+``terminal`` and ``gamepad`` are its live inputs for ``landair rc``. docs/rc_gateway.md has
+the details.
 """
