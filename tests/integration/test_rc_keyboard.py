@@ -160,8 +160,17 @@ def test_keys_drive_the_simulated_remote(router_endpoint: str, tmp_path: Path) -
                     lambda: "auto ground" in (tmp_path / "rc.log").read_text(), 10.0, "the status"
                 )
                 assert not is_restored()  # raw mode
+                pressed_s = time.monotonic()
                 keys.press(b"m")
                 inputs.wait("the mode switch", mode_switch="manual", steering=0.0, throttle=0.0)
+                with inputs.lock:
+                    switched_s = next(
+                        arrived
+                        for arrived, message in inputs.messages
+                        if arrived > pressed_s and message.mode_switch == "manual"
+                    )
+                # The number in docs/rc_gateway.md: key -> the gateway's RcInput at a subscriber.
+                print(f"key m -> RcInput manual: {(switched_s - pressed_s) * 1e3:.1f} ms")
                 keys.hold(b"dw")
                 held = inputs.wait(
                     "full right and throttle", mode_switch="manual", steering=1.0, throttle=1.0
