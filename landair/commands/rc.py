@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from collections.abc import Sequence
 
@@ -21,7 +22,7 @@ from schemas.vehicle import TransmitterControl
 from services.rc_gateway import transmitter
 from services.rc_gateway.gamepad import GamepadConfig, play_gamepad
 from services.rc_gateway.keyboard import KeyBindings, KeyboardSticks
-from services.rc_gateway.terminal import STDIN, play_keyboard
+from services.rc_gateway.terminal import STDIN, play_keyboard, status_writer
 
 
 class RcControls(Settings, frozen=True, kw_only=True):
@@ -98,12 +99,8 @@ def live_player(arguments: argparse.Namespace) -> transmitter.Player:
         gamepad = controls.gamepad
         if arguments.gamepad:
             gamepad = msgspec.structs.replace(gamepad, device=arguments.gamepad)
-
-        def show(line: str) -> None:
-            print(f"\r{line}\x1b[K", end="", flush=True)
-
         return lambda mapping, send, on_silent: play_gamepad(
-            gamepad, mapping, send, on_silent, show
+            gamepad, mapping, send, on_silent, status_writer(sys.stdout)
         )
     if not os.isatty(STDIN):
         raise OSError("--keyboard needs a terminal on stdin")

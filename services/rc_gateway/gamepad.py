@@ -267,3 +267,5 @@ def play_gamepad(
         source.close()
         if on_silent is not None:
             on_silent()
+        if show is not None:
+            show("gamepad closed: not sending\n")

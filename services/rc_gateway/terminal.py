@@ -96,19 +96,30 @@ def play_keyboard(
     descriptor = STDIN if descriptor is None else descriptor
     output = sys.stdout if output is None else output
 
-    def show(line: str) -> None:
-        output.write(f"\r{line}\x1b[K")
-        output.flush()
-
     with RawTerminal(descriptor, output):
         output.write(f"rc keyboard: {help_line(sticks)}\r\n")
         try:
             play_live(
-                KeyboardSource(descriptor, sticks), mapping, send, on_silent=on_silent, show=show
+                KeyboardSource(descriptor, sticks),
+                mapping,
+                send,
+                on_silent=on_silent,
+                show=status_writer(output),
             )
         finally:
             if on_silent is not None:
                 on_silent()
+
+
+def status_writer(output: TextIO) -> Callable[[str], None]:
+    """Shows a status line on ``output`` over the previous one (carriage return, the line,
+    erase to its end)."""
+
+    def show(line: str) -> None:
+        output.write(f"\r{line}\x1b[K")
+        output.flush()
+
+    return show
 
 
 def help_line(sticks: KeyboardSticks) -> str:

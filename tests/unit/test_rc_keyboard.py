@@ -184,3 +184,21 @@ def test_the_terminal_on_a_pseudo_terminal() -> None:
         output.close()
         os.close(leader)
         os.close(follower)
+
+
+def test_the_terminal_is_restored_when_sending_fails() -> None:
+    leader, follower = os.openpty()
+    before = termios.tcgetattr(follower)
+
+    def send(pulses: list[int], is_failsafe: bool) -> None:
+        raise OSError("the target went away")
+
+    try:
+        with open(os.devnull, "w") as output, pytest.raises(OSError, match="went away"):
+            play_keyboard(
+                sticks(), ChannelMapping(), send, None, descriptor=follower, output=output
+            )
+        assert termios.tcgetattr(follower) == before
+    finally:
+        os.close(leader)
+        os.close(follower)
