@@ -276,7 +276,9 @@ class GroundCommandShaper:
     ``max_deceleration_m_s2`` (the motor's; hard stops are the brake's job), the steering
     change at ``max_steering_rate_rad_s``, all from the vehicle's ``ground`` limits.
     Hold commands pass unchanged (braking at once is the safe thing) but are remembered, so
-    that a later autonomous command starts from them.
+    that a later autonomous command starts from them. ``steering_angle_rad`` is the last
+    command's steering (rad; 0 before any): a hold keeps it, so a stop in a curve stays on
+    its line instead of straightening the wheels and running wide.
     """
 
     def __init__(self, vehicle: VehicleDescription, gate: GateSettings) -> None:
@@ -316,6 +318,10 @@ class GroundCommandShaper:
             )
         self._previous = command
         return command
+
+    @property
+    def steering_angle_rad(self) -> float:
+        return self._previous.steering_angle_rad if self._previous is not None else 0.0
 
 
 class AirSetpointShaper:

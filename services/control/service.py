@@ -578,8 +578,13 @@ class ControlLoop:
         is_airborne = bool(state and state.is_airborne)
         command = self._standstill(now_s, "hold", is_airborne)
         if state is not None and not is_airborne:
+            # The wheels stay where they were: a controlled stop in a curve keeps its line
+            # (straightened wheels run wide, and a re-engage, whose steering ramps slowly,
+            # would then start off the trajectory).
             command = msgspec.structs.replace(
-                command, brake_fraction=self._controlled_stop_brake(abs(signed_speed(state)))
+                command,
+                brake_fraction=self._controlled_stop_brake(abs(signed_speed(state))),
+                steering_angle_rad=self.ground_shaper.steering_angle_rad,
             )
         return self.ground_shaper.shape(command, 0.0, False), None
 

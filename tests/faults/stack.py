@@ -69,7 +69,12 @@ CRUISE_M_S = 1.5
 ROOM_M = 15.0
 """...with at least this much of the leg to go (m)."""
 CORNER_M = 3.0
-"""Within this distance (m) of a corner the vehicle is at it: a new mission takes the next side."""
+"""Within this distance (m) of a corner, plus its braking distance, the vehicle is at it: a
+new mission takes the next side."""
+BRAKING_M_S2 = 1.0
+"""The deceleration (m/s², below the vehicle's comfortable limit) the braking distance is
+reckoned at: a mission whose first waypoint lies closer than the vehicle can stop would
+have it overshoot the corner (a forward-only car then loops back to it)."""
 MOVING_M_S = 1.0
 """Driving again after a re-engage: this fast (m/s)."""
 STOPPED_M_S = 0.3
@@ -518,7 +523,9 @@ class FaultStack:
 
     def next_corners(self) -> list[tuple[float, float, float]]:
         """The loop's corners from the end of the side the vehicle is on, all four."""
-        x, y, _ = self.seen.truth[-1][1].position_m
+        state = self.seen.truth[-1][1]
+        x, y, _ = state.position_m
+        speed = math.hypot(*state.velocity_m_s[:2])
         sides = [(LOOP[index - 1], LOOP[index]) for index in range(len(LOOP))]
 
         def distance(side: tuple[tuple[float, ...], tuple[float, ...]]) -> float:
@@ -529,9 +536,8 @@ class FaultStack:
 
         nearest = min(range(len(sides)), key=lambda index: distance(sides[index]))
         end = LOOP[nearest]
-        # On to the end of this side, straight ahead: a first leg across the vehicle's heading
-        # can leave the MPC commanding 0 m/s at full lock for ever (docs/failsafes.md).
-        if math.hypot(end[0] - x, end[1] - y) < CORNER_M:
+        # On to the end of this side, straight ahead, unless the vehicle cannot stop before it.
+        if math.hypot(end[0] - x, end[1] - y) < CORNER_M + speed**2 / (2.0 * BRAKING_M_S2):
             nearest = (nearest + 1) % len(LOOP)  # at its end already: the next side
         return [LOOP[(nearest + step) % len(LOOP)] for step in range(len(LOOP))]
 

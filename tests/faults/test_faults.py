@@ -50,10 +50,10 @@ from tests.faults.stack import (
 )
 
 REPEATS = int(os.environ.get("LANDAIR_FAULT_REPEATS", "1"))
-"""1 by default: the campaign then fits on the loop's first side. At a corner the next leg
-starts across the vehicle's heading (the plan's start heading is not the vehicle's), where
-control's MPC stands at 0 m/s and full lock; no_progress now aborts it and decision fails
-the leg after two re-plans, so the harness cannot drive on (docs/failsafes.md)."""
+"""1 by default (about 90 s). With 2 the campaign goes round the loop's first corners; there
+54 to 59 of the 60 checks pass: late in the campaign the vehicle, stopped by the operator in
+a minimum-radius turn, stands more than the gate's 2 m re-engage offset from its trajectory,
+or faces the map's edge where a forward-only car has no path (docs/failsafes.md)."""
 
 CONTINUES = {
     "SIGKILL fcs_bridge",

@@ -524,3 +524,25 @@ def test_a_controller_standing_still_where_the_plan_moves_counts_as_commanding_m
     crawl = GroundCommand(stamp_s=0.0, target_speed_m_s=0.001, steering_angle_rad=0.7)
     watch = _watch(output, crawl, None)
     assert watch.is_executing and watch.commanded_speed_m_s == output.planned_speed_ahead_m_s
+
+
+def test_a_hold_keeps_the_wheels_where_they_were() -> None:
+    """Steering at half the pilot's right, then a hold (the RC switch to auto is refused:
+    no trajectory): the stop keeps that steering angle, it does not straighten the wheels."""
+    context, loop, inputs = setup()
+    inputs.requests[:] = [OperatorModeCommand(stamp_s=0.0, requested_mode="manual", operator="t")]
+    right = RcInput(
+        stamp_s=0.0, throttle=0.3, steering=0.5, brake=0.0, mode_switch="auto", is_signal_ok=True
+    )
+    inputs.keep(inputs.rc, right, 0.0)
+    cycle(context, loop, inputs, 0.02)
+    steered = published(context, topics.CONTROL_GROUND_COMMAND)[-1].steering_angle_rad
+    assert steered == pytest.approx(-0.5 * VEHICLE.ground.max_steering_rad)
+    inputs.requests[:] = [OperatorModeCommand(stamp_s=0.02, requested_mode="hold", operator="t")]
+    moving = msgspec.structs.replace(state(0.02), velocity_m_s=(3.0, 0.0, 0.0))
+    inputs.keep(inputs.state, moving, 0.02)
+    for number in range(2, 6):
+        cycle(context, loop, inputs, 0.02 * number)
+        command = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
+        assert command.source == "hold" and command.target_speed_m_s == 0.0
+        assert command.steering_angle_rad == steered
