@@ -1,8 +1,11 @@
 """Missions: visit waypoints leg by leg, each leg the behaviour decision's task (claim 1).
 
-A leg is planned from where the vehicle is, at its heading, to its waypoint (the next leg of
-a finished one from where that one's trajectory stops, at its final heading, which is where
-the vehicle stops while the next is planned); the behaviour decision issues
+A leg is planned from where the vehicle is, at its heading and velocity, to its waypoint;
+from a moving vehicle, from where it will be ``replan_lead_s`` later (carried on at its
+velocity and yaw rate), about when the plan reaches control, so that a mission replaced
+while driving does not start behind it. The next leg of a finished one starts where that
+one's trajectory stops, at its final heading, which is where the vehicle stops while the
+next is planned. The behaviour decision issues
 rounds of motion indices until trajectory accepts one or the rounds run out. Trajectory only
 answers; decision authorises the winner ([0057]): it commits it for control
 (``CommittedTrajectory``: mission id, leg, trajectory) and stands behind it (``committed``)
@@ -49,6 +52,7 @@ from typing import Literal
 
 import msgspec
 
+from landlib.frames import wrap_angle
 from schemas.base import Vector3
 from schemas.planning import (
     CommitQuery,
@@ -72,6 +76,8 @@ Generate = Callable[[MotionIndices], TrajectoryResult]
 """Asks trajectory for a verdict on one round of motion indices; raises ``MissionError``."""
 
 ACTIVE_STATES: tuple[MissionState, ...] = ("driving", "returning", "landing")
+MOVING_M_S = 0.2
+"""Above this horizontal speed (m/s) a plan from the vehicle starts ``replan_lead_s`` ahead."""
 PLAN_FAULTS: frozenset[FailsafeKind] = frozenset(
     {"no_progress", "tracking_error", "transition_aborted"}
 )
@@ -98,6 +104,12 @@ class LegReport:
     summary: str
 
 
+def _rotated(vector: Vector3, angle_rad: float) -> tuple[float, float]:
+    """The horizontal part of ``vector`` turned anticlockwise by ``angle_rad``."""
+    cosine, sine = math.cos(angle_rad), math.sin(angle_rad)
+    return (vector[0] * cosine - vector[1] * sine, vector[0] * sine + vector[1] * cosine)
+
+
 def _position(position_m: Vector3) -> str:
     """A position for people: ``[x, y, z] m`` to 0.1 m."""
     return "[" + ", ".join(f"{value:.1f}" for value in position_m) + "] m"
@@ -111,7 +123,8 @@ class MissionRunner:
     ``publish_commit``: hands an authorised trajectory to control; ``airspace``: the
     geofence and the landing points of the mission's world; ``publish_failsafe``: raises
     decision's failsafe events; ``max_abort_replans``: re-plans after control's aborts per
-    task (count).
+    task (count); ``replan_lead_s``: how far ahead (s) a plan from a moving vehicle starts,
+    about the time the plan takes to reach control (module docstring).
     """
 
     def __init__(
@@ -127,8 +140,10 @@ class MissionRunner:
         airspace: Airspace,
         publish_failsafe: Callable[[FailsafeEvent], None],
         max_abort_replans: int,
+        replan_lead_s: float = 0.0,
     ) -> None:
         self.plan_function = plan_function
+        self.replan_lead_s = replan_lead_s
         self.now_s = now_s
         self.config = config
         self.generate = generate
@@ -151,6 +166,7 @@ class MissionRunner:
         """The vehicle's heading (rad, ENU), where known: the start heading of every plan."""
         self.velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
         """The vehicle's velocity (m/s): a plan from where it is starts at its speed."""
+        self.yaw_rate_rad_s = 0.0
         self.start_m: Vector3 | None = None
         """Where the vehicle was when the mission started: the goal of a return (m)."""
         self.goal_m: Vector3 | None = None
@@ -202,13 +218,15 @@ class MissionRunner:
         position_m: Vector3,
         yaw_rad: float | None = None,
         velocity_m_s: Vector3 = (0.0, 0.0, 0.0),
+        yaw_rate_rad_s: float = 0.0,
     ) -> LegReport | None:
-        """The vehicle's latest position (m, world frame), heading (rad, ENU; None: unknown)
-        and velocity (m/s); inside a no-fly volume during a mission it raises the geofence
-        failsafe and returns (the return's report, or None)."""
+        """The vehicle's latest position (m, world frame), heading (rad, ENU; None: unknown),
+        velocity (m/s) and yaw rate (rad/s); inside a no-fly volume during a mission it
+        raises the geofence failsafe and returns (the return's report, or None)."""
         self.position_m = position_m
         self.yaw_rad = yaw_rad
         self.velocity_m_s = velocity_m_s
+        self.yaw_rate_rad_s = yaw_rate_rad_s
         if not self.is_active:
             return None
         assert self.mission is not None
@@ -468,10 +486,13 @@ class MissionRunner:
         position and heading; ``why`` says what the plan is for (in a failure's detail)."""
         assert self.mission is not None and self.position_m is not None
         self.goal_m = goal_m
-        # From where the vehicle is: at its speed too (a mission replaced while driving must
-        # not start from a standstill behind it); from a finished leg's end: at rest there.
-        start_m, start_yaw_rad = start if start is not None else (self.position_m, self.yaw_rad)
-        start_velocity_m_s = self.velocity_m_s if start is None else (0.0, 0.0, 0.0)
+        # From where the vehicle will be when the plan reaches control, at its speed (a
+        # mission replaced while driving must not start from a standstill behind it); from
+        # a finished leg's end: at rest there.
+        if start is None:
+            start_m, start_yaw_rad, start_velocity_m_s = self._lead_start()
+        else:
+            (start_m, start_yaw_rad), start_velocity_m_s = start, (0.0, 0.0, 0.0)
         if self.airspace.in_no_fly(start_m, self.mission.world):
             # No plan starts inside a geofence: leave it by the nearest point outside.
             exit_m = self.airspace.exit_point_m(start_m, self.mission.world)
@@ -529,6 +550,25 @@ class MissionRunner:
     def _about(detail: str, why: str) -> str:
         """``detail`` prefixed with what the plan was for, if anything."""
         return f"{why}: {detail}" if why else detail
+
+    def _lead_start(self) -> tuple[Vector3, float | None, Vector3]:
+        """The vehicle's position (m), heading (rad) and velocity (m/s) ``replan_lead_s``
+        from now, carried on at its velocity and yaw rate; where it is when it stands."""
+        assert self.position_m is not None
+        position, velocity, lead = self.position_m, self.velocity_m_s, self.replan_lead_s
+        if lead == 0.0 or math.hypot(velocity[0], velocity[1]) < MOVING_M_S:
+            return position, self.yaw_rad, velocity
+        turn = self.yaw_rate_rad_s * lead
+        # Along the chord of the arc the yaw rate bends the path into (its midpoint heading).
+        chord = _rotated(velocity, turn / 2.0)
+        ahead = (
+            position[0] + chord[0] * lead,
+            position[1] + chord[1] * lead,
+            max(0.0, position[2] + velocity[2] * lead),
+        )
+        turned = (*_rotated(velocity, turn), velocity[2])
+        yaw = None if self.yaw_rad is None else wrap_angle(self.yaw_rad + turn)
+        return ahead, yaw, turned
 
     def _commit(self, trajectory: Trajectory) -> None:
         """Authorise ``trajectory`` for the current leg and hand it to control."""

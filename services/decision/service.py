@@ -81,6 +81,9 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``max_abort_replans``: how often one task (leg, return or landing) is re-planned after
     control aborted it because its plan could not be followed (stuck, tracking error) before
     the mission fails (count; aborts for faults of the plant or the stack do not count);
+    ``replan_lead_s``: a plan from a moving vehicle starts where it will be this much later
+    (s): about the time a plan takes to reach control (planning, trajectory's verdict, the
+    commit's check; 0.2-0.6 s on the sim stack);
     ``max_inline_world_cells``: the most cells (count) an inline world of a plan or mission
     may have; larger ones are refused with ``world_too_large``. 10 M cells (1 km x 200 m x
     50 m at 1 m) peak at 0.4 GB and plan in 0.9 s here, and trajectory builds them in 2.5 s,
@@ -92,6 +95,7 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     generate_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 5.0
     mission_reply_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)] = 60.0
     max_abort_replans: Annotated[int, msgspec.Meta(ge=0, le=100)] = 2
+    replan_lead_s: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] = 0.5
     max_inline_world_cells: Annotated[int, msgspec.Meta(ge=1, le=600_000_000)] = 10_000_000
 
 
@@ -206,6 +210,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         airspace=Airspace(handler.mission_grid, context.vehicle),
         publish_failsafe=publish_failsafe,
         max_abort_replans=config.max_abort_replans,
+        replan_lead_s=config.replan_lead_s,
     )
     events: queue.Queue[tuple[str, Any]] = queue.Queue()
     latest_state: list[VehicleState] = []
@@ -271,7 +276,9 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     def step() -> None:
         if latest_state:
             state = latest_state[0]
-            runner.on_position(state.position_m, state.yaw_rad, state.velocity_m_s)
+            runner.on_position(
+                state.position_m, state.yaw_rad, state.velocity_m_s, state.yaw_rate_rad_s
+            )
         while True:
             try:
                 kind, payload = events.get_nowait()

@@ -7,6 +7,7 @@ accepts (or refuses) every round, and control's side by its real ``MissionAuthor
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import msgspec
@@ -50,14 +51,17 @@ FENCED = """
 class Bench:
     """A runner with every collaborator recorded: rounds, commits and failsafe events."""
 
-    def __init__(self, grid: Grid, airspace: Airspace | None = None) -> None:
+    def __init__(
+        self, grid: Grid, airspace: Airspace | None = None, replan_lead_s: float = 0.0
+    ) -> None:
         self.planner = HybridPlanner(grid, DecisionConfig(), VEHICLE)
         self.rounds: list[MotionIndices] = []
         self.commits: list[CommittedTrajectory] = []
         self.events: list[FailsafeEvent] = []
         self.refuse = False
+        self.requests: list[PlanRequest] = []
         self.runner = MissionRunner(
-            lambda request, config, forbidden: self.planner.plan(request, config),
+            self.plan,
             DecisionConfig(),
             self.generate,
             self.rounds.append,
@@ -67,7 +71,12 @@ class Bench:
             airspace=airspace or Airspace(lambda world: grid, VEHICLE),
             publish_failsafe=self.events.append,
             max_abort_replans=2,
+            replan_lead_s=replan_lead_s,
         )
+
+    def plan(self, request: PlanRequest, config: DecisionConfig, forbidden: Any) -> Any:
+        self.requests.append(request)
+        return self.planner.plan(request, config)
 
     def generate(self, indices: MotionIndices) -> TrajectoryResult:
         return verdict(indices, feasible=not self.refuse)
@@ -478,3 +487,22 @@ def test_the_next_leg_starts_where_the_last_trajectory_ends_at_its_heading() -> 
     assert bench.first_point() == (20.5, 2.5, 0.0)
     assert bench.rounds[-1].start_yaw_rad == 0.0
     assert bench.rounds[-1].start_velocity_m_s == (0.0, 0.0, 0.0), "it stops there"
+
+
+def test_a_plan_from_a_moving_vehicle_starts_where_it_will_be_when_the_plan_arrives() -> None:
+    """Replaced at 2 m/s east while turning left at 0.5 rad/s: the plan starts 0.5 s ahead,
+    on the chord of that turn (1 m along the heading turned by 0.125 rad), at the heading and
+    velocity turned by 0.25 rad; a standing vehicle's plan starts where it stands."""
+    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3), replan_lead_s=0.5)
+    bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
+    assert bench.first_point() == (1.5, 2.5, 0.0)
+    bench.runner.on_position((4.5, 2.5, 0.0), 0.0, (2.0, 0.0, 0.0), 0.5)
+    bench.task("replan", "a new mission")
+    start_x, start_y, start_z = bench.requests[-1].start_m
+    assert bench.first_point() == (5.5, 2.5, 0.0), "the centre of the cell it is in"
+    assert start_x == pytest.approx(4.5 + math.cos(0.125))
+    assert start_y == pytest.approx(2.5 + math.sin(0.125))
+    assert start_z == 0.0
+    indices = bench.rounds[-1]
+    assert indices.start_yaw_rad == pytest.approx(0.25)
+    assert indices.start_velocity_m_s == pytest.approx((2 * math.cos(0.25), 2 * math.sin(0.25), 0))
