@@ -1,6 +1,6 @@
 """Issue 11's fault-injection suite: each fault, during an autonomous mission, on the whole
 sim stack as ``deploy/up sim`` runs it (``tests/faults/stack.py``), repeated
-``LANDAIR_FAULT_REPEATS`` times (default 1, see ``REPEATS``) and judged on the worst repeat.
+``LANDAIR_FAULT_REPEATS`` times (default 2, see ``REPEATS``) and judged on the worst repeat.
 
 After each fault, four checks, each its own test over the same recorded episodes:
 
@@ -49,11 +49,9 @@ from tests.faults.stack import (
     wait_for,
 )
 
-REPEATS = int(os.environ.get("LANDAIR_FAULT_REPEATS", "1"))
-"""1 by default (about 90 s). With 2 the campaign goes round the loop's first corners; there
-54 to 59 of the 60 checks pass: late in the campaign the vehicle, stopped by the operator in
-a minimum-radius turn, stands more than the gate's 2 m re-engage offset from its trajectory,
-or faces the map's edge where a forward-only car has no path (docs/failsafes.md)."""
+REPEATS = int(os.environ.get("LANDAIR_FAULT_REPEATS", "2"))
+"""Each fault twice by default (about 3 minutes): the campaign then goes round the loop's
+corners, where each leg starts at the vehicle's heading (docs/failsafes.md)."""
 
 CONTINUES = {
     "SIGKILL fcs_bridge",
