@@ -12,7 +12,10 @@ restart runs the very command line the process had, read from ``/proc``. Each ex
 and restart is one log line (``run/PROFILE/supervisor.log``) and, on the bus, a
 ``FailsafeEvent`` of kind ``service_loss`` on ``supervisor/failsafe``: raised when the
 service goes down, cleared when its restart sends its first heartbeat. Events wait while the
-router is away (it is the one that went down) until its first heartbeat after the restart.
+router is away (it is the one that went down) until its first heartbeat after the restart,
+and then until every supervised service has been heard through it again (at most
+``heartbeat_timeout_s`` more): zenoh clients reconnect with a back-off, each on its own
+schedule, and an event sent before a subscriber is back never reaches it.
 
 It never stops a process it does not supervise, and a service whose pid file disappears
 (``deploy/down``, a failed ``deploy/up`` cleaning up after itself) is dropped, not restarted.
@@ -97,6 +100,9 @@ class Supervisor:
         self._subscriber: object | None = None
         self._token: object | None = None
         self._pending_events: list[FailsafeEvent] = []
+        self._router_back_s: float | None = None
+        """When the router's heartbeat came back after its loss (s, monotonic), until every
+        service has been heard since (None: no reconnection under way)."""
         self._lost: set[str] = set()
         self._failsafe_key = topics.SUPERVISOR_FAILSAFE.key(deployment.profile.vehicle_id)
         self._status_prefix = topics.STATUS_TEMPLATE.format(
@@ -147,8 +153,20 @@ class Supervisor:
         # meanwhile, so the "raised" reaches them (with the "cleared" of the same round).
         if self._session is None or not self._pending_events:
             return
-        if "router" in self.services and not self._router_is_fresh(time.monotonic()):
+        now_s = time.monotonic()
+        if "router" in self.services and not self._router_is_fresh(now_s):
             return
+        if self._router_back_s is not None:
+            with self._heartbeat_lock:
+                heard = dict(self._heartbeats)
+            waiting = [
+                name
+                for name in self.services
+                if name != "router" and heard.get(name, 0.0) <= self._router_back_s
+            ]
+            if waiting and now_s - self._router_back_s < self.supervision.heartbeat_timeout_s:
+                return
+            self._router_back_s = None
         encoding = zenoh.Encoding(topics.SUPERVISOR_FAILSAFE.encoding)
         while self._pending_events:
             event = self._pending_events[0]
@@ -226,6 +244,7 @@ class Supervisor:
         if router_fresh and not was_router_fresh and len(self.services) > 1:
             # Heartbeats could not arrive while the router was away: a fresh timeout for all.
             self.log.info("router back: heartbeat timeouts restart", services=len(self.services))
+            self._router_back_s = now_s
             for name, service in self.services.items():
                 if name != "router" and service.heartbeat_s is not None:
                     service.heartbeat_s = now_s
