@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 from runtime.bus import Bus, RequestError
 from schemas import topics
 from schemas.planning import CommitQuery, CommittedTrajectory, Trajectory
+from schemas.vehicle import TransmitterControl
+from services.rc_gateway.mapping import ChannelMapping
+from services.rc_gateway.transmitter import StickStep, channels_for
 
 
 class DecisionStandIn:
@@ -34,3 +40,39 @@ class DecisionStandIn:
         )
         self.publisher.put(self.committed)
         return trajectory
+
+
+class Remote:
+    """The test in the pilot's role: moves the simulator's remote by publishing
+    ``TransmitterControl`` (the pulses of ``mapping``, the gateway's); re-sent every 0.1 s,
+    so that a late subscriber still gets the positions (they hold anyway). ``stop`` ends
+    the re-sending."""
+
+    def __init__(self, bus: Bus, mapping: ChannelMapping) -> None:
+        self.publisher = bus.publisher(topics.SIM_TRANSMITTER)
+        self.mapping = mapping
+        self.step = StickStep(at_s=0.0)
+        self.is_powered = True
+        self.moved_s = 0.0
+        """When the sticks last moved (``time.monotonic``, s)."""
+        self.stop = threading.Event()
+        threading.Thread(target=self._resend, daemon=True).start()
+
+    def move(self, step: StickStep, is_powered: bool = True) -> None:
+        """Set the sticks and switches (and the power) now."""
+        self.step, self.is_powered = step, is_powered
+        self.moved_s = time.monotonic()
+        self._send()
+
+    def _send(self) -> None:
+        self.publisher.put(
+            TransmitterControl(
+                stamp_s=time.monotonic(),
+                channels_us=channels_for(self.step, self.mapping),
+                is_powered=self.is_powered,
+            )
+        )
+
+    def _resend(self) -> None:
+        while not self.stop.wait(0.1):
+            self._send()

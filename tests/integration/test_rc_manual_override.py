@@ -56,7 +56,7 @@ from tests.conftest import (
     stop_process,
     wait_until,
 )
-from tests.stand_ins import DecisionStandIn
+from tests.stand_ins import DecisionStandIn, Remote
 from tests.vehicle_support import VEHICLE
 
 START = (25.0, 60.0)
@@ -119,39 +119,6 @@ class Seen:
                 into.append((time.monotonic(), message))
 
         return keep
-
-
-class Remote:
-    """The simulator's remote, moved by publishing ``TransmitterControl``; re-sent every
-    0.1 s, so that a late subscriber still gets the positions (they hold anyway)."""
-
-    def __init__(self, bus: Bus, seen: Seen) -> None:
-        self.publisher = bus.publisher(topics.SIM_TRANSMITTER)
-        self.seen = seen
-        self.step = StickStep(at_s=0.0)
-        self.is_powered = True
-        self.moved_s = 0.0
-        self.stop = threading.Event()
-        threading.Thread(target=self._resend, daemon=True).start()
-
-    def move(self, step: StickStep, is_powered: bool = True) -> None:
-        """Set the sticks and switches (and the power) now."""
-        self.step, self.is_powered = step, is_powered
-        self.moved_s = time.monotonic()
-        self._send()
-
-    def _send(self) -> None:
-        self.publisher.put(
-            TransmitterControl(
-                stamp_s=time.monotonic(),
-                channels_us=channels_for(self.step, MAPPING),
-                is_powered=self.is_powered,
-            )
-        )
-
-    def _resend(self) -> None:
-        while not self.stop.wait(0.1):
-            self._send()
 
 
 @dataclass
@@ -385,7 +352,7 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
                 30.0,
                 "the simulated remote heard over SBUS",
             )
-            remote = Remote(bus, seen)
+            remote = Remote(bus, MAPPING)
             try:
                 for index in range(RUNS):
                     if index:
