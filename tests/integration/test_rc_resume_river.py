@@ -68,8 +68,10 @@ THROTTLE, STEERING = 0.5, 0.8
 """The raw stick positions of the manual drive (the gateway's mapping applies)."""
 TURN_RAD = 0.5
 """How far the sticks turn the car (clockwise) before the pilot gives it back."""
-START_TOLERANCE_M = 2.0
-"""The resumed plan starts this close to where the car stands (m)."""
+START_TOLERANCE_M = 1.0
+"""The resumed plan starts this close to where the car stands (m): decision's path starts at
+the centre of the car's cell of its 1 m grid, at most 0.71 m away (control re-engages on a
+trajectory that starts within 2 m)."""
 STOPPED_M_S = 0.05
 MOVING_M_S = 0.5
 T = TypeVar("T")
