@@ -14,8 +14,8 @@ moves only the simulated remote (``sim/transmitter``), as a pilot would:
 3. the switch back to auto: control's refusal for want of a trajectory sends one "resume"
    ``TaskCommand``; decision plans the leg from where the car stands, at its heading, and
    commits it (its first sample within ``START_TOLERANCE_M`` of the car, its yaw the car's);
-   control grants autonomy on that plan (operator "resume"), the car drives it, and the
-   mission goes on across the river to "done".
+   control grants autonomy on that plan (its own re-request: the test sends none), the car
+   drives it, and the mission goes on across the river to "done".
 
 The latencies from the switch back (the remote's flip published) to the resume, the commit,
 autonomy granted and the car moving are printed (docs/rc_gateway.md has the measured ones).
