@@ -38,6 +38,7 @@ from schemas.vehicle import (
     FlightCommand,
     FlightSetpoint,
     FlightState,
+    FlightSticks,
     GroundCommand,
     GroundState,
     ModeStatus,
@@ -137,6 +138,8 @@ TRAJECTORY_GENERATE = Query(_key("trajectory", "generate"), MotionIndices, Traje
 # --- control -------------------------------------------------------------------------------
 CONTROL_GROUND_COMMAND = Topic(_key("control", "ground_command"), GroundCommand, 50.0)
 CONTROL_FLIGHT_SETPOINT = Topic(_key("control", "flight_setpoint"), FlightSetpoint, 20.0)
+# The pilot's sticks in the air (manual, airborne): the FCS bridge flies them as RC override.
+CONTROL_FLIGHT_STICKS = Topic(_key("control", "flight_sticks"), FlightSticks, 50.0)
 CONTROL_FLIGHT_COMMAND = Topic(_key("control", "flight_command"), FlightCommand, 0.0)
 CONTROL_MODE = Topic(_key("control", "mode"), ModeStatus, 10.0)
 CONTROL_MODE_REQUEST = Topic(_key("control", "mode_request"), OperatorModeCommand, 0.0)

@@ -88,7 +88,11 @@ class FlightSetpoint(Message, frozen=True, kw_only=True):
     sequence: CommandSequence = 0
 
 
-FlightAction = Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release"]
+FlightAction = Literal[
+    "arm", "disarm", "guided", "takeoff", "land", "hold", "release", "kill"
+]
+"""``kill`` is the motor emergency stop: the flight controller disarms even in flight (the
+vehicle falls); only the RC's kill switch sends it (docs/failsafes.md)."""
 FlightCommandResult = Literal[
     "none", "queued", "running", "succeeded", "failed", "cancelled", "expired"
 ]
@@ -118,6 +122,28 @@ class FlightCommand(Message, frozen=True, kw_only=True):
             raise ValueError(
                 f"deadline_s ({self.deadline_s}) must be later than stamp_s ({self.stamp_s})"
             )
+
+
+class FlightSticks(Message, frozen=True, kw_only=True):
+    """Control -> FCS bridge: the pilot's sticks in the air (manual mode, airborne), which the
+    bridge flies in the flight controller's pilot mode (ArduPilot LOITER or ALT_HOLD) by RC
+    override: never raw motor commands.
+
+    As the pilot moves them, in [-1, 1]: ``roll`` +1 full right, ``pitch`` +1 full forward
+    (body frame: right and forward of the vehicle's heading), ``yaw`` +1 full right
+    (clockwise seen from above: a negative ENU yaw rate), ``climb`` +1 full up (0: hold the
+    altitude). ``sender``, ``sequence`` and ``source``: as in ``GroundCommand``; the bridge
+    releases the override when they stop coming.
+    """
+
+    stamp_s: Stamp
+    roll: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    pitch: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    yaw: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    climb: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
+    source: CommandMode = "manual"
+    sender: SenderId = ""
+    sequence: CommandSequence = 0
 
 
 LandedStateName = Literal["unknown", "on_ground", "in_air", "takeoff", "landing"]
@@ -231,13 +257,16 @@ FailsafeKind = Literal[
     "loop_overrun",
     "transition_aborted",
     "internal_error",
+    "kill_switch",
 ]
 """Every failsafe the stack raises (docs/failsafes.md: trigger, timeout, action, clearing)."""
-FailsafeAction = Literal["continue", "stop", "hold", "return", "land", "manual"]
+FailsafeAction = Literal["continue", "stop", "hold", "return", "land", "manual", "kill"]
 """What a failsafe does: ``continue`` (report only), ``stop`` (controlled stop on the ground,
 hover in the air), ``hold`` (the gate's hold), ``return`` (decision plans back to the
 mission's start), ``land`` (the air safe state: hover, then land at the nearest safe landing
-point, or straight down), ``manual`` (hand over to the pilot)."""
+point, or straight down), ``manual`` (hand over to the pilot), ``kill`` (the motor emergency
+stop: full brake on the ground; in the air the flight controller disarms and the vehicle
+falls)."""
 
 
 class ModeStatus(Message, frozen=True, kw_only=True):

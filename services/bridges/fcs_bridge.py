@@ -9,7 +9,16 @@ manual takeover, after which it commands nothing until an explicit ``guided`` re
 
 Safe state: setpoints older than ``setpoint_timeout_s`` -> hold (a position target where the
 vehicle is, which ArduPilot holds indefinitely); still none after ``hover_then_land_s`` while
-airborne -> LAND. Mode names are pymavlink's (``mavutil.mode_mapping_acm``). Which command
+airborne -> LAND.
+
+The pilot in the air (``fly_sticks``): control's ``FlightSticks`` are flown in the pilot mode
+``pilot_mode`` (LOITER, or ALT_HOLD) as RC_CHANNELS_OVERRIDE (``rc_override``), never as
+motor commands; the first sticks switch the autopilot to that mode, which, being asked for,
+is not a pilot takeover. Sticks older than ``sticks_timeout_s`` release the override (the
+autopilot's own RC failsafe applies); ``hold`` while piloting switches to BRAKE (the sticks
+released: stop and hold position); ``land``, ``kill`` and GUIDED release it too.
+``kill`` force-disarms (MAV_CMD_COMPONENT_ARM_DISARM param2 21196): in flight the vehicle
+falls. Mode names are pymavlink's (``mavutil.mode_mapping_acm``). Which command
 runs when, and for how long, is ``fcs_commands``' business.
 """
 
@@ -20,14 +29,14 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 import msgspec
 
 from landlib import frames
-from landlib.mavlink_dialect import COPTER_MODE_NUMBERS, copter_mode_name
+from landlib.mavlink_dialect import COPTER_MODE_NUMBERS, FORCE_ARM_MAGIC, copter_mode_name
 from schemas.base import Positive, PositiveInteger
-from schemas.vehicle import FlightSetpoint, FlightState, LandedStateName
+from schemas.vehicle import FlightSetpoint, FlightState, FlightSticks, LandedStateName
 from services.bridges.mavlink_link import (
     COMMAND_ARM_DISARM,
     COMMAND_LAND,
@@ -47,6 +56,7 @@ from services.bridges.mavlink_link import (
     StatusText,
     SystemStatus,
 )
+from services.bridges.rc_override import override_channels, release_channels
 
 PILOT_MODES = frozenset({"STABILIZE", "ACRO", "ALT_HOLD", "LOITER", "DRIFT", "SPORT", "POSHOLD"})
 """Modes a pilot selects on the RC; switching to one of them is a manual takeover."""
@@ -77,10 +87,15 @@ class Link(Protocol):
         velocity_ned_m_s: tuple[float, float, float],
         yaw_ned_rad: float,
     ) -> bool: ...
+    def send_rc_override(self, channels_us: tuple[int, ...]) -> bool: ...
 
 
 class FcsBridgeSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Timing (s), rates (Hz) and the autopilot's local origin in the world (ENU m)."""
+    """Timing (s), rates (Hz) and the autopilot's local origin in the world (ENU m).
+
+    ``pilot_mode``: the Copter mode the pilot's sticks fly in (LOITER holds position and
+    altitude with the sticks centred; ALT_HOLD only the altitude); ``sticks_timeout_s``: no
+    fresh sticks for this long releases the RC override."""
 
     command_timeout_s: Positive = 1.5
     command_attempts: PositiveInteger = 3
@@ -91,6 +106,8 @@ class FcsBridgeSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     heartbeat_period_s: Positive = 1.0
     link_timeout_s: Positive = 3.0
     origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pilot_mode: Literal["LOITER", "ALT_HOLD"] = "LOITER"
+    sticks_timeout_s: Positive = 0.3
 
 
 @dataclass
@@ -150,6 +167,9 @@ class FcsBridge:
         self._next_heartbeat_s = 0.0
         self._next_setpoint_s = 0.0
         self._next_telemetry_request_s = 0.0
+        self._is_piloting = False
+        self._sticks_received_s = 0.0
+        self._pilot_mode_requested_s = -1e9
         self.counters = {
             "heartbeats_in": 0,
             "acks_in": 0,
@@ -158,6 +178,8 @@ class FcsBridge:
             "command_retries": 0,
             "telemetry_requests": 0,
             "late_arms_undone": 0,
+            "overrides_out": 0,
+            "override_releases": 0,
         }
         self.status_texts: list[str] = []
         self._status_text_count = 0
@@ -357,6 +379,12 @@ class FcsBridge:
         if now_s >= self._next_setpoint_s:
             self._next_setpoint_s = now_s + 1.0 / settings.setpoint_rate_hz
             self._stream_setpoint(now_s)
+        with self._changed:
+            age_s = now_s - self._sticks_received_s
+            is_stale = self._is_piloting and age_s > settings.sticks_timeout_s
+        if is_stale:
+            self.last_event = f"no fresh sticks for {age_s:.2f} s: RC override released"
+            self.stop_piloting(self.last_event)
 
     def request_telemetry(self) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL for each telemetry message (fire and forget: the
@@ -413,20 +441,97 @@ class FcsBridge:
             self._is_holding = False
             return True
 
-    def hold(self, now_s: float) -> bool:
+    # --- the pilot's sticks ----------------------------------------------------------------
+    @property
+    def is_piloting(self) -> bool:
+        """True while the sticks are flown as RC override."""
+        with self._changed:
+            return self._is_piloting
+
+    def fly_sticks(self, sticks: FlightSticks, now_s: float) -> bool:
+        """Fly ``sticks`` (received at ``now_s``, the bridge's clock) as RC override at once;
+        switch the autopilot to ``pilot_mode`` when it is not there (asked again every
+        ``command_timeout_s`` until its heartbeat shows it, without waiting: the override must
+        not wait for a mode change). False (ignored) while a pilot flies the flight controller
+        directly (a takeover on its own RC)."""
+        pilot_mode = self._settings.pilot_mode
+        with self._changed:
+            if self.is_manual_takeover:
+                self.last_command_detail = "sticks: refused, a pilot flies the flight controller"
+                return False
+            self._is_piloting = True
+            self._is_commanding = False
+            self._setpoint = None
+            self._sticks_received_s = now_s
+            is_mode_due = (
+                copter_mode_name(self._telemetry.mode_number) != pilot_mode
+                and now_s - self._pilot_mode_requested_s >= self._settings.command_timeout_s
+            )
+            if is_mode_due:
+                self._pilot_mode_requested_s = now_s
+                self._requested_mode = pilot_mode
+        self._link.send_rc_override(
+            override_channels(sticks.roll, sticks.pitch, sticks.yaw, sticks.climb)
+        )
+        self.counters["overrides_out"] += 1
+        if is_mode_due:
+            self._log(f"pilot sticks: switching the autopilot to {pilot_mode}")
+            parameters = (CUSTOM_MODE_FLAG, COPTER_MODE_NUMBERS[pilot_mode])
+            self._link.send_command(COMMAND_SET_MODE, parameters, 0)
+        return True
+
+    def stop_piloting(self, reason: str) -> bool:
+        """Release the RC override (channels 1..4 back to the radio) if the sticks were being
+        flown; True when they were."""
+        with self._changed:
+            was_piloting, self._is_piloting = self._is_piloting, False
+            self._pilot_mode_requested_s = -1e9
+        if was_piloting:
+            self._link.send_rc_override(release_channels())
+            self.counters["override_releases"] += 1
+            self._log(f"RC override released: {reason}")
+        return was_piloting
+
+    def kill(self, should_stop: Callable[[], bool] = never) -> bool:
+        """The motor emergency stop: force disarm (MAV_CMD_COMPONENT_ARM_DISARM, param2
+        21196), which ArduPilot obeys even in flight: the rotors stop and the vehicle falls.
+        True once the heartbeat shows it disarmed."""
+        self.stop_piloting("kill")
+        with self._changed:
+            self._is_commanding = False
+            self._setpoint = None
+        self._log("KILL: force disarm")
+        result = self.command(COMMAND_ARM_DISARM, (0.0, FORCE_ARM_MAGIC), "kill", should_stop)
+        return result == "ACCEPTED" and self.wait_for(lambda: not self.is_armed, 3.0, should_stop)
+
+    def hold(self, now_s: float, should_stop: Callable[[], bool] = never) -> bool:
         """Hold where the vehicle is (a position target, kept until the next setpoint, with no
-        hover-then-land timeout: holding was asked for). False while not commanding."""
+        hover-then-land timeout: holding was asked for). While the sticks are flown (or the
+        autopilot is in ``pilot_mode`` without a pilot of its own): the override released and
+        BRAKE, which stops and holds position. False only when BRAKE failed; not commanding
+        otherwise leaves nothing to hold."""
+        was_piloting = self.stop_piloting("hold")
+        with self._changed:
+            is_in_pilot_mode = (
+                copter_mode_name(self._telemetry.mode_number) == self._settings.pilot_mode
+                and not self.is_manual_takeover
+                and self._telemetry.is_armed
+            )
+        if was_piloting or is_in_pilot_mode:
+            is_braking = self.set_mode("BRAKE", self._settings.command_timeout_s * 2, should_stop)
+            self.last_command_detail = f"hold: BRAKE {'on' if is_braking else 'failed'}"
+            return is_braking
         with self._changed:
             if not self._is_commanding:
                 self.last_command_detail = "hold: nothing to hold, not commanding"
-                return False
+                return True
             position = self._telemetry.position_m
             self._setpoint = FlightSetpoint(stamp_s=max(0.0, now_s), position_m=position)
             self._setpoint_received_s = now_s
             self._hold_position_m = position
             self._is_holding = True
-            self.last_command_detail = "hold: holding position"
-            return True
+        self.last_command_detail = "hold: holding position"
+        return True
 
     # --- commands (block the caller; not for the receive thread) -----------------------------
     def command(
@@ -490,6 +595,8 @@ class FcsBridge:
         """Change mode and wait until the heartbeat shows it. GUIDED clears a takeover."""
         if name not in COPTER_MODE_NUMBERS:
             raise ValueError(f"unknown Copter mode {name!r}")
+        if name != self._settings.pilot_mode:
+            self.stop_piloting(f"mode {name} requested")
         with self._changed:
             self._requested_mode = name
         parameters = (CUSTOM_MODE_FLAG, COPTER_MODE_NUMBERS[name])
@@ -588,7 +695,9 @@ class FcsBridge:
         return self.command(COMMAND_TAKEOFF, parameters, "takeoff", should_stop) == "ACCEPTED"
 
     def land(self, should_stop: Callable[[], bool] = never) -> bool:
-        """MAV_CMD_NAV_LAND where the vehicle is; the bridge stops streaming setpoints."""
+        """MAV_CMD_NAV_LAND where the vehicle is; the bridge stops streaming setpoints (and
+        flying sticks)."""
+        self.stop_piloting("land")
         with self._changed:
             self._requested_mode = "LAND"
             self._is_commanding = False
@@ -596,7 +705,9 @@ class FcsBridge:
         return self.command(COMMAND_LAND, (), "land", should_stop) == "ACCEPTED"
 
     def release(self) -> None:
-        """Stop commanding (hand the vehicle to the pilot or another GCS) without a mode change."""
+        """Stop commanding (hand the vehicle to the pilot or another GCS) without a mode change.
+        The sticks are not touched: control releases on the change to manual, and its sticks
+        may already be flying by the time the release is run."""
         with self._changed:
             self._is_commanding = False
             self._setpoint = None

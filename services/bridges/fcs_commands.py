@@ -7,7 +7,7 @@ readiness to arm), so one worker thread runs them one at a time. The rules:
   ``deadline_s - stamp_s`` seconds from the moment it is submitted, on the bridge's clock (the
   two clocks need not agree). A command still queued at its deadline is dropped, one running
   at its deadline stops retrying and waiting; both end ``expired``.
-- Safety first: ``hold``, ``land`` and ``release`` go ahead of every queued command, and
+- Safety first: ``kill``, ``hold``, ``land`` and ``release`` go ahead of every queued command, and
   cancel the queued and the running commands that lead into flight (``guided``, ``arm``,
   ``takeoff``): a take-off that control gave up on can never arm the vehicle later. An arm
   the autopilot accepts once it was cancelled or past its deadline, before its result is
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from schemas.vehicle import FlightAction, FlightCommand, FlightCommandResult
 from services.bridges.fcs_bridge import FcsBridge
 
-SAFETY_ACTIONS: frozenset[FlightAction] = frozenset({"hold", "land", "release"})
+SAFETY_ACTIONS: frozenset[FlightAction] = frozenset({"kill", "hold", "land", "release"})
 """Commands that go first and cancel the ones that lead into flight."""
 CANCELLED_BY_SAFETY: frozenset[FlightAction] = frozenset({"guided", "arm", "takeoff"})
 """Commands that lead into flight: a safety command cancels them, queued or running."""
@@ -115,9 +115,12 @@ class FlightCommandExecutor:
             self._recent.append(job)
             if command.action in SAFETY_ACTIONS:
                 self._cancel_for(job)
-                # After the safety commands already waiting, before everything else.
-                position = sum(
-                    1 for queued in self._queue if queued.command.action in SAFETY_ACTIONS
+                # After the safety commands already waiting, before everything else; a kill
+                # before everything (the motors stop first).
+                position = (
+                    0
+                    if command.action == "kill"
+                    else sum(1 for queued in self._queue if queued.command.action in SAFETY_ACTIONS)
                 )
                 self._queue.insert(position, job)
             elif len(self._queue) >= self._queue_limit:
@@ -198,8 +201,9 @@ class FlightCommandExecutor:
         elif action == "hold":
             # Not commanding (not GUIDED, a takeover) leaves nothing to hold: the cancelling
             # of what led into flight was the point, and that is done.
-            bridge.hold(self._now_s())
-            is_done = True
+            is_done = bridge.hold(self._now_s(), should_stop)
+        elif action == "kill":
+            is_done = bridge.kill(should_stop)
         else:
             bridge.release()
             is_done = True

@@ -1,6 +1,8 @@
 """The FCS bridge's bus shell: setpoints and flight commands in, MAVLink out, state out.
 
-``python -m services.bridges.fcs_service --config FILE``. Discrete commands (arm, take-off,
+``python -m services.bridges.fcs_service --config FILE``. The pilot's sticks in the air
+(``control/flight_sticks``) go out as RC override the moment they are taken, on the bus's
+thread, so that they reach the autopilot within control's cycle. Discrete commands (arm, take-off,
 land, ...) block on the autopilot, so the executor (``fcs_commands``) runs them on its worker
 thread, with their deadlines and safety commands first, while the main loop keeps heartbeats
 and setpoints flowing. Only the owner's setpoints and commands reach the bridge (the
@@ -22,7 +24,7 @@ from runtime.service import ServiceContext, run_service
 from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
 from schemas.base import Positive
-from schemas.vehicle import FlightCommand, FlightSetpoint, ModeStatus
+from schemas.vehicle import FlightCommand, FlightSetpoint, FlightSticks, ModeStatus
 from services.bridges.command_authority import (
     DROPS,
     AuthoritySettings,
@@ -78,10 +80,13 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
     command_authority = CommandAuthority(
         msgspec.structs.replace(config.authority, hold_priority_s=0.0)
     )
+    sticks_authority = CommandAuthority(config.authority)
     lock = threading.Lock()
 
     def admit(
-        authority: CommandAuthority, what: str, command: FlightCommand | FlightSetpoint
+        authority: CommandAuthority,
+        what: str,
+        command: FlightCommand | FlightSetpoint | FlightSticks,
     ) -> tuple[Verdict, float]:
         with lock:
             now_s = clock.now_s()
@@ -103,19 +108,26 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         if verdict.is_taken and not bridge.set_setpoint(setpoint, now_s):
             context.bus.count("setpoints_ignored")
 
+    def on_sticks(sticks: FlightSticks) -> None:
+        verdict, now_s = admit(sticks_authority, "stick", sticks)
+        if verdict.is_taken and not bridge.fly_sticks(sticks, now_s):
+            context.bus.count("sticks_ignored")
+
     publisher = context.bus.publisher(topics.BRIDGE_FLIGHT_STATE)
-    for what in ("setpoint", "flight_command"):
+    for what in ("setpoint", "flight_command", "stick"):
         for outcome in DROPS:
             context.bus.count(f"{what}s_{outcome}", 0)  # in the status from the start
+
     def on_mode(mode: ModeStatus) -> None:
         with lock:
             now_s = clock.now_s()
-            for authority in (setpoint_authority, command_authority):
+            for authority in (setpoint_authority, command_authority, sticks_authority):
                 authority.announce(mode.sender, now_s)
 
     context.bus.subscribe(topics.CONTROL_MODE, on_mode)
     context.bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, on_command)
     context.bus.subscribe(topics.CONTROL_FLIGHT_SETPOINT, on_setpoint)
+    context.bus.subscribe(topics.CONTROL_FLIGHT_STICKS, on_sticks)
     every = max(1, round(LOOP_RATE_HZ / topics.BRIDGE_FLIGHT_STATE.rate_hz))
     tick = 0
 

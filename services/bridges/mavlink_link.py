@@ -268,6 +268,16 @@ class MavlinkLink:
             0.0,
         )
 
+    def send_rc_override(self, channels_us: tuple[int, ...]) -> bool:
+        """RC_CHANNELS_OVERRIDE with the 18 ``chanN_raw`` values (µs, or the message's ignore
+        and release values: ``rc_override``)."""
+        return self._send(
+            "rc_channels_override_send",
+            self.target_system,
+            self.target_component,
+            *channels_us,
+        )
+
     def close(self) -> None:
         """Close the connection."""
         self._connection.close()

@@ -95,6 +95,9 @@ class GateSettings(Settings, frozen=True, kw_only=True):
     mode_command_deadline_s: PositiveSeconds = 5.0
     """The deadline (s after sending) of the flight command a mode change sends: hold,
     release, or guided when autonomy resumes in the air."""
+    manual_takeoff_altitude_m: Annotated[float, msgspec.Meta(ge=1.0, le=100.0)] = 5.0
+    """The flight switch's take-off in manual climbs this high (m above where the vehicle
+    stands) before the sticks fly it (``services.control.manual_flight``)."""
 
 
 class TransitionSettings(Settings, frozen=True, kw_only=True):
@@ -192,6 +195,11 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     """How long (s) the error must stay above its bound: a new trajectory taken while the
     vehicle moves (a mission replaced mid-drive) starts a little off it, and the controller
     closes that within a second."""
+    rc_loss_air_hover_s: Annotated[float, msgspec.Meta(ge=0.0, le=600.0)] = 2.0
+    """RC lost in manual in the air: hover (the flight controller's BRAKE) this long (s),
+    then land straight down; the flight controller's own RC failsafe is the second line.
+    Shorter than ArduPilot's RC_OVERRIDE_TIME (3 s), after which its FS_THR would act in the
+    pilot modes by itself."""
     loop_overrun_periods: Annotated[float, msgspec.Meta(gt=1.0, le=10000.0)] = 15.0
     """A gap in control's own loop longer than this many periods is a loop overrun (15 at
     50 Hz: 0.3 s; a loaded 2-core machine stalls the Python loop for 0.17 s now and then)."""

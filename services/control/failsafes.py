@@ -51,7 +51,8 @@ class FailsafeInputs:
 
     ``*_received_s``: when the latest message arrived (None: never); ``loop_gap_s``: the time
     since the previous cycle; ``rc_problem``: the gate's verdict on the RC (None: live or not
-    watched); ``is_executing``: following a trajectory in the ground or air phase;
+    watched); ``is_manual``: the gate is in manual; ``is_kill``: the RC's kill switch is on;
+    ``is_executing``: following a trajectory in the ground or air phase;
     ``remaining_m``: execution's distance to go; ``tracking_error_m``: its error (None: not
     tracking); ``commanded_speed_m_s``: the speed control commands.
     """
@@ -67,6 +68,8 @@ class FailsafeInputs:
     flight_received_s: float | None = None
     gcs_received_s: float | None = None
     rc_problem: str | None = None
+    is_manual: bool = False
+    is_kill: bool = False
     is_executing: bool = False
     remaining_m: float | None = None
     tracking_error_m: float | None = None
@@ -122,6 +125,7 @@ class FailsafeMonitor:
         self._progress = _Progress()
         self._tracking_above_since_s: float | None = None
         self._battery = _Battery()
+        self._is_manual = False
 
     # --- what the gate and the service ask ---------------------------------------------------
 
@@ -170,8 +174,10 @@ class FailsafeMonitor:
         now_s = inputs.now_s
         if self._started_s is None:
             self._started_s = now_s
+        self._is_manual = inputs.is_manual
         causes: dict[FailsafeKind, str | None] = {
             "rc_loss": inputs.rc_problem,
+            "kill_switch": "kill switch on" if inputs.is_kill else None,
             "gcs_link_loss": self._gcs(inputs),
             "flight_controller_loss": self._flight_controller(inputs),
             "vcu_timeout": self._vcu_timeout(inputs),
@@ -232,6 +238,12 @@ class FailsafeMonitor:
                 ground, air = "stop", "land"
             case "no_progress" | "tracking_error":
                 ground, air = "stop", "hold"
+            case "kill_switch":
+                ground = air = "kill"
+            case "rc_loss":
+                # In manual in the air the pilot is gone: hover, then land (the service
+                # waits ``rc_loss_air_hover_s``); in autonomy the RC is only watched.
+                ground, air = "hold", "land" if self._is_manual else "hold"
             case _:
                 ground = air = "hold"
         return air if is_airborne else ground

@@ -27,6 +27,9 @@ returns a ``GateDecision``. Rules:
   sets ``is_failsafe_acknowledged``, and the service clears the monitor's latched kinds.
 - The RC is watched when ``is_rc_required``, or once it has been heard at all; "lost" means
   never heard (when required), stale, or the receiver reports no signal.
+- The kill switch (``RcInput.is_kill``) on: hold, latched, in any mode; no takeover and no
+  re-engage while it is on (a flip of the mode switch meanwhile is not remembered: the
+  operator flips it again once the kill switch is off).
 """
 
 from __future__ import annotations
@@ -98,6 +101,10 @@ class ModeGate:
     def request(self, command: OperatorModeCommand) -> None:
         """Queue an operator's mode request; the next ``step`` decides on it."""
         self._requests.append(command)
+
+    def note(self, text: str) -> None:
+        """Add ``text`` to the current reason (what the operator sees), e.g. an ignored switch."""
+        self.reason = f"{self.reason}; {text}"
 
     def latch_failsafe(self, reason: str) -> None:
         """Latch the failsafe (e.g. an aborted transition): hold until an operator's action."""
@@ -188,6 +195,13 @@ class ModeGate:
             self.is_failsafe_latched = True
             self._set("hold", f"failsafe: {self._pending_latch}")
             self._pending_latch = None
+
+        if inputs.rc is not None and inputs.rc.is_kill:
+            takeover_reason = None
+            reengage_requested = False
+            if self.mode != "hold" or not self.is_failsafe_latched:
+                self.is_failsafe_latched = True
+                self._set("hold", "failsafe: kill_switch: kill switch on (motors stopped)")
 
         if takeover_reason is not None and self.mode != "manual":
             rc_problem = self._manual_rc_problem(inputs, now_s)

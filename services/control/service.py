@@ -7,6 +7,10 @@ Commits from ``decision/trajectory`` go through a checker thread first: it asks 
 becomes the trajectory the loop follows (``authority``); the others are counted
 (``trajectories_ignored`` in the status counters) and logged.
 
+In manual in the air the sticks go to the FCS bridge (``control/flight_sticks``, every
+cycle), which flies them in the flight controller's pilot mode; the flight switch's edges
+take off and land (``manual_flight``). The kill switch sends FlightCommand ``kill`` at once.
+
 Every actuation command goes out stamped (``CommandPublisher``) with control's ``sender``
 id, drawn at random at start (so a restarted control is a new sender, and the bridges let
 it take over only once the old one's ownership has timed out), a ``sequence`` per topic and
@@ -36,6 +40,7 @@ from schemas.vehicle import (
     FlightCommand,
     FlightSetpoint,
     FlightState,
+    FlightSticks,
     GroundCommand,
     GroundState,
     ModeStatus,
@@ -47,6 +52,13 @@ from services.control.authority import MissionAuthority
 from services.control.config import ControlConfig
 from services.control.execution import ExecutionOutput, Executor, signed_speed
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
+from services.control.manual_flight import (
+    FlightSwitch,
+    FlightSwitchEdge,
+    ManualFlight,
+    ManualOutput,
+    flight_sticks,
+)
 from services.control.mode_gate import (
     AirSetpointShaper,
     GateDecision,
@@ -66,7 +78,7 @@ PHASES = {"idle": "idle", "finished": "idle", "aborted": "hold"}
 """Execution phases that ModeStatus names differently (the rest map to themselves)."""
 
 
-Command = TypeVar("Command", GroundCommand, FlightSetpoint, FlightCommand)
+Command = TypeVar("Command", GroundCommand, FlightSetpoint, FlightCommand, FlightSticks)
 
 
 class CommandPublisher:
@@ -255,6 +267,9 @@ class ControlLoop:
         self.command_publisher = CommandPublisher(
             bus.publisher(topics.CONTROL_FLIGHT_COMMAND), self.sender
         )
+        self.sticks_publisher = CommandPublisher(
+            bus.publisher(topics.CONTROL_FLIGHT_STICKS), self.sender
+        )
         self.mode_publisher = bus.publisher(topics.CONTROL_MODE)
         self.progress_publisher = bus.publisher(topics.CONTROL_PROGRESS)
         self.task_publisher = bus.publisher(topics.DECISION_TASK)
@@ -272,6 +287,11 @@ class ControlLoop:
         """When a land request went to decision (None: none waiting)."""
         self.land_now_reason: str | None = None
         """Why control lands straight down this cycle (None: it does not)."""
+        self.rc_loss_land_s: float | None = None
+        """When control lands after the RC was lost in manual in the air (None: not due)."""
+        self.flight_switch = FlightSwitch()
+        self.manual_flight: ManualFlight | None = None
+        """The manual phases while the gate is in manual (None: not manual)."""
         self.trajectory: Trajectory | None = None
         self.previous_s: float | None = None
         self.next_progress_s = 0.0
@@ -357,12 +377,15 @@ class ControlLoop:
                 flight_received_s=flight_received_s,
                 gcs_received_s=gcs_received_s,
                 rc_problem=self.gate.rc_loss(gate_inputs, now_s),
+                is_manual=self.gate.mode == "manual",
+                is_kill=bool(rc and rc.is_kill),
                 is_executing=watch.is_executing,
                 remaining_m=watch.remaining_m,
                 tracking_error_m=watch.tracking_error_m,
                 commanded_speed_m_s=watch.commanded_speed_m_s,
             )
         )
+        flight_edge = self.flight_switch.edge(rc)
         self._act_on(events, now_s)
         self._check_land_request(now_s, is_airborne)
         gate_inputs = replace(gate_inputs, failsafe_causes=self.monitor.causes())
@@ -382,6 +405,21 @@ class ControlLoop:
                 decision = self.gate.step(now_s, gate_inputs)
                 self._on_mode_change(decision, state, now_s)
                 output = None
+        manual: ManualOutput | None = None
+        if decision.mode == "manual" and state is not None:
+            if self.manual_flight is None:
+                self.manual_flight = ManualFlight(
+                    self.config.transitions,
+                    self.config.gate.manual_takeoff_altitude_m,
+                    is_airborne,
+                )
+            manual = self._manual_flight(
+                self.manual_flight, now_s, flight_edge, state, ground, flight
+            )
+        else:
+            self.manual_flight = None
+            self._on_flight_switch_outside_manual(decision, flight_edge, is_airborne, now_s)
+        self._check_rc_loss_landing(decision, is_airborne, now_s)
         if self.land_now_reason is not None:
             self._land_now(now_s)
         if decision.terminate_task is not None:
@@ -397,7 +435,7 @@ class ControlLoop:
             decision,
             {
                 "autonomous": lambda: self._autonomous(output, now_s, dt_s, decision),
-                "manual": lambda: self._manual(rc, is_airborne, now_s),
+                "manual": lambda: self._manual(rc, state, now_s, manual),
                 "hold": lambda: self._hold(state, now_s),
             },
         )
@@ -410,7 +448,12 @@ class ControlLoop:
         self.watch = _watch(output, ground_command, setpoint)
         if output is not None:
             self._publish_execution(output, now_s)
-        self.phase = "hold" if decision.mode == "hold" else self._phase_name(output)
+        if decision.mode == "hold":
+            self.phase = "hold"
+        elif manual is not None:
+            self.phase = manual.phase
+        else:
+            self.phase = self._phase_name(output)
         is_latched = decision.is_failsafe_latched or self.monitor.is_latched
         failsafes = self.monitor.kinds
         if decision.is_changed or failsafes != self.reported_failsafes or now_s >= self.next_mode_s:
@@ -451,7 +494,8 @@ class ControlLoop:
             raised = self.monitor.raised[event.kind]
             reason = f"{event.kind}: {event.detail}"[:4000]
             if raised.is_holding:
-                if self.gate.mode != "manual":
+                # The kill switch latches the gate in every mode (the gate does it itself).
+                if self.gate.mode != "manual" and event.kind != "kill_switch":
                     self.gate.latch_failsafe(reason)
                 if self.gate.mode == "autonomous":
                     self.task_publisher.put(
@@ -459,7 +503,18 @@ class ControlLoop:
                             action="abort", reason=reason, stamp_s=now_s, failsafe=event.kind
                         )
                     )
-                if event.action == "land":
+                if event.kind == "kill_switch":
+                    # The motors stop before anything else goes out: FlightCommand kill.
+                    self.rc_loss_land_s = None
+                    self.context.log.warning("KILL SWITCH: motor emergency stop")
+                    self._send("kill", "hold", now_s)
+                elif event.kind == "rc_loss" and event.action == "land":
+                    hover_s = self.config.failsafes.rc_loss_air_hover_s
+                    self.rc_loss_land_s = now_s + hover_s
+                    self.context.log.warning(
+                        f"RC lost in manual in the air: hover {hover_s} s, then land"
+                    )
+                elif event.action == "land":
                     self.land_now_reason = reason
             elif event.action in ("return", "land"):
                 self.task_publisher.put(
@@ -469,6 +524,89 @@ class ControlLoop:
                 )
                 if event.action == "land":
                     self.land_request_s = now_s
+
+    def _check_rc_loss_landing(
+        self, decision: GateDecision, is_airborne: bool, now_s: float
+    ) -> None:
+        """RC lost in manual in the air: after ``rc_loss_air_hover_s`` of hover, land straight
+        down, unless the pilot took over again or the vehicle is down meanwhile."""
+        if self.rc_loss_land_s is None:
+            return
+        if decision.mode != "hold" or not is_airborne:
+            self.rc_loss_land_s = None
+            return
+        if now_s >= self.rc_loss_land_s:
+            self.rc_loss_land_s = None
+            hover_s = self.config.failsafes.rc_loss_air_hover_s
+            self.land_now_reason = f"RC lost in manual: hovered {hover_s} s, landing straight down"
+
+    def _manual_flight(
+        self,
+        manual_flight: ManualFlight,
+        now_s: float,
+        edge: FlightSwitchEdge | None,
+        state: VehicleState,
+        ground: GroundState | None,
+        flight: FlightState | None,
+    ) -> ManualOutput:
+        """One cycle of the manual phases: the flight action it asks for goes out now; a
+        failed take-off or landing is reported (the pilot stays in charge)."""
+        phase = manual_flight.phase
+        output = manual_flight.step(
+            now_s, edge, state.is_airborne, transition_inputs(state, ground, flight)
+        )
+        if output.phase != phase or output.flight_action is not None:
+            self.context.log.info(
+                "manual phase",
+                phase=output.phase,
+                action=output.flight_action,
+                detail=output.detail,
+            )
+        if output.flight_action is not None:
+            self.command_id += 1
+            self.command_publisher.put(
+                FlightCommand(
+                    stamp_s=now_s,
+                    action=output.flight_action,
+                    altitude_m=output.altitude_m,
+                    command_id=self.command_id,
+                    deadline_s=max(output.deadline_s, now_s + 0.1),
+                ),
+                "manual",
+            )
+        if output.abort_reason is not None:
+            events = self.monitor.report(
+                "transition_aborted", output.abort_reason, now_s, state.is_airborne
+            )
+            self._act_on(events, now_s)
+        return output
+
+    def _on_flight_switch_outside_manual(
+        self,
+        decision: GateDecision,
+        edge: FlightSwitchEdge | None,
+        is_airborne: bool,
+        now_s: float,
+    ) -> None:
+        """The flight switch outside manual: in autonomous, air -> ground while airborne asks
+        decision to land (straight down when no plan comes within ``land_plan_timeout_s``);
+        every other edge is ignored and the mode's reason says so."""
+        if edge is None:
+            return
+        if decision.mode == "autonomous" and edge == "ground" and is_airborne:
+            reason = "flight switch to ground: the operator asks to land"
+            self.context.log.info(reason)
+            self.task_publisher.put(TaskCommand(action="land", reason=reason, stamp_s=now_s))
+            self.land_request_s = now_s
+            return
+        why = (
+            "decision decides take-offs"
+            if decision.mode == "autonomous"
+            else "only manual flies the switch"
+        )
+        text = f"flight switch to {edge} ignored in {decision.mode}: {why}"
+        self.context.log.info(text)
+        self.gate.note(text)
 
     def _check_land_request(self, now_s: float, is_airborne: bool) -> None:
         """A land request to decision that brought no new trajectory within
@@ -513,6 +651,8 @@ class ControlLoop:
         self, decision: GateDecision, state: VehicleState | None, now_s: float
     ) -> None:
         self.context.log.info("mode", mode=decision.mode, reason=decision.reason)
+        if decision.mode != "hold":
+            self.rc_loss_land_s = None  # the pilot (or autonomy) has the vehicle again
         if decision.mode == "autonomous" and state is not None:
             self.executor.engage(state)
             self.air_shaper.reset(state.position_m)
@@ -556,8 +696,37 @@ class ControlLoop:
         return ground, setpoint
 
     def _manual(
-        self, rc: RcInput | None, is_airborne: bool, now_s: float
+        self,
+        rc: RcInput | None,
+        state: VehicleState | None,
+        now_s: float,
+        manual: ManualOutput | None,
     ) -> tuple[GroundCommand | None, FlightSetpoint | None]:
+        """The ground sticks drive; in the air the air sticks go to the FCS bridge; during the
+        flight switch's take-off and landing the wheels stand as the phase demands."""
+        is_airborne = bool(state and state.is_airborne)
+        if manual is not None and manual.ground is not None:
+            demand = manual.ground
+            command = GroundCommand(
+                stamp_s=now_s,
+                target_speed_m_s=0.0,
+                steering_angle_rad=0.0,
+                gear=demand.gear,
+                is_drive_enabled=demand.is_drive_enabled,
+                brake_fraction=demand.brake_fraction,
+                source="manual",
+            )
+            setpoint = None
+            if manual.hover_position_m is not None:
+                setpoint = FlightSetpoint(
+                    stamp_s=now_s,
+                    position_m=manual.hover_position_m,
+                    yaw_rad=state.yaw_rad if state is not None else 0.0,
+                    source="manual",
+                )
+            if manual.is_flying_sticks and rc is not None:
+                self.sticks_publisher.put(flight_sticks(rc, now_s), "manual")
+            return self.ground_shaper.shape(command, 0.0, False), setpoint
         if rc is None or is_airborne:
             return self._standstill(now_s, "manual", is_airborne), None
         limits = self.vehicle.ground
@@ -578,14 +747,27 @@ class ControlLoop:
         is_airborne = bool(state and state.is_airborne)
         command = self._standstill(now_s, "hold", is_airborne)
         if state is not None and not is_airborne:
+            speed = abs(signed_speed(state))
             # The wheels stay where they were: a controlled stop in a curve keeps its line
             # (straightened wheels run wide, and a re-engage, whose steering ramps slowly,
             # would then start off the trajectory).
-            command = msgspec.structs.replace(
-                command,
-                brake_fraction=self._controlled_stop_brake(abs(signed_speed(state))),
-                steering_angle_rad=self.ground_shaper.steering_angle_rad,
-            )
+            steering = self.ground_shaper.steering_angle_rad
+            if "kill_switch" in self.monitor.raised:
+                # The emergency stop: full brake, drive off at once, park once standing.
+                is_standing = speed <= self.config.transitions.stopped_speed_m_s
+                command = msgspec.structs.replace(
+                    command,
+                    brake_fraction=1.0,
+                    is_drive_enabled=False,
+                    gear="park" if is_standing else "drive",
+                    steering_angle_rad=steering,
+                )
+            else:
+                command = msgspec.structs.replace(
+                    command,
+                    brake_fraction=self._controlled_stop_brake(speed),
+                    steering_angle_rad=steering,
+                )
         return self.ground_shaper.shape(command, 0.0, False), None
 
     def _controlled_stop_brake(self, speed_m_s: float) -> float:

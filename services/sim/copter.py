@@ -7,6 +7,19 @@ Copter, and where it is simpler:
 
 - modes STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE (any other is
   refused); without a pilot on the sticks the manual modes hold position;
+- the pilot's sticks by RC_CHANNELS_OVERRIDE (``on_rc_override``, channels 1..4 by RCMAP's
+  defaults) in the pilot modes (``PILOT_MODES``), as LOITER flies them: the roll and pitch
+  sticks are a horizontal velocity in the body frame (right and forward of the heading, full
+  stick = the vehicle's ``max_horizontal_speed_m_s``, LOIT_SPEED), the throttle stick a climb
+  rate around its centre (full = ``max_climb_speed_m_s`` / ``max_descent_speed_m_s``, with
+  THR_DZ's dead band; centre holds the altitude), the yaw stick a yaw rate (full =
+  ``pilot_yaw_rate_rad_s``, PILOT_Y_RATE; right = clockwise). Centred, LOITER holds where
+  the sticks left the vehicle; ALT_HOLD only stops (no wind here, so it stays too). An
+  override is used for ``rc_override_timeout_s`` (RC_OVERRIDE_TIME) after the last one;
+  channels set to 0 are released (centred: this autopilot has no RC receiver of its own).
+  Overrides are taken from any system (ArduPilot's default without MAV_OPTIONS bit 0);
+- disarmed in the air (a force disarm: the motor emergency stop) it falls, as fast as the
+  physics' descent limit lets it (a real one falls faster), and stays disarmed;
 - pre-arm: refuses to arm until its simulated EKF has a position (``ekf_ready_delay_s``
   after boot) and where the world does not allow a take-off;
 - GUIDED: take-off to an altitude, position targets (held indefinitely) with velocity
@@ -18,11 +31,14 @@ Copter, and where it is simpler:
   ``vertical_phase_height_m``, then at ``landing_speed_m_s`` (Copter's LAND_SPEED_HIGH /
   LAND_ALT_LOW / LAND_SPEED), and disarms on touch-down; RTL climbs to ``rtl_altitude_m``,
   returns over home and lands; BRAKE stops and holds;
-- failsafes: GCS loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT), RC loss (FS_THR_ENABLE, RTL) and
-  battery low (RTL) / critical (LAND). As in ArduPilot, only HEARTBEAT, RC_CHANNELS_OVERRIDE
-  and MANUAL_CONTROL from system ``gcs_system_id`` (SYSID_MYGCS, MAV_GCS_SYSID in newer
-  versions) count as the GCS: a companion computer (the vehicle's own system id) never
-  does, and the failsafe is not armed until the GCS was heard once.
+- failsafes: GCS loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT), RC loss (FS_THR_ENABLE, RTL; here
+  also overrides that stopped for ``rc_override_timeout_s`` while in a pilot mode, as an
+  autopilot with no receiver of its own sees it: only in the pilot modes, as with
+  FS_OPTIONS' "continue in GUIDED") and battery low (RTL) / critical (LAND). As in
+  ArduPilot, only HEARTBEAT, RC_CHANNELS_OVERRIDE and MANUAL_CONTROL from system
+  ``gcs_system_id`` (SYSID_MYGCS, MAV_GCS_SYSID in newer versions) count as the GCS for
+  its failsafe: a companion computer (the vehicle's own system id) never does, and the
+  failsafe is not armed until the GCS was heard once.
 
 The position controller is a cascade: velocity = feed-forward + gain x position error,
 limited to the waypoint speeds, then acceleration = gain x velocity error, which the physics
@@ -46,6 +62,7 @@ import numpy as np
 
 from schemas.base import Positive
 from schemas.vehicle import LandedStateName
+from schemas.vehicle_description import GRAVITY_M_S2
 from services.sim.physics import Physics
 
 SIMULATED_MODES = frozenset(
@@ -53,6 +70,14 @@ SIMULATED_MODES = frozenset(
 )
 """The Copter modes simulated, by pymavlink's names (``mavutil.mode_mapping_acm``)."""
 ARMABLE_MODES = frozenset({"GUIDED", "LOITER", "STABILIZE", "ALT_HOLD", "POSHOLD"})
+PILOT_MODES = frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "POSHOLD"})
+"""The simulated modes flown by the pilot's sticks (the RC override)."""
+BRAKED_SPEED_M_S = 0.3
+"""Sticks centred in LOITER: brake until this slow (m/s), then hold the position."""
+STICK_CHANNELS = (1, 2, 3, 4)
+"""Roll, pitch, throttle, yaw: ArduPilot's RCMAP defaults."""
+OVERRIDE_IGNORE = 65535
+"""RC_CHANNELS_OVERRIDE: UINT16_MAX leaves a channel as it is; 0 releases it."""
 CommandResult = Literal["ACCEPTED", "TEMPORARILY_REJECTED", "DENIED", "UNSUPPORTED", "FAILED"]
 """The MAV_RESULT (by name) the adapter sends in COMMAND_ACK."""
 
@@ -76,6 +101,13 @@ class AutopilotSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     rtl_altitude_m: Positive = 15.0
     position_gain_per_s: Positive = 1.0
     velocity_gain_per_s: Positive = 2.5
+    rc_override_timeout_s: Positive = 3.0
+    pilot_yaw_rate_rad_s: Positive = 3.534
+    """PILOT_Y_RATE's default, 202.5 deg/s."""
+    throttle_dead_band_us: Annotated[int, msgspec.Meta(ge=0, le=400)] = 100
+    """THR_DZ: the throttle stick this close to 1500 µs holds the altitude."""
+    stick_dead_band_us: Annotated[int, msgspec.Meta(ge=0, le=400)] = 30
+    """RCn_DZ of roll, pitch and yaw."""
 
 
 @dataclass
@@ -106,6 +138,11 @@ class SimulatedCopter:
         self._rtl_stage = "climb"
         self._spin_up_left_s = 0.0
         self._spin_down_left_s = 0.0
+        self._override_us: dict[int, int] = {}
+        self._override_s: float | None = None
+        self._yaw_rate_rad_s = 0.0
+        self.is_killed_in_air = False
+        """Force-disarmed while flying: falling, and crashed when it touched down."""
 
     # --- queries ---------------------------------------------------------------------------
     def is_ekf_ready(self, now_s: float) -> bool:
@@ -137,6 +174,39 @@ class SimulatedCopter:
         if system_id == self.settings.gcs_system_id:
             self._last_gcs_heartbeat_s = now_s
             self._failsafes.discard("gcs")
+
+    def on_rc_override(self, channels_us: tuple[int, ...], now_s: float) -> None:
+        """An RC_CHANNELS_OVERRIDE (``chan1_raw`` ...): channels 1..4 taken, 0 releases one,
+        UINT16_MAX leaves it; refreshes the override's timeout."""
+        for channel in STICK_CHANNELS:
+            value = int(channels_us[channel - 1])
+            if value == 0:
+                self._override_us.pop(channel, None)
+            elif value != OVERRIDE_IGNORE:
+                self._override_us[channel] = value
+        self._override_s = now_s
+        if self.is_rc_ok:
+            self._failsafes.discard("rc")
+
+    def sticks(self, now_s: float) -> tuple[float, float, float, float]:
+        """Roll (right +), pitch (forward +), throttle (up +) and yaw (right +) in [-1, 1]
+        from the override, after the dead bands; centred when none is in use."""
+        s = self.settings
+        if self._override_s is None or now_s - self._override_s > s.rc_override_timeout_s:
+            return (0.0, 0.0, 0.0, 0.0)
+
+        def stick(channel: int, dead_band_us: int) -> float:
+            offset = float(np.clip(self._override_us.get(channel, 1500) - 1500, -500, 500))
+            if abs(offset) <= dead_band_us:
+                return 0.0
+            return float(np.sign(offset)) * (abs(offset) - dead_band_us) / (500 - dead_band_us)
+
+        roll = stick(1, s.stick_dead_band_us)
+        # ArduPilot's pitch channel rises when the stick is pulled back.
+        pitch = -stick(2, s.stick_dead_band_us)
+        throttle = stick(3, s.throttle_dead_band_us)
+        yaw = stick(4, s.stick_dead_band_us)
+        return (roll, pitch, throttle, yaw)
 
     def set_mode(self, mode: str, now_s: float) -> CommandResult:
         """Change mode as a GCS or the pilot's switch asks; modes not simulated are refused."""
@@ -252,7 +322,12 @@ class SimulatedCopter:
         last = self._last_gcs_heartbeat_s
         if last is not None and now_s - last > s.gcs_timeout_s:
             self._failsafe("gcs", s.gcs_failsafe, "Failsafe: GCS heartbeat lost")
-        if not self.is_rc_ok:
+        is_override_lost = (
+            self._override_s is not None
+            and self.mode in PILOT_MODES
+            and now_s - self._override_s > s.rc_override_timeout_s
+        )
+        if not self.is_rc_ok or is_override_lost:
             self._failsafe("rc", s.rc_failsafe, "Failsafe: radio lost")
         battery = self.physics.battery_fraction
         if battery <= s.battery_critical_fraction:
@@ -280,6 +355,8 @@ class SimulatedCopter:
         target = self._target
         if target is None:
             return np.zeros(3)
+        if self.mode in PILOT_MODES:
+            return self._pilot_velocity(target, now_s)
         if target.is_velocity_only:
             if now_s - target.stamp_s > s.guided_timeout_s:
                 # GUID_TIMEOUT: velocity targets stop; hold where the vehicle is.
@@ -287,6 +364,34 @@ class SimulatedCopter:
                 return np.zeros(3)
             return target.velocity_m_s.copy()
         return target.velocity_m_s + s.position_gain_per_s * (target.position_m - position)
+
+    def _pilot_velocity(self, target: _Target, now_s: float) -> np.ndarray:
+        """LOITER / ALT_HOLD under the sticks (the module docstring): the velocity to fly, and
+        the yaw rate in ``_yaw_rate_rad_s``; the hold point follows the vehicle while a
+        stick is deflected."""
+        s, state, air = self.settings, self.physics.state, self.physics.vehicle.air
+        roll, pitch, throttle, yaw = self.sticks(now_s)
+        position = state.position_m
+        heading = float(state.yaw_rad)
+        forward = np.array([np.cos(heading), np.sin(heading)])
+        right = np.array([np.sin(heading), -np.cos(heading)])
+        velocity = np.zeros(3)
+        is_moving = float(np.hypot(*state.velocity_m_s[:2])) > BRAKED_SPEED_M_S
+        if roll or pitch or self.mode != "LOITER" or is_moving:
+            # Deflected: fly the sticks; centred: brake first, then hold where it stopped.
+            velocity[:2] = air.max_horizontal_speed_m_s * (pitch * forward + roll * right)
+            target.position_m[:2] = position[:2]
+        else:
+            velocity[:2] = s.position_gain_per_s * (target.position_m[:2] - position[:2])
+        if throttle:
+            climb = air.max_climb_speed_m_s if throttle > 0 else air.max_descent_speed_m_s
+            velocity[2] = throttle * climb
+            target.position_m[2] = position[2]
+        else:
+            velocity[2] = s.position_gain_per_s * (target.position_m[2] - position[2])
+        # The stick's right is clockwise: a negative yaw rate in ENU.
+        self._yaw_rate_rad_s = -yaw * s.pilot_yaw_rate_rad_s
+        return velocity
 
     def _rtl_velocity(self) -> np.ndarray:
         s, position = self.settings, self.physics.state.position_m
@@ -329,20 +434,36 @@ class SimulatedCopter:
             self._spin_down_left_s -= dt_s
             self.physics.spin_on_ground(dt_s)
             return True
+        if not self.is_armed and was_airborne:
+            return self._fall(dt_s)
         if not self.is_armed or not self.wants_air_physics:
             return False
         if self._spin_up_left_s > 0.0 and not was_airborne:
             self._spin_up_left_s -= dt_s
             self.physics.spin_on_ground(dt_s)
             return True
+        self._yaw_rate_rad_s = 0.0
         velocity = self._limit(self._desired_velocity(now_s))
         acceleration = self.settings.velocity_gain_per_s * (velocity - state.velocity_m_s)
-        self.physics.step_air(dt_s, acceleration, 0.0)
+        self.physics.step_air(dt_s, acceleration, self._yaw_rate_rad_s)
         if self.landed_state == "takeoff" and self._target is not None:
             if state.position_m[2] >= self._target.position_m[2] - 0.3:
                 self.landed_state = "in_air"
         if was_airborne and not state.is_airborne:
             self._on_touchdown()
+        return True
+
+    def _fall(self, dt_s: float) -> bool:
+        """Disarmed in the air (the motor emergency stop): no thrust; the physics limits the
+        acceleration and the descent speed."""
+        if not self.is_killed_in_air:
+            self.is_killed_in_air = True
+            self._say("Motors stopped in flight: falling", 0)
+        self.physics.step_air(dt_s, np.array([0.0, 0.0, -GRAVITY_M_S2]), 0.0)
+        if not self.physics.state.is_airborne:
+            self.landed_state = "on_ground"
+            self._target = None
+            self._say("Touch-down with the motors stopped", 0)
         return True
 
     def _on_touchdown(self) -> None:

@@ -289,8 +289,15 @@ class MavlinkAutopilot:
         self._next_send_s: dict[int, float] = {}
         self._next_heartbeat_s = 0.0
         self._stop = threading.Event()
-        self.counters = {"messages_in": 0, "unused_messages": 0, "bad_data": 0, "commands": 0}
-        """Received: handled or unused valid messages, corrupt packets, COMMAND_LONGs."""
+        self.counters = {
+            "messages_in": 0,
+            "unused_messages": 0,
+            "bad_data": 0,
+            "commands": 0,
+            "rc_overrides": 0,
+        }
+        """Received: handled or unused valid messages, corrupt packets, COMMAND_LONGs,
+        RC_CHANNELS_OVERRIDEs for this system."""
         self._telemetry: dict[int, Callable[[float], None]] = {
             mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_system_status,
             mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps,
@@ -349,6 +356,11 @@ class MavlinkAutopilot:
         copter = self._copter
         if kind in _GCS_MESSAGES:
             copter.on_gcs_message(system_id, now)
+            if kind == "RC_CHANNELS_OVERRIDE" and self._is_for_me(message):
+                copter.on_rc_override(
+                    tuple(int(getattr(message, f"chan{n}_raw")) for n in range(1, 19)), now
+                )
+                self.counters["rc_overrides"] += 1
             return True
         if kind == "COMMAND_LONG" and self._is_for_me(message):
             self._command(message, now)

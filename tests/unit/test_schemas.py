@@ -59,6 +59,11 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "yaw_rad",
         100.0,
     ),
+    "FlightSticks": (
+        {"stamp_s": 1.0, "roll": 0.5, "pitch": -0.25, "yaw": 0.0, "climb": 1.0},
+        "climb",
+        1.5,
+    ),
     "FlightState": (
         {
             "stamp_s": 1.0,

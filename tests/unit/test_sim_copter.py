@@ -182,3 +182,78 @@ def test_gcs_failsafe_waits_for_the_gcs_to_be_heard_once() -> None:
     copter.on_gcs_message(255, clock.now_s)
     _run(copter, clock, 1.5)
     assert copter.mode == "LAND"
+
+
+def _override(
+    roll_us: int = 1500, pitch_us: int = 1500, throttle_us: int = 1500, yaw_us: int = 1500
+) -> tuple[int, ...]:
+    return (roll_us, pitch_us, throttle_us, yaw_us) + (65535,) * 14
+
+
+def _fly_sticks(
+    copter: SimulatedCopter, clock: Clock, channels: tuple[int, ...], seconds: float
+) -> None:
+    for _ in range(int(seconds * 100)):
+        copter.on_rc_override(channels, clock.now_s)
+        clock.now_s += 0.01
+        copter.step(clock.now_s, 0.01)
+
+
+def test_in_loiter_the_roll_stick_flies_right_of_the_heading() -> None:
+    copter, clock = _airborne(5.0)
+    copter.physics.state.yaw_rad = np.pi / 2  # heading north (ENU): its right is east
+    assert copter.set_mode("LOITER", clock.now_s) == "ACCEPTED"
+    start = copter.physics.state.position_m.copy()
+    _fly_sticks(copter, clock, _override(roll_us=2000), 3.0)
+    moved = copter.physics.state.position_m - start
+    assert moved[0] > 3.0 and abs(moved[1]) < 0.3 and abs(moved[2]) < 0.3
+    # Sticks centred: it stops and holds where they left it.
+    _fly_sticks(copter, clock, _override(), 4.0)
+    held = copter.physics.state.position_m.copy()
+    _fly_sticks(copter, clock, _override(), 2.0)
+    assert np.linalg.norm(copter.physics.state.position_m - held) < 0.2
+
+
+def test_pitch_forward_is_the_low_pulse_and_flies_along_the_heading() -> None:
+    copter, clock = _airborne(5.0)
+    copter.physics.state.yaw_rad = 0.0  # heading east
+    copter.set_mode("LOITER", clock.now_s)
+    start = copter.physics.state.position_m.copy()
+    _fly_sticks(copter, clock, _override(pitch_us=1000), 2.0)
+    moved = copter.physics.state.position_m - start
+    assert moved[0] > 2.0 and abs(moved[1]) < 0.3
+
+
+def test_the_throttle_stick_is_a_climb_rate_with_a_dead_band_and_yaw_turns_clockwise() -> None:
+    copter, clock = _airborne(5.0)
+    copter.set_mode("ALT_HOLD", clock.now_s)
+    _fly_sticks(copter, clock, _override(throttle_us=1600), 2.0)  # inside THR_DZ (100 µs)
+    assert abs(copter.physics.state.position_m[2] - 5.0) < 0.3
+    _fly_sticks(copter, clock, _override(throttle_us=2000), 2.0)
+    assert copter.physics.state.position_m[2] > 7.0
+    yaw_before = copter.physics.state.yaw_rad
+    _fly_sticks(copter, clock, _override(yaw_us=1750), 0.5)
+    turned = float(np.angle(np.exp(1j * (copter.physics.state.yaw_rad - yaw_before))))
+    # Half stick right (after RCn_DZ's 30 µs): clockwise, a falling ENU yaw.
+    assert turned == pytest.approx(-0.5 * (220 / 470) * 3.534, rel=0.05)
+
+
+def test_overrides_that_stop_in_a_pilot_mode_are_the_radio_failsafe() -> None:
+    copter, clock = _airborne(5.0)
+    copter.set_mode("LOITER", clock.now_s)
+    _fly_sticks(copter, clock, _override(), 1.0)
+    _run(copter, clock, 2.9)
+    assert copter.mode == "LOITER"
+    _run(copter, clock, 0.3)
+    assert copter.mode == "RTL" and "radio lost" in copter.messages[-1][1]
+
+
+def test_a_force_disarm_in_flight_stops_the_motors_and_it_falls() -> None:
+    copter, clock = _airborne(5.0)
+    assert copter.arm(False, False, clock.now_s) == "DENIED"
+    assert copter.arm(False, True, clock.now_s) == "ACCEPTED"
+    _run(copter, clock, 0.5)
+    assert copter.physics.state.velocity_m_s[2] < -1.0 and copter.is_killed_in_air
+    _run(copter, clock, 5.0)
+    assert not copter.physics.state.is_airborne and not copter.is_armed
+    assert copter.landed_state == "on_ground"
