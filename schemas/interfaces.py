@@ -90,6 +90,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_GROUND_COMMAND,
             topics.CONTROL_FLIGHT_SETPOINT,
             topics.CONTROL_FLIGHT_COMMAND,
+            topics.CONTROL_FLIGHT_STICKS,
             topics.CONTROL_MODE,
             topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,
@@ -119,6 +120,7 @@ INTERFACES: dict[str, ServiceInterface] = {
         subscribes=(
             topics.CONTROL_FLIGHT_COMMAND,
             topics.CONTROL_FLIGHT_SETPOINT,
+            topics.CONTROL_FLIGHT_STICKS,
             topics.CONTROL_MODE,
             topics.SIM_REPORT,
         ),

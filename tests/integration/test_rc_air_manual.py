@@ -1,0 +1,435 @@
+"""Manual in the air end to end over real transports: the router, the simulator (its VCU on
+slcan, its autopilot on MAVLink/UDP, its land-air remote's receiver writing SBUS to a pty),
+both bridges, control and the RC gateway as processes, real time, every service on the
+monotonic clock (so the gateway's ``RcInput`` stamps and the test's clock are one).
+
+The FCS bridge talks to the autopilot through a UDP relay in the test, which parses what the
+bridge sends (pymavlink): so the test sees each RC_CHANNELS_OVERRIDE and COMMAND_LONG as it
+reaches the autopilot. The test only moves the simulator's remote (``sim/transmitter``) and,
+once, asks control for hold as an operator would.
+
+One stack, in order: manual on the ground; the flight switch to air takes off (GUIDED, arm,
+climb 5 m) and the sticks then fly it in LOITER; a right roll stick moves the copter to the
+right of its heading (ENU, heading 1 rad: the right is (sin 1, −cos 1)); ``AIR_MANUAL_RUNS``
+(default 3) times: an operator's hold (BRAKE), the mode switch auto -> manual, and the first
+RC override at the autopilot within one control cycle of the ``RcInput`` carrying the switch
+(latency measured); RC loss in the air: hover (BRAKE), LAND after ``rc_loss_air_hover_s``,
+landed, latched; recovery; take-off and landing by the flight switch; the kill switch on the
+ground (full brake, drive off, latched) and in the air (force disarm, it falls, latched).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from landlib.mavlink_dialect import FORCE_ARM_MAGIC, mavlink
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.vehicle import (
+    FailsafeEvent,
+    FlightCommand,
+    FlightState,
+    FlightSticks,
+    GroundCommand,
+    ModeStatus,
+    OperatorModeCommand,
+    RcInput,
+    SimulatorReport,
+    VehicleState,
+)
+from services.rc_gateway.transmitter import StickStep
+from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
+from tests.integration.test_rc_manual_override import Remote
+
+START = (25.0, 60.0)
+START_YAW_RAD = 1.0
+RUNS = int(os.environ.get("AIR_MANUAL_RUNS", "3"))
+HOVER_S = 2.0
+"""Control's ``failsafes.rc_loss_air_hover_s`` (its default)."""
+
+
+class MavlinkRelay:
+    """A UDP relay between the FCS bridge and the simulated autopilot that records what the
+    bridge sends (RC_CHANNELS_OVERRIDE, COMMAND_LONG) with its arrival time (monotonic s)."""
+
+    def __init__(self) -> None:
+        self._bridge_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._bridge_side.bind(("127.0.0.1", 0))
+        self._autopilot_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._autopilot_side.bind(("127.0.0.1", 0))
+        self.url = f"udpout:127.0.0.1:{self._bridge_side.getsockname()[1]}"
+        self._autopilot: tuple[str, int] | None = None
+        self._bridge: tuple[str, int] | None = None
+        self._parser: Any = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.lock = threading.Lock()
+        self.overrides: list[tuple[float, tuple[int, ...]]] = []
+        self.commands: list[tuple[float, Any]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mavlink-relay", daemon=True)
+        self._thread.start()
+
+    def attach(self, autopilot_url: str) -> None:
+        host, port = autopilot_url.split(":", 1)[1].rsplit(":", 1)
+        self._autopilot = (host, int(port))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self._bridge_side.close()
+        self._autopilot_side.close()
+
+    def _record(self, data: bytes, now_s: float) -> None:
+        for message in self._parser.parse_buffer(data) or []:
+            kind = message.get_type()
+            with self.lock:
+                if kind == "RC_CHANNELS_OVERRIDE":
+                    channels = tuple(int(getattr(message, f"chan{n}_raw")) for n in range(1, 19))
+                    self.overrides.append((now_s, channels))
+                elif kind == "COMMAND_LONG":
+                    self.commands.append((now_s, message))
+
+    def _run(self) -> None:
+        sides = [self._bridge_side, self._autopilot_side]
+        while not self._stop.is_set():
+            readable, _, _ = select.select(sides, [], [], 0.05)
+            for side in readable:
+                data, address = side.recvfrom(65536)
+                if side is self._bridge_side:
+                    now_s = time.monotonic()
+                    self._bridge = address
+                    if self._autopilot is not None:
+                        self._autopilot_side.sendto(data, self._autopilot)
+                    self._record(data, now_s)
+                elif self._bridge is not None:
+                    self._bridge_side.sendto(data, self._bridge)
+
+
+@dataclass
+class Seen:
+    """What the test saw on the bus, each with its arrival time (monotonic s)."""
+
+    truth: list[tuple[float, VehicleState]] = field(default_factory=list)
+    modes: list[ModeStatus] = field(default_factory=list)
+    flight: list[FlightState] = field(default_factory=list)
+    rc: list[tuple[float, RcInput]] = field(default_factory=list)
+    ground: list[tuple[float, GroundCommand]] = field(default_factory=list)
+    sticks: list[tuple[float, FlightSticks]] = field(default_factory=list)
+    commands: list[FlightCommand] = field(default_factory=list)
+    failsafes: list[FailsafeEvent] = field(default_factory=list)
+    reports: list[SimulatorReport] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def keeper(self, into: list) -> object:  # type: ignore[type-arg]
+        def keep(message: object) -> None:
+            with self.lock:
+                into.append((time.monotonic(), message))
+
+        return keep
+
+    @property
+    def state(self) -> VehicleState:
+        return self.truth[-1][1]
+
+    @property
+    def mode(self) -> ModeStatus:
+        return self.modes[-1]
+
+    @property
+    def flight_mode(self) -> str:
+        return self.flight[-1].flight_mode if self.flight else ""
+
+
+@dataclass
+class SwitchNumbers:
+    """One hold -> manual switch in the air (s)."""
+
+    cycles_late: int
+    """Control's ground commands stamped after the carrier ``RcInput`` before the first
+    sticks: 0, or 1 when a cycle was under way as the carrier arrived."""
+    rc_to_sticks_s: float
+    """The carrier's stamp -> control's first ``FlightSticks`` stamp (one clock)."""
+    rc_to_override_s: float
+    """The carrier's stamp -> the first RC_CHANNELS_OVERRIDE arriving at the autopilot's
+    side of the relay."""
+    rc_to_loiter_s: float
+    """The carrier's stamp -> the bridge's FlightState showing LOITER (the autopilot's 1 Hz
+    heartbeat dominates)."""
+
+
+def _takeoff(seen: Seen, remote: Remote, relay: MavlinkRelay, what: str) -> None:
+    """Manual on the ground: the flight switch to air climbs 5 m, then LOITER on the sticks."""
+    ground_z = seen.state.position_m[2]
+    overrides_before = len(relay.overrides)
+    remote.move(StickStep(at_s=0.0, mode="manual", flight="air"))
+    wait_until(lambda: seen.mode.phase == "takeoff", 5.0, f"{what}: take-off phase")
+    wait_until(lambda: seen.state.position_m[2] > ground_z + 4.6, 30.0, f"{what}: climbed")
+    wait_until(lambda: seen.flight_mode == "LOITER", 10.0, f"{what}: LOITER on the sticks")
+    assert seen.mode.mode == "manual" and seen.mode.phase == "air"
+    assert len(relay.overrides) > overrides_before
+    assert abs(seen.state.position_m[2] - (ground_z + 5.0)) < 0.5
+
+
+def _request(bus: Bus, mode: str) -> None:
+    bus.publisher(topics.CONTROL_MODE_REQUEST).put(
+        OperatorModeCommand(stamp_s=time.monotonic(), requested_mode=mode, operator="test")  # type: ignore[arg-type]
+    )
+
+
+def _switch_in_the_air(
+    bus: Bus, seen: Seen, remote: Remote, relay: MavlinkRelay, index: int
+) -> SwitchNumbers:
+    """From manual in the air: an operator's hold (BRAKE), the mode switch to auto, then to
+    manual; measured from the ``RcInput`` carrying the manual switch."""
+    _request(bus, "hold")
+    wait_until(lambda: seen.mode.mode == "hold", 5.0, f"switch {index}: hold")
+    wait_until(lambda: seen.flight_mode == "BRAKE", 5.0, f"switch {index}: BRAKE")
+    remote.move(StickStep(at_s=0.0, mode="auto", flight="air"))
+    wait_until(lambda: seen.rc[-1][1].mode_switch == "auto", 5.0, f"switch {index}: auto")
+    time.sleep(0.1)  # let the auto position settle in control (a real pilot's pause)
+    with seen.lock:
+        rc_before, ground_before, sticks_before = len(seen.rc), len(seen.ground), len(seen.sticks)
+    with relay.lock:
+        overrides_before = len(relay.overrides)
+    remote.move(StickStep(at_s=0.0, mode="manual", flight="air"))
+    wait_until(lambda: seen.mode.mode == "manual", 5.0, f"switch {index}: manual")
+    wait_until(lambda: len(relay.overrides) > overrides_before, 5.0, f"switch {index}: override")
+    wait_until(lambda: seen.flight_mode == "LOITER", 5.0, f"switch {index}: LOITER")
+    loiter_s = time.monotonic()
+    with seen.lock:
+        carrier = next(r for _, r in seen.rc[rc_before:] if r.mode_switch == "manual")
+        sticks = next(s for _, s in seen.sticks[sticks_before:] if s.stamp_s >= carrier.stamp_s)
+        commands = [c for _, c in seen.ground[ground_before:] if c.stamp_s > carrier.stamp_s]
+    with relay.lock:
+        override_s = next(t for t, _ in relay.overrides[overrides_before:] if t > carrier.stamp_s)
+    cycles_late = sum(1 for c in commands if c.stamp_s < sticks.stamp_s)
+    assert cycles_late <= 1, [c.source for c in commands[:3]]
+    flight_at_loiter = next(f for f in reversed(seen.flight) if f.flight_mode == "LOITER")
+    assert not flight_at_loiter.is_manual_takeover  # its own request is not a takeover
+    return SwitchNumbers(
+        cycles_late=cycles_late,
+        rc_to_sticks_s=sticks.stamp_s - carrier.stamp_s,
+        rc_to_override_s=override_s - carrier.stamp_s,
+        rc_to_loiter_s=loiter_s - carrier.stamp_s,
+    )
+
+
+def _landed(seen: Seen) -> bool:
+    return not seen.state.is_airborne and bool(seen.flight) and not seen.flight[-1].is_armed
+
+
+def _recover(seen: Seen, remote: Remote, flight: str = "ground") -> None:
+    """After a latched hold: the remote on with the switch at auto, then a takeover."""
+    remote.move(StickStep(at_s=0.0, mode="auto", flight=flight))  # type: ignore[arg-type]
+    wait_until(
+        lambda: seen.rc[-1][1].is_signal_ok and seen.rc[-1][1].mode_switch == "auto",
+        5.0,
+        "the RC back, switch at auto",
+    )
+    remote.move(StickStep(at_s=0.0, mode="manual", flight=flight))  # type: ignore[arg-type]
+    wait_until(lambda: seen.mode.mode == "manual", 5.0, "manual again (the latch cleared)")
+    assert not seen.mode.is_failsafe_latched
+
+
+def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_path: Path) -> None:
+    endpoint = router_endpoint
+    relay = MavlinkRelay()
+    seen = Seen()
+    processes = [
+        start_simulated_service(
+            "services.sim",
+            endpoint,
+            tmp_path,
+            "--config",
+            "deploy/profiles/sim/sim.toml",
+            "--set",
+            f"simulator.start_m=[{START[0]}, {START[1]}]",
+            "--set",
+            f"simulator.start_yaw_rad={START_YAW_RAD}",
+            "--set",
+            "simulator.autopilot.ekf_ready_delay_s=1.0",
+        ),
+    ]
+    numbers: list[SwitchNumbers] = []
+    try:
+        with Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test"), True) as bus:
+            bus.subscribe(topics.SIM_REPORT, seen.reports.append)
+            wait_until(lambda: seen.reports, 30.0, "the simulator's report")
+            relay.attach(seen.reports[-1].mavlink_url)
+            processes += [
+                start_simulated_bridge("services.bridges.vcu_service", endpoint, tmp_path),
+                start_simulated_service(
+                    "services.bridges.fcs_service",
+                    endpoint,
+                    tmp_path,
+                    "--set",
+                    f"url='{relay.url}'",
+                ),
+                start_simulated_service(
+                    "services.control",
+                    endpoint,
+                    tmp_path,
+                    "--set",
+                    "state_source='simulation_truth'",
+                    "--set",
+                    "gate.is_rc_required=true",
+                    "--set",
+                    "failsafes.state_timeout_s=0.5",
+                ),
+                start_simulated_service(
+                    "services.rc_gateway",
+                    endpoint,
+                    tmp_path,
+                    "--config",
+                    "deploy/profiles/sim/rc_gateway.toml",
+                ),
+            ]
+            bus.subscribe(topics.SIM_TRUTH, seen.keeper(seen.truth))
+            bus.subscribe(topics.CONTROL_MODE, seen.modes.append)
+            bus.subscribe(topics.BRIDGE_FLIGHT_STATE, seen.flight.append)
+            bus.subscribe(topics.RC_INPUT, seen.keeper(seen.rc))
+            bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.keeper(seen.ground))
+            bus.subscribe(topics.CONTROL_FLIGHT_STICKS, seen.keeper(seen.sticks))
+            bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, seen.commands.append)
+            bus.subscribe(topics.CONTROL_FAILSAFE, seen.failsafes.append)
+            wait_until(lambda: seen.modes and seen.truth and seen.flight, 30.0, "the stack up")
+            wait_until(
+                lambda: seen.rc and seen.rc[-1][1].is_signal_ok and seen.rc[-1][1].source == "sbus",
+                30.0,
+                "the simulated remote heard over SBUS",
+            )
+            wait_until(lambda: seen.flight[-1].is_ready_to_arm, 30.0, "the autopilot ready")
+            remote = Remote(bus, seen)  # type: ignore[arg-type]
+            try:
+                # Manual on the ground (a takeover clears control's "RC never heard" latch).
+                remote.move(StickStep(at_s=0.0, mode="auto"))
+                time.sleep(0.2)
+                remote.move(StickStep(at_s=0.0, mode="manual"))
+                wait_until(lambda: seen.mode.mode == "manual", 10.0, "manual on the ground")
+                _takeoff(seen, remote, relay, "take-off 1")
+
+                # The roll stick: right of the heading, in ENU.
+                heading = seen.state.yaw_rad
+                assert heading == pytest.approx(START_YAW_RAD, abs=0.05)
+                right = (math.sin(heading), -math.cos(heading))
+                forward = (math.cos(heading), math.sin(heading))
+                start = seen.state.position_m
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="air", roll=0.4))
+                wait_until(
+                    lambda: (
+                        (seen.state.position_m[0] - start[0]) * right[0]
+                        + (seen.state.position_m[1] - start[1]) * right[1]
+                        > 4.0
+                    ),
+                    10.0,
+                    "moved right on the roll stick",
+                )
+                moved = [seen.state.position_m[i] - start[i] for i in range(3)]
+                assert abs(moved[0] * forward[0] + moved[1] * forward[1]) < 1.0
+                assert abs(moved[2]) < 0.5
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="air"))
+                wait_until(lambda: math.hypot(*seen.state.velocity_m_s[:2]) < 0.2, 10.0, "braked")
+
+                for index in range(RUNS):
+                    numbers.append(_switch_in_the_air(bus, seen, remote, relay, index))
+
+                # RC loss in manual in the air: hover (BRAKE), then LAND, landed, latched.
+                with seen.lock:
+                    rc_before = len(seen.rc)
+                remote.move(remote.step, is_powered=False)
+                wait_until(lambda: seen.mode.mode == "hold", 5.0, "RC loss: hold")
+                wait_until(lambda: seen.flight_mode == "BRAKE", 5.0, "RC loss: BRAKE")
+                with seen.lock:
+                    lost = next(r for _, r in seen.rc[rc_before:] if not r.is_signal_ok)
+                wait_until(lambda: seen.flight_mode == "LAND", HOVER_S + 5.0, "RC loss: LAND")
+                land_seen_s = time.monotonic()
+                hovered_s = land_seen_s - lost.stamp_s
+                assert hovered_s >= HOVER_S
+                event = [e for e in seen.failsafes if e.kind == "rc_loss" and e.state == "raised"][
+                    -1
+                ]
+                assert (event.state, event.action, event.is_latched) == ("raised", "land", True)
+                wait_until(lambda: _landed(seen), 20.0, "RC loss: landed and disarmed")
+                assert seen.mode.mode == "hold" and seen.mode.is_failsafe_latched
+                time.sleep(0.5)
+                assert seen.mode.mode == "hold" and seen.mode.is_failsafe_latched
+
+                # Recovery, then take-off and landing by the flight switch.
+                _recover(seen, remote)
+                _takeoff(seen, remote, relay, "take-off 2")
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="ground"))
+                wait_until(lambda: seen.flight_mode == "LAND", 5.0, "flight switch: LAND")
+                assert seen.commands[-1].action == "land" and seen.commands[-1].source == "manual"
+                wait_until(lambda: _landed(seen), 20.0, "flight switch: landed")
+                wait_until(lambda: seen.mode.phase == "ground", 5.0, "driving again")
+
+                # The kill switch on the ground while driving.
+                remote.move(StickStep(at_s=0.0, mode="manual", throttle=0.6))
+                wait_until(lambda: math.hypot(*seen.state.velocity_m_s[:2]) > 1.0, 10.0, "driving")
+                with seen.lock:
+                    ground_before = len(seen.ground)
+                remote.move(StickStep(at_s=0.0, mode="manual", throttle=0.6, is_kill=True))
+                wait_until(lambda: seen.mode.mode == "hold", 5.0, "ground kill: hold")
+                with seen.lock:
+                    held = [c for _, c in seen.ground[ground_before:] if c.source == "hold"]
+                assert held and held[0].brake_fraction == 1.0 and not held[0].is_drive_enabled
+                wait_until(
+                    lambda: math.hypot(*seen.state.velocity_m_s[:2]) < 0.05,
+                    10.0,
+                    "ground kill: stopped",
+                )
+                kill = next(e for e in seen.failsafes if e.kind == "kill_switch")
+                assert (kill.action, kill.is_latched) == ("kill", True)
+                assert seen.mode.is_failsafe_latched and "kill switch" in seen.mode.reason
+                remote.move(StickStep(at_s=0.0, mode="manual"))
+                time.sleep(0.3)
+                assert seen.mode.mode == "hold" and seen.mode.is_failsafe_latched
+
+                # The kill switch in the air: force disarm, it falls, latched.
+                _recover(seen, remote)
+                _takeoff(seen, remote, relay, "take-off 3")
+                with relay.lock:
+                    commands_before = len(relay.commands)
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="air", is_kill=True))
+                wait_until(
+                    lambda: any(
+                        m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+                        and m.param1 == 0.0
+                        and m.param2 == FORCE_ARM_MAGIC
+                        for _, m in relay.commands[commands_before:]
+                    ),
+                    5.0,
+                    "air kill: the force disarm at the autopilot",
+                )
+                wait_until(lambda: seen.state.velocity_m_s[2] < -1.0, 5.0, "air kill: falling")
+                wait_until(lambda: _landed(seen), 20.0, "air kill: on the ground, disarmed")
+                assert seen.mode.mode == "hold" and seen.mode.is_failsafe_latched
+                kills = [
+                    e for e in seen.failsafes if e.kind == "kill_switch" and e.state == "raised"
+                ]
+                assert len(kills) == 2
+            finally:
+                remote.stop.set()
+    finally:
+        codes = [stop_process(process) for process in reversed(processes)]
+        relay.close()
+    logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
+    assert all(code == 0 for code in codes), logs
+    for name in SwitchNumbers.__dataclass_fields__:
+        values = [getattr(run, name) for run in numbers]
+        scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, "")
+        print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
+    print(f"RC loss -> LAND seen: {hovered_s * 1e3:.0f} ms (hover {HOVER_S} s)")
+    assert len(numbers) == RUNS
