@@ -37,6 +37,7 @@ from runtime.bus import Bus
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
+from schemas.planning import Trajectory, TrajectorySample
 from schemas.vehicle import (
     FailsafeEvent,
     FlightCommand,
@@ -52,6 +53,7 @@ from schemas.vehicle import (
 from services.rc_gateway.transmitter import StickStep
 from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 from tests.integration.test_rc_manual_override import Remote
+from tests.stand_ins import DecisionStandIn
 
 START = (25.0, 60.0)
 START_YAW_RAD = 1.0
@@ -188,16 +190,54 @@ def _request(bus: Bus, mode: str) -> None:
     )
 
 
+def straight_flight(state: VehicleState, stamp_s: float, length_m: float = 20.0) -> Trajectory:
+    """A flight from ``state``'s position along its heading at its altitude, 1 m/s."""
+    x, y, z = state.position_m
+    heading = state.yaw_rad
+    samples = []
+    for step in range(int(length_m / 0.5) + 1):
+        distance = 0.5 * step
+        speed = 0.0 if step == int(length_m / 0.5) else 1.0
+        samples.append(
+            TrajectorySample(
+                t_s=distance,
+                position_m=(x + distance * math.cos(heading), y + distance * math.sin(heading), z),
+                velocity_m_s=(speed * math.cos(heading), speed * math.sin(heading), 0.0),
+                yaw_rad=heading,
+                mode="fly",
+            )
+        )
+    return Trajectory(plan_id="air_manual.0", samples=samples, stamp_s=stamp_s)
+
+
 def _switch_in_the_air(
-    bus: Bus, seen: Seen, remote: Remote, relay: MavlinkRelay, index: int
+    bus: Bus,
+    seen: Seen,
+    remote: Remote,
+    relay: MavlinkRelay,
+    index: int,
+    decision: DecisionStandIn | None = None,
 ) -> SwitchNumbers:
-    """From manual in the air: an operator's hold (BRAKE), the mode switch to auto, then to
-    manual; measured from the ``RcInput`` carrying the manual switch."""
-    _request(bus, "hold")
-    wait_until(lambda: seen.mode.mode == "hold", 5.0, f"switch {index}: hold")
-    wait_until(lambda: seen.flight_mode == "BRAKE", 5.0, f"switch {index}: BRAKE")
-    remote.move(StickStep(at_s=0.0, mode="auto", flight="air"))
-    wait_until(lambda: seen.rc[-1][1].mode_switch == "auto", 5.0, f"switch {index}: auto")
+    """From manual in the air: an operator's hold (BRAKE) and the mode switch to auto, or,
+    with ``decision``, autonomy (a committed flight from where the copter is, GUIDED); then
+    the mode switch to manual, measured from the ``RcInput`` carrying it."""
+    if decision is None:
+        _request(bus, "hold")
+        wait_until(lambda: seen.mode.mode == "hold", 5.0, f"switch {index}: hold")
+        wait_until(lambda: seen.flight_mode == "BRAKE", 5.0, f"switch {index}: BRAKE")
+        remote.move(StickStep(at_s=0.0, mode="auto", flight="air"))
+        wait_until(lambda: seen.rc[-1][1].mode_switch == "auto", 5.0, f"switch {index}: auto")
+    else:
+        decision.commit(straight_flight(seen.state, time.monotonic()), time.monotonic())
+        time.sleep(0.5)  # control checks the commit with decision
+        remote.move(StickStep(at_s=0.0, mode="auto", flight="air"))
+        wait_until(lambda: seen.mode.mode == "autonomous", 5.0, f"switch {index}: autonomous")
+        wait_until(lambda: seen.flight_mode == "GUIDED", 5.0, f"switch {index}: GUIDED")
+        wait_until(
+            lambda: math.hypot(*seen.state.velocity_m_s[:2]) > 0.5,
+            10.0,
+            f"switch {index}: flying the trajectory",
+        )
     time.sleep(0.1)  # let the auto position settle in control (a real pilot's pause)
     with seen.lock:
         rc_before, ground_before, sticks_before = len(seen.rc), len(seen.ground), len(seen.sticks)
@@ -344,6 +384,15 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
 
                 for index in range(RUNS):
                     numbers.append(_switch_in_the_air(bus, seen, remote, relay, index))
+                # From autonomous flight (GUIDED, setpoints streaming) to the sticks.
+                decision = DecisionStandIn(bus, "air_manual")
+                from_autonomous = _switch_in_the_air(bus, seen, remote, relay, RUNS, decision)
+                assert from_autonomous.cycles_late <= 1
+                wait_until(
+                    lambda: math.hypot(*seen.state.velocity_m_s[:2]) < 0.2,
+                    10.0,
+                    "the sticks centred: LOITER brakes",
+                )
 
                 # RC loss in manual in the air: hover (BRAKE), then LAND, landed, latched.
                 with seen.lock:
@@ -431,5 +480,6 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
         values = [getattr(run, name) for run in numbers]
         scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, "")
         print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
+    print(f"from autonomous: {from_autonomous}")
     print(f"RC loss -> LAND seen: {hovered_s * 1e3:.0f} ms (hover {HOVER_S} s)")
     assert len(numbers) == RUNS
