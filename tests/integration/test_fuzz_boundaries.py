@@ -60,6 +60,7 @@ from schemas.vehicle import (
     FlightCommand,
     FlightSetpoint,
     FlightState,
+    FlightSticks,
     GroundCommand,
     GroundState,
     ModeStatus,
@@ -201,6 +202,7 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
         FlightSetpoint: FlightSetpoint(
             stamp_s=now_s, position_m=(20.0, 60.0, 30.0), sender=STRANGER, sequence=1
         ),
+        FlightSticks: FlightSticks(stamp_s=now_s, climb=1.0, sender=STRANGER, sequence=1),
     }
 
 
@@ -480,6 +482,7 @@ COMMAND_DROPS = {
     topics.CONTROL_GROUND_COMMAND.key_template: ("vcu_bridge", "commands_"),
     topics.CONTROL_FLIGHT_COMMAND.key_template: ("fcs_bridge", "flight_commands_"),
     topics.CONTROL_FLIGHT_SETPOINT.key_template: ("fcs_bridge", "setpoints_"),
+    topics.CONTROL_FLIGHT_STICKS.key_template: ("fcs_bridge", "sticks_"),
 }
 """Per actuation topic: the bridge whose command authority judges it, its counters' prefix."""
 
