@@ -199,9 +199,10 @@ class ModeGate:
         if inputs.rc is not None and inputs.rc.is_kill:
             takeover_reason = None
             reengage_requested = False
-            if self.mode != "hold" or not self.is_failsafe_latched:
+            reason = "failsafe: kill_switch: kill switch on (motors stopped)"
+            if self.mode != "hold" or not self.is_failsafe_latched or self.reason != reason:
                 self.is_failsafe_latched = True
-                self._set("hold", "failsafe: kill_switch: kill switch on (motors stopped)")
+                self._set("hold", reason)
 
         if takeover_reason is not None and self.mode != "manual":
             rc_problem = self._manual_rc_problem(inputs, now_s)
