@@ -15,7 +15,9 @@ right of its heading (ENU, heading 1 rad: the right is (sin 1, −cos 1)); ``AIR
 RC override at the autopilot within one control cycle of the ``RcInput`` carrying the switch
 (latency measured); RC loss in the air: hover (BRAKE), LAND after ``rc_loss_air_hover_s``,
 landed, latched; recovery; take-off and landing by the flight switch; the kill switch on the
-ground (full brake, drive off, latched) and in the air (force disarm, it falls, latched).
+ground (full brake, drive off, latched) and in the air (force disarm, it falls, latched);
+control SIGKILLed in manual in the air: the bridge releases the override (its sticks
+timeout) and the autopilot's own radio failsafe flies RTL.
 """
 
 from __future__ import annotations
@@ -469,6 +471,29 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                     e for e in seen.failsafes if e.kind == "kill_switch" and e.state == "raised"
                 ]
                 assert len(kills) == 2
+
+                # Control gone in manual in the air: the bridge's sticks timeout releases the
+                # override, and the autopilot's own radio failsafe (RTL here) takes over.
+                _recover(seen, remote)
+                _takeoff(seen, remote, relay, "take-off 4")
+                control = processes[3]
+                control.kill()
+                control.wait(5.0)
+                processes.remove(control)
+                killed_s = time.monotonic()
+                with relay.lock:
+                    overrides_before = len(relay.overrides)
+
+                def released() -> float | None:
+                    with relay.lock:
+                        return next(
+                            (t for t, c in relay.overrides[overrides_before:] if c[:4] == (0,) * 4),
+                            None,
+                        )
+
+                released_s = wait_until(released, 5.0, "the override released")
+                wait_until(lambda: seen.flight_mode == "RTL", 10.0, "the autopilot's RTL")
+                rtl_s = time.monotonic() - killed_s
             finally:
                 remote.stop.set()
     finally:
@@ -482,4 +507,8 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
         print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
     print(f"from autonomous: {from_autonomous}")
     print(f"RC loss -> LAND seen: {hovered_s * 1e3:.0f} ms (hover {HOVER_S} s)")
+    print(
+        f"control killed -> override released {(released_s - killed_s) * 1e3:.0f} ms, "  # type: ignore[operator]
+        f"RTL seen {rtl_s * 1e3:.0f} ms"
+    )
     assert len(numbers) == RUNS

@@ -196,6 +196,32 @@ def test_hold_request() -> None:
     assert decision.mode == "hold" and "hold requested" in decision.reason
 
 
+def _kill(switch: str = "auto", is_kill: bool = True) -> RcInput:
+    return msgspec.structs.replace(rc(switch), is_kill=is_kill)
+
+
+@pytest.mark.parametrize("start", ["autonomous", "manual"])
+def test_the_kill_switch_holds_latched_in_any_mode_and_blocks_every_request(start: str) -> None:
+    gate = engaged()
+    if start == "manual":
+        assert gate.step(0.02, fresh(0.02, rc=rc("manual"))).mode == "manual"
+    switch = "manual" if start == "manual" else "auto"
+    decision = gate.step(0.04, fresh(0.04, rc=_kill(switch)))
+    assert decision.mode == "hold" and decision.is_failsafe_latched
+    assert decision.reason == "failsafe: kill_switch: kill switch on (motors stopped)"
+    # While it is on: an autonomous request, and a flip auto -> manual, are both ignored.
+    gate.request(request("autonomous"))
+    assert gate.step(0.06, fresh(0.06, rc=_kill("auto"))).mode == "hold"
+    assert gate.step(0.08, fresh(0.08, rc=_kill("manual"))).mode == "hold"
+    # Off: still latched; the flip made while it was on is not remembered.
+    decision = gate.step(0.10, fresh(0.10, rc=rc("manual")))
+    assert decision.mode == "hold" and decision.is_failsafe_latched
+    # The operator's explicit action: the switch to auto and back to manual.
+    gate.step(0.12, fresh(0.12, rc=rc("auto")))
+    decision = gate.step(0.14, fresh(0.14, rc=rc("manual")))
+    assert decision.mode == "manual" and not decision.is_failsafe_latched
+
+
 def _producer(source: str, now_s: float, built: list[str]) -> Callable[[], GroundCommand]:
     """A command source that records that it was asked to build a command."""
 
