@@ -11,7 +11,8 @@ switch already at "ground" in the air does not land the vehicle:
   GUIDED, arm, climb ``manual_takeoff_altitude_m`` above where it stands, the take-off
   machine of ``transitions``), then the sticks fly it;
 - air -> ground, flying in manual: LAND where it is, then drive on the sticks again once
-  the flight controller reports it on the ground; during a take-off it lands too;
+  the flight controller reports it on the ground and disarmed; during a take-off it lands
+  too; flown down to the ground on the sticks, it is disarmed before it drives;
 - in autonomous, the service asks decision to land (air -> ground while airborne) and
   ignores ground -> air (decision decides take-offs), saying so in the mode's reason.
 
@@ -73,7 +74,8 @@ class ManualOutput:
 
 class ManualFlight:
     """The manual phases: ``ground`` (the sticks drive), ``takeoff`` (the switch's take-off),
-    ``air`` (the sticks fly), ``landing`` (LAND until on the ground). Made anew whenever the
+    ``air`` (the sticks fly), ``landing`` (LAND, or a disarm after a touch-down on the sticks,
+    until on the ground and disarmed). Made anew whenever the
     gate enters manual, in ``air`` when airborne then."""
 
     def __init__(
@@ -128,12 +130,11 @@ class ManualFlight:
             if edge == "ground":
                 return self._land(now_s, "flight switch to ground: landing")
             if not is_airborne:
-                # Touched down under the sticks (the pilot flew it down): drive again.
-                self.phase = "ground"
-                return ManualOutput("ground")
+                # Touched down under the sticks (the pilot flew it down): disarm, then drive.
+                return self._land(now_s, "touched down under the sticks: disarming", "disarm")
             return ManualOutput("air", is_flying_sticks=True, ground=PARKED)
-        # landing
-        if not is_airborne and inputs.landed_state == "on_ground":
+        # landing: LAND disarms on touch-down by itself
+        if not is_airborne and inputs.landed_state == "on_ground" and inputs.is_armed is False:
             self.phase = "ground"
             return ManualOutput("ground", detail="landed")
         if now_s - self._landing_since_s >= self.settings.land_timeout_s:
@@ -147,13 +148,13 @@ class ManualFlight:
             )
         return ManualOutput("landing", ground=PARKED, detail="landing")
 
-    def _land(self, now_s: float, detail: str) -> ManualOutput:
+    def _land(self, now_s: float, detail: str, action: FlightAction = "land") -> ManualOutput:
         self.phase = "landing"
         self._takeoff = None
         self._landing_since_s = now_s
         return ManualOutput(
             "landing",
-            flight_action="land",
+            flight_action=action,
             deadline_s=now_s + self.settings.land_timeout_s,
             ground=PARKED,
             detail=detail,

@@ -84,7 +84,20 @@ def test_manual_take_off_climbs_the_configured_height_then_the_sticks_fly() -> N
     landing = manual.step(6.0, "ground", True, _inputs(4.8))
     assert landing.flight_action == "land" and not landing.is_flying_sticks
     assert manual.step(7.0, None, True, _inputs(2.0)).phase == "landing"
-    assert manual.step(9.0, None, False, _inputs(0.0, landed_state="on_ground")).phase == "ground"
+    down = _inputs(0.0, landed_state="on_ground", is_armed=True)
+    assert manual.step(9.0, None, False, down).phase == "landing"  # LAND disarms by itself
+    disarmed = _inputs(0.0, landed_state="on_ground", is_armed=False)
+    assert manual.step(9.5, None, False, disarmed).phase == "ground"
+
+
+def test_a_touch_down_on_the_sticks_disarms_before_the_sticks_drive() -> None:
+    manual = ManualFlight(TransitionSettings(), 5.0, is_airborne=True)
+    assert manual.step(0.0, None, True, _inputs(0.5)).is_flying_sticks
+    down = manual.step(1.0, None, False, _inputs(0.0, landed_state="on_ground", is_armed=True))
+    assert down.phase == "landing" and down.flight_action == "disarm"
+    assert not down.is_flying_sticks and down.ground is not None
+    disarmed = _inputs(0.0, landed_state="on_ground", is_armed=False)
+    assert manual.step(2.0, None, False, disarmed).phase == "ground"
 
 
 def test_a_takeover_in_the_air_with_the_switch_at_ground_does_not_land() -> None:
