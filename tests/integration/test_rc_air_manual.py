@@ -228,10 +228,11 @@ def _switch_in_the_air(
         wait_until(lambda: seen.mode.mode == "hold", 5.0, f"switch {index}: hold")
         wait_until(lambda: seen.flight_mode == "BRAKE", 5.0, f"switch {index}: BRAKE")
         remote.move(StickStep(at_s=0.0, mode="auto", flight="air"))
-        wait_until(lambda: seen.rc[-1][1].mode_switch == "auto", 5.0, f"switch {index}: auto")
+        _refused(seen, f"switch {index}")
     else:
+        # Whether or not control has checked the commit by the flip, it engages: a refusal
+        # for want of a trajectory waits for it (``resume``).
         decision.commit(straight_flight(seen.state, time.monotonic()), time.monotonic())
-        time.sleep(0.5)  # control checks the commit with decision
         remote.move(StickStep(at_s=0.0, mode="auto", flight="air"))
         wait_until(lambda: seen.mode.mode == "autonomous", 5.0, f"switch {index}: autonomous")
         wait_until(lambda: seen.flight_mode == "GUIDED", 5.0, f"switch {index}: GUIDED")
@@ -240,7 +241,6 @@ def _switch_in_the_air(
             10.0,
             f"switch {index}: flying the trajectory",
         )
-    time.sleep(0.1)  # let the auto position settle in control (a real pilot's pause)
     with seen.lock:
         rc_before, ground_before, sticks_before = len(seen.rc), len(seen.ground), len(seen.sticks)
     with relay.lock:
@@ -272,6 +272,20 @@ def _landed(seen: Seen) -> bool:
     return not seen.state.is_airborne and bool(seen.flight) and not seen.flight[-1].is_armed
 
 
+def _refused(seen: Seen, what: str) -> None:
+    """Wait until control has seen the switch at auto (the gate refuses autonomy without a
+    trajectory): a flip back to manual is an edge only once control has seen this one, as a
+    pilot's switch stays put far longer than a control cycle."""
+    wait_until(lambda: seen.mode.reason.startswith("autonomous refused"), 5.0, f"{what}: auto seen")
+
+
+def _stays(seen: Seen, predicate: Any, what: str, count: int = 5) -> None:
+    """The next ``count`` ModeStatus (10 Hz: half a second) all satisfy ``predicate``."""
+    before = len(seen.modes)
+    wait_until(lambda: len(seen.modes) >= before + count, 5.0, f"{count} mode statuses")
+    assert all(predicate(mode) for mode in seen.modes[before:]), what
+
+
 def _recover(seen: Seen, remote: Remote, flight: str = "ground") -> None:
     """After a latched hold: the remote on with the switch at auto, then a takeover."""
     remote.move(StickStep(at_s=0.0, mode="auto", flight=flight))  # type: ignore[arg-type]
@@ -280,6 +294,7 @@ def _recover(seen: Seen, remote: Remote, flight: str = "ground") -> None:
         5.0,
         "the RC back, switch at auto",
     )
+    _refused(seen, "recovery")
     remote.move(StickStep(at_s=0.0, mode="manual", flight=flight))  # type: ignore[arg-type]
     wait_until(lambda: seen.mode.mode == "manual", 5.0, "manual again (the latch cleared)")
     assert not seen.mode.is_failsafe_latched
@@ -356,8 +371,7 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
             remote = Remote(bus, seen)  # type: ignore[arg-type]
             try:
                 # Manual on the ground (a takeover clears control's "RC never heard" latch).
-                remote.move(StickStep(at_s=0.0, mode="auto"))
-                time.sleep(0.2)
+                # The remote starts with the switch at auto: one flip is the takeover.
                 remote.move(StickStep(at_s=0.0, mode="manual"))
                 wait_until(lambda: seen.mode.mode == "manual", 10.0, "manual on the ground")
                 _takeoff(seen, remote, relay, "take-off 1")
@@ -413,9 +427,7 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                 ]
                 assert (event.state, event.action, event.is_latched) == ("raised", "land", True)
                 wait_until(lambda: _landed(seen), 20.0, "RC loss: landed and disarmed")
-                assert seen.mode.mode == "hold" and seen.mode.is_failsafe_latched
-                time.sleep(0.5)
-                assert seen.mode.mode == "hold" and seen.mode.is_failsafe_latched
+                _stays(seen, lambda m: m.mode == "hold" and m.is_failsafe_latched, "latched")
 
                 # Recovery, then take-off and landing by the flight switch.
                 _recover(seen, remote)
@@ -445,8 +457,8 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                 assert (kill.action, kill.is_latched) == ("kill", True)
                 assert seen.mode.is_failsafe_latched and "kill switch" in seen.mode.reason
                 remote.move(StickStep(at_s=0.0, mode="manual"))
-                time.sleep(0.3)
-                assert seen.mode.mode == "hold" and seen.mode.is_failsafe_latched
+                wait_until(lambda: not seen.rc[-1][1].is_kill, 5.0, "the kill switch off")
+                _stays(seen, lambda m: m.mode == "hold" and m.is_failsafe_latched, "latched")
 
                 # The kill switch in the air: force disarm, it falls, latched.
                 _recover(seen, remote)
