@@ -324,6 +324,9 @@ def recover(seen: Seen, remote: Remote) -> None:
         5.0,
         "the RC back, switch at auto",
     )
+    # Flip back only once control has seen the switch at auto (its refusal: no trajectory),
+    # or the flip can fall between two of its cycles and be no edge at all.
+    wait_until(lambda: seen.modes[-1].reason.startswith("autonomous refused"), 5.0, "auto seen")
     remote.move(StickStep(at_s=0.0, mode="manual"))
     wait_until(lambda: mode_is(seen, "manual"), 5.0, "manual again (the latch cleared)")
     remote.move(StickStep(at_s=0.0, mode="auto"))
