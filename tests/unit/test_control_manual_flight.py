@@ -223,3 +223,19 @@ def test_the_kill_switch_on_the_ground_brakes_fully_and_parks_once_standing() ->
     assert not ground.is_drive_enabled and ground.gear == "park"
     assert published(context, topics.CONTROL_FLIGHT_COMMAND)[0].action == "kill"
     assert published(context, topics.DECISION_TASK)[-1].action == "abort"
+
+
+def test_a_takeover_during_the_rc_loss_hover_cancels_the_landing() -> None:
+    context, loop, inputs = _airborne_manual()
+    hover_s = loop.config.failsafes.rc_loss_air_hover_s
+    inputs.keep(inputs.rc, remote(is_signal_ok=False), 0.06)
+    cycle(context, loop, inputs, 0.06)
+    inputs.keep(inputs.rc, remote("auto"), 0.5)
+    cycle(context, loop, inputs, 0.5)
+    inputs.keep(inputs.rc, remote("manual", roll=0.3), 0.6)
+    cycle(context, loop, inputs, 0.6)
+    assert published(context, topics.CONTROL_MODE)[-1].mode == "manual"
+    cycle(context, loop, inputs, 0.06 + hover_s + 0.1)
+    commands = published(context, topics.CONTROL_FLIGHT_COMMAND)
+    assert "land" not in [c.action for c in commands]
+    assert published(context, topics.CONTROL_FLIGHT_STICKS)[-1].roll == 0.3
