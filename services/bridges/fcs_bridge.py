@@ -60,6 +60,8 @@ from services.bridges.rc_override import override_channels, release_channels
 
 PILOT_MODES = frozenset({"STABILIZE", "ACRO", "ALT_HOLD", "LOITER", "DRIFT", "SPORT", "POSHOLD"})
 """Modes a pilot selects on the RC; switching to one of them is a manual takeover."""
+NEVER_S = -1e9
+"""A time (s) long before any clock's now: "not yet"."""
 STOPPED = "STOPPED"
 """``command``'s result when the caller stopped waiting (cancelled, or past its deadline)."""
 
@@ -169,7 +171,7 @@ class FcsBridge:
         self._next_telemetry_request_s = 0.0
         self._is_piloting = False
         self._sticks_received_s = 0.0
-        self._pilot_mode_requested_s = -1e9
+        self._pilot_mode_requested_s = NEVER_S
         self.counters = {
             "heartbeats_in": 0,
             "acks_in": 0,
@@ -463,10 +465,24 @@ class FcsBridge:
             self._is_commanding = False
             self._setpoint = None
             self._sticks_received_s = now_s
+            current = copter_mode_name(self._telemetry.mode_number)
             is_mode_due = (
-                copter_mode_name(self._telemetry.mode_number) != pilot_mode
+                current != pilot_mode
                 and now_s - self._pilot_mode_requested_s >= self._settings.command_timeout_s
             )
+            refusal = self._acks.get(COMMAND_SET_MODE, (0, ""))[1]
+            is_refused = (
+                is_mode_due
+                and self._pilot_mode_requested_s != NEVER_S
+                and refusal not in ("", "ACCEPTED", "IN_PROGRESS")
+            )
+            refused_text = (
+                f"pilot mode {pilot_mode} refused ({refusal}): the sticks fly in {current}"
+            )
+            is_new_refusal = is_refused and self.last_event != refused_text
+            if is_refused:
+                # Said where the operator looks (FlightState.last_event, the status).
+                self.last_event = refused_text
             if is_mode_due:
                 self._pilot_mode_requested_s = now_s
                 self._requested_mode = pilot_mode
@@ -474,6 +490,8 @@ class FcsBridge:
             override_channels(sticks.roll, sticks.pitch, sticks.yaw, sticks.climb)
         )
         self.counters["overrides_out"] += 1
+        if is_new_refusal:
+            self._log(refused_text)
         if is_mode_due:
             self._log(f"pilot sticks: switching the autopilot to {pilot_mode}")
             parameters = (CUSTOM_MODE_FLAG, COPTER_MODE_NUMBERS[pilot_mode])
@@ -485,7 +503,7 @@ class FcsBridge:
         flown; True when they were."""
         with self._changed:
             was_piloting, self._is_piloting = self._is_piloting, False
-            self._pilot_mode_requested_s = -1e9
+            self._pilot_mode_requested_s = NEVER_S
         if was_piloting:
             self._link.send_rc_override(release_channels())
             self.counters["override_releases"] += 1

@@ -153,3 +153,15 @@ def test_kill_releases_the_sticks_and_force_disarms() -> None:
     assert link.commands == [(COMMAND_ARM_DISARM, (0.0, float(FORCE_ARM_MAGIC)))]
     assert FORCE_ARM_MAGIC == 21196
     assert link.overrides[-1] == release_channels()
+
+
+def test_a_refused_pilot_mode_is_reported_and_asked_again() -> None:
+    bridge, link = _flying_bridge()
+    bridge.fly_sticks(FlightSticks(stamp_s=1.0), 1.0)
+    bridge.handle(CommandAck(COMMAND_SET_MODE, "DENIED"), 1.01)
+    bridge.fly_sticks(FlightSticks(stamp_s=1.02), 1.02)
+    assert bridge.last_event == ""  # not asked again yet
+    bridge.fly_sticks(FlightSticks(stamp_s=1.06), 1.06)
+    assert bridge.last_event == "pilot mode LOITER refused (DENIED): the sticks fly in GUIDED"
+    assert [c[0] for c in link.commands] == [COMMAND_SET_MODE, COMMAND_SET_MODE]
+    assert len(link.overrides) == 3
