@@ -103,8 +103,10 @@ class ModeGate:
         self._requests.append(command)
 
     def note(self, text: str) -> None:
-        """Add ``text`` to the current reason (what the operator sees), e.g. an ignored switch."""
-        self.reason = f"{self.reason}; {text}"
+        """Add ``text`` to the current reason (what the operator sees), e.g. an ignored switch;
+        once (a switch flipped to and fro many times does not grow the reason)."""
+        if text not in self.reason:
+            self.reason = f"{self.reason}; {text}"
 
     def latch_failsafe(self, reason: str) -> None:
         """Latch the failsafe (e.g. an aborted transition): hold until an operator's action."""
