@@ -13,8 +13,10 @@ Copter, and where it is simpler:
   stick = the vehicle's ``max_horizontal_speed_m_s``, LOIT_SPEED), the throttle stick a climb
   rate around its centre (full = ``max_climb_speed_m_s`` / ``max_descent_speed_m_s``, with
   THR_DZ's dead band; centre holds the altitude), the yaw stick a yaw rate (full =
-  ``pilot_yaw_rate_rad_s``, PILOT_Y_RATE; right = clockwise). Centred, LOITER holds where
-  the sticks left the vehicle; ALT_HOLD only stops (no wind here, so it stays too). An
+  ``pilot_yaw_rate_rad_s``, PILOT_Y_RATE; right = clockwise). Centred, LOITER and POSHOLD
+  hold where the sticks left the vehicle; ALT_HOLD only stops (no wind here, so it stays
+  too); STABILIZE is flown like ALT_HOLD here (ArduPilot's throttle there is thrust, not a
+  climb rate: a simplification). An
   override is used for ``rc_override_timeout_s`` (RC_OVERRIDE_TIME) after the last one;
   channels set to 0 are released (centred: this autopilot has no RC receiver of its own).
   Overrides are taken from any system (ArduPilot's default without MAV_OPTIONS bit 0);
@@ -72,6 +74,8 @@ SIMULATED_MODES = frozenset(
 ARMABLE_MODES = frozenset({"GUIDED", "LOITER", "STABILIZE", "ALT_HOLD", "POSHOLD"})
 PILOT_MODES = frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "POSHOLD"})
 """The simulated modes flown by the pilot's sticks (the RC override)."""
+POSITION_HOLDING_MODES = frozenset({"LOITER", "POSHOLD"})
+"""Pilot modes that hold the position with the sticks centred (the others only stop)."""
 BRAKED_SPEED_M_S = 0.3
 """Sticks centred in LOITER: brake until this slow (m/s), then hold the position."""
 STICK_CHANNELS = (1, 2, 3, 4)
@@ -377,7 +381,7 @@ class SimulatedCopter:
         right = np.array([np.sin(heading), -np.cos(heading)])
         velocity = np.zeros(3)
         is_moving = float(np.hypot(*state.velocity_m_s[:2])) > BRAKED_SPEED_M_S
-        if roll or pitch or self.mode != "LOITER" or is_moving:
+        if roll or pitch or self.mode not in POSITION_HOLDING_MODES or is_moving:
             # Deflected: fly the sticks; centred: brake first, then hold where it stopped.
             velocity[:2] = air.max_horizontal_speed_m_s * (pitch * forward + roll * right)
             target.position_m[:2] = position[:2]
