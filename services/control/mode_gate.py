@@ -1,7 +1,8 @@
 """The mode gate: the one place that decides who commands the vehicle (design §8).
 
-Modes: ``autonomous`` (control's own tracking), ``manual`` (the RC, through the gate on the
-ground; the pilot directly on the flight controller in the air), ``hold`` (stop on the
+Modes: ``autonomous`` (control's own tracking), ``manual`` (the RC, through the gate: on the
+ground the sticks as ground commands, in the air as the flight controller's pilot-mode sticks,
+``manual_flight``), ``hold`` (stop on the
 ground, hold position in the air). The gate is pure: the service hands it a snapshot of its
 inputs (``GateInputs``) and the operator's requests each cycle, on control's clock, and it
 returns a ``GateDecision``. Rules:
