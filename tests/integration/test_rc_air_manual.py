@@ -10,7 +10,8 @@ once, asks control for hold as an operator would.
 
 One stack, in order: manual on the ground; the flight switch to air takes off (GUIDED, arm,
 climb 5 m) and the sticks then fly it in LOITER; a right roll stick moves the copter to the
-right of its heading (ENU, heading 1 rad: the right is (sin 1, −cos 1)); ``AIR_MANUAL_RUNS``
+right of its heading (ENU, heading 1 rad: the right is (sin 1, −cos 1)), the climb stick
+climbs, the yaw stick's right turns it clockwise; ``AIR_MANUAL_RUNS``
 (default 3) times: an operator's hold (BRAKE), the mode switch auto -> manual, and the first
 RC override at the autopilot within one control cycle of the ``RcInput`` carrying the switch
 (latency measured); RC loss in the air: hover (BRAKE), LAND after ``rc_loss_air_hover_s``,
@@ -397,6 +398,25 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                 assert abs(moved[2]) < 0.5
                 remote.move(StickStep(at_s=0.0, mode="manual", flight="air"))
                 wait_until(lambda: math.hypot(*seen.state.velocity_m_s[:2]) < 0.2, 10.0, "braked")
+
+                # The climb stick climbs (centre holds the height); the yaw stick's right
+                # turns clockwise: the ENU yaw falls.
+                before = seen.state.position_m
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="air", climb=0.5))
+                wait_until(
+                    lambda: seen.state.position_m[2] > before[2] + 1.0, 10.0, "the climb stick"
+                )
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="air"))
+                wait_until(lambda: abs(seen.state.velocity_m_s[2]) < 0.1, 10.0, "height held")
+                assert math.dist(seen.state.position_m[:2], before[:2]) < 0.5
+                yaw_before = seen.state.yaw_rad
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="air", yaw=0.3))
+                wait_until(
+                    lambda: math.remainder(seen.state.yaw_rad - yaw_before, math.tau) < -0.5,
+                    10.0,
+                    "clockwise on the yaw stick",
+                )
+                remote.move(StickStep(at_s=0.0, mode="manual", flight="air"))
 
                 for index in range(RUNS):
                     numbers.append(_switch_in_the_air(bus, seen, remote, relay, index))
