@@ -1,7 +1,8 @@
 """The mode gate: the one place that decides who commands the vehicle (design §8).
 
-Modes: ``autonomous`` (control's own tracking), ``manual`` (the RC, through the gate on the
-ground; the pilot directly on the flight controller in the air), ``hold`` (stop on the
+Modes: ``autonomous`` (control's own tracking), ``manual`` (the RC, through the gate: on the
+ground the sticks as ground commands, in the air as the flight controller's pilot-mode sticks,
+``manual_flight``), ``hold`` (stop on the
 ground, hold position in the air). The gate is pure: the service hands it a snapshot of its
 inputs (``GateInputs``) and the operator's requests each cycle, on control's clock, and it
 returns a ``GateDecision``. Rules:
@@ -27,6 +28,9 @@ returns a ``GateDecision``. Rules:
   sets ``is_failsafe_acknowledged``, and the service clears the monitor's latched kinds.
 - The RC is watched when ``is_rc_required``, or once it has been heard at all; "lost" means
   never heard (when required), stale, or the receiver reports no signal.
+- The kill switch (``RcInput.is_kill``) on: hold, latched, in any mode; no takeover and no
+  re-engage while it is on (a flip of the mode switch meanwhile is not remembered: the
+  operator flips it again once the kill switch is off).
 """
 
 from __future__ import annotations
@@ -98,6 +102,12 @@ class ModeGate:
     def request(self, command: OperatorModeCommand) -> None:
         """Queue an operator's mode request; the next ``step`` decides on it."""
         self._requests.append(command)
+
+    def note(self, text: str) -> None:
+        """Add ``text`` to the current reason (what the operator sees), e.g. an ignored switch;
+        once (a switch flipped to and fro many times does not grow the reason)."""
+        if text not in self.reason:
+            self.reason = f"{self.reason}; {text}"
 
     def latch_failsafe(self, reason: str) -> None:
         """Latch the failsafe (e.g. an aborted transition): hold until an operator's action."""
@@ -188,6 +198,14 @@ class ModeGate:
             self.is_failsafe_latched = True
             self._set("hold", f"failsafe: {self._pending_latch}")
             self._pending_latch = None
+
+        if inputs.rc is not None and inputs.rc.is_kill:
+            takeover_reason = None
+            reengage_requested = False
+            reason = "failsafe: kill_switch: kill switch on (motors stopped)"
+            if self.mode != "hold" or not self.is_failsafe_latched or self.reason != reason:
+                self.is_failsafe_latched = True
+                self._set("hold", reason)
 
         if takeover_reason is not None and self.mode != "manual":
             rc_problem = self._manual_rc_problem(inputs, now_s)
