@@ -53,10 +53,10 @@ from schemas.vehicle import (
     SimulatorReport,
     VehicleState,
 )
+from services.rc_gateway.mapping import ChannelMapping
 from services.rc_gateway.transmitter import StickStep
 from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
-from tests.integration.test_rc_manual_override import Remote
-from tests.stand_ins import DecisionStandIn
+from tests.stand_ins import DecisionStandIn, Remote
 
 START = (25.0, 60.0)
 START_YAW_RAD = 1.0
@@ -369,7 +369,7 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                 "the simulated remote heard over SBUS",
             )
             wait_until(lambda: seen.flight[-1].is_ready_to_arm, 30.0, "the autopilot ready")
-            remote = Remote(bus, seen)  # type: ignore[arg-type]
+            remote = Remote(bus, ChannelMapping())
             try:
                 # Manual on the ground (a takeover clears control's "RC never heard" latch).
                 # The remote starts with the switch at auto: one flip is the takeover.
