@@ -61,7 +61,16 @@ INTERFACES: dict[str, ServiceInterface] = {
     "perception": ServiceInterface(
         "state and map",
         publishes=(topics.PERCEPTION_STATE, topics.PERCEPTION_MAP),
-        subscribes=(topics.SIM_TRUTH,),
+        # sim/truth only with source = "simulation_truth"; the fused estimator never reads it.
+        subscribes=(
+            topics.SIM_TRUTH,
+            topics.SIM_IMU,
+            topics.SIM_GPS,
+            topics.SIM_MAGNETOMETER,
+            topics.SIM_BAROMETER,
+            topics.BRIDGE_GROUND_STATE,
+            topics.BRIDGE_FLIGHT_STATE,
+        ),
     ),
     "decision": ServiceInterface(
         "graph search, behaviour",

@@ -19,14 +19,29 @@ class GpsFix(Message, frozen=True, kw_only=True):
     velocity_m_s: Vector3
     horizontal_accuracy_m: NonNegative
     fix_type: Annotated[int, msgspec.Meta(ge=0, le=8)]
+    vertical_accuracy_m: NonNegative = 0.0
+    """The receiver's 1-sigma altitude accuracy (m); 0: not reported."""
+    speed_accuracy_m_s: NonNegative = 0.0
+    """The receiver's 1-sigma accuracy of each velocity component (m/s); 0: not reported."""
 
 
 class ImuReading(Message, frozen=True, kw_only=True):
-    """Body-frame specific force (m/s²) and angular rate (rad/s)."""
+    """One IMU sample: body-frame (forward, left, up) specific force (m/s²) and angular rate
+    (rad/s), at ``stamp_s``."""
 
     stamp_s: Stamp
     acceleration_m_s2: Vector3
     angular_rate_rad_s: Vector3
+
+
+class ImuBatch(Message, frozen=True, kw_only=True):
+    """The IMU samples taken since the previous batch, oldest first (an IMU sampling faster
+    than its messages are sent: 200 Hz in batches at 100 Hz). ``stamp_s``: the newest sample's
+    stamp; ``sample_period_s``: the IMU's sampling period (s)."""
+
+    stamp_s: Stamp
+    sample_period_s: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)]
+    samples: Annotated[list[ImuReading], msgspec.Meta(max_length=1000)]
 
 
 class MagnetometerReading(Message, frozen=True, kw_only=True):

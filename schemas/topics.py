@@ -28,7 +28,7 @@ from schemas.sensors import (
     AirspeedReading,
     BarometerReading,
     GpsFix,
-    ImuReading,
+    ImuBatch,
     MagnetometerReading,
     UltrasonicRanges,
 )
@@ -104,7 +104,8 @@ SIM_CLOCK = Topic(_key("sim", "clock"), ClockTick, 100.0)
 SIM_REPORT = Topic(_key("sim", "report"), SimulatorReport, 1.0, is_simulation_only=True)
 SIM_TRUTH = Topic(_key("sim", "truth"), VehicleState, 50.0, is_simulation_only=True)
 SIM_GPS = Topic(_key("sim", "gps"), GpsFix, 10.0, is_simulation_only=True)
-SIM_IMU = Topic(_key("sim", "imu"), ImuReading, 100.0, is_simulation_only=True)
+# The IMU samples at 200 Hz; its samples travel in batches at 100 Hz (v2: batches).
+SIM_IMU = Topic(_key("sim", "imu"), ImuBatch, 100.0, version=2, is_simulation_only=True)
 SIM_MAGNETOMETER = Topic(
     _key("sim", "magnetometer"), MagnetometerReading, 50.0, is_simulation_only=True
 )

@@ -6,11 +6,47 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from schemas.base import Angle, Fraction, Message, Name, NonNegative, Stamp, Text, Vector3
+from schemas.base import (
+    Angle,
+    Finite,
+    Fraction,
+    Message,
+    Name,
+    NonNegative,
+    Stamp,
+    Text,
+    Vector3,
+)
+
+EstimateHealth = Literal["ok", "degraded", "invalid"]
+"""``ok``: every sensor the mode needs is fused; ``degraded``: some is missing or rejected
+(dead reckoning, for a bounded time); ``invalid``: not to be used (perception withholds such
+a state from ``perception/state``, so control sees it stale and holds)."""
+EstimatedSensor = Literal["imu", "gps", "magnetometer", "barometer", "wheels", "flight_controller"]
+
+
+class StateEstimate(Message, frozen=True, kw_only=True):
+    """How good a fused ``VehicleState`` is (perception's estimator, docs/perception.md).
+
+    ``covariance``: the 9 x 9 covariance, row-major, of (position m, velocity m/s, attitude
+    error rad about the world's east, north, up axes); ``sensors_in_use``: the sensors fused
+    within their timeouts; ``faults``: why a sensor is not in use (lost, frozen, not finite,
+    rejected by the innovation gate); ``dead_reckoning_s``: time since the last accepted
+    position fix (s).
+    """
+
+    health: EstimateHealth
+    covariance: Annotated[list[Finite], msgspec.Meta(min_length=81, max_length=81)]
+    sensors_in_use: Annotated[list[EstimatedSensor], msgspec.Meta(max_length=6)] = []
+    faults: Annotated[list[Text], msgspec.Meta(max_length=16)] = []
+    dead_reckoning_s: NonNegative = 0.0
 
 
 class VehicleState(Message, frozen=True, kw_only=True):
-    """The vehicle's state in the world frame (local ENU), fused or simulated ground truth."""
+    """The vehicle's state in the world frame (local ENU), fused or simulated ground truth.
+
+    ``estimate``: the fused state's covariance, health and sensors (None for ground truth).
+    """
 
     stamp_s: Stamp
     position_m: Vector3
@@ -25,6 +61,7 @@ class VehicleState(Message, frozen=True, kw_only=True):
     battery_fraction: Fraction = 1.0
     energy_used_j: NonNegative = 0.0
     source: Literal["fused", "simulation_truth"] = "fused"
+    estimate: StateEstimate | None = None
 
 
 Gear = Literal["park", "drive", "reverse", "neutral"]

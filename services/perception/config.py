@@ -2,17 +2,79 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 
 from runtime.config import ServiceConfig
 
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e6)]
+Seconds = Annotated[float, msgspec.Meta(gt=0.0, le=600.0)]
+
+
+class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The fused state estimator (docs/perception.md): the filter's noise model, the fault
+    rules and the output rate.
+
+    Noise model (1 sigma): IMU noise densities and bias random walks (as the sensors' data
+    sheets give them), the turn-on biases the filter starts uncertain by, the GPS's slow error
+    (stationary per horizontal axis, 1.5x vertically) and its time constant, the barometer's
+    drift density, the magnetometer heading and the wheel speed / sideslip noise. A fix's own
+    accuracy (``horizontal_accuracy_m`` ...) is used when larger than the floors here.
+
+    Fault rules: a sensor is lost after its timeout without an accepted reading; a reading
+    whose values repeat exactly ``frozen_repeats`` times, whose stamp does not advance, or
+    which is not finite is refused; a measurement whose innovation's squared Mahalanobis
+    distance exceeds the chi-square quantile ``gate_probability`` is rejected. Without an
+    accepted GPS fix the state dead-reckons; after ``dead_reckoning_limit_s``, or once the
+    horizontal position's 1-sigma exceeds ``max_position_sigma_m``, or without IMU for
+    ``imu_timeout_s``, the state is invalid and is not published (control then holds).
+    """
+
+    publish_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=200.0)] = 50.0
+    accelerometer_noise_density_m_s2_per_sqrt_hz: Positive = 0.012
+    gyroscope_noise_density_rad_s_per_sqrt_hz: Positive = 0.0006
+    accelerometer_bias_walk_m_s3_per_sqrt_hz: Positive = 0.001
+    gyroscope_bias_walk_rad_s2_per_sqrt_hz: Positive = 0.00004
+    initial_accelerometer_bias_m_s2: Positive = 0.1
+    initial_gyroscope_bias_rad_s: Positive = 0.004
+    gps_horizontal_floor_m: Positive = 0.3
+    gps_vertical_floor_m: Positive = 0.5
+    gps_velocity_floor_m_s: Positive = 0.05
+    gps_drift_m: NonNegative = 0.2
+    gps_drift_time_constant_s: Positive = 60.0
+    barometer_altitude_m: Positive = 0.3
+    barometer_drift_m_per_sqrt_s: Positive = 0.02
+    magnetometer_heading_rad: Positive = 0.03
+    wheel_speed_m_s: Positive = 0.05
+    wheel_sideslip_m_s: Positive = 0.1
+    gate_probability: Annotated[float, msgspec.Meta(gt=0.5, lt=1.0)] = 0.999
+    frozen_repeats: Annotated[int, msgspec.Meta(ge=2, le=1000)] = 5
+    imu_timeout_s: Seconds = 0.1
+    gps_timeout_s: Seconds = 0.5
+    magnetometer_timeout_s: Seconds = 0.5
+    barometer_timeout_s: Seconds = 0.5
+    wheels_timeout_s: Seconds = 0.3
+    flight_state_timeout_s: Seconds = 1.0
+    dead_reckoning_limit_s: Seconds = 10.0
+    max_position_sigma_m: Positive = 5.0
+    lift_off_height_m: Positive = 0.3
+    """Above this estimated height (m) a vehicle taking off counts as airborne."""
+
 
 class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     """``world_file``: the built-in map (JSON world, design §5); ``map_rate_hz``: how often the
     map description is published. Obstacles are inflated by the vehicle's
-    ``inflation_radius_m`` (half its width, ``deploy/vehicle.toml``), as decision's are."""
+    ``inflation_radius_m`` (half its width, ``deploy/vehicle.toml``), as decision's are.
+
+    ``source``: where ``perception/state`` comes from: "fused" (the estimator on the IMU,
+    GPS, magnetometer, barometer, the VCU's wheel speed and the flight controller's state;
+    never the simulator's truth) or "simulation_truth" (the simulator's ground truth relayed,
+    simulation only). ``estimator``: the fused estimator's settings.
+    """
 
     world_file: str = "worlds/river.json"
     map_rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 1.0
+    source: Literal["fused", "simulation_truth"] = "fused"
+    estimator: EstimatorSettings = msgspec.field(default_factory=EstimatorSettings)

@@ -1,36 +1,124 @@
-"""Perception's bus shell: load the map, publish it, relay the simulated state."""
+"""Perception's bus shell: load the map, publish it, estimate (or relay) the vehicle state."""
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from landlib.world import rasterise
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.vehicle import VehicleState
-from schemas.world import decode_world
+from schemas.world import World, decode_world
 from services.perception.config import PerceptionConfig
+from services.perception.estimator import StateEstimator
 from services.perception.mapping import describe_map
+
+FUSED_SUBSCRIPTIONS = (
+    topics.SIM_IMU,
+    topics.SIM_GPS,
+    topics.SIM_MAGNETOMETER,
+    topics.SIM_BAROMETER,
+    topics.BRIDGE_GROUND_STATE,
+    topics.BRIDGE_FLIGHT_STATE,
+)
+"""What the fused estimator listens to: never ``sim/truth`` (a test holds it to that)."""
+
+
+def subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
+    """The topics perception subscribes to with ``config``."""
+    if not config.is_simulation:
+        return ()  # no sensor drivers outside simulation yet: the sim/* sensors are refused
+    if config.source == "simulation_truth":
+        return (topics.SIM_TRUTH,)
+    return FUSED_SUBSCRIPTIONS
 
 
 def main(context: ServiceContext[PerceptionConfig]) -> None:
-    """Publish the map description at ``map_rate_hz``; in simulation relay ground truth."""
+    """Publish the map description at ``map_rate_hz`` and the state as ``source`` says."""
     config = context.config
     world = decode_world(Path(config.world_file).read_bytes())
     grid = rasterise(world, context.vehicle.inflation_radius_m)
     map_publisher = context.bus.publisher(topics.PERCEPTION_MAP)
-    if config.is_simulation:
-        state_publisher = context.bus.publisher(topics.PERCEPTION_STATE)
-
-        def relay(state: VehicleState) -> None:
-            state_publisher.put(state)
-
-        context.bus.subscribe(topics.SIM_TRUTH, relay)
+    publish_state: Callable[[], None] | None = None
+    if not config.is_simulation:
+        context.set_status("degraded", "no state estimate: no sensor drivers outside simulation")
+    elif config.source == "simulation_truth":
+        _relay_truth(context)
     else:
-        context.set_status("degraded", "no state estimate: sensor fusion is not built yet")
-    context.log.info("map loaded", world=world.name, cells=list(grid.shape))
+        publish_state = _fuse(context, world)
+    context.log.info("map loaded", world=world.name, cells=list(grid.shape), source=config.source)
+    map_period_s = 1.0 / config.map_rate_hz
+    map_due_s = context.clock.now_s()
 
-    def publish_map() -> None:
-        map_publisher.put(describe_map(world, grid, context.clock.now_s(), version=0))
+    def step() -> None:
+        nonlocal map_due_s
+        if publish_state is not None:
+            publish_state()
+        now_s = context.clock.now_s()
+        if now_s >= map_due_s:
+            map_publisher.put(describe_map(world, grid, now_s, version=0))
+            map_due_s = max(map_due_s + map_period_s, now_s)
 
-    context.rate_loop(config.map_rate_hz, publish_map)
+    # One loop: a hung estimator stops the heartbeat, and the supervisor restarts it.
+    rate_hz = config.estimator.publish_rate_hz if publish_state is not None else config.map_rate_hz
+    context.rate_loop(rate_hz, step)
+
+
+def _relay_truth(context: ServiceContext[PerceptionConfig]) -> None:
+    state_publisher = context.bus.publisher(topics.PERCEPTION_STATE)
+
+    def relay(state: VehicleState) -> None:
+        state_publisher.put(state)
+
+    for topic in subscriptions(context.config):
+        context.bus.subscribe(topic, relay)
+
+
+def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[], None]:
+    """Run the estimator on the sensors (callbacks); return the step that publishes its
+    state (at ``publish_rate_hz``)."""
+    settings = context.config.estimator
+    estimator = StateEstimator(settings, world.origin_geodetic or DEFAULT_ORIGIN_GEODETIC)
+    lock = threading.Lock()
+    handlers: dict[topics.Topic, Callable[[Any], None]] = {
+        topics.SIM_IMU: estimator.on_imu,
+        topics.SIM_GPS: estimator.on_gps,
+        topics.SIM_MAGNETOMETER: estimator.on_magnetometer,
+        topics.SIM_BAROMETER: estimator.on_barometer,
+        topics.BRIDGE_GROUND_STATE: estimator.on_ground,
+        topics.BRIDGE_FLIGHT_STATE: estimator.on_flight,
+    }
+
+    def locked(handler: Callable[[Any], None]) -> Callable[[Any], None]:
+        def handle(message: Any) -> None:
+            with lock:
+                handler(message)
+
+        return handle
+
+    for topic in subscriptions(context.config):
+        context.bus.subscribe(topic, locked(handlers[topic]))
+    state_publisher = context.bus.publisher(topics.PERCEPTION_STATE)
+    last_health = ""
+
+    def publish_state() -> None:
+        nonlocal last_health
+        now_s = context.clock.now_s()
+        with lock:
+            state = estimator.state(now_s)
+            health, in_use, faults = estimator.health(now_s)
+        if health != last_health:
+            context.log.info("state estimate", health=health, sensors=in_use, faults=faults)
+            last_health = health
+        if state is None or health == "invalid":
+            # Withheld: control sees the state go stale and holds (its state_invalid).
+            context.set_status("fault", "state invalid", faults)
+            return
+        context.set_status("ok" if health == "ok" else "degraded", ", ".join(in_use), faults)
+        state_publisher.put(state)
+
+    return publish_state

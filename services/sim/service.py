@@ -1,7 +1,9 @@
 """The simulator's bus shell: steps the simulation and publishes clock, truth and sensors.
 
 Topics are published at their registry rates in real time; stamps are simulation time, so
-with ``speed_up`` > 1 a subscriber sees more simulated seconds per message.
+with ``speed_up`` > 1 a subscriber sees more simulated seconds per message. The IMU, GPS,
+magnetometer and barometer are sampled in the physics loop at their own rates (simulation
+time) and published at the next tick after their release (IMU samples in one batch).
 """
 
 from __future__ import annotations
@@ -54,7 +56,6 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
     )
     tick = 0
     sensors = simulation.sensors
-    imu_dt_s = settings.speed_up / PUBLISH_RATE_HZ
 
     def due(topic: topics.Topic) -> bool:
         every = max(1, round(PUBLISH_RATE_HZ / topic.rate_hz))
@@ -70,13 +71,12 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
             messages.append((topics.SIM_TRUTH, simulation.truth()))
         with simulation.lock:
             state = simulation.physics.state
-            messages.append((topics.SIM_IMU, sensors.imu(now, imu_dt_s, state)))
-            if due(topics.SIM_GPS):
-                messages.append((topics.SIM_GPS, sensors.gps(now, state)))
-            if due(topics.SIM_MAGNETOMETER):
-                messages.append((topics.SIM_MAGNETOMETER, sensors.magnetometer(now, state)))
-            if due(topics.SIM_BAROMETER):
-                messages.append((topics.SIM_BAROMETER, sensors.barometer(now, state)))
+            released = sensors.take_due(now)
+            if released.imu is not None:
+                messages.append((topics.SIM_IMU, released.imu))
+            messages += [(topics.SIM_GPS, fix) for fix in released.gps]
+            messages += [(topics.SIM_MAGNETOMETER, field) for field in released.magnetometer]
+            messages += [(topics.SIM_BAROMETER, reading) for reading in released.barometer]
             if due(topics.SIM_ULTRASONIC):
                 messages.append((topics.SIM_ULTRASONIC, sensors.ultrasonic(now, state)))
             if due(topics.SIM_AIRSPEED):

@@ -28,7 +28,7 @@ from services.sim.copter import AutopilotSettings, SimulatedCopter
 from services.sim.mavlink_autopilot import MavlinkAutopilot
 from services.sim.physics import Physics, PlantDeviation
 from services.sim.rc_receiver import RcReceiverSettings, SimulatedRcReceiver
-from services.sim.sensors import SensorNoise, SensorSuite
+from services.sim.sensors import SensorSettings, SensorSuite
 from services.sim.vcu_device import SimulatedVcu
 
 
@@ -41,7 +41,8 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     pty; ``mavlink_url``: the autopilot's loopback endpoint (port 0 = ephemeral);
     ``physics_rate_hz``: steps per simulated second; ``speed_up``: simulated per real second;
     ``plant``: how the simulated vehicle deviates from the vehicle description on purpose;
-    ``rc``: the simulated land-air remote and its SBUS receiver.
+    ``rc``: the simulated land-air remote and its SBUS receiver; ``sensors``: the simulated
+    sensors' rates and errors (``services/sim/sensors.py``).
     The vehicle itself is the description (``deploy/vehicle.toml``), given to ``Simulation``."""
 
     world_path: str = "worlds/river.json"
@@ -54,7 +55,7 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     speed_up: Positive = 1.0
     plant: PlantDeviation = msgspec.field(default_factory=PlantDeviation)
     autopilot: AutopilotSettings = msgspec.field(default_factory=AutopilotSettings)
-    sensors: SensorNoise = msgspec.field(default_factory=SensorNoise)
+    sensors: SensorSettings = msgspec.field(default_factory=SensorSettings)
     rc: RcReceiverSettings = msgspec.field(default_factory=RcReceiverSettings)
 
 
@@ -150,6 +151,7 @@ class Simulation:
                     command.is_drive_enabled,
                 )
             self.vcu.tick(now, self.physics.state, self._steering_target_rad)
+            self.sensors.sample(now, dt, self.physics.state)
             self.autopilot.tick()
             if self.rc_receiver is not None:
                 self.rc_receiver.tick(now)

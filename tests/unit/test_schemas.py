@@ -118,14 +118,20 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "gear",
         "turbo",
     ),
-    "ImuReading": (
+    "ImuBatch": (
         {
             "stamp_s": 1.0,
-            "acceleration_m_s2": [0.0, 0.0, 9.8],
-            "angular_rate_rad_s": [0.0, 0.0, 0.0],
+            "sample_period_s": 0.005,
+            "samples": [
+                {
+                    "stamp_s": 1.0,
+                    "acceleration_m_s2": [0.0, 0.0, 9.8],
+                    "angular_rate_rad_s": [0.0, 0.0, 0.0],
+                }
+            ],
         },
-        "acceleration_m_s2",
-        [0.0, 0.0],
+        "samples",
+        [{"stamp_s": 1.0, "acceleration_m_s2": [0.0, 0.0], "angular_rate_rad_s": [0, 0, 0]}],
     ),
     "MagnetometerReading": ({"stamp_s": 1.0, "field_ut": [20.0, 0.0, -40.0]}, "stamp_s", -1.0),
     "MapInfo": (

@@ -1,0 +1,335 @@
+"""The fused state estimator: sensor messages in, checked, fused; a ``VehicleState`` out (pure).
+
+Every reading passes the fault rules before it reaches the filter (``ins.InertialFilter``):
+its numbers must be finite, its stamp must advance, its values must not repeat exactly
+``frozen_repeats`` times (a frozen sensor; the wheels are exempt, a car at rest reads 0 m/s),
+and its innovation must pass the chi-square gate. A sensor is in use while its newest accepted
+reading is younger than its timeout; ``faults`` says why one is not. The filter starts once
+the IMU, a GPS fix and a magnetometer reading have been heard (attitude levelled from the
+accelerometer, heading from the magnetometer); it starts again from the next GPS fix after
+the state went invalid. Times are the sensors' stamps (simulation time in the sim profile).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from landlib.geodesy import geodetic_to_enu
+from schemas.sensors import BarometerReading, GpsFix, ImuBatch, MagnetometerReading
+from schemas.vehicle import (
+    EstimatedSensor,
+    EstimateHealth,
+    FlightState,
+    GroundState,
+    StateEstimate,
+    VehicleState,
+)
+from services.perception.config import EstimatorSettings
+from services.perception.ins import InertialFilter, Initial, UpdateResult, wrap
+
+MAGNETIC_NORTH_AZIMUTH_RAD = math.pi / 2.0
+"""Where the horizontal field points, from east (rad): north, no declination (the
+simulator's field; a real vehicle's declination goes here)."""
+AIRBORNE_LANDED_STATES = ("in_air", "landing")
+
+
+@dataclass
+class SensorTrack:
+    """What the fault rules remember of one sensor (stamps in s)."""
+
+    name: EstimatedSensor
+    timeout_s: float
+    checks_frozen: bool = True
+    last_stamp_s: float = -math.inf
+    accepted_s: float = -math.inf
+    last_values: tuple[float, ...] = ()
+    repeats: int = 0
+    fault: str = ""
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def admit(self, stamp_s: float, values: tuple[float, ...], frozen_repeats: int) -> bool:
+        """Whether a reading passes the finite, advancing-stamp and frozen rules."""
+        if not all(math.isfinite(value) for value in (stamp_s, *values)):
+            return self._refuse("not finite")
+        if stamp_s <= self.last_stamp_s:
+            return self._refuse("stamp not advancing")
+        self.last_stamp_s = stamp_s
+        if self.checks_frozen and values == self.last_values:
+            self.repeats += 1
+            if self.repeats + 1 >= frozen_repeats:
+                return self._refuse("frozen (values repeat)")
+        else:
+            self.repeats = 0
+        self.last_values = values
+        return True
+
+    def _refuse(self, why: str) -> bool:
+        self.fault = why
+        self.counts[why] = self.counts.get(why, 0) + 1
+        return False
+
+    def judge(self, result: UpdateResult, stamp_s: float) -> None:
+        """Record an update's fate."""
+        if result.is_accepted:
+            self.accepted_s = max(self.accepted_s, stamp_s)
+            self.fault = ""
+        else:
+            self._refuse(f"rejected by the gate (d2 {min(result.distance_squared, 1e9):.1f})")
+
+    def is_in_use(self, now_s: float) -> bool:
+        """Whether an accepted reading is younger than the timeout."""
+        return now_s - self.accepted_s < self.timeout_s
+
+
+class StateEstimator:
+    """Feeds checked readings to the filter and builds the published state."""
+
+    def __init__(self, settings: EstimatorSettings, origin_geodetic: tuple[float, float, float]):
+        self.settings = settings
+        self.origin = origin_geodetic
+        self.filter: InertialFilter | None = None
+        self.tracks: dict[EstimatedSensor, SensorTrack] = {
+            "imu": SensorTrack("imu", settings.imu_timeout_s),
+            "gps": SensorTrack("gps", settings.gps_timeout_s),
+            "magnetometer": SensorTrack("magnetometer", settings.magnetometer_timeout_s),
+            "barometer": SensorTrack("barometer", settings.barometer_timeout_s),
+            "wheels": SensorTrack("wheels", settings.wheels_timeout_s, checks_frozen=False),
+            "flight_controller": SensorTrack(
+                "flight_controller", settings.flight_state_timeout_s, checks_frozen=False
+            ),
+        }
+        self._recent_forces: deque[np.ndarray] = deque(maxlen=50)
+        self._heading_field: np.ndarray | None = None
+        self._last_barometer_m: float | None = None
+        self._ground: GroundState | None = None
+        self._flight: FlightState | None = None
+        self._is_invalid_latched = False
+        self.reset_count = 0
+
+    # --- readings in -------------------------------------------------------------------------
+
+    def on_imu(self, batch: ImuBatch) -> None:
+        """Predict with every sample of ``batch`` that passes the rules."""
+        track = self.tracks["imu"]
+        for sample in batch.samples:
+            force, rate = sample.acceleration_m_s2, sample.angular_rate_rad_s
+            if not track.admit(sample.stamp_s, (*force, *rate), self.settings.frozen_repeats):
+                continue
+            force_array = np.array(force)
+            self._recent_forces.append(force_array)
+            track.accepted_s = sample.stamp_s
+            if self.filter is not None:
+                self.filter.predict(sample.stamp_s, force_array, np.array(rate))
+                self._check_filter()
+
+    def on_gps(self, fix: GpsFix) -> None:
+        """Update with a fix's position and velocity (or start the filter from it)."""
+        track = self.tracks["gps"]
+        values = (fix.latitude_deg, fix.longitude_deg, fix.altitude_m, *fix.velocity_m_s)
+        if not track.admit(fix.stamp_s, values, self.settings.frozen_repeats) or fix.fix_type < 3:
+            if fix.fix_type < 3:
+                track.fault = f"no 3D fix (type {fix.fix_type})"
+            return
+        position = np.array(
+            geodetic_to_enu((fix.latitude_deg, fix.longitude_deg, fix.altitude_m), self.origin)
+        )
+        velocity = np.array(fix.velocity_m_s)
+        settings = self.settings
+        sigma = np.array(
+            [
+                max(fix.horizontal_accuracy_m, settings.gps_horizontal_floor_m),
+                max(fix.horizontal_accuracy_m, settings.gps_horizontal_floor_m),
+                max(fix.vertical_accuracy_m, settings.gps_vertical_floor_m),
+            ]
+        )
+        speed_sigma = max(fix.speed_accuracy_m_s, settings.gps_velocity_floor_m_s)
+        if self.filter is None or self._is_invalid_latched:
+            self._start(fix.stamp_s, position, velocity, sigma)
+            return
+        result = self.filter.update_gps_position(fix.stamp_s, position, sigma)
+        if result.is_accepted:
+            result = self.filter.update_gps_velocity(fix.stamp_s, velocity, speed_sigma)
+        track.judge(result, fix.stamp_s)
+        self._check_filter()
+
+    def on_magnetometer(self, reading: MagnetometerReading) -> None:
+        """Update the heading from the tilt-compensated field."""
+        track = self.tracks["magnetometer"]
+        if not track.admit(reading.stamp_s, reading.field_ut, self.settings.frozen_repeats):
+            return
+        field_ut = np.array(reading.field_ut)
+        self._heading_field = field_ut
+        if self.filter is None:
+            track.accepted_s = reading.stamp_s
+            return
+        roll_pitch = Rotation.from_euler("ZYX", [0.0, *self._euler()[1:]])
+        yaw = heading_of(roll_pitch.apply(field_ut))
+        track.judge(self.filter.update_heading(yaw), reading.stamp_s)
+        self._check_filter()
+
+    def on_barometer(self, reading: BarometerReading) -> None:
+        """Update the altitude."""
+        track = self.tracks["barometer"]
+        if not track.admit(reading.stamp_s, (reading.altitude_m,), self.settings.frozen_repeats):
+            return
+        self._last_barometer_m = reading.altitude_m
+        if self.filter is None:
+            track.accepted_s = reading.stamp_s
+            return
+        track.judge(self.filter.update_barometer(reading.altitude_m), reading.stamp_s)
+        self._check_filter()
+
+    def on_ground(self, ground: GroundState) -> None:
+        """The VCU's wheel speed and steering: a body-velocity update while on the ground."""
+        track = self.tracks["wheels"]
+        if not track.admit(ground.stamp_s, (ground.speed_m_s, ground.steering_angle_rad), 0):
+            return
+        self._ground = ground
+        if self.filter is None or self._is_airborne():
+            return
+        track.judge(self.filter.update_wheels(ground.speed_m_s), ground.stamp_s)
+        self._check_filter()
+
+    def on_flight(self, flight: FlightState) -> None:
+        """The flight controller's state: armed, landed state and battery (no fusion of its
+        position estimate yet)."""
+        track = self.tracks["flight_controller"]
+        if track.admit(flight.stamp_s, (), 0) and flight.is_connected:
+            self._flight = flight
+            track.accepted_s = flight.stamp_s
+
+    # --- the filter's life -------------------------------------------------------------------
+
+    def _start(
+        self, stamp_s: float, position: np.ndarray, velocity: np.ndarray, sigma: np.ndarray
+    ) -> None:
+        imu = self.tracks["imu"]
+        if len(self._recent_forces) < 10 or self._heading_field is None or imu.accepted_s < stamp_s:
+            return  # the IMU must be ahead of the fix: the fix is carried forward to it
+        force = np.mean(np.array(self._recent_forces), axis=0)
+        roll = math.atan2(force[1], force[2])
+        pitch = math.atan2(-force[0], math.hypot(force[1], force[2]))
+        tilt = Rotation.from_euler("ZYX", [0.0, pitch, roll])
+        yaw = heading_of(tilt.apply(self._heading_field))
+        now_s = imu.accepted_s
+        barometer_offset = (
+            self._last_barometer_m - position[2] if self._last_barometer_m is not None else 0.0
+        )
+        initial = Initial(
+            position_m=position + velocity * (now_s - stamp_s),
+            velocity_m_s=velocity,
+            attitude=Rotation.from_euler("ZYX", [yaw, pitch, roll]),
+            position_sigma_m=sigma,
+            velocity_sigma_m_s=0.3,
+            tilt_sigma_rad=0.05,
+            yaw_sigma_rad=0.1,
+            barometer_offset_m=barometer_offset,
+            barometer_offset_sigma_m=max(1.0, float(sigma[2])),
+        )
+        self.filter = InertialFilter(self.settings, initial, now_s)
+        self.tracks["gps"].accepted_s = stamp_s
+        self._is_invalid_latched = False
+        self.reset_count += 1
+
+    def _check_filter(self) -> None:
+        if self.filter is not None and not self.filter.is_finite():
+            self.filter = None  # never publish numbers that are not; start again from GPS
+
+    def _euler(self) -> np.ndarray:
+        assert self.filter is not None
+        return np.asarray(self.filter.attitude.as_euler("ZYX"))
+
+    def _is_airborne(self) -> bool:
+        flight = self._flight
+        assert self.filter is not None
+        height = float(self.filter.position_m[2])
+        if flight is None or not self.tracks["flight_controller"].is_in_use(self.filter.stamp_s):
+            return height > 2.0 * self.settings.lift_off_height_m
+        if flight.landed_state in AIRBORNE_LANDED_STATES:
+            return True
+        return flight.landed_state == "takeoff" and height > self.settings.lift_off_height_m
+
+    # --- the state out -----------------------------------------------------------------------
+
+    def health(self, now_s: float) -> tuple[EstimateHealth, list[EstimatedSensor], list[str]]:
+        """The health at ``now_s`` (s), the sensors in use, the faults of the others."""
+        in_use: list[EstimatedSensor] = []
+        faults: list[str] = []
+        for name, track in self.tracks.items():
+            if track.is_in_use(now_s):
+                in_use.append(name)
+            elif track.fault:
+                faults.append(f"{name}: {track.fault}")
+            elif name in ("imu", "gps", "magnetometer", "barometer"):
+                faults.append(f"{name}: lost (nothing accepted for {track.timeout_s} s)")
+        if self.filter is None:
+            return (
+                "invalid",
+                in_use,
+                ["not started: waiting for IMU, GPS and magnetometer", *faults],
+            )
+        settings = self.settings
+        horizontal_sigma = math.sqrt(
+            max(self.filter.covariance[0, 0], self.filter.covariance[1, 1])
+        )
+        dead_reckoning = now_s - self.tracks["gps"].accepted_s
+        reasons = []
+        if "imu" not in in_use:
+            reasons.append("no IMU")
+        if dead_reckoning > settings.dead_reckoning_limit_s:
+            reasons.append(f"dead reckoning for {dead_reckoning:.1f} s")
+        if horizontal_sigma > settings.max_position_sigma_m:
+            reasons.append(f"position sigma {horizontal_sigma:.1f} m")
+        if reasons:
+            self._is_invalid_latched = True
+            return "invalid", in_use, reasons + faults
+        needed = {"imu", "gps", "magnetometer", "barometer"}
+        return ("ok" if needed <= set(in_use) else "degraded"), in_use, faults
+
+    def state(self, now_s: float) -> VehicleState | None:
+        """The fused state at the newest IMU sample, judged at ``now_s`` (s); None while not
+        started (its health then says why)."""
+        estimator = self.filter
+        if estimator is None:
+            return None
+        health, in_use, faults = self.health(now_s)
+        yaw, pitch, roll = self._euler()
+        yaw_rate = float((estimator.attitude.as_matrix() @ estimator.angular_rate_rad_s)[2])
+        flight, ground = self._flight, self._ground
+        is_airborne = self._is_airborne()
+        is_armed = flight is not None and flight.is_armed
+        return VehicleState(
+            stamp_s=max(0.0, estimator.stamp_s),
+            position_m=_triple(estimator.position_m),
+            velocity_m_s=_triple(estimator.velocity_m_s),
+            roll_rad=float(roll),
+            pitch_rad=float(pitch),
+            yaw_rad=float(yaw),
+            yaw_rate_rad_s=max(-50.0, min(50.0, yaw_rate)),
+            steering_angle_rad=ground.steering_angle_rad if ground is not None else 0.0,
+            mode="fly" if is_airborne or is_armed else "drive",
+            is_airborne=is_airborne,
+            battery_fraction=flight.battery_fraction if flight is not None else 1.0,
+            source="fused",
+            estimate=StateEstimate(
+                health=health,
+                covariance=[float(value) for value in estimator.world_covariance().ravel()],
+                sensors_in_use=in_use,
+                faults=[fault[:4000] for fault in faults[:16]],
+                dead_reckoning_s=max(0.0, now_s - self.tracks["gps"].accepted_s),
+            ),
+        )
+
+
+def heading_of(level_field_ut: np.ndarray) -> float:
+    """The yaw (rad, from east) implied by a field in the levelled body frame."""
+    return wrap(MAGNETIC_NORTH_AZIMUTH_RAD - math.atan2(level_field_ut[1], level_field_ut[0]))
+
+
+def _triple(vector: np.ndarray) -> tuple[float, float, float]:
+    return (float(vector[0]), float(vector[1]), float(vector[2]))

@@ -1,0 +1,302 @@
+"""An error-state extended Kalman filter of an inertial navigation system (pure).
+
+The nominal state integrates the IMU: position p and velocity v (world ENU, m, m/s), the
+body-to-world attitude R (body forward, left, up), the accelerometer and gyroscope biases,
+the GPS's slow error g (m) and the barometer's drift d (m). The filter (filterpy's
+``ExtendedKalmanFilter``: covariance prediction and the Joseph-form update) estimates the
+19-dimensional error of it,
+
+    [δp, δv, δθ (body-frame attitude error, R_true = R · Exp(δθ)), δb_a, δb_g, δg, δd],
+
+which is folded into the nominal state after every update and reset to zero. Measurements:
+GPS position (p + g) and velocity, barometric altitude (p_z + d), magnetometer heading (the
+yaw of R), the wheels' body-frame velocity (speed forward, no sideslip, no vertical speed),
+each gated by its innovation's squared Mahalanobis distance against a chi-square quantile.
+A GPS fix is stamped when it was measured and arrives later: its innovation is formed with
+the nominal state kept in a short history at that stamp, and the correction applies now (the
+error state changes slowly over a latency of a tenth of a second).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from schemas.vehicle_description import GRAVITY_M_S2
+from services.perception.config import EstimatorSettings
+
+POSITION, VELOCITY, ATTITUDE = slice(0, 3), slice(3, 6), slice(6, 9)
+ACCELEROMETER_BIAS, GYROSCOPE_BIAS, GPS_DRIFT = slice(9, 12), slice(12, 15), slice(15, 18)
+BAROMETER_DRIFT = 18
+STATE_SIZE = 19
+HISTORY_SIZE = 256
+"""Nominal states kept for delayed fixes: 1.28 s of a 200 Hz IMU."""
+_GRAVITY = np.array([0.0, 0.0, -GRAVITY_M_S2])
+
+
+def skew(vector: np.ndarray) -> np.ndarray:
+    """The cross-product matrix of ``vector``: ``skew(a) @ b == cross(a, b)``."""
+    x, y, z = vector
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def yaw_of(rotation: Rotation) -> float:
+    """The yaw (rad, about up, from east) of a body-to-world rotation."""
+    matrix = rotation.as_matrix()
+    return math.atan2(matrix[1, 0], matrix[0, 0])
+
+
+def wrap(angle_rad: float) -> float:
+    """``angle_rad`` wrapped into [-π, π)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Where the filter starts: position, velocity, attitude and their 1-sigma errors, and
+    the barometer's offset from the GPS altitude (m)."""
+
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    attitude: Rotation
+    position_sigma_m: np.ndarray
+    velocity_sigma_m_s: float
+    tilt_sigma_rad: float
+    yaw_sigma_rad: float
+    barometer_offset_m: float
+    barometer_offset_sigma_m: float
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """One measurement's fate: accepted or gated out, with its squared Mahalanobis distance."""
+
+    is_accepted: bool
+    distance_squared: float
+
+
+class InertialFilter:
+    """The error-state EKF; ``predict`` per IMU sample, ``update_*`` per measurement."""
+
+    def __init__(self, settings: EstimatorSettings, initial: Initial, stamp_s: float) -> None:
+        self.settings = settings
+        self.position_m = initial.position_m.astype(float).copy()
+        self.velocity_m_s = initial.velocity_m_s.astype(float).copy()
+        self.attitude = initial.attitude
+        self.accelerometer_bias_m_s2 = np.zeros(3)
+        self.gyroscope_bias_rad_s = np.zeros(3)
+        self.gps_drift_m = np.zeros(3)
+        self.barometer_drift_m = float(initial.barometer_offset_m)
+        self.stamp_s = stamp_s
+        self.angular_rate_rad_s = np.zeros(3)
+        """The latest bias-corrected body rate (rad/s)."""
+        self._filter = ExtendedKalmanFilter(dim_x=STATE_SIZE, dim_z=1)
+        drift = self._drift_sigma_m()
+        variances = np.zeros(STATE_SIZE)
+        variances[POSITION] = initial.position_sigma_m**2 + drift**2
+        variances[VELOCITY] = initial.velocity_sigma_m_s**2
+        variances[ATTITUDE] = (initial.tilt_sigma_rad**2,) * 2 + (initial.yaw_sigma_rad**2,)
+        variances[ACCELEROMETER_BIAS] = settings.initial_accelerometer_bias_m_s2**2
+        variances[GYROSCOPE_BIAS] = settings.initial_gyroscope_bias_rad_s**2
+        variances[GPS_DRIFT] = drift**2
+        variances[BAROMETER_DRIFT] = initial.barometer_offset_sigma_m**2
+        covariance = np.diag(variances)
+        # The first fix holds the drift: the position's error is minus the drift's.
+        covariance[POSITION, GPS_DRIFT] = covariance[GPS_DRIFT, POSITION] = -np.diag(drift**2)
+        self._filter.P = covariance
+        self._gates = {size: float(chi2.ppf(settings.gate_probability, size)) for size in (1, 3)}
+        self._history_stamps_s = np.full(HISTORY_SIZE, -np.inf)
+        self._history_positions_m = np.zeros((HISTORY_SIZE, 3))
+        self._history_velocities_m_s = np.zeros((HISTORY_SIZE, 3))
+        self._history_next = 0
+        self._remember()
+
+    def _drift_sigma_m(self) -> np.ndarray:
+        drift = self.settings.gps_drift_m
+        return np.array([drift, drift, 1.5 * drift])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The error state's covariance (19 x 19)."""
+        return np.asarray(self._filter.P)
+
+    def world_covariance(self) -> np.ndarray:
+        """The 9 x 9 covariance of (position, velocity, attitude error about world axes)."""
+        transform = np.zeros((9, STATE_SIZE))
+        transform[0:3, POSITION] = np.eye(3)
+        transform[3:6, VELOCITY] = np.eye(3)
+        transform[6:9, ATTITUDE] = self.attitude.as_matrix()
+        covariance = transform @ self.covariance @ transform.T
+        return 0.5 * (covariance + covariance.T)
+
+    def is_finite(self) -> bool:
+        """Whether every number of the state and its covariance is finite."""
+        return bool(
+            np.all(np.isfinite(self.covariance))
+            and np.all(np.isfinite(self.position_m))
+            and np.all(np.isfinite(self.velocity_m_s))
+            and np.all(np.isfinite(self.attitude.as_quat()))
+        )
+
+    # --- prediction ----------------------------------------------------------------------
+
+    def predict(
+        self, stamp_s: float, specific_force_m_s2: np.ndarray, rate_rad_s: np.ndarray
+    ) -> None:
+        """Integrate one IMU sample (body-frame specific force, angular rate) up to
+        ``stamp_s`` (s)."""
+        dt = stamp_s - self.stamp_s
+        if dt <= 0.0:
+            return
+        dt = min(dt, 0.05)  # a gap is the timeouts' business; do not integrate across it
+        settings = self.settings
+        force = specific_force_m_s2 - self.accelerometer_bias_m_s2
+        rate = rate_rad_s - self.gyroscope_bias_rad_s
+        rotation = self.attitude.as_matrix()
+        acceleration = rotation @ force + _GRAVITY
+        self.position_m = self.position_m + self.velocity_m_s * dt + 0.5 * acceleration * dt * dt
+        self.velocity_m_s = self.velocity_m_s + acceleration * dt
+        self.attitude = self.attitude * Rotation.from_rotvec(rate * dt)
+        decay = math.exp(-dt / settings.gps_drift_time_constant_s)
+        self.gps_drift_m = self.gps_drift_m * decay
+        self.angular_rate_rad_s = rate
+        self.stamp_s = stamp_s
+
+        transition = np.eye(STATE_SIZE)
+        transition[POSITION, VELOCITY] = np.eye(3) * dt
+        transition[VELOCITY, ATTITUDE] = -rotation @ skew(force) * dt
+        transition[VELOCITY, ACCELEROMETER_BIAS] = -rotation * dt
+        transition[ATTITUDE, ATTITUDE] = Rotation.from_rotvec(-rate * dt).as_matrix()
+        transition[ATTITUDE, GYROSCOPE_BIAS] = -np.eye(3) * dt
+        transition[GPS_DRIFT, GPS_DRIFT] = np.eye(3) * decay
+        noise = np.zeros(STATE_SIZE)
+        noise[VELOCITY] = settings.accelerometer_noise_density_m_s2_per_sqrt_hz**2 * dt
+        noise[ATTITUDE] = settings.gyroscope_noise_density_rad_s_per_sqrt_hz**2 * dt
+        noise[ACCELEROMETER_BIAS] = settings.accelerometer_bias_walk_m_s3_per_sqrt_hz**2 * dt
+        noise[GYROSCOPE_BIAS] = settings.gyroscope_bias_walk_rad_s2_per_sqrt_hz**2 * dt
+        noise[GPS_DRIFT] = self._drift_sigma_m() ** 2 * (1.0 - decay * decay)
+        noise[BAROMETER_DRIFT] = settings.barometer_drift_m_per_sqrt_s**2 * dt
+        self._filter.F = transition
+        self._filter.Q = np.diag(noise)
+        self._filter.x = np.zeros((STATE_SIZE, 1))
+        self._filter.predict()
+        self._remember()
+
+    def _remember(self) -> None:
+        index = self._history_next
+        self._history_stamps_s[index] = self.stamp_s
+        self._history_positions_m[index] = self.position_m
+        self._history_velocities_m_s[index] = self.velocity_m_s
+        self._history_next = (index + 1) % HISTORY_SIZE
+
+    def _at(self, stamp_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The nominal position and velocity at ``stamp_s`` (the closest kept; now if the
+        stamp is newer than the state)."""
+        if stamp_s >= self.stamp_s:
+            return self.position_m, self.velocity_m_s
+        index = int(np.argmin(np.abs(self._history_stamps_s - stamp_s)))
+        return self._history_positions_m[index], self._history_velocities_m_s[index]
+
+    # --- updates -------------------------------------------------------------------------
+
+    def _update(
+        self, innovation: np.ndarray, jacobian: np.ndarray, noise: np.ndarray
+    ) -> UpdateResult:
+        """Gate, then update with ``innovation`` (measured minus predicted), its Jacobian in
+        the error state and its noise covariance; fold the correction into the state."""
+        covariance = self.covariance
+        system = jacobian @ covariance @ jacobian.T + noise
+        try:
+            distance = float(innovation @ np.linalg.solve(system, innovation))
+        except np.linalg.LinAlgError:
+            return UpdateResult(False, math.inf)
+        if not math.isfinite(distance) or distance > self._gates[len(innovation)]:
+            return UpdateResult(False, distance)
+        ekf = self._filter
+        ekf.x = np.zeros((STATE_SIZE, 1))
+        ekf.update(
+            innovation.reshape(-1, 1),
+            HJacobian=lambda _x: jacobian,
+            Hx=lambda _x: np.zeros((len(innovation), 1)),
+            R=noise,
+        )
+        self._inject(np.asarray(ekf.x).ravel())
+        return UpdateResult(True, distance)
+
+    def _inject(self, correction: np.ndarray) -> None:
+        self.position_m = self.position_m + correction[POSITION]
+        self.velocity_m_s = self.velocity_m_s + correction[VELOCITY]
+        self.attitude = self.attitude * Rotation.from_rotvec(correction[ATTITUDE])
+        self.accelerometer_bias_m_s2 = self.accelerometer_bias_m_s2 + correction[ACCELEROMETER_BIAS]
+        self.gyroscope_bias_rad_s = self.gyroscope_bias_rad_s + correction[GYROSCOPE_BIAS]
+        self.gps_drift_m = self.gps_drift_m + correction[GPS_DRIFT]
+        self.barometer_drift_m += float(correction[BAROMETER_DRIFT])
+        # The kept states move with the estimate, so later delayed fixes compare alike.
+        self._history_positions_m += correction[POSITION]
+        self._history_velocities_m_s += correction[VELOCITY]
+
+    def update_gps_position(
+        self, stamp_s: float, position_m: np.ndarray, sigma_m: np.ndarray
+    ) -> UpdateResult:
+        """A fix's ENU position (m) measured at ``stamp_s``, 1-sigma per axis (m)."""
+        past_position, _ = self._at(stamp_s)
+        innovation = position_m - (past_position + self.gps_drift_m)
+        jacobian = np.zeros((3, STATE_SIZE))
+        jacobian[:, POSITION] = np.eye(3)
+        jacobian[:, GPS_DRIFT] = np.eye(3)
+        return self._update(innovation, jacobian, np.diag(sigma_m**2))
+
+    def update_gps_velocity(
+        self, stamp_s: float, velocity_m_s: np.ndarray, sigma_m_s: float
+    ) -> UpdateResult:
+        """A fix's ENU velocity (m/s) measured at ``stamp_s``, 1-sigma per axis."""
+        _, past_velocity = self._at(stamp_s)
+        jacobian = np.zeros((3, STATE_SIZE))
+        jacobian[:, VELOCITY] = np.eye(3)
+        return self._update(velocity_m_s - past_velocity, jacobian, np.eye(3) * sigma_m_s**2)
+
+    def update_barometer(self, altitude_m: float) -> UpdateResult:
+        """A barometric altitude (m above the world origin, drift included)."""
+        jacobian = np.zeros((1, STATE_SIZE))
+        jacobian[0, 2] = 1.0
+        jacobian[0, BAROMETER_DRIFT] = 1.0
+        predicted = self.position_m[2] + self.barometer_drift_m
+        sigma = self.settings.barometer_altitude_m
+        return self._update(np.array([altitude_m - predicted]), jacobian, np.array([[sigma**2]]))
+
+    def update_heading(self, yaw_rad: float) -> UpdateResult:
+        """A magnetic heading (rad, the yaw it implies)."""
+        matrix = self.attitude.as_matrix()
+        horizontal = matrix[0, 0] ** 2 + matrix[1, 0] ** 2
+        jacobian = np.zeros((1, STATE_SIZE))
+        for axis in range(3):
+            # d(yaw)/d(δθ_axis) of R · Exp(δθ), from yaw = atan2(R10, R00).
+            derivative = matrix @ skew(np.eye(3)[axis])
+            jacobian[0, 6 + axis] = (
+                matrix[0, 0] * derivative[1, 0] - matrix[1, 0] * derivative[0, 0]
+            ) / max(horizontal, 1e-9)
+        innovation = np.array([wrap(yaw_rad - yaw_of(self.attitude))])
+        sigma = self.settings.magnetometer_heading_rad
+        return self._update(innovation, jacobian, np.array([[sigma**2]]))
+
+    def update_wheels(self, speed_m_s: float) -> UpdateResult:
+        """The wheels on the ground: forward speed ``speed_m_s``, no sideslip, no climb."""
+        matrix = self.attitude.as_matrix()
+        body_velocity = matrix.T @ self.velocity_m_s
+        jacobian = np.zeros((3, STATE_SIZE))
+        jacobian[:, VELOCITY] = matrix.T
+        jacobian[:, ATTITUDE] = skew(body_velocity)
+        settings = self.settings
+        noise = np.diag(
+            [
+                settings.wheel_speed_m_s**2,
+                settings.wheel_sideslip_m_s**2,
+                settings.wheel_sideslip_m_s**2,
+            ]
+        )
+        return self._update(np.array([speed_m_s, 0.0, 0.0]) - body_velocity, jacobian, noise)

@@ -1,0 +1,206 @@
+"""A drive and a flight of the simulator's physics and sensors, fed to perception's estimator
+in-process (pure logic, no bus), with the truth kept beside for judging.
+
+The wheels' and the flight controller's states are built from the physics as the VCU and the
+autopilot report them (speed and steering with a little noise; the landed state).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2
+
+from landlib.geodesy import geodetic_to_enu
+from landlib.world import rasterise
+from schemas.sensors import GpsFix
+from schemas.vehicle import FlightState, GroundState, VehicleState
+from schemas.world import World, decode_world
+from services.perception.config import EstimatorSettings
+from services.perception.estimator import StateEstimator
+from services.sim.physics import Physics, PlantDeviation
+from services.sim.sensors import SensorOutput, SensorSettings, SensorSuite
+from tests.vehicle_support import VEHICLE
+
+ORIGIN = (31.3, 120.6, 10.0)
+WORLD: World = decode_world(
+    b'{"name":"open","size_m":[300,200,40],"resolution_m":1.0,'
+    b'"obstacles":[{"type":"box","min_m":[60,70,0],"max_m":[80,80,15]}]}'
+)
+"""Open ground with one building, which the drive passes (GPS multipath)."""
+PHYSICS_RATE_HZ = 100.0
+OUTPUT_RATE_HZ = 50.0
+
+Fault = Callable[[float, SensorOutput], SensorOutput]
+"""Changes what the estimator hears at a time (s): drop or corrupt readings."""
+
+
+@dataclass
+class Run:
+    """What one scenario produced: the estimates and the truth beside them at 50 Hz, every
+    GPS fix's error (m) against the truth at its stamp."""
+
+    times_s: list[float] = field(default_factory=list)
+    estimates: list[VehicleState | None] = field(default_factory=list)
+    truths: list[np.ndarray] = field(default_factory=list)
+    gps_errors_m: list[np.ndarray] = field(default_factory=list)
+
+    def at(self, time_s: float) -> VehicleState | None:
+        """The estimate published nearest ``time_s`` (None: none, or invalid)."""
+        index = int(np.argmin(np.abs(np.array(self.times_s) - time_s)))
+        return self.estimates[index]
+
+    def errors_m(self, start_s: float = 0.0, end_s: float = math.inf) -> np.ndarray:
+        """Position errors (estimate minus truth, m) of the published estimates in the span."""
+        return np.array(
+            [
+                np.array(estimate.position_m) - truth
+                for time_s, estimate, truth in zip(
+                    self.times_s, self.estimates, self.truths, strict=True
+                )
+                if estimate is not None and start_s <= time_s <= end_s
+            ]
+        )
+
+    def position_rms_m(self, start_s: float = 0.0) -> float:
+        """3D position RMS error (m) from ``start_s``."""
+        errors = self.errors_m(start_s)
+        return float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
+
+    def gps_rms_m(self) -> float:
+        """The raw GPS fixes' 3D RMS error (m)."""
+        errors = np.array(self.gps_errors_m)
+        return float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
+
+    def nees_inside_share(self, start_s: float = 0.0) -> float:
+        """The share of estimates whose position NEES lies inside the two-sided 95 %
+        chi-square bounds (3 degrees of freedom)."""
+        low, high = chi2.ppf(0.025, 3), chi2.ppf(0.975, 3)
+        inside = []
+        for time_s, estimate, truth in zip(self.times_s, self.estimates, self.truths, strict=True):
+            if estimate is None or estimate.estimate is None or time_s < start_s:
+                continue
+            covariance = np.array(estimate.estimate.covariance).reshape(9, 9)[:3, :3]
+            error = np.array(estimate.position_m) - truth
+            nees = float(error @ np.linalg.solve(covariance, error))
+            inside.append(low <= nees <= high)
+        return float(np.mean(inside))
+
+
+def drive_then_fly(time_s: float) -> tuple[str, float, float, np.ndarray]:
+    """The scripted manoeuvre: (phase, target speed m/s, steering rad, air acceleration)."""
+    if time_s < 4.0:
+        return "drive", 0.0, 0.0, np.zeros(3)
+    if time_s < 34.0:
+        steering = 0.04 * math.sin(2.0 * math.pi * (time_s - 4.0) / 15.0)
+        return "drive", 6.0, steering, np.zeros(3)
+    if time_s < 40.0:
+        return "drive", 0.0, 0.0, np.zeros(3)
+    flight_s = time_s - 40.0
+    if flight_s < 4.0:
+        return "fly", 0.0, 0.0, np.array([0.0, 0.0, 1.0 if flight_s < 2.0 else -1.0])
+    if flight_s < 24.0:
+        phase = 2.0 * math.pi * (flight_s - 4.0) / 20.0
+        return "fly", 0.0, 0.0, np.array([1.2 * math.sin(phase), 1.2 * math.cos(phase), 0.0])
+    return "fly", 0.0, 0.0, np.array([0.0, 0.0, -0.3])
+
+
+def run(
+    duration_s: float = 70.0,
+    fault: Fault | None = None,
+    sensors: SensorSettings | None = None,
+    settings: EstimatorSettings | None = None,
+) -> Run:
+    """Step the physics and sensors, feed the estimator, and record estimates and truth."""
+    grid = rasterise(WORLD, 0.0)
+    physics = Physics(VEHICLE, PlantDeviation(), grid, (20.0, 88.0), 0.0)
+    suite = SensorSuite(sensors or SensorSettings(), grid, ORIGIN)
+    estimator = StateEstimator(settings or EstimatorSettings(), ORIGIN)
+    truth_at: dict[int, np.ndarray] = {}
+    result = Run()
+    dt = 1.0 / PHYSICS_RATE_HZ
+    random = np.random.default_rng(7)
+    steps_per_output = round(PHYSICS_RATE_HZ / OUTPUT_RATE_HZ)
+    for step in range(1, int(duration_s * PHYSICS_RATE_HZ) + 1):
+        now = step * dt
+        phase, speed, steering, acceleration = drive_then_fly(now)
+        state = physics.state
+        if phase == "drive" and not state.is_airborne:
+            physics.step_ground(dt, speed, steering, 0.0, True)
+        else:
+            physics.step_air(dt, acceleration, 0.05)
+        truth_at[step] = state.position_m.copy()
+        suite.sample(now, dt, state)
+        output = suite.take_due(now)
+        result.gps_errors_m += [_fix_error(fix, truth_at) for fix in output.gps]
+        if fault is not None:
+            output = fault(now, output)
+        if output.imu is not None:
+            estimator.on_imu(output.imu)
+        for fix in output.gps:
+            estimator.on_gps(fix)
+        for reading in output.magnetometer:
+            estimator.on_magnetometer(reading)
+        for reading in output.barometer:
+            estimator.on_barometer(reading)
+        if step % 2 == 0:
+            estimator.on_ground(_ground_state(now, physics, random))
+        if step % 10 == 0:
+            estimator.on_flight(_flight_state(now, physics))
+        if step % steps_per_output == 0:
+            estimate = estimator.state(now)
+            if estimate is not None and estimate.estimate is not None:
+                if estimate.estimate.health == "invalid":
+                    estimate = None
+            result.times_s.append(now)
+            result.estimates.append(estimate)
+            # The estimate is of its newest IMU sample: the truth of that physics step.
+            result.truths.append(truth_at[step])
+    return result
+
+
+def _fix_error(fix: GpsFix, truth_at: dict[int, np.ndarray]) -> np.ndarray:
+    position = np.array(
+        geodetic_to_enu((fix.latitude_deg, fix.longitude_deg, fix.altitude_m), ORIGIN)
+    )
+    step = max(1, round(fix.stamp_s * PHYSICS_RATE_HZ))
+    return position - truth_at[step]
+
+
+def _ground_state(now_s: float, physics: Physics, random: np.random.Generator) -> GroundState:
+    state = physics.state
+    return GroundState(
+        stamp_s=now_s,
+        speed_m_s=state.speed_m_s + float(random.normal(0.0, 0.02)),
+        steering_angle_rad=state.steering_angle_rad,
+        gear="drive",
+        is_drive_enabled=True,
+        motor_rpm=0.0,
+        motor_current_a=0.0,
+        motor_temperature_c=30.0,
+    )
+
+
+def _flight_state(now_s: float, physics: Physics) -> FlightState:
+    state = physics.state
+    return FlightState(
+        stamp_s=now_s,
+        is_connected=True,
+        is_armed=state.is_airborne,
+        flight_mode="GUIDED",
+        landed_state="in_air" if state.is_airborne else "on_ground",
+        position_m=(0.0, 0.0, 0.0),
+        velocity_m_s=(0.0, 0.0, 0.0),
+        roll_rad=0.0,
+        pitch_rad=0.0,
+        yaw_rad=0.0,
+        battery_voltage_v=400.0,
+        battery_fraction=physics.battery_fraction,
+        gps_fix_type=3,
+        satellites_visible=12,
+        is_ekf_position_ok=True,
+        is_ready_to_arm=True,
+    )

@@ -1,0 +1,148 @@
+"""Perception's fused estimator on the simulator's physics and sensors, in-process: accuracy
+against truth, consistency, and the fault rules (GPS lost, frozen, a jump, NaN, IMU lost)."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+
+from services.perception.config import EstimatorSettings
+from services.sim.sensors import SensorOutput
+from tests.estimator_scenario import Run, run
+
+
+@pytest.fixture(scope="module")
+def nominal() -> Run:
+    return run(70.0)
+
+
+def _without_gps(start_s: float, end_s: float):  # type: ignore[no-untyped-def]
+    def fault(now_s: float, output: SensorOutput) -> SensorOutput:
+        if start_s <= now_s < end_s:
+            output.gps = []
+        return output
+
+    return fault
+
+
+def test_fused_position_is_at_least_twice_as_good_as_raw_gps(nominal: Run) -> None:
+    fused, raw = nominal.position_rms_m(start_s=5.0), nominal.gps_rms_m()
+    assert raw > 0.8  # the sensors really are noisy
+    assert 2.0 * fused <= raw, (fused, raw)
+
+
+def test_fused_covariance_is_consistent(nominal: Run) -> None:
+    # Position NEES inside its two-sided 95 % chi-square bounds for >= 90 % of the steps.
+    assert nominal.nees_inside_share(start_s=5.0) >= 0.9
+
+
+def test_the_estimate_is_published_ok_on_the_ground_and_in_the_air(nominal: Run) -> None:
+    assert all(estimate is not None for estimate in nominal.estimates[5:])
+    healths = {estimate.estimate.health for estimate in nominal.estimates[5:] if estimate}  # type: ignore[union-attr]
+    assert healths == {"ok"}
+    airborne = [estimate.is_airborne for estimate in nominal.estimates if estimate is not None]
+    assert any(airborne) and not all(airborne)
+
+
+def test_gps_lost_for_5_s_stays_bounded_and_is_flagged() -> None:
+    result = run(35.0, fault=_without_gps(20.0, 25.0))
+    during = [
+        estimate
+        for time_s, estimate in zip(result.times_s, result.estimates, strict=True)
+        if 20.6 <= time_s < 25.0
+    ]
+    assert all(estimate is not None for estimate in during)
+    for estimate in during:
+        assert estimate is not None and estimate.estimate is not None
+        assert estimate.estimate.health == "degraded"
+        assert "gps" not in estimate.estimate.sensors_in_use
+    errors = result.errors_m(20.0, 25.5)
+    assert float(np.max(np.linalg.norm(errors, axis=1))) < 2.0
+    after = result.estimates[-1]
+    assert after is not None and after.estimate is not None and after.estimate.health == "ok"
+
+
+def test_gps_lost_past_the_limit_makes_the_state_invalid_until_it_returns() -> None:
+    settings = EstimatorSettings(dead_reckoning_limit_s=3.0)
+    result = run(30.0, fault=_without_gps(15.0, 22.0), settings=settings)
+    assert result.at(17.5) is not None  # dead reckoning, inside the limit
+    assert result.at(18.5) is None  # past 3 s (the last fix was measured at 14.9 s)
+    assert result.at(21.5) is None
+    assert result.at(23.0) is not None  # started again from the returned GPS
+
+
+def _corrupt(now_s: float, output: SensorOutput) -> SensorOutput:
+    """NaN in every sensor's reading now and then."""
+    if int(now_s * 100) % 37 == 0:
+        nan = math.nan
+        if output.imu is not None:
+            samples = list(output.imu.samples)
+            samples[0] = msgspec.structs.replace(samples[0], acceleration_m_s2=(nan, 0.0, 9.8))
+            output.imu = msgspec.structs.replace(output.imu, samples=samples)
+        output.gps = [msgspec.structs.replace(fix, latitude_deg=nan) for fix in output.gps]
+        output.magnetometer = [
+            msgspec.structs.replace(reading, field_ut=(nan, nan, nan))
+            for reading in output.magnetometer
+        ]
+        output.barometer = [
+            msgspec.structs.replace(reading, altitude_m=math.inf) for reading in output.barometer
+        ]
+    return output
+
+
+def test_nan_from_any_sensor_never_reaches_the_state() -> None:
+    result = run(30.0, fault=_corrupt)
+    published = [estimate for estimate in result.estimates if estimate is not None]
+    assert len(published) >= len(result.estimates) - 10
+    for estimate in published:
+        assert all(math.isfinite(value) for value in estimate.position_m + estimate.velocity_m_s)
+        assert estimate.estimate is not None
+        assert all(math.isfinite(value) for value in estimate.estimate.covariance)
+    assert result.position_rms_m(start_s=5.0) < 0.5
+
+
+def test_a_frozen_gps_is_refused_and_flagged() -> None:
+    frozen = {}
+
+    def freeze(now_s: float, output: SensorOutput) -> SensorOutput:
+        if now_s >= 15.0 and output.gps:
+            held = frozen.setdefault("fix", output.gps[0])
+            output.gps = [msgspec.structs.replace(held, stamp_s=fix.stamp_s) for fix in output.gps]
+        return output
+
+    result = run(20.0, fault=freeze)
+    last = result.estimates[-1]
+    assert last is not None and last.estimate is not None
+    assert last.estimate.health == "degraded"
+    assert "gps: frozen (values repeat)" in last.estimate.faults
+    assert float(np.max(np.linalg.norm(result.errors_m(15.0), axis=1))) < 2.0
+
+
+def test_a_gps_jump_is_gated_out() -> None:
+    def jump(now_s: float, output: SensorOutput) -> SensorOutput:
+        if 15.0 <= now_s < 17.0:
+            output.gps = [
+                msgspec.structs.replace(fix, latitude_deg=fix.latitude_deg + 2e-4)  # 22 m north
+                for fix in output.gps
+            ]
+        return output
+
+    result = run(20.0, fault=jump)
+    during = result.at(16.5)
+    assert during is not None and during.estimate is not None
+    assert any("gps: rejected by the gate" in fault for fault in during.estimate.faults)
+    assert float(np.max(np.linalg.norm(result.errors_m(15.0), axis=1))) < 2.0
+
+
+def test_without_imu_the_state_is_invalid() -> None:
+    def stop_imu(now_s: float, output: SensorOutput) -> SensorOutput:
+        if now_s >= 10.0:
+            output.imu = None
+        return output
+
+    result = run(11.0, fault=stop_imu)
+    assert result.at(9.98) is not None
+    assert result.at(10.5) is None
