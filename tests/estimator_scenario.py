@@ -147,9 +147,9 @@ def run(
         for reading in output.barometer:
             estimator.on_barometer(reading)
         if step % 2 == 0:
-            estimator.on_ground(_ground_state(now, physics, random))
+            estimator.on_ground(_ground_state(now, physics, random), now)
         if step % 10 == 0:
-            estimator.on_flight(_flight_state(now, physics))
+            estimator.on_flight(_flight_state(now, physics), now)
         if step % steps_per_output == 0:
             estimate = estimator.state(now)
             if estimate is not None and estimate.estimate is not None:

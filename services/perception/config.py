@@ -32,7 +32,9 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     ``imu_timeout_s``, the state is invalid and is not published (control then holds).
     """
 
-    publish_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=200.0)] = 50.0
+    publish_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=200.0)] = 60.0
+    """Above the 50 Hz control needs: a loop never makes up a late step, so it averages a
+    little under its rate."""
     accelerometer_noise_density_m_s2_per_sqrt_hz: Positive = 0.012
     gyroscope_noise_density_rad_s_per_sqrt_hz: Positive = 0.0006
     accelerometer_bias_walk_m_s3_per_sqrt_hz: Positive = 0.001

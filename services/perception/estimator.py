@@ -184,24 +184,26 @@ class StateEstimator:
         track.judge(self.filter.update_barometer(reading.altitude_m), reading.stamp_s)
         self._check_filter()
 
-    def on_ground(self, ground: GroundState) -> None:
-        """The VCU's wheel speed and steering: a body-velocity update while on the ground."""
+    def on_ground(self, ground: GroundState, received_s: float) -> None:
+        """The VCU's wheel speed and steering: a body-velocity update while on the ground.
+        ``received_s``: when it arrived, on the sensors' clock (the VCU bridge stamps with
+        its own)."""
         track = self.tracks["wheels"]
         if not track.admit(ground.stamp_s, (ground.speed_m_s, ground.steering_angle_rad), 0):
             return
         self._ground = ground
         if self.filter is None or self._is_airborne():
             return
-        track.judge(self.filter.update_wheels(ground.speed_m_s), ground.stamp_s)
+        track.judge(self.filter.update_wheels(ground.speed_m_s), received_s)
         self._check_filter()
 
-    def on_flight(self, flight: FlightState) -> None:
-        """The flight controller's state: armed, landed state and battery (no fusion of its
-        position estimate yet)."""
+    def on_flight(self, flight: FlightState, received_s: float) -> None:
+        """The flight controller's state: armed, landed state and battery (its own position
+        estimate is not fused yet). ``received_s``: as for ``on_ground``."""
         track = self.tracks["flight_controller"]
         if track.admit(flight.stamp_s, (), 0) and flight.is_connected:
             self._flight = flight
-            track.accepted_s = flight.stamp_s
+            track.accepted_s = received_s
 
     # --- the filter's life -------------------------------------------------------------------
 
@@ -229,7 +231,7 @@ class StateEstimator:
             tilt_sigma_rad=0.05,
             yaw_sigma_rad=0.1,
             barometer_offset_m=barometer_offset,
-            barometer_offset_sigma_m=max(1.0, float(sigma[2])),
+            barometer_offset_sigma_m=self.settings.barometer_altitude_m,
         )
         self.filter = InertialFilter(self.settings, initial, now_s)
         self.tracks["gps"].accepted_s = stamp_s

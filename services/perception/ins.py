@@ -59,7 +59,8 @@ def wrap(angle_rad: float) -> float:
 @dataclass(frozen=True)
 class Initial:
     """Where the filter starts: position, velocity, attitude and their 1-sigma errors, and
-    the barometer's offset from the GPS altitude (m)."""
+    the barometer's offset from the GPS altitude (m) with the 1-sigma of the barometer's own
+    reading (the altitude's error adds to it)."""
 
     position_m: np.ndarray
     velocity_m_s: np.ndarray
@@ -104,10 +105,15 @@ class InertialFilter:
         variances[ACCELEROMETER_BIAS] = settings.initial_accelerometer_bias_m_s2**2
         variances[GYROSCOPE_BIAS] = settings.initial_gyroscope_bias_rad_s**2
         variances[GPS_DRIFT] = drift**2
-        variances[BAROMETER_DRIFT] = initial.barometer_offset_sigma_m**2
+        # The barometer's offset is taken against the first fix's altitude: it carries the
+        # altitude's error, with the opposite sign (their sum is the barometer's reading).
+        variances[BAROMETER_DRIFT] = initial.barometer_offset_sigma_m**2 + variances[2]
         covariance = np.diag(variances)
         # The first fix holds the drift: the position's error is minus the drift's.
         covariance[POSITION, GPS_DRIFT] = covariance[GPS_DRIFT, POSITION] = -np.diag(drift**2)
+        covariance[2, BAROMETER_DRIFT] = covariance[BAROMETER_DRIFT, 2] = -variances[2]
+        covariance[GPS_DRIFT.start + 2, BAROMETER_DRIFT] = drift[2] ** 2
+        covariance[BAROMETER_DRIFT, GPS_DRIFT.start + 2] = drift[2] ** 2
         self._filter.P = covariance
         self._gates = {size: float(chi2.ppf(settings.gate_probability, size)) for size in (1, 3)}
         self._history_stamps_s = np.full(HISTORY_SIZE, -np.inf)

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from landlib.freshness import StampAge
 from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from landlib.world import rasterise
 from runtime.service import ServiceContext
 from schemas import topics
+from schemas.sensors import ImuBatch
 from schemas.vehicle import VehicleState
 from schemas.world import World, decode_world
 from services.perception.config import PerceptionConfig
@@ -84,13 +87,31 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
     settings = context.config.estimator
     estimator = StateEstimator(settings, world.origin_geodetic or DEFAULT_ORIGIN_GEODETIC)
     lock = threading.Lock()
+    # The sensors stamp with their own clock (the simulator's): the estimator judges
+    # timeouts on it, at the newest IMU stamp plus how long that batch has aged since.
+    imu_age = StampAge()
+    newest_imu_s: float | None = None
+
+    def on_imu(batch: ImuBatch) -> None:
+        nonlocal newest_imu_s
+        imu_age.observe(batch.stamp_s, context.clock.now_s())
+        newest_imu_s = batch.stamp_s if newest_imu_s is None else max(newest_imu_s, batch.stamp_s)
+        estimator.on_imu(batch)
+
+    def sensor_now_s() -> float:
+        """Now on the sensors' clock (-inf before the first IMU batch)."""
+        if newest_imu_s is None:
+            return -math.inf
+        return newest_imu_s + max(0.0, imu_age.age_s(newest_imu_s, context.clock.now_s()))
+
     handlers: dict[topics.Topic, Callable[[Any], None]] = {
-        topics.SIM_IMU: estimator.on_imu,
+        topics.SIM_IMU: on_imu,
         topics.SIM_GPS: estimator.on_gps,
         topics.SIM_MAGNETOMETER: estimator.on_magnetometer,
         topics.SIM_BAROMETER: estimator.on_barometer,
-        topics.BRIDGE_GROUND_STATE: estimator.on_ground,
-        topics.BRIDGE_FLIGHT_STATE: estimator.on_flight,
+        # The bridges stamp with their own clocks: judged by arrival on the sensors' clock.
+        topics.BRIDGE_GROUND_STATE: lambda ground: estimator.on_ground(ground, sensor_now_s()),
+        topics.BRIDGE_FLIGHT_STATE: lambda flight: estimator.on_flight(flight, sensor_now_s()),
     }
 
     def locked(handler: Callable[[Any], None]) -> Callable[[Any], None]:
@@ -107,8 +128,8 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
 
     def publish_state() -> None:
         nonlocal last_health
-        now_s = context.clock.now_s()
         with lock:
+            now_s = sensor_now_s()
             state = estimator.state(now_s)
             health, in_use, faults = estimator.health(now_s)
         if health != last_health:
