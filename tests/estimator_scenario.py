@@ -8,6 +8,7 @@ autopilot report them (speed and steering with a little noise; the landed state)
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -47,6 +48,8 @@ class Run:
     estimates: list[VehicleState | None] = field(default_factory=list)
     truths: list[np.ndarray] = field(default_factory=list)
     gps_errors_m: list[np.ndarray] = field(default_factory=list)
+    estimator_cpu_s: float = 0.0
+    """CPU time (s) spent in the estimator (readings in, states out)."""
 
     def at(self, time_s: float) -> VehicleState | None:
         """The estimate published nearest ``time_s`` (None: none, or invalid)."""
@@ -118,7 +121,7 @@ def run(
     grid = rasterise(WORLD, 0.0)
     physics = Physics(VEHICLE, PlantDeviation(), grid, (20.0, 88.0), 0.0)
     suite = SensorSuite(sensors or SensorSettings(), grid, ORIGIN)
-    estimator = StateEstimator(settings or EstimatorSettings(), ORIGIN)
+    estimator = StateEstimator(settings or EstimatorSettings(), ORIGIN, VEHICLE.body.wheelbase_m)
     truth_at: dict[int, np.ndarray] = {}
     result = Run()
     dt = 1.0 / PHYSICS_RATE_HZ
@@ -138,6 +141,7 @@ def run(
         result.gps_errors_m += [_fix_error(fix, truth_at) for fix in output.gps]
         if fault is not None:
             output = fault(now, output)
+        cpu_started_s = time.process_time()
         if output.imu is not None:
             estimator.on_imu(output.imu)
         for fix in output.gps:
@@ -159,6 +163,7 @@ def run(
             result.estimates.append(estimate)
             # The estimate is of its newest IMU sample: the truth of that physics step.
             result.truths.append(truth_at[step])
+        result.estimator_cpu_s += time.process_time() - cpu_started_s
     return result
 
 

@@ -20,7 +20,8 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     Noise model (1 sigma): IMU noise densities and bias random walks (as the sensors' data
     sheets give them), the turn-on biases the filter starts uncertain by, the GPS's slow error
     (stationary per horizontal axis, 1.5x vertically) and its time constant, the barometer's
-    drift density, the magnetometer heading and the wheel speed / sideslip noise. A fix's own
+    drift density, the magnetometer heading, the wheel speed / sideslip / yaw-rate noise and the height of
+    the vehicle on its wheels. A fix's own
     accuracy (``horizontal_accuracy_m`` ...) is used when larger than the floors here.
 
     Fault rules: a sensor is lost after its timeout without an accepted reading; a reading
@@ -29,7 +30,8 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     distance exceeds the chi-square quantile ``gate_probability`` is rejected. Without an
     accepted GPS fix the state dead-reckons; after ``dead_reckoning_limit_s``, or once the
     horizontal position's 1-sigma exceeds ``max_position_sigma_m``, or without IMU for
-    ``imu_timeout_s``, the state is invalid and is not published (control then holds).
+    ``imu_timeout_s``, the state is invalid and is not published (control then holds). A lost
+    position restarts the filter from the next GPS fix.
     """
 
     publish_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=200.0)] = 60.0
@@ -51,9 +53,15 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     magnetometer_heading_rad: Positive = 0.03
     wheel_speed_m_s: Positive = 0.05
     wheel_sideslip_m_s: Positive = 0.1
+    wheel_yaw_rate_rad_s: Positive = 0.02
+    ground_height_m: Positive = 0.05
+    """How closely (1 sigma, m) the vehicle on its wheels is at the ground's height, z = 0."""
     gate_probability: Annotated[float, msgspec.Meta(gt=0.5, lt=1.0)] = 0.999
     frozen_repeats: Annotated[int, msgspec.Meta(ge=2, le=1000)] = 5
     imu_timeout_s: Seconds = 0.1
+    imu_gap_limit_s: Seconds = 0.5
+    """A pause of the IMU up to this long (s) is integrated across when it resumes; a longer
+    one restarts the filter from the next GPS fix."""
     gps_timeout_s: Seconds = 0.5
     magnetometer_timeout_s: Seconds = 0.5
     barometer_timeout_s: Seconds = 0.5

@@ -89,9 +89,18 @@ class SensorTrack:
 class StateEstimator:
     """Feeds checked readings to the filter and builds the published state."""
 
-    def __init__(self, settings: EstimatorSettings, origin_geodetic: tuple[float, float, float]):
+    def __init__(
+        self,
+        settings: EstimatorSettings,
+        origin_geodetic: tuple[float, float, float],
+        wheelbase_m: float,
+    ) -> None:
+        """``origin_geodetic``: the world's origin (GPS fixes to ENU); ``wheelbase_m``: the
+        vehicle's (the wheels' yaw rate)."""
         self.settings = settings
         self.origin = origin_geodetic
+        self.wheelbase_m = wheelbase_m
+        self._imu_period_s = 0.005
         self.filter: InertialFilter | None = None
         self.tracks: dict[EstimatedSensor, SensorTrack] = {
             "imu": SensorTrack("imu", settings.imu_timeout_s),
@@ -116,13 +125,18 @@ class StateEstimator:
     def on_imu(self, batch: ImuBatch) -> None:
         """Predict with every sample of ``batch`` that passes the rules."""
         track = self.tracks["imu"]
+        self._imu_period_s = batch.sample_period_s
         for sample in batch.samples:
             force, rate = sample.acceleration_m_s2, sample.angular_rate_rad_s
             if not track.admit(sample.stamp_s, (*force, *rate), self.settings.frozen_repeats):
                 continue
             force_array = np.array(force)
             self._recent_forces.append(force_array)
+            gap_s = sample.stamp_s - track.accepted_s
             track.accepted_s = sample.stamp_s
+            if self.filter is not None and gap_s > self.settings.imu_gap_limit_s:
+                # Too long unpropagated: start again from the next GPS fix.
+                self._is_invalid_latched = True
             if self.filter is not None:
                 self.filter.predict(sample.stamp_s, force_array, np.array(rate))
                 self._check_filter()
@@ -191,10 +205,26 @@ class StateEstimator:
         track = self.tracks["wheels"]
         if not track.admit(ground.stamp_s, (ground.speed_m_s, ground.steering_angle_rad), 0):
             return
+        if ground.fault_codes:
+            # A stale VCU stream reads 0 m/s, with its timeout among the faults.
+            track.fault = "VCU faults: " + ", ".join(ground.fault_codes)
+            return
         self._ground = ground
         if self.filter is None or self._is_airborne():
             return
-        track.judge(self.filter.update_wheels(ground.speed_m_s), received_s)
+        settings = self.settings
+        result = self.filter.update_wheels(ground.speed_m_s)
+        if result.is_accepted:
+            result = self.filter.update_ground_height(settings.ground_height_m)
+        if result.is_accepted:
+            yaw_rate = ground.speed_m_s * math.tan(ground.steering_angle_rad) / self.wheelbase_m
+            gyroscope_sample = settings.gyroscope_noise_density_rad_s_per_sqrt_hz / math.sqrt(
+                self._imu_period_s
+            )
+            result = self.filter.update_yaw_rate(
+                yaw_rate, math.hypot(settings.wheel_yaw_rate_rad_s, gyroscope_sample)
+            )
+        track.judge(result, received_s)
         self._check_filter()
 
     def on_flight(self, flight: FlightState, received_s: float) -> None:
@@ -287,8 +317,13 @@ class StateEstimator:
             reasons.append(f"dead reckoning for {dead_reckoning:.1f} s")
         if horizontal_sigma > settings.max_position_sigma_m:
             reasons.append(f"position sigma {horizontal_sigma:.1f} m")
-        if reasons:
+        if len(reasons) > ("no IMU" in reasons):
+            # Lost position: start again from the next GPS fix (an IMU pause alone is bridged
+            # when it resumes, if shorter than imu_gap_limit_s).
             self._is_invalid_latched = True
+        if self._is_invalid_latched:
+            reasons.append("waiting for a GPS fix to start again")
+        if reasons:
             return "invalid", in_use, reasons + faults
         needed = {"imu", "gps", "magnetometer", "barometer"}
         return ("ok" if needed <= set(in_use) else "degraded"), in_use, faults
@@ -307,7 +342,11 @@ class StateEstimator:
         is_armed = flight is not None and flight.is_armed
         return VehicleState(
             stamp_s=max(0.0, estimator.stamp_s),
-            position_m=_triple(estimator.position_m),
+            # Nothing is below the ground (z = 0): the filter's noise may put it a little under.
+            position_m=_triple(
+                estimator.position_m * (1.0, 1.0, 0.0)
+                + (0.0, 0.0, max(0.0, estimator.position_m[2]))
+            ),
             velocity_m_s=_triple(estimator.velocity_m_s),
             roll_rad=float(roll),
             pitch_rad=float(pitch),

@@ -10,7 +10,9 @@ the GPS's slow error g (m) and the barometer's drift d (m). The filter (filterpy
 
 which is folded into the nominal state after every update and reset to zero. Measurements:
 GPS position (p + g) and velocity, barometric altitude (p_z + d), magnetometer heading (the
-yaw of R), the wheels' body-frame velocity (speed forward, no sideslip, no vertical speed),
+yaw of R), the wheels' body-frame velocity (speed forward, no sideslip, no vertical speed)
+and yaw rate (speed and steering through the bicycle model) and, on the wheels, the
+ground's height (z = 0),
 each gated by its innovation's squared Mahalanobis distance against a chi-square quantile.
 A GPS fix is stamped when it was measured and arrives later: its innovation is formed with
 the nominal state kept in a short history at that stamp, and the correction applies now (the
@@ -159,7 +161,6 @@ class InertialFilter:
         dt = stamp_s - self.stamp_s
         if dt <= 0.0:
             return
-        dt = min(dt, 0.05)  # a gap is the timeouts' business; do not integrate across it
         settings = self.settings
         force = specific_force_m_s2 - self.accelerometer_bias_m_s2
         rate = rate_rad_s - self.gyroscope_bias_rad_s
@@ -289,6 +290,21 @@ class InertialFilter:
         innovation = np.array([wrap(yaw_rad - yaw_of(self.attitude))])
         sigma = self.settings.magnetometer_heading_rad
         return self._update(innovation, jacobian, np.array([[sigma**2]]))
+
+    def update_yaw_rate(self, yaw_rate_rad_s: float, sigma_rad_s: float) -> UpdateResult:
+        """A yaw rate (rad/s) from the wheels (speed and steering through the bicycle
+        model): the gyroscope's latest body rate about up, less its bias, should read it.
+        ``sigma_rad_s`` includes the gyroscope sample's own noise."""
+        jacobian = np.zeros((1, STATE_SIZE))
+        jacobian[0, GYROSCOPE_BIAS.start + 2] = -1.0
+        innovation = np.array([yaw_rate_rad_s - self.angular_rate_rad_s[2]])
+        return self._update(innovation, jacobian, np.array([[sigma_rad_s**2]]))
+
+    def update_ground_height(self, sigma_m: float) -> UpdateResult:
+        """On the wheels: the world's ground is at z = 0 (design §5), within ``sigma_m``."""
+        jacobian = np.zeros((1, STATE_SIZE))
+        jacobian[0, 2] = 1.0
+        return self._update(np.array([-self.position_m[2]]), jacobian, np.array([[sigma_m**2]]))
 
     def update_wheels(self, speed_m_s: float) -> UpdateResult:
         """The wheels on the ground: forward speed ``speed_m_s``, no sideslip, no climb."""

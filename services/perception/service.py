@@ -85,7 +85,11 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
     """Run the estimator on the sensors (callbacks); return the step that publishes its
     state (at ``publish_rate_hz``)."""
     settings = context.config.estimator
-    estimator = StateEstimator(settings, world.origin_geodetic or DEFAULT_ORIGIN_GEODETIC)
+    estimator = StateEstimator(
+        settings,
+        world.origin_geodetic or DEFAULT_ORIGIN_GEODETIC,
+        context.vehicle.body.wheelbase_m,
+    )
     lock = threading.Lock()
     # The sensors stamp with their own clock (the simulator's): the estimator judges
     # timeouts on it, at the newest IMU stamp plus how long that batch has aged since.

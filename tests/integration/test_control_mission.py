@@ -168,10 +168,12 @@ def fly_mission(
     get_trajectory: Callable[[Bus, Record], Trajectory],
     extra_processes: tuple[tuple[str, ...], ...] = (),
     meanwhile: Callable[[Bus, Record], None] | None = None,
+    state_source: str = "simulation_truth",
 ) -> tuple[Trajectory, Record, int]:
     """Start the processes, have ``get_trajectory`` commit a trajectory, engage control on
-    it, run ``meanwhile`` (if any), wait until control has finished; the trajectory, what was
-    seen, and the index of the first truth after engaging."""
+    it (control's state from ``state_source``), run ``meanwhile`` (if any), wait until
+    control has finished; the trajectory, what was seen, and the index of the first truth
+    after engaging."""
     processes = [
         start_simulated_service(
             "services.sim",
@@ -209,7 +211,7 @@ def fly_mission(
             "--set",
             "clock='simulation'",
             "--set",
-            "state_source='simulation_truth'",
+            f"state_source='{state_source}'",
             "--set",
             "gate.is_rc_required=false",
             # Timeouts count simulation time, scheduling hiccups real time: at SPEED_UP x a
@@ -561,3 +563,31 @@ def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_pat
     # The course stayed the committed one: every progress report is on decision's trajectory.
     assert {progress.plan_id for progress in seen.progress} == {"river.0"}
     assert seen.control[-1].counters["trajectories_ignored"] == 2
+
+
+def test_control_follows_the_river_mission_on_the_fused_state(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    """Issue 13's acceptance: the river mission with perception's fused estimate in the loop
+    (control and decision on it, never on the truth), the accuracy judged on the truth."""
+    trajectory, seen, started = fly_mission(
+        router_endpoint,
+        tmp_path,
+        PLANNED_START[:2],
+        planned,
+        extra_processes=(
+            (
+                "services.perception",
+                "--config",
+                "deploy/profiles/sim/perception.toml",
+                "--set",
+                "source='fused'",
+                "--set",
+                "clock='simulation'",
+            ),
+            ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
+            ("services.trajectory",),
+        ),
+        state_source="perception",
+    )
+    check_mission(trajectory, seen, started)
