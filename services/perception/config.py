@@ -20,8 +20,8 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     Noise model (1 sigma): IMU noise densities and bias random walks (as the sensors' data
     sheets give them), the turn-on biases the filter starts uncertain by, the GPS's slow error
     (stationary per horizontal axis, 1.5x vertically) and its time constant, the barometer's
-    drift density, the magnetometer heading, the wheel speed / sideslip / yaw-rate noise and the height of
-    the vehicle on its wheels. A fix's own
+    drift density, the magnetometer heading, the wheel speed / sideslip / yaw-rate noise and
+    the height of the vehicle on its wheels. A fix's own
     accuracy (``horizontal_accuracy_m`` ...) is used when larger than the floors here.
 
     Fault rules: a sensor is lost after its timeout without an accepted reading; a reading
