@@ -30,8 +30,9 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     distance exceeds the chi-square quantile ``gate_probability`` is rejected. Without an
     accepted GPS fix the state dead-reckons; after ``dead_reckoning_limit_s``, or once the
     horizontal position's 1-sigma exceeds ``max_position_sigma_m``, or without IMU for
-    ``imu_timeout_s``, the state is invalid and is not published (control then holds). A lost
-    position restarts the filter from the next GPS fix.
+    ``imu_gap_limit_s``, the state is invalid and is not published (control then holds) and
+    the filter starts again from the next GPS fix. A shorter IMU pause leaves the state
+    ``degraded`` with its stamp standing still (control judges its age).
     """
 
     publish_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=200.0)] = 60.0
@@ -61,7 +62,7 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     imu_timeout_s: Seconds = 0.1
     imu_gap_limit_s: Seconds = 0.5
     """A pause of the IMU up to this long (s) is integrated across when it resumes; a longer
-    one restarts the filter from the next GPS fix."""
+    one makes the state invalid and restarts the filter from the next GPS fix."""
     gps_timeout_s: Seconds = 0.5
     magnetometer_timeout_s: Seconds = 0.5
     barometer_timeout_s: Seconds = 0.5

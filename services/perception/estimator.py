@@ -30,7 +30,7 @@ from schemas.vehicle import (
     VehicleState,
 )
 from services.perception.config import EstimatorSettings
-from services.perception.ins import InertialFilter, Initial, UpdateResult, wrap
+from services.perception.ins import InertialFilter, Initial, UpdateResult, wrap, yaw_of
 
 MAGNETIC_NORTH_AZIMUTH_RAD = math.pi / 2.0
 """Where the horizontal field points, from east (rad): north, no declination (the
@@ -126,6 +126,7 @@ class StateEstimator:
         """Predict with every sample of ``batch`` that passes the rules."""
         track = self.tracks["imu"]
         self._imu_period_s = batch.sample_period_s
+        admitted = []
         for sample in batch.samples:
             force, rate = sample.acceleration_m_s2, sample.angular_rate_rad_s
             if not track.admit(sample.stamp_s, (*force, *rate), self.settings.frozen_repeats):
@@ -135,11 +136,12 @@ class StateEstimator:
             gap_s = sample.stamp_s - track.accepted_s
             track.accepted_s = sample.stamp_s
             if self.filter is not None and gap_s > self.settings.imu_gap_limit_s:
-                # Too long unpropagated: start again from the next GPS fix.
+                # Too long unpropagated (health said so meanwhile): start again from GPS.
                 self._is_invalid_latched = True
-            if self.filter is not None:
-                self.filter.predict(sample.stamp_s, force_array, np.array(rate))
-                self._check_filter()
+            admitted.append((sample.stamp_s, force_array, np.array(rate)))
+        if self.filter is not None and admitted:
+            self.filter.predict(admitted)
+            self._check_filter()
 
     def on_gps(self, fix: GpsFix) -> None:
         """Update with a fix's position and velocity (or start the filter from it)."""
@@ -181,8 +183,15 @@ class StateEstimator:
         if self.filter is None:
             track.accepted_s = reading.stamp_s
             return
-        roll_pitch = Rotation.from_euler("ZYX", [0.0, *self._euler()[1:]])
-        yaw = heading_of(roll_pitch.apply(field_ut))
+        # Levelled: R = Rz(yaw) · Ry(pitch) · Rx(roll), so Ry · Rx · field = Rz(yaw)ᵀ · R · field.
+        rotation = self.filter.rotation
+        world_yaw = yaw_of(rotation)
+        cosine, sine = math.cos(world_yaw), math.sin(world_yaw)
+        in_world = rotation @ field_ut
+        level = np.array(
+            [cosine * in_world[0] + sine * in_world[1], -sine * in_world[0] + cosine * in_world[1]]
+        )
+        yaw = heading_of(level)
         track.judge(self.filter.update_heading(yaw), reading.stamp_s)
         self._check_filter()
 
@@ -213,17 +222,13 @@ class StateEstimator:
         if self.filter is None or self._is_airborne():
             return
         settings = self.settings
-        result = self.filter.update_wheels(ground.speed_m_s)
-        if result.is_accepted:
-            result = self.filter.update_ground_height(settings.ground_height_m)
-        if result.is_accepted:
-            yaw_rate = ground.speed_m_s * math.tan(ground.steering_angle_rad) / self.wheelbase_m
-            gyroscope_sample = settings.gyroscope_noise_density_rad_s_per_sqrt_hz / math.sqrt(
-                self._imu_period_s
-            )
-            result = self.filter.update_yaw_rate(
-                yaw_rate, math.hypot(settings.wheel_yaw_rate_rad_s, gyroscope_sample)
-            )
+        yaw_rate = ground.speed_m_s * math.tan(ground.steering_angle_rad) / self.wheelbase_m
+        gyroscope_sample = settings.gyroscope_noise_density_rad_s_per_sqrt_hz / math.sqrt(
+            self._imu_period_s
+        )
+        result = self.filter.update_wheels(
+            ground.speed_m_s, yaw_rate, math.hypot(settings.wheel_yaw_rate_rad_s, gyroscope_sample)
+        )
         track.judge(result, received_s)
         self._check_filter()
 
@@ -272,9 +277,12 @@ class StateEstimator:
         if self.filter is not None and not self.filter.is_finite():
             self.filter = None  # never publish numbers that are not; start again from GPS
 
-    def _euler(self) -> np.ndarray:
+    def _euler(self) -> tuple[float, float, float]:
+        """(yaw, pitch, roll) of the estimated attitude (rad, intrinsic ZYX)."""
         assert self.filter is not None
-        return np.asarray(self.filter.attitude.as_euler("ZYX"))
+        rotation = self.filter.rotation
+        pitch = -math.asin(max(-1.0, min(1.0, float(rotation[2, 0]))))
+        return yaw_of(rotation), pitch, math.atan2(rotation[2, 1], rotation[2, 2])
 
     def _is_airborne(self) -> bool:
         flight = self._flight
@@ -311,15 +319,17 @@ class StateEstimator:
         )
         dead_reckoning = now_s - self.tracks["gps"].accepted_s
         reasons = []
-        if "imu" not in in_use:
-            reasons.append("no IMU")
+        # Without IMU the state's stamp stops: its readers see it age (control holds on a
+        # stale state by itself). A pause is bridged when the IMU resumes; a long one is not.
+        imu_silence = now_s - self.tracks["imu"].accepted_s
+        if imu_silence > settings.imu_gap_limit_s:
+            reasons.append(f"no IMU for {imu_silence:.1f} s")
         if dead_reckoning > settings.dead_reckoning_limit_s:
             reasons.append(f"dead reckoning for {dead_reckoning:.1f} s")
         if horizontal_sigma > settings.max_position_sigma_m:
             reasons.append(f"position sigma {horizontal_sigma:.1f} m")
-        if len(reasons) > ("no IMU" in reasons):
-            # Lost position: start again from the next GPS fix (an IMU pause alone is bridged
-            # when it resumes, if shorter than imu_gap_limit_s).
+        if reasons:
+            # Lost position: start again from the next GPS fix.
             self._is_invalid_latched = True
         if self._is_invalid_latched:
             reasons.append("waiting for a GPS fix to start again")
@@ -336,7 +346,7 @@ class StateEstimator:
             return None
         health, in_use, faults = self.health(now_s)
         yaw, pitch, roll = self._euler()
-        yaw_rate = float((estimator.attitude.as_matrix() @ estimator.angular_rate_rad_s)[2])
+        yaw_rate = float((estimator.rotation @ estimator.angular_rate_rad_s)[2])
         flight, ground = self._flight, self._ground
         is_airborne = self._is_airborne()
         is_armed = flight is not None and flight.is_armed

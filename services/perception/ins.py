@@ -47,10 +47,23 @@ def skew(vector: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def yaw_of(rotation: Rotation) -> float:
-    """The yaw (rad, about up, from east) of a body-to-world rotation."""
-    matrix = rotation.as_matrix()
+def yaw_of(matrix: np.ndarray) -> float:
+    """The yaw (rad, about up, from east) of a body-to-world rotation matrix."""
     return math.atan2(matrix[1, 0], matrix[0, 0])
+
+
+def exp_rotation(rotation_vector: np.ndarray) -> np.ndarray:
+    """The rotation matrix of ``rotation_vector`` (axis times angle, rad): Rodrigues'
+    formula, for the per-sample steps (scipy's ``Rotation`` for the rest)."""
+    angle = math.sqrt(float(rotation_vector @ rotation_vector))
+    cross = skew(rotation_vector)
+    if angle < 1e-9:
+        return np.eye(3) + cross
+    return (
+        np.eye(3)
+        + math.sin(angle) / angle * cross
+        + (1.0 - math.cos(angle)) / (angle * angle) * (cross @ cross)
+    )
 
 
 def wrap(angle_rad: float) -> float:
@@ -90,7 +103,9 @@ class InertialFilter:
         self.settings = settings
         self.position_m = initial.position_m.astype(float).copy()
         self.velocity_m_s = initial.velocity_m_s.astype(float).copy()
-        self.attitude = initial.attitude
+        self.rotation = initial.attitude.as_matrix()
+        """The attitude R as a matrix: scipy's ``Rotation`` costs tens of µs a call, too
+        much 200 times a second; it serves the start, the output and the corrections."""
         self.accelerometer_bias_m_s2 = np.zeros(3)
         self.gyroscope_bias_rad_s = np.zeros(3)
         self.gps_drift_m = np.zeros(3)
@@ -117,7 +132,9 @@ class InertialFilter:
         covariance[GPS_DRIFT.start + 2, BAROMETER_DRIFT] = drift[2] ** 2
         covariance[BAROMETER_DRIFT, GPS_DRIFT.start + 2] = drift[2] ** 2
         self._filter.P = covariance
-        self._gates = {size: float(chi2.ppf(settings.gate_probability, size)) for size in (1, 3)}
+        self._gates = {
+            size: float(chi2.ppf(settings.gate_probability, size)) for size in range(1, 6)
+        }
         self._history_stamps_s = np.full(HISTORY_SIZE, -np.inf)
         self._history_positions_m = np.zeros((HISTORY_SIZE, 3))
         self._history_velocities_m_s = np.zeros((HISTORY_SIZE, 3))
@@ -129,6 +146,11 @@ class InertialFilter:
         return np.array([drift, drift, 1.5 * drift])
 
     @property
+    def attitude(self) -> Rotation:
+        """The attitude R (body to world)."""
+        return Rotation.from_matrix(self.rotation)
+
+    @property
     def covariance(self) -> np.ndarray:
         """The error state's covariance (19 x 19)."""
         return np.asarray(self._filter.P)
@@ -138,7 +160,7 @@ class InertialFilter:
         transform = np.zeros((9, STATE_SIZE))
         transform[0:3, POSITION] = np.eye(3)
         transform[3:6, VELOCITY] = np.eye(3)
-        transform[6:9, ATTITUDE] = self.attitude.as_matrix()
+        transform[6:9, ATTITUDE] = self.rotation
         covariance = transform @ self.covariance @ transform.T
         return 0.5 * (covariance + covariance.T)
 
@@ -148,37 +170,55 @@ class InertialFilter:
             np.all(np.isfinite(self.covariance))
             and np.all(np.isfinite(self.position_m))
             and np.all(np.isfinite(self.velocity_m_s))
-            and np.all(np.isfinite(self.attitude.as_quat()))
+            and np.all(np.isfinite(self.rotation))
         )
 
     # --- prediction ----------------------------------------------------------------------
 
-    def predict(
-        self, stamp_s: float, specific_force_m_s2: np.ndarray, rate_rad_s: np.ndarray
+    def predict(self, samples: list[tuple[float, np.ndarray, np.ndarray]]) -> None:
+        """Integrate IMU samples (stamp s, body-frame specific force m/s², angular rate
+        rad/s; oldest first), each into the nominal state, then the covariance once over
+        them all with their mean force and rate (first order over the batch's 10-30 ms:
+        the covariance costs most, and the nominal state carries the accuracy)."""
+        start_s, start_rotation = self.stamp_s, self.rotation
+        force_sum, rate_sum, count = np.zeros(3), np.zeros(3), 0
+        for stamp_s, specific_force_m_s2, rate_rad_s in samples:
+            dt = stamp_s - self.stamp_s
+            if dt <= 0.0:
+                continue
+            force = specific_force_m_s2 - self.accelerometer_bias_m_s2
+            rate = rate_rad_s - self.gyroscope_bias_rad_s
+            rotation = self.rotation
+            acceleration = rotation @ force + _GRAVITY
+            self.position_m = (
+                self.position_m + self.velocity_m_s * dt + 0.5 * acceleration * dt * dt
+            )
+            self.velocity_m_s = self.velocity_m_s + acceleration * dt
+            self.rotation = rotation @ exp_rotation(rate * dt)
+            self.angular_rate_rad_s = rate
+            self.stamp_s = stamp_s
+            self._remember()
+            force_sum += force
+            rate_sum += rate
+            count += 1
+        if count:
+            self._propagate(
+                self.stamp_s - start_s, start_rotation, force_sum / count, rate_sum / count
+            )
+
+    def _propagate(
+        self, dt: float, rotation: np.ndarray, force: np.ndarray, rate: np.ndarray
     ) -> None:
-        """Integrate one IMU sample (body-frame specific force, angular rate) up to
-        ``stamp_s`` (s)."""
-        dt = stamp_s - self.stamp_s
-        if dt <= 0.0:
-            return
+        """The error state's covariance over ``dt`` (s) at ``rotation`` with the bias-
+        corrected ``force`` and ``rate``; the GPS drift decays with it."""
         settings = self.settings
-        force = specific_force_m_s2 - self.accelerometer_bias_m_s2
-        rate = rate_rad_s - self.gyroscope_bias_rad_s
-        rotation = self.attitude.as_matrix()
-        acceleration = rotation @ force + _GRAVITY
-        self.position_m = self.position_m + self.velocity_m_s * dt + 0.5 * acceleration * dt * dt
-        self.velocity_m_s = self.velocity_m_s + acceleration * dt
-        self.attitude = self.attitude * Rotation.from_rotvec(rate * dt)
         decay = math.exp(-dt / settings.gps_drift_time_constant_s)
         self.gps_drift_m = self.gps_drift_m * decay
-        self.angular_rate_rad_s = rate
-        self.stamp_s = stamp_s
-
         transition = np.eye(STATE_SIZE)
         transition[POSITION, VELOCITY] = np.eye(3) * dt
         transition[VELOCITY, ATTITUDE] = -rotation @ skew(force) * dt
         transition[VELOCITY, ACCELEROMETER_BIAS] = -rotation * dt
-        transition[ATTITUDE, ATTITUDE] = Rotation.from_rotvec(-rate * dt).as_matrix()
+        transition[ATTITUDE, ATTITUDE] = exp_rotation(-rate * dt)
         transition[ATTITUDE, GYROSCOPE_BIAS] = -np.eye(3) * dt
         transition[GPS_DRIFT, GPS_DRIFT] = np.eye(3) * decay
         noise = np.zeros(STATE_SIZE)
@@ -192,7 +232,6 @@ class InertialFilter:
         self._filter.Q = np.diag(noise)
         self._filter.x = np.zeros((STATE_SIZE, 1))
         self._filter.predict()
-        self._remember()
 
     def _remember(self) -> None:
         index = self._history_next
@@ -238,7 +277,9 @@ class InertialFilter:
     def _inject(self, correction: np.ndarray) -> None:
         self.position_m = self.position_m + correction[POSITION]
         self.velocity_m_s = self.velocity_m_s + correction[VELOCITY]
-        self.attitude = self.attitude * Rotation.from_rotvec(correction[ATTITUDE])
+        rotation = self.rotation @ exp_rotation(correction[ATTITUDE])
+        # One step towards the nearest rotation matrix: rounding must not build up.
+        self.rotation = rotation @ (1.5 * np.eye(3) - 0.5 * rotation.T @ rotation)
         self.accelerometer_bias_m_s2 = self.accelerometer_bias_m_s2 + correction[ACCELEROMETER_BIAS]
         self.gyroscope_bias_rad_s = self.gyroscope_bias_rad_s + correction[GYROSCOPE_BIAS]
         self.gps_drift_m = self.gps_drift_m + correction[GPS_DRIFT]
@@ -278,7 +319,7 @@ class InertialFilter:
 
     def update_heading(self, yaw_rad: float) -> UpdateResult:
         """A magnetic heading (rad, the yaw it implies)."""
-        matrix = self.attitude.as_matrix()
+        matrix = self.rotation
         horizontal = matrix[0, 0] ** 2 + matrix[1, 0] ** 2
         jacobian = np.zeros((1, STATE_SIZE))
         for axis in range(3):
@@ -287,38 +328,40 @@ class InertialFilter:
             jacobian[0, 6 + axis] = (
                 matrix[0, 0] * derivative[1, 0] - matrix[1, 0] * derivative[0, 0]
             ) / max(horizontal, 1e-9)
-        innovation = np.array([wrap(yaw_rad - yaw_of(self.attitude))])
+        innovation = np.array([wrap(yaw_rad - yaw_of(self.rotation))])
         sigma = self.settings.magnetometer_heading_rad
         return self._update(innovation, jacobian, np.array([[sigma**2]]))
 
-    def update_yaw_rate(self, yaw_rate_rad_s: float, sigma_rad_s: float) -> UpdateResult:
-        """A yaw rate (rad/s) from the wheels (speed and steering through the bicycle
-        model): the gyroscope's latest body rate about up, less its bias, should read it.
-        ``sigma_rad_s`` includes the gyroscope sample's own noise."""
-        jacobian = np.zeros((1, STATE_SIZE))
-        jacobian[0, GYROSCOPE_BIAS.start + 2] = -1.0
-        innovation = np.array([yaw_rate_rad_s - self.angular_rate_rad_s[2]])
-        return self._update(innovation, jacobian, np.array([[sigma_rad_s**2]]))
-
-    def update_ground_height(self, sigma_m: float) -> UpdateResult:
-        """On the wheels: the world's ground is at z = 0 (design §5), within ``sigma_m``."""
-        jacobian = np.zeros((1, STATE_SIZE))
-        jacobian[0, 2] = 1.0
-        return self._update(np.array([-self.position_m[2]]), jacobian, np.array([[sigma_m**2]]))
-
-    def update_wheels(self, speed_m_s: float) -> UpdateResult:
-        """The wheels on the ground: forward speed ``speed_m_s``, no sideslip, no climb."""
-        matrix = self.attitude.as_matrix()
+    def update_wheels(
+        self, speed_m_s: float, yaw_rate_rad_s: float, yaw_rate_sigma_rad_s: float
+    ) -> UpdateResult:
+        """The wheels on the ground, in one update: body velocity (forward ``speed_m_s``, no
+        sideslip, no climb); the yaw rate (rad/s) speed and steering give through the
+        bicycle model against the gyroscope's latest rate about up less its bias
+        (``yaw_rate_sigma_rad_s`` includes the gyroscope sample's own noise); and the
+        height, the world's ground at z = 0 (design §5)."""
+        matrix = self.rotation
         body_velocity = matrix.T @ self.velocity_m_s
-        jacobian = np.zeros((3, STATE_SIZE))
-        jacobian[:, VELOCITY] = matrix.T
-        jacobian[:, ATTITUDE] = skew(body_velocity)
+        jacobian = np.zeros((5, STATE_SIZE))
+        jacobian[0:3, VELOCITY] = matrix.T
+        jacobian[0:3, ATTITUDE] = skew(body_velocity)
+        jacobian[3, GYROSCOPE_BIAS.start + 2] = -1.0
+        jacobian[4, 2] = 1.0
         settings = self.settings
+        sideslip = settings.wheel_sideslip_m_s**2
         noise = np.diag(
             [
                 settings.wheel_speed_m_s**2,
-                settings.wheel_sideslip_m_s**2,
-                settings.wheel_sideslip_m_s**2,
+                sideslip,
+                sideslip,
+                yaw_rate_sigma_rad_s**2,
+                settings.ground_height_m**2,
             ]
         )
-        return self._update(np.array([speed_m_s, 0.0, 0.0]) - body_velocity, jacobian, noise)
+        innovation = np.concatenate(
+            [
+                np.array([speed_m_s, 0.0, 0.0]) - body_velocity,
+                [yaw_rate_rad_s - self.angular_rate_rad_s[2], -self.position_m[2]],
+            ]
+        )
+        return self._update(innovation, jacobian, noise)

@@ -26,7 +26,9 @@ from pathlib import Path
 import msgspec
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
+from landlib.geodesy import geodetic_to_enu
 from runtime.bus import Bus, QueryFailed
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
@@ -44,6 +46,7 @@ from schemas.planning import (
     TrajectoryResult,
     TrajectorySample,
 )
+from schemas.sensors import GpsFix
 from schemas.status import ServiceStatus
 from schemas.vehicle import (
     FlightState,
@@ -54,6 +57,7 @@ from schemas.vehicle import (
     RcInput,
     VehicleState,
 )
+from schemas.world import decode_world
 from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
 from tests.integration.test_control_authority import OLD_TRAJECTORY_KEY
 from tests.stand_ins import DecisionStandIn
@@ -569,7 +573,15 @@ def test_control_follows_the_river_mission_on_the_fused_state(
     router_endpoint: str, tmp_path: Path
 ) -> None:
     """Issue 13's acceptance: the river mission with perception's fused estimate in the loop
-    (control and decision on it, never on the truth), the accuracy judged on the truth."""
+    (control and decision on it, never on the truth), the accuracy judged on the truth, and
+    the estimate itself against the truth and the raw GPS."""
+    estimates: list[VehicleState] = []
+    fixes: list[GpsFix] = []
+
+    def listen(bus: Bus, _seen: Record) -> None:
+        bus.subscribe(topics.PERCEPTION_STATE, estimates.append)
+        bus.subscribe(topics.SIM_GPS, fixes.append)
+
     trajectory, seen, started = fly_mission(
         router_endpoint,
         tmp_path,
@@ -584,10 +596,65 @@ def test_control_follows_the_river_mission_on_the_fused_state(
                 "source='fused'",
                 "--set",
                 "clock='simulation'",
+                # The IMU's timeouts count simulation time, as control's above: scaled so
+                # that they mean real time on a loaded machine.
+                "--set",
+                f"estimator.imu_timeout_s={0.1 * SPEED_UP}",
+                "--set",
+                f"estimator.imu_gap_limit_s={0.5 * SPEED_UP}",
             ),
             ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
             ("services.trajectory",),
         ),
+        meanwhile=listen,
         state_source="perception",
     )
     check_mission(trajectory, seen, started)
+    check_estimate(estimates, fixes, seen.truth[started:])
+
+
+def check_estimate(
+    estimates: list[VehicleState], fixes: list[GpsFix], truths: list[VehicleState]
+) -> None:
+    """The fused position's RMS error at least 2x below the raw GPS's, both against the truth
+    (interpolated to their stamps); prints the share of position NEES inside its two-sided
+    95 % chi-square bounds."""
+    world = decode_world(Path("worlds/river.json").read_bytes())
+    assert world.origin_geodetic is not None
+    stamps = np.array([truth.stamp_s for truth in truths])
+    positions = np.array([truth.position_m for truth in truths])
+
+    def truth_at(stamp_s: float) -> np.ndarray:
+        return np.array([np.interp(stamp_s, stamps, positions[:, axis]) for axis in range(3)])
+
+    inside_span = [e for e in estimates if stamps[0] <= e.stamp_s <= stamps[-1]]
+    assert all(estimate.source == "fused" for estimate in inside_span)
+    errors = np.array([np.subtract(e.position_m, truth_at(e.stamp_s)) for e in inside_span])
+    fix_errors = np.array(
+        [
+            np.subtract(
+                geodetic_to_enu(
+                    (fix.latitude_deg, fix.longitude_deg, fix.altitude_m), world.origin_geodetic
+                ),
+                truth_at(fix.stamp_s),
+            )
+            for fix in fixes
+            if stamps[0] <= fix.stamp_s <= stamps[-1]
+        ]
+    )
+    fused_rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
+    gps_rms = float(np.sqrt(np.mean(np.sum(fix_errors**2, axis=1))))
+    low, high = chi2.ppf(0.025, 3), chi2.ppf(0.975, 3)
+    nees = [
+        float(error @ np.linalg.solve(np.array(e.estimate.covariance).reshape(9, 9)[:3, :3], error))
+        for error, e in zip(errors, inside_span, strict=True)
+        if e.estimate is not None
+    ]
+    inside = float(np.mean([low <= value <= high for value in nees]))
+    print(
+        f"estimate: position RMS {fused_rms:.3f} m against raw GPS {gps_rms:.3f} m "
+        f"({gps_rms / fused_rms:.1f}x) over {len(errors)} states and {len(fix_errors)} fixes; "
+        f"position NEES inside its 95 % bounds for {100 * inside:.1f} % of the states"
+    )
+    assert len(errors) > 100 and len(fix_errors) > 50
+    assert 2.0 * fused_rms <= gps_rms

@@ -137,12 +137,19 @@ def test_a_gps_jump_is_gated_out() -> None:
     assert float(np.max(np.linalg.norm(result.errors_m(15.0), axis=1))) < 2.0
 
 
-def test_without_imu_the_state_is_invalid() -> None:
+def test_without_imu_the_state_stands_still_then_is_invalid() -> None:
     def stop_imu(now_s: float, output: SensorOutput) -> SensorOutput:
         if now_s >= 10.0:
             output.imu = None
         return output
 
     result = run(11.0, fault=stop_imu)
-    assert result.at(9.98) is not None
-    assert result.at(10.5) is None
+    before, pause = result.at(9.98), result.at(10.3)
+    assert before is not None and before.estimate is not None
+    assert before.estimate.health == "ok"
+    # A pause: degraded, and the stamp stays at the last sample (readers see it age).
+    assert pause is not None and pause.estimate is not None
+    assert pause.estimate.health == "degraded"
+    assert "imu" not in pause.estimate.sensors_in_use
+    assert pause.stamp_s < 10.0
+    assert result.at(10.55) is None  # past imu_gap_limit_s (0.5 s): withheld
