@@ -15,8 +15,8 @@ defaults), all drawn from one seeded numpy generator so that a run repeats exact
 - Magnetometer (50 Hz): white noise and a constant bias (the hard-iron residue left after a
   calibration).
 
-The body frame is forward, left, up; attitude is yaw about up, then pitch, then roll (scipy's
-intrinsic "ZYX"), as the physics reports it. Ultrasonic ranges march along each body-frame
+The body frame is forward, left, up; attitude is yaw about up, then pitch, then roll
+(intrinsic "ZYX"), as the physics reports it. Ultrasonic ranges march along each body-frame
 bearing through the grid's obstacle cells at the vehicle's height.
 """
 
@@ -28,7 +28,6 @@ from typing import Annotated
 
 import msgspec
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from landlib.geodesy import enu_to_geodetic
 from landlib.world import Grid
@@ -124,9 +123,32 @@ class SensorOutput:
     barometer: list[BarometerReading] = field(default_factory=list)
 
 
-def attitude(state: VehicleStateVector) -> Rotation:
-    """The body-to-world rotation of ``state`` (yaw, pitch, roll; intrinsic ZYX)."""
-    return Rotation.from_euler("ZYX", [state.yaw_rad, state.pitch_rad, state.roll_rad])
+def attitude(state: VehicleStateVector) -> np.ndarray:
+    """The body-to-world rotation matrix of ``state``: Rz(yaw) · Ry(pitch) · Rx(roll), as
+    scipy's ``Rotation.from_euler("ZYX", ...)`` (written out: that call costs tens of µs,
+    and the physics loop needs it at every step)."""
+    cy, sy = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
+    cp, sp = math.cos(state.pitch_rad), math.sin(state.pitch_rad)
+    cr, sr = math.cos(state.roll_rad), math.sin(state.roll_rad)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def rotation_vector(matrix: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, rad) of a rotation matrix of less than half a
+    turn: the logarithm map, for the small rotation between two physics steps."""
+    angle = math.acos(max(-1.0, min(1.0, (float(np.trace(matrix)) - 1.0) / 2.0)))
+    vee = np.array(
+        [matrix[2, 1] - matrix[1, 2], matrix[0, 2] - matrix[2, 0], matrix[1, 0] - matrix[0, 1]]
+    )
+    if angle < 1e-9:
+        return vee / 2.0
+    return vee * angle / (2.0 * math.sin(angle))
 
 
 def sky_blocking_heights_m(grid: Grid) -> np.ndarray:
@@ -152,7 +174,7 @@ class SensorSuite:
         self._origin = origin_geodetic
         self._random = np.random.default_rng(settings.seed)
         self._last_velocity: np.ndarray | None = None
-        self._last_attitude: Rotation | None = None
+        self._last_attitude: np.ndarray | None = None
         imu, gps = settings.imu, settings.gps
         self._accelerometer_bias = self._random.normal(0.0, imu.accelerometer_bias_m_s2, 3)
         self._gyroscope_bias = self._random.normal(0.0, imu.gyroscope_bias_rad_s, 3)
@@ -195,7 +217,7 @@ class SensorSuite:
         self._last_attitude = rotation
 
     def _sample_imu(
-        self, now_s: float, dt_s: float, state: VehicleStateVector, rotation: Rotation
+        self, now_s: float, dt_s: float, state: VehicleStateVector, rotation: np.ndarray
     ) -> None:
         imu = self._settings.imu
         stamps = self._due_times("imu", imu.rate_hz, now_s)
@@ -208,8 +230,8 @@ class SensorSuite:
             rate = np.zeros(3)
         else:
             acceleration = (state.velocity_m_s - self._last_velocity) / dt_s
-            rate = (self._last_attitude.inv() * rotation).as_rotvec() / dt_s
-        specific_force = rotation.inv().apply(acceleration + np.array([0.0, 0.0, GRAVITY_M_S2]))
+            rate = rotation_vector(self._last_attitude.T @ rotation) / dt_s
+        specific_force = rotation.T @ (acceleration + np.array([0.0, 0.0, GRAVITY_M_S2]))
         period = 1.0 / imu.rate_hz
         random = self._random
         walk = random.normal(0.0, 1.0, (2, count, 3)) * math.sqrt(period)
@@ -288,10 +310,10 @@ class SensorSuite:
             fix_type=3,
         )
 
-    def _magnetometer(self, stamp_s: float, rotation: Rotation) -> MagnetometerReading:
+    def _magnetometer(self, stamp_s: float, rotation: np.ndarray) -> MagnetometerReading:
         settings = self._settings.magnetometer
         field_ut = (
-            rotation.inv().apply(EARTH_FIELD_ENU_UT)
+            rotation.T @ EARTH_FIELD_ENU_UT
             + self._magnetometer_bias
             + self._random.normal(0.0, 1.0, 3) * settings.noise_ut
         )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from landlib.geodesy import geodetic_to_enu
 from landlib.world import rasterise
@@ -18,6 +19,8 @@ from services.sim.sensors import (
     SensorOutput,
     SensorSettings,
     SensorSuite,
+    attitude,
+    rotation_vector,
 )
 
 WORLD = decode_world(
@@ -176,3 +179,12 @@ def test_ultrasonic_sees_the_wall_ahead_and_nothing_behind() -> None:
     ahead, _, _, behind = ranges.ranges_m
     assert ahead == pytest.approx(3.0, abs=0.2)  # wall face at x = 13
     assert behind == ranges.max_range_m
+
+
+def test_the_attitude_and_its_logarithm_agree_with_scipy() -> None:
+    state = _state()
+    state.yaw_rad, state.pitch_rad, state.roll_rad = 0.7, -0.2, 0.3
+    expected = Rotation.from_euler("ZYX", [0.7, -0.2, 0.3])
+    assert attitude(state) == pytest.approx(expected.as_matrix(), abs=1e-12)
+    step = Rotation.from_rotvec([0.01, -0.02, 0.03])
+    assert rotation_vector(step.as_matrix()) == pytest.approx(step.as_rotvec(), abs=1e-12)
