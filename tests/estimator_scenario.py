@@ -47,6 +47,7 @@ class Run:
     times_s: list[float] = field(default_factory=list)
     estimates: list[VehicleState | None] = field(default_factory=list)
     truths: list[np.ndarray] = field(default_factory=list)
+    truth_velocities: list[np.ndarray] = field(default_factory=list)
     gps_errors_m: list[np.ndarray] = field(default_factory=list)
     estimator_cpu_s: float = 0.0
     """CPU time (s) spent in the estimator (readings in, states out)."""
@@ -78,16 +79,19 @@ class Run:
         errors = np.array(self.gps_errors_m)
         return float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
 
-    def nees_inside_share(self, start_s: float = 0.0) -> float:
-        """The share of estimates whose position NEES lies inside the two-sided 95 %
-        chi-square bounds (3 degrees of freedom)."""
+    def nees_inside_share(self, start_s: float = 0.0, of: str = "position") -> float:
+        """The share of estimates whose NEES of ``of`` ("position" or "velocity") lies inside
+        the two-sided 95 % chi-square bounds (3 degrees of freedom)."""
         low, high = chi2.ppf(0.025, 3), chi2.ppf(0.975, 3)
+        block = slice(0, 3) if of == "position" else slice(3, 6)
+        truths = self.truths if of == "position" else self.truth_velocities
         inside = []
-        for time_s, estimate, truth in zip(self.times_s, self.estimates, self.truths, strict=True):
+        for time_s, estimate, truth in zip(self.times_s, self.estimates, truths, strict=True):
             if estimate is None or estimate.estimate is None or time_s < start_s:
                 continue
-            covariance = np.array(estimate.estimate.covariance).reshape(9, 9)[:3, :3]
-            error = np.array(estimate.position_m) - truth
+            covariance = np.array(estimate.estimate.covariance).reshape(9, 9)[block, block]
+            value = estimate.position_m if of == "position" else estimate.velocity_m_s
+            error = np.array(value) - truth
             nees = float(error @ np.linalg.solve(covariance, error))
             inside.append(low <= nees <= high)
         return float(np.mean(inside))
@@ -163,6 +167,7 @@ def run(
             result.estimates.append(estimate)
             # The estimate is of its newest IMU sample: the truth of that physics step.
             result.truths.append(truth_at[step])
+            result.truth_velocities.append(state.velocity_m_s.copy())
         result.estimator_cpu_s += time.process_time() - cpu_started_s
     return result
 
