@@ -6,8 +6,8 @@ building, a stop, a 4 m take-off, a 20 s circle, a descent): 70 s, once per sens
 in one process. Per seed: the fused position's 3D RMS error against the truth (after the
 first 5 s), the raw GPS fixes' 3D RMS error (the baseline, measured in the same run), their
 ratio, and the shares of steps whose position and velocity NEES are inside their two-sided
-95 % chi-square bounds; then the pooled figures and the estimator's CPU time per simulated second, with the
-machine it ran on.
+95 % chi-square bounds; then the pooled figures and the estimator's CPU time per simulated
+second, with the machine it ran on.
 
     .venv/bin/python bench/estimator.py     # also: --seeds N (default 8)
 """
