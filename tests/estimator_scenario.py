@@ -13,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from landlib.geodesy import geodetic_to_enu
@@ -23,7 +24,7 @@ from schemas.world import World, decode_world
 from services.perception.config import EstimatorSettings
 from services.perception.estimator import StateEstimator
 from services.sim.physics import Physics, PlantDeviation
-from services.sim.sensors import SensorOutput, SensorSettings, SensorSuite
+from services.sim.sensors import SensorOutput, SensorSettings, SensorSuite, attitude
 from tests.vehicle_support import VEHICLE
 
 ORIGIN = (31.3, 120.6, 10.0)
@@ -48,6 +49,8 @@ class Run:
     estimates: list[VehicleState | None] = field(default_factory=list)
     truths: list[np.ndarray] = field(default_factory=list)
     truth_velocities: list[np.ndarray] = field(default_factory=list)
+    truth_attitudes: list[np.ndarray] = field(default_factory=list)
+    """Body-to-world rotation matrices."""
     gps_errors_m: list[np.ndarray] = field(default_factory=list)
     estimator_cpu_s: float = 0.0
     """CPU time (s) spent in the estimator (readings in, states out)."""
@@ -80,18 +83,31 @@ class Run:
         return float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
 
     def nees_inside_share(self, start_s: float = 0.0, of: str = "position") -> float:
-        """The share of estimates whose NEES of ``of`` ("position" or "velocity") lies inside
-        the two-sided 95 % chi-square bounds (3 degrees of freedom)."""
-        low, high = chi2.ppf(0.025, 3), chi2.ppf(0.975, 3)
-        block = slice(0, 3) if of == "position" else slice(3, 6)
-        truths = self.truths if of == "position" else self.truth_velocities
+        """The share of estimates whose NEES of ``of`` lies inside its two-sided 95 %
+        chi-square bounds: "position" or "velocity" (3 degrees of freedom), or "state" (the
+        published 9: position, velocity, attitude error about the world's axes)."""
+        blocks = {"position": slice(0, 3), "velocity": slice(3, 6), "state": slice(0, 9)}
+        block = blocks[of]
+        size = block.stop - block.start
+        low, high = chi2.ppf(0.025, size), chi2.ppf(0.975, size)
         inside = []
-        for time_s, estimate, truth in zip(self.times_s, self.estimates, truths, strict=True):
-            if estimate is None or estimate.estimate is None or time_s < start_s:
+        for index, estimate in enumerate(self.estimates):
+            if estimate is None or estimate.estimate is None or self.times_s[index] < start_s:
                 continue
+            estimated = Rotation.from_euler(
+                "ZYX", [estimate.yaw_rad, estimate.pitch_rad, estimate.roll_rad]
+            )
+            attitude_error = (
+                Rotation.from_matrix(self.truth_attitudes[index]) * estimated.inv()
+            ).as_rotvec()
+            error = np.concatenate(
+                [
+                    np.array(estimate.position_m) - self.truths[index],
+                    np.array(estimate.velocity_m_s) - self.truth_velocities[index],
+                    attitude_error,
+                ]
+            )[block]
             covariance = np.array(estimate.estimate.covariance).reshape(9, 9)[block, block]
-            value = estimate.position_m if of == "position" else estimate.velocity_m_s
-            error = np.array(value) - truth
             nees = float(error @ np.linalg.solve(covariance, error))
             inside.append(low <= nees <= high)
         return float(np.mean(inside))
@@ -168,6 +184,7 @@ def run(
             # The estimate is of its newest IMU sample: the truth of that physics step.
             result.truths.append(truth_at[step])
             result.truth_velocities.append(state.velocity_m_s.copy())
+            result.truth_attitudes.append(attitude(state))
         result.estimator_cpu_s += time.process_time() - cpu_started_s
     return result
 

@@ -52,6 +52,10 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     barometer_altitude_m: Positive = 0.3
     barometer_drift_m_per_sqrt_s: Positive = 0.02
     magnetometer_heading_rad: Positive = 0.03
+    magnetometer_bias_rad: Positive = 0.015
+    """The heading error (stationary 1 sigma, rad) a magnetometer's hard-iron residue leaves;
+    it changes with the vehicle's heading, as a Gauss-Markov error of the time constant."""
+    magnetometer_bias_time_constant_s: Positive = 60.0
     wheel_speed_m_s: Positive = 0.05
     wheel_sideslip_m_s: Positive = 0.1
     wheel_yaw_rate_rad_s: Positive = 0.02

@@ -2,15 +2,17 @@
 
 The nominal state integrates the IMU: position p and velocity v (world ENU, m, m/s), the
 body-to-world attitude R (body forward, left, up), the accelerometer and gyroscope biases,
-the GPS's slow error g (m) and the barometer's drift d (m). The filter (filterpy's
+the GPS's slow error g (m), the barometer's drift d (m) and the magnetometer's heading
+error h (rad: what its hard-iron residue does to the heading, which changes as the vehicle
+turns, so a slow Gauss-Markov error rather than a constant). The filter (filterpy's
 ``ExtendedKalmanFilter``: covariance prediction and the Joseph-form update) estimates the
-19-dimensional error of it,
+20-dimensional error of it,
 
-    [δp, δv, δθ (body-frame attitude error, R_true = R · Exp(δθ)), δb_a, δb_g, δg, δd],
+    [δp, δv, δθ (body-frame attitude error, R_true = R · Exp(δθ)), δb_a, δb_g, δg, δd, δh],
 
 which is folded into the nominal state after every update and reset to zero. Measurements:
 GPS position (p + g) and velocity, barometric altitude (p_z + d), magnetometer heading (the
-yaw of R), the wheels' body-frame velocity (speed forward, no sideslip, no vertical speed)
+yaw of R plus h), the wheels' body-frame velocity (speed forward, no sideslip, no vertical speed)
 and yaw rate (speed and steering through the bicycle model) and, on the wheels, the
 ground's height (z = 0),
 each gated by its innovation's squared Mahalanobis distance against a chi-square quantile.
@@ -35,7 +37,8 @@ from services.perception.config import EstimatorSettings
 POSITION, VELOCITY, ATTITUDE = slice(0, 3), slice(3, 6), slice(6, 9)
 ACCELEROMETER_BIAS, GYROSCOPE_BIAS, GPS_DRIFT = slice(9, 12), slice(12, 15), slice(15, 18)
 BAROMETER_DRIFT = 18
-STATE_SIZE = 19
+HEADING_BIAS = 19
+STATE_SIZE = 20
 HISTORY_SIZE = 256
 """Nominal states kept for delayed fixes: 1.28 s of a 200 Hz IMU."""
 _GRAVITY = np.array([0.0, 0.0, -GRAVITY_M_S2])
@@ -110,6 +113,7 @@ class InertialFilter:
         self.gyroscope_bias_rad_s = np.zeros(3)
         self.gps_drift_m = np.zeros(3)
         self.barometer_drift_m = float(initial.barometer_offset_m)
+        self.heading_bias_rad = 0.0
         self.stamp_s = stamp_s
         self.angular_rate_rad_s = np.zeros(3)
         """The latest bias-corrected body rate (rad/s)."""
@@ -131,6 +135,11 @@ class InertialFilter:
         covariance[2, BAROMETER_DRIFT] = covariance[BAROMETER_DRIFT, 2] = -variances[2]
         covariance[GPS_DRIFT.start + 2, BAROMETER_DRIFT] = drift[2] ** 2
         covariance[BAROMETER_DRIFT, GPS_DRIFT.start + 2] = drift[2] ** 2
+        # The heading came from the magnetometer: its error is minus the magnetometer's.
+        heading = settings.magnetometer_bias_rad**2
+        covariance[HEADING_BIAS, HEADING_BIAS] = heading
+        covariance[ATTITUDE.start + 2, HEADING_BIAS] = -heading
+        covariance[HEADING_BIAS, ATTITUDE.start + 2] = -heading
         self._filter.P = covariance
         self._gates = {
             size: float(chi2.ppf(settings.gate_probability, size)) for size in range(1, 6)
@@ -152,7 +161,7 @@ class InertialFilter:
 
     @property
     def covariance(self) -> np.ndarray:
-        """The error state's covariance (19 x 19)."""
+        """The error state's covariance (20 x 20)."""
         return np.asarray(self._filter.P)
 
     def world_covariance(self) -> np.ndarray:
@@ -214,6 +223,8 @@ class InertialFilter:
         settings = self.settings
         decay = math.exp(-dt / settings.gps_drift_time_constant_s)
         self.gps_drift_m = self.gps_drift_m * decay
+        heading_decay = math.exp(-dt / settings.magnetometer_bias_time_constant_s)
+        self.heading_bias_rad *= heading_decay
         transition = np.eye(STATE_SIZE)
         transition[POSITION, VELOCITY] = np.eye(3) * dt
         transition[VELOCITY, ATTITUDE] = -rotation @ skew(force) * dt
@@ -221,6 +232,7 @@ class InertialFilter:
         transition[ATTITUDE, ATTITUDE] = exp_rotation(-rate * dt)
         transition[ATTITUDE, GYROSCOPE_BIAS] = -np.eye(3) * dt
         transition[GPS_DRIFT, GPS_DRIFT] = np.eye(3) * decay
+        transition[HEADING_BIAS, HEADING_BIAS] = heading_decay
         noise = np.zeros(STATE_SIZE)
         noise[VELOCITY] = settings.accelerometer_noise_density_m_s2_per_sqrt_hz**2 * dt
         noise[ATTITUDE] = settings.gyroscope_noise_density_rad_s_per_sqrt_hz**2 * dt
@@ -228,6 +240,7 @@ class InertialFilter:
         noise[GYROSCOPE_BIAS] = settings.gyroscope_bias_walk_rad_s2_per_sqrt_hz**2 * dt
         noise[GPS_DRIFT] = self._drift_sigma_m() ** 2 * (1.0 - decay * decay)
         noise[BAROMETER_DRIFT] = settings.barometer_drift_m_per_sqrt_s**2 * dt
+        noise[HEADING_BIAS] = settings.magnetometer_bias_rad**2 * (1.0 - heading_decay**2)
         self._filter.F = transition
         self._filter.Q = np.diag(noise)
         self._filter.x = np.zeros((STATE_SIZE, 1))
@@ -284,6 +297,7 @@ class InertialFilter:
         self.gyroscope_bias_rad_s = self.gyroscope_bias_rad_s + correction[GYROSCOPE_BIAS]
         self.gps_drift_m = self.gps_drift_m + correction[GPS_DRIFT]
         self.barometer_drift_m += float(correction[BAROMETER_DRIFT])
+        self.heading_bias_rad += float(correction[HEADING_BIAS])
         # The kept states move with the estimate, so later delayed fixes compare alike.
         self._history_positions_m += correction[POSITION]
         self._history_velocities_m_s += correction[VELOCITY]
@@ -318,7 +332,8 @@ class InertialFilter:
         return self._update(np.array([altitude_m - predicted]), jacobian, np.array([[sigma**2]]))
 
     def update_heading(self, yaw_rad: float) -> UpdateResult:
-        """A magnetic heading (rad, the yaw it implies)."""
+        """A magnetic heading (rad, the yaw it implies): the yaw plus the magnetometer's
+        heading error."""
         matrix = self.rotation
         horizontal = matrix[0, 0] ** 2 + matrix[1, 0] ** 2
         jacobian = np.zeros((1, STATE_SIZE))
@@ -328,7 +343,8 @@ class InertialFilter:
             jacobian[0, 6 + axis] = (
                 matrix[0, 0] * derivative[1, 0] - matrix[1, 0] * derivative[0, 0]
             ) / max(horizontal, 1e-9)
-        innovation = np.array([wrap(yaw_rad - yaw_of(self.rotation))])
+        jacobian[0, HEADING_BIAS] = 1.0
+        innovation = np.array([wrap(yaw_rad - yaw_of(self.rotation) - self.heading_bias_rad)])
         sigma = self.settings.magnetometer_heading_rad
         return self._update(innovation, jacobian, np.array([[sigma**2]]))
 
