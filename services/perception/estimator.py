@@ -246,8 +246,12 @@ class StateEstimator:
         self, stamp_s: float, position: np.ndarray, velocity: np.ndarray, sigma: np.ndarray
     ) -> None:
         imu = self.tracks["imu"]
-        if len(self._recent_forces) < 10 or self._heading_field is None or imu.accepted_s < stamp_s:
-            return  # the IMU must be ahead of the fix: the fix is carried forward to it
+        if (
+            len(self._recent_forces) < 10
+            or self._heading_field is None
+            or abs(imu.accepted_s - stamp_s) > self.settings.imu_gap_limit_s
+        ):
+            return  # the fix is carried to the newest IMU sample: they must be close
         force = np.mean(np.array(self._recent_forces), axis=0)
         roll = math.atan2(force[1], force[2])
         pitch = math.atan2(-force[0], math.hypot(force[1], force[2]))

@@ -594,10 +594,9 @@ def test_control_follows_the_river_mission_on_the_fused_state(
                 "deploy/profiles/sim/perception.toml",
                 "--set",
                 "source='fused'",
-                "--set",
-                "clock='simulation'",
-                # The IMU's timeouts count simulation time, as control's above: scaled so
-                # that they mean real time on a loaded machine.
+                # On its own clock (monotonic): the estimator judges time on the sensors'
+                # stamps (simulation time); its IMU timeouts are scaled so that they mean
+                # real time on a loaded machine, as control's above.
                 "--set",
                 f"estimator.imu_timeout_s={0.1 * SPEED_UP}",
                 "--set",
