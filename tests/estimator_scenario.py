@@ -53,6 +53,8 @@ class Run:
     """Body-to-world rotation matrices."""
     gps_errors_m: list[np.ndarray] = field(default_factory=list)
     estimator_cpu_s: float = 0.0
+    counters: dict[str, int] = field(default_factory=dict)
+    """The estimator's counters at the end (refused readings by sensor and rule)."""
     """CPU time (s) spent in the estimator (readings in, states out)."""
 
     def at(self, time_s: float) -> VehicleState | None:
@@ -186,6 +188,7 @@ def run(
             result.truth_velocities.append(state.velocity_m_s.copy())
             result.truth_attitudes.append(attitude(state))
         result.estimator_cpu_s += time.process_time() - cpu_started_s
+    result.counters = estimator.counters()
     return result
 
 

@@ -50,27 +50,31 @@ class SensorTrack:
     last_values: tuple[float, ...] = ()
     repeats: int = 0
     fault: str = ""
-    counts: dict[str, int] = field(default_factory=dict)
+    refusals: dict[str, int] = field(default_factory=dict)
+    """Readings refused since start, by rule (``not_finite``, ``stamp``, ``frozen``,
+    ``gated``, ``no_fix``, ``vcu_fault``)."""
 
     def admit(self, stamp_s: float, values: tuple[float, ...], frozen_repeats: int) -> bool:
         """Whether a reading passes the finite, advancing-stamp and frozen rules."""
         if not all(math.isfinite(value) for value in (stamp_s, *values)):
-            return self._refuse("not finite")
+            return self.refuse("not_finite", "not finite")
         if stamp_s <= self.last_stamp_s:
-            return self._refuse("stamp not advancing")
+            return self.refuse("stamp", "stamp not advancing")
         self.last_stamp_s = stamp_s
         if self.checks_frozen and values == self.last_values:
             self.repeats += 1
             if self.repeats + 1 >= frozen_repeats:
-                return self._refuse("frozen (values repeat)")
+                return self.refuse("frozen", "frozen (values repeat)")
         else:
             self.repeats = 0
         self.last_values = values
         return True
 
-    def _refuse(self, why: str) -> bool:
+    def refuse(self, rule: str, why: str) -> bool:
+        """Count a reading refused by ``rule``; ``why`` is the fault shown while the sensor is
+        out of use. Always False (refused)."""
         self.fault = why
-        self.counts[why] = self.counts.get(why, 0) + 1
+        self.refusals[rule] = self.refusals.get(rule, 0) + 1
         return False
 
     def judge(self, result: UpdateResult, stamp_s: float) -> None:
@@ -79,7 +83,8 @@ class SensorTrack:
             self.accepted_s = max(self.accepted_s, stamp_s)
             self.fault = ""
         else:
-            self._refuse(f"rejected by the gate (d2 {min(result.distance_squared, 1e9):.1f})")
+            distance = min(result.distance_squared, 1e9)
+            self.refuse("gated", f"rejected by the gate (d2 {distance:.1f})")
 
     def is_in_use(self, now_s: float) -> bool:
         """Whether an accepted reading is younger than the timeout."""
@@ -149,7 +154,7 @@ class StateEstimator:
         values = (fix.latitude_deg, fix.longitude_deg, fix.altitude_m, *fix.velocity_m_s)
         if not track.admit(fix.stamp_s, values, self.settings.frozen_repeats) or fix.fix_type < 3:
             if fix.fix_type < 3:
-                track.fault = f"no 3D fix (type {fix.fix_type})"
+                track.refuse("no_fix", f"no 3D fix (type {fix.fix_type})")
             return
         position = np.array(
             geodetic_to_enu((fix.latitude_deg, fix.longitude_deg, fix.altitude_m), self.origin)
@@ -216,7 +221,7 @@ class StateEstimator:
             return
         if ground.fault_codes:
             # A stale VCU stream reads 0 m/s, with its timeout among the faults.
-            track.fault = "VCU faults: " + ", ".join(ground.fault_codes)
+            track.refuse("vcu_fault", "VCU faults: " + ", ".join(ground.fault_codes))
             return
         self._ground = ground
         if self.filter is None or self._is_airborne():
@@ -299,6 +304,17 @@ class StateEstimator:
         return flight.landed_state == "takeoff" and height > self.settings.lift_off_height_m
 
     # --- the state out -----------------------------------------------------------------------
+
+    def counters(self) -> dict[str, int]:
+        """Readings refused since start, as ``<sensor>_<rule>`` (for the status heartbeat),
+        and how often the filter (re)started."""
+        counts = {
+            f"{name}_{rule}": count
+            for name, track in self.tracks.items()
+            for rule, count in track.refusals.items()
+        }
+        counts["filter_starts"] = self.reset_count
+        return counts
 
     def health(self, now_s: float) -> tuple[EstimateHealth, list[EstimatedSensor], list[str]]:
         """The health at ``now_s`` (s), the sensors in use, the faults of the others."""

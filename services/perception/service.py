@@ -136,14 +136,17 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
             now_s = sensor_now_s()
             state = estimator.state(now_s)
             health, in_use, faults = estimator.health(now_s)
+            counters = estimator.counters()
         if health != last_health:
             context.log.info("state estimate", health=health, sensors=in_use, faults=faults)
             last_health = health
         if state is None or health == "invalid":
             # Withheld: control sees the state go stale and holds (its state_invalid).
-            context.set_status("fault", "state invalid", faults)
+            context.set_status("fault", "state invalid", faults, counters)
             return
-        context.set_status("ok" if health == "ok" else "degraded", ", ".join(in_use), faults)
+        context.set_status(
+            "ok" if health == "ok" else "degraded", ", ".join(in_use), faults, counters
+        )
         state_publisher.put(state)
 
     return publish_state

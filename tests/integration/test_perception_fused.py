@@ -99,6 +99,7 @@ def test_fused_state_over_the_bus(router_endpoint: str, tmp_path: Path) -> None:
             declared = statuses[-1].declared.subscribes
             assert topics.SIM_TRUTH.key_template not in declared
             assert topics.SIM_IMU.key_template in declared
+            assert statuses[-1].counters["filter_starts"] == 1
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
     logs = {path.name: path.read_text()[-1500:] for path in tmp_path.glob("*.log")}

@@ -107,6 +107,9 @@ def test_nan_from_any_sensor_never_reaches_the_state() -> None:
         assert estimate.estimate is not None
         assert all(math.isfinite(value) for value in estimate.estimate.covariance)
     assert result.position_rms_m(start_s=5.0) < 0.5
+    for sensor in ("imu", "gps", "magnetometer", "barometer"):
+        assert result.counters[f"{sensor}_not_finite"] > 0, sensor
+    assert result.counters["filter_starts"] == 1
 
 
 def test_a_frozen_gps_is_refused_and_flagged() -> None:
@@ -139,6 +142,7 @@ def test_a_gps_jump_is_gated_out() -> None:
     during = result.at(16.5)
     assert during is not None and during.estimate is not None
     assert any("gps: rejected by the gate" in fault for fault in during.estimate.faults)
+    assert result.counters["gps_gated"] >= 18  # 20 fixes jumped
     assert float(np.max(np.linalg.norm(result.errors_m(15.0), axis=1))) < 2.0
 
 
