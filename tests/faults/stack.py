@@ -4,11 +4,11 @@
 perception, decision, trajectory, both bridges, control, and the supervisor that restarts
 crashed and frozen services), on an ephemeral loopback port, in a temporary run directory,
 with the shipped configs and two changes: the vehicle starts at the south-west corner of
-river.json's west bank, and the VCU bridge's CAN channel is a ``CanTap``. The tap is a
-pseudo-terminal between the bridge and the simulated VCU's slcan device: it relays every
-byte both ways and records every command frame the VCU receives (decoded with the DBC), so
-the test sees what the vehicle is told independently of the bus and the router; it can also
-cut the cable or corrupt the command frames.
+river.json's west bank, and the VCU bridge's CAN channel is a ``CanTap``
+(``tests/can_tap.py``). The tap is a pseudo-terminal between the bridge and the simulated
+VCU's slcan device: it relays every byte both ways and records every command frame the VCU
+receives (decoded with the DBC), so the test sees what the vehicle is told independently of
+the bus and the router; it can also cut the cable or corrupt the command frames.
 
 Missions drive a loop round the west bank (``LOOP``), planned by decision and trajectory;
 ``ensure_driving`` brings the vehicle to cruise on a leg, sending a new mission and
@@ -30,13 +30,11 @@ import subprocess
 import sys
 import threading
 import time
-import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from landlib.vcu_dbc import COMMAND, FrameError, VcuDatabase
 from runtime.bus import Bus, QueryFailed
 from runtime.config import BusConfig
 from runtime.deploy import ROOT
@@ -53,6 +51,7 @@ from schemas.vehicle import (
     SimulatorReport,
     VehicleState,
 )
+from tests.can_tap import CanTap
 
 SAFE_STATE_BOUND_S = 0.5
 """Issue 11's anchor: the first safe ground command within 0.5 s of a fault (Autoware's
@@ -85,9 +84,6 @@ LEG_AGE_S = 40.0
 ENGAGED = "autonomous engaged on request"
 """Control's reason when it grants an autonomous request."""
 SERVICES = ("sim", "perception", "decision", "trajectory", "vcu_bridge", "fcs_bridge", "control")
-VCU_TIMEOUT_S = 0.1
-"""The VCU's command timeout: the DBC's 5 missed 20 ms periods (docs/vehicle.md); after it
-the VCU stops the vehicle by itself."""
 STRANGER = "stranger-1"
 
 
@@ -106,158 +102,6 @@ def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> An
         if now() > deadline:
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
         time.sleep(0.02)
-
-
-def command_kind(signals: dict[str, Any]) -> str:
-    """What a VCU_Command tells the vehicle: "stop frame" (the stop request: the VCU bridge's
-    own, without a fresh command), "hold" (target 0: control's hold, a controlled stop with
-    the brake the speed needs, full once stopped) or "move"."""
-    if int(signals["StopRequest"]):
-        return "stop frame"
-    if abs(float(signals["TargetSpeed"])) < 0.01:
-        return "hold"
-    return "move"
-
-
-class CanTap:
-    """A pty cable between the VCU bridge (``path``) and the simulated VCU's slcan device.
-
-    ``frames`` holds (time, ``command_kind``) of every command frame delivered intact to the
-    VCU.
-    ``mode``: "pass"; "cut" (no frame either way: a cable cut; slcan's setup commands still
-    pass); "corrupt" (command frames reach the VCU with a wrong CRC). Lines the bridge sends
-    before ``attach`` (slcan setup) are held and replayed; its frames are dropped meanwhile.
-    """
-
-    def __init__(self) -> None:
-        self.database = VcuDatabase()
-        self.command_id = self.database.frame_id(COMMAND)
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
-        self.path = os.ttyname(self._slave)
-        self._device: int | None = None
-        self.mode = "pass"
-        self.frames: list[tuple[float, str]] = []
-        self.counters = {"relayed": 0, "cut": 0, "corrupted": 0, "dropped": 0}
-        self._held: list[bytes] = []
-        self._from_bridge = bytearray()
-        self._from_device = bytearray()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="can-tap", daemon=True)
-        self._thread.start()
-
-    def attach(self, device_path: str) -> None:
-        """Connect to the simulated VCU's pty at ``device_path``."""
-        device = os.open(device_path, os.O_RDWR | os.O_NOCTTY)
-        tty.setraw(device)
-        os.set_blocking(device, False)
-        for line in self._held:
-            self._write(device, line)
-        self._held.clear()
-        self._device = device
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        for descriptor in (self._master, self._slave, self._device):
-            if descriptor is not None:
-                os.close(descriptor)
-
-    def _write(self, descriptor: int, data: bytes) -> None:
-        try:
-            os.write(descriptor, data)
-        except (BlockingIOError, OSError):
-            self.counters["dropped"] += 1  # a peer that does not read: a dead bridge
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            descriptors = [self._master] + ([self._device] if self._device is not None else [])
-            readable, _, _ = select.select(descriptors, [], [], 0.05)
-            for descriptor in readable:
-                try:
-                    data = os.read(descriptor, 4096)
-                except (BlockingIOError, OSError):
-                    continue
-                if descriptor == self._master:
-                    self._from_bridge += data
-                    self._relay_from_bridge()
-                else:
-                    self._from_device += data
-                    self._relay_from_device()
-
-    def _lines(self, buffer: bytearray) -> list[bytes]:
-        lines: list[bytes] = []
-        while True:
-            cut = min((i for i in (buffer.find(b"\r"), buffer.find(b"\a")) if i >= 0), default=-1)
-            if cut < 0:
-                return lines
-            lines.append(bytes(buffer[: cut + 1]))
-            del buffer[: cut + 1]
-
-    def _relay_from_bridge(self) -> None:
-        for line in self._lines(self._from_bridge):
-            if not line.startswith(b"t"):
-                if self._device is None:
-                    self._held.append(line)
-                else:
-                    self._write(self._device, line)
-                continue
-            if self._device is None:
-                continue
-            if self.mode == "cut":
-                self.counters["cut"] += 1
-                continue
-            frame_id, data = int(line[1:4], 16), bytes.fromhex(line[5:-1].decode())
-            if frame_id == self.command_id:
-                if self.mode == "corrupt":
-                    self.counters["corrupted"] += 1
-                    data = bytes([data[0] ^ 0x5A]) + data[1:]
-                    line = f"t{frame_id:03X}{len(data)}{data.hex().upper()}\r".encode()
-                else:
-                    try:
-                        signals = self.database.decode(frame_id, data).signals
-                    except FrameError:
-                        signals = None
-                    if signals is not None:
-                        self.frames.append((now(), command_kind(signals)))
-            self.counters["relayed"] += 1
-            self._write(self._device, line)
-
-    def _relay_from_device(self) -> None:
-        for line in self._lines(self._from_device):
-            if line.startswith(b"t") and self.mode == "cut":
-                self.counters["cut"] += 1
-                continue
-            self._write(self._master, line)
-
-    def safe_time(self, after_s: float) -> tuple[float, str] | None:
-        """When the VCU was first safe after ``after_s``, and how: a stop frame or a hold
-        delivered, or its own command timeout (no frame for ``VCU_TIMEOUT_S``, counted from
-        the later of ``after_s`` and its last frame: an upper bound). None while it drives."""
-        previous = after_s
-        for time_s, kind in list(self.frames):
-            if time_s < after_s:
-                previous = time_s
-                continue
-            if time_s - max(previous, after_s) > VCU_TIMEOUT_S:
-                return max(previous, after_s) + VCU_TIMEOUT_S, "VCU command timeout"
-            if kind != "move":
-                return time_s, kind
-            previous = time_s
-        if now() - max(previous, after_s) > VCU_TIMEOUT_S + 0.05:
-            return max(previous, after_s) + VCU_TIMEOUT_S, "VCU command timeout"
-        return None
-
-    def first_stop(self, start_s: float, end_s: float) -> float | None:
-        """The time of the first hold or stop frame the VCU received in [start, end)."""
-        frames = list(self.frames)
-        return next((t for t, kind in frames if start_s <= t < end_s and kind != "move"), None)
-
-    def moves(self, start_s: float, end_s: float) -> list[float]:
-        """Times of the move (not safe) command frames the VCU received in [start, end)."""
-        frames = list(self.frames)
-        return [time_s for time_s, kind in frames if start_s <= time_s < end_s and kind == "move"]
 
 
 class MavlinkTap:
