@@ -2,16 +2,20 @@
 slcan, its autopilot on MAVLink/UDP, its land-air remote's receiver writing SBUS to a pty),
 both bridges, control and the RC gateway as processes, as the sim profile runs them: real
 time (speed-up 1), every service on the monotonic clock, so the stamps of the gateway's
-``RcInput`` and of control's commands are on one clock (CLOCK_MONOTONIC, system-wide).
+``RcInput`` and of control's commands are on one clock (CLOCK_MONOTONIC, system-wide). The
+VCU bridge's slcan port is a ``CanTap`` (tests/can_tap.py) wired to the simulated VCU's, so
+the test also sees every command frame the VCU receives on its wire, on the same clock.
 
 The test moves the simulator's remote (``sim/transmitter``), never ``RcInput`` itself: the
 sticks travel as SBUS frames on the pty, the gateway decodes them, control's mode gate acts.
 Each run: an autonomous drive on a straight trajectory from where the car is; the mode switch
 to manual with the sticks deflected makes control's next ground command come from the sticks
-(source "manual") within one control cycle of the ``RcInput`` that carries the switch, and
-control terminates the task; the sticks turn and drive the simulated car; the transmitter
-switched off (RC loss in manual) stops the car on the ground: hold, failsafe latched. Then
-the operator recovers (switch to auto and back to manual clears the latch) for the next run.
+(source "manual") within one control cycle of the ``RcInput`` that carries the switch, the
+first command frame on the CAN wire with the sticks' values follows within ``WIRE_BOUND_S``
+of it and every frame after it carries the sticks, and control terminates the task; the
+sticks turn and drive the simulated car; the transmitter switched off (RC loss in manual)
+stops the car on the ground: hold, failsafe latched. Then the operator recovers (switch to
+auto and back to manual clears the latch) for the next run.
 
 ``RC_OVERRIDE_RUNS`` (default 2) sets how many runs; the worst latencies are printed (the
 numbers in docs/rc_gateway.md are from ``RC_OVERRIDE_RUNS=10``).
@@ -44,11 +48,14 @@ from schemas.vehicle import (
     ModeStatus,
     OperatorModeCommand,
     RcInput,
+    SimulatorReport,
     TransmitterControl,
     VehicleState,
 )
+from services.control.config import GateSettings
 from services.rc_gateway.mapping import ChannelMapping
 from services.rc_gateway.transmitter import StickStep, channels_for
+from tests.can_tap import CanTap, CommandFrame
 from tests.conftest import (
     start_process,
     start_simulated_bridge,
@@ -65,6 +72,23 @@ THROTTLE, STEERING = 0.6, 0.8
 """The raw stick positions of the manual drive (the gateway's dead band and expo apply)."""
 MAPPING = ChannelMapping()
 MISSION_ID = "rc_test"
+FULL_THROTTLE_M_S = GateSettings().manual_full_throttle_speed_m_s
+"""Control's manual speed at full throttle (its default: the test does not set it)."""
+CONTROL_CYCLE_S = 0.02
+"""Control's ground cycle at its default 50 Hz."""
+FRAME_PERIOD_S = 0.02
+"""The VCU bridge sends the last command it holds every 20 ms (the DBC's cycle time of
+VCU_Command), on its own clock: a command that reaches it waits up to one period for its
+frame."""
+TRANSPORT_SLACK_S = 0.01
+"""Two bus hops (gateway -> control -> bridge, each 1-3 ms on loopback at a subscriber:
+docs/rc_gateway.md) and two pty writes through the tap (well under 1 ms), with room for the
+scheduling of 2 loaded cores."""
+WIRE_BOUND_S = CONTROL_CYCLE_S + FRAME_PERIOD_S + TRANSPORT_SLACK_S
+"""The switch's ``RcInput`` (its stamp) -> the first stick frame at the VCU: the control cycle
+the switch waits for, the bridge's frame period, the transport."""
+SPEED_STEP_M_S, STEERING_STEP_RAD = 0.01, 0.0001
+"""The resolutions of TargetSpeed and SteeringAngle in schemas/vcu.dbc."""
 
 
 def straight_drive(state: VehicleState, stamp_s: float, length_m: float = 14.0) -> Trajectory:
@@ -123,7 +147,7 @@ class Seen:
 
 @dataclass
 class RunNumbers:
-    """One run's measurements (s)."""
+    """One run's measurements (s; frame and command counts)."""
 
     cycles_late: int
     """Control's commands after the ``RcInput`` carrying the switch (by stamp) before the
@@ -135,6 +159,16 @@ class RunNumbers:
     """The same at the test's subscriber, in real time."""
     remote_to_command_real_s: float
     """The remote's switch flip published -> the first manual ground command arrives."""
+    wire_frames_late: int
+    """Command frames the VCU received after the carrier's stamp before the first one with
+    the sticks' values: at most 2 (one sent while control's cycle was under way, one while
+    the manual command was on its way to the bridge)."""
+    wire_switch_s: float
+    """CAN wire: the carrier's stamp -> the first command frame with the sticks' values as
+    the tap relays it to the VCU (one clock)."""
+    wire_command_to_frame_s: float
+    """The first manual ground command's stamp -> that frame at the VCU: the bridge's share
+    (its frame period and the bus)."""
     loss_s: float
     """``RcInput`` with the loss -> the first hold ground command (their stamps)."""
     stop_real_s: float
@@ -149,8 +183,25 @@ def mode_is(seen: Seen, mode: str) -> bool:
     return bool(seen.modes) and seen.modes[-1].mode == mode
 
 
+def stick_command(rc: RcInput) -> tuple[float, float]:
+    """The ground command control makes of ``rc``'s sticks in manual: target speed (m/s) =
+    throttle x full-throttle speed, steering angle (rad) = -stick x full lock (the stick's
+    right, positive, is the pilot's right: a clockwise, negative angle)."""
+    return rc.throttle * FULL_THROTTLE_M_S, -rc.steering * VEHICLE.ground.max_steering_rad
+
+
+def is_stick_frame(frame: CommandFrame, rc: RcInput) -> bool:
+    """``frame`` moves the car as ``rc``'s sticks say, to the DBC's resolution."""
+    speed_m_s, steering_rad = stick_command(rc)
+    return (
+        frame.kind == "move"
+        and abs(float(frame.signals["TargetSpeed"]) - speed_m_s) <= SPEED_STEP_M_S
+        and abs(float(frame.signals["SteeringAngle"]) - steering_rad) <= STEERING_STEP_RAD
+    )
+
+
 def one_run(
-    bus: Bus, seen: Seen, remote: Remote, decision: DecisionStandIn, index: int
+    bus: Bus, seen: Seen, remote: Remote, decision: DecisionStandIn, tap: CanTap, index: int
 ) -> RunNumbers:
     """From autonomous driving (engaged by the caller) through takeover, stick driving and RC
     loss, to the latched hold."""
@@ -188,12 +239,28 @@ def one_run(
     switch_s = command.stamp_s - carrier.stamp_s
     assert switch_s >= 0.0
     # The sticks, as control maps them (full throttle 5 m/s, full stick full lock).
-    assert command.target_speed_m_s == pytest.approx(carrier.throttle * 5.0)
-    # Stick right is the pilot's right: a clockwise (negative) steering angle.
-    assert command.steering_angle_rad == pytest.approx(
-        -carrier.steering * VEHICLE.ground.max_steering_rad
-    )
+    speed_m_s, steering_rad = stick_command(carrier)
+    assert command.target_speed_m_s == pytest.approx(speed_m_s)
+    assert command.steering_angle_rad == pytest.approx(steering_rad)
     assert carrier.throttle > 0.3 and carrier.steering > 0.5
+
+    # On the CAN wire: the first frame with the sticks' values after the carrier's stamp.
+    def first_stick_frame() -> tuple[int, CommandFrame] | None:
+        after = [frame for frame in list(tap.frames) if frame.time_s > carrier.stamp_s]
+        return next(
+            ((late, frame) for late, frame in enumerate(after) if is_stick_frame(frame, carrier)),
+            None,
+        )
+
+    frames_late, stick_frame = wait_until(first_stick_frame, 5.0, f"run {index}: a stick frame")  # type: ignore[misc]
+    frames = list(tap.frames)
+    before = [frame for frame in frames if frame.time_s <= carrier.stamp_s][-10:]
+    late = [frame for frame in frames if carrier.stamp_s < frame.time_s < stick_frame.time_s]
+    # Before the switch, and until the sticks' frame, the VCU was told the autonomous drive
+    # (moves not of the sticks): the tap is on the wire and the frames differ.
+    assert len(before) == 10 and not any(is_stick_frame(f, carrier) for f in before), before
+    assert all(frame.kind == "move" for frame in before + late), before + late
+    wire_switch_s = stick_frame.time_s - carrier.stamp_s  # judged with the others' numbers
     wait_until(lambda: mode_is(seen, "manual"), 5.0, f"run {index}: manual mode")
     wait_until(lambda: len(seen.tasks) > tasks_before, 5.0, f"run {index}: decision told")
     assert [task.action for task in seen.tasks[tasks_before:]] == ["terminate"]
@@ -214,6 +281,12 @@ def one_run(
     with seen.lock:
         manual = [c for _, c in seen.commands[commands_before:] if c.source == "manual"]
     assert manual[-1].steering_angle_rad < 0.0 and manual[-1].target_speed_m_s > 1.0
+    # From the first stick frame on, no frame the VCU got moves it otherwise than the
+    # sticks: none from the autonomous drive (a late cycle, an old command resent). A stop
+    # frame (the bridge's, after a stall of control on a loaded machine) is safe, not one.
+    on_sticks = [frame for frame in list(tap.frames) if frame.time_s >= stick_frame.time_s]
+    strays = [f for f in on_sticks if f.kind == "move" and not is_stick_frame(f, carrier)]
+    assert len(on_sticks) > 20 and not strays, (len(on_sticks), strays[:3])
 
     # RC loss in manual: the transmitter switched off.
     with seen.lock:
@@ -255,6 +328,9 @@ def one_run(
         switch_s=switch_s,
         switch_real_s=arrived_s - carrier_arrived_s,
         remote_to_command_real_s=arrived_s - flipped_s,
+        wire_frames_late=frames_late,
+        wire_switch_s=wire_switch_s,
+        wire_command_to_frame_s=stick_frame.time_s - command.stamp_s,
         loss_s=hold.stamp_s - lost.stamp_s,
         stop_real_s=stopped_arrived_s - lost_arrived_s,
         deceleration_m_s2=math.hypot(*at_loss.velocity_m_s[:2])
@@ -302,6 +378,7 @@ def recover(seen: Seen, remote: Remote) -> None:
 
 def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_path: Path) -> None:
     endpoint = router_endpoint
+    tap = CanTap()
     processes = [
         start_simulated_service(
             "services.sim",
@@ -314,7 +391,16 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
-        start_simulated_bridge("services.bridges.vcu_service", endpoint, tmp_path),
+        # The VCU bridge on the tap's pty; the tap joins the simulator's once it reports.
+        start_simulated_service(
+            "services.bridges.vcu_service",
+            endpoint,
+            tmp_path,
+            "--set",
+            "can.interface='slcan'",
+            "--set",
+            f"can.channel='{tap.path}'",
+        ),
         start_simulated_bridge("services.bridges.fcs_service", endpoint, tmp_path),
         start_simulated_service(
             "services.control",
@@ -348,6 +434,10 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
             bus.subscribe(topics.RC_INPUT, seen.keeper(seen.rc))
             bus.subscribe(topics.CONTROL_GROUND_COMMAND, seen.keeper(seen.commands))
             bus.subscribe(topics.DECISION_TASK, seen.tasks.append)
+            reports: list[SimulatorReport] = []
+            bus.subscribe(topics.SIM_REPORT, reports.append)
+            wait_until(lambda: reports, 30.0, "the simulator's report")
+            tap.attach(reports[0].can_channel)
             decision = DecisionStandIn(bus, MISSION_ID)
             wait_until(lambda: seen.modes and seen.truth, 30.0, "control's status and the truth")
             wait_until(
@@ -361,11 +451,12 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
                     if index:
                         recover(seen, remote)
                     engage(bus, seen, decision)
-                    numbers.append(one_run(bus, seen, remote, decision, index))
+                    numbers.append(one_run(bus, seen, remote, decision, tap, index))
             finally:
                 remote.stop.set()
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
+        tap.close()
     logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
     assert all(code == 0 for code in codes), logs
     for name in RunNumbers.__dataclass_fields__:
@@ -373,6 +464,10 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
         scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, "")
         print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
     assert len(numbers) == RUNS
+    # On the wire: the sticks' first frame within the control cycle, the bridge's frame
+    # period and the transport of the switch's RcInput, at most 2 frames late.
+    assert all(run.wire_switch_s <= WIRE_BOUND_S for run in numbers), numbers
+    assert all(run.wire_frames_late <= 2 for run in numbers), numbers
     # RC loss in manual stops the car under control: bounded, not the 9 m/s² of full braking.
     assert all(run.deceleration_m_s2 < 6.0 for run in numbers), numbers
 
