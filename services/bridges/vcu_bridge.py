@@ -85,6 +85,7 @@ class VcuBridge:
             "commands_in": 0,
             "commands_out_of_order": 0,
             "command_frames": 0,
+            "mode_change_frames": 0,
             "stop_frames": 0,
             "status_frames": 0,
             "unknown_frames": 0,
@@ -107,14 +108,24 @@ class VcuBridge:
         """The command frame's period (s) from the DBC."""
         return self._database.cycle_time_s(COMMAND)
 
-    def on_command(self, command: GroundCommand, now_s: float) -> None:
-        """Take a command received at ``now_s`` (s); an older stamp than the last is dropped."""
+    def on_command(self, command: GroundCommand, now_s: float) -> bool:
+        """Take a command received at ``now_s`` (s); an older stamp than the last is dropped.
+
+        True when it changes the mode it was issued in (``source``: a takeover, a hold, a
+        re-engage): its frame is to go out at once rather than at the next period (the
+        "mixed" transmission of AUTOSAR COM: cyclic, and on this event), so the switch
+        reaches the VCU within control's cycle, not a frame period later.
+        """
         if self._command is not None and command.stamp_s < self._command.stamp_s:
             self._counters["commands_out_of_order"] += 1
-            return
+            return False
         self._counters["commands_in"] += 1
+        is_mode_change = self._command is not None and command.source != self._command.source
         self._command = command
         self._command_received_s = now_s
+        if is_mode_change:
+            self._counters["mode_change_frames"] += 1
+        return is_mode_change
 
     def is_command_fresh(self, now_s: float) -> bool:
         """True when the last command arrived within the timeout."""

@@ -1,4 +1,5 @@
-"""The VCU bridge's bus shell: ground commands in, CAN frames at the DBC rate, state out.
+"""The VCU bridge's bus shell: ground commands in, CAN frames at the DBC rate (and at once
+on a change of the commands' mode: ``VcuBridge.on_command``), state out.
 
 ``python -m services.bridges.vcu_service --config FILE``. The CAN transport comes from
 ``can`` (socketcan/slcan/virtual); with ``from_simulator`` the simulator's report names it.
@@ -20,7 +21,7 @@ from runtime.service import ServiceContext, run_service
 from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
 from schemas.base import Positive
-from schemas.vehicle import GroundCommand, ModeStatus
+from schemas.vehicle import GroundCommand, GroundState, ModeStatus
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
 from services.bridges.command_authority import AuthoritySettings, CommandAuthority, log_verdict
 from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
@@ -71,15 +72,31 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
         with lock:
             bridge.on_frame(frame_id, data, now_s)
 
+    # One frame on the wire at a time, in the order of their E2E counters: the period's and
+    # a mode change's (sent from the command's callback) never interleave.
+    transmit_lock = threading.Lock()
+
+    def transmit() -> GroundState:
+        with transmit_lock:
+            with lock:
+                now_s = clock.now_s()
+                frame_id, data = bridge.next_command_frame(now_s)
+                state = bridge.ground_state(now_s)
+            transport.send(frame_id, data)
+        return state
+
     def on_command(command: GroundCommand) -> None:
+        is_mode_change = False
         with lock:
             now_s = clock.now_s()
             verdict = authority.admit(
                 command.sender, command.sequence, command.stamp_s, is_stop(command), now_s
             )
             if verdict.is_taken:
-                bridge.on_command(command, now_s)
+                is_mode_change = bridge.on_command(command, now_s)
         log_verdict(context.log, verdict, command.sender, "ground command")
+        if is_mode_change:
+            transmit()
 
     try:
         bus = open_bus(can_config)
@@ -101,11 +118,9 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
 
     def step() -> None:
         now = clock.now_s()
+        state = transmit()
         with lock:
-            frame_id, data = bridge.next_command_frame(now)
-            state = bridge.ground_state(now)
             counters = bridge.counters | authority.counters
-        transport.send(frame_id, data)
         publisher.put(state)
         transport_faults = transport.faults()
         if transport_faults:

@@ -76,17 +76,14 @@ FULL_THROTTLE_M_S = GateSettings().manual_full_throttle_speed_m_s
 """Control's manual speed at full throttle (its default: the test does not set it)."""
 CONTROL_CYCLE_S = 0.02
 """Control's ground cycle at its default 50 Hz."""
-FRAME_PERIOD_S = 0.02
-"""The VCU bridge sends the last command it holds every 20 ms (the DBC's cycle time of
-VCU_Command), on its own clock: a command that reaches it waits up to one period for its
-frame."""
 TRANSPORT_SLACK_S = 0.01
 """Two bus hops (gateway -> control -> bridge, each 1-3 ms on loopback at a subscriber:
 docs/rc_gateway.md) and two pty writes through the tap (well under 1 ms), with room for the
 scheduling of 2 loaded cores."""
-WIRE_BOUND_S = CONTROL_CYCLE_S + FRAME_PERIOD_S + TRANSPORT_SLACK_S
+WIRE_BOUND_S = CONTROL_CYCLE_S + TRANSPORT_SLACK_S
 """The switch's ``RcInput`` (its stamp) -> the first stick frame at the VCU: the control cycle
-the switch waits for, the bridge's frame period, the transport."""
+the switch waits for, and the transport (the bridge sends a command that changes the mode at
+once, not at its next 20 ms period: ``VcuBridge.on_command``)."""
 SPEED_STEP_M_S, STEERING_STEP_RAD = 0.01, 0.0001
 """The resolutions of TargetSpeed and SteeringAngle in schemas/vcu.dbc."""
 
@@ -467,7 +464,8 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
     # On the wire: the sticks' first frame within the control cycle, the bridge's frame
     # period and the transport of the switch's RcInput, at most 2 frames late.
     assert all(run.wire_switch_s <= WIRE_BOUND_S for run in numbers), numbers
-    assert all(run.wire_frames_late <= 2 for run in numbers), numbers
+    # One periodic frame of the old mode can cross the switch on its way out.
+    assert all(run.wire_frames_late <= 1 for run in numbers), numbers
     # RC loss in manual stops the car under control: bounded, not the 9 m/s² of full braking.
     assert all(run.deceleration_m_s2 < 6.0 for run in numbers), numbers
 

@@ -6,6 +6,7 @@ import threading
 
 import can
 import e2e.p01
+import msgspec
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -108,6 +109,21 @@ def test_out_of_order_command_is_dropped() -> None:
     frame_id, data = bridge.next_command_frame(now_s=5.02)
     assert DATABASE.decode(frame_id, data).signals["TargetSpeed"] == pytest.approx(3.0)
     assert bridge.counters["commands_out_of_order"] == 1
+
+
+def test_a_change_of_the_commands_mode_is_an_event_to_send_at_once() -> None:
+    """Autonomous, autonomous, then manual (a takeover), manual, then hold: the takeover and
+    the hold are events; the first command and repeats of a mode are not."""
+    bridge = VcuBridge(DATABASE, VcuBridgeSettings())
+    sources = ["autonomous", "autonomous", "manual", "manual", "hold"]
+    events = [
+        bridge.on_command(msgspec.structs.replace(_command(float(n)), source=source), float(n))
+        for n, source in enumerate(sources)
+    ]
+    assert events == [False, False, True, False, True]
+    assert bridge.counters["mode_change_frames"] == 2
+    stale = msgspec.structs.replace(_command(0.5), source="autonomous")
+    assert bridge.on_command(stale, 5.0) is False, "an out-of-order command is no event"
 
 
 def test_status_frames_become_ground_state_with_faults() -> None:
