@@ -45,8 +45,8 @@ class DecisionStandIn:
 class Remote:
     """The test in the pilot's role: moves the simulator's remote by publishing
     ``TransmitterControl`` (the pulses of ``mapping``, the gateway's); re-sent every 0.1 s,
-    so that a late subscriber still gets the positions (they hold anyway). ``stop`` ends
-    the re-sending."""
+    so that a late subscriber still gets the positions (they hold anyway). ``close`` ends
+    the re-sending (before the bus closes)."""
 
     def __init__(self, bus: Bus, mapping: ChannelMapping) -> None:
         self.publisher = bus.publisher(topics.SIM_TRANSMITTER)
@@ -55,8 +55,14 @@ class Remote:
         self.is_powered = True
         self.moved_s = 0.0
         """When the sticks last moved (``time.monotonic``, s)."""
-        self.stop = threading.Event()
-        threading.Thread(target=self._resend, daemon=True).start()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._resend, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop re-sending and wait for the last send to finish."""
+        self._stop.set()
+        self._thread.join(2.0)
 
     def move(self, step: StickStep, is_powered: bool = True) -> None:
         """Set the sticks and switches (and the power) now."""
@@ -74,5 +80,5 @@ class Remote:
         )
 
     def _resend(self) -> None:
-        while not self.stop.wait(0.1):
+        while not self._stop.wait(0.1):
             self._send()

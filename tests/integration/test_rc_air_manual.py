@@ -527,7 +527,7 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                 wait_until(lambda: seen.flight_mode == "RTL", 10.0, "the autopilot's RTL")
                 rtl_s = time.monotonic() - killed_s
             finally:
-                remote.stop.set()
+                remote.close()
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
         relay.close()

@@ -450,7 +450,7 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
                     engage(bus, seen, decision)
                     numbers.append(one_run(bus, seen, remote, decision, tap, index))
             finally:
-                remote.stop.set()
+                remote.close()
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
         tap.close()

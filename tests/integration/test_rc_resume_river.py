@@ -249,7 +249,7 @@ def test_resume_after_a_takeover_on_the_river_mission(router_endpoint: str, tmp_
             try:
                 fly(bus, seen, remote)
             finally:
-                remote.stop.set()
+                remote.close()
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
     logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
