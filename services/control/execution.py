@@ -23,7 +23,13 @@ from typing import Literal
 import numpy as np
 
 from schemas.planning import Progress, TaskCommand, Trajectory
-from schemas.vehicle import FlightCommand, FlightSetpoint, GroundCommand, VehicleState
+from schemas.vehicle import (
+    CommandMode,
+    FlightCommand,
+    FlightSetpoint,
+    GroundCommand,
+    VehicleState,
+)
 from schemas.vehicle_description import VehicleDescription
 from services.control.air_tracking import air_setpoint
 from services.control.config import ControlConfig
@@ -89,6 +95,22 @@ def _horizontal_distance(a: np.ndarray, b: np.ndarray) -> float:
 def _point(values: np.ndarray) -> tuple[float, float, float]:
     return (float(values[0]), float(values[1]), float(values[2]))
 
+
+
+def standstill(
+    now_s: float, demand: GroundDemand, source: CommandMode = "autonomous"
+) -> GroundCommand:
+    """The ground command that keeps the wheels standing as ``demand`` asks (gear, drive
+    enabled, brake), issued at ``now_s`` (s) in mode ``source``."""
+    return GroundCommand(
+        stamp_s=now_s,
+        target_speed_m_s=0.0,
+        steering_angle_rad=0.0,
+        gear=demand.gear,
+        is_drive_enabled=demand.is_drive_enabled,
+        brake_fraction=demand.brake_fraction,
+        source=source,
+    )
 
 class Executor:
     """Follows trajectories with the ground controller of ``config`` and air setpoints, for
@@ -216,7 +238,7 @@ class Executor:
             return self._step_air(now_s, state)
         return ExecutionOutput(
             "finished",
-            ground=self._standstill(now_s, GroundDemand("drive", True)),
+            ground=standstill(now_s, GroundDemand("drive", True)),
             progress=self._progress(now_s),
             detail="at the goal",
         )
@@ -264,7 +286,7 @@ class Executor:
             self.phase = "finished"
             return ExecutionOutput(
                 "finished",
-                ground=self._standstill(now_s, GroundDemand("drive", True)),
+                ground=standstill(now_s, GroundDemand("drive", True)),
                 progress=self._progress(now_s),
                 tracking_error_m=error,
                 detail="at the goal",
@@ -437,7 +459,7 @@ class Executor:
             return self._finish_transition(now_s, state, output)
         return ExecutionOutput(
             self.phase,
-            ground=self._standstill(now_s, output.ground) if output.ground else None,
+            ground=standstill(now_s, output.ground) if output.ground else None,
             setpoint=self._hover(now_s, output.hover_position_m),
             flight_command=self._flight_command(now_s, output),
             progress=self._progress(now_s),
@@ -477,17 +499,6 @@ class Executor:
     def _inputs_from(self, state: VehicleState) -> TransitionInputs:
         """Inputs for a transition started inside a cycle: the bridges' part comes next cycle."""
         return TransitionInputs(position_m=state.position_m, velocity_m_s=state.velocity_m_s)
-
-    def _standstill(self, now_s: float, demand: GroundDemand) -> GroundCommand:
-        return GroundCommand(
-            stamp_s=now_s,
-            target_speed_m_s=0.0,
-            steering_angle_rad=0.0,
-            gear=demand.gear,
-            is_drive_enabled=demand.is_drive_enabled,
-            brake_fraction=demand.brake_fraction,
-            source="autonomous",
-        )
 
     def _hover(
         self, now_s: float, position: tuple[float, float, float] | None

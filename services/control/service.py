@@ -50,7 +50,7 @@ from schemas.vehicle import (
 )
 from services.control.authority import MissionAuthority
 from services.control.config import ControlConfig
-from services.control.execution import ExecutionOutput, Executor, signed_speed
+from services.control.execution import ExecutionOutput, Executor, signed_speed, standstill
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 from services.control.manual_flight import (
     FlightSwitch,
@@ -706,16 +706,7 @@ class ControlLoop:
         flight switch's take-off and landing the wheels stand as the phase demands."""
         is_airborne = bool(state and state.is_airborne)
         if manual is not None and manual.ground is not None:
-            demand = manual.ground
-            command = GroundCommand(
-                stamp_s=now_s,
-                target_speed_m_s=0.0,
-                steering_angle_rad=0.0,
-                gear=demand.gear,
-                is_drive_enabled=demand.is_drive_enabled,
-                brake_fraction=demand.brake_fraction,
-                source="manual",
-            )
+            command = standstill(now_s, manual.ground, "manual")
             setpoint = None
             if manual.hover_position_m is not None:
                 setpoint = FlightSetpoint(
