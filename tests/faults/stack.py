@@ -480,9 +480,12 @@ FREEZE_S = 1.0
 timeout, so it resumes by itself with its queued input (finding 3)."""
 CUT_S = 1.0
 """How long the CAN cable is cut or corrupting."""
-SILENT_S = 3.0
-"""How long the autopilot is silent: longer than control's flight-controller timeout
-(1.5 s), so that the loss is raised."""
+SILENT_S = 5.0
+"""How long the autopilot is silent: longer than the FCS bridge's link timeout (3 s, by the
+last heartbeat heard, which can come just before the silence) plus a heartbeat period
+(1 s), so that the bridge reports the link lost and control raises the loss. (At 3 s the
+loss was missed now and then: the gap between two heartbeats around the silence could be
+just 3 s.)"""
 
 
 def kill(service: str) -> Fault:

@@ -56,7 +56,7 @@ corners, where each leg starts at the vehicle's heading (docs/failsafes.md)."""
 CONTINUES = {
     "SIGKILL fcs_bridge",
     "SIGSTOP fcs_bridge 1 s",
-    "MAVLink heartbeats stopped 3 s",
+    "MAVLink heartbeats stopped 5 s",
     "SIGKILL decision",
     "SIGKILL trajectory",
     "SIGSTOP decision 1 s",
@@ -72,14 +72,16 @@ EVENT_KINDS: dict[str, set[str]] = {
     "SIGKILL decision": {"service_loss"},
     "SIGKILL trajectory": {"service_loss"},
     "SIGKILL vcu_bridge": {"vcu_timeout", "vcu_fault"},
-    "SIGKILL fcs_bridge": {"flight_controller_loss"},
+    # The supervisor's restart can beat control's 1.5 s timeout: then its service_loss is
+    # the event (as for decision and trajectory).
+    "SIGKILL fcs_bridge": {"flight_controller_loss", "service_loss"},
     "SIGSTOP perception 1 s": {"state_invalid"},
     "SIGSTOP vcu_bridge 1 s": {"vcu_timeout", "vcu_fault"},
     "SIGSTOP control 1 s": {"loop_overrun"},
     "SIGKILL router": {"state_invalid", "vcu_timeout"},
     "CAN cable cut 1 s": {"vcu_timeout", "vcu_fault"},
     "CAN command CRC corrupted 1 s": {"vcu_fault", "vcu_timeout"},
-    "MAVLink heartbeats stopped 3 s": {"flight_controller_loss"},
+    "MAVLink heartbeats stopped 5 s": {"flight_controller_loss"},
 }
 """The failsafe kinds (any one) raised on ``control/failsafe`` (``service_loss``: on
 ``supervisor/failsafe``) for each fault that outlasts a failsafe's timeout (a 1 s freeze of
