@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import math
 import os
-import select
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -56,6 +54,7 @@ from schemas.vehicle import (
 from services.rc_gateway.mapping import ChannelMapping
 from services.rc_gateway.transmitter import StickStep
 from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
+from tests.mavlink_tap import MavlinkTap
 from tests.stand_ins import DecisionStandIn, Remote
 
 START = (25.0, 60.0)
@@ -66,35 +65,23 @@ HOVER_S = 2.0
 
 
 class MavlinkRelay:
-    """A UDP relay between the FCS bridge and the simulated autopilot that records what the
-    bridge sends (RC_CHANNELS_OVERRIDE, COMMAND_LONG) with its arrival time (monotonic s)."""
+    """What the FCS bridge sends through the tap (RC_CHANNELS_OVERRIDE, COMMAND_LONG), parsed
+    by pymavlink, with its arrival time (monotonic s)."""
 
     def __init__(self) -> None:
-        self._bridge_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._bridge_side.bind(("127.0.0.1", 0))
-        self._autopilot_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._autopilot_side.bind(("127.0.0.1", 0))
-        self.url = f"udpout:127.0.0.1:{self._bridge_side.getsockname()[1]}"
-        self._autopilot: tuple[str, int] | None = None
-        self._bridge: tuple[str, int] | None = None
         self._parser: Any = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
         self.lock = threading.Lock()
         self.overrides: list[tuple[float, tuple[int, ...]]] = []
         self.commands: list[tuple[float, Any]] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="mavlink-relay", daemon=True)
-        self._thread.start()
+        self.tap = MavlinkTap(self._record)
+        self.url = self.tap.url
 
     def attach(self, autopilot_url: str) -> None:
-        host, port = autopilot_url.split(":", 1)[1].rsplit(":", 1)
-        self._autopilot = (host, int(port))
+        self.tap.attach(autopilot_url)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self._bridge_side.close()
-        self._autopilot_side.close()
+        self.tap.close()
 
     def _record(self, data: bytes, now_s: float) -> None:
         for message in self._parser.parse_buffer(data) or []:
@@ -105,21 +92,6 @@ class MavlinkRelay:
                     self.overrides.append((now_s, channels))
                 elif kind == "COMMAND_LONG":
                     self.commands.append((now_s, message))
-
-    def _run(self) -> None:
-        sides = [self._bridge_side, self._autopilot_side]
-        while not self._stop.is_set():
-            readable, _, _ = select.select(sides, [], [], 0.05)
-            for side in readable:
-                data, address = side.recvfrom(65536)
-                if side is self._bridge_side:
-                    now_s = time.monotonic()
-                    self._bridge = address
-                    if self._autopilot is not None:
-                        self._autopilot_side.sendto(data, self._autopilot)
-                    self._record(data, now_s)
-                elif self._bridge is not None:
-                    self._bridge_side.sendto(data, self._bridge)
 
 
 @dataclass
