@@ -39,6 +39,11 @@ class StampAge:
         self._observed_s = received_s
         self._least_offset_s = min(self._least_offset_s, received_s - stamp_s)
 
+    def reset(self) -> None:
+        """Forget the offset: the sender's clock was reset (a new timeline)."""
+        self._least_offset_s = math.inf
+        self._observed_s = None
+
     def age_s(self, stamp_s: float, now_s: float) -> float:
         """How old (s) the message stamped ``stamp_s`` is at ``now_s`` (receiver's clock);
         infinite before any message was observed."""

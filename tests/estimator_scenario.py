@@ -138,8 +138,11 @@ def run(
     fault: Fault | None = None,
     sensors: SensorSettings | None = None,
     settings: EstimatorSettings | None = None,
+    sensor_clock: Callable[[float], float] = lambda now_s: now_s,
 ) -> Run:
-    """Step the physics and sensors, feed the estimator, and record estimates and truth."""
+    """Step the physics and sensors, feed the estimator, and record estimates and truth.
+    ``sensor_clock``: the time the estimator is judged at, given the physics' (a fault that
+    restamps the sensors moves it too)."""
     grid = rasterise(WORLD, 0.0)
     physics = Physics(VEHICLE, PlantDeviation(), grid, (20.0, 88.0), 0.0)
     suite = SensorSuite(sensors or SensorSettings(), grid, ORIGIN)
@@ -177,7 +180,7 @@ def run(
         if step % 10 == 0:
             estimator.on_flight(_flight_state(now, physics), now)
         if step % steps_per_output == 0:
-            estimate = estimator.state(now)
+            estimate = estimator.state(sensor_clock(now))
             if estimate is not None and estimate.estimate is not None:
                 if estimate.estimate.health == "invalid":
                     estimate = None

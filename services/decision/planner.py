@@ -511,8 +511,10 @@ class Improvement:
         takeoff_index, landing_index = int(leaving[-1]), int(arriving[0])
         if takeoff_index == 0 and landing_index == len(columns) - 1:
             return None
-        takeoff = planner.node_of((*flight.cells[takeoff_index, :2], 0))
-        landing = planner.node_of((*flight.cells[landing_index, :2], 0))
+        takeoff_x, takeoff_y = (int(value) for value in flight.cells[takeoff_index, :2])
+        landing_x, landing_y = (int(value) for value in flight.cells[landing_index, :2])
+        takeoff = planner.node_of((takeoff_x, takeoff_y, 0))
+        landing = planner.node_of((landing_x, landing_y, 0))
         to_takeoff = self.drive(planner.node_of(tuple(begin)), takeoff, math.inf, greedy=True)
         hop = self.hop(takeoff, landing) if to_takeoff is not None else None
         from_landing = (

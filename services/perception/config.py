@@ -26,7 +26,12 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
 
     Fault rules: a sensor is lost after its timeout without an accepted reading; a reading
     whose values repeat exactly ``frozen_repeats`` times, whose stamp does not advance, or
-    which is not finite is refused; a measurement whose innovation's squared Mahalanobis
+    which is not finite is refused; so is one stamped more than ``stamp_leap_s`` from its
+    sensor's last (ahead or behind) until the sensor's next reading continues from it (a
+    lone far stamp is a stranger's or a glitch; a clock reset or a long gap is taken at its
+    second reading), and a GPS, magnetometer or barometer reading stamped more than
+    ``max_lead_over_imu_s`` ahead of the newest IMU sample (the estimator's clock); a
+    measurement whose innovation's squared Mahalanobis
     distance exceeds the chi-square quantile ``gate_probability`` is rejected. Without an
     accepted GPS fix the state dead-reckons; after ``dead_reckoning_limit_s``, or once the
     horizontal position's 1-sigma exceeds ``max_position_sigma_m``, or without IMU for
@@ -56,6 +61,11 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     """The heading error (stationary 1 sigma, rad) a magnetometer's hard-iron residue leaves;
     it changes with the vehicle's heading, as a Gauss-Markov error of the time constant."""
     magnetometer_bias_time_constant_s: Positive = 60.0
+    yaw_reset_after_s: Seconds = 2.0
+    """A magnetometer rejected by the gate this long (s) while the GPS is in use means the
+    filter's heading is wrong, not the magnetometer (as after a start on a braking vehicle,
+    whose levelling took the deceleration for tilt): the yaw is reset to the magnetometer's
+    heading, uncertain by 3 of its sigmas (ArduPilot's EKF3 resets its yaw alike)."""
     wheel_speed_m_s: Positive = 0.05
     wheel_sideslip_m_s: Positive = 0.1
     wheel_yaw_rate_rad_s: Positive = 0.02
@@ -67,6 +77,8 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     imu_gap_limit_s: Seconds = 0.5
     """A pause of the IMU up to this long (s) is integrated across when it resumes; a longer
     one makes the state invalid and restarts the filter from the next GPS fix."""
+    stamp_leap_s: Seconds = 1.0
+    max_lead_over_imu_s: Seconds = 0.5
     gps_timeout_s: Seconds = 0.5
     magnetometer_timeout_s: Seconds = 0.5
     barometer_timeout_s: Seconds = 0.5

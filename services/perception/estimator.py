@@ -50,9 +50,29 @@ class SensorTrack:
     last_values: tuple[float, ...] = ()
     repeats: int = 0
     fault: str = ""
+    leap_candidate_s: float | None = None
+    """The stamp of a reading refused for leaping: the next one continues it or not."""
     refusals: dict[str, int] = field(default_factory=dict)
-    """Readings refused since start, by rule (``not_finite``, ``stamp``, ``frozen``,
-    ``gated``, ``no_fix``, ``vcu_fault``)."""
+    """Readings refused since start, by rule (``not_finite``, ``stamp``, ``leap``,
+    ``ahead_of_imu``, ``frozen``, ``gated``, ``no_fix``, ``vcu_fault``)."""
+
+    def continues(self, stamp_s: float, leap_s: float) -> bool:
+        """Whether a reading stamped ``stamp_s`` stays on the sensor's timeline: within
+        ``leap_s`` (s) of the last stamp, or the second reading of a new timeline (a clock
+        reset, a long gap), which then replaces the old one. A lone far stamp is refused."""
+        if not math.isfinite(stamp_s):
+            return self.refuse("not_finite", "not finite")
+        if self.last_stamp_s == -math.inf or abs(stamp_s - self.last_stamp_s) <= leap_s:
+            self.leap_candidate_s = None
+            return True
+        candidate = self.leap_candidate_s
+        if candidate is not None and candidate < stamp_s <= candidate + leap_s:
+            self.leap_candidate_s = None
+            self.last_stamp_s = -math.inf  # the new timeline starts here
+            return True
+        self.leap_candidate_s = stamp_s
+        leap = stamp_s - self.last_stamp_s
+        return self.refuse("leap", f"stamp leapt {leap:+.3g} s from the last")
 
     def admit(self, stamp_s: float, values: tuple[float, ...], frozen_repeats: int) -> bool:
         """Whether a reading passes the finite, advancing-stamp and frozen rules."""
@@ -124,12 +144,26 @@ class StateEstimator:
         self._flight: FlightState | None = None
         self._is_invalid_latched = False
         self.reset_count = 0
+        self.yaw_resets = 0
+
+    @property
+    def clock_s(self) -> float:
+        """The estimator's clock: the newest accepted IMU sample's stamp (s; -inf before)."""
+        return self.tracks["imu"].accepted_s
 
     # --- readings in -------------------------------------------------------------------------
 
     def on_imu(self, batch: ImuBatch) -> None:
         """Predict with every sample of ``batch`` that passes the rules."""
         track = self.tracks["imu"]
+        settings = self.settings
+        if not batch.samples:
+            return
+        had_timeline = track.last_stamp_s != -math.inf
+        if not track.continues(batch.samples[0].stamp_s, settings.stamp_leap_s):
+            return
+        if had_timeline and track.last_stamp_s == -math.inf:
+            self._new_timeline()
         self._imu_period_s = batch.sample_period_s
         admitted = []
         for sample in batch.samples:
@@ -148,10 +182,30 @@ class StateEstimator:
             self.filter.predict(admitted)
             self._check_filter()
 
+    def _new_timeline(self) -> None:
+        """The IMU's clock was reset (or resumed after a long gap): what was estimated and
+        when each sensor was last accepted belong to the old timeline. Start again."""
+        self.filter = None
+        for track in self.tracks.values():
+            track.accepted_s = -math.inf
+        self._recent_forces.clear()
+
+    def _on_imu_clock(self, track: SensorTrack, stamp_s: float) -> bool:
+        """Whether a GPS, magnetometer or barometer reading's stamp is on the estimator's
+        clock: not ahead of the newest IMU sample by more than ``max_lead_over_imu_s``, and
+        on its sensor's timeline (``SensorTrack.continues``)."""
+        settings = self.settings
+        lead = stamp_s - self.tracks["imu"].accepted_s
+        if lead > settings.max_lead_over_imu_s and self.tracks["imu"].accepted_s != -math.inf:
+            return track.refuse("ahead_of_imu", f"stamped {lead:.3g} s ahead of the IMU")
+        return track.continues(stamp_s, settings.stamp_leap_s)
+
     def on_gps(self, fix: GpsFix) -> None:
         """Update with a fix's position and velocity (or start the filter from it)."""
         track = self.tracks["gps"]
         values = (fix.latitude_deg, fix.longitude_deg, fix.altitude_m, *fix.velocity_m_s)
+        if not self._on_imu_clock(track, fix.stamp_s):
+            return
         if not track.admit(fix.stamp_s, values, self.settings.frozen_repeats) or fix.fix_type < 3:
             if fix.fix_type < 3:
                 track.refuse("no_fix", f"no 3D fix (type {fix.fix_type})")
@@ -181,6 +235,8 @@ class StateEstimator:
     def on_magnetometer(self, reading: MagnetometerReading) -> None:
         """Update the heading from the tilt-compensated field."""
         track = self.tracks["magnetometer"]
+        if not self._on_imu_clock(track, reading.stamp_s):
+            return
         if not track.admit(reading.stamp_s, reading.field_ut, self.settings.frozen_repeats):
             return
         field_ut = np.array(reading.field_ut)
@@ -197,12 +253,26 @@ class StateEstimator:
             [cosine * in_world[0] + sine * in_world[1], -sine * in_world[0] + cosine * in_world[1]]
         )
         yaw = heading_of(level)
-        track.judge(self.filter.update_heading(yaw), reading.stamp_s)
+        result = self.filter.update_heading(yaw)
+        settings = self.settings
+        if (
+            not result.is_accepted
+            and reading.stamp_s - track.accepted_s > settings.yaw_reset_after_s
+            and self.tracks["gps"].is_in_use(reading.stamp_s)
+        ):
+            self.filter.reset_yaw(
+                yaw - self.filter.heading_bias_rad, 3.0 * settings.magnetometer_heading_rad
+            )
+            self.yaw_resets += 1
+            result = UpdateResult(True, result.distance_squared)
+        track.judge(result, reading.stamp_s)
         self._check_filter()
 
     def on_barometer(self, reading: BarometerReading) -> None:
         """Update the altitude."""
         track = self.tracks["barometer"]
+        if not self._on_imu_clock(track, reading.stamp_s):
+            return
         if not track.admit(reading.stamp_s, (reading.altitude_m,), self.settings.frozen_repeats):
             return
         self._last_barometer_m = reading.altitude_m
@@ -217,6 +287,8 @@ class StateEstimator:
         ``received_s``: when it arrived, on the sensors' clock (the VCU bridge stamps with
         its own)."""
         track = self.tracks["wheels"]
+        if not track.continues(ground.stamp_s, self.settings.stamp_leap_s):
+            return
         if not track.admit(ground.stamp_s, (ground.speed_m_s, ground.steering_angle_rad), 0):
             return
         if ground.fault_codes:
@@ -241,6 +313,8 @@ class StateEstimator:
         """The flight controller's state: armed, landed state and battery (its own position
         estimate is not fused yet). ``received_s``: as for ``on_ground``."""
         track = self.tracks["flight_controller"]
+        if not track.continues(flight.stamp_s, self.settings.stamp_leap_s):
+            return
         if track.admit(flight.stamp_s, (), 0) and flight.is_connected:
             self._flight = flight
             track.accepted_s = received_s
@@ -314,6 +388,7 @@ class StateEstimator:
             for rule, count in track.refusals.items()
         }
         counts["filter_starts"] = self.reset_count
+        counts["yaw_resets"] = self.yaw_resets
         return counts
 
     def health(self, now_s: float) -> tuple[EstimateHealth, list[EstimatedSensor], list[str]]:

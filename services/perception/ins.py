@@ -348,6 +348,24 @@ class InertialFilter:
         sigma = self.settings.magnetometer_heading_rad
         return self._update(innovation, jacobian, np.array([[sigma**2]]))
 
+    def reset_yaw(self, yaw_rad: float, sigma_rad: float) -> None:
+        """Set the yaw to ``yaw_rad`` (rad, from east; the tilt kept), its 1-sigma to
+        ``sigma_rad`` and its correlations to nothing: the heading the filter held was wrong
+        with a confidence it did not deserve (the magnetometer gated out for long)."""
+        turn = wrap(yaw_rad - yaw_of(self.rotation))
+        cosine, sine = math.cos(turn), math.sin(turn)
+        about_up = np.array([[cosine, -sine, 0.0], [sine, cosine, 0.0], [0.0, 0.0, 1.0]])
+        self.rotation = about_up @ self.rotation
+        # The attitude error is in the body frame: in world axes its third row is the yaw's.
+        to_world = np.eye(STATE_SIZE)
+        to_world[ATTITUDE, ATTITUDE] = self.rotation
+        covariance = to_world @ self.covariance @ to_world.T
+        yaw = ATTITUDE.start + 2
+        covariance[yaw, :] = covariance[:, yaw] = 0.0
+        covariance[yaw, yaw] = sigma_rad**2
+        covariance = to_world.T @ covariance @ to_world
+        self._filter.P = 0.5 * (covariance + covariance.T)
+
     def update_wheels(
         self, speed_m_s: float, yaw_rate_rad_s: float, yaw_rate_sigma_rad_s: float
     ) -> UpdateResult:

@@ -93,20 +93,23 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
     lock = threading.Lock()
     # The sensors stamp with their own clock (the simulator's): the estimator judges
     # timeouts on it, at the newest IMU stamp plus how long that batch has aged since.
+    # Only batches the estimator took move that clock: a stranger's far stamp does not.
     imu_age = StampAge()
-    newest_imu_s: float | None = None
 
     def on_imu(batch: ImuBatch) -> None:
-        nonlocal newest_imu_s
-        imu_age.observe(batch.stamp_s, context.clock.now_s())
-        newest_imu_s = batch.stamp_s if newest_imu_s is None else max(newest_imu_s, batch.stamp_s)
+        before_s = estimator.clock_s
         estimator.on_imu(batch)
+        if estimator.clock_s < before_s:
+            imu_age.reset()  # a new timeline (the simulator restarted): a new offset
+        if estimator.clock_s != before_s:
+            imu_age.observe(estimator.clock_s, context.clock.now_s())
 
     def sensor_now_s() -> float:
-        """Now on the sensors' clock (-inf before the first IMU batch)."""
-        if newest_imu_s is None:
-            return -math.inf
-        return newest_imu_s + max(0.0, imu_age.age_s(newest_imu_s, context.clock.now_s()))
+        """Now on the sensors' clock (-inf before the first IMU sample)."""
+        newest_s = estimator.clock_s
+        if newest_s == -math.inf:
+            return newest_s
+        return newest_s + max(0.0, imu_age.age_s(newest_s, context.clock.now_s()))
 
     handlers: dict[topics.Topic, Callable[[Any], None]] = {
         topics.SIM_IMU: on_imu,

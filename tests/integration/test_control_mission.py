@@ -63,6 +63,9 @@ from tests.integration.test_control_authority import OLD_TRAJECTORY_KEY
 from tests.stand_ins import DecisionStandIn
 
 SPEED_UP = 3.0
+FUSED_SPEED_UP = 2.0
+"""The fused mission runs slower: perception's filter (200 Hz IMU) joins a stack that already
+takes most of two cores at 3x, and an overloaded stack trips the bridges' timeouts."""
 START = (20.0, 60.0, 0.0)
 LEGS = [  # (mode, end point, speed m/s): the take-off point is 3 m before the river (x 95)
     ("drive", (88.0, 60.0, 0.0), 9.0),
@@ -173,11 +176,12 @@ def fly_mission(
     extra_processes: tuple[tuple[str, ...], ...] = (),
     meanwhile: Callable[[Bus, Record], None] | None = None,
     state_source: str = "simulation_truth",
+    speed_up: float = SPEED_UP,
 ) -> tuple[Trajectory, Record, int]:
-    """Start the processes, have ``get_trajectory`` commit a trajectory, engage control on
-    it (control's state from ``state_source``), run ``meanwhile`` (if any), wait until
-    control has finished; the trajectory, what was seen, and the index of the first truth
-    after engaging."""
+    """Start the processes (the simulator at ``speed_up`` times real time), have
+    ``get_trajectory`` commit a trajectory, engage control on it (control's state from
+    ``state_source``), run ``meanwhile`` (if any), wait until control has finished; the
+    trajectory, what was seen, and the index of the first truth after engaging."""
     processes = [
         start_simulated_service(
             "services.sim",
@@ -188,12 +192,12 @@ def fly_mission(
             "--set",
             f"simulator.start_m=[{start[0]}, {start[1]}]",
             "--set",
-            f"simulator.speed_up={SPEED_UP}",
+            f"simulator.speed_up={speed_up}",
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
         ),
         # The simulated VCU checks its E2E receive cycle in simulation time: a bridge sending
-        # every 20 ms of real time would miss two of its cycles per frame at SPEED_UP x and
+        # every 20 ms of real time would miss two of its cycles per frame at speed_up x and
         # keep its check in SYNC. On the simulation clock the bridge keeps the DBC's cycle.
         start_simulated_bridge(
             "services.bridges.vcu_service",
@@ -203,9 +207,9 @@ def fly_mission(
             "clock='simulation'",
             # Staleness by control's clock, in simulation time: 0.5 s of real time, as the
             # gate's below (the processes' simulation clocks lag the ticks by different
-            # amounts on a loaded machine, and at SPEED_UP x that spread triples).
+            # amounts on a loaded machine, and at speed_up x that spread triples).
             "--set",
-            f"authority.max_age_s={0.5 * SPEED_UP}",
+            f"authority.max_age_s={0.5 * speed_up}",
         ),
         start_simulated_bridge("services.bridges.fcs_service", endpoint, tmp_path),
         start_simulated_service(
@@ -218,7 +222,7 @@ def fly_mission(
             f"state_source='{state_source}'",
             "--set",
             "gate.is_rc_required=false",
-            # Timeouts count simulation time, scheduling hiccups real time: at SPEED_UP x a
+            # Timeouts count simulation time, scheduling hiccups real time: at speed_up x a
             # 0.1 s stall of a loaded machine would look like 0.3 s. Scale the short
             # staleness timeouts so that they mean real time; the state's gets 0.5 s (the
             # vehicle's 0.3 s): on two loaded cores the simulator, both bridges, control,
@@ -226,20 +230,20 @@ def fly_mission(
             # this test judges tracking and the mission, not the failsafes
             # (tests/integration/test_control_failsafes.py does, in real time).
             "--set",
-            f"failsafes.state_timeout_s={0.5 * SPEED_UP}",
+            f"failsafes.state_timeout_s={0.5 * speed_up}",
             "--set",
-            f"gate.rc_timeout_s={0.5 * SPEED_UP}",
+            f"gate.rc_timeout_s={0.5 * speed_up}",
             "--set",
-            f"failsafes.vcu_timeout_s={0.5 * SPEED_UP}",
+            f"failsafes.vcu_timeout_s={0.5 * speed_up}",
             "--set",
-            f"failsafes.vcu_fault_timeout_s={0.5 * SPEED_UP}",
+            f"failsafes.vcu_fault_timeout_s={0.5 * speed_up}",
             "--set",
-            f"failsafes.flight_controller_timeout_s={1.5 * SPEED_UP}",
+            f"failsafes.flight_controller_timeout_s={1.5 * speed_up}",
             "--set",
-            f"failsafes.no_progress_timeout_s={3.0 * SPEED_UP}",
+            f"failsafes.no_progress_timeout_s={3.0 * speed_up}",
             # A loop stall of 0.5 s of real time (the 50 Hz loop's period is 1/150 s).
             "--set",
-            f"failsafes.loop_overrun_periods={25 * SPEED_UP}",
+            f"failsafes.loop_overrun_periods={25 * speed_up}",
         ),
         *(
             start_simulated_service(module, endpoint, tmp_path, *arguments)
@@ -289,7 +293,10 @@ def fly_mission(
                 time.sleep(0.1)
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
-    logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
+        logs = {path.name: path.read_text()[-3000:] for path in tmp_path.glob("*.log")}
+        # Shown by pytest when the test fails: what each service said last.
+        for name, tail in logs.items():
+            print(f"--- {name}\n{tail}")
     assert all(code == 0 for code in codes), logs
     return trajectory, seen, started
 
@@ -310,7 +317,15 @@ def run_until_finished(
         # Execution's "finished" is reported as phase "idle" once it has run.
         return seen.modes[-1].phase == "idle" and "landing" in phases(seen.modes)
 
-    wait_until(arrived, 80.0, "control finished at the goal")
+    try:
+        wait_until(arrived, 80.0, "control finished at the goal")
+    except AssertionError as error:
+        last = seen.progress[-1] if seen.progress else None
+        raise AssertionError(
+            f"{error}: phases {phases(seen.modes)}, last mode {seen.modes[-1]}, "
+            f"truth {seen.truth[-1].position_m}, progress {last}, "
+            f"tasks {[(task.action, task.reason) for task in seen.tasks][-5:]}"
+        ) from None
     time.sleep(1.0)
 
 
@@ -556,7 +571,15 @@ def test_control_follows_the_planned_river_mission(router_endpoint: str, tmp_pat
         PLANNED_START[:2],
         planned,
         extra_processes=(
-            ("services.perception", "--config", "deploy/profiles/sim/perception.toml"),
+            # The planned mission on the truth, at 3x: the fused estimate in the loop is the
+            # next test's (at 2x, its filter's load).
+            (
+                "services.perception",
+                "--config",
+                "deploy/profiles/sim/perception.toml",
+                "--set",
+                "source='simulation_truth'",
+            ),
             ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
             ("services.trajectory",),
         ),
@@ -598,15 +621,16 @@ def test_control_follows_the_river_mission_on_the_fused_state(
                 # stamps (simulation time); its IMU timeouts are scaled so that they mean
                 # real time on a loaded machine, as control's above.
                 "--set",
-                f"estimator.imu_timeout_s={0.1 * SPEED_UP}",
+                f"estimator.imu_timeout_s={0.1 * FUSED_SPEED_UP}",
                 "--set",
-                f"estimator.imu_gap_limit_s={0.5 * SPEED_UP}",
+                f"estimator.imu_gap_limit_s={0.5 * FUSED_SPEED_UP}",
             ),
             ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
             ("services.trajectory",),
         ),
         meanwhile=listen,
         state_source="perception",
+        speed_up=FUSED_SPEED_UP,
     )
     check_mission(trajectory, seen, started)
     check_estimate(estimates, fixes, seen.truth[started:])

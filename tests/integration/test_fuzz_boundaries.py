@@ -36,6 +36,7 @@ import msgspec
 import pytest
 import zenoh
 
+from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from runtime.bus import DROP_LOG_PERIOD_S, open_session
 from runtime.config import BusConfig
 from runtime.deploy import live_services, load_stack
@@ -54,6 +55,7 @@ from schemas.planning import (
     Trajectory,
     TrajectorySample,
 )
+from schemas.sensors import BarometerReading, GpsFix, ImuBatch, ImuReading, MagnetometerReading
 from schemas.status import ErrorReply, GcsHeartbeat, ServiceStatus
 from schemas.topics import Query, Topic
 from schemas.vehicle import (
@@ -174,9 +176,7 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             stamp_s=now_s, throttle=0.0, steering=0.0, mode_switch="auto", is_signal_ok=True
         ),
         # The simulated remote as it is switched on: sticks centred, every switch down.
-        TransmitterControl: TransmitterControl(
-            stamp_s=now_s, channels_us=[1500] * 4 + [1000] * 14
-        ),
+        TransmitterControl: TransmitterControl(stamp_s=now_s, channels_us=[1500] * 4 + [1000] * 14),
         CommittedTrajectory: CommittedTrajectory(
             mission_id="fuzz", leg_index=0, trajectory=_trajectory(), stamp_s=now_s
         ),
@@ -203,6 +203,30 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             stamp_s=now_s, position_m=(20.0, 60.0, 30.0), sender=STRANGER, sequence=1
         ),
         FlightSticks: FlightSticks(stamp_s=now_s, climb=1.0, sender=STRANGER, sequence=1),
+        # The simulated sensors, as a stranger's readings of a vehicle at rest at the origin.
+        ImuBatch: ImuBatch(
+            stamp_s=now_s,
+            sample_period_s=0.005,
+            samples=[
+                ImuReading(
+                    stamp_s=now_s - 0.005 * (1 - index),
+                    acceleration_m_s2=(0.0, 0.0, 9.81),
+                    angular_rate_rad_s=(0.0, 0.0, 0.0),
+                )
+                for index in range(2)
+            ],
+        ),
+        GpsFix: GpsFix(
+            stamp_s=now_s,
+            latitude_deg=DEFAULT_ORIGIN_GEODETIC[0],
+            longitude_deg=DEFAULT_ORIGIN_GEODETIC[1],
+            altitude_m=DEFAULT_ORIGIN_GEODETIC[2],
+            velocity_m_s=(0.0, 0.0, 0.0),
+            horizontal_accuracy_m=1.0,
+            fix_type=3,
+        ),
+        MagnetometerReading: MagnetometerReading(stamp_s=now_s, field_ut=(0.0, 20.0, -40.0)),
+        BarometerReading: BarometerReading(stamp_s=now_s, pressure_pa=101_325.0, altitude_m=0.0),
     }
 
 
@@ -486,6 +510,7 @@ COMMAND_DROPS = {
 }
 """Per actuation topic: the bridge whose command authority judges it, its counters' prefix."""
 
+
 def _topic_cases() -> list[Any]:
     cases = []
     for key_template in sorted(SUBSCRIBED):
@@ -575,6 +600,16 @@ def test_topic_refuses_and_counts_bad_messages_and_ignores_hostile_valid_ones(
             DROP_TIMEOUT_S,
             f"{len(valid)} command drops",
         )
+    if "perception" in services:
+        # The stranger's readings neither moved the estimator's clock nor locked a sensor
+        # out: the estimate is fused from every sensor again (a heartbeat after the flood).
+        sent_s = time.monotonic()
+
+        def fused_again() -> bool:
+            latest = stack.watch.latest("perception")
+            return latest is not None and latest[0] > sent_s and latest[1].state == "ok"
+
+        wait_until(fused_again, HEARTBEAT_TIMEOUT_S, "perception's estimate ok again")
     print(
         f"{_short(key_template)}: {len(invalid)} bad + {FLOOD} flood to {services}, "
         f"sent in {flooded_s:.2f} s, all counted within {time.monotonic() - started:.2f} s"

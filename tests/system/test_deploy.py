@@ -83,18 +83,8 @@ CONDITIONAL = {
     ("control", "subscribes"): {topics.SIM_TRUTH.key_template},
     ("decision", "queries"): {topics.TRAJECTORY_GENERATE.key_template},
     ("control", "queries"): {topics.DECISION_COMMITTED.key_template},  # once a commit arrives
-    # The fused estimate's inputs: the sim profile relays the truth for now (docs/perception.md).
-    ("perception", "subscribes"): {
-        topic.key_template
-        for topic in (
-            topics.SIM_IMU,
-            topics.SIM_GPS,
-            topics.SIM_MAGNETOMETER,
-            topics.SIM_BAROMETER,
-            topics.BRIDGE_GROUND_STATE,
-            topics.BRIDGE_FLIGHT_STATE,
-        )
-    },
+    # The truth relay's input (source = "simulation_truth"); the sim profile fuses.
+    ("perception", "subscribes"): {topics.SIM_TRUTH.key_template},
 }
 
 

@@ -8,6 +8,7 @@ import math
 import msgspec
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from services.perception.config import EstimatorSettings
 from services.sim.sensors import SensorOutput
@@ -162,3 +163,97 @@ def test_without_imu_the_state_stands_still_then_is_invalid() -> None:
     assert "imu" not in pause.estimate.sensors_in_use
     assert pause.stamp_s < 10.0
     assert result.at(10.55) is None  # past imu_gap_limit_s (0.5 s): withheld
+
+
+def _restamped(output: SensorOutput, shift_s: float) -> SensorOutput:
+    """Every reading of ``output`` stamped ``shift_s`` later (s)."""
+    if output.imu is not None:
+        output.imu = msgspec.structs.replace(
+            output.imu,
+            stamp_s=output.imu.stamp_s + shift_s,
+            samples=[
+                msgspec.structs.replace(sample, stamp_s=sample.stamp_s + shift_s)
+                for sample in output.imu.samples
+            ],
+        )
+    for name in ("gps", "magnetometer", "barometer"):
+        readings = getattr(output, name)
+        setattr(
+            output,
+            name,
+            [msgspec.structs.replace(item, stamp_s=item.stamp_s + shift_s) for item in readings],
+        )
+    return output
+
+
+def test_a_lone_far_stamp_on_any_sensor_is_refused_and_the_estimate_carries_on() -> None:
+    """A stranger's (or a glitch's) reading stamped far ahead neither moves the estimator's
+    clock nor locks the sensor out: the next true reading is taken."""
+
+    def stray(now_s: float, output: SensorOutput) -> SensorOutput:
+        if abs(now_s - 15.0) < 1e-9:
+            future = _restamped(
+                SensorOutput(
+                    imu=output.imu,
+                    gps=list(output.gps),
+                    magnetometer=list(output.magnetometer),
+                    barometer=list(output.barometer),
+                ),
+                1.0e6,
+            )
+            # The true IMU batch is replaced (lost); the others arrive beside the stray ones.
+            output.imu = future.imu
+            output.gps += future.gps
+            output.magnetometer += future.magnetometer
+            output.barometer += future.barometer
+        return output
+
+    result = run(20.0, fault=stray)
+    assert result.counters["imu_leap"] == 1
+    assert result.counters["magnetometer_ahead_of_imu"] >= 1
+    assert result.counters["barometer_ahead_of_imu"] >= 1
+    assert result.counters["filter_starts"] == 1
+    assert all(estimate is not None for estimate in result.estimates[len(result.estimates) // 2 :])
+    last = result.estimates[-1]
+    assert last is not None and last.estimate is not None and last.estimate.health == "ok"
+    assert float(np.max(np.linalg.norm(result.errors_m(15.0), axis=1))) < 1.0
+
+
+def test_a_clock_reset_starts_the_filter_again_on_the_new_timeline() -> None:
+    """The simulator restarted (every sensor's clock 14 s back): the old timeline's stamps
+    no longer advance, so the estimator takes the new one at its second reading and starts
+    the filter again from the next fix instead of refusing every reading for ever."""
+    shift_s = -14.0
+
+    def reset(now_s: float, output: SensorOutput) -> SensorOutput:
+        return _restamped(output, shift_s) if now_s >= 15.0 else output
+
+    result = run(
+        22.0, fault=reset, sensor_clock=lambda now_s: now_s + (shift_s if now_s >= 15.0 else 0.0)
+    )
+    assert result.counters["imu_leap"] == 1
+    assert result.counters["filter_starts"] == 2
+    last = result.estimates[-1]
+    assert last is not None and last.estimate is not None and last.estimate.health == "ok"
+    assert float(np.max(np.linalg.norm(result.errors_m(17.0), axis=1))) < 1.0
+
+
+def test_a_start_on_a_braking_vehicle_gets_its_heading_back_from_the_magnetometer() -> None:
+    """The IMU lost for 0.7 s just after the car braked from 6 m/s (34 s): the filter starts
+    again from the next fix, levelled on forces that still hold the deceleration, so its
+    heading is 13 degrees off with a sigma of 1 and the magnetometer is gated out. After
+    ``yaw_reset_after_s`` of that the yaw is reset to the magnetometer's heading."""
+
+    def lose_imu(now_s: float, output: SensorOutput) -> SensorOutput:
+        if 35.5 <= now_s < 36.2:
+            output.imu = None
+        return output
+
+    result = run(43.0, fault=lose_imu)
+    assert result.counters["filter_starts"] == 2
+    assert result.counters["yaw_resets"] >= 1
+    last = result.estimates[-1]
+    assert last is not None and last.estimate is not None and last.estimate.health == "ok"
+    estimated = Rotation.from_euler("ZYX", [last.yaw_rad, last.pitch_rad, last.roll_rad])
+    error = Rotation.from_matrix(result.truth_attitudes[-1]) * estimated.inv()
+    assert math.degrees(float(np.linalg.norm(error.as_rotvec()))) < 3.0
