@@ -71,7 +71,7 @@ def attitude_flu_to_frd(roll_rad: float, pitch_rad: float) -> tuple[float, float
     return roll_rad, -pitch_rad
 
 
-def body_rates_flu_to_frd(rates_rad_s: Triple) -> Triple:
-    """Body angular rates (roll, pitch, yaw rate; rad/s) from FLU to FRD, or back: y and z
-    flip."""
-    return (float(rates_rad_s[0]), -float(rates_rad_s[1]), -float(rates_rad_s[2]))
+def body_flu_frd(vector: Triple) -> Triple:
+    """A body-frame vector (angular rates, specific force, magnetic field) from FLU to FRD,
+    or back (the same map): y and z flip."""
+    return (float(vector[0]), -float(vector[1]), -float(vector[2]))

@@ -62,12 +62,17 @@ INTERFACES: dict[str, ServiceInterface] = {
         "state and map",
         publishes=(topics.PERCEPTION_STATE, topics.PERCEPTION_MAP),
         # sim/truth only with source = "simulation_truth"; the fused estimator never reads it.
+        # The sensors from the simulator (sensors = "simulator") or the flight controller.
         subscribes=(
             topics.SIM_TRUTH,
             topics.SIM_IMU,
             topics.SIM_GPS,
             topics.SIM_MAGNETOMETER,
             topics.SIM_BAROMETER,
+            topics.BRIDGE_IMU,
+            topics.BRIDGE_GPS,
+            topics.BRIDGE_MAGNETOMETER,
+            topics.BRIDGE_BAROMETER,
             topics.BRIDGE_GROUND_STATE,
             topics.BRIDGE_FLIGHT_STATE,
         ),
@@ -125,7 +130,14 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "fcs_bridge": ServiceInterface(
         "FCS over MAVLink",
-        publishes=(topics.BRIDGE_FLIGHT_STATE,),
+        # The sensors only with relay_sensors (the vehicle profile).
+        publishes=(
+            topics.BRIDGE_FLIGHT_STATE,
+            topics.BRIDGE_IMU,
+            topics.BRIDGE_GPS,
+            topics.BRIDGE_MAGNETOMETER,
+            topics.BRIDGE_BAROMETER,
+        ),
         subscribes=(
             topics.CONTROL_FLIGHT_COMMAND,
             topics.CONTROL_FLIGHT_SETPOINT,

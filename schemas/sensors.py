@@ -23,6 +23,9 @@ class GpsFix(Message, frozen=True, kw_only=True):
     """The receiver's 1-sigma altitude accuracy (m); 0: not reported."""
     speed_accuracy_m_s: NonNegative = 0.0
     """The receiver's 1-sigma accuracy of each velocity component (m/s); 0: not reported."""
+    has_vertical_velocity: bool = True
+    """False when the source reports only the horizontal velocity (MAVLink's GPS_RAW_INT:
+    ground speed and course); the up component then reads 0 and is not to be used."""
 
 
 class ImuReading(Message, frozen=True, kw_only=True):

@@ -150,6 +150,12 @@ CONTROL_FAILSAFE = Topic(_key("control", "failsafe"), FailsafeEvent, 0.0)
 # --- bridges -------------------------------------------------------------------------------
 BRIDGE_GROUND_STATE = Topic(_key("bridges", "ground_state"), GroundState, 50.0)
 BRIDGE_FLIGHT_STATE = Topic(_key("bridges", "flight_state"), FlightState, 10.0)
+# The flight controller's own sensors (MAVLink HIGHRES_IMU and GPS_RAW_INT), relayed by the FCS
+# bridge on the autopilot's clock: perception's inputs on the vehicle.
+BRIDGE_IMU = Topic(_key("bridges", "imu"), ImuBatch, 100.0)
+BRIDGE_GPS = Topic(_key("bridges", "gps"), GpsFix, 10.0)
+BRIDGE_MAGNETOMETER = Topic(_key("bridges", "magnetometer"), MagnetometerReading, 50.0)
+BRIDGE_BAROMETER = Topic(_key("bridges", "barometer"), BarometerReading, 20.0)
 
 # --- RC gateway and ground station -----------------------------------------------------------
 RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)

@@ -37,6 +37,7 @@ from landlib import frames
 from landlib.mavlink_dialect import COPTER_MODE_NUMBERS, FORCE_ARM_MAGIC, copter_mode_name
 from schemas.base import Positive, PositiveInteger
 from schemas.vehicle import FlightSetpoint, FlightState, FlightSticks, LandedStateName
+from services.bridges.fcs_sensors import SensorRelay
 from services.bridges.mavlink_link import (
     COMMAND_ARM_DISARM,
     COMMAND_LAND,
@@ -44,6 +45,7 @@ from services.bridges.mavlink_link import (
     COMMAND_SET_MODE,
     COMMAND_TAKEOFF,
     CUSTOM_MODE_FLAG,
+    HIGHRES_IMU_MESSAGE_ID,
     TELEMETRY_MESSAGE_IDS,
     Attitude,
     CommandAck,
@@ -51,6 +53,7 @@ from services.bridges.mavlink_link import (
     Event,
     GpsStatus,
     Heartbeat,
+    HighresImu,
     LandedState,
     LocalPosition,
     StatusText,
@@ -148,8 +151,12 @@ class FcsBridge:
         settings: FcsBridgeSettings,
         now_s: Callable[[], float] = time.monotonic,
         log: Callable[[str], None] = lambda text: None,
+        sensors: SensorRelay | None = None,
     ) -> None:
+        """``sensors``: relays the autopilot's own sensors (HIGHRES_IMU, GPS_RAW_INT), which
+        the bridge then asks for; None: neither."""
         self._link = link
+        self._sensors = sensors
         self._settings = settings
         self._now_s = now_s
         self._log = log
@@ -227,6 +234,9 @@ class FcsBridge:
                 self.counters["acks_in"] += 1
                 self._ack_sequence += 1
                 self._acks[event.command] = (self._ack_sequence, event.result)
+            elif isinstance(event, HighresImu):
+                if self._sensors is not None:
+                    self._sensors.on_imu(event)
             elif isinstance(event, StatusText):
                 self.status_texts.append(event.text)
                 del self.status_texts[:-20]
@@ -235,6 +245,8 @@ class FcsBridge:
             else:
                 telemetry.telemetry_s = now_s
                 self._take_telemetry(event)
+                if isinstance(event, GpsStatus) and self._sensors is not None:
+                    self._sensors.on_gps(event)
             self._changed.notify_all()
 
     def _take_telemetry(self, event: Event) -> None:
@@ -395,6 +407,11 @@ class FcsBridge:
         interval_us = 1e6 / self._settings.telemetry_rate_hz
         for message_id in TELEMETRY_MESSAGE_IDS.values():
             self._link.send_command(COMMAND_SET_MESSAGE_INTERVAL, (message_id, interval_us), 0)
+        if self._sensors is not None:
+            imu_interval_us = self._sensors.sample_period_s * 1e6
+            self._link.send_command(
+                COMMAND_SET_MESSAGE_INTERVAL, (HIGHRES_IMU_MESSAGE_ID, imu_interval_us), 0
+            )
 
     def _stream_setpoint(self, now_s: float) -> None:
         with self._changed:

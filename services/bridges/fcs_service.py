@@ -15,7 +15,7 @@ in the status) and logged once per episode.
 from __future__ import annotations
 
 import threading
-from typing import Annotated
+from typing import Annotated, Any
 
 import msgspec
 
@@ -34,6 +34,7 @@ from services.bridges.command_authority import (
 )
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.fcs_commands import FlightCommandExecutor
+from services.bridges.fcs_sensors import SensorRelay
 from services.bridges.mavlink_link import COMPANION_COMPONENT_ID, MavlinkLink
 
 LOOP_RATE_HZ = 20.0
@@ -44,7 +45,10 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """``url``: the MAVLink connection (``udpout:``/``udpin:``/``tcp:``/serial device);
     ``system_id``: the vehicle's MAVLink system id (the autopilot's SYSID_THISMAV), which the
     bridge shares as the vehicle's companion computer, with ``component_id`` 191
-    (MAV_COMP_ID_ONBOARD_COMPUTER); ``from_simulator``: take the URL from the simulator."""
+    (MAV_COMP_ID_ONBOARD_COMPUTER); ``from_simulator``: take the URL from the simulator;
+    ``relay_sensors``: ask the autopilot for its IMU, magnetometer and barometer (HIGHRES_IMU
+    at ``sensor_rate_hz``) and relay them with its GPS fixes on ``bridges/imu`` ...: what
+    perception fuses on the vehicle."""
 
     url: str = "udpout:127.0.0.1:14550"
     system_id: MavlinkId = 1
@@ -53,6 +57,8 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     from_simulator: bool = False
     simulator_timeout_s: Positive = 30.0
     authority: AuthoritySettings = msgspec.field(default_factory=AuthoritySettings)
+    relay_sensors: bool = False
+    sensor_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=1000.0)] = 200.0
 
 
 def main(context: ServiceContext[FcsServiceConfig]) -> None:
@@ -71,7 +77,22 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
     except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
         context.log.error("cannot open MAVLink", url=url, detail=str(error))
         raise SystemExit(1) from None
-    bridge = FcsBridge(link, config.fcs, clock.now_s, lambda text: context.log.info(text))
+    sensors = None
+    if config.relay_sensors:
+        sensor_publishers: dict[type, Any] = {
+            topic.message_type: context.bus.publisher(topic)
+            for topic in (
+                topics.BRIDGE_IMU,
+                topics.BRIDGE_GPS,
+                topics.BRIDGE_MAGNETOMETER,
+                topics.BRIDGE_BAROMETER,
+            )
+        }
+        sensors = SensorRelay(
+            lambda message: sensor_publishers[type(message)].put(message),
+            1.0 / config.sensor_rate_hz,
+        )
+    bridge = FcsBridge(link, config.fcs, clock.now_s, lambda text: context.log.info(text), sensors)
     bridge.start()
     executor = FlightCommandExecutor(bridge, clock.now_s, lambda text: context.log.info(text))
     executor.start()
@@ -147,12 +168,17 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
             command_reason=report.reason,
         )
         publisher.put(state)
+        if sensors is not None:
+            for name, count in sensors.counters.items():
+                context.bus.record_highest(name, count)
         if not bridge.is_receiving:
             context.set_status("fault", "MAVLink receive thread stopped")
         elif not executor.is_working:
             context.set_status("fault", "flight command worker stopped")
         elif not state.is_connected:
             context.set_status("degraded", f"no heartbeat from the autopilot at {url}")
+        elif sensors is not None and not sensors.counters["imu_samples"]:
+            context.set_status("degraded", "no IMU samples from the autopilot (HIGHRES_IMU)")
         elif state.is_manual_takeover:
             context.set_status("degraded", state.last_event)
         else:

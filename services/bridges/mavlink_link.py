@@ -49,6 +49,9 @@ TELEMETRY_MESSAGE_IDS = {
     "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
 }
 
+HIGHRES_IMU_MESSAGE_ID = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
+"""The flight controller's IMU, magnetometer and barometer: asked for only to relay them."""
+
 # Position and velocity used, acceleration, yaw rate ignored: ArduPilot's GUIDED convention.
 _TYPE_MASK_POSITION_VELOCITY_YAW = (
     mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
@@ -106,10 +109,38 @@ class SystemStatus:
 
 @dataclass(frozen=True)
 class GpsStatus:
-    """GPS_RAW_INT: fix type (3 = 3D) and satellites."""
+    """GPS_RAW_INT: fix type (3 = 3D), satellites, and the fix: ``time_usec`` as sent (boot
+    or UNIX time), degrees, metres above MSL, ground speed (m/s), course (deg from north,
+    None: unknown), HDOP, and the receiver's 1-sigma accuracies (m, m, m/s; None: not
+    reported)."""
 
     fix_type: int
     satellites_visible: int
+    time_usec: int = 0
+    latitude_deg: float = 0.0
+    longitude_deg: float = 0.0
+    altitude_m: float = 0.0
+    ground_speed_m_s: float | None = None
+    course_deg: float | None = None
+    hdop: float | None = None
+    horizontal_accuracy_m: float | None = None
+    vertical_accuracy_m: float | None = None
+    speed_accuracy_m_s: float | None = None
+
+
+@dataclass(frozen=True)
+class HighresImu:
+    """HIGHRES_IMU: ``time_usec`` (the autopilot's boot clock), FRD body specific force
+    (m/s²), rates (rad/s), field (gauss), absolute pressure (hPa), pressure altitude (m);
+    ``fields_updated``: which of them are new in this message (HIGHRES_IMU_UPDATED_*)."""
+
+    time_usec: int
+    acceleration_m_s2: tuple[float, float, float]
+    angular_rate_rad_s: tuple[float, float, float]
+    magnetic_field_gauss: tuple[float, float, float]
+    pressure_hpa: float
+    pressure_altitude_m: float
+    fields_updated: int
 
 
 @dataclass(frozen=True)
@@ -141,6 +172,7 @@ Event = (
     | Attitude
     | SystemStatus
     | GpsStatus
+    | HighresImu
     | EkfStatus
     | LandedState
     | StatusText
@@ -322,7 +354,35 @@ def _translate(message: Any) -> Event | None:
         )
     if kind == "GPS_RAW_INT":
         satellites = int(message.satellites_visible)
-        return GpsStatus(int(message.fix_type), 0 if satellites == 255 else satellites)
+
+        def known(value: int, unknown: int, scale: float) -> float | None:
+            return None if value == unknown else value * scale
+
+        # h_acc, v_acc, vel_acc are MAVLink 2 extensions: 0 when not reported.
+        return GpsStatus(
+            int(message.fix_type),
+            0 if satellites == 255 else satellites,
+            time_usec=int(message.time_usec),
+            latitude_deg=message.lat * 1e-7,
+            longitude_deg=message.lon * 1e-7,
+            altitude_m=message.alt / 1000.0,
+            ground_speed_m_s=known(int(message.vel), 65535, 0.01),
+            course_deg=known(int(message.cog), 65535, 0.01),
+            hdop=known(int(message.eph), 65535, 0.01),
+            horizontal_accuracy_m=known(int(message.h_acc), 0, 0.001),
+            vertical_accuracy_m=known(int(message.v_acc), 0, 0.001),
+            speed_accuracy_m_s=known(int(message.vel_acc), 0, 0.001),
+        )
+    if kind == "HIGHRES_IMU":
+        return HighresImu(
+            time_usec=int(message.time_usec),
+            acceleration_m_s2=(float(message.xacc), float(message.yacc), float(message.zacc)),
+            angular_rate_rad_s=(float(message.xgyro), float(message.ygyro), float(message.zgyro)),
+            magnetic_field_gauss=(float(message.xmag), float(message.ymag), float(message.zmag)),
+            pressure_hpa=float(message.abs_pressure),
+            pressure_altitude_m=float(message.pressure_alt),
+            fields_updated=int(message.fields_updated),
+        )
     if kind == "EKF_STATUS_REPORT":
         flags = int(message.flags)
         has_position = (flags & EKF_POSITION_FLAGS) == EKF_POSITION_FLAGS

@@ -98,10 +98,23 @@ class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     ``source``: where ``perception/state`` comes from: "fused" (the estimator on the IMU,
     GPS, magnetometer, barometer, the VCU's wheel speed and the flight controller's state;
     never the simulator's truth) or "simulation_truth" (the simulator's ground truth relayed,
-    simulation only). ``estimator``: the fused estimator's settings.
+    simulation only). ``sensors``: where the fused estimator's IMU, GPS, magnetometer and
+    barometer come from: "flight_controller" (its own sensors, relayed by the FCS bridge from
+    MAVLink: the vehicle) or "simulator" (the simulator's sensor topics, simulation only).
+    ``estimator``: the fused estimator's settings.
     """
 
     world_file: str = "worlds/river.json"
     map_rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 1.0
     source: Literal["fused", "simulation_truth"] = "fused"
+    sensors: Literal["flight_controller", "simulator"] = "flight_controller"
     estimator: EstimatorSettings = msgspec.field(default_factory=EstimatorSettings)
+
+    def __post_init__(self) -> None:
+        if not self.is_simulation and (
+            self.source == "simulation_truth" or self.sensors == "simulator"
+        ):
+            raise ValueError(
+                "source = 'simulation_truth' and sensors = 'simulator' read simulation-only "
+                "topics: they need is_simulation = true"
+            )

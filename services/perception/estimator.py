@@ -214,6 +214,7 @@ class StateEstimator:
             geodetic_to_enu((fix.latitude_deg, fix.longitude_deg, fix.altitude_m), self.origin)
         )
         velocity = np.array(fix.velocity_m_s)
+        measured_velocity = velocity if fix.has_vertical_velocity else velocity[:2]
         settings = self.settings
         sigma = np.array(
             [
@@ -228,7 +229,7 @@ class StateEstimator:
             return
         result = self.filter.update_gps_position(fix.stamp_s, position, sigma)
         if result.is_accepted:
-            result = self.filter.update_gps_velocity(fix.stamp_s, velocity, speed_sigma)
+            result = self.filter.update_gps_velocity(fix.stamp_s, measured_velocity, speed_sigma)
         track.judge(result, fix.stamp_s)
         self._check_filter()
 

@@ -316,11 +316,14 @@ class InertialFilter:
     def update_gps_velocity(
         self, stamp_s: float, velocity_m_s: np.ndarray, sigma_m_s: float
     ) -> UpdateResult:
-        """A fix's ENU velocity (m/s) measured at ``stamp_s``, 1-sigma per axis."""
+        """A fix's ENU velocity (m/s) measured at ``stamp_s``, 1-sigma per axis: all three
+        components, or only east and north when ``velocity_m_s`` has two."""
         _, past_velocity = self._at(stamp_s)
-        jacobian = np.zeros((3, STATE_SIZE))
-        jacobian[:, VELOCITY] = np.eye(3)
-        return self._update(velocity_m_s - past_velocity, jacobian, np.eye(3) * sigma_m_s**2)
+        axes = len(velocity_m_s)
+        jacobian = np.zeros((axes, STATE_SIZE))
+        jacobian[:, VELOCITY] = np.eye(3)[:axes]
+        innovation = velocity_m_s - past_velocity[:axes]
+        return self._update(innovation, jacobian, np.eye(axes) * sigma_m_s**2)
 
     def update_barometer(self, altitude_m: float) -> UpdateResult:
         """A barometric altitude (m above the world origin, drift included)."""

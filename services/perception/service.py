@@ -20,24 +20,28 @@ from services.perception.config import PerceptionConfig
 from services.perception.estimator import StateEstimator
 from services.perception.mapping import describe_map
 
-FUSED_SUBSCRIPTIONS = (
-    topics.SIM_IMU,
-    topics.SIM_GPS,
-    topics.SIM_MAGNETOMETER,
-    topics.SIM_BAROMETER,
-    topics.BRIDGE_GROUND_STATE,
-    topics.BRIDGE_FLIGHT_STATE,
-)
-"""What the fused estimator listens to: never ``sim/truth`` (a test holds it to that)."""
+SENSOR_TOPICS = {
+    "flight_controller": (
+        topics.BRIDGE_IMU,
+        topics.BRIDGE_GPS,
+        topics.BRIDGE_MAGNETOMETER,
+        topics.BRIDGE_BAROMETER,
+    ),
+    "simulator": (topics.SIM_IMU, topics.SIM_GPS, topics.SIM_MAGNETOMETER, topics.SIM_BAROMETER),
+}
+"""The IMU, GPS, magnetometer and barometer topics, by ``sensors``."""
 
 
 def subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
-    """The topics perception subscribes to with ``config``."""
-    if not config.is_simulation:
-        return ()  # no sensor drivers outside simulation yet: the sim/* sensors are refused
+    """The topics perception subscribes to with ``config``: the fused estimator never reads
+    ``sim/truth`` (a test holds it to that)."""
     if config.source == "simulation_truth":
         return (topics.SIM_TRUTH,)
-    return FUSED_SUBSCRIPTIONS
+    return (
+        *SENSOR_TOPICS[config.sensors],
+        topics.BRIDGE_GROUND_STATE,
+        topics.BRIDGE_FLIGHT_STATE,
+    )
 
 
 def main(context: ServiceContext[PerceptionConfig]) -> None:
@@ -47,9 +51,7 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
     grid = rasterise(world, context.vehicle.inflation_radius_m)
     map_publisher = context.bus.publisher(topics.PERCEPTION_MAP)
     publish_state: Callable[[], None] | None = None
-    if not config.is_simulation:
-        context.set_status("degraded", "no state estimate: no sensor drivers outside simulation")
-    elif config.source == "simulation_truth":
+    if config.source == "simulation_truth":
         _relay_truth(context)
     else:
         publish_state = _fuse(context, world)
@@ -111,11 +113,12 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
             return newest_s
         return newest_s + max(0.0, imu_age.age_s(newest_s, context.clock.now_s()))
 
+    imu, gps, magnetometer, barometer = SENSOR_TOPICS[context.config.sensors]
     handlers: dict[topics.Topic, Callable[[Any], None]] = {
-        topics.SIM_IMU: on_imu,
-        topics.SIM_GPS: estimator.on_gps,
-        topics.SIM_MAGNETOMETER: estimator.on_magnetometer,
-        topics.SIM_BAROMETER: estimator.on_barometer,
+        imu: on_imu,
+        gps: estimator.on_gps,
+        magnetometer: estimator.on_magnetometer,
+        barometer: estimator.on_barometer,
         # The bridges stamp with their own clocks: judged by arrival on the sensors' clock.
         topics.BRIDGE_GROUND_STATE: lambda ground: estimator.on_ground(ground, sensor_now_s()),
         topics.BRIDGE_FLIGHT_STATE: lambda flight: estimator.on_flight(flight, sensor_now_s()),

@@ -41,8 +41,28 @@ from landlib.mavlink_dialect import (
     is_corrupt,
     mavlink,
 )
+from schemas.sensors import BarometerReading, MagnetometerReading
 from services.sim.copter import CommandResult, SimulatedCopter
+from services.sim.sensors import SensorOutput, SensorSuite
 
+IMU_FIELDS = (
+    mavlink.HIGHRES_IMU_UPDATED_XACC
+    | mavlink.HIGHRES_IMU_UPDATED_YACC
+    | mavlink.HIGHRES_IMU_UPDATED_ZACC
+    | mavlink.HIGHRES_IMU_UPDATED_XGYRO
+    | mavlink.HIGHRES_IMU_UPDATED_YGYRO
+    | mavlink.HIGHRES_IMU_UPDATED_ZGYRO
+)
+MAGNETOMETER_FIELDS = (
+    mavlink.HIGHRES_IMU_UPDATED_XMAG
+    | mavlink.HIGHRES_IMU_UPDATED_YMAG
+    | mavlink.HIGHRES_IMU_UPDATED_ZMAG
+)
+BAROMETER_FIELDS = (
+    mavlink.HIGHRES_IMU_UPDATED_ABS_PRESSURE
+    | mavlink.HIGHRES_IMU_UPDATED_PRESSURE_ALT
+    | mavlink.HIGHRES_IMU_UPDATED_TEMPERATURE
+)
 UDP_PEER_TIMEOUT_S = 10.0
 """A UDP client that sent nothing for this long (s) is no longer sent to."""
 TCP_OUTBOX_LIMIT_BYTES = 65536
@@ -270,12 +290,14 @@ class MavlinkAutopilot:
     def __init__(
         self,
         copter: SimulatedCopter,
+        sensors: SensorSuite,
         url: str,
         now_s: Callable[[], float],
         origin_geodetic: tuple[float, float, float],
         lock: threading.Lock,
     ) -> None:
         self._copter = copter
+        self._sensors = sensors
         self._now_s = now_s
         self._origin = origin_geodetic
         self._lock = lock
@@ -288,6 +310,9 @@ class MavlinkAutopilot:
         self._intervals_s: dict[int, float] = {}
         self._next_send_s: dict[int, float] = {}
         self._next_heartbeat_s = 0.0
+        self._is_imu_streamed = False
+        self._pending_magnetometer: list[MagnetometerReading] = []
+        self._pending_barometer: list[BarometerReading] = []
         self._stop = threading.Event()
         self.counters = {
             "messages_in": 0,
@@ -381,6 +406,11 @@ class MavlinkAutopilot:
         return True
 
     def _set_interval(self, message_id: int, interval_s: float) -> bool:
+        if message_id == mavlink.MAVLINK_MSG_ID_HIGHRES_IMU:
+            # Sent per IMU sample as the sensors release them (``take_sensors``), not on a
+            # timer: any interval turns the stream on, -1 off.
+            self._is_imu_streamed = interval_s >= 0
+            return True
         if message_id not in self._telemetry:
             return False
         if interval_s < 0:
@@ -475,6 +505,45 @@ class MavlinkAutopilot:
                 self._next_send_s[message_id] = now + interval
                 self._telemetry[message_id](now)
 
+    def take_sensors(self, readings: SensorOutput) -> None:
+        """The simulated sensors' readings just released (the simulator's lock held), as the
+        flight controller's own: once HIGHRES_IMU is requested, one per IMU sample (FRD body,
+        its stamp as ``time_usec``), each magnetometer and barometer reading folded into the
+        first sample at or after it (``fields_updated`` says which). (GPS_RAW_INT reports
+        the receiver's newest fix by itself: ``SensorSuite.newest_fix``.)"""
+        if not self._is_imu_streamed:
+            return
+        self._pending_magnetometer += readings.magnetometer
+        self._pending_barometer += readings.barometer
+        if readings.imu is None:
+            return
+        for sample in readings.imu.samples:
+            fields = IMU_FIELDS
+            magnetic_gauss = (0.0, 0.0, 0.0)
+            pressure_hpa = altitude_m = 0.0
+            pending_field = self._pending_magnetometer
+            if pending_field and pending_field[0].stamp_s <= sample.stamp_s + 1e-9:
+                reading = pending_field.pop(0)
+                forward, left, up = reading.field_ut  # µT, FLU: gauss, FRD
+                magnetic_gauss = frames.body_flu_frd((forward / 100, left / 100, up / 100))
+                fields |= MAGNETOMETER_FIELDS
+            pending_pressure = self._pending_barometer
+            if pending_pressure and pending_pressure[0].stamp_s <= sample.stamp_s + 1e-9:
+                barometer = pending_pressure.pop(0)
+                pressure_hpa, altitude_m = barometer.pressure_pa / 100.0, barometer.altitude_m
+                fields |= BAROMETER_FIELDS
+            self._mav.highres_imu_send(
+                int(round(sample.stamp_s * 1e6)),
+                *frames.body_flu_frd(sample.acceleration_m_s2),
+                *frames.body_flu_frd(sample.angular_rate_rad_s),
+                *magnetic_gauss,
+                pressure_hpa,
+                0.0,
+                altitude_m,
+                20.0,
+                fields,
+            )
+
     def _boot_ms(self, now: float) -> int:
         return int(max(0.0, now - self._copter.boot_s) * 1000) & 0xFFFFFFFF
 
@@ -495,28 +564,40 @@ class MavlinkAutopilot:
         )
 
     def _send_gps(self, now: float) -> None:
-        state = self._copter.physics.state
+        """The newest fix of the simulated receiver (no fix before the autopilot's EKF is
+        ready: the simulator's stand-in for a GPS still acquiring)."""
         ekf_ready = self._copter.is_ekf_ready(now)
-        latitude, longitude, altitude = self._geodetic_e7(_triple(state.position_m))
-        fix = mavlink.GPS_FIX_TYPE_3D_FIX if ekf_ready else mavlink.GPS_FIX_TYPE_NO_FIX
-        ground_speed_cm_s = int(math.hypot(state.velocity_m_s[0], state.velocity_m_s[1]) * 100)
+        fix = self._sensors.newest_fix(now)
+        if fix is None or not ekf_ready:
+            self._mav.gps_raw_int_send(
+                int(now * 1e6), mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 65535, 65535, 3
+            )
+            return
+        east, north = fix.velocity_m_s[0], fix.velocity_m_s[1]
+        speed = math.hypot(east, north)
+        # Course over ground: centidegrees clockwise from north, unknown (65535) standing.
+        course = int(round(math.degrees(math.atan2(east, north)) * 100)) % 36000
         self._mav.gps_raw_int_send(
-            int(now * 1e6),
-            fix,
-            latitude,
-            longitude,
-            altitude,
+            int(round(fix.stamp_s * 1e6)),
+            min(fix.fix_type, mavlink.GPS_FIX_TYPE_RTK_FIXED),
+            int(round(fix.latitude_deg * 1e7)),
+            int(round(fix.longitude_deg * 1e7)),
+            int(round(fix.altitude_m * 1000)),
             80,
             120,
-            ground_speed_cm_s,
-            65535,  # course over ground: unknown
-            14 if ekf_ready else 3,
+            int(round(speed * 100)),
+            course if speed > 0.0 else 65535,
+            14,
+            0,
+            int(round(fix.horizontal_accuracy_m * 1000)),
+            int(round(fix.vertical_accuracy_m * 1000)),
+            int(round(fix.speed_accuracy_m_s * 1000)),
         )
 
     def _send_attitude(self, now: float) -> None:
         state = self._copter.physics.state
         roll, pitch = frames.attitude_flu_to_frd(state.roll_rad, state.pitch_rad)
-        rates = frames.body_rates_flu_to_frd((0.0, 0.0, state.yaw_rate_rad_s))
+        rates = frames.body_flu_frd((0.0, 0.0, state.yaw_rate_rad_s))
         self._mav.attitude_send(
             self._boot_ms(now), roll, pitch, frames.yaw_enu_to_ned(state.yaw_rad), *rates
         )

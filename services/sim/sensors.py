@@ -23,6 +23,7 @@ bearing through the grid's obstacle cells at the vehicle's height.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Annotated
 
@@ -187,6 +188,8 @@ class SensorSuite:
         self._next_s = {"imu": 0.0, "gps": 0.0, "magnetometer": 0.0, "barometer": 0.0}
         self._pending_imu: list[ImuReading] = []
         self._pending_gps: list[GpsFix] = []
+        self._recent_fixes: deque[GpsFix] = deque(maxlen=8)
+        """The latest fixes drawn, whether released or not (the autopilot's receiver)."""
         self._pending_magnetometer: list[MagnetometerReading] = []
         self._pending_barometer: list[BarometerReading] = []
 
@@ -208,7 +211,9 @@ class SensorSuite:
         rotation = attitude(state)
         self._sample_imu(now_s, dt_s, state, rotation)
         for stamp in self._due_times("gps", settings.gps.rate_hz, now_s):
-            self._pending_gps.append(self._gps_fix(float(stamp), state))
+            fix = self._gps_fix(float(stamp), state)
+            self._pending_gps.append(fix)
+            self._recent_fixes.append(fix)
         for stamp in self._due_times("magnetometer", settings.magnetometer.rate_hz, now_s):
             self._pending_magnetometer.append(self._magnetometer(float(stamp), rotation))
         for stamp in self._due_times("barometer", settings.barometer.rate_hz, now_s):
@@ -350,6 +355,13 @@ class SensorSuite:
         output.magnetometer, self._pending_magnetometer = self._pending_magnetometer, []
         output.barometer, self._pending_barometer = self._pending_barometer, []
         return output
+
+    def newest_fix(self, now_s: float) -> GpsFix | None:
+        """The newest fix whose latency has passed by ``now_s`` (s), released or not: what
+        the flight controller's receiver reports (None before the first)."""
+        latency = self._settings.gps.latency_s
+        ready = [fix for fix in self._recent_fixes if fix.stamp_s + latency <= now_s + 1e-9]
+        return ready[-1] if ready else None
 
     def airspeed(self, now_s: float, state: VehicleStateVector) -> AirspeedReading:
         """True airspeed in still air: the ground speed plus noise, never negative."""

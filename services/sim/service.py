@@ -72,6 +72,8 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
         with simulation.lock:
             state = simulation.physics.state
             released = sensors.take_due(now)
+            # The same readings are the flight controller's own sensors on MAVLink.
+            simulation.autopilot.take_sensors(released)
             if released.imu is not None:
                 messages.append((topics.SIM_IMU, released.imu))
             messages += [(topics.SIM_GPS, fix) for fix in released.gps]

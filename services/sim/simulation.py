@@ -121,7 +121,7 @@ class Simulation:
         self.vcu.attach(endpoint)
         try:
             self.autopilot = MavlinkAutopilot(
-                self.copter, settings.mavlink_url, self.clock.now_s, origin, self.lock
+                self.copter, self.sensors, settings.mavlink_url, self.clock.now_s, origin, self.lock
             )
         except (OSError, ValueError) as error:
             endpoint.close()

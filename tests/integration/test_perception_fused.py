@@ -25,7 +25,13 @@ def test_fused_state_over_the_bus(router_endpoint: str, tmp_path: Path) -> None:
         start_simulated_service("services.sim", router_endpoint, tmp_path),
         start_simulated_bridge("services.bridges.vcu_service", router_endpoint, tmp_path),
         start_simulated_service(
-            "services.perception", router_endpoint, tmp_path, "--set", "source=fused"
+            "services.perception",
+            router_endpoint,
+            tmp_path,
+            "--set",
+            "source=fused",
+            "--set",
+            "sensors=simulator",
         ),
     ]
     try:

@@ -34,7 +34,7 @@ def test_enu_to_ned_axes() -> None:
 def test_body_conversions_flip_what_points_the_other_way() -> None:
     assert frames.attitude_flu_to_frd(0.1, 0.2) == (0.1, -0.2)
     assert frames.attitude_frd_to_flu(*frames.attitude_flu_to_frd(0.1, 0.2)) == (0.1, 0.2)
-    assert frames.body_rates_flu_to_frd((0.1, 0.2, 0.3)) == (0.1, -0.2, -0.3)
+    assert frames.body_flu_frd((0.1, 0.2, 0.3)) == (0.1, -0.2, -0.3)
 
 
 @given(st.floats(-1e6, 1e6, allow_nan=False))

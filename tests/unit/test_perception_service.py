@@ -1,17 +1,35 @@
-"""Perception's subscriptions: the fused estimator never reads the simulator's truth."""
+"""Perception's subscriptions: the fused estimator never reads the simulator's truth, and
+outside simulation nothing simulation-only."""
 
 from __future__ import annotations
+
+import pytest
 
 from schemas import topics
 from services.perception.config import PerceptionConfig
 from services.perception.service import subscriptions
 
 
-def test_fused_mode_never_subscribes_to_the_truth() -> None:
-    fused = subscriptions(PerceptionConfig(is_simulation=True, source="fused"))
+@pytest.mark.parametrize("sensors", ["simulator", "flight_controller"])
+def test_fused_mode_never_subscribes_to_the_truth(sensors: str) -> None:
+    fused = subscriptions(PerceptionConfig(is_simulation=True, source="fused", sensors=sensors))  # type: ignore[arg-type]
     assert topics.SIM_TRUTH not in fused
-    assert topics.SIM_IMU in fused and topics.SIM_GPS in fused
     assert not any(topic.message_type.__name__ == "VehicleState" for topic in fused)
+
+
+def test_the_simulators_sensors_or_the_flight_controllers() -> None:
+    simulated = subscriptions(PerceptionConfig(is_simulation=True, sensors="simulator"))
+    assert topics.SIM_IMU in simulated and topics.SIM_GPS in simulated
+    assert topics.BRIDGE_IMU not in simulated
+    vehicle = subscriptions(PerceptionConfig(is_simulation=False))
+    assert vehicle == (
+        topics.BRIDGE_IMU,
+        topics.BRIDGE_GPS,
+        topics.BRIDGE_MAGNETOMETER,
+        topics.BRIDGE_BAROMETER,
+        topics.BRIDGE_GROUND_STATE,
+        topics.BRIDGE_FLIGHT_STATE,
+    )
 
 
 def test_the_truth_relay_reads_only_the_truth() -> None:
@@ -19,5 +37,9 @@ def test_the_truth_relay_reads_only_the_truth() -> None:
     assert relay == (topics.SIM_TRUTH,)
 
 
-def test_outside_simulation_nothing_simulated_is_read() -> None:
-    assert subscriptions(PerceptionConfig(is_simulation=False)) == ()
+@pytest.mark.parametrize(
+    "setting", [{"source": "simulation_truth"}, {"sensors": "simulator"}], ids=str
+)
+def test_outside_simulation_nothing_simulated_is_configurable(setting: dict[str, str]) -> None:
+    with pytest.raises(ValueError, match="need is_simulation = true"):
+        PerceptionConfig(is_simulation=False, **setting)  # type: ignore[arg-type]
