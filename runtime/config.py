@@ -8,7 +8,7 @@ call ``load_config``; logic receives the struct.
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
@@ -151,10 +151,17 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 
 def load_config(
-    config_type: type[ConfigType], path: str | Path | None, overrides: Iterable[str] = ()
+    config_type: type[ConfigType],
+    path: str | Path | Sequence[str | Path] | None,
+    overrides: Iterable[str] = (),
 ) -> ConfigType:
-    """The config of ``config_type`` from the TOML file at ``path`` (optional) and overrides."""
-    document = read_toml(path) if path is not None else {}
+    """The config of ``config_type`` from the TOML file at ``path`` (optional; several are
+    laid over each other in order, a later file's values winning, tables merged) and
+    overrides."""
+    paths = [] if path is None else [path] if isinstance(path, (str, Path)) else list(path)
+    document: dict[str, Any] = {}
+    for each in paths:
+        document = _deep_merge(document, read_toml(each))
     return build_config(config_type, document, overrides)
 
 

@@ -118,7 +118,10 @@ class Deployment:
         run_dir: Path,
         endpoint: str | None,
         stack_path: Path = ROOT / "deploy" / "stack.toml",
+        overlay_dir: Path | None = None,
     ):
+        """``overlay_dir``: a folder of ``SERVICE.toml`` files laid over the profile's (a
+        site's own values: ``landair sil`` writes one pointing at a separate simulator)."""
         if profile_name not in stack.profiles:
             raise ConfigError(f"unknown profile {profile_name!r}; known: {sorted(stack.profiles)}")
         self.stack = stack
@@ -128,6 +131,9 @@ class Deployment:
         self.endpoint = endpoint or self.profile.endpoint
         self.stack_path = stack_path
         """The manifest ``stack`` was read from (the supervisor reads it again)."""
+        self.overlay_dir = overlay_dir
+        if overlay_dir is not None and not overlay_dir.is_dir():
+            raise ConfigError(f"overlay {overlay_dir} is not a folder")
 
     def _pid_file(self, service: str) -> Path:
         return self.run_dir / f"{service}.pid"
@@ -153,9 +159,13 @@ class Deployment:
         """The command line that runs ``service`` of this profile with ``python``."""
         module = self.stack.services[service].module
         command = [python, "-m", module]
-        config_file = ROOT / self.profile.config_dir / f"{service}.toml"
-        if config_file.exists():
-            command += ["--config", str(config_file)]
+        folders = [ROOT / self.profile.config_dir]
+        if self.overlay_dir is not None:
+            folders.append(self.overlay_dir)
+        for folder in folders:
+            config_file = folder / f"{service}.toml"
+            if config_file.exists():
+                command += ["--config", str(config_file)]
         command += ["--set", f"vehicle_id={self.profile.vehicle_id!r}"]
         if service == "router":
             command += ["--set", f"bus.listen=[{self.endpoint!r}]"]
@@ -175,6 +185,7 @@ class Deployment:
             str(self.run_dir),
             "--endpoint",
             self.endpoint,
+            *(["--overlay", str(self.overlay_dir)] if self.overlay_dir is not None else []),
         ]
 
     def spawn(self, service: str, command: Sequence[str]) -> subprocess.Popen[bytes]:
@@ -339,14 +350,18 @@ def add_deployment_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stack", default=str(ROOT / "deploy" / "stack.toml"))
     parser.add_argument("--run-dir", help="pid and log files (default run/PROFILE)")
     parser.add_argument("--endpoint", help="router endpoint, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument(
+        "--overlay", help="a folder of SERVICE.toml files laid over the profile's configs"
+    )
 
 
 def deployment_from(arguments: argparse.Namespace) -> tuple[Stack, Deployment]:
     """The stack and the deployment those arguments name; ``ConfigError`` if they are bad."""
     stack = load_stack(Path(arguments.stack))
     run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
+    overlay = Path(arguments.overlay).resolve() if arguments.overlay else None
     deployment = Deployment(
-        stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack)
+        stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack), overlay
     )
     return stack, deployment
 

@@ -150,9 +150,15 @@ class ServiceContext(Generic[ConfigType]):
 
 
 def parse_arguments(name: str, argv: Sequence[str] | None) -> argparse.Namespace:
-    """The arguments every service takes: ``--config FILE`` and repeated ``--set key=value``."""
+    """The arguments every service takes: ``--config FILE`` (repeated: laid over each other,
+    the later winning) and repeated ``--set key=value``."""
     parser = argparse.ArgumentParser(prog=f"landair-{name}", description=f"the {name} service")
-    parser.add_argument("--config", help="TOML config file")
+    parser.add_argument(
+        "--config",
+        action="append",
+        default=[],
+        help="TOML config file; a second one overrides the first's values",
+    )
     parser.add_argument(
         "--set",
         dest="overrides",

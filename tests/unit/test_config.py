@@ -22,6 +22,19 @@ def test_defaults_file_and_overrides_in_that_order(tmp_path: Path) -> None:
     assert load_config(ServiceConfig, None).bus.connect == ("tcp/127.0.0.1:7447",)
 
 
+def test_a_second_file_is_laid_over_the_first_tables_merged(tmp_path: Path) -> None:
+    profile = write(
+        tmp_path / "profile.toml",
+        'vehicle_id = "car7"\n[bus]\nconnect = ["tcp/127.0.0.1:9"]\nlease_s = 2.0\n',
+    )
+    overlay = write(tmp_path / "overlay.toml", "[bus]\nlease_s = 4.0\n")
+    config = load_config(ServiceConfig, [profile, overlay], ["vehicle_id=car8"])
+    assert config.vehicle_id == "car8"
+    assert config.bus == BusConfig(connect=("tcp/127.0.0.1:9",), lease_s=4.0)
+    with pytest.raises(ConfigError, match="unknown field `leese_s`"):
+        load_config(ServiceConfig, [profile, write(tmp_path / "bad.toml", "[bus]\nleese_s = 1\n")])
+
+
 def test_unknown_key_in_file_is_an_error(tmp_path: Path) -> None:
     file = write(tmp_path / "c.toml", "[bus]\nconect = []\n")
     with pytest.raises(ConfigError, match=r"unknown field `conect` - at `\$.bus`"):

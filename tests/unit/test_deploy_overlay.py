@@ -1,0 +1,37 @@
+"""``deploy/up PROFILE --overlay DIR``: a site's SERVICE.toml files laid over the profile's,
+for the service and for the supervisor that restarts it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from runtime.config import ConfigError
+from runtime.deploy import Deployment, load_stack
+from tests.conftest import ROOT
+
+STACK = load_stack(ROOT / "deploy" / "stack.toml")
+
+
+def test_an_overlay_file_follows_the_profiles_and_the_supervisor_gets_the_folder(
+    tmp_path: Path,
+) -> None:
+    (tmp_path / "fcs_bridge.toml").write_text('url = "udpout:127.0.0.1:14551"\n')
+    deployment = Deployment(STACK, "vehicle", tmp_path / "run", None, overlay_dir=tmp_path)
+    command = deployment.command("fcs_bridge", "python")
+    configs = [command[i + 1] for i, part in enumerate(command) if part == "--config"]
+    assert configs == [
+        str(ROOT / "deploy" / "profiles" / "vehicle" / "fcs_bridge.toml"),
+        str(tmp_path / "fcs_bridge.toml"),
+    ]
+    # A service without an overlay file keeps the profile's alone.
+    decision = deployment.command("decision", "python")
+    assert decision.count("--config") == 1
+    supervisor = deployment._supervisor_command()  # noqa: SLF001
+    assert supervisor[supervisor.index("--overlay") + 1] == str(tmp_path)
+
+
+def test_an_overlay_that_is_not_a_folder_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="is not a folder"):
+        Deployment(STACK, "vehicle", tmp_path / "run", None, overlay_dir=tmp_path / "none")
