@@ -48,6 +48,26 @@ LANDED_STATE_NUMBERS: dict[LandedStateName, int] = {
     name: value for value, name in LANDED_STATE_NAMES.items()
 }
 
+HIGHRES_IMU_SAMPLE_FIELDS = (
+    mavlink.HIGHRES_IMU_UPDATED_XACC
+    | mavlink.HIGHRES_IMU_UPDATED_YACC
+    | mavlink.HIGHRES_IMU_UPDATED_ZACC
+    | mavlink.HIGHRES_IMU_UPDATED_XGYRO
+    | mavlink.HIGHRES_IMU_UPDATED_YGYRO
+    | mavlink.HIGHRES_IMU_UPDATED_ZGYRO
+)
+"""HIGHRES_IMU's ``fields_updated`` bits of an IMU sample (specific force and rates)."""
+HIGHRES_IMU_MAGNETOMETER_FIELDS = (
+    mavlink.HIGHRES_IMU_UPDATED_XMAG
+    | mavlink.HIGHRES_IMU_UPDATED_YMAG
+    | mavlink.HIGHRES_IMU_UPDATED_ZMAG
+)
+"""... of a magnetometer reading."""
+HIGHRES_IMU_BAROMETER_FIELDS = (
+    mavlink.HIGHRES_IMU_UPDATED_ABS_PRESSURE | mavlink.HIGHRES_IMU_UPDATED_PRESSURE_ALT
+)
+"""... of a barometer reading (absolute pressure and the altitude it implies)."""
+
 FORCE_ARM_MAGIC = 21196
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming or disarming (the command's
 documented magic number; ArduPilot skips its checks)."""

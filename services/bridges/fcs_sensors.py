@@ -19,7 +19,11 @@ from dataclasses import dataclass, field
 import msgspec
 
 from landlib import frames
-from landlib.mavlink_dialect import mavlink
+from landlib.mavlink_dialect import (
+    HIGHRES_IMU_BAROMETER_FIELDS,
+    HIGHRES_IMU_MAGNETOMETER_FIELDS,
+    HIGHRES_IMU_SAMPLE_FIELDS,
+)
 from schemas.sensors import BarometerReading, GpsFix, ImuBatch, ImuReading, MagnetometerReading
 from services.bridges.mavlink_link import GpsStatus, HighresImu
 
@@ -31,22 +35,6 @@ USER_EQUIVALENT_RANGE_ERROR_M = 3.0
 """Horizontal 1 sigma per unit of HDOP (m), when the receiver reports no accuracy."""
 SPEED_ACCURACY_M_S = 0.3
 """The velocity's 1 sigma (m/s) when the receiver reports none."""
-_IMU_FIELDS = (
-    mavlink.HIGHRES_IMU_UPDATED_XACC
-    | mavlink.HIGHRES_IMU_UPDATED_YACC
-    | mavlink.HIGHRES_IMU_UPDATED_ZACC
-    | mavlink.HIGHRES_IMU_UPDATED_XGYRO
-    | mavlink.HIGHRES_IMU_UPDATED_YGYRO
-    | mavlink.HIGHRES_IMU_UPDATED_ZGYRO
-)
-_MAGNETOMETER_FIELDS = (
-    mavlink.HIGHRES_IMU_UPDATED_XMAG
-    | mavlink.HIGHRES_IMU_UPDATED_YMAG
-    | mavlink.HIGHRES_IMU_UPDATED_ZMAG
-)
-_PRESSURE_FIELDS = (
-    mavlink.HIGHRES_IMU_UPDATED_ABS_PRESSURE | mavlink.HIGHRES_IMU_UPDATED_PRESSURE_ALT
-)
 
 
 def checked(message: SensorMessage) -> SensorMessage:
@@ -75,7 +63,7 @@ class SensorRelay:
         """One HIGHRES_IMU: its IMU sample (batched) and its new field and pressure."""
         stamp_s = event.time_usec / 1e6
         updated = event.fields_updated
-        if updated & _IMU_FIELDS == _IMU_FIELDS:
+        if updated & HIGHRES_IMU_SAMPLE_FIELDS == HIGHRES_IMU_SAMPLE_FIELDS:
             sample = ImuReading(
                 stamp_s=stamp_s,
                 acceleration_m_s2=frames.body_flu_frd(event.acceleration_m_s2),
@@ -87,11 +75,11 @@ class SensorRelay:
                 self._newest_imu_s = stamp_s
             else:
                 self.counters["sensor_values_dropped"] += 1
-        if updated & _MAGNETOMETER_FIELDS == _MAGNETOMETER_FIELDS:
+        if updated & HIGHRES_IMU_MAGNETOMETER_FIELDS == HIGHRES_IMU_MAGNETOMETER_FIELDS:
             forward, right, down = event.magnetic_field_gauss  # gauss, FRD: µT, FLU
             field_ut = frames.body_flu_frd((forward * 100, right * 100, down * 100))
             self._send(MagnetometerReading(stamp_s=stamp_s, field_ut=field_ut))
-        if updated & _PRESSURE_FIELDS == _PRESSURE_FIELDS:
+        if updated & HIGHRES_IMU_BAROMETER_FIELDS == HIGHRES_IMU_BAROMETER_FIELDS:
             self._send(
                 BarometerReading(
                     stamp_s=stamp_s,

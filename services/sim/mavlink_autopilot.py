@@ -35,6 +35,9 @@ from landlib.geodesy import enu_to_geodetic
 from landlib.mavlink_dialect import (
     COPTER_MODE_NUMBERS,
     FORCE_ARM_MAGIC,
+    HIGHRES_IMU_BAROMETER_FIELDS,
+    HIGHRES_IMU_MAGNETOMETER_FIELDS,
+    HIGHRES_IMU_SAMPLE_FIELDS,
     LANDED_STATE_NUMBERS,
     RESULT_NUMBERS,
     copter_mode_name,
@@ -45,24 +48,6 @@ from schemas.sensors import BarometerReading, MagnetometerReading
 from services.sim.copter import CommandResult, SimulatedCopter
 from services.sim.sensors import SensorOutput, SensorSuite
 
-IMU_FIELDS = (
-    mavlink.HIGHRES_IMU_UPDATED_XACC
-    | mavlink.HIGHRES_IMU_UPDATED_YACC
-    | mavlink.HIGHRES_IMU_UPDATED_ZACC
-    | mavlink.HIGHRES_IMU_UPDATED_XGYRO
-    | mavlink.HIGHRES_IMU_UPDATED_YGYRO
-    | mavlink.HIGHRES_IMU_UPDATED_ZGYRO
-)
-MAGNETOMETER_FIELDS = (
-    mavlink.HIGHRES_IMU_UPDATED_XMAG
-    | mavlink.HIGHRES_IMU_UPDATED_YMAG
-    | mavlink.HIGHRES_IMU_UPDATED_ZMAG
-)
-BAROMETER_FIELDS = (
-    mavlink.HIGHRES_IMU_UPDATED_ABS_PRESSURE
-    | mavlink.HIGHRES_IMU_UPDATED_PRESSURE_ALT
-    | mavlink.HIGHRES_IMU_UPDATED_TEMPERATURE
-)
 UDP_PEER_TIMEOUT_S = 10.0
 """A UDP client that sent nothing for this long (s) is no longer sent to."""
 TCP_OUTBOX_LIMIT_BYTES = 65536
@@ -518,7 +503,7 @@ class MavlinkAutopilot:
         if readings.imu is None:
             return
         for sample in readings.imu.samples:
-            fields = IMU_FIELDS
+            fields = HIGHRES_IMU_SAMPLE_FIELDS
             magnetic_gauss = (0.0, 0.0, 0.0)
             pressure_hpa = altitude_m = 0.0
             pending_field = self._pending_magnetometer
@@ -526,12 +511,12 @@ class MavlinkAutopilot:
                 reading = pending_field.pop(0)
                 forward, left, up = reading.field_ut  # µT, FLU: gauss, FRD
                 magnetic_gauss = frames.body_flu_frd((forward / 100, left / 100, up / 100))
-                fields |= MAGNETOMETER_FIELDS
+                fields |= HIGHRES_IMU_MAGNETOMETER_FIELDS
             pending_pressure = self._pending_barometer
             if pending_pressure and pending_pressure[0].stamp_s <= sample.stamp_s + 1e-9:
                 barometer = pending_pressure.pop(0)
                 pressure_hpa, altitude_m = barometer.pressure_pa / 100.0, barometer.altitude_m
-                fields |= BAROMETER_FIELDS
+                fields |= HIGHRES_IMU_BAROMETER_FIELDS | mavlink.HIGHRES_IMU_UPDATED_TEMPERATURE
             self._mav.highres_imu_send(
                 int(round(sample.stamp_s * 1e6)),
                 *frames.body_flu_frd(sample.acceleration_m_s2),
