@@ -20,6 +20,7 @@ from schemas import topics
 from schemas.interfaces import INTERFACES
 from schemas.status import ServiceStatus
 from schemas.vehicle import FailsafeEvent
+from services.perception.service import SENSOR_TOPICS
 from tests.conftest import ROOT, free_tcp_port, wait_until
 
 STACK = load_stack(ROOT / "deploy" / "stack.toml")
@@ -83,8 +84,15 @@ CONDITIONAL = {
     ("control", "subscribes"): {topics.SIM_TRUTH.key_template},
     ("decision", "queries"): {topics.TRAJECTORY_GENERATE.key_template},
     ("control", "queries"): {topics.DECISION_COMMITTED.key_template},  # once a commit arrives
-    # The truth relay's input (source = "simulation_truth"); the sim profile fuses.
-    ("perception", "subscribes"): {topics.SIM_TRUTH.key_template},
+    # The truth relay's input (source = "simulation_truth"), and the flight controller's
+    # sensors (the vehicle profile's): the sim profile fuses the simulator's.
+    ("perception", "subscribes"): {
+        topic.key_template for topic in (topics.SIM_TRUTH, *SENSOR_TOPICS["flight_controller"])
+    },
+    # relay_sensors: the vehicle profile's (tests/system/test_vehicle_profile.py).
+    ("fcs_bridge", "publishes"): {
+        topic.key_template for topic in SENSOR_TOPICS["flight_controller"]
+    },
 }
 
 
