@@ -45,6 +45,7 @@ SIM_SENSORS = (
     topics.SIM_MAGNETOMETER,
     topics.SIM_BAROMETER,
     topics.SIM_ULTRASONIC,
+    topics.SIM_VISION,
     topics.SIM_AIRSPEED,
 )
 
@@ -60,9 +61,14 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "perception": ServiceInterface(
         "state and map",
-        publishes=(topics.PERCEPTION_STATE, topics.PERCEPTION_MAP),
+        publishes=(
+            topics.PERCEPTION_STATE,
+            topics.PERCEPTION_MAP,
+            topics.PERCEPTION_GRID_UPDATE,
+        ),
         # sim/truth only with source = "simulation_truth"; the fused estimator never reads it.
         # The sensors from the simulator (sensors = "simulator") or the flight controller.
+        # The live grid takes its pose from perception's own published state.
         subscribes=(
             topics.SIM_TRUTH,
             topics.SIM_IMU,
@@ -75,7 +81,11 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.BRIDGE_BAROMETER,
             topics.BRIDGE_GROUND_STATE,
             topics.BRIDGE_FLIGHT_STATE,
+            topics.SIM_ULTRASONIC,
+            topics.SIM_VISION,
+            topics.PERCEPTION_STATE,
         ),
+        serves=(topics.PERCEPTION_GRID,),
     ),
     "decision": ServiceInterface(
         "graph search, behaviour",
@@ -90,13 +100,16 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_PROGRESS,
             topics.DECISION_TASK,
             topics.CONTROL_MODE,
+            topics.PERCEPTION_GRID_UPDATE,
         ),
         serves=(topics.DECISION_PLAN, topics.DECISION_MISSION, topics.DECISION_COMMITTED),
-        queries=(topics.TRAJECTORY_GENERATE,),
+        queries=(topics.TRAJECTORY_GENERATE, topics.PERCEPTION_GRID),
     ),
     "trajectory": ServiceInterface(
         "OMPL, CasADi, FCL",
+        subscribes=(topics.PERCEPTION_GRID_UPDATE,),
         serves=(topics.TRAJECTORY_GENERATE,),
+        queries=(topics.PERCEPTION_GRID,),
     ),
     "control": ServiceInterface(
         "MPC, mode gate",

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 
-from schemas.base import Finite, Message, NonNegative, Stamp, Vector3
+from schemas.base import Angle, Finite, Message, NonNegative, Positive, Stamp, Vector3
 
 
 class GpsFix(Message, frozen=True, kw_only=True):
@@ -69,6 +69,31 @@ class UltrasonicRanges(Message, frozen=True, kw_only=True):
     bearings_rad: list[Finite]
     ranges_m: list[NonNegative]
     max_range_m: NonNegative
+
+
+class ObstacleDetection(Message, frozen=True, kw_only=True):
+    """One static obstacle a camera sees, in the vehicle's level heading frame (forward,
+    left, up; origin at the vehicle's position, rotated by its yaw only: a levelled camera).
+
+    ``center_m``: the middle of the obstacle (its footprint's centre, half its height);
+    ``yaw_rad``: the box's first axis against the heading (anticlockwise); ``size_m``: length
+    along that axis, width and height (a cylinder: its diameter twice and its height)."""
+
+    kind: Literal["box", "cylinder"]
+    center_m: Vector3
+    yaw_rad: Angle
+    size_m: tuple[Positive, Positive, Positive]
+
+
+class VisionDetections(Message, frozen=True, kw_only=True):
+    """The static obstacles a camera detected at ``stamp_s``; it looks along the heading and
+    sees up to ``range_m`` (m) within ``field_of_view_rad`` (rad, horizontal, centred), so
+    what it does not report there it saw free."""
+
+    stamp_s: Stamp
+    range_m: Positive
+    field_of_view_rad: Annotated[float, msgspec.Meta(gt=0.0, le=6.2832)]
+    detections: Annotated[list[ObstacleDetection], msgspec.Meta(max_length=256)]
 
 
 class AirspeedReading(Message, frozen=True, kw_only=True):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from schemas.base import Message
+from schemas.occupancy import GridRequest, GridUpdate, OccupancyGrid
 from schemas.planning import (
     CommitQuery,
     CommittedTrajectory,
@@ -31,6 +32,7 @@ from schemas.sensors import (
     ImuBatch,
     MagnetometerReading,
     UltrasonicRanges,
+    VisionDetections,
 )
 from schemas.status import ClockTick, GcsHeartbeat, MapInfo, ServiceStatus
 from schemas.vehicle import (
@@ -111,6 +113,8 @@ SIM_MAGNETOMETER = Topic(
 )
 SIM_BAROMETER = Topic(_key("sim", "barometer"), BarometerReading, 20.0, is_simulation_only=True)
 SIM_ULTRASONIC = Topic(_key("sim", "ultrasonic"), UltrasonicRanges, 10.0, is_simulation_only=True)
+# The camera's static-obstacle detections (the moving objects are item 4's).
+SIM_VISION = Topic(_key("sim", "vision"), VisionDetections, 10.0, is_simulation_only=True)
 SIM_AIRSPEED = Topic(_key("sim", "airspeed"), AirspeedReading, 10.0, is_simulation_only=True)
 # The simulated remote's sticks (on change): the simulator's receiver sends them as SBUS.
 SIM_TRANSMITTER = Topic(
@@ -120,6 +124,10 @@ SIM_TRANSMITTER = Topic(
 # --- perception ----------------------------------------------------------------------------
 PERCEPTION_STATE = Topic(_key("perception", "state"), VehicleState, 50.0)
 PERCEPTION_MAP = Topic(_key("perception", "map"), MapInfo, 1.0)
+# The live grid: the sensed layer's changed regions (on change, at most the grid's
+# update rate) and the full grid on request (docs/perception.md, "The live grid").
+PERCEPTION_GRID_UPDATE = Topic(_key("perception", "grid_update"), GridUpdate, 0.0)
+PERCEPTION_GRID = Query(_key("perception", "grid"), GridRequest, OccupancyGrid)
 
 # --- decision ------------------------------------------------------------------------------
 DECISION_PLAN = Query(_key("decision", "plan"), PlanRequest, PlanResult)

@@ -32,6 +32,12 @@ What becomes of the task (``TaskCommand`` from control, issue 11):
 - "land" (a failsafe in the air) plans to the nearest landing point: state "landing", then
   "done" with "landed".
 
+When the live map gains obstacles (``on_new_obstacles``: perception's grid found what the
+built-in map does not have) that block the rest of the committed trajectory, from the sample
+nearest the vehicle on, the task under way is re-planned from where the vehicle is and
+committed (not counted as an abort: the plan was right for the map it was made on); if no
+plan goes around them the mission fails and the commit is withdrawn, so control holds.
+
 A restarted control (``ModeStatus.sender`` changes during a mission) gets the current task
 re-planned and committed again, so that it can be re-engaged. A vehicle inside a no-fly
 volume during a mission raises the "geofence" failsafe and returns to the start from the
@@ -381,6 +387,32 @@ class MissionRunner:
         except MissionError:
             return None  # state and detail say why
         note = f"re-sent after {restart}"
+        self.detail = f"{self.detail}, {note}"
+        return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
+
+    def on_new_obstacles(self, blocks: Callable[[list[Vector3]], bool]) -> LegReport | None:
+        """The live map gained obstacles; ``blocks(points)`` is True when one of ``points`` (m)
+        lies in a cell they block. Re-plans the task under way when the rest of its committed
+        trajectory is blocked (module docstring): the new task's report, or None (nothing
+        blocked, no task, a mission on its own inline world, or the re-plan failed: state and
+        detail say why)."""
+        if not self.is_active or self.committed is None or self.position_m is None:
+            return None
+        assert self.mission is not None
+        if self.mission.world is not None:
+            return None  # planned on its own world, which the live map does not change
+        points = [sample.position_m for sample in self.committed.trajectory.samples]
+        position = self.position_m
+        nearest = min(range(len(points)), key=lambda index: math.dist(points[index], position))
+        if not blocks(points[nearest:]):
+            return None
+        try:
+            report = self._plan_current(
+                withdraw_on_failure=True, why="re-plan: a new obstacle blocks the path"
+            )
+        except MissionError:
+            return None
+        note = "re-planned around a new obstacle"
         self.detail = f"{self.detail}, {note}"
         return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
 

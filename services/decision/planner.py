@@ -44,6 +44,7 @@ import msgspec
 import numpy as np
 
 from landlib.energy import landing_estimate, takeoff_estimate
+from landlib.live_map import with_sensed
 from landlib.world import Grid, rasterise
 from schemas.base import Vector3
 from schemas.planning import Mode, PathLength, PlanRequest, PlanResult, Segment
@@ -65,7 +66,8 @@ class PlanError(Exception):
     Codes: ``outside_map``, ``in_obstacle``, ``in_no_fly``, ``not_drivable`` (start or goal
     on the ground layer where the vehicle cannot stand), ``unreachable``, ``bad_parameters``,
     ``invalid_world``, ``world_too_large`` (an inline world over the service's cell budget),
-    ``bad_request``, ``invalid_vehicle`` (the CLI's ``--vehicle`` file).
+    ``bad_request``, ``invalid_vehicle`` (the CLI's ``--vehicle`` file), ``no_map`` (the
+    service's live grid has not arrived from perception yet).
     """
 
     def __init__(self, code: str, detail: str) -> None:
@@ -536,10 +538,17 @@ def configured(config: DecisionConfig, request: PlanRequest) -> DecisionConfig:
         raise PlanError("bad_parameters", str(error)) from None
 
 
-def grid_for(world: World, config: DecisionConfig, vehicle: VehicleDescription) -> Grid:
+def grid_for(
+    world: World,
+    config: DecisionConfig,
+    vehicle: VehicleDescription,
+    sensed: np.ndarray | None = None,
+) -> Grid:
     """Rasterise ``world`` with the vehicle's inflation radius plus the clearance (claim 1
-    s1)."""
-    return rasterise(world, vehicle.inflation_radius_m + config.search.clearance_m)
+    s1), with perception's ``sensed`` cells (the live grid's sensed layer) inflated alike."""
+    radius_m = vehicle.inflation_radius_m + config.search.clearance_m
+    grid = rasterise(world, radius_m)
+    return grid if sensed is None else with_sensed(grid, sensed, radius_m)
 
 
 def inline_world(document: object, max_cells: int | None = None) -> World:
@@ -601,13 +610,13 @@ def with_forbidden(grid: Grid, points_m: list[tuple[float, float, float]]) -> Gr
 
 
 def behaviour_plan_function(
-    world: World, planner: HybridPlanner
+    world: World, planner: HybridPlanner, sensed: np.ndarray | None = None
 ) -> Callable[[PlanRequest, DecisionConfig, list[Vector3]], PlanResult]:
     """Decision's planner as the behaviour decision calls it: request, config, forbidden points.
 
-    ``planner`` (already built on ``world`` with its config) answers when the round changes
-    nothing the grid depends on; a round with more clearance or forbidden points rasterises
-    ``world`` anew.
+    ``planner`` (already built on ``world`` and the ``sensed`` layer with its config) answers
+    when the round changes nothing the grid depends on; a round with more clearance or
+    forbidden points rasterises ``world`` and ``sensed`` anew.
     """
 
     def plan_round(
@@ -619,7 +628,7 @@ def behaviour_plan_function(
         elif not forbidden_m and config.search.clearance_m == planner.config.search.clearance_m:
             return planner.plan(request, config)
         else:
-            grid = grid_for(world, config, vehicle)
+            grid = grid_for(world, config, vehicle, sensed)
         if forbidden_m:
             grid = with_forbidden(grid, forbidden_m)
         return HybridPlanner(grid, config, vehicle).plan(request, config)

@@ -1,10 +1,15 @@
 """Decision's bus shell: the ``decision/plan``, ``decision/mission`` and
 ``decision/committed`` queryables, and the commits on ``decision/trajectory``.
 
-The map is the world file of the config (the same built-in map perception loads; live sensor
-updates are not merged yet). A request with an inline ``world`` is planned on that world
-instead. ``PlanError`` and ``MissionError`` become ``reply_err`` with ``{"error": code,
-"detail": text}``.
+The map is perception's live grid (``map_source = "perception"``: the built-in map and the
+sensed layer, fetched by ``perception/grid`` until perception answers and kept up to date by
+``perception/grid_update``; ``runtime.live_grid``); until it has arrived, plans and missions
+are refused with ``no_map``. ``map_source = "world_file"`` plans on ``world_file`` alone, for
+tests that run decision without perception. A request with an inline ``world`` is planned on
+that world instead. When the live grid gains obstacles that block the rest of the committed
+trajectory, the task under way is re-planned (``MissionRunner.on_new_obstacles``).
+``PlanError`` and ``MissionError`` become ``reply_err`` with ``{"error": code, "detail":
+text}``.
 
 An inline world is refused with ``world_too_large`` before anything is rasterised when it has
 more cells than ``max_inline_world_cells``. Plan queries with an inline world run on their own
@@ -30,16 +35,20 @@ from __future__ import annotations
 
 import queue
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import msgspec
+import numpy as np
 
+from landlib.live_map import LiveMap
 from landlib.world import Grid
 from runtime.bus import QueryFailed, RequestError
 from runtime.config import ServiceConfig
+from runtime.live_grid import GridFollower
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.base import Vector3
@@ -57,6 +66,7 @@ from schemas.planning import (
 from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, decode_world
+from services.decision import search
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionError, MissionRunner
 from services.decision.planner import (
@@ -72,7 +82,9 @@ from services.decision.planner import (
 
 
 class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
-    """``world_file``: the built-in map (JSON world, design §5); ``decision``: the search,
+    """``map_source``: where the map comes from: "perception" (its live grid) or
+    "world_file" (``world_file`` alone, the built-in map as a JSON world, design §5; for
+    tests and tools that run decision without perception); ``decision``: the search,
     motion and behaviour settings (``services.decision.config``; the vehicle is the harness's
     ``context.vehicle``);
     ``arrival_tolerance_m``: a leg is done when control reports less than this to go (m);
@@ -89,6 +101,7 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     50 m at 1 m) peak at 0.4 GB and plan in 0.9 s here, and trajectory builds them in 2.5 s,
     within ``generate_timeout_s`` (docs/decision.md)."""
 
+    map_source: Literal["perception", "world_file"] = "perception"
     world_file: str = "worlds/river.json"
     decision: DecisionConfig = msgspec.field(default_factory=DecisionConfig)
     arrival_tolerance_m: Annotated[float, msgspec.Meta(gt=0.0, le=100.0)] = 1.0
@@ -103,26 +116,53 @@ class PlanHandler:
     """Answers plan requests: those on the live map one at a time, since its planner's scratch
     arrays are shared; those with an inline world one at a time on their own worker thread.
 
-    ``max_inline_world_cells`` is the cell budget of inline worlds (count).
+    ``max_inline_world_cells`` is the cell budget of inline worlds (count). The live map is
+    ``world`` with the sensed layer ``sensed`` (None: nothing sensed); without a world (the
+    live grid not arrived yet) plans on it are refused with ``no_map``.
     """
 
     def __init__(
         self,
-        world: World,
+        world: World | None,
         config: DecisionConfig,
         vehicle: VehicleDescription,
         max_inline_world_cells: int,
     ) -> None:
         """Rasterise ``world`` and warm the JIT, so the first query pays neither."""
         self.world = world
+        self.sensed: np.ndarray | None = None
         self.config = config
         self.vehicle = vehicle
         self.max_inline_world_cells = max_inline_world_cells
-        self.planner = HybridPlanner(grid_for(world, config, vehicle), config, vehicle)
+        search.warm_up()
+        self._planner = (
+            HybridPlanner(grid_for(world, config, vehicle), config, vehicle)
+            if world is not None else None
+        )
         self.lock = threading.Lock()
         self.inline_worker = ThreadPoolExecutor(1, thread_name_prefix="decision-inline-world")
         self.inline_grid: tuple[dict[str, Any], Grid] | None = None
         """The latest mission's inline world document and its grid (missions' loop only)."""
+
+    @property
+    def planner(self) -> HybridPlanner:
+        """The live map's planner; ``PlanError`` "no_map" before the live grid arrived."""
+        planner = self._planner
+        if planner is None:
+            raise PlanError("no_map", "no map yet: perception's live grid has not arrived")
+        return planner
+
+    def set_map(self, world: World, sensed: np.ndarray) -> np.ndarray:
+        """Plan on ``world`` with the sensed layer ``sensed`` from now on; the cells (``N x
+        3``) blocked now that were free on the previous live map of the same world."""
+        grid = grid_for(world, self.config, self.vehicle, sensed)
+        planner = HybridPlanner(grid, self.config, self.vehicle)
+        with self.lock:
+            previous = self._planner
+            self.world, self.sensed, self._planner = world, sensed, planner
+        if previous is None or previous.grid.shape != grid.shape:
+            return np.zeros((0, 3), dtype=np.int64)
+        return np.argwhere(grid.blocked & ~previous.grid.blocked)
 
     def __call__(self, request: PlanRequest) -> PlanResult | Future[PlanResult]:
         """The plan of ``request``, or for an inline world the future of it on the worker
@@ -136,13 +176,15 @@ class PlanHandler:
                 )
             with self.lock:
                 config = configured(self.config, request)
+                planner = self.planner
                 if config.search.clearance_m != self.config.search.clearance_m:
                     # The inflation changed: the live grid does not fit, rasterise anew.
-                    grid = grid_for(self.world, config, self.vehicle)
+                    assert self.world is not None  # there is a planner
+                    grid = grid_for(self.world, config, self.vehicle, self.sensed)
                     return HybridPlanner(grid, config, self.vehicle).plan(
                         msgspec.structs.replace(request, parameters={}), config
                     )
-                return self.planner.plan(request)
+                return planner.plan(request)
         except PlanError as error:
             raise RequestError(error.code, error.detail) from None
 
@@ -158,7 +200,11 @@ class PlanHandler:
     ) -> PlanResult:
         """One round of the behaviour decision, under the same lock as the plan queries."""
         with self.lock:
-            return behaviour_plan_function(self.world, self.planner)(request, config, forbidden_m)
+            planner = self.planner
+            assert self.world is not None  # there is a planner
+            return behaviour_plan_function(self.world, planner, self.sensed)(
+                request, config, forbidden_m
+            )
 
     def mission_grid(self, document: dict[str, Any] | None) -> Grid:
         """The grid of a mission's world: the live map's, or its inline world's (the latest
@@ -171,11 +217,25 @@ class PlanHandler:
         return self.inline_grid[1]
 
 
+def in_cells(grid: Grid, cells: np.ndarray) -> Callable[[list[Vector3]], bool]:
+    """A test of points (m): True when one of them lies in one of ``cells`` (``N x 3``) of
+    ``grid``."""
+    members = {(int(i), int(j), int(k)) for i, j, k in cells.tolist()}
+
+    def any_inside(points_m: list[Vector3]) -> bool:
+        return any(grid.cell_of(point) in members for point in points_m)
+
+    return any_inside
+
+
 def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     """Load the map, serve plans and missions until stopped."""
     config = context.config
     bus = context.bus
-    world = decode_world(Path(config.world_file).read_bytes())
+    world = (
+        decode_world(Path(config.world_file).read_bytes())
+        if config.map_source == "world_file" else None
+    )
     handler = PlanHandler(
         world, config.decision, context.vehicle, config.max_inline_world_cells
     )
@@ -214,6 +274,13 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     )
     events: queue.Queue[tuple[str, Any]] = queue.Queue()
     latest_state: list[VehicleState] = []
+
+    def on_map(live_map: LiveMap, _region: tuple[slice, slice, slice] | None) -> None:
+        newly_blocked = handler.set_map(live_map.world, live_map.sensed.copy())
+        if len(newly_blocked):
+            events.put(("obstacles", (live_map.version, newly_blocked)))
+
+    follower = GridFollower(bus, context.log, on_map, "decision") if config.map_source == "perception" else None
 
     def on_state(state: VehicleState) -> None:
         latest_state[:] = [state]
@@ -297,6 +364,13 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
                     answer.set_exception(error)
             elif kind == "progress":
                 runner.on_progress(payload)
+            elif kind == "obstacles":
+                version, cells = payload
+                replanned = runner.on_new_obstacles(in_cells(handler.planner.grid, cells))
+                if replanned is not None:
+                    context.log.info("re-planned: a new obstacle blocks the path",
+                                     grid_version=version, cells=len(cells),
+                                     summary=replanned.summary)
             elif kind == "mode":
                 previous = runner.control_sender
                 resent = runner.on_mode(payload)
@@ -312,11 +386,18 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         if summary != last_reported[0]:
             context.log.info("mission", state=runner.state, detail=runner.detail)
             last_reported[0] = summary
-        context.set_status("ok", summary)
+        if follower is not None and follower.version is None:
+            context.set_status("degraded", f"waiting for perception's grid; {summary}",
+                               counters=follower.counters)
+        else:
+            context.set_status("ok", summary, counters=follower.counters if follower else None)
         publish_status()
 
-    context.log.info("serving plans", world=world.name, cells=list(handler.planner.grid.shape))
+    context.log.info("serving plans", map_source=config.map_source,
+                     world=world.name if world is not None else None)
     context.rate_loop(20.0, step)
+    if follower is not None:
+        follower.close()
     # Stopping: answer the missions still queued, so that no query thread waits for them.
     handler.inline_worker.shutdown(wait=False, cancel_futures=True)
     while not events.empty():

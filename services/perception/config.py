@@ -90,6 +90,37 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     """Above this estimated height (m) a vehicle taking off counts as airborne."""
 
 
+class GridSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The live grid (docs/perception.md, "The live grid"): log-odds of occupancy per cell,
+    raised at the ultrasonic rays' echoes and in the cells of vision detections, lowered
+    along the rays up to their echo and, for cells with evidence, where the camera sees no
+    obstacle. A cell is in the sensed layer (published) at ``occupied_log_odds`` or above and
+    when the built-in map does not have it; the built-in map's obstacles are never cleared.
+
+    ``hit_depth_m``: an echo marks the cell this far (m) beyond the measured range (the face
+    of an obstacle plus the range's noise); ``ultrasonic_height_m``: the rays' height (m)
+    above the vehicle's position; ``vision_margin_m``: a cell is in a detection when its
+    centre lies inside the detected shape grown by this (m; smaller than half a cell, so that
+    noise around a face on a cell boundary does not take in the cell beyond);
+    ``update_period_s``: at most one update is published per this (s)."""
+
+    hit_log_odds: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.85
+    miss_log_odds: Annotated[float, msgspec.Meta(ge=-10.0, lt=0.0)] = -0.4
+    vision_hit_log_odds: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.85
+    vision_miss_log_odds: Annotated[float, msgspec.Meta(ge=-10.0, lt=0.0)] = -0.4
+    occupied_log_odds: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 1.2
+    """Two hits (0.85 each) make a cell occupied, one does not: a single noisy reading never
+    changes the plan."""
+    minimum_log_odds: Annotated[float, msgspec.Meta(ge=-20.0, lt=0.0)] = -2.0
+    maximum_log_odds: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 3.5
+    """The clamp: an obstacle that left is cleared after a few misses, not after as many as
+    it was ever hit."""
+    hit_depth_m: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.1
+    ultrasonic_height_m: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.1
+    vision_margin_m: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.25
+    update_period_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.1
+
+
 class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     """``world_file``: the built-in map (JSON world, design §5); ``map_rate_hz``: how often the
     map description is published. Obstacles are inflated by the vehicle's
@@ -101,7 +132,8 @@ class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     simulation only). ``sensors``: where the fused estimator's IMU, GPS, magnetometer and
     barometer come from: "flight_controller" (its own sensors, relayed by the FCS bridge from
     MAVLink: the vehicle) or "simulator" (the simulator's sensor topics, simulation only).
-    ``estimator``: the fused estimator's settings.
+    ``estimator``: the fused estimator's settings; ``grid``: the live grid's (built on
+    ``world_file`` from the simulated ultrasonic rays and vision).
     """
 
     world_file: str = "worlds/river.json"
@@ -109,6 +141,7 @@ class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     source: Literal["fused", "simulation_truth"] = "fused"
     sensors: Literal["flight_controller", "simulator"] = "flight_controller"
     estimator: EstimatorSettings = msgspec.field(default_factory=EstimatorSettings)
+    grid: GridSettings = msgspec.field(default_factory=GridSettings)
 
     def __post_init__(self) -> None:
         if not self.is_simulation and (

@@ -1,8 +1,10 @@
-"""Perception's bus shell: load the map, publish it, estimate (or relay) the vehicle state."""
+"""Perception's bus shell: load the map, publish it, keep the live grid, estimate (or relay)
+the vehicle state."""
 
 from __future__ import annotations
 
 import math
+import secrets
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -13,12 +15,14 @@ from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from landlib.world import rasterise
 from runtime.service import ServiceContext
 from schemas import topics
-from schemas.sensors import ImuBatch
+from schemas.occupancy import GridRequest, OccupancyGrid
+from schemas.sensors import ImuBatch, UltrasonicRanges, VisionDetections
 from schemas.vehicle import VehicleState
 from schemas.world import World, decode_world
 from services.perception.config import PerceptionConfig
 from services.perception.estimator import StateEstimator
 from services.perception.mapping import describe_map
+from services.perception.occupancy import OccupancyMapper
 
 SENSOR_TOPICS = {
     "flight_controller": (
@@ -44,6 +48,17 @@ def subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
     )
 
 
+GRID_SENSORS = (topics.SIM_ULTRASONIC, topics.SIM_VISION)
+"""What the live grid integrates; its pose is perception's own ``perception/state``."""
+
+
+def grid_subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
+    """The topics the live grid subscribes to with ``config`` (never ``sim/truth``)."""
+    if not config.is_simulation:
+        return ()  # no ultrasonic or camera drivers outside simulation yet
+    return (*GRID_SENSORS, topics.PERCEPTION_STATE)
+
+
 def main(context: ServiceContext[PerceptionConfig]) -> None:
     """Publish the map description at ``map_rate_hz`` and the state as ``source`` says."""
     config = context.config
@@ -55,6 +70,7 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
         _relay_truth(context)
     else:
         publish_state = _fuse(context, world)
+    mapper = _keep_grid(context, world)
     context.log.info("map loaded", world=world.name, cells=list(grid.shape), source=config.source)
     map_period_s = 1.0 / config.map_rate_hz
     map_due_s = context.clock.now_s()
@@ -65,12 +81,62 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
             publish_state()
         now_s = context.clock.now_s()
         if now_s >= map_due_s:
-            map_publisher.put(describe_map(world, grid, now_s, version=0))
+            map_publisher.put(describe_map(world, grid, now_s, version=mapper.version))
             map_due_s = max(map_due_s + map_period_s, now_s)
 
     # One loop: a hung estimator stops the heartbeat, and the supervisor restarts it.
     rate_hz = config.estimator.publish_rate_hz if publish_state is not None else config.map_rate_hz
     context.rate_loop(rate_hz, step)
+
+
+def _keep_grid(context: ServiceContext[PerceptionConfig], world: World) -> OccupancyMapper:
+    """Keep the live grid (``occupancy``) on the ultrasonic rays and the camera at the pose
+    perception publishes, publish its updates from the sensors' callbacks (at most one per
+    ``update_period_s``) and serve the full grid. The pose comes back over the bus (zenoh
+    delivers a session's own publications to it), so the grid uses exactly the state every
+    other service sees, whether relayed or fused, and the estimator's code is not involved."""
+    mapper = OccupancyMapper(world, context.config.grid, f"perception-{secrets.token_hex(8)}")
+    lock = threading.Lock()
+    update_publisher = context.bus.publisher(topics.PERCEPTION_GRID_UPDATE)
+    poses: list[VehicleState] = []
+    published_s = [-math.inf]
+
+    def integrate(reading: UltrasonicRanges | VisionDetections) -> None:
+        if not poses:
+            return  # no pose yet: nowhere to put the reading
+        with lock:
+            if isinstance(reading, UltrasonicRanges):
+                mapper.on_ultrasonic(reading, poses[0])
+            else:
+                mapper.on_vision(reading, poses[0])
+            now_s = context.clock.now_s()
+            if now_s - published_s[0] < context.config.grid.update_period_s:
+                return
+            update = mapper.take_update(now_s)
+            if update is None:
+                return
+            published_s[0] = now_s
+            # Published under the lock: the versions go out in order.
+            update_publisher.put(update)
+
+    def on_pose(state: VehicleState) -> None:
+        poses[:] = [state]
+
+    def full_grid(request: GridRequest) -> OccupancyGrid:
+        with lock:
+            grid = mapper.full_grid(context.clock.now_s())
+        context.log.info("full grid", requester=request.requester, version=grid.version)
+        return grid
+
+    handlers: dict[topics.Topic, Callable[[Any], None]] = {
+        topics.SIM_ULTRASONIC: integrate,
+        topics.SIM_VISION: integrate,
+        topics.PERCEPTION_STATE: on_pose,
+    }
+    for topic in grid_subscriptions(context.config):
+        context.bus.subscribe(topic, handlers[topic])
+    context.bus.serve(topics.PERCEPTION_GRID, full_grid)
+    return mapper
 
 
 def _relay_truth(context: ServiceContext[PerceptionConfig]) -> None:

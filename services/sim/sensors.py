@@ -17,7 +17,8 @@ defaults), all drawn from one seeded numpy generator so that a run repeats exact
 
 The body frame is forward, left, up; attitude is yaw about up, then pitch, then roll
 (intrinsic "ZYX"), as the physics reports it. Ultrasonic ranges march along each body-frame
-bearing through the grid's obstacle cells at the vehicle's height.
+bearing through the grid's obstacle cells at the vehicle's height. The camera's detections of
+static obstacles are ``services/sim/vision.py``'s.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from schemas.sensors import (
     UltrasonicRanges,
 )
 from services.sim.physics import GRAVITY_M_S2, VehicleStateVector
+from services.sim.vision import VisionSettings
 
 EARTH_FIELD_ENU_UT = np.array([0.0, 33.0, -35.0])
 """A mid-latitude northern-hemisphere field (east, north, up), microtesla: no declination."""
@@ -111,6 +113,8 @@ class SensorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     ultrasonic_m: Positive = 0.02
     ultrasonic_max_range_m: Positive = 5.0
     ultrasonic_bearings_rad: tuple[float, ...] = (0.0, 0.785398, -0.785398, 3.141593)
+    vision: VisionSettings = msgspec.field(default_factory=VisionSettings)
+    """The camera's static-obstacle detections (``services/sim/vision.py``)."""
     seed: PositiveInteger = 1
 
 
@@ -371,14 +375,15 @@ class SensorSuite:
         return AirspeedReading(stamp_s=now_s, airspeed_m_s=max(0.0, speed))
 
     def ultrasonic(self, now_s: float, state: VehicleStateVector) -> UltrasonicRanges:
-        """Range to the first obstacle cell along each bearing, capped at the maximum range."""
+        """Range to the first obstacle cell along each bearing (noisy), or exactly the
+        maximum range where there is none within it."""
         settings, grid = self._settings, self._grid
         step = grid.resolution_m / 4.0
         ranges = []
         for bearing in settings.ultrasonic_bearings_rad:
             heading = state.yaw_rad + bearing
             direction = np.array([math.cos(heading), math.sin(heading), 0.0])
-            found = settings.ultrasonic_max_range_m
+            found: float | None = None
             distance = step
             while distance <= settings.ultrasonic_max_range_m:
                 point = state.position_m + direction * distance
@@ -387,7 +392,11 @@ class SensorSuite:
                     found = distance
                     break
                 distance += step
-            measured = found + float(self._random.normal(0.0, settings.ultrasonic_m))
+            measured = settings.ultrasonic_max_range_m
+            # No echo reads the maximum exactly (as a real sensor's "nothing in range"):
+            # noise on it would look like an echo just short of the maximum.
+            if found is not None:
+                measured = found + float(self._random.normal(0.0, settings.ultrasonic_m))
             ranges.append(min(settings.ultrasonic_max_range_m, max(0.0, measured)))
         return UltrasonicRanges(
             stamp_s=now_s,

@@ -3,7 +3,8 @@
 Topics are published at their registry rates in real time; stamps are simulation time, so
 with ``speed_up`` > 1 a subscriber sees more simulated seconds per message. The IMU, GPS,
 magnetometer and barometer are sampled in the physics loop at their own rates (simulation
-time) and published at the next tick after their release (IMU samples in one batch).
+time) and published at the next tick after their release (IMU samples in one batch); the
+ultrasonic ranges and the camera's detections are taken when they are published.
 """
 
 from __future__ import annotations
@@ -81,6 +82,8 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
             messages += [(topics.SIM_BAROMETER, reading) for reading in released.barometer]
             if due(topics.SIM_ULTRASONIC):
                 messages.append((topics.SIM_ULTRASONIC, sensors.ultrasonic(now, state)))
+            if settings.sensors.vision.is_enabled and due(topics.SIM_VISION):
+                messages.append((topics.SIM_VISION, simulation.camera.detect(now, state)))
             if due(topics.SIM_AIRSPEED):
                 messages.append((topics.SIM_AIRSPEED, sensors.airspeed(now, state)))
             if due(topics.SIM_REPORT):

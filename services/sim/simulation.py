@@ -30,6 +30,7 @@ from services.sim.physics import Physics, PlantDeviation
 from services.sim.rc_receiver import RcReceiverSettings, SimulatedRcReceiver
 from services.sim.sensors import SensorSettings, SensorSuite
 from services.sim.vcu_device import SimulatedVcu
+from services.sim.vision import SimulatedCamera
 
 
 class SimulatorError(RuntimeError):
@@ -104,6 +105,7 @@ class Simulation:
         except GeodesyError as error:
             raise SimulatorError(f"world {self.world.name!r}: {error}") from None
         self.sensors = SensorSuite(settings.sensors, self.grid, origin)
+        self.camera = SimulatedCamera(settings.sensors.vision, self.world, settings.sensors.seed)
         self.copter = SimulatedCopter(settings.autopilot, self.physics, boot_s=0.0)
         self.vcu = SimulatedVcu(VcuDatabase(), vehicle)
         self.can_endpoint: CanEndpoint

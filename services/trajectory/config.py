@@ -118,9 +118,14 @@ class TrajectorySettings(Settings, frozen=True, kw_only=True):
 class TrajectoryServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """The service's config file: the bus part plus the core settings and the map."""
 
+    map_source: Literal["perception", "world_file"] = "perception"
+    """Where the map the candidates are checked against (when a request has no inline world)
+    comes from: "perception" (its live grid: the built-in map and the sensed layer,
+    ``runtime.live_grid``) or "world_file" (``world_file`` alone, for tools and tests that run
+    trajectory without perception)."""
     world_file: str | None = "worlds/river.json"
-    """The built-in map the candidates are checked against when a request has no inline world
-    (the same file perception and decision load; live map updates are not merged yet)."""
+    """The built-in map with ``map_source = "world_file"`` (None: no map, inline worlds
+    only)."""
     trajectory: TrajectorySettings = msgspec.field(default_factory=TrajectorySettings)
     max_inline_world_cells: Annotated[int, msgspec.Meta(ge=1, le=600_000_000)] = 10_000_000
     """The most cells (count) of an inline world; larger ones are refused with

@@ -19,6 +19,7 @@ from typing import Literal
 import msgspec
 import numpy as np
 
+from landlib.live_map import with_sensed
 from landlib.world import Grid, rasterise
 from schemas.planning import (
     CandidateSummary,
@@ -118,7 +119,7 @@ class TrajectoryGenerator:
             if cached is not None:
                 self._worlds.move_to_end(key)
                 return cached
-        model = self._build_model(world)
+        model = self.build_model(world)
         budget = self.settings.world_cache_bytes
         with self._worlds_lock:
             if model.nbytes <= budget:
@@ -129,9 +130,12 @@ class TrajectoryGenerator:
                     total -= evicted.nbytes
         return model
 
-    def _build_model(self, world: World) -> WorldModel:
-        """Rasterise ``world`` and build its clearance maps and collision model."""
+    def build_model(self, world: World, sensed: np.ndarray | None = None) -> WorldModel:
+        """Rasterise ``world`` (with perception's ``sensed`` cells occupied, if given) and
+        build its clearance maps and collision model (not cached)."""
         grid = rasterise(world, 0.0)
+        if sensed is not None:
+            grid = with_sensed(grid, sensed, 0.0)
         body = self.vehicle.body
         return WorldModel(
             grid=grid,

@@ -6,6 +6,11 @@ request cannot move the vehicle; decision authorises a winner for control ([0057
 indices that cannot be planned at all (points outside the map, drive points in the air, an
 invalid inline world, no map) are refused with ``reply_err``; an inline world of more cells
 than ``max_inline_world_cells`` with ``world_too_large``, before anything is rasterised.
+
+The map is perception's live grid (``map_source = "perception"``, ``runtime.live_grid``): its
+model (the built-in map with the sensed layer occupied) is built at the first request after a
+change, and until the grid has arrived requests without an inline world are refused with
+``no_map``; ``map_source = "world_file"`` checks against ``world_file`` alone.
 """
 
 from __future__ import annotations
@@ -14,14 +19,18 @@ import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
+from landlib.live_map import LiveMap
 from runtime.bus import RequestError
+from runtime.live_grid import GridFollower
 from runtime.logging import EventLogger
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.planning import MotionIndices, TrajectoryResult
 from schemas.world import World, WorldError, WorldTooLarge, decode_world, world_from_object
 from services.trajectory.config import TrajectoryServiceConfig
-from services.trajectory.generate import InputError, TrajectoryGenerator
+from services.trajectory.generate import InputError, TrajectoryGenerator, WorldModel
 
 
 class GenerateHandler:
@@ -41,8 +50,10 @@ class GenerateHandler:
         world: World | None,
         max_inline_world_cells: int,
         log: EventLogger,
+        follows_perception: bool = False,
     ) -> None:
         self.log = log
+        self.follows_perception = follows_perception
         self.generator = generator
         self.world = world
         self.max_inline_world_cells = max_inline_world_cells
@@ -50,6 +61,27 @@ class GenerateHandler:
         self.inline_worker = ThreadPoolExecutor(1, thread_name_prefix="trajectory-inline-world")
         if world is not None:
             generator.world_model(world)  # rasterise and build FCL before the first request
+        self._live: tuple[str, World, np.ndarray] | None = None
+        """The live map's latest (grid id and version, world, sensed layer)."""
+        self._live_model: tuple[str, WorldModel] | None = None
+        self._live_lock = threading.Lock()
+
+    def set_map(self, live_map: LiveMap) -> None:
+        """Check against ``live_map`` from the next request on (its model is built then)."""
+        key = f"{live_map.grid_id}:{live_map.version}"
+        self._live = (key, live_map.world, live_map.sensed.copy())
+
+    def live_model(self) -> WorldModel | None:
+        """The live map's model, built when the map changed since the last one; None before
+        the live grid arrived (and without it, the world file's model is used)."""
+        live = self._live
+        if live is None:
+            return None
+        key, world, sensed = live
+        with self._live_lock:
+            if self._live_model is None or self._live_model[0] != key:
+                self._live_model = (key, self.generator.build_model(world, sensed))
+            return self._live_model[1]
 
     def __call__(self, indices: MotionIndices) -> TrajectoryResult | Future[TrajectoryResult]:
         """The verdict on ``indices``, or for an inline world the future of it on the worker
@@ -63,13 +95,19 @@ class GenerateHandler:
             except WorldError as error:
                 raise RequestError("invalid_world", str(error)) from None
             return self.inline_worker.submit(self.generate, indices, world)
+        live = self.live_model()
+        if live is not None:
+            return self.generate(indices, live)
         if self.world is None:
+            if self.follows_perception:
+                raise RequestError("no_map", "no map yet: perception's live grid has not arrived")
             raise RequestError("bad_request", "no world: the request has none and no map is loaded")
         return self.generate(indices, self.world)
 
-    def generate(self, indices: MotionIndices, world: World) -> TrajectoryResult:
-        """The verdict on ``indices`` on ``world``; ``RequestError`` for bad indices."""
-        model = self.generator.world_model(world)
+    def generate(self, indices: MotionIndices, world: World | WorldModel) -> TrajectoryResult:
+        """The verdict on ``indices`` on ``world`` (or its model); ``RequestError`` for bad
+        indices."""
+        model = world if isinstance(world, WorldModel) else self.generator.world_model(world)
         with self.lock:
             try:
                 outcome = self.generator.generate(indices, model, indices.time_budget_s)
@@ -91,14 +129,27 @@ class GenerateHandler:
 def main(context: ServiceContext[TrajectoryServiceConfig]) -> None:
     """Load the map, serve ``trajectory/generate`` until stopped."""
     config = context.config
-    world = decode_world(Path(config.world_file).read_bytes()) if config.world_file else None
+    follows_perception = config.map_source == "perception"
+    world = (
+        decode_world(Path(config.world_file).read_bytes())
+        if config.world_file and not follows_perception else None
+    )
     handler = GenerateHandler(
         TrajectoryGenerator(config.trajectory, context.vehicle),
         world,
         config.max_inline_world_cells,
         context.log,
+        follows_perception,
     )
     context.bus.serve(topics.TRAJECTORY_GENERATE, handler)
-    context.log.info("serving trajectories", world=world.name if world else None)
+    follower = (
+        GridFollower(context.bus, context.log, lambda live_map, _region: handler.set_map(live_map),
+                     "trajectory")
+        if follows_perception else None
+    )
+    context.log.info("serving trajectories", map_source=config.map_source,
+                     world=world.name if world else None)
     context.spin()
+    if follower is not None:
+        follower.close()
     handler.inline_worker.shutdown(wait=False, cancel_futures=True)

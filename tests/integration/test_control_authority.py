@@ -49,6 +49,9 @@ def stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Bus, Path]]:
             "services.decision",
             "--config",
             "deploy/profiles/sim/decision.toml",
+            # No perception here: the built-in map from the world file.
+            "--set",
+            "map_source='world_file'",
             "--set",
             f"bus.connect=['{router_endpoint}']",
             log_path=tmp_path / "decision.log",

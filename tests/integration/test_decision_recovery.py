@@ -93,6 +93,9 @@ def decision(router_endpoint: str, tmp_path: Path) -> Iterator[Bus]:
         "services.decision",
         "--config",
         "deploy/profiles/sim/decision.toml",
+        # No perception here: the built-in map from the world file.
+        "--set",
+        "map_source='world_file'",
         "--set",
         f"bus.connect=['{router_endpoint}']",
         log_path=tmp_path / "decision.log",

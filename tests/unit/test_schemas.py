@@ -34,6 +34,9 @@ STATE = {
 }
 
 # One valid document per message type, and one field with a value outside its limits.
+GRID_REGION = {"first_cell": [0, 0, 0], "cell_counts": [1, 1, 1], "occupied": "eJxjAAAAAQAB"}
+DETECTION = {"kind": "box", "center_m": [5.0, 0.0, 1.0], "yaw_rad": 0.0, "size_m": [2.0, 2.0, 2.0]}
+
 EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
     "AirspeedReading": ({"stamp_s": 1.0, "airspeed_m_s": 3.0}, "airspeed_m_s", -1.0),
     "BarometerReading": (
@@ -271,6 +274,34 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "usb",
     ),
     "VehicleState": (STATE, "mode", "swim"),
+    "VisionDetections": (
+        {"stamp_s": 1.0, "range_m": 30.0, "field_of_view_rad": 1.57, "detections": [DETECTION]},
+        "field_of_view_rad",
+        7.0,
+    ),
+    "GridUpdate": (
+        {
+            "stamp_s": 1.0,
+            "grid_id": "perception-1",
+            "world_name": "w",
+            "version": 1,
+            "region": GRID_REGION,
+        },
+        "version",
+        0,
+    ),
+    "GridRequest": ({"requester": "decision"}, "requester", ""),
+    "OccupancyGrid": (
+        {
+            "stamp_s": 1.0,
+            "grid_id": "perception-1",
+            "version": 0,
+            "world": {"name": "w", "size_m": [1.0, 1.0, 1.0], "resolution_m": 1.0},
+            "sensed": GRID_REGION,
+        },
+        "version",
+        -1,
+    ),
     "World": ({"name": "w", "size_m": [10.0, 10.0, 5.0], "resolution_m": 1.0}, "resolution_m", 0.0),
 }
 
