@@ -55,10 +55,15 @@ def decode_cells(text: str, counts: tuple[int, int, int]) -> np.ndarray:
         packed = inflater.decompress(compressed, expected + 1)
     except zlib.error as error:
         raise GridMessageError(f"occupied is not zlib data: {error}") from None
-    if len(packed) != expected or inflater.unconsumed_tail or not inflater.eof:
+    if len(packed) > expected or inflater.unconsumed_tail:
         raise GridMessageError(
-            f"occupied holds {len(packed)}{'+' if inflater.unconsumed_tail else ''} bytes, "
-            f"not the {expected} of {list(counts)} cells"
+            f"occupied inflates to more than the {expected} bytes of {list(counts)} cells"
+        )
+    if not inflater.eof:
+        raise GridMessageError("occupied is truncated zlib data")
+    if len(packed) < expected:
+        raise GridMessageError(
+            f"occupied holds {len(packed)} bytes, not the {expected} of {list(counts)} cells"
         )
     bits = np.unpackbits(np.frombuffer(packed, dtype=np.uint8), count=cell_total)
     return bits.astype(np.bool_).reshape(counts)

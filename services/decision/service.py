@@ -3,8 +3,8 @@
 
 The map is perception's live grid (``map_source = "perception"``: the built-in map and the
 sensed layer, fetched by ``perception/grid`` until perception answers and kept up to date by
-``perception/grid_update``; ``runtime.live_grid``); until it has arrived, plans and missions
-are refused with ``no_map``. ``map_source = "world_file"`` plans on ``world_file`` alone, for
+``perception/grid_update``; ``runtime.live_grid``); a plan or mission that comes before it
+waits for it up to ``MAP_WAIT_S`` and is then refused with ``no_map``. ``map_source = "world_file"`` plans on ``world_file`` alone, for
 tests that run decision without perception. A request with an inline ``world`` is planned on
 that world instead. When the live grid gains obstacles that block the rest of the committed
 trajectory, the task under way is re-planned (``MissionRunner.on_new_obstacles``).
@@ -81,6 +81,11 @@ from services.decision.planner import (
 )
 
 
+MAP_WAIT_S = 10.0
+"""How long (s) a plan or mission waits for perception's first grid: perception started with
+decision answers within a second or two; much longer and it is not coming."""
+
+
 class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     """``map_source``: where the map comes from: "perception" (its live grid) or
     "world_file" (``world_file`` alone, the built-in map as a JSON world, design §5; for
@@ -139,6 +144,9 @@ class PlanHandler:
             HybridPlanner(grid_for(world, config, vehicle), config, vehicle)
             if world is not None else None
         )
+        self.has_map = threading.Event()
+        if world is not None:
+            self.has_map.set()
         self.lock = threading.Lock()
         self.inline_worker = ThreadPoolExecutor(1, thread_name_prefix="decision-inline-world")
         self.inline_grid: tuple[dict[str, Any], Grid] | None = None
@@ -160,6 +168,7 @@ class PlanHandler:
         with self.lock:
             previous = self._planner
             self.world, self.sensed, self._planner = world, sensed, planner
+        self.has_map.set()
         if previous is None or previous.grid.shape != grid.shape:
             return np.zeros((0, 3), dtype=np.int64)
         return np.argwhere(grid.blocked & ~previous.grid.blocked)
@@ -174,6 +183,7 @@ class PlanHandler:
                 return self.inline_worker.submit(
                     self.plan_inline, world, msgspec.structs.replace(request, world=None)
                 )
+            self.has_map.wait(MAP_WAIT_S)
             with self.lock:
                 config = configured(self.config, request)
                 planner = self.planner
@@ -294,6 +304,8 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
             events.put(("mode", status))
 
     def on_mission(mission: Mission) -> MissionReply:
+        if mission.world is None and not handler.has_map.wait(MAP_WAIT_S):
+            raise RequestError("no_map", "no map: perception's live grid has not arrived")
         if mission.world is not None:
             try:
                 inline_world(mission.world, config.max_inline_world_cells)

@@ -106,8 +106,8 @@ class SimulatedCamera:
             if not seen.any() or self._random.random() >= settings.detection_probability:
                 continue
             relative = centre - position
-            forward = cosine * relative[0] + sine * relative[1]
-            left = -sine * relative[0] + cosine * relative[1]
+            forward = float(cosine * relative[0] + sine * relative[1])
+            left = float(-sine * relative[0] + cosine * relative[1])
             sigma = settings.position_m + settings.position_per_m * float(distance[seen].min())
             noise = self._random.normal(0.0, 1.0, 7)
             detections.append(ObstacleDetection(

@@ -9,8 +9,8 @@ than ``max_inline_world_cells`` with ``world_too_large``, before anything is ras
 
 The map is perception's live grid (``map_source = "perception"``, ``runtime.live_grid``): its
 model (the built-in map with the sensed layer occupied) is built at the first request after a
-change, and until the grid has arrived requests without an inline world are refused with
-``no_map``; ``map_source = "world_file"`` checks against ``world_file`` alone.
+change; a request without an inline world that comes before the grid waits for it up to
+``MAP_WAIT_S`` and is then refused with ``no_map``; ``map_source = "world_file"`` checks against ``world_file`` alone.
 """
 
 from __future__ import annotations
@@ -31,6 +31,10 @@ from schemas.planning import MotionIndices, TrajectoryResult
 from schemas.world import World, WorldError, WorldTooLarge, decode_world, world_from_object
 from services.trajectory.config import TrajectoryServiceConfig
 from services.trajectory.generate import InputError, TrajectoryGenerator, WorldModel
+
+
+MAP_WAIT_S = 10.0
+"""How long (s) a request waits for perception's first grid (as decision's plans do)."""
 
 
 class GenerateHandler:
@@ -65,11 +69,13 @@ class GenerateHandler:
         """The live map's latest (grid id and version, world, sensed layer)."""
         self._live_model: tuple[str, WorldModel] | None = None
         self._live_lock = threading.Lock()
+        self._has_live = threading.Event()
 
     def set_map(self, live_map: LiveMap) -> None:
         """Check against ``live_map`` from the next request on (its model is built then)."""
         key = f"{live_map.grid_id}:{live_map.version}"
         self._live = (key, live_map.world, live_map.sensed.copy())
+        self._has_live.set()
 
     def live_model(self) -> WorldModel | None:
         """The live map's model, built when the map changed since the last one; None before
@@ -95,6 +101,8 @@ class GenerateHandler:
             except WorldError as error:
                 raise RequestError("invalid_world", str(error)) from None
             return self.inline_worker.submit(self.generate, indices, world)
+        if self.follows_perception:
+            self._has_live.wait(MAP_WAIT_S)
         live = self.live_model()
         if live is not None:
             return self.generate(indices, live)

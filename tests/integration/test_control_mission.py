@@ -177,11 +177,13 @@ def fly_mission(
     meanwhile: Callable[[Bus, Record], None] | None = None,
     state_source: str = "simulation_truth",
     speed_up: float = SPEED_UP,
+    simulator_arguments: tuple[str, ...] = (),
 ) -> tuple[Trajectory, Record, int]:
-    """Start the processes (the simulator at ``speed_up`` times real time), have
-    ``get_trajectory`` commit a trajectory, engage control on it (control's state from
-    ``state_source``), run ``meanwhile`` (if any), wait until control has finished; the
-    trajectory, what was seen, and the index of the first truth after engaging."""
+    """Start the processes (the simulator at ``speed_up`` times real time, with
+    ``simulator_arguments`` as well), have ``get_trajectory`` commit a trajectory, engage
+    control on it (control's state from ``state_source``), run ``meanwhile`` (if any), wait
+    until control has finished; the trajectory, what was seen, and the index of the first
+    truth after engaging."""
     processes = [
         start_simulated_service(
             "services.sim",
@@ -195,6 +197,7 @@ def fly_mission(
             f"simulator.speed_up={speed_up}",
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
+            *simulator_arguments,
         ),
         # The simulated VCU checks its E2E receive cycle in simulation time: a bridge sending
         # every 20 ms of real time would miss two of its cycles per frame at speed_up x and

@@ -181,6 +181,13 @@ def test_ultrasonic_sees_the_wall_ahead_and_nothing_behind() -> None:
     assert behind == ranges.max_range_m
 
 
+def test_ultrasonic_without_an_echo_reads_exactly_the_maximum() -> None:
+    suite = _suite(ultrasonic_m=0.5)  # noise that would put an echo short of 5 m half the time
+    for _ in range(20):
+        *_, behind = suite.ultrasonic(0.0, _state(x=10.0, y=20.0, z=0.0)).ranges_m
+        assert behind == 5.0
+
+
 def test_the_attitude_and_its_logarithm_agree_with_scipy() -> None:
     state = _state()
     state.yaw_rad, state.pitch_rad, state.roll_rad = 0.7, -0.2, 0.3
