@@ -76,7 +76,8 @@ class GridFollower:
                                          self._query_timeout_s)
                 live_map = LiveMap.from_message(grid)
             except (QueryFailed, GridMessageError) as error:
-                self._log.info("waiting for perception's grid", detail=str(error)[:300])
+                if self.counters["grid_queries"] == 1:  # the first time only: it retries
+                    self._log.info("waiting for perception's grid", detail=str(error)[:300])
                 self._stop.wait(self._retry_s)
                 continue
             with self._lock:

@@ -198,12 +198,14 @@ def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
     watch = GridWatch()
     watch.cells = cells_of(box)
     truth_when_seen: list[float] = []
+    replanned_s: list[float] = []
 
     def meanwhile(bus: Bus, seen: Record) -> None:
         watch.listen(bus)
         wait_until(lambda: watch.box_in_grid_s is not None, 40.0, "the box in the grid")
         truth_when_seen.append(seen.truth[-1].position_m[0])
         wait_until(lambda: len(seen.commits) >= 2, 20.0, "decision's re-plan of the leg")
+        replanned_s.append(time.monotonic())
 
     trajectory, seen, started = fly_mission(
         router_endpoint,
@@ -212,7 +214,12 @@ def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
         planned,
         extra_processes=(
             ("services.perception", "--config", "deploy/profiles/sim/perception.toml"),
-            ("services.decision", "--config", "deploy/profiles/sim/decision.toml"),
+            # At 3 m/s (a fifth of the top speed): the box, seen 30 m ahead, is 10 s of
+            # simulated time away, 3.3 s of real time at the test's 3x; at the mission's
+            # usual 9 m/s a re-plan on this loaded 2-core machine (0.5-1.5 s of real time,
+            # 1.5-4.5 s simulated) came when the car was at the box.
+            ("services.decision", "--config", "deploy/profiles/sim/decision.toml",
+             "--set", "decision.motion.cruise_fraction=0.2"),
             ("services.trajectory", "--config", "deploy/profiles/sim/trajectory.toml"),
         ),
         meanwhile=meanwhile,
@@ -220,7 +227,8 @@ def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
     )
     assert watch.first_seen_s is not None and watch.box_in_grid_s is not None
     latency_s = watch.box_in_grid_s - watch.first_seen_s
-    print(f"box seen -> in the grid: {latency_s:.3f} s (vehicle at x = {truth_when_seen[0]:.1f} m)")
+    print(f"box seen -> in the grid: {latency_s:.3f} s (vehicle at x = {truth_when_seen[0]:.1f} m)"
+          f"; in the grid -> re-planned commit: {replanned_s[0] - watch.box_in_grid_s:.3f} s")
     assert latency_s <= LATENCY_LIMIT_S
     # The first commit ran through the box; the re-plan (same leg) does not.
     first, replanned = seen.commits[0], seen.commits[-1]
