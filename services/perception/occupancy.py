@@ -100,37 +100,46 @@ class OccupancyMapper:
         self.version = 0
         self._changed_low: np.ndarray | None = None
         self._changed_high: np.ndarray | None = None
+        self._positive: set[int] = set()
+        """The cells (flat indices) with log-odds above 0: the evidence the camera can clear."""
 
     # --- evidence ----------------------------------------------------------------------
 
-    def _add(self, cells: np.ndarray, amount: float) -> None:
-        """Add ``amount`` to the log-odds of ``cells`` (``N x 3``, each once), clamp, and
-        record where the sensed layer changed."""
+    def _flat(self, cells: list[Cell] | np.ndarray) -> np.ndarray:
+        """The flat indices of ``cells`` (``N x 3``), each once."""
         if len(cells) == 0:
+            return np.zeros(0, dtype=np.int64)
+        array = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+        return np.unique(np.ravel_multi_index(array.T, self.shape))
+
+    def _add(self, flat: np.ndarray, amount: float) -> None:
+        """Add ``amount`` to the log-odds of the cells ``flat`` (flat indices, each once),
+        clamp, and record where the sensed layer changed. The built-in map's cells keep no
+        evidence: they are occupied whatever a sensor says."""
+        flat = flat[~self.built_in.reshape(-1)[flat]]
+        if len(flat) == 0:
             return
-        index = (cells[:, 0], cells[:, 1], cells[:, 2])
         settings = self.settings
-        self.log_odds[index] = np.clip(
-            self.log_odds[index] + amount, settings.minimum_log_odds, settings.maximum_log_odds
+        log_odds, sensed = self.log_odds.reshape(-1), self.sensed.reshape(-1)
+        values = np.clip(
+            log_odds[flat] + amount, settings.minimum_log_odds, settings.maximum_log_odds
         )
-        occupied = (self.log_odds[index] >= settings.occupied_log_odds) & ~self.built_in[index]
-        flipped = occupied != self.sensed[index]
+        log_odds[flat] = values
+        positive = values > 0.0
+        self._positive.update(flat[positive].tolist())
+        self._positive.difference_update(flat[~positive].tolist())
+        occupied = values >= settings.occupied_log_odds
+        flipped = occupied != sensed[flat]
         if not flipped.any():
             return
-        self.sensed[index] = occupied
-        changed = cells[flipped]
+        sensed[flat] = occupied
+        changed = np.stack(np.unravel_index(flat[flipped], self.shape), axis=1)
         low, high = changed.min(axis=0), changed.max(axis=0)
         if self._changed_low is None or self._changed_high is None:
             self._changed_low, self._changed_high = low, high
         else:
             self._changed_low = np.minimum(self._changed_low, low)
             self._changed_high = np.maximum(self._changed_high, high)
-
-    @staticmethod
-    def _unique(cells: list[Cell]) -> np.ndarray:
-        if not cells:
-            return np.zeros((0, 3), dtype=np.int64)
-        return np.unique(np.array(cells, dtype=np.int64), axis=0)
 
     def on_ultrasonic(self, ranges: UltrasonicRanges, pose: VehicleState) -> None:
         """Integrate one set of ultrasonic ranges taken at ``pose`` (module docstring)."""
@@ -156,9 +165,9 @@ class OccupancyMapper:
                 passed = [cell for cell in passed if cell != hit]
             free += passed
         hit_set = set(hits)
-        self._add(self._unique([cell for cell in free if cell not in hit_set]),
+        self._add(self._flat([cell for cell in free if cell not in hit_set]),
                   settings.miss_log_odds)
-        self._add(self._unique(hits), settings.hit_log_odds)
+        self._add(self._flat(hits), settings.hit_log_odds)
 
     def detection_cells(self, detection: ObstacleDetection, pose: VehicleState) -> np.ndarray:
         """The cells (``N x 3``) whose centres lie inside ``detection`` (seen from ``pose``)
@@ -198,19 +207,19 @@ class OccupancyMapper:
         """Integrate one frame of vision detections taken at ``pose`` (module docstring)."""
         settings = self.settings
         detected = [self.detection_cells(detection, pose) for detection in vision.detections]
-        hits = np.unique(np.concatenate(detected), axis=0) if detected else np.zeros((0, 3), int)
+        hits = self._flat(np.concatenate(detected)) if detected else np.zeros(0, dtype=np.int64)
         # Cells with evidence that the camera sees and no detection covers: seen free.
-        evidence = np.argwhere((self.log_odds > 0.0) & ~self.built_in)
-        if len(evidence):
-            centres = (evidence[:, :2] + 0.5) * self.resolution_m - np.array(pose.position_m[:2])
-            distance = np.hypot(centres[:, 0], centres[:, 1])
-            bearing = np.arctan2(centres[:, 1], centres[:, 0]) - pose.yaw_rad
+        if self._positive:
+            evidence = np.fromiter(self._positive, dtype=np.int64, count=len(self._positive))
+            i, j, _ = np.unravel_index(evidence, self.shape)
+            east = (i + 0.5) * self.resolution_m - pose.position_m[0]
+            north = (j + 0.5) * self.resolution_m - pose.position_m[1]
+            bearing = np.arctan2(north, east) - pose.yaw_rad
             bearing = (bearing + math.pi) % (2.0 * math.pi) - math.pi
-            seen = (distance <= vision.range_m) & (np.abs(bearing) <= vision.field_of_view_rad / 2)
-            evidence = evidence[seen]
-            if len(hits) and len(evidence):
-                covered = {tuple(cell) for cell in hits.tolist()}
-                evidence = evidence[[tuple(cell) not in covered for cell in evidence.tolist()]]
+            seen = (np.hypot(east, north) <= vision.range_m) & (
+                np.abs(bearing) <= vision.field_of_view_rad / 2.0
+            )
+            evidence = evidence[seen & ~np.isin(evidence, hits)]
             self._add(evidence, settings.vision_miss_log_odds)
         self._add(hits, settings.vision_hit_log_odds)
 

@@ -144,10 +144,12 @@ def test_no_echo_clears_the_whole_ray_and_the_clamp_bounds_it() -> None:
 
 def test_the_built_in_map_is_never_cleared() -> None:
     mapper = OccupancyMapper(WORLD, SETTINGS, "grid-1")
-    # A ray that claims to see through the built-in wall at x = 8 (no echo to 6.5 + 5).
+    # A ray that claims to see through the built-in wall at x = 8 (no echo to 5.5 + 5): the
+    # wall's cell keeps no evidence, the cell behind it is lowered like any other.
     for _ in range(5):
         mapper.on_ultrasonic(ranges(5.0), pose(5.5, 2.5))
-    assert mapper.log_odds[8, 2, 0] == pytest.approx(-2.0)
+    assert evidence(mapper) == {(5, 2, 0): -2.0, (6, 2, 0): -2.0, (7, 2, 0): -2.0,
+                                (9, 2, 0): -2.0}
     assert sensed_cells(mapper) == set()
     assert mapper.take_update(1.0) is None
     # Echoes off the wall are not news either: the built-in map has the cell.
