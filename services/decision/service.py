@@ -4,12 +4,12 @@
 The map is perception's live grid (``map_source = "perception"``: the built-in map and the
 sensed layer, fetched by ``perception/grid`` until perception answers and kept up to date by
 ``perception/grid_update``; ``runtime.live_grid``); a plan or mission that comes before it
-waits for it up to ``MAP_WAIT_S`` and is then refused with ``no_map``. ``map_source = "world_file"`` plans on ``world_file`` alone, for
-tests that run decision without perception. A request with an inline ``world`` is planned on
-that world instead. When the live grid gains obstacles that block the rest of the committed
-trajectory, the task under way is re-planned (``MissionRunner.on_new_obstacles``).
-``PlanError`` and ``MissionError`` become ``reply_err`` with ``{"error": code, "detail":
-text}``.
+waits for it up to ``MAP_WAIT_S`` and is then refused with ``no_map``. ``map_source =
+"world_file"`` plans on ``world_file`` alone, for tests that run decision without
+perception. A request with an inline ``world`` is planned on that world instead. When the
+live grid gains obstacles that block the rest of the committed trajectory, the task under
+way is re-planned (``MissionRunner.on_new_obstacles``). ``PlanError`` and ``MissionError``
+become ``reply_err`` with ``{"error": code, "detail": text}``.
 
 An inline world is refused with ``world_too_large`` before anything is rasterised when it has
 more cells than ``max_inline_world_cells``. Plan queries with an inline world run on their own
@@ -79,7 +79,6 @@ from services.decision.planner import (
     inline_world,
     plan,
 )
-
 
 MAP_WAIT_S = 10.0
 """How long (s) a plan or mission waits for perception's first grid: perception started with
@@ -290,7 +289,10 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         if len(newly_blocked):
             events.put(("obstacles", (live_map.version, newly_blocked)))
 
-    follower = GridFollower(bus, context.log, on_map, "decision") if config.map_source == "perception" else None
+    follower = (
+        GridFollower(bus, context.log, on_map, "decision")
+        if config.map_source == "perception" else None
+    )
 
     def on_state(state: VehicleState) -> None:
         latest_state[:] = [state]

@@ -10,7 +10,8 @@ than ``max_inline_world_cells`` with ``world_too_large``, before anything is ras
 The map is perception's live grid (``map_source = "perception"``, ``runtime.live_grid``): its
 model (the built-in map with the sensed layer occupied) is built at the first request after a
 change; a request without an inline world that comes before the grid waits for it up to
-``MAP_WAIT_S`` and is then refused with ``no_map``; ``map_source = "world_file"`` checks against ``world_file`` alone.
+``MAP_WAIT_S`` and is then refused with ``no_map``; ``map_source = "world_file"`` checks
+against ``world_file`` alone.
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ from schemas.planning import MotionIndices, TrajectoryResult
 from schemas.world import World, WorldError, WorldTooLarge, decode_world, world_from_object
 from services.trajectory.config import TrajectoryServiceConfig
 from services.trajectory.generate import InputError, TrajectoryGenerator, WorldModel
-
 
 MAP_WAIT_S = 10.0
 """How long (s) a request waits for perception's first grid (as decision's plans do)."""

@@ -24,7 +24,7 @@ from schemas import topics
 from schemas.occupancy import GridRequest, GridUpdate, OccupancyGrid
 from schemas.planning import PlanRequest, PlanResult
 from schemas.sensors import VisionDetections
-from schemas.world import Box, World, decode_world
+from schemas.world import Box, decode_world
 from services.decision.config import DecisionConfig
 from services.decision.planner import plan
 from tests.conftest import start_simulated_service, stop_process, wait_until
@@ -96,7 +96,9 @@ class GridWatch:
 
 def full_grid(bus: Bus) -> OccupancyGrid | None:
     try:
-        grid: OccupancyGrid = bus.request(topics.PERCEPTION_GRID, GridRequest(requester="test"), 2.0)
+        grid: OccupancyGrid = bus.request(
+            topics.PERCEPTION_GRID, GridRequest(requester="test"), 2.0
+        )
     except QueryFailed:
         time.sleep(0.2)
         return None
