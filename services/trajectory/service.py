@@ -8,8 +8,8 @@ invalid inline world, no map) are refused with ``reply_err``; an inline world of
 than ``max_inline_world_cells`` with ``world_too_large``, before anything is rasterised.
 
 The map is perception's live grid (``map_source = "perception"``, ``runtime.live_grid``): its
-model (the built-in map with the sensed layer occupied) is built at the first request after a
-change; a request without an inline world that comes before the grid waits for it up to
+model (the built-in map with the sensed layer occupied) is built on a worker thread when the
+map changes (a request that comes first waits for it); a request without an inline world that comes before the grid waits for it up to
 ``MAP_WAIT_S`` and is then refused with ``no_map``; ``map_source = "world_file"`` checks
 against ``world_file`` alone.
 """
@@ -70,16 +70,20 @@ class GenerateHandler:
         self._live_model: tuple[str, WorldModel] | None = None
         self._live_lock = threading.Lock()
         self._has_live = threading.Event()
+        self.live_builder = ThreadPoolExecutor(1, thread_name_prefix="trajectory-live-map")
 
     def set_map(self, live_map: LiveMap) -> None:
-        """Check against ``live_map`` from the next request on (its model is built then)."""
+        """Check against ``live_map`` from the next request on; its model is built now on the
+        builder's thread (0.2-0.3 s on the river world: a re-plan after a new obstacle then
+        does not wait for it; builds queued behind a newer map find it built)."""
         key = f"{live_map.grid_id}:{live_map.version}"
         self._live = (key, live_map.world, live_map.sensed.copy())
         self._has_live.set()
+        self.live_builder.submit(self.live_model)
 
     def live_model(self) -> WorldModel | None:
-        """The live map's model, built when the map changed since the last one; None before
-        the live grid arrived (and without it, the world file's model is used)."""
+        """The live map's model, built if the map changed since the last one was built; None
+        before the live grid arrived (and without it, the world file's model is used)."""
         live = self._live
         if live is None:
             return None
@@ -161,3 +165,4 @@ def main(context: ServiceContext[TrajectoryServiceConfig]) -> None:
     if follower is not None:
         follower.close()
     handler.inline_worker.shutdown(wait=False, cancel_futures=True)
+    handler.live_builder.shutdown(wait=False, cancel_futures=True)

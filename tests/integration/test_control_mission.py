@@ -178,12 +178,13 @@ def fly_mission(
     state_source: str = "simulation_truth",
     speed_up: float = SPEED_UP,
     simulator_arguments: tuple[str, ...] = (),
+    is_flown: bool = True,
 ) -> tuple[Trajectory, Record, int]:
     """Start the processes (the simulator at ``speed_up`` times real time, with
     ``simulator_arguments`` as well), have ``get_trajectory`` commit a trajectory, engage
     control on it (control's state from ``state_source``), run ``meanwhile`` (if any), wait
-    until control has finished; the trajectory, what was seen, and the index of the first
-    truth after engaging."""
+    until control has finished (after a landing if ``is_flown``); the trajectory, what was
+    seen, and the index of the first truth after engaging."""
     processes = [
         start_simulated_service(
             "services.sim",
@@ -290,7 +291,7 @@ def fly_mission(
             wait_until(engaged, 10.0, f"autonomous mode (last: {seen.modes[-1].reason})")
             started = len(seen.truth)
             try:
-                run_until_finished(bus, seen, meanwhile)
+                run_until_finished(bus, seen, meanwhile, is_flown)
             finally:
                 seen.done.set()
                 time.sleep(0.1)
@@ -305,9 +306,11 @@ def fly_mission(
 
 
 def run_until_finished(
-    bus: Bus, seen: Record, meanwhile: Callable[[Bus, Record], None] | None
+    bus: Bus, seen: Record, meanwhile: Callable[[Bus, Record], None] | None,
+    is_flown: bool = True,
 ) -> None:
-    """Run ``meanwhile``, then wait until control reports it has finished the mission."""
+    """Run ``meanwhile``, then wait until control reports it has finished the mission (after
+    a landing if ``is_flown``)."""
     if meanwhile is not None:
         meanwhile(bus, seen)
 
@@ -318,7 +321,9 @@ def run_until_finished(
             f"command {seen.ground_commands[-1]}"
         )
         # Execution's "finished" is reported as phase "idle" once it has run.
-        return seen.modes[-1].phase == "idle" and "landing" in phases(seen.modes)
+        return seen.modes[-1].phase == "idle" and (
+            "landing" in phases(seen.modes) or not is_flown
+        )
 
     try:
         wait_until(arrived, 80.0, "control finished at the goal")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+import pytest
 
 from landlib.live_map import LiveMap, with_sensed
 from landlib.world import rasterise
@@ -22,17 +23,18 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.occupancy import GridRequest, GridUpdate, OccupancyGrid
-from schemas.planning import PlanRequest, PlanResult
+from schemas.planning import Mission, MissionReply, PlanRequest, PlanResult, Trajectory
 from schemas.sensors import VisionDetections
 from schemas.world import Box, decode_world
 from services.decision.config import DecisionConfig
 from services.decision.planner import plan
 from tests.conftest import start_simulated_service, stop_process, wait_until
+from tests.integration import test_control_mission as control_mission
 from tests.integration.test_control_mission import (
     PLANNED_START,
     Record,
+    control_detail,
     fly_mission,
-    planned,
 )
 from tests.vehicle_support import VEHICLE
 
@@ -190,12 +192,43 @@ def test_a_box_in_view_is_in_the_grid_within_2_s_and_the_next_plan_goes_around_i
     assert all(code == 0 for code in codes), logs
 
 
+GOAL = (85.5, 60.5, 0.0)
+"""The end of the river mission's drive, before the river: a mission on the ground."""
+
+
+def drive_mission(bus: Bus, seen: Record) -> Trajectory:
+    """A mission to ``GOAL`` planned by decision; the trajectory of its first commit, once
+    control follows it."""
+    mission = Mission(mission_id="box", waypoints_m=[GOAL])
+
+    def send() -> MissionReply | None:
+        try:
+            return bus.request(topics.DECISION_MISSION, mission, timeout_s=60.0)  # type: ignore[no-any-return]
+        except QueryFailed as failure:
+            assert failure.code in ("timeout", "no_state", "trajectory_timeout"), failure
+            time.sleep(0.5)
+            return None
+
+    reply = wait_until(send, 60.0, "decision's answer to the mission")
+    assert isinstance(reply, MissionReply) and reply.accepted, reply
+    assert "0 take-off(s)" in reply.detail, reply.detail
+    wait_until(lambda: seen.commits, 10.0, "decision's commit of the mission")
+    wait_until(lambda: control_detail(seen).endswith("; following mission box leg 0"), 10.0,
+               "control to follow decision's commit")
+    return seen.commits[0].trajectory
+
+
 def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
-    router_endpoint: str, tmp_path: Path
+    router_endpoint: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The river mission (planned by decision on perception's grid, followed by control):
-    a box on its drive leg, 42 m ahead at the start, comes into the camera's range on the
-    way; decision re-plans the leg around it, and the vehicle drives around it to the goal."""
+    """A mission on the ground (planned by decision on perception's grid, followed by
+    control): a box on its way, 42 m ahead at the start, comes into the camera's range on
+    the way; decision re-plans the leg around it, and the vehicle drives around it to the
+    goal. In real time (the mission tests run at 3x): the re-plan's latency is judged as a
+    car would meet it, and the 2-core machine, shared with other stacks under test, carries
+    a third of the simulator's load (at 3x two of five runs ended in a stale VCU or state
+    stream, the mission's failsafes, far from the box)."""
+    monkeypatch.setattr(control_mission, "SPEED_UP", 1.0)
     box = Box(min_m=(62.0, 58.0, 0.0), max_m=(64.0, 63.0, 2.5))
     watch = GridWatch()
     watch.cells = cells_of(box)
@@ -213,19 +246,19 @@ def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
         router_endpoint,
         tmp_path,
         PLANNED_START[:2],
-        planned,
+        drive_mission,
         extra_processes=(
             ("services.perception", "--config", "deploy/profiles/sim/perception.toml"),
-            # At 3 m/s (a fifth of the top speed): the box, seen 30 m ahead, is 10 s of
-            # simulated time away, 3.3 s of real time at the test's 3x; at the mission's
-            # usual 9 m/s a re-plan on this loaded 2-core machine (0.5-1.5 s of real time,
-            # 1.5-4.5 s simulated) came when the car was at the box.
+            # At 4.5 m/s (0.3 of the top speed): the box, seen 30 m ahead, is 6.7 s away; at
+            # 9 m/s and 3x a re-plan on this loaded machine (0.5-1.5 s of real time, 1.5-4.5 s
+            # simulated) came when the car was at the box.
             ("services.decision", "--config", "deploy/profiles/sim/decision.toml",
-             "--set", "decision.motion.cruise_fraction=0.2"),
+             "--set", "decision.motion.cruise_fraction=0.3"),
             ("services.trajectory", "--config", "deploy/profiles/sim/trajectory.toml"),
         ),
         meanwhile=meanwhile,
         simulator_arguments=("--set", f"simulator.world_path='{with_box(box, tmp_path)}'"),
+        is_flown=False,
     )
     assert watch.first_seen_s is not None and watch.box_in_grid_s is not None
     latency_s = watch.box_in_grid_s - watch.first_seen_s
@@ -246,4 +279,4 @@ def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
     print(f"closest to the box: {gaps.min():.2f} m")
     assert gaps.min() >= VEHICLE.inflation_radius_m - 0.3
     final = seen.truth[-1].position_m
-    assert math.dist(final[:2], (150.5, 60.5)) < 1.5, final
+    assert math.dist(final[:2], GOAL[:2]) < 1.0, final
