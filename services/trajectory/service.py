@@ -9,9 +9,9 @@ than ``max_inline_world_cells`` with ``world_too_large``, before anything is ras
 
 The map is perception's live grid (``map_source = "perception"``, ``runtime.live_grid``): its
 model (the built-in map with the sensed layer occupied) is built on a worker thread when the
-map changes (a request that comes first waits for it); a request without an inline world that comes before the grid waits for it up to
-``MAP_WAIT_S`` and is then refused with ``no_map``; ``map_source = "world_file"`` checks
-against ``world_file`` alone.
+map changes (a request that comes first waits for it); a request without an inline world
+that comes before the grid waits for it up to ``MAP_WAIT_S`` and is then refused with
+``no_map``; ``map_source = "world_file"`` checks against ``world_file`` alone.
 """
 
 from __future__ import annotations
