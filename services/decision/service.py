@@ -287,7 +287,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     def on_map(live_map: LiveMap, _region: tuple[slice, slice, slice] | None) -> None:
         newly_blocked = handler.set_map(live_map.world, live_map.sensed.copy())
         if len(newly_blocked):
-            events.put(("obstacles", (live_map.version, newly_blocked)))
+            events.put(("obstacles", (live_map.version, newly_blocked, context.clock.now_s())))
 
     follower = (
         GridFollower(bus, context.log, on_map, "decision")
@@ -379,11 +379,14 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
             elif kind == "progress":
                 runner.on_progress(payload)
             elif kind == "obstacles":
-                version, cells = payload
+                version, cells, applied_s = payload
+                taken_s = context.clock.now_s()
                 replanned = runner.on_new_obstacles(in_cells(handler.planner.grid, cells))
                 if replanned is not None:
                     context.log.info("re-planned: a new obstacle blocks the path",
                                      grid_version=version, cells=len(cells),
+                                     waited_s=round(taken_s - applied_s, 3),
+                                     planned_s=round(context.clock.now_s() - taken_s, 3),
                                      summary=replanned.summary)
             elif kind == "mode":
                 previous = runner.control_sender
