@@ -14,7 +14,6 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
-import pytest
 
 from landlib.live_map import LiveMap, with_sensed
 from landlib.world import rasterise
@@ -29,7 +28,6 @@ from schemas.world import Box, decode_world
 from services.decision.config import DecisionConfig
 from services.decision.planner import plan
 from tests.conftest import start_simulated_service, stop_process, wait_until
-from tests.integration import test_control_mission as control_mission
 from tests.integration.test_control_mission import (
     PLANNED_START,
     Record,
@@ -219,7 +217,7 @@ def drive_mission(bus: Bus, seen: Record) -> Trajectory:
 
 
 def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
-    router_endpoint: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    router_endpoint: str, tmp_path: Path
 ) -> None:
     """A mission on the ground (planned by decision on perception's grid, followed by
     control): a box on its way, 42 m ahead at the start, comes into the camera's range on
@@ -228,7 +226,6 @@ def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
     car would meet it, and the 2-core machine, shared with other stacks under test, carries
     a third of the simulator's load (at 3x two of five runs ended in a stale VCU or state
     stream, the mission's failsafes, far from the box)."""
-    monkeypatch.setattr(control_mission, "SPEED_UP", 1.0)
     box = Box(min_m=(62.0, 58.0, 0.0), max_m=(64.0, 63.0, 2.5))
     watch = GridWatch()
     watch.cells = cells_of(box)
@@ -257,6 +254,7 @@ def test_a_box_that_blocks_the_mission_under_way_is_driven_around(
             ("services.trajectory", "--config", "deploy/profiles/sim/trajectory.toml"),
         ),
         meanwhile=meanwhile,
+        speed_up=1.0,
         simulator_arguments=("--set", f"simulator.world_path='{with_box(box, tmp_path)}'"),
         is_flown=False,
     )

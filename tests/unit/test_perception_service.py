@@ -7,7 +7,7 @@ import pytest
 
 from schemas import topics
 from services.perception.config import PerceptionConfig
-from services.perception.service import subscriptions
+from services.perception.service import grid_subscriptions, subscriptions
 
 
 @pytest.mark.parametrize("sensors", ["simulator", "flight_controller"])
@@ -43,3 +43,11 @@ def test_the_truth_relay_reads_only_the_truth() -> None:
 def test_outside_simulation_nothing_simulated_is_configurable(setting: dict[str, str]) -> None:
     with pytest.raises(ValueError, match="need is_simulation = true"):
         PerceptionConfig(is_simulation=False, **setting)  # type: ignore[arg-type]
+
+
+def test_the_live_grid_never_reads_the_truth() -> None:
+    for source in ("fused", "simulation_truth"):
+        grid = grid_subscriptions(PerceptionConfig(is_simulation=True, source=source))
+        assert topics.SIM_TRUTH not in grid
+        assert grid == (topics.SIM_ULTRASONIC, topics.SIM_VISION, topics.PERCEPTION_STATE)
+    assert grid_subscriptions(PerceptionConfig(is_simulation=False)) == ()
