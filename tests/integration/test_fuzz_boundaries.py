@@ -43,6 +43,7 @@ from runtime.deploy import live_services, load_stack
 from schemas import topics
 from schemas.base import Message
 from schemas.interfaces import INTERFACES
+from schemas.occupancy import GridRegion, GridRequest, GridUpdate
 from schemas.planning import (
     CommitQuery,
     CommittedTrajectory,
@@ -55,7 +56,15 @@ from schemas.planning import (
     Trajectory,
     TrajectorySample,
 )
-from schemas.sensors import BarometerReading, GpsFix, ImuBatch, ImuReading, MagnetometerReading
+from schemas.sensors import (
+    BarometerReading,
+    GpsFix,
+    ImuBatch,
+    ImuReading,
+    MagnetometerReading,
+    UltrasonicRanges,
+    VisionDetections,
+)
 from schemas.status import ErrorReply, GcsHeartbeat, ServiceStatus
 from schemas.topics import Query, Topic
 from schemas.vehicle import (
@@ -227,6 +236,21 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
         ),
         MagnetometerReading: MagnetometerReading(stamp_s=now_s, field_ut=(0.0, 20.0, -40.0)),
         BarometerReading: BarometerReading(stamp_s=now_s, pressure_pa=101_325.0, altitude_m=0.0),
+        UltrasonicRanges: UltrasonicRanges(
+            stamp_s=now_s, bearings_rad=[0.0], ranges_m=[5.0], max_range_m=5.0
+        ),
+        VisionDetections: VisionDetections(
+            stamp_s=now_s, range_m=30.0, field_of_view_rad=1.5708, detections=[]
+        ),
+        # Another perception's grid: its readers ask the real one for the full grid again.
+        GridUpdate: GridUpdate(
+            stamp_s=now_s,
+            grid_id="fuzz",
+            world_name="river",
+            version=1,
+            region=GridRegion(first_cell=(0, 0, 0), cell_counts=(1, 1, 1),
+                              occupied="eJxjAAAAAQAB"),
+        ),
     }
 
 
@@ -240,6 +264,7 @@ def valid_requests() -> dict[str, Message]:
         ),
         topics.DECISION_COMMITTED.key_template: CommitQuery(mission_id="fuzz", leg_index=0),
         topics.TRAJECTORY_GENERATE.key_template: drive_indices(START_M, (40.0, 60.0, 0.0)),
+        topics.PERCEPTION_GRID.key_template: GridRequest(requester="fuzz"),
     }
 
 
