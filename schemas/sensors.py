@@ -63,11 +63,12 @@ class BarometerReading(Message, frozen=True, kw_only=True):
 
 
 class UltrasonicRanges(Message, frozen=True, kw_only=True):
-    """Ranges (m) of the ultrasonic sensors, in the order of ``bearings_rad`` (body frame)."""
+    """Ranges (m) of the ultrasonic sensors, in the order of ``bearings_rad`` (body frame); a
+    car has a dozen, 64 is the most a message may carry."""
 
     stamp_s: Stamp
-    bearings_rad: list[Finite]
-    ranges_m: list[NonNegative]
+    bearings_rad: Annotated[list[Finite], msgspec.Meta(max_length=64)]
+    ranges_m: Annotated[list[NonNegative], msgspec.Meta(max_length=64)]
     max_range_m: NonNegative
 
 
