@@ -8,9 +8,13 @@ cleared (a sensor that sees through a wall is wrong, not the map). What the sens
 - an ultrasonic ray (horizontal, from the vehicle's position ``ultrasonic_height_m`` up, at
   its bearing from the heading) lowers every cell it passes through up to its range, and
   with an echo (a range below the sensor's maximum) raises the cell ``hit_depth_m`` beyond the
-  range; the cells are those the segment passes through (Amanatides & Woo's traversal);
+  range, unless that cell is a built-in one or next to one: the echo is the map's obstacle,
+  seen with the pose's error; the cells are those the segment passes through (Amanatides &
+  Woo's traversal);
 - a vision detection raises every cell whose centre lies inside the detected shape grown by
-  ``vision_margin_m``; a cell with evidence (log-odds above 0) inside the camera's range and
+  ``vision_margin_m``, unless at least half of those cells are the built-in map's (it is the
+  map's obstacle, seen with the pose's error, which would otherwise grow a layer of sensed
+  cells on one of its sides); a cell with evidence (log-odds above 0) inside the camera's range and
   field of view that no detection covers is lowered (the camera saw free space there; there
   is no occlusion in this model, as in the simulated camera).
 
@@ -25,6 +29,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import ndimage
 
 from landlib.live_map import grid_message, region_message
 from landlib.world import rasterise
@@ -95,6 +100,10 @@ class OccupancyMapper:
         self.shape = prior.shape
         self.built_in = prior.occupied
         """The built-in map's obstacles (uninflated): occupied whatever the sensors say."""
+        self.near_built_in = ndimage.binary_dilation(
+            prior.occupied, structure=np.ones((3, 3, 3), dtype=np.bool_)
+        )
+        """The built-in cells and their neighbours: an echo there is the map's obstacle."""
         self.log_odds = np.zeros(self.shape, dtype=np.float32)
         self.sensed = np.zeros(self.shape, dtype=np.bool_)
         self.version = 0
@@ -160,7 +169,8 @@ class OccupancyMapper:
             if measured < ranges.max_range_m:
                 end = origin + direction * (measured + settings.hit_depth_m)
                 hit = tuple(math.floor(float(value) / self.resolution_m) for value in end)
-                if all(0 <= hit[axis] < self.shape[axis] for axis in range(3)):
+                inside = all(0 <= hit[axis] < self.shape[axis] for axis in range(3))
+                if inside and not self.near_built_in[hit]:
                     hits.append((hit[0], hit[1], hit[2]))
                 passed = [cell for cell in passed if cell != hit]
             free += passed
@@ -206,7 +216,11 @@ class OccupancyMapper:
     def on_vision(self, vision: VisionDetections, pose: VehicleState) -> None:
         """Integrate one frame of vision detections taken at ``pose`` (module docstring)."""
         settings = self.settings
-        detected = [self.detection_cells(detection, pose) for detection in vision.detections]
+        detected = [
+            cells
+            for cells in (self.detection_cells(detection, pose) for detection in vision.detections)
+            if len(cells) and self.built_in[cells[:, 0], cells[:, 1], cells[:, 2]].mean() < 0.5
+        ]
         hits = self._flat(np.concatenate(detected)) if detected else np.zeros(0, dtype=np.int64)
         # Cells with evidence that the camera sees and no detection covers: seen free.
         if self._positive:

@@ -160,6 +160,21 @@ def test_the_built_in_map_is_never_cleared() -> None:
     assert planned.blocked[8, 2, 0] and planned.occupied[8, 2, 0]
 
 
+def test_the_built_in_map_seen_with_a_pose_error_adds_nothing() -> None:
+    mapper = OccupancyMapper(WORLD, SETTINGS, "grid-1")
+    # The wall's face is at x = 8; the pose is 0.6 m short of the truth (x 5.5, not 6.1):
+    # the echo (1.9 m) lands at x = 7.5, in the cell before the wall, and the camera's wall
+    # (x 8..9 seen 2.5 m ahead) covers the centres of cells 7 and 8.
+    wall = ObstacleDetection(kind="box", center_m=(3.0, 0.0, 1.5), yaw_rad=0.0,
+                             size_m=(1.0, 6.0, 3.0))
+    for _ in range(3):
+        mapper.on_ultrasonic(ranges(1.9), pose(5.5, 2.5))
+        mapper.on_vision(VisionDetections(stamp_s=0.0, range_m=6.0, field_of_view_rad=1.5708,
+                                          detections=[wall]), pose(5.0, 3.0))
+    assert sensed_cells(mapper) == set()
+    assert mapper.take_update(1.0) is None
+
+
 def test_rays_turn_with_the_heading_and_start_at_the_sensors_height() -> None:
     mapper = OccupancyMapper(WORLD, SETTINGS, "grid-1")
     # Facing north (+y), bearings 0 (ahead) and pi/2 (left: -x); 1.95 m up: layer 2.
