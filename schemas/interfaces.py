@@ -56,15 +56,22 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "sim": ServiceInterface(
         "software-in-the-loop vehicle",
-        publishes=(topics.SIM_CLOCK, topics.SIM_TRUTH, *SIM_SENSORS, topics.SIM_REPORT),
+        publishes=(
+            topics.SIM_CLOCK,
+            topics.SIM_TRUTH,
+            *SIM_SENSORS,
+            topics.SIM_OBJECTS,
+            topics.SIM_REPORT,
+        ),
         subscribes=(topics.SIM_TRANSMITTER,),
     ),
     "perception": ServiceInterface(
-        "state and map",
+        "state, map and moving objects",
         publishes=(
             topics.PERCEPTION_STATE,
             topics.PERCEPTION_MAP,
             topics.PERCEPTION_GRID_UPDATE,
+            topics.PERCEPTION_OBJECTS,
         ),
         # sim/truth only with source = "simulation_truth"; the fused estimator never reads it.
         # The sensors from the simulator (sensors = "simulator") or the flight controller.
@@ -83,6 +90,8 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.BRIDGE_FLIGHT_STATE,
             topics.SIM_ULTRASONIC,
             topics.SIM_VISION,
+            # The object detector's scans; its own state, for the vehicle's heading (intents).
+            topics.SIM_OBJECTS,
             topics.PERCEPTION_STATE,
         ),
         serves=(topics.PERCEPTION_GRID,),
@@ -97,6 +106,7 @@ INTERFACES: dict[str, ServiceInterface] = {
         ),
         subscribes=(
             topics.PERCEPTION_STATE,
+            topics.PERCEPTION_OBJECTS,
             topics.CONTROL_PROGRESS,
             topics.DECISION_TASK,
             topics.CONTROL_MODE,

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from schemas.base import Angle, Message, Name, NonNegative, Positive, Stamp, Text, Vector3
+from schemas.objects import TrackedObject
 from schemas.vehicle import FailsafeKind
 
 Mode = Literal["drive", "fly"]
@@ -74,7 +75,9 @@ class MotionIndices(Message, frozen=True, kw_only=True):
     ``start_yaw_rad`` is the vehicle's heading at the start (rad, ENU, from east), which the
     first drive curve leaves along (a car cannot start across its heading); None when the
     indices are not for the vehicle where it stands (a plan query): then the start velocity's
-    direction, or the first segment's.
+    direction, or the first segment's. ``moving_objects``: perception's tracks (predicted
+    positions on the clock of ``stamp_s``) whose predicted volumes the candidates must keep
+    out of; decision passes on the newest ones.
     """
 
     plan_id: Name
@@ -89,6 +92,7 @@ class MotionIndices(Message, frozen=True, kw_only=True):
     world: dict[str, Any] | None = None
     time_budget_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] | None = None
     start_yaw_rad: Angle | None = None
+    moving_objects: Annotated[list[TrackedObject], msgspec.Meta(max_length=1000)] = []
 
 
 class TrajectorySample(Message, frozen=True, kw_only=True):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from schemas.base import Message
+from schemas.objects import ObjectDetections, TrackedObjects
 from schemas.occupancy import GridRequest, GridUpdate, OccupancyGrid
 from schemas.planning import (
     CommitQuery,
@@ -116,6 +117,8 @@ SIM_ULTRASONIC = Topic(_key("sim", "ultrasonic"), UltrasonicRanges, 10.0, is_sim
 # The camera's static-obstacle detections (the moving objects are item 4's).
 SIM_VISION = Topic(_key("sim", "vision"), VisionDetections, 10.0, is_simulation_only=True)
 SIM_AIRSPEED = Topic(_key("sim", "airspeed"), AirspeedReading, 10.0, is_simulation_only=True)
+# The object detector's scans of the world's moving objects (noisy, with misses and false ones).
+SIM_OBJECTS = Topic(_key("sim", "objects"), ObjectDetections, 10.0, is_simulation_only=True)
 # The simulated remote's sticks (on change): the simulator's receiver sends them as SBUS.
 SIM_TRANSMITTER = Topic(
     _key("sim", "transmitter"), TransmitterControl, 0.0, is_simulation_only=True
@@ -128,6 +131,8 @@ PERCEPTION_MAP = Topic(_key("perception", "map"), MapInfo, 1.0)
 # update rate) and the full grid on request (docs/perception.md, "The live grid").
 PERCEPTION_GRID_UPDATE = Topic(_key("perception", "grid_update"), GridUpdate, 0.0)
 PERCEPTION_GRID = Query(_key("perception", "grid"), GridRequest, OccupancyGrid)
+# Tracked moving objects with their intents and predicted positions (claim 1's prediction).
+PERCEPTION_OBJECTS = Topic(_key("perception", "objects"), TrackedObjects, 10.0)
 
 # --- decision ------------------------------------------------------------------------------
 DECISION_PLAN = Query(_key("decision", "plan"), PlanRequest, PlanResult)

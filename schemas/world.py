@@ -7,11 +7,12 @@ shapes outside the world are rejected with a message that names the problem.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
 import msgspec
 
 from schemas.base import Finite, Message, Name, Positive, Vector2, Vector3
+from schemas.objects import ObjectKind
 
 WorldSize = tuple[
     Annotated[float, msgspec.Meta(gt=0.0, le=100_000.0)],
@@ -42,7 +43,7 @@ class MovingObject(Message, frozen=True, kw_only=True):
     """An object moving at constant velocity from ``start_m`` (for simulation and prediction)."""
 
     id: Name
-    kind: Literal["pedestrian", "vehicle", "cyclist", "animal", "drone", "other"]
+    kind: ObjectKind
     start_m: Vector3
     velocity_m_s: Vector3
     radius_m: Positive

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 import msgspec
 
 from runtime.config import ServiceConfig
+from services.perception.tracking import TrackingSettings
 
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=1e6)]
 Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e6)]
@@ -133,7 +134,9 @@ class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     barometer come from: "flight_controller" (its own sensors, relayed by the FCS bridge from
     MAVLink: the vehicle) or "simulator" (the simulator's sensor topics, simulation only).
     ``estimator``: the fused estimator's settings; ``grid``: the live grid's (built on
-    ``world_file`` from the simulated ultrasonic rays and vision).
+    ``world_file`` from the simulated ultrasonic rays and vision); ``tracking``: the
+    moving-object tracker's (``services/perception/tracking.py``; simulation only, on the
+    simulator's object detector).
     """
 
     world_file: str = "worlds/river.json"
@@ -142,6 +145,7 @@ class PerceptionConfig(ServiceConfig, frozen=True, kw_only=True):
     sensors: Literal["flight_controller", "simulator"] = "flight_controller"
     estimator: EstimatorSettings = msgspec.field(default_factory=EstimatorSettings)
     grid: GridSettings = msgspec.field(default_factory=GridSettings)
+    tracking: TrackingSettings = msgspec.field(default_factory=TrackingSettings)
 
     def __post_init__(self) -> None:
         if not self.is_simulation and (

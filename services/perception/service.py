@@ -1,5 +1,5 @@
 """Perception's bus shell: load the map, publish it, keep the live grid, estimate (or relay)
-the vehicle state."""
+the vehicle state, track the moving objects the detector reports."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from landlib.world import rasterise
 from runtime.service import ServiceContext
 from schemas import topics
+from schemas.objects import ObjectDetections
 from schemas.occupancy import GridRequest, OccupancyGrid
 from schemas.sensors import ImuBatch, UltrasonicRanges, VisionDetections
 from schemas.vehicle import VehicleState
@@ -23,6 +24,7 @@ from services.perception.config import PerceptionConfig
 from services.perception.estimator import StateEstimator
 from services.perception.mapping import describe_map
 from services.perception.occupancy import OccupancyMapper
+from services.perception.tracking import Tracker
 
 SENSOR_TOPICS = {
     "flight_controller": (
@@ -59,6 +61,19 @@ def grid_subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
     return (*GRID_SENSORS, topics.PERCEPTION_STATE)
 
 
+TRACKER_SENSORS = (topics.SIM_OBJECTS,)
+"""What the tracker tracks (the simulator's object detector: the only one so far); the
+intents are relative to the vehicle's heading in perception's own ``perception/state``."""
+
+
+def tracking_subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
+    """The topics the moving-object tracker subscribes to with ``config`` (never
+    ``sim/truth``)."""
+    if not config.is_simulation:
+        return ()  # no object detector outside simulation yet
+    return (*TRACKER_SENSORS, topics.PERCEPTION_STATE)
+
+
 def main(context: ServiceContext[PerceptionConfig]) -> None:
     """Publish the map description at ``map_rate_hz`` and the state as ``source`` says."""
     config = context.config
@@ -71,6 +86,8 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
     else:
         publish_state = _fuse(context, world)
     mapper = _keep_grid(context, world)
+    if config.is_simulation:
+        _track(context)
     context.log.info("map loaded", world=world.name, cells=list(grid.shape), source=config.source)
     map_period_s = 1.0 / config.map_rate_hz
     map_due_s = context.clock.now_s()
@@ -222,3 +239,28 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
         state_publisher.put(state)
 
     return publish_state
+
+
+def _track(context: ServiceContext[PerceptionConfig]) -> None:
+    """Track the detector's scans; publish the tracks after each scan. The tracker's counts
+    (dropped detections, births, deaths) go into the status heartbeat as ``tracking_*``."""
+    tracker = Tracker(context.config.tracking)
+    publisher = context.bus.publisher(topics.PERCEPTION_OBJECTS)
+    lock = threading.Lock()
+    heading_rad: float | None = None
+
+    def on_state(state: VehicleState) -> None:
+        nonlocal heading_rad
+        heading_rad = state.yaw_rad
+
+    def on_scan(scan: ObjectDetections) -> None:
+        with lock:
+            tracker.update(scan)
+            tracks = tracker.published(heading_rad)
+            counters = dict(tracker.counters)
+        for name, count in counters.items():
+            context.bus.record_highest(f"tracking_{name}", count)
+        publisher.put(tracks)
+
+    context.bus.subscribe(topics.PERCEPTION_STATE, on_state)
+    context.bus.subscribe(topics.SIM_OBJECTS, on_scan)

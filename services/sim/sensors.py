@@ -43,6 +43,7 @@ from schemas.sensors import (
     MagnetometerReading,
     UltrasonicRanges,
 )
+from services.sim.objects import ObjectDetectorSettings
 from services.sim.physics import GRAVITY_M_S2, VehicleStateVector
 from services.sim.vision import VisionSettings
 
@@ -103,12 +104,14 @@ class BarometerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
 
 
 class SensorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Every simulated sensor; one ``seed`` for all of their errors."""
+    """Every simulated sensor; one ``seed`` for all of their errors (``objects``: the object
+    detector of the world's moving objects, ``services/sim/objects.py``)."""
 
     imu: ImuSettings = msgspec.field(default_factory=ImuSettings)
     gps: GpsSettings = msgspec.field(default_factory=GpsSettings)
     magnetometer: MagnetometerSettings = msgspec.field(default_factory=MagnetometerSettings)
     barometer: BarometerSettings = msgspec.field(default_factory=BarometerSettings)
+    objects: ObjectDetectorSettings = msgspec.field(default_factory=ObjectDetectorSettings)
     airspeed_m_s: Positive = 0.2
     ultrasonic_m: Positive = 0.02
     ultrasonic_max_range_m: Positive = 5.0

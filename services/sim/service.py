@@ -2,9 +2,10 @@
 
 Topics are published at their registry rates in real time; stamps are simulation time, so
 with ``speed_up`` > 1 a subscriber sees more simulated seconds per message. The IMU, GPS,
-magnetometer and barometer are sampled in the physics loop at their own rates (simulation
-time) and published at the next tick after their release (IMU samples in one batch); the
-ultrasonic ranges and the camera's detections are taken when they are published.
+magnetometer, barometer and the object detector are sampled in the physics loop at their own
+rates (simulation time) and published at the next tick after their release (IMU samples in
+one batch); the ultrasonic ranges and the camera's detections are taken when they are
+published.
 """
 
 from __future__ import annotations
@@ -80,6 +81,8 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
             messages += [(topics.SIM_GPS, fix) for fix in released.gps]
             messages += [(topics.SIM_MAGNETOMETER, field) for field in released.magnetometer]
             messages += [(topics.SIM_BAROMETER, reading) for reading in released.barometer]
+            scans = simulation.object_detector.take_due()
+            messages += [(topics.SIM_OBJECTS, scan) for scan in scans]
             if due(topics.SIM_ULTRASONIC):
                 messages.append((topics.SIM_ULTRASONIC, sensors.ultrasonic(now, state)))
             if settings.sensors.vision.is_enabled and due(topics.SIM_VISION):

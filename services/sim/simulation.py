@@ -26,6 +26,7 @@ from schemas.world import World, WorldError, decode_world
 from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
 from services.sim.copter import AutopilotSettings, SimulatedCopter
 from services.sim.mavlink_autopilot import MavlinkAutopilot
+from services.sim.objects import ObjectDetector
 from services.sim.physics import Physics, PlantDeviation
 from services.sim.rc_receiver import RcReceiverSettings, SimulatedRcReceiver
 from services.sim.sensors import SensorSettings, SensorSuite
@@ -106,6 +107,9 @@ class Simulation:
             raise SimulatorError(f"world {self.world.name!r}: {error}") from None
         self.sensors = SensorSuite(settings.sensors, self.grid, origin)
         self.camera = SimulatedCamera(settings.sensors.vision, self.world, settings.sensors.seed)
+        self.object_detector = ObjectDetector(
+            settings.sensors.objects, self.world, settings.sensors.seed
+        )
         self.copter = SimulatedCopter(settings.autopilot, self.physics, boot_s=0.0)
         self.vcu = SimulatedVcu(VcuDatabase(), vehicle)
         self.can_endpoint: CanEndpoint
@@ -154,6 +158,7 @@ class Simulation:
                 )
             self.vcu.tick(now, self.physics.state, self._steering_target_rad)
             self.sensors.sample(now, dt, self.physics.state)
+            self.object_detector.sample(now, self.physics.state.position_m)
             self.autopilot.tick()
             if self.rc_receiver is not None:
                 self.rc_receiver.tick(now)

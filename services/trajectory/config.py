@@ -106,9 +106,13 @@ class TrajectorySettings(Settings, frozen=True, kw_only=True):
     timing: TimingSettings = msgspec.field(default_factory=TimingSettings)
     cost: CostWeights = msgspec.field(default_factory=CostWeights)
     moving_object_growth_m_s: NonNegativeFloat = 0.3
-    """Predicted moving-object radius grows by this per second of look-ahead (uncertainty)."""
+    """A moving object's predicted radius grows by this per second past its prediction
+    horizon (perception's predictions carry their own uncertainty within it)."""
     moving_object_max_growth_m: NonNegativeFloat = 2.0
     """Cap of that growth: predictions are refreshed long before it matters more."""
+    moving_object_waits_s: tuple[PositiveFloat, ...] = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
+    """Re-timing: a candidate that starts at rest and only meets a moving object's predicted
+    volume is tried again waiting this long (s) at its start, shortest first."""
     world_cache_bytes: Annotated[int, msgspec.Meta(ge=0, le=2**40)] = 1_000_000_000
     """Most bytes (grids and clearance maps) of the world models kept between requests; the
     least recently used are dropped first. A model takes 7.1 bytes a cell: 1 GB holds the

@@ -14,6 +14,7 @@ import numpy as np
 
 from landlib.energy import air_power_w, ground_power_w, hover_power_w
 from landlib.frames import wrap_angle
+from schemas.objects import TrackedObject
 from schemas.planning import MotionIndices
 from schemas.vehicle_description import VehicleDescription
 from services.trajectory.aliases import FloatArray
@@ -22,6 +23,8 @@ from services.trajectory.config import TrajectorySettings
 from services.trajectory.fcl_adapter import CollisionModel
 from services.trajectory.occupancy import body_sphere_radius_m, sample_clearance
 
+MOVING_COLLISION = "with moving object"
+"""What a collision reason says when it is a moving object's predicted volume."""
 STEERING_SPAN_SAMPLES = 4
 """Samples the steering rate is estimated over (0.4 s at the default sample period): an even
 span, since the aliasing of the dense path alternates from one sample to the next."""
@@ -29,12 +32,42 @@ span, since the aliasing of the dense path alternates from one sample to the nex
 
 @dataclass(frozen=True)
 class MovingObstacle:
-    """A predicted moving object: position (m) at time 0 of the request clock, velocity (m/s)."""
+    """A predicted moving object (one of perception's tracks): spheres, centres (m) and radii
+    (m), at stamps (s, the motion indices' clock, increasing), and the velocity (m/s) it is
+    carried on at past the last stamp."""
 
     name: str
-    position_m: tuple[float, float, float]
-    velocity_m_s: tuple[float, float, float]
-    radius_m: float
+    stamps_s: FloatArray
+    positions_m: FloatArray
+    radii_m: FloatArray
+    velocity_m_s: FloatArray
+
+    @classmethod
+    def of_track(cls, track: TrackedObject) -> MovingObstacle:
+        """The obstacle of ``track`` (its predictions stamped on the indices' clock)."""
+        return cls(
+            f"{track.kind} {track.track_id}",
+            np.array([item.stamp_s for item in track.predictions]),
+            np.array([item.position_m for item in track.predictions]),
+            np.array([item.radius_m for item in track.predictions]),
+            np.array(track.velocity_m_s),
+        )
+
+    def at(
+        self, times_s: FloatArray, growth_m_s: float, max_growth_m: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Centres (m) and radii (m) at ``times_s``: interpolated between the predictions,
+        the first one before them; past the horizon carried on at the velocity, the radius
+        growing by ``growth_m_s`` per second past it, at most by ``max_growth_m``."""
+        stamps, last = self.stamps_s, self.stamps_s[-1]
+        centres = np.column_stack(
+            [np.interp(times_s, stamps, self.positions_m[:, axis]) for axis in range(3)]
+        )
+        radii = np.interp(times_s, stamps, self.radii_m)
+        beyond = np.maximum(times_s - last, 0.0)
+        centres = centres + beyond[:, None] * self.velocity_m_s
+        radii = radii + np.minimum(growth_m_s * beyond, max_growth_m)
+        return centres, radii
 
 
 @dataclass(frozen=True)
@@ -90,16 +123,13 @@ def first_collision(
             return _at(
                 "collision", candidate, int(ground[np.argmin(drivable)]), "off drivable ground"
             )
+    settings = context.settings
     for obstacle in moving:
-        times = start_time_s + candidate.time_s
-        predicted = np.asarray(obstacle.position_m) + times[:, None] * np.asarray(
-            obstacle.velocity_m_s
+        predicted, radius = obstacle.at(
+            start_time_s + candidate.time_s,
+            settings.moving_object_growth_m_s,
+            settings.moving_object_max_growth_m,
         )
-        growth = np.minimum(
-            context.settings.moving_object_growth_m_s * candidate.time_s,
-            context.settings.moving_object_max_growth_m,
-        )
-        radius = obstacle.radius_m + growth
         distance = np.linalg.norm(predicted - centres, axis=1)
         for index in np.flatnonzero(distance <= sphere + radius):
             counter.fcl_calls += 1
@@ -110,7 +140,7 @@ def first_collision(
                 float(radius[index]),
             ):
                 return _at(
-                    "collision", candidate, int(index), f"with moving object {obstacle.name}"
+                    "collision", candidate, int(index), f"{MOVING_COLLISION} {obstacle.name}"
                 )
     return None
 

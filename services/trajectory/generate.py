@@ -10,10 +10,11 @@ without planning, so the loop always ends (and the vehicle holds).
 from __future__ import annotations
 
 import hashlib
+import math
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import msgspec
@@ -42,6 +43,7 @@ from services.trajectory.candidates import (
 from services.trajectory.casadi_adapter import SolverCache
 from services.trajectory.config import TrajectorySettings
 from services.trajectory.evaluate import (
+    MOVING_COLLISION,
     CollisionCounter,
     Evaluation,
     MovingObstacle,
@@ -62,7 +64,6 @@ class WorldModel:
     grid: Grid
     context: Context
     collision: CollisionModel
-    moving: list[MovingObstacle]
     size_m: tuple[float, float, float]
 
     @property
@@ -71,8 +72,8 @@ class WorldModel:
         grid = self.grid
         clearance = self.context.clearance
         arrays = (grid.occupied, grid.no_fly, grid.blocked, grid.drivable)
-        return sum(array.nbytes for array in arrays) + clearance.ground.nbytes + (
-            clearance.air.nbytes
+        return (
+            sum(array.nbytes for array in arrays) + clearance.ground.nbytes + (clearance.air.nbytes)
         )
 
 
@@ -147,10 +148,6 @@ class TrajectoryGenerator:
                 grid.resolution_m,
                 (body.length_m, body.width_m, body.height_m),
             ),
-            moving=[
-                MovingObstacle(item.id, item.start_m, item.velocity_m_s, item.radius_m)
-                for item in world.moving_objects
-            ],
             size_m=world.size_m,
         )
 
@@ -183,6 +180,9 @@ class TrajectoryGenerator:
             reason = f"start ({start[0]:.1f}, {start[1]:.1f}, {start[2]:.1f}) is in collision"
             return Outcome(_result("none", None, [], indices, started, reason), [], None)
         counter = CollisionCounter()
+        # Perception's predictions, not the world file's script: the world's moving objects
+        # are the simulator's (it detects them for perception).
+        moving = [MovingObstacle.of_track(track) for track in indices.moving_objects]
         entries: list[tuple[str, Candidate | None, Evaluation]] = []
         memo = RequestMemo()
         for variant in variants(settings, indices.clearance_m, indices.round):
@@ -210,9 +210,19 @@ class TrajectoryGenerator:
                 )
                 continue
             evaluation = evaluate(
-                candidate, indices, world.context, world.collision, world.moving, counter
+                candidate, indices, world.context, world.collision, moving, counter
             )
-            entries.append((variant.name, candidate, evaluation))
+            name = variant.name
+            if MOVING_COLLISION in evaluation.reason and _is_at_rest(candidate, 0):
+                for wait_s in settings.moving_object_waits_s:
+                    waiting = waited(candidate, wait_s, settings.timing.sample_dt_s)
+                    retimed = evaluate(
+                        waiting, indices, world.context, world.collision, moving, counter
+                    )
+                    if retimed.verdict == "feasible":
+                        name, candidate, evaluation = f"{name}-wait{wait_s:g}", waiting, retimed
+                        break
+            entries.append((name, candidate, evaluation))
         feasible = [
             (evaluation.cost, candidate, evaluation)
             for _, candidate, evaluation in entries
@@ -236,6 +246,35 @@ class TrajectoryGenerator:
         return Outcome(
             _result("ok", trajectory, summaries, indices, started, ""), entries, winner, counter
         )
+
+
+AT_REST_M_S = 0.05
+"""Slower than this (m/s) a candidate is at rest: it may wait there."""
+
+
+def _is_at_rest(candidate: Candidate, index: int) -> bool:
+    return bool(np.linalg.norm(candidate.velocity_m_s[index]) < AT_REST_M_S)
+
+
+def waited(candidate: Candidate, wait_s: float, sample_dt_s: float) -> Candidate:
+    """``candidate`` re-timed to wait ``wait_s`` (s) at its start (at rest there): held
+    samples every ``sample_dt_s`` (s), then the same motion later. The path, and so every
+    static check, is unchanged; only the moving objects meet it at other times."""
+    count = max(1, math.ceil(wait_s / sample_dt_s - 1e-9))
+    held = np.arange(count) * (wait_s / count)
+
+    def hold(values: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.repeat(values[:1], count, axis=0), values])
+
+    return replace(
+        candidate,
+        time_s=np.concatenate([held, candidate.time_s + wait_s]),
+        position_m=hold(candidate.position_m),
+        velocity_m_s=np.concatenate([np.zeros((count, 3)), candidate.velocity_m_s]),
+        yaw_rad=hold(candidate.yaw_rad),
+        is_air=hold(candidate.is_air),
+        segment_index=hold(candidate.segment_index),
+    )
 
 
 def _check_inside(indices: MotionIndices, world: WorldModel) -> None:

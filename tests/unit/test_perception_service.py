@@ -7,7 +7,7 @@ import pytest
 
 from schemas import topics
 from services.perception.config import PerceptionConfig
-from services.perception.service import grid_subscriptions, subscriptions
+from services.perception.service import grid_subscriptions, subscriptions, tracking_subscriptions
 
 
 @pytest.mark.parametrize("sensors", ["simulator", "flight_controller"])
@@ -51,3 +51,10 @@ def test_the_live_grid_never_reads_the_truth() -> None:
         assert topics.SIM_TRUTH not in grid
         assert grid == (topics.SIM_ULTRASONIC, topics.SIM_VISION, topics.PERCEPTION_STATE)
     assert grid_subscriptions(PerceptionConfig(is_simulation=False)) == ()
+
+
+def test_the_tracker_reads_the_detector_and_perceptions_own_state_never_the_truth() -> None:
+    for source in ("fused", "simulation_truth"):
+        tracking = tracking_subscriptions(PerceptionConfig(is_simulation=True, source=source))
+        assert tracking == (topics.SIM_OBJECTS, topics.PERCEPTION_STATE)
+    assert tracking_subscriptions(PerceptionConfig(is_simulation=False)) == ()

@@ -21,6 +21,7 @@ from tests.unit.trajectory_support import (
     passage_world,
     river_world,
     segment,
+    track,
 )
 from tests.vehicle_support import VEHICLE
 
@@ -74,21 +75,16 @@ def test_extra_clearance_that_does_not_fit_the_gap_is_a_collision_reason():
 
 
 def test_none_when_every_candidate_collides_then_the_reissued_round_succeeds():
-    # A parked van fills the gap. The occupancy does not hold it, so the planners go through
-    # the gap and the evaluation finds every candidate hitting the van's predicted volume.
-    world = passage_world(
-        moving_objects=[
-            {
-                "id": "van",
-                "kind": "vehicle",
-                "start_m": [30.0, 15.0, 0.0],
-                "velocity_m_s": [0.0, 0.0, 0.0],
-                "radius_m": 2.5,
-            }
-        ]
-    )
+    # A parked van (perception's track) fills the gap. The occupancy does not hold it, so
+    # the planners go through the gap and the evaluation finds every candidate hitting the
+    # van's predicted volume, waiting at the start or not.
+    world = passage_world()
+    van = track((30.0, 15.0, 0.0), radius_m=2.5, kind="vehicle", track_id=7)
     first = generator().generate(
-        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), plan_id="hybrid"), model(world)
+        drive_indices(
+            (5.0, 15.0, 0.0), (55.0, 15.0, 0.0), plan_id="hybrid", moving_objects=[van]
+        ),
+        model(world),
     )
     assert first.result.verdict == "none"
     assert first.result.round == 0
@@ -97,7 +93,7 @@ def test_none_when_every_candidate_collides_then_the_reissued_round_succeeds():
     for summary in first.result.candidates:
         assert summary.verdict == "collision", summary
         assert summary.reason.startswith("collision at t="), summary
-        assert "moving object van" in summary.reason
+        assert "moving object vehicle 7" in summary.reason
     # Decision re-issues: round 1 drives aside and flies over the wall, clear of the van.
     takeoff, landing = (18.0, 25.0, 0.0), (42.0, 25.0, 0.0)
     reissued = MotionIndices(
@@ -119,6 +115,7 @@ def test_none_when_every_candidate_collides_then_the_reissued_round_succeeds():
         ],
         takeoff_points_m=[takeoff],
         landing_points_m=[landing],
+        moving_objects=[van],
     )
     second = generator().generate(reissued, model(world))
     assert second.result.verdict == "ok", second.result

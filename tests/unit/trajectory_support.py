@@ -8,6 +8,7 @@ from functools import cache
 import numpy as np
 
 from landlib.world import Grid
+from schemas.objects import PredictedPosition, TrackedObject
 from schemas.planning import MotionIndices, Segment
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, world_from_object
@@ -16,9 +17,7 @@ from services.trajectory.generate import TrajectoryGenerator, WorldModel
 from tests.vehicle_support import VEHICLE
 
 
-def passage_world(
-    gap_low_m: float = 12.0, gap_high_m: float = 18.0, moving_objects: list[dict] | None = None
-) -> World:
+def passage_world(gap_low_m: float = 12.0, gap_high_m: float = 18.0) -> World:
     """60 × 30 × 16 m; a wall across x = 28..32 with a gap from ``gap_low_m`` to ``gap_high_m``."""
     return world_from_object(
         {
@@ -29,7 +28,6 @@ def passage_world(
                 {"type": "box", "min_m": [28.0, 0.0, 0.0], "max_m": [32.0, gap_low_m, 8.0]},
                 {"type": "box", "min_m": [28.0, gap_high_m, 0.0], "max_m": [32.0, 30.0, 8.0]},
             ],
-            "moving_objects": moving_objects or [],
         }
     )
 
@@ -155,3 +153,41 @@ def grid_collisions(
         if not inside.all() or grid.occupied[tuple(cells.T)].any():
             hits.append(float(moment))
     return hits
+
+
+def track(
+    position_m: tuple[float, float, float],
+    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    radius_m: float = 0.4,
+    track_id: int = 1,
+    kind: str = "pedestrian",
+    growth_m_s: float = 0.0,
+    horizon_s: float = 3.0,
+    stamp_s: float = 0.0,
+) -> TrackedObject:
+    """A track at ``position_m`` at ``stamp_s`` moving at ``velocity_m_s``, predicted every
+    0.25 s over ``horizon_s`` with its radius growing by ``growth_m_s`` per second ahead."""
+    steps = int(round(horizon_s / 0.25)) + 1
+    predictions = [
+        PredictedPosition(
+            stamp_s=stamp_s + 0.25 * step,
+            position_m=tuple(  # type: ignore[arg-type]
+                p + v * 0.25 * step for p, v in zip(position_m, velocity_m_s, strict=True)
+            ),
+            radius_m=radius_m + growth_m_s * 0.25 * step,
+        )
+        for step in range(steps)
+    ]
+    return TrackedObject(
+        track_id=track_id,
+        kind=kind,  # type: ignore[arg-type]
+        position_m=position_m,
+        velocity_m_s=velocity_m_s,
+        position_sigma_m=(0.1, 0.1, 0.1),
+        velocity_sigma_m_s=(0.1, 0.1, 0.1),
+        radius_m=radius_m,
+        intent="stopped" if velocity_m_s == (0.0, 0.0, 0.0) else "crossing",
+        hits=10,
+        age_s=1.0,
+        predictions=predictions,
+    )
