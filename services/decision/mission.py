@@ -60,6 +60,7 @@ import msgspec
 
 from landlib.frames import wrap_angle
 from schemas.base import Vector3
+from schemas.objects import TrackedObject
 from schemas.planning import (
     CommitQuery,
     CommittedTrajectory,
@@ -76,6 +77,7 @@ from schemas.planning import (
 from schemas.vehicle import FailsafeEvent, FailsafeKind, ModeStatus
 from services.decision.behaviour import Behaviour, Outcome, PlanFunction
 from services.decision.config import DecisionConfig
+from services.decision.moving_objects import conflict
 from services.decision.planner import Airspace
 
 Generate = Callable[[MotionIndices], TrajectoryResult]
@@ -130,7 +132,8 @@ class MissionRunner:
     geofence and the landing points of the mission's world; ``publish_failsafe``: raises
     decision's failsafe events; ``max_abort_replans``: re-plans after control's aborts per
     task (count); ``replan_lead_s``: how far ahead (s) a plan from a moving vehicle starts,
-    about the time the plan takes to reach control (module docstring).
+    about the time the plan takes to reach control (module docstring); ``body_radius_m``:
+    the vehicle's radius (m) the commit is checked against the predicted tracks with.
     """
 
     def __init__(
@@ -147,8 +150,13 @@ class MissionRunner:
         publish_failsafe: Callable[[FailsafeEvent], None],
         max_abort_replans: int,
         replan_lead_s: float = 0.0,
+        body_radius_m: float = 0.0,
     ) -> None:
         self.plan_function = plan_function
+        self.body_radius_m = body_radius_m
+        self.moving_objects: list[TrackedObject] = []
+        """Perception's newest tracks, predictions on this runner's clock: every plan's
+        motion indices carry them, and a commit one of them will hit is re-planned."""
         self.replan_lead_s = replan_lead_s
         self.now_s = now_s
         self.config = config
@@ -255,6 +263,23 @@ class MissionRunner:
             return self._begin_return("geofence breached")
         except MissionError:
             return None  # state and detail say why
+
+    def on_objects(self, tracks: list[TrackedObject]) -> LegReport | None:
+        """Perception's newest ``tracks`` (predictions on this runner's clock); when one's
+        predicted volume crosses the committed trajectory, the task under way is planned
+        again from where the vehicle is (its report; None when clear, idle, or the re-plan
+        failed: state and detail say why)."""
+        self.moving_objects = tracks
+        committed = self.committed
+        if not self.is_active or committed is None:
+            return None
+        hit = conflict(committed.trajectory, tracks, self.now_s(), self.body_radius_m)
+        if hit is None:
+            return None
+        try:
+            return self._plan_current(why=f"re-plan: {hit}")
+        except MissionError:
+            return None
 
     def _geofence_event(self, state: Literal["raised", "cleared"], detail: str) -> None:
         """Publish decision's geofence failsafe event (its action: return to the start)."""
@@ -548,6 +573,7 @@ class MissionRunner:
                 world=self.mission.world,
                 start_yaw_rad=start_yaw_rad,
                 start_velocity_m_s=start_velocity_m_s,
+                moving_objects=self.moving_objects,
             )
             self.publish_indices(indices)
             try:

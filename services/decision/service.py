@@ -22,6 +22,8 @@ answered once its first leg has a trajectory (or cannot have one). The loop also
 vehicle state (``perception/state``), control's progress (``control/progress``), task
 commands (``decision/task``: terminate, replan, abort, return, land) and control's mode
 status (``control/mode``: a new sender is a restarted control, which gets the task re-sent).
+Perception's tracks (``perception/objects``) go into every plan's motion indices, and a
+commit one of them is predicted to hit is re-planned (``MissionRunner.on_objects``).
 It publishes the mission's ``MissionStatus`` on ``decision/mission_status`` on every change
 and at 1 Hz, and the geofence failsafe on ``decision/failsafe``.
 
@@ -69,6 +71,7 @@ from schemas.world import World, decode_world
 from services.decision import search
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionError, MissionRunner
+from services.decision.moving_objects import restamped
 from services.decision.planner import (
     Airspace,
     HybridPlanner,
@@ -280,6 +283,9 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         publish_failsafe=publish_failsafe,
         max_abort_replans=config.max_abort_replans,
         replan_lead_s=config.replan_lead_s,
+        # The inscribed radius: a re-plan only for a sure hit, so that a commit trajectory
+        # found clear (its box against the same spheres) is not re-planned at once.
+        body_radius_m=0.5 * context.vehicle.body.width_m,
     )
     events: queue.Queue[tuple[str, Any]] = queue.Queue()
     latest_state: list[VehicleState] = []
@@ -329,6 +335,10 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     bus.subscribe(topics.PERCEPTION_STATE, on_state)
     bus.subscribe(topics.CONTROL_PROGRESS, lambda progress: events.put(("progress", progress)))
     bus.subscribe(topics.DECISION_TASK, lambda command: events.put(("task", command)))
+    bus.subscribe(
+        topics.PERCEPTION_OBJECTS,
+        lambda tracks: events.put(("objects", restamped(tracks, context.clock.now_s()))),
+    )
     bus.subscribe(topics.CONTROL_MODE, on_mode)
     bus.serve(topics.DECISION_MISSION, on_mission)
 
@@ -395,6 +405,10 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
                     context.log.warning("control restarted", sender=payload.sender,
                                         previous=previous, is_replanned=resent is not None,
                                         state=runner.state, detail=runner.detail)
+            elif kind == "objects":
+                report = runner.on_objects(payload)
+                if report is not None:
+                    context.log.info("re-planned around a moving object", detail=report.summary)
             else:
                 context.log.info("task", action=payload.action, reason=payload.reason,
                                  state=runner.state)

@@ -65,7 +65,9 @@ class TrackingSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
     ``initial_speed_sigma_m_s``: the velocity's 1 sigma at a track's birth (per axis: a
     single detection says nothing about it); ``gate_probability``: a detection is a
     candidate for a track when its squared Mahalanobis distance is below this chi-square
-    quantile (3 dof: 0.999 → 16.3); ``confirm_hits`` of the first ``confirm_window`` scans
+    quantile (3 dof: 0.999 → 16.3); a detection left over that lies inside the wider
+    ``birth_gate_probability`` quantile of a track (0.99999 → 25.9) starts no track (it is the
+    rare outlier of that track, not a new object); ``confirm_hits`` of the first ``confirm_window`` scans
     (M of N) confirm a track, a tentative track that can no longer make it is dropped;
     ``max_missed_scans``: a confirmed track missed this many scans in a row is deleted.
     Intents (horizontal speed, vertical speed, the angle to the vehicle's heading):
@@ -82,6 +84,7 @@ class TrackingSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
     ground_vertical_noise_m2_s3: Positive = 0.01
     initial_speed_sigma_m_s: Positive = 3.0
     gate_probability: Probability = 0.999
+    birth_gate_probability: Probability = 0.99999
     confirm_hits: Count = 3
     confirm_window: Count = 5
     max_missed_scans: Count = 5
@@ -140,6 +143,7 @@ class Tracker:
         self.stamp_s: float | None = None
         self._next_id = 1
         self.gate = float(chi2.ppf(settings.gate_probability, 3))
+        self.birth_gate = float(chi2.ppf(settings.birth_gate_probability, 3))
         self.sphere_scale = math.sqrt(float(chi2.ppf(settings.confidence, 3)))
 
     def update(self, scan: ObjectDetections) -> None:
@@ -158,7 +162,7 @@ class Tracker:
                 transition, noise = self._model(dt, track.kind)
                 track.filter.predict(F=transition, Q=noise)
         measurement_noise = np.eye(3) * scan.position_sigma_m**2
-        pairs = self._associate(detections, measurement_noise)
+        pairs, distances = self._associate(detections, measurement_noise)
         assigned = {track_index: detection_index for track_index, detection_index in pairs}
         for index, track in enumerate(self.tracks):
             detection_index = assigned.get(index)
@@ -174,8 +178,12 @@ class Tracker:
             track.missed_in_a_row = 0
         used = set(assigned.values())
         for index, detection in enumerate(detections):
-            if index not in used:
-                self.tracks.append(self._born(detection, scan.stamp_s, measurement_noise))
+            if index in used:
+                continue
+            if distances.size and distances[:, index].min() < self.birth_gate:
+                self.counters["births_suppressed"] += 1
+                continue
+            self.tracks.append(self._born(detection, scan.stamp_s, measurement_noise))
         self._confirm_and_delete()
 
     def _model(self, dt: float, kind: ObjectKind) -> tuple[np.ndarray, np.ndarray]:
@@ -199,11 +207,13 @@ class Tracker:
 
     def _associate(
         self, detections: list[ObjectDetection], measurement_noise: np.ndarray
-    ) -> list[tuple[int, int]]:
+    ) -> tuple[list[tuple[int, int]], np.ndarray]:
         """Global nearest neighbour: the pairing of least total squared Mahalanobis distance
-        among pairs of the same kind inside the gate."""
+        among pairs of the same kind inside the gate; and every track's squared distance to
+        every detection of its kind (tracks x detections, inf across kinds)."""
+        squared = np.full((len(self.tracks), len(detections)), np.inf)
         if not self.tracks or not detections:
-            return []
+            return [], squared
         cost = np.full((len(self.tracks), len(detections)), UNASSIGNABLE)
         positions = np.array([item.position_m for item in detections])
         for row, track in enumerate(self.tracks):
@@ -212,14 +222,16 @@ class Tracker:
             covariance = kf.P[:3, :3] + measurement_noise
             distance = np.einsum("ij,jk,ik->i", innovation, np.linalg.inv(covariance), innovation)
             same_kind = np.array([item.kind == track.kind for item in detections])
+            squared[row] = np.where(same_kind, distance, np.inf)
             cost[row] = np.where(same_kind & (distance < self.gate), distance, UNASSIGNABLE)
         rows, columns = linear_sum_assignment(cost)
         inside = cost[rows, columns] < UNASSIGNABLE
         self.counters["gated_out"] += int(np.sum(~inside))
-        return [
+        pairs = [
             (int(row), int(column))
             for row, column in zip(rows[inside], columns[inside], strict=True)
         ]
+        return pairs, squared
 
     def _born(
         self, detection: ObjectDetection, stamp_s: float, measurement_noise: np.ndarray
