@@ -67,8 +67,9 @@ class TrackingSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
     candidate for a track when its squared Mahalanobis distance is below this chi-square
     quantile (3 dof: 0.999 → 16.3); a detection left over that lies inside the wider
     ``birth_gate_probability`` quantile of a track (0.99999 → 25.9) starts no track (it is the
-    rare outlier of that track, not a new object); ``confirm_hits`` of the first ``confirm_window`` scans
-    (M of N) confirm a track, a tentative track that can no longer make it is dropped;
+    rare outlier of that track, not a new object); ``confirm_hits`` of the first
+    ``confirm_window`` scans (M of N) confirm a track, a tentative track that can no longer
+    make it is dropped;
     ``max_missed_scans``: a confirmed track missed this many scans in a row is deleted.
     Intents (horizontal speed, vertical speed, the angle to the vehicle's heading):
     ``stopped_speed_m_s``, ``vertical_speed_m_s``, ``crossing_angle_rad`` (crossing when the

@@ -246,7 +246,8 @@ def test_a_crossing_pedestrian_is_predicted_2_s_ahead_within_half_a_metre_rms() 
 def test_a_crossing_pedestrian_is_crossing_and_its_spheres_hold_the_truth() -> None:
     world = street(walker("walker", [30.0, 5.0, 0.0], [0.0, 1.2, 0.0]))
     inside = total = 0
-    for stamp, published, detector, tracker in run_detector(world, 1, 20.0):
+    tracker = None
+    for stamp, published, detector, tracker in run_detector(world, 1, 20.0):  # noqa: B007
         if stamp < 3.0:
             continue
         track = max(published.tracks, key=lambda item: item.age_s)

@@ -187,6 +187,43 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "segments",
         [],
     ),
+    "ObjectDetections": (
+        {
+            "stamp_s": 1.0,
+            "position_sigma_m": 0.15,
+            "range_m": 40.0,
+            "detections": [
+                {"position_m": [1.0, 2.0, 0.0], "kind": "pedestrian", "radius_m": 0.4}
+            ],
+        },
+        "detections",
+        [{"position_m": [1.0, 2.0, 0.0], "kind": "tree", "radius_m": 0.4}],
+    ),
+    "TrackedObjects": (
+        {
+            "stamp_s": 1.0,
+            "confidence": 0.95,
+            "tracks": [
+                {
+                    "track_id": 1,
+                    "kind": "pedestrian",
+                    "position_m": [1.0, 2.0, 0.0],
+                    "velocity_m_s": [0.0, 1.2, 0.0],
+                    "position_sigma_m": [0.1, 0.1, 0.05],
+                    "velocity_sigma_m_s": [0.1, 0.1, 0.05],
+                    "radius_m": 0.4,
+                    "intent": "crossing",
+                    "hits": 12,
+                    "age_s": 1.5,
+                    "predictions": [
+                        {"stamp_s": 1.0, "position_m": [1.0, 2.0, 0.0], "radius_m": 0.8}
+                    ],
+                }
+            ],
+        },
+        "confidence",
+        1.0,
+    ),
     "OperatorModeCommand": (
         {"stamp_s": 1.0, "requested_mode": "manual", "operator": "gcs"},
         "requested_mode",
