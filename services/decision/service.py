@@ -406,9 +406,10 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
                                         previous=previous, is_replanned=resent is not None,
                                         state=runner.state, detail=runner.detail)
             elif kind == "objects":
-                report = runner.on_objects(payload)
-                if report is not None:
-                    context.log.info("re-planned around a moving object", detail=report.summary)
+                replanned = runner.on_objects(payload)
+                if replanned is not None:
+                    context.log.info("re-planned around a moving object",
+                                     detail=replanned.summary)
             else:
                 context.log.info("task", action=payload.action, reason=payload.reason,
                                  state=runner.state)
