@@ -189,14 +189,9 @@ class Tracker:
 
     def _model(self, dt: float, kind: ObjectKind) -> tuple[np.ndarray, np.ndarray]:
         """The constant-velocity transition and process noise of a ``kind`` over ``dt`` (s)."""
-        settings = self.settings
         transition = np.eye(6)
         transition[:3, 3:] = np.eye(3) * dt
-        horizontal = settings.acceleration_noise_m2_s3.get(
-            kind, DEFAULT_ACCELERATION_NOISE_M2_S3[kind]
-        )
-        vertical = horizontal if kind in AIRCRAFT else settings.ground_vertical_noise_m2_s3
-        densities = np.array([horizontal, horizontal, vertical])
+        densities = self._densities(kind)
         unit = Q_continuous_white_noise(2, dt, 1.0)  # [[dt³/3, dt²/2], [dt²/2, dt]]
         noise = np.zeros((6, 6))
         for row in range(2):
@@ -205,6 +200,15 @@ class Tracker:
                     densities * unit[row, column]
                 )
         return transition, noise
+
+    def _densities(self, kind: ObjectKind) -> np.ndarray:
+        """The white-acceleration spectral densities (m²/s³) of a ``kind`` on x, y, z."""
+        settings = self.settings
+        horizontal = settings.acceleration_noise_m2_s3.get(
+            kind, DEFAULT_ACCELERATION_NOISE_M2_S3[kind]
+        )
+        vertical = horizontal if kind in AIRCRAFT else settings.ground_vertical_noise_m2_s3
+        return np.array([horizontal, horizontal, vertical])
 
     def _associate(
         self, detections: list[ObjectDetection], measurement_noise: np.ndarray
@@ -287,20 +291,27 @@ class Tracker:
         state = kf.x[:, 0]
         sigma = np.sqrt(np.maximum(np.diag(kf.P), 0.0))
         count = int(math.floor(settings.horizon_s / settings.prediction_step_s + 1e-9)) + 1
-        predictions = []
-        for step in range(count):
-            ahead_s = step * settings.prediction_step_s
-            transition, noise = self._model(ahead_s, track.kind)
-            mean = transition @ state
-            covariance = transition @ kf.P @ transition.T + noise
-            largest = float(np.linalg.eigvalsh(covariance[:3, :3])[-1])
-            predictions.append(
-                PredictedPosition(
-                    stamp_s=stamp_s + ahead_s,
-                    position_m=_triple(mean[:3]),
-                    radius_m=track.radius_m + self.sphere_scale * math.sqrt(max(largest, 0.0)),
-                )
+        ahead = np.arange(count) * settings.prediction_step_s
+        # The position block of F P Fᵀ + Q for every step ahead at once (F: constant velocity).
+        covariance = kf.P
+        cross = covariance[:3, 3:] + covariance[3:, :3]
+        positions = (
+            covariance[:3, :3]
+            + ahead[:, None, None] * cross
+            + ahead[:, None, None] ** 2 * covariance[3:, 3:]
+            + ahead[:, None, None] ** 3 / 3.0 * np.diag(self._densities(track.kind))
+        )
+        largest = np.linalg.eigvalsh(positions)[:, -1]
+        radii = track.radius_m + self.sphere_scale * np.sqrt(np.maximum(largest, 0.0))
+        means = state[:3] + ahead[:, None] * state[3:]
+        predictions = [
+            PredictedPosition(
+                stamp_s=stamp_s + float(ahead_s),
+                position_m=_triple(mean),
+                radius_m=float(radius),
             )
+            for ahead_s, mean, radius in zip(ahead, means, radii, strict=True)
+        ]
         return TrackedObject(
             track_id=track.track_id or 0,
             kind=track.kind,
