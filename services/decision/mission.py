@@ -84,6 +84,9 @@ Generate = Callable[[MotionIndices], TrajectoryResult]
 """Asks trajectory for a verdict on one round of motion indices; raises ``MissionError``."""
 
 ACTIVE_STATES: tuple[MissionState, ...] = ("driving", "returning", "landing")
+MOVING_OBJECT_REPLAN_INTERVAL_S = 1.0
+"""At most one re-plan around a moving object per this long (s): tracks flickering at the
+edge of a commit must not make decision plan at every scan (10 Hz)."""
 MOVING_M_S = 0.2
 """Above this horizontal speed (m/s) a plan from the vehicle starts ``replan_lead_s`` ahead."""
 PLAN_FAULTS: frozenset[FailsafeKind] = frozenset(
@@ -157,6 +160,8 @@ class MissionRunner:
         self.moving_objects: list[TrackedObject] = []
         """Perception's newest tracks, predictions on this runner's clock: every plan's
         motion indices carry them, and a commit one of them will hit is re-planned."""
+        self.moving_replan_s = -math.inf
+        """When (``now_s``) the last re-plan around a moving object was."""
         self.replan_lead_s = replan_lead_s
         self.now_s = now_s
         self.config = config
@@ -273,9 +278,13 @@ class MissionRunner:
         committed = self.committed
         if not self.is_active or committed is None:
             return None
-        hit = conflict(committed.trajectory, tracks, self.now_s(), self.body_radius_m)
+        now_s = self.now_s()
+        if now_s - self.moving_replan_s < MOVING_OBJECT_REPLAN_INTERVAL_S:
+            return None
+        hit = conflict(committed.trajectory, tracks, now_s, self.body_radius_m)
         if hit is None:
             return None
+        self.moving_replan_s = now_s
         try:
             return self._plan_current(why=f"re-plan: {hit}")
         except MissionError:

@@ -213,14 +213,15 @@ class TrajectoryGenerator:
                 candidate, indices, world.context, world.collision, moving, counter
             )
             name = variant.name
-            if MOVING_COLLISION in evaluation.reason and _is_at_rest(candidate, 0):
+            if MOVING_COLLISION in evaluation.reason:
+                ramp_s = braking_ramp_s(candidate, self.vehicle)
                 for wait_s in settings.moving_object_waits_s:
-                    waiting = waited(candidate, wait_s, settings.timing.sample_dt_s)
-                    retimed = evaluate(
+                    waiting = retimed(candidate, ramp_s, wait_s, settings.timing.sample_dt_s)
+                    verdict = evaluate(
                         waiting, indices, world.context, world.collision, moving, counter
                     )
-                    if retimed.verdict == "feasible":
-                        name, candidate, evaluation = f"{name}-wait{wait_s:g}", waiting, retimed
+                    if verdict.verdict == "feasible":
+                        name, candidate, evaluation = f"{name}-wait{wait_s:g}", waiting, verdict
                         break
             entries.append((name, candidate, evaluation))
         feasible = [
@@ -248,33 +249,62 @@ class TrajectoryGenerator:
         )
 
 
-AT_REST_M_S = 0.05
-"""Slower than this (m/s) a candidate is at rest: it may wait there."""
+def retimed(candidate: Candidate, ramp_s: float, hold_s: float, sample_dt_s: float) -> Candidate:
+    """``candidate`` along the same path, re-timed to stop and wait: its clock slows from
+    full pace to a standstill over ``ramp_s`` (s), stands still for ``hold_s`` (s), and speeds
+    up to full pace again over ``ramp_s`` (a time warp t(τ) with dt/dτ falling linearly from 1
+    to 0 and back), sampled every ``sample_dt_s`` (s). With ``ramp_s`` 0 it waits at the
+    start. The path, and so every static check, is unchanged; the limits are checked again
+    by the evaluation (the braking adds v·d(pace)/dτ to the deceleration)."""
+    duration = float(candidate.time_s[-1])
+    total = duration + ramp_s + hold_s
+    count = max(2, math.ceil(total / sample_dt_s - 1e-9) + 1)
+    warped = np.linspace(0.0, total, count)
+    # The pace dt/dτ: 1 → 0 over the ramp, 0 while holding, 0 → 1 over the ramp, then 1.
+    corners = np.array([0.0, ramp_s, ramp_s + hold_s, 2.0 * ramp_s + hold_s, total + ramp_s])
+    paces = np.array([1.0, 0.0, 0.0, 1.0, 1.0])
+    if ramp_s == 0.0:
+        corners, paces = np.array([0.0, hold_s, hold_s, total]), np.array([0.0, 0.0, 1.0, 1.0])
+    fine = np.linspace(0.0, total, 20 * count)
+    fine_pace = np.interp(fine, corners, paces)
+    elapsed = np.concatenate(
+        [[0.0], np.cumsum(0.5 * (fine_pace[1:] + fine_pace[:-1]) * np.diff(fine))]
+    )
+    original = np.minimum(np.interp(warped, fine, elapsed), duration)
+    pace = np.interp(warped, corners, paces)
+    times = candidate.time_s
+    nearest = np.clip(np.searchsorted(times, original, side="right") - 1, 0, len(times) - 1)
 
-
-def _is_at_rest(candidate: Candidate, index: int) -> bool:
-    return bool(np.linalg.norm(candidate.velocity_m_s[index]) < AT_REST_M_S)
-
-
-def waited(candidate: Candidate, wait_s: float, sample_dt_s: float) -> Candidate:
-    """``candidate`` re-timed to wait ``wait_s`` (s) at its start (at rest there): held
-    samples every ``sample_dt_s`` (s), then the same motion later. The path, and so every
-    static check, is unchanged; only the moving objects meet it at other times."""
-    count = max(1, math.ceil(wait_s / sample_dt_s - 1e-9))
-    held = np.arange(count) * (wait_s / count)
-
-    def hold(values: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.repeat(values[:1], count, axis=0), values])
+    def along(values: np.ndarray) -> np.ndarray:
+        return np.column_stack(
+            [np.interp(original, times, values[:, axis]) for axis in range(values.shape[1])]
+        )
 
     return replace(
         candidate,
-        time_s=np.concatenate([held, candidate.time_s + wait_s]),
-        position_m=hold(candidate.position_m),
-        velocity_m_s=np.concatenate([np.zeros((count, 3)), candidate.velocity_m_s]),
-        yaw_rad=hold(candidate.yaw_rad),
-        is_air=hold(candidate.is_air),
-        segment_index=hold(candidate.segment_index),
+        time_s=warped,
+        position_m=along(candidate.position_m),
+        velocity_m_s=along(candidate.velocity_m_s) * pace[:, None],
+        yaw_rad=np.interp(original, times, np.unwrap(candidate.yaw_rad)),
+        is_air=candidate.is_air[nearest],
+        segment_index=candidate.segment_index[nearest],
     )
+
+
+def braking_ramp_s(candidate: Candidate, vehicle: VehicleDescription) -> float:
+    """How long (s) ``retimed`` slows down from the candidate's start speed: at half the
+    vehicle's deceleration (on the ground; horizontal acceleration in the air)."""
+    speed = float(np.linalg.norm(candidate.velocity_m_s[0]))
+    deceleration = (
+        vehicle.air.max_horizontal_acceleration_m_s2
+        if candidate.is_air[0]
+        else vehicle.ground.max_deceleration_m_s2
+    )
+    return speed / (0.5 * deceleration) if speed > AT_REST_M_S else 0.0
+
+
+AT_REST_M_S = 0.05
+"""Slower than this (m/s) a candidate is at rest: ``retimed`` waits without braking."""
 
 
 def _check_inside(indices: MotionIndices, world: WorldModel) -> None:

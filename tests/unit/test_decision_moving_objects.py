@@ -95,3 +95,5 @@ def test_plans_carry_the_tracks_and_a_predicted_hit_replans() -> None:
     report = runner.on_objects([clear, walker])
     assert report is not None and len(trajectory.rounds) == 2
     assert trajectory.rounds[-1].moving_objects == [clear, walker]
+    # Within a second of it, the same hit does not plan again (the clock stands at 42 s).
+    assert runner.on_objects([clear, walker]) is None and len(trajectory.rounds) == 2

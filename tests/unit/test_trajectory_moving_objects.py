@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import math
 
+import msgspec
 import numpy as np
+import pytest
 
 from schemas.objects import TrackedObjects
+from schemas.world import MovingObject
 from services.decision.moving_objects import conflict, restamped
+from services.perception.tracking import Tracker, TrackingSettings
+from services.sim.objects import ObjectDetector, ObjectDetectorSettings
 from services.trajectory.evaluate import MovingObstacle
-from services.trajectory.generate import arrays_of
+from services.trajectory.generate import arrays_of, retimed
 from tests.unit.trajectory_support import drive_indices, generator, model, passage_world, track
 from tests.vehicle_support import VEHICLE
 
@@ -34,31 +39,15 @@ def test_predicted_volumes_interpolate_and_grow_past_the_horizon() -> None:
     np.testing.assert_allclose(radii, [0.4, 0.7, 1.0, 1.6])
 
 
-def test_a_route_through_two_walkers_paths_is_retimed_clear_of_their_volumes() -> None:
-    # Two walkers cross the gap's lane (y = 15) at x = 20 and x = 24, northwards; the car
-    # drives east through the gap from rest. Going at once it would meet them.
-    world = passage_world()
-    walkers = [
-        track((20.0, 12.0, 0.0), (0.0, 1.2, 0.0), track_id=1, growth_m_s=0.3),
-        track((24.0, 10.0, 0.0), (0.0, 1.2, 0.0), track_id=2, growth_m_s=0.3),
-    ]
-    plain = generator().generate(drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0)), model(world))
-    indices = drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), moving_objects=walkers)
-    outcome = generator().generate(indices, model(world))
-    assert outcome.result.verdict == "ok", outcome.result.reason
-    trajectory = outcome.result.trajectory
-    assert trajectory is not None
+def clearance_m(trajectory, walkers) -> float:
+    """The least distance (m) from the vehicle's box to a walker's predicted sphere, over
+    the trajectory's samples (independent of FCL)."""
     samples = arrays_of(trajectory)
-    hits_before = [
-        summary for summary in plain.result.candidates if summary.verdict == "feasible"
-    ]
-    assert hits_before  # without the walkers the direct drive is fine
-    obstacles = [MovingObstacle.of_track(item) for item in walkers]
     settings = generator().settings
     clearances = []
-    for obstacle in obstacles:
+    for obstacle in [MovingObstacle.of_track(item) for item in walkers]:
         centres, radii = obstacle.at(
-            samples["t_s"],
+            trajectory.stamp_s + samples["t_s"],
             settings.moving_object_growth_m_s,
             settings.moving_object_max_growth_m,
         )
@@ -66,16 +55,77 @@ def test_a_route_through_two_walkers_paths_is_retimed_clear_of_their_volumes() -
             samples["position_m"], samples["yaw_rad"], centres, radii, strict=True
         ):
             clearances.append(box_to_sphere_m(position, yaw, centre) - radius)
-    print(f"closest approach to a predicted volume: {min(clearances):.2f} m")
-    assert min(clearances) > 0.0
-    winner = [item for item in outcome.result.candidates if item.cost == min(
-        candidate.cost for candidate in outcome.result.candidates if candidate.cost is not None
-        and candidate.verdict == "feasible"
-    )][0]
-    print(f"winner {winner.planner}: {trajectory.samples[-1].t_s:.1f} s against "
-          f"{plain.result.trajectory.samples[-1].t_s:.1f} s without the walkers")
-    assert "-wait" in winner.planner  # re-timed: it waits for them at the start
+    return min(clearances)
+
+
+def winner_of(outcome):
+    feasible = [item for item in outcome.result.candidates if item.verdict == "feasible"]
+    return min(feasible, key=lambda item: item.cost)
+
+
+@pytest.mark.parametrize(
+    ("case", "crossing_x_m", "start_velocity_m_s"),
+    [("from rest", 20.0, (0.0, 0.0, 0.0)), ("driving at 5 m/s", 34.0, (5.0, 0.0, 0.0))],
+)
+def test_a_route_through_two_walkers_paths_is_retimed_clear_of_their_volumes(
+    case, crossing_x_m, start_velocity_m_s
+) -> None:
+    # Two walkers cross the gap's lane (y = 15) 4 m apart, northwards; the car drives east
+    # through the gap. Going at full pace it would meet them.
+    world = passage_world()
+    walkers = [
+        track((crossing_x_m, 12.0, 0.0), (0.0, 1.2, 0.0), track_id=1, growth_m_s=0.3),
+        track((crossing_x_m + 4.0, 10.0, 0.0), (0.0, 1.2, 0.0), track_id=2, growth_m_s=0.3),
+    ]
+    route = {"start_velocity_m_s": start_velocity_m_s, "start_yaw_rad": 0.0}
+    plain = generator().generate(
+        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), **route), model(world)
+    )
+    assert plain.result.trajectory is not None
+    assert clearance_m(plain.result.trajectory, walkers) < 0.0  # full pace meets them
+    outcome = generator().generate(
+        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), moving_objects=walkers, **route),
+        model(world),
+    )
+    assert outcome.result.verdict == "ok", outcome.result.reason
+    trajectory = outcome.result.trajectory
+    assert trajectory is not None
+    closest = clearance_m(trajectory, walkers)
+    winner = winner_of(outcome)
+    print(
+        f"{case}: winner {winner.planner}, {trajectory.samples[-1].t_s:.1f} s against "
+        f"{plain.result.trajectory.samples[-1].t_s:.1f} s at full pace; closest approach to "
+        f"a predicted volume {closest:.2f} m"
+    )
+    assert closest > 0.0
+    assert "-wait" in winner.planner or "-s0.8" in winner.planner  # re-timed
+    waited = [item for item in outcome.candidates if "-wait" in item[0]]
+    assert waited, "full-pace candidates are re-timed by braking and waiting"
+    for _, candidate, evaluation in waited:
+        assert evaluation.verdict == "feasible" and candidate is not None
+        # The re-timed motion leaves at the vehicle's speed: it brakes, it does not jump.
+        np.testing.assert_allclose(candidate.velocity_m_s[0], start_velocity_m_s, atol=0.1)
     assert conflict(trajectory, walkers, 0.0, 0.5 * VEHICLE.body.width_m) is None
+
+
+def test_retiming_keeps_the_path_and_adds_the_ramp_and_the_wait() -> None:
+    plain = generator().generate(
+        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0)), model(passage_world())
+    )
+    candidate = plain.winner
+    assert candidate is not None
+    waited = retimed(candidate, 0.0, 2.0, 0.1)
+    assert np.all(waited.time_s[waited.time_s <= 2.0] >= 0.0)
+    held = waited.time_s <= 2.0
+    start = candidate.position_m[:1].repeat(held.sum(), 0)
+    np.testing.assert_allclose(waited.position_m[held], start)
+    assert waited.time_s[-1] == pytest.approx(candidate.time_s[-1] + 2.0)
+    braked = retimed(candidate, 1.5, 2.0, 0.1)
+    assert braked.time_s[-1] == pytest.approx(candidate.time_s[-1] + 3.5)
+    np.testing.assert_allclose(braked.position_m[-1], candidate.position_m[-1])
+    # Every re-timed position lies on the original path (a straight drive along y = 15).
+    np.testing.assert_allclose(braked.position_m[:, 1], 15.0, atol=1e-6)
+    assert np.all(np.diff(braked.position_m[:, 0]) >= -1e-9)
 
 
 def test_decision_sees_a_predicted_volume_on_its_commit() -> None:
@@ -103,3 +153,51 @@ def test_decision_restamps_tracks_onto_its_clock() -> None:
     (moved,) = restamped(message, received_s=7.5)
     assert moved.predictions[0].stamp_s == 7.5
     assert moved.predictions[-1].stamp_s == 10.5
+
+
+def test_the_trackers_predictions_keep_the_car_clear_of_the_true_walkers() -> None:
+    # The simulator's detector and perception's tracker watch two walkers for 3 s; their
+    # tracks go into the indices (same clock: stamp_s is the newest scan's). The winner must
+    # keep its box clear of where the walkers truly are, not only of the predictions.
+    walkers = [
+        {"id": "a", "kind": "pedestrian", "start_m": [20.0, 8.4, 0.0],
+         "velocity_m_s": [0.0, 1.2, 0.0], "radius_m": 0.4},
+        {"id": "b", "kind": "pedestrian", "start_m": [24.0, 6.4, 0.0],
+         "velocity_m_s": [0.0, 1.2, 0.0], "radius_m": 0.4},
+    ]
+    world = passage_world()
+    detected = msgspec.structs.replace(
+        world, moving_objects=msgspec.convert(walkers, list[MovingObject])
+    )
+    detector = ObjectDetector(ObjectDetectorSettings(), detected, 1)
+    tracker = Tracker(TrackingSettings())
+    for step in range(1, 301):
+        detector.sample(0.01 * step, np.array([5.0, 15.0, 0.0]))
+        for detections in detector.take_due():
+            tracker.update(detections)
+    published = tracker.published(0.0)
+    tracks = [item for item in published.tracks if item.age_s > 1.0]
+    assert len(tracks) == 2
+    outcome = generator().generate(
+        drive_indices(
+            (5.0, 15.0, 0.0), (55.0, 15.0, 0.0), moving_objects=tracks, stamp_s=published.stamp_s
+        ),
+        model(world),
+    )
+    assert outcome.result.verdict == "ok", outcome.result.reason
+    trajectory = outcome.result.trajectory
+    assert trajectory is not None
+    samples = arrays_of(trajectory)
+    truth = [
+        detector.positions_m(published.stamp_s + t_s) for t_s in samples["t_s"]
+    ]
+    closest = min(
+        box_to_sphere_m(position, yaw, centre) - 0.4
+        for position, yaw, centres in zip(
+            samples["position_m"], samples["yaw_rad"], truth, strict=True
+        )
+        for centre in centres
+    )
+    print(f"winner {winner_of(outcome).planner}: closest to a true walker {closest:.2f} m")
+    assert closest > 0.0
+    assert clearance_m(trajectory, tracks) > 0.0
