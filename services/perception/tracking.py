@@ -70,7 +70,9 @@ class TrackingSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
     rare outlier of that track, not a new object); ``confirm_hits`` of the first
     ``confirm_window`` scans (M of N) confirm a track, a tentative track that can no longer
     make it is dropped;
-    ``max_missed_scans``: a confirmed track missed this many scans in a row is deleted.
+    ``max_missed_scans``: a confirmed track missed this many scans in a row is deleted;
+    ``max_scan_gap_s``: a scan further than this (s) from the last one, before or after it,
+    starts the tracks again (their ids go on counting).
     Intents (horizontal speed, vertical speed, the angle to the vehicle's heading):
     ``stopped_speed_m_s``, ``vertical_speed_m_s``, ``crossing_angle_rad`` (crossing when the
     track's course is at least this far from the heading's line, either way).
@@ -89,6 +91,7 @@ class TrackingSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
     confirm_hits: Count = 3
     confirm_window: Count = 5
     max_missed_scans: Count = 5
+    max_scan_gap_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0)] = 2.0
     stopped_speed_m_s: Positive = 0.3
     vertical_speed_m_s: Positive = 0.3
     crossing_angle_rad: Annotated[float, msgspec.Meta(gt=0.0, lt=1.5708)] = 0.785398
@@ -129,7 +132,8 @@ class Tracker:
 
     Bad input is dropped and counted, never raised: a detection that is not finite
     (``detections_not_finite``), a scan not newer than the last (``scans_out_of_order``), a
-    filter that stopped being finite (``tracks_diverged``). ``TrackingError`` for settings
+    filter that stopped being finite (``tracks_diverged``), a jump of the scans' stamps
+    (``restarts``). ``TrackingError`` for settings
     that cannot confirm a track.
     """
 
@@ -148,7 +152,17 @@ class Tracker:
         self.sphere_scale = math.sqrt(float(chi2.ppf(settings.confidence, 3)))
 
     def update(self, scan: ObjectDetections) -> None:
-        """Predict every track to the scan, associate, update, give birth, confirm, delete."""
+        """Predict every track to the scan, associate, update, give birth, confirm, delete.
+
+        A scan whose stamp is more than ``max_scan_gap_s`` from the last one's, either way,
+        starts the tracks again from it (a restarted detector or clock, or a hostile stamp:
+        otherwise one scan stamped far ahead would make every later one look old)."""
+        if self.stamp_s is not None and abs(scan.stamp_s - self.stamp_s) > (
+            self.settings.max_scan_gap_s
+        ):
+            self.counters["restarts"] += 1
+            self.tracks = []
+            self.stamp_s = None
         if self.stamp_s is not None and not scan.stamp_s > self.stamp_s:
             self.counters["scans_out_of_order"] += 1
             return

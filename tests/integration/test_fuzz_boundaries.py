@@ -43,6 +43,13 @@ from runtime.deploy import live_services, load_stack
 from schemas import topics
 from schemas.base import Message
 from schemas.interfaces import INTERFACES
+from schemas.objects import (
+    ObjectDetection,
+    ObjectDetections,
+    PredictedPosition,
+    TrackedObject,
+    TrackedObjects,
+)
 from schemas.occupancy import GridRegion, GridRequest, GridUpdate
 from schemas.planning import (
     CommitQuery,
@@ -148,6 +155,33 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
     )
     return {
         VehicleState: state,
+        ObjectDetections: ObjectDetections(
+            stamp_s=now_s,
+            position_sigma_m=0.15,
+            range_m=40.0,
+            detections=[ObjectDetection(position_m=START_M, kind="pedestrian", radius_m=0.4)],
+        ),
+        TrackedObjects: TrackedObjects(
+            stamp_s=now_s,
+            confidence=0.95,
+            tracks=[
+                TrackedObject(
+                    track_id=1,
+                    kind="pedestrian",
+                    position_m=START_M,
+                    velocity_m_s=(0.0, 1.2, 0.0),
+                    position_sigma_m=(0.1, 0.1, 0.1),
+                    velocity_sigma_m_s=(0.1, 0.1, 0.1),
+                    radius_m=0.4,
+                    intent="crossing",
+                    hits=5,
+                    age_s=0.5,
+                    predictions=[
+                        PredictedPosition(stamp_s=now_s, position_m=START_M, radius_m=0.8)
+                    ],
+                )
+            ],
+        ),
         Progress: Progress(
             plan_id="fuzz", segment_index=0, distance_to_go_m=10.0, eta_s=5.0, stamp_s=now_s
         ),

@@ -104,8 +104,9 @@ def test_a_crossing_walker_is_tracked_over_the_bus(router_endpoint: str, tmp_pat
                     congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE,
                 )
+                # A replay a little older than the newest scan (far older restarts the tracks).
                 stale = ObjectDetections(
-                    stamp_s=0.0,
+                    stamp_s=max(0.0, published[-1].stamp_s - 0.05),
                     position_sigma_m=0.15,
                     range_m=40.0,
                     detections=[

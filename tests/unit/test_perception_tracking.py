@@ -129,6 +129,20 @@ def test_bad_input_is_dropped_and_counted() -> None:
         msgspec.json.decode(b'{"stamp_s": 1.0, "speed": 3}', type=ObjectDetections)
 
 
+def test_a_scan_stamped_far_off_restarts_the_tracks_instead_of_blinding_them() -> None:
+    tracker = Tracker(TrackingSettings(max_scan_gap_s=2.0))
+    for step in range(1, 6):
+        tracker.update(scan(0.1 * step, (10.0, 5.0, 0.0)))
+    assert [track.track_id for track in confirmed(tracker).tracks] == [1]
+    tracker.update(scan(1.0e9, (50.0, 5.0, 0.0)))  # a hostile stamp: the tracks start again
+    tracker.update(scan(0.6, (10.0, 5.0, 0.0)))  # and again from the real clock
+    assert tracker.counters["restarts"] == 2
+    for step in range(7, 9):
+        tracker.update(scan(0.1 * step, (10.0, 5.0, 0.0)))
+    assert [track.track_id for track in confirmed(tracker).tracks] == [2]
+    assert tracker.counters["scans_out_of_order"] == 0
+
+
 def test_settings_that_cannot_confirm_are_refused() -> None:
     with pytest.raises(TrackingError):
         Tracker(TrackingSettings(confirm_hits=6, confirm_window=5))
