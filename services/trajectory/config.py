@@ -110,9 +110,12 @@ class TrajectorySettings(Settings, frozen=True, kw_only=True):
     horizon (perception's predictions carry their own uncertainty within it)."""
     moving_object_max_growth_m: NonNegativeFloat = 2.0
     """Cap of that growth: predictions are refreshed long before it matters more."""
-    moving_object_waits_s: tuple[PositiveFloat, ...] = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0)
-    """Re-timing: a candidate that starts at rest and only meets a moving object's predicted
-    volume is tried again waiting this long (s) at its start, shortest first."""
+    moving_object_waits_s: tuple[PositiveFloat, ...] = (
+        0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0, 15.0
+    )
+    """Re-timing: a candidate that meets a moving object's predicted volume is tried again
+    braking to a stop and waiting this long (s), shortest first (a walker's predicted volume
+    of about 3 m radius takes some 12 s to cross a lane at 0.8 m/s)."""
     world_cache_bytes: Annotated[int, msgspec.Meta(ge=0, le=2**40)] = 1_000_000_000
     """Most bytes (grids and clearance maps) of the world models kept between requests; the
     least recently used are dropped first. A model takes 7.1 bytes a cell: 1 GB holds the

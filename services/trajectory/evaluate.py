@@ -123,7 +123,22 @@ def first_collision(
             return _at(
                 "collision", candidate, int(ground[np.argmin(drivable)]), "off drivable ground"
             )
+    return first_moving_collision(candidate, context, model, moving, start_time_s, counter)
+
+
+def first_moving_collision(
+    candidate: Candidate,
+    context: Context,
+    model: CollisionModel,
+    moving: list[MovingObstacle],
+    start_time_s: float,
+    counter: CollisionCounter,
+) -> tuple[str, int] | None:
+    """The first sample of ``candidate`` inside a moving object's predicted volume (reason,
+    sample index), or None when clear; the time of sample t is ``start_time_s + t``."""
     settings = context.settings
+    centres = candidate.position_m + np.array([0.0, 0.0, 0.5 * context.vehicle.body.height_m])
+    sphere = body_sphere_radius_m(context.vehicle)
     for obstacle in moving:
         predicted, radius = obstacle.at(
             start_time_s + candidate.time_s,

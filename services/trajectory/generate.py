@@ -48,6 +48,7 @@ from services.trajectory.evaluate import (
     Evaluation,
     MovingObstacle,
     evaluate,
+    first_moving_collision,
 )
 from services.trajectory.fcl_adapter import CollisionModel
 from services.trajectory.occupancy import compute_clearance
@@ -217,12 +218,18 @@ class TrajectoryGenerator:
                 ramp_s = braking_ramp_s(candidate, self.vehicle)
                 for wait_s in settings.moving_object_waits_s:
                     waiting = retimed(candidate, ramp_s, wait_s, settings.timing.sample_dt_s)
+                    # The moving objects first (the path's static checks do not change):
+                    # the full evaluation only for the first wait that clears them.
+                    if first_moving_collision(
+                        waiting, world.context, world.collision, moving, indices.stamp_s, counter
+                    ):
+                        continue
                     verdict = evaluate(
                         waiting, indices, world.context, world.collision, moving, counter
                     )
                     if verdict.verdict == "feasible":
                         name, candidate, evaluation = f"{name}-wait{wait_s:g}", waiting, verdict
-                        break
+                    break
             entries.append((name, candidate, evaluation))
         feasible = [
             (evaluation.cost, candidate, evaluation)
