@@ -113,7 +113,8 @@ class Track:
     radius_m: float
     born_s: float
     history: list[bool]
-    """Hit (True) or miss per scan since birth, newest last."""
+    """Hit (True) or miss of each of its first scans (up to the confirmation window)."""
+    hits: int = 1
     track_id: int | None = None
     """Given at confirmation: only confirmed tracks are published."""
     missed_in_a_row: int = 0
@@ -122,9 +123,12 @@ class Track:
     def kind(self) -> ObjectKind:
         return self.kinds.most_common(1)[0][0]
 
-    @property
-    def hits(self) -> int:
-        return sum(self.history)
+    def record(self, is_hit: bool, window: int) -> None:
+        """Count a scan's hit or miss."""
+        if len(self.history) < window:
+            self.history.append(is_hit)
+        self.hits += is_hit
+        self.missed_in_a_row = 0 if is_hit else self.missed_in_a_row + 1
 
 
 class Tracker:
@@ -133,8 +137,7 @@ class Tracker:
     Bad input is dropped and counted, never raised: a detection that is not finite
     (``detections_not_finite``), a scan not newer than the last (``scans_out_of_order``), a
     filter that stopped being finite (``tracks_diverged``), a jump of the scans' stamps
-    (``restarts``). ``TrackingError`` for settings
-    that cannot confirm a track.
+    (``restarts``). ``TrackingError`` for settings that cannot confirm a track.
     """
 
     def __init__(self, settings: TrackingSettings) -> None:
@@ -182,15 +185,13 @@ class Tracker:
         for index, track in enumerate(self.tracks):
             detection_index = assigned.get(index)
             if detection_index is None:
-                track.history.append(False)
-                track.missed_in_a_row += 1
+                track.record(False, self.settings.confirm_window)
                 continue
             detection = detections[detection_index]
             track.filter.update(np.array(detection.position_m), R=measurement_noise)
             track.kinds[detection.kind] += 1
             track.radius_m += (detection.radius_m - track.radius_m) / (track.hits + 1)
-            track.history.append(True)
-            track.missed_in_a_row = 0
+            track.record(True, self.settings.confirm_window)
         used = set(assigned.values())
         for index, detection in enumerate(detections):
             if index in used:
@@ -271,7 +272,7 @@ class Tracker:
                 self.counters["tracks_diverged"] += 1
                 continue
             if track.track_id is None:
-                window = track.history[: settings.confirm_window]
+                window = track.history
                 if sum(window) >= settings.confirm_hits:
                     track.track_id = self._next_id
                     self._next_id += 1
