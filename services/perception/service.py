@@ -85,9 +85,19 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
         _relay_truth(context)
     else:
         publish_state = _fuse(context, world)
-    mapper = _keep_grid(context, world)
+    # Its own state, for the grid's pose and the tracker's heading: one subscription (two
+    # would decode, and count, every message twice), handed to each.
+    own_state: list[Callable[[VehicleState], None]] = []
+    mapper = _keep_grid(context, world, own_state)
     if config.is_simulation:
-        _track(context)
+        _track(context, own_state)
+    if own_state:
+
+        def on_own_state(state: VehicleState) -> None:
+            for listener in own_state:
+                listener(state)
+
+        context.bus.subscribe(topics.PERCEPTION_STATE, on_own_state)
     context.log.info("map loaded", world=world.name, cells=list(grid.shape), source=config.source)
     map_period_s = 1.0 / config.map_rate_hz
     map_due_s = context.clock.now_s()
@@ -106,12 +116,17 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
     context.rate_loop(rate_hz, step)
 
 
-def _keep_grid(context: ServiceContext[PerceptionConfig], world: World) -> OccupancyMapper:
+def _keep_grid(
+    context: ServiceContext[PerceptionConfig],
+    world: World,
+    own_state: list[Callable[[VehicleState], None]],
+) -> OccupancyMapper:
     """Keep the live grid (``occupancy``) on the ultrasonic rays and the camera at the pose
     perception publishes, publish its updates from the sensors' callbacks (at most one per
     ``update_period_s``) and serve the full grid. The pose comes back over the bus (zenoh
     delivers a session's own publications to it), so the grid uses exactly the state every
-    other service sees, whether relayed or fused, and the estimator's code is not involved."""
+    other service sees, whether relayed or fused, and the estimator's code is not involved;
+    its listener joins ``own_state``."""
     mapper = OccupancyMapper(world, context.config.grid, f"perception-{secrets.token_hex(8)}")
     lock = threading.Lock()
     update_publisher = context.bus.publisher(topics.PERCEPTION_GRID_UPDATE)
@@ -148,10 +163,12 @@ def _keep_grid(context: ServiceContext[PerceptionConfig], world: World) -> Occup
     handlers: dict[topics.Topic, Callable[[Any], None]] = {
         topics.SIM_ULTRASONIC: integrate,
         topics.SIM_VISION: integrate,
-        topics.PERCEPTION_STATE: on_pose,
     }
     for topic in grid_subscriptions(context.config):
-        context.bus.subscribe(topic, handlers[topic])
+        if topic is topics.PERCEPTION_STATE:
+            own_state.append(on_pose)
+        else:
+            context.bus.subscribe(topic, handlers[topic])
     context.bus.serve(topics.PERCEPTION_GRID, full_grid)
     return mapper
 
@@ -241,8 +258,11 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
     return publish_state
 
 
-def _track(context: ServiceContext[PerceptionConfig]) -> None:
-    """Track the detector's scans; publish the tracks after each scan. The tracker's counts
+def _track(
+    context: ServiceContext[PerceptionConfig], own_state: list[Callable[[VehicleState], None]]
+) -> None:
+    """Track the detector's scans; publish the tracks after each scan (the vehicle's heading
+    from perception's own state: its listener joins ``own_state``). The tracker's counts
     (dropped detections, births, deaths) go into the status heartbeat as ``tracking_*``."""
     tracker = Tracker(context.config.tracking)
     publisher = context.bus.publisher(topics.PERCEPTION_OBJECTS)
@@ -262,5 +282,5 @@ def _track(context: ServiceContext[PerceptionConfig]) -> None:
             context.bus.record_highest(f"tracking_{name}", count)
         publisher.put(tracks)
 
-    context.bus.subscribe(topics.PERCEPTION_STATE, on_state)
+    own_state.append(on_state)
     context.bus.subscribe(topics.SIM_OBJECTS, on_scan)
