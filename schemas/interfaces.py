@@ -141,6 +141,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.RC_INPUT,
             topics.DECISION_TRAJECTORY,
             topics.DECISION_TASK,
+            topics.DECISION_MISSION_STATUS,
             topics.CONTROL_MODE_REQUEST,
             topics.GCS_HEARTBEAT,
         ),

@@ -31,7 +31,14 @@ import numpy as np
 from runtime.bus import Publisher, QueryFailed
 from runtime.service import ServiceContext
 from schemas import topics
-from schemas.planning import CommitQuery, CommittedTrajectory, Progress, TaskCommand, Trajectory
+from schemas.planning import (
+    CommitQuery,
+    CommittedTrajectory,
+    MissionStatus,
+    Progress,
+    TaskCommand,
+    Trajectory,
+)
 from schemas.vehicle import (
     CommandMode,
     FailsafeEvent,
@@ -189,6 +196,22 @@ def main(context: ServiceContext[ControlConfig]) -> None:
         if command.action == "terminate":
             inputs.end_mission()
 
+    def on_mission_status(status: MissionStatus) -> None:
+        # Decision gave up on the mission control follows (a re-plan around a new obstacle
+        # or a moving object found no way): its last commit no longer stands, so it is not
+        # driven on into what made the re-plan necessary. Without a trajectory control
+        # stands still on the ground and the flight controller holds in the air.
+        if status.state != "failed":
+            return
+        with inputs.lock:
+            following = inputs.authority.active_mission_id
+        if following is not None and following == status.mission_id:
+            log.warning(
+                "mission failed in decision: its trajectory is dropped", detail=status.detail
+            )
+            bus.count("missions_failed_while_following")
+            inputs.end_mission()
+
     def check_commits() -> None:
         while not context.stop_event.is_set():
             try:
@@ -239,6 +262,7 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     bus.subscribe(topics.GCS_HEARTBEAT, lambda m: inputs.keep(inputs.gcs, m, clock.now_s()))
     bus.subscribe(topics.DECISION_TRAJECTORY, on_commit)
     bus.subscribe(topics.DECISION_TASK, on_task)
+    bus.subscribe(topics.DECISION_MISSION_STATUS, on_mission_status)
     bus.subscribe(topics.CONTROL_MODE_REQUEST, on_request)
     bus.count("trajectories_ignored", 0)  # in the status from the start: zero is news too
 

@@ -11,11 +11,17 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from runtime.bus import Bus
+from runtime.bus import Bus, QueryFailed
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
-from schemas.planning import CommittedTrajectory, Trajectory, TrajectorySample
+from schemas.planning import (
+    CommittedTrajectory,
+    Mission,
+    MissionStatus,
+    Trajectory,
+    TrajectorySample,
+)
 from schemas.status import ServiceStatus
 from schemas.vehicle import ModeStatus, OperatorModeCommand, VehicleState
 from tests.conftest import start_process, stop_process, wait_until
@@ -41,7 +47,8 @@ def stranger_trajectory(plan_id: str) -> Trajectory:
 
 @pytest.fixture
 def stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Bus, Path]]:
-    """Decision and control as processes (control without RC, 0.5 s for decision's check),
+    """Decision, trajectory and control as processes (control without RC, 0.5 s for
+    decision's check),
     the vehicle's state published by the test at 20 Hz; the test's bus and control's log."""
     control_log = tmp_path / "control.log"
     processes = [
@@ -55,6 +62,14 @@ def stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Bus, Path]]:
             "--set",
             f"bus.connect=['{router_endpoint}']",
             log_path=tmp_path / "decision.log",
+        ),
+        start_process(
+            "services.trajectory",
+            "--set",
+            "map_source='world_file'",
+            "--set",
+            f"bus.connect=['{router_endpoint}']",
+            log_path=tmp_path / "trajectory.log",
         ),
         start_process(
             "services.control",
@@ -93,7 +108,7 @@ def stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Bus, Path]]:
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
         logs = {path.name: path.read_text()[-2000:] for path in tmp_path.glob("*.log")}
-        assert codes == [0, 0], logs
+        assert codes == [0, 0, 0], logs
 
 
 def test_a_strangers_trajectory_is_ignored_while_no_mission_is_active(
@@ -163,3 +178,51 @@ def test_a_strangers_trajectory_is_ignored_while_no_mission_is_active(
         'reason="decision does not stand behind it: not_committed: decision has no committed '
         'trajectory"'
     ) in ignored[0]
+
+
+def test_a_mission_decision_gave_up_on_is_no_longer_followed(stack: tuple[Bus, Path]) -> None:
+    """Decision plans and commits a mission; control confirms and follows it. Then decision
+    reports the mission failed (as when a re-plan around a new obstacle or a moving object
+    finds no way): control drops its trajectory instead of driving on along the old one. A
+    failure of another mission changes nothing."""
+    bus, control_log = stack
+    control: list[ServiceStatus] = []
+    bus.subscribe(topics.status_topic("control"), control.append)
+    wait_until(
+        lambda: control and control[-1].detail.endswith("; no committed trajectory"),
+        60.0,
+        "control's loop",
+    )
+
+    def accepted() -> bool:
+        # Until decision serves the query, a request finds nobody and times out at once.
+        try:
+            reply = bus.request(
+                topics.DECISION_MISSION,
+                Mission(mission_id="east", waypoints_m=[(50.0, 60.0, 0.0)]),
+                30.0,
+            )
+        except QueryFailed as failure:
+            if failure.code == "timeout":
+                return False
+            raise
+        assert reply.accepted, reply
+        return True
+
+    wait_until(accepted, 30.0, "decision to take the mission")
+    wait_until(lambda: "following mission east" in control[-1].detail, 20.0, "control following it")
+    statuses = bus.publisher(topics.DECISION_MISSION_STATUS)
+    statuses.put(
+        MissionStatus(stamp_s=0.0, mission_id="other", state="failed", detail="not this one")
+    )
+    statuses.put(
+        MissionStatus(stamp_s=0.0, mission_id="east", state="failed", detail="leg 1: no way around")
+    )
+    wait_until(
+        lambda: control[-1].detail.endswith("; no committed trajectory"),
+        10.0,
+        "control to drop the failed mission's trajectory",
+    )
+    assert control[-1].counters["missions_failed_while_following"] == 1
+    dropped = [line for line in control_log.read_text().splitlines() if "mission failed" in line]
+    assert len(dropped) == 1 and 'detail="leg 1: no way around"' in dropped[0]
