@@ -175,19 +175,20 @@ INTERFACES: dict[str, ServiceInterface] = {
         subscribes=(topics.SIM_REPORT,),
     ),
     "gcs": ServiceInterface(
-        "ground station, not built yet",
+        "ground station: web page, missions",
         publishes=(topics.CONTROL_MODE_REQUEST, topics.GCS_HEARTBEAT),
         subscribes=(
+            topics.PERCEPTION_STATE,
             topics.CONTROL_MODE,
-            topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,
             topics.SUPERVISOR_FAILSAFE,
+            topics.DECISION_TRAJECTORY,
             topics.DECISION_MISSION_STATUS,
             topics.DECISION_FAILSAFE,
         ),
         serves=(topics.GCS_MISSION,),
-        queries=(topics.DECISION_PLAN,),
-        is_built=False,
+        # decision/plan only when the operator clicks a goal; decision/mission per mission.
+        queries=(topics.DECISION_PLAN, topics.DECISION_MISSION),
     ),
     "user": ServiceInterface(
         "the landair command line",

@@ -1,0 +1,36 @@
+"""The ground station's config: the world it shows, where the page is served, timeouts."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+from runtime.config import ServiceConfig
+from schemas import topics
+from schemas.base import Name, Positive
+
+
+class GcsConfig(ServiceConfig, frozen=True, kw_only=True):
+    """``world_file``: the world drawn on the map (the one perception and decision use);
+    ``http_host`` / ``http_port``: where the page is served, a loopback address only (the
+    page can command the vehicle: reach it from elsewhere through an SSH tunnel, never an
+    open port); port 0 picks a free one (the URL is in the status detail and the log).
+    ``operator``: the name mode requests carry; ``plan_timeout_s`` / ``mission_timeout_s``
+    (s): how long a plan or a mission may take decision; ``mode_answer_timeout_s`` (s): how
+    long the page waits for the mode gate's answer; ``client_queue_length``: messages that may
+    wait for a slow browser before the oldest are dropped."""
+
+    world_file: str = "worlds/river.json"
+    http_host: Literal["127.0.0.1", "::1", "localhost"] = "127.0.0.1"
+    http_port: Annotated[int, msgspec.Meta(ge=0, le=65535)] = 8470
+    operator: Name = "gcs"
+    heartbeat_rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=50.0)] = (
+        topics.GCS_HEARTBEAT.rate_hz * 2
+    )
+    plan_timeout_s: Positive = 60.0
+    mission_timeout_s: Positive = 120.0
+    mode_answer_timeout_s: Positive = 3.0
+    trail_length: Annotated[int, msgspec.Meta(ge=2, le=100_000)] = 5000
+    event_log_length: Annotated[int, msgspec.Meta(ge=1, le=10_000)] = 200
+    client_queue_length: Annotated[int, msgspec.Meta(ge=16, le=100_000)] = 1000

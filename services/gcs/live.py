@@ -1,0 +1,212 @@
+"""What the page is told: the latest of each stream, the trail, the event log, liveness.
+
+Pure: messages go in with the time they arrived (monotonic s), page messages come out as
+``{"kind": ..., "data": ...}`` dicts of plain values (the service encodes them as JSON). A
+browser that connects late gets ``snapshot()`` first, then the stream, so every page shows the
+same picture.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from typing import Any
+
+import msgspec
+
+from schemas.planning import CommittedTrajectory, MissionStatus, PlanResult
+from schemas.status import ServiceStatus
+from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
+from schemas.world import World
+
+TRAIL_SPACING_M = 0.5
+"""The trail keeps a point when the vehicle has moved this far from the last one (m)."""
+
+PageMessage = dict[str, Any]
+
+
+def page_message(kind: str, data: Any) -> PageMessage:
+    """A message to the page: ``kind`` names it, ``data`` is plain values or a struct."""
+    return {"kind": kind, "data": msgspec.to_builtins(data)}
+
+
+def gate_answer(requested: str, status: ModeStatus) -> tuple[bool, str] | None:
+    """The mode gate's answer to a request for ``requested`` in ``status``: (granted, why),
+    or None while ``status`` does not decide it (an answer names the request in its reason,
+    like the ``landair mode`` command reads it)."""
+    if status.mode == requested:
+        return True, status.reason
+    if "refused" in status.reason:
+        return False, status.reason
+    return None
+
+
+class PendingModeRequest(msgspec.Struct, frozen=True, kw_only=True):
+    """A mode request waiting for the gate's answer until ``deadline_s`` (monotonic s)."""
+
+    requested_mode: str
+    deadline_s: float
+
+
+class LiveView:
+    """The ground station's picture of the vehicle (thread-safe: zenoh's callbacks feed it
+    while the web server reads it)."""
+
+    def __init__(self, world: World, trail_length: int, event_log_length: int) -> None:
+        self.world = world
+        self._lock = threading.Lock()
+        self._state: VehicleState | None = None
+        self._mode: ModeStatus | None = None
+        self._trajectory: CommittedTrajectory | None = None
+        self._mission: MissionStatus | None = None
+        self._plan: PlanResult | None = None
+        self._trail: deque[tuple[float, float, float]] = deque(maxlen=trail_length)
+        self._events: deque[dict[str, Any]] = deque(maxlen=event_log_length)
+        self._statuses: dict[str, ServiceStatus] = {}
+        self._pending: PendingModeRequest | None = None
+
+    @property
+    def state(self) -> VehicleState | None:
+        """The latest vehicle state, None before the first."""
+        with self._lock:
+            return self._state
+
+    def on_state(self, state: VehicleState) -> list[PageMessage]:
+        """Keep the state and extend the trail."""
+        with self._lock:
+            self._state = state
+            if not self._trail or math.dist(self._trail[-1], state.position_m) >= TRAIL_SPACING_M:
+                self._trail.append(state.position_m)
+        return [page_message("state", state)]
+
+    def on_mode(self, status: ModeStatus, now_s: float) -> list[PageMessage]:
+        """Keep the mode; log a change; answer a pending request once the gate decides it."""
+        messages = [page_message("mode", status)]
+        with self._lock:
+            previous = self._mode
+            self._mode = status
+            pending = self._pending
+            answer = gate_answer(pending.requested_mode, status) if pending else None
+            if pending is not None and answer is not None:
+                self._pending = None
+        if previous is None or (previous.mode, previous.phase) != (status.mode, status.phase):
+            messages += self._log(now_s, "mode", f"{status.mode} ({status.phase}): {status.reason}")
+        if pending is not None and answer is not None:
+            granted, reason = answer
+            messages.append(
+                page_message(
+                    "mode_answer",
+                    {"requested": pending.requested_mode, "granted": granted, "reason": reason},
+                )
+            )
+        return messages
+
+    def request_mode(self, requested_mode: str, now_s: float, timeout_s: float) -> None:
+        """Wait for the gate's answer to a request for ``requested_mode`` (a newer request
+        replaces an older one)."""
+        with self._lock:
+            self._pending = PendingModeRequest(
+                requested_mode=requested_mode, deadline_s=now_s + timeout_s
+            )
+
+    def expire_mode_request(self, now_s: float) -> list[PageMessage]:
+        """Tell the page that a request got no answer in time."""
+        with self._lock:
+            pending = self._pending
+            if pending is None or now_s < pending.deadline_s:
+                return []
+            self._pending = None
+            mode = self._mode.mode if self._mode else "unknown"
+        reason = f"no answer from control's mode gate; still {mode}"
+        return [
+            page_message(
+                "mode_answer",
+                {"requested": pending.requested_mode, "granted": False, "reason": reason},
+            )
+        ]
+
+    def on_trajectory(self, commit: CommittedTrajectory, now_s: float) -> list[PageMessage]:
+        """Keep the committed trajectory and log it."""
+        with self._lock:
+            self._trajectory = commit
+        detail = (
+            f"trajectory committed: mission {commit.mission_id} leg {commit.leg_index}, "
+            f"{len(commit.trajectory.samples)} samples, "
+            f"{commit.trajectory.samples[-1].t_s:.1f} s"
+        )
+        return [page_message("trajectory", commit), *self._log(now_s, "decision", detail)]
+
+    def on_mission_status(self, status: MissionStatus, now_s: float) -> list[PageMessage]:
+        """Keep the mission's status; log a change of state or leg."""
+        with self._lock:
+            previous = self._mission
+            self._mission = status
+        messages = [page_message("mission_status", status)]
+        if previous is None or (previous.mission_id, previous.state, previous.leg_index) != (
+            status.mission_id,
+            status.state,
+            status.leg_index,
+        ):
+            detail = f"mission {status.mission_id or '-'}: {status.state}"
+            if status.detail:
+                detail += f": {status.detail}"
+            messages += self._log(now_s, "mission", detail)
+        return messages
+
+    def on_failsafe(self, event: FailsafeEvent, now_s: float) -> list[PageMessage]:
+        """Log a failsafe raised or cleared."""
+        detail = f"{event.kind} {event.state} by {event.service} -> {event.action}: {event.detail}"
+        return self._log(now_s, "failsafe", detail, is_alarm=event.state == "raised")
+
+    def on_plan(self, plan: PlanResult) -> list[PageMessage]:
+        """Keep the plan the operator asked for (drawn until a trajectory replaces it)."""
+        with self._lock:
+            self._plan = plan
+        return [page_message("plan", plan)]
+
+    def on_service_status(self, status: ServiceStatus) -> list[PageMessage]:
+        """Keep a service's status heartbeat (the page judges liveness by its age)."""
+        with self._lock:
+            self._statuses[status.service] = status
+        return [page_message("service", _service_summary(status))]
+
+    def note(self, now_s: float, source: str, detail: str) -> list[PageMessage]:
+        """Log what the operator did (a request sent, its answer)."""
+        return self._log(now_s, source, detail)
+
+    def _log(
+        self, now_s: float, source: str, detail: str, is_alarm: bool = False
+    ) -> list[PageMessage]:
+        entry = {"time_s": now_s, "source": source, "detail": detail, "is_alarm": is_alarm}
+        with self._lock:
+            self._events.append(entry)
+        return [page_message("event", entry)]
+
+    def snapshot(self) -> PageMessage:
+        """Everything a page that just connected needs to draw the current picture."""
+        with self._lock:
+            return page_message(
+                "snapshot",
+                {
+                    "world": self.world,
+                    "state": self._state,
+                    "mode": self._mode,
+                    "trajectory": self._trajectory,
+                    "mission_status": self._mission,
+                    "plan": self._plan,
+                    "trail_m": list(self._trail),
+                    "events": list(self._events),
+                    "services": [_service_summary(s) for s in self._statuses.values()],
+                },
+            )
+
+
+def _service_summary(status: ServiceStatus) -> dict[str, Any]:
+    return {
+        "service": status.service,
+        "state": status.state,
+        "detail": status.detail,
+        "faults": status.faults,
+        "uptime_s": status.uptime_s,
+    }

@@ -1,0 +1,163 @@
+"""The ground station's bus shell: feed the live view, serve the page, forward its requests.
+
+``gcs/mission`` (from ``landair mission`` or any client) and the page's "send" both forward
+the mission to ``decision/mission``: the ground station is the one place missions come from
+(design §3), and decision stays the one that plans, commits and refuses them.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from runtime.bus import QueryFailed, RequestError
+from runtime.service import ServiceContext
+from schemas import topics
+from schemas.planning import Mission, MissionReply, PlanRequest, PlanResult
+from schemas.status import GcsHeartbeat
+from schemas.vehicle import OperatorModeCommand
+from schemas.world import WorldError, decode_world
+from services.gcs.config import GcsConfig
+from services.gcs.live import LiveView, PageMessage, page_message
+from services.gcs.web import ChooseMode, PageRequest, PageServer, PlanGoal, SendMission
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def load_world_file(path: str) -> Any:
+    """The world at ``path`` (relative to the project's root unless absolute)."""
+    file = Path(path) if Path(path).is_absolute() else ROOT / path
+    try:
+        return decode_world(file.read_bytes())
+    except OSError as error:
+        raise WorldError(f"cannot read world file {file}: {error}") from None
+
+
+def main(context: ServiceContext[GcsConfig]) -> None:
+    """Serve the page and ``gcs/mission``; heartbeat the link; answer mode requests."""
+    config = context.config
+    bus = context.bus
+    try:
+        world = load_world_file(config.world_file)
+    except WorldError as error:
+        context.log.error("bad world file", detail=str(error))
+        raise SystemExit(2) from None
+    view = LiveView(world, config.trail_length, config.event_log_length)
+    mode_publisher = bus.publisher(topics.CONTROL_MODE_REQUEST)
+    heartbeat_publisher = bus.publisher(topics.GCS_HEARTBEAT)
+    missions = ThreadPoolExecutor(max_workers=2, thread_name_prefix="gcs-mission")
+    counter = [0]
+
+    def now_s() -> float:
+        return time.monotonic()
+
+    def forward_mission(mission: Mission) -> MissionReply:
+        """Decision's answer to ``mission``; its refusal raises ``RequestError`` as is."""
+        try:
+            reply: MissionReply = bus.request(
+                topics.DECISION_MISSION, mission, config.mission_timeout_s
+            )
+        except QueryFailed as failure:
+            server.broadcast(
+                view.note(now_s(), "mission", f"{mission.mission_id} refused: {failure.detail}")
+            )
+            raise RequestError(failure.code, failure.detail) from None
+        server.broadcast(
+            view.note(now_s(), "mission", f"{reply.mission_id} accepted: {reply.detail}")
+        )
+        return reply
+
+    def serve_mission(mission: Mission) -> Future[MissionReply]:
+        # Planning takes seconds: answered from a worker, not zenoh's callback thread.
+        return missions.submit(forward_mission, mission)
+
+    def handle(request: PageRequest) -> list[PageMessage]:
+        match request:
+            case PlanGoal(goal_m=goal_m):
+                state = view.state
+                if state is None:
+                    return [page_message("error", {"detail": "no vehicle state yet: no plan"})]
+                try:
+                    plan: PlanResult = bus.request(
+                        topics.DECISION_PLAN,
+                        PlanRequest(start_m=state.position_m, goal_m=goal_m),
+                        config.plan_timeout_s,
+                    )
+                except QueryFailed as failure:
+                    return [
+                        page_message(
+                            "error", {"detail": f"plan refused ({failure.code}): {failure.detail}"}
+                        )
+                    ]
+                return view.on_plan(plan)
+            case SendMission(waypoints_m=waypoints_m):
+                counter[0] += 1
+                mission_id = f"gcs-{int(time.time())}-{counter[0]}"
+                try:
+                    reply = forward_mission(Mission(mission_id=mission_id, waypoints_m=waypoints_m))
+                except RequestError as error:
+                    return [page_message("mission_reply", _refusal(mission_id, error))]
+                return [page_message("mission_reply", reply)]
+            case ChooseMode(mode=mode):
+                view.request_mode(mode, now_s(), config.mode_answer_timeout_s)
+                mode_publisher.put(
+                    OperatorModeCommand(
+                        stamp_s=context.clock.now_s(),
+                        requested_mode=mode,
+                        operator=config.operator,
+                        reason="ground station button",
+                    )
+                )
+                return view.note(now_s(), "operator", f"asked for {mode}")
+        return []
+
+    server = PageServer(view.snapshot, handle, config.client_queue_length, context.log)
+    bus.subscribe(topics.PERCEPTION_STATE, lambda m: server.broadcast(view.on_state(m)))
+    bus.subscribe(topics.CONTROL_MODE, lambda m: server.broadcast(view.on_mode(m, now_s())))
+    bus.subscribe(
+        topics.DECISION_TRAJECTORY, lambda m: server.broadcast(view.on_trajectory(m, now_s()))
+    )
+    bus.subscribe(
+        topics.DECISION_MISSION_STATUS,
+        lambda m: server.broadcast(view.on_mission_status(m, now_s())),
+    )
+    for failsafe_topic in (
+        topics.CONTROL_FAILSAFE,
+        topics.DECISION_FAILSAFE,
+        topics.SUPERVISOR_FAILSAFE,
+    ):
+        bus.subscribe(failsafe_topic, lambda m: server.broadcast(view.on_failsafe(m, now_s())))
+    bus.subscribe(
+        topics.status_topic("any"),
+        lambda m: server.broadcast(view.on_service_status(m)),
+        key=topics.STATUS_TEMPLATE.format(vehicle_id=config.vehicle_id, service="*"),
+    )
+    bus.serve(topics.GCS_MISSION, serve_mission)
+    try:
+        port = server.start(config.http_host, config.http_port)
+    except OSError as error:
+        context.log.error("cannot serve the page", detail=str(error))
+        missions.shutdown(wait=False)
+        raise SystemExit(1) from None
+    host = f"[{config.http_host}]" if ":" in config.http_host else config.http_host
+    url = f"http://{host}:{port}/"
+    context.log.info("serving the ground station page", url=url)
+
+    def step() -> None:
+        heartbeat_publisher.put(
+            GcsHeartbeat(stamp_s=context.clock.now_s(), operator=config.operator)
+        )
+        server.broadcast(view.expire_mode_request(now_s()))
+        context.set_status("ok", f"page at {url}", counters=dict(server.counters))
+
+    try:
+        context.rate_loop(config.heartbeat_rate_hz, step)
+    finally:
+        server.close()
+        missions.shutdown(wait=False, cancel_futures=True)
+
+
+def _refusal(mission_id: str, error: RequestError) -> dict[str, Any]:
+    return {"mission_id": mission_id, "accepted": False, "detail": f"{error.code}: {error.detail}"}

@@ -1,0 +1,336 @@
+// The ground station page: draws what /live says, sends the operator's requests back.
+// Plain JavaScript, no build step. window.gcs exposes the page's picture to tests.
+"use strict";
+
+const LIVENESS_TIMEOUT_S = 3.0; // a service with no status heartbeat for this long is down
+const TRAIL_SPACING_M = 0.5;
+
+const gcs = {
+  world: null,
+  state: null,
+  mode: null,
+  trail: [],
+  trajectory: null,
+  plan: null,
+  goal: null,
+  services: {},
+  received: {},      // messages per kind, for the rate measurement
+  latencies_s: [],   // bus stamp (when it is wall time) to page, for the latency measurement
+  socket: null,
+};
+window.gcs = gcs;
+
+const canvas = document.getElementById("map");
+const context = canvas.getContext("2d");
+const MARGIN_PX = 10;
+let needsDrawing = false;
+
+function scale() {
+  const [width, height] = gcs.world.size_m;
+  return Math.min((canvas.width - 2 * MARGIN_PX) / width, (canvas.height - 2 * MARGIN_PX) / height);
+}
+
+// World (ENU, m) to canvas pixels: x to the right, y up.
+function toCanvas(x, y) {
+  const s = scale();
+  return [MARGIN_PX + x * s, canvas.height - MARGIN_PX - y * s];
+}
+
+function toWorld(px, py) {
+  const s = scale();
+  return [(px - MARGIN_PX) / s, (canvas.height - MARGIN_PX - py) / s];
+}
+gcs.toCanvas = toCanvas;
+
+function drawShape(shape, fill, stroke, label) {
+  context.fillStyle = fill;
+  context.strokeStyle = stroke;
+  if (shape.type === "box") {
+    const [x0, y0] = toCanvas(shape.min_m[0], shape.max_m[1]);
+    const [x1, y1] = toCanvas(shape.max_m[0], shape.min_m[1]);
+    context.fillRect(x0, y0, x1 - x0, y1 - y0);
+    context.strokeRect(x0, y0, x1 - x0, y1 - y0);
+  } else {
+    const [cx, cy] = toCanvas(shape.center_m[0], shape.center_m[1]);
+    context.beginPath();
+    context.arc(cx, cy, shape.radius_m * scale(), 0, 2 * Math.PI);
+    context.fill();
+    context.stroke();
+  }
+  if (label) {
+    const [lx, ly] = shape.type === "box"
+      ? toCanvas((shape.min_m[0] + shape.max_m[0]) / 2, (shape.min_m[1] + shape.max_m[1]) / 2)
+      : toCanvas(shape.center_m[0], shape.center_m[1]);
+    context.fillStyle = "#fff";
+    context.font = "12px sans-serif";
+    context.textAlign = "center";
+    context.fillText(label, lx, ly + 4);
+  }
+}
+
+function shapeHeight(shape) {
+  return shape.type === "box" ? shape.max_m[2] : shape.height_m;
+}
+
+function drawLine(points, color, width, dash) {
+  if (points.length < 2) return;
+  context.strokeStyle = color;
+  context.lineWidth = width;
+  context.setLineDash(dash || []);
+  context.beginPath();
+  points.forEach(([x, y], index) => {
+    const [px, py] = toCanvas(x, y);
+    if (index === 0) context.moveTo(px, py); else context.lineTo(px, py);
+  });
+  context.stroke();
+  context.setLineDash([]);
+  context.lineWidth = 1;
+}
+
+function drawMarker(point, color, label) {
+  const [px, py] = toCanvas(point[0], point[1]);
+  context.fillStyle = color;
+  context.beginPath();
+  context.arc(px, py, 5, 0, 2 * Math.PI);
+  context.fill();
+  if (label) {
+    context.font = "11px sans-serif";
+    context.textAlign = "left";
+    context.fillText(label, px + 7, py - 5);
+  }
+}
+
+function drawVehicle(state) {
+  const [px, py] = toCanvas(state.position_m[0], state.position_m[1]);
+  const yaw = state.yaw_rad; // ENU: from east, counter-clockwise; the canvas's y points down
+  context.save();
+  context.translate(px, py);
+  context.rotate(-yaw);
+  context.fillStyle = state.is_airborne ? "#ef6c00" : "#000";
+  context.beginPath();
+  context.moveTo(12, 0);
+  context.lineTo(-8, 7);
+  context.lineTo(-8, -7);
+  context.closePath();
+  context.fill();
+  context.restore();
+}
+
+function draw() {
+  needsDrawing = false;
+  if (!gcs.world) return;
+  context.clearRect(0, 0, canvas.width, canvas.height);
+  const [width, height] = gcs.world.size_m;
+  const [wx0, wy0] = toCanvas(0, height);
+  const [wx1, wy1] = toCanvas(width, 0);
+  context.fillStyle = "#c5d6a8";
+  context.fillRect(wx0, wy0, wx1 - wx0, wy1 - wy0);
+  for (const shape of gcs.world.no_drive) drawShape(shape, "#64b5f6", "#1e88e5");
+  for (const shape of gcs.world.obstacles) {
+    drawShape(shape, "#607d8b", "#37474f", `${shapeHeight(shape).toFixed(0)} m`);
+  }
+  for (const shape of gcs.world.no_fly) drawShape(shape, "rgba(229,57,53,0.25)", "#e53935", "no-fly");
+  if (gcs.plan) {
+    for (const segment of gcs.plan.segments) {
+      drawLine(segment.points_m, segment.mode === "fly" ? "#f9a825" : "#43a047", 3, [8, 5]);
+    }
+    for (const point of gcs.plan.takeoff_points_m) drawMarker(point, "#f9a825", "take-off");
+    for (const point of gcs.plan.landing_points_m) drawMarker(point, "#f9a825", "landing");
+  }
+  if (gcs.trajectory) {
+    const samples = gcs.trajectory.trajectory.samples;
+    drawLine(samples.map((sample) => sample.position_m), "#1565c0", 3);
+  }
+  drawLine(gcs.trail, "#000", 1.5);
+  if (gcs.goal) drawMarker(gcs.goal, "#c62828", "goal");
+  if (gcs.state) drawVehicle(gcs.state);
+}
+
+function requestDrawing() {
+  if (!needsDrawing) {
+    needsDrawing = true;
+    requestAnimationFrame(draw);
+  }
+}
+
+function text(id, value) {
+  document.getElementById(id).textContent = value;
+}
+
+function showState(state) {
+  gcs.state = state;
+  const last = gcs.trail[gcs.trail.length - 1];
+  const position = state.position_m;
+  if (!last || Math.hypot(position[0] - last[0], position[1] - last[1], position[2] - last[2]) >= TRAIL_SPACING_M) {
+    gcs.trail.push(position);
+  }
+  const speed = Math.hypot(...state.velocity_m_s);
+  text("position", position.map((value) => value.toFixed(1)).join(", "));
+  text("speed", speed.toFixed(1));
+  text("altitude", position[2].toFixed(1));
+  text("battery", `${(100 * state.battery_fraction).toFixed(0)} %`);
+  requestDrawing();
+}
+
+function showMode(status) {
+  gcs.mode = status;
+  text("mode", status.mode + (status.is_failsafe_latched ? " (failsafe latched)" : ""));
+  text("phase", status.phase);
+  for (const button of document.querySelectorAll("button.mode")) {
+    button.classList.toggle("active", button.dataset.mode === status.mode);
+  }
+}
+
+function showMission(status) {
+  const leg = status.leg_count ? ` leg ${status.leg_index + 1}/${status.leg_count}` : "";
+  text("mission", `${status.mission_id || "–"} ${status.state}${leg}`);
+}
+
+function showPlan(plan) {
+  gcs.plan = plan;
+  const length = plan.length_m.drive_m + plan.length_m.fly_m;
+  text(
+    "plan-summary",
+    `plan: ${length.toFixed(0)} m (drive ${plan.length_m.drive_m.toFixed(0)} m, fly ` +
+      `${plan.length_m.fly_m.toFixed(0)} m), ${plan.duration_s.toFixed(0)} s, ` +
+      `${(plan.energy_j / 1000).toFixed(0)} kJ, ${plan.takeoff_points_m.length} take-off(s)`,
+  );
+  if (gcs.goal) text("goal", `goal ${gcs.goal[0].toFixed(1)}, ${gcs.goal[1].toFixed(1)} m`);
+  document.getElementById("send-mission").disabled = !gcs.goal;
+  requestDrawing();
+}
+
+function showService(summary) {
+  gcs.services[summary.service] = { ...summary, received_s: performance.now() / 1000 };
+  showServices();
+}
+
+function showServices() {
+  const table = document.getElementById("services");
+  const now = performance.now() / 1000;
+  const rows = Object.keys(gcs.services).sort().map((name) => {
+    const service = gcs.services[name];
+    const isAlive = now - service.received_s < LIVENESS_TIMEOUT_S;
+    const state = isAlive ? service.state : "silent";
+    const row = document.createElement("tr");
+    row.dataset.service = name;
+    const nameCell = document.createElement("th");
+    nameCell.textContent = name;
+    const stateCell = document.createElement("td");
+    stateCell.textContent = state;
+    stateCell.className = isAlive && service.state === "ok" ? "good" : "bad";
+    stateCell.title = service.detail;
+    row.append(nameCell, stateCell);
+    return row;
+  });
+  table.replaceChildren(...rows);
+}
+
+function logEvent(entry) {
+  const item = document.createElement("li");
+  item.textContent = `${entry.source}: ${entry.detail}`;
+  if (entry.is_alarm) item.className = "alarm";
+  const list = document.getElementById("events");
+  list.prepend(item);
+  while (list.children.length > 200) list.lastChild.remove();
+}
+
+const handlers = {
+  snapshot(data) {
+    gcs.world = data.world;
+    gcs.trail = data.trail_m;
+    gcs.trajectory = data.trajectory;
+    if (data.state) showState(data.state);
+    if (data.mode) showMode(data.mode);
+    if (data.mission_status) showMission(data.mission_status);
+    if (data.plan) showPlan(data.plan);
+    document.getElementById("events").replaceChildren();
+    data.events.forEach(logEvent);
+    data.services.forEach(showService);
+    requestDrawing();
+  },
+  state(data) {
+    showState(data);
+    // Tests stamp their states with wall time (s): the age at arrival is the bus-to-page latency.
+    const age_s = Date.now() / 1000 - data.stamp_s;
+    if (age_s >= 0 && age_s < 60) gcs.latencies_s.push(age_s);
+  },
+  mode: showMode,
+  mode_answer(data) {
+    const answer = document.getElementById("gate-answer");
+    answer.textContent = `${data.requested}: ${data.granted ? "granted" : "refused"} (${data.reason})`;
+    answer.className = data.granted ? "good" : "bad";
+  },
+  trajectory(data) {
+    gcs.trajectory = data;
+    requestDrawing();
+  },
+  mission_status: showMission,
+  plan: showPlan,
+  mission_reply(data) {
+    const reply = document.getElementById("mission-reply");
+    reply.textContent = `${data.mission_id}: ${data.accepted ? "accepted" : "refused"} ${data.detail}`;
+    reply.className = data.accepted ? "good" : "bad";
+  },
+  service: showService,
+  event: logEvent,
+  error(data) {
+    logEvent({ source: "error", detail: data.detail, is_alarm: true });
+  },
+};
+
+function send(request) {
+  if (gcs.socket && gcs.socket.readyState === WebSocket.OPEN) gcs.socket.send(JSON.stringify(request));
+}
+
+function connect() {
+  const socket = new WebSocket(`ws://${location.host}/live`);
+  gcs.socket = socket;
+  socket.onopen = () => {
+    text("link", "connected");
+    document.getElementById("link").className = "good";
+  };
+  socket.onmessage = (event) => {
+    const message = JSON.parse(event.data);
+    gcs.received[message.kind] = (gcs.received[message.kind] || 0) + 1;
+    const handler = handlers[message.kind];
+    if (handler) handler(message.data);
+  };
+  socket.onclose = () => {
+    text("link", "disconnected: reconnecting…");
+    document.getElementById("link").className = "bad";
+    setTimeout(connect, 1000);
+  };
+}
+
+canvas.addEventListener("click", (event) => {
+  if (!gcs.world) return;
+  const bounds = canvas.getBoundingClientRect();
+  const px = (event.clientX - bounds.left) * (canvas.width / bounds.width);
+  const py = (event.clientY - bounds.top) * (canvas.height / bounds.height);
+  const [x, y] = toWorld(px, py);
+  const [width, height] = gcs.world.size_m;
+  if (x < 0 || y < 0 || x > width || y > height) return;
+  gcs.goal = [x, y, 0.0];
+  gcs.plan = null;
+  text("goal", `goal ${x.toFixed(1)}, ${y.toFixed(1)} m: planning…`);
+  text("plan-summary", "planning…");
+  document.getElementById("send-mission").disabled = true;
+  send({ request: "plan", goal_m: gcs.goal });
+  requestDrawing();
+});
+
+document.getElementById("send-mission").addEventListener("click", () => {
+  if (gcs.goal) send({ request: "mission", waypoints_m: [gcs.goal] });
+});
+
+for (const button of document.querySelectorAll("button.mode")) {
+  button.addEventListener("click", () => {
+    text("gate-answer", `${button.dataset.mode}: asking…`);
+    document.getElementById("gate-answer").className = "";
+    send({ request: "mode", mode: button.dataset.mode });
+  });
+}
+
+setInterval(showServices, 1000);
+connect();

@@ -1,0 +1,207 @@
+"""The page's server: static files, and a WebSocket per browser for live data and requests.
+
+It knows nothing of the bus: it is given ``snapshot()`` (what a new page is told first) and
+``handle(request)`` (a page's request, run on a worker thread since it may wait seconds for
+decision), and ``broadcast(messages)`` may be called from any thread. aiohttp runs on an
+event loop of its own thread. Each browser has a bounded queue: a page that cannot keep up
+loses its oldest messages (counted), never the service's memory or the other pages' pace.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, Literal
+from urllib.parse import urlsplit
+
+import msgspec
+from aiohttp import WSMsgType, web
+
+from runtime.logging import EventLogger
+from schemas.base import Vector3
+from services.gcs.live import PageMessage, page_message
+
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+START_TIMEOUT_S = 10.0
+
+
+class PlanGoal(msgspec.Struct, frozen=True, kw_only=True, tag="plan", tag_field="request"):
+    """The page asks decision's plan from the vehicle to ``goal_m`` (drawn, not run)."""
+
+    goal_m: Vector3
+
+
+class SendMission(msgspec.Struct, frozen=True, kw_only=True, tag="mission", tag_field="request"):
+    """The page sends a mission through the waypoints (world metres), in order."""
+
+    waypoints_m: Annotated[list[Vector3], msgspec.Meta(min_length=1, max_length=100)]
+
+
+class ChooseMode(msgspec.Struct, frozen=True, kw_only=True, tag="mode", tag_field="request"):
+    """One click: ask control's mode gate for a mode."""
+
+    mode: Literal["autonomous", "manual", "hold"]
+
+
+PageRequest = PlanGoal | SendMission | ChooseMode
+Handler = Callable[[PageRequest], list[PageMessage]]
+
+
+def decode_request(text: str) -> PageRequest:
+    """A page's request; ``ValueError`` naming the problem when it is not one."""
+    try:
+        return msgspec.json.decode(text, type=PageRequest)
+    except (msgspec.ValidationError, msgspec.DecodeError) as error:
+        raise ValueError(f"bad request from the page: {error}") from None
+
+
+def is_same_origin(origin: str | None, host: str | None) -> bool:
+    """True when a WebSocket's ``Origin`` is the page's own host (or absent: not a browser).
+
+    A page from another site open in the operator's browser must not command the vehicle
+    through the loopback port (cross-site WebSocket hijacking)."""
+    if origin is None:
+        return True
+    return host is not None and urlsplit(origin).netloc == host
+
+
+class PageServer:
+    """Serves ``static/`` and ``/live`` on ``host``:``port`` from its own thread."""
+
+    def __init__(
+        self,
+        snapshot: Callable[[], PageMessage],
+        handle: Handler,
+        queue_length: int,
+        log: EventLogger,
+    ) -> None:
+        self._snapshot = snapshot
+        self._handle = handle
+        self._queue_length = queue_length
+        self._log = log
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stopped: asyncio.Event | None = None
+        self._queues: set[asyncio.Queue[str]] = set()
+        self._thread: threading.Thread | None = None
+        self._counter_lock = threading.Lock()
+        self.counters = {"page_messages_sent": 0, "page_messages_dropped": 0, "pages": 0}
+        self.port = 0
+
+    def start(self, host: str, port: int) -> int:
+        """Serve on ``host``:``port`` (0: a free port); return the port once it listens."""
+        ready = threading.Event()
+        failure: list[BaseException] = []
+
+        def run() -> None:
+            try:
+                asyncio.run(self._serve(host, port, ready))
+            except BaseException as error:  # reported to start(), which raises it
+                failure.append(error)
+                ready.set()
+
+        self._thread = threading.Thread(target=run, name="gcs-web", daemon=True)
+        self._thread.start()
+        if not ready.wait(START_TIMEOUT_S):
+            raise RuntimeError(f"the page server did not start within {START_TIMEOUT_S} s")
+        if failure:
+            raise OSError(f"cannot serve the page on {host}:{port}: {failure[0]}")
+        return self.port
+
+    async def _serve(self, host: str, port: int, ready: threading.Event) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stopped = asyncio.Event()
+        application = web.Application()
+        application.router.add_get("/", self._index)
+        application.router.add_get("/live", self._live)
+        application.router.add_static("/static/", STATIC_DIR)
+        runner = web.AppRunner(application, access_log=None)
+        await runner.setup()
+        site = web.TCPSite(runner, host, port)
+        await site.start()
+        self.port = int(runner.addresses[0][1])
+        ready.set()
+        try:
+            await self._stopped.wait()
+        finally:
+            await runner.cleanup()
+
+    def close(self) -> None:
+        """Stop serving and end the thread."""
+        if self._loop is not None and self._stopped is not None:
+            self._loop.call_soon_threadsafe(self._stopped.set)
+        if self._thread is not None:
+            self._thread.join(START_TIMEOUT_S)
+
+    def broadcast(self, messages: list[PageMessage]) -> None:
+        """Send ``messages`` to every page (from any thread)."""
+        if not messages or self._loop is None:
+            return
+        texts = [msgspec.json.encode(message).decode() for message in messages]
+        try:
+            self._loop.call_soon_threadsafe(self._fan_out, texts)
+        except RuntimeError:  # the loop has closed: the service is stopping
+            pass
+
+    def _fan_out(self, texts: list[str]) -> None:
+        for queue in self._queues:
+            for text in texts:
+                if queue.full():
+                    queue.get_nowait()
+                    self._count("page_messages_dropped")
+                queue.put_nowait(text)
+
+    def _count(self, name: str, amount: int = 1) -> None:
+        with self._counter_lock:
+            self.counters[name] += amount
+
+    async def _index(self, _request: web.Request) -> web.FileResponse:
+        return web.FileResponse(STATIC_DIR / "index.html")
+
+    async def _live(self, request: web.Request) -> web.StreamResponse:
+        if not is_same_origin(request.headers.get("Origin"), request.host):
+            raise web.HTTPForbidden(text="cross-origin WebSocket refused")
+        socket = web.WebSocketResponse(heartbeat=10.0)
+        await socket.prepare(request)
+        queue: asyncio.Queue[str] = asyncio.Queue(self._queue_length)
+        queue.put_nowait(msgspec.json.encode(self._snapshot()).decode())
+        self._queues.add(queue)
+        self._count("pages")
+        sender = asyncio.create_task(self._send(socket, queue))
+        try:
+            async for incoming in socket:
+                if incoming.type == WSMsgType.TEXT:
+                    asyncio.create_task(self._answer(incoming.data, queue))
+        finally:
+            self._queues.discard(queue)
+            self._count("pages", -1)
+            sender.cancel()
+        return socket
+
+    async def _send(self, socket: web.WebSocketResponse, queue: asyncio.Queue[str]) -> None:
+        while not socket.closed:
+            text = await queue.get()
+            try:
+                await socket.send_str(text)
+            except ConnectionError:
+                return
+            self._count("page_messages_sent")
+
+    async def _answer(self, text: str, queue: asyncio.Queue[str]) -> None:
+        """Run a page's request on a worker thread; its messages go to every page, a bad
+        request's error to the page that sent it."""
+        try:
+            request = decode_request(text)
+        except ValueError as error:
+            queue.put_nowait(
+                msgspec.json.encode(page_message("error", {"detail": str(error)})).decode()
+            )
+            return
+        loop = asyncio.get_running_loop()
+        try:
+            messages: list[dict[str, Any]] = await loop.run_in_executor(None, self._handle, request)
+        except Exception as error:  # a bug in a handler: the page hears of it, the server lives
+            self._log.error("page request failed", request=text[:200], exc_info=True)
+            messages = [page_message("error", {"detail": f"{type(error).__name__}: {error}"})]
+        self.broadcast(messages)
