@@ -1,9 +1,10 @@
 """``make demo``: the main job, end to end, as a user would run it.
 
 Brings up the sim profile (router, simulator behind real CAN and MAVLink transports, every
-service), shows ``landair status``, sends a mission across the river of ``worlds/river.json``
-(``landair mission``), engages autonomous mode (``landair mode autonomous``), records the
-planned trajectory and the driven path from the bus until the mission is done, draws both to
+service, the ground station), shows ``landair status``, prints the ground station's URL (open
+it to watch), sends a mission across the river of ``worlds/river.json`` (``landair
+mission``), engages autonomous mode (``landair mode autonomous``), records the planned
+trajectory and the driven path from the bus until the mission is done, draws both to
 ``out/mission.png``, brings the stack down and checks that no process is left behind.
 """
 
@@ -25,8 +26,10 @@ from runtime.deploy import Deployment, load_stack
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import CommittedTrajectory, Trajectory
+from schemas.status import ServiceStatus
 from schemas.vehicle import VehicleState
 from schemas.world import World, decode_world
+from services.gcs.web import page_url
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "out"
@@ -49,6 +52,8 @@ class Recorder:
         self.states: list[VehicleState] = []
         self.lock = threading.Lock()
         self.first_state = threading.Event()
+        self.ground_station_url: str | None = None
+        self.ground_station_heard = threading.Event()
 
     def on_commit(self, commit: CommittedTrajectory) -> None:
         with self.lock:
@@ -58,6 +63,12 @@ class Recorder:
         with self.lock:
             self.states.append(state)
         self.first_state.set()
+
+    def on_ground_station(self, status: ServiceStatus) -> None:
+        url = page_url(status.detail)
+        if url is not None:
+            self.ground_station_url = url
+            self.ground_station_heard.set()
 
 
 def draw_mission(world: World, recorder: Recorder, path: Path) -> None:
@@ -111,11 +122,16 @@ def run_mission(deployment: Deployment, recorder: Recorder) -> int:
     ) as bus:
         bus.subscribe(topics.DECISION_TRAJECTORY, recorder.on_commit)
         bus.subscribe(topics.PERCEPTION_STATE, recorder.on_state)
+        bus.subscribe(topics.status_topic("gcs"), recorder.on_ground_station)
         # Declarations reach the router in order: once a state has arrived, the trajectory
         # subscription is in place too, and the mission's trajectory cannot be missed.
         if not recorder.first_state.wait(STATE_TIMEOUT_S):
             print(f"demo: no vehicle state on the bus within {STATE_TIMEOUT_S:.0f} s")
             return 1
+        if recorder.ground_station_heard.wait(STATE_TIMEOUT_S):
+            print(f"\nground station: open {recorder.ground_station_url} to watch the mission")
+        else:
+            print("demo: the ground station did not say where its page is (run/sim/gcs.log)")
         step(f"landair mission --goal {GOAL}")
         if landair_main(["mission", "--goal", GOAL, "--id", "demo"]):
             return 1

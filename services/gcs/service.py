@@ -21,7 +21,7 @@ from schemas.vehicle import OperatorModeCommand
 from schemas.world import WorldError, decode_world
 from services.gcs.config import GcsConfig
 from services.gcs.live import LiveView, PageMessage, page_message
-from services.gcs.web import ChooseMode, PageRequest, PageServer, PlanGoal, SendMission
+from services.gcs.web import PAGE_AT, ChooseMode, PageRequest, PageServer, PlanGoal, SendMission
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -150,7 +150,7 @@ def main(context: ServiceContext[GcsConfig]) -> None:
             GcsHeartbeat(stamp_s=context.clock.now_s(), operator=config.operator)
         )
         server.broadcast(view.expire_mode_request(now_s()))
-        context.set_status("ok", f"page at {url}", counters=dict(server.counters))
+        context.set_status("ok", PAGE_AT + url, counters=dict(server.counters))
 
     try:
         context.rate_loop(config.heartbeat_rate_hz, step)

@@ -25,6 +25,15 @@ from services.gcs.live import PageMessage, page_message
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 START_TIMEOUT_S = 10.0
+PAGE_AT = "page at "
+"""How the gcs status detail starts: the page's URL follows (``make demo`` prints it)."""
+
+
+def page_url(status_detail: str) -> str | None:
+    """The page's URL from the gcs service's status detail, None before it serves."""
+    if not status_detail.startswith(PAGE_AT):
+        return None
+    return status_detail.removeprefix(PAGE_AT).split()[0]
 
 
 class PlanGoal(msgspec.Struct, frozen=True, kw_only=True, tag="plan", tag_field="request"):

@@ -75,6 +75,7 @@ from schemas.sensors import (
 from schemas.status import ErrorReply, GcsHeartbeat, ServiceStatus
 from schemas.topics import Query, Topic
 from schemas.vehicle import (
+    FailsafeEvent,
     FlightCommand,
     FlightSetpoint,
     FlightState,
@@ -227,6 +228,17 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             stamp_s=now_s, requested_mode="hold", operator="fuzz"
         ),
         GcsHeartbeat: GcsHeartbeat(stamp_s=now_s, operator="fuzz"),
+        # What the ground station shows: a stranger's failsafe and mission status are shown.
+        FailsafeEvent: FailsafeEvent(
+            stamp_s=now_s,
+            service="fuzz",
+            kind="internal_error",
+            state="cleared",
+            action="continue",
+            detail="fuzz",
+            is_latched=False,
+        ),
+        MissionStatus: MissionStatus(stamp_s=now_s, mission_id="fuzz", state="idle"),
         GroundCommand: GroundCommand(
             stamp_s=now_s,
             target_speed_m_s=5.0,
@@ -294,6 +306,9 @@ def valid_requests() -> dict[str, Message]:
         topics.DECISION_PLAN.key_template: PlanRequest(start_m=START_M, goal_m=(60.0, 60.0, 0.0)),
         # Off the map: refused cleanly, so the fuzz never starts a mission.
         topics.DECISION_MISSION.key_template: Mission(
+            mission_id="fuzz", waypoints_m=[(1.0e6, 1.0e6, 0.0)]
+        ),
+        topics.GCS_MISSION.key_template: Mission(
             mission_id="fuzz", waypoints_m=[(1.0e6, 1.0e6, 0.0)]
         ),
         topics.DECISION_COMMITTED.key_template: CommitQuery(mission_id="fuzz", leg_index=0),
@@ -734,6 +749,7 @@ def test_query_answers_every_bad_request_with_a_clean_error(
         error = msgspec.json.decode(replies[0].err.payload.to_bytes(), type=ErrorReply)
         assert key_template in (
             topics.DECISION_MISSION.key_template,
+            topics.GCS_MISSION.key_template,  # decision's refusal, forwarded
             topics.DECISION_COMMITTED.key_template,
         ), f"a valid request refused: {error}"
         assert error.error not in ("bad_request", "internal"), error

@@ -84,6 +84,8 @@ CONDITIONAL = {
     ("control", "subscribes"): {topics.SIM_TRUTH.key_template},
     ("decision", "queries"): {topics.TRAJECTORY_GENERATE.key_template},
     ("control", "queries"): {topics.DECISION_COMMITTED.key_template},  # once a commit arrives
+    # The operator's: a goal clicked, a mission sent.
+    ("gcs", "queries"): {topics.DECISION_PLAN.key_template, topics.DECISION_MISSION.key_template},
     # The truth relay's input (source = "simulation_truth"), and the flight controller's
     # sensors (the vehicle profile's): the sim profile fuses the simulator's.
     ("perception", "subscribes"): {
