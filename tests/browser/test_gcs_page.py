@@ -1,0 +1,304 @@
+"""The ground station's page in headless Chromium: it loads clean, draws the live vehicle, a
+click plans a goal, the mode buttons show the gate's answer, and a simulated mission moves
+the vehicle on the map. Screenshots of each state go to out/gcs-*.png.
+
+The first test has the test in the other services' roles (fast, exact answers, and the
+page's message rate and bus-to-page latency measured at the mission's full state rate); the
+second runs the whole sim profile (deploy/up sim) and flies the mission from the page.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.planning import PathLength, PlanRequest, PlanResult, Segment
+from schemas.status import ServiceStatus
+from schemas.vehicle import ModeStatus, OperatorModeCommand, VehicleState
+from services.gcs.web import page_url
+from tests.conftest import ROOT, free_tcp_port, start_process, stop_process, wait_until
+
+TIMEOUT_S = 20.0
+GOAL_M = (150.5, 60.5)
+"""The demo's goal across the river of worlds/river.json."""
+STATE_RATE_HZ = topics.PERCEPTION_STATE.rate_hz
+
+
+def url_of_gcs(bus: Bus) -> str:
+    urls: list[str] = []
+
+    def on_status(status: ServiceStatus) -> None:
+        url = page_url(status.detail)
+        if url is not None:
+            urls.append(url)
+
+    bus.subscribe(topics.status_topic("gcs"), on_status)
+    wait_until(lambda: urls, TIMEOUT_S, "the ground station's URL in its status")
+    return urls[-1]
+
+
+class PageWatch:
+    """A page and what went wrong on it (console errors, uncaught exceptions)."""
+
+    def __init__(self, browser: Any, url: str) -> None:
+        self.page = browser.new_page(viewport={"width": 1300, "height": 1000})
+        self.errors: list[str] = []
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        self.page.on("pageerror", lambda error: self.errors.append(str(error)))
+        self.page.goto(url)
+        self.page.wait_for_function("window.gcs && window.gcs.world !== null", timeout=10_000)
+
+    def value(self, expression: str) -> Any:
+        return self.page.evaluate(expression)
+
+    def click_world(self, x_m: float, y_m: float) -> None:
+        px, py = self.value(f"gcs.toCanvas({x_m}, {y_m})")
+        self.page.locator("#map").click(position={"x": px, "y": py})
+
+    def text(self, selector: str) -> str:
+        return str(self.page.locator(selector).inner_text())
+
+    def wait_text(self, selector: str, pattern: str, timeout_s: float = TIMEOUT_S) -> str:
+        wait_until(
+            lambda: re.search(pattern, self.text(selector)),
+            timeout_s,
+            f"{selector} to match {pattern!r} (it says {self.text(selector)!r})",
+        )
+        return self.text(selector)
+
+    def vehicle_px(self) -> tuple[float, float]:
+        px, py = self.value("gcs.toCanvas(gcs.state.position_m[0], gcs.state.position_m[1])")
+        return float(px), float(py)
+
+
+def straight_plan(request: PlanRequest) -> PlanResult:
+    length_m = math.dist(request.start_m, request.goal_m)
+    return PlanResult(
+        status="ok",
+        segments=[
+            Segment(
+                mode="drive",
+                points_m=[request.start_m, request.goal_m],
+                length_m=length_m,
+                speed_limit_m_s=5.0,
+            )
+        ],
+        takeoff_points_m=[],
+        landing_points_m=[],
+        length_m=PathLength(drive_m=length_m, fly_m=0.0),
+        energy_j=1000.0,
+        duration_s=length_m / 5.0,
+        expanded_nodes=2,
+        planning_time_s=0.01,
+    )
+
+
+class StandIns:
+    """The test as perception (states at the full rate, stamped with wall time so the page
+    can tell their age), decision's plan query and control's mode gate."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.stop = threading.Event()
+        self.sent = 0
+        self.states = bus.publisher(topics.PERCEPTION_STATE)
+        self.modes = bus.publisher(topics.CONTROL_MODE)
+        bus.serve(topics.DECISION_PLAN, straight_plan)
+        bus.subscribe(topics.CONTROL_MODE_REQUEST, self.decide)
+        self.thread = threading.Thread(target=self.publish_states)
+        self.thread.start()
+
+    def decide(self, request: OperatorModeCommand) -> None:
+        if request.requested_mode == "autonomous":
+            status = ModeStatus(
+                stamp_s=1.0, mode="hold", phase="hold", reason="autonomous refused: no trajectory"
+            )
+        else:
+            status = ModeStatus(
+                stamp_s=1.0,
+                mode=request.requested_mode,
+                phase="idle",
+                reason=f"{request.requested_mode} requested by {request.operator}",
+            )
+        self.modes.put(status)
+
+    def publish_states(self) -> None:
+        started = time.monotonic()
+        while not self.stop.wait(1.0 / STATE_RATE_HZ):
+            elapsed_s = time.monotonic() - started
+            self.states.put(
+                VehicleState(
+                    stamp_s=time.time(),
+                    position_m=(20.0 + 2.0 * elapsed_s, 60.0 + 10.0 * math.sin(elapsed_s / 3), 0.0),
+                    velocity_m_s=(2.0, 0.0, 0.0),
+                    yaw_rad=0.0,
+                    mode="drive",
+                    is_airborne=False,
+                    battery_fraction=0.9,
+                )
+            )
+            self.sent += 1
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+@pytest.fixture
+def gcs_with_stand_ins(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[str, StandIns]]:
+    process = start_process(
+        "services.gcs",
+        "--set",
+        f"bus.connect=['{router_endpoint}']",
+        "--set",
+        "http_port=0",
+        log_path=tmp_path / "gcs.log",
+    )
+    with Bus.open(BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test")) as bus:
+        stand_ins = StandIns(bus)
+        try:
+            yield url_of_gcs(bus), stand_ins
+        finally:
+            stand_ins.close()
+            assert stop_process(process) == 0, (tmp_path / "gcs.log").read_text()
+
+
+def test_the_page_shows_the_live_vehicle_plans_a_click_and_shows_the_gates_answers(
+    browser: Any, gcs_with_stand_ins: tuple[str, StandIns], screenshots: Path
+) -> None:
+    url, stand_ins = gcs_with_stand_ins
+    watch = PageWatch(browser, url)
+    # Live: the state at 50 Hz, measured over a few seconds once the page has it.
+    wait_until(lambda: watch.value("gcs.received.state || 0") > 10, TIMEOUT_S, "states")
+    start_px = watch.vehicle_px()
+    watch.value("gcs.latencies_s = []")
+    received_before, sent_before = watch.value("gcs.received.state"), stand_ins.sent
+    started = time.monotonic()
+    time.sleep(5.0)  # a measurement window, not a wait for a condition
+    elapsed_s = time.monotonic() - started
+    received = watch.value("gcs.received.state") - received_before
+    sent = stand_ins.sent - sent_before
+    latencies_s = np.array(watch.value("gcs.latencies_s"))
+    p95_ms = 1000.0 * float(np.percentile(latencies_s, 95))
+    print(
+        f"page: {received / elapsed_s:.1f} states/s delivered of {sent / elapsed_s:.1f} sent, "
+        f"bus-to-page latency p50 {1000 * float(np.median(latencies_s)):.1f} ms, "
+        f"p95 {p95_ms:.1f} ms, max {1000 * float(latencies_s.max()):.1f} ms"
+    )
+    assert received >= 0.9 * sent
+    assert p95_ms < 250.0  # loose: the test machine is shared; the print has the measure
+    assert math.dist(start_px, watch.vehicle_px()) > 10.0, "the vehicle moved on the map"
+    watch.wait_text("#services", "gcs")
+    assert "ok" in watch.text("#services")
+    watch.page.screenshot(path=str(screenshots / "gcs-live.png"))
+
+    # A click sets the goal; decision's plan (the stand-in's straight line) is drawn.
+    watch.click_world(*GOAL_M)
+    watch.wait_text("#plan-summary", r"plan: \d+ m")
+    goal = watch.value("gcs.goal")
+    assert math.dist(goal[:2], GOAL_M) < 0.5 and goal[2] == 0.0
+    last_point = watch.value("gcs.plan.segments[0].points_m.slice(-1)[0]")
+    assert math.dist(last_point[:2], GOAL_M) < 0.5
+    assert watch.page.locator("#send-mission").is_enabled()
+    watch.page.screenshot(path=str(screenshots / "gcs-plan.png"))
+
+    # One click per mode: the gate's refusal and its grant, as the gate worded them.
+    watch.page.locator("button[data-mode=autonomous]").click()
+    watch.wait_text("#gate-answer", r"autonomous: refused \(autonomous refused: no trajectory\)")
+    watch.page.screenshot(path=str(screenshots / "gcs-autonomous-refused.png"))
+    watch.page.locator("button[data-mode=manual]").click()
+    watch.wait_text("#gate-answer", r"manual: granted \(manual requested by gcs\)")
+    watch.wait_text("#mode", "manual")
+    watch.page.screenshot(path=str(screenshots / "gcs-manual.png"))
+    assert watch.errors == [], watch.errors
+    watch.page.close()
+
+
+def run(*command: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        command, cwd=ROOT, capture_output=True, text=True, timeout=180, check=False
+    )
+
+
+@pytest.fixture
+def sim_stack(tmp_path: Path) -> Iterator[tuple[Bus, str]]:
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    run_dir = tmp_path / "run"
+    up = run("deploy/up", "sim", "--endpoint", endpoint, "--run-dir", str(run_dir))
+    assert up.returncode == 0, up.stdout + up.stderr
+    try:
+        with Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test")) as bus:
+            yield bus, url_of_gcs(bus)
+    finally:
+        run("deploy/down", "sim", "--run-dir", str(run_dir))
+
+
+def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_the_map(
+    browser: Any, sim_stack: tuple[Bus, str], screenshots: Path
+) -> None:
+    bus, url = sim_stack
+    watch = PageWatch(browser, url)
+    wait_until(lambda: watch.value("gcs.state !== null"), TIMEOUT_S, "the vehicle on the page")
+    watch.wait_text("#mode", "hold")
+    services = {"sim", "perception", "decision", "trajectory", "control", "gcs"}
+    wait_until(
+        lambda: services <= set(watch.value("Object.keys(gcs.services)")),
+        TIMEOUT_S,
+        f"the liveness of {sorted(services)}",
+    )
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-loaded.png"))
+
+    # Decision's real plan across the river: drive, take off, fly, land, drive.
+    watch.click_world(*GOAL_M)
+    watch.wait_text("#plan-summary", r"plan: \d+ m", timeout_s=60.0)
+    assert watch.value("gcs.plan.takeoff_points_m.length") >= 1
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-plan.png"))
+    watch.page.locator("#send-mission").click()
+    watch.wait_text("#mission-reply", "accepted", timeout_s=120.0)
+    wait_until(lambda: watch.value("gcs.trajectory !== null"), TIMEOUT_S, "the trajectory drawn")
+
+    # Autonomous: control confirms the commit with decision first, so an early click may be
+    # refused ("no trajectory"); the operator clicks again, as the page lets them.
+    def engaged() -> bool:
+        watch.page.locator("button[data-mode=autonomous]").click()
+        try:
+            watch.wait_text("#gate-answer", "autonomous: (granted|refused)", timeout_s=5.0)
+        except AssertionError:
+            return False
+        return "granted" in watch.text("#gate-answer")
+
+    wait_until(engaged, 30.0, "autonomous granted")
+    start_px = watch.vehicle_px()
+    wait_until(
+        lambda: math.dist(start_px, watch.vehicle_px()) > 40.0,
+        60.0,
+        "the vehicle moving 40 px on the map",
+    )
+    assert watch.value("gcs.trail.length") > 10
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-moving.png"))
+
+    # Hold: one click, granted, and the vehicle stops.
+    watch.page.locator("button[data-mode=hold]").click()
+    watch.wait_text("#gate-answer", r"hold: granted \(hold requested by gcs\)")
+    wait_until(
+        lambda: math.hypot(*watch.value("gcs.state.velocity_m_s")) < 0.3,
+        30.0,
+        "the vehicle stopped",
+    )
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-hold.png"))
+    events = watch.text("#events")
+    assert "accepted" in events and "asked for hold" in events
+    assert watch.errors == [], watch.errors
+    watch.page.close()
