@@ -23,6 +23,7 @@ from schemas import topics
 from schemas.planning import (
     Mission,
     MissionReply,
+    MissionStatus,
     PathLength,
     PlanRequest,
     PlanResult,
@@ -254,3 +255,63 @@ def test_a_websocket_from_another_origin_is_refused(gcs: tuple[Bus, str, Any]) -
     assert isinstance(page.failure, aiohttp.WSServerHandshakeError)
     assert page.failure.status == 403
     page.close()
+
+
+def test_landair_mission_send_via_gcs_status_and_abort(
+    gcs: tuple[Bus, str, Any], router_endpoint: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from landair.cli import main as landair_main
+
+    bus, _, _ = gcs
+    endpoint = ["--endpoint", router_endpoint]
+    bus.serve(
+        topics.DECISION_MISSION,
+        lambda m: MissionReply(mission_id=m.mission_id, accepted=True, detail="leg 0 committed"),
+    )
+    # Control's status says it follows the commit; control's gate grants hold.
+    statuses = bus.publisher(topics.status_topic("control"))
+    modes = bus.publisher(topics.CONTROL_MODE)
+    missions = bus.publisher(topics.DECISION_MISSION_STATUS)
+    bus.subscribe(
+        topics.CONTROL_MODE_REQUEST,
+        lambda r: modes.put(
+            ModeStatus(stamp_s=2.0, mode=r.requested_mode, phase="hold", reason="hold requested")
+        ),
+    )
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.wait(0.1):
+            statuses.put(
+                ServiceStatus(
+                    service="control",
+                    stamp_s=1.0,
+                    state="ok",
+                    detail="following mission cli leg 0",
+                    faults=[],
+                    counters={},
+                    uptime_s=1.0,
+                )
+            )
+            missions.put(
+                MissionStatus(
+                    stamp_s=1.0, mission_id="cli", state="driving", leg_index=0, leg_count=1
+                )
+            )
+            modes.put(ModeStatus(stamp_s=1.0, mode="autonomous", phase="ground", reason="engaged"))
+
+    publisher = threading.Thread(target=publish)
+    publisher.start()
+    try:
+        send = ["mission", "send", "--via", "gcs", "--goal", "5,5,0", "--id", "cli", *endpoint]
+        assert landair_main(send) == 0
+        assert "mission cli: accepted; leg 0 committed" in capsys.readouterr().out
+        assert landair_main(["mission", "status", *endpoint]) == 0
+        shown = capsys.readouterr().out
+        assert "mission cli: driving leg 1/1" in shown
+        assert "mode: autonomous (ground): engaged" in shown
+        assert landair_main(["mission", "abort", *endpoint]) == 0
+        assert "mode: hold (hold requested)" in capsys.readouterr().out
+    finally:
+        stop.set()
+        publisher.join()
