@@ -7,6 +7,7 @@ the mission to ``decision/mission``: the ground station is the one place mission
 
 from __future__ import annotations
 
+import itertools
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -18,7 +19,7 @@ from schemas import topics
 from schemas.planning import Mission, MissionReply, PlanRequest, PlanResult
 from schemas.status import GcsHeartbeat
 from schemas.vehicle import OperatorModeCommand
-from schemas.world import WorldError, decode_world
+from schemas.world import World, WorldError, decode_world
 from services.gcs.config import GcsConfig
 from services.gcs.live import LiveView, PageMessage, page_message
 from services.gcs.web import PAGE_AT, ChooseMode, PageRequest, PageServer, PlanGoal, SendMission
@@ -26,7 +27,7 @@ from services.gcs.web import PAGE_AT, ChooseMode, PageRequest, PageServer, PlanG
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def load_world_file(path: str) -> Any:
+def load_world_file(path: str) -> World:
     """The world at ``path`` (relative to the project's root unless absolute)."""
     file = Path(path) if Path(path).is_absolute() else ROOT / path
     try:
@@ -48,7 +49,7 @@ def main(context: ServiceContext[GcsConfig]) -> None:
     mode_publisher = bus.publisher(topics.CONTROL_MODE_REQUEST)
     heartbeat_publisher = bus.publisher(topics.GCS_HEARTBEAT)
     missions = ThreadPoolExecutor(max_workers=2, thread_name_prefix="gcs-mission")
-    counter = [0]
+    mission_numbers = itertools.count(1)
 
     def now_s() -> float:
         return time.monotonic()
@@ -93,8 +94,8 @@ def main(context: ServiceContext[GcsConfig]) -> None:
                     ]
                 return view.on_plan(plan)
             case SendMission(waypoints_m=waypoints_m):
-                counter[0] += 1
-                mission_id = f"gcs-{int(time.time())}-{counter[0]}"
+                # Unique across restarts of the ground station too (the wall-clock second).
+                mission_id = f"gcs-{int(time.time())}-{next(mission_numbers)}"
                 try:
                     reply = forward_mission(Mission(mission_id=mission_id, waypoints_m=waypoints_m))
                 except RequestError as error:
@@ -150,7 +151,7 @@ def main(context: ServiceContext[GcsConfig]) -> None:
             GcsHeartbeat(stamp_s=context.clock.now_s(), operator=config.operator)
         )
         server.broadcast(view.expire_mode_request(now_s()))
-        context.set_status("ok", PAGE_AT + url, counters=dict(server.counters))
+        context.set_status("ok", PAGE_AT + url, counters=server.counters())
 
     try:
         context.rate_loop(config.heartbeat_rate_hz, step)

@@ -93,9 +93,11 @@ class PageServer:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stopped: asyncio.Event | None = None
         self._queues: set[asyncio.Queue[str]] = set()
+        self._requests: set[asyncio.Task[None]] = set()
+        """The page requests being answered (the loop keeps only weak references to tasks)."""
         self._thread: threading.Thread | None = None
         self._counter_lock = threading.Lock()
-        self.counters = {"page_messages_sent": 0, "page_messages_dropped": 0, "pages": 0}
+        self._counters = {"page_messages_sent": 0, "page_messages_dropped": 0, "pages": 0}
         self.port = 0
 
     def start(self, host: str, port: int) -> int:
@@ -163,7 +165,12 @@ class PageServer:
 
     def _count(self, name: str, amount: int = 1) -> None:
         with self._counter_lock:
-            self.counters[name] += amount
+            self._counters[name] += amount
+
+    def counters(self) -> dict[str, int]:
+        """Page messages sent and dropped, pages connected (for the status heartbeat)."""
+        with self._counter_lock:
+            return dict(self._counters)
 
     async def _index(self, _request: web.Request) -> web.FileResponse:
         return web.FileResponse(STATIC_DIR / "index.html")
@@ -181,7 +188,9 @@ class PageServer:
         try:
             async for incoming in socket:
                 if incoming.type == WSMsgType.TEXT:
-                    asyncio.create_task(self._answer(incoming.data, queue))
+                    task = asyncio.create_task(self._answer(incoming.data, queue))
+                    self._requests.add(task)
+                    task.add_done_callback(self._requests.discard)
         finally:
             self._queues.discard(queue)
             self._count("pages", -1)
