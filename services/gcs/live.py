@@ -31,22 +31,33 @@ def page_message(kind: str, data: Any) -> PageMessage:
     return {"kind": kind, "data": msgspec.to_builtins(data)}
 
 
-def gate_answer(requested: str, status: ModeStatus) -> tuple[bool, str] | None:
+def gate_answer(
+    requested: str, status: ModeStatus, reason_before: str | None = None
+) -> tuple[bool, str] | None:
     """The mode gate's answer to a request for ``requested`` in ``status``: (granted, why),
-    or None while ``status`` does not decide it (an answer names the request in its reason,
-    like the ``landair mode`` command reads it)."""
+    or None while ``status`` does not decide it. A refusal names the request in the reason
+    ("autonomous refused: no trajectory"); one that is still ``reason_before``, the reason when
+    the request was sent, is the gate's answer to an earlier request, which control repeats
+    in every status until something changes."""
     if status.mode == requested:
         return True, status.reason
-    if "refused" in status.reason:
+    if is_refusal(requested, status.reason) and status.reason != reason_before:
         return False, status.reason
     return None
 
 
+def is_refusal(requested: str, reason: str) -> bool:
+    """True when the gate's ``reason`` refuses a request for ``requested``."""
+    return f"{requested} refused" in reason
+
+
 class PendingModeRequest(msgspec.Struct, frozen=True, kw_only=True):
-    """A mode request waiting for the gate's answer until ``deadline_s`` (monotonic s)."""
+    """A mode request waiting for the gate's answer until ``deadline_s`` (monotonic s);
+    ``reason_before``: the gate's reason when it was sent."""
 
     requested_mode: str
     deadline_s: float
+    reason_before: str | None
 
 
 class LiveView:
@@ -87,7 +98,11 @@ class LiveView:
             previous = self._mode
             self._mode = status
             pending = self._pending
-            answer = gate_answer(pending.requested_mode, status) if pending else None
+            answer = (
+                gate_answer(pending.requested_mode, status, pending.reason_before)
+                if pending
+                else None
+            )
             if pending is not None and answer is not None:
                 self._pending = None
         if previous is None or (previous.mode, previous.phase) != (status.mode, status.phase):
@@ -107,18 +122,25 @@ class LiveView:
         replaces an older one)."""
         with self._lock:
             self._pending = PendingModeRequest(
-                requested_mode=requested_mode, deadline_s=now_s + timeout_s
+                requested_mode=requested_mode,
+                deadline_s=now_s + timeout_s,
+                reason_before=self._mode.reason if self._mode else None,
             )
 
     def expire_mode_request(self, now_s: float) -> list[PageMessage]:
-        """Tell the page that a request got no answer in time."""
+        """Tell the page that a request got no new answer in time: refused again for the
+        same reason as before (the gate repeats it), or not answered at all."""
         with self._lock:
             pending = self._pending
             if pending is None or now_s < pending.deadline_s:
                 return []
             self._pending = None
-            mode = self._mode.mode if self._mode else "unknown"
-        reason = f"no answer from control's mode gate; still {mode}"
+            latest = self._mode
+        if latest is not None and is_refusal(pending.requested_mode, latest.reason):
+            reason = latest.reason
+        else:
+            mode = latest.mode if latest else "unknown"
+            reason = f"no answer from control's mode gate; still {mode}"
         return [
             page_message(
                 "mode_answer",

@@ -59,6 +59,18 @@ def test_the_gate_answer_is_the_requested_mode_or_a_refusal() -> None:
     refused = mode("manual", "autonomous refused: no trajectory")
     assert gate_answer("autonomous", refused) == (False, "autonomous refused: no trajectory")
     assert gate_answer("autonomous", mode("manual", "rc switch")) is None
+    # The same refusal as before the request: the answer to an earlier one, repeated.
+    assert gate_answer("autonomous", refused, refused.reason) is None
+
+
+def test_a_repeated_refusal_is_the_answer_when_nothing_new_comes() -> None:
+    view = LiveView(WORLD, 10, 10)
+    refusal = "autonomous refused: no trajectory"
+    view.on_mode(mode("hold", refusal), now_s=0.0)
+    view.request_mode("autonomous", now_s=1.0, timeout_s=3.0)
+    assert "mode_answer" not in kinds(view.on_mode(mode("hold", refusal), now_s=1.1))
+    (expired,) = view.expire_mode_request(now_s=4.0)
+    assert expired["data"] == {"requested": "autonomous", "granted": False, "reason": refusal}
 
 
 def test_a_mode_request_is_answered_once_by_the_gate_or_by_its_timeout() -> None:
