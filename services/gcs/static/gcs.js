@@ -22,6 +22,8 @@ window.gcs = gcs;
 
 const canvas = document.getElementById("map");
 const context = canvas.getContext("2d");
+const profile = document.getElementById("profile");
+const profileContext = profile.getContext("2d");
 const MARGIN_PX = 10;
 let needsDrawing = false;
 
@@ -144,6 +146,64 @@ function draw() {
   drawLine(gcs.trail, "#000", 1.5);
   if (gcs.goal) drawMarker(gcs.goal, "#c62828", "goal");
   if (gcs.state) drawVehicle(gcs.state);
+  drawProfile();
+}
+
+// The side view from the south: east (the top view's x scale) against altitude.
+function toProfile(x, z) {
+  const height = Math.max(gcs.world.size_m[2], 1);
+  return [MARGIN_PX + x * scale(), profile.height - MARGIN_PX - (z / height) * (profile.height - 2 * MARGIN_PX)];
+}
+
+function drawProfileLine(points, color, width, dash) {
+  if (points.length < 2) return;
+  profileContext.strokeStyle = color;
+  profileContext.lineWidth = width;
+  profileContext.setLineDash(dash || []);
+  profileContext.beginPath();
+  points.forEach(([x, , z], index) => {
+    const [px, pz] = toProfile(x, z);
+    if (index === 0) profileContext.moveTo(px, pz); else profileContext.lineTo(px, pz);
+  });
+  profileContext.stroke();
+  profileContext.setLineDash([]);
+  profileContext.lineWidth = 1;
+}
+
+function drawProfile() {
+  profileContext.clearRect(0, 0, profile.width, profile.height);
+  const [ground0, groundZ] = toProfile(0, 0);
+  const [ground1] = toProfile(gcs.world.size_m[0], 0);
+  profileContext.fillStyle = "#8d6e63";
+  profileContext.fillRect(ground0, groundZ, ground1 - ground0, 2);
+  for (const shape of gcs.world.no_drive) {
+    const [x0] = toProfile(shape.type === "box" ? shape.min_m[0] : shape.center_m[0] - shape.radius_m, 0);
+    const [x1] = toProfile(shape.type === "box" ? shape.max_m[0] : shape.center_m[0] + shape.radius_m, 0);
+    profileContext.fillStyle = "#64b5f6";
+    profileContext.fillRect(x0, groundZ - 3, x1 - x0, 5);
+  }
+  for (const shape of gcs.world.obstacles) {
+    const low = shape.type === "box" ? shape.min_m[0] : shape.center_m[0] - shape.radius_m;
+    const high = shape.type === "box" ? shape.max_m[0] : shape.center_m[0] + shape.radius_m;
+    const [x0, top] = toProfile(low, shapeHeight(shape));
+    const [x1] = toProfile(high, 0);
+    profileContext.fillStyle = "rgba(96,125,139,0.6)";
+    profileContext.fillRect(x0, top, x1 - x0, groundZ - top);
+  }
+  if (gcs.plan) {
+    for (const segment of gcs.plan.segments) drawProfileLine(segment.points_m, "#43a047", 2, [8, 5]);
+  }
+  if (gcs.trajectory) {
+    drawProfileLine(gcs.trajectory.trajectory.samples.map((sample) => sample.position_m), "#1565c0", 3);
+  }
+  drawProfileLine(gcs.trail, "#000", 1.5);
+  if (gcs.state) {
+    const [px, pz] = toProfile(gcs.state.position_m[0], gcs.state.position_m[2]);
+    profileContext.fillStyle = gcs.state.is_airborne ? "#ef6c00" : "#000";
+    profileContext.beginPath();
+    profileContext.arc(px, pz, 5, 0, 2 * Math.PI);
+    profileContext.fill();
+  }
 }
 
 function requestDrawing() {
