@@ -139,10 +139,12 @@ def run(
     sensors: SensorSettings | None = None,
     settings: EstimatorSettings | None = None,
     sensor_clock: Callable[[float], float] = lambda now_s: now_s,
+    frozen: tuple[float, float] | None = None,
 ) -> Run:
     """Step the physics and sensors, feed the estimator, and record estimates and truth.
     ``sensor_clock``: the time the estimator is judged at, given the physics' (a fault that
-    restamps the sensors moves it too)."""
+    restamps the sensors moves it too). ``frozen``: (start, end) s of a frozen estimator: the
+    readings wait, and at the end arrive as a backlog does, topic by topic, the IMU's last."""
     grid = rasterise(WORLD, 0.0)
     physics = Physics(VEHICLE, PlantDeviation(), grid, (20.0, 88.0), 0.0)
     suite = SensorSuite(sensors or SensorSettings(), grid, ORIGIN)
@@ -152,6 +154,7 @@ def run(
     dt = 1.0 / PHYSICS_RATE_HZ
     random = np.random.default_rng(7)
     steps_per_output = round(PHYSICS_RATE_HZ / OUTPUT_RATE_HZ)
+    backlog: list[SensorOutput] = []
     for step in range(1, int(duration_s * PHYSICS_RATE_HZ) + 1):
         now = step * dt
         phase, speed, steering, acceleration = drive_then_fly(now)
@@ -167,6 +170,20 @@ def run(
         if fault is not None:
             output = fault(now, output)
         cpu_started_s = time.process_time()
+        if frozen is not None and frozen[0] <= now < frozen[1]:
+            backlog.append(output)
+            continue
+        for held in backlog:
+            for fix in held.gps:
+                estimator.on_gps(fix)
+            for reading in held.magnetometer:
+                estimator.on_magnetometer(reading)
+            for reading in held.barometer:
+                estimator.on_barometer(reading)
+        for held in backlog:
+            if held.imu is not None:
+                estimator.on_imu(held.imu)
+        backlog.clear()
         if output.imu is not None:
             estimator.on_imu(output.imu)
         for fix in output.gps:

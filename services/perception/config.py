@@ -31,7 +31,9 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     sensor's last (ahead or behind) until the sensor's next reading continues from it (a
     lone far stamp is a stranger's or a glitch; a clock reset or a long gap is taken at its
     second reading), and a GPS, magnetometer or barometer reading stamped more than
-    ``max_lead_over_imu_s`` ahead of the newest IMU sample (the estimator's clock); a
+    ``max_lead_over_imu_s`` ahead of the newest IMU sample (the estimator's clock); one
+    stamped after that sample but within it waits until the IMU gets there (a backlog after a
+    freeze arrives topic by topic) and is fused in the order measured; a
     measurement whose innovation's squared Mahalanobis
     distance exceeds the chi-square quantile ``gate_probability`` is rejected. Without an
     accepted GPS fix the state dead-reckons; after ``dead_reckoning_limit_s``, or once the
@@ -79,7 +81,7 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     """A pause of the IMU up to this long (s) is integrated across when it resumes; a longer
     one makes the state invalid and restarts the filter from the next GPS fix."""
     stamp_leap_s: Seconds = 1.0
-    max_lead_over_imu_s: Seconds = 0.5
+    max_lead_over_imu_s: Seconds = 2.0
     gps_timeout_s: Seconds = 0.5
     magnetometer_timeout_s: Seconds = 0.5
     barometer_timeout_s: Seconds = 0.5

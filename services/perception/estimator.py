@@ -12,9 +12,13 @@ the state went invalid. Times are the sensors' stamps (simulation time in the si
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -36,6 +40,8 @@ MAGNETIC_NORTH_AZIMUTH_RAD = math.pi / 2.0
 """Where the horizontal field points, from east (rad): north, no declination (the
 simulator's field; a real vehicle's declination goes here)."""
 AIRBORNE_LANDED_STATES = ("in_air", "landing")
+WAITING_LIMIT = 256
+"""Readings held for the IMU to catch up at most (about 2 s of every sensor but the IMU)."""
 
 
 @dataclass
@@ -145,6 +151,10 @@ class StateEstimator:
         self._is_invalid_latched = False
         self.reset_count = 0
         self.yaw_resets = 0
+        self._waiting: list[tuple[float, int, Callable[[Any], None], Any]] = []
+        """Readings stamped after the newest IMU sample (a heap by stamp; see on_imu)."""
+        self._arrivals = itertools.count()
+        self.waiting_dropped = 0
 
     @property
     def clock_s(self) -> float:
@@ -181,6 +191,24 @@ class StateEstimator:
         if self.filter is not None and admitted:
             self.filter.predict(admitted)
             self._check_filter()
+        # The readings that came before the IMU samples of their time (a backlog after a
+        # freeze is delivered topic by topic): fused now, in the order they were measured.
+        while self._waiting and self._waiting[0][0] <= self.clock_s:
+            _, _, handler, reading = heapq.heappop(self._waiting)
+            handler(reading)
+
+    def _waits_for_imu(self, stamp_s: float, handler: Callable[[Any], None], reading: Any) -> bool:
+        """Whether a reading stamped ``stamp_s`` (s) after the newest IMU sample, but within
+        ``max_lead_over_imu_s``, was put aside for ``handler`` until the IMU gets there."""
+        clock_s = self.clock_s
+        lead = stamp_s - clock_s
+        if clock_s == -math.inf or not 0.0 < lead <= self.settings.max_lead_over_imu_s:
+            return False
+        if len(self._waiting) >= WAITING_LIMIT:
+            heapq.heappop(self._waiting)  # the oldest: the IMU has been silent for long
+            self.waiting_dropped += 1
+        heapq.heappush(self._waiting, (stamp_s, next(self._arrivals), handler, reading))
+        return True
 
     def _new_timeline(self) -> None:
         """The IMU's clock was reset (or resumed after a long gap): what was estimated and
@@ -189,6 +217,7 @@ class StateEstimator:
         for track in self.tracks.values():
             track.accepted_s = -math.inf
         self._recent_forces.clear()
+        self._waiting.clear()
 
     def _on_imu_clock(self, track: SensorTrack, stamp_s: float) -> bool:
         """Whether a GPS, magnetometer or barometer reading's stamp is on the estimator's
@@ -202,6 +231,10 @@ class StateEstimator:
 
     def on_gps(self, fix: GpsFix) -> None:
         """Update with a fix's position and velocity (or start the filter from it)."""
+        if not self._waits_for_imu(fix.stamp_s, self._on_gps, fix):
+            self._on_gps(fix)
+
+    def _on_gps(self, fix: GpsFix) -> None:
         track = self.tracks["gps"]
         values = (fix.latitude_deg, fix.longitude_deg, fix.altitude_m, *fix.velocity_m_s)
         if not self._on_imu_clock(track, fix.stamp_s):
@@ -235,6 +268,10 @@ class StateEstimator:
 
     def on_magnetometer(self, reading: MagnetometerReading) -> None:
         """Update the heading from the tilt-compensated field."""
+        if not self._waits_for_imu(reading.stamp_s, self._on_magnetometer, reading):
+            self._on_magnetometer(reading)
+
+    def _on_magnetometer(self, reading: MagnetometerReading) -> None:
         track = self.tracks["magnetometer"]
         if not self._on_imu_clock(track, reading.stamp_s):
             return
@@ -271,6 +308,10 @@ class StateEstimator:
 
     def on_barometer(self, reading: BarometerReading) -> None:
         """Update the altitude."""
+        if not self._waits_for_imu(reading.stamp_s, self._on_barometer, reading):
+            self._on_barometer(reading)
+
+    def _on_barometer(self, reading: BarometerReading) -> None:
         track = self.tracks["barometer"]
         if not self._on_imu_clock(track, reading.stamp_s):
             return
@@ -390,6 +431,7 @@ class StateEstimator:
         }
         counts["filter_starts"] = self.reset_count
         counts["yaw_resets"] = self.yaw_resets
+        counts["waiting_for_imu_dropped"] = self.waiting_dropped
         return counts
 
     def health(self, now_s: float) -> tuple[EstimateHealth, list[EstimatedSensor], list[str]]:

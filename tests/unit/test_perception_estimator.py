@@ -257,3 +257,19 @@ def test_a_start_on_a_braking_vehicle_gets_its_heading_back_from_the_magnetomete
     estimated = Rotation.from_euler("ZYX", [last.yaw_rad, last.pitch_rad, last.roll_rad])
     error = Rotation.from_matrix(result.truth_attitudes[-1]) * estimated.inv()
     assert math.degrees(float(np.linalg.norm(error.as_rotvec()))) < 3.0
+
+
+def test_a_frozen_estimator_catches_up_on_its_backlog_in_the_order_measured() -> None:
+    """Perception frozen 1 s on the drive at 6 m/s: the backlog then arrives topic by topic,
+    every GPS fix, field and pressure before the IMU samples of their time. They wait for the
+    IMU and are fused in order: none is refused, the filter does not start again, and the
+    estimate comes back where the car is."""
+    result = run(20.0, frozen=(15.0, 16.0))
+    for sensor in ("gps", "magnetometer", "barometer"):
+        assert result.counters.get(f"{sensor}_ahead_of_imu", 0) == 0, result.counters
+        assert result.counters.get(f"{sensor}_gated", 0) <= 2, result.counters
+    assert result.counters["filter_starts"] == 1
+    assert result.counters["waiting_for_imu_dropped"] == 0
+    after = result.at(16.0)
+    assert after is not None and after.estimate is not None and after.estimate.health == "ok"
+    assert float(np.max(np.linalg.norm(result.errors_m(16.0), axis=1))) < 0.5
