@@ -2,17 +2,21 @@
 bus): the simulator's detector, perception's tracker, decision and trajectory on the tracks;
 the car never touches a walker and the mission is done.
 
-Expected to fail for now (docs/trajectory.md, "Moving objects", open): control follows a
-trajectory by projecting the vehicle onto its path and taking the planned speed there, not
-by its timing, so it neither waits through a planned wait nor starts when the commit's stamp
-says; the predicted volumes the plan kept clear of are then met at other times. Seen: the
-car came 0.4 m into a walker after decision's re-plan around it (from 1 s away, too late to
-brake) found no trajectory and the old commit went on."""
+Open, so not run by default (``LANDAIR_OPEN_CHECKS=1`` runs it, and then it must pass: a
+non-strict xfail could never fail). Why it is open (docs/trajectory.md, "Moving objects"):
+control follows a trajectory by projecting the vehicle onto its path and taking the
+planned speed there, not by its timing, so it neither waits through a planned wait nor starts
+when the commit's stamp says; the predicted volumes the plan kept clear of are then met at
+other times. Seen: the car came 0.4 m into a walker after decision's re-plan around it (from 1 s away, too late to
+brake) found no trajectory and the old commit went on (now control drops a failed mission's
+trajectory and stops: the car stands instead, and the mission is not done either); with
+that, one run of this test passed (closest 5.42 m)."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -39,8 +43,10 @@ WALKERS = [
 one every 25 s, at 15, 40 and 65 s of simulation time (the car comes by at about 15 s)."""
 
 
-@pytest.mark.xfail(
-    reason="control follows the path, not the planned timing (module docstring)", strict=False
+@pytest.mark.skipif(
+    os.environ.get("LANDAIR_OPEN_CHECKS") != "1",
+    reason="OPEN (issue 13 item 4): control follows the path, not the planned timing (module "
+    "docstring); run it with LANDAIR_OPEN_CHECKS=1",
 )
 def test_the_river_mission_keeps_clear_of_walkers_crossing_its_drive(
     router_endpoint: str, tmp_path: Path
@@ -90,12 +96,8 @@ def test_the_river_mission_keeps_clear_of_walkers_crossing_its_drive(
             continue
         for walker in WALKERS:
             centre = np.add(walker["start_m"], np.multiply(walker["velocity_m_s"], truth.stamp_s))
-            closest = min(
-                closest, box_to_sphere_m(truth.position_m, truth.yaw_rad, centre) - 0.4
-            )
-    crossing = [
-        truth.stamp_s for truth in truths if abs(truth.position_m[0] - CROSSING_X_M) < 1.0
-    ]
+            closest = min(closest, box_to_sphere_m(truth.position_m, truth.yaw_rad, centre) - 0.4)
+    crossing = [truth.stamp_s for truth in truths if abs(truth.position_m[0] - CROSSING_X_M) < 1.0]
     before = [truth for truth in truths if crossing and truth.stamp_s < crossing[0]]
     standing_s = sum(
         later.stamp_s - earlier.stamp_s
