@@ -1,16 +1,16 @@
-"""The river mission with walkers crossing its drive (issue 13 item 4's acceptance over the
-bus): the simulator's detector, perception's tracker, decision and trajectory on the tracks;
-the car never touches a walker and the mission is done.
+"""The river mission with walkers crossing its drive (issue 13 item 4's acceptance over the bus):
+the simulator's detector, perception's tracker, decision and trajectory on the tracks; the car
+never touches a walker and the mission is done.
 
-Open, so not run by default (``LANDAIR_OPEN_CHECKS=1`` runs it, and then it must pass: a
-non-strict xfail could never fail). Why it is open (docs/trajectory.md, "Moving objects"):
-control follows a trajectory by projecting the vehicle onto its path and taking the
-planned speed there, not by its timing, so it neither waits through a planned wait nor starts
-when the commit's stamp says; the predicted volumes the plan kept clear of are then met at
-other times. Seen: the car came 0.4 m into a walker after decision's re-plan around it (from 1 s away, too late to
-brake) found no trajectory and the old commit went on (now control drops a failed mission's
-trajectory and stops: the car stands instead, and the mission is not done either); with
-that, one run of this test passed (closest 5.42 m)."""
+Open, so not run by default (``LANDAIR_OPEN_CHECKS=1`` runs it, and then it must pass: a non-
+strict xfail could never fail). Why it is open (docs/trajectory.md, "Moving objects"): control
+follows a trajectory by projecting the vehicle onto its path and taking the planned speed
+there, not by its timing, so it neither waits through a planned wait nor starts when the
+commit's stamp says; the predicted volumes the plan kept clear of are then met at other times.
+Seen: the car came 0.4 m into a walker after decision's re-plan around it (from 1 s away, too
+late to brake) found no trajectory and the old commit went on (now control drops a failed
+mission's trajectory and stops: the car stands instead, and the mission is not done either);
+with that, one run of this test passed (closest 5.42 m)."""
 
 from __future__ import annotations
 
