@@ -32,8 +32,11 @@ def skip_loudly(reason: str) -> None:
     pytest.skip(f"BROWSER TESTS SKIPPED: {reason}")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Any]:
+    """One headless Chromium for the browser tests: closed, with Playwright's event loop,
+    when the package's last test is done (a session-wide one left its loop running in the
+    main thread, and later tests' ``asyncio.run`` refused to start)."""
     try:
         from playwright.sync_api import Error, sync_playwright
     except ImportError:

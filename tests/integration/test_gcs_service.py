@@ -9,6 +9,7 @@ import re
 import subprocess
 import threading
 import time
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -127,12 +128,11 @@ def test_the_page_and_its_script_are_served_on_loopback(gcs: tuple[Bus, str, Any
     _, url, _ = gcs
     assert url.startswith("http://127.0.0.1:")
 
-    async def fetch() -> tuple[int, str, int]:
-        async with aiohttp.ClientSession() as session:
-            async with session.get(url) as page, session.get(url + "static/gcs.js") as script:
-                return page.status, await page.text(), script.status
-
-    status, html, script_status = asyncio.run(fetch())
+    # A plain HTTP client: this thread may hold another library's event loop (Playwright's).
+    with urllib.request.urlopen(url, timeout=TIMEOUT_S) as page:
+        status, html = page.status, page.read().decode()
+    with urllib.request.urlopen(url + "static/gcs.js", timeout=TIMEOUT_S) as script:
+        script_status = script.status
     assert status == 200 and "landair ground station" in html and script_status == 200
 
 
