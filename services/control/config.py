@@ -158,7 +158,13 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     """The vehicle state is invalid when its newest stamp is this old (s, sender's clock)."""
     state_max_speed_m_s: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 60.0
     """A state faster than this (m/s), or one that jumped further than this speed allows
-    since the previous one, is implausible."""
+    since the previous one (plus ``state_jump_sigmas``), is implausible."""
+    state_jump_sigmas: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 4.0
+    """A fused state may also jump by this many of its own position standard deviations
+    (the root of its position covariance's trace, the larger of the two states'): that is
+    the estimator correcting itself within what it said it knew (after a restart from one
+    GPS fix, the next fixes move it by about their noise), not a teleport. Ground truth,
+    without a covariance, gets no such allowance."""
     state_air: HoldingAir = "hold"
     clock_drift_allowance: Annotated[float, msgspec.Meta(ge=0.0, le=0.1)] = 0.01
     """How much (s per s) a sender's clock may fall behind control's before its messages

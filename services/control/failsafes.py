@@ -358,7 +358,10 @@ class FailsafeMonitor:
             return f"vehicle state implausible: speed {speed:.1f} m/s above {limit} m/s"
         if previous is not None and state.stamp_s > previous.stamp_s:
             jump = math.dist(state.position_m, previous.position_m)
-            allowed = limit * (state.stamp_s - previous.stamp_s)
+            allowed = limit * (state.stamp_s - previous.stamp_s) + (
+                self.settings.state_jump_sigmas
+                * max(_position_sigma_m(state), _position_sigma_m(previous))
+            )
             if jump > allowed:
                 return f"vehicle state implausible: jumped {jump:.1f} m (at most {allowed:.2f} m)"
         elif previous is not None and state.stamp_s == previous.stamp_s:
@@ -448,3 +451,11 @@ def _hysteresis(is_on: bool, fraction: float, threshold: float, margin: float) -
     if fraction <= threshold:
         return True
     return is_on and fraction <= threshold + margin
+
+
+def _position_sigma_m(state: VehicleState) -> float:
+    """The root of the trace of a fused state's position covariance (m); 0 without one."""
+    if state.estimate is None:
+        return 0.0
+    covariance = state.estimate.covariance
+    return math.sqrt(max(0.0, covariance[0] + covariance[10] + covariance[20]))

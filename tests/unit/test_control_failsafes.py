@@ -3,13 +3,14 @@ action on the ground and in the air, latched or not, and cleared only as specifi
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import msgspec
 import pytest
 
 from landlib.freshness import StampAge
-from schemas.vehicle import FailsafeEvent, FlightState, GroundState, VehicleState
+from schemas.vehicle import FailsafeEvent, FlightState, GroundState, StateEstimate, VehicleState
 from services.control.config import FailsafeSettings
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 
@@ -321,6 +322,38 @@ def test_implausible_state() -> None:
     assert event.kind == "state_invalid" and "jumped 5.0 m" in event.detail
 
 
+def fused(state: VehicleState, sigma_m: float) -> VehicleState:
+    """``state`` as a fused estimate with a position standard deviation of ``sigma_m`` (m)
+    on each axis."""
+    covariance = [0.0] * 81
+    for index in range(9):
+        covariance[index * 10] = sigma_m**2 if index < 3 else 0.01
+    estimate = StateEstimate(health="ok", covariance=covariance)
+    return msgspec.structs.replace(state, estimate=estimate)
+
+
+def test_a_fused_state_may_jump_by_its_own_uncertainty_but_not_further() -> None:
+    """A restarted estimator's next fixes move it by about their noise (2 m in one step
+    with a 0.5 m sigma on each axis: allowed, 4 sigmas of 0.87 m plus the 1.2 m that 60 m/s
+    allows in a period); 5 m is a teleport; without a covariance (ground truth) no
+    allowance."""
+    now_s = OFFSET_S + 2.0
+    stamp_s = now_s - OFFSET_S
+    allowed_m = SETTINGS.state_jump_sigmas * math.sqrt(3 * 0.5**2)
+    for jump_m, expected in ((2.0, []), (allowed_m - 0.01, []), (5.0, ["state_invalid"])):
+        monitor = FailsafeMonitor(SETTINGS, PERIOD_S)
+        monitor.update(healthy(now_s, state=fused(vehicle(stamp_s, x_m=now_s), 0.5)))
+        jumped = fused(vehicle(stamp_s + PERIOD_S, x_m=now_s + jump_m), 0.5)
+        events = monitor.update(healthy(now_s + PERIOD_S, state=jumped))
+        assert [event.kind for event in events] == expected, jump_m
+    truth = FailsafeMonitor(SETTINGS, PERIOD_S)
+    truth.update(healthy(now_s))
+    (event,) = truth.update(
+        healthy(now_s + PERIOD_S, state=vehicle(stamp_s + PERIOD_S, x_m=now_s + 2.0))
+    )
+    assert event.kind == "state_invalid" and "jumped 2.0 m" in event.detail
+
+
 def driving(now_s: float, remaining_m: float, speed_m_s: float = 1.0) -> FailsafeInputs:
     return healthy(
         now_s,
@@ -374,6 +407,7 @@ def test_tracking_error_over_its_hard_bound() -> None:
     flying = replace(driving(now_s, 50.0), is_airborne=True)
     assert air.update(replace(flying, tracking_error_m=air_bound)) == []
     assert air.update(replace(flying, tracking_error_m=air_bound + 0.01)) == []
+
     def flying_at(time_s: float, error_m: float) -> FailsafeInputs:
         return replace(driving(time_s, 50.0 - time_s), is_airborne=True, tracking_error_m=error_m)
 
