@@ -19,6 +19,7 @@ harness also sends READY=1 when the token is declared, WATCHDOG=1 with each stat
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import signal
 import threading
 import time
@@ -34,6 +35,10 @@ from schemas import topics
 from schemas.interfaces import INTERFACES
 from schemas.status import ServiceStatus
 from schemas.vehicle_description import VehicleDescription
+
+STOP_STACKS_AFTER_S = 3.0
+"""A service still stopping this long (s) after SIGTERM or SIGINT writes every thread's stack
+to stderr (its log); the tests' and the supervisor's kill comes later (5 s)."""
 
 ConfigType = TypeVar("ConfigType", bound=ServiceConfig)
 State = Literal["starting", "ok", "degraded", "fault", "stopping"]
@@ -190,6 +195,9 @@ def run_service(
     def request_stop(signal_number: int, _frame: object) -> None:
         log.info("stop requested", signal=signal.Signals(signal_number).name)
         stop_event.set()
+        # A stop that hangs (a supervisor then kills the process) leaves every thread's
+        # stack in the log (stderr), so the blocking call can be found.
+        faulthandler.dump_traceback_later(STOP_STACKS_AFTER_S)
 
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
@@ -223,6 +231,7 @@ def run_service(
             log.info("stopping")
             notifier.notify("STOPPING=1")
             notifier.close()
+    faulthandler.cancel_dump_traceback_later()
     log.info("stopped")
     return 0
 

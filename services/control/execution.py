@@ -35,7 +35,12 @@ from services.control.air_tracking import air_setpoint
 from services.control.config import ControlConfig
 from services.control.ground_mpc import GroundMpc, MpcResult
 from services.control.pure_pursuit import pure_pursuit
-from services.control.reference import Segment, TrajectoryReference, ground_preview
+from services.control.reference import (
+    Segment,
+    TrajectoryReference,
+    ground_preview,
+    scheduled_times,
+)
 from services.control.transitions import (
     GroundDemand,
     Transition,
@@ -96,7 +101,6 @@ def _point(values: np.ndarray) -> tuple[float, float, float]:
     return (float(values[0]), float(values[1]), float(values[2]))
 
 
-
 def standstill(
     now_s: float, demand: GroundDemand, source: CommandMode = "autonomous"
 ) -> GroundCommand:
@@ -111,6 +115,7 @@ def standstill(
         brake_fraction=demand.brake_fraction,
         source=source,
     )
+
 
 class Executor:
     """Follows trajectories with the ground controller of ``config`` and air setpoints, for
@@ -134,9 +139,10 @@ class Executor:
 
     # --- trajectories --------------------------------------------------------------------------
 
-    def set_trajectory(self, trajectory: Trajectory) -> None:
-        """Take the latest trajectory; raises ``ValueError`` for one that cannot be followed."""
-        reference = TrajectoryReference(trajectory)
+    def set_trajectory(self, trajectory: Trajectory, epoch_s: float | None = None) -> None:
+        """Take the latest trajectory, whose time 0 is ``epoch_s`` on control's clock (s;
+        None: its stamp); raises ``ValueError`` for one that cannot be followed."""
+        reference = TrajectoryReference(trajectory, epoch_s)
         if self.transition is not None and self.transition.status == "running":
             self._pending = reference
             return
@@ -153,10 +159,10 @@ class Executor:
 
     @property
     def trajectory_end_s(self) -> float | None:
-        """The current trajectory's last sample time on the sender's clock (s), or None."""
+        """The current trajectory's last sample time on control's clock (s), or None."""
         if self.reference is None:
             return None
-        return self.reference.stamp_s + self.reference.end_t_s
+        return self.reference.epoch_s + self.reference.end_t_s
 
     def offset_m(self, state: VehicleState) -> float | None:
         """How far (m) the vehicle is from the trajectory (None: no trajectory)."""
@@ -254,21 +260,36 @@ class Executor:
             self.reference.segments[following] if following < len(self.reference.segments) else None
         )
 
-    def _project(self, position: np.ndarray, segment: Segment, is_horizontal: bool) -> float:
-        """Advance the progress to the vehicle's projection; return the distance to the path."""
+    def _project(
+        self,
+        position: np.ndarray,
+        segment: Segment,
+        is_horizontal: bool,
+        schedule_t_s: float | None = None,
+    ) -> float:
+        """Advance the progress to the vehicle's projection (within a wait: to the schedule's
+        time ``schedule_t_s``, s); return the distance to the path."""
         assert self.reference is not None
         window = self.config.execution.projection_window_s
         to_t = min(self.progress_t_s + window, segment.end_t_s)
-        projection = self.reference.project(position, self.progress_t_s, to_t, is_horizontal)
+        projection = self.reference.project(
+            position, self.progress_t_s, to_t, is_horizontal, prefer_t_s=schedule_t_s
+        )
         self.progress_t_s = max(self.progress_t_s, min(projection.t_s, segment.end_t_s))
         return projection.distance_m
+
+    def _schedule_t_s(self, now_s: float) -> float:
+        """The trajectory time the plan's schedule is at (s) at ``now_s`` (control's clock)."""
+        assert self.reference is not None
+        return now_s - self.reference.epoch_s
 
     def _step_ground(self, now_s: float, state: VehicleState) -> ExecutionOutput:
         assert self.reference is not None
         execution = self.config.execution
         segment = self._segment()
         position = np.asarray(state.position_m)
-        error = self._project(position, segment, is_horizontal=True)
+        schedule_t = self._schedule_t_s(now_s)
+        error = self._project(position, segment, is_horizontal=True, schedule_t_s=schedule_t)
         end = self.reference.position_m[segment.last]
         following = self._next_segment()
         distance_to_end = _horizontal_distance(position, end)
@@ -298,7 +319,7 @@ class Executor:
         measured = np.array(
             [position[0], position[1], state.yaw_rad, speed, state.steering_angle_rad]
         )
-        target_speed, steering, result = self._ground_control(measured, segment)
+        target_speed, steering, result = self._ground_control(measured, segment, schedule_t)
         brake = self._stop_brake(speed, distance_to_end, is_past_end)
         command = GroundCommand(
             stamp_s=now_s,
@@ -319,7 +340,7 @@ class Executor:
             tracking_error_m=error,
             solve_time_s=result.solve_time_s if result else None,
             solve_cpu_time_s=result.solve_cpu_time_s if result else None,
-            planned_speed_ahead_m_s=self._planned_speed_ahead(segment, horizontal=True),
+            planned_speed_ahead_m_s=self._planned_speed_ahead(segment, True, schedule_t),
         )
 
     def _stop_brake(self, speed_m_s: float, distance_m: float, is_past_end: bool) -> float:
@@ -338,9 +359,10 @@ class Executor:
         return float(np.clip(extra / limits.max_braking_m_s2, 0.0, 1.0))
 
     def _ground_control(
-        self, measured: np.ndarray, segment: Segment
+        self, measured: np.ndarray, segment: Segment, schedule_t_s: float
     ) -> tuple[float, float, MpcResult | None]:
-        """Target speed (m/s), steering (rad) and the MPC's result if it ran."""
+        """Target speed (m/s), steering (rad) and the MPC's result if it ran, held to the
+        schedule at trajectory time ``schedule_t_s`` (s)."""
         assert self.reference is not None
         if self.mpc is not None:
             preview = ground_preview(
@@ -351,6 +373,7 @@ class Executor:
                 self.config.mpc.step_s,
                 self.vehicle.body.wheelbase_m,
                 float(measured[2]),
+                schedule_t_s,
             )
             result = self.mpc.solve(measured, preview)
             return result.target_speed_m_s, result.steering_rad, result
@@ -361,10 +384,13 @@ class Executor:
                 self.reference.position_m[first : segment.last + 1],
             ]
         )
-        preview_t = min(
-            self.progress_t_s + self.config.pure_pursuit.speed_preview_s, segment.end_t_s
+        (preview_t,), (pace,) = scheduled_times(
+            self.progress_t_s,
+            schedule_t_s,
+            np.array([self.config.pure_pursuit.speed_preview_s]),
+            segment.end_t_s,
         )
-        planned = float(np.linalg.norm(self.reference.velocity_at(preview_t)[0, :2]))
+        planned = float(pace) * float(np.linalg.norm(self.reference.velocity_at(preview_t)[0, :2]))
         # Pure pursuit has no preview: cap the speed so it can still stop at the segment end.
         remaining = _horizontal_distance(measured, self.reference.position_m[segment.last])
         deceleration = self.vehicle.ground.max_deceleration_m_s2
@@ -407,13 +433,20 @@ class Executor:
             planned_speed_ahead_m_s=self._planned_speed_ahead(segment, horizontal=False),
         )
 
-    def _planned_speed_ahead(self, segment: Segment, horizontal: bool) -> float:
+    def _planned_speed_ahead(
+        self, segment: Segment, horizontal: bool, schedule_t_s: float | None = None
+    ) -> float:
         """The plan's speed (m/s) ``PLANNED_SPEED_LOOKAHEAD_S`` ahead of the progress, within
-        ``segment``."""
+        ``segment``; held to the schedule at ``schedule_t_s`` (s) if given (ahead of it,
+        the plan expects the vehicle to stand)."""
         assert self.reference is not None
-        ahead_t = min(self.progress_t_s + PLANNED_SPEED_LOOKAHEAD_S, segment.end_t_s)
+        lookahead = np.array([PLANNED_SPEED_LOOKAHEAD_S])
+        schedule = self.progress_t_s if schedule_t_s is None else schedule_t_s
+        (ahead_t,), (pace,) = scheduled_times(
+            self.progress_t_s, schedule, lookahead, segment.end_t_s
+        )
         velocity = self.reference.velocity_at(ahead_t)[0]
-        return float(np.linalg.norm(velocity[:2] if horizontal else velocity))
+        return float(pace) * float(np.linalg.norm(velocity[:2] if horizontal else velocity))
 
     def _descent_top_t(self, segment: Segment) -> float:
         """Trajectory time where the final vertical descent of fly ``segment`` starts."""

@@ -1,10 +1,17 @@
 """The trajectory as arrays: interpolation, projection of the vehicle, segments, previews.
 
-Control follows a trajectory by *path progress*, not by the clock: each cycle the vehicle is
-projected onto the trajectory (searching only a window ahead of the last projection, so
-that the projection never jumps back or across a loop), and the reference runs from that
-point on at the planned speeds. Take-off and landing take as long as the flight controller
-needs, so the planned times are not kept; the shape and the speeds are.
+Control follows a trajectory by *path progress*, held to the plan's clock on the ground:
+each cycle the vehicle is projected onto the trajectory (searching only a window ahead of
+the last projection, so that the projection never jumps back or across a loop), and the
+reference runs from that point on at the planned speeds, but never ahead of the plan's
+schedule (``t_s`` after the trajectory's epoch on control's clock: when control received
+it, less the planning time its commit says had passed): a vehicle ahead of it is held
+where it is until the schedule comes by, and a planned wait (samples standing still while
+the time runs) is waited through until its planned end. A vehicle behind the schedule does
+not hurry to catch up; it follows at the planned speeds and a wait whose end has passed is
+not waited (the moving objects a plan waits for have passed by then). Take-off and landing
+take as long as the flight controller needs; in the air the shape and the speeds are kept,
+not the times.
 """
 
 from __future__ import annotations
@@ -17,6 +24,8 @@ import numpy as np
 from schemas.planning import Trajectory
 
 Mode = Literal["drive", "fly"]
+PROJECTION_TIE_M = 0.01
+"""Projections closer than this (m) to the closest one are as close (a wait's samples)."""
 
 
 @dataclass(frozen=True)
@@ -42,13 +51,15 @@ class Segment:
 class TrajectoryReference:
     """One trajectory message as arrays, with the queries control needs.
 
-    Raises ``ValueError`` for a trajectory control cannot follow (times not increasing).
+    ``epoch_s`` is when its time 0 is on control's clock (s); None: its ``stamp_s`` (the
+    planner's clock is control's). Raises ``ValueError`` for a trajectory control cannot
+    follow (times not increasing).
     """
 
-    def __init__(self, trajectory: Trajectory) -> None:
+    def __init__(self, trajectory: Trajectory, epoch_s: float | None = None) -> None:
         samples = trajectory.samples
         self.plan_id = trajectory.plan_id
-        self.stamp_s = trajectory.stamp_s
+        self.epoch_s = trajectory.stamp_s if epoch_s is None else epoch_s
         self.t_s = np.array([sample.t_s for sample in samples], dtype=float)
         self.position_m = np.array([sample.position_m for sample in samples], dtype=float)
         self.velocity_m_s = np.array([sample.velocity_m_s for sample in samples], dtype=float)
@@ -113,9 +124,14 @@ class TrajectoryReference:
         from_t_s: float,
         to_t_s: float,
         is_horizontal: bool = False,
+        prefer_t_s: float | None = None,
     ) -> Projection:
         """The closest point to ``position_m`` among the samples' segments that overlap
-        trajectory times [from_t_s, to_t_s]; horizontal distance only if ``is_horizontal``."""
+        trajectory times [from_t_s, to_t_s]; horizontal distance only if ``is_horizontal``.
+
+        Where the plan stands still (a wait) every time of it is as close: of the points
+        within ``PROJECTION_TIE_M`` of the closest, the one whose time is nearest
+        ``prefer_t_s`` (s, the schedule's) is taken, else the earliest."""
         if len(self.t_s) == 1:
             offset = position_m - self.position_m[0]
             return Projection(float(self.t_s[0]), _norm(offset, is_horizontal))
@@ -134,9 +150,18 @@ class TrajectoryReference:
         fractions = np.where(lengths > 1e-12, fractions, 0.0)
         closest = starts + fractions[:, None] * directions
         distances = np.linalg.norm(closest - point, axis=1)
-        best = int(np.argmin(distances))
         times = self.t_s[first : last + 1]
-        t_s = times[best] + fractions[best] * (times[best + 1] - times[best])
+        candidate_times = times[:-1] + fractions * np.diff(times)
+        best = int(np.argmin(distances))
+        if prefer_t_s is not None:
+            ties = np.flatnonzero(distances <= distances[best] + PROJECTION_TIE_M)
+            best = int(ties[np.argmin(np.abs(candidate_times[ties] - prefer_t_s))])
+            if self.t_s[first + best] <= prefer_t_s <= self.t_s[first + best + 1] and (
+                lengths[best] <= PROJECTION_TIE_M**2
+            ):
+                # Within a standing-still interval: its whole span is as close.
+                candidate_times[best] = prefer_t_s
+        t_s = candidate_times[best]
         return Projection(float(max(t_s, from_t_s)), float(distances[best]))
 
 
@@ -153,6 +178,19 @@ class GroundPreview:
     inputs: np.ndarray
 
 
+def scheduled_times(
+    from_t_s: float, schedule_t_s: float, offsets_s: np.ndarray, end_t_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectory times ``offsets_s`` (s) ahead of the progress ``from_t_s``, never ahead of
+    the schedule ``schedule_t_s`` + offset (a vehicle ahead of it is held at ``from_t_s``),
+    stopped at ``end_t_s``; and whether each time advances with the offset (1.0) or is held
+    (0.0), which scales the planned velocity there."""
+    base_s = min(from_t_s, schedule_t_s)
+    times = np.maximum(from_t_s, base_s + offsets_s)
+    pace = (base_s + offsets_s >= from_t_s).astype(float)
+    return np.minimum(times, end_t_s), pace
+
+
 def ground_preview(
     reference: TrajectoryReference,
     from_t_s: float,
@@ -161,17 +199,19 @@ def ground_preview(
     step_s: float,
     wheelbase_m: float,
     initial_yaw_rad: float,
+    schedule_t_s: float,
 ) -> GroundPreview:
-    """Reference states every ``step_s`` (s) from trajectory time ``from_t_s``, stopped at
-    ``end_t_s`` (the end of the drive segment: the vehicle stands there at zero speed).
+    """Reference states every ``step_s`` (s) from trajectory time ``from_t_s``, held to the
+    schedule ``schedule_t_s`` (``scheduled_times``) and stopped at ``end_t_s`` (the end of
+    the drive segment: the vehicle stands there at zero speed).
 
     Yaw is the direction of the planned velocity (of the path where the plan stands still),
     unwrapped to be continuous and within π of ``initial_yaw_rad``; the steering reference is
     the bicycle's angle for the path's curvature.
     """
-    times = np.minimum(from_t_s + step_s * np.arange(steps + 1), end_t_s)
+    times, pace = scheduled_times(from_t_s, schedule_t_s, step_s * np.arange(steps + 1), end_t_s)
     positions = reference.position_at(times)
-    velocities = reference.velocity_at(times)
+    velocities = reference.velocity_at(times) * pace[:, None]
     velocities[times >= end_t_s] = 0.0
     speeds = np.hypot(velocities[:, 0], velocities[:, 1])
     # Where the plan stands still the heading is the last one while moving (forward fill).

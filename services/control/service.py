@@ -151,7 +151,10 @@ class Inputs:
     """Thread-safe store of the latest inputs and the queue of operator requests.
 
     ``trajectory`` is the trajectory of the active mission's accepted commit (None: none,
-    or the mission ended); ``authority`` decides which commits are accepted.
+    or the mission ended), and ``trajectory_epoch_s`` when its time 0 is on control's clock
+    (s): when its commit arrived, less the planning time between the trajectory's stamp and
+    the commit's (both decision's clock, which need not be control's); ``authority``
+    decides which commits are accepted.
     """
 
     def __init__(self) -> None:
@@ -162,6 +165,7 @@ class Inputs:
         self.rc = Latest()
         self.gcs = Latest()
         self.trajectory: Trajectory | None = None
+        self.trajectory_epoch_s = 0.0
         self.requests: list[OperatorModeCommand] = []
         self.authority = MissionAuthority()
 
@@ -185,12 +189,13 @@ def main(context: ServiceContext[ControlConfig]) -> None:
         topics.SIM_TRUTH if config.state_source == "simulation_truth" else topics.PERCEPTION_STATE
     )
 
-    commits: queue.Queue[tuple[CommittedTrajectory, int]] = queue.Queue()
+    commits: queue.Queue[tuple[CommittedTrajectory, int, float]] = queue.Queue()
 
     def on_commit(commit: CommittedTrajectory) -> None:
+        received_s = clock.now_s()
         with inputs.lock:
             generation = inputs.authority.generation
-        commits.put((commit, generation))
+        commits.put((commit, generation, received_s))
 
     def on_task(command: TaskCommand) -> None:
         if command.action == "terminate":
@@ -215,12 +220,12 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     def check_commits() -> None:
         while not context.stop_event.is_set():
             try:
-                commit, generation = commits.get(timeout=0.2)
+                commit, generation, received_s = commits.get(timeout=0.2)
             except queue.Empty:
                 continue
-            check_commit(commit, generation)
+            check_commit(commit, generation, received_s)
 
-    def check_commit(commit: CommittedTrajectory, generation: int) -> None:
+    def check_commit(commit: CommittedTrajectory, generation: int, received_s: float) -> None:
         confirmed: CommittedTrajectory | None = None
         refusal = ""
         try:
@@ -235,6 +240,8 @@ def main(context: ServiceContext[ControlConfig]) -> None:
             verdict = inputs.authority.consider(commit, confirmed, refusal, generation)
             if verdict.is_accepted:
                 inputs.trajectory = commit.trajectory
+                planning_s = max(0.0, commit.stamp_s - commit.trajectory.stamp_s)
+                inputs.trajectory_epoch_s = received_s - planning_s
         about = {
             "mission_id": commit.mission_id,
             "leg_index": commit.leg_index,
@@ -357,7 +364,7 @@ class ControlLoop:
             gcs_received_s = inputs.gcs.received_s
             rc: RcInput | None = inputs.rc.message
             rc_received_s = inputs.rc.received_s
-            trajectory = inputs.trajectory
+            trajectory, epoch_s = inputs.trajectory, inputs.trajectory_epoch_s
             active = inputs.authority.active
             requests, inputs.requests = inputs.requests, []
         if trajectory is None and self.trajectory is not None:
@@ -369,7 +376,7 @@ class ControlLoop:
             is_new = trajectory != self.trajectory
             self.trajectory = trajectory
             if is_new:
-                self._take_trajectory(trajectory)
+                self._take_trajectory(trajectory, epoch_s)
                 self.land_request_s = None  # decision answered a land request
         for request in requests:
             if request.requested_mode != "autonomous":
@@ -659,9 +666,9 @@ class ControlLoop:
             return "idle"
         return PHASES.get(output.phase, output.phase)
 
-    def _take_trajectory(self, trajectory: Trajectory) -> None:
+    def _take_trajectory(self, trajectory: Trajectory, epoch_s: float) -> None:
         try:
-            self.executor.set_trajectory(trajectory)
+            self.executor.set_trajectory(trajectory, epoch_s)
         except ValueError as error:
             self.context.log.warning(
                 "trajectory refused", plan_id=trajectory.plan_id, error=str(error)

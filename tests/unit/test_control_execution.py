@@ -265,3 +265,111 @@ def test_the_stop_supervisor_brakes_when_the_motor_alone_overshoots() -> None:
     state = vehicle.state(0.02)
     late = executor.step(0.02, state, vehicle.inputs(state))
     assert late.ground is not None and late.ground.brake_fraction > 0.5
+
+
+def waiting_trajectory(stamp_s: float = 0.0) -> Trajectory:
+    """East along y = 0: 0 -> 10 m in 7 s (1 m/s² up to 2 m/s, cruise, down to rest), a
+    planned wait at 10 m until t = 15 s (as trajectory re-times a plan for a walker), then
+    10 -> 20 m in 7 s the same way; samples every 0.1 s."""
+
+    def leg(t_s: float) -> tuple[float, float]:
+        """Distance (m) and speed (m/s) ``t_s`` into a 10 m leg."""
+        if t_s <= 2.0:
+            return 0.5 * t_s**2, t_s
+        if t_s <= 5.0:
+            return 2.0 + 2.0 * (t_s - 2.0), 2.0
+        rest_s = min(t_s, 7.0) - 5.0
+        return 8.0 + 2.0 * rest_s - 0.5 * rest_s**2, 2.0 - rest_s
+
+    samples = []
+    for t_s in np.round(np.arange(0.0, 22.0 + 1e-9, 0.1), 10):
+        if t_s <= 7.0:
+            x_m, speed = leg(t_s)
+        elif t_s < 15.0:
+            x_m, speed = 10.0, 0.0
+        else:
+            distance, speed = leg(t_s - 15.0)
+            x_m = 10.0 + distance
+        samples.append(
+            TrajectorySample(
+                t_s=float(t_s),
+                position_m=(x_m, 0.0, 0.0),
+                velocity_m_s=(speed, 0.0, 0.0),
+                yaw_rad=0.0,
+                mode="drive",
+            )
+        )
+    return Trajectory(plan_id="wait", samples=samples, stamp_s=stamp_s)
+
+
+def drive_on_time(
+    trajectory: Trajectory, limit_s: float = 40.0, epoch_s: float | None = None
+) -> tuple[list, str]:
+    """Follow ``trajectory`` (its time 0 at ``epoch_s``, s; None: its stamp) from (0, 0) at
+    rest; (time s, x m, speed m/s) every cycle, and the last phase (with the abort reason if
+    any)."""
+    executor = Executor(ControlConfig(), VEHICLE)
+    executor.set_trajectory(trajectory, epoch_s)
+    vehicle = FakeVehicle()
+    period_s = 0.02
+    track = []
+    for cycle in range(int(limit_s / period_s)):
+        now_s = cycle * period_s
+        state = vehicle.state(now_s)
+        output = executor.step(now_s, state, vehicle.inputs(state))
+        track.append((now_s, vehicle.plant.x_m, vehicle.plant.speed_m_s))
+        if output.phase in ("finished", "aborted"):
+            return track, f"{output.phase} {output.abort_reason or ''}".strip()
+        vehicle.apply(output.ground, output.setpoint, output.flight_command, period_s)
+    return track, "running"
+
+
+def test_a_planned_wait_is_waited_through_to_its_end_then_driven_on() -> None:
+    """The vehicle stands at the wait's place until the plan's clock says go (t = 15 s),
+    and not much longer; without the schedule it stood there for good (the projection
+    stayed at the wait's first sample, where the plan stands)."""
+    track, last = drive_on_time(waiting_trajectory())
+    assert last == "finished"
+    at_wait = [(t, x, v) for t, x, v in track if 8.5 <= t <= 14.9]
+    assert all(abs(x - 10.0) < 0.5 and abs(v) < 0.05 for _, x, v in at_wait)
+    leaves_s = next(t for t, x, _ in track if x > 10.6)
+    assert 15.0 <= leaves_s <= 16.5
+    assert track[-1][0] < 26.0  # the second leg at the plan's pace (7 s), from 15 s
+
+
+def test_a_vehicle_ahead_of_the_schedule_waits_for_it() -> None:
+    """A commit stamped 3 s after now (its plan starts then): the vehicle stands until then
+    and arrives on the plan's times."""
+    track, last = drive_on_time(waiting_trajectory(stamp_s=3.0))
+    assert last == "finished"
+    assert all(x < 0.05 for t, x, _ in track if t <= 3.0)
+    leaves_s = next(t for t, x, _ in track if x > 10.6)
+    assert 18.0 <= leaves_s <= 19.5
+
+
+def test_a_late_vehicle_waits_only_what_is_left_of_the_wait() -> None:
+    """Engaged 5 s behind the plan, the vehicle follows at the planned speeds (it does not
+    hurry): it arrives at the wait 6 s on, at the plan's 11 s, and leaves at the plan's 15 s
+    (10 s on) all the same; 10 s behind, the wait is over when it arrives and it drives
+    on."""
+    track, last = drive_on_time(waiting_trajectory(stamp_s=-5.0))
+    assert last == "finished"
+    assert max(v for _, _, v in track) < 2.2  # the planned 2 m/s: no catching up
+    arrives_s = next(t for t, x, _ in track if x > 9.5)
+    assert 5.5 <= arrives_s <= 7.5
+    leaves_s = next(t for t, x, _ in track if x > 10.6)
+    assert 10.0 <= leaves_s <= 11.5
+    track, last = drive_on_time(waiting_trajectory(stamp_s=-10.0))
+    assert last == "finished"
+    standing_s = sum(0.02 for _, x, v in track if abs(x - 10.0) < 0.5 and abs(v) < 0.05)
+    assert standing_s < 1.5
+
+
+def test_the_schedule_runs_on_controls_clock_from_the_epoch_it_is_given() -> None:
+    """A trajectory stamped on another clock (decision's, 10⁵ s on) is scheduled from the
+    epoch control gives it: the same drive as on time."""
+    on_time, _ = drive_on_time(waiting_trajectory())
+    other_clock, last = drive_on_time(waiting_trajectory(stamp_s=1.0e5), epoch_s=0.0)
+    assert last == "finished"
+    assert len(other_clock) == len(on_time)
+    assert max(abs(a[1] - b[1]) for a, b in zip(on_time, other_clock, strict=True)) < 1e-9

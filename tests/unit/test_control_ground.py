@@ -107,7 +107,9 @@ def straight_preview(mpc: GroundMpc, speed_m_s: float) -> tuple[np.ndarray, obje
         for t in np.arange(0.0, 10.0, 0.1)
     ]
     reference = TrajectoryReference(Trajectory(plan_id="line", samples=samples, stamp_s=0.0))
-    preview = ground_preview(reference, 0.0, 9.9, mpc.steps, 0.1, VEHICLE.body.wheelbase_m, 0.0)
+    preview = ground_preview(
+        reference, 0.0, 9.9, mpc.steps, 0.1, VEHICLE.body.wheelbase_m, 0.0, schedule_t_s=0.0
+    )
     return np.array([0.0, 0.0, 0.0, 0.0, 0.0]), preview
 
 
