@@ -3,14 +3,13 @@ the simulator's detector, perception's tracker, decision and trajectory on the t
 never touches a walker and the mission is done.
 
 Open, so not run by default (``LANDAIR_OPEN_CHECKS=1`` runs it, and then it must pass: a non-
-strict xfail could never fail). Why it is open (docs/trajectory.md, "Moving objects"): control
-follows a trajectory by projecting the vehicle onto its path and taking the planned speed
-there, not by its timing, so it neither waits through a planned wait nor starts when the
-commit's stamp says; the predicted volumes the plan kept clear of are then met at other times.
-Seen: the car came 0.4 m into a walker after decision's re-plan around it (from 1 s away, too
-late to brake) found no trajectory and the old commit went on (now control drops a failed
-mission's trajectory and stops: the car stands instead, and the mission is not done either);
-with that, one run of this test passed (closest 5.42 m)."""
+strict xfail could never fail). Control now keeps the plan's times on the ground (a planned
+wait is waited to its end, a vehicle ahead of the schedule is held: docs/control.md), and
+this test passed 4 of 5 runs since (closest 1.37 to 8.35 m). The one failure was before the
+drive: with the machine loaded (load 4, two helpers installing), decision's first leg found
+no trajectory after 5 rounds, every candidate colliding with a walker's predicted volume
+4 s ahead, a planning outcome that depends on where the walkers are when the leg is
+planned; until that is understood, the test stays out of the default suite."""
 
 from __future__ import annotations
 
@@ -45,8 +44,8 @@ one every 25 s, at 15, 40 and 65 s of simulation time (the car comes by at about
 
 @pytest.mark.skipif(
     os.environ.get("LANDAIR_OPEN_CHECKS") != "1",
-    reason="OPEN (issue 13 item 4): control follows the path, not the planned timing (module "
-    "docstring); run it with LANDAIR_OPEN_CHECKS=1",
+    reason="OPEN (issue 13 item 4): the first leg's plan can find no trajectory past the "
+    "walkers on a loaded machine (module docstring); run it with LANDAIR_OPEN_CHECKS=1",
 )
 def test_the_river_mission_keeps_clear_of_walkers_crossing_its_drive(
     router_endpoint: str, tmp_path: Path
