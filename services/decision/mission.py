@@ -5,10 +5,10 @@ from a moving vehicle, from where it will be when the plan reaches control (carr
 its velocity and yaw rate), so that a mission replaced while driving does not start behind
 it: ``replan_lead_s`` later, or as long as the slowest of the last ``PLAN_TIMES_KEPT`` plans
 took if that is longer (a loaded machine plans slower; a lead shorter than the plan leaves
-the vehicle past the start of a detour), at most ``MAX_LEAD_S``. The next leg of a finished one starts where that
-one's trajectory stops, at its final heading, which is where the vehicle stops while the
-next is planned. The behaviour decision issues
-rounds of motion indices until trajectory accepts one or the rounds run out. Trajectory only
+the vehicle past the start of a detour), at most ``MAX_LEAD_S``. The next leg of a
+finished one starts where that one's trajectory stops, at its final heading, which is where
+the vehicle stops while the next is planned. The behaviour decision issues rounds of motion
+indices until trajectory accepts one or the rounds run out. Trajectory only
 answers; decision authorises the winner ([0057]): it commits it for control
 (``CommittedTrajectory``: mission id, leg, trajectory) and stands behind it (``committed``)
 until the next commit or the end of the task. The runner then waits until control reports
