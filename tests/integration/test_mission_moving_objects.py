@@ -5,11 +5,11 @@ never touches a walker and the mission is done.
 Open, so not run by default (``LANDAIR_OPEN_CHECKS=1`` runs it, and then it must pass: a non-
 strict xfail could never fail). Control now keeps the plan's times on the ground (a planned
 wait is waited to its end, a vehicle ahead of the schedule is held: docs/control.md), and
-this test passed 4 of 5 runs since (closest 1.37 to 8.35 m). The one failure was before the
-drive: with the machine loaded (load 4, two helpers installing), decision's first leg found
-no trajectory after 5 rounds, every candidate colliding with a walker's predicted volume
-4 s ahead, a planning outcome that depends on where the walkers are when the leg is
-planned; until that is understood, the test stays out of the default suite."""
+on an idle machine this test passed 4 of 4 runs since (closest 1.37 to 8.35 m). On a loaded
+one (load 4 to 18) 2 of 3 runs found no trajectory for the first leg after 5 rounds, every
+candidate colliding with a walker's predicted volume about 4 s ahead, at x = 40 m, 10 m
+short of the walkers' line (one more failed on a VCU timeout of the overloaded stack).
+Until that planning outcome is understood, the test stays out of the default suite."""
 
 from __future__ import annotations
 
