@@ -106,13 +106,17 @@ class TrajectorySample(Message, frozen=True, kw_only=True):
 
 
 class CandidateSummary(Message, frozen=True, kw_only=True):
-    """How one candidate fared: planner, cost terms, verdict and the reason if rejected."""
+    """How one candidate fared: planner, cost terms, verdict and the reason if rejected.
+
+    ``is_blocked_by_moving_object``: its collision is with a moving object's predicted
+    volume, and no wait along its path cleared it (it may clear later: decision waits)."""
 
     planner: Name
     verdict: Literal["feasible", "collision", "limit", "timeout", "failed"]
     reason: Text = ""
     cost: NonNegative | None = None
     cost_terms: dict[str, float] = {}
+    is_blocked_by_moving_object: bool = False
 
 
 class Trajectory(Message, frozen=True, kw_only=True):

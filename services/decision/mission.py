@@ -91,6 +91,11 @@ MOVING_OBJECT_REPLAN_INTERVAL_S = 1.0
 edge of a commit must not make decision plan at every scan (10 Hz)."""
 MOVING_M_S = 0.2
 """Above this horizontal speed (m/s) a plan from the vehicle starts ``lead_s`` ahead."""
+MOVING_OBJECT_RETRY_S = 1.0
+"""A standing vehicle's task that every candidate found blocked by moving objects' predicted
+volumes is planned again this long (s) later, at the next tracks (module docstring)."""
+MOVING_OBJECT_WAIT_LIMIT_S = 60.0
+"""How long (s) a task waits for moving objects to clear before it fails."""
 PLAN_TIMES_KEPT = 5
 """How many of the latest plans' durations (indices to commit) the lead is judged on."""
 MAX_LEAD_S = 5.0
@@ -170,6 +175,10 @@ class MissionRunner:
         self.moving_replan_s = -math.inf
         """When (``now_s``) the last re-plan around a moving object was."""
         self.replan_lead_s = replan_lead_s
+        self.waiting_since_s: float | None = None
+        """Since when (``now_s``) the task under way waits for moving objects to clear (None:
+        it does not); it is planned again at the first tracks after ``retry_at_s``."""
+        self.retry_at_s = math.inf
         self.plan_times_s: deque[float] = deque(maxlen=PLAN_TIMES_KEPT)
         """How long (s) the latest plans took, from their first motion indices to the
         commit: the lead follows the slowest."""
@@ -285,10 +294,15 @@ class MissionRunner:
         again from where the vehicle is (its report; None when clear, idle, or the re-plan
         failed: state and detail say why)."""
         self.moving_objects = tracks
+        now_s = self.now_s()
+        if self.is_active and self.waiting_since_s is not None and now_s >= self.retry_at_s:
+            try:
+                return self._plan_current(why="after waiting for moving objects")
+            except MissionError:
+                return None
         committed = self.committed
         if not self.is_active or committed is None:
             return None
-        now_s = self.now_s()
         if now_s - self.moving_replan_s < MOVING_OBJECT_REPLAN_INTERVAL_S:
             return None
         hit = conflict(committed.trajectory, tracks, now_s, self.body_radius_m)
@@ -327,6 +341,7 @@ class MissionRunner:
         self.is_in_no_fly = False
         self.failure_code = ""
         self.state = "driving"
+        self.waiting_since_s = None
         return self._plan_leg()
 
     def _reached(self, waypoint_m: Vector3) -> bool:
@@ -369,6 +384,7 @@ class MissionRunner:
         """The mission is done, saying ``detail``."""
         self.state = "done"
         self.detail = detail
+        self.waiting_since_s = None
 
     def on_task(self, command: TaskCommand) -> LegReport | None:
         """A task command from control (module docstring); the new task's report, or None
@@ -382,6 +398,7 @@ class MissionRunner:
             self.state = "terminated"
             self.detail = f"terminated: {command.reason}"
             self.committed = None
+            self.waiting_since_s = None
             return None
         try:
             if command.action == "replan":
@@ -602,9 +619,13 @@ class MissionRunner:
                 raise self._failure(error.code, self._about(error.detail, why)) from None
             outcome = behaviour.on_verdict(verdict)
         if outcome.kind != "accepted" or outcome.result is None:
+            if self._waits_for_moving_objects(verdict):
+                return self._wait_for_moving_objects(self._about(outcome.detail, why),
+                                                     behaviour.round + 1)
             raise self._failure(outcome.error_code or "no_trajectory",
                                 self._about(outcome.detail, why))
         assert verdict is not None and verdict.trajectory is not None  # accepted: an "ok" verdict
+        self.waiting_since_s = None
         self._commit(verdict.trajectory)
         self.plan_times_s.append(self.now_s() - planning_from_s)
         result = outcome.result
@@ -624,6 +645,34 @@ class MissionRunner:
             f"{behaviour.round + 1} round(s)"
         )
         return LegReport(self.leg_id, behaviour.round + 1, summary)
+
+    def _waits_for_moving_objects(self, verdict: TrajectoryResult | None) -> bool:
+        """Whether a task that found no trajectory waits for moving objects to clear: every
+        candidate of the last round was blocked by a predicted volume (young tracks predict
+        wide: a walker first seen 20 m off can block a lane for a few scans), the vehicle
+        stands, and it has waited less than ``MOVING_OBJECT_WAIT_LIMIT_S``. A moving vehicle's
+        failed re-plan fails the task, which stops it."""
+        if verdict is None or not verdict.candidates:
+            return False
+        if not all(candidate.is_blocked_by_moving_object for candidate in verdict.candidates):
+            return False
+        if math.hypot(self.velocity_m_s[0], self.velocity_m_s[1]) >= MOVING_M_S:
+            return False
+        since_s = self.waiting_since_s
+        return since_s is None or self.now_s() - since_s < MOVING_OBJECT_WAIT_LIMIT_S
+
+    def _wait_for_moving_objects(self, detail: str, rounds: int) -> LegReport:
+        """Stand, without a commit, and plan the task again after ``MOVING_OBJECT_RETRY_S``."""
+        now_s = self.now_s()
+        if self.waiting_since_s is None:
+            self.waiting_since_s = now_s
+        self.retry_at_s = now_s + MOVING_OBJECT_RETRY_S
+        self.committed = None
+        task = {"returning": "return", "landing": "landing"}.get(self.state, f"leg {self.leg + 1}")
+        waited_s = now_s - self.waiting_since_s
+        self.detail = (f"{task} ({self.leg_id}): waiting for moving objects to clear "
+                       f"({waited_s:.0f} s so far): {detail}")
+        return LegReport(self.leg_id, rounds, self.detail)
 
     @staticmethod
     def _about(detail: str, why: str) -> str:
@@ -692,4 +741,5 @@ class MissionRunner:
         self.detail = f"{task} ({self.leg_id}): {detail}"
         self.state = "failed"
         self.failure_code = code
+        self.waiting_since_s = None
         return MissionError(code, self.detail)

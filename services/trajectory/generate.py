@@ -334,6 +334,7 @@ def _summary(name: str, evaluation: Evaluation) -> CandidateSummary:
         reason=evaluation.reason,
         cost=evaluation.cost,
         cost_terms=evaluation.cost_terms,
+        is_blocked_by_moving_object=MOVING_COLLISION in evaluation.reason,
     )
 
 

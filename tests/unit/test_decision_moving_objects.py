@@ -3,6 +3,10 @@ predicted to hit is re-planned."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+import pytest
+
 from schemas.planning import (
     CandidateSummary,
     Mission,
@@ -12,7 +16,12 @@ from schemas.planning import (
     TrajectorySample,
 )
 from services.decision.config import DecisionConfig
-from services.decision.mission import MissionRunner
+from services.decision.mission import (
+    MOVING_OBJECT_RETRY_S,
+    MOVING_OBJECT_WAIT_LIMIT_S,
+    MissionError,
+    MissionRunner,
+)
 from services.decision.planner import Airspace, HybridPlanner
 from tests.unit.decision_worlds import grid_from_ascii
 from tests.unit.trajectory_support import track
@@ -57,7 +66,10 @@ class StraightTrajectory:
         )
 
 
-def runner_for(trajectory: StraightTrajectory) -> MissionRunner:
+def runner_for(
+    trajectory: Callable[[MotionIndices], TrajectoryResult],
+    now_s: Callable[[], float] = lambda: NOW_S,
+) -> MissionRunner:
     config = DecisionConfig()
     planner = HybridPlanner(grid_from_ascii(FIELD, layers=6, wall_layers=3), config, VEHICLE)
     return MissionRunner(
@@ -66,7 +78,7 @@ def runner_for(trajectory: StraightTrajectory) -> MissionRunner:
         trajectory,
         lambda indices: None,
         1.0,
-        lambda: NOW_S,
+        now_s,
         publish_commit=lambda commit: None,
         airspace=Airspace(lambda world: planner.grid, VEHICLE),
         publish_failsafe=lambda event: None,
@@ -97,3 +109,92 @@ def test_plans_carry_the_tracks_and_a_predicted_hit_replans() -> None:
     assert trajectory.rounds[-1].moving_objects == [clear, walker]
     # Within a second of it, the same hit does not plan again (the clock stands at 42 s).
     assert runner.on_objects([clear, walker]) is None and len(trajectory.rounds) == 2
+
+
+class BlockedUntil:
+    """A trajectory service that finds every candidate blocked by a walker's predicted volume
+    until ``clear_s`` (s, the runner's clock), then answers as ``StraightTrajectory``;
+    ``static`` adds a candidate that hits a wall instead."""
+
+    def __init__(self, clock: list[float], clear_s: float, static: bool = False) -> None:
+        self.clock, self.clear_s, self.static = clock, clear_s, static
+        self.straight = StraightTrajectory()
+        self.blocked_rounds = 0
+
+    def __call__(self, indices: MotionIndices) -> TrajectoryResult:
+        if self.clock[0] >= self.clear_s:
+            return self.straight(indices)
+        self.blocked_rounds += 1
+        candidates = [
+            CandidateSummary(
+                planner="line",
+                verdict="collision",
+                reason="collision at t=4.0 s (10.0, 1.5, 0.0) with moving object pedestrian 1",
+                is_blocked_by_moving_object=True,
+            )
+        ]
+        if self.static:
+            candidates.append(
+                CandidateSummary(planner="arc", verdict="collision", reason="collision: wall")
+            )
+        return TrajectoryResult(
+            verdict="none",
+            trajectory=None,
+            candidates=candidates,
+            round=indices.round,
+            planning_time_s=0.01,
+            reason=f"no feasible trajectory among {len(candidates)} candidates",
+        )
+
+
+def test_a_standing_vehicle_waits_for_moving_objects_to_clear_then_goes() -> None:
+    """Every candidate blocked by a walker's predicted volume (a young track predicts wide):
+    the mission waits without a commit and is planned again at the first tracks a second
+    later, until the way is clear."""
+    clock = [NOW_S]
+    blocked = BlockedUntil(clock, clear_s=NOW_S + 1.5)
+    runner = runner_for(blocked, lambda: clock[0])
+    runner.on_position((1.5, 1.5, 0.0))
+    report = runner.start(Mission(mission_id="m", waypoints_m=[(28.5, 1.5, 0.0)]))
+    assert "waiting for moving objects to clear (0 s so far)" in report.summary
+    assert runner.status().state == "driving" and runner.committed is None
+    rounds = blocked.blocked_rounds
+    clock[0] = NOW_S + MOVING_OBJECT_RETRY_S - 0.01
+    assert runner.on_objects([]) is None and blocked.blocked_rounds == rounds
+    clock[0] = NOW_S + MOVING_OBJECT_RETRY_S
+    report = runner.on_objects([])
+    assert report is not None and "waiting for moving objects to clear (1 s so far)" in (
+        report.summary
+    )
+    assert blocked.blocked_rounds > rounds and runner.committed is None
+    clock[0] = NOW_S + 2.0
+    report = runner.on_objects([])
+    assert report is not None and report.summary.startswith("leg 1/1 (m.0)")
+    assert runner.committed is not None and runner.status().state == "driving"
+
+
+def test_waiting_for_moving_objects_ends_in_failure_at_its_limit() -> None:
+    clock = [NOW_S]
+    runner = runner_for(BlockedUntil(clock, clear_s=float("inf")), lambda: clock[0])
+    runner.on_position((1.5, 1.5, 0.0))
+    runner.start(Mission(mission_id="m", waypoints_m=[(28.5, 1.5, 0.0)]))
+    clock[0] = NOW_S + MOVING_OBJECT_WAIT_LIMIT_S - 0.5
+    runner.on_objects([])
+    assert runner.status().state == "driving"
+    clock[0] = NOW_S + MOVING_OBJECT_WAIT_LIMIT_S - 0.5 + MOVING_OBJECT_RETRY_S
+    assert runner.on_objects([]) is None
+    status = runner.status()
+    assert status.state == "failed" and "no feasible trajectory" in status.detail
+
+
+@pytest.mark.parametrize("moving, static", [(True, False), (False, True)])
+def test_a_moving_vehicle_or_a_static_collision_does_not_wait(moving: bool, static: bool) -> None:
+    """A moving vehicle's failed plan fails the task (which stops it); so does a round in
+    which one candidate hit something that does not move away."""
+    clock = [NOW_S]
+    runner = runner_for(BlockedUntil(clock, clear_s=float("inf"), static=static), lambda: clock[0])
+    runner.on_position((1.5, 1.5, 0.0), 0.0, (2.0, 0.0, 0.0) if moving else (0.0, 0.0, 0.0))
+    with pytest.raises(MissionError) as failure:
+        runner.start(Mission(mission_id="m", waypoints_m=[(28.5, 1.5, 0.0)]))
+    assert failure.value.code == "no_trajectory"
+    assert runner.status().state == "failed"

@@ -201,3 +201,22 @@ def test_the_trackers_predictions_keep_the_car_clear_of_the_true_walkers() -> No
     print(f"winner {winner_of(outcome).planner}: closest to a true walker {closest:.2f} m")
     assert closest > 0.0
     assert clearance_m(trajectory, tracks) > 0.0
+
+
+def test_candidates_no_wait_clears_are_reported_blocked_by_the_moving_object() -> None:
+    """A walker standing in the gap's lane: no wait clears the route, the verdict is "none"
+    and every candidate says a moving object blocked it (decision then waits for it to go);
+    the same route without the walker is not blocked."""
+    standing = [track((30.0, 15.0, 0.0), (0.0, 0.0, 0.0), track_id=1, growth_m_s=0.3)]
+    route = {"start_velocity_m_s": (0.0, 0.0, 0.0), "start_yaw_rad": 0.0}
+    blocked = generator().generate(
+        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), moving_objects=standing, **route),
+        model(passage_world()),
+    )
+    assert blocked.result.verdict == "none"
+    summaries = blocked.result.candidates
+    assert summaries and all(summary.is_blocked_by_moving_object for summary in summaries)
+    clear = generator().generate(
+        drive_indices((5.0, 15.0, 0.0), (55.0, 15.0, 0.0), **route), model(passage_world())
+    )
+    assert not any(summary.is_blocked_by_moving_object for summary in clear.result.candidates)
