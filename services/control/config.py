@@ -150,8 +150,9 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
 
     Actions: ``continue`` (report only), ``return`` / ``land`` as a plan request to decision
     (autonomy goes on), ``stop`` / ``hold`` (the gate's hold: controlled stop on the ground,
-    hover in the air) and, in the air for a holding failsafe, ``land`` (hover, then
-    FlightCommand land: straight down). A failsafe whose action holds is latched.
+    hover in the air; after ``air_hold_land_after_s`` still latched, a landing) and, in
+    the air for a holding failsafe, ``land`` (hover, then FlightCommand land: straight
+    down). A failsafe whose action holds is latched.
     """
 
     state_timeout_s: PositiveSeconds = 0.3
@@ -188,6 +189,11 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     land_plan_timeout_s: PositiveSeconds = 10.0
     """In the air, a land request that brings no new trajectory in this long (s) lands
     straight down."""
+    air_hold_land_after_s: Annotated[float, msgspec.Meta(ge=0.0, le=600.0)] = 5.0
+    """A failsafe that holds in the air (hover) and is still latched after this long (s)
+    asks for a landing: a plan from decision, or straight down (docs/failsafes.md). PX4's
+    COM_FAIL_ACT_T (5 s): the delay in Hold between a failsafe and its action, for the
+    operator to react."""
     no_progress_timeout_s: PositiveSeconds = 3.0
     """No progress: commanding motion while the progress along the trajectory does not
     advance by ``no_progress_distance_m`` for this long (s)."""

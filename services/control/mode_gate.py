@@ -28,6 +28,12 @@ returns a ``GateDecision``. Rules:
   sets ``is_failsafe_acknowledged``, and the service clears the monitor's latched kinds.
 - The RC is watched when ``is_rc_required``, or once it has been heard at all; "lost" means
   never heard (when required), stale, or the receiver reports no signal.
+- A failsafe landing (``engage_failsafe_landing``: a holding failsafe in the air still
+  latched after its hover, and decision's landing plan has come) engages autonomous on
+  that plan from hold when every re-engage precondition holds, else it is refused and says
+  why (``landing_refused``: the service lands straight down). It is the failsafe's own
+  action, not the operator's: the failsafe stays latched (``is_failsafe_landing``), and a
+  takeover or a request in the cycle that sees both wins over it.
 - The kill switch (``RcInput.is_kill``) on: hold, latched, in any mode; no takeover and no
   re-engage while it is on (a flip of the mode switch meanwhile is not remembered: the
   operator flips it again once the kill switch is off).
@@ -83,6 +89,11 @@ class GateDecision:
     is_takeover: bool = False
     is_refused_without_trajectory: bool = False
     """A request for autonomy was refused in this cycle, and there was no trajectory."""
+    is_failsafe_landing: bool = False
+    """Autonomous on a failsafe's landing plan (``engage_failsafe_landing``), still latched."""
+    landing_refused: str | None = None
+    """Why a failsafe landing could not be engaged in this cycle (None: it was not asked for,
+    or it was engaged)."""
 
 
 class ModeGate:
@@ -98,6 +109,8 @@ class ModeGate:
         self._previous_flight_controller_manual = False
         self._requests: list[OperatorModeCommand] = []
         self._pending_latch: str | None = None
+        self._pending_landing: str | None = None
+        self.is_failsafe_landing = False
 
     def request(self, command: OperatorModeCommand) -> None:
         """Queue an operator's mode request; the next ``step`` decides on it."""
@@ -112,6 +125,11 @@ class ModeGate:
     def latch_failsafe(self, reason: str) -> None:
         """Latch the failsafe (e.g. an aborted transition): hold until an operator's action."""
         self._pending_latch = reason
+
+    def engage_failsafe_landing(self, reason: str) -> None:
+        """Fly the current trajectory (decision's landing plan) for a latched failsafe in the
+        air: the next ``step`` engages it from hold, or says why not (module docstring)."""
+        self._pending_landing = reason
 
     # --- freshness ---------------------------------------------------------------------------
 
@@ -180,6 +198,8 @@ class ModeGate:
         terminate: TaskCommand | None = None
         is_acknowledged = False
         is_refused_without_trajectory = False
+        landing_refused: str | None = None
+        landing, self._pending_landing = self._pending_landing, None
         takeover_reason = self._takeover_reason(inputs)
         reengage_requested = self._switch_went_auto(inputs)
         for command in self._requests:
@@ -202,6 +222,7 @@ class ModeGate:
         if inputs.rc is not None and inputs.rc.is_kill:
             takeover_reason = None
             reengage_requested = False
+            landing = None
             reason = "failsafe: kill_switch: kill switch on (motors stopped)"
             if self.mode != "hold" or not self.is_failsafe_latched or self.reason != reason:
                 self.is_failsafe_latched = True
@@ -219,7 +240,9 @@ class ModeGate:
             terminate = TaskCommand(
                 action="terminate", reason=f"manual takeover: {takeover_reason}", stamp_s=now_s
             )
-        elif reengage_requested and self.mode != "autonomous":
+        elif reengage_requested and (self.mode != "autonomous" or self.is_failsafe_landing):
+            # During a failsafe landing the request acknowledges the failsafe: the landing
+            # goes on as the operator's autonomy, and no latched hold follows on the ground.
             problem = self._reengage_problem(inputs, now_s)
             if problem is None:
                 # The request is the explicit re-engage: it clears the latched failsafes.
@@ -230,6 +253,15 @@ class ModeGate:
             else:
                 self.reason = f"autonomous refused: {problem}"
                 is_refused_without_trajectory = inputs.trajectory_end_s is None
+        elif landing is not None and self.mode == "hold":
+            problem = self._reengage_problem(inputs, now_s)
+            if problem is None:
+                # The failsafe's own action: it stays latched, nothing is acknowledged.
+                self._set("autonomous", f"failsafe landing: {landing}", is_failsafe_landing=True)
+                self._ramp_until_s = now_s + self.settings.reengage_ramp_s
+            else:
+                landing_refused = problem
+                self.reason = f"failsafe landing refused: {problem}"
 
         if self.mode == "autonomous":
             problem = self._autonomy_problem(inputs, now_s)
@@ -251,11 +283,14 @@ class ModeGate:
             is_failsafe_acknowledged=is_acknowledged,
             is_takeover=terminate is not None,
             is_refused_without_trajectory=is_refused_without_trajectory,
+            is_failsafe_landing=self.is_failsafe_landing,
+            landing_refused=landing_refused,
         )
 
-    def _set(self, mode: Mode, reason: str) -> None:
+    def _set(self, mode: Mode, reason: str, is_failsafe_landing: bool = False) -> None:
         self.mode = mode
         self.reason = reason
+        self.is_failsafe_landing = is_failsafe_landing
 
     def _takeover_reason(self, inputs: GateInputs) -> str | None:
         """A takeover is an edge: the RC switch or the flight controller going to manual."""

@@ -147,6 +147,21 @@ def _watch(
     )
 
 
+@dataclass(frozen=True)
+class HoverLanding:
+    """A landing due after a hover: at ``due_s`` (control's clock, s), for the failsafe
+    ``kind`` that started the hover."""
+
+    due_s: float
+    kind: FailsafeKind
+
+
+BLIND_KINDS: tuple[FailsafeKind, ...] = ("state_invalid", "flight_controller_loss")
+"""Failsafes whose cause rules out a planned landing: without a valid state neither decision
+nor control knows where the vehicle is, and without the flight controller no setpoint
+reaches it. The flight controller's own LAND (its own estimate) is all there is then."""
+
+
 class Inputs:
     """Thread-safe store of the latest inputs and the queue of operator requests.
 
@@ -318,8 +333,11 @@ class ControlLoop:
         """When a land request went to decision (None: none waiting)."""
         self.land_now_reason: str | None = None
         """Why control lands straight down this cycle (None: it does not)."""
-        self.rc_loss_land_s: float | None = None
-        """When control lands after the RC was lost in manual in the air (None: not due)."""
+        self.hover_landing: HoverLanding | None = None
+        """The landing due after a failsafe's hover in the air (None: none due)."""
+        self.landing_to_engage: str | None = None
+        """Why decision was asked for a failsafe landing that control will fly from hold
+        once its plan comes (None: none asked for)."""
         self.flight_switch = FlightSwitch()
         self.manual_flight: ManualFlight | None = None
         """The manual phases while the gate is in manual (None: not manual)."""
@@ -342,7 +360,8 @@ class ControlLoop:
                 state: VehicleState | None = inputs.state.message
             is_airborne = bool(state and state.is_airborne)
             detail = f"{type(error).__name__}: {error}"[:500]
-            self._act_on(self.monitor.report("internal_error", detail, now_s, is_airborne), now_s)
+            events = self.monitor.report("internal_error", detail, now_s, is_airborne)
+            self._act_on(events, now_s, is_airborne)
             self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne), "hold")
             self._send("hold", "hold", now_s)
             self.context.set_status("fault", f"internal error: {error}"[:200])
@@ -376,8 +395,9 @@ class ControlLoop:
             is_new = trajectory != self.trajectory
             self.trajectory = trajectory
             if is_new:
-                self._take_trajectory(trajectory, epoch_s)
+                is_taken = self._take_trajectory(trajectory, epoch_s)
                 self.land_request_s = None  # decision answered a land request
+                self._on_landing_plan(is_taken)
         for request in requests:
             if request.requested_mode != "autonomous":
                 self.resume.on_other_request()
@@ -417,12 +437,13 @@ class ControlLoop:
             )
         )
         flight_edge = self.flight_switch.edge(rc)
-        self._act_on(events, now_s)
+        self._act_on(events, now_s, is_airborne)
         self._check_land_request(now_s, is_airborne)
         gate_inputs = replace(gate_inputs, failsafe_causes=self.monitor.causes())
         decision = self.gate.step(now_s, gate_inputs)
         if decision.is_failsafe_acknowledged:
-            self._act_on(self.monitor.acknowledge(now_s, decision.is_takeover), now_s)
+            events = self.monitor.acknowledge(now_s, decision.is_takeover)
+            self._act_on(events, now_s, is_airborne)
         if decision.is_changed:
             self._on_mode_change(decision, state, now_s)
         output: ExecutionOutput | None = None
@@ -430,9 +451,8 @@ class ControlLoop:
             output = self.executor.step(now_s, state, transition_inputs(state, ground, flight))
             if output.phase == "aborted":
                 reason = output.abort_reason or "execution aborted"
-                self._act_on(
-                    self.monitor.report("transition_aborted", reason, now_s, is_airborne), now_s
-                )
+                events = self.monitor.report("transition_aborted", reason, now_s, is_airborne)
+                self._act_on(events, now_s, is_airborne)
                 decision = self.gate.step(now_s, gate_inputs)
                 self._on_mode_change(decision, state, now_s)
                 output = None
@@ -450,7 +470,11 @@ class ControlLoop:
         else:
             self.manual_flight = None
             self._on_flight_switch_outside_manual(decision, flight_edge, is_airborne, now_s)
-        self._check_rc_loss_landing(decision, is_airborne, now_s)
+        if decision.landing_refused is not None:
+            self.land_now_reason = (
+                f"failsafe landing refused ({decision.landing_refused}): landing straight down"
+            )
+        self._check_hover_landing(decision, is_airborne, now_s)
         if self.land_now_reason is not None:
             self._land_now(now_s)
         if decision.terminate_task is not None:
@@ -477,6 +501,15 @@ class ControlLoop:
             self.next_setpoint_s = now_s + 1.0 / self.config.air_tracking.rate_hz
             self.setpoint_publisher.put(setpoint, decision.mode)
         self.watch = _watch(output, ground_command, setpoint)
+        if (
+            decision.is_failsafe_landing
+            and not is_airborne
+            and output is not None
+            and output.phase in ("finished", "ground", "idle")
+        ):
+            # Down: the failsafe is still latched, and nothing moves until the operator acts.
+            latched = ", ".join(self.monitor.kinds) or "failsafe landing"
+            self.gate.latch_failsafe(f"{latched}: landed by the failsafe landing")
         if output is not None:
             self._publish_execution(output, now_s)
         if decision.mode == "hold":
@@ -511,10 +544,11 @@ class ControlLoop:
             f"{decision.reason[:200]}; {following}",
         )
 
-    def _act_on(self, events: list[FailsafeEvent], now_s: float) -> None:
+    def _act_on(self, events: list[FailsafeEvent], now_s: float, is_airborne: bool) -> None:
         """Publish and log each failsafe event, and do what a raised one asks: latch the gate
         (holding kinds; the pilot stays in charge in manual), tell decision (abort when it
-        stops an autonomous leg, return or land when it asks for a plan), land now."""
+        stops an autonomous leg, return or land when it asks for a plan), land now, or hover
+        and land later (``_check_hover_landing``)."""
         for event in events:
             self.failsafe_publisher.put(event)
             about = {"kind": event.kind, "action": event.action, "latched": event.is_latched}
@@ -536,17 +570,33 @@ class ControlLoop:
                     )
                 if event.kind == "kill_switch":
                     # The motors stop before anything else goes out: FlightCommand kill.
-                    self.rc_loss_land_s = None
+                    # No landing after it either: a plan still to come must not engage.
+                    self.hover_landing = None
+                    self.land_request_s = None
+                    self.landing_to_engage = None
                     self.context.log.warning("KILL SWITCH: motor emergency stop")
                     self._send("kill", "hold", now_s)
                 elif event.kind == "rc_loss" and event.action == "land":
                     hover_s = self.config.failsafes.rc_loss_air_hover_s
-                    self.rc_loss_land_s = now_s + hover_s
+                    self.hover_landing = HoverLanding(now_s + hover_s, event.kind)
                     self.context.log.warning(
                         f"RC lost in manual in the air: hover {hover_s} s, then land"
                     )
                 elif event.action == "land":
                     self.land_now_reason = reason
+                elif (
+                    is_airborne
+                    and event.action == "hold"
+                    and self.gate.mode != "manual"
+                    and self.hover_landing is None
+                ):
+                    # Hovering is no end state in the air (the battery runs down): land if
+                    # nobody acts within the hover.
+                    hover_s = self.config.failsafes.air_hold_land_after_s
+                    self.hover_landing = HoverLanding(now_s + hover_s, event.kind)
+                    self.context.log.warning(
+                        f"{event.kind} in the air: hover {hover_s} s, then land", reason=reason
+                    )
             elif event.action in ("return", "land"):
                 self.task_publisher.put(
                     TaskCommand(
@@ -556,20 +606,57 @@ class ControlLoop:
                 if event.action == "land":
                     self.land_request_s = now_s
 
-    def _check_rc_loss_landing(
-        self, decision: GateDecision, is_airborne: bool, now_s: float
-    ) -> None:
-        """RC lost in manual in the air: after ``rc_loss_air_hover_s`` of hover, land straight
-        down, unless the pilot took over again or the vehicle is down meanwhile."""
-        if self.rc_loss_land_s is None:
+    def _check_hover_landing(self, decision: GateDecision, is_airborne: bool, now_s: float) -> None:
+        """A failsafe's hover in the air is over: land, unless the operator took over or
+        re-engaged meanwhile (the gate left hold or is no longer latched) or the vehicle is
+        down. RC lost in manual (after ``rc_loss_air_hover_s``) and a blind failsafe
+        (``BLIND_KINDS`` with their cause present) land straight down; any other holding
+        failsafe (after ``air_hold_land_after_s``) asks decision for a landing plan, as
+        battery low does (straight down when none comes within ``land_plan_timeout_s``)."""
+        landing = self.hover_landing
+        if landing is None:
             return
-        if decision.mode != "hold" or not is_airborne:
-            self.rc_loss_land_s = None
+        if decision.mode != "hold" or not decision.is_failsafe_latched or not is_airborne:
+            self.hover_landing = None
             return
-        if now_s >= self.rc_loss_land_s:
-            self.rc_loss_land_s = None
+        if now_s < landing.due_s:
+            return
+        self.hover_landing = None
+        if landing.kind == "rc_loss":
             hover_s = self.config.failsafes.rc_loss_air_hover_s
             self.land_now_reason = f"RC lost in manual: hovered {hover_s} s, landing straight down"
+            return
+        hover_s = self.config.failsafes.air_hold_land_after_s
+        latched = ", ".join(self.monitor.kinds) or landing.kind
+        blind = [
+            kind
+            for kind in BLIND_KINDS
+            if kind in self.monitor.raised and self.monitor.raised[kind].is_cause_present
+        ]
+        if blind:
+            self.land_now_reason = (
+                f"{latched} latched after {hover_s} s of hover, {', '.join(blind)} persists: "
+                "landing straight down on the flight controller's own estimate"
+            )
+            return
+        reason = f"{latched} latched after {hover_s} s of hover: landing"
+        self.context.log.warning("asking decision for a landing plan", reason=reason)
+        self.task_publisher.put(
+            TaskCommand(action="land", reason=reason, stamp_s=now_s, failsafe=landing.kind)
+        )
+        self.land_request_s = now_s
+        self.landing_to_engage = reason
+
+    def _on_landing_plan(self, is_taken: bool) -> None:
+        """A new trajectory came: if it answers a failsafe's land request, fly it from hold
+        (the gate checks it as a re-engage), or land straight down if it was refused."""
+        reason, self.landing_to_engage = self.landing_to_engage, None
+        if reason is None:
+            return
+        if is_taken:
+            self.gate.engage_failsafe_landing(reason)
+        else:
+            self.land_now_reason = f"landing plan refused ({reason}): landing straight down"
 
     def _manual_flight(
         self,
@@ -609,7 +696,7 @@ class ControlLoop:
             events = self.monitor.report(
                 "transition_aborted", output.abort_reason, now_s, state.is_airborne
             )
-            self._act_on(events, now_s)
+            self._act_on(events, now_s, state.is_airborne)
         return output
 
     def _on_flight_switch_outside_manual(
@@ -656,9 +743,13 @@ class ControlLoop:
             self.land_now_reason = reason
 
     def _land_now(self, now_s: float) -> None:
-        """Hover, then FlightCommand land: the flight controller descends where it is."""
+        """Hover, then FlightCommand land: the flight controller descends where it is. It
+        ends every landing still pending: a hover's, a plan's still to come."""
         self.context.log.warning("landing now", reason=self.land_now_reason)
         self.land_now_reason = None
+        self.hover_landing = None
+        self.land_request_s = None
+        self.landing_to_engage = None
         self._send("land", "hold", now_s)
 
     def _phase_name(self, output: ExecutionOutput | None) -> str:
@@ -666,24 +757,32 @@ class ControlLoop:
             return "idle"
         return PHASES.get(output.phase, output.phase)
 
-    def _take_trajectory(self, trajectory: Trajectory, epoch_s: float) -> None:
+    def _take_trajectory(self, trajectory: Trajectory, epoch_s: float) -> bool:
+        """Give execution ``trajectory`` (its schedule's epoch ``epoch_s``); whether it took
+        it."""
         try:
             self.executor.set_trajectory(trajectory, epoch_s)
         except ValueError as error:
             self.context.log.warning(
                 "trajectory refused", plan_id=trajectory.plan_id, error=str(error)
             )
-            return
+            return False
         self.context.log.info(
             "trajectory", plan_id=trajectory.plan_id, samples=len(trajectory.samples)
         )
+        return True
 
     def _on_mode_change(
         self, decision: GateDecision, state: VehicleState | None, now_s: float
     ) -> None:
         self.context.log.info("mode", mode=decision.mode, reason=decision.reason)
         if decision.mode != "hold":
-            self.rc_loss_land_s = None  # the pilot (or autonomy) has the vehicle again
+            # The pilot (or autonomy) has the vehicle again: no landing after the hover, and
+            # a landing plan still to come is not engaged from hold.
+            self.hover_landing = None
+            self.landing_to_engage = None
+        if decision.mode == "manual":
+            self.land_request_s = None  # the pilot took over: no straight-down landing later
         if decision.mode == "autonomous" and state is not None:
             self.executor.engage(state)
             self.air_shaper.reset(state.position_m)

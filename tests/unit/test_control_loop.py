@@ -11,7 +11,9 @@ import pytest
 from runtime.clock import SimulationClock
 from runtime.logging import EventLogger
 from schemas import topics
+from schemas.planning import Trajectory, TrajectorySample
 from schemas.vehicle import (
+    FlightState,
     GroundCommand,
     GroundState,
     OperatorModeCommand,
@@ -546,3 +548,220 @@ def test_a_hold_keeps_the_wheels_where_they_were() -> None:
         command = published(context, topics.CONTROL_GROUND_COMMAND)[-1]
         assert command.source == "hold" and command.target_speed_m_s == 0.0
         assert command.steering_angle_rad == steered
+
+
+TICK_S = 2.0**-6
+"""The cycle period of the hover tests: exact in binary floating point, so that "exactly at
+the timeout" is exact (5 s is 320 cycles)."""
+HOVER_S = ControlConfig().failsafes.air_hold_land_after_s
+
+
+def airborne_flight() -> FlightState:
+    return msgspec.structs.replace(
+        flight(0.0), position_m=(35.0, 2.5, 8.0), is_armed=True, landed_state="in_air"
+    )
+
+
+def in_the_air(config: ControlConfig = STANDING_STILL) -> tuple[FakeContext, ControlLoop, Inputs]:
+    """Autonomous over the river, 8 m up on ``hybrid_trajectory``'s flight."""
+    context, loop, inputs = setup(z_m=8.0, x_m=35.0, y_m=2.5, config=config)
+    inputs.keep(inputs.flight, airborne_flight(), 0.0)
+    return context, loop, inputs
+
+
+def tick(
+    context: FakeContext, loop: ControlLoop, inputs: Inputs, now_s: float, kind: str = ""
+) -> None:
+    """One cycle at ``now_s`` with ``kind``'s fault: the state frozen (state_invalid), or
+    drifting sideways at 16 m/s (tracking_error); every other input heard again."""
+    context.clock.advance_to(now_s)
+    for slot in (inputs.state, inputs.ground, inputs.flight, inputs.rc):
+        if slot.message is None or (kind == "state_invalid" and slot is inputs.state):
+            continue
+        message = msgspec.structs.replace(slot.message, stamp_s=now_s)
+        if kind == "tracking_error" and slot is inputs.state:
+            x_m, y_m, z_m = message.position_m
+            message = msgspec.structs.replace(message, position_m=(x_m, y_m + 0.25, z_m))
+        inputs.keep(slot, message, now_s)
+    loop.step(inputs)
+
+
+def until_raised(context: FakeContext, loop: ControlLoop, inputs: Inputs, kind: str) -> float:
+    """Cycle with ``kind``'s fault until it is raised (a loop overrun: a 1 s gap at the 10th
+    cycle); when it was (s)."""
+    step = 1
+    while (kind, "raised") not in failsafe_events(context):
+        assert step < 2000, f"{kind} never raised"
+        gap = 64 if kind == "loop_overrun" and step >= 10 else 0
+        now_s = (step + gap) * TICK_S
+        tick(context, loop, inputs, now_s, kind)
+        step += 1
+    return now_s
+
+
+def land_tasks(context: FakeContext) -> list[Any]:
+    return [task for task in published(context, topics.DECISION_TASK) if task.action == "land"]
+
+
+def flight_actions(context: FakeContext) -> list[str]:
+    return [command.action for command in published(context, topics.CONTROL_FLIGHT_COMMAND)]
+
+
+def hover(
+    context: FakeContext,
+    loop: ControlLoop,
+    inputs: Inputs,
+    from_s: float,
+    to_s: float,
+    kind: str = "",
+) -> None:
+    """Cycle every ``TICK_S`` after ``from_s`` up to ``to_s`` (s), both multiples of it."""
+    for step in range(round(from_s / TICK_S) + 1, round(to_s / TICK_S) + 1):
+        tick(context, loop, inputs, step * TICK_S, kind)
+
+
+@pytest.mark.parametrize("kind", ["no_progress", "tracking_error", "loop_overrun", "state_invalid"])
+def test_a_holding_failsafe_in_the_air_hovers_then_asks_for_a_landing_at_the_timeout(
+    kind: str,
+) -> None:
+    """Each holding failsafe in the air: hover (FlightCommand hold), and still latched after
+    exactly ``air_hold_land_after_s`` a land request to decision, as battery low's. The
+    state back before then (state_invalid's cause gone) can be planned from."""
+    context, loop, inputs = in_the_air(ControlConfig() if kind == "no_progress" else STANDING_STILL)
+    raised_s = until_raised(context, loop, inputs, kind)
+    assert loop.gate.mode == "hold" and flight_actions(context)[-1] == "hold"
+    assert [task.action for task in published(context, topics.DECISION_TASK)][-1] == "abort"
+    hover(context, loop, inputs, raised_s, raised_s + HOVER_S - TICK_S)
+    assert land_tasks(context) == [] and loop.gate.mode == "hold"
+    hover(context, loop, inputs, raised_s + HOVER_S - TICK_S, raised_s + HOVER_S)
+    (task,) = land_tasks(context)
+    assert task.failsafe == kind and task.stamp_s == raised_s + HOVER_S
+    assert task.reason == f"{kind} latched after {HOVER_S} s of hover: landing"
+    assert "land" not in flight_actions(context)  # no straight down while a plan may come
+    modes = published(context, topics.CONTROL_MODE)
+    assert modes[-1].mode == "hold" and modes[-1].is_failsafe_latched
+
+
+def landing_plan() -> Trajectory:
+    """Decision's landing plan from where the vehicle hovers: straight down, 1 m/s."""
+    samples = [
+        TrajectorySample(
+            t_s=float(second),
+            position_m=(35.0, 2.5, 8.0 - second),
+            velocity_m_s=(0.0, 0.0, -1.0 if second < 8 else 0.0),
+            yaw_rad=0.0,
+            mode="fly",
+        )
+        for second in range(9)
+    ]
+    return Trajectory(plan_id="mission.landing", samples=samples, stamp_s=0.0)
+
+
+def test_the_landing_plan_is_flown_latched_and_holds_on_the_ground() -> None:
+    context, loop, inputs = in_the_air()
+    raised_s = until_raised(context, loop, inputs, "loop_overrun")
+    hover(context, loop, inputs, raised_s, raised_s + HOVER_S)
+    assert len(land_tasks(context)) == 1
+    inputs.trajectory = landing_plan()  # decision's answer, confirmed
+    before = len(flight_actions(context))
+    now_s = raised_s + HOVER_S + TICK_S
+    tick(context, loop, inputs, now_s)
+    status = published(context, topics.CONTROL_MODE)[-1]
+    assert status.mode == "autonomous" and status.is_failsafe_latched
+    assert status.reason.startswith("failsafe landing: loop_overrun latched after 5.0 s")
+    assert status.failsafes == ["loop_overrun"]
+    # The bridge commands again (GUIDED); over the landing point already: LAND at once.
+    assert flight_actions(context)[before:] == ["guided", "land"]
+    assert published(context, topics.CONTROL_FLIGHT_COMMAND)[-1].source == "autonomous"
+    # The autopilot descends (at 9.6 m/s, to be quick), lands and disarms.
+    z_m = 8.0
+    while z_m > 0.0:
+        z_m = max(0.0, z_m - 0.15)
+        inputs.keep(inputs.state, state(now_s, x_m=35.0, y_m=2.5, z_m=z_m), now_s)
+        now_s += TICK_S
+        tick(context, loop, inputs, now_s)
+        assert loop.gate.is_failsafe_landing  # down, but still landing (disarm, drive)
+    landed = msgspec.structs.replace(airborne_flight(), landed_state="on_ground", is_armed=False)
+    inputs.keep(inputs.flight, landed, now_s)
+    for _ in range(5):
+        now_s += TICK_S
+        tick(context, loop, inputs, now_s)
+    status = published(context, topics.CONTROL_MODE)[-1]
+    assert status.mode == "hold" and status.is_failsafe_latched
+    assert status.reason == "failsafe: loop_overrun: landed by the failsafe landing"
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
+    assert not loop.gate.is_failsafe_landing
+
+
+@pytest.mark.parametrize("operator", ["takeover", "reengage"])
+def test_a_takeover_or_a_reengage_during_the_hover_cancels_the_landing(operator: str) -> None:
+    context, loop, inputs = in_the_air()
+    raised_s = until_raised(context, loop, inputs, "loop_overrun")
+    hover(context, loop, inputs, raised_s, raised_s + 1.0)
+    if operator == "takeover":
+        inputs.keep(inputs.rc, rc("manual"), raised_s + 1.0)
+    else:
+        inputs.requests.append(
+            OperatorModeCommand(stamp_s=0.0, requested_mode="autonomous", operator="test")
+        )
+    hover(context, loop, inputs, raised_s + 1.0, raised_s + 3 * HOVER_S)
+    assert loop.gate.mode == ("manual" if operator == "takeover" else "autonomous")
+    assert land_tasks(context) == [] and "land" not in flight_actions(context)
+
+
+def test_a_state_invalid_that_persists_lands_straight_down_on_the_flight_controller() -> None:
+    context, loop, inputs = in_the_air()
+    raised_s = until_raised(context, loop, inputs, "state_invalid")
+    hover(context, loop, inputs, raised_s, raised_s + HOVER_S - TICK_S, "state_invalid")
+    assert "land" not in flight_actions(context)
+    hover(context, loop, inputs, raised_s + HOVER_S - TICK_S, raised_s + HOVER_S, "state_invalid")
+    command = published(context, topics.CONTROL_FLIGHT_COMMAND)[-1]
+    assert command.action == "land" and command.stamp_s == raised_s + HOVER_S
+    assert land_tasks(context) == []  # nobody knows where the vehicle is: no plan
+    assert published(context, topics.CONTROL_MODE)[-1].is_failsafe_latched
+
+
+def test_no_landing_plan_in_time_lands_straight_down() -> None:
+    context, loop, inputs = in_the_air()
+    raised_s = until_raised(context, loop, inputs, "loop_overrun")
+    asked_s = raised_s + HOVER_S
+    timeout_s = loop.config.failsafes.land_plan_timeout_s
+    hover(context, loop, inputs, raised_s, asked_s + timeout_s - TICK_S)
+    assert "land" not in flight_actions(context)
+    hover(context, loop, inputs, asked_s + timeout_s - TICK_S, asked_s + timeout_s)
+    command = published(context, topics.CONTROL_FLIGHT_COMMAND)[-1]
+    assert command.action == "land" and command.stamp_s == asked_s + timeout_s
+    # Once straight down, a late plan is not flown: the gate stays in its latched hold.
+    inputs.trajectory = landing_plan()
+    hover(context, loop, inputs, asked_s + timeout_s, asked_s + timeout_s + 1.0)
+    assert loop.gate.mode == "hold" and flight_actions(context).count("land") == 1
+
+
+def test_a_refused_landing_plan_lands_straight_down() -> None:
+    context, loop, inputs = in_the_air()
+    raised_s = until_raised(context, loop, inputs, "loop_overrun")
+    hover(context, loop, inputs, raised_s, raised_s + HOVER_S)
+    far = landing_plan()
+    far = msgspec.structs.replace(
+        far,
+        samples=[
+            msgspec.structs.replace(sample, position_m=(55.0, 2.5, sample.position_m[2]))
+            for sample in far.samples
+        ],
+    )
+    inputs.trajectory = far  # starts 20 m away: the gate refuses it as it would a re-engage
+    tick(context, loop, inputs, raised_s + HOVER_S + TICK_S)
+    assert loop.gate.mode == "hold" and flight_actions(context)[-1] == "land"
+    assert loop.gate.reason.startswith("failsafe landing refused: trajectory does not start")
+
+
+@pytest.mark.parametrize("kind", ["no_progress", "loop_overrun", "state_invalid"])
+def test_on_the_ground_a_holding_failsafe_only_holds(kind: str) -> None:
+    context, loop, inputs = setup(
+        config=ControlConfig() if kind == "no_progress" else STANDING_STILL
+    )
+    raised_s = until_raised(context, loop, inputs, kind)
+    hover(context, loop, inputs, raised_s, raised_s + 3 * HOVER_S, kind)
+    assert loop.gate.mode == "hold"
+    assert land_tasks(context) == [] and "land" not in flight_actions(context)
+    assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"

@@ -139,6 +139,69 @@ def test_a_manual_takeover_clears_a_latched_failsafe() -> None:
     assert decision.mode == "autonomous" and not decision.is_failsafe_latched
 
 
+def latched_hovering() -> ModeGate:
+    gate = engaged()
+    gate.latch_failsafe("loop_overrun: control's loop stalled for 1.000 s")
+    assert gate.step(0.02, fresh(0.02)).mode == "hold"
+    return gate
+
+
+def test_a_failsafe_landing_engages_from_hold_and_stays_latched() -> None:
+    gate = latched_hovering()
+    gate.engage_failsafe_landing("loop_overrun latched after 5.0 s of hover: landing")
+    decision = gate.step(5.02, fresh(5.02))
+    assert decision.mode == "autonomous" and decision.is_changed and decision.is_ramping
+    assert decision.is_failsafe_landing and decision.is_failsafe_latched
+    assert not decision.is_failsafe_acknowledged and decision.landing_refused is None
+    assert decision.reason == (
+        "failsafe landing: loop_overrun latched after 5.0 s of hover: landing"
+    )
+    # Asked once: a later cause holds it again, and it does not engage by itself.
+    decision = gate.step(5.04, fresh(5.04, failsafe_causes=CAUSE))
+    assert decision.mode == "hold" and not decision.is_failsafe_landing
+    assert gate.step(5.06, fresh(5.06)).mode == "hold"
+
+
+def test_a_failsafe_landing_is_refused_like_a_reengage_and_says_why() -> None:
+    gate = latched_hovering()
+    gate.engage_failsafe_landing("landing")
+    decision = gate.step(5.02, fresh(5.02, trajectory_offset_m=9.0))
+    assert decision.mode == "hold" and decision.is_failsafe_latched
+    assert decision.landing_refused is not None
+    assert decision.landing_refused.startswith("trajectory does not start at the vehicle")
+    assert decision.reason.startswith("failsafe landing refused: trajectory does not start")
+
+
+def test_a_takeover_or_a_request_wins_over_a_failsafe_landing() -> None:
+    gate = latched_hovering()
+    gate.engage_failsafe_landing("landing")
+    decision = gate.step(5.02, fresh(5.02, rc=rc("manual")))
+    assert decision.mode == "manual" and not decision.is_failsafe_landing
+    gate = latched_hovering()
+    gate.engage_failsafe_landing("landing")
+    gate.request(request("autonomous"))
+    decision = gate.step(5.02, fresh(5.02))
+    assert decision.mode == "autonomous" and not decision.is_failsafe_landing
+    assert decision.is_failsafe_acknowledged and not decision.is_failsafe_latched
+    # During the landing, a request is the operator's acknowledgement: the landing goes on
+    # as their autonomy.
+    gate = latched_hovering()
+    gate.engage_failsafe_landing("landing")
+    assert gate.step(5.02, fresh(5.02)).is_failsafe_landing
+    gate.request(request("autonomous"))
+    decision = gate.step(5.04, fresh(5.04))
+    assert decision.mode == "autonomous" and not decision.is_changed
+    assert decision.is_failsafe_acknowledged and not decision.is_failsafe_landing
+
+
+def test_the_kill_switch_drops_a_failsafe_landing() -> None:
+    gate = latched_hovering()
+    gate.engage_failsafe_landing("landing")
+    decision = gate.step(5.02, fresh(5.02, rc=msgspec.structs.replace(rc(), is_kill=True)))
+    assert decision.mode == "hold" and not decision.is_failsafe_landing
+    assert gate.step(5.04, fresh(5.04)).mode == "hold"
+
+
 def test_rc_switch_at_manual_refuses_a_gcs_request() -> None:
     gate = engaged()
     gate.step(0.02, fresh(0.02, rc=rc("manual")))
