@@ -210,8 +210,10 @@ def test_a_loop_overrun_in_the_air_hovers_then_lands_on_decisions_plan(
                 "the failsafe landing engaged",
             )
             assert seen.modes[-1].mode == "autonomous" and seen.modes[-1].is_failsafe_latched
+            engaged_s = time.monotonic() - now_s
             wait_until(lambda: seen.flight_mode == "LAND", 10.0, "LAND")
             wait_until(seen.landed, 30.0, "landed and disarmed")
+            landed_s = time.monotonic() - now_s
             wait_until(
                 lambda: (
                     seen.modes[-1].mode == "hold"
@@ -228,7 +230,8 @@ def test_a_loop_overrun_in_the_air_hovers_then_lands_on_decisions_plan(
             print(
                 f"{raised.kind} in the air: land request {hovered_s:.3f} s after the raise "
                 f"(hover {HOVER_S} s); landed {abs(landed[0] - hover_position[0]):.2f} m, "
-                f"{abs(landed[1] - hover_position[1]):.2f} m from the hover"
+                f"{abs(landed[1] - hover_position[1]):.2f} m from the hover; the plan engaged "
+                f"{engaged_s:.2f} s after its commit, landed and disarmed {landed_s:.1f} s after"
             )
     finally:
         for process in reversed(processes.values()):

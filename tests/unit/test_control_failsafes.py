@@ -453,3 +453,33 @@ def test_unknown_failsafe_settings_are_errors() -> None:
         msgspec.convert({"no_such_timeout_s": 1.0}, FailsafeSettings)
     with pytest.raises(msgspec.ValidationError, match="gcs_action"):
         msgspec.convert({"gcs_action": "land"}, FailsafeSettings)
+
+
+LATCHING = {  # kind: (ground action, latched), (air action, latched); docs/failsafes.md
+    "rc_loss": (("hold", True), ("hold", True)),
+    "kill_switch": (("kill", True), ("kill", True)),
+    "gcs_link_loss": (("continue", False), ("continue", False)),
+    "flight_controller_loss": (("continue", False), ("hold", True)),
+    "vcu_timeout": (("stop", True), ("continue", False)),
+    "vcu_fault": (("stop", True), ("continue", False)),
+    "state_invalid": (("stop", True), ("hold", True)),
+    "battery_low": (("return", False), ("land", False)),
+    "battery_critical": (("stop", True), ("land", True)),
+    "no_progress": (("stop", True), ("hold", True)),
+    "tracking_error": (("stop", True), ("hold", True)),
+    "loop_overrun": (("hold", True), ("hold", True)),
+    "transition_aborted": (("hold", True), ("hold", True)),
+    "internal_error": (("hold", True), ("hold", True)),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(LATCHING))
+def test_what_each_kind_does_and_whether_it_latches(kind: str) -> None:
+    """Every kind that holds the vehicle latches; report-only (continue) and plan requests
+    (return, battery low's land) clear with their cause (docs/failsafes.md, "Which
+    failsafes latch"). The default settings."""
+    for is_airborne, (action, is_latched) in zip((False, True), LATCHING[kind], strict=True):
+        monitor = started(FailsafeSettings())
+        (event,) = monitor.report(kind, "cause", OFFSET_S + 2.0, is_airborne)  # type: ignore[arg-type]
+        assert (event.action, event.is_latched) == (action, is_latched), is_airborne
+        assert monitor.is_latched == is_latched
