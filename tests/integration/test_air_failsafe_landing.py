@@ -2,20 +2,30 @@
 (its VCU on slcan, its autopilot on MAVLink/UDP), both bridges and control as processes,
 real time, every service on the monotonic clock; the test plays decision.
 
-The test commits a take-off from the simulator's start and a flight east; once flying,
-control is frozen (SIGSTOP) for 1 s: ``loop_overrun`` latches a hover (the FCS bridge holds
-position), and after exactly ``air_hold_land_after_s`` (5 s) of it control asks decision for
-a landing (``TaskCommand`` land, failsafe loop_overrun). The test answers as decision would,
-with a plan down onto the ground below; control flies it from hold, still latched (GUIDED,
-LAND), and once down holds latched until an operator acts.
+The test commits a take-off from the simulator's start and a flight east. Once flying:
+
+- control frozen (SIGSTOP) for 1 s: ``loop_overrun`` (and ``state_invalid``: the backlog is
+  stale) latch a hover (the FCS bridge holds position), and after exactly
+  ``air_hold_land_after_s`` (5 s) of it control asks decision for a landing (``TaskCommand``
+  land). The test answers as decision would, with a plan down onto the ground below;
+  control flies it from hold, still latched (GUIDED, LAND), and once down holds latched
+  until an operator acts;
+- perception frozen (control on ``perception/state``, which the test relays from the
+  simulator's truth and then stops): ``state_invalid`` latches a hover, and still invalid
+  after 5 s control sends FlightCommand land (straight down on the flight controller's own
+  estimate) and asks decision for no plan.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -102,10 +112,22 @@ class Seen:
         return bool(self.flight) and not self.truth[-1].is_airborne and not self.flight[-1].is_armed
 
 
-def test_a_loop_overrun_in_the_air_hovers_then_lands_on_decisions_plan(
-    router_endpoint: str, tmp_path: Path
-) -> None:
-    endpoint = router_endpoint
+@dataclass
+class Stack:
+    bus: Bus
+    seen: Seen
+    processes: dict[str, subprocess.Popen[bytes]]
+    decision: DecisionStandIn
+    perception: threading.Event
+    """Set while the test relays the simulator's truth as perception's state."""
+
+
+@contextmanager
+def flying_stack(endpoint: str, tmp_path: Path, state_source: str) -> Iterator[Stack]:
+    """Simulator, both bridges and control (real time, monotonic clocks, no RC); control's
+    state the simulator's truth, or (``state_source`` "perception") the test's relay of it
+    as ``perception/state``. The test commits ``takeoff_and_east``, engages, and yields once
+    the vehicle flies east at the flight level."""
     processes: dict[str, subprocess.Popen[bytes]] = {
         "sim": start_simulated_service(
             "services.sim",
@@ -125,15 +147,26 @@ def test_a_loop_overrun_in_the_air_hovers_then_lands_on_decisions_plan(
             endpoint,
             tmp_path,
             "--set",
-            "state_source='simulation_truth'",
+            f"state_source='{state_source}'",
             "--set",
             "gate.is_rc_required=false",
+            "--set",
+            "failsafes.state_timeout_s=0.5",  # a loaded machine's simulator lags 0.3 s at times
         ),
     }
     seen = Seen()
+    relaying = threading.Event()
+    relaying.set()
     try:
         with Bus.open(BusConfig(connect=(endpoint,)), "car1", EventLogger("test"), True) as bus:
-            bus.subscribe(topics.SIM_TRUTH, seen.truth.append)
+            perception = bus.publisher(topics.PERCEPTION_STATE)
+
+            def on_truth(state: VehicleState) -> None:
+                seen.truth.append(state)
+                if relaying.is_set():
+                    perception.put(state)
+
+            bus.subscribe(topics.SIM_TRUTH, on_truth)
             bus.subscribe(topics.CONTROL_MODE, seen.modes.append)
             bus.subscribe(topics.BRIDGE_FLIGHT_STATE, seen.flight.append)
             bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, seen.commands.append)
@@ -165,76 +198,129 @@ def test_a_loop_overrun_in_the_air_hovers_then_lands_on_decisions_plan(
                 40.0,
                 "flying east at the flight level",
             )
-
-            control = processes["control"]
-            os.kill(control.pid, signal.SIGSTOP)
-            stopped_s = time.monotonic()
-            wait_until(lambda: time.monotonic() - stopped_s >= 1.0, 2.0, "1 s frozen")
-            os.kill(control.pid, signal.SIGCONT)
-            wait_until(
-                lambda: next((e for e in seen.failsafes if e.kind == "loop_overrun"), None),
-                5.0,
-                "loop_overrun raised",
-            )
-            # The backlog after the freeze is stale too: state_invalid in the same cycle (and
-            # vcu_timeout, which only reports in the air).
-            raised_events = [e for e in seen.failsafes if e.state == "raised"]
-            frozen = [e for e in raised_events if e.is_latched]
-            assert {e.kind for e in frozen} <= {"loop_overrun", "state_invalid"}
-            assert all(e.action == "hold" for e in frozen)
-            assert all(e.action == "continue" for e in raised_events if not e.is_latched)
-            raised = frozen[0]
-            wait_until(lambda: seen.modes[-1].mode == "hold", 2.0, "hover (hold)")
-
-            def land_task() -> TaskCommand | None:
-                return next((task for task in seen.tasks if task.action == "land"), None)
-
-            wait_until(land_task, HOVER_S + 5.0, "a land request to decision")
-            task = land_task()
-            # Planned: the state is valid again by then.
-            assert task is not None and task.failsafe == raised.kind
-            assert "loop_overrun" in task.reason and task.reason.endswith("of hover: landing")
-            hovered_s = task.stamp_s - raised.stamp_s
-            assert HOVER_S <= hovered_s < HOVER_S + 0.2, hovered_s
-            assert seen.modes[-1].mode == "hold" and seen.modes[-1].is_failsafe_latched
-            assert "land" not in [command.action for command in seen.commands]
-            hover_position = seen.truth[-1].position_m
-            assert hover_position[2] > FLIGHT_LEVEL_M - 1.5
-
-            # Decision's answer: the plan down onto the ground below.
-            now_s = time.monotonic()
-            decision.commit(straight_down(hover_position, now_s), now_s)
-            wait_until(
-                lambda: seen.modes[-1].reason.startswith("failsafe landing: "),
-                5.0,
-                "the failsafe landing engaged",
-            )
-            assert seen.modes[-1].mode == "autonomous" and seen.modes[-1].is_failsafe_latched
-            engaged_s = time.monotonic() - now_s
-            wait_until(lambda: seen.flight_mode == "LAND", 10.0, "LAND")
-            wait_until(seen.landed, 30.0, "landed and disarmed")
-            landed_s = time.monotonic() - now_s
-            wait_until(
-                lambda: (
-                    seen.modes[-1].mode == "hold"
-                    and seen.modes[-1].reason.endswith("landed by the failsafe landing")
-                ),
-                15.0,
-                "a latched hold on the ground",
-            )
-            assert seen.modes[-1].is_failsafe_latched
-            assert "loop_overrun" in seen.modes[-1].failsafes
-            landed = seen.truth[-1].position_m
-            assert abs(landed[0] - hover_position[0]) < 1.5
-            assert abs(landed[1] - hover_position[1]) < 1.5
-            print(
-                f"{raised.kind} in the air: land request {hovered_s:.3f} s after the raise "
-                f"(hover {HOVER_S} s); landed {abs(landed[0] - hover_position[0]):.2f} m, "
-                f"{abs(landed[1] - hover_position[1]):.2f} m from the hover; the plan engaged "
-                f"{engaged_s:.2f} s after its commit, landed and disarmed {landed_s:.1f} s after"
-            )
+            yield Stack(bus, seen, processes, decision, relaying)
     finally:
         for process in reversed(processes.values()):
             if process.poll() is None:
                 os.kill(process.pid, signal.SIGCONT)
             stop_process(process)
+
+
+def land_task(seen: Seen) -> TaskCommand | None:
+    return next((task for task in seen.tasks if task.action == "land"), None)
+
+
+def test_a_loop_overrun_in_the_air_hovers_then_lands_on_decisions_plan(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    with flying_stack(router_endpoint, tmp_path, "simulation_truth") as stack:
+        seen, processes, decision = stack.seen, stack.processes, stack.decision
+        control = processes["control"]
+        os.kill(control.pid, signal.SIGSTOP)
+        stopped_s = time.monotonic()
+        wait_until(lambda: time.monotonic() - stopped_s >= 1.0, 2.0, "1 s frozen")
+        os.kill(control.pid, signal.SIGCONT)
+        wait_until(
+            lambda: next((e for e in seen.failsafes if e.kind == "loop_overrun"), None),
+            5.0,
+            "loop_overrun raised",
+        )
+        # The backlog after the freeze is stale too: state_invalid in the same cycle (and
+        # vcu_timeout, which only reports in the air).
+        raised_events = [e for e in seen.failsafes if e.state == "raised"]
+        frozen = [e for e in raised_events if e.is_latched]
+        assert {e.kind for e in frozen} <= {"loop_overrun", "state_invalid"}
+        assert all(e.action == "hold" for e in frozen)
+        assert all(e.action == "continue" for e in raised_events if not e.is_latched)
+        raised = frozen[0]
+        wait_until(lambda: seen.modes[-1].mode == "hold", 2.0, "hover (hold)")
+
+        wait_until(lambda: land_task(seen), HOVER_S + 5.0, "a land request to decision")
+        task = land_task(seen)
+        # Planned: the state is valid again by then.
+        assert task is not None and task.failsafe == raised.kind
+        assert "loop_overrun" in task.reason and task.reason.endswith("of hover: landing")
+        hovered_s = task.stamp_s - raised.stamp_s
+        assert HOVER_S <= hovered_s < HOVER_S + 0.2, hovered_s
+        assert seen.modes[-1].mode == "hold" and seen.modes[-1].is_failsafe_latched
+        assert "land" not in [command.action for command in seen.commands]
+        hover_position = seen.truth[-1].position_m
+        assert hover_position[2] > FLIGHT_LEVEL_M - 1.5
+
+        # Decision's answer: the plan down onto the ground below.
+        now_s = time.monotonic()
+        decision.commit(straight_down(hover_position, now_s), now_s)
+        wait_until(
+            lambda: seen.modes[-1].reason.startswith("failsafe landing: "),
+            5.0,
+            "the failsafe landing engaged",
+        )
+        assert seen.modes[-1].mode == "autonomous" and seen.modes[-1].is_failsafe_latched
+        engaged_s = time.monotonic() - now_s
+        wait_until(lambda: seen.flight_mode == "LAND", 10.0, "LAND")
+        wait_until(seen.landed, 30.0, "landed and disarmed")
+        landed_s = time.monotonic() - now_s
+        wait_until(
+            lambda: (
+                seen.modes[-1].mode == "hold"
+                and seen.modes[-1].reason.endswith("landed by the failsafe landing")
+            ),
+            15.0,
+            "a latched hold on the ground",
+        )
+        assert seen.modes[-1].is_failsafe_latched
+        assert "loop_overrun" in seen.modes[-1].failsafes
+        landed = seen.truth[-1].position_m
+        assert abs(landed[0] - hover_position[0]) < 1.5
+        assert abs(landed[1] - hover_position[1]) < 1.5
+        print(
+            f"{raised.kind} in the air: land request {hovered_s:.3f} s after the raise "
+            f"(hover {HOVER_S} s); landed {abs(landed[0] - hover_position[0]):.2f} m, "
+            f"{abs(landed[1] - hover_position[1]):.2f} m from the hover; the plan engaged "
+            f"{engaged_s:.2f} s after its commit, landed and disarmed {landed_s:.1f} s after"
+        )
+
+
+def test_a_frozen_perception_in_the_air_hovers_then_lands_straight_down(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    """Perception's state stops in the air (the test stops relaying it): ``state_invalid``
+    latches a hover, and with the state still invalid after ``air_hold_land_after_s`` control
+    sends FlightCommand land at once (the flight controller's LAND on its own estimate), and
+    asks decision for no plan."""
+    with flying_stack(router_endpoint, tmp_path, "perception") as stack:
+        seen = stack.seen
+        before = len(seen.failsafes)  # control's start saw no state until the relay began
+        stack.perception.clear()
+
+        def state_invalid() -> FailsafeEvent | None:
+            return next((e for e in seen.failsafes[before:] if e.kind == "state_invalid"), None)
+
+        wait_until(state_invalid, 5.0, "state_invalid raised")
+        raised = state_invalid()
+        assert raised is not None
+        assert (raised.action, raised.is_latched) == ("hold", True)
+        wait_until(lambda: seen.modes[-1].mode == "hold", 2.0, "hover (hold)")
+        hover_position = seen.truth[-1].position_m
+
+        def land_command() -> FlightCommand | None:
+            return next((command for command in seen.commands if command.action == "land"), None)
+
+        wait_until(land_command, HOVER_S + 5.0, "FlightCommand land")
+        command = land_command()
+        assert command is not None and command.source == "hold"
+        hovered_s = command.stamp_s - raised.stamp_s
+        assert HOVER_S <= hovered_s < HOVER_S + 0.2, hovered_s
+        wait_until(lambda: seen.flight_mode == "LAND", 5.0, "LAND")
+        wait_until(seen.landed, 30.0, "landed and disarmed")
+        landed_s = time.monotonic() - command.stamp_s
+        assert land_task(seen) is None  # nobody knew where the vehicle was: no plan
+        assert seen.modes[-1].mode == "hold" and seen.modes[-1].is_failsafe_latched
+        landed = seen.truth[-1].position_m
+        drift_m = math.dist(landed[:2], hover_position[:2])
+        assert drift_m < 1.5
+        print(
+            f"state_invalid (perception frozen) in the air: FlightCommand land {hovered_s:.3f} s "
+            f"after the raise (hover {HOVER_S} s); landed and disarmed {landed_s:.1f} s after, "
+            f"{drift_m:.2f} m from the hover"
+        )
