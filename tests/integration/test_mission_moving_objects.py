@@ -6,10 +6,12 @@ Open, so not run by default (``LANDAIR_OPEN_CHECKS=1`` runs it, and then it must
 strict xfail could never fail). Control now keeps the plan's times on the ground (a planned
 wait is waited to its end, a vehicle ahead of the schedule is held: docs/control.md), and
 on an idle machine this test passed 4 of 4 runs since (closest 1.37 to 8.35 m). On a loaded
-one (load 4 to 18) 2 of 3 runs found no trajectory for the first leg after 5 rounds, every
-candidate colliding with a walker's predicted volume about 4 s ahead, at x = 40 m, 10 m
-short of the walkers' line (one more failed on a VCU timeout of the overloaded stack).
-Until that planning outcome is understood, the test stays out of the default suite."""
+one (load 8 to 18) 1 of 5 passed: two failed on VCU timeouts of the overloaded stack, one
+found no trajectory for the first leg (a young track's wide predicted volume blocking every
+candidate: decision now waits for it to clear, docs/decision.md), and one re-planned while
+driving 5 m before a walker's line and found no trajectory, so the mission failed and the
+car stopped (safe, but not done: a moving vehicle that must wait for a walker has no "brake
+and wait, then go on" yet). Until that is built, the test stays out of the default suite."""
 
 from __future__ import annotations
 
