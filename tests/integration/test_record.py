@@ -1,0 +1,95 @@
+"""``landair record`` on a real router with the simulator publishing: the MCAP file opens with
+the ``mcap`` library's reader, names every topic with its schema, and holds the messages the
+topics' rates promise over the span recorded."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import msgspec
+from mcap.reader import make_reader
+
+from schemas import topics
+from schemas.base import Message
+from tests.conftest import ROOT, start_simulated_service, stop_process, wait_until
+
+TYPES: dict[str, type[Message]] = {
+    entry.message_type.__name__: entry.message_type
+    for entry in topics.registry().values()
+    if isinstance(entry, topics.Topic)
+}
+
+
+def landair(*arguments: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "landair.cli", *arguments],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_a_recording_of_the_simulator_reads_back_with_every_topic_and_rate(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    simulator = start_simulated_service(
+        "services.sim", router_endpoint, tmp_path, "--config", "deploy/profiles/sim/sim.toml"
+    )
+    out = tmp_path / "run.mcap"
+    try:
+        log = tmp_path / "services.sim.log"
+        wait_until(lambda: "simulator up" in log.read_text(), 30.0, "the simulator")
+        done = landair(
+            "record", "--out", str(out), "--duration", "4", "--endpoint", router_endpoint
+        )
+    finally:
+        stop_process(simulator)
+    assert done.returncode == 0, done.stdout + done.stderr
+    truth_key = topics.SIM_TRUTH.key("car1")
+    assert truth_key in done.stdout
+
+    with out.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        channels = {channel.topic: channel for channel in summary.channels.values()}
+        assert topics.CONTROL_GROUND_COMMAND.key("car1") in channels  # declared, silent here
+        assert {summary.schemas[channel.schema_id].name for channel in channels.values()} >= {
+            "VehicleState",
+            "ClockTick",
+            "ServiceStatus",
+        }
+        counts = summary.statistics.channel_message_counts
+        by_key = {channels_key: 0 for channels_key in channels}
+        for channel_id, count in counts.items():
+            by_key[summary.channels[channel_id].topic] = count
+        stamps: dict[str, list[float]] = {}
+        for schema, channel, message in reader.iter_messages():
+            decoded = msgspec.json.decode(message.data)
+            if schema.name in TYPES:
+                msgspec.json.decode(message.data, type=TYPES[schema.name])  # valid as recorded
+            stamps.setdefault(channel.topic, []).append(decoded["stamp_s"])
+    # The simulator's streams at their declared rates over the span of their stamps (sim
+    # time: the same as the recorder's at the sim profile's pace or not).
+    for topic in (topics.SIM_TRUTH, topics.SIM_CLOCK, topics.SIM_GPS):
+        key = topic.key("car1")
+        span_s = max(stamps[key]) - min(stamps[key])
+        assert span_s > 2.0, (key, span_s)
+        expected = topic.rate_hz * span_s
+        assert abs(by_key[key] - expected) <= 0.1 * expected + 2, (key, by_key[key], expected)
+    assert by_key[topics.status_topic("sim").key("car1")] >= 3
+
+
+def test_record_says_what_is_wrong_without_a_router_or_a_writable_file(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    nobody = landair("record", "--out", str(tmp_path / "x.mcap"), "--endpoint", "tcp/127.0.0.1:9")
+    assert nobody.returncode == 2 and "no router at tcp/127.0.0.1:9" in nobody.stdout
+    assert not (tmp_path / "x.mcap").exists()
+    directory = landair("record", "--out", str(tmp_path), "--endpoint", router_endpoint)
+    assert directory.returncode == 2 and f"cannot write {tmp_path}" in directory.stdout
+    bad = landair("record", "--out", str(tmp_path / "y.mcap"), "--duration", "0")
+    assert bad.returncode == 2 and "the duration must be positive" in bad.stderr
