@@ -35,6 +35,11 @@ ROOT = Path(__file__).resolve().parent.parent
 SUPERVISOR = "supervisor"
 """The supervisor's name in the run directory (``supervisor.pid``, ``supervisor.log``)."""
 SUPERVISOR_MODULE = "runtime.supervisor"
+RECORDER = "recorder"
+"""The recorder's name in the run directory: ``landair record`` of the running profile."""
+RECORDER_MODULE = "landair.cli"
+RECORDER_START_S = 10.0
+"""How long (s) ``up`` waits for the recorder to say it records before giving up."""
 
 
 class ServiceEntry(Settings, frozen=True, kw_only=True):
@@ -53,6 +58,9 @@ class Profile(Settings, frozen=True, kw_only=True):
     vehicle_id: str = "car1"
     endpoint: str = "tcp/127.0.0.1:7447"
     description: str = ""
+    record: bool = False
+    """Record every topic while the profile runs (``landair record``, started by ``up`` after
+    the supervisor, stopped first by ``down``) to ``RUN_DIR/recordings/PROFILE-TIME.mcap``."""
 
 
 Seconds = Annotated[float, msgspec.Meta(gt=0.0, le=3600.0)]
@@ -119,9 +127,11 @@ class Deployment:
         endpoint: str | None,
         stack_path: Path = ROOT / "deploy" / "stack.toml",
         overlay_dir: Path | None = None,
+        record: bool = False,
     ):
         """``overlay_dir``: a folder of ``SERVICE.toml`` files laid over the profile's (a
-        site's own values: ``landair sil`` writes one pointing at a separate simulator)."""
+        site's own values: ``landair sil`` writes one pointing at a separate simulator);
+        ``record``: record every topic even if the profile does not say so."""
         if profile_name not in stack.profiles:
             raise ConfigError(f"unknown profile {profile_name!r}; known: {sorted(stack.profiles)}")
         self.stack = stack
@@ -132,6 +142,7 @@ class Deployment:
         self.stack_path = stack_path
         """The manifest ``stack`` was read from (the supervisor reads it again)."""
         self.overlay_dir = overlay_dir
+        self.is_recording = self.profile.record or record
         if overlay_dir is not None and not overlay_dir.is_dir():
             raise ConfigError(f"overlay {overlay_dir} is not a folder")
 
@@ -152,7 +163,8 @@ class Deployment:
     def running_pid(self, service: str) -> int | None:
         """The pid of ``service`` if it is running from this run directory, else None."""
         pid = self.pid_file_pid(service)
-        module = SUPERVISOR_MODULE if service == SUPERVISOR else self.stack.services[service].module
+        modules = {SUPERVISOR: SUPERVISOR_MODULE, RECORDER: RECORDER_MODULE}
+        module = modules.get(service) or self.stack.services[service].module
         return pid if pid is not None and _pid_alive(pid, module) else None
 
     def command(self, service: str, python: str = sys.executable) -> list[str]:
@@ -219,12 +231,12 @@ class Deployment:
             supervisor_pid = self.running_pid(SUPERVISOR)
             if supervisor_pid is not None:
                 print(f"supervisor: already running (pid {supervisor_pid})")
-                return 0
+                return self._start_recorder(started)
             started[SUPERVISOR] = self.spawn(SUPERVISOR, self._supervisor_command())
             missing = self.wait_alive([SUPERVISOR], timeout_s, started)
             if not missing:
                 print(f"supervisor: pid {started[SUPERVISOR].pid}")
-                return 0
+                return self._start_recorder(started)
         for service in missing:
             process = started.get(service)
             code = process.poll() if process is not None else None
@@ -232,6 +244,47 @@ class Deployment:
             print(f"{service}: did not come up within {timeout_s:.0f} s ({state}); last log lines:")
             for line in self._tail(service, 20):
                 print(f"  | {line}")
+        self.stop_started(started)
+        return 1
+
+    def _start_recorder(self, started: dict[str, subprocess.Popen[bytes]]) -> int:
+        """Start the recorder when the profile records and none runs; 0 once it records, 1
+        (after stopping what this ``up`` started) when it does not within
+        ``RECORDER_START_S``."""
+        if not self.is_recording:
+            return 0
+        recorder_pid = self.running_pid(RECORDER)
+        if recorder_pid is not None:
+            print(f"recorder: already running (pid {recorder_pid})")
+            return 0
+        folder = self.run_dir / "recordings"
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        path = folder / f"{self.profile_name}-{stamp}.mcap"
+        command = [
+            sys.executable,
+            "-m",
+            RECORDER_MODULE,
+            "record",
+            "--out",
+            str(path),
+            "--endpoint",
+            self.endpoint,
+            "--vehicle-id",
+            self.profile.vehicle_id,
+        ]
+        log = self.log_file(RECORDER)
+        log.unlink(missing_ok=True)
+        started[RECORDER] = process = self.spawn(RECORDER, command)
+        deadline = time.monotonic() + RECORDER_START_S
+        while time.monotonic() < deadline and process.poll() is None:
+            if "recording" in log.read_text():
+                print(f"recorder: pid {process.pid}, writing {path}")
+                return 0
+            time.sleep(0.05)
+        print(f"recorder: not recording within {RECORDER_START_S:.0f} s; last log lines:")
+        for line in self._tail(RECORDER, 20):
+            print(f"  | {line}")
         self.stop_started(started)
         return 1
 
@@ -326,7 +379,9 @@ class Deployment:
                 self._pid_file(service).unlink(missing_ok=True)
 
     def down(self) -> int:
-        """Stop the supervisor, then every service of the profile."""
+        """Stop the recorder (its file is finished while the bus still runs), the supervisor,
+        then every service of the profile."""
+        self.stop([RECORDER])
         self.stop([SUPERVISOR])
         self.stop(self.profile.services)
         print(f"profile {self.profile_name}: stopped")
@@ -361,7 +416,13 @@ def deployment_from(arguments: argparse.Namespace) -> tuple[Stack, Deployment]:
     run_dir = Path(arguments.run_dir or ROOT / "run" / arguments.profile)
     overlay = Path(arguments.overlay).resolve() if arguments.overlay else None
     deployment = Deployment(
-        stack, arguments.profile, run_dir, arguments.endpoint, Path(arguments.stack), overlay
+        stack,
+        arguments.profile,
+        run_dir,
+        arguments.endpoint,
+        Path(arguments.stack),
+        overlay,
+        record=getattr(arguments, "record", False),
     )
     return stack, deployment
 
@@ -373,6 +434,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("action", choices=["up", "down", "systemd"])
     add_deployment_arguments(parser)
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for tokens")
+    parser.add_argument(
+        "--record", action="store_true", help="up: record every topic (as a profile's record)"
+    )
     parser.add_argument("--out", help="systemd: the folder to write the unit files into")
     parser.add_argument(
         "--python",
