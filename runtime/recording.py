@@ -7,6 +7,11 @@ whose schema is the message type's JSON Schema (``jsonschema``, the same text as
 ``landair replay`` (or a test) can decode every message with its type again. Log and publish
 times are the recorder's wall clock when the message arrived (ns since the Unix epoch); the
 messages' own ``stamp_s`` keep the senders' clocks.
+
+A replay (``replay``) publishes a recording's messages onto the bus again, with their
+topics' encodings, at the recorded pace (or ``speed`` times it) by their log times. With the
+simulator's ``sim/clock`` among them, services on the simulation clock run on the
+recording's time.
 """
 
 from __future__ import annotations
@@ -15,11 +20,14 @@ import json
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import IO, Any
 
 import msgspec
 import zenoh
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from schemas import topics
@@ -37,6 +45,10 @@ class RecordedTopic:
     key: str
     schema_name: str
     schema_text: str
+    encoding: str
+    """The topic's zenoh encoding (``Topic.encoding``), which a replay publishes with."""
+    is_event: bool
+    """An event topic (rate 0): never dropped under congestion, as the bus publishes it."""
 
 
 def recorded_topics(vehicle_id: str) -> list[RecordedTopic]:
@@ -52,7 +64,13 @@ def recorded_topics(vehicle_id: str) -> list[RecordedTopic]:
             schema = msgspec.json.schema(message_type)
             schemas[message_type] = json.dumps(schema, indent=2, sort_keys=True)
         key = topic.key(vehicle_id)
-        recorded[key] = RecordedTopic(key, message_type.__name__, schemas[message_type])
+        recorded[key] = RecordedTopic(
+            key,
+            message_type.__name__,
+            schemas[message_type],
+            topic.encoding,
+            topic.rate_hz == 0.0,
+        )
     return [recorded[key] for key in sorted(recorded)]
 
 
@@ -140,3 +158,85 @@ def record_bus(
     finally:
         for subscriber in subscribers:
             subscriber.undeclare()
+
+
+class RecordingError(Exception):
+    """A file that is not a readable MCAP recording of the bus (the reason says why)."""
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One message of a recording: its key, payload and log time (ns)."""
+
+    key: str
+    payload: bytes
+    log_time_ns: int
+
+
+def read_recording(stream: IO[bytes]) -> Iterator[RecordedMessage]:
+    """The messages of an MCAP recording in log-time order; ``RecordingError`` for a stream
+    that is not one."""
+    try:
+        for _, channel, message in make_reader(stream).iter_messages(log_time_order=True):
+            yield RecordedMessage(channel.topic, message.data, message.log_time)
+    except (McapError, ValueError, EOFError) as error:
+        raise RecordingError(f"not a readable MCAP recording: {error}") from None
+
+
+def vehicle_of(key: str) -> str | None:
+    """The vehicle id in a bus key (``landair/<vehicle>/...``), None for another key."""
+    parts = key.split("/")
+    return parts[1] if len(parts) > 2 and parts[0] == topics.KEY_PREFIX.split("/")[0] else None
+
+
+def replay(
+    session: zenoh.Session,
+    messages: Iterator[RecordedMessage],
+    stop: threading.Event,
+    speed: float = 1.0,
+    selects: Callable[[str], bool] = lambda key: True,
+) -> Counter[str]:
+    """Publish ``messages`` that ``selects`` keeps onto ``session`` at their recorded pace
+    times ``speed`` (the first at once), each with its topic's encoding; a key that is no
+    declared topic of its vehicle is skipped (counted as ``skipped``). Stops early when
+    ``stop`` is set; returns the messages published per key."""
+    published: Counter[str] = Counter()
+    publishers: dict[str, Any] = {}
+    known: dict[str, RecordedTopic] = {}
+    first_ns: int | None = None
+    started_s = time.monotonic()
+    try:
+        for message in messages:
+            if not selects(message.key):
+                continue
+            vehicle_id = vehicle_of(message.key)
+            if vehicle_id is not None and message.key not in known:
+                known.update({item.key: item for item in recorded_topics(vehicle_id)})
+            topic = known.get(message.key)
+            if topic is None:
+                published["skipped"] += 1
+                continue
+            if first_ns is None:
+                first_ns = message.log_time_ns
+            due_s = started_s + (message.log_time_ns - first_ns) / 1e9 / speed
+            if stop.wait(max(0.0, due_s - time.monotonic())):
+                break
+            publisher = publishers.get(message.key)
+            if publisher is None:
+                congestion = (
+                    zenoh.CongestionControl.BLOCK
+                    if topic.is_event
+                    else zenoh.CongestionControl.DROP
+                )
+                publisher = publishers[message.key] = session.declare_publisher(
+                    message.key,
+                    encoding=zenoh.Encoding(topic.encoding),
+                    congestion_control=congestion,
+                    reliability=zenoh.Reliability.RELIABLE,
+                )
+            publisher.put(message.payload)
+            published[message.key] += 1
+    finally:
+        for publisher in publishers.values():
+            publisher.undeclare()
+    return published

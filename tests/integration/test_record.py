@@ -1,18 +1,25 @@
-"""``landair record`` on a real router with the simulator publishing: the MCAP file opens with
-the ``mcap`` library's reader, names every topic with its schema, and holds the messages the
-topics' rates promise over the span recorded."""
+"""``landair record`` and ``landair replay`` on a real router: a recording of the simulator
+opens with the ``mcap`` library's reader, names every topic with its schema, and holds the
+messages the topics' rates promise over the span recorded; a replay plays one back."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import msgspec
 from mcap.reader import make_reader
 
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from runtime.recording import McapRecorder, recorded_topics
 from schemas import topics
 from schemas.base import Message
+from schemas.status import ServiceStatus
+from schemas.vehicle import VehicleState
 from tests.conftest import ROOT, start_simulated_service, stop_process, wait_until
 
 TYPES: dict[str, type[Message]] = {
@@ -93,3 +100,65 @@ def test_record_says_what_is_wrong_without_a_router_or_a_writable_file(
     assert directory.returncode == 2 and f"cannot write {tmp_path}" in directory.stdout
     bad = landair("record", "--out", str(tmp_path / "y.mcap"), "--duration", "0")
     assert bad.returncode == 2 and "the duration must be positive" in bad.stderr
+
+
+def test_a_replay_plays_the_recording_onto_the_bus_at_its_pace_times_the_speed(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    """20 truth states 0.1 s apart and two heartbeats, replayed at 4x: a subscriber gets the
+    states in order over about 0.5 s; ``--topics sim/truth`` plays the states only."""
+    path = tmp_path / "made.mcap"
+    truth_key = topics.SIM_TRUTH.key("car1")
+    states = [
+        VehicleState(
+            stamp_s=0.1 * index,
+            position_m=(0.1 * index, 0.0, 0.0),
+            velocity_m_s=(1.0, 0.0, 0.0),
+            yaw_rad=0.0,
+            mode="drive",
+            is_airborne=False,
+        )
+        for index in range(20)
+    ]
+    with path.open("wb") as stream:
+        recorder = McapRecorder(stream, recorded_topics("car1"))
+        for index, state in enumerate(states):
+            recorder.record(truth_key, msgspec.json.encode(state), index * 100_000_000)
+        status = ServiceStatus(stamp_s=0.0, service="sim", state="ok")
+        for stamp_ns in (0, 1_000_000_000):
+            recorder.record(
+                topics.status_topic("sim").key("car1"), msgspec.json.encode(status), stamp_ns
+            )
+        recorder.close()
+    heard: list[tuple[float, VehicleState]] = []
+    heartbeats: list[ServiceStatus] = []
+    with Bus.open(BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True) as bus:
+        bus.subscribe(topics.SIM_TRUTH, lambda state: heard.append((time.monotonic(), state)))
+        bus.subscribe(topics.status_topic("sim"), heartbeats.append)
+        played = landair("replay", str(path), "--speed", "4", "--endpoint", router_endpoint)
+        assert played.returncode == 0, played.stdout + played.stderr
+        assert "22 messages on 2 topics replayed (0 skipped" in played.stdout
+        wait_until(lambda: len(heard) == 20 and len(heartbeats) == 2, 10.0, "the replay")
+        assert [state for _, state in heard] == states
+        # From the 6th to the 20th: 1.4 s recorded, 0.35 s at 4x (the first few can wait for
+        # the new publisher's route to the subscriber).
+        span_s = heard[-1][0] - heard[5][0]
+        assert 0.25 < span_s < 1.0, span_s
+        heard.clear()
+        only = landair(
+            "replay",
+            str(path),
+            "--topics",
+            "sim/truth",
+            "--speed",
+            "10",
+            "--endpoint",
+            router_endpoint,
+        )
+        assert only.returncode == 0 and "20 messages on 1 topics" in only.stdout
+        wait_until(lambda: len(heard) == 20, 10.0, "the filtered replay")
+        assert len(heartbeats) == 2
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"no recording")
+    refused = landair("replay", str(garbage), "--endpoint", router_endpoint)
+    assert refused.returncode == 2 and "not a readable MCAP recording" in refused.stdout

@@ -6,9 +6,16 @@ import io
 import json
 
 import msgspec
+import pytest
 from mcap.reader import make_reader
 
-from runtime.recording import McapRecorder, recorded_topics
+from runtime.recording import (
+    McapRecorder,
+    RecordingError,
+    read_recording,
+    recorded_topics,
+    vehicle_of,
+)
 from schemas import topics
 from schemas.vehicle import VehicleState
 
@@ -73,3 +80,24 @@ def test_messages_read_back_with_their_channel_schema_times_and_order() -> None:
     )
     decoded = [msgspec.json.decode(message.data, type=VehicleState) for _, _, message in read]
     assert [item.stamp_s for item in decoded] == [0.0, 1.0, 2.0]
+
+
+def test_a_recording_reads_back_in_log_time_order_and_garbage_is_refused() -> None:
+    output = io.BytesIO()
+    recorder = McapRecorder(output, recorded_topics("car1"))
+    truth_key = topics.SIM_TRUTH.key("car1")
+    status_key = topics.status_topic("sim").key("car1")
+    recorder.record(truth_key, b"2", 2_000)
+    recorder.record(status_key, b"1", 1_000)
+    recorder.record(truth_key, b"3", 3_000)
+    recorder.close()
+    read = list(read_recording(io.BytesIO(output.getvalue())))
+    assert [(item.key, item.payload, item.log_time_ns) for item in read] == [
+        (status_key, b"1", 1_000),
+        (truth_key, b"2", 2_000),
+        (truth_key, b"3", 3_000),
+    ]
+    with pytest.raises(RecordingError, match="not a readable MCAP recording"):
+        list(read_recording(io.BytesIO(b"this is no recording at all")))
+    assert vehicle_of(truth_key) == "car1"
+    assert vehicle_of("other/car1/sim/truth") is None
