@@ -61,6 +61,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.SIM_TRUTH,
             *SIM_SENSORS,
             topics.SIM_OBJECTS,
+            topics.SIM_CAMERA_IMAGE,
             topics.SIM_REPORT,
         ),
         subscribes=(topics.SIM_TRANSMITTER,),
@@ -186,6 +187,8 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.DECISION_TRAJECTORY,
             topics.DECISION_MISSION_STATUS,
             topics.DECISION_FAILSAFE,
+            # The simulator's camera picture, with is_simulation = true (the sim profile).
+            topics.SIM_CAMERA_IMAGE,
         ),
         serves=(topics.GCS_MISSION,),
         # decision/plan only when the operator clicks a goal; decision/mission per mission.

@@ -102,3 +102,19 @@ class AirspeedReading(Message, frozen=True, kw_only=True):
 
     stamp_s: Stamp
     airspeed_m_s: NonNegative
+
+
+class CameraImage(Message, frozen=True, kw_only=True):
+    """One compressed picture of a camera (the image link to the ground station):
+    ``encoding`` names the file format of ``data`` ("jpeg" or "png"), ``width_px`` x
+    ``height_px`` its size; taken at ``stamp_s`` from ``position_m`` looking along ``yaw_rad``
+    (rad, ENU, from east) with a horizontal ``field_of_view_rad``."""
+
+    stamp_s: Stamp
+    encoding: Literal["jpeg", "png"]
+    width_px: Annotated[int, msgspec.Meta(ge=1, le=4096)]
+    height_px: Annotated[int, msgspec.Meta(ge=1, le=4096)]
+    position_m: Vector3
+    yaw_rad: Angle
+    field_of_view_rad: Annotated[float, msgspec.Meta(gt=0.0, lt=3.1416)]
+    data: Annotated[bytes, msgspec.Meta(min_length=1, max_length=4_000_000)]

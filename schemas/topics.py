@@ -29,6 +29,7 @@ from schemas.planning import (
 from schemas.sensors import (
     AirspeedReading,
     BarometerReading,
+    CameraImage,
     GpsFix,
     ImuBatch,
     MagnetometerReading,
@@ -116,6 +117,8 @@ SIM_BAROMETER = Topic(_key("sim", "barometer"), BarometerReading, 20.0, is_simul
 SIM_ULTRASONIC = Topic(_key("sim", "ultrasonic"), UltrasonicRanges, 10.0, is_simulation_only=True)
 # The camera's static-obstacle detections (the moving objects are item 4's).
 SIM_VISION = Topic(_key("sim", "vision"), VisionDetections, 10.0, is_simulation_only=True)
+# The forward camera's picture for the operator (the image link; JPEG or PNG, 2-30 Hz).
+SIM_CAMERA_IMAGE = Topic(_key("sim", "camera_image"), CameraImage, 4.0, is_simulation_only=True)
 SIM_AIRSPEED = Topic(_key("sim", "airspeed"), AirspeedReading, 10.0, is_simulation_only=True)
 # The object detector's scans of the world's moving objects (noisy, with misses and false ones).
 SIM_OBJECTS = Topic(_key("sim", "objects"), ObjectDetections, 10.0, is_simulation_only=True)

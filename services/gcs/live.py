@@ -16,6 +16,7 @@ from typing import Any
 import msgspec
 
 from schemas.planning import CommittedTrajectory, MissionStatus, PlanResult
+from schemas.sensors import CameraImage
 from schemas.status import ServiceStatus
 from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
 from schemas.world import World
@@ -76,6 +77,7 @@ class LiveView:
         self._events: deque[dict[str, Any]] = deque(maxlen=event_log_length)
         self._statuses: dict[str, ServiceStatus] = {}
         self._pending: PendingModeRequest | None = None
+        self._camera_image: CameraImage | None = None
 
     @property
     def state(self) -> VehicleState | None:
@@ -90,6 +92,12 @@ class LiveView:
             if not self._trail or math.dist(self._trail[-1], state.position_m) >= TRAIL_SPACING_M:
                 self._trail.append(state.position_m)
         return [page_message("state", state)]
+
+    def on_camera_image(self, image: CameraImage) -> list[PageMessage]:
+        """Keep the camera's latest picture (its bytes go to the page as base64)."""
+        with self._lock:
+            self._camera_image = image
+        return [page_message("camera_image", image)]
 
     def on_mode(self, status: ModeStatus, now_s: float) -> list[PageMessage]:
         """Keep the mode; log a change; answer a pending request once the gate decides it."""
@@ -217,6 +225,7 @@ class LiveView:
                     "trajectory": self._trajectory,
                     "mission_status": self._mission,
                     "plan": self._plan,
+                    "camera_image": self._camera_image,
                     "trail_m": list(self._trail),
                     "events": list(self._events),
                     "services": [_service_summary(s) for s in self._statuses.values()],

@@ -135,6 +135,10 @@ def main(context: ServiceContext[GcsConfig]) -> None:
         lambda m: server.broadcast(view.on_service_status(m)),
         key=topics.STATUS_TEMPLATE.format(vehicle_id=config.vehicle_id, service="*"),
     )
+    if context.config.is_simulation:
+        bus.subscribe(
+            topics.SIM_CAMERA_IMAGE, lambda m: server.broadcast(view.on_camera_image(m))
+        )
     bus.serve(topics.GCS_MISSION, serve_mission)
     try:
         port = server.start(config.http_host, config.http_port)

@@ -5,10 +5,15 @@ with ``speed_up`` > 1 a subscriber sees more simulated seconds per message. The 
 magnetometer, barometer and the object detector are sampled in the physics loop at their own
 rates (simulation time) and published at the next tick after their release (IMU samples in
 one batch); the ultrasonic ranges and the camera's detections are taken when they are
-published.
+published. The camera's picture (``sim/camera_image``) is rendered and encoded on a thread of
+its own at its own rate (real time), from the pose read under the simulation's lock: the
+physics loop and the 100 Hz publishing never wait for a picture.
 """
 
 from __future__ import annotations
+
+import math
+import threading
 
 import msgspec
 
@@ -17,8 +22,10 @@ from runtime.service import ServiceContext
 from schemas import topics
 from schemas.base import Message
 from schemas.interfaces import INTERFACES
+from schemas.sensors import CameraImage
 from schemas.status import ClockTick
 from schemas.vehicle import SimulatorReport
+from services.sim.camera_view import encode, render
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorError, SimulatorSettings
 
 PUBLISH_RATE_HZ = 100.0
@@ -105,6 +112,7 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
                 )
                 messages.append((topics.SIM_REPORT, report))
                 counters = {f"can_{name}": count for name, count in can_counters.items()}
+                counters |= picture_counts
                 if receiver is not None:
                     counters |= receiver.counters
                 if state.collision_count or state.geofence_breach_count:
@@ -121,7 +129,38 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
             publishers[topic].put(message)
         tick += 1
 
+    camera = settings.camera_view
+    picture_counts = {"camera_images": 0, "camera_render_failures": 0}
+
+    def publish_pictures() -> None:
+        period_s = 1.0 / camera.rate_hz
+        while not context.stop_event.wait(period_s):
+            position_m, yaw_rad = simulation.pose()
+            stamp_s = simulation.clock.now_s()
+            try:
+                data = encode(render(simulation.world, camera, position_m, yaw_rad), camera)
+            except (ValueError, OSError) as error:  # the encoder's refusal: logged, counted
+                picture_counts["camera_render_failures"] += 1
+                context.log.error("camera picture failed", detail=str(error))
+                continue
+            publishers[topics.SIM_CAMERA_IMAGE].put(CameraImage(
+                stamp_s=stamp_s,
+                encoding=camera.encoding,
+                width_px=camera.width_px,
+                height_px=camera.height_px,
+                position_m=position_m,
+                yaw_rad=math.remainder(yaw_rad, 2.0 * math.pi),
+                field_of_view_rad=camera.field_of_view_rad,
+                data=data,
+            ))
+            picture_counts["camera_images"] += 1
+
+    pictures = threading.Thread(target=publish_pictures, name="sim-camera", daemon=True)
+    if camera.is_enabled:
+        pictures.start()
     try:
         context.rate_loop(PUBLISH_RATE_HZ, step)
     finally:
+        if pictures.is_alive():
+            pictures.join(timeout=5.0)
         running.close()

@@ -23,6 +23,7 @@ from schemas.base import Positive
 from schemas.vehicle import VehicleState
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, WorldError, decode_world
+from services.sim.camera_view import CameraViewSettings
 from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
 from services.sim.copter import AutopilotSettings, SimulatedCopter
 from services.sim.mavlink_autopilot import MavlinkAutopilot
@@ -44,7 +45,8 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     ``physics_rate_hz``: steps per simulated second; ``speed_up``: simulated per real second;
     ``plant``: how the simulated vehicle deviates from the vehicle description on purpose;
     ``rc``: the simulated land-air remote and its SBUS receiver; ``sensors``: the simulated
-    sensors' rates and errors (``services/sim/sensors.py``).
+    sensors' rates and errors (``services/sim/sensors.py``); ``camera_view``: the forward
+    camera's picture for the ground station (``services/sim/camera_view.py``).
     The vehicle itself is the description (``deploy/vehicle.toml``), given to ``Simulation``."""
 
     world_path: str = "worlds/river.json"
@@ -59,6 +61,7 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     autopilot: AutopilotSettings = msgspec.field(default_factory=AutopilotSettings)
     sensors: SensorSettings = msgspec.field(default_factory=SensorSettings)
     rc: RcReceiverSettings = msgspec.field(default_factory=RcReceiverSettings)
+    camera_view: CameraViewSettings = msgspec.field(default_factory=CameraViewSettings)
 
 
 def load_world(path: str | Path) -> World:
@@ -175,6 +178,12 @@ class Simulation:
                 stop.wait(remaining)
             elif remaining < -0.5:
                 deadline = time.monotonic()  # far behind (a slow machine): do not burst
+
+    def pose(self) -> tuple[tuple[float, float, float], float]:
+        """The vehicle's position (m) and heading (rad, ENU) now."""
+        with self.lock:
+            state = self.physics.state
+            return _triple(state.position_m), float(state.yaw_rad)
 
     def truth(self) -> VehicleState:
         """The ground-truth state (simulation time stamp)."""

@@ -245,6 +245,21 @@ def sim_stack(tmp_path: Path) -> Iterator[tuple[Bus, str]]:
         run("deploy/down", "sim", "--run-dir", str(run_dir))
 
 
+def watch_camera_refresh(watch: PageWatch, after_stamp_s: float | None) -> float:
+    """Wait for two new camera pictures on the page (stamped after ``after_stamp_s``),
+    shown in its image; the newest stamp."""
+    count = watch.value("gcs.camera.count")
+    wait_until(
+        lambda: watch.value("gcs.camera.count") >= count + 2
+        and (after_stamp_s is None or watch.value("gcs.camera.stamp_s") > after_stamp_s),
+        TIMEOUT_S,
+        "the camera picture refreshed",
+    )
+    assert watch.value("document.getElementById('camera').naturalWidth") == 320
+    assert watch.value("document.getElementById('camera').src").startswith("data:image/jpeg")
+    return float(watch.value("gcs.camera.stamp_s"))
+
+
 def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_the_map(
     browser: Any, sim_stack: tuple[Bus, str], screenshots: Path
 ) -> None:
@@ -259,6 +274,7 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
         f"the liveness of {sorted(services)}",
     )
     watch.page.screenshot(path=str(screenshots / "gcs-sim-loaded.png"))
+    first_stamp_s = watch_camera_refresh(watch, after_stamp_s=None)
 
     # Decision's real plan across the river: drive, take off, fly, land, drive.
     watch.click_world(*GOAL_M)
@@ -287,6 +303,7 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
         "the vehicle moving 40 px on the map",
     )
     assert watch.value("gcs.trail.length") > 10
+    watch_camera_refresh(watch, after_stamp_s=first_stamp_s)
     watch.page.screenshot(path=str(screenshots / "gcs-sim-moving.png"))
 
     # Hold: one click, granted, and the vehicle stops.

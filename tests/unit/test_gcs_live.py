@@ -13,6 +13,7 @@ from schemas.planning import (
     Trajectory,
     TrajectorySample,
 )
+from schemas.sensors import CameraImage
 from schemas.status import DeclaredKeys, ServiceStatus
 from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
 from schemas.world import Box, World
@@ -160,6 +161,25 @@ def test_a_plan_is_kept_for_the_pages() -> None:
     )
     assert kinds(view.on_plan(plan)) == ["plan"]
     assert view.snapshot()["data"]["plan"]["status"] == "ok"
+
+
+def test_the_latest_camera_picture_goes_to_the_pages_as_base64_and_into_the_snapshot() -> None:
+    view = LiveView(WORLD, 10, 10)
+    assert view.snapshot()["data"]["camera_image"] is None
+    for stamp_s, data in ((1.0, b"\xff\xd8old"), (1.5, b"\xff\xd8new")):
+        image = CameraImage(
+            stamp_s=stamp_s,
+            encoding="jpeg",
+            width_px=4,
+            height_px=3,
+            position_m=(1.0, 2.0, 0.0),
+            yaw_rad=0.5,
+            field_of_view_rad=1.5,
+            data=data,
+        )
+        (message,) = view.on_camera_image(image)
+    assert message["kind"] == "camera_image" and message["data"]["data"] == "/9huZXc="
+    assert view.snapshot()["data"]["camera_image"]["stamp_s"] == 1.5
 
 
 def test_page_requests_decode_or_name_their_problem() -> None:

@@ -44,6 +44,20 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "pressure_pa",
         0.0,
     ),
+    "CameraImage": (
+        {
+            "stamp_s": 1.0,
+            "encoding": "jpeg",
+            "width_px": 4,
+            "height_px": 3,
+            "position_m": [1.0, 2.0, 0.0],
+            "yaw_rad": 0.0,
+            "field_of_view_rad": 1.5,
+            "data": "/9j/",
+        },
+        "encoding",
+        "gif",
+    ),
     "ClockTick": ({"stamp_s": 1.0, "speed_factor": 4.0}, "speed_factor", 0.0),
     "ErrorReply": ({"error": "bad_request", "detail": "start_m is outside the map"}, "error", ""),
     "FlightCommand": (

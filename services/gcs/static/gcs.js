@@ -14,6 +14,7 @@ const gcs = {
   plan: null,
   goal: null,
   services: {},
+  camera: { count: 0, stamp_s: null }, // pictures shown, the latest one's stamp
   received: {},      // messages per kind, for the rate measurement
   latencies_s: [],   // bus stamp (when it is wall time) to page, for the latency measurement
   socket: null,
@@ -260,6 +261,15 @@ function showPlan(plan) {
   requestDrawing();
 }
 
+const IMAGE_TYPES = { jpeg: "image/jpeg", png: "image/png" };
+
+function showCameraImage(image) {
+  document.getElementById("camera").src = `data:${IMAGE_TYPES[image.encoding]};base64,${image.data}`;
+  gcs.camera = { count: gcs.camera.count + 1, stamp_s: image.stamp_s };
+  const heading = (image.yaw_rad * 180 / Math.PI).toFixed(0);
+  text("camera-stamp", `t = ${image.stamp_s.toFixed(1)} s, heading ${heading}°, ${image.width_px}x${image.height_px} ${image.encoding}`);
+}
+
 function showService(summary) {
   gcs.services[summary.service] = { ...summary, received_s: performance.now() / 1000 };
   showServices();
@@ -304,6 +314,7 @@ const handlers = {
     if (data.mode) showMode(data.mode);
     if (data.mission_status) showMission(data.mission_status);
     if (data.plan) showPlan(data.plan);
+    if (data.camera_image) showCameraImage(data.camera_image);
     document.getElementById("events").replaceChildren();
     data.events.forEach(logEvent);
     data.services.forEach(showService);
@@ -326,6 +337,7 @@ const handlers = {
     requestDrawing();
   },
   mission_status: showMission,
+  camera_image: showCameraImage,
   plan: showPlan,
   mission_reply(data) {
     const reply = document.getElementById("mission-reply");
