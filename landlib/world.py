@@ -21,9 +21,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
-from schemas.world import Box, Cylinder, Shape, World
+from schemas.planning import NoGoArea
+from schemas.world import Box, Cylinder, Shape, World, WorldError
 
 
 @dataclass(frozen=True)
@@ -133,3 +135,21 @@ def rasterise(world: World, vehicle_radius_m: float) -> Grid:
         blocked=blocked,
         drivable=drivable,
     )
+
+
+def with_no_go_areas(world: World, areas: list[NoGoArea]) -> World:
+    """``world`` with ``areas`` added to its obstacles, so that they are rasterised and
+    inflated as buildings are (blocked in the air, not drivable on the ground): the no-go
+    areas an operator draws (decision plans around them, trajectory checks against them);
+    ``WorldError`` naming one that lies outside the world."""
+    if not areas:
+        return world
+    for index, area in enumerate(areas):
+        for axis, (low, high) in enumerate(zip(area.min_m, area.max_m, strict=True)):
+            if high < 0.0 or low > world.size_m[axis]:
+                raise WorldError(
+                    f"no_go_areas[{index}] {list(area.min_m)}..{list(area.max_m)} m lies "
+                    f"outside the map {list(world.size_m)} m on {'xyz'[axis]}"
+                )
+    boxes = [Box(min_m=area.min_m, max_m=area.max_m) for area in areas]
+    return msgspec.structs.replace(world, obstacles=[*world.obstacles, *boxes])

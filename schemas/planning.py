@@ -13,6 +13,30 @@ from schemas.vehicle import FailsafeKind
 Mode = Literal["drive", "fly"]
 """How the vehicle moves along a segment: on its wheels or on its rotors."""
 
+MAX_NO_GO_AREAS = 32
+"""The most no-go areas a plan request or a mission may carry (each costs a rasterisation)."""
+
+
+class NoGoArea(Message, frozen=True, kw_only=True):
+    """An axis-aligned box from ``min_m`` to ``max_m`` (m, world frame) the vehicle keeps
+    out of, on its wheels and in the air: planned around like a building (inflated by the
+    vehicle's radius and the clearance alike). The operator draws them on the ground
+    station's page; a plan or mission with one outside the map is refused (``bad_no_go_area``).
+    """
+
+    min_m: Vector3
+    max_m: Vector3
+
+    def __post_init__(self) -> None:
+        for axis, (low, high) in enumerate(zip(self.min_m, self.max_m, strict=True)):
+            if not high > low:
+                raise ValueError(
+                    f"no-go area: max_m[{axis}] = {high} must exceed min_m[{axis}] = {low}"
+                )
+
+
+NoGoAreas = Annotated[list[NoGoArea], msgspec.Meta(max_length=MAX_NO_GO_AREAS)]
+
 
 class PlanRequest(Message, frozen=True, kw_only=True):
     """A request to ``decision/plan``: plan a hybrid path from ``start_m`` to ``goal_m``.
@@ -20,6 +44,7 @@ class PlanRequest(Message, frozen=True, kw_only=True):
     ``world`` is an inline world document (``schemas.world.World`` as JSON object) to plan on
     instead of the live map. ``parameters`` overrides decision's search parameters by dotted
     name (e.g. ``{"search.takeoff_threshold": 40}``); unknown names are errors.
+    ``no_go_areas``: boxes the path keeps out of, on the live map or the inline world.
     """
 
     start_m: Vector3
@@ -27,6 +52,7 @@ class PlanRequest(Message, frozen=True, kw_only=True):
     world: dict[str, Any] | None = None
     parameters: dict[str, Any] = {}
     request_id: Name | None = None
+    no_go_areas: NoGoAreas = []
 
 
 class Segment(Message, frozen=True, kw_only=True):
@@ -77,7 +103,8 @@ class MotionIndices(Message, frozen=True, kw_only=True):
     indices are not for the vehicle where it stands (a plan query): then the start velocity's
     direction, or the first segment's. ``moving_objects``: perception's tracks (predicted
     positions on the clock of ``stamp_s``) whose predicted volumes the candidates must keep
-    out of; decision passes on the newest ones.
+    out of; decision passes on the newest ones. ``no_go_areas``: the mission's no-go boxes,
+    which the candidates must keep out of as out of buildings.
     """
 
     plan_id: Name
@@ -93,6 +120,7 @@ class MotionIndices(Message, frozen=True, kw_only=True):
     time_budget_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] | None = None
     start_yaw_rad: Angle | None = None
     moving_objects: Annotated[list[TrackedObject], msgspec.Meta(max_length=1000)] = []
+    no_go_areas: NoGoAreas = []
 
 
 class TrajectorySample(Message, frozen=True, kw_only=True):
@@ -175,11 +203,14 @@ class TrajectoryResult(Message, frozen=True, kw_only=True):
 
 
 class Mission(Message, frozen=True, kw_only=True):
-    """A mission from the ground station: visit ``waypoints_m`` in order, then stop."""
+    """A mission from the ground station: visit ``waypoints_m`` in order, then stop, keeping
+    out of ``no_go_areas`` in every leg, return and landing (a mission sent while another
+    runs replaces it: that is how the ground station re-plans with a new no-go area)."""
 
     mission_id: Name
     waypoints_m: Annotated[list[Vector3], msgspec.Meta(min_length=1, max_length=100)]
     world: dict[str, Any] | None = None
+    no_go_areas: NoGoAreas = []
 
 
 class MissionReply(Message, frozen=True, kw_only=True):

@@ -40,6 +40,11 @@ nearest the vehicle on, the task under way is re-planned from where the vehicle 
 committed (not counted as an abort: the plan was right for the map it was made on); if no
 plan goes around them the mission fails and the commit is withdrawn, so control holds.
 
+A mission's ``no_go_areas`` (boxes the operator drew on the ground station's page) are
+kept out of by every plan of the mission, its legs, re-plans, return and landing, as
+buildings are; a mission sent with a new area while another runs replaces it, planned from
+where the vehicle will be (the lead above): the running mission is re-planned around it.
+
 A restarted control (``ModeStatus.sender`` changes during a mission) gets the current task
 re-planned and committed again, so that it can be re-engaged. A vehicle inside a no-fly
 volume during a mission raises the "geofence" failsafe and returns to the start from the
@@ -596,7 +601,11 @@ class MissionRunner:
         planning_from_s = self.now_s()
         behaviour = Behaviour(self.plan_function, self.config)
         request = PlanRequest(
-            start_m=start_m, goal_m=goal_m, world=self.mission.world, request_id=self.leg_id
+            start_m=start_m,
+            goal_m=goal_m,
+            world=self.mission.world,
+            request_id=self.leg_id,
+            no_go_areas=self.mission.no_go_areas,
         )
         outcome: Outcome = behaviour.begin(request)
         verdict: TrajectoryResult | None = None
@@ -611,6 +620,7 @@ class MissionRunner:
                 start_yaw_rad=start_yaw_rad,
                 start_velocity_m_s=start_velocity_m_s,
                 moving_objects=self.moving_objects,
+                no_go_areas=self.mission.no_go_areas,
             )
             self.publish_indices(indices)
             try:

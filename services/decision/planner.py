@@ -46,8 +46,9 @@ import numpy as np
 from landlib.energy import landing_estimate, takeoff_estimate
 from landlib.live_map import with_sensed
 from landlib.world import Grid, rasterise
+from landlib.world import with_no_go_areas as world_with_no_go_areas
 from schemas.base import Vector3
-from schemas.planning import Mode, PathLength, PlanRequest, PlanResult, Segment
+from schemas.planning import Mode, NoGoArea, PathLength, PlanRequest, PlanResult, Segment
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, WorldError, WorldTooLarge, world_from_object
 from services.decision import search
@@ -67,7 +68,8 @@ class PlanError(Exception):
     on the ground layer where the vehicle cannot stand), ``unreachable``, ``bad_parameters``,
     ``invalid_world``, ``world_too_large`` (an inline world over the service's cell budget),
     ``bad_request``, ``invalid_vehicle`` (the CLI's ``--vehicle`` file), ``no_map`` (the
-    service's live grid has not arrived from perception yet).
+    service's live grid has not arrived from perception yet), ``bad_no_go_area`` (one that
+    lies outside the map).
     """
 
     def __init__(self, code: str, detail: str) -> None:
@@ -551,6 +553,15 @@ def grid_for(
     return grid if sensed is None else with_sensed(grid, sensed, radius_m)
 
 
+def with_no_go_areas(world: World, areas: list[NoGoArea]) -> World:
+    """``world`` with the no-go ``areas`` as obstacles (``landlib.world.with_no_go_areas``);
+    ``PlanError`` "bad_no_go_area" naming one outside the world."""
+    try:
+        return world_with_no_go_areas(world, areas)
+    except WorldError as error:
+        raise PlanError("bad_no_go_area", str(error)) from None
+
+
 def inline_world(document: object, max_cells: int | None = None) -> World:
     """The inline world ``document`` validated (and, with ``max_cells``, checked against that
     cell budget before anything is rasterised); ``PlanError`` "invalid_world" or
@@ -588,6 +599,10 @@ def plan(
         world = inline_world(request.world)
     if world is None:
         raise PlanError("bad_request", "no world: the request has none and no map is loaded")
+    if request.no_go_areas:
+        if isinstance(world, Grid):
+            raise PlanError("bad_request", "no-go areas need a world to add them to, not a grid")
+        world = with_no_go_areas(world, request.no_go_areas)
     grid = world if isinstance(world, Grid) else grid_for(world, config, vehicle)
     request = msgspec.structs.replace(request, parameters={})
     return planner(grid, config, vehicle).plan(request, config)
@@ -615,20 +630,27 @@ def behaviour_plan_function(
     """Decision's planner as the behaviour decision calls it: request, config, forbidden points.
 
     ``planner`` (already built on ``world`` and the ``sensed`` layer with its config) answers
-    when the round changes nothing the grid depends on; a round with more clearance or
-    forbidden points rasterises ``world`` and ``sensed`` anew.
+    when the round changes nothing the grid depends on; a round with more clearance,
+    forbidden points or no-go areas rasterises ``world`` (with the areas) and ``sensed`` anew.
     """
 
     def plan_round(
         request: PlanRequest, config: DecisionConfig, forbidden_m: list[Vector3]
     ) -> PlanResult:
         vehicle = planner.vehicle
+        areas = request.no_go_areas
         if request.world is not None:
-            grid = grid_for(inline_world(request.world), config, vehicle)
-        elif not forbidden_m and config.search.clearance_m == planner.config.search.clearance_m:
+            grid = grid_for(
+                with_no_go_areas(inline_world(request.world), areas), config, vehicle
+            )
+        elif (
+            not forbidden_m
+            and not areas
+            and config.search.clearance_m == planner.config.search.clearance_m
+        ):
             return planner.plan(request, config)
         else:
-            grid = grid_for(world, config, vehicle, sensed)
+            grid = grid_for(with_no_go_areas(world, areas), config, vehicle, sensed)
         if forbidden_m:
             grid = with_forbidden(grid, forbidden_m)
         return HybridPlanner(grid, config, vehicle).plan(request, config)

@@ -81,6 +81,7 @@ from services.decision.planner import (
     grid_for,
     inline_world,
     plan,
+    with_no_go_areas,
 )
 
 MAP_WAIT_S = 10.0
@@ -190,10 +191,15 @@ class PlanHandler:
             with self.lock:
                 config = configured(self.config, request)
                 planner = self.planner
-                if config.search.clearance_m != self.config.search.clearance_m:
-                    # The inflation changed: the live grid does not fit, rasterise anew.
+                if (
+                    config.search.clearance_m != self.config.search.clearance_m
+                    or request.no_go_areas
+                ):
+                    # The inflation changed or no-go areas are added: the live grid does not
+                    # fit, rasterise anew.
                     assert self.world is not None  # there is a planner
-                    grid = grid_for(self.world, config, self.vehicle, self.sensed)
+                    world = with_no_go_areas(self.world, request.no_go_areas)
+                    grid = grid_for(world, config, self.vehicle, self.sensed)
                     return HybridPlanner(grid, config, self.vehicle).plan(
                         msgspec.structs.replace(request, parameters={}), config
                     )
@@ -315,11 +321,17 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
     def on_mission(mission: Mission) -> MissionReply:
         if mission.world is None and not handler.has_map.wait(MAP_WAIT_S):
             raise RequestError("no_map", "no map: perception's live grid has not arrived")
-        if mission.world is not None:
-            try:
+        # Refused before it replaces the mission under way: a bad inline world or a no-go
+        # area outside the map.
+        try:
+            mission_world = (
                 inline_world(mission.world, config.max_inline_world_cells)
-            except PlanError as error:
-                raise RequestError(error.code, error.detail) from None
+                if mission.world is not None else handler.world
+            )
+            if mission_world is not None:
+                with_no_go_areas(mission_world, mission.no_go_areas)
+        except PlanError as error:
+            raise RequestError(error.code, error.detail) from None
         answer: Future[MissionReply] = Future()
         events.put(("mission", (mission, answer)))
         try:

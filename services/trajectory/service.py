@@ -20,15 +20,17 @@ import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from landlib.live_map import LiveMap
+from landlib.world import with_no_go_areas
 from runtime.bus import RequestError
 from runtime.live_grid import GridFollower
 from runtime.logging import EventLogger
 from runtime.service import ServiceContext
 from schemas import topics
-from schemas.planning import MotionIndices, TrajectoryResult
+from schemas.planning import MotionIndices, NoGoArea, TrajectoryResult
 from schemas.world import World, WorldError, WorldTooLarge, decode_world, world_from_object
 from services.trajectory.config import TrajectoryServiceConfig
 from services.trajectory.generate import InputError, TrajectoryGenerator, WorldModel
@@ -67,7 +69,8 @@ class GenerateHandler:
             generator.world_model(world)  # rasterise and build FCL before the first request
         self._live: tuple[str, World, np.ndarray] | None = None
         """The live map's latest (grid id and version, world, sensed layer)."""
-        self._live_model: tuple[str, WorldModel] | None = None
+        self._live_models: list[tuple[str, WorldModel] | None] = [None, None]
+        """The live map's model without no-go areas, and the latest with them (by key)."""
         self._live_lock = threading.Lock()
         self._has_live = threading.Event()
         self.live_builder = ThreadPoolExecutor(1, thread_name_prefix="trajectory-live-map")
@@ -81,17 +84,28 @@ class GenerateHandler:
         self._has_live.set()
         self.live_builder.submit(self.live_model)
 
-    def live_model(self) -> WorldModel | None:
-        """The live map's model, built if the map changed since the last one was built; None
-        before the live grid arrived (and without it, the world file's model is used)."""
+    def live_model(self, no_go_areas: list[NoGoArea] | None = None) -> WorldModel | None:
+        """The live map's model (with ``no_go_areas`` as obstacles), built if the map or the
+        areas changed since the last one was built; None before the live grid arrived (and
+        without it, the world file's model is used). The model without areas and the latest
+        one with them are kept: a mission's rounds and re-plans share its areas."""
         live = self._live
         if live is None:
             return None
         key, world, sensed = live
+        if no_go_areas:
+            key += ":" + msgspec.json.encode(no_go_areas).decode()
+            try:
+                world = with_no_go_areas(world, no_go_areas)
+            except WorldError as error:
+                raise RequestError("bad_no_go_area", str(error)) from None
+        slot = 1 if no_go_areas else 0
         with self._live_lock:
-            if self._live_model is None or self._live_model[0] != key:
-                self._live_model = (key, self.generator.build_model(world, sensed))
-            return self._live_model[1]
+            kept = self._live_models[slot]
+            if kept is None or kept[0] != key:
+                kept = (key, self.generator.build_model(world, sensed))
+                self._live_models[slot] = kept
+            return kept[1]
 
     def __call__(self, indices: MotionIndices) -> TrajectoryResult | Future[TrajectoryResult]:
         """The verdict on ``indices``, or for an inline world the future of it on the worker
@@ -104,17 +118,28 @@ class GenerateHandler:
                 raise RequestError("world_too_large", str(error)) from None
             except WorldError as error:
                 raise RequestError("invalid_world", str(error)) from None
-            return self.inline_worker.submit(self.generate, indices, world)
+            return self.inline_worker.submit(
+                self.generate, indices, self.with_areas(world, indices)
+            )
         if self.follows_perception:
             self._has_live.wait(MAP_WAIT_S)
-        live = self.live_model()
+        live = self.live_model(indices.no_go_areas)
         if live is not None:
             return self.generate(indices, live)
         if self.world is None:
             if self.follows_perception:
                 raise RequestError("no_map", "no map yet: perception's live grid has not arrived")
             raise RequestError("bad_request", "no world: the request has none and no map is loaded")
-        return self.generate(indices, self.world)
+        return self.generate(indices, self.with_areas(self.world, indices))
+
+    @staticmethod
+    def with_areas(world: World, indices: MotionIndices) -> World:
+        """``world`` with the indices' no-go areas as obstacles; ``RequestError``
+        "bad_no_go_area" naming one outside it."""
+        try:
+            return with_no_go_areas(world, indices.no_go_areas)
+        except WorldError as error:
+            raise RequestError("bad_no_go_area", str(error)) from None
 
     def generate(self, indices: MotionIndices, world: World | WorldModel) -> TrajectoryResult:
         """The verdict on ``indices`` on ``world`` (or its model); ``RequestError`` for bad
