@@ -181,6 +181,7 @@ INTERFACES: dict[str, ServiceInterface] = {
         publishes=(topics.CONTROL_MODE_REQUEST, topics.GCS_HEARTBEAT),
         subscribes=(
             topics.PERCEPTION_STATE,
+            topics.PERCEPTION_OBJECTS,
             topics.CONTROL_MODE,
             topics.CONTROL_FAILSAFE,
             topics.SUPERVISOR_FAILSAFE,

@@ -15,7 +15,14 @@ from typing import Any
 
 import msgspec
 
-from schemas.planning import CommittedTrajectory, MissionStatus, PlanResult
+from schemas.objects import TrackedObjects
+from schemas.planning import (
+    MAX_NO_GO_AREAS,
+    CommittedTrajectory,
+    MissionStatus,
+    NoGoArea,
+    PlanResult,
+)
 from schemas.sensors import CameraImage
 from schemas.status import ServiceStatus
 from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
@@ -78,6 +85,8 @@ class LiveView:
         self._statuses: dict[str, ServiceStatus] = {}
         self._pending: PendingModeRequest | None = None
         self._camera_image: CameraImage | None = None
+        self._no_go_areas: list[NoGoArea] = []
+        self._objects: TrackedObjects | None = None
 
     @property
     def state(self) -> VehicleState | None:
@@ -92,6 +101,54 @@ class LiveView:
             if not self._trail or math.dist(self._trail[-1], state.position_m) >= TRAIL_SPACING_M:
                 self._trail.append(state.position_m)
         return [page_message("state", state)]
+
+    @property
+    def mission_status(self) -> MissionStatus | None:
+        """Decision's latest mission status, None before the first."""
+        with self._lock:
+            return self._mission
+
+    @property
+    def no_go_areas(self) -> list[NoGoArea]:
+        """The no-go areas the operator drew, oldest first."""
+        with self._lock:
+            return list(self._no_go_areas)
+
+    def add_no_go_area(
+        self, corner_m: tuple[float, float], opposite_m: tuple[float, float]
+    ) -> NoGoArea:
+        """Keep the rectangle between two opposite corners (m) as a no-go area over the
+        world's whole height; ``ValueError`` naming the problem for one of no area, outside
+        the world, or one too many."""
+        width_m, depth_m, height_m = self.world.size_m
+        low = (min(corner_m[0], opposite_m[0]), min(corner_m[1], opposite_m[1]))
+        high = (max(corner_m[0], opposite_m[0]), max(corner_m[1], opposite_m[1]))
+        if high[0] <= 0.0 or high[1] <= 0.0 or low[0] >= width_m or low[1] >= depth_m:
+            raise ValueError(
+                f"no-go area {list(low)}..{list(high)} m lies outside the world "
+                f"[0, {width_m}] x [0, {depth_m}] m"
+            )
+        area = NoGoArea(min_m=(*low, 0.0), max_m=(*high, height_m))  # ValueError: no area
+        with self._lock:
+            if len(self._no_go_areas) >= MAX_NO_GO_AREAS:
+                raise ValueError(f"at most {MAX_NO_GO_AREAS} no-go areas: clear some first")
+            self._no_go_areas.append(area)
+        return area
+
+    def clear_no_go_areas(self) -> None:
+        """Forget every no-go area."""
+        with self._lock:
+            self._no_go_areas.clear()
+
+    def no_go_message(self) -> PageMessage:
+        """The no-go areas, for the pages to draw."""
+        return page_message("no_go_areas", self.no_go_areas)
+
+    def on_objects(self, objects: TrackedObjects) -> list[PageMessage]:
+        """Keep perception's latest tracks of moving objects, with their predictions."""
+        with self._lock:
+            self._objects = objects
+        return [page_message("objects", objects)]
 
     def on_camera_image(self, image: CameraImage) -> list[PageMessage]:
         """Keep the camera's latest picture (its bytes go to the page as base64)."""
@@ -226,6 +283,8 @@ class LiveView:
                     "mission_status": self._mission,
                     "plan": self._plan,
                     "camera_image": self._camera_image,
+                    "no_go_areas": list(self._no_go_areas),
+                    "objects": self._objects,
                     "trail_m": list(self._trail),
                     "events": list(self._events),
                     "services": [_service_summary(s) for s in self._statuses.values()],

@@ -16,13 +16,23 @@ from typing import Any
 from runtime.bus import QueryFailed, RequestError
 from runtime.service import ServiceContext
 from schemas import topics
+from schemas.base import Vector3
 from schemas.planning import Mission, MissionReply, PlanRequest, PlanResult
 from schemas.status import GcsHeartbeat
 from schemas.vehicle import OperatorModeCommand
 from schemas.world import World, WorldError, decode_world
 from services.gcs.config import GcsConfig
 from services.gcs.live import LiveView, PageMessage, page_message
-from services.gcs.web import PAGE_AT, ChooseMode, PageRequest, PageServer, PlanGoal, SendMission
+from services.gcs.web import (
+    PAGE_AT,
+    AddNoGoArea,
+    ChooseMode,
+    ClearNoGoAreas,
+    PageRequest,
+    PageServer,
+    PlanGoal,
+    SendMission,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -74,33 +84,80 @@ def main(context: ServiceContext[GcsConfig]) -> None:
         # Planning takes seconds: answered from a worker, not zenoh's callback thread.
         return missions.submit(forward_mission, mission)
 
+    page_mission: list[Mission] = []
+    """The latest mission the page sent (re-sent with the no-go areas when they change)."""
+    page_goal: list[Vector3] = []
+    """The latest goal the page asked a plan for."""
+
+    def plan_goal(goal_m: Vector3) -> list[PageMessage]:
+        """Decision's plan from the vehicle to ``goal_m`` around the no-go areas."""
+        page_goal[:] = [goal_m]
+        state = view.state
+        if state is None:
+            return [page_message("error", {"detail": "no vehicle state yet: no plan"})]
+        try:
+            plan: PlanResult = bus.request(
+                topics.DECISION_PLAN,
+                PlanRequest(
+                    start_m=state.position_m, goal_m=goal_m, no_go_areas=view.no_go_areas
+                ),
+                config.plan_timeout_s,
+            )
+        except QueryFailed as failure:
+            return [
+                page_message(
+                    "error", {"detail": f"plan refused ({failure.code}): {failure.detail}"}
+                )
+            ]
+        return view.on_plan(plan)
+
+    def send_mission(waypoints_m: list[Vector3]) -> list[PageMessage]:
+        """Send the page's mission (with the no-go areas) through decision."""
+        # Unique across restarts of the ground station too (the wall-clock second).
+        mission_id = f"gcs-{int(time.time())}-{next(mission_numbers)}"
+        mission = Mission(
+            mission_id=mission_id, waypoints_m=waypoints_m, no_go_areas=view.no_go_areas
+        )
+        try:
+            reply = forward_mission(mission)
+        except RequestError as error:
+            return [page_message("mission_reply", _refusal(mission_id, error))]
+        page_mission[:] = [mission]
+        return [page_message("mission_reply", reply)]
+
+    def replan() -> list[PageMessage]:
+        """The no-go areas changed: the page's mission under way is sent again with them
+        (decision replaces it, planned from where the vehicle will be), else the goal's
+        plan is asked again."""
+        status = view.mission_status
+        if page_mission and status is not None and status.state == "driving" and (
+            status.mission_id == page_mission[0].mission_id
+        ):
+            remaining = page_mission[0].waypoints_m[status.leg_index:]
+            detail = f"re-planning {status.mission_id} around {len(view.no_go_areas)} no-go area(s)"
+            return view.note(now_s(), "operator", detail) + send_mission(remaining)
+        return plan_goal(page_goal[0]) if page_goal else []
+
     def handle(request: PageRequest) -> list[PageMessage]:
         match request:
             case PlanGoal(goal_m=goal_m):
-                state = view.state
-                if state is None:
-                    return [page_message("error", {"detail": "no vehicle state yet: no plan"})]
-                try:
-                    plan: PlanResult = bus.request(
-                        topics.DECISION_PLAN,
-                        PlanRequest(start_m=state.position_m, goal_m=goal_m),
-                        config.plan_timeout_s,
-                    )
-                except QueryFailed as failure:
-                    return [
-                        page_message(
-                            "error", {"detail": f"plan refused ({failure.code}): {failure.detail}"}
-                        )
-                    ]
-                return view.on_plan(plan)
+                return plan_goal(goal_m)
             case SendMission(waypoints_m=waypoints_m):
-                # Unique across restarts of the ground station too (the wall-clock second).
-                mission_id = f"gcs-{int(time.time())}-{next(mission_numbers)}"
+                return send_mission(waypoints_m)
+            case AddNoGoArea(corner_m=corner_m, opposite_m=opposite_m):
                 try:
-                    reply = forward_mission(Mission(mission_id=mission_id, waypoints_m=waypoints_m))
-                except RequestError as error:
-                    return [page_message("mission_reply", _refusal(mission_id, error))]
-                return [page_message("mission_reply", reply)]
+                    area = view.add_no_go_area(corner_m, opposite_m)
+                except ValueError as error:
+                    return [page_message("error", {"detail": f"no-go area refused: {error}"})]
+                detail = f"no-go area {list(area.min_m[:2])}..{list(area.max_m[:2])} m added"
+                server.broadcast([view.no_go_message(), *view.note(now_s(), "operator", detail)])
+                return replan()
+            case ClearNoGoAreas():
+                view.clear_no_go_areas()
+                server.broadcast(
+                    [view.no_go_message(), *view.note(now_s(), "operator", "no-go areas cleared")]
+                )
+                return replan()
             case ChooseMode(mode=mode):
                 view.request_mode(mode, now_s(), config.mode_answer_timeout_s)
                 mode_publisher.put(
@@ -117,6 +174,7 @@ def main(context: ServiceContext[GcsConfig]) -> None:
     server = PageServer(view.snapshot, handle, config.client_queue_length, context.log)
     bus.subscribe(topics.PERCEPTION_STATE, lambda m: server.broadcast(view.on_state(m)))
     bus.subscribe(topics.CONTROL_MODE, lambda m: server.broadcast(view.on_mode(m, now_s())))
+    bus.subscribe(topics.PERCEPTION_OBJECTS, lambda m: server.broadcast(view.on_objects(m)))
     bus.subscribe(
         topics.DECISION_TRAJECTORY, lambda m: server.broadcast(view.on_trajectory(m, now_s()))
     )

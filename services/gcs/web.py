@@ -20,7 +20,7 @@ import msgspec
 from aiohttp import WSMsgType, web
 
 from runtime.logging import EventLogger
-from schemas.base import Vector3
+from schemas.base import Vector2, Vector3
 from services.gcs.live import PageMessage, page_message
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -54,7 +54,21 @@ class ChooseMode(msgspec.Struct, frozen=True, kw_only=True, tag="mode", tag_fiel
     mode: Literal["autonomous", "manual", "hold"]
 
 
-PageRequest = PlanGoal | SendMission | ChooseMode
+class AddNoGoArea(msgspec.Struct, frozen=True, kw_only=True, tag="no_go", tag_field="request"):
+    """The operator drew a no-go rectangle from ``corner_m`` to ``opposite_m`` (world metres,
+    x and y, any two opposite corners): decision keeps the mission out of it."""
+
+    corner_m: Vector2
+    opposite_m: Vector2
+
+
+class ClearNoGoAreas(
+    msgspec.Struct, frozen=True, kw_only=True, tag="clear_no_go", tag_field="request"
+):
+    """The operator removes every no-go area."""
+
+
+PageRequest = PlanGoal | SendMission | ChooseMode | AddNoGoArea | ClearNoGoAreas
 Handler = Callable[[PageRequest], list[PageMessage]]
 
 

@@ -1,6 +1,7 @@
 """The ground station's page in headless Chromium: it loads clean, draws the live vehicle, a
 click plans a goal, the mode buttons show the gate's answer, and a simulated mission moves
-the vehicle on the map. Screenshots of each state go to out/gcs-*.png.
+the vehicle on the map, with the camera picture refreshing, a no-go area drawn re-planning
+the route and the plots growing. Screenshots of each state go to out/gcs-*.png.
 
 The first test has the test in the other services' roles (fast, exact answers, and the
 page's message rate and bus-to-page latency measured at the mission's full state rate); the
@@ -25,6 +26,7 @@ from runtime.bus import Bus
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
+from schemas.objects import PredictedPosition, TrackedObject, TrackedObjects
 from schemas.planning import PathLength, PlanRequest, PlanResult, Segment
 from schemas.status import ServiceStatus
 from schemas.vehicle import ModeStatus, OperatorModeCommand, VehicleState
@@ -106,6 +108,38 @@ def straight_plan(request: PlanRequest) -> PlanResult:
     )
 
 
+def walker(elapsed_s: float) -> TrackedObjects:
+    """Perception's track of a pedestrian walking north at 1.2 m/s from (60, 10), with its
+    predictions 1, 2 and 3 s ahead."""
+    y_m = 10.0 + 1.2 * elapsed_s
+    return TrackedObjects(
+        stamp_s=elapsed_s,
+        confidence=0.95,
+        tracks=[
+            TrackedObject(
+                track_id=1,
+                kind="pedestrian",
+                position_m=(60.0, y_m, 0.0),
+                velocity_m_s=(0.0, 1.2, 0.0),
+                position_sigma_m=(0.1, 0.1, 0.1),
+                velocity_sigma_m_s=(0.1, 0.1, 0.1),
+                radius_m=0.4,
+                intent="crossing",
+                hits=10,
+                age_s=elapsed_s,
+                predictions=[
+                    PredictedPosition(
+                        stamp_s=elapsed_s + ahead_s,
+                        position_m=(60.0, y_m + 1.2 * ahead_s, 0.0),
+                        radius_m=0.4 + 0.3 * ahead_s,
+                    )
+                    for ahead_s in (0.0, 1.0, 2.0, 3.0)
+                ],
+            )
+        ],
+    )
+
+
 class StandIns:
     """The test as perception (states at the full rate, stamped with wall time so the page
     can tell their age), decision's plan query and control's mode gate."""
@@ -114,6 +148,7 @@ class StandIns:
         self.stop = threading.Event()
         self.sent = 0
         self.states = bus.publisher(topics.PERCEPTION_STATE)
+        self.objects = bus.publisher(topics.PERCEPTION_OBJECTS)
         self.modes = bus.publisher(topics.CONTROL_MODE)
         bus.serve(topics.DECISION_PLAN, straight_plan)
         bus.subscribe(topics.CONTROL_MODE_REQUEST, self.decide)
@@ -150,6 +185,8 @@ class StandIns:
                 )
             )
             self.sent += 1
+            if self.sent % 5 == 0:
+                self.objects.put(walker(elapsed_s))
 
     def close(self) -> None:
         self.stop.set()
@@ -202,6 +239,13 @@ def test_the_page_shows_the_live_vehicle_plans_a_click_and_shows_the_gates_answe
     assert math.dist(start_px, watch.vehicle_px()) > 10.0, "the vehicle moved on the map"
     watch.wait_text("#services", "gcs")
     assert "ok" in watch.text("#services")
+    # The walker's track and its predictions, drawn on the map.
+    wait_until(lambda: watch.value("gcs.objects !== null"), TIMEOUT_S, "the tracked objects")
+    track = watch.value("gcs.objects.tracks[0]")
+    assert track["kind"] == "pedestrian" and len(track["predictions"]) == 4
+    assert track["predictions"][-1]["position_m"][1] == pytest.approx(
+        track["position_m"][1] + 3.6
+    )
     watch.page.screenshot(path=str(screenshots / "gcs-live.png"))
 
     # A click sets the goal; decision's plan (the stand-in's straight line) is drawn.
@@ -260,6 +304,23 @@ def watch_camera_refresh(watch: PageWatch, after_stamp_s: float | None) -> float
     return float(watch.value("gcs.camera.stamp_s"))
 
 
+def no_go_area_ahead(watch: PageWatch) -> tuple[float, float, float, float]:
+    """Two opposite corners (x, y; m) of a 6 x 8 m box on the committed route's ground part
+    50-65 m ahead of the vehicle: beyond where a re-plan starts (decision plans from where
+    the vehicle will be when the plan is done, up to 5 s ahead at up to 9 m/s: a start
+    inside the area fails), short of the river."""
+    position = watch.value("gcs.state.position_m")
+    route = watch.value("gcs.trajectory.trajectory.samples.map((s) => s.position_m)")
+    ahead = [
+        point
+        for point in route
+        if point[2] == 0.0 and 50.0 <= math.dist(point[:2], position[:2]) <= 65.0
+    ]
+    assert ahead, f"no ground route 50-65 m ahead of {position}"
+    x_m, y_m = ahead[0][0], ahead[0][1]
+    return x_m - 3.0, y_m - 4.0, x_m + 3.0, y_m + 4.0
+
+
 def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_the_map(
     browser: Any, sim_stack: tuple[Bus, str], screenshots: Path
 ) -> None:
@@ -297,6 +358,36 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
 
     wait_until(engaged, 30.0, "autonomous granted")
     start_px = watch.vehicle_px()
+
+    # Re-plan at once (the vehicle still near its start): a no-go area drawn across the
+    # route ahead; decision re-plans the running mission around it, and the page draws the
+    # area and the new route.
+    area = no_go_area_ahead(watch)
+    before = watch.value("gcs.trajectory.mission_id")
+    watch.page.locator("#draw-no-go").click()
+    watch.click_world(area[0], area[1])
+    watch.click_world(area[2], area[3])
+    wait_until(lambda: watch.value("gcs.noGoAreas.length") == 1, TIMEOUT_S, "the area drawn")
+    try:
+        wait_until(
+            lambda: watch.value("gcs.trajectory.mission_id") != before,
+            90.0,
+            "the mission re-planned around the no-go area",
+        )
+    except AssertionError as error:
+        raise AssertionError(f"{error}; the page's events: {watch.text('#events')}") from None
+    drawn = watch.value("gcs.noGoAreas[0]")
+    route = watch.value("gcs.trajectory.trajectory.samples.map((s) => s.position_m)")
+    crossing = [
+        point
+        for point in route
+        if drawn["min_m"][0] < point[0] < drawn["max_m"][0]
+        and drawn["min_m"][1] < point[1] < drawn["max_m"][1]
+    ]
+    assert crossing == [], f"the new route crosses the no-go area {drawn}: {crossing[:3]}"
+    assert "re-planning" in watch.text("#events")
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-no-go.png"))
+
     wait_until(
         lambda: math.dist(start_px, watch.vehicle_px()) > 40.0,
         60.0,
@@ -305,6 +396,18 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
     assert watch.value("gcs.trail.length") > 10
     watch_camera_refresh(watch, after_stamp_s=first_stamp_s)
     watch.page.screenshot(path=str(screenshots / "gcs-sim-moving.png"))
+
+    # The plots of the running mission grow with the live states (2 points per second).
+    plotted = watch.value("gcs.plots.t_s.length")
+    wait_until(
+        lambda: watch.value("gcs.plots.t_s.length") >= plotted + 4, TIMEOUT_S, "the plots growing"
+    )
+    plots = watch.value("gcs.plots")
+    assert {len(series) for series in plots.values()} == {len(plots["t_s"])}
+    assert max(plots["speed_m_s"]) > 0.5 and min(plots["battery_percent"]) > 0.0
+    assert all(error is not None and error < 10.0 for error in plots["tracking_error_m"][-4:])
+    assert plots["t_s"] == sorted(plots["t_s"])
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-plots.png"))
 
     # Hold: one click, granted, and the vehicle stops.
     watch.page.locator("button[data-mode=hold]").click()

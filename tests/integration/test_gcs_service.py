@@ -25,6 +25,7 @@ from schemas.planning import (
     Mission,
     MissionReply,
     MissionStatus,
+    NoGoArea,
     PathLength,
     PlanRequest,
     PlanResult,
@@ -245,6 +246,84 @@ def test_a_goal_is_planned_then_sent_as_a_mission_and_gcs_mission_forwards(
             "the goal is in the no-fly area",
         )
         page.wait_for("event", "the refusal logged", lambda d: "far refused" in d["detail"])
+    finally:
+        page.close()
+
+
+def test_a_no_go_area_drawn_during_a_mission_sends_it_again_around_the_area(
+    gcs: tuple[Bus, str, Any],
+) -> None:
+    bus, url, _ = gcs
+    missions: list[Mission] = []
+    plans: list[PlanRequest] = []
+
+    def decide(mission: Mission) -> MissionReply:
+        missions.append(mission)
+        return MissionReply(mission_id=mission.mission_id, accepted=True, detail="committed")
+
+    def plan(request: PlanRequest) -> PlanResult:
+        plans.append(request)
+        return plan_to(request)
+
+    bus.serve(topics.DECISION_PLAN, plan)
+    bus.serve(topics.DECISION_MISSION, decide)
+    statuses = bus.publisher(topics.DECISION_MISSION_STATUS)
+    page = Page(url)
+    try:
+        page.wait_for("snapshot", "the snapshot")
+        bus.publisher(topics.PERCEPTION_STATE).put(vehicle_state(10.0))
+        page.wait_for("state", "the state")
+        # Before a mission: the area is kept and the goal's plan asked again around it.
+        page.send({"request": "plan", "goal_m": [150.0, 60.0, 0.0]})
+        page.wait_for("plan", "the plan")
+        page.send({"request": "no_go", "corner_m": [60.0, 70.0], "opposite_m": [50.0, 50.0]})
+        area = NoGoArea(min_m=(50.0, 50.0, 0.0), max_m=(60.0, 70.0, 40.0))
+        wait_until(lambda: plans and plans[-1].no_go_areas == [area], TIMEOUT_S, "re-planned")
+        page.send({"request": "mission", "waypoints_m": [[150.0, 60.0, 0.0], [190.0, 5.0, 0.0]]})
+        first = page.wait_for("mission_reply", "the mission's reply")["mission_id"]
+        assert missions[-1].no_go_areas == [area]
+        # Under way on its second leg: a new area sends the rest of it again, with both.
+        statuses.put(MissionStatus(
+            stamp_s=1.0, mission_id=first, state="driving", leg_index=1, leg_count=2
+        ))
+        page.wait_for("mission_status", "the mission under way")
+        page.send({"request": "no_go", "corner_m": [120.0, 0.0], "opposite_m": [130.0, 30.0]})
+        drawn = page.wait_for("no_go_areas", "both areas", lambda data: len(data) == 2)
+        assert drawn[1] == {"min_m": [120.0, 0.0, 0.0], "max_m": [130.0, 30.0, 40.0]}
+        second = page.wait_for(
+            "mission_reply", "the mission sent again", lambda data: data["mission_id"] != first
+        )
+        assert second["accepted"] is True
+        assert missions[-1].waypoints_m == [(190.0, 5.0, 0.0)]
+        assert missions[-1].no_go_areas[1] == NoGoArea(
+            min_m=(120.0, 0.0, 0.0), max_m=(130.0, 30.0, 40.0)
+        )
+        page.wait_for("event", "the re-plan logged", lambda d: "re-planning" in d["detail"])
+        # Bad areas: refused, naming the problem; nothing is sent.
+        count = len(missions)
+        for corner, opposite, problem in (
+            ([10.0, 10.0], [10.0, 30.0], r"max_m\[0\] = 10.0 must exceed min_m\[0\]"),
+            ([300.0, 10.0], [310.0, 30.0], "outside the world"),
+        ):
+            page.send({"request": "no_go", "corner_m": corner, "opposite_m": opposite})
+            page.wait_for(
+                "error", problem, lambda d, p=problem: re.search(p, d["detail"]) is not None
+            )
+        page.send({"request": "no_go", "corner_m": [1.0], "opposite_m": [2.0, 3.0]})
+        page.wait_for("error", "a malformed request", lambda d: "corner_m" in d["detail"])
+        assert len(missions) == count
+        statuses.put(MissionStatus(
+            stamp_s=2.0, mission_id=second["mission_id"], state="driving", leg_index=0,
+            leg_count=1,
+        ))
+        page.wait_for(
+            "mission_status", "the new mission", lambda d: d["mission_id"] == second["mission_id"]
+        )
+        page.send({"request": "clear_no_go"})
+        wait_until(
+            lambda: {"kind": "no_go_areas", "data": []} in page.messages, TIMEOUT_S, "none left"
+        )
+        wait_until(lambda: missions[-1].no_go_areas == [], TIMEOUT_S, "sent again without")
     finally:
         page.close()
 

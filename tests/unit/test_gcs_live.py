@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from schemas.objects import PredictedPosition, TrackedObject, TrackedObjects
 from schemas.planning import (
+    MAX_NO_GO_AREAS,
     CommittedTrajectory,
     MissionStatus,
     PathLength,
@@ -18,7 +20,15 @@ from schemas.status import DeclaredKeys, ServiceStatus
 from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
 from schemas.world import Box, World
 from services.gcs.live import LiveView, gate_answer
-from services.gcs.web import ChooseMode, PlanGoal, SendMission, decode_request, is_same_origin
+from services.gcs.web import (
+    AddNoGoArea,
+    ChooseMode,
+    ClearNoGoAreas,
+    PlanGoal,
+    SendMission,
+    decode_request,
+    is_same_origin,
+)
 
 WORLD = World(
     name="tiny",
@@ -182,6 +192,48 @@ def test_the_latest_camera_picture_goes_to_the_pages_as_base64_and_into_the_snap
     assert view.snapshot()["data"]["camera_image"]["stamp_s"] == 1.5
 
 
+def test_no_go_areas_span_the_worlds_height_between_two_corners_or_are_refused() -> None:
+    view = LiveView(WORLD, 10, 10)
+    area = view.add_no_go_area((5.0, 1.0), (2.0, 4.0))
+    assert (area.min_m, area.max_m) == ((2.0, 1.0, 0.0), (5.0, 4.0, 5.0))
+    assert view.snapshot()["data"]["no_go_areas"] == [
+        {"min_m": (2.0, 1.0, 0.0), "max_m": (5.0, 4.0, 5.0)}
+    ]
+    with pytest.raises(ValueError, match=r"max_m\[1\] = 1.0 must exceed min_m\[1\] = 1.0"):
+        view.add_no_go_area((5.0, 1.0), (2.0, 1.0))
+    with pytest.raises(ValueError, match="outside the world"):
+        view.add_no_go_area((11.0, 1.0), (12.0, 4.0))
+    for _ in range(MAX_NO_GO_AREAS - 1):
+        view.add_no_go_area((1.0, 1.0), (2.0, 2.0))
+    with pytest.raises(ValueError, match=f"at most {MAX_NO_GO_AREAS}"):
+        view.add_no_go_area((1.0, 1.0), (2.0, 2.0))
+    view.clear_no_go_areas()
+    assert view.no_go_message() == {"kind": "no_go_areas", "data": []}
+
+
+def test_the_latest_tracks_go_to_the_pages_and_into_the_snapshot() -> None:
+    view = LiveView(WORLD, 10, 10)
+    assert view.snapshot()["data"]["objects"] is None
+    prediction = PredictedPosition(stamp_s=2.0, position_m=(3.0, 4.0, 0.0), radius_m=0.6)
+    track = TrackedObject(
+        track_id=7,
+        kind="cyclist",
+        position_m=(3.0, 3.0, 0.0),
+        velocity_m_s=(0.0, 1.0, 0.0),
+        position_sigma_m=(0.1, 0.1, 0.1),
+        velocity_sigma_m_s=(0.1, 0.1, 0.1),
+        radius_m=0.5,
+        intent="moving_along",
+        hits=3,
+        age_s=1.0,
+        predictions=[prediction],
+    )
+    (message,) = view.on_objects(TrackedObjects(stamp_s=1.0, confidence=0.9, tracks=[track]))
+    assert message["kind"] == "objects" and message["data"]["tracks"][0]["track_id"] == 7
+    snapshot = view.snapshot()["data"]["objects"]
+    assert snapshot["tracks"][0]["predictions"][0]["position_m"] == (3.0, 4.0, 0.0)
+
+
 def test_page_requests_decode_or_name_their_problem() -> None:
     assert decode_request('{"request": "plan", "goal_m": [1, 2, 0]}') == PlanGoal(
         goal_m=(1.0, 2.0, 0.0)
@@ -189,7 +241,11 @@ def test_page_requests_decode_or_name_their_problem() -> None:
     assert decode_request('{"request": "mode", "mode": "hold"}') == ChooseMode(mode="hold")
     mission = decode_request('{"request": "mission", "waypoints_m": [[1, 2, 0]]}')
     assert mission == SendMission(waypoints_m=[(1.0, 2.0, 0.0)])
+    no_go = decode_request('{"request": "no_go", "corner_m": [5, 1], "opposite_m": [2, 4]}')
+    assert no_go == AddNoGoArea(corner_m=(5.0, 1.0), opposite_m=(2.0, 4.0))
+    assert decode_request('{"request": "clear_no_go"}') == ClearNoGoAreas()
     for bad, problem in (
+        ('{"request": "no_go", "corner_m": [5, 1]}', "opposite_m"),
         ('{"request": "mode", "mode": "warp"}', "mode"),
         ('{"request": "mission", "waypoints_m": []}', "waypoints_m"),
         ('{"request": "launch"}', "launch"),

@@ -15,11 +15,32 @@ const gcs = {
   goal: null,
   services: {},
   camera: { count: 0, stamp_s: null }, // pictures shown, the latest one's stamp
+  noGoAreas: [],     // the operator's no-go boxes (min_m, max_m), as the ground station keeps them
+  noGoCorner: null,  // the first corner of a no-go area being drawn (two clicks)
+  isDrawingNoGo: false,
+  isMissionActive: false,
+  objects: null,     // perception's latest tracks of moving objects, with their predictions
+  plots: newPlots(),  // the running mission's altitude, speed, battery, tracking error over time
   received: {},      // messages per kind, for the rate measurement
   latencies_s: [],   // bus stamp (when it is wall time) to page, for the latency measurement
   socket: null,
 };
 window.gcs = gcs;
+
+const PLOT_PERIOD_S = 0.5;   // one plot point per this much state time
+const PLOT_POINTS = 7200;    // an hour of a mission at that period; older points are dropped
+const ACTIVE_MISSION_STATES = ["driving", "returning", "landing"];
+// span: the least range of the vertical axis, so that centimetres of noise do not fill it.
+const PLOTS = [
+  { series: "altitude_m", canvas: "plot-altitude", label: "altitude (m)", color: "#ef6c00", span: 5 },
+  { series: "speed_m_s", canvas: "plot-speed", label: "speed (m/s)", color: "#1565c0", span: 2 },
+  { series: "battery_percent", canvas: "plot-battery", label: "battery (%)", color: "#2e7d32", span: 100 },
+  { series: "tracking_error_m", canvas: "plot-tracking", label: "distance to the trajectory (m)", color: "#c62828", span: 1 },
+];
+
+function newPlots() {
+  return { t_s: [], altitude_m: [], speed_m_s: [], battery_percent: [], tracking_error_m: [] };
+}
 
 const canvas = document.getElementById("map");
 const context = canvas.getContext("2d");
@@ -27,6 +48,7 @@ const profile = document.getElementById("profile");
 const profileContext = profile.getContext("2d");
 const MARGIN_PX = 10;
 let needsDrawing = false;
+let needsPlotting = false;
 
 function scale() {
   const [width, height] = gcs.world.size_m;
@@ -119,6 +141,28 @@ function drawVehicle(state) {
   context.restore();
 }
 
+// A tracked moving object: where it is (its size), where it is predicted to be (the dashed
+// line through the predicted centres, the last sphere's radius as a ring), kind and intent.
+function drawTrack(track) {
+  const color = "#6a1b9a";
+  const s = scale();
+  drawLine([track.position_m, ...track.predictions.map((p) => p.position_m)], color, 1.5, [4, 3]);
+  const last = track.predictions[track.predictions.length - 1];
+  const [lx, ly] = toCanvas(last.position_m[0], last.position_m[1]);
+  context.strokeStyle = color;
+  context.beginPath();
+  context.arc(lx, ly, Math.max(2, last.radius_m * s), 0, 2 * Math.PI);
+  context.stroke();
+  const [px, py] = toCanvas(track.position_m[0], track.position_m[1]);
+  context.fillStyle = color;
+  context.beginPath();
+  context.arc(px, py, Math.max(3, track.radius_m * s), 0, 2 * Math.PI);
+  context.fill();
+  context.font = "11px sans-serif";
+  context.textAlign = "left";
+  context.fillText(`${track.kind} ${track.intent}`, px + 6, py + 12);
+}
+
 function draw() {
   needsDrawing = false;
   if (!gcs.world) return;
@@ -133,6 +177,10 @@ function draw() {
     drawShape(shape, "#607d8b", "#37474f", `${shapeHeight(shape).toFixed(0)} m`);
   }
   for (const shape of gcs.world.no_fly) drawShape(shape, "rgba(229,57,53,0.25)", "#e53935", "no-fly");
+  for (const area of gcs.noGoAreas) {
+    drawShape({ type: "box", min_m: area.min_m, max_m: area.max_m }, "rgba(183,28,28,0.35)", "#b71c1c", "no-go");
+  }
+  if (gcs.noGoCorner) drawMarker(gcs.noGoCorner, "#b71c1c", "no-go corner");
   if (gcs.plan) {
     for (const segment of gcs.plan.segments) {
       drawLine(segment.points_m, segment.mode === "fly" ? "#f9a825" : "#43a047", 3, [8, 5]);
@@ -145,9 +193,11 @@ function draw() {
     drawLine(samples.map((sample) => sample.position_m), "#1565c0", 3);
   }
   drawLine(gcs.trail, "#000", 1.5);
+  if (gcs.objects) for (const track of gcs.objects.tracks) drawTrack(track);
   if (gcs.goal) drawMarker(gcs.goal, "#c62828", "goal");
   if (gcs.state) drawVehicle(gcs.state);
   drawProfile();
+  if (needsPlotting) drawPlots();
 }
 
 // The side view from the south: east (the top view's x scale) against altitude.
@@ -226,11 +276,82 @@ function showState(state) {
     gcs.trail.push(position);
   }
   const speed = Math.hypot(...state.velocity_m_s);
+  recordPlots(state, speed);
   text("position", position.map((value) => value.toFixed(1)).join(", "));
   text("speed", speed.toFixed(1));
   text("altitude", position[2].toFixed(1));
   text("battery", `${(100 * state.battery_fraction).toFixed(0)} %`);
   requestDrawing();
+}
+
+// The distance (m) from a point to the nearest point of a polyline (the committed trajectory).
+function distanceToPolyline(point, points) {
+  let best = Infinity;
+  for (let index = 0; index + 1 < points.length; index++) {
+    const a = points[index];
+    const b = points[index + 1];
+    const ab = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    const length2 = ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2];
+    const along = length2 > 0
+      ? Math.max(0, Math.min(1, ((point[0] - a[0]) * ab[0] + (point[1] - a[1]) * ab[1] + (point[2] - a[2]) * ab[2]) / length2))
+      : 0;
+    best = Math.min(best, Math.hypot(point[0] - a[0] - along * ab[0], point[1] - a[1] - along * ab[1], point[2] - a[2] - along * ab[2]));
+  }
+  return points.length === 1 ? Math.hypot(point[0] - points[0][0], point[1] - points[0][1], point[2] - points[0][2]) : best;
+}
+
+// While a mission runs, a point per PLOT_PERIOD_S of state time.
+function recordPlots(state, speed) {
+  if (!gcs.isMissionActive) return;
+  const plots = gcs.plots;
+  const last = plots.t_s[plots.t_s.length - 1];
+  if (last !== undefined && state.stamp_s - last < PLOT_PERIOD_S && state.stamp_s >= last) return;
+  const trajectory = gcs.trajectory ? gcs.trajectory.trajectory.samples.map((sample) => sample.position_m) : [];
+  plots.t_s.push(state.stamp_s);
+  plots.altitude_m.push(state.position_m[2]);
+  plots.speed_m_s.push(speed);
+  plots.battery_percent.push(100 * state.battery_fraction);
+  plots.tracking_error_m.push(trajectory.length ? distanceToPolyline(state.position_m, trajectory) : null);
+  if (plots.t_s.length > PLOT_POINTS) for (const series of Object.values(plots)) series.shift();
+  needsPlotting = true;
+}
+
+function drawPlots() {
+  needsPlotting = false;
+  const times = gcs.plots.t_s;
+  for (const plot of PLOTS) {
+    const element = document.getElementById(plot.canvas);
+    const plotContext = element.getContext("2d");
+    const values = gcs.plots[plot.series];
+    plotContext.clearRect(0, 0, element.width, element.height);
+    const known = values.filter((value) => value !== null);
+    const latest = known.length ? known[known.length - 1].toFixed(1) : "–";
+    plotContext.fillStyle = "#333";
+    plotContext.font = "11px sans-serif";
+    plotContext.textAlign = "left";
+    plotContext.fillText(`${plot.label}: ${latest}`, 4, 12);
+    if (known.length < 2) continue;
+    const low = Math.min(0, ...known);
+    const high = Math.max(...known, low + plot.span);
+    const t0 = times[0];
+    const span = Math.max(times[times.length - 1] - t0, 1e-6);
+    const top = 16;
+    const bottom = element.height - 4;
+    plotContext.fillText(high.toFixed(1), element.width - 34, top + 8);
+    plotContext.fillText(`${span.toFixed(0)} s`, element.width - 34, bottom - 2);
+    plotContext.strokeStyle = plot.color;
+    plotContext.lineWidth = 1.5;
+    plotContext.beginPath();
+    let isDrawing = false;
+    values.forEach((value, index) => {
+      if (value === null) { isDrawing = false; return; }
+      const px = 4 + ((times[index] - t0) / span) * (element.width - 42);
+      const py = bottom - ((value - low) / (high - low)) * (bottom - top);
+      if (isDrawing) plotContext.lineTo(px, py); else plotContext.moveTo(px, py);
+      isDrawing = true;
+    });
+    plotContext.stroke();
+  }
 }
 
 function showMode(status) {
@@ -243,6 +364,12 @@ function showMode(status) {
 }
 
 function showMission(status) {
+  const isActive = ACTIVE_MISSION_STATES.includes(status.state);
+  if (isActive && !gcs.isMissionActive) {
+    gcs.plots = newPlots(); // a mission starts: its own plots (a re-plan keeps them)
+    needsPlotting = true;
+  }
+  gcs.isMissionActive = isActive;
   const leg = status.leg_count ? ` leg ${status.leg_index + 1}/${status.leg_count}` : "";
   text("mission", `${status.mission_id || "–"} ${status.state}${leg}`);
 }
@@ -315,6 +442,8 @@ const handlers = {
     if (data.mission_status) showMission(data.mission_status);
     if (data.plan) showPlan(data.plan);
     if (data.camera_image) showCameraImage(data.camera_image);
+    gcs.noGoAreas = data.no_go_areas;
+    gcs.objects = data.objects;
     document.getElementById("events").replaceChildren();
     data.events.forEach(logEvent);
     data.services.forEach(showService);
@@ -338,6 +467,15 @@ const handlers = {
   },
   mission_status: showMission,
   camera_image: showCameraImage,
+  objects(data) {
+    gcs.objects = data;
+    requestDrawing();
+  },
+  no_go_areas(data) {
+    gcs.noGoAreas = data;
+    text("no-go-summary", data.length ? `${data.length} no-go area(s)` : "no no-go areas");
+    requestDrawing();
+  },
   plan: showPlan,
   mission_reply(data) {
     const reply = document.getElementById("mission-reply");
@@ -348,6 +486,7 @@ const handlers = {
   event: logEvent,
   error(data) {
     logEvent({ source: "error", detail: data.detail, is_alarm: true });
+    if (data.detail.startsWith("no-go")) text("no-go-summary", data.detail);
   },
 };
 
@@ -383,6 +522,10 @@ canvas.addEventListener("click", (event) => {
   const [x, y] = toWorld(px, py);
   const [width, height] = gcs.world.size_m;
   if (x < 0 || y < 0 || x > width || y > height) return;
+  if (gcs.isDrawingNoGo) {
+    drawNoGoCorner([x, y]);
+    return;
+  }
   gcs.goal = [x, y, 0.0];
   gcs.plan = null;
   text("goal", `goal ${x.toFixed(1)}, ${y.toFixed(1)} m: planning…`);
@@ -391,6 +534,31 @@ canvas.addEventListener("click", (event) => {
   send({ request: "plan", goal_m: gcs.goal });
   requestDrawing();
 });
+
+// A no-go area takes two clicks on the map, at opposite corners.
+function drawNoGoCorner(point) {
+  if (!gcs.noGoCorner) {
+    gcs.noGoCorner = point;
+    text("no-go-summary", "click the opposite corner");
+  } else {
+    send({ request: "no_go", corner_m: gcs.noGoCorner, opposite_m: point });
+    gcs.noGoCorner = null;
+    gcs.isDrawingNoGo = false;
+    document.getElementById("draw-no-go").classList.remove("active");
+    text("no-go-summary", "re-planning…");
+  }
+  requestDrawing();
+}
+
+document.getElementById("draw-no-go").addEventListener("click", () => {
+  gcs.isDrawingNoGo = !gcs.isDrawingNoGo;
+  gcs.noGoCorner = null;
+  document.getElementById("draw-no-go").classList.toggle("active", gcs.isDrawingNoGo);
+  text("no-go-summary", gcs.isDrawingNoGo ? "click a corner of the no-go area" : `${gcs.noGoAreas.length} no-go area(s)`);
+  requestDrawing();
+});
+
+document.getElementById("clear-no-go").addEventListener("click", () => send({ request: "clear_no_go" }));
 
 document.getElementById("send-mission").addEventListener("click", () => {
   if (gcs.goal) send({ request: "mission", waypoints_m: [gcs.goal] });
