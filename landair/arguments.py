@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
 
-from runtime.bus import Bus
+import zenoh
+
+from runtime.bus import Bus, open_session
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 
@@ -39,3 +43,21 @@ def open_command_bus(
     except ConnectionError:
         print(f"{command}: no router at {arguments.endpoint}")
         return None
+
+
+def open_raw_session(endpoint: str, command: str) -> zenoh.Session | None:
+    """A plain zenoh session to the router at ``endpoint``, for a command that handles raw
+    payloads (record, replay); None (said on stdout) if no router is there."""
+    try:
+        return open_session(BusConfig(connect=(endpoint,), connect_timeout_s=2.0))
+    except ConnectionError:
+        print(f"{command}: no router at {endpoint}")
+        return None
+
+
+def stop_on_signals() -> threading.Event:
+    """An event that Ctrl-C (SIGINT) or SIGTERM sets, for a command that runs until then."""
+    stop = threading.Event()
+    for signal_number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signal_number, lambda _number, _frame: stop.set())
+    return stop

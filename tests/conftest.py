@@ -35,6 +35,17 @@ def wait_until(predicate: Callable[[], object], timeout_s: float, what: str) -> 
         time.sleep(0.02)
 
 
+def landair(*arguments: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """Run ``landair ARGUMENTS`` (the command line, as a user does) to its end; its output."""
+    return subprocess.run(
+        [sys.executable, "-m", "landair.cli", *arguments],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+
+
 def start_process(module: str, *arguments: str, log_path: Path) -> subprocess.Popen[bytes]:
     """Start ``python -m module arguments`` in its own session, output to ``log_path``."""
     with open(log_path, "ab") as log:

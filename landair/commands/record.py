@@ -10,13 +10,9 @@ file that cannot be written.
 from __future__ import annotations
 
 import argparse
-import signal
-import threading
 from pathlib import Path
 
-from landair.arguments import add_bus_arguments
-from runtime.bus import open_session
-from runtime.config import BusConfig
+from landair.arguments import add_bus_arguments, open_raw_session, stop_on_signals
 from runtime.recording import McapRecorder, record_bus, recorded_topics
 
 
@@ -43,14 +39,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(arguments: argparse.Namespace) -> int:
     """Record until the duration or a stop signal; print the counts."""
-    try:
-        session = open_session(BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0))
-    except ConnectionError:
-        print(f"record: no router at {arguments.endpoint}")
+    session = open_raw_session(arguments.endpoint, "record")
+    if session is None:
         return 2
-    stop = threading.Event()
-    for signal_number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signal_number, lambda _number, _frame: stop.set())
+    stop = stop_on_signals()
     channels = recorded_topics(arguments.vehicle_id)
     try:
         try:

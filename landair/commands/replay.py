@@ -9,12 +9,9 @@ recording's ``sim/clock``. Exit 0 played, 1 nothing to play, 2 no router or not 
 from __future__ import annotations
 
 import argparse
-import signal
-import threading
 from pathlib import Path
 
-from runtime.bus import open_session
-from runtime.config import BusConfig
+from landair.arguments import open_raw_session, stop_on_signals
 from runtime.recording import RecordingError, read_recording, replay
 
 
@@ -55,14 +52,10 @@ def run(arguments: argparse.Namespace) -> int:
         print(f"replay: cannot read {arguments.file}: {error.strerror}")
         return 2
     with stream:
-        try:
-            session = open_session(BusConfig(connect=(arguments.endpoint,), connect_timeout_s=2.0))
-        except ConnectionError:
-            print(f"replay: no router at {arguments.endpoint}")
+        session = open_raw_session(arguments.endpoint, "replay")
+        if session is None:
             return 2
-        stop = threading.Event()
-        for signal_number in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signal_number, lambda _number, _frame: stop.set())
+        stop = stop_on_signals()
         try:
             published = replay(session, read_recording(stream), stop, arguments.speed, selects)
         except RecordingError as error:

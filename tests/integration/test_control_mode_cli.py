@@ -3,20 +3,9 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
-from tests.conftest import ROOT, start_process, stop_process, wait_until
-
-
-def landair(*arguments: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "landair.cli", *arguments],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+from tests.conftest import landair, start_process, stop_process, wait_until
 
 
 def test_mode_requests_are_granted_or_refused_with_the_reason(

@@ -4,8 +4,6 @@ messages the topics' rates promise over the span recorded; a replay plays one ba
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,23 +18,13 @@ from schemas import topics
 from schemas.base import Message
 from schemas.status import ServiceStatus
 from schemas.vehicle import VehicleState
-from tests.conftest import ROOT, start_simulated_service, stop_process, wait_until
+from tests.conftest import landair, start_simulated_service, stop_process, wait_until
 
 TYPES: dict[str, type[Message]] = {
     entry.message_type.__name__: entry.message_type
     for entry in topics.registry().values()
     if isinstance(entry, topics.Topic)
 }
-
-
-def landair(*arguments: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "landair.cli", *arguments],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
 
 
 def test_a_recording_of_the_simulator_reads_back_with_every_topic_and_rate(
