@@ -65,8 +65,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 class SimulatorRemote:
     """A script's frames as the simulator's remote positions. A silent step switches the
-    remote off; after the last step the sticks stay where it left them, the remote on (an
-    operator who puts the transmitter down): end a script with a silent step to switch off."""
+    remote off; after the last step the sticks stay where it left them until the command
+    exits and the simulator's transmitter timeout (1 s) switches the remote off: end a script
+    with a silent step to switch off at once."""
 
     def __init__(self, publisher: Publisher) -> None:
         self._publisher = publisher

@@ -10,6 +10,8 @@ published.
 
 from __future__ import annotations
 
+import time
+
 import msgspec
 
 from runtime.config import ServiceConfig
@@ -47,7 +49,9 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
     publishers = {topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes}
     receiver = simulation.rc_receiver
     if receiver is not None:
-        bus.subscribe(topics.SIM_TRANSMITTER, receiver.control)
+        bus.subscribe(
+            topics.SIM_TRANSMITTER, lambda message: receiver.control(message, time.monotonic())
+        )
     context.log.info(
         "simulator up",
         world=simulation.world.name,

@@ -161,7 +161,7 @@ class Simulation:
             self.object_detector.sample(now, self.physics.state.position_m)
             self.autopilot.tick()
             if self.rc_receiver is not None:
-                self.rc_receiver.tick(now)
+                self.rc_receiver.tick(now, time.monotonic())
 
     def run(self, stop: threading.Event) -> None:
         """Step in real time x ``speed_up`` until ``stop`` is set."""

@@ -3,7 +3,8 @@ test writes the keys to the master end, as a terminal would, a held key as its r
 the router, the simulator (its remote's receiver writing SBUS to a pty) and the RC gateway
 as processes. The test checks the ``RcInput`` the gateway publishes: the switches flip, the
 sticks reach full deflection and centre after release, and when the command ends the
-transmitter stops (the simulator's remote off: RC loss). A second test sends the ground
+transmitter stops (the simulator's remote off: RC loss), also when it is SIGKILLed (the
+simulator's transmitter timeout). Another test sends the ground
 UDP stream straight to the gateway (the vehicle's path) and kills the command with SIGTERM;
 a third plays ``--gamepad`` from a FIFO the test writes in the kernel's ``js_event`` layout
 (unplugged: RC loss).
@@ -216,6 +217,60 @@ def test_keys_drive_the_simulated_remote(router_endpoint: str, tmp_path: Path) -
                 assert is_restored()
                 lost = inputs.wait("RC loss", is_signal_ok=False)
                 assert lost.loss_reason == "receiver failsafe flag"
+    finally:
+        codes = [stop_process(process) for process in reversed(processes)]
+    assert codes == [0, 0], [path.read_text()[-2000:] for path in tmp_path.glob("*.log")]
+
+
+def test_a_killed_command_switches_the_simulated_remote_off(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    """``landair rc --keyboard --simulator`` SIGKILLed (it cannot switch the remote off
+    itself): the simulator's transmitter timeout (1 s without ``sim/transmitter``) switches
+    the remote off, and the gateway reports RC loss; the manual switch is not held for ever."""
+    processes = [
+        start_simulated_service(
+            "services.sim", router_endpoint, tmp_path, "--config", "deploy/profiles/sim/sim.toml"
+        ),
+        start_simulated_service(
+            "services.rc_gateway",
+            router_endpoint,
+            tmp_path,
+            "--config",
+            "deploy/profiles/sim/rc_gateway.toml",
+        ),
+    ]
+    try:
+        with Bus.open(
+            BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
+        ) as bus:
+            inputs = Inputs(bus)
+            inputs.wait("the simulated remote heard", 30.0, is_signal_ok=True, source="sbus")
+            with keyboard_command(tmp_path, "--simulator", "--endpoint", router_endpoint) as (
+                command,
+                keys,
+                _,
+            ):
+                wait_until(
+                    lambda: "auto ground" in (tmp_path / "rc.log").read_text(), 10.0, "the status"
+                )
+                keys.press(b"m")
+                inputs.wait("the mode switch", mode_switch="manual", is_signal_ok=True)
+                killed_s = time.monotonic()
+                os.killpg(command.pid, signal.SIGKILL)
+                lost = inputs.wait("RC loss", 5.0, is_signal_ok=False)
+                with inputs.lock:
+                    lost_s = next(
+                        arrived
+                        for arrived, message in inputs.messages
+                        if arrived > killed_s and not message.is_signal_ok
+                    )
+                assert lost.loss_reason == "receiver failsafe flag"
+                # The number in docs/rc_gateway.md: SIGKILL -> the gateway's RcInput with loss.
+                print(f"SIGKILL of the driver -> RcInput loss: {(lost_s - killed_s) * 1e3:.1f} ms")
+                # The timeout (1 s) after the last message (at most a frame before the kill),
+                # plus a frame of the receiver and the gateway's publishing, on a loaded machine.
+                assert 1.0 - 0.05 <= lost_s - killed_s <= 1.0 + 0.5
     finally:
         codes = [stop_process(process) for process in reversed(processes)]
     assert codes == [0, 0], [path.read_text()[-2000:] for path in tmp_path.glob("*.log")]
