@@ -81,7 +81,7 @@ class GroundCommand(Message, frozen=True, kw_only=True):
     ``sender`` names the sending instance (control draws a random id at start; "" is
     anonymous and never obeyed) and ``sequence`` counts its commands on this topic: the
     bridges obey only their owner's commands, in sequence, and a ``source`` "hold" command
-    wins over moves (``services/bridges/command_authority``).
+    wins over moves (``runtime/command_authority``).
     """
 
     stamp_s: Stamp
@@ -125,9 +125,7 @@ class FlightSetpoint(Message, frozen=True, kw_only=True):
     sequence: CommandSequence = 0
 
 
-FlightAction = Literal[
-    "arm", "disarm", "guided", "takeoff", "land", "hold", "release", "kill"
-]
+FlightAction = Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release", "kill"]
 """``kill`` is the motor emergency stop: the flight controller disarms even in flight (the
 vehicle falls); only the RC's kill switch sends it (docs/failsafes.md)."""
 FlightCommandResult = Literal[
@@ -248,6 +246,11 @@ class RcInput(Message, frozen=True, kw_only=True):
     """The receiver's RSSI when it reports one, else the share of valid recent frames."""
     loss_reason: Text = ""
     """Why ``is_signal_ok`` is False ("" when it is True)."""
+    sender: SenderId = ""
+    """The gateway instance (a random id drawn at its start; "" anonymous, never obeyed):
+    control obeys one gateway, in sequence (``runtime/command_authority``)."""
+    sequence: CommandSequence = 0
+    """Counts the sender's ``RcInput`` messages, from 1."""
 
 
 class TransmitterControl(Message, frozen=True, kw_only=True):

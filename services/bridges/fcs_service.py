@@ -19,19 +19,19 @@ from typing import Annotated, Any
 
 import msgspec
 
-from runtime.config import ServiceConfig
-from runtime.service import ServiceContext, run_service
-from runtime.simulator_discovery import wait_for_simulator
-from schemas import topics
-from schemas.base import Positive
-from schemas.vehicle import FlightCommand, FlightSetpoint, FlightSticks, ModeStatus
-from services.bridges.command_authority import (
+from runtime.command_authority import (
     DROPS,
     AuthoritySettings,
     CommandAuthority,
     Verdict,
     log_verdict,
 )
+from runtime.config import ServiceConfig
+from runtime.service import ServiceContext, run_service
+from runtime.simulator_discovery import wait_for_simulator
+from schemas import topics
+from schemas.base import Positive
+from schemas.vehicle import FlightCommand, FlightSetpoint, FlightSticks, ModeStatus
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.fcs_commands import FlightCommandExecutor
 from services.bridges.fcs_sensors import SensorRelay

@@ -16,6 +16,7 @@ import msgspec
 
 from landlib.can_e2e import E2ECheckSettings
 from landlib.vcu_dbc import VcuDatabase
+from runtime.command_authority import AuthoritySettings, CommandAuthority, log_verdict
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from runtime.simulator_discovery import wait_for_simulator
@@ -23,7 +24,6 @@ from schemas import topics
 from schemas.base import Positive
 from schemas.vehicle import GroundCommand, GroundState, ModeStatus
 from services.bridges.can_transport import CanTransport, CanTransportConfig, open_bus
-from services.bridges.command_authority import AuthoritySettings, CommandAuthority, log_verdict
 from services.bridges.vcu_bridge import VcuBridge, VcuBridgeSettings
 
 TRANSPORT_FAULT_HOLD_S = 2.0

@@ -69,6 +69,12 @@ class GateSettings(Settings, frozen=True, kw_only=True):
     is the gate's own rule; every other failsafe is in ``FailsafeSettings``)."""
 
     rc_timeout_s: PositiveSeconds = 0.5
+    """No ``RcInput`` taken for this long (s) is RC loss; also how long the gateway control
+    obeys must be silent before another gateway instance (a restarted one) is taken."""
+    rc_max_age_s: PositiveSeconds = 0.2
+    """An ``RcInput`` arriving this much later (s) than its stamp says, by the gateway's
+    clock, is stale and refused: ten of its 50 Hz periods, the same bound as the bridges'
+    on control's commands (the pilot's sticks among them)."""
     trajectory_timeout_s: PositiveSeconds = 60.0
     """How long (s) past a trajectory's last sample time it may still be followed: the time
     the vehicle may lag its plan (transitions wait on the flight controller)."""

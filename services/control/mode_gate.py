@@ -27,7 +27,9 @@ returns a ``GateDecision``. Rules:
   takeover with a live RC, or an autonomous request granted once every cause is gone. Either
   sets ``is_failsafe_acknowledged``, and the service clears the monitor's latched kinds.
 - The RC is watched when ``is_rc_required``, or once it has been heard at all; "lost" means
-  never heard (when required), stale, or the receiver reports no signal.
+  never heard (when required), stale, or the receiver reports no signal. The mode switch's
+  edges are judged between live RC inputs only (a restarted gateway's initial position
+  before its first frame is no flip).
 - A failsafe landing (``engage_failsafe_landing``: a holding failsafe in the air still
   latched after its hover, and decision's landing plan has come) engages autonomous on
   that plan from hold when every re-engage precondition holds, else it is refused and says
@@ -294,7 +296,7 @@ class ModeGate:
 
     def _takeover_reason(self, inputs: GateInputs) -> str | None:
         """A takeover is an edge: the RC switch or the flight controller going to manual."""
-        switch = inputs.rc.mode_switch if inputs.rc is not None else None
+        switch = _live_switch(inputs)
         if switch == "manual" and self._previous_switch != "manual":
             return "RC switch to manual"
         if inputs.is_flight_controller_manual and not self._previous_flight_controller_manual:
@@ -302,13 +304,23 @@ class ModeGate:
         return None
 
     def _switch_went_auto(self, inputs: GateInputs) -> bool:
-        switch = inputs.rc.mode_switch if inputs.rc is not None else None
-        return switch == "auto" and self._previous_switch == "manual"
+        return _live_switch(inputs) == "auto" and self._previous_switch == "manual"
 
     def _remember_edges(self, inputs: GateInputs) -> None:
-        if inputs.rc is not None:
-            self._previous_switch = inputs.rc.mode_switch
+        switch = _live_switch(inputs)
+        if switch is not None:
+            self._previous_switch = switch
         self._previous_flight_controller_manual = inputs.is_flight_controller_manual
+
+
+def _live_switch(inputs: GateInputs) -> str | None:
+    """The mode switch's position when the RC is live (None otherwise). Edges are judged
+    between live positions only: a gateway keeps the last live position through a loss, but
+    a restarted one reports its initial "auto" until its first frame, which would otherwise
+    be a manual -> auto -> manual flip of a switch nobody touched (docs/rc_gateway.md)."""
+    if inputs.rc is None or not inputs.rc.is_signal_ok:
+        return None
+    return inputs.rc.mode_switch
 
 
 def route(

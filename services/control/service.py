@@ -15,6 +15,9 @@ Every actuation command goes out stamped (``CommandPublisher``) with control's `
 id, drawn at random at start (so a restarted control is a new sender, and the bridges let
 it take over only once the old one's ownership has timed out), a ``sequence`` per topic and
 the mode it was issued in (``source``): the bridges obey only their owner, in sequence.
+The same rule guards ``rc_gateway/input`` the other way: control obeys one RC gateway
+instance, in sequence and fresh (``Inputs.take_rc``); the rest are counted
+(``rc_inputs_<drop>`` in the status counters) and logged once per episode.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import msgspec
 import numpy as np
 
 from runtime.bus import Publisher, QueryFailed
+from runtime.command_authority import AuthoritySettings, CommandAuthority, Verdict, log_verdict
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.planning import (
@@ -56,7 +60,7 @@ from schemas.vehicle import (
     VehicleState,
 )
 from services.control.authority import MissionAuthority
-from services.control.config import ControlConfig
+from services.control.config import ControlConfig, GateSettings
 from services.control.execution import ExecutionOutput, Executor, signed_speed, standstill
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 from services.control.manual_flight import (
@@ -81,6 +85,8 @@ PROGRESS_PERIOD_S = 0.5
 MODE_PERIOD_S = 0.1
 MAX_SHAPING_PERIODS = 2.0
 """The rate limiters step by at most this many loop periods, however long the cycle was."""
+RC_DROP_COUNTERS = ("rc_inputs_foreign", "rc_inputs_out_of_sequence", "rc_inputs_stale")
+"""The ``RcInput`` drops control counts (never "overridden": an RcInput is not a stop)."""
 PHASES = {"idle": "idle", "finished": "idle", "aborted": "hold"}
 """Execution phases that ModeStatus names differently (the rest map to themselves)."""
 
@@ -169,10 +175,11 @@ class Inputs:
     or the mission ended), and ``trajectory_epoch_s`` when its time 0 is on control's clock
     (s): when its commit arrived, less the planning time between the trajectory's stamp and
     the commit's (both decision's clock, which need not be control's); ``authority``
-    decides which commits are accepted.
+    decides which commits are accepted, and ``rc_authority`` which ``RcInput`` messages
+    (``take_rc``).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, gate: GateSettings) -> None:
         self.lock = threading.Lock()
         self.state = Latest()
         self.ground = Latest()
@@ -183,6 +190,27 @@ class Inputs:
         self.trajectory_epoch_s = 0.0
         self.requests: list[OperatorModeCommand] = []
         self.authority = MissionAuthority()
+        # One gateway instance: the first taken, kept while it is heard within the RC
+        # timeout; after that silence (RC loss already) a restarted gateway is taken. No
+        # commander announces itself, and an RcInput is never a stop: no holds-first rule.
+        self.rc_authority = CommandAuthority(
+            AuthoritySettings(
+                ownership_timeout_s=gate.rc_timeout_s,
+                max_age_s=gate.rc_max_age_s,
+                hold_priority_s=0.0,
+            )
+        )
+
+    def take_rc(self, message: RcInput, now_s: float) -> Verdict:
+        """Keep ``message`` (received at ``now_s``, control's clock) as the RC input when
+        ``rc_authority`` takes it: from the gateway control obeys, in sequence, fresh."""
+        with self.lock:
+            verdict = self.rc_authority.admit(
+                message.sender, message.sequence, message.stamp_s, False, now_s
+            )
+            if verdict.is_taken:
+                self.rc.message, self.rc.received_s = message, now_s
+        return verdict
 
     def keep(self, slot: Latest, message: Any, now_s: float) -> None:
         with self.lock:
@@ -199,7 +227,7 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     """Wire the gate and execution to the bus and run them at ``ground_rate_hz``."""
     config = context.config
     bus, clock, log = context.bus, context.clock, context.log
-    inputs = Inputs()
+    inputs = Inputs(config.gate)
     state_topic = (
         topics.SIM_TRUTH if config.state_source == "simulation_truth" else topics.PERCEPTION_STATE
     )
@@ -269,6 +297,14 @@ def main(context: ServiceContext[ControlConfig]) -> None:
             bus.count("trajectories_ignored")
             log.warning("trajectory ignored", **about)
 
+    def on_rc(message: RcInput) -> None:
+        verdict = inputs.take_rc(message, clock.now_s())
+        if not verdict.is_taken:
+            bus.count(f"rc_inputs_{verdict.outcome}")
+        elif verdict.is_new_owner:
+            bus.count("rc_owner_changes")
+        log_verdict(log, verdict, message.sender, "RC input")
+
     def on_request(command: OperatorModeCommand) -> None:
         with inputs.lock:
             inputs.requests.append(command)
@@ -280,13 +316,15 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     bus.subscribe(
         topics.BRIDGE_FLIGHT_STATE, lambda m: inputs.keep(inputs.flight, m, clock.now_s())
     )
-    bus.subscribe(topics.RC_INPUT, lambda m: inputs.keep(inputs.rc, m, clock.now_s()))
+    bus.subscribe(topics.RC_INPUT, on_rc)
     bus.subscribe(topics.GCS_HEARTBEAT, lambda m: inputs.keep(inputs.gcs, m, clock.now_s()))
     bus.subscribe(topics.DECISION_TRAJECTORY, on_commit)
     bus.subscribe(topics.DECISION_TASK, on_task)
     bus.subscribe(topics.DECISION_MISSION_STATUS, on_mission_status)
     bus.subscribe(topics.CONTROL_MODE_REQUEST, on_request)
-    bus.count("trajectories_ignored", 0)  # in the status from the start: zero is news too
+    # In the status from the start: zero is news too.
+    for name in ("trajectories_ignored", "rc_owner_changes", *RC_DROP_COUNTERS):
+        bus.count(name, 0)
 
     checker = threading.Thread(target=check_commits, name="commit-check", daemon=True)
     checker.start()

@@ -8,6 +8,7 @@ gateway's timeout turns into RC loss.
 from __future__ import annotations
 
 import socket
+import termios
 import threading
 from collections.abc import Callable
 
@@ -27,6 +28,8 @@ from services.rc_gateway.mavlink_input import MavlinkRcLink
 FrameSink = Callable[[RcFrame], None]
 RETRY_S = 0.5
 READ_TIMEOUT_S = 0.02
+OPEN_BAUDRATE = 115_200
+"""A standard rate to open a serial port at before setting SBUS's 100 000 baud (below)."""
 _DATAGRAM_LIMIT = 4096
 
 
@@ -82,20 +85,31 @@ class SbusSerialInput(RcTransport):
         self._open_failures = 0
 
     def _open(self) -> serial.Serial:
-        return serial.serial_for_url(
+        # Opened at a standard rate, then set to the configured one: a port its last user
+        # (a gateway that was killed) left at a custom rate such as SBUS's 100 000 baud reads
+        # back as BOTHER, and pyserial's open straight at a custom rate then fails in
+        # tcsetattr (EINVAL) on every try; from a standard rate the change works (found by
+        # restarting the gateway on the simulator's pty, tests/integration/test_rc_authority.py).
+        port = serial.serial_for_url(
             self._config.port,
-            baudrate=self._config.baudrate,
+            baudrate=OPEN_BAUDRATE,
             bytesize=serial.EIGHTBITS,
             parity=serial.PARITY_EVEN,
             stopbits=serial.STOPBITS_TWO,
             timeout=READ_TIMEOUT_S,
         )
+        try:
+            port.baudrate = self._config.baudrate
+        except BaseException:
+            port.close()
+            raise
+        return port
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
                 port = self._open()
-            except (serial.SerialException, OSError, ValueError) as error:
+            except (serial.SerialException, OSError, ValueError, termios.error) as error:
                 self._open_failures += 1
                 self._set_fault(f"SBUS port {self._config.port}: {error}")
                 self._stop.wait(RETRY_S)

@@ -1,7 +1,13 @@
-"""The RC gateway's bus shell: open the configured input, publish ``RcInput`` at its rate."""
+"""The RC gateway's bus shell: open the configured input, publish ``RcInput`` at its rate.
+
+Every ``RcInput`` carries the gateway's ``sender`` id, drawn at random at start (a
+restarted gateway is a new sender), and a ``sequence`` from 1: control obeys one gateway
+instance, in sequence (docs/rc_gateway.md, "Whose RC control obeys").
+"""
 
 from __future__ import annotations
 
+import secrets
 import threading
 
 import msgspec
@@ -46,7 +52,10 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
     }[config.input]
     context.log.info("input", input=config.input, where=where)
     publisher = context.bus.publisher(topics.RC_INPUT)
+    sender = f"rc_gateway-{secrets.token_hex(8)}"
+    context.log.info("RC gateway up", sender=sender)
     previous_reason = ["not started"]
+    sequence = [0]
 
     def step() -> None:
         now_s = clock.now_s()
@@ -54,7 +63,8 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
             message = gateway.output(now_s)
             counters = gateway.counters | transport.counters()
             rejection = gateway.last_rejection
-        publisher.put(message)
+        sequence[0] += 1
+        publisher.put(msgspec.structs.replace(message, sender=sender, sequence=sequence[0]))
         if message.loss_reason != previous_reason[0]:
             if message.is_signal_ok:
                 context.log.info("RC signal ok", source=message.source)

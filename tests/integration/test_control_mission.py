@@ -238,6 +238,8 @@ def fly_mission(
             "--set",
             f"gate.rc_timeout_s={0.5 * speed_up}",
             "--set",
+            f"gate.rc_max_age_s={0.2 * speed_up}",
+            "--set",
             f"failsafes.vcu_timeout_s={0.5 * speed_up}",
             "--set",
             f"failsafes.vcu_fault_timeout_s={0.5 * speed_up}",
@@ -400,7 +402,9 @@ def take_over_and_give_back(bus: Bus, seen: Record, decision: DecisionStandIn) -
     switch = ["auto"]
 
     def send() -> None:
+        sequence = 0
         while not seen.done.is_set():
+            sequence += 1  # one gateway instance, in sequence: control obeys no other
             rc_publisher.put(
                 RcInput(
                     stamp_s=seen.clock[-1],
@@ -408,6 +412,8 @@ def take_over_and_give_back(bus: Bus, seen: Record, decision: DecisionStandIn) -
                     steering=0.0,
                     mode_switch=switch[0],
                     is_signal_ok=True,  # type: ignore[arg-type]
+                    sender="rc_gateway-test",
+                    sequence=sequence,
                 )
             )
             time.sleep(0.02)

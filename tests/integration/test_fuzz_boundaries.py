@@ -38,6 +38,7 @@ import zenoh
 
 from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from runtime.bus import DROP_LOG_PERIOD_S, open_session
+from runtime.command_authority import DROPS
 from runtime.config import BusConfig
 from runtime.deploy import live_services, load_stack
 from schemas import topics
@@ -89,7 +90,6 @@ from schemas.vehicle import (
     TransmitterControl,
     VehicleState,
 )
-from services.bridges.command_authority import DROPS
 from tests.conftest import ROOT, free_tcp_port, wait_until
 from tests.unit.trajectory_support import drive_indices
 
@@ -216,8 +216,16 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             is_ekf_position_ok=True,
             is_ready_to_arm=True,
         ),
+        # A stranger's takeover: the manual switch at full throttle, as a gateway would send.
         RcInput: RcInput(
-            stamp_s=now_s, throttle=0.0, steering=0.0, mode_switch="auto", is_signal_ok=True
+            stamp_s=now_s,
+            throttle=1.0,
+            steering=0.0,
+            mode_switch="manual",
+            is_signal_ok=True,
+            source="sbus",
+            sender=STRANGER,
+            sequence=1,
         ),
         # The simulated remote as it is switched on: sticks centred, every switch down.
         TransmitterControl: TransmitterControl(stamp_s=now_s, channels_us=[1500] * 4 + [1000] * 14),
@@ -581,8 +589,10 @@ COMMAND_DROPS = {
     topics.CONTROL_FLIGHT_COMMAND.key_template: ("fcs_bridge", "flight_commands_"),
     topics.CONTROL_FLIGHT_SETPOINT.key_template: ("fcs_bridge", "setpoints_"),
     topics.CONTROL_FLIGHT_STICKS.key_template: ("fcs_bridge", "sticks_"),
+    topics.RC_INPUT.key_template: ("control", "rc_inputs_"),
 }
-"""Per actuation topic: the bridge whose command authority judges it, its counters' prefix."""
+"""Per command topic: the service whose command authority judges it (the bridges control's
+commands, control the RC gateway's input), its counters' prefix."""
 
 
 def _topic_cases() -> list[Any]:
@@ -600,9 +610,9 @@ def _drop_log_lines(stack: Stack, service: str, key_template: str) -> int:
 
 
 def _drops(stack: Stack, key_template: str) -> int:
-    """The command drops the bridge judging ``key_template`` has counted (every kind)."""
-    bridge, prefix = COMMAND_DROPS[key_template]
-    return sum(_counter(stack, bridge, f"{prefix}{outcome}") for outcome in DROPS)
+    """The command drops the service judging ``key_template`` has counted (every kind)."""
+    judge, prefix = COMMAND_DROPS[key_template]
+    return sum(_counter(stack, judge, f"{prefix}{outcome}") for outcome in DROPS)
 
 
 @pytest.mark.parametrize("key_template", _topic_cases())
@@ -668,7 +678,7 @@ def test_topic_refuses_and_counts_bad_messages_and_ignores_hostile_valid_ones(
         logged = _drop_log_lines(stack, service, key_template) - log_lines_before[service]
         assert 1 <= logged <= 2 + elapsed_s / DROP_LOG_PERIOD_S, f"{service}: {logged} lines"
     if key_template in COMMAND_DROPS:
-        # A stranger's commands (and a replay of control's own) are dropped by the bridge.
+        # A stranger's commands (and a replay of the owner's own) are dropped by the judge.
         wait_until(
             lambda: _drops(stack, key_template) == drops_before + len(valid),
             DROP_TIMEOUT_S,

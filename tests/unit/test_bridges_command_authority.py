@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from runtime.command_authority import AuthoritySettings, CommandAuthority
 from runtime.config import ConfigError, load_config
 from schemas.vehicle import GroundCommand
-from services.bridges.command_authority import AuthoritySettings, CommandAuthority
 from services.bridges.vcu_service import VcuServiceConfig, is_stop
 
 SETTINGS = AuthoritySettings(ownership_timeout_s=1.0, max_age_s=0.2, hold_priority_s=0.02)

@@ -84,7 +84,7 @@ def setup(
 ) -> tuple[FakeContext, ControlLoop, Inputs]:
     context = FakeContext()
     loop = ControlLoop(config, context)  # type: ignore[arg-type]
-    inputs = Inputs()
+    inputs = Inputs(ControlConfig().gate)
     inputs.trajectory = hybrid_trajectory()
     inputs.keep(inputs.state, state(0.0, x_m, z_m, y_m), 0.0)
     inputs.keep(inputs.rc, rc("auto"), 0.0)
@@ -312,7 +312,7 @@ def test_a_started_control_never_moves_before_an_explicit_request() -> None:
     # A restarted control: fresh inputs and a committed trajectory, but no request.
     context = FakeContext()
     loop = ControlLoop(ControlConfig(), context)  # type: ignore[arg-type]
-    inputs = Inputs()
+    inputs = Inputs(ControlConfig().gate)
     inputs.trajectory = hybrid_trajectory()
     inputs.keep(inputs.state, state(0.0), 0.0)
     inputs.keep(inputs.rc, rc("auto"), 0.0)
@@ -408,7 +408,7 @@ def test_the_rate_limiter_steps_by_at_most_two_periods_after_a_gap() -> None:
     )
     context = FakeContext()
     loop = ControlLoop(config, context)  # type: ignore[arg-type]
-    inputs = Inputs()
+    inputs = Inputs(ControlConfig().gate)
     inputs.trajectory = hybrid_trajectory()
     inputs.keep(inputs.state, state(0.0, x_m=1.0), 0.0)
     inputs.keep(inputs.rc, rc("auto"), 0.0)

@@ -1,10 +1,14 @@
-"""Whose actuation commands a bridge obeys: one owner, in sequence, fresh; holds first.
+"""Whose commands a receiver obeys: one owner, in sequence, fresh; holds first.
 
-Any process can publish on ``control/ground_command`` (the router's ACL comes later), so the
-bridges decide themselves which commands they execute. One ``CommandAuthority`` guards one
-command topic. Each command carries ``sender`` (one instance: control draws a random id at
+Any process can publish on ``control/ground_command`` or ``rc_gateway/input`` (the router's
+ACL comes later), so the receivers decide themselves which commands they execute: the
+bridges control's actuation commands, control the RC gateway's ``RcInput`` (the pilot's
+sticks and switches; no commander announces itself there, and nothing is a stop, so rules
+2 and 6 stay off; docs/rc_gateway.md). One ``CommandAuthority`` guards one command topic.
+Each command carries ``sender`` (one instance: control and the gateway draw a random id at
 start), ``sequence`` (increasing per sender and topic) and ``stamp_s`` (the sender's clock).
-Rules, in this order:
+Rules, in this order (the wording is the bridges'; for the RC read "the gateway" for
+"control"):
 
 1. Anonymous (``sender`` "") -> dropped as foreign.
 2. The commander: control announces its instance id at 10 Hz (``ModeStatus.sender`` on
