@@ -1,8 +1,9 @@
 """The fault-injection harness: the sim stack as ``deploy/up sim`` runs it, watched on the wire.
 
 ``FaultStack`` starts the whole sim profile with ``runtime.deploy`` (router, simulator,
-perception, decision, trajectory, both bridges, control, and the supervisor that restarts
-crashed and frozen services), on an ephemeral loopback port, in a temporary run directory,
+perception, decision, trajectory, both bridges, control, the RC gateway on the simulator's
+remote, the ground station, and the supervisor that restarts crashed and frozen services),
+on an ephemeral loopback port, in a temporary run directory,
 with the shipped configs and two changes: the vehicle starts at the south-west corner of
 river.json's west bank, and the VCU bridge's CAN channel is a ``CanTap``
 (``tests/can_tap.py``). The tap is a pseudo-terminal between the bridge and the simulated
@@ -55,6 +56,13 @@ from tests.mavlink_tap import MavlinkTap
 SAFE_STATE_BOUND_S = 0.5
 """Issue 11's anchor: the first safe ground command within 0.5 s of a fault (Autoware's
 vehicle command gate times its heartbeat out after 0.5 s)."""
+RC_LOSS_BOUND_S = 0.6
+"""The bound for the RC gateway's faults: its silence is RC loss only after control's
+``gate.rc_timeout_s`` (0.5 s: PX4's COM_RC_LOSS_T; issue 11's anchors put RC loss at
+0.5-1 s), so their first safe command cannot come within 0.5 s: the timeout after the last
+``RcInput`` (at most a 50 Hz period before the fault), one control cycle (20 ms), the bus
+and the bridge's frame (the faults with a timeout of their own, perception's 0.3 s, show
+25-35 ms beyond it), and margin for the loaded machine. Measured 0.52-0.53 s."""
 LOOP = [(88.5, 5.5, 0.0), (88.5, 112.5, 0.0), (5.5, 112.5, 0.0), (5.5, 5.5, 0.0)]
 """Corners of a loop round river.json's west bank (cell centres), anticlockwise from the
 start: clear of the cylinder at (40, 30), the box at (60-75, 70-90), the pedestrian who
@@ -82,7 +90,19 @@ LEG_AGE_S = 40.0
 """A leg followed this long (s) is replaced by a new mission before the next fault."""
 ENGAGED = "autonomous engaged on request"
 """Control's reason when it grants an autonomous request."""
-SERVICES = ("sim", "perception", "decision", "trajectory", "vcu_bridge", "fcs_bridge", "control")
+SERVICES = (
+    "sim",
+    "perception",
+    "decision",
+    "trajectory",
+    "vcu_bridge",
+    "fcs_bridge",
+    "control",
+    "rc_gateway",
+)
+"""The services whose heartbeats the harness waits for, and (but the simulator) whose
+SIGKILL and SIGSTOP are faults. The ground station is not among them: no vehicle function
+depends on it (its link loss is ``gcs_link_loss``, only after a first ``gcs/heartbeat``)."""
 STRANGER = "stranger-1"
 
 
@@ -422,6 +442,8 @@ class Fault:
     clear: Callable[[FaultStack, float], None]
     restarts: tuple[str, ...] = ()
     """Services the supervisor must restart after it."""
+    safe_bound_s: float = SAFE_STATE_BOUND_S
+    """The first safe command within this (s) of the injection."""
 
 
 FREEZE_S = 1.0
@@ -435,6 +457,10 @@ last heartbeat heard, which can come just before the silence) plus a heartbeat p
 (1 s), so that the bridge reports the link lost and control raises the loss. (At 3 s the
 loss was missed now and then: the gap between two heartbeats around the silence could be
 just 3 s.)"""
+
+
+SAFE_BOUNDS_S = {"rc_gateway": RC_LOSS_BOUND_S}
+"""Services whose loss is detected by a timeout longer than the 0.5 s bound allows."""
 
 
 def kill(service: str) -> Fault:
@@ -454,7 +480,8 @@ def kill(service: str) -> Fault:
             f"the supervisor to restart {service}\n{stack.log_tail('supervisor')}",
         )
 
-    return Fault(f"SIGKILL {service}", inject, clear, restarts=(service,))
+    bound_s = SAFE_BOUNDS_S.get(service, SAFE_STATE_BOUND_S)
+    return Fault(f"SIGKILL {service}", inject, clear, restarts=(service,), safe_bound_s=bound_s)
 
 
 def freeze(service: str) -> Fault:
@@ -470,7 +497,8 @@ def freeze(service: str) -> Fault:
         time.sleep(max(0.0, fault_s + FREEZE_S - now()))  # the fault's length, not a wait
         os.kill(victim["pid"], signal.SIGCONT)
 
-    return Fault(f"SIGSTOP {service} {FREEZE_S:.0f} s", inject, clear)
+    bound_s = SAFE_BOUNDS_S.get(service, SAFE_STATE_BOUND_S)
+    return Fault(f"SIGSTOP {service} {FREEZE_S:.0f} s", inject, clear, safe_bound_s=bound_s)
 
 
 def can_fault(mode: str, label: str) -> Fault:
@@ -571,6 +599,8 @@ ROUTINE_COUNTERS = (
     "stop_frames",
     "status_frames",
     "frames_in",
+    "frames_valid",
+    "sbus_frames",
     "events_",
 )
 """Counters that move in normal running: not part of an episode's record."""
@@ -672,6 +702,7 @@ def summary(episodes: list[Episode]) -> str:
         "first safe command (VCU side); after"
     ]
     for fault, runs in by_fault.items():
+        bound_s = FAULTS[fault].safe_bound_s
         times = sorted(run.safe_after_s for run in runs if run.safe_after_s is not None)
         missing = len(runs) - len(times)
         if missing:
@@ -679,7 +710,7 @@ def summary(episodes: list[Episode]) -> str:
         else:
             worst = times[-1]
             worst_text, median_text = f"{worst:.3f}", f"{statistics.median(times):.3f}"
-            ratio = f"{worst / SAFE_STATE_BOUND_S:.2f}"
+            ratio = f"{worst / bound_s:.2f}"
         vias = sorted({run.safe_via for run in runs if run.safe_via}) or ["none"]
         if missing:
             after = "still driving: the operator held"
@@ -693,6 +724,6 @@ def summary(episodes: list[Episode]) -> str:
             )
         lines.append(
             f"{fault:<40} {len(runs):>2} {worst_text:>8} {median_text:>8} "
-            f"{SAFE_STATE_BOUND_S:>7.1f} {ratio:>6}  {', '.join(vias)}; {after}"
+            f"{bound_s:>7.1f} {ratio:>6}  {', '.join(vias)}; {after}"
         )
     return "\n".join(lines)

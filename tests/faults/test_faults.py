@@ -6,7 +6,8 @@ After each fault, four checks, each its own test over the same recorded episodes
 
 - safe state: the first safe command the simulated VCU receives on its CAN wire (a stop
   frame, control's hold, or no command at all for its 100 ms timeout, after which it stops
-  by itself) within 0.5 s of the injection;
+  by itself) within 0.5 s of the injection (0.6 s for the RC gateway's faults, whose loss
+  takes the RC's own 0.5 s timeout to see: ``RC_LOSS_BOUND_S``);
 - nothing moves until re-engaged: from the safe state until the operator's explicit
   "autonomous" request (``landair mode autonomous``), sent ``SETTLE_S`` after the fault
   cleared and every service is back, the VCU receives no move and the vehicle stands;
@@ -40,7 +41,6 @@ from schemas.planning import (
 from tests.faults.stack import (
     FAULTS,
     MOVING_M_S,
-    SAFE_STATE_BOUND_S,
     STOPPED_M_S,
     Episode,
     FaultStack,
@@ -66,7 +66,9 @@ CONTINUES = {
 not need the flight controller (``flight_controller_loss`` continues), and losing decision or
 trajectory (killed and restarted by the supervisor, or frozen 1 s) leaves the committed leg,
 which control already confirmed, as it was: the supervisor's ``service_loss`` says so, with
-action "continue". Every other fault stops it."""
+action "continue". Every other fault stops it; the RC gateway's too: the sim profile
+requires the RC (``gate.is_rc_required``), so its silence is ``rc_loss``, whose action on
+the ground is hold (a controlled stop), latched, in autonomous as in manual."""
 EVENT_KINDS: dict[str, set[str]] = {
     "SIGKILL perception": {"state_invalid"},
     "SIGKILL decision": {"service_loss"},
@@ -82,6 +84,10 @@ EVENT_KINDS: dict[str, set[str]] = {
     "CAN cable cut 1 s": {"vcu_timeout", "vcu_fault"},
     "CAN command CRC corrupted 1 s": {"vcu_fault", "vcu_timeout"},
     "MAVLink heartbeats stopped 5 s": {"flight_controller_loss"},
+    # The sim profile requires the RC (deploy/profiles/sim/control.toml): its silence for
+    # gate.rc_timeout_s (0.5 s) is RC loss, in autonomous too (docs/failsafes.md).
+    "SIGKILL rc_gateway": {"rc_loss"},
+    "SIGSTOP rc_gateway 1 s": {"rc_loss"},
 }
 """The failsafe kinds (any one) raised on ``control/failsafe`` (``service_loss``: on
 ``supervisor/failsafe``) for each fault that outlasts a failsafe's timeout (a 1 s freeze of
@@ -152,7 +158,7 @@ def test_the_vcu_is_safe_within_half_a_second(
 ) -> None:
     for episode in episodes_of(stack, campaign, fault):
         assert episode.safe_after_s is not None, describe(episode, stack)
-        assert episode.safe_after_s <= SAFE_STATE_BOUND_S, describe(episode, stack)
+        assert episode.safe_after_s <= FAULTS[fault].safe_bound_s, describe(episode, stack)
 
 
 @pytest.mark.parametrize("fault", cases("continues", CONTINUES))
