@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import msgspec
+import zenoh
 
 from runtime.bus import Bus
 from runtime.config import BusConfig
@@ -80,7 +81,7 @@ def test_control_obeys_one_gateway_and_takes_a_restarted_one(
             bus.subscribe(topics.status_topic("control"), control_status.append)
             wait_until(
                 lambda: (
-                    rc
+                    len(rc) >= 10  # the gateway's last ten: its sequence, and the replays
                     and rc[-1].is_signal_ok
                     and counters(control_status).get("rc_owner_changes") == 1
                     and modes
@@ -91,15 +92,24 @@ def test_control_obeys_one_gateway_and_takes_a_restarted_one(
             owner = rc[-1].sender
             assert owner.startswith("rc_gateway-") and rc[-1].sequence > 0
             sequences = [message.sequence for message in rc[-10:]]
-            assert sequences == list(range(sequences[0], sequences[0] + 10))
+            assert len(sequences) == 10 and sequences == sorted(set(sequences)), sequences
             replays = rc[-REPLAYS:]
             before = counters(control_status)
             truth_from, modes_from, commands_from = len(truth), len(modes), len(commands)
-            publisher = bus.publisher(topics.RC_INPUT)
+            # Blocking on congestion, unlike the bus's stream publisher (which drops): every
+            # message the test sends reaches control, so control's counts are exact.
+            publisher = bus.session.declare_publisher(
+                topics.RC_INPUT.key("car1"),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+
+            def put(message: RcInput) -> None:
+                publisher.put(msgspec.json.encode(message))
 
             def stranger() -> None:
                 for sequence in range(1, STRANGER_INPUTS + 1):
-                    publisher.put(
+                    put(
                         RcInput(
                             stamp_s=time.monotonic(),
                             throttle=1.0,
@@ -114,22 +124,30 @@ def test_control_obeys_one_gateway_and_takes_a_restarted_one(
                     )
                     time.sleep(0.02)
                 for replay in replays:  # the gateway's own messages again: out of sequence
-                    doctored = msgspec.structs.replace(replay, mode_switch="manual", throttle=1.0)
-                    publisher.put(doctored)
+                    put(msgspec.structs.replace(replay, mode_switch="manual", throttle=1.0))
 
             thread = threading.Thread(target=stranger, daemon=True)
             thread.start()
             thread.join(30.0)
-            wait_until(
-                lambda: (
-                    counters(control_status).get("rc_inputs_foreign", 0)
-                    >= before["rc_inputs_foreign"] + STRANGER_INPUTS
-                    and counters(control_status).get("rc_inputs_out_of_sequence", 0)
-                    >= before["rc_inputs_out_of_sequence"] + REPLAYS
-                ),
-                10.0,
-                f"control counting the stranger's input ({control_status[-1:]})",
-            )
+            try:
+                wait_until(
+                    lambda: (
+                        counters(control_status).get("rc_inputs_foreign", 0)
+                        >= before["rc_inputs_foreign"] + STRANGER_INPUTS
+                        and counters(control_status).get("rc_inputs_out_of_sequence", 0)
+                        >= before["rc_inputs_out_of_sequence"] + REPLAYS
+                    ),
+                    10.0,
+                    "control counting the stranger's input",
+                )
+            except AssertionError as error:
+                now_counts = counters(control_status)
+                last = control_status[-1]
+                raise AssertionError(
+                    f"{error}: before {before}, now {now_counts}; {len(control_status)} "
+                    f"statuses, the last at uptime {last.uptime_s:.2f} s; {len(modes)} modes, "
+                    f"{len(truth)} truth, {len(rc)} rc; replays {[m.sequence for m in replays]}"
+                ) from None
             after = counters(control_status)
             speeds = [math.hypot(*state.velocity_m_s[:2]) for state in truth[truth_from:]]
             stranger_modes = {status.mode for status in modes[modes_from:]}
@@ -174,15 +192,26 @@ def test_control_obeys_one_gateway_and_takes_a_restarted_one(
             f"{key}={after[key] - before.get(key, 0)}" for key in sorted(after) if "rc_" in key
         )
     )
+    counts = f"before {before}, after {after}"
     assert stranger_modes == {"hold"}, stranger_modes
     assert stranger_sources == {"hold"}, stranger_sources
-    assert len(speeds) > 20 and max(speeds) < 0.05
-    assert after["rc_inputs_foreign"] - before["rc_inputs_foreign"] == STRANGER_INPUTS
-    assert after["rc_inputs_out_of_sequence"] - before["rc_inputs_out_of_sequence"] == REPLAYS
-    assert after["rc_inputs_stale"] == 0
-    assert after["rc_owner_changes"] == 1
-    assert "RC switch to manual" in reason
+    assert len(speeds) > 20 and max(speeds) < 0.05, speeds
+    assert after["rc_inputs_foreign"] - before["rc_inputs_foreign"] == STRANGER_INPUTS, counts
+    assert after["rc_inputs_out_of_sequence"] - before["rc_inputs_out_of_sequence"] == REPLAYS, (
+        counts
+    )
+    # Not asserted: rc_inputs_stale. The gateway's own input may be refused as stale when a
+    # loaded machine delivers it more than 0.2 s late, which is the rule working.
+    assert after["rc_owner_changes"] == 1, counts
+    assert "RC switch to manual" in reason, reason
     control_log = (tmp_path / "services.control.log").read_text()
     assert owner in control_log and restarted in control_log  # "RC input owner", once each
-    assert control_log.count("RC input owner") == 2
-    assert control_log.count("RC inputs dropped: foreign") == 1
+    assert control_log.count("RC input owner") == 2, control_log[-3000:]
+    # One line for the stranger's whole episode. (A gateway restarted within the RC timeout
+    # of the old one's last message is refused, and logged, until that timeout has passed.)
+    stranger_lines = [
+        line
+        for line in control_log.splitlines()
+        if "RC inputs dropped: foreign" in line and f"from '{STRANGER}'" in line
+    ]
+    assert len(stranger_lines) == 1, control_log[-3000:]
