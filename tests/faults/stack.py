@@ -63,7 +63,7 @@ RC_LOSS_BOUND_S = 0.6
 ``RcInput`` (at most a 50 Hz period before the fault), one control cycle (20 ms), the bus
 and the bridge's frame (the faults with a timeout of their own, perception's 0.3 s, show
 25-35 ms beyond it), and margin for the loaded machine. Measured 0.49-0.53 s (the worst
-of 5 runs x 2 repeats)."""
+of 6 runs x 2 repeats)."""
 LOOP = [(88.5, 5.5, 0.0), (88.5, 112.5, 0.0), (5.5, 112.5, 0.0), (5.5, 5.5, 0.0)]
 """Corners of a loop round river.json's west bank (cell centres), anticlockwise from the
 start: clear of the cylinder at (40, 30), the box at (60-75, 70-90), the pedestrian who
