@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import msgspec
 
@@ -54,7 +55,9 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
     publishers = {topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes}
     receiver = simulation.rc_receiver
     if receiver is not None:
-        bus.subscribe(topics.SIM_TRANSMITTER, receiver.control)
+        bus.subscribe(
+            topics.SIM_TRANSMITTER, lambda message: receiver.control(message, time.monotonic())
+        )
     context.log.info(
         "simulator up",
         world=simulation.world.name,
