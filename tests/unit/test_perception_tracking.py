@@ -8,7 +8,7 @@ import math
 import msgspec
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from schemas.objects import ObjectDetection, ObjectDetections, TrackedObjects
@@ -163,6 +163,7 @@ def test_intents_follow_the_rule() -> None:
 
 
 @settings(max_examples=30, deadline=None)
+@example(objects=[(2.0, 0.0, "pedestrian"), (-2.0, 0.0, "pedestrian")], seed=0)
 @given(
     st.lists(
         st.tuples(
@@ -174,14 +175,16 @@ def test_intents_follow_the_rule() -> None:
     st.integers(0, 2**31),
 )
 def test_separated_objects_get_one_track_each_that_follows_them(objects, seed) -> None:
-    # Objects 10 m apart, any constant velocity up to 2 m/s per axis, noisy detections every
-    # scan: after 3 s each has exactly one track, within 0.5 m, keeping its id.
+    # Objects 20 m apart, any constant velocity up to 2 m/s per axis, noisy detections every
+    # scan: after 3 s each has exactly one track, within 0.5 m, keeping its id. (10 m apart,
+    # two walkers heading for each other at 2 m/s met at 2.5 s and hypothesis found their ids
+    # swapped: not separated any more. 20 m keeps them 8 m apart at the closest.)
     random = np.random.default_rng(seed)
     tracker = Tracker(TrackingSettings())
     ids: dict[int, int] = {}
     for step in range(1, 31):
         t = 0.1 * step
-        truth = [(10.0 * n + vx * t, vy * t, 0.0) for n, (vx, vy, _) in enumerate(objects)]
+        truth = [(20.0 * n + vx * t, vy * t, 0.0) for n, (vx, vy, _) in enumerate(objects)]
         detections = [
             ObjectDetection(
                 position_m=tuple(float(v) for v in np.add(p, random.normal(0, SIGMA_M, 3))),
@@ -192,7 +195,7 @@ def test_separated_objects_get_one_track_each_that_follows_them(objects, seed) -
         ]
         tracker.update(
             ObjectDetections(
-                stamp_s=t, position_sigma_m=SIGMA_M, range_m=40.0, detections=detections
+                stamp_s=t, position_sigma_m=SIGMA_M, range_m=100.0, detections=detections
             )
         )
         for track in confirmed(tracker).tracks:
