@@ -21,6 +21,7 @@ array, default 100000) scale it.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -35,6 +36,7 @@ from typing import Any
 import msgspec
 import pytest
 import zenoh
+from PIL import Image
 
 from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from runtime.bus import DROP_LOG_PERIOD_S, open_session
@@ -66,6 +68,7 @@ from schemas.planning import (
 )
 from schemas.sensors import (
     BarometerReading,
+    CameraImage,
     GpsFix,
     ImuBatch,
     ImuReading,
@@ -154,8 +157,20 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
         is_airborne=False,
         source="simulation_truth",
     )
+    picture = io.BytesIO()
+    Image.new("RGB", (16, 12), (120, 160, 90)).save(picture, "JPEG")
     return {
         VehicleState: state,
+        CameraImage: CameraImage(
+            stamp_s=now_s,
+            encoding="jpeg",
+            width_px=16,
+            height_px=12,
+            position_m=START_M,
+            yaw_rad=0.0,
+            field_of_view_rad=1.5708,
+            data=picture.getvalue(),
+        ),
         ObjectDetections: ObjectDetections(
             stamp_s=now_s,
             position_sigma_m=0.15,
@@ -302,8 +317,7 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             grid_id="fuzz",
             world_name="river",
             version=1,
-            region=GridRegion(first_cell=(0, 0, 0), cell_counts=(1, 1, 1),
-                              occupied="eJxjAAAAAQAB"),
+            region=GridRegion(first_cell=(0, 0, 0), cell_counts=(1, 1, 1), occupied="eJxjAAAAAQAB"),
         ),
     }
 
