@@ -83,6 +83,21 @@ def induced_velocity_m_s(
     return induced
 
 
+def thrust_vector_n(
+    vehicle: VehicleDescription, velocity_m_s: npt.ArrayLike, acceleration_m_s2: npt.ArrayLike
+) -> FloatArray:
+    """The rotors' total thrust vector (N, ``N x 3``, world ENU) that balances gravity and
+    parasitic drag and gives the acceleration, at ``velocity_m_s`` (``N x 3`` or 3)."""
+    energy = vehicle.energy
+    velocity = np.atleast_2d(np.asarray(velocity_m_s, dtype=np.float64))
+    acceleration = np.atleast_2d(np.asarray(acceleration_m_s2, dtype=np.float64))
+    speed = np.linalg.norm(velocity, axis=1)
+    drag_n = -0.5 * energy.air_density_kg_m3 * energy.air_drag_area_m2 * speed[:, None] * velocity
+    gravity = np.array([0.0, 0.0, GRAVITY_M_S2])
+    result: FloatArray = energy.mass_kg * (acceleration + gravity) - drag_n
+    return result
+
+
 def air_power_w(
     vehicle: VehicleDescription, velocity_m_s: npt.ArrayLike, acceleration_m_s2: npt.ArrayLike
 ) -> FloatArray:
@@ -90,11 +105,7 @@ def air_power_w(
     accelerating at ``acceleration_m_s2`` (same shape)."""
     energy = vehicle.energy
     velocity = np.atleast_2d(np.asarray(velocity_m_s, dtype=np.float64))
-    acceleration = np.atleast_2d(np.asarray(acceleration_m_s2, dtype=np.float64))
-    speed = np.linalg.norm(velocity, axis=1)
-    drag_n = -0.5 * energy.air_density_kg_m3 * energy.air_drag_area_m2 * speed[:, None] * velocity
-    gravity = np.array([0.0, 0.0, GRAVITY_M_S2])
-    thrust_vector = energy.mass_kg * (acceleration + gravity) - drag_n
+    thrust_vector = thrust_vector_n(vehicle, velocity, acceleration_m_s2)
     thrust = np.linalg.norm(thrust_vector, axis=1)
     induced = induced_velocity_m_s(
         vehicle, thrust, np.linalg.norm(velocity[:, :2], axis=1), velocity[:, 2]
@@ -151,9 +162,7 @@ def _trapezoid_time_s(
         return 0.0, 0.0
     ramps_m = 0.5 * speed_m_s**2 * (1.0 / acceleration_m_s2 + 1.0 / deceleration_m_s2)
     if ramps_m >= length_m:  # never reaches the cruise speed: a triangle
-        top = math.sqrt(
-            2.0 * length_m / (1.0 / acceleration_m_s2 + 1.0 / deceleration_m_s2)
-        )
+        top = math.sqrt(2.0 * length_m / (1.0 / acceleration_m_s2 + 1.0 / deceleration_m_s2))
         return top / acceleration_m_s2 + top / deceleration_m_s2, top
     ramp_s = speed_m_s / acceleration_m_s2 + speed_m_s / deceleration_m_s2
     return ramp_s + (length_m - ramps_m) / speed_m_s, speed_m_s
@@ -176,9 +185,7 @@ def drive_estimate(
     )
     kinetic_j = 0.5 * vehicle.energy.mass_kg * top**2 / vehicle.energy.drivetrain_efficiency
     return Estimate(
-        resistance_w * duration_s
-        + kinetic_j
-        + vehicle.energy.electronics_power_w * duration_s,
+        resistance_w * duration_s + kinetic_j + vehicle.energy.electronics_power_w * duration_s,
         duration_s,
     )
 

@@ -73,6 +73,9 @@ class AirLimits(Description, frozen=True, kw_only=True):
     """Limit on the norm of the jerk vector (m/s³)."""
     max_tilt_rad: Annotated[float, msgspec.Meta(gt=0.0, le=1.2)]
     thrust_to_weight: Annotated[float, msgspec.Meta(gt=1.0, le=10.0)]
+    rotor_count: Annotated[int, msgspec.Meta(ge=4, le=12)]
+    """Lifting rotors, each with its own ESC and motor (the flight controller reports each:
+    ArduPilot's ESC telemetry carries up to 12)."""
     max_yaw_rate_rad_s: Rate
     takeoff_speed_m_s: Speed
     """Vertical speed of the take-off phase (below ``vertical_phase_height_m``)."""

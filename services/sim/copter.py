@@ -464,6 +464,10 @@ class SimulatedCopter:
             self.is_killed_in_air = True
             self._say("Motors stopped in flight: falling", 0)
         self.physics.step_air(dt_s, np.array([0.0, 0.0, -GRAVITY_M_S2]), 0.0)
+        # The physics' descent-speed limit stands in for the air's drag on a falling body:
+        # the rotors deliver nothing.
+        self.physics.state.rotor_thrust_n = 0.0
+        self.physics.state.power_w = self.physics.plant.energy.electronics_power_w
         if not self.physics.state.is_airborne:
             self.landed_state = "on_ground"
             self._target = None

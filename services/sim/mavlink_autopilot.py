@@ -11,10 +11,14 @@ pymavlink (one parser per client), the sockets are this module's because pymavli
 It speaks as ArduPilot Copter: HEARTBEAT at 1 Hz (type QUADROTOR, autopilot ARDUPILOTMEGA,
 the armed flag in ``base_mode``, the Copter mode number in ``custom_mode``), and no other
 telemetry until asked by MAV_CMD_SET_MESSAGE_INTERVAL, MAV_CMD_REQUEST_MESSAGE or
-REQUEST_DATA_STREAM. Commands are answered with COMMAND_ACK. Its local NED frame has its
-origin at the world origin (its EKF origin); conversions are ``landlib.frames``. Received
-messages are counted apart: handled, valid but unused by the simulation, corrupt (including
-ids the dialect does not define).
+REQUEST_DATA_STREAM. Commands are answered with COMMAND_ACK. The rotors' ESCs report as
+ArduPilot's do (``AP_ESC_Telem``): asking for ESC_TELEMETRY_1_TO_4 (or the EXTRA3 stream)
+sends every ESC in groups of four, ESC_TELEMETRY_1_TO_4, then _5_TO_8 and _9_TO_12 as far as
+there are rotors; BATTERY_STATUS carries the pack's voltage (split over the cell fields in
+65.534 V pieces above 65.535 V, as ArduPilot does), its current and what was consumed. Its
+local NED frame has its origin at the world origin (its EKF origin); conversions are
+``landlib.frames``. Received messages are counted apart: handled, valid but unused by the
+simulation, corrupt (including ids the dialect does not define).
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ from landlib.mavlink_dialect import (
 )
 from schemas.sensors import BarometerReading, MagnetometerReading
 from services.sim.copter import CommandResult, SimulatedCopter
+from services.sim.escs import EscBank
 from services.sim.sensors import SensorOutput, SensorSuite
 
 UDP_PEER_TIMEOUT_S = 10.0
@@ -68,6 +73,7 @@ _TELEMETRY_STREAMS = {
     mavlink.MAV_DATA_STREAM_EXTRA3: (
         mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
         mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+        mavlink.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4,
     ),
 }
 _TELEMETRY_STREAMS[mavlink.MAV_DATA_STREAM_ALL] = tuple(
@@ -83,6 +89,13 @@ _VELOCITY_IGNORED = (
     | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
 )
+_ESC_GROUPS = (
+    # Four ESCs a message; ArduPilot sends the groups that have an ESC.
+    "esc_telemetry_1_to_4_send",
+    "esc_telemetry_5_to_8_send",
+    "esc_telemetry_9_to_12_send",
+)
+_UINT16_MAX = 65535
 _GCS_MESSAGES = frozenset({"HEARTBEAT", "RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL"})
 """What resets ArduPilot's GCS failsafe when it comes from SYSID_MYGCS."""
 
@@ -276,6 +289,7 @@ class MavlinkAutopilot:
         self,
         copter: SimulatedCopter,
         sensors: SensorSuite,
+        escs: EscBank,
         url: str,
         now_s: Callable[[], float],
         origin_geodetic: tuple[float, float, float],
@@ -283,6 +297,7 @@ class MavlinkAutopilot:
     ) -> None:
         self._copter = copter
         self._sensors = sensors
+        self._escs = escs
         self._now_s = now_s
         self._origin = origin_geodetic
         self._lock = lock
@@ -318,6 +333,7 @@ class MavlinkAutopilot:
             mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: self._send_ekf_status,
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_landed_state,
+            mavlink.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4: self._send_escs,
         }
         self._thread = threading.Thread(target=self._receive_loop, name="sim-mavlink", daemon=True)
         self._thread.start()
@@ -615,9 +631,45 @@ class MavlinkAutopilot:
         )
 
     def _send_battery(self, now: float) -> None:
-        remaining = int(round(self._copter.physics.battery_fraction * 100))
-        voltages = [4000] * 10
-        self._mav.battery_status_send(0, 0, 0, 32767, voltages, 1000, -1, -1, remaining)
+        physics, escs = self._copter.physics, self._escs
+        remaining = int(round(physics.battery_fraction * 100))
+        voltages = [_UINT16_MAX] * 10  # UINT16_MAX: no such cell
+        left_mv = int(round(escs.pack_voltage_v * 1000))
+        for index in range(len(voltages)):
+            if left_mv <= 0:
+                break
+            voltages[index] = min(left_mv, _UINT16_MAX - 1)
+            left_mv -= voltages[index]
+        # int16 centiamperes: a hover's 440 A saturates at 327.67 A, as ArduPilot clamps;
+        # the consumed charge and energy carry the rest.
+        current_ca = min(32767, int(round(escs.pack_current_a * 100)))
+        consumed_mah = int(escs.pack_consumed_mah)
+        energy_hj = int(physics.state.energy_used_j / 100)
+        self._mav.battery_status_send(
+            0,
+            mavlink.MAV_BATTERY_FUNCTION_ALL,
+            mavlink.MAV_BATTERY_TYPE_LIPO,
+            32767,  # INT16_MAX: temperature unknown
+            voltages,
+            current_ca,
+            min(consumed_mah, 2**31 - 1),
+            min(energy_hj, 2**31 - 1),
+            remaining,
+        )
+
+    def _send_escs(self, now: float) -> None:
+        escs = self._escs.escs
+        for first, encoder in zip(range(0, len(escs), 4), _ESC_GROUPS, strict=False):
+            group = escs[first : first + 4]
+            padding = [0] * (4 - len(group))
+            getattr(self._mav, encoder)(
+                [min(255, max(0, int(round(esc.temperature_c)))) for esc in group] + padding,
+                [min(_UINT16_MAX, int(round(esc.voltage_v * 100))) for esc in group] + padding,
+                [min(_UINT16_MAX, int(round(esc.current_a * 100))) for esc in group] + padding,
+                [int(esc.consumed_mah) & _UINT16_MAX for esc in group] + padding,
+                [min(_UINT16_MAX, int(round(esc.rpm))) for esc in group] + padding,
+                [esc.count & _UINT16_MAX for esc in group] + padding,
+            )
 
     def _send_ekf_status(self, now: float) -> None:
         flags = mavlink.EKF_ATTITUDE

@@ -34,7 +34,7 @@ from typing import Annotated
 import msgspec
 import numpy as np
 
-from landlib.energy import air_power_w, ground_power_w, hover_power_w
+from landlib.energy import air_power_w, ground_power_w, hover_power_w, thrust_vector_n
 from landlib.frames import wrap_angle
 from landlib.world import Grid
 from schemas.vehicle_description import GRAVITY_M_S2, VehicleDescription
@@ -80,6 +80,11 @@ class VehicleStateVector:
     is_airborne: bool = False
     energy_used_j: float = 0.0
     motor_current_a: float = 0.0
+    power_w: float = 0.0
+    """Electric power drawn from the battery in the latest step (W): wheels or rotors, and
+    the electronics."""
+    rotor_thrust_n: float = 0.0
+    """The rotors' total thrust in the latest step (N): what the ESCs and motors deliver."""
     collision_count: int = 0
     geofence_breach_count: int = 0
     events: list[str] = field(default_factory=list)
@@ -103,6 +108,8 @@ class Physics:
         self._force_share = 1.0 / deviation.mass_factor
         """The description's accelerations scale by this for the plant's mass."""
         self._hover_power_w = hover_power_w(self.plant)
+        self.rotor_authority = 1.0
+        """The fraction of the rotors' thrust available (a stopped motor takes its share)."""
         self.grid = grid
         cell = grid.cell_of((start_m[0], start_m[1], 0.0))
         if not grid.contains(cell) or not grid.drivable[cell[0], cell[1]]:
@@ -199,6 +206,7 @@ class Physics:
             wheel_torque / p.gear_ratio / p.motor_torque_constant_nm_a if is_moving else 0.0
         )
         s.energy_used_j += power_w * dt_s
+        s.power_w, s.rotor_thrust_n = power_w, 0.0
         event = self._check_move(new_position, on_ground=True)
         if event:
             self._report(event)
@@ -220,9 +228,11 @@ class Physics:
         norm = float(np.linalg.norm(horizontal))
         if norm > limit:
             horizontal *= limit / norm
-        # The rotors' thrust is sized for the description's weight (thrust_to_weight).
+        # The rotors' thrust is sized for the description's weight (thrust_to_weight); a
+        # stopped motor takes its share of it.
+        thrust_to_weight = p.thrust_to_weight * self.rotor_authority
         vertical = min(
-            (p.thrust_to_weight * self._force_share - 1.0) * GRAVITY_M_S2,
+            (thrust_to_weight * self._force_share - 1.0) * GRAVITY_M_S2,
             max(-0.8 * GRAVITY_M_S2, float(acceleration_m_s2[2])),
         )
         energy = self.plant.energy
@@ -242,7 +252,10 @@ class Physics:
         velocity[2] = min(p.max_climb_speed_m_s, max(-p.max_descent_speed_m_s, velocity[2]))
         # The rotors pay for what the body does: its velocity and net acceleration.
         acceleration = (velocity - s.velocity_m_s) / dt_s
-        s.energy_used_j += float(air_power_w(self.plant, velocity, acceleration)[0]) * dt_s
+        s.power_w = float(air_power_w(self.plant, velocity, acceleration)[0])
+        s.energy_used_j += s.power_w * dt_s
+        thrust = thrust_vector_n(self.plant, velocity, acceleration)[0]
+        s.rotor_thrust_n = float(np.linalg.norm(thrust)) if thrust[2] > 0.0 else 0.0
         s.yaw_rate_rad_s = yaw_rate_rad_s
         s.yaw_rad = wrap_angle(s.yaw_rad + yaw_rate_rad_s * dt_s)
         # Small-angle attitude from the horizontal acceleration in the body frame.
@@ -277,6 +290,7 @@ class Physics:
         s.yaw_rate_rad_s = 0.0
         s.motor_current_a = 0.0
         s.energy_used_j += self._hover_power_w * dt_s
+        s.power_w, s.rotor_thrust_n = self._hover_power_w, self.plant.weight_n
 
     def _touch_down(self, position_m: np.ndarray) -> None:
         s = self.state

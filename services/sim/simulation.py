@@ -26,6 +26,7 @@ from schemas.world import World, WorldError, decode_world
 from services.sim.camera_view import CameraViewSettings
 from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
 from services.sim.copter import AutopilotSettings, SimulatedCopter
+from services.sim.escs import EscBank, EscSettings
 from services.sim.mavlink_autopilot import MavlinkAutopilot
 from services.sim.objects import ObjectDetector
 from services.sim.physics import Physics, PlantDeviation
@@ -46,7 +47,9 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     ``plant``: how the simulated vehicle deviates from the vehicle description on purpose;
     ``rc``: the simulated land-air remote and its SBUS receiver; ``sensors``: the simulated
     sensors' rates and errors (``services/sim/sensors.py``); ``camera_view``: the forward
-    camera's picture for the ground station (``services/sim/camera_view.py``).
+    camera's picture for the ground station (``services/sim/camera_view.py``); ``escs``: the
+    rotors' ESCs, motors and battery pack, with injected motor faults
+    (``services/sim/escs.py``).
     The vehicle itself is the description (``deploy/vehicle.toml``), given to ``Simulation``."""
 
     world_path: str = "worlds/river.json"
@@ -62,6 +65,7 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     sensors: SensorSettings = msgspec.field(default_factory=SensorSettings)
     rc: RcReceiverSettings = msgspec.field(default_factory=RcReceiverSettings)
     camera_view: CameraViewSettings = msgspec.field(default_factory=CameraViewSettings)
+    escs: EscSettings = msgspec.field(default_factory=EscSettings)
 
 
 def load_world(path: str | Path) -> World:
@@ -114,6 +118,10 @@ class Simulation:
             settings.sensors.objects, self.world, settings.sensors.seed
         )
         self.copter = SimulatedCopter(settings.autopilot, self.physics, boot_s=0.0)
+        try:
+            self.escs = EscBank(settings.escs, vehicle)
+        except ValueError as error:
+            raise SimulatorError(str(error)) from None
         self.vcu = SimulatedVcu(VcuDatabase(), vehicle)
         self.can_endpoint: CanEndpoint
         use_vcan = settings.can_transport == "socketcan" or (
@@ -130,7 +138,13 @@ class Simulation:
         self.vcu.attach(endpoint)
         try:
             self.autopilot = MavlinkAutopilot(
-                self.copter, self.sensors, settings.mavlink_url, self.clock.now_s, origin, self.lock
+                self.copter,
+                self.sensors,
+                self.escs,
+                settings.mavlink_url,
+                self.clock.now_s,
+                origin,
+                self.lock,
             )
         except (OSError, ValueError) as error:
             endpoint.close()
@@ -159,7 +173,17 @@ class Simulation:
                     command.brake_fraction,
                     command.is_drive_enabled,
                 )
-            self.vcu.tick(now, self.physics.state, self._steering_target_rad)
+            state = self.physics.state
+            self.escs.step(
+                now,
+                dt,
+                state.rotor_thrust_n,
+                state.power_w,
+                self.physics.plant.weight_n,
+                self.physics.battery_fraction,
+            )
+            self.physics.rotor_authority = self.escs.working_fraction
+            self.vcu.tick(now, state, self._steering_target_rad)
             self.sensors.sample(now, dt, self.physics.state)
             self.object_detector.sample(now, self.physics.state.position_m)
             self.autopilot.tick()
