@@ -139,6 +139,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.SIM_TRUTH,
             topics.BRIDGE_GROUND_STATE,
             topics.BRIDGE_FLIGHT_STATE,
+            topics.BRIDGE_ACTUATORS,
             topics.RC_INPUT,
             topics.DECISION_TRAJECTORY,
             topics.DECISION_TASK,
@@ -158,6 +159,7 @@ INTERFACES: dict[str, ServiceInterface] = {
         # The sensors only with relay_sensors (the vehicle profile).
         publishes=(
             topics.BRIDGE_FLIGHT_STATE,
+            topics.BRIDGE_ACTUATORS,
             topics.BRIDGE_IMU,
             topics.BRIDGE_GPS,
             topics.BRIDGE_MAGNETOMETER,

@@ -38,6 +38,7 @@ from schemas.sensors import (
 )
 from schemas.status import ClockTick, GcsHeartbeat, MapInfo, ServiceStatus
 from schemas.vehicle import (
+    ActuatorHealth,
     FailsafeEvent,
     FlightCommand,
     FlightSetpoint,
@@ -172,6 +173,8 @@ BRIDGE_IMU = Topic(_key("bridges", "imu"), ImuBatch, 100.0)
 BRIDGE_GPS = Topic(_key("bridges", "gps"), GpsFix, 10.0)
 BRIDGE_MAGNETOMETER = Topic(_key("bridges", "magnetometer"), MagnetometerReading, 50.0)
 BRIDGE_BAROMETER = Topic(_key("bridges", "barometer"), BarometerReading, 20.0)
+# The flight module's ESCs and motors (ESC_TELEMETRY), each with its verdict.
+BRIDGE_ACTUATORS = Topic(_key("bridges", "actuators"), ActuatorHealth, 10.0)
 
 # --- RC gateway and ground station -----------------------------------------------------------
 RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)

@@ -218,6 +218,41 @@ class FlightState(Message, frozen=True, kw_only=True):
     """Why the command ended as it did (the autopilot's answer, what cancelled it, ...)."""
 
 
+MotorVerdict = Literal["ok", "over_temperature", "stopped", "stale", "missing"]
+"""A motor's health: ``ok``; ``over_temperature`` (its ESC at or above the limit);
+``stopped`` (armed and spinning the others, it turns below the minimum: stuck, or its ESC cut
+it); ``stale`` (its telemetry stopped while armed); ``missing`` (never heard while armed)."""
+
+
+class MotorHealth(Message, frozen=True, kw_only=True):
+    """One rotor's ESC and motor as its telemetry reports them (the last values heard)."""
+
+    motor: Annotated[int, msgspec.Meta(ge=1, le=12)]
+    """ArduPilot's ESC number (1-based), the flight controller's motor output."""
+    name: Name
+    """``motor_<n>``: how events and the ground station name it."""
+    rpm: NonNegative = 0.0
+    current_a: NonNegative = 0.0
+    voltage_v: NonNegative = 0.0
+    temperature_c: Annotated[float, msgspec.Meta(ge=-100.0, le=1000.0)] = 0.0
+    age_s: NonNegative | None = None
+    """Since its latest telemetry (s, the bridge's clock); None: never heard."""
+    verdict: MotorVerdict = "ok"
+    reason: Text = ""
+
+
+class ActuatorHealth(Message, frozen=True, kw_only=True):
+    """FCS bridge -> bus: the flight module's actuators (ESCs and motors) and their verdicts.
+
+    ``faulty``: the names of the motors whose verdict is not ``ok``, in motor order;
+    ``is_armed``: the flight controller's armed flag (a silent ESC is a fault only then)."""
+
+    stamp_s: Stamp
+    is_armed: bool
+    motors: Annotated[list[MotorHealth], msgspec.Meta(max_length=12)] = []
+    faulty: Annotated[list[Name], msgspec.Meta(max_length=12)] = []
+
+
 class RcInput(Message, frozen=True, kw_only=True):
     """RC gateway -> bus: the land-air remote's sticks and switches, normalised.
 

@@ -36,7 +36,14 @@ import msgspec
 from landlib import frames
 from landlib.mavlink_dialect import COPTER_MODE_NUMBERS, FORCE_ARM_MAGIC, copter_mode_name
 from schemas.base import Positive, PositiveInteger
-from schemas.vehicle import FlightSetpoint, FlightState, FlightSticks, LandedStateName
+from schemas.vehicle import (
+    ActuatorHealth,
+    FlightSetpoint,
+    FlightState,
+    FlightSticks,
+    LandedStateName,
+)
+from services.bridges.actuator_health import ActuatorMonitor
 from services.bridges.fcs_sensors import SensorRelay
 from services.bridges.mavlink_link import (
     COMMAND_ARM_DISARM,
@@ -45,11 +52,13 @@ from services.bridges.mavlink_link import (
     COMMAND_SET_MODE,
     COMMAND_TAKEOFF,
     CUSTOM_MODE_FLAG,
+    ESC_TELEMETRY_MESSAGE_ID,
     HIGHRES_IMU_MESSAGE_ID,
     TELEMETRY_MESSAGE_IDS,
     Attitude,
     CommandAck,
     EkfStatus,
+    EscTelemetry,
     Event,
     GpsStatus,
     Heartbeat,
@@ -152,11 +161,15 @@ class FcsBridge:
         now_s: Callable[[], float] = time.monotonic,
         log: Callable[[str], None] = lambda text: None,
         sensors: SensorRelay | None = None,
+        actuators: ActuatorMonitor | None = None,
     ) -> None:
         """``sensors``: relays the autopilot's own sensors (HIGHRES_IMU, GPS_RAW_INT), which
-        the bridge then asks for; None: neither."""
+        the bridge then asks for; ``actuators``: judges its ESCs and motors from
+        ESC_TELEMETRY, which the bridge then asks for at ``telemetry_rate_hz``; None:
+        neither."""
         self._link = link
         self._sensors = sensors
+        self._actuators = actuators
         self._settings = settings
         self._now_s = now_s
         self._log = log
@@ -237,6 +250,9 @@ class FcsBridge:
             elif isinstance(event, HighresImu):
                 if self._sensors is not None:
                     self._sensors.on_imu(event)
+            elif isinstance(event, EscTelemetry):
+                if self._actuators is not None:
+                    self._actuators.on_telemetry(event, now_s)
             elif isinstance(event, StatusText):
                 self.status_texts.append(event.text)
                 del self.status_texts[:-20]
@@ -347,6 +363,13 @@ class FcsBridge:
                 last_event=self.last_event[:4000],
             )
 
+    def actuator_health(self, now_s: float) -> ActuatorHealth | None:
+        """The ESCs and motors with their verdicts (None: not watched)."""
+        with self._changed:
+            if self._actuators is None:
+                return None
+            return self._actuators.health(now_s, self._telemetry.is_armed)
+
     def wait_for(
         self,
         predicate: Callable[[], bool],
@@ -407,6 +430,10 @@ class FcsBridge:
         interval_us = 1e6 / self._settings.telemetry_rate_hz
         for message_id in TELEMETRY_MESSAGE_IDS.values():
             self._link.send_command(COMMAND_SET_MESSAGE_INTERVAL, (message_id, interval_us), 0)
+        if self._actuators is not None:
+            self._link.send_command(
+                COMMAND_SET_MESSAGE_INTERVAL, (ESC_TELEMETRY_MESSAGE_ID, interval_us), 0
+            )
         if self._sensors is not None:
             imu_interval_us = self._sensors.sample_period_s * 1e6
             self._link.send_command(

@@ -25,6 +25,7 @@ from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
 from schemas.base import Positive
 from schemas.vehicle import FlightCommand, FlightSetpoint, FlightSticks, ModeStatus
+from services.bridges.actuator_health import ActuatorHealthSettings, ActuatorMonitor
 from services.bridges.command_authority import (
     DROPS,
     AuthoritySettings,
@@ -48,7 +49,8 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     (MAV_COMP_ID_ONBOARD_COMPUTER); ``from_simulator``: take the URL from the simulator;
     ``relay_sensors``: ask the autopilot for its IMU, magnetometer and barometer (HIGHRES_IMU
     at ``sensor_rate_hz``) and relay them with its GPS fixes on ``bridges/imu`` ...: what
-    perception fuses on the vehicle."""
+    perception fuses on the vehicle; ``actuators``: the limits of the ESC and motor verdicts
+    published on ``bridges/actuators`` (one record per rotor of the vehicle description)."""
 
     url: str = "udpout:127.0.0.1:14550"
     system_id: MavlinkId = 1
@@ -59,6 +61,7 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     authority: AuthoritySettings = msgspec.field(default_factory=AuthoritySettings)
     relay_sensors: bool = False
     sensor_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=1000.0)] = 200.0
+    actuators: ActuatorHealthSettings = msgspec.field(default_factory=ActuatorHealthSettings)
 
 
 def main(context: ServiceContext[FcsServiceConfig]) -> None:
@@ -92,7 +95,10 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
             lambda message: sensor_publishers[type(message)].put(message),
             1.0 / config.sensor_rate_hz,
         )
-    bridge = FcsBridge(link, config.fcs, clock.now_s, lambda text: context.log.info(text), sensors)
+    actuators = ActuatorMonitor(config.actuators, context.vehicle.air.rotor_count)
+    bridge = FcsBridge(
+        link, config.fcs, clock.now_s, lambda text: context.log.info(text), sensors, actuators
+    )
     bridge.start()
     executor = FlightCommandExecutor(bridge, clock.now_s, lambda text: context.log.info(text))
     executor.start()
@@ -135,6 +141,7 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
             context.bus.count("sticks_ignored")
 
     publisher = context.bus.publisher(topics.BRIDGE_FLIGHT_STATE)
+    actuator_publisher = context.bus.publisher(topics.BRIDGE_ACTUATORS)
     for what in ("setpoint", "flight_command", "stick"):
         for outcome in DROPS:
             context.bus.count(f"{what}s_{outcome}", 0)  # in the status from the start
@@ -168,6 +175,10 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
             command_reason=report.reason,
         )
         publisher.put(state)
+        health = bridge.actuator_health(now)
+        if health is not None:
+            actuator_publisher.put(health)
+        context.bus.record_highest("esc_groups_in", actuators.counters["esc_groups_in"])
         if sensors is not None:
             for name, count in sensors.counters.items():
                 context.bus.record_highest(name, count)
@@ -181,6 +192,9 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
             context.set_status("degraded", "no IMU samples from the autopilot (HIGHRES_IMU)")
         elif state.is_manual_takeover:
             context.set_status("degraded", state.last_event)
+        elif health is not None and health.faulty:
+            faults = [f"{motor.name}: {motor.reason}" for motor in health.motors if motor.reason]
+            context.set_status("degraded", f"motor faults: {', '.join(health.faulty)}", faults)
         else:
             context.set_status("ok", f"{state.flight_mode}, {state.command_reason}")
 

@@ -49,6 +49,14 @@ TELEMETRY_MESSAGE_IDS = {
     "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
 }
 
+ESC_TELEMETRY_MESSAGE_ID = mavlink.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4
+"""What asks ArduPilot for its ESCs' telemetry: it answers with every group of four."""
+_ESC_GROUP_FIRST_MOTOR = {
+    "ESC_TELEMETRY_1_TO_4": 1,
+    "ESC_TELEMETRY_5_TO_8": 5,
+    "ESC_TELEMETRY_9_TO_12": 9,
+}
+
 HIGHRES_IMU_MESSAGE_ID = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
 """The flight controller's IMU, magnetometer and barometer: asked for only to relay them."""
 
@@ -158,6 +166,20 @@ class LandedState:
 
 
 @dataclass(frozen=True)
+class EscTelemetry:
+    """ESC_TELEMETRY_1_TO_4 (or _5_TO_8, _9_TO_12): four ESCs from ``first_motor`` (1-based)
+    in SI units: °C, V, A, mAh consumed, rpm, and each ESC's packet count."""
+
+    first_motor: int
+    temperature_c: tuple[float, ...]
+    voltage_v: tuple[float, ...]
+    current_a: tuple[float, ...]
+    consumed_mah: tuple[float, ...]
+    rpm: tuple[float, ...]
+    count: tuple[int, ...]
+
+
+@dataclass(frozen=True)
 class StatusText:
     """STATUSTEXT from the autopilot (pre-arm failures, failsafes)."""
 
@@ -175,6 +197,7 @@ Event = (
     | HighresImu
     | EkfStatus
     | LandedState
+    | EscTelemetry
     | StatusText
 )
 
@@ -389,6 +412,16 @@ def _translate(message: Any) -> Event | None:
         return EkfStatus(has_position and not flags & EKF_CONST_POS_MODE)
     if kind == "EXTENDED_SYS_STATE":
         return LandedState(LANDED_STATE_NAMES.get(int(message.landed_state), "unknown"))
+    if kind in _ESC_GROUP_FIRST_MOTOR:
+        return EscTelemetry(
+            first_motor=_ESC_GROUP_FIRST_MOTOR[kind],
+            temperature_c=tuple(float(value) for value in message.temperature),
+            voltage_v=tuple(value / 100.0 for value in message.voltage),
+            current_a=tuple(value / 100.0 for value in message.current),
+            consumed_mah=tuple(float(value) for value in message.totalcurrent),
+            rpm=tuple(float(value) for value in message.rpm),
+            count=tuple(int(value) for value in message.count),
+        )
     if kind == "STATUSTEXT":
         return StatusText(int(message.severity), str(message.text))
     return None

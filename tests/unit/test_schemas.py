@@ -81,6 +81,28 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "climb",
         1.5,
     ),
+    "ActuatorHealth": (
+        {
+            "stamp_s": 1.0,
+            "is_armed": True,
+            "motors": [
+                {
+                    "motor": 3,
+                    "name": "motor_3",
+                    "rpm": 1500.0,
+                    "current_a": 56.0,
+                    "voltage_v": 390.0,
+                    "temperature_c": 104.0,
+                    "age_s": 0.05,
+                    "verdict": "over_temperature",
+                    "reason": "ESC at 104 °C (limit 100 °C)",
+                }
+            ],
+            "faulty": ["motor_3"],
+        },
+        "motors",
+        [{"motor": 13, "name": "motor_13"}],
+    ),
     "FlightState": (
         {
             "stamp_s": 1.0,
