@@ -64,7 +64,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.SIM_CAMERA_IMAGE,
             topics.SIM_REPORT,
         ),
-        subscribes=(topics.SIM_TRANSMITTER,),
+        subscribes=(topics.SIM_TRANSMITTER, topics.SIM_MOTOR_FAULT),
     ),
     "perception": ServiceInterface(
         "state, map and moving objects",

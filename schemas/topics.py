@@ -47,6 +47,7 @@ from schemas.vehicle import (
     GroundCommand,
     GroundState,
     ModeStatus,
+    MotorFaultInjection,
     OperatorModeCommand,
     RcInput,
     SimulatorReport,
@@ -126,6 +127,10 @@ SIM_OBJECTS = Topic(_key("sim", "objects"), ObjectDetections, 10.0, is_simulatio
 # The simulated remote's sticks (on change): the simulator's receiver sends them as SBUS.
 SIM_TRANSMITTER = Topic(
     _key("sim", "transmitter"), TransmitterControl, 0.0, is_simulation_only=True
+)
+# A motor fault injected into the simulated flight module (on demand: tests, the bench).
+SIM_MOTOR_FAULT = Topic(
+    _key("sim", "motor_fault"), MotorFaultInjection, 0.0, is_simulation_only=True
 )
 
 # --- perception ----------------------------------------------------------------------------

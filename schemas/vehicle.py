@@ -285,6 +285,19 @@ class RcInput(Message, frozen=True, kw_only=True):
     """Why ``is_signal_ok`` is False ("" when it is True)."""
 
 
+MotorFaultKind = Literal["overheat", "stuck"]
+"""A simulated motor fault: ``overheat`` (its ESC heats on its own), ``stuck`` (it stops)."""
+
+
+class MotorFaultInjection(Message, frozen=True, kw_only=True):
+    """A test -> simulator: motor ``motor`` (1-based) has ``kind`` from now on (a fault
+    stays until the simulator restarts, as a burnt ESC would)."""
+
+    stamp_s: Stamp
+    motor: Annotated[int, msgspec.Meta(ge=1, le=12)]
+    kind: MotorFaultKind
+
+
 class TransmitterControl(Message, frozen=True, kw_only=True):
     """A test or ``landair rc --simulator`` -> simulator: where the simulated land-air
     remote's sticks and switches are, as the 18 channel pulses (µs) its radio carries.
@@ -330,6 +343,7 @@ FailsafeKind = Literal[
     "transition_aborted",
     "internal_error",
     "kill_switch",
+    "motor_fault",
 ]
 """Every failsafe the stack raises (docs/failsafes.md: trigger, timeout, action, clearing)."""
 FailsafeAction = Literal["continue", "stop", "hold", "return", "land", "manual", "kill"]

@@ -182,6 +182,12 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     """VCU status timeout: the VCU bridge's state this old (s, sender's clock)."""
     vcu_fault_timeout_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 0.2
     """VCU faults (``fault_codes``, the E2E errors among them) must persist this long (s)."""
+    motor_fault_persistence_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)] = 0.2
+    """A motor verdict other than ok (``bridges/actuators``) must persist this long (s)."""
+    motor_fault_ground: Literal["continue", "stop"] = "continue"
+    """The wheels do not need the rotors: report (latched) and drive on; a take-off is
+    refused while it is raised."""
+    motor_fault_air: HoldingAir = "hold"
     battery_low_fraction: Fraction = 0.25
     battery_critical_fraction: Fraction = 0.10
     battery_hysteresis_fraction: Fraction = 0.05

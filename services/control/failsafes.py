@@ -9,7 +9,10 @@ picked when it is raised from where the vehicle is (ground or air). Rules:
   stays raised after its cause is gone, until ``acknowledge``: an operator's autonomous
   request once every cause is gone, or a manual takeover (the pilot takes responsibility;
   kinds whose cause persists then stay raised, unlatched, until it goes). The others
-  (``continue``, ``return``, battery low's ``land`` plan request) clear with their cause.
+  (``continue``, ``return``, battery low's ``land`` plan request) clear with their cause,
+  except ``motor_fault`` (``ALWAYS_LATCHED``): a motor that faulted stays suspect after its
+  ESC cooled or it turned again, so it stays raised until acknowledged even where it only
+  reports (on the ground).
 - The feeds that move the vehicle are judged by their sender's clock (``landlib.freshness``):
   the vehicle state and the VCU bridge's state are stale when their newest stamp is as old
   as the timeout (age >= timeout), so a backlog delivered after a freeze does not count as
@@ -31,6 +34,7 @@ from dataclasses import dataclass
 
 from landlib.freshness import StampAge
 from schemas.vehicle import (
+    ActuatorHealth,
     FailsafeAction,
     FailsafeEvent,
     FailsafeKind,
@@ -43,6 +47,12 @@ from services.control.config import FailsafeSettings
 SERVICE = "control"
 NOT_LATCHED: frozenset[FailsafeAction] = frozenset({"continue", "return"})
 """Actions that let autonomy go on: their failsafes clear with their cause."""
+ALWAYS_LATCHED: frozenset[FailsafeKind] = frozenset({"motor_fault"})
+"""Kinds latched whatever their action: they clear only by an operator's acknowledgement."""
+LANDING_KINDS: frozenset[FailsafeKind] = frozenset({"motor_fault"})
+"""Kinds whose cause, persisting, does not stop the failsafe landing: the landing is their
+remedy (a motor fault: the vehicle still flies, and decision's landing at a safe point beats
+straight down, which may be over the river)."""
 
 
 @dataclass(frozen=True)
@@ -54,7 +64,8 @@ class FailsafeInputs:
     watched); ``is_manual``: the gate is in manual; ``is_kill``: the RC's kill switch is on;
     ``is_executing``: following a trajectory in the ground or air phase;
     ``remaining_m``: execution's distance to go; ``tracking_error_m``: its error (None: not
-    tracking); ``commanded_speed_m_s``: the speed control commands.
+    tracking); ``commanded_speed_m_s``: the speed control commands; ``actuators``: the FCS
+    bridge's latest ESC and motor verdicts (None: none heard).
     """
 
     now_s: float
@@ -74,6 +85,7 @@ class FailsafeInputs:
     remaining_m: float | None = None
     tracking_error_m: float | None = None
     commanded_speed_m_s: float = 0.0
+    actuators: ActuatorHealth | None = None
 
 
 @dataclass
@@ -122,6 +134,7 @@ class FailsafeMonitor:
         self._is_gcs_heard = False
         self._previous_state: VehicleState | None = None
         self._faults_since_s: float | None = None
+        self._motor_faults_since_s: float | None = None
         self._progress = _Progress()
         self._tracking_above_since_s: float | None = None
         self._battery = _Battery()
@@ -139,12 +152,15 @@ class FailsafeMonitor:
         """Whether any raised failsafe is latched."""
         return any(raised.is_latched for raised in self.raised.values())
 
-    def causes(self) -> tuple[str, ...]:
-        """Why autonomy cannot run now: the holding failsafes whose cause is present."""
+    def causes(self, is_landing: bool = False) -> tuple[str, ...]:
+        """Why autonomy cannot run now: the holding failsafes whose cause is present (while
+        the failsafe landing is to be flown or flying, ``is_landing``: not ``LANDING_KINDS``)."""
         return tuple(
             f"{kind} ({raised.detail})"
             for kind, raised in self.raised.items()
-            if raised.is_cause_present and raised.is_holding
+            if raised.is_cause_present
+            and raised.is_holding
+            and not (is_landing and kind in LANDING_KINDS)
         )
 
     def acknowledge(self, now_s: float, is_takeover: bool) -> list[FailsafeEvent]:
@@ -182,6 +198,7 @@ class FailsafeMonitor:
             "flight_controller_loss": self._flight_controller(inputs),
             "vcu_timeout": self._vcu_timeout(inputs),
             "vcu_fault": self._vcu_fault(inputs),
+            "motor_fault": self._motor_fault(inputs),
             "state_invalid": self._state(inputs),
             "no_progress": self._no_progress(inputs),
             "tracking_error": self._tracking_error(inputs),
@@ -207,7 +224,8 @@ class FailsafeMonitor:
                 action = self.action(kind, is_airborne)
                 # Battery low's "land" asks decision for a landing plan: autonomy goes on.
                 is_holding = action not in NOT_LATCHED and kind != "battery_low"
-                self.raised[kind] = Raised(action, is_holding, is_holding, detail)
+                is_latched = is_holding or kind in ALWAYS_LATCHED
+                self.raised[kind] = Raised(action, is_holding, is_latched, detail)
                 events.append(self._event(kind, "raised", now_s))
             elif detail is not None and raised is not None:
                 raised.is_cause_present = True
@@ -230,6 +248,8 @@ class FailsafeMonitor:
                 ground, air = settings.flight_controller_ground, settings.flight_controller_air
             case "vcu_timeout" | "vcu_fault":
                 ground, air = "stop", "continue"
+            case "motor_fault":
+                ground, air = settings.motor_fault_ground, settings.motor_fault_air
             case "state_invalid":
                 ground, air = "stop", settings.state_air
             case "battery_low":
@@ -334,6 +354,25 @@ class FailsafeMonitor:
         if inputs.now_s - self._faults_since_s >= self.settings.vcu_fault_timeout_s:
             return "VCU faults: " + ", ".join(ground.fault_codes)
         return None
+
+    def _motor_fault(self, inputs: FailsafeInputs) -> str | None:
+        """Motors the FCS bridge finds faulty (``bridges/actuators``), for the persistence
+        time. The record's own silence is not judged here: the same bridge publishes the
+        flight state beside it, whose silence is ``flight_controller_loss``."""
+        actuators = inputs.actuators
+        if actuators is None or not actuators.faulty:
+            self._motor_faults_since_s = None
+            return None
+        if self._motor_faults_since_s is None:
+            self._motor_faults_since_s = inputs.now_s
+        if inputs.now_s - self._motor_faults_since_s < self.settings.motor_fault_persistence_s:
+            return None
+        reasons = [
+            f"{motor.name} {motor.verdict} ({motor.reason})"
+            for motor in actuators.motors
+            if motor.verdict != "ok"
+        ]
+        return "motor faults: " + ", ".join(reasons)
 
     def _state(self, inputs: FailsafeInputs) -> str | None:
         state = inputs.state

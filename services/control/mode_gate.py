@@ -131,6 +131,11 @@ class ModeGate:
         air: the next ``step`` engages it from hold, or says why not (module docstring)."""
         self._pending_landing = reason
 
+    @property
+    def is_landing_pending(self) -> bool:
+        """A failsafe landing the next ``step`` is to engage."""
+        return self._pending_landing is not None
+
     # --- freshness ---------------------------------------------------------------------------
 
     def _is_stale(self, received_s: float | None, timeout_s: float, now_s: float) -> bool:

@@ -40,6 +40,7 @@ from schemas.planning import (
     Trajectory,
 )
 from schemas.vehicle import (
+    ActuatorHealth,
     CommandMode,
     FailsafeEvent,
     FailsafeKind,
@@ -177,6 +178,7 @@ class Inputs:
         self.state = Latest()
         self.ground = Latest()
         self.flight = Latest()
+        self.actuators = Latest()
         self.rc = Latest()
         self.gcs = Latest()
         self.trajectory: Trajectory | None = None
@@ -280,6 +282,9 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     bus.subscribe(
         topics.BRIDGE_FLIGHT_STATE, lambda m: inputs.keep(inputs.flight, m, clock.now_s())
     )
+    bus.subscribe(
+        topics.BRIDGE_ACTUATORS, lambda m: inputs.keep(inputs.actuators, m, clock.now_s())
+    )
     bus.subscribe(topics.RC_INPUT, lambda m: inputs.keep(inputs.rc, m, clock.now_s()))
     bus.subscribe(topics.GCS_HEARTBEAT, lambda m: inputs.keep(inputs.gcs, m, clock.now_s()))
     bus.subscribe(topics.DECISION_TRAJECTORY, on_commit)
@@ -380,6 +385,7 @@ class ControlLoop:
             ground_received_s = inputs.ground.received_s
             flight: FlightState | None = inputs.flight.message
             flight_received_s = inputs.flight.received_s
+            actuators: ActuatorHealth | None = inputs.actuators.message
             gcs_received_s = inputs.gcs.received_s
             rc: RcInput | None = inputs.rc.message
             rc_received_s = inputs.rc.received_s
@@ -434,12 +440,14 @@ class ControlLoop:
                 remaining_m=watch.remaining_m,
                 tracking_error_m=watch.tracking_error_m,
                 commanded_speed_m_s=watch.commanded_speed_m_s,
+                actuators=actuators,
             )
         )
         flight_edge = self.flight_switch.edge(rc)
         self._act_on(events, now_s, is_airborne)
         self._check_land_request(now_s, is_airborne)
-        gate_inputs = replace(gate_inputs, failsafe_causes=self.monitor.causes())
+        is_landing = self.gate.is_failsafe_landing or self.gate.is_landing_pending
+        gate_inputs = replace(gate_inputs, failsafe_causes=self.monitor.causes(is_landing))
         decision = self.gate.step(now_s, gate_inputs)
         if decision.is_failsafe_acknowledged:
             events = self.monitor.acknowledge(now_s, decision.is_takeover)
@@ -448,7 +456,8 @@ class ControlLoop:
             self._on_mode_change(decision, state, now_s)
         output: ExecutionOutput | None = None
         if decision.mode == "autonomous" and state is not None:
-            output = self.executor.step(now_s, state, transition_inputs(state, ground, flight))
+            watched = transition_inputs(state, ground, flight, self.monitor)
+            output = self.executor.step(now_s, state, watched)
             if output.phase == "aborted":
                 reason = output.abort_reason or "execution aborted"
                 events = self.monitor.report("transition_aborted", reason, now_s, is_airborne)
@@ -670,9 +679,8 @@ class ControlLoop:
         """One cycle of the manual phases: the flight action it asks for goes out now; a
         failed take-off or landing is reported (the pilot stays in charge)."""
         phase = manual_flight.phase
-        output = manual_flight.step(
-            now_s, edge, state.is_airborne, transition_inputs(state, ground, flight)
-        )
+        watched = transition_inputs(state, ground, flight, self.monitor)
+        output = manual_flight.step(now_s, edge, state.is_airborne, watched)
         if output.phase != phase or output.flight_action is not None:
             self.context.log.info(
                 "manual phase",
@@ -926,10 +934,16 @@ class ControlLoop:
 
 
 def transition_inputs(
-    state: VehicleState, ground: GroundState | None, flight: FlightState | None
+    state: VehicleState,
+    ground: GroundState | None,
+    flight: FlightState | None,
+    monitor: FailsafeMonitor,
 ) -> TransitionInputs:
-    """What the transitions watch: the state, and the bridges' reports where there are any."""
+    """What the transitions watch: the state, the bridges' reports where there are any, and
+    a raised motor fault (latched or present), which refuses a take-off before arming."""
+    motor_fault = monitor.raised.get("motor_fault")
     return TransitionInputs(
+        takeoff_refusal=None if motor_fault is None else f"motor_fault ({motor_fault.detail})",
         position_m=state.position_m,
         velocity_m_s=state.velocity_m_s,
         gear=ground.gear if ground is not None else None,

@@ -7,6 +7,10 @@ Landing: ``approach`` (hover over the landing point until there and slow), ``lan
 until the flight controller reports on the ground), ``disarm`` (until disarmed), ``drive``
 (gear to drive, drive enabled); then the ground trajectory is followed.
 
+A take-off is refused before its rotors turn: while ``TransitionInputs.takeoff_refusal``
+says why (a motor fault raised), the steps up to arming abort at once with that reason
+instead of going on.
+
 Each step's flight action is sent once, when the step is entered (the FCS bridge retries a
 command against its acknowledgement itself), with the step's timeout as its deadline: the
 bridge drops or stops it when this machine stops waiting for it. A step that is not done
@@ -40,6 +44,8 @@ class TransitionInputs:
     flight_mode: str | None = None
     is_armed: bool | None = None
     landed_state: str | None = None
+    takeoff_refusal: str | None = None
+    """Why the rotors must not be armed for a take-off now (None: nothing against it)."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,8 @@ class Step:
     action: FlightAction | None = None
     ground: GroundDemand | None = None
     hover_position_m: tuple[float, float, float] | None = None
+    is_refusable: bool = False
+    """A take-off step before the rotors turn: aborts on ``takeoff_refusal``."""
 
 
 @dataclass(frozen=True)
@@ -119,14 +127,13 @@ class Transition:
             self._entered_s = now_s
             self._is_action_pending = True
         elif now_s - self._entered_s >= step.timeout_s:
-            self.status = "aborted"
-            self._final = TransitionOutput(
-                self.kind,
-                "aborted",
-                step.name,
-                f"{self.kind} step {step.name} timed out after {step.timeout_s} s",
+            return self._abort(
+                step, f"{self.kind} step {step.name} timed out after {step.timeout_s} s"
             )
-            return self._final
+        if step.is_refusable and inputs.takeoff_refusal is not None:
+            return self._abort(
+                step, f"{self.kind} refused at step {step.name}: {inputs.takeoff_refusal}"
+            )
         action = step.action if self._is_action_pending else None
         self._is_action_pending = False
         return TransitionOutput(
@@ -140,6 +147,11 @@ class Transition:
             ground=step.ground,
             hover_position_m=step.hover_position_m,
         )
+
+    def _abort(self, step: Step, detail: str) -> TransitionOutput:
+        self.status = "aborted"
+        self._final = TransitionOutput(self.kind, "aborted", step.name, detail)
+        return self._final
 
 
 def _horizontal_distance(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
@@ -164,12 +176,14 @@ def takeoff(
             settings.stop_timeout_s,
             lambda i: float(np.linalg.norm(i.velocity_m_s)) <= settings.stopped_speed_m_s,
             ground=standing,
+            is_refusable=True,
         ),
         Step(
             "park",
             settings.park_timeout_s,
             lambda i: i.gear == "park" and i.is_drive_enabled is False,
             ground=parked,
+            is_refusable=True,
         ),
         Step(
             "guided",
@@ -177,8 +191,16 @@ def takeoff(
             lambda i: i.flight_mode == "GUIDED",
             action="guided",
             ground=parked,
+            is_refusable=True,
         ),
-        Step("arm", settings.arm_timeout_s, lambda i: i.is_armed is True, "arm", parked),
+        Step(
+            "arm",
+            settings.arm_timeout_s,
+            lambda i: i.is_armed is True,
+            "arm",
+            parked,
+            is_refusable=True,
+        ),
         Step(
             "climb",
             settings.climb_timeout_s,

@@ -13,9 +13,10 @@ electric power (``power_w`` less the electronics):
   (``1 - rotor_drive_efficiency`` of their power) through ``thermal_resistance_k_w`` to the
   ambient air, with ``thermal_time_constant_s``.
 
-Faults (per motor, from config at a time or ``inject``): ``overheat`` — a failing ESC's
-power stage (or its lost cooling) adds ``overheat_loss_w`` of heat, powered or not, so its
-temperature climbs toward ``overheat_loss_w · thermal_resistance_k_w`` above the rest;
+Faults (per motor, from config at a time, or ``inject``: the ``sim/motor_fault`` topic):
+``overheat`` — a failing ESC's power stage (or its lost cooling) adds ``overheat_loss_w`` of
+heat, powered or not, so its temperature climbs toward ``overheat_loss_w ·
+thermal_resistance_k_w`` above the rest;
 ``stuck`` — the motor stops (rpm 0, no current: the ESC's stall protection cut it) and the
 physics loses its share of the thrust (``Physics.rotor_authority``).
 """
@@ -24,13 +25,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated
 
 import msgspec
 
+from schemas.vehicle import MotorFaultKind
 from schemas.vehicle_description import VehicleDescription
 
-MotorFaultKind = Literal["overheat", "stuck"]
 Positive = Annotated[float, msgspec.Meta(gt=0.0, le=1e6)]
 
 

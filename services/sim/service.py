@@ -24,7 +24,7 @@ from schemas.base import Message
 from schemas.interfaces import INTERFACES
 from schemas.sensors import CameraImage
 from schemas.status import ClockTick
-from schemas.vehicle import SimulatorReport
+from schemas.vehicle import MotorFaultInjection, SimulatorReport
 from services.sim.camera_view import encode, render
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorError, SimulatorSettings
 
@@ -55,6 +55,17 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
     receiver = simulation.rc_receiver
     if receiver is not None:
         bus.subscribe(topics.SIM_TRANSMITTER, receiver.control)
+
+    def on_motor_fault(fault: MotorFaultInjection) -> None:
+        try:
+            with simulation.lock:
+                simulation.escs.inject(fault.motor, fault.kind)
+        except ValueError as error:
+            context.log.warning("motor fault refused", detail=str(error))
+            return
+        context.log.warning("motor fault injected", motor=fault.motor, kind=fault.kind)
+
+    bus.subscribe(topics.SIM_MOTOR_FAULT, on_motor_fault)
     context.log.info(
         "simulator up",
         world=simulation.world.name,

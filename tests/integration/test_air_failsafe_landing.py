@@ -13,7 +13,10 @@ The test commits a take-off from the simulator's start and a flight east. Once f
 - perception frozen (control on ``perception/state``, which the test relays from the
   simulator's truth and then stops): ``state_invalid`` latches a hover, and still invalid
   after 5 s control sends FlightCommand land (straight down on the flight controller's own
-  estimate) and asks decision for no plan.
+  estimate) and asks decision for no plan;
+- an ESC overheating (injected on ``sim/motor_fault``): the FCS bridge names the motor on
+  ``bridges/actuators``, ``motor_fault`` latches a hover, and the landing follows as for the
+  loop overrun.
 """
 
 from __future__ import annotations
@@ -35,10 +38,12 @@ from runtime.logging import EventLogger
 from schemas import topics
 from schemas.planning import TaskCommand, Trajectory, TrajectorySample
 from schemas.vehicle import (
+    ActuatorHealth,
     FailsafeEvent,
     FlightCommand,
     FlightState,
     ModeStatus,
+    MotorFaultInjection,
     OperatorModeCommand,
     VehicleState,
 )
@@ -103,6 +108,7 @@ class Seen:
     commands: list[FlightCommand] = field(default_factory=list)
     failsafes: list[FailsafeEvent] = field(default_factory=list)
     tasks: list[TaskCommand] = field(default_factory=list)
+    actuators: list[ActuatorHealth] = field(default_factory=list)
 
     @property
     def flight_mode(self) -> str:
@@ -123,11 +129,14 @@ class Stack:
 
 
 @contextmanager
-def flying_stack(endpoint: str, tmp_path: Path, state_source: str) -> Iterator[Stack]:
-    """Simulator, both bridges and control (real time, monotonic clocks, no RC); control's
-    state the simulator's truth, or (``state_source`` "perception") the test's relay of it
-    as ``perception/state``. The test commits ``takeoff_and_east``, engages, and yields once
-    the vehicle flies east at the flight level."""
+def flying_stack(
+    endpoint: str, tmp_path: Path, state_source: str, *simulator: str
+) -> Iterator[Stack]:
+    """Simulator (with the ``--set`` arguments ``simulator``), both bridges and control (real
+    time, monotonic clocks, no RC); control's state the simulator's truth, or
+    (``state_source`` "perception") the test's relay of it as ``perception/state``. The test
+    commits ``takeoff_and_east``, engages, and yields once the vehicle flies east at the
+    flight level."""
     processes: dict[str, subprocess.Popen[bytes]] = {
         "sim": start_simulated_service(
             "services.sim",
@@ -139,6 +148,7 @@ def flying_stack(endpoint: str, tmp_path: Path, state_source: str) -> Iterator[S
             f"simulator.start_m=[{START[0]}, {START[1]}]",
             "--set",
             "simulator.autopilot.ekf_ready_delay_s=1.0",
+            *simulator,
         ),
         "vcu": start_simulated_bridge("services.bridges.vcu_service", endpoint, tmp_path),
         "fcs": start_simulated_bridge("services.bridges.fcs_service", endpoint, tmp_path),
@@ -172,6 +182,7 @@ def flying_stack(endpoint: str, tmp_path: Path, state_source: str) -> Iterator[S
             bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, seen.commands.append)
             bus.subscribe(topics.CONTROL_FAILSAFE, seen.failsafes.append)
             bus.subscribe(topics.DECISION_TASK, seen.tasks.append)
+            bus.subscribe(topics.BRIDGE_ACTUATORS, seen.actuators.append)
             wait_until(lambda: seen.modes and seen.truth and seen.flight, 30.0, "the stack up")
             wait_until(lambda: seen.flight[-1].is_ready_to_arm, 30.0, "the autopilot ready")
             decision = DecisionStandIn(bus, "air_failsafe")
@@ -323,4 +334,77 @@ def test_a_frozen_perception_in_the_air_hovers_then_lands_straight_down(
             f"state_invalid (perception frozen) in the air: FlightCommand land {hovered_s:.3f} s "
             f"after the raise (hover {HOVER_S} s); landed and disarmed {landed_s:.1f} s after, "
             f"{drift_m:.2f} m from the hover"
+        )
+
+
+def test_an_esc_overheating_in_flight_hovers_then_lands_on_decisions_plan(
+    router_endpoint: str, tmp_path: Path
+) -> None:
+    """Motor 3's ESC overheats mid-flight (its thermal time constant 5 s for the test: from
+    the hover's 53 °C toward 143 °C, past the 100 °C limit after 3.7 s); the FCS bridge
+    names it, control hovers latched, asks for a landing after the hover, flies decision's
+    plan down and holds latched on the ground, ``motor_fault`` still raised."""
+    with flying_stack(
+        router_endpoint, tmp_path, "simulation_truth", "--set",
+        "simulator.escs.thermal_time_constant_s=5.0",
+    ) as stack:  # fmt: skip
+        seen, decision = stack.seen, stack.decision
+        assert seen.actuators[-1].faulty == [] and seen.actuators[-1].is_armed
+        hover_c = seen.actuators[-1].motors[2].temperature_c
+        assert 45.0 <= hover_c <= 60.0, hover_c  # 20 °C + 33 K of hover losses, nearly
+        injector = stack.bus.publisher(topics.SIM_MOTOR_FAULT)
+        injector.put(MotorFaultInjection(stamp_s=time.monotonic(), motor=3, kind="overheat"))
+        injected_s = time.monotonic()
+
+        def named() -> ActuatorHealth | None:
+            return next((health for health in seen.actuators if health.faulty), None)
+
+        wait_until(named, 15.0, "the bridge names the hot motor")
+        health = named()
+        assert health is not None and health.faulty == ["motor_3"]
+        assert health.motors[2].verdict == "over_temperature"
+        named_s = health.stamp_s - injected_s
+
+        def motor_fault() -> FailsafeEvent | None:
+            return next((e for e in seen.failsafes if e.kind == "motor_fault"), None)
+
+        wait_until(motor_fault, 5.0, "motor_fault raised")
+        raised = motor_fault()
+        assert raised is not None
+        assert (raised.state, raised.action, raised.is_latched) == ("raised", "hold", True)
+        assert raised.detail.startswith("motor faults: motor_3 over_temperature (ESC at ")
+        raised_after_named_s = raised.stamp_s - health.stamp_s
+        wait_until(lambda: seen.modes[-1].mode == "hold", 2.0, "hover (hold)")
+        wait_until(lambda: land_task(seen), HOVER_S + 5.0, "a land request to decision")
+        task = land_task(seen)
+        assert task is not None and task.failsafe == "motor_fault"
+        hovered_s = task.stamp_s - raised.stamp_s
+        assert HOVER_S <= hovered_s < HOVER_S + 0.2, hovered_s
+        hover_position = seen.truth[-1].position_m
+        now_s = time.monotonic()
+        decision.commit(straight_down(hover_position, now_s), now_s)
+        # Planned, though the ESC stays hot: the landing is the motor fault's remedy.
+        wait_until(
+            lambda: seen.modes[-1].reason.startswith("failsafe landing: "),
+            5.0,
+            "the failsafe landing engaged",
+        )
+        wait_until(lambda: seen.flight_mode == "LAND", 10.0, "LAND")
+        wait_until(seen.landed, 30.0, "landed and disarmed")
+        landed_s = time.monotonic() - injected_s
+        wait_until(
+            lambda: (
+                seen.modes[-1].mode == "hold"
+                and seen.modes[-1].reason.endswith("landed by the failsafe landing")
+            ),
+            15.0,
+            "a latched hold on the ground",
+        )
+        assert "motor_fault" in seen.modes[-1].failsafes and seen.modes[-1].is_failsafe_latched
+        assert math.dist(seen.truth[-1].position_m[:2], hover_position[:2]) < 1.5
+        print(
+            f"motor_3 overheating in the air: named on bridges/actuators {named_s:.2f} s after "
+            f"the injection, motor_fault raised {raised_after_named_s:.2f} s after that, land "
+            f"request {hovered_s:.3f} s after the raise; landed and disarmed {landed_s:.1f} s "
+            "after the injection"
         )

@@ -10,7 +10,15 @@ import msgspec
 import pytest
 
 from landlib.freshness import StampAge
-from schemas.vehicle import FailsafeEvent, FlightState, GroundState, StateEstimate, VehicleState
+from schemas.vehicle import (
+    ActuatorHealth,
+    FailsafeEvent,
+    FlightState,
+    GroundState,
+    MotorHealth,
+    StateEstimate,
+    VehicleState,
+)
 from services.control.config import FailsafeSettings
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 
@@ -218,6 +226,82 @@ def test_vcu_faults_must_persist_for_their_timeout() -> None:
     assert kinds(events) == [("vcu_fault", "raised")]
     assert events[0].detail == "VCU faults: vcu_status_e2e_error"
     assert events[0].action == "stop" and events[0].is_latched
+
+
+def actuators(stamp_s: float, hot_motor: int | None = None) -> ActuatorHealth:
+    """Eight motors at hover, ``hot_motor`` (1-based) over its temperature limit."""
+    motors = [
+        MotorHealth(
+            motor=number,
+            name=f"motor_{number}",
+            rpm=1500.0,
+            temperature_c=104.0 if number == hot_motor else 50.0,
+            verdict="over_temperature" if number == hot_motor else "ok",
+            reason="ESC at 104 °C (limit 100 °C)" if number == hot_motor else "",
+        )
+        for number in range(1, 9)
+    ]
+    return ActuatorHealth(
+        stamp_s=stamp_s,
+        is_armed=True,
+        motors=motors,
+        faulty=[motor.name for motor in motors if motor.verdict != "ok"],
+    )
+
+
+def test_a_motor_fault_in_the_air_holds_after_its_persistence_and_stays_latched() -> None:
+    monitor = started()
+    start_s = OFFSET_S + 2.0
+    persistence_s = SETTINGS.motor_fault_persistence_s
+
+    def at(now_s: float, hot_motor: int | None = 3) -> FailsafeInputs:
+        return healthy(now_s, is_airborne=True, actuators=actuators(now_s - OFFSET_S, hot_motor))
+
+    assert monitor.update(at(start_s)) == []
+    assert monitor.update(at(start_s + persistence_s - 1e-6)) == []
+    (event,) = monitor.update(at(start_s + persistence_s))
+    assert (event.kind, event.state, event.action, event.is_latched) == (
+        "motor_fault",
+        "raised",
+        "hold",
+        True,
+    )
+    assert event.detail == "motor faults: motor_3 over_temperature (ESC at 104 °C (limit 100 °C))"
+    assert monitor.causes() == (f"motor_fault ({event.detail})",)
+    # Its cause does not stop the failsafe landing: that landing is its remedy.
+    assert monitor.causes(is_landing=True) == ()
+    # The ESC cools: the cause is gone, the failsafe stays until the operator acknowledges.
+    assert monitor.update(at(start_s + 1.0, hot_motor=None)) == []
+    assert monitor.is_latched and monitor.causes() == ()
+    assert kinds(monitor.acknowledge(start_s + 1.1, is_takeover=False)) == [
+        ("motor_fault", "cleared")
+    ]
+
+
+def test_a_motor_fault_on_the_ground_reports_latched_without_holding() -> None:
+    monitor = started()
+    start_s = OFFSET_S + 2.0
+
+    def at(now_s: float, hot_motor: int | None = 5) -> FailsafeInputs:
+        return healthy(now_s, actuators=actuators(now_s - OFFSET_S, hot_motor))
+
+    monitor.update(at(start_s))
+    (event,) = monitor.update(at(start_s + SETTINGS.motor_fault_persistence_s))
+    assert (event.kind, event.action, event.is_latched) == ("motor_fault", "continue", True)
+    assert monitor.causes() == ()  # autonomy goes on: the wheels do not need the rotors
+    assert monitor.update(at(start_s + 1.0, hot_motor=None)) == []
+    assert monitor.kinds == ["motor_fault"]  # latched: still raised after its cause is gone
+
+
+def test_a_motor_fault_shorter_than_its_persistence_is_nothing() -> None:
+    monitor = started()
+    start_s = OFFSET_S + 2.0
+    hot = healthy(start_s, is_airborne=True, actuators=actuators(start_s - OFFSET_S, 2))
+    assert monitor.update(hot) == []
+    later_s = start_s + SETTINGS.motor_fault_persistence_s
+    cool = healthy(later_s, is_airborne=True, actuators=actuators(later_s - OFFSET_S))
+    assert monitor.update(cool) == []
+    assert monitor.update(replace(hot, now_s=later_s + PERIOD_S)) == []  # a new episode
 
 
 def test_vcu_failsafes_continue_in_the_air() -> None:
@@ -470,14 +554,15 @@ LATCHING = {  # kind: (ground action, latched), (air action, latched); docs/fail
     "loop_overrun": (("hold", True), ("hold", True)),
     "transition_aborted": (("hold", True), ("hold", True)),
     "internal_error": (("hold", True), ("hold", True)),
+    "motor_fault": (("continue", True), ("hold", True)),
 }
 
 
 @pytest.mark.parametrize("kind", sorted(LATCHING))
 def test_what_each_kind_does_and_whether_it_latches(kind: str) -> None:
-    """Every kind that holds the vehicle latches; report-only (continue) and plan requests
-    (return, battery low's land) clear with their cause (docs/failsafes.md, "Which
-    failsafes latch"). The default settings."""
+    """Every kind that holds the vehicle latches, and ``motor_fault`` whatever it does;
+    report-only (continue) and plan requests (return, battery low's land) clear with their
+    cause (docs/failsafes.md, "Which failsafes latch"). The default settings."""
     for is_airborne, (action, is_latched) in zip((False, True), LATCHING[kind], strict=True):
         monitor = started(FailsafeSettings())
         (event,) = monitor.report(kind, "cause", OFFSET_S + 2.0, is_airborne)  # type: ignore[arg-type]

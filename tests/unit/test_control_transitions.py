@@ -123,6 +123,23 @@ def test_each_takeoff_step_times_out_to_an_abort_naming_it(failing: int) -> None
     assert machine.step(now_s + timeout_s + 1.0, later).status == "aborted"
 
 
+@pytest.mark.parametrize("refused_at", range(len(TAKEOFF_PROGRESS)))
+def test_a_takeoff_refusal_aborts_at_once_before_arming_and_never_after(refused_at: int) -> None:
+    name = TAKEOFF_PROGRESS[refused_at][0]
+    machine = takeoff(SETTINGS, (10.0, 5.0, 0.0), altitude_m=8.0, start_s=0.0)
+    inputs, now_s = run_through(machine, ON_GROUND, TAKEOFF_PROGRESS, stop_before=refused_at)
+    refused = replace(inputs, takeoff_refusal="motor_fault (motor faults: motor_3 ...)")
+    output = machine.step(now_s, refused)
+    if name == "climb":  # armed and climbing: a refusal is too late, the air failsafe acts
+        assert output.status == "running" and output.step == "climb"
+        return
+    assert output.status == "aborted" and output.step == name
+    assert (
+        output.detail == f"takeoff refused at step {name}: motor_fault (motor faults: motor_3 ...)"
+    )
+    assert output.flight_action is None  # nothing more goes out: no arm, no take-off
+
+
 def test_landing_step_by_step() -> None:
     machine = landing(SETTINGS, LANDING_POINT, hover_altitude_m=8.0, start_s=0.0)
     first = machine.step(0.0, IN_AIR)

@@ -103,6 +103,11 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "motors",
         [{"motor": 13, "name": "motor_13"}],
     ),
+    "MotorFaultInjection": (
+        {"stamp_s": 1.0, "motor": 3, "kind": "overheat"},
+        "kind",
+        "melted",
+    ),
     "FlightState": (
         {
             "stamp_s": 1.0,
