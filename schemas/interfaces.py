@@ -199,8 +199,13 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "user": ServiceInterface(
         "the landair command line",
-        publishes=(topics.CONTROL_MODE_REQUEST, topics.SIM_TRANSMITTER),
+        publishes=(
+            topics.CONTROL_MODE_REQUEST,
+            topics.SIM_TRANSMITTER,
+            topics.SIM_MOTOR_FAULT,
+        ),
         subscribes=(
+            topics.BRIDGE_ACTUATORS,
             topics.CONTROL_MODE,
             topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,

@@ -52,7 +52,7 @@ class EscSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     """A rotor's speed carrying its share of the weight (rpm): 118 m/s tip speed at 1.5 m."""
     spin_time_constant_s: Positive = 0.15
     thermal_resistance_k_w: Positive = 0.015
-    """Motor and ESC to ambient (K/W): 2.4 kW of losses at hover warm them by 36 K."""
+    """Motor and ESC to ambient (K/W): 2.2 kW of losses at hover warm them by 33 K."""
     thermal_time_constant_s: Positive = 60.0
     ambient_c: Annotated[float, msgspec.Meta(ge=-40.0, le=60.0)] = 20.0
     overheat_loss_w: Positive = 6000.0

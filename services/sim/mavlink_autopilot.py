@@ -640,7 +640,7 @@ class MavlinkAutopilot:
                 break
             voltages[index] = min(left_mv, _UINT16_MAX - 1)
             left_mv -= voltages[index]
-        # int16 centiamperes: a hover's 440 A saturates at 327.67 A, as ArduPilot clamps;
+        # int16 centiamperes: a hover's 450 A saturates the field at 327.67 A;
         # the consumed charge and energy carry the rest.
         current_ca = min(32767, int(round(escs.pack_current_a * 100)))
         consumed_mah = int(escs.pack_consumed_mah)

@@ -25,7 +25,7 @@ def test_hover_on_eight_rotors_settles_at_the_hover_figures() -> None:
     assert len(bank.escs) == VEHICLE.air.rotor_count == 8
     hover_w = 175_206.0
     _run(bank, 600.0, WEIGHT_N, hover_w)
-    # Pack: 403.2 V open circuit less 0.03 ohm times the 435 A it delivers.
+    # Pack: 403.2 V open circuit less 0.03 ohm times the 450 A it delivers.
     current = hover_w / bank.pack_voltage_v
     assert bank.pack_voltage_v == pytest.approx(403.2 - 0.03 * current, abs=1e-3)
     each_w = (hover_w - ELECTRONICS_W) / 8
