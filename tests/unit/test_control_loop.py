@@ -25,7 +25,7 @@ from services.control.execution import Executor
 from services.control.service import ControlLoop, Inputs, _watch
 from services.control.transitions import TransitionInputs
 from tests.unit.test_control_execution import hybrid_trajectory
-from tests.unit.test_control_failsafes import flight
+from tests.unit.test_control_failsafes import actuators, flight
 from tests.vehicle_support import VEHICLE
 
 
@@ -691,6 +691,27 @@ def test_the_landing_plan_is_flown_latched_and_holds_on_the_ground() -> None:
     assert status.reason == "failsafe: loop_overrun: landed by the failsafe landing"
     assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
     assert not loop.gate.is_failsafe_landing
+
+
+def test_a_motor_fault_in_the_air_hovers_then_flies_the_landing_plan_while_it_persists() -> None:
+    """An ESC over its temperature limit stays hot: its cause persists through the hover and
+    does not stop the failsafe landing (``LANDING_KINDS``), which is its remedy."""
+    context, loop, inputs = in_the_air()
+    inputs.keep(inputs.actuators, actuators(0.0, hot_motor=3), 0.0)
+    raised_s = until_raised(context, loop, inputs, "motor_fault")
+    # Seen from the first cycle (1/64 s), raised once 0.2 s have passed: 13 cycles later.
+    assert raised_s == 14 * TICK_S
+    assert loop.gate.mode == "hold" and flight_actions(context)[-1] == "hold"
+    hover(context, loop, inputs, raised_s, raised_s + HOVER_S)
+    (task,) = land_tasks(context)
+    assert task.failsafe == "motor_fault" and task.stamp_s == raised_s + HOVER_S
+    inputs.trajectory = landing_plan()
+    tick(context, loop, inputs, raised_s + HOVER_S + TICK_S)
+    status = published(context, topics.CONTROL_MODE)[-1]
+    assert status.mode == "autonomous" and status.is_failsafe_latched
+    assert status.reason.startswith("failsafe landing: motor_fault latched after 5.0 s")
+    assert flight_actions(context)[-2:] == ["guided", "land"]
+    assert loop.monitor.raised["motor_fault"].is_cause_present
 
 
 @pytest.mark.parametrize("operator", ["takeover", "reengage"])
