@@ -10,8 +10,13 @@ from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
 from schemas.vehicle import ActuatorHealth
-from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
-from tests.integration.test_control_mode_cli import landair
+from tests.conftest import (
+    landair,
+    start_simulated_bridge,
+    start_simulated_service,
+    stop_process,
+    wait_until,
+)
 
 
 def test_an_overheat_sent_from_the_command_line_is_named_by_the_bridge(
