@@ -64,7 +64,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.SIM_CAMERA_IMAGE,
             topics.SIM_REPORT,
         ),
-        subscribes=(topics.SIM_TRANSMITTER,),
+        subscribes=(topics.SIM_TRANSMITTER, topics.SIM_MOTOR_FAULT),
     ),
     "perception": ServiceInterface(
         "state, map and moving objects",
@@ -139,6 +139,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.SIM_TRUTH,
             topics.BRIDGE_GROUND_STATE,
             topics.BRIDGE_FLIGHT_STATE,
+            topics.BRIDGE_ACTUATORS,
             topics.RC_INPUT,
             topics.DECISION_TRAJECTORY,
             topics.DECISION_TASK,
@@ -158,6 +159,7 @@ INTERFACES: dict[str, ServiceInterface] = {
         # The sensors only with relay_sensors (the vehicle profile).
         publishes=(
             topics.BRIDGE_FLIGHT_STATE,
+            topics.BRIDGE_ACTUATORS,
             topics.BRIDGE_IMU,
             topics.BRIDGE_GPS,
             topics.BRIDGE_MAGNETOMETER,
@@ -197,8 +199,13 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "user": ServiceInterface(
         "the landair command line",
-        publishes=(topics.CONTROL_MODE_REQUEST, topics.SIM_TRANSMITTER),
+        publishes=(
+            topics.CONTROL_MODE_REQUEST,
+            topics.SIM_TRANSMITTER,
+            topics.SIM_MOTOR_FAULT,
+        ),
         subscribes=(
+            topics.BRIDGE_ACTUATORS,
             topics.CONTROL_MODE,
             topics.CONTROL_PROGRESS,
             topics.CONTROL_FAILSAFE,

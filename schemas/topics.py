@@ -38,6 +38,7 @@ from schemas.sensors import (
 )
 from schemas.status import ClockTick, GcsHeartbeat, MapInfo, ServiceStatus
 from schemas.vehicle import (
+    ActuatorHealth,
     FailsafeEvent,
     FlightCommand,
     FlightSetpoint,
@@ -46,6 +47,7 @@ from schemas.vehicle import (
     GroundCommand,
     GroundState,
     ModeStatus,
+    MotorFaultInjection,
     OperatorModeCommand,
     RcInput,
     SimulatorReport,
@@ -126,6 +128,10 @@ SIM_OBJECTS = Topic(_key("sim", "objects"), ObjectDetections, 10.0, is_simulatio
 SIM_TRANSMITTER = Topic(
     _key("sim", "transmitter"), TransmitterControl, 0.0, is_simulation_only=True
 )
+# A motor fault injected into the simulated flight module (on demand: tests, the bench).
+SIM_MOTOR_FAULT = Topic(
+    _key("sim", "motor_fault"), MotorFaultInjection, 0.0, is_simulation_only=True
+)
 
 # --- perception ----------------------------------------------------------------------------
 PERCEPTION_STATE = Topic(_key("perception", "state"), VehicleState, 50.0)
@@ -172,6 +178,8 @@ BRIDGE_IMU = Topic(_key("bridges", "imu"), ImuBatch, 100.0)
 BRIDGE_GPS = Topic(_key("bridges", "gps"), GpsFix, 10.0)
 BRIDGE_MAGNETOMETER = Topic(_key("bridges", "magnetometer"), MagnetometerReading, 50.0)
 BRIDGE_BAROMETER = Topic(_key("bridges", "barometer"), BarometerReading, 20.0)
+# The flight module's ESCs and motors (ESC_TELEMETRY), each with its verdict.
+BRIDGE_ACTUATORS = Topic(_key("bridges", "actuators"), ActuatorHealth, 10.0)
 
 # --- RC gateway and ground station -----------------------------------------------------------
 RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)
