@@ -157,16 +157,18 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
                 picture_counts["camera_render_failures"] += 1
                 context.log.error("camera picture failed", detail=str(error))
                 continue
-            publishers[topics.SIM_CAMERA_IMAGE].put(CameraImage(
-                stamp_s=stamp_s,
-                encoding=camera.encoding,
-                width_px=camera.width_px,
-                height_px=camera.height_px,
-                position_m=position_m,
-                yaw_rad=math.remainder(yaw_rad, 2.0 * math.pi),
-                field_of_view_rad=camera.field_of_view_rad,
-                data=data,
-            ))
+            publishers[topics.SIM_CAMERA_IMAGE].put(
+                CameraImage(
+                    stamp_s=stamp_s,
+                    encoding=camera.encoding,
+                    width_px=camera.width_px,
+                    height_px=camera.height_px,
+                    position_m=position_m,
+                    yaw_rad=math.remainder(yaw_rad, 2.0 * math.pi),
+                    field_of_view_rad=camera.field_of_view_rad,
+                    data=data,
+                )
+            )
             picture_counts["camera_images"] += 1
 
     pictures = threading.Thread(target=publish_pictures, name="sim-camera", daemon=True)
