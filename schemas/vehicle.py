@@ -363,7 +363,10 @@ class ModeStatus(Message, frozen=True, kw_only=True):
 
     ``sender`` is control's instance id (new at every start: decision sees a restart by it);
     ``failsafes`` the failsafe kinds raised and not yet cleared (latched ones stay until an
-    operator's explicit action).
+    operator's explicit action); ``answered_operator`` and ``answered_request_s`` name the
+    newest operator request the gate has decided (its ``operator`` and ``stamp_s``, on the
+    requester's clock; "" and 0 before any): a requester's answer is the first status naming
+    it at or after its own request's stamp, not a status decided before it arrived.
     """
 
     stamp_s: Stamp
@@ -373,6 +376,8 @@ class ModeStatus(Message, frozen=True, kw_only=True):
     is_failsafe_latched: bool = False
     sender: SenderId = ""
     failsafes: Annotated[list[FailsafeKind], msgspec.Meta(max_length=32)] = []
+    answered_operator: Annotated[str, msgspec.Meta(max_length=64)] = ""
+    answered_request_s: Stamp = 0.0
 
 
 class FailsafeEvent(Message, frozen=True, kw_only=True):

@@ -1,9 +1,11 @@
 """``landair mode autonomous|manual|hold``: ask control's mode gate for a mode.
 
 Publishes an ``OperatorModeCommand`` on ``control/mode_request`` until control's
-``control/mode`` shows the request decided: granted (the mode is the requested one) or
-refused (the gate's reason, e.g. "autonomous refused: no trajectory"). Exit 0 granted, 1
-refused or no answer, 2 no router.
+``control/mode`` shows the request decided (a status whose ``answered_operator`` is this
+``--operator`` and whose ``answered_request_s`` is at or after the first request's stamp: a
+status decided before the request arrived is no answer to it): granted (the mode is the
+requested one) or refused (the gate's reason, e.g. "autonomous refused: no trajectory").
+Exit 0 granted, 1 refused or no answer, 2 no router.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ def run(arguments: argparse.Namespace) -> int:
         bus.subscribe(topics.CONTROL_MODE, on_status)
         publisher = bus.publisher(topics.CONTROL_MODE_REQUEST)
         deadline = time.monotonic() + arguments.timeout
-        sent_at = len(statuses)
+        first_request_s = time.monotonic()
         while time.monotonic() < deadline:
             publisher.put(
                 OperatorModeCommand(
@@ -58,8 +60,14 @@ def run(arguments: argparse.Namespace) -> int:
             )
             arrived.clear()
             arrived.wait(RESEND_PERIOD_S)
-            # Statuses after the request: granted, or refused with the gate's reason.
-            for status in statuses[sent_at:]:
+            # The answers to this request: granted, or refused with the gate's reason.
+            answers = [
+                status
+                for status in statuses
+                if status.answered_operator == arguments.operator
+                and status.answered_request_s >= first_request_s
+            ]
+            for status in answers:
                 if status.mode == arguments.requested_mode:
                     print(f"mode: {status.mode} ({status.reason})")
                     return 0

@@ -96,6 +96,8 @@ class GateDecision:
     landing_refused: str | None = None
     """Why a failsafe landing could not be engaged in this cycle (None: it was not asked for,
     or it was engaged)."""
+    answered: OperatorModeCommand | None = None
+    """The newest operator request decided so far (in this cycle or before)."""
 
 
 class ModeGate:
@@ -110,6 +112,7 @@ class ModeGate:
         self._previous_switch: str | None = None
         self._previous_flight_controller_manual = False
         self._requests: list[OperatorModeCommand] = []
+        self._answered: OperatorModeCommand | None = None
         self._pending_latch: str | None = None
         self._pending_landing: str | None = None
         self.is_failsafe_landing = False
@@ -218,6 +221,8 @@ class ModeGate:
                 takeover_reason = None
                 reengage_requested = False
                 self._set("hold", f"hold requested by {command.operator}")
+        if self._requests:
+            self._answered = self._requests[-1]
         self._requests.clear()
         self._remember_edges(inputs)
 
@@ -292,6 +297,7 @@ class ModeGate:
             is_refused_without_trajectory=is_refused_without_trajectory,
             is_failsafe_landing=self.is_failsafe_landing,
             landing_refused=landing_refused,
+            answered=self._answered,
         )
 
     def _set(self, mode: Mode, reason: str, is_failsafe_landing: bool = False) -> None:

@@ -372,6 +372,7 @@ class ControlLoop:
         self.failsafe_publisher = bus.publisher(topics.CONTROL_FAILSAFE)
         self.watch = Watch()
         self.reported_failsafes: list[FailsafeKind] = []
+        self.reported_answer: OperatorModeCommand | None = None
         self.land_request_s: float | None = None
         """When a land request went to decision (None: none waiting)."""
         self.land_now_reason: str | None = None
@@ -567,7 +568,16 @@ class ControlLoop:
             self.phase = self._phase_name(output)
         is_latched = decision.is_failsafe_latched or self.monitor.is_latched
         failsafes = self.monitor.kinds
-        if decision.is_changed or failsafes != self.reported_failsafes or now_s >= self.next_mode_s:
+        answered = decision.answered
+        # A decided request is answered at once: its requester waits for this status.
+        is_answer = answered is not self.reported_answer
+        self.reported_answer = answered
+        if (
+            decision.is_changed
+            or is_answer
+            or failsafes != self.reported_failsafes
+            or now_s >= self.next_mode_s
+        ):
             self.next_mode_s = now_s + MODE_PERIOD_S
             self.reported_failsafes = failsafes
             self.mode_publisher.put(
@@ -579,6 +589,8 @@ class ControlLoop:
                     is_failsafe_latched=is_latched,
                     sender=self.sender,
                     failsafes=failsafes[:32],
+                    answered_operator=answered.operator if answered else "",
+                    answered_request_s=answered.stamp_s if answered else 0.0,
                 )
             )
         following = (

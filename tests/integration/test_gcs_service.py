@@ -283,9 +283,9 @@ def test_a_no_go_area_drawn_during_a_mission_sends_it_again_around_the_area(
         first = page.wait_for("mission_reply", "the mission's reply")["mission_id"]
         assert missions[-1].no_go_areas == [area]
         # Under way on its second leg: a new area sends the rest of it again, with both.
-        statuses.put(MissionStatus(
-            stamp_s=1.0, mission_id=first, state="driving", leg_index=1, leg_count=2
-        ))
+        statuses.put(
+            MissionStatus(stamp_s=1.0, mission_id=first, state="driving", leg_index=1, leg_count=2)
+        )
         page.wait_for("mission_status", "the mission under way")
         page.send({"request": "no_go", "corner_m": [120.0, 0.0], "opposite_m": [130.0, 30.0]})
         drawn = page.wait_for("no_go_areas", "both areas", lambda data: len(data) == 2)
@@ -312,10 +312,15 @@ def test_a_no_go_area_drawn_during_a_mission_sends_it_again_around_the_area(
         page.send({"request": "no_go", "corner_m": [1.0], "opposite_m": [2.0, 3.0]})
         page.wait_for("error", "a malformed request", lambda d: "corner_m" in d["detail"])
         assert len(missions) == count
-        statuses.put(MissionStatus(
-            stamp_s=2.0, mission_id=second["mission_id"], state="driving", leg_index=0,
-            leg_count=1,
-        ))
+        statuses.put(
+            MissionStatus(
+                stamp_s=2.0,
+                mission_id=second["mission_id"],
+                state="driving",
+                leg_index=0,
+                leg_count=1,
+            )
+        )
         page.wait_for(
             "mission_status", "the new mission", lambda d: d["mission_id"] == second["mission_id"]
         )
@@ -354,7 +359,14 @@ def test_landair_mission_send_via_gcs_status_and_abort(
     bus.subscribe(
         topics.CONTROL_MODE_REQUEST,
         lambda r: modes.put(
-            ModeStatus(stamp_s=2.0, mode=r.requested_mode, phase="hold", reason="hold requested")
+            ModeStatus(
+                stamp_s=2.0,
+                mode=r.requested_mode,
+                phase="hold",
+                reason="hold requested",
+                answered_operator=r.operator,
+                answered_request_s=r.stamp_s,
+            )
         ),
     )
     stop = threading.Event()

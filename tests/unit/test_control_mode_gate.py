@@ -399,3 +399,17 @@ def test_air_shaper_starts_from_the_vehicle_while_ramping() -> None:
     step = shaper.shape(far, 0.1, True)
     assert step.position_m[0] == pytest.approx(SETTINGS.reengage_air_speed_m_s * 0.1)
     assert shaper.shape(far, 0.1, False) == far
+
+
+def test_each_decision_names_the_newest_request_it_decided() -> None:
+    """The status a requester waits for names its request (operator and stamp): before any
+    none, then the last one of a cycle's queue, kept until the next is decided."""
+    gate = ModeGate(SETTINGS)
+    assert gate.step(0.0, fresh(0.0)).answered is None
+    first = OperatorModeCommand(stamp_s=5.0, requested_mode="autonomous", operator="cli")
+    second = OperatorModeCommand(stamp_s=5.2, requested_mode="hold", operator="gcs")
+    gate.request(first)
+    gate.request(second)
+    decided = gate.step(0.02, fresh(0.02))
+    assert decided.answered is second and decided.reason == "hold requested by gcs"
+    assert gate.step(0.04, fresh(0.04)).answered is second
