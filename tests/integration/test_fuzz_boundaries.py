@@ -79,6 +79,7 @@ from schemas.sensors import (
 from schemas.status import ErrorReply, GcsHeartbeat, ServiceStatus
 from schemas.topics import Query, Topic
 from schemas.vehicle import (
+    ActuatorHealth,
     FailsafeEvent,
     FlightCommand,
     FlightSetpoint,
@@ -87,6 +88,8 @@ from schemas.vehicle import (
     GroundCommand,
     GroundState,
     ModeStatus,
+    MotorFaultInjection,
+    MotorHealth,
     OperatorModeCommand,
     RcInput,
     SimulatorReport,
@@ -161,6 +164,14 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
     Image.new("RGB", (16, 12), (120, 160, 90)).save(picture, "JPEG")
     return {
         VehicleState: state,
+        # "stuck" on a standing, disarmed vehicle changes no verdict (a stopped motor is a
+        # fault only while the others turn); "overheat" would raise a motor fault.
+        MotorFaultInjection: MotorFaultInjection(stamp_s=now_s, motor=1, kind="stuck"),
+        ActuatorHealth: ActuatorHealth(
+            stamp_s=now_s,
+            is_armed=False,
+            motors=[MotorHealth(motor=1, name="motor_1", temperature_c=20.0, age_s=0.1)],
+        ),
         CameraImage: CameraImage(
             stamp_s=now_s,
             encoding="jpeg",
