@@ -1,13 +1,11 @@
 """Missions: visit waypoints leg by leg, each leg the behaviour decision's task (claim 1).
 
 A leg is planned from where the vehicle is, at its heading and velocity, to its waypoint;
-from a moving vehicle, from where it will be when the plan reaches control (carried on at
-its velocity and yaw rate), so that a mission replaced while driving does not start behind
-it: ``replan_lead_s`` later, or as long as the slowest of the last ``PLAN_TIMES_KEPT`` plans
-took if that is longer (a loaded machine plans slower; a lead shorter than the plan leaves
-the vehicle past the start of a detour), at most ``MAX_LEAD_S``. The next leg of a
-finished one starts where that one's trajectory stops, at its final heading, which is where
-the vehicle stops while the next is planned. The behaviour decision issues rounds of motion
+from a moving vehicle, from where it will be ``replan_lead_s`` later (carried on at its
+velocity and yaw rate), about when the plan reaches control, so that a mission replaced
+while driving does not start behind it. The next leg of a finished one starts where that
+one's trajectory stops, at its final heading, which is where the vehicle stops while the
+next is planned. The behaviour decision issues rounds of motion
 indices until trajectory accepts one or the rounds run out. Trajectory only
 answers; decision authorises the winner ([0057]): it commits it for control
 (``CommittedTrajectory``: mission id, leg, trajectory) and stands behind it (``committed``)
@@ -95,17 +93,12 @@ MOVING_OBJECT_REPLAN_INTERVAL_S = 1.0
 """At most one re-plan around a moving object per this long (s): tracks flickering at the
 edge of a commit must not make decision plan at every scan (10 Hz)."""
 MOVING_M_S = 0.2
-"""Above this horizontal speed (m/s) a plan from the vehicle starts ``lead_s`` ahead."""
+"""Above this horizontal speed (m/s) a plan from the vehicle starts ``replan_lead_s`` ahead."""
 MOVING_OBJECT_RETRY_S = 1.0
 """A standing vehicle's task that every candidate found blocked by moving objects' predicted
 volumes is planned again this long (s) later, at the next tracks (module docstring)."""
 MOVING_OBJECT_WAIT_LIMIT_S = 60.0
 """How long (s) a task waits for moving objects to clear before it fails."""
-PLAN_TIMES_KEPT = 5
-"""How many of the latest plans' durations (indices to commit) the lead is judged on."""
-MAX_LEAD_S = 5.0
-"""The longest lead (s): a plan from further ahead than this would extrapolate the
-vehicle's motion too far to be where it is."""
 PLAN_FAULTS: frozenset[FailsafeKind] = frozenset(
     {"no_progress", "tracking_error", "transition_aborted"}
 )
@@ -184,9 +177,6 @@ class MissionRunner:
         """Since when (``now_s``) the task under way waits for moving objects to clear (None:
         it does not); it is planned again at the first tracks after ``retry_at_s``."""
         self.retry_at_s = math.inf
-        self.plan_times_s: deque[float] = deque(maxlen=PLAN_TIMES_KEPT)
-        """How long (s) the latest plans took, from their first motion indices to the
-        commit: the lead follows the slowest."""
         self.now_s = now_s
         self.config = config
         self.generate = generate
@@ -598,7 +588,6 @@ class MissionRunner:
                 raise self._failure("in_no_fly", f"{why or 'plan'}: no way out of the no-fly "
                                     f"volume at {_position(start_m)}")
             start_m = exit_m
-        planning_from_s = self.now_s()
         behaviour = Behaviour(self.plan_function, self.config)
         request = PlanRequest(
             start_m=start_m,
@@ -637,7 +626,6 @@ class MissionRunner:
         assert verdict is not None and verdict.trajectory is not None  # accepted: an "ok" verdict
         self.waiting_since_s = None
         self._commit(verdict.trajectory)
-        self.plan_times_s.append(self.now_s() - planning_from_s)
         result = outcome.result
         count = len(self.mission.waypoints_m)
         if self.state == "returning":
@@ -689,18 +677,13 @@ class MissionRunner:
         """``detail`` prefixed with what the plan was for, if anything."""
         return f"{why}: {detail}" if why else detail
 
-    @property
-    def lead_s(self) -> float:
-        """How far ahead (s) a plan from a moving vehicle starts: ``replan_lead_s``, or the
-        slowest of the latest plans if longer, at most ``MAX_LEAD_S``."""
-        slowest_s = max(self.plan_times_s, default=0.0)
-        return min(MAX_LEAD_S, max(self.replan_lead_s, slowest_s))
-
     def _lead_start(self) -> tuple[Vector3, float | None, Vector3]:
-        """The vehicle's position (m), heading (rad) and velocity (m/s) ``lead_s`` from
-        now, carried on at its velocity and yaw rate; where it is when it stands."""
+        """The vehicle's position (m), heading (rad) and velocity (m/s) ``replan_lead_s``
+        from now, carried on at its velocity and yaw rate; where it is when it stands.
+        A fixed lead: one learnt from slow plans (up to 5 s) put the start of a plan from a
+        car at 4 m/s 20 m ahead, inside a building (the fault suite's loop)."""
         assert self.position_m is not None
-        position, velocity, lead = self.position_m, self.velocity_m_s, self.lead_s
+        position, velocity, lead = self.position_m, self.velocity_m_s, self.replan_lead_s
         if lead == 0.0 or math.hypot(velocity[0], velocity[1]) < MOVING_M_S:
             return position, self.yaw_rad, velocity
         turn = self.yaw_rate_rad_s * lead

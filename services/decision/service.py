@@ -101,10 +101,9 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``max_abort_replans``: how often one task (leg, return or landing) is re-planned after
     control aborted it because its plan could not be followed (stuck, tracking error) before
     the mission fails (count; aborts for faults of the plant or the stack do not count);
-    ``replan_lead_s``: a plan from a moving vehicle starts where it will be at least this
-    much later (s): about the time a plan takes to reach control (planning, trajectory's
-    verdict, the commit's check; 0.2-0.6 s on the sim stack); longer when recent plans took
-    longer (``mission.MissionRunner.lead_s``);
+    ``replan_lead_s``: a plan from a moving vehicle starts where it will be this much later
+    (s): about the time a plan takes to reach control (planning, trajectory's verdict, the
+    commit's check; 0.2-0.6 s on the sim stack);
     ``max_inline_world_cells``: the most cells (count) an inline world of a plan or mission
     may have; larger ones are refused with ``world_too_large``. 10 M cells (1 km x 200 m x
     50 m at 1 m) peak at 0.4 GB and plan in 0.9 s here, and trajectory builds them in 2.5 s,

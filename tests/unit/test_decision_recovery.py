@@ -510,20 +510,3 @@ def test_a_plan_from_a_moving_vehicle_starts_where_it_will_be_when_the_plan_arri
     indices = bench.rounds[-1]
     assert indices.start_yaw_rad == pytest.approx(0.25)
     assert indices.start_velocity_m_s == pytest.approx((2 * math.cos(0.25), 2 * math.sin(0.25), 0))
-
-
-def test_the_lead_follows_the_slowest_recent_plan_up_to_its_limit() -> None:
-    """Plans taking 2 s (a loaded machine) make the next plan from a vehicle driving east at
-    2 m/s start 2 s (4 m) ahead, not the configured 0.5 s; 9 s plans, at most 5 s (10 m)."""
-    bench = Bench(grid_from_ascii(RIVER, layers=6, wall_layers=3), replan_lead_s=0.5)
-    bench.generate_s = 2.0
-    bench.start((1.5, 2.5, 0.0), (45.5, 2.5, 0.0))
-    assert bench.runner.lead_s == 2.0
-    bench.runner.on_position((4.5, 2.5, 0.0), 0.0, (2.0, 0.0, 0.0), 0.0)
-    bench.task("replan", "a new obstacle")
-    assert bench.requests[-1].start_m == pytest.approx((8.5, 2.5, 0.0))
-    bench.generate_s = 9.0
-    bench.task("replan", "another")
-    assert bench.runner.lead_s == 5.0
-    bench.task("replan", "and another")
-    assert bench.requests[-1].start_m == pytest.approx((14.5, 2.5, 0.0))
