@@ -1,19 +1,23 @@
 """``make demo``: the main job, end to end, as a user would run it.
 
-Brings up the sim profile recording every topic (``deploy/up sim --record``: router,
-simulator behind real CAN and MAVLink transports, every service, the ground station), shows
-``landair status``, prints the ground station's URL (open it to watch), sends a mission across
-the river of ``worlds/river.json`` (``landair mission``), engages autonomous mode (``landair
-mode autonomous``), follows decision's status until the mission is done, brings the stack
-down, checks that no process is left behind and writes the mission report of the recording
-(``landair report``: planned and driven paths, plots, a JSON summary) to ``out/report``.
+Brings up the sim profile in the city of ``worlds/city.json`` (``deploy/up sim --record
+--overlay deploy/overlays/city``: router, simulator behind real CAN and MAVLink transports,
+every service, the ground station; recording every topic), shows ``landair status``, prints
+the ground station's URL (open it to watch), sends a mission across the city and its river
+(``landair mission``), engages autonomous mode (``landair mode autonomous``), follows it to the
+end with a progress line (``landair mission --wait``), brings the stack down, checks that no
+process is left behind and writes the mission report of the recording (``landair report``:
+planned and driven paths, plots, a JSON summary) to ``out/report``. ``python -m landair.demo
+--site river`` runs the shorter river mission of ``worlds/river.json`` instead.
 """
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,10 +36,28 @@ from services.gcs.web import page_url
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "out"
-WORLD = ROOT / "worlds" / "river.json"
-GOAL = "150.5,60.5,0"
-MISSION_TIMEOUT_S = 240.0
+MISSION_TIMEOUT_S = 300.0
 STATE_TIMEOUT_S = 20.0
+
+
+@dataclass(frozen=True)
+class Site:
+    """Where the demo runs: the world, the overlay of the sim profile that puts the vehicle
+    there (None: the profile's own, the river), and the mission's goal (m)."""
+
+    world: Path
+    overlay: Path | None
+    goal: str
+
+
+SITES = {
+    # From a crossing in the south-west, 3 turns through the streets to the river's west bank,
+    # over it, and 200 m east along a street (drive 363 m, fly 39 m; docs/architecture.md).
+    "city": Site(
+        ROOT / "worlds" / "city.json", ROOT / "deploy" / "overlays" / "city", "455.5,105.5,0"
+    ),
+    "river": Site(ROOT / "worlds" / "river.json", None, "150.5,60.5,0"),
+}
 
 
 def step(title: str) -> None:
@@ -61,7 +83,7 @@ class Watcher:
             self.ground_station_heard.set()
 
 
-def run_mission(deployment: Deployment, watcher: Watcher) -> int:
+def run_mission(deployment: Deployment, watcher: Watcher, site: Site) -> int:
     """Send the mission, engage, wait for the end; the exit code of the mission command."""
     with Bus.open(
         BusConfig(connect=(deployment.endpoint,)),
@@ -77,8 +99,8 @@ def run_mission(deployment: Deployment, watcher: Watcher) -> int:
             print(f"\nground station: open {watcher.ground_station_url} to watch the mission")
         else:
             print("demo: the ground station did not say where its page is (run/sim/gcs.log)")
-        step(f"landair mission --goal {GOAL}")
-        if landair_main(["mission", "--goal", GOAL, "--id", "demo"]):
+        step(f"landair mission --goal {site.goal}")
+        if landair_main(["mission", "--goal", site.goal, "--id", "demo"]):
             return 1
         step("landair mode autonomous")
         if landair_main(["mode", "autonomous"]):
@@ -87,8 +109,11 @@ def run_mission(deployment: Deployment, watcher: Watcher) -> int:
         return landair_main(["mission", "--wait", str(MISSION_TIMEOUT_S)])
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     """Run the demo; exit non-zero if any step fails."""
+    parser = argparse.ArgumentParser(prog="python -m landair.demo", description=__doc__)
+    parser.add_argument("--site", choices=sorted(SITES), default="city", help="where to run")
+    site = SITES[parser.parse_args(argv).site]
     OUT.mkdir(exist_ok=True)
     deployment = Deployment(
         load_stack(ROOT / "deploy" / "stack.toml"), "sim", ROOT / "run" / "sim", None
@@ -98,15 +123,18 @@ def main() -> int:
         subprocess.run([str(ROOT / "deploy" / "down"), "sim"], cwd=ROOT, check=False)
     recordings = deployment.run_dir / "recordings"
     before = set(recordings.glob("*.mcap"))
-    step("deploy/up sim --record")
-    up = subprocess.run([str(ROOT / "deploy" / "up"), "sim", "--record"], cwd=ROOT, check=False)
+    overlay = [] if site.overlay is None else ["--overlay", str(site.overlay.relative_to(ROOT))]
+    step(" ".join(["deploy/up sim --record", *overlay]))
+    up = subprocess.run(
+        [str(ROOT / "deploy" / "up"), "sim", "--record", *overlay], cwd=ROOT, check=False
+    )
     if up.returncode:
         return 1
     watcher = Watcher()
     try:
         step("landair status")
         status_code = landair_main(["status", "--profile", "sim"])
-        mission_code = run_mission(deployment, watcher)
+        mission_code = run_mission(deployment, watcher, site)
     finally:
         step("deploy/down sim")
         subprocess.run([str(ROOT / "deploy" / "down"), "sim"], cwd=ROOT, check=False)
@@ -118,16 +146,17 @@ def main() -> int:
         print("demo: mission failed")
         return mission_code
     (recording,) = set(recordings.glob("*.mcap")) - before
-    step(f"landair report {recording.relative_to(ROOT)} --world {WORLD.relative_to(ROOT)}")
+    world = site.world
+    step(f"landair report {recording.relative_to(ROOT)} --world {world.relative_to(ROOT)}")
     report = OUT / "report"
-    if landair_main(["report", str(recording), "--world", str(WORLD), "--out", str(report)]):
+    if landair_main(["report", str(recording), "--world", str(world), "--out", str(report)]):
         return 1
     with recording.open("rb") as stream:
         summary = summarise(MissionRecord.of(read_recording(stream), "car1"))
     if not summary.commits:
         print("demo: the mission's trajectory was not seen on decision/trajectory")
         return 1
-    goal = np.array([float(value) for value in GOAL.split(",")])
+    goal = np.array([float(value) for value in site.goal.split(",")])
     distance = float(np.linalg.norm(np.array(summary.final_position_m) - goal))
     print(f"\nthe vehicle stopped {distance:.2f} m from the goal; the report is in {report}")
     print("demo: done, no process left behind")

@@ -9,7 +9,10 @@ Grid convention, used by every planner and checker:
 - a cell is *no-fly* when a ``no_fly`` shape overlaps it; no-fly cells are never entered,
   on the ground layer either (a geofence that reaches z = 0 also closes the road; draw it from
   z = 1 m to fence only the air);
-- a ground cell is *drivable* when layer 0 is free, not no-fly, and not under ``no_drive``.
+- a ground cell is *drivable* when layer 0 is free, not no-fly, and not under ``no_drive``
+  grown by the vehicle radius: the car's body stays on land as it stays off walls (a path
+  along a river bank keeps half the car's width from the water, and so does a take-off
+  point).
 
 Obstacles are inflated by the vehicle radius as a Minkowski sum rounded outward: boxes grow by
 the radius sideways and on top (not below the ground), cylinders by the radius in radius and
@@ -108,7 +111,8 @@ def _paint(target: np.ndarray, shape: Shape, resolution: float, grow_m: float, f
 
 
 def rasterise(world: World, vehicle_radius_m: float) -> Grid:
-    """Build the grid of ``world`` with obstacles inflated by ``vehicle_radius_m`` (m)."""
+    """Build the grid of ``world`` with obstacles and ``no_drive`` areas inflated by
+    ``vehicle_radius_m`` (m)."""
     if vehicle_radius_m < 0.0:
         raise ValueError(f"vehicle_radius_m must be >= 0, got {vehicle_radius_m}")
     r = world.resolution_m
@@ -124,7 +128,7 @@ def rasterise(world: World, vehicle_radius_m: float) -> Grid:
     for area in world.no_fly:
         _paint(no_fly, area, r, 0.0, flat=False)
     for area in world.no_drive:
-        _paint(no_drive, area, r, 0.0, flat=True)
+        _paint(no_drive, area, r, vehicle_radius_m, flat=True)
     blocked = inflated | no_fly
     drivable = ~blocked[:, :, 0] & ~no_drive
     return Grid(

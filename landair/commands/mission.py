@@ -9,9 +9,11 @@ trajectory generate it, commits it and answers; the command then waits (up to
 ``--follow-timeout``) until control reports that it follows the commit, so a ``landair mode
 autonomous`` right after it finds the trajectory there (control confirms each commit with
 decision first). With ``--wait`` the command follows decision's status until the mission is
-done, failed or terminated; ``landair mission --wait S`` without a goal follows the running
-mission. Exit 0 accepted and followed by control (and, with ``--wait``, done), 1 refused, not
-followed or not done, 2 no router.
+done, failed or terminated, with a progress line (``landair.progress``: a bar along the current
+trajectory, the leg, control's mode and phase, the distance to go and the ETA; in place on a
+terminal, a line per tenth of the bar in a log); ``landair mission --wait S`` without a goal
+follows the running mission. Exit 0 accepted and followed by control (and, with ``--wait``,
+done), 1 refused, not followed or not done, 2 no router.
 
 ``status`` prints decision's mission status and control's mode once (exit 0, or 1 when
 neither is heard within ``--timeout``). ``abort`` asks control's mode gate for hold (as
@@ -23,11 +25,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 import time
 
 from landair.arguments import add_bus_arguments, open_command_bus, point_m
 from landair.commands import mode as mode_command
+from landair.progress import MissionProgress, ProgressPrinter
 from runtime.bus import QueryFailed
 from schemas import topics
 from schemas.planning import Mission, MissionReply, MissionStatus
@@ -163,6 +167,11 @@ def run(arguments: argparse.Namespace) -> int:
             print(f"mission {reply.mission_id}: control follows it")
         if arguments.wait is None:
             return 0
+        progress = MissionProgress()
+        bus.subscribe(topics.DECISION_MISSION_STATUS, progress.on_status)
+        bus.subscribe(topics.CONTROL_MODE, progress.on_mode)
+        bus.subscribe(topics.CONTROL_PROGRESS, progress.on_progress)
+        printer = ProgressPrinter(sys.stdout, sys.stdout.isatty())
         deadline = time.monotonic() + arguments.wait
         last_detail = ""
         while time.monotonic() < deadline:
@@ -170,6 +179,7 @@ def run(arguments: argparse.Namespace) -> int:
             changed.clear()
             detail = statuses[-1].detail if statuses else ""
             if detail != last_detail:
+                printer.end_line()
                 print(f"  {detail}")
                 last_detail = detail
             for ending, code in (
@@ -179,5 +189,7 @@ def run(arguments: argparse.Namespace) -> int:
             ):
                 if detail.startswith(ending):
                     return code
+            printer.show(progress)
+        printer.end_line()
         print(f"mission: not done within {arguments.wait} s")
         return 1

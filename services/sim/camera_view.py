@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import math
+from dataclasses import dataclass
 from typing import Annotated, Literal
 
 import msgspec
@@ -36,7 +37,10 @@ NEAR_M = 1e-3
 class CameraViewSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """The forward camera's picture on ``sim/camera_image``: ``rate_hz`` (real time: the
     picture is for people), size (pixels), horizontal field of view (rad), how high above the
-    vehicle's position it sits (m), and the encoding (JPEG at ``jpeg_quality``, or PNG)."""
+    vehicle's position it sits (m), and the encoding (JPEG at ``jpeg_quality``, or PNG).
+    ``is_culled``: cast each obstacle only where it can show and unless nearer ones hide it
+    (False casts every obstacle over the whole picture: the same picture, slower; the
+    reference of the tests and the baseline of ``bench/camera.py``)."""
 
     is_enabled: bool = True
     rate_hz: Annotated[float, msgspec.Meta(ge=2.0, le=30.0)] = 4.0
@@ -46,6 +50,7 @@ class CameraViewSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unkno
     mount_height_m: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 1.5
     encoding: Literal["jpeg", "png"] = "jpeg"
     jpeg_quality: Annotated[int, msgspec.Meta(ge=10, le=95)] = 80
+    is_culled: bool = True
 
 
 Rays = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -145,6 +150,61 @@ def _cylinder_hit(
     return t, shade
 
 
+@dataclass(frozen=True)
+class _View:
+    """Where an obstacle can appear in the picture: ``window`` (rows, columns) and the
+    distance ahead (m along the heading, the rays' unit) of its nearest corner."""
+
+    shape: Shape
+    window: tuple[slice, slice]
+    nearest_ahead_m: float
+
+
+def _view_of(
+    shape: Shape, origin: np.ndarray, settings: CameraViewSettings, yaw_rad: float
+) -> _View | None:
+    """Where ``shape`` can appear (None: nowhere): the rectangle around its bounding box's
+    corners as the camera sees them (a cylinder's bounding square), the whole picture when
+    the box reaches behind the camera. In a city most buildings are behind the camera,
+    beside its view, small in it or hidden by nearer ones, and each cast costs the pixels it
+    covers: this keeps the render near the open world's time."""
+    if isinstance(shape, Box):
+        (west, south, bottom), (east, north, top) = shape.min_m, shape.max_m
+    else:
+        (cx, cy), radius = shape.center_m, shape.radius_m
+        west, south, east, north = cx - radius, cy - radius, cx + radius, cy + radius
+        bottom, top = 0.0, shape.height_m
+    corners_x = np.array([west, east, east, west]) - origin[0]
+    corners_y = np.array([south, south, north, north]) - origin[1]
+    cosine, sine = math.cos(yaw_rad), math.sin(yaw_rad)
+    ahead = corners_x * cosine + corners_y * sine
+    right = corners_x * sine - corners_y * cosine
+    width = settings.width_px
+    height = settings.height_px
+    if np.all(ahead <= NEAR_M):
+        return None
+    if np.any(ahead <= NEAR_M):
+        return _View(shape, (slice(0, height), slice(0, width)), 0.0)
+    focal_px = (width / 2.0) / math.tan(settings.field_of_view_rad / 2.0)
+    columns = right / ahead * focal_px + width / 2.0
+    # Rows count down from the top: a corner's row is half the height less its rise.
+    rises = np.concatenate([(bottom - origin[2]) / ahead, (top - origin[2]) / ahead]) * focal_px
+    rows = height / 2.0 - rises
+    column_range = _pixels(float(columns.min()), float(columns.max()), width)
+    row_range = _pixels(float(rows.min()), float(rows.max()), height)
+    if column_range is None or row_range is None:
+        return None
+    return _View(shape, (row_range, column_range), float(ahead.min()))
+
+
+def _pixels(low: float, high: float, count: int) -> slice | None:
+    """The pixels (of ``count``) whose centres may fall in ``low``..``high`` (pixel units
+    from the picture's edge), one pixel of margin each side; None when none do."""
+    first = max(0, math.floor(low) - 1)
+    last = min(count, math.ceil(high) + 1)
+    return slice(first, last) if first < last else None
+
+
 def _inside(shape: Shape, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """True where the ground point (``x``, ``y``; m) lies in ``shape``'s footprint."""
     if isinstance(shape, Box):
@@ -187,15 +247,30 @@ def render(
     material = np.where(ground, np.where(in_world, np.where(water, WATER, GRASS), OUTSIDE), SKY)
     nearest = np.where(ground, np.broadcast_to(t_ground, shape), np.inf)
     shade = np.ones(shape)
-    for obstacle in world.obstacles:
+    dx, dy, dz = (np.broadcast_to(component, shape) for component in rays)
+    # Nearest first: a building whose every pixel already shows something nearer than the
+    # building's nearest corner is hidden and not cast at all.
+    if settings.is_culled:
+        seen = [_view_of(obstacle, origin, settings, yaw_rad) for obstacle in world.obstacles]
+        views = sorted(
+            (view for view in seen if view is not None), key=lambda view: view.nearest_ahead_m
+        )
+    else:
+        everywhere = (slice(0, settings.height_px), slice(0, settings.width_px))
+        views = [_View(obstacle, everywhere, 0.0) for obstacle in world.obstacles]
+    for view in views:
+        obstacle, window = view.shape, view.window
+        if float(nearest[window].max()) < view.nearest_ahead_m:
+            continue
+        part = (dx[window], dy[window], dz[window])
         if isinstance(obstacle, Box):
-            t, obstacle_shade = _box_hit(origin, rays, obstacle)
+            t, obstacle_shade = _box_hit(origin, part, obstacle)
         else:
-            t, obstacle_shade = _cylinder_hit(origin, rays, obstacle)
-        closer = t < nearest
-        material = np.where(closer, BUILDING, material)
-        shade = np.where(closer, obstacle_shade, shade)
-        nearest = np.where(closer, t, nearest)
+            t, obstacle_shade = _cylinder_hit(origin, part, obstacle)
+        closer = t < nearest[window]
+        material[window] = np.where(closer, BUILDING, material[window])
+        shade[window] = np.where(closer, obstacle_shade, shade[window])
+        nearest[window] = np.where(closer, t, nearest[window])
     picture = PALETTE[material] * shade[..., None]
     return np.clip(np.rint(picture), 0, 255).astype(np.uint8)
 

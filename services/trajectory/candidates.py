@@ -348,17 +348,78 @@ def _plan_drive(
     goal = _drive_goal(segment, following, is_valid, label, variant)
     if math.dist(goal[:2], position[:2]) < 0.5:
         return None
-    try:
-        return plan_drive_path(
-            (float(position[0]), float(position[1]), yaw),
-            goal,
-            _mask_bounds(mask, two_dimensional=True),
-            context.vehicle.min_turning_radius_m,
-            is_valid,
-            _planner_call(settings, variant.drive_planner, "drive", number, variant),
-        )
-    except PlannerTimeout as error:
-        raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
+    start = (float(position[0]), float(position[1]), yaw)
+    ends = _drive_waypoints(points, is_valid, settings.planner.drive_piece_m)
+    ends.append((goal, len(points) - 1))
+    whole = _mask_bounds(mask, two_dimensional=True)
+    pieces: list[FloatArray] = []
+    first_index = 0
+    for piece, (pose, last_index) in enumerate(ends):
+        stretch = points[first_index : last_index + 1]
+        half_width_m = settings.planner.corridor_half_width_m
+        bounds = whole if len(ends) == 1 else _piece_bounds(stretch, half_width_m, whole)
+        # The first piece keeps the seed of an undivided segment: short drives plan as before.
+        mode = "drive" if piece == 0 else f"drive.{piece}"
+        try:
+            path = plan_drive_path(
+                start,
+                pose,
+                bounds,
+                context.vehicle.min_turning_radius_m,
+                is_valid,
+                _planner_call(settings, variant.drive_planner, mode, number, variant),
+            )
+        except PlannerTimeout as error:
+            raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
+        pieces.append(path if not pieces else path[1:])
+        start, first_index = pose, last_index
+    return np.concatenate(pieces)
+
+
+def _drive_waypoints(
+    points: Sequence[Sequence[float]], is_valid: StateCheck, piece_m: float
+) -> list[tuple[tuple[float, float, float], int]]:
+    """Poses on decision's path (with their point's index) about every ``piece_m`` (m) where
+    a long drive is cut into pieces, each planned on its own: OMPL's sampling planners find a
+    path through a 40 m stretch of street in milliseconds but not through a city's 500 m of
+    turns in seconds (their state space is the corridor's bounding box, mostly walls). A
+    waypoint sits where the path runs straight (its heading 2 m behind and ahead agree within
+    ``STRAIGHT_RAD``) with room for the vehicle, so that a piece never ends in a corner; none
+    for a segment shorter than two pieces."""
+    lengths = np.concatenate(
+        [[0.0], np.cumsum(np.hypot(*np.diff(np.array(points)[:, :2], axis=0).T))]
+    )
+    total = float(lengths[-1])
+    waypoints: list[tuple[tuple[float, float, float], int]] = []
+    next_m = piece_m
+    index = 1
+    while next_m <= total - piece_m and index < len(points) - 1:
+        if lengths[index] < next_m:
+            index += 1
+            continue
+        ahead = _heading_along(points[index:], from_end=False)
+        behind = _heading_along(points[: index + 1], from_end=True)
+        x, y = float(points[index][0]), float(points[index][1])
+        if abs(wrap_angle(ahead - behind)) <= STRAIGHT_RAD and is_valid(x, y, ahead):
+            waypoints.append(((x, y, ahead), index))
+            next_m = float(lengths[index]) + piece_m
+        index += 1
+    return waypoints
+
+
+STRAIGHT_RAD = math.radians(10.0)
+"""How much the path may turn at a waypoint between drive pieces (rad)."""
+
+
+def _piece_bounds(
+    points: Sequence[Sequence[float]], half_width_m: float, whole: Bounds
+) -> Bounds:
+    """The planner's bounds for one drive piece: its stretch of path grown by the corridor's
+    ``half_width_m`` (m), inside the ``whole`` corridor's."""
+    xy = np.array(points, dtype=float)[:, :2]
+    low = np.maximum(xy.min(axis=0) - half_width_m, whole[0])
+    high = np.minimum(xy.max(axis=0) + half_width_m, whole[1])
+    return (tuple(float(value) for value in low), tuple(float(value) for value in high))
 
 
 def _drive_goal(

@@ -23,6 +23,7 @@ from services.sim.camera_view import (
     encode,
     render,
 )
+from tests.conftest import ROOT
 
 # A river (no-drive) across the world at x 40..50; a 4 x 10 x 5 m box at x 20..24 (y 5..15);
 # a cylinder (r 2, 5 m) at (20, 40).
@@ -107,3 +108,24 @@ def test_settings_refuse_a_slow_rate_and_unknown_keys() -> None:
         msgspec.convert({"rate_hz": 1.0}, CameraViewSettings)
     with pytest.raises(msgspec.ValidationError, match="colour"):
         msgspec.convert({"colour": "red"}, CameraViewSettings)
+
+
+@pytest.mark.parametrize("name", ["city", "river", "walls"])
+def test_culling_changes_no_pixel_of_the_shipped_worlds(name: str) -> None:
+    """From 40 seeded poses in each world (on the ground and up to 40 m, every heading), the
+    culled picture equals the one that casts every obstacle over every pixel."""
+    world = decode_world((ROOT / "worlds" / f"{name}.json").read_bytes())
+    culled = CameraViewSettings(width_px=80, height_px=60)
+    everything = msgspec.structs.replace(culled, is_culled=False)
+    random = np.random.default_rng(7)
+    for _ in range(40):
+        height = float(random.choice([0.0, random.uniform(0.0, 40.0)]))
+        position = (
+            float(random.uniform(0.0, world.size_m[0])),
+            float(random.uniform(0.0, world.size_m[1])),
+            height,
+        )
+        yaw = float(random.uniform(-math.pi, math.pi))
+        assert np.array_equal(
+            render(world, culled, position, yaw), render(world, everything, position, yaw)
+        ), (position, yaw)

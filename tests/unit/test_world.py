@@ -100,4 +100,19 @@ def test_river_has_no_bridge() -> None:
     world = decode_world((ROOT / "worlds" / "river.json").read_bytes())
     grid = rasterise(world, 1.0)
     river_columns = [i for i in range(grid.shape[0]) if not grid.drivable[i, :].any()]
-    assert river_columns == list(range(95, 115))
+    # The river's cells 95..114, and the cell either side within the 1 m radius of its banks.
+    assert river_columns == list(range(94, 116))
+
+
+def test_a_no_drive_area_grows_by_the_vehicle_radius_as_an_obstacle_does() -> None:
+    # A river at x 4..6 m across a 10 x 6 m world: with a 1.5 m radius the car's centre keeps
+    # off the cells that reach within 1.5 m of it (x 2.5..7.5 m: cells 2..7).
+    world = decode_world(
+        world_document(
+            no_drive=[{"type": "box", "min_m": [4.0, 0.0, 0.0], "max_m": [6.0, 6.0, 0.0]}]
+        )
+    )
+    assert [i for i in range(10) if not rasterise(world, 0.0).drivable[i, 0]] == [4, 5]
+    grid = rasterise(world, 1.5)
+    assert [i for i in range(10) if not grid.drivable[i, 0]] == [2, 3, 4, 5, 6, 7]
+    assert not grid.blocked.any(), "the grown river stays open in the air"

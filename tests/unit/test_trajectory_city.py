@@ -1,0 +1,46 @@
+"""The city mission's trajectory (issue 15, the main job): decision's route through the streets
+of ``worlds/city.json`` is hundreds of metres of turns, which OMPL's drive planners cannot
+find in one call within their time limit; trajectory plans it in pieces cut where the route
+runs straight (``planner.drive_piece_m``) and answers in the first round."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from landair.demo import SITES
+from landlib.world import rasterise
+from schemas.planning import PlanRequest
+from schemas.world import decode_world
+from services.decision.behaviour import Behaviour
+from services.decision.config import DecisionConfig
+from services.decision.planner import HybridPlanner, behaviour_plan_function, grid_for
+from services.trajectory.config import TrajectorySettings
+from services.trajectory.generate import TrajectoryGenerator, arrays_of
+from tests.vehicle_support import VEHICLE
+
+
+def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
+    site = SITES["city"]
+    world = decode_world(site.world.read_bytes())
+    config = DecisionConfig()
+    planner = HybridPlanner(grid_for(world, config, VEHICLE), config, VEHICLE)
+    behaviour = Behaviour(behaviour_plan_function(world, planner), config)
+    generator = TrajectoryGenerator(TrajectorySettings(), VEHICLE)
+    goal = tuple(float(value) for value in site.goal.split(","))
+    decision = behaviour.begin(PlanRequest(start_m=(105.5, 55.5, 0.0), goal_m=goal))
+    assert decision.kind == "indices" and decision.indices is not None
+    modes = [segment.mode for segment in decision.indices.segments]
+    assert modes == ["drive", "fly", "drive"]
+    # 169 m with 3 turns to the bank, then 194 m along a street: both longer than two pieces.
+    assert [round(segment.length_m) for segment in decision.indices.segments][::2] == [169, 194]
+    outcome = generator.generate(decision.indices, generator.world_model(world))
+    assert outcome.result.round == 0 and outcome.result.verdict == "ok"
+    assert outcome.result.trajectory is not None
+    positions = arrays_of(outcome.result.trajectory)["position_m"]
+    assert np.linalg.norm(positions[-1][:2] - np.array(goal[:2])) < 0.5
+    # On the ground the car's centre stays on drivable ground, half its width off the
+    # buildings and the river's banks.
+    grid = rasterise(world, VEHICLE.inflation_radius_m)
+    on_ground = positions[positions[:, 2] < 0.05]
+    cells = np.floor(on_ground[:, :2] / grid.resolution_m).astype(int)
+    assert grid.drivable[cells[:, 0], cells[:, 1]].all()
