@@ -24,7 +24,7 @@ check: $(STAMP)
 	$(BIN)/lint-imports
 
 bench: $(STAMP)
-	for script in bench/plan.py bench/trajectory.py bench/control.py; do \
+	for script in bench/plan.py bench/trajectory.py bench/control.py bench/camera.py; do \
 		$(BIN)/python $$script || exit 1; \
 	done
 
