@@ -435,7 +435,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_deployment_arguments(parser)
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for tokens")
     parser.add_argument(
-        "--record", action="store_true", help="up: record every topic (as a profile's record)"
+        "--record",
+        action="store_true",
+        help="up: record every topic (as a profile's record); systemd: with a recorder unit",
     )
     parser.add_argument("--out", help="systemd: the folder to write the unit files into")
     parser.add_argument(

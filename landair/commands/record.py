@@ -1,15 +1,17 @@
-"""``landair record --out FILE [--duration S]``: record every topic of the vehicle to MCAP.
+"""``landair record --out FILE|FOLDER [--duration S]``: record every topic of the vehicle to MCAP.
 
 Every declared topic and every service's status heartbeat (``runtime.recording``), each
 message as it went over the bus, until ``--duration`` has passed or the command is stopped
 (Ctrl-C, SIGTERM); then the file is finished (its summary and index written) and the
-messages recorded per topic are printed. Exit 0 recorded, 1 nothing heard, 2 no router or a
-file that cannot be written.
+messages recorded per topic are printed. ``--out`` naming an existing folder writes a new
+file ``VEHICLE-UTCTIME.mcap`` in it (as the vehicle's systemd recorder unit does at every
+start). Exit 0 recorded, 1 nothing heard, 2 no router or a file that cannot be written.
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 from landair.arguments import add_bus_arguments, open_raw_session, stop_on_signals
@@ -29,7 +31,12 @@ def _positive_seconds(text: str) -> float:
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``record``."""
     parser = subparsers.add_parser("record", help="record every topic to an MCAP file")
-    parser.add_argument("--out", required=True, type=Path, help="the MCAP file to write")
+    parser.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        help="the MCAP file to write, or a folder to write VEHICLE-UTCTIME.mcap into",
+    )
     parser.add_argument(
         "--duration", type=_positive_seconds, metavar="S", help="stop after S s (default: Ctrl-C)"
     )
@@ -44,16 +51,20 @@ def run(arguments: argparse.Namespace) -> int:
         return 2
     stop = stop_on_signals()
     channels = recorded_topics(arguments.vehicle_id)
+    path = arguments.out
+    if path.is_dir():
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        path = path / f"{arguments.vehicle_id}-{stamp}.mcap"
     try:
         try:
-            output = arguments.out.open("wb")
+            output = path.open("wb")
         except OSError as error:
-            print(f"record: cannot write {arguments.out}: {error.strerror}")
+            print(f"record: cannot write {path}: {error.strerror}")
             return 2
         with output:
             recorder = McapRecorder(output, channels)
             try:
-                print(f"recording {len(channels)} topics to {arguments.out}", flush=True)
+                print(f"recording {len(channels)} topics to {path}", flush=True)
                 record_bus(session, recorder, channels, stop, arguments.duration)
             finally:
                 recorder.close()

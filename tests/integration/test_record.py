@@ -84,8 +84,17 @@ def test_record_says_what_is_wrong_without_a_router_or_a_writable_file(
     nobody = landair("record", "--out", str(tmp_path / "x.mcap"), "--endpoint", "tcp/127.0.0.1:9")
     assert nobody.returncode == 2 and "no router at tcp/127.0.0.1:9" in nobody.stdout
     assert not (tmp_path / "x.mcap").exists()
-    directory = landair("record", "--out", str(tmp_path), "--endpoint", router_endpoint)
-    assert directory.returncode == 2 and f"cannot write {tmp_path}" in directory.stdout
+    missing = tmp_path / "missing" / "x.mcap"
+    unwritable = landair("record", "--out", str(missing), "--endpoint", router_endpoint)
+    assert unwritable.returncode == 2 and f"cannot write {missing}" in unwritable.stdout
+    # A folder gets a new file named by the vehicle and the time (the router's status in it).
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    into = landair(
+        "record", "--out", str(folder), "--duration", "0.5", "--endpoint", router_endpoint
+    )
+    (written,) = folder.glob("car1-*.mcap")
+    assert into.returncode == 0 and f"to {written}" in into.stdout
     bad = landair("record", "--out", str(tmp_path / "y.mcap"), "--duration", "0")
     assert bad.returncode == 2 and "the duration must be positive" in bad.stderr
 

@@ -101,3 +101,33 @@ def test_the_units_run_the_projects_venv_python_by_default(tmp_path: Path) -> No
     assert main(["systemd", "vehicle", "--out", str(tmp_path)]) == 0
     text = (tmp_path / unit_name("vehicle", "control")).read_text()
     assert f"ExecStart={PYTHON} -m services.control " in text
+
+
+def test_a_recording_profile_gets_a_recorder_unit_writing_to_the_state_folder(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "units"
+    assert main(["systemd", "vehicle", "--record", "--out", str(out), "--python", PYTHON]) == 0
+    recorder = unit_name("vehicle", "recorder")
+    text = (out / recorder).read_text()
+    assert (
+        f"ExecStart={PYTHON} -m landair.cli record --endpoint tcp/127.0.0.1:7447 "
+        "--vehicle-id car1 --out %S/landair/recordings\n"
+    ) in text
+    assert "StateDirectory=landair/recordings\n" in text and "TimeoutStopSec=10s\n" in text
+    assert f"Requires={unit_name('vehicle', 'router')}\n" in text
+    wants = (out / target_name("vehicle")).read_text().split("Wants=")[1].split("\n")[0]
+    assert wants.split()[-1] == recorder
+    # Without --record (and record = true) there is none.
+    plain = tmp_path / "plain"
+    assert main(["systemd", "vehicle", "--out", str(plain), "--python", PYTHON]) == 0
+    assert not (plain / recorder).exists()
+    if shutil.which("systemd-analyze") is not None:
+        result = subprocess.run(
+            ["systemd-analyze", "verify", "--man=no", *sorted(str(p) for p in out.iterdir())],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert result.returncode == 0 and result.stderr == "", result.stdout + result.stderr
