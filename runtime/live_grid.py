@@ -48,6 +48,8 @@ class GridFollower:
         self._query_timeout_s = query_timeout_s
         self._lock = threading.Lock()
         self._map: LiveMap | None = None
+        self._version: int | None = None
+        """The version of ``_map`` once ``on_change`` has been called with it."""
         self._pending: list[GridUpdate] = []
         self._wanted = threading.Event()
         self._wanted.set()
@@ -59,9 +61,11 @@ class GridFollower:
 
     @property
     def version(self) -> int | None:
-        """The version held (None before the first full grid)."""
-        with self._lock:
-            return None if self._map is None else self._map.version
+        """The version held (None before the first full grid). Read without the lock: the
+        owner's loop asks it every cycle, and the lock is held while ``on_change`` runs,
+        which for a city's grid takes seconds on a loaded machine (decision rebuilds its
+        planner): waiting for it stopped decision's heartbeat and the supervisor killed it."""
+        return self._version
 
     def _run(self) -> None:
         """Fetch the full grid whenever it is wanted, retrying until perception answers."""
@@ -85,6 +89,7 @@ class GridFollower:
                 self._map = live_map
                 self._on_change(live_map, None)
                 pending, self._pending = self._pending, []
+                self._version = live_map.version
                 for update in sorted(pending, key=lambda item: item.version):
                     if not self._apply(update):
                         break
@@ -116,6 +121,7 @@ class GridFollower:
         if region is not None:
             self.counters["grid_updates"] += 1
             self._on_change(self._map, region)
+        self._version = self._map.version
         return True
 
     def _want_full(self) -> None:

@@ -105,3 +105,30 @@ def test_a_gap_or_a_malformed_update_fetches_the_full_grid_again() -> None:
         assert [full for _, full in changes] == [True, True, True]
     finally:
         follower.close()
+
+
+def test_its_version_answers_while_a_slow_change_is_being_taken() -> None:
+    """The owner's loop reads ``version`` every cycle while ``on_change`` may be rebuilding a
+    planner for seconds (decision, on a city's grid): the read does not wait for it, and the
+    version counts once the change is taken."""
+    perception = Perception(refusals=0)
+    entered, release = threading.Event(), threading.Event()
+
+    def slow_change(live: LiveMap, region: tuple[slice, slice, slice] | None) -> None:
+        entered.set()
+        release.wait(5.0)
+
+    follower = GridFollower(perception, EventLogger("test", "error"), slow_change,  # type: ignore[arg-type]
+                            "test", retry_s=0.01, query_timeout_s=0.1)
+    try:
+        assert entered.wait(5.0)
+        answers: list[int | None] = []
+        reader = threading.Thread(target=lambda: answers.append(follower.version))
+        reader.start()
+        reader.join(1.0)
+        assert answers == [None], "the read waited for the change"
+        release.set()
+        wait_until(lambda: follower.version == 0, 5.0, "the full grid taken")
+    finally:
+        release.set()
+        follower.close()
