@@ -4,6 +4,7 @@ the heading frame, with seeded noise."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -76,3 +77,29 @@ def test_noise_is_seeded_and_misses_follow_the_probability() -> None:
         .detect(0.0, state(10.0, 10.0, 0.0)).detections
     ]
     assert centres[0] != 11.0 and centres[0] == pytest.approx(11.0, abs=0.5)
+
+
+def test_in_the_city_the_buildings_reported_are_those_with_a_corner_or_edge_in_view() -> None:
+    """From the city demo's start (a crossing, heading east; 30 m, 90 degrees): the buildings
+    reported are exactly those a dense check of their footprints' points finds in range and
+    in view, and the far ones the camera skips without testing their points are not among
+    them."""
+    city = decode_world(
+        (Path(__file__).resolve().parents[2] / "worlds" / "city.json").read_bytes()
+    )
+    settings = msgspec.structs.replace(EXACT, range_m=30.0)
+    camera = SimulatedCamera(settings, city, seed=1)
+    detections = camera.detect(0.0, state(105.5, 55.5, 0.0))
+    expected = []
+    for shape in city.obstacles:
+        x, y = np.meshgrid(
+            np.linspace(shape.min_m[0], shape.max_m[0], 401),
+            np.linspace(shape.min_m[1], shape.max_m[1], 401),
+        )
+        distance = np.hypot(x - 105.5, y - 55.5)
+        bearing = np.arctan2(y - 55.5, x - 105.5)
+        if ((distance <= 30.0) & (np.abs(bearing) <= math.pi / 4)).any():
+            expected.append(((shape.min_m[0] + shape.max_m[0]) / 2 - 105.5,
+                             (shape.min_m[1] + shape.max_m[1]) / 2 - 55.5))
+    seen = [(round(d.center_m[0], 6), round(d.center_m[1], 6)) for d in detections.detections]
+    assert sorted(seen) == sorted(expected) and len(expected) == 2
