@@ -22,7 +22,7 @@ from schemas.vehicle import VehicleState
 from schemas.world import World, decode_world
 from services.perception.config import PerceptionConfig
 from services.perception.estimator import StateEstimator
-from services.perception.mapping import describe_map
+from services.perception.mapping import describe_map, restamped
 from services.perception.occupancy import OccupancyMapper
 from services.perception.tracking import Tracker
 
@@ -101,6 +101,7 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
     context.log.info("map loaded", world=world.name, cells=list(grid.shape), source=config.source)
     map_period_s = 1.0 / config.map_rate_hz
     map_due_s = context.clock.now_s()
+    map_info = describe_map(world, grid)
 
     def step() -> None:
         nonlocal map_due_s
@@ -108,7 +109,7 @@ def main(context: ServiceContext[PerceptionConfig]) -> None:
             publish_state()
         now_s = context.clock.now_s()
         if now_s >= map_due_s:
-            map_publisher.put(describe_map(world, grid, now_s, version=mapper.version))
+            map_publisher.put(restamped(map_info, now_s, mapper.version))
             map_due_s = max(map_due_s + map_period_s, now_s)
 
     # One loop: a hung estimator stops the heartbeat, and the supervisor restarts it.
