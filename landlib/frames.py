@@ -75,3 +75,20 @@ def body_flu_frd(vector: Triple) -> Triple:
     """A body-frame vector (angular rates, specific force, magnetic field) from FLU to FRD,
     or back (the same map): y and z flip."""
     return (float(vector[0]), -float(vector[1]), -float(vector[2]))
+
+
+ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+"""The axes' map between world ENU and local NED (its own inverse): ned = ENU_NED @ enu."""
+FLU_FRD_ATTITUDE = np.diag([1.0, -1.0, -1.0])
+"""The (roll, pitch, yaw) increments' map between FLU/ENU and FRD/NED (its own inverse):
+roll keeps its sign, pitch and yaw flip (yaw's offset of π/2 does not change a covariance)."""
+
+
+def covariance_enu_ned(covariance: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A 3 x 3 position or velocity covariance from ENU to NED, or back (the same map)."""
+    return ENU_NED @ covariance @ ENU_NED.T
+
+
+def attitude_covariance_flu_frd(covariance: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A 3 x 3 covariance of (roll, pitch, yaw) from FLU/ENU to FRD/NED, or back."""
+    return FLU_FRD_ATTITUDE @ covariance @ FLU_FRD_ATTITUDE.T

@@ -10,10 +10,13 @@ dialect's enums.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink loads: speak MAVLink 2
 
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
 from pymavlink import mavutil as _mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as _dialect  # noqa: E402
 
@@ -91,3 +94,19 @@ def is_corrupt(message: Any) -> bool:
     checksum cannot be checked without the message's CRC_EXTRA: garbage, or a foreign
     dialect)."""
     return message.get_type() == "BAD_DATA" or isinstance(message, mavlink.MAVLink_unknown)
+
+
+_UPPER_ROWS, _UPPER_COLUMNS = np.triu_indices(6)
+
+
+def upper_triangle(matrix: NDArray[np.float64]) -> list[float]:
+    """A symmetric 6 x 6 matrix as ODOMETRY's 21 covariance numbers: the upper right
+    triangle, row-major (the first six are the first row)."""
+    return [float(value) for value in matrix[_UPPER_ROWS, _UPPER_COLUMNS]]
+
+
+def from_upper_triangle(values: Sequence[float]) -> NDArray[np.float64]:
+    """The symmetric 6 x 6 matrix of ODOMETRY's 21 covariance numbers."""
+    matrix = np.zeros((6, 6))
+    matrix[_UPPER_ROWS, _UPPER_COLUMNS] = values
+    return matrix + np.triu(matrix, 1).T

@@ -89,6 +89,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.BRIDGE_BAROMETER,
             topics.BRIDGE_GROUND_STATE,
             topics.BRIDGE_FLIGHT_STATE,
+            topics.BRIDGE_FLIGHT_ESTIMATE,
             topics.SIM_ULTRASONIC,
             topics.SIM_VISION,
             # The object detector's scans; its own state, for the vehicle's heading (intents).
@@ -156,9 +157,11 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "fcs_bridge": ServiceInterface(
         "FCS over MAVLink",
-        # The sensors only with relay_sensors (the vehicle profile).
+        # The sensors only with relay_sensors (the vehicle profile); the estimate only when
+        # the autopilot streams ODOMETRY (relay_estimate).
         publishes=(
             topics.BRIDGE_FLIGHT_STATE,
+            topics.BRIDGE_FLIGHT_ESTIMATE,
             topics.BRIDGE_ACTUATORS,
             topics.BRIDGE_IMU,
             topics.BRIDGE_GPS,

@@ -62,6 +62,32 @@ class BarometerReading(Message, frozen=True, kw_only=True):
     altitude_m: Finite
 
 
+Matrix3 = Annotated[list[Finite], msgspec.Meta(min_length=9, max_length=9)]
+"""A 3 x 3 matrix, row-major."""
+
+
+class FlightControllerEstimate(Message, frozen=True, kw_only=True):
+    """The flight controller's own navigation estimate (its EKF's output: MAVLink ODOMETRY)
+    with its uncertainty, in the world frame (ENU, the world origin; the FCS bridge converts
+    from the autopilot's local NED). ``stamp_s``: when the estimate holds, on the
+    autopilot's boot clock (the clock of its sensors); ``roll_rad``, ``pitch_rad``,
+    ``yaw_rad``: as in ``VehicleState`` (ZYX, body forward-left-up, yaw from east).
+    Covariances are 3 x 3, row-major: of the position (m²), of the velocity ((m/s)²) and of
+    (roll, pitch, yaw) (rad²); the cross terms between them are not carried.
+    ``reset_count``: the estimator's reset counter (it jumped when this changes)."""
+
+    stamp_s: Stamp
+    position_m: Vector3
+    velocity_m_s: Vector3
+    roll_rad: Angle
+    pitch_rad: Angle
+    yaw_rad: Angle
+    position_covariance_m2: Matrix3
+    velocity_covariance_m2_s2: Matrix3
+    attitude_covariance_rad2: Matrix3
+    reset_count: Annotated[int, msgspec.Meta(ge=0, le=255)] = 0
+
+
 class UltrasonicRanges(Message, frozen=True, kw_only=True):
     """Ranges (m) of the ultrasonic sensors, in the order of ``bearings_rad`` (body frame); a
     car has a dozen, 64 is the most a message may carry."""

@@ -30,6 +30,7 @@ from schemas.sensors import (
     AirspeedReading,
     BarometerReading,
     CameraImage,
+    FlightControllerEstimate,
     GpsFix,
     ImuBatch,
     MagnetometerReading,
@@ -178,6 +179,9 @@ BRIDGE_IMU = Topic(_key("bridges", "imu"), ImuBatch, 100.0)
 BRIDGE_GPS = Topic(_key("bridges", "gps"), GpsFix, 10.0)
 BRIDGE_MAGNETOMETER = Topic(_key("bridges", "magnetometer"), MagnetometerReading, 50.0)
 BRIDGE_BAROMETER = Topic(_key("bridges", "barometer"), BarometerReading, 20.0)
+# The flight controller's own estimate with its covariance (MAVLink ODOMETRY), world ENU: what
+# perception fuses in the air.
+BRIDGE_FLIGHT_ESTIMATE = Topic(_key("bridges", "flight_estimate"), FlightControllerEstimate, 10.0)
 # The flight module's ESCs and motors (ESC_TELEMETRY), each with its verdict.
 BRIDGE_ACTUATORS = Topic(_key("bridges", "actuators"), ActuatorHealth, 10.0)
 

@@ -22,7 +22,15 @@ EstimateHealth = Literal["ok", "degraded", "invalid"]
 """``ok``: every sensor the mode needs is fused; ``degraded``: some is missing or rejected
 (dead reckoning, for a bounded time); ``invalid``: not to be used (perception withholds such
 a state from ``perception/state``, so control sees it stale and holds)."""
-EstimatedSensor = Literal["imu", "gps", "magnetometer", "barometer", "wheels", "flight_controller"]
+EstimatedSensor = Literal[
+    "imu",
+    "gps",
+    "magnetometer",
+    "barometer",
+    "wheels",
+    "flight_controller",
+    "flight_controller_estimate",
+]
 
 
 class StateEstimate(Message, frozen=True, kw_only=True):
@@ -37,7 +45,7 @@ class StateEstimate(Message, frozen=True, kw_only=True):
 
     health: EstimateHealth
     covariance: Annotated[list[Finite], msgspec.Meta(min_length=81, max_length=81)]
-    sensors_in_use: Annotated[list[EstimatedSensor], msgspec.Meta(max_length=6)] = []
+    sensors_in_use: Annotated[list[EstimatedSensor], msgspec.Meta(max_length=7)] = []
     faults: Annotated[list[Text], msgspec.Meta(max_length=16)] = []
     dead_reckoning_s: NonNegative = 0.0
 

@@ -2,7 +2,8 @@
 in-process (pure logic, no bus), with the truth kept beside for judging.
 
 The wheels' and the flight controller's states are built from the physics as the VCU and the
-autopilot report them (speed and steering with a little noise; the landed state).
+autopilot report them (speed and steering with a little noise; the landed state), and the
+flight controller's own estimate as the simulated autopilot draws it (10 Hz, its own errors).
 """
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ from scipy.stats import chi2
 
 from landlib.geodesy import geodetic_to_enu
 from landlib.world import rasterise
-from schemas.sensors import GpsFix
+from schemas.sensors import FlightControllerEstimate, GpsFix
 from schemas.vehicle import FlightState, GroundState, VehicleState
 from schemas.world import World, decode_world
 from services.perception.config import EstimatorSettings
 from services.perception.estimator import StateEstimator
+from services.sim.autopilot_estimate import AutopilotEstimate, EstimateErrorSettings
 from services.sim.physics import Physics, PlantDeviation
 from services.sim.sensors import SensorOutput, SensorSettings, SensorSuite, attitude
 from tests.vehicle_support import VEHICLE
@@ -38,6 +40,8 @@ OUTPUT_RATE_HZ = 50.0
 
 Fault = Callable[[float, SensorOutput], SensorOutput]
 """Changes what the estimator hears at a time (s): drop or corrupt readings."""
+EstimateFault = Callable[[float, FlightControllerEstimate], FlightControllerEstimate]
+"""Changes the flight controller's estimate at a time (s)."""
 
 
 @dataclass
@@ -51,6 +55,7 @@ class Run:
     truth_velocities: list[np.ndarray] = field(default_factory=list)
     truth_attitudes: list[np.ndarray] = field(default_factory=list)
     """Body-to-world rotation matrices."""
+    truth_airborne: list[bool] = field(default_factory=list)
     gps_errors_m: list[np.ndarray] = field(default_factory=list)
     estimator_cpu_s: float = 0.0
     counters: dict[str, int] = field(default_factory=dict)
@@ -62,21 +67,26 @@ class Run:
         index = int(np.argmin(np.abs(np.array(self.times_s) - time_s)))
         return self.estimates[index]
 
-    def errors_m(self, start_s: float = 0.0, end_s: float = math.inf) -> np.ndarray:
-        """Position errors (estimate minus truth, m) of the published estimates in the span."""
+    def errors_m(
+        self, start_s: float = 0.0, end_s: float = math.inf, is_air_only: bool = False
+    ) -> np.ndarray:
+        """Position errors (estimate minus truth, m) of the published estimates in the span
+        (``is_air_only``: of those while the vehicle flew)."""
         return np.array(
             [
                 np.array(estimate.position_m) - truth
-                for time_s, estimate, truth in zip(
-                    self.times_s, self.estimates, self.truths, strict=True
+                for time_s, estimate, truth, airborne in zip(
+                    self.times_s, self.estimates, self.truths, self.truth_airborne, strict=True
                 )
-                if estimate is not None and start_s <= time_s <= end_s
+                if estimate is not None
+                and start_s <= time_s <= end_s
+                and (airborne or not is_air_only)
             ]
         )
 
-    def position_rms_m(self, start_s: float = 0.0) -> float:
+    def position_rms_m(self, start_s: float = 0.0, is_air_only: bool = False) -> float:
         """3D position RMS error (m) from ``start_s``."""
-        errors = self.errors_m(start_s)
+        errors = self.errors_m(start_s, is_air_only=is_air_only)
         return float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
 
     def gps_rms_m(self) -> float:
@@ -84,10 +94,13 @@ class Run:
         errors = np.array(self.gps_errors_m)
         return float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
 
-    def nees_inside_share(self, start_s: float = 0.0, of: str = "position") -> float:
+    def nees_inside_share(
+        self, start_s: float = 0.0, of: str = "position", is_air_only: bool = False
+    ) -> float:
         """The share of estimates whose NEES of ``of`` lies inside its two-sided 95 %
         chi-square bounds: "position" or "velocity" (3 degrees of freedom), or "state" (the
-        published 9: position, velocity, attitude error about the world's axes)."""
+        published 9: position, velocity, attitude error about the world's axes);
+        ``is_air_only``: of the estimates while the vehicle flew."""
         blocks = {"position": slice(0, 3), "velocity": slice(3, 6), "state": slice(0, 9)}
         block = blocks[of]
         size = block.stop - block.start
@@ -95,6 +108,8 @@ class Run:
         inside = []
         for index, estimate in enumerate(self.estimates):
             if estimate is None or estimate.estimate is None or self.times_s[index] < start_s:
+                continue
+            if is_air_only and not self.truth_airborne[index]:
                 continue
             estimated = Rotation.from_euler(
                 "ZYX", [estimate.yaw_rad, estimate.pitch_rad, estimate.roll_rad]
@@ -140,14 +155,20 @@ def run(
     settings: EstimatorSettings | None = None,
     sensor_clock: Callable[[float], float] = lambda now_s: now_s,
     frozen: tuple[float, float] | None = None,
+    flight_estimate: EstimateErrorSettings | None = None,
+    flight_estimate_fault: EstimateFault | None = None,
 ) -> Run:
     """Step the physics and sensors, feed the estimator, and record estimates and truth.
     ``sensor_clock``: the time the estimator is judged at, given the physics' (a fault that
     restamps the sensors moves it too). ``frozen``: (start, end) s of a frozen estimator: the
-    readings wait, and at the end arrive as a backlog does, topic by topic, the IMU's last."""
+    readings wait, and at the end arrive as a backlog does, topic by topic, the IMU's last.
+    ``flight_estimate``: the errors of the flight controller's estimate (10 Hz, seeded by
+    the sensors' seed); ``flight_estimate_fault``: changes each estimate at a time (s)."""
     grid = rasterise(WORLD, 0.0)
     physics = Physics(VEHICLE, PlantDeviation(), grid, (20.0, 88.0), 0.0)
-    suite = SensorSuite(sensors or SensorSettings(), grid, ORIGIN)
+    sensor_settings = sensors or SensorSettings()
+    suite = SensorSuite(sensor_settings, grid, ORIGIN)
+    autopilot = AutopilotEstimate(flight_estimate or EstimateErrorSettings(), sensor_settings.seed)
     estimator = StateEstimator(settings or EstimatorSettings(), ORIGIN, VEHICLE.body.wheelbase_m)
     truth_at: dict[int, np.ndarray] = {}
     result = Run()
@@ -196,6 +217,10 @@ def run(
             estimator.on_ground(_ground_state(now, physics, random), now)
         if step % 10 == 0:
             estimator.on_flight(_flight_state(now, physics), now)
+            estimate = _flight_estimate(autopilot, now, physics)
+            if flight_estimate_fault is not None:
+                estimate = flight_estimate_fault(now, estimate)
+            estimator.on_flight_estimate(estimate)
         if step % steps_per_output == 0:
             estimate = estimator.state(sensor_clock(now))
             if estimate is not None and estimate.estimate is not None:
@@ -207,6 +232,7 @@ def run(
             result.truths.append(truth_at[step])
             result.truth_velocities.append(state.velocity_m_s.copy())
             result.truth_attitudes.append(attitude(state))
+            result.truth_airborne.append(state.is_airborne)
         result.estimator_cpu_s += time.process_time() - cpu_started_s
     result.counters = estimator.counters()
     return result
@@ -232,6 +258,27 @@ def _ground_state(now_s: float, physics: Physics, random: np.random.Generator) -
         motor_current_a=0.0,
         motor_temperature_c=30.0,
     )
+
+
+def _flight_estimate(
+    autopilot: AutopilotEstimate, now_s: float, physics: Physics
+) -> FlightControllerEstimate:
+    sample = autopilot.at(now_s, physics.state)
+    return FlightControllerEstimate(
+        stamp_s=now_s,
+        position_m=_triple(sample.position_m),
+        velocity_m_s=_triple(sample.velocity_m_s),
+        roll_rad=sample.roll_rad,
+        pitch_rad=sample.pitch_rad,
+        yaw_rad=sample.yaw_rad,
+        position_covariance_m2=sample.position_covariance_m2.ravel().tolist(),
+        velocity_covariance_m2_s2=sample.velocity_covariance_m2_s2.ravel().tolist(),
+        attitude_covariance_rad2=sample.attitude_covariance_rad2.ravel().tolist(),
+    )
+
+
+def _triple(vector: np.ndarray) -> tuple[float, float, float]:
+    return (float(vector[0]), float(vector[1]), float(vector[2]))
 
 
 def _flight_state(now_s: float, physics: Physics) -> FlightState:

@@ -44,6 +44,7 @@ from schemas.vehicle import (
     LandedStateName,
 )
 from services.bridges.actuator_health import ActuatorMonitor
+from services.bridges.fcs_estimate import EstimateRelay
 from services.bridges.fcs_sensors import SensorRelay
 from services.bridges.mavlink_link import (
     COMMAND_ARM_DISARM,
@@ -54,6 +55,7 @@ from services.bridges.mavlink_link import (
     CUSTOM_MODE_FLAG,
     ESC_TELEMETRY_MESSAGE_ID,
     HIGHRES_IMU_MESSAGE_ID,
+    ODOMETRY_MESSAGE_ID,
     TELEMETRY_MESSAGE_IDS,
     Attitude,
     CommandAck,
@@ -65,6 +67,7 @@ from services.bridges.mavlink_link import (
     HighresImu,
     LandedState,
     LocalPosition,
+    Odometry,
     StatusText,
     SystemStatus,
 )
@@ -162,13 +165,16 @@ class FcsBridge:
         log: Callable[[str], None] = lambda text: None,
         sensors: SensorRelay | None = None,
         actuators: ActuatorMonitor | None = None,
+        estimates: EstimateRelay | None = None,
     ) -> None:
         """``sensors``: relays the autopilot's own sensors (HIGHRES_IMU, GPS_RAW_INT), which
         the bridge then asks for; ``actuators``: judges its ESCs and motors from
-        ESC_TELEMETRY, which the bridge then asks for at ``telemetry_rate_hz``; None:
-        neither."""
+        ESC_TELEMETRY, which the bridge then asks for at ``telemetry_rate_hz``;
+        ``estimates``: relays its estimate with its covariance (ODOMETRY), asked for at
+        ``telemetry_rate_hz``; None: none of them."""
         self._link = link
         self._sensors = sensors
+        self._estimates = estimates
         self._actuators = actuators
         self._settings = settings
         self._now_s = now_s
@@ -250,6 +256,9 @@ class FcsBridge:
             elif isinstance(event, HighresImu):
                 if self._sensors is not None:
                     self._sensors.on_imu(event)
+            elif isinstance(event, Odometry):
+                if self._estimates is not None:
+                    self._estimates.on_odometry(event)
             elif isinstance(event, EscTelemetry):
                 if self._actuators is not None:
                     self._actuators.on_telemetry(event, now_s)
@@ -433,6 +442,10 @@ class FcsBridge:
         if self._actuators is not None:
             self._link.send_command(
                 COMMAND_SET_MESSAGE_INTERVAL, (ESC_TELEMETRY_MESSAGE_ID, interval_us), 0
+            )
+        if self._estimates is not None:
+            self._link.send_command(
+                COMMAND_SET_MESSAGE_INTERVAL, (ODOMETRY_MESSAGE_ID, interval_us), 0
             )
         if self._sensors is not None:
             imu_interval_us = self._sensors.sample_period_s * 1e6

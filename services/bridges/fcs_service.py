@@ -35,6 +35,7 @@ from schemas.vehicle import FlightCommand, FlightSetpoint, FlightSticks, ModeSta
 from services.bridges.actuator_health import ActuatorHealthSettings, ActuatorMonitor
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.fcs_commands import FlightCommandExecutor
+from services.bridges.fcs_estimate import EstimateRelay
 from services.bridges.fcs_sensors import SensorRelay
 from services.bridges.mavlink_link import COMPANION_COMPONENT_ID, MavlinkLink
 
@@ -50,7 +51,10 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``relay_sensors``: ask the autopilot for its IMU, magnetometer and barometer (HIGHRES_IMU
     at ``sensor_rate_hz``) and relay them with its GPS fixes on ``bridges/imu`` ...: what
     perception fuses on the vehicle; ``actuators``: the limits of the ESC and motor verdicts
-    published on ``bridges/actuators`` (one record per rotor of the vehicle description)."""
+    published on ``bridges/actuators`` (one record per rotor of the vehicle description);
+    ``relay_estimate``: ask the autopilot for its estimate with its covariance (ODOMETRY at
+    the telemetry rate) and relay it on ``bridges/flight_estimate`` (an autopilot that does
+    not stream it, as ArduPilot, leaves the topic silent)."""
 
     url: str = "udpout:127.0.0.1:14550"
     system_id: MavlinkId = 1
@@ -62,6 +66,7 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     relay_sensors: bool = False
     sensor_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=1000.0)] = 200.0
     actuators: ActuatorHealthSettings = msgspec.field(default_factory=ActuatorHealthSettings)
+    relay_estimate: bool = True
 
 
 def main(context: ServiceContext[FcsServiceConfig]) -> None:
@@ -96,8 +101,18 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
             1.0 / config.sensor_rate_hz,
         )
     actuators = ActuatorMonitor(config.actuators, context.vehicle.air.rotor_count)
+    estimates = None
+    if config.relay_estimate:
+        estimate_publisher = context.bus.publisher(topics.BRIDGE_FLIGHT_ESTIMATE)
+        estimates = EstimateRelay(estimate_publisher.put, config.fcs.origin_m)
     bridge = FcsBridge(
-        link, config.fcs, clock.now_s, lambda text: context.log.info(text), sensors, actuators
+        link,
+        config.fcs,
+        clock.now_s,
+        lambda text: context.log.info(text),
+        sensors,
+        actuators,
+        estimates,
     )
     bridge.start()
     executor = FlightCommandExecutor(bridge, clock.now_s, lambda text: context.log.info(text))
@@ -179,9 +194,10 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         if health is not None:
             actuator_publisher.put(health)
         context.bus.record_highest("esc_groups_in", actuators.counters["esc_groups_in"])
-        if sensors is not None:
-            for name, count in sensors.counters.items():
-                context.bus.record_highest(name, count)
+        for relay in (sensors, estimates):
+            if relay is not None:
+                for name, count in list(relay.counters.items()):
+                    context.bus.record_highest(name, count)
         if not bridge.is_receiving:
             context.set_status("fault", "MAVLink receive thread stopped")
         elif not executor.is_working:

@@ -57,6 +57,10 @@ _ESC_GROUP_FIRST_MOTOR = {
     "ESC_TELEMETRY_9_TO_12": 9,
 }
 
+ODOMETRY_MESSAGE_ID = mavlink.MAVLINK_MSG_ID_ODOMETRY
+"""The autopilot's estimate with its covariance: asked for only to relay it (PX4 streams it;
+ArduPilot does not, and a bridge on one relays nothing)."""
+
 HIGHRES_IMU_MESSAGE_ID = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
 """The flight controller's IMU, magnetometer and barometer: asked for only to relay them."""
 
@@ -152,6 +156,25 @@ class HighresImu:
 
 
 @dataclass(frozen=True)
+class Odometry:
+    """ODOMETRY as sent: ``time_usec`` (boot or UNIX time), the pose in ``frame_id``
+    (MAV_FRAME; metres), the attitude quaternion (w, x, y, z: body FRD in NED), the velocity
+    in ``child_frame_id`` (m/s), and the 21-number upper triangles of the pose's (x, y, z,
+    roll, pitch, yaw) and the velocity's (vx, vy, vz, body rates) covariances (NaN first:
+    unknown)."""
+
+    time_usec: int
+    frame_id: int
+    child_frame_id: int
+    position_m: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+    velocity_m_s: tuple[float, float, float]
+    pose_covariance: tuple[float, ...]
+    velocity_covariance: tuple[float, ...]
+    reset_counter: int
+
+
+@dataclass(frozen=True)
 class EkfStatus:
     """EKF_STATUS_REPORT: True when it has an absolute horizontal position."""
 
@@ -196,6 +219,7 @@ Event = (
     | GpsStatus
     | HighresImu
     | EkfStatus
+    | Odometry
     | LandedState
     | EscTelemetry
     | StatusText
@@ -410,6 +434,18 @@ def _translate(message: Any) -> Event | None:
         flags = int(message.flags)
         has_position = (flags & EKF_POSITION_FLAGS) == EKF_POSITION_FLAGS
         return EkfStatus(has_position and not flags & EKF_CONST_POS_MODE)
+    if kind == "ODOMETRY":
+        return Odometry(
+            time_usec=int(message.time_usec),
+            frame_id=int(message.frame_id),
+            child_frame_id=int(message.child_frame_id),
+            position_m=(float(message.x), float(message.y), float(message.z)),
+            quaternion=tuple(float(value) for value in message.q),  # type: ignore[arg-type]
+            velocity_m_s=(float(message.vx), float(message.vy), float(message.vz)),
+            pose_covariance=tuple(float(value) for value in message.pose_covariance),
+            velocity_covariance=tuple(float(value) for value in message.velocity_covariance),
+            reset_counter=int(message.reset_counter),
+        )
     if kind == "EXTENDED_SYS_STATE":
         return LandedState(LANDED_STATE_NAMES.get(int(message.landed_state), "unknown"))
     if kind in _ESC_GROUP_FIRST_MOTOR:

@@ -91,6 +91,17 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     max_position_sigma_m: Positive = 5.0
     lift_off_height_m: Positive = 0.3
     """Above this estimated height (m) a vehicle taking off counts as airborne."""
+    is_flight_controller_estimate_fused: bool = True
+    """Fuse the flight controller's own estimate (``bridges/flight_estimate``) in the air.
+    Only where its errors are its own: an autopilot whose estimate comes from the very IMU
+    and GNSS perception fuses (``sensors = "flight_controller"``) would be counted twice."""
+    flight_controller_drift_m: NonNegative = 0.3
+    """The flight controller's estimate's slow error (stationary 1 sigma per horizontal axis,
+    1.5x vertically, m): the part of its reported covariance that does not average out."""
+    flight_controller_drift_time_constant_s: Positive = 60.0
+    flight_controller_noise_floor_m: Positive = 0.03
+    """The least 1 sigma (m) of the estimate's white part, whatever the covariance says."""
+    flight_controller_estimate_timeout_s: Seconds = 0.5
 
 
 class GridSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -24,7 +24,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from landlib.geodesy import geodetic_to_enu
-from schemas.sensors import BarometerReading, GpsFix, ImuBatch, MagnetometerReading
+from schemas.sensors import (
+    BarometerReading,
+    FlightControllerEstimate,
+    GpsFix,
+    ImuBatch,
+    MagnetometerReading,
+)
 from schemas.vehicle import (
     EstimatedSensor,
     EstimateHealth,
@@ -141,6 +147,9 @@ class StateEstimator:
             "wheels": SensorTrack("wheels", settings.wheels_timeout_s, checks_frozen=False),
             "flight_controller": SensorTrack(
                 "flight_controller", settings.flight_state_timeout_s, checks_frozen=False
+            ),
+            "flight_controller_estimate": SensorTrack(
+                "flight_controller_estimate", settings.flight_controller_estimate_timeout_s
             ),
         }
         self._recent_forces: deque[np.ndarray] = deque(maxlen=50)
@@ -351,9 +360,43 @@ class StateEstimator:
         track.judge(result, received_s)
         self._check_filter()
 
+    def on_flight_estimate(self, estimate: FlightControllerEstimate) -> None:
+        """The flight controller's own estimate: a position and velocity update with its
+        covariance, in the air only (``is_flight_controller_estimate_fused``)."""
+        if not self._waits_for_imu(estimate.stamp_s, self._on_flight_estimate, estimate):
+            self._on_flight_estimate(estimate)
+
+    def _on_flight_estimate(self, estimate: FlightControllerEstimate) -> None:
+        track = self.tracks["flight_controller_estimate"]
+        if not self.settings.is_flight_controller_estimate_fused:
+            return
+        if not self._on_imu_clock(track, estimate.stamp_s):
+            return
+        values = (
+            *estimate.position_m,
+            *estimate.velocity_m_s,
+            *estimate.position_covariance_m2,
+            *estimate.velocity_covariance_m2_s2,
+        )
+        if not track.admit(estimate.stamp_s, values, self.settings.frozen_repeats):
+            return
+        # On the wheels the GPS, the wheels and the ground's height do better; on the ground a
+        # flight controller's EKF (disarmed, on a driving car) is not what it was tuned for.
+        if self.filter is None or not self._is_airborne():
+            return
+        result = self.filter.update_flight_controller(
+            estimate.stamp_s,
+            np.array(estimate.position_m),
+            np.array(estimate.velocity_m_s),
+            np.array(estimate.position_covariance_m2).reshape(3, 3),
+            np.array(estimate.velocity_covariance_m2_s2).reshape(3, 3),
+        )
+        track.judge(result, estimate.stamp_s)
+        self._check_filter()
+
     def on_flight(self, flight: FlightState, received_s: float) -> None:
-        """The flight controller's state: armed, landed state and battery (its own position
-        estimate is not fused yet). ``received_s``: as for ``on_ground``."""
+        """The flight controller's state: armed, landed state and battery (its estimate comes
+        apart: ``on_flight_estimate``). ``received_s``: as for ``on_ground``."""
         track = self.tracks["flight_controller"]
         if not track.continues(flight.stamp_s, self.settings.stamp_leap_s):
             return

@@ -4,17 +4,21 @@ The nominal state integrates the IMU: position p and velocity v (world ENU, m, m
 body-to-world attitude R (body forward, left, up), the accelerometer and gyroscope biases,
 the GPS's slow error g (m), the barometer's drift d (m) and the magnetometer's heading
 error h (rad: what its hard-iron residue does to the heading, which changes as the vehicle
-turns, so a slow Gauss-Markov error rather than a constant). The filter (filterpy's
+turns, so a slow Gauss-Markov error rather than a constant) and the flight controller's
+estimate's slow error f (m, Gauss-Markov as g: an EKF follows its own GNSS's slow error, so
+its errors at 10 Hz are far from independent). The filter (filterpy's
 ``ExtendedKalmanFilter``: covariance prediction and the Joseph-form update) estimates the
-20-dimensional error of it,
+23-dimensional error of it,
 
-    [δp, δv, δθ (body-frame attitude error, R_true = R · Exp(δθ)), δb_a, δb_g, δg, δd, δh],
+    [δp, δv, δθ (body-frame attitude error, R_true = R · Exp(δθ)), δb_a, δb_g, δg, δd, δh,
+     δf],
 
 which is folded into the nominal state after every update and reset to zero. Measurements:
 GPS position (p + g) and velocity, barometric altitude (p_z + d), magnetometer heading (the
 yaw of R plus h), the wheels' body-frame velocity (speed forward, no sideslip, no vertical speed)
 and yaw rate (speed and steering through the bicycle model) and, on the wheels, the
-ground's height (z = 0),
+ground's height (z = 0), and the flight controller's own estimate (position p + f and
+velocity, with the covariance it reports less f's part),
 each gated by its innovation's squared Mahalanobis distance against a chi-square quantile.
 A GPS fix is stamped when it was measured and arrives later: its innovation is formed with
 the nominal state kept in a short history at that stamp, and the correction applies now (the
@@ -38,7 +42,8 @@ POSITION, VELOCITY, ATTITUDE = slice(0, 3), slice(3, 6), slice(6, 9)
 ACCELEROMETER_BIAS, GYROSCOPE_BIAS, GPS_DRIFT = slice(9, 12), slice(12, 15), slice(15, 18)
 BAROMETER_DRIFT = 18
 HEADING_BIAS = 19
-STATE_SIZE = 20
+FLIGHT_CONTROLLER_DRIFT = slice(20, 23)
+STATE_SIZE = 23
 HISTORY_SIZE = 256
 """Nominal states kept for delayed fixes: 1.28 s of a 200 Hz IMU."""
 _GRAVITY = np.array([0.0, 0.0, -GRAVITY_M_S2])
@@ -114,6 +119,7 @@ class InertialFilter:
         self.gps_drift_m = np.zeros(3)
         self.barometer_drift_m = float(initial.barometer_offset_m)
         self.heading_bias_rad = 0.0
+        self.flight_controller_drift_m = np.zeros(3)
         self.stamp_s = stamp_s
         self.angular_rate_rad_s = np.zeros(3)
         """The latest bias-corrected body rate (rad/s)."""
@@ -126,6 +132,7 @@ class InertialFilter:
         variances[ACCELEROMETER_BIAS] = settings.initial_accelerometer_bias_m_s2**2
         variances[GYROSCOPE_BIAS] = settings.initial_gyroscope_bias_rad_s**2
         variances[GPS_DRIFT] = drift**2
+        variances[FLIGHT_CONTROLLER_DRIFT] = self._flight_controller_drift_sigma_m() ** 2
         # The barometer's offset is taken against the first fix's altitude: it carries the
         # altitude's error, with the opposite sign (their sum is the barometer's reading).
         variances[BAROMETER_DRIFT] = initial.barometer_offset_sigma_m**2 + variances[2]
@@ -142,7 +149,7 @@ class InertialFilter:
         covariance[HEADING_BIAS, ATTITUDE.start + 2] = -heading
         self._filter.P = covariance
         self._gates = {
-            size: float(chi2.ppf(settings.gate_probability, size)) for size in range(1, 6)
+            size: float(chi2.ppf(settings.gate_probability, size)) for size in range(1, 7)
         }
         self._history_stamps_s = np.full(HISTORY_SIZE, -np.inf)
         self._history_positions_m = np.zeros((HISTORY_SIZE, 3))
@@ -154,6 +161,10 @@ class InertialFilter:
         drift = self.settings.gps_drift_m
         return np.array([drift, drift, 1.5 * drift])
 
+    def _flight_controller_drift_sigma_m(self) -> np.ndarray:
+        drift = self.settings.flight_controller_drift_m
+        return np.array([drift, drift, 1.5 * drift])
+
     @property
     def attitude(self) -> Rotation:
         """The attitude R (body to world)."""
@@ -161,7 +172,7 @@ class InertialFilter:
 
     @property
     def covariance(self) -> np.ndarray:
-        """The error state's covariance (20 x 20)."""
+        """The error state's covariance (23 x 23)."""
         return np.asarray(self._filter.P)
 
     def world_covariance(self) -> np.ndarray:
@@ -225,6 +236,8 @@ class InertialFilter:
         self.gps_drift_m = self.gps_drift_m * decay
         heading_decay = math.exp(-dt / settings.magnetometer_bias_time_constant_s)
         self.heading_bias_rad *= heading_decay
+        flight_decay = math.exp(-dt / settings.flight_controller_drift_time_constant_s)
+        self.flight_controller_drift_m = self.flight_controller_drift_m * flight_decay
         transition = np.eye(STATE_SIZE)
         transition[POSITION, VELOCITY] = np.eye(3) * dt
         transition[VELOCITY, ATTITUDE] = -rotation @ skew(force) * dt
@@ -233,6 +246,7 @@ class InertialFilter:
         transition[ATTITUDE, GYROSCOPE_BIAS] = -np.eye(3) * dt
         transition[GPS_DRIFT, GPS_DRIFT] = np.eye(3) * decay
         transition[HEADING_BIAS, HEADING_BIAS] = heading_decay
+        transition[FLIGHT_CONTROLLER_DRIFT, FLIGHT_CONTROLLER_DRIFT] = np.eye(3) * flight_decay
         noise = np.zeros(STATE_SIZE)
         noise[VELOCITY] = settings.accelerometer_noise_density_m_s2_per_sqrt_hz**2 * dt
         noise[ATTITUDE] = settings.gyroscope_noise_density_rad_s_per_sqrt_hz**2 * dt
@@ -241,6 +255,9 @@ class InertialFilter:
         noise[GPS_DRIFT] = self._drift_sigma_m() ** 2 * (1.0 - decay * decay)
         noise[BAROMETER_DRIFT] = settings.barometer_drift_m_per_sqrt_s**2 * dt
         noise[HEADING_BIAS] = settings.magnetometer_bias_rad**2 * (1.0 - heading_decay**2)
+        noise[FLIGHT_CONTROLLER_DRIFT] = self._flight_controller_drift_sigma_m() ** 2 * (
+            1.0 - flight_decay**2
+        )
         self._filter.F = transition
         self._filter.Q = np.diag(noise)
         self._filter.x = np.zeros((STATE_SIZE, 1))
@@ -298,6 +315,9 @@ class InertialFilter:
         self.gps_drift_m = self.gps_drift_m + correction[GPS_DRIFT]
         self.barometer_drift_m += float(correction[BAROMETER_DRIFT])
         self.heading_bias_rad += float(correction[HEADING_BIAS])
+        self.flight_controller_drift_m = (
+            self.flight_controller_drift_m + correction[FLIGHT_CONTROLLER_DRIFT]
+        )
         # The kept states move with the estimate, so later delayed fixes compare alike.
         self._history_positions_m += correction[POSITION]
         self._history_velocities_m_s += correction[VELOCITY]
@@ -401,4 +421,36 @@ class InertialFilter:
                 [yaw_rate_rad_s - self.angular_rate_rad_s[2], -self.position_m[2]],
             ]
         )
+        return self._update(innovation, jacobian, noise)
+
+    def update_flight_controller(
+        self,
+        stamp_s: float,
+        position_m: np.ndarray,
+        velocity_m_s: np.ndarray,
+        position_covariance_m2: np.ndarray,
+        velocity_covariance_m2_s2: np.ndarray,
+    ) -> UpdateResult:
+        """The flight controller's estimate of position (m) and velocity (m/s) at
+        ``stamp_s``, with the covariances it reports (3 x 3 each). The position measures p + f:
+        its covariance less f's stationary part is the white rest (its eigenvalues floored
+        at ``flight_controller_noise_floor_m`` squared: an autopilot's reported covariance is
+        its belief, and one below f's would otherwise be no covariance at all)."""
+        past_position, past_velocity = self._at(stamp_s)
+        innovation = np.concatenate(
+            [
+                position_m - (past_position + self.flight_controller_drift_m),
+                velocity_m_s - past_velocity,
+            ]
+        )
+        jacobian = np.zeros((6, STATE_SIZE))
+        jacobian[0:3, POSITION] = np.eye(3)
+        jacobian[0:3, FLIGHT_CONTROLLER_DRIFT] = np.eye(3)
+        jacobian[3:6, VELOCITY] = np.eye(3)
+        white = position_covariance_m2 - np.diag(self._flight_controller_drift_sigma_m() ** 2)
+        values, vectors = np.linalg.eigh(0.5 * (white + white.T))
+        floor = self.settings.flight_controller_noise_floor_m**2
+        noise = np.zeros((6, 6))
+        noise[0:3, 0:3] = vectors @ np.diag(np.maximum(values, floor)) @ vectors.T
+        noise[3:6, 3:6] = 0.5 * (velocity_covariance_m2_s2 + velocity_covariance_m2_s2.T)
         return self._update(innovation, jacobian, noise)

@@ -43,10 +43,18 @@ def subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
     ``sim/truth`` (a test holds it to that)."""
     if config.source == "simulation_truth":
         return (topics.SIM_TRUTH,)
+    # The flight controller's estimate is stamped on its boot clock, its sensors' clock (the
+    # simulator's: its autopilot boots at simulation time 0).
+    estimate = (
+        (topics.BRIDGE_FLIGHT_ESTIMATE,)
+        if config.estimator.is_flight_controller_estimate_fused
+        else ()
+    )
     return (
         *SENSOR_TOPICS[config.sensors],
         topics.BRIDGE_GROUND_STATE,
         topics.BRIDGE_FLIGHT_STATE,
+        *estimate,
     )
 
 
@@ -222,6 +230,7 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
         # The bridges stamp with their own clocks: judged by arrival on the sensors' clock.
         topics.BRIDGE_GROUND_STATE: lambda ground: estimator.on_ground(ground, sensor_now_s()),
         topics.BRIDGE_FLIGHT_STATE: lambda flight: estimator.on_flight(flight, sensor_now_s()),
+        topics.BRIDGE_FLIGHT_ESTIMATE: estimator.on_flight_estimate,
     }
 
     def locked(handler: Callable[[Any], None]) -> Callable[[Any], None]:

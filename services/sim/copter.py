@@ -65,6 +65,7 @@ import numpy as np
 from schemas.base import Positive
 from schemas.vehicle import LandedStateName
 from schemas.vehicle_description import GRAVITY_M_S2
+from services.sim.autopilot_estimate import EstimateErrorSettings
 from services.sim.physics import Physics
 
 SIMULATED_MODES = frozenset(
@@ -112,6 +113,9 @@ class AutopilotSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     """THR_DZ: the throttle stick this close to 1500 µs holds the altitude."""
     stick_dead_band_us: Annotated[int, msgspec.Meta(ge=0, le=400)] = 30
     """RCn_DZ of roll, pitch and yaw."""
+    estimate: EstimateErrorSettings = msgspec.field(default_factory=EstimateErrorSettings)
+    """The errors of the navigation estimate it reports (``services/sim/autopilot_estimate``);
+    it flies on the truth."""
 
 
 @dataclass

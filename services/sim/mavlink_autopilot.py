@@ -15,7 +15,11 @@ REQUEST_DATA_STREAM. Commands are answered with COMMAND_ACK. The rotors' ESCs re
 ArduPilot's do (``AP_ESC_Telem``): asking for ESC_TELEMETRY_1_TO_4 (or the EXTRA3 stream)
 sends every ESC in groups of four, ESC_TELEMETRY_1_TO_4, then _5_TO_8 and _9_TO_12 as far as
 there are rotors; BATTERY_STATUS carries the pack's voltage (split over the cell fields in
-65.534 V pieces above 65.535 V, as ArduPilot does), its current and what was consumed. Its
+65.534 V pieces above 65.535 V, as ArduPilot does), its current and what was consumed.
+It flies on the physics' truth, and LOCAL_POSITION_NED, GLOBAL_POSITION_INT and ATTITUDE say
+what it flies on (the frame of the bridge's setpoints and holds); its EKF's estimate, with
+its own errors and their covariance (``autopilot_estimate``), is ODOMETRY, sent once asked
+for (as PX4 does: ArduPilot streams no message with a covariance). Its
 local NED frame has its origin at the world origin (its EKF origin); conversions are
 ``landlib.frames``. Received messages are counted apart: handled, valid but unused by the
 simulation, corrupt (including ids the dialect does not define).
@@ -33,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from landlib import frames
 from landlib.geodesy import enu_to_geodetic
@@ -47,8 +52,10 @@ from landlib.mavlink_dialect import (
     copter_mode_name,
     is_corrupt,
     mavlink,
+    upper_triangle,
 )
 from schemas.sensors import BarometerReading, MagnetometerReading
+from services.sim.autopilot_estimate import AutopilotEstimate
 from services.sim.copter import CommandResult, SimulatedCopter
 from services.sim.escs import EscBank
 from services.sim.sensors import SensorOutput, SensorSuite
@@ -290,6 +297,7 @@ class MavlinkAutopilot:
         copter: SimulatedCopter,
         sensors: SensorSuite,
         escs: EscBank,
+        estimate: AutopilotEstimate,
         url: str,
         now_s: Callable[[], float],
         origin_geodetic: tuple[float, float, float],
@@ -298,6 +306,7 @@ class MavlinkAutopilot:
         self._copter = copter
         self._sensors = sensors
         self._escs = escs
+        self._estimate = estimate
         self._now_s = now_s
         self._origin = origin_geodetic
         self._lock = lock
@@ -334,6 +343,7 @@ class MavlinkAutopilot:
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_landed_state,
             mavlink.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4: self._send_escs,
+            mavlink.MAVLINK_MSG_ID_ODOMETRY: self._send_odometry,
         }
         self._thread = threading.Thread(target=self._receive_loop, name="sim-mavlink", daemon=True)
         self._thread.start()
@@ -628,6 +638,37 @@ class MavlinkAutopilot:
             int(position[2] * 1000),
             *velocity_cm_s,
             heading,
+        )
+
+    def _send_odometry(self, now: float) -> None:
+        """ODOMETRY (common dialect; PX4 streams it, ArduPilot does not): the estimate with
+        its covariance, local NED, the velocity in NED too (child frame LOCAL_NED). Not sent
+        before the EKF has a position."""
+        if not self._copter.is_ekf_ready(now):
+            return
+        estimate = self._estimate.at(now, self._copter.physics.state)
+        roll, pitch = frames.attitude_flu_to_frd(estimate.roll_rad, estimate.pitch_rad)
+        yaw = frames.yaw_enu_to_ned(estimate.yaw_rad)
+        x, y, z, w = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
+        pose = np.zeros((6, 6))
+        pose[0:3, 0:3] = frames.covariance_enu_ned(estimate.position_covariance_m2)
+        pose[3:6, 3:6] = frames.attitude_covariance_flu_frd(estimate.attitude_covariance_rad2)
+        twist = np.zeros((6, 6))
+        twist[0:3, 0:3] = frames.covariance_enu_ned(estimate.velocity_covariance_m2_s2)
+        twist[3:6, 3:6] = np.nan  # the body rates' are not estimated
+        self._mav.odometry_send(
+            int(round(now * 1e6)),
+            mavlink.MAV_FRAME_LOCAL_NED,
+            mavlink.MAV_FRAME_LOCAL_NED,
+            *frames.enu_to_ned(_triple(estimate.position_m)),
+            [float(w), float(x), float(y), float(z)],
+            *frames.enu_to_ned(_triple(estimate.velocity_m_s)),
+            *frames.body_flu_frd((0.0, 0.0, self._copter.physics.state.yaw_rate_rad_s)),
+            upper_triangle(pose),
+            upper_triangle(twist),
+            0,
+            mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            100,
         )
 
     def _send_battery(self, now: float) -> None:

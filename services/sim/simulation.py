@@ -23,6 +23,7 @@ from schemas.base import Positive
 from schemas.vehicle import VehicleState
 from schemas.vehicle_description import VehicleDescription
 from schemas.world import World, WorldError, decode_world
+from services.sim.autopilot_estimate import AutopilotEstimate
 from services.sim.camera_view import CameraViewSettings
 from services.sim.can_endpoint import CanEndpoint, SlcanPtyDevice, SocketCanEndpoint, vcan_exists
 from services.sim.copter import AutopilotSettings, SimulatedCopter
@@ -141,6 +142,7 @@ class Simulation:
                 self.copter,
                 self.sensors,
                 self.escs,
+                AutopilotEstimate(settings.autopilot.estimate, settings.sensors.seed),
                 settings.mavlink_url,
                 self.clock.now_s,
                 origin,

@@ -69,6 +69,7 @@ from schemas.planning import (
 from schemas.sensors import (
     BarometerReading,
     CameraImage,
+    FlightControllerEstimate,
     GpsFix,
     ImuBatch,
     ImuReading,
@@ -316,6 +317,18 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
         ),
         MagnetometerReading: MagnetometerReading(stamp_s=now_s, field_ut=(0.0, 20.0, -40.0)),
         BarometerReading: BarometerReading(stamp_s=now_s, pressure_pa=101_325.0, altitude_m=0.0),
+        # A stranger's flight controller estimate of a vehicle at rest at the origin.
+        FlightControllerEstimate: FlightControllerEstimate(
+            stamp_s=now_s,
+            position_m=(0.0, 0.0, 0.0),
+            velocity_m_s=(0.0, 0.0, 0.0),
+            roll_rad=0.0,
+            pitch_rad=0.0,
+            yaw_rad=0.0,
+            position_covariance_m2=[0.1, 0, 0, 0, 0.1, 0, 0, 0, 0.2],
+            velocity_covariance_m2_s2=[0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.01],
+            attitude_covariance_rad2=[1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 4e-4],
+        ),
         UltrasonicRanges: UltrasonicRanges(
             stamp_s=now_s, bearings_rad=[0.0], ranges_m=[5.0], max_range_m=5.0
         ),

@@ -45,6 +45,26 @@ def test_fused_covariance_is_consistent(nominal: Run) -> None:
     assert nominal.nees_inside_share(start_s=5.0) >= 0.8
 
 
+def test_in_the_air_the_flight_controllers_estimate_is_fused_and_stays_consistent(
+    nominal: Run,
+) -> None:
+    # Fused in the air only (sensors_in_use says so), with the position and velocity NEES
+    # inside their 95 % bounds for >= 90 % of the air steps (seed 1; 10 seeds pooled in
+    # docs/perception.md, bench/flight_estimate.py).
+    # (After the touch-down at 69 s it stays in use for its 0.5 s timeout.)
+    uses = {True: [], False: []}  # type: ignore[var-annotated]
+    for time_s, estimate, airborne in zip(
+        nominal.times_s, nominal.estimates, nominal.truth_airborne, strict=True
+    ):
+        if estimate is not None and estimate.estimate is not None and time_s < 69.0:
+            uses[airborne].append("flight_controller_estimate" in estimate.estimate.sensors_in_use)
+    assert not any(uses[False]) and len(uses[False]) > 1000
+    assert sum(uses[True]) >= 0.95 * len(uses[True]) > 1000
+    assert nominal.nees_inside_share(of="position", is_air_only=True) >= 0.9
+    assert nominal.nees_inside_share(of="velocity", is_air_only=True) >= 0.9
+    assert nominal.position_rms_m(is_air_only=True) < 0.25
+
+
 def test_the_estimate_is_published_ok_on_the_ground_and_in_the_air(nominal: Run) -> None:
     assert all(estimate is not None for estimate in nominal.estimates[5:])
     healths = {estimate.estimate.health for estimate in nominal.estimates[5:] if estimate}  # type: ignore[union-attr]

@@ -29,6 +29,7 @@ def test_the_simulators_sensors_or_the_flight_controllers() -> None:
         topics.BRIDGE_BAROMETER,
         topics.BRIDGE_GROUND_STATE,
         topics.BRIDGE_FLIGHT_STATE,
+        topics.BRIDGE_FLIGHT_ESTIMATE,
     )
 
 

@@ -44,6 +44,21 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "pressure_pa",
         0.0,
     ),
+    "FlightControllerEstimate": (
+        {
+            "stamp_s": 1.0,
+            "position_m": [1.0, 2.0, 3.0],
+            "velocity_m_s": [0.0, 0.0, 0.0],
+            "roll_rad": 0.0,
+            "pitch_rad": 0.0,
+            "yaw_rad": 0.0,
+            "position_covariance_m2": [0.1, 0, 0, 0, 0.1, 0, 0, 0, 0.2],
+            "velocity_covariance_m2_s2": [0.01, 0, 0, 0, 0.01, 0, 0, 0, 0.01],
+            "attitude_covariance_rad2": [1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 4e-4],
+        },
+        "position_covariance_m2",
+        [0.1, 0.0],
+    ),
     "CameraImage": (
         {
             "stamp_s": 1.0,
