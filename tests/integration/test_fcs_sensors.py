@@ -2,18 +2,27 @@
 sends the simulator's IMU, magnetometer and barometer as HIGHRES_IMU and its GPS fixes as
 GPS_RAW_INT (pymavlink's encoders), the FCS bridge's link parses them (pymavlink's parser)
 and its relay turns them back into the bus's sensor messages, equal to what the simulator
-drew (to MAVLink's float32)."""
+drew (to MAVLink's float32). Its own estimate (ODOMETRY) arrives with its covariance."""
 
 from __future__ import annotations
 
 import threading
 
+import numpy as np
 import pytest
 
+from landlib.mavlink_dialect import mavlink
 from runtime.config import load_vehicle
-from schemas.sensors import BarometerReading, GpsFix, ImuBatch, MagnetometerReading
+from schemas.sensors import (
+    BarometerReading,
+    FlightControllerEstimate,
+    GpsFix,
+    ImuBatch,
+    MagnetometerReading,
+)
 from schemas.world import decode_world
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
+from services.bridges.fcs_estimate import EstimateRelay
 from services.bridges.fcs_sensors import SensorMessage, SensorRelay
 from services.bridges.mavlink_link import MavlinkLink
 from services.sim.copter import AutopilotSettings
@@ -111,3 +120,58 @@ def test_the_autopilots_sensors_arrive_as_the_simulator_drew_them() -> None:
         assert not fix.has_vertical_velocity
     assert len({fix.stamp_s for fix in fixes}) == len(fixes), "a fix relayed twice"
     assert relay.counters["sensor_values_dropped"] == 0
+
+
+def test_the_autopilots_estimate_arrives_with_its_covariance_and_is_not_the_truth() -> None:
+    settings = SimulatorSettings(
+        start_m=(20.0, 20.0),
+        mavlink_url="udpin:127.0.0.1:0",
+        autopilot=AutopilotSettings(ekf_ready_delay_s=0.5),
+    )
+    simulation = Simulation(settings, load_vehicle(), FLAT)
+    relayed: list[FlightControllerEstimate] = []
+    lock = threading.Lock()
+
+    def sink(message: FlightControllerEstimate) -> None:
+        with lock:
+            relayed.append(message)
+
+    link = MavlinkLink(simulation.autopilot.connection_url)
+    bridge = FcsBridge(link, FcsBridgeSettings(), estimates=EstimateRelay(sink))
+    bridge.start()
+    truth: dict[int, tuple[float, float, float]] = {}
+    try:
+        bridge.request_telemetry()  # ODOMETRY among the rest; the autopilot learns our port
+        wait_until(lambda: simulation.autopilot.client_count, 5.0, "the autopilot hearing us")
+        wait_until(
+            lambda: mavlink.MAVLINK_MSG_ID_ODOMETRY in simulation.autopilot._intervals_s,  # noqa: SLF001
+            5.0,
+            "the ODOMETRY request",
+        )
+        for _ in range(int(3.0 * settings.physics_rate_hz)):
+            simulation.step()
+            state = simulation.physics.state
+            truth[round(simulation.clock.now_s() * 1e6)] = tuple(state.position_m)  # type: ignore[assignment]
+        wait_until(lambda: len(relayed) >= 20, 5.0, "the estimates at 10 Hz")
+    finally:
+        bridge.close()
+        link.close()
+        simulation.close()
+    errors = settings.autopilot.estimate
+    variance = np.array(
+        [errors.horizontal_drift_m**2 + errors.horizontal_noise_m**2] * 2
+        + [errors.vertical_drift_m**2 + errors.vertical_noise_m**2]
+    )
+    with lock:
+        estimates = list(relayed)
+    offsets = []
+    for estimate in estimates:
+        # Its covariance is the one the autopilot reports, to MAVLink's float32.
+        assert estimate.position_covariance_m2 == pytest.approx(
+            np.diag(variance).ravel().tolist(), rel=1e-6
+        )
+        offset = np.array(estimate.position_m) - truth[round(estimate.stamp_s * 1e6)]
+        assert np.all(np.abs(offset) < 5.0 * np.sqrt(variance))
+        offsets.append(offset)
+    # Not the truth: the autopilot's own drift, steady over 3 s (60 s time constant).
+    assert float(np.min(np.linalg.norm(offsets, axis=1))) > 0.01
