@@ -95,6 +95,10 @@ PHASES = {"idle": "idle", "finished": "idle", "aborted": "hold"}
 Command = TypeVar("Command", GroundCommand, FlightSetpoint, FlightCommand, FlightSticks)
 
 
+LATE_PERIODS = 2.0
+"""A cycle later than this many periods after the previous one missed its deadline."""
+
+
 class CommandPublisher:
     """Publishes control's commands on one topic, stamped with ``sender``, the next sequence
     number (from 1) and the mode they were issued in."""
@@ -387,6 +391,10 @@ class ControlLoop:
         """The manual phases while the gate is in manual (None: not manual)."""
         self.trajectory: Trajectory | None = None
         self.previous_s: float | None = None
+        self.timing = {"cycles": 0, "late_cycles": 0, "worst_gap_ms": 0}
+        """The loop's own timing, in the status counters: cycles run, cycles that came more
+        than ``LATE_PERIODS`` periods after the previous one, and the longest gap (ms) (what
+        ``bench/soak.py`` judges deadlines by)."""
         self.next_progress_s = 0.0
         self.next_mode_s = 0.0
         self.next_setpoint_s = 0.0
@@ -408,12 +416,23 @@ class ControlLoop:
             self._act_on(events, now_s, is_airborne)
             self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne), "hold")
             self._send("hold", "hold", now_s)
-            self.context.set_status("fault", f"internal error: {error}"[:200])
+            self.context.set_status("fault", f"internal error: {error}"[:200], counters=self.timing)
+
+    def _time_cycle(self, gap_s: float | None) -> None:
+        """Count the cycle and judge its gap (s) since the previous one."""
+        timing = self.timing
+        timing["cycles"] += 1
+        if gap_s is None:
+            return
+        if gap_s > LATE_PERIODS / self.config.ground_rate_hz:
+            timing["late_cycles"] += 1
+        timing["worst_gap_ms"] = max(timing["worst_gap_ms"], round(1000.0 * gap_s))
 
     def _step(self, inputs: Inputs) -> None:
         now_s = self.context.clock.now_s()
         gap_s = None if self.previous_s is None else now_s - self.previous_s
         self.previous_s = now_s
+        self._time_cycle(gap_s)
         # The rate limiters step by the cycle's time: after a gap (a freeze) they must not
         # allow a step as large as the gap.
         dt_s = min(gap_s or 0.0, MAX_SHAPING_PERIODS / self.config.ground_rate_hz)
@@ -601,6 +620,7 @@ class ControlLoop:
         self.context.set_status(
             "degraded" if is_latched or failsafes else "ok",
             f"{decision.reason[:200]}; {following}",
+            counters=self.timing,
         )
 
     def _act_on(self, events: list[FailsafeEvent], now_s: float, is_airborne: bool) -> None:

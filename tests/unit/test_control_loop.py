@@ -51,10 +51,19 @@ class FakeContext:
         self.clock = SimulationClock()
         self.log = EventLogger("control-test", "warning")
         self.status: tuple[str, str] = ("starting", "")
+        self.counters: dict[str, int] = {}
         self.vehicle = VEHICLE
 
-    def set_status(self, state: str, detail: str = "", faults: object = ()) -> None:
+    def set_status(
+        self,
+        state: str,
+        detail: str = "",
+        faults: object = (),
+        counters: dict[str, int] | None = None,
+    ) -> None:
         self.status = (state, detail)
+        if counters is not None:
+            self.counters = dict(counters)
 
 
 def state(now_s: float, x_m: float = 0.0, z_m: float = 0.0, y_m: float = 0.0) -> VehicleState:
@@ -399,6 +408,15 @@ def test_a_gap_in_the_loop_latches_a_hold_and_the_limiter_does_not_step() -> Non
         cycle(context, loop, inputs, step * 0.02)
     assert published(context, topics.CONTROL_GROUND_COMMAND)[-1].source == "hold"
     assert published(context, topics.CONTROL_MODE)[-1].failsafes == ["loop_overrun"]
+
+
+def test_the_status_counts_cycles_late_ones_and_the_longest_gap() -> None:
+    context, loop, inputs = setup()
+    for step in range(1, 6):
+        cycle(context, loop, inputs, step * 0.02)
+    cycle(context, loop, inputs, 0.135)  # 35 ms: under two periods, on time still
+    cycle(context, loop, inputs, 0.205)  # 70 ms: late
+    assert context.counters == {"cycles": 7, "late_cycles": 1, "worst_gap_ms": 70}
 
 
 def test_the_rate_limiter_steps_by_at_most_two_periods_after_a_gap() -> None:
