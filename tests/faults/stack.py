@@ -29,17 +29,18 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.request
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from runtime.bus import Bus, QueryFailed
-from runtime.config import BusConfig
-from runtime.deploy import ROOT
+from runtime.config import BusConfig, load_config
+from runtime.deploy import ROOT, load_stack
 from runtime.logging import EventLogger
 from schemas import topics
-from schemas.planning import Mission, MissionReply, MissionStatus, Progress
+from schemas.planning import Mission, MissionReply, MissionStatus, NoGoArea, Progress
 from schemas.status import ServiceStatus
 from schemas.vehicle import (
     FailsafeEvent,
@@ -50,6 +51,8 @@ from schemas.vehicle import (
     SimulatorReport,
     VehicleState,
 )
+from services.control.config import ControlConfig
+from services.gcs.web import page_url
 from tests.can_tap import CanTap
 from tests.mavlink_tap import MavlinkTap
 
@@ -100,11 +103,25 @@ SERVICES = (
     "fcs_bridge",
     "control",
     "rc_gateway",
+    "gcs",
 )
 """The services whose heartbeats the harness waits for, and (but the simulator) whose
-SIGKILL and SIGSTOP are faults. The ground station is not among them: no vehicle function
-depends on it (its link loss is ``gcs_link_loss``, only after a first ``gcs/heartbeat``)."""
+SIGKILL and SIGSTOP are faults. The ground station's loss is ``gcs_link_loss`` (control
+watches its ``gcs/heartbeat`` once heard; the sim profile's action: continue) or, first, the
+supervisor's ``service_loss``."""
 STRANGER = "stranger-1"
+GCS_TIMEOUT_S = load_config(
+    ControlConfig, ROOT / "deploy" / "profiles" / "sim" / "control.toml"
+).failsafes.gcs_timeout_s
+"""Control's ground-station link timeout in the sim profile (s; the default, 5 s)."""
+HEARTBEAT_TIMEOUT_S = load_stack(ROOT / "deploy" / "stack.toml").supervision.heartbeat_timeout_s
+"""The supervisor's: a live service whose status is missing this long is killed and
+restarted (s)."""
+GROUND_STATION_BACK = "heartbeat, page and gcs/mission answering"
+PROBE_NO_GO_AREA = NoGoArea(min_m=(500.0, 500.0, 0.0), max_m=(510.0, 510.0, 10.0))
+"""A no-go area outside river.json (200 x 120 m): decision refuses a mission with it
+(``bad_no_go_area``) before it replaces the mission under way, so ``gcs/mission`` can be
+asked without changing what the vehicle does."""
 
 
 def now() -> float:
@@ -137,6 +154,8 @@ class Record:
     progress: list[tuple[float, Progress]] = field(default_factory=list)
     statuses: dict[str, list[tuple[float, ServiceStatus]]] = field(default_factory=dict)
     plan_first_seen_s: dict[str, float] = field(default_factory=dict)
+    gcs_heartbeats_s: list[float] = field(default_factory=list)
+    """When each ``gcs/heartbeat`` (the link control watches) arrived."""
 
     def on_progress(self, progress: Progress) -> None:
         self.progress.append((now(), progress))
@@ -194,6 +213,14 @@ class Episode:
     """Status counters that moved during the episode (service.counter: increase)."""
     supervisor_lines: list[str] = field(default_factory=list)
     """What the supervisor logged during the episode."""
+    gcs_link_silence_s: float | None = None
+    """After a fault of the ground station: the longest gap in its ``gcs/heartbeat`` (s)."""
+    left_autonomous: str = ""
+    """A fault to drive through (``Fault.drive_on_s``): control's mode and reason when it left
+    autonomous within the drive on ("" while it stayed)."""
+    ground_station: str | None = None
+    """After a fault of the ground station: ``GROUND_STATION_BACK`` when its heartbeat, page
+    and ``gcs/mission`` answer again, else what did not (None: not checked)."""
     notes: list[str] = field(default_factory=list)
 
     def brief(self) -> str:
@@ -210,6 +237,9 @@ class Episode:
             "back": self.is_back,
             "re-engage": self.reengage_reason,
             "driving again": self.is_driving_again,
+            "left autonomous": self.left_autonomous,
+            "gcs link silent s": self.gcs_link_silence_s,
+            "ground station": self.ground_station,
             "counters": self.counters,
             "notes": self.notes,
         }
@@ -283,6 +313,7 @@ class FaultStack:
         bus.subscribe(topics.SUPERVISOR_FAILSAFE, lambda m: seen.failsafes.append((now(), m)))
         bus.subscribe(topics.DECISION_MISSION_STATUS, lambda m: seen.missions.append((now(), m)))
         bus.subscribe(topics.CONTROL_PROGRESS, seen.on_progress)
+        bus.subscribe(topics.GCS_HEARTBEAT, lambda m: seen.gcs_heartbeats_s.append(now()))
         bus.subscribe(
             topics.status_topic("any"),
             seen.on_status,
@@ -317,6 +348,52 @@ class FaultStack:
             return ""
         return "\n".join(text.splitlines()[-lines:])
 
+    def gcs_link_silence_s(self, from_s: float) -> float:
+        """The longest gap (s) between ``gcs/heartbeat`` arrivals since ``from_s`` (to now,
+        when none has come since the last)."""
+        times = [time_s for time_s in self.seen.gcs_heartbeats_s if time_s >= from_s]
+        edges = [from_s, *times, now()]
+        return max(later - earlier for earlier, later in zip(edges, edges[1:], strict=False))
+
+    def ground_station_back(self, since_s: float) -> str:
+        """``GROUND_STATION_BACK`` once the ground station answers again after ``since_s``:
+        its ``gcs/heartbeat`` heard, its page served (at the URL its newest status names: a
+        restarted one serves on a new port) and ``gcs/mission`` answered (refused for
+        ``PROBE_NO_GO_AREA``, through decision); else what did not."""
+        assert self.bus is not None
+
+        def url() -> str | None:
+            entries = self.seen.statuses.get("gcs", [])
+            fresh = [status for time_s, status in entries[-3:] if time_s > since_s]
+            return page_url(fresh[-1].detail) if fresh else None
+
+        try:
+            wait_for(
+                lambda: any(time_s > since_s for time_s in self.seen.gcs_heartbeats_s[-3:]),
+                20.0,
+                "a gcs/heartbeat",
+            )
+            address = wait_for(url, 10.0, "the page's URL in the gcs status")
+        except AssertionError as error:
+            return str(error)
+        try:
+            with urllib.request.urlopen(address, timeout=5.0) as response:
+                page = response.read()
+        except OSError as error:
+            return f"page {address}: {error}"
+        if b"<html" not in page.lower():
+            return f"page {address}: no HTML page ({page[:80]!r})"
+        probe = Mission(
+            mission_id="gcs_probe", waypoints_m=[START + (0.0,)], no_go_areas=[PROBE_NO_GO_AREA]
+        )
+        try:
+            reply = self.bus.request(topics.GCS_MISSION, probe, timeout_s=10.0)
+        except QueryFailed as failure:
+            if failure.code == "bad_no_go_area":
+                return GROUND_STATION_BACK
+            return f"gcs/mission: {failure.code}: {failure.detail}"
+        return f"gcs/mission accepted the probe: {reply}"
+
     def all_alive_since(self, since_s: float) -> bool:
         """Every service has sent a heartbeat since ``since_s`` (it runs and the bus works)."""
         return all(
@@ -325,6 +402,16 @@ class FaultStack:
         )
 
     # --- driving ---------------------------------------------------------------------------
+
+    def watch_autonomous(self, until_s: float, is_over: Callable[[], bool]) -> str:
+        """Watch control's mode until ``until_s`` or ``is_over()``: "" if it stayed autonomous,
+        else the mode and reason it left for."""
+        while now() < until_s and not is_over():
+            mode = self.seen.mode()
+            if mode is not None and mode.mode != "autonomous":
+                return f"{mode.mode}: {mode.reason}"
+            time.sleep(0.05)
+        return ""
 
     def request_mode(self, mode: str) -> None:
         self.mode_requests.put(
@@ -396,8 +483,8 @@ class FaultStack:
         mode = self.seen.mode()
         return mode.reason if mode is not None else "no mode status"
 
-    def ensure_driving(self, timeout_s: float = 60.0) -> None:
-        """Bring the vehicle to ``CRUISE_M_S`` autonomous on a leg with ``ROOM_M`` to go, as
+    def ensure_driving(self, timeout_s: float = 60.0, room_m: float = ROOM_M) -> None:
+        """Bring the vehicle to ``CRUISE_M_S`` autonomous on a leg with ``room_m`` to go, as
         an operator would: re-engage; and when that is refused, or the leg ends, or nothing
         gets going for ``STALL_S``, send a new mission round the loop."""
         deadline = now() + timeout_s
@@ -413,9 +500,9 @@ class FaultStack:
                 self.send_mission()
                 progressing_s = now()
                 continue
-            if is_autonomous and speed >= CRUISE_M_S and room >= ROOM_M:
+            if is_autonomous and speed >= CRUISE_M_S and room >= room_m:
                 return
-            if is_autonomous and room >= ROOM_M and speed > STOPPED_M_S:
+            if is_autonomous and room >= room_m and speed > STOPPED_M_S:
                 progressing_s = now()  # on its way to cruise
             elif not is_autonomous:
                 if self.engage(2.0) != ENGAGED:
@@ -445,6 +532,15 @@ class Fault:
     """Services the supervisor must restart after it."""
     safe_bound_s: float = SAFE_STATE_BOUND_S
     """The first safe command within this (s) of the injection."""
+    drive_on_s: float = 0.0
+    """The ground station's faults, whose own failsafe comes late and continues: control
+    must stay autonomous this long (s) after the injection, or until the link is back,
+    before the operator holds (``FaultStack.watch_autonomous``)."""
+
+    @property
+    def room_m(self) -> float:
+        """The leg still to go (m) when it is injected: for the drive on as well."""
+        return ROOM_M + DRIVE_ON_M_S * self.drive_on_s
 
 
 FREEZE_S = 1.0
@@ -460,17 +556,29 @@ loss was missed now and then: the gap between two heartbeats around the silence 
 just 3 s.)"""
 
 
+LINK_BACK_S = 0.5
+"""A drive on ends this long (s) after the ground station's heartbeat is back."""
+DRIVE_ON_M_S = 5.0
+"""The speed (m/s) the leg's room for a drive on is reckoned at (the loop's legs cruise at
+3-5 m/s)."""
+GCS_DRIVE_ON_S = GCS_TIMEOUT_S + 1.5
+"""The ground station's faults: control stays autonomous past its link loss (raised
+``GCS_TIMEOUT_S`` after the last heartbeat, which comes at most its 0.5 s period before the
+fault), a control cycle and margin."""
+
 SAFE_BOUNDS_S = {"rc_gateway": RC_LOSS_BOUND_S}
 """Services whose loss is detected by a timeout longer than the 0.5 s bound allows."""
 
 
-def kill(service: str) -> Fault:
+def kill(service: str, signal_number: signal.Signals = signal.SIGKILL) -> Fault:
+    """``signal_number`` to ``service``, cleared when the supervisor has restarted it: SIGKILL,
+    or a SIGSTOP it finds frozen (its heartbeat missing ``HEARTBEAT_TIMEOUT_S``) and kills."""
     victim: dict[str, int] = {}
 
     def inject(stack: FaultStack) -> float:
         victim["pid"] = stack.pids()[service]
         time_s = now()
-        os.kill(victim["pid"], signal.SIGKILL)
+        os.kill(victim["pid"], signal_number)
         return time_s
 
     def clear(stack: FaultStack, fault_s: float) -> None:
@@ -482,7 +590,11 @@ def kill(service: str) -> Fault:
         )
 
     bound_s = SAFE_BOUNDS_S.get(service, SAFE_STATE_BOUND_S)
-    return Fault(f"SIGKILL {service}", inject, clear, restarts=(service,), safe_bound_s=bound_s)
+    name = f"{signal_number.name} {service}"
+    drive_on_s = GCS_DRIVE_ON_S if service == "gcs" else 0.0
+    return Fault(
+        name, inject, clear, restarts=(service,), safe_bound_s=bound_s, drive_on_s=drive_on_s
+    )
 
 
 def freeze(service: str) -> Fault:
@@ -577,7 +689,8 @@ FAULTS: dict[str, Fault] = {
     fault.name: fault
     for fault in [
         *(kill(service) for service in SERVICES if service != "sim"),
-        *(freeze(service) for service in SERVICES if service != "sim"),
+        *(freeze(service) for service in SERVICES if service not in ("sim", "gcs")),
+        kill("gcs", signal.SIGSTOP),
         router_kill(),
         can_fault("cut", f"CAN cable cut {CUT_S:.0f} s"),
         can_fault("corrupt", f"CAN command CRC corrupted {CUT_S:.0f} s"),
@@ -590,7 +703,13 @@ the vehicle and its world, not a part of the stack that can fail. A killed simul
 vehicle that vanishes and reappears at its start; a frozen one stops the world's time, so its
 stamps lag real time by the freeze for good, and control (which judges the state by its
 sender's clock) finds the state stale until its drift allowance has caught up the lag
-(docs/failsafes.md: about a minute after a 1 s freeze)."""
+(docs/failsafes.md: about a minute after a 1 s freeze).
+
+The ground station is frozen for good ("SIGSTOP gcs"), not for ``FREEZE_S``: a link loss
+needs a silence of control's ``gcs_timeout_s`` (``GCS_TIMEOUT_S``, 5 s), longer than the
+supervisor's ``HEARTBEAT_TIMEOUT_S`` (3 s), so the supervisor ends the freeze: it kills the
+frozen process and restarts it, and the link is silent from the last heartbeat before the
+freeze until the restarted one's first (``Episode.gcs_link_silence_s``)."""
 
 ROUTINE_COUNTERS = (
     "e2e_",
@@ -617,7 +736,7 @@ NO_SAFE_STATE_S = 1.0
 def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
     """Drive, inject ``fault``, wait for the safe state, clear it, wait for the stack, watch
     for ``SETTLE_S``, re-engage, and record it all."""
-    stack.ensure_driving()
+    stack.ensure_driving(room_m=fault.room_m)
     episode = Episode(fault.name, repeat)
     before = stack.pids()
     counters_before = {
@@ -629,12 +748,30 @@ def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
     failsafes_from = len(stack.seen.failsafes)
     supervisor_log = stack.run_dir / "supervisor.log"
     supervisor_from = len(supervisor_log.read_text().splitlines())
+    is_ground_station = "gcs" in fault.restarts
+    if is_ground_station:
+        # Without a link heard, control has no link to lose: the fault would test nothing.
+        wait_for(
+            lambda: stack.seen.gcs_heartbeats_s and now() - stack.seen.gcs_heartbeats_s[-1] < 1.0,
+            5.0,
+            "the ground station's heartbeat",
+        )
     fault_s = fault.inject(stack)
     safe = None
     try:
         safe = wait_for(lambda: stack.tap.safe_time(fault_s), NO_SAFE_STATE_S, "a safe command")
     except AssertionError:
         # Still driving: the operator sees it and holds (the fault has failed its check).
+        if fault.drive_on_s:
+            # Over once the restarted ground station's heartbeat is back, and a cycle on:
+            # control hears the link again and can no longer lose it (a heartbeat within
+            # 0.1 s of the fault is the old instance's last).
+            def is_link_back() -> bool:
+                heard = [t for t in stack.seen.gcs_heartbeats_s[-3:] if t > fault_s + 0.1]
+                return bool(heard) and now() > heard[0] + LINK_BACK_S
+
+            until_s = fault_s + fault.drive_on_s
+            episode.left_autonomous = stack.watch_autonomous(until_s, is_link_back)
         episode.notes.append(f"no safe command within {NO_SAFE_STATE_S} s: the operator holds")
         stack.request_mode("hold")
     fault.clear(stack, fault_s)
@@ -646,6 +783,9 @@ def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
         back_s = now()
     except AssertionError as error:
         episode.notes.append(str(error))
+    if is_ground_station:
+        episode.ground_station = stack.ground_station_back(cleared_s)
+        episode.gcs_link_silence_s = stack.gcs_link_silence_s(fault_s - 1.0)
     # An observation window: nothing may move in it.
     time.sleep(max(0.0, cleared_s + SETTLE_S - now(), back_s + SETTLE_BACK_S - now()))
     reengage_s = now()

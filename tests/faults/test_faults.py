@@ -13,9 +13,11 @@ After each fault, four checks, each its own test over the same recorded episodes
   cleared and every service is back, the VCU receives no move and the vehicle stands;
 - a clear event: a ``FailsafeEvent`` of the fault's kind on ``control/failsafe`` (control's
   own death: the supervisor's log line; a stranger's commands: the VCU bridge's count of
-  foreign commands);
+  foreign commands; the ground station's: the supervisor's ``service_loss``, and control's
+  ``gcs_link_loss`` when the link was silent longer than its timeout);
 - recovery: crashed services restarted by the supervisor, every service's heartbeat back,
-  the re-engage granted and the vehicle driving again.
+  the re-engage granted and the vehicle driving again (the ground station: its link
+  heartbeat, page and ``gcs/mission`` answering again).
 
 After a fault that ``CONTINUES`` (the flight controller's loss on the ground, a short freeze
 of decision or trajectory) the vehicle must drive on instead of stopping. Checks that fail on
@@ -40,6 +42,8 @@ from schemas.planning import (
 )
 from tests.faults.stack import (
     FAULTS,
+    GCS_TIMEOUT_S,
+    GROUND_STATION_BACK,
     MOVING_M_S,
     STOPPED_M_S,
     Episode,
@@ -64,12 +68,17 @@ CONTINUES = {
     "SIGKILL trajectory",
     "SIGSTOP decision 1 s",
     "SIGSTOP trajectory 1 s",
+    "SIGKILL gcs",
+    "SIGSTOP gcs",
 }
 """Faults after which the vehicle drives on (docs/failsafes.md): on the ground driving does
 not need the flight controller (``flight_controller_loss`` continues), and losing decision or
 trajectory (killed and restarted by the supervisor, or frozen 1 s) leaves the committed leg,
 which control already confirmed, as it was: the supervisor's ``service_loss`` says so, with
-action "continue". Every other fault stops it; the RC gateway's too: the sim profile
+action "continue". Nor does the ground station's loss: its ``gcs_link_loss`` (once heard)
+acts per ``failsafes.gcs_action``, which drives on either way: "continue" (the sim profile's,
+the default, as ArduPilot's ``FS_GCS_ENABL`` 0) or "return" (a plan back to the start, as
+battery low's). Every other fault stops it; the RC gateway's too: the sim profile
 requires the RC (``gate.is_rc_required``), so its silence is ``rc_loss``, whose action on
 the ground is hold (a controlled stop), latched, in autonomous as in manual."""
 EVENT_KINDS: dict[str, set[str]] = {
@@ -91,10 +100,18 @@ EVENT_KINDS: dict[str, set[str]] = {
     # gate.rc_timeout_s (0.5 s) is RC loss, in autonomous too (docs/failsafes.md).
     "SIGKILL rc_gateway": {"rc_loss"},
     "SIGSTOP rc_gateway 1 s": {"rc_loss"},
+    # The supervisor reports the exit or the freeze; control the link loss when the link was
+    # silent for its timeout (checked below).
+    "SIGKILL gcs": {"service_loss"},
+    "SIGSTOP gcs": {"service_loss"},
 }
 """The failsafe kinds (any one) raised on ``control/failsafe`` (``service_loss``: on
 ``supervisor/failsafe``) for each fault that outlasts a failsafe's timeout (a 1 s freeze of
 the FCS bridge, decision or trajectory does not)."""
+LINK_MARGIN_S = 0.5
+"""A ground-station link silent this much longer (s) than control's ``gcs_timeout_s`` (as the
+test heard it) must have raised ``gcs_link_loss``: control's 50 Hz cycle, the bus, the two
+receivers' different arrival times, and margin for the loaded machine."""
 PENDING: dict[tuple[str, str], str] = {}
 """Checks that fail on main for want of a feature, as strict xfails."""
 
@@ -170,6 +187,7 @@ def test_the_vehicle_drives_on_through_a_fault_that_continues(
 ) -> None:
     for episode in episodes_of(stack, campaign, fault):
         assert episode.safe_after_s is None, describe(episode, stack)
+        assert episode.left_autonomous == "", describe(episode, stack)
 
 
 @pytest.mark.parametrize("fault", cases("held", STOPS))
@@ -207,6 +225,9 @@ def test_the_fault_is_a_clear_event(
                 # the latched kinds too.
                 raised |= episode.mode_failsafes
             assert raised & EVENT_KINDS[fault], describe(episode, stack)
+            silence_s = episode.gcs_link_silence_s
+            if silence_s is not None and silence_s > GCS_TIMEOUT_S + LINK_MARGIN_S:
+                assert "gcs_link_loss" in raised, describe(episode, stack)
 
 
 @pytest.mark.parametrize("fault", cases("recovered"))
@@ -218,6 +239,8 @@ def test_the_stack_recovers_and_drives_again(
         assert episode.is_back, describe(episode, stack)
         assert episode.is_reengaged, describe(episode, stack)
         assert episode.is_driving_again, describe(episode, stack)
+        if "gcs" in FAULTS[fault].restarts:
+            assert episode.ground_station == GROUND_STATION_BACK, describe(episode, stack)
 
 
 def test_the_suite_ran_every_fault(campaign: dict[str, list[Episode]], tmp_path: Path) -> None:
