@@ -4,9 +4,13 @@ Any process can publish on ``control/ground_command`` or ``rc_gateway/input`` (t
 ACL comes later), so the receivers decide themselves which commands they execute: the
 bridges control's actuation commands, control the RC gateway's ``RcInput`` (the pilot's
 sticks and switches; no commander announces itself there, and nothing is a stop, so rules
-2 and 6 stay off; docs/rc_gateway.md). One ``CommandAuthority`` guards one command topic.
-Each command carries ``sender`` (one instance: control and the gateway draw a random id at
-start), ``sequence`` (increasing per sender and topic) and ``stamp_s`` (the sender's clock).
+2 and 6 stay off; docs/rc_gateway.md) and the states it acts on (the vehicle state, the
+bridges' ground and flight states and actuator health: rules 1, 3 and 4 only, since their
+freshness is control's failsafes' to judge, by the sender's clock with a drift allowance,
+``docs/failsafes.md``). One ``CommandAuthority`` guards one topic.
+Each command carries ``sender`` (one instance: ``new_sender_id``, drawn at start),
+``sequence`` (increasing per sender and topic) and ``stamp_s`` (the sender's clock);
+``SequencedPublisher`` is the sending side.
 Rules, in this order (the wording is the bridges'; for the RC read "the gateway" for
 "control"):
 
@@ -32,7 +36,9 @@ Rules, in this order (the wording is the bridges'; for the RC read "the gateway"
    ``receive - stamp`` minus that. Queued commands of a sender that was frozen arrive with
    old stamps and are dropped. This assumes both clocks run at the same rate (both
    monotonic, or both the simulation clock); a sender whose clock runs slower than the
-   bridge's ends up stale, which stops the vehicle.
+   bridge's ends up stale, which stops the vehicle. ``max_age_s`` None turns the rule off
+   (control's states: without a drift allowance a simulator that lost time on a loaded
+   machine would have its states dropped for good).
 6. Holds win: a move (not a stop) from the owner taken less than ``hold_priority_s`` after
    the owner's last stop is dropped as overridden, so a stop is executed for at least that
    long (one command frame for the VCU) even when a move follows it at once. The move still
@@ -47,14 +53,17 @@ Pure (``log_verdict`` aside): the caller passes the receive time and serialises 
 from __future__ import annotations
 
 import math
+import secrets
+import threading
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
 import msgspec
 
 from landlib.freshness import StampAge
+from runtime.bus import Publisher
 from runtime.logging import EventLogger
-from schemas.base import NonNegative, Positive
+from schemas.base import Message, NonNegative, Positive
 
 Outcome = Literal["taken", "foreign", "out_of_sequence", "stale", "overridden"]
 DROPS: tuple[Outcome, ...] = ("foreign", "out_of_sequence", "stale", "overridden")
@@ -63,11 +72,12 @@ DROPS: tuple[Outcome, ...] = ("foreign", "out_of_sequence", "stale", "overridden
 class AuthoritySettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """``ownership_timeout_s`` (s): the owner keeps authority while its commands are taken
     at least this often; ``max_age_s`` (s): how much later than its stamp (by the sender's
-    clock) a command may arrive; ``hold_priority_s`` (s): how long after a stop the owner's
-    moves are dropped (0: never)."""
+    clock) a command may arrive (None: not judged here, by a receiver that judges the age of
+    what it takes itself); ``hold_priority_s`` (s): how long after a stop the owner's moves
+    are dropped (0: never)."""
 
     ownership_timeout_s: Positive = 1.0
-    max_age_s: Positive = 0.2
+    max_age_s: Positive | None = 0.2
     hold_priority_s: NonNegative = 0.02
 
 
@@ -151,7 +161,7 @@ class CommandAuthority:
                 now_s,
             )
         age_s = self._age.age_s(stamp_s, now_s)
-        if age_s > settings.max_age_s:
+        if settings.max_age_s is not None and age_s > settings.max_age_s:
             return self._drop(
                 "stale", f"from {sender!r} {age_s:.3f} s late (sequence {sequence})", now_s
             )
@@ -178,3 +188,34 @@ def log_verdict(log: EventLogger, verdict: Verdict, sender: str, what: str) -> N
         log.info(f"{what} owner", sender=sender)
     if verdict.is_episode_start:
         log.warning(f"{what}s dropped: {verdict.outcome}", detail=verdict.reason)
+
+
+def new_sender_id(service: str) -> str:
+    """A new instance id for ``service``'s commands and states: its name and 16 random hex
+    digits, drawn at each start (a restarted service is a new sender)."""
+    return f"{service}-{secrets.token_hex(8)}"
+
+
+Sequenced = TypeVar("Sequenced", bound=Message)
+
+
+class SequencedPublisher:
+    """Publishes one sender's messages on one topic, each with ``sender`` and the next
+    ``sequence`` (from 1): what a receiver's ``CommandAuthority`` judges. Thread-safe."""
+
+    def __init__(self, publisher: Publisher, sender: str) -> None:
+        self._publisher = publisher
+        self.sender = sender
+        self._sequence = 0
+        self._lock = threading.Lock()
+
+    def put(self, message: Sequenced) -> Sequenced:
+        """Publish ``message`` (a struct with ``sender`` and ``sequence`` fields) as the next
+        of the sequence; returns what was published."""
+        with self._lock:
+            self._sequence += 1
+            sequenced = msgspec.structs.replace(
+                message, sender=self.sender, sequence=self._sequence
+            )
+            self._publisher.put(sequenced)
+        return sequenced

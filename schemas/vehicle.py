@@ -25,6 +25,14 @@ a state from ``perception/state``, so control sees it stale and holds)."""
 EstimatedSensor = Literal["imu", "gps", "magnetometer", "barometer", "wheels", "flight_controller"]
 
 
+MessageSequence = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+"""A per-sender, per-topic counter of commands and states: 1 for the first message, then
+increasing (a gap is a lost message); 0 with an anonymous sender."""
+SenderId = Annotated[str, msgspec.Meta(max_length=64, pattern=r"^[A-Za-z0-9_.\-]*$")]
+"""Who sent a command or state: one service instance (its name, ``-`` and a random hex id
+drawn at start: a restarted service is a new sender); "" is anonymous."""
+
+
 class StateEstimate(Message, frozen=True, kw_only=True):
     """How good a fused ``VehicleState`` is (perception's estimator, docs/perception.md).
 
@@ -46,6 +54,9 @@ class VehicleState(Message, frozen=True, kw_only=True):
     """The vehicle's state in the world frame (local ENU), fused or simulated ground truth.
 
     ``estimate``: the fused state's covariance, health and sensors (None for ground truth).
+    ``sender`` and ``sequence``: the publishing instance and its count of states on the
+    topic, as in ``GroundCommand``: control takes one publisher's states, in sequence
+    (``runtime/command_authority``).
     """
 
     stamp_s: Stamp
@@ -62,17 +73,13 @@ class VehicleState(Message, frozen=True, kw_only=True):
     energy_used_j: NonNegative = 0.0
     source: Literal["fused", "simulation_truth"] = "fused"
     estimate: StateEstimate | None = None
+    sender: SenderId = ""
+    sequence: MessageSequence = 0
 
 
 Gear = Literal["park", "drive", "reverse", "neutral"]
 CommandMode = Literal["autonomous", "manual", "hold"]
 """The mode of control's gate a command was issued in; "hold" commands a standstill."""
-CommandSequence = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
-"""A per-sender, per-topic command counter: 1 for the first command, then increasing (a gap
-is a lost command)."""
-SenderId = Annotated[str, msgspec.Meta(max_length=64, pattern=r"^[A-Za-z0-9_.\-]*$")]
-"""Who sent a command: one service instance (control: ``control-`` and a random hex id drawn
-at start); "" is anonymous."""
 
 
 class GroundCommand(Message, frozen=True, kw_only=True):
@@ -92,11 +99,13 @@ class GroundCommand(Message, frozen=True, kw_only=True):
     brake_fraction: Fraction = 0.0
     source: CommandMode = "autonomous"
     sender: SenderId = ""
-    sequence: CommandSequence = 0
+    sequence: MessageSequence = 0
 
 
 class GroundState(Message, frozen=True, kw_only=True):
-    """VCU bridge -> bus: what the VCU, MCU and steering servo report over CAN."""
+    """VCU bridge -> bus: what the VCU, MCU and steering servo report over CAN.
+
+    ``sender`` and ``sequence``: as in ``VehicleState``."""
 
     stamp_s: Stamp
     speed_m_s: Annotated[float, msgspec.Meta(ge=-50.0, le=50.0)]
@@ -108,6 +117,8 @@ class GroundState(Message, frozen=True, kw_only=True):
     motor_temperature_c: Annotated[float, msgspec.Meta(ge=-60.0, le=250.0)]
     fault_codes: list[Name] = []
     is_stop_commanded: bool = False
+    sender: SenderId = ""
+    sequence: MessageSequence = 0
 
 
 class FlightSetpoint(Message, frozen=True, kw_only=True):
@@ -122,7 +133,7 @@ class FlightSetpoint(Message, frozen=True, kw_only=True):
     yaw_rad: Angle = 0.0
     source: CommandMode = "autonomous"
     sender: SenderId = ""
-    sequence: CommandSequence = 0
+    sequence: MessageSequence = 0
 
 
 FlightAction = Literal["arm", "disarm", "guided", "takeoff", "land", "hold", "release", "kill"]
@@ -150,7 +161,7 @@ class FlightCommand(Message, frozen=True, kw_only=True):
     deadline_s: Stamp
     source: CommandMode = "autonomous"
     sender: SenderId = ""
-    sequence: CommandSequence = 0
+    sequence: MessageSequence = 0
 
     def __post_init__(self) -> None:
         if not self.deadline_s > self.stamp_s:
@@ -178,7 +189,7 @@ class FlightSticks(Message, frozen=True, kw_only=True):
     climb: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)] = 0.0
     source: CommandMode = "manual"
     sender: SenderId = ""
-    sequence: CommandSequence = 0
+    sequence: MessageSequence = 0
 
 
 LandedStateName = Literal["unknown", "on_ground", "in_air", "takeoff", "landing"]
@@ -186,7 +197,9 @@ LandedStateName = Literal["unknown", "on_ground", "in_air", "takeoff", "landing"
 
 
 class FlightState(Message, frozen=True, kw_only=True):
-    """FCS bridge -> bus: telemetry of the flight controller, converted to world ENU."""
+    """FCS bridge -> bus: telemetry of the flight controller, converted to world ENU.
+
+    ``sender`` and ``sequence``: as in ``VehicleState``."""
 
     stamp_s: Stamp
     is_connected: bool
@@ -214,6 +227,8 @@ class FlightState(Message, frozen=True, kw_only=True):
     command_result: FlightCommandResult = "none"
     command_reason: Text = ""
     """Why the command ended as it did (the autopilot's answer, what cancelled it, ...)."""
+    sender: SenderId = ""
+    sequence: MessageSequence = 0
 
 
 MotorVerdict = Literal["ok", "over_temperature", "stopped", "stale", "missing"]
@@ -243,12 +258,15 @@ class ActuatorHealth(Message, frozen=True, kw_only=True):
     """FCS bridge -> bus: the flight module's actuators (ESCs and motors) and their verdicts.
 
     ``faulty``: the names of the motors whose verdict is not ``ok``, in motor order;
-    ``is_armed``: the flight controller's armed flag (a silent ESC is a fault only then)."""
+    ``is_armed``: the flight controller's armed flag (a silent ESC is a fault only then);
+    ``sender`` and ``sequence``: as in ``VehicleState``."""
 
     stamp_s: Stamp
     is_armed: bool
     motors: Annotated[list[MotorHealth], msgspec.Meta(max_length=12)] = []
     faulty: Annotated[list[Name], msgspec.Meta(max_length=12)] = []
+    sender: SenderId = ""
+    sequence: MessageSequence = 0
 
 
 class RcInput(Message, frozen=True, kw_only=True):
@@ -284,7 +302,7 @@ class RcInput(Message, frozen=True, kw_only=True):
     sender: SenderId = ""
     """The gateway instance (a random id drawn at its start; "" anonymous, never obeyed):
     control obeys one gateway, in sequence (``runtime/command_authority``)."""
-    sequence: CommandSequence = 0
+    sequence: MessageSequence = 0
     """Counts the sender's ``RcInput`` messages, from 1."""
 
 

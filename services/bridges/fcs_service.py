@@ -23,8 +23,10 @@ from runtime.command_authority import (
     DROPS,
     AuthoritySettings,
     CommandAuthority,
+    SequencedPublisher,
     Verdict,
     log_verdict,
+    new_sender_id,
 )
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
@@ -140,8 +142,9 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         if verdict.is_taken and not bridge.fly_sticks(sticks, now_s):
             context.bus.count("sticks_ignored")
 
-    publisher = context.bus.publisher(topics.BRIDGE_FLIGHT_STATE)
-    actuator_publisher = context.bus.publisher(topics.BRIDGE_ACTUATORS)
+    sender = new_sender_id("fcs_bridge")
+    publisher = SequencedPublisher(context.bus.publisher(topics.BRIDGE_FLIGHT_STATE), sender)
+    actuator_publisher = SequencedPublisher(context.bus.publisher(topics.BRIDGE_ACTUATORS), sender)
     for what in ("setpoint", "flight_command", "stick"):
         for outcome in DROPS:
             context.bus.count(f"{what}s_{outcome}", 0)  # in the status from the start

@@ -16,7 +16,13 @@ import msgspec
 
 from landlib.can_e2e import E2ECheckSettings
 from landlib.vcu_dbc import VcuDatabase
-from runtime.command_authority import AuthoritySettings, CommandAuthority, log_verdict
+from runtime.command_authority import (
+    AuthoritySettings,
+    CommandAuthority,
+    SequencedPublisher,
+    log_verdict,
+    new_sender_id,
+)
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext, run_service
 from runtime.simulator_discovery import wait_for_simulator
@@ -105,7 +111,10 @@ def main(context: ServiceContext[VcuServiceConfig]) -> None:
         raise SystemExit(1) from None
     transport = CanTransport(bus, on_frame, clock.now_s)
     context.log.info("CAN open", interface=can_config.interface, channel=can_config.channel)
-    publisher = context.bus.publisher(topics.BRIDGE_GROUND_STATE)
+    publisher = SequencedPublisher(
+        context.bus.publisher(topics.BRIDGE_GROUND_STATE), new_sender_id("vcu_bridge")
+    )
+
     def on_mode(mode: ModeStatus) -> None:
         with lock:
             authority.announce(mode.sender, clock.now_s())

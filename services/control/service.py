@@ -23,16 +23,23 @@ instance, in sequence and fresh (``Inputs.take_rc``); the rest are counted
 from __future__ import annotations
 
 import queue
-import secrets
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import msgspec
 import numpy as np
 
 from runtime.bus import Publisher, QueryFailed
-from runtime.command_authority import AuthoritySettings, CommandAuthority, Verdict, log_verdict
+from runtime.command_authority import (
+    AuthoritySettings,
+    CommandAuthority,
+    SequencedPublisher,
+    Verdict,
+    log_verdict,
+    new_sender_id,
+)
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.planning import (
@@ -61,7 +68,7 @@ from schemas.vehicle import (
     VehicleState,
 )
 from services.control.authority import MissionAuthority
-from services.control.config import ControlConfig, GateSettings
+from services.control.config import ControlConfig, FailsafeSettings, GateSettings
 from services.control.execution import ExecutionOutput, Executor, signed_speed, standstill
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 from services.control.manual_flight import (
@@ -88,6 +95,16 @@ MAX_SHAPING_PERIODS = 2.0
 """The rate limiters step by at most this many loop periods, however long the cycle was."""
 RC_DROP_COUNTERS = ("rc_inputs_foreign", "rc_inputs_out_of_sequence", "rc_inputs_stale")
 """The ``RcInput`` drops control counts (never "overridden": an RcInput is not a stop)."""
+StateFeedName = Literal["vehicle_state", "ground_state", "flight_state", "actuator_health"]
+STATE_FEEDS: dict[StateFeedName, str] = {
+    "vehicle_state": "vehicle state",
+    "ground_state": "ground state",
+    "flight_state": "flight state",
+    "actuator_health": "actuator report",
+}
+"""The state feeds control acts on (their counters' prefix), and what a log line calls one."""
+STATE_DROPS = ("foreign", "out_of_sequence")
+"""The drops of a state feed (its age is the failsafes' to judge, and a state is no stop)."""
 PHASES = {"idle": "idle", "finished": "idle", "aborted": "hold"}
 """Execution phases that ModeStatus names differently (the rest map to themselves)."""
 
@@ -100,18 +117,11 @@ class CommandPublisher:
     number (from 1) and the mode they were issued in."""
 
     def __init__(self, publisher: Publisher, sender: str) -> None:
-        self._publisher = publisher
-        self._sender = sender
-        self._sequence = 0
+        self._sequenced = SequencedPublisher(publisher, sender)
 
     def put(self, command: Command, mode: CommandMode) -> None:
         """Stamp ``command`` and publish it."""
-        self._sequence += 1
-        self._publisher.put(
-            msgspec.structs.replace(
-                command, sender=self._sender, sequence=self._sequence, source=mode
-            )
-        )
+        self._sequenced.put(msgspec.structs.replace(command, source=mode))
 
 
 @dataclass
@@ -176,11 +186,13 @@ class Inputs:
     or the mission ended), and ``trajectory_epoch_s`` when its time 0 is on control's clock
     (s): when its commit arrived, less the planning time between the trajectory's stamp and
     the commit's (both decision's clock, which need not be control's); ``authority``
-    decides which commits are accepted, and ``rc_authority`` which ``RcInput`` messages
-    (``take_rc``).
+    decides which commits are accepted, ``rc_authority`` which ``RcInput`` messages
+    (``take_rc``), and ``state_authorities`` which states of each feed (``take_state``).
     """
 
-    def __init__(self, gate: GateSettings) -> None:
+    def __init__(self, gate: GateSettings, failsafes: FailsafeSettings | None = None) -> None:
+        """``failsafes``: the feeds' timeouts (None: the defaults)."""
+        failsafes = failsafes or FailsafeSettings()
         self.lock = threading.Lock()
         self.state = Latest()
         self.ground = Latest()
@@ -202,6 +214,48 @@ class Inputs:
                 hold_priority_s=0.0,
             )
         )
+        # One publisher per state feed (perception or the simulator, a bridge), in sequence:
+        # a stranger's states, and replays of the publisher's own, are dropped. Another
+        # sender is taken once the publisher has been silent for the feed's failsafe
+        # timeout (its failsafe raised already): a restarted publisher is a new sender.
+        # Their age is the failsafes' to judge (by the sender's clock, drift allowed).
+        self.state_slots: dict[StateFeedName, Latest] = {
+            "vehicle_state": self.state,
+            "ground_state": self.ground,
+            "flight_state": self.flight,
+            "actuator_health": self.actuators,
+        }
+        timeouts_s: dict[StateFeedName, float] = {
+            "vehicle_state": failsafes.state_timeout_s,
+            "ground_state": failsafes.vcu_timeout_s,
+            "flight_state": failsafes.flight_controller_timeout_s,
+            "actuator_health": failsafes.flight_controller_timeout_s,
+        }
+        self.state_authorities = {
+            feed: CommandAuthority(
+                AuthoritySettings(
+                    ownership_timeout_s=timeout_s, max_age_s=None, hold_priority_s=0.0
+                )
+            )
+            for feed, timeout_s in timeouts_s.items()
+        }
+
+    def take_state(
+        self,
+        feed: StateFeedName,
+        message: VehicleState | GroundState | FlightState | ActuatorHealth,
+        now_s: float,
+    ) -> Verdict:
+        """Keep ``message`` (received at ``now_s``, control's clock) as the feed's latest when
+        its authority takes it: from the feed's publisher, in sequence."""
+        with self.lock:
+            verdict = self.state_authorities[feed].admit(
+                message.sender, message.sequence, message.stamp_s, False, now_s
+            )
+            if verdict.is_taken:
+                slot = self.state_slots[feed]
+                slot.message, slot.received_s = message, now_s
+        return verdict
 
     def take_rc(self, message: RcInput, now_s: float) -> Verdict:
         """Keep ``message`` (received at ``now_s``, control's clock) as the RC input when
@@ -229,7 +283,7 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     """Wire the gate and execution to the bus and run them at ``ground_rate_hz``."""
     config = context.config
     bus, clock, log = context.bus, context.clock, context.log
-    inputs = Inputs(config.gate)
+    inputs = Inputs(config.gate, config.failsafes)
     state_topic = (
         topics.SIM_TRUTH if config.state_source == "simulation_truth" else topics.PERCEPTION_STATE
     )
@@ -311,16 +365,21 @@ def main(context: ServiceContext[ControlConfig]) -> None:
         with inputs.lock:
             inputs.requests.append(command)
 
-    bus.subscribe(state_topic, lambda m: inputs.keep(inputs.state, m, clock.now_s()))
-    bus.subscribe(
-        topics.BRIDGE_GROUND_STATE, lambda m: inputs.keep(inputs.ground, m, clock.now_s())
-    )
-    bus.subscribe(
-        topics.BRIDGE_FLIGHT_STATE, lambda m: inputs.keep(inputs.flight, m, clock.now_s())
-    )
-    bus.subscribe(
-        topics.BRIDGE_ACTUATORS, lambda m: inputs.keep(inputs.actuators, m, clock.now_s())
-    )
+    def on_state(feed: StateFeedName) -> Callable[[Any], None]:
+        def take(message: VehicleState | GroundState | FlightState | ActuatorHealth) -> None:
+            verdict = inputs.take_state(feed, message, clock.now_s())
+            if not verdict.is_taken:
+                bus.count(f"{feed}_{verdict.outcome}")
+            elif verdict.is_new_owner:
+                bus.count(f"{feed}_owner_changes")
+            log_verdict(log, verdict, message.sender, STATE_FEEDS[feed])
+
+        return take
+
+    bus.subscribe(state_topic, on_state("vehicle_state"))
+    bus.subscribe(topics.BRIDGE_GROUND_STATE, on_state("ground_state"))
+    bus.subscribe(topics.BRIDGE_FLIGHT_STATE, on_state("flight_state"))
+    bus.subscribe(topics.BRIDGE_ACTUATORS, on_state("actuator_health"))
     bus.subscribe(topics.RC_INPUT, on_rc)
     bus.subscribe(topics.GCS_HEARTBEAT, lambda m: inputs.keep(inputs.gcs, m, clock.now_s()))
     bus.subscribe(topics.DECISION_TRAJECTORY, on_commit)
@@ -328,7 +387,10 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     bus.subscribe(topics.DECISION_MISSION_STATUS, on_mission_status)
     bus.subscribe(topics.CONTROL_MODE_REQUEST, on_request)
     # In the status from the start: zero is news too.
-    for name in ("trajectories_ignored", "rc_owner_changes", *RC_DROP_COUNTERS):
+    state_counters = [
+        f"{feed}_{kind}" for feed in STATE_FEEDS for kind in (*STATE_DROPS, "owner_changes")
+    ]
+    for name in ("trajectories_ignored", "rc_owner_changes", *RC_DROP_COUNTERS, *state_counters):
         bus.count(name, 0)
 
     checker = threading.Thread(target=check_commits, name="commit-check", daemon=True)
@@ -346,7 +408,7 @@ class ControlLoop:
         self.config = config
         self.context = context
         bus = context.bus
-        self.sender = f"control-{secrets.token_hex(8)}"
+        self.sender = new_sender_id("control")
         self.ground_publisher = CommandPublisher(
             bus.publisher(topics.CONTROL_GROUND_COMMAND), self.sender
         )

@@ -4,7 +4,6 @@ the vehicle state, track the moving objects the detector reports."""
 from __future__ import annotations
 
 import math
-import secrets
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Any
 from landlib.freshness import StampAge
 from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC
 from landlib.world import rasterise
+from runtime.command_authority import SequencedPublisher, new_sender_id
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.objects import ObjectDetections
@@ -127,7 +127,7 @@ def _keep_grid(
     delivers a session's own publications to it), so the grid uses exactly the state every
     other service sees, whether relayed or fused, and the estimator's code is not involved;
     its listener joins ``own_state``."""
-    mapper = OccupancyMapper(world, context.config.grid, f"perception-{secrets.token_hex(8)}")
+    mapper = OccupancyMapper(world, context.config.grid, new_sender_id("perception"))
     lock = threading.Lock()
     update_publisher = context.bus.publisher(topics.PERCEPTION_GRID_UPDATE)
     poses: list[VehicleState] = []
@@ -173,8 +173,15 @@ def _keep_grid(
     return mapper
 
 
+def _state_publisher(context: ServiceContext[PerceptionConfig]) -> SequencedPublisher:
+    """``perception/state`` in perception's own sequence (a relayed state too: control takes
+    one publisher's states, in sequence)."""
+    publisher = context.bus.publisher(topics.PERCEPTION_STATE)
+    return SequencedPublisher(publisher, new_sender_id("perception"))
+
+
 def _relay_truth(context: ServiceContext[PerceptionConfig]) -> None:
-    state_publisher = context.bus.publisher(topics.PERCEPTION_STATE)
+    state_publisher = _state_publisher(context)
 
     def relay(state: VehicleState) -> None:
         state_publisher.put(state)
@@ -233,7 +240,7 @@ def _fuse(context: ServiceContext[PerceptionConfig], world: World) -> Callable[[
 
     for topic in subscriptions(context.config):
         context.bus.subscribe(topic, locked(handlers[topic]))
-    state_publisher = context.bus.publisher(topics.PERCEPTION_STATE)
+    state_publisher = _state_publisher(context)
     last_health = ""
 
     def publish_state() -> None:

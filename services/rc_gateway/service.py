@@ -7,11 +7,11 @@ instance, in sequence (docs/rc_gateway.md, "Whose RC control obeys").
 
 from __future__ import annotations
 
-import secrets
 import threading
 
 import msgspec
 
+from runtime.command_authority import SequencedPublisher, new_sender_id
 from runtime.service import ServiceContext, State
 from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
@@ -51,11 +51,11 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
         "ground_stream": f"udp {config.ground_stream.host}:{getattr(transport, 'bound_port', '')}",
     }[config.input]
     context.log.info("input", input=config.input, where=where)
-    publisher = context.bus.publisher(topics.RC_INPUT)
-    sender = f"rc_gateway-{secrets.token_hex(8)}"
-    context.log.info("RC gateway up", sender=sender)
+    publisher = SequencedPublisher(
+        context.bus.publisher(topics.RC_INPUT), new_sender_id("rc_gateway")
+    )
+    context.log.info("RC gateway up", sender=publisher.sender)
     previous_reason = ["not started"]
-    sequence = [0]
 
     def step() -> None:
         now_s = clock.now_s()
@@ -63,8 +63,7 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
             message = gateway.output(now_s)
             counters = gateway.counters | transport.counters()
             rejection = gateway.last_rejection
-        sequence[0] += 1
-        publisher.put(msgspec.structs.replace(message, sender=sender, sequence=sequence[0]))
+        publisher.put(message)
         if message.loss_reason != previous_reason[0]:
             if message.is_signal_ok:
                 context.log.info("RC signal ok", source=message.source)

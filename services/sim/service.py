@@ -18,6 +18,8 @@ import time
 
 import msgspec
 
+from runtime.bus import Publisher
+from runtime.command_authority import SequencedPublisher, new_sender_id
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext
 from schemas import topics
@@ -52,7 +54,13 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
         raise SystemExit(2) from None
     running = RunningSimulation(simulation)
     bus = context.bus
-    publishers = {topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes}
+    publishers: dict[topics.Topic, Publisher | SequencedPublisher] = {
+        topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes
+    }
+    # The true state in sequence, as every state control may take (state_source).
+    publishers[topics.SIM_TRUTH] = SequencedPublisher(
+        bus.publisher(topics.SIM_TRUTH), new_sender_id("sim")
+    )
     receiver = simulation.rc_receiver
     if receiver is not None:
         bus.subscribe(
