@@ -176,6 +176,14 @@ class FailsafeSettings(Settings, frozen=True, kw_only=True):
     clock_drift_allowance: Annotated[float, msgspec.Meta(ge=0.0, le=0.1)] = 0.01
     """How much (s per s) a sender's clock may fall behind control's before its messages
     age (``landlib.freshness``): the state's and the VCU bridge's."""
+    feed_owner_timeout_s: PositiveSeconds = 2.0
+    """A state feed's publisher (perception or the simulator, a bridge) keeps the feed while
+    its states are taken at least this often (s): anyone else's are dropped as foreign
+    meanwhile, and after it the next sender is taken (a restarted publisher, a new sender).
+    Longer than every feed's failsafe timeout, so that a stall which raises the failsafe
+    does not hand the feed to whoever sends next (a flood on the loaded machine held
+    perception's states back 0.4 s, and a stranger's state took the feed); shorter than a
+    restart (the supervisor's back-off and a service's start: 2.8 s and more)."""
     gcs_timeout_s: PositiveSeconds = 5.0
     """Ground-station link loss: no ``gcs/heartbeat`` for this long (s), once heard."""
     gcs_action: Literal["continue", "return"] = "continue"

@@ -216,29 +216,19 @@ class Inputs:
         )
         # One publisher per state feed (perception or the simulator, a bridge), in sequence:
         # a stranger's states, and replays of the publisher's own, are dropped. Another
-        # sender is taken once the publisher has been silent for the feed's failsafe
-        # timeout (its failsafe raised already): a restarted publisher is a new sender.
-        # Their age is the failsafes' to judge (by the sender's clock, drift allowed).
+        # sender is taken once the publisher has been silent for ``feed_owner_timeout_s``
+        # (its failsafe raised long before): a restarted publisher is a new sender. Their
+        # age is the failsafes' to judge (by the sender's clock, drift allowed).
         self.state_slots: dict[StateFeedName, Latest] = {
             "vehicle_state": self.state,
             "ground_state": self.ground,
             "flight_state": self.flight,
             "actuator_health": self.actuators,
         }
-        timeouts_s: dict[StateFeedName, float] = {
-            "vehicle_state": failsafes.state_timeout_s,
-            "ground_state": failsafes.vcu_timeout_s,
-            "flight_state": failsafes.flight_controller_timeout_s,
-            "actuator_health": failsafes.flight_controller_timeout_s,
-        }
-        self.state_authorities = {
-            feed: CommandAuthority(
-                AuthoritySettings(
-                    ownership_timeout_s=timeout_s, max_age_s=None, hold_priority_s=0.0
-                )
-            )
-            for feed, timeout_s in timeouts_s.items()
-        }
+        owner = AuthoritySettings(
+            ownership_timeout_s=failsafes.feed_owner_timeout_s, max_age_s=None, hold_priority_s=0.0
+        )
+        self.state_authorities = {feed: CommandAuthority(owner) for feed in STATE_FEEDS}
 
     def take_state(
         self,

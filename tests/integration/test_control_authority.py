@@ -1,10 +1,13 @@
 """Control follows only what decision committed (description [0057]): control and decision
 as processes on a real router, no mission active, and the test as a stranger publishing
-trajectories. (``test_control_mission`` does the same while a mission is active.)"""
+trajectories. (``test_control_mission`` does the same while a mission is active.) And
+control acts only on its state publisher's states, in sequence: a stranger's, and replays,
+never reach its loop."""
 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -12,6 +15,7 @@ import msgspec
 import pytest
 
 from runtime.bus import Bus, QueryFailed
+from runtime.command_authority import SequencedPublisher
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
 from schemas import topics
@@ -23,11 +27,14 @@ from schemas.planning import (
     TrajectorySample,
 )
 from schemas.status import ServiceStatus
-from schemas.vehicle import ModeStatus, OperatorModeCommand, VehicleState
+from schemas.vehicle import FailsafeEvent, ModeStatus, OperatorModeCommand, VehicleState
 from tests.conftest import start_process, stop_process, wait_until
 
 OLD_TRAJECTORY_KEY = f"{topics.KEY_PREFIX.format(vehicle_id='car1')}/trajectory/chosen"
 """Where trajectory used to publish every winner, and control used to follow it."""
+PERCEPTION = "perception-00000000000000aa"
+"""The test's stand-in for perception: the one state publisher."""
+STRANGER = "stranger-1"
 
 
 def stranger_trajectory(plan_id: str) -> Trajectory:
@@ -49,7 +56,8 @@ def stranger_trajectory(plan_id: str) -> Trajectory:
 def stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Bus, Path]]:
     """Decision, trajectory and control as processes (control without RC, 0.5 s for
     decision's check),
-    the vehicle's state published by the test at 20 Hz; the test's bus and control's log."""
+    the vehicle's state published by the test at 20 Hz (as ``PERCEPTION``, in sequence); the
+    test's bus and control's log."""
     control_log = tmp_path / "control.log"
     processes = [
         start_process(
@@ -85,13 +93,13 @@ def stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Bus, Path]]:
     stop = threading.Event()
     try:
         with Bus.open(BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test")) as bus:
-            state = bus.publisher(topics.PERCEPTION_STATE)
+            state = SequencedPublisher(bus.publisher(topics.PERCEPTION_STATE), PERCEPTION)
 
             def publish_state() -> None:
                 while not stop.wait(0.05):
                     state.put(
                         VehicleState(
-                            stamp_s=0.0,
+                            stamp_s=time.monotonic(),
                             position_m=(20.0, 60.0, 0.0),
                             velocity_m_s=(0.0, 0.0, 0.0),
                             yaw_rad=0.0,
@@ -226,3 +234,58 @@ def test_a_mission_decision_gave_up_on_is_no_longer_followed(stack: tuple[Bus, P
     assert control[-1].counters["missions_failed_while_following"] == 1
     dropped = [line for line in control_log.read_text().splitlines() if "mission failed" in line]
     assert len(dropped) == 1 and 'detail="leg 1: no way around"' in dropped[0]
+
+
+def test_a_replayed_or_strangers_state_never_reaches_controls_loop(
+    stack: tuple[Bus, Path],
+) -> None:
+    """A stranger replays the state publisher's first state and publishes fresh states of its
+    own, 500 m away at 100 m/s: taken, those would raise ``state_invalid`` (implausible).
+    Control drops each, counted exactly, logs each burst once, and raises nothing."""
+    bus, control_log = stack
+    control: list[ServiceStatus] = []
+    failsafes: list[FailsafeEvent] = []
+    heard: list[VehicleState] = []
+    bus.subscribe(topics.status_topic("control"), control.append)
+    bus.subscribe(topics.CONTROL_FAILSAFE, failsafes.append)
+    bus.subscribe(topics.PERCEPTION_STATE, heard.append)
+    wait_until(
+        lambda: control and control[-1].counters.get("vehicle_state_owner_changes") == 1,
+        60.0,
+        "control to take the stand-in's states",
+    )
+    first = wait_until(lambda: heard and heard[0], 5.0, "the stand-in's state")
+    before = dict(control[-1].counters)
+    publisher = bus.publisher(topics.PERCEPTION_STATE)
+    replays, strangers = 5, 10
+    for _ in range(replays):
+        publisher.put(msgspec.structs.replace(first, position_m=(500.0, 500.0, 0.0)))
+    for sequence in range(1, strangers + 1):
+        publisher.put(
+            msgspec.structs.replace(
+                first,
+                stamp_s=time.monotonic(),
+                position_m=(500.0, 500.0, 0.0),
+                velocity_m_s=(100.0, 0.0, 0.0),
+                sender=STRANGER,
+                sequence=sequence,
+            )
+        )
+        time.sleep(0.01)
+
+    def counted() -> bool:
+        counters = control[-1].counters
+        return (
+            counters["vehicle_state_out_of_sequence"]
+            == before["vehicle_state_out_of_sequence"] + replays
+            and counters["vehicle_state_foreign"] == before["vehicle_state_foreign"] + strangers
+        )
+
+    wait_until(counted, 5.0, f"control to count {replays} replays and {strangers} strangers")
+    counters = control[-1].counters
+    assert counters["vehicle_state_owner_changes"] == 1
+    assert not [event for event in failsafes if "implausible" in event.detail], failsafes
+    lines = control_log.read_text().splitlines()
+    assert len([line for line in lines if "vehicle states dropped: out_of_sequence" in line]) == 1
+    foreign = [line for line in lines if "vehicle states dropped: foreign" in line]
+    assert len(foreign) == 1 and STRANGER in foreign[0]

@@ -159,6 +159,8 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
         mode="drive",
         is_airborne=False,
         source="simulation_truth",
+        sender=STRANGER,
+        sequence=1,
     )
     picture = io.BytesIO()
     Image.new("RGB", (16, 12), (120, 160, 90)).save(picture, "JPEG")
@@ -171,6 +173,8 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             stamp_s=now_s,
             is_armed=False,
             motors=[MotorHealth(motor=1, name="motor_1", temperature_c=20.0, age_s=0.1)],
+            sender=STRANGER,
+            sequence=1,
         ),
         CameraImage: CameraImage(
             stamp_s=now_s,
@@ -223,6 +227,8 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             motor_rpm=0.0,
             motor_current_a=0.0,
             motor_temperature_c=20.0,
+            sender=STRANGER,
+            sequence=1,
         ),
         FlightState: FlightState(
             stamp_s=now_s,
@@ -241,6 +247,8 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             satellites_visible=10,
             is_ekf_position_ok=True,
             is_ready_to_arm=True,
+            sender=STRANGER,
+            sequence=1,
         ),
         # A stranger's takeover: the manual switch at full throttle, as a gateway would send.
         RcInput: RcInput(
@@ -615,9 +623,14 @@ COMMAND_DROPS = {
     topics.CONTROL_FLIGHT_SETPOINT.key_template: ("fcs_bridge", "setpoints_"),
     topics.CONTROL_FLIGHT_STICKS.key_template: ("fcs_bridge", "sticks_"),
     topics.RC_INPUT.key_template: ("control", "rc_inputs_"),
+    topics.PERCEPTION_STATE.key_template: ("control", "vehicle_state_"),
+    topics.BRIDGE_GROUND_STATE.key_template: ("control", "ground_state_"),
+    topics.BRIDGE_FLIGHT_STATE.key_template: ("control", "flight_state_"),
+    topics.BRIDGE_ACTUATORS.key_template: ("control", "actuator_health_"),
 }
 """Per command topic: the service whose command authority judges it (the bridges control's
-commands, control the RC gateway's input), its counters' prefix."""
+commands, control the RC gateway's input and the states it acts on), its counters'
+prefix."""
 
 
 def _topic_cases() -> list[Any]:
@@ -703,7 +716,8 @@ def test_topic_refuses_and_counts_bad_messages_and_ignores_hostile_valid_ones(
         logged = _drop_log_lines(stack, service, key_template) - log_lines_before[service]
         assert 1 <= logged <= 2 + elapsed_s / DROP_LOG_PERIOD_S, f"{service}: {logged} lines"
     if key_template in COMMAND_DROPS:
-        # A stranger's commands (and a replay of the owner's own) are dropped by the judge.
+        # A stranger's commands and states (and a replay of the owner's own) are dropped by
+        # the judge: they never reach control's loop.
         wait_until(
             lambda: _drops(stack, key_template) == drops_before + len(valid),
             DROP_TIMEOUT_S,

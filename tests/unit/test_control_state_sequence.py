@@ -1,7 +1,7 @@
 """Control takes each state feed from one publisher, in sequence (``Inputs.take_state``, the
 bridges' command authority without its freshness rule): a stranger's states and replays of
 the publisher's own are dropped and counted, one log line per burst; a restarted publisher
-(a new sender) is taken once the old one has been silent for the feed's failsafe timeout.
+(a new sender) is taken once the old one has been silent for ``feed_owner_timeout_s``.
 The publishers' side: ``SequencedPublisher``."""
 
 from __future__ import annotations
@@ -64,12 +64,12 @@ def test_a_replay_of_the_publishers_own_states_is_dropped_once_logged() -> None:
     assert inputs.state.message is newest and inputs.state.received_s == OFFSET_S + 0.02
     counters = inputs.state_authorities["vehicle_state"].counters
     assert counters["commands_out_of_sequence"] == 11 and counters["owner_changes"] == 1
-    # A burst after a quiet state timeout (0.3 s) is a new episode: one more log line.
-    later = inputs.take_state("vehicle_state", vehicle_state(PERCEPTION, 1, 0.0), OFFSET_S + 0.61)
+    # A burst after a quiet owner timeout (2 s) is a new episode: one more log line.
+    later = inputs.take_state("vehicle_state", vehicle_state(PERCEPTION, 1, 0.0), OFFSET_S + 2.31)
     assert later.outcome == "out_of_sequence" and later.is_episode_start
     # The publisher's next state, after a gap in its sequence (lost states), is taken.
     assert inputs.take_state(
-        "vehicle_state", vehicle_state(PERCEPTION, 7, 0.7), OFFSET_S + 0.7
+        "vehicle_state", vehicle_state(PERCEPTION, 7, 2.4), OFFSET_S + 2.4
     ).is_taken
     assert inputs.state.message.sequence == 7
 
@@ -97,10 +97,12 @@ def test_an_anonymous_state_is_dropped() -> None:
     assert inputs.state.message is None and inputs.state.received_s is None
 
 
-def test_a_restarted_publisher_is_taken_after_the_state_timeout() -> None:
+def test_a_restarted_publisher_is_taken_after_the_owner_timeout() -> None:
+    """Not after the state timeout (0.3 s): a stall that raises ``state_invalid`` does not
+    hand the feed to whoever sends next."""
     inputs = owned()  # PERCEPTION's last state taken at OFFSET_S + 0.02
-    timeout_s = CONFIG.failsafes.state_timeout_s
-    assert timeout_s == 0.3
+    timeout_s = CONFIG.failsafes.feed_owner_timeout_s
+    assert timeout_s == 2.0 and CONFIG.failsafes.state_timeout_s == 0.3
     early = inputs.take_state(
         "vehicle_state", vehicle_state(RESTARTED, 1, 0.0), OFFSET_S + 0.02 + timeout_s - 0.01
     )
@@ -114,7 +116,7 @@ def test_a_restarted_publisher_is_taken_after_the_state_timeout() -> None:
     assert taken.is_taken and taken.is_new_owner
     assert inputs.state.message.sender == RESTARTED
     # The old instance's states, should one still arrive, are foreign now.
-    late = inputs.take_state("vehicle_state", vehicle_state(PERCEPTION, 3, 0.04), OFFSET_S + 0.4)
+    late = inputs.take_state("vehicle_state", vehicle_state(PERCEPTION, 3, 0.04), OFFSET_S + 2.4)
     assert late.outcome == "foreign"
 
 
@@ -170,16 +172,13 @@ def actuators(sender: str, sequence: int) -> ActuatorHealth:
 
 
 @pytest.mark.parametrize(
-    ("feed", "make", "timeout_s"),
-    [
-        ("ground_state", ground, CONFIG.failsafes.vcu_timeout_s),
-        ("flight_state", flight, CONFIG.failsafes.flight_controller_timeout_s),
-        ("actuator_health", actuators, CONFIG.failsafes.flight_controller_timeout_s),
-    ],
+    ("feed", "make"),
+    [("ground_state", ground), ("flight_state", flight), ("actuator_health", actuators)],
 )
-def test_each_bridge_feed_has_one_publisher_until_its_failsafe_timeout(
-    feed: StateFeedName, make: Any, timeout_s: float
+def test_each_bridge_feed_has_one_publisher_until_the_owner_timeout(
+    feed: StateFeedName, make: Any
 ) -> None:
+    timeout_s = CONFIG.failsafes.feed_owner_timeout_s
     inputs = Inputs(CONFIG.gate, CONFIG.failsafes)
     slot = inputs.state_slots[feed]
     bridge, restarted = "bridge-0000000000000001", "bridge-0000000000000002"
@@ -192,10 +191,6 @@ def test_each_bridge_feed_has_one_publisher_until_its_failsafe_timeout(
     )
     assert inputs.take_state(feed, make(restarted, 1), 10.0 + timeout_s + 0.01).is_new_owner
     assert slot.message.sender == restarted
-    assert (CONFIG.failsafes.vcu_timeout_s, CONFIG.failsafes.flight_controller_timeout_s) == (
-        0.5,
-        1.5,
-    )
 
 
 class Recorder:
