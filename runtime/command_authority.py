@@ -100,8 +100,10 @@ class Verdict:
 class CommandAuthority:
     """The owner of one command topic and its sequence, freshness and hold state."""
 
-    def __init__(self, settings: AuthoritySettings) -> None:
+    def __init__(self, settings: AuthoritySettings, noun: str = "command") -> None:
+        """``noun``: what the topic carries, for the drops' reasons ("state")."""
         self._settings = settings
+        self._noun = noun
         self.owner: str | None = None
         self.commander: str | None = None
         self._last_announced_s = -math.inf
@@ -137,7 +139,7 @@ class CommandAuthority:
         settings = self._settings
         is_new_owner = False
         if not sender:
-            return self._drop("foreign", "anonymous command (no sender)", now_s)
+            return self._drop("foreign", f"anonymous {self._noun} (no sender)", now_s)
         if self.commander is not None and sender != self.commander:
             return self._drop(
                 "foreign", f"from {sender!r}, but control announced {self.commander!r}", now_s
@@ -146,7 +148,7 @@ class CommandAuthority:
             idle_s = now_s - self._last_taken_s
             if self.owner is not None and idle_s <= settings.ownership_timeout_s:
                 return self._drop(
-                    "foreign", f"from {sender!r}, but {self.owner!r} owns the commands", now_s
+                    "foreign", f"from {sender!r}, but {self.owner!r} owns the {self._noun}s", now_s
                 )
             self.owner = sender
             self._last_sequence = 0

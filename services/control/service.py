@@ -228,7 +228,7 @@ class Inputs:
         owner = AuthoritySettings(
             ownership_timeout_s=failsafes.feed_owner_timeout_s, max_age_s=None, hold_priority_s=0.0
         )
-        self.state_authorities = {feed: CommandAuthority(owner) for feed in STATE_FEEDS}
+        self.state_authorities = {feed: CommandAuthority(owner, "state") for feed in STATE_FEEDS}
 
     def take_state(
         self,

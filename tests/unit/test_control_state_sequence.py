@@ -81,7 +81,7 @@ def test_a_strangers_states_are_dropped_while_the_publisher_is_heard() -> None:
         stranger = vehicle_state(STRANGER, step, now_s - OFFSET_S, x_m=99.0)
         verdict = inputs.take_state("vehicle_state", stranger, now_s)
         assert verdict.outcome == "foreign"
-        assert verdict.reason == f"from {STRANGER!r}, but {PERCEPTION!r} owns the commands"
+        assert verdict.reason == f"from {STRANGER!r}, but {PERCEPTION!r} owns the states"
         assert verdict.is_episode_start == (step == 1)
         own = vehicle_state(PERCEPTION, step + 2, now_s - OFFSET_S, x_m=1.0)
         assert inputs.take_state("vehicle_state", own, now_s).is_taken
@@ -93,7 +93,7 @@ def test_a_strangers_states_are_dropped_while_the_publisher_is_heard() -> None:
 def test_an_anonymous_state_is_dropped() -> None:
     inputs = Inputs(CONFIG.gate, CONFIG.failsafes)
     verdict = inputs.take_state("vehicle_state", vehicle_state("", 0, 0.0), OFFSET_S)
-    assert verdict.outcome == "foreign" and verdict.reason == "anonymous command (no sender)"
+    assert verdict.outcome == "foreign" and verdict.reason == "anonymous state (no sender)"
     assert inputs.state.message is None and inputs.state.received_s is None
 
 
