@@ -110,10 +110,13 @@ SIGKILL and SIGSTOP are faults. The ground station's loss is ``gcs_link_loss`` (
 watches its ``gcs/heartbeat`` once heard; the sim profile's action: continue) or, first, the
 supervisor's ``service_loss``."""
 STRANGER = "stranger-1"
-GCS_TIMEOUT_S = load_config(
+SIM_FAILSAFES = load_config(
     ControlConfig, ROOT / "deploy" / "profiles" / "sim" / "control.toml"
-).failsafes.gcs_timeout_s
+).failsafes
+GCS_TIMEOUT_S = SIM_FAILSAFES.gcs_timeout_s
 """Control's ground-station link timeout in the sim profile (s; the default, 5 s)."""
+GCS_ACTION = SIM_FAILSAFES.gcs_action
+"""What its loss does in the sim profile ("continue", the default)."""
 HEARTBEAT_TIMEOUT_S = load_stack(ROOT / "deploy" / "stack.toml").supervision.heartbeat_timeout_s
 """The supervisor's: a live service whose status is missing this long is killed and
 restarted (s)."""

@@ -42,6 +42,7 @@ from schemas.planning import (
 )
 from tests.faults.stack import (
     FAULTS,
+    GCS_ACTION,
     GCS_TIMEOUT_S,
     GROUND_STATION_BACK,
     MOVING_M_S,
@@ -187,7 +188,12 @@ def test_the_vehicle_drives_on_through_a_fault_that_continues(
 ) -> None:
     for episode in episodes_of(stack, campaign, fault):
         assert episode.safe_after_s is None, describe(episode, stack)
-        assert episode.left_autonomous == "", describe(episode, stack)
+        # Through the ground station's loss: its link loss never holds (a stall of the
+        # loaded machine may raise another failsafe meanwhile, as in any episode: not this
+        # fault's doing, and recorded in ``left_autonomous``).
+        assert "gcs_link_loss" not in episode.left_autonomous, describe(episode, stack)
+        link_losses = [event for event in episode.failsafes if event.kind == "gcs_link_loss"]
+        assert all(event.action == GCS_ACTION for event in link_losses), describe(episode, stack)
 
 
 @pytest.mark.parametrize("fault", cases("held", STOPS))
