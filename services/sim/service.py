@@ -54,13 +54,14 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
         raise SystemExit(2) from None
     running = RunningSimulation(simulation)
     bus = context.bus
-    publishers: dict[topics.Topic, Publisher | SequencedPublisher] = {
-        topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes
-    }
     # The true state in sequence, as every state control may take (state_source).
-    publishers[topics.SIM_TRUTH] = SequencedPublisher(
-        bus.publisher(topics.SIM_TRUTH), new_sender_id("sim")
-    )
+    sender = new_sender_id("sim")
+    publishers: dict[topics.Topic, Publisher | SequencedPublisher] = {
+        topic: SequencedPublisher(bus.publisher(topic), sender)
+        if topic is topics.SIM_TRUTH
+        else bus.publisher(topic)
+        for topic in INTERFACES["sim"].publishes
+    }
     receiver = simulation.rc_receiver
     if receiver is not None:
         bus.subscribe(
