@@ -18,6 +18,8 @@ import time
 
 import msgspec
 
+from runtime.bus import Publisher
+from runtime.command_authority import SequencedPublisher, new_sender_id
 from runtime.config import ServiceConfig
 from runtime.service import ServiceContext
 from schemas import topics
@@ -52,7 +54,14 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
         raise SystemExit(2) from None
     running = RunningSimulation(simulation)
     bus = context.bus
-    publishers = {topic: bus.publisher(topic) for topic in INTERFACES["sim"].publishes}
+    # The true state in sequence, as every state control may take (state_source).
+    sender = new_sender_id("sim")
+    publishers: dict[topics.Topic, Publisher | SequencedPublisher] = {
+        topic: SequencedPublisher(bus.publisher(topic), sender)
+        if topic is topics.SIM_TRUTH
+        else bus.publisher(topic)
+        for topic in INTERFACES["sim"].publishes
+    }
     receiver = simulation.rc_receiver
     if receiver is not None:
         bus.subscribe(
