@@ -97,25 +97,32 @@ def stop_process(process: subprocess.Popen[bytes], timeout_s: float = 5.0) -> in
     return process.wait(timeout_s)
 
 
-@pytest.fixture
-def router_endpoint(tmp_path: Path) -> Iterator[str]:
-    """A real zenoh router process on an ephemeral loopback port; yields its endpoint."""
+def start_router(directory: Path) -> tuple[subprocess.Popen[bytes], str]:
+    """A real zenoh router process on an ephemeral loopback port, its log in ``directory``,
+    once it is reachable; the process and its endpoint."""
     from runtime.bus import open_session
     from runtime.config import BusConfig
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     process = start_process(
-        "runtime.router", "--set", f"bus.listen=['{endpoint}']", log_path=tmp_path / "router.log"
+        "runtime.router", "--set", f"bus.listen=['{endpoint}']", log_path=directory / "router.log"
     )
 
     def reachable() -> bool:
         try:
             open_session(BusConfig(connect=(endpoint,), connect_timeout_s=0.5)).close()
         except ConnectionError:
-            assert process.poll() is None, (tmp_path / "router.log").read_text()
+            assert process.poll() is None, (directory / "router.log").read_text()
             return False
         return True
 
     wait_until(reachable, 20.0, f"the router at {endpoint}")
+    return process, endpoint
+
+
+@pytest.fixture
+def router_endpoint(tmp_path: Path) -> Iterator[str]:
+    """A real zenoh router process on an ephemeral loopback port; yields its endpoint."""
+    process, endpoint = start_router(tmp_path)
     yield endpoint
     stop_process(process)

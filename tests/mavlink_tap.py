@@ -1,6 +1,6 @@
 """A MAVLink UDP tap between the FCS bridge and the simulated autopilot, for process-level
 tests: it relays both ways, can silence the autopilot, and hands the bridge's datagrams to a
-test (the fault suite, the RC tests)."""
+test (the fault suite, the RC tests); ``MavlinkRelay`` parses what the bridge sends."""
 
 from __future__ import annotations
 
@@ -9,6 +9,9 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
+
+from landlib.mavlink_dialect import mavlink
 
 
 class MavlinkTap:
@@ -65,3 +68,38 @@ class MavlinkTap:
                     self.dropped += 1
                 elif self._bridge is not None:
                     self._bridge_side.sendto(data, self._bridge)
+
+
+class MavlinkRelay:
+    """A ``MavlinkTap`` that parses what the FCS bridge sends (pymavlink) and keeps, with its
+    arrival time at the tap (monotonic s): each RC_CHANNELS_OVERRIDE's 18 channels, each
+    COMMAND_LONG, and the arrival of each SET_POSITION_TARGET_LOCAL_NED (the setpoint
+    stream), i.e. every command that reaches the autopilot."""
+
+    def __init__(self) -> None:
+        self._parser: Any = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.lock = threading.Lock()
+        self.overrides: list[tuple[float, tuple[int, ...]]] = []
+        self.commands: list[tuple[float, Any]] = []
+        self.setpoints: list[float] = []
+        self.tap = MavlinkTap(self._record)
+        self.url = self.tap.url
+
+    def attach(self, autopilot_url: str) -> None:
+        self.tap.attach(autopilot_url)
+
+    def close(self) -> None:
+        self.tap.close()
+
+    def _record(self, data: bytes, now_s: float) -> None:
+        for message in self._parser.parse_buffer(data) or []:
+            kind = message.get_type()
+            with self.lock:
+                if kind == "RC_CHANNELS_OVERRIDE":
+                    channels = tuple(int(getattr(message, f"chan{n}_raw")) for n in range(1, 19))
+                    self.overrides.append((now_s, channels))
+                elif kind == "COMMAND_LONG":
+                    self.commands.append((now_s, message))
+                elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+                    self.setpoints.append(now_s)

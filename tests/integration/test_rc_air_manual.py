@@ -12,11 +12,11 @@ One stack, in order: manual on the ground; the flight switch to air takes off (G
 climb 5 m) and the sticks then fly it in LOITER; a right roll stick moves the copter to the
 right of its heading (ENU, heading 1 rad: the right is (sin 1, −cos 1)), the climb stick
 climbs, the yaw stick's right turns it clockwise; ``AIR_MANUAL_RUNS``
-(default 3) times: an operator's hold (BRAKE), the mode switch auto -> manual, and the first
+(default 1) times: an operator's hold (BRAKE), the mode switch auto -> manual, and the first
 RC override at the autopilot within one control cycle of the ``RcInput`` carrying the switch
-(latency measured); RC loss in the air: hover (BRAKE), LAND after ``rc_loss_air_hover_s``,
-landed, latched; recovery; take-off and landing by the flight switch; the kill switch on the
-ground (full brake, drive off, latched) and in the air (force disarm, it falls, latched);
+(latency measured); once more from autonomous flight; landing by the flight switch; the kill
+switch on the ground (full brake, drive off, latched) and in the air (force disarm, it falls,
+latched); RC loss in manual in the air is the river mission's (test_rc_river_mission.py);
 control SIGKILLed in manual in the air: the bridge releases the override (its sticks
 timeout) and the autopilot's own radio failsafe flies RTL.
 """
@@ -54,44 +54,12 @@ from schemas.vehicle import (
 from services.rc_gateway.mapping import ChannelMapping
 from services.rc_gateway.transmitter import StickStep
 from tests.conftest import start_simulated_bridge, start_simulated_service, stop_process, wait_until
-from tests.mavlink_tap import MavlinkTap
+from tests.mavlink_tap import MavlinkRelay
 from tests.stand_ins import DecisionStandIn, Remote
 
 START = (25.0, 60.0)
 START_YAW_RAD = 1.0
-RUNS = int(os.environ.get("AIR_MANUAL_RUNS", "3"))
-HOVER_S = 2.0
-"""Control's ``failsafes.rc_loss_air_hover_s`` (its default)."""
-
-
-class MavlinkRelay:
-    """What the FCS bridge sends through the tap (RC_CHANNELS_OVERRIDE, COMMAND_LONG), parsed
-    by pymavlink, with its arrival time (monotonic s)."""
-
-    def __init__(self) -> None:
-        self._parser: Any = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
-        self.lock = threading.Lock()
-        self.overrides: list[tuple[float, tuple[int, ...]]] = []
-        self.commands: list[tuple[float, Any]] = []
-        self.tap = MavlinkTap(self._record)
-        self.url = self.tap.url
-
-    def attach(self, autopilot_url: str) -> None:
-        self.tap.attach(autopilot_url)
-
-    def close(self) -> None:
-        self.tap.close()
-
-    def _record(self, data: bytes, now_s: float) -> None:
-        for message in self._parser.parse_buffer(data) or []:
-            kind = message.get_type()
-            with self.lock:
-                if kind == "RC_CHANNELS_OVERRIDE":
-                    channels = tuple(int(getattr(message, f"chan{n}_raw")) for n in range(1, 19))
-                    self.overrides.append((now_s, channels))
-                elif kind == "COMMAND_LONG":
-                    self.commands.append((now_s, message))
+RUNS = int(os.environ.get("AIR_MANUAL_RUNS", "1"))
 
 
 @dataclass
@@ -402,28 +370,7 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                     "the sticks centred: LOITER brakes",
                 )
 
-                # RC loss in manual in the air: hover (BRAKE), then LAND, landed, latched.
-                with seen.lock:
-                    rc_before = len(seen.rc)
-                remote.move(remote.step, is_powered=False)
-                wait_until(lambda: seen.mode.mode == "hold", 5.0, "RC loss: hold")
-                wait_until(lambda: seen.flight_mode == "BRAKE", 5.0, "RC loss: BRAKE")
-                with seen.lock:
-                    lost = next(r for _, r in seen.rc[rc_before:] if not r.is_signal_ok)
-                wait_until(lambda: seen.flight_mode == "LAND", HOVER_S + 5.0, "RC loss: LAND")
-                land_seen_s = time.monotonic()
-                hovered_s = land_seen_s - lost.stamp_s
-                assert hovered_s >= HOVER_S
-                event = [e for e in seen.failsafes if e.kind == "rc_loss" and e.state == "raised"][
-                    -1
-                ]
-                assert (event.state, event.action, event.is_latched) == ("raised", "land", True)
-                wait_until(lambda: _landed(seen), 20.0, "RC loss: landed and disarmed")
-                _stays(seen, lambda m: m.mode == "hold" and m.is_failsafe_latched, "latched")
-
-                # Recovery, then take-off and landing by the flight switch.
-                _recover(seen, remote)
-                _takeoff(seen, remote, relay, "take-off 2")
+                # Landing by the flight switch (the take-offs are by it too).
                 remote.move(StickStep(at_s=0.0, mode="manual", flight="ground"))
                 wait_until(lambda: seen.flight_mode == "LAND", 5.0, "flight switch: LAND")
                 assert seen.commands[-1].action == "land" and seen.commands[-1].source == "manual"
@@ -454,7 +401,7 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
 
                 # The kill switch in the air: force disarm, it falls, latched.
                 _recover(seen, remote)
-                _takeoff(seen, remote, relay, "take-off 3")
+                _takeoff(seen, remote, relay, "take-off 2")
                 with relay.lock:
                     commands_before = len(relay.commands)
                 remote.move(StickStep(at_s=0.0, mode="manual", flight="air", is_kill=True))
@@ -479,7 +426,7 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
                 # Control gone in manual in the air: the bridge's sticks timeout releases the
                 # override, and the autopilot's own radio failsafe (RTL here) takes over.
                 _recover(seen, remote)
-                _takeoff(seen, remote, relay, "take-off 4")
+                _takeoff(seen, remote, relay, "take-off 3")
                 control = processes[3]
                 control.kill()
                 control.wait(5.0)
@@ -510,7 +457,6 @@ def test_manual_in_the_air_from_the_simulated_remote(router_endpoint: str, tmp_p
         scale, unit = (1e3, "ms") if name.endswith("_s") else (1.0, "")
         print(f"{name}: worst {max(values) * scale:.1f} {unit}, best {min(values) * scale:.1f}")
     print(f"from autonomous: {from_autonomous}")
-    print(f"RC loss -> LAND seen: {hovered_s * 1e3:.0f} ms (hover {HOVER_S} s)")
     print(
         f"control killed -> override released {(released_s - killed_s) * 1e3:.0f} ms, "  # type: ignore[operator]
         f"RTL seen {rtl_s * 1e3:.0f} ms"

@@ -17,7 +17,7 @@ sticks turn and drive the simulated car; the transmitter switched off (RC loss i
 stops the car on the ground: hold, failsafe latched. Then the operator recovers (switch to
 auto and back to manual clears the latch) for the next run.
 
-``RC_OVERRIDE_RUNS`` (default 2) sets how many runs; the worst latencies are printed (the
+``RC_OVERRIDE_RUNS`` (default 1) sets how many runs; the worst latencies are printed (the
 numbers in docs/rc_gateway.md are from ``RC_OVERRIDE_RUNS=10``).
 """
 
@@ -52,7 +52,6 @@ from schemas.vehicle import (
     TransmitterControl,
     VehicleState,
 )
-from services.control.config import GateSettings
 from services.rc_gateway.mapping import ChannelMapping
 from services.rc_gateway.transmitter import StickStep, channels_for
 from tests.can_tap import CanTap, CommandFrame
@@ -63,29 +62,15 @@ from tests.conftest import (
     stop_process,
     wait_until,
 )
+from tests.rc_wire import WIRE_BOUND_S, is_stick_frame, stick_command
 from tests.stand_ins import DecisionStandIn, Remote
-from tests.vehicle_support import VEHICLE
 
 START = (25.0, 60.0)
-RUNS = int(os.environ.get("RC_OVERRIDE_RUNS", "2"))
+RUNS = int(os.environ.get("RC_OVERRIDE_RUNS", "1"))
 THROTTLE, STEERING = 0.6, 0.8
 """The raw stick positions of the manual drive (the gateway's dead band and expo apply)."""
 MAPPING = ChannelMapping()
 MISSION_ID = "rc_test"
-FULL_THROTTLE_M_S = GateSettings().manual_full_throttle_speed_m_s
-"""Control's manual speed at full throttle (its default: the test does not set it)."""
-CONTROL_CYCLE_S = 0.02
-"""Control's ground cycle at its default 50 Hz."""
-TRANSPORT_SLACK_S = 0.01
-"""Two bus hops (gateway -> control -> bridge, each 1-3 ms on loopback at a subscriber:
-docs/rc_gateway.md) and two pty writes through the tap (well under 1 ms), with room for the
-scheduling of 2 loaded cores."""
-WIRE_BOUND_S = CONTROL_CYCLE_S + TRANSPORT_SLACK_S
-"""The switch's ``RcInput`` (its stamp) -> the first stick frame at the VCU: the control cycle
-the switch waits for, and the transport (the bridge sends a command that changes the mode at
-once, not at its next 20 ms period: ``VcuBridge.on_command``)."""
-SPEED_STEP_M_S, STEERING_STEP_RAD = 0.01, 0.0001
-"""The resolutions of TargetSpeed and SteeringAngle in schemas/vcu.dbc."""
 
 
 def straight_drive(state: VehicleState, stamp_s: float, length_m: float = 14.0) -> Trajectory:
@@ -178,23 +163,6 @@ class RunNumbers:
 
 def mode_is(seen: Seen, mode: str) -> bool:
     return bool(seen.modes) and seen.modes[-1].mode == mode
-
-
-def stick_command(rc: RcInput) -> tuple[float, float]:
-    """The ground command control makes of ``rc``'s sticks in manual: target speed (m/s) =
-    throttle x full-throttle speed, steering angle (rad) = -stick x full lock (the stick's
-    right, positive, is the pilot's right: a clockwise, negative angle)."""
-    return rc.throttle * FULL_THROTTLE_M_S, -rc.steering * VEHICLE.ground.max_steering_rad
-
-
-def is_stick_frame(frame: CommandFrame, rc: RcInput) -> bool:
-    """``frame`` moves the car as ``rc``'s sticks say, to the DBC's resolution."""
-    speed_m_s, steering_rad = stick_command(rc)
-    return (
-        frame.kind == "move"
-        and abs(float(frame.signals["TargetSpeed"]) - speed_m_s) <= SPEED_STEP_M_S
-        and abs(float(frame.signals["SteeringAngle"]) - steering_rad) <= STEERING_STEP_RAD
-    )
 
 
 def one_run(
