@@ -9,7 +9,8 @@ RC override at the autopilot), the resume, RC loss in manual in the air (hover, 
 per measurement the worst, median and best and the baseline it is judged against (control's
 20 ms cycle; the cycle plus the transport for the wire; the 2 s hover), then the machine.
 A run that fails (an assertion: on a loaded machine a stalled stack) is reported with its
-reason and the next run starts on a fresh stack, up to ``--attempts`` runs in all.
+reason and the next run starts on a fresh stack, up to ``--attempts`` runs in all and no
+run starting after ``--minutes``.
 
     .venv/bin/python bench/rc_latency.py                  # --runs N (default 10)
 """
@@ -35,6 +36,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--attempts", type=int, default=15, help="runs tried at most")
+    parser.add_argument("--minutes", type=float, default=60.0, help="no run starts after")
     arguments = parser.parse_args()
     machine = describe_machine(["eclipse-zenoh", "python-can", "pymavlink"])
     started = time.monotonic()
@@ -43,14 +45,19 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="landair-rc-") as directory:
         router, endpoint = start_router(Path(directory))
         try:
-            while len(runs) < arguments.runs and len(runs) + len(failures) < arguments.attempts:
+            deadline_s = started + 60.0 * arguments.minutes
+
+            def go_on() -> bool:
+                return len(runs) < arguments.runs and time.monotonic() < deadline_s
+
+            while go_on() and len(runs) + len(failures) < arguments.attempts:
                 # A failed run leaves the vehicle anywhere: the next starts a fresh stack.
                 stack_directory = Path(directory) / f"stack{len(failures)}"
                 stack_directory.mkdir()
                 stack = RiverStack(endpoint, stack_directory)
                 try:
                     stack.start()
-                    while len(runs) < arguments.runs:
+                    while go_on():
                         runs.append(river_run(stack))
                         print(f"run {len(runs)} at {time.monotonic() - started:.0f} s", flush=True)
                 except AssertionError as failure:
@@ -60,12 +67,14 @@ def main() -> int:
                     stack.stop()
         finally:
             stop_process(router)
-    if runs:
-        print(summary(runs))
-    print(f"{len(runs)} runs, {len(failures)} failed, in {time.monotonic() - started:.0f} s")
-    for failure in failures:
-        print(f"  failed: {failure}")
-    print(f"machine: {machine}")
+            if runs:  # also when interrupted
+                print(summary(runs))
+            print(
+                f"{len(runs)} runs, {len(failures)} failed, in {time.monotonic() - started:.0f} s"
+            )
+            for failure in failures:
+                print(f"  failed: {failure}")
+            print(f"machine: {machine}")
     return 0 if len(runs) == arguments.runs else 1
 
 

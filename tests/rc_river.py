@@ -425,8 +425,7 @@ def river_run(stack: RiverStack) -> RunNumbers:
     index = stack.runs
     stack.runs += 1
     goal = EAST if index % 2 == 0 else WEST
-    way = 1.0 if goal[0] > seen.state().position_m[0] else -1.0
-    """+1 eastward, -1 westward."""
+    way = 1.0 if goal[0] > seen.state().position_m[0] else -1.0  # +1 eastward, -1 westward
     mission_id = f"river{index}"
     what = f"run {index}"
 
@@ -521,7 +520,9 @@ def river_run(stack: RiverStack) -> RunNumbers:
 
     wait_until(over_the_river, 60.0, f"{what}: the autonomous flight over the river")
     heading = seen.state().yaw_rad
-    assert way * math.cos(heading) > 0.9, f"{what}: heading {heading:.2f} rad across the river"
+    # Across, not along, the river: the pitch stick (forward) then flies it to the far bank.
+    # The plan from the turned pose may cross at a slant (0.8 rad seen).
+    assert way * math.cos(heading) > 0.5, f"{what}: heading {heading:.2f} rad across the river"
     with seen.lock:
         setpoints_before = len(seen.setpoints)
     with relay.lock:
@@ -615,7 +616,17 @@ def river_run(stack: RiverStack) -> RunNumbers:
     # between two of its cycles and be no edge at all.
     wait_until(lambda: seen.mode().reason.startswith("autonomous refused"), 5.0, "auto seen")
     remote.move(StickStep(at_s=0.0, mode="manual"))
+    takeover_s = remote.moved_s
     wait_until(lambda: seen.mode().mode == "manual", 5.0, f"{what}: manual (the latch cleared)")
+    # The takeover tells decision "terminate" too (its mission is terminated already); that
+    # may arrive after the ModeStatus, and must not be taken for the answer to the switch back.
+    seen.wait_first(
+        seen.tasks,
+        takeover_s,
+        5.0,
+        f"{what}: the recovery's terminate",
+        lambda t: t.action == "terminate",
+    )
     _resume(seen, remote, f"{what} second resume")
 
     def finished() -> bool:

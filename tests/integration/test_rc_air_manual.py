@@ -175,7 +175,10 @@ def _switch_in_the_air(
         # for want of a trajectory waits for it (``resume``).
         decision.commit(straight_flight(seen.state, time.monotonic()), time.monotonic())
         remote.move(StickStep(at_s=0.0, mode="auto", flight="air"))
-        wait_until(lambda: seen.mode.mode == "autonomous", 5.0, f"switch {index}: autonomous")
+        try:
+            wait_until(lambda: seen.mode.mode == "autonomous", 5.0, f"switch {index}: autonomous")
+        except AssertionError as failure:
+            raise AssertionError(f"{failure} (last: {seen.mode.reason})") from None
         wait_until(lambda: seen.flight_mode == "GUIDED", 5.0, f"switch {index}: GUIDED")
         wait_until(
             lambda: math.hypot(*seen.state.velocity_m_s[:2]) > 0.5,

@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 
 from tests.rc_river import RiverStack, RunNumbers, river_run, summary
-from tests.rc_wire import CONTROL_CYCLE_S, WIRE_BOUND_S
+from tests.rc_wire import WIRE_BOUND_S
 
 RUNS = int(os.environ.get("RC_RIVER_RUNS", "1"))
 
@@ -32,9 +32,9 @@ def test_the_pilot_on_the_river_mission(router_endpoint: str, tmp_path: Path) ->
     assert all(code == 0 for code in codes), stack.logs()
     print(summary(runs))
     for run in runs:
-        # Control's next cycle after the carrier (a cycle under way as it arrived may still
-        # be autonomous) and the wire within the cycle plus the transport.
-        assert run.ground_rc_to_command_s <= CONTROL_CYCLE_S + 0.005 or run.ground_cycles_late
+        # The sticks on both wires within control's cycle plus the transport (``river_run``
+        # asserts the rest: at most one cycle of control, one CAN frame and one setpoint of
+        # the autonomous drive or flight after the carrier, the sticks' exact values).
         assert run.ground_rc_to_frame_s <= WIRE_BOUND_S, run
         assert run.ground_frames_late <= 1, run
         assert run.air_rc_to_override_s <= WIRE_BOUND_S, run
