@@ -1,9 +1,7 @@
 """The ground station's RC stream over UDP (beyond line of sight, the patent's data link).
 
-One datagram is one ``GroundRcPacket`` encoded with msgpack (msgspec): the sender's id, a
-sequence number that increases by at least one per packet, the sender's stamp (s, its own
-monotonic clock) and the channels (µs, channel 1 first). ``is_failsafe`` lets the ground
-station say its own input is gone (a joystick unplugged): that is RC loss, not a command.
+One datagram is one ``GroundRcPacket`` (``landlib.ground_rc``, the wire format the ground
+station shares; re-exported here for the callers that import it from the gateway).
 
 ``PacketGate`` decides which packets are taken, in this order:
 
@@ -24,40 +22,17 @@ Pure: the caller passes the receive time (s, the gateway's clock).
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Literal
 
 import msgspec
 
-from schemas.base import Name, Stamp
+from landlib.ground_rc import GroundRcPacket as GroundRcPacket
+from landlib.ground_rc import decode_packet as decode_packet
+from landlib.ground_rc import encode_packet as encode_packet
 from services.rc_gateway.frames import RcFrame
 
 Outcome = Literal["taken", "malformed", "foreign", "replayed", "stale"]
 REJECTIONS: tuple[Outcome, ...] = ("malformed", "foreign", "replayed", "stale")
-
-
-class GroundRcPacket(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """One UDP datagram of the ground station's RC stream (see the module docstring)."""
-
-    sender: Name
-    sequence: Annotated[int, msgspec.Meta(ge=1, le=2**63 - 1)]
-    stamp_s: Stamp
-    channels_us: list[Annotated[int, msgspec.Meta(ge=800, le=2200)]]
-    is_failsafe: bool = False
-
-
-_ENCODER = msgspec.msgpack.Encoder()
-_DECODER = msgspec.msgpack.Decoder(GroundRcPacket)
-
-
-def encode_packet(packet: GroundRcPacket) -> bytes:
-    """The datagram of ``packet``."""
-    return _ENCODER.encode(packet)
-
-
-def decode_packet(data: bytes) -> GroundRcPacket:
-    """The packet of a datagram; raise ``msgspec.DecodeError`` (or ``ValidationError``)
-    naming what is wrong."""
-    return _DECODER.decode(data)
 
 
 class PacketGate:

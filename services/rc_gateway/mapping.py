@@ -31,66 +31,10 @@ loss, checked before the range check.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Literal
 
-import msgspec
-
-from runtime.config import Settings
+from landlib.rc_channels import AxisChannel, ChannelMapping, SwitchChannel
 from services.rc_gateway.frames import RcFrame
-
-ChannelNumber = Annotated[int, msgspec.Meta(ge=1, le=20)]
-PulseUs = Annotated[int, msgspec.Meta(ge=800, le=2200)]
-
-
-class AxisChannel(Settings, frozen=True, kw_only=True):
-    """One proportional function: its ``channel`` (1-based) and calibration (µs), see the
-    module docstring; ``dead_band`` as a fraction of full stick, ``expo`` 0 (linear)..1."""
-
-    channel: ChannelNumber
-    min_us: PulseUs = 1000
-    center_us: PulseUs = 1500
-    max_us: PulseUs = 2000
-    is_reversed: bool = False
-    dead_band: Annotated[float, msgspec.Meta(ge=0.0, le=0.5)] = 0.0
-    expo: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
-
-    def __post_init__(self) -> None:
-        if not self.min_us <= self.center_us < self.max_us or self.min_us == self.max_us:
-            raise ValueError(
-                f"channel {self.channel}: need min_us <= center_us < max_us, got "
-                f"{self.min_us}, {self.center_us}, {self.max_us}"
-            )
-
-
-class SwitchChannel(Settings, frozen=True, kw_only=True):
-    """One two-position switch: on above ``threshold_us`` (below, when ``is_reversed``)."""
-
-    channel: ChannelNumber
-    threshold_us: PulseUs = 1500
-    is_reversed: bool = False
-
-
-class ChannelMapping(Settings, frozen=True, kw_only=True):
-    """Every function of the land-air remote. Ground: ``throttle``, ``brake``, ``steering``;
-    air: ``roll``, ``pitch``, ``yaw`` (rate), ``climb`` (rate); switches: ``mode`` (on =
-    manual), ``flight`` (on = air: a take-off request; off = ground: a landing request),
-    ``kill``. Optional functions (None) read as neutral; the default is Mode 2 sticks with
-    ArduPilot's channel order (1 roll, 2 pitch, 3 throttle, 4 yaw) and switches on 5, 6, 7."""
-
-    throttle: AxisChannel = AxisChannel(channel=3)
-    brake: AxisChannel | None = AxisChannel(channel=3)
-    steering: AxisChannel = AxisChannel(channel=1)
-    roll: AxisChannel | None = AxisChannel(channel=1)
-    pitch: AxisChannel | None = AxisChannel(channel=2)
-    yaw: AxisChannel | None = AxisChannel(channel=4)
-    climb: AxisChannel | None = AxisChannel(channel=3)
-    mode: SwitchChannel = SwitchChannel(channel=5)
-    flight: SwitchChannel | None = SwitchChannel(channel=6)
-    kill: SwitchChannel | None = SwitchChannel(channel=7)
-    margin_us: Annotated[int, msgspec.Meta(ge=0, le=400)] = 50
-    switch_range_us: tuple[PulseUs, PulseUs] = (900, 2100)
-    failsafe_channel: ChannelNumber | None = 3
-    failsafe_below_us: PulseUs = 975
 
 
 @dataclass(frozen=True)
@@ -159,14 +103,6 @@ def normalise(pulse_us: float, axis: AxisChannel) -> float:
     magnitude = (magnitude - axis.dead_band) / (1.0 - axis.dead_band)
     magnitude = (1.0 - axis.expo) * magnitude + axis.expo * magnitude**3
     return magnitude if value > 0 else -magnitude
-
-
-def pulse_of(value: float, axis: AxisChannel) -> int:
-    """The pulse (µs) a transmitter sends for a raw stick position ``value`` in [-1, 1] on
-    ``axis`` (the inverse of step 2 only: dead band and expo are the gateway's)."""
-    value = min(1.0, max(-1.0, -value if axis.is_reversed else value))
-    span = axis.max_us - axis.center_us if value >= 0 else axis.center_us - axis.min_us
-    return round(axis.center_us + value * span)
 
 
 def _pulse(frame: RcFrame, channel: int) -> int | None:

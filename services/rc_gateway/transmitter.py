@@ -30,16 +30,14 @@ from typing import Annotated, Any, Literal, Protocol
 
 import msgspec
 
+from landlib.ground_rc import GroundRcPacket, encode_packet
 from landlib.mavlink_dialect import mavlink, mavutil
+from landlib.rc_channels import AXIS_FUNCTIONS, CHANNELS, ChannelMapping, pulses_for
 from landlib.sbus import SbusPtySender
 from runtime.config import ConfigError, Settings, build_config, read_toml
 from services.rc_gateway.config import RcGatewayConfig
-from services.rc_gateway.ground_stream import GroundRcPacket, encode_packet
-from services.rc_gateway.mapping import AxisChannel, ChannelMapping, SwitchChannel, pulse_of
 
 Stick = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
-CHANNELS = 18
-NEUTRAL_US = 1500
 GROUND_STATION_SYSTEM = 255
 GROUND_STATION_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
 SBUS_PERIOD_S = 0.014
@@ -87,36 +85,13 @@ class TransmitterScript(Settings, frozen=True, kw_only=True):
 
 def channels_for(step: StickStep, mapping: ChannelMapping) -> list[int]:
     """The 18 channel pulses (µs) of ``step`` on ``mapping``; unmapped channels centred."""
-    pulses = [NEUTRAL_US] * CHANNELS
-    given: dict[int, str] = {}
-    axes: list[tuple[str, AxisChannel | None, float | None]] = [
-        ("throttle", mapping.throttle, step.throttle),
-        ("brake", mapping.brake, None if step.brake is None else -step.brake),
-        ("steering", mapping.steering, step.steering),
-        ("roll", mapping.roll, step.roll),
-        ("pitch", mapping.pitch, step.pitch),
-        ("yaw", mapping.yaw, step.yaw),
-        ("climb", mapping.climb, step.climb),
-    ]
-    for _, axis, _ in axes:
-        if axis is not None:
-            pulses[axis.channel - 1] = axis.center_us
-    for name, axis, value in axes:
-        if axis is None or value is None:
-            continue
-        if axis.channel in given:
-            raise ValueError(f"{name} and {given[axis.channel]} share channel {axis.channel}")
-        given[axis.channel] = name
-        pulses[axis.channel - 1] = pulse_of(value, axis)
-    switches: list[tuple[SwitchChannel | None, bool]] = [
-        (mapping.mode, step.mode == "manual"),
-        (mapping.flight, step.flight == "air"),
-        (mapping.kill, step.is_kill),
-    ]
-    for switch, is_on in switches:
-        if switch is not None:
-            pulses[switch.channel - 1] = 2000 if is_on != switch.is_reversed else 1000
-    return pulses
+    return pulses_for(
+        {name: getattr(step, name) for name in AXIS_FUNCTIONS},
+        mapping,
+        is_manual=step.mode == "manual",
+        is_air=step.flight == "air",
+        is_kill=step.is_kill,
+    )
 
 
 class Sender(Protocol):

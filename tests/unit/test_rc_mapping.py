@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from landlib.rc_channels import pulse_of
 from runtime.config import ConfigError, build_config
 from services.rc_gateway.config import RcGatewayConfig
 from services.rc_gateway.frames import RcFrame
@@ -14,7 +15,6 @@ from services.rc_gateway.mapping import (
     check_failsafe_values,
     map_frame,
     normalise,
-    pulse_of,
 )
 
 MAPPING = ChannelMapping()
