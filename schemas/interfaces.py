@@ -178,7 +178,7 @@ INTERFACES: dict[str, ServiceInterface] = {
     ),
     "rc_gateway": ServiceInterface(
         "land-air remote: SBUS, MAVLink RC, UDP",
-        publishes=(topics.RC_INPUT,),
+        publishes=(topics.RC_INPUT, topics.RC_GROUND_STREAM),
         subscribes=(topics.SIM_REPORT,),
     ),
     "gcs": ServiceInterface(
@@ -193,6 +193,10 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.DECISION_TRAJECTORY,
             topics.DECISION_MISSION_STATUS,
             topics.DECISION_FAILSAFE,
+            # The page's remote: where the gateway's ground stream listens, and what it made
+            # of the sticks.
+            topics.RC_GROUND_STREAM,
+            topics.RC_INPUT,
             # The simulator's camera picture, with is_simulation = true (the sim profile).
             topics.SIM_CAMERA_IMAGE,
         ),

@@ -47,6 +47,7 @@ from schemas.vehicle import (
     FlightSticks,
     GroundCommand,
     GroundState,
+    GroundStreamAddress,
     ModeStatus,
     MotorFaultInjection,
     OperatorModeCommand,
@@ -187,6 +188,9 @@ BRIDGE_ACTUATORS = Topic(_key("bridges", "actuators"), ActuatorHealth, 10.0)
 
 # --- RC gateway and ground station -----------------------------------------------------------
 RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)
+# Where the gateway's ground-station stream listens, when it has one (a ground station beside
+# the vehicle sends the page's sticks there).
+RC_GROUND_STREAM = Topic(_key("rc_gateway", "ground_stream"), GroundStreamAddress, 1.0)
 GCS_MISSION = Query(_key("gcs", "mission"), Mission, MissionReply)
 GCS_HEARTBEAT = Topic(_key("gcs", "heartbeat"), GcsHeartbeat, 1.0)
 

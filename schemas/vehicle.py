@@ -296,6 +296,15 @@ class RcInput(Message, frozen=True, kw_only=True):
     """Counts the sender's ``RcInput`` messages, from 1."""
 
 
+class GroundStreamAddress(Message, frozen=True, kw_only=True):
+    """RC gateway -> bus: where its ground-station stream listens (UDP ``host``:``port``),
+    so a ground station on the same network finds an ephemeral port (the sim profile's)."""
+
+    stamp_s: Stamp
+    host: Name
+    port: Annotated[int, msgspec.Meta(ge=1, le=65535)]
+
+
 MotorFaultKind = Literal["overheat", "stuck"]
 """A simulated motor fault: ``overheat`` (its ESC heats on its own), ``stuck`` (it stops)."""
 

@@ -35,23 +35,29 @@ class MavlinkInputConfig(Settings, frozen=True, kw_only=True):
 
 class GroundStreamInputConfig(Settings, frozen=True, kw_only=True):
     """The ground station's UDP stream (``ground_stream``): the local ``host`` and ``port``
-    to listen on (0: ephemeral, logged); ``max_age_s`` (s): how late after its stamp a packet
-    may arrive (by the sender's clock); ``sender_timeout_s`` (s): silence after which another
-    sender may take over."""
+    to listen on (0: ephemeral, logged and published on ``rc_gateway/ground_stream``);
+    ``max_age_s`` (s): how late after its stamp a packet may arrive (by the sender's clock);
+    ``sender_timeout_s`` (s): silence after which another sender may take over;
+    ``handback_s`` (s, with ``ground_stream_overrides``): how long the stream's loss is
+    published before the primary input is the RC again (``override``)."""
 
     host: str = "127.0.0.1"
     port: Annotated[int, msgspec.Meta(ge=0, le=65535)] = 14600
     max_age_s: Positive = 0.2
     sender_timeout_s: Positive = 1.0
+    handback_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 1.0
 
 
 class RcGatewayConfig(ServiceConfig, frozen=True, kw_only=True):
     """``input`` picks one of the three inputs; ``rc_timeout_s`` (s): no valid frame for
     this long is RC loss; ``publish_rate_hz``: how often ``RcInput`` is published;
     ``from_simulator``: take ``sbus.port`` from the simulator's report (its receiver's pty),
-    waiting up to ``simulator_timeout_s`` (s) for it."""
+    waiting up to ``simulator_timeout_s`` (s) for it; ``ground_stream_overrides``: listen to
+    the ground station's stream (``[ground_stream]``) beside ``input``, the stream's sticks
+    taking over while it is heard (``override``)."""
 
     input: Literal["sbus", "mavlink", "ground_stream"] = "sbus"
+    ground_stream_overrides: bool = False
     sbus: SbusInputConfig = msgspec.field(default_factory=SbusInputConfig)
     mavlink: MavlinkInputConfig = msgspec.field(default_factory=MavlinkInputConfig)
     ground_stream: GroundStreamInputConfig = msgspec.field(default_factory=GroundStreamInputConfig)
@@ -66,3 +72,5 @@ class RcGatewayConfig(ServiceConfig, frozen=True, kw_only=True):
             raise ValueError(
                 f"from_simulator needs input 'sbus' (the simulator's), not {self.input!r}"
             )
+        if self.ground_stream_overrides and self.input == "ground_stream":
+            raise ValueError("ground_stream_overrides needs another input to override")

@@ -1,5 +1,9 @@
 """The RC gateway's bus shell: open the configured input, publish ``RcInput`` at its rate.
 
+With ``ground_stream_overrides`` the ground station's stream is a second transport beside
+the input (``override``). Wherever a ground stream listens, its address is published on
+``rc_gateway/ground_stream`` once a second, so a ground station finds an ephemeral port.
+
 Every ``RcInput`` carries the gateway's ``sender`` id, drawn at random at start (a
 restarted gateway is a new sender), and a ``sequence`` from 1: control obeys one gateway
 instance, in sequence (docs/rc_gateway.md, "Whose RC control obeys").
@@ -15,10 +19,12 @@ import msgspec
 from runtime.service import ServiceContext, State
 from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
+from schemas.vehicle import GroundStreamAddress
 from services.rc_gateway.config import RcGatewayConfig
 from services.rc_gateway.frames import RcFrame
 from services.rc_gateway.gateway import RcGateway
-from services.rc_gateway.inputs import open_input
+from services.rc_gateway.inputs import GroundStreamInput, RcTransport, open_input
+from services.rc_gateway.override import GroundOverride
 
 
 def main(context: ServiceContext[RcGatewayConfig]) -> None:
@@ -37,21 +43,29 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
             config, sbus=msgspec.structs.replace(config.sbus, port=report.rc_sbus_port)
         )
     clock = context.clock
-    gateway = RcGateway(config.mapping, config.rc_timeout_s)
+    gateway: RcGateway | GroundOverride = (
+        GroundOverride(config.mapping, config.rc_timeout_s, config.ground_stream.handback_s)
+        if config.ground_stream_overrides
+        else RcGateway(config.mapping, config.rc_timeout_s)
+    )
     lock = threading.Lock()
 
     def take(frame: RcFrame) -> None:
         with lock:
             gateway.on_frame(frame, clock.now_s())
 
-    transport = open_input(config, take, clock.now_s)
-    where = {
-        "sbus": config.sbus.port,
-        "mavlink": config.mavlink.url,
-        "ground_stream": f"udp {config.ground_stream.host}:{getattr(transport, 'bound_port', '')}",
-    }[config.input]
-    context.log.info("input", input=config.input, where=where)
+    transports: list[RcTransport] = [open_input(config, take, clock.now_s)]
+    if config.ground_stream_overrides:
+        transports.append(GroundStreamInput(config.ground_stream, take, clock.now_s))
+    ground = next((t for t in transports if isinstance(t, GroundStreamInput)), None)
+    listening = f"udp {config.ground_stream.host}:{ground.bound_port}" if ground else ""
+    where = {"sbus": config.sbus.port, "mavlink": config.mavlink.url, "ground_stream": listening}
+    context.log.info("input", input=config.input, where=where[config.input])
+    if config.ground_stream_overrides:
+        context.log.info("ground stream overrides the input", where=listening)
     publisher = context.bus.publisher(topics.RC_INPUT)
+    address_publisher = context.bus.publisher(topics.RC_GROUND_STREAM)
+    next_address_s = [0.0]
     sender = f"rc_gateway-{secrets.token_hex(8)}"
     context.log.info("RC gateway up", sender=sender)
     previous_reason = ["not started"]
@@ -61,8 +75,17 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
         now_s = clock.now_s()
         with lock:
             message = gateway.output(now_s)
-            counters = gateway.counters | transport.counters()
+            counters = dict(gateway.counters)
             rejection = gateway.last_rejection
+        for transport in transports:
+            counters |= transport.counters()
+        if ground is not None and now_s >= next_address_s[0]:
+            address_publisher.put(
+                GroundStreamAddress(
+                    stamp_s=now_s, host=config.ground_stream.host, port=ground.bound_port
+                )
+            )
+            next_address_s[0] = now_s + 1.0 / topics.RC_GROUND_STREAM.rate_hz
         sequence[0] += 1
         publisher.put(msgspec.structs.replace(message, sender=sender, sequence=sequence[0]))
         if message.loss_reason != previous_reason[0]:
@@ -71,13 +94,15 @@ def main(context: ServiceContext[RcGatewayConfig]) -> None:
             else:
                 context.log.warning("RC lost", reason=message.loss_reason)
             previous_reason[0] = message.loss_reason
-        faults = [fault for fault in (transport.fault,) if fault]
+        faults = [transport.fault for transport in transports if transport.fault]
         state: State = "ok" if message.is_signal_ok and not faults else "degraded"
         detail = message.loss_reason or (f"last bad frame: {rejection}" if rejection else "")
         context.set_status(state, detail, faults, counters)
 
-    transport.start()
+    for transport in transports:
+        transport.start()
     try:
         context.rate_loop(config.publish_rate_hz, step)
     finally:
-        transport.close()
+        for transport in transports:
+            transport.close()
