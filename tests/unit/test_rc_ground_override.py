@@ -24,7 +24,7 @@ def page(**sticks: float) -> RcFrame:
     return RcFrame(channels_us=tuple(pulses), source="ground_stream")
 
 
-def test_the_stream_takes_the_sticks_keeps_the_radios_switches_and_hands_back_after_its_loss() -> (
+def test_the_stream_takes_the_sticks_keeps_the_radio_switches_hands_back_after_loss() -> (
     None
 ):
     override = GroundOverride(MAPPING, TIMEOUT_S, HANDBACK_S)
