@@ -4,6 +4,10 @@ One datagram is one ``GroundRcPacket`` encoded with msgpack (msgspec): the sende
 sequence number that increases by at least one per packet, the sender's stamp (s, its own
 monotonic clock) and the channels (µs, channel 1 first). ``is_failsafe`` lets the ground
 station say its own input is gone (a joystick unplugged): that is RC loss, not a command.
+``is_handback``: the ground station ends its stream on purpose (its operator left manual):
+a gateway whose stream overrides a radio hands the sticks back to the radio at once instead
+of reporting the stream's silence as loss. Both flags are left out of the bytes when false,
+so a packet without them is the same datagram as before they existed.
 
 The ground station (``services/gcs``, ``landair rc --udp``) encodes; the RC gateway's
 ``ground_stream`` decodes and judges (stale, replayed, foreign packets). Services do not
@@ -19,7 +23,9 @@ import msgspec
 from schemas.base import Name, Stamp
 
 
-class GroundRcPacket(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+class GroundRcPacket(
+    msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True
+):
     """One UDP datagram of the ground station's RC stream (see the module docstring)."""
 
     sender: Name
@@ -27,6 +33,7 @@ class GroundRcPacket(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     stamp_s: Stamp
     channels_us: list[Annotated[int, msgspec.Meta(ge=800, le=2200)]]
     is_failsafe: bool = False
+    is_handback: bool = False
 
 
 _ENCODER = msgspec.msgpack.Encoder()

@@ -28,6 +28,7 @@ from runtime.config import DEFAULT_EVENT_QUEUE_CAPACITY, BusConfig
 from runtime.event_queue import EventQueue
 from runtime.link_watch import LinkWatch
 from runtime.logging import EventLogger
+from schemas import topics
 from schemas.base import Message
 from schemas.interfaces import HARNESS_SUBSCRIBES, ServiceInterface
 from schemas.status import DeclaredKeys, ErrorReply
@@ -358,6 +359,20 @@ class Bus:
         """Send ``message`` to ``query`` and return the decoded reply, or raise ``QueryFailed``."""
         self._declare_use("queries", query)
         return request_on(self.session, query.key(self.vehicle_id), query, message, timeout_s)
+
+    def vehicles_alive(self, timeout_s: float) -> dict[str, set[str]]:
+        """Every vehicle id on the bus with the services whose liveliness token is up for it
+        (``landair/*/health/*``); waits up to ``timeout_s`` (s) for the replies."""
+        vehicles: dict[str, set[str]] = {}
+        key = topics.health_key("*", "*")
+        for reply in self.session.liveliness().get(key, timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            token = str(reply.ok.key_expr)
+            vehicle = topics.vehicle_of_health_key(token)
+            if vehicle is not None:
+                vehicles.setdefault(vehicle, set()).add(token.rsplit("/", 1)[1])
+        return vehicles
 
     def declare_token(self, key: str) -> Any:
         """Declare a liveliness token at ``key``; it lives until ``close`` (or undeclare)."""

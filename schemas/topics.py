@@ -214,6 +214,15 @@ def health_key(vehicle_id: str, service: str) -> str:
     return HEALTH_TEMPLATE.format(vehicle_id=vehicle_id, service=service)
 
 
+def vehicle_of_health_key(key: str) -> str | None:
+    """The vehicle id of a liveliness token's key (``health_key``), None for another key."""
+    parts = key.split("/")
+    template = HEALTH_TEMPLATE.split("/")
+    if len(parts) != len(template) or parts[0] != template[0] or parts[2] != template[2]:
+        return None
+    return parts[1]
+
+
 def registry() -> dict[str, Any]:
     """Every declared topic and query by its name in this module."""
     return {

@@ -25,11 +25,14 @@ from schemas.planning import (
 )
 from schemas.sensors import CameraImage
 from schemas.status import ServiceStatus
-from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
+from schemas.vehicle import FailsafeEvent, ModeStatus, RcInput, VehicleState
 from schemas.world import World
 
 TRAIL_SPACING_M = 0.5
 """The trail keeps a point when the vehicle has moved this far from the last one (m)."""
+RC_REPEAT_S = 1.0
+"""The gateway's ``RcInput`` (50 Hz) reaches the page when it changes, else once per this
+many seconds (s)."""
 
 PageMessage = dict[str, Any]
 
@@ -87,12 +90,21 @@ class LiveView:
         self._camera_image: CameraImage | None = None
         self._no_go_areas: list[NoGoArea] = []
         self._objects: TrackedObjects | None = None
+        self._rc: RcInput | None = None
+        self._rc_sent_s = -math.inf
+        self._vehicles: dict[str, Any] = {"served": "", "vehicles": []}
 
     @property
     def state(self) -> VehicleState | None:
         """The latest vehicle state, None before the first."""
         with self._lock:
             return self._state
+
+    @property
+    def mode(self) -> ModeStatus | None:
+        """Control's latest mode status, None before the first."""
+        with self._lock:
+            return self._mode
 
     def on_state(self, state: VehicleState) -> list[PageMessage]:
         """Keep the state and extend the trail."""
@@ -258,6 +270,40 @@ class LiveView:
             self._statuses[status.service] = status
         return [page_message("service", _service_summary(status))]
 
+    def on_rc(self, rc: RcInput, now_s: float) -> list[PageMessage]:
+        """Keep the gateway's ``RcInput``: the page's remote as the vehicle receives it; to the
+        page when it changed (not its stamp), or ``RC_REPEAT_S`` after the last one sent."""
+        with self._lock:
+            previous, self._rc = self._rc, rc
+            unchanged = previous is not None and msgspec.structs.replace(
+                previous, stamp_s=rc.stamp_s, sequence=rc.sequence
+            ) == rc
+            if unchanged and now_s - self._rc_sent_s < RC_REPEAT_S:
+                return []
+            self._rc_sent_s = now_s
+        return [page_message("rc", rc)]
+
+    def on_vehicles(self, served: str, alive: dict[str, set[str]]) -> list[PageMessage]:
+        """The vehicles on the bus with their live services, for the page's picker, when
+        they changed; ``served`` (this ground station's) is listed even before its tokens."""
+        listed: dict[str, set[str]] = {served: set()} | alive
+        vehicles = {
+            "served": served,
+            "vehicles": [
+                {
+                    "vehicle_id": vehicle,
+                    "services": sorted(services),
+                    "is_served": vehicle == served,
+                }
+                for vehicle, services in sorted(listed.items())
+            ],
+        }
+        with self._lock:
+            if vehicles == self._vehicles:
+                return []
+            self._vehicles = vehicles
+        return [page_message("vehicles", vehicles)]
+
     def note(self, now_s: float, source: str, detail: str) -> list[PageMessage]:
         """Log what the operator did (a request sent, its answer)."""
         return self._log(now_s, source, detail)
@@ -288,6 +334,8 @@ class LiveView:
                     "trail_m": list(self._trail),
                     "events": list(self._events),
                     "services": [_service_summary(s) for s in self._statuses.values()],
+                    "rc": self._rc,
+                    "vehicles": self._vehicles,
                 },
             )
 

@@ -8,21 +8,26 @@ the mission to ``decision/mission``: the ground station is the one place mission
 from __future__ import annotations
 
 import itertools
+import secrets
+import socket
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from landlib.ground_rc import encode_packet
 from runtime.bus import QueryFailed, RequestError
 from runtime.service import ServiceContext
 from schemas import topics
 from schemas.base import Vector3
 from schemas.planning import Mission, MissionReply, PlanRequest, PlanResult
 from schemas.status import GcsHeartbeat
-from schemas.vehicle import OperatorModeCommand
+from schemas.vehicle import GroundStreamAddress, OperatorModeCommand
 from schemas.world import World, WorldError, decode_world
 from services.gcs.config import GcsConfig
 from services.gcs.live import LiveView, PageMessage, page_message
+from services.gcs.remote import PageRemote
 from services.gcs.web import (
     PAGE_AT,
     AddNoGoArea,
@@ -32,6 +37,7 @@ from services.gcs.web import (
     PageServer,
     PlanGoal,
     SendMission,
+    SendSticks,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -138,7 +144,90 @@ def main(context: ServiceContext[GcsConfig]) -> None:
             return view.note(now_s(), "operator", detail) + send_mission(remaining)
         return plan_goal(page_goal[0]) if page_goal else []
 
+    remote = PageRemote(
+        f"gcs-{secrets.token_hex(4)}", config.remote.mapping, config.remote.page_timeout_s
+    )
+    remote_lock = threading.Lock()
+    refused_pages: set[int] = set()
+    """Pages told that another page drives (told once, not at every stick message)."""
+    gateway_address: list[tuple[str, int]] = []
+    if config.remote.rc_gateway:
+        gateway_host, _, gateway_port = config.remote.rc_gateway.rpartition(":")
+        gateway_address.append((gateway_host, int(gateway_port)))
+
+    def on_ground_stream(address: GroundStreamAddress) -> None:
+        if not config.remote.rc_gateway:
+            gateway_address[:] = [(address.host, address.port)]
+
+    def other_vehicle(vehicle: str) -> list[PageMessage]:
+        """The refusal of a request for a vehicle this ground station does not serve."""
+        if vehicle in ("", config.vehicle_id):
+            return []
+        detail = f"{vehicle}: this ground station serves {config.vehicle_id} only"
+        return [page_message("error", {"detail": detail})]
+
+    def take_sticks(page: int, request: SendSticks) -> list[PageMessage]:
+        refusal = other_vehicle(request.vehicle)
+        if refusal:
+            return refusal
+        sticks = {
+            name: getattr(request, name)
+            for name in ("throttle", "brake", "steering", "roll", "pitch", "yaw", "climb")
+        }
+        mode = view.mode
+        if mode is None or mode.mode != "manual":
+            return []  # a page's last sticks as it leaves manual: the stream is handed back
+        with remote_lock:
+            is_taken = remote.take(page, request.flight, sticks, now_s())
+        if is_taken:
+            refused_pages.discard(page)
+            return []
+        if page in refused_pages:
+            return []
+        refused_pages.add(page)
+        return [page_message("error", {"detail": "another page drives the remote"})]
+
+    def page_closed(page: int) -> None:
+        refused_pages.discard(page)
+        with remote_lock:
+            was_driving = remote.driver == page
+            remote.close(page)
+        if was_driving:
+            server.broadcast(
+                view.note(now_s(), "remote", "the driving page closed: the RC stream stops")
+            )
+
+    def stream_sticks(stop: threading.Event) -> None:
+        """One packet per period while a page drives, to the gateway's ground stream."""
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        next_s = time.monotonic()
+        try:
+            while not stop.is_set():
+                mode = view.mode
+                is_manual = mode is not None and mode.mode == "manual"
+                with remote_lock:
+                    packet = remote.packet(now_s(), time.monotonic(), is_manual)
+                if packet is not None and gateway_address:
+                    try:
+                        udp.sendto(encode_packet(packet), gateway_address[0])
+                    except OSError as error:
+                        context.log.warning("cannot send the RC stream", detail=str(error))
+                # A late packet is not made up: no burst after a stall.
+                next_s = max(next_s + config.remote.period_s, time.monotonic())
+                stop.wait(next_s - time.monotonic())
+        finally:
+            udp.close()
+
+    def list_vehicles(stop: threading.Event) -> None:
+        """The vehicles on the bus, for the page's picker."""
+        while not stop.wait(config.vehicles_period_s):
+            alive = bus.vehicles_alive(timeout_s=1.0)
+            server.broadcast(view.on_vehicles(config.vehicle_id, alive))
+
     def handle(request: PageRequest) -> list[PageMessage]:
+        refusal = other_vehicle(request.vehicle)
+        if refusal:
+            return refusal
         match request:
             case PlanGoal(goal_m=goal_m):
                 return plan_goal(goal_m)
@@ -171,7 +260,12 @@ def main(context: ServiceContext[GcsConfig]) -> None:
                 return view.note(now_s(), "operator", f"asked for {mode}")
         return []
 
-    server = PageServer(view.snapshot, handle, config.client_queue_length, context.log)
+    server = PageServer(
+        view.snapshot, handle, take_sticks, page_closed, config.client_queue_length, context.log
+    )
+    server.broadcast(view.on_vehicles(config.vehicle_id, {}))
+    bus.subscribe(topics.RC_GROUND_STREAM, on_ground_stream)
+    bus.subscribe(topics.RC_INPUT, lambda m: server.broadcast(view.on_rc(m, now_s())))
     bus.subscribe(topics.PERCEPTION_STATE, lambda m: server.broadcast(view.on_state(m)))
     bus.subscribe(topics.CONTROL_MODE, lambda m: server.broadcast(view.on_mode(m, now_s())))
     bus.subscribe(topics.PERCEPTION_OBJECTS, lambda m: server.broadcast(view.on_objects(m)))
@@ -213,11 +307,23 @@ def main(context: ServiceContext[GcsConfig]) -> None:
             GcsHeartbeat(stamp_s=context.clock.now_s(), operator=config.operator)
         )
         server.broadcast(view.expire_mode_request(now_s()))
-        context.set_status("ok", PAGE_AT + url, counters=server.counters())
+        with remote_lock:
+            counters = server.counters() | remote.counters
+        context.set_status("ok", PAGE_AT + url, counters=counters)
 
+    stop = threading.Event()
+    workers = [
+        threading.Thread(target=work, args=(stop,), name=name, daemon=True)
+        for work, name in ((stream_sticks, "gcs-remote"), (list_vehicles, "gcs-vehicles"))
+    ]
+    for worker in workers:
+        worker.start()
     try:
         context.rate_loop(config.heartbeat_rate_hz, step)
     finally:
+        stop.set()
+        for worker in workers:
+            worker.join(timeout=2.0)
         server.close()
         missions.shutdown(wait=False, cancel_futures=True)
 

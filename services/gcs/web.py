@@ -2,7 +2,10 @@
 
 It knows nothing of the bus: it is given ``snapshot()`` (what a new page is told first) and
 ``handle(request)`` (a page's request, run on a worker thread since it may wait seconds for
-decision), and ``broadcast(messages)`` may be called from any thread. aiohttp runs on an
+decision), and ``broadcast(messages)`` may be called from any thread. A page's sticks
+(``SendSticks``, many a second) go to ``sticks(page, request)`` at once on the server's own
+loop, with the page's number, and ``page_closed(page)`` says when its WebSocket has gone:
+the page remote (``remote``) must know which page drives and when it went. aiohttp runs on an
 event loop of its own thread. Each browser has a bounded queue: a page that cannot keep up
 loses its oldest messages (counted), never the service's memory or the other pages' pace.
 """
@@ -10,6 +13,7 @@ loses its oldest messages (counted), never the service's memory or the other pag
 from __future__ import annotations
 
 import asyncio
+import itertools
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -20,7 +24,7 @@ import msgspec
 from aiohttp import WSMsgType, web
 
 from runtime.logging import EventLogger
-from schemas.base import Vector2, Vector3
+from schemas.base import Name, Vector2, Vector3
 from services.gcs.live import PageMessage, page_message
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
@@ -36,25 +40,35 @@ def page_url(status_detail: str) -> str | None:
     return status_detail.removeprefix(PAGE_AT).split()[0]
 
 
-class PlanGoal(msgspec.Struct, frozen=True, kw_only=True, tag="plan", tag_field="request"):
+VehicleChoice = Literal[""] | Name
+
+
+class VehicleRequest(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Every request names the vehicle the operator picked (``vehicle``; "" = the one this
+    ground station serves): one for another vehicle is refused, not sent to this one."""
+
+    vehicle: VehicleChoice = ""
+
+
+class PlanGoal(VehicleRequest, frozen=True, kw_only=True, tag="plan", tag_field="request"):
     """The page asks decision's plan from the vehicle to ``goal_m`` (drawn, not run)."""
 
     goal_m: Vector3
 
 
-class SendMission(msgspec.Struct, frozen=True, kw_only=True, tag="mission", tag_field="request"):
+class SendMission(VehicleRequest, frozen=True, kw_only=True, tag="mission", tag_field="request"):
     """The page sends a mission through the waypoints (world metres), in order."""
 
     waypoints_m: Annotated[list[Vector3], msgspec.Meta(min_length=1, max_length=100)]
 
 
-class ChooseMode(msgspec.Struct, frozen=True, kw_only=True, tag="mode", tag_field="request"):
+class ChooseMode(VehicleRequest, frozen=True, kw_only=True, tag="mode", tag_field="request"):
     """One click: ask control's mode gate for a mode."""
 
     mode: Literal["autonomous", "manual", "hold"]
 
 
-class AddNoGoArea(msgspec.Struct, frozen=True, kw_only=True, tag="no_go", tag_field="request"):
+class AddNoGoArea(VehicleRequest, frozen=True, kw_only=True, tag="no_go", tag_field="request"):
     """The operator drew a no-go rectangle from ``corner_m`` to ``opposite_m`` (world metres,
     x and y, any two opposite corners): decision keeps the mission out of it."""
 
@@ -63,13 +77,33 @@ class AddNoGoArea(msgspec.Struct, frozen=True, kw_only=True, tag="no_go", tag_fi
 
 
 class ClearNoGoAreas(
-    msgspec.Struct, frozen=True, kw_only=True, tag="clear_no_go", tag_field="request"
+    VehicleRequest, frozen=True, kw_only=True, tag="clear_no_go", tag_field="request"
 ):
     """The operator removes every no-go area."""
 
 
-PageRequest = PlanGoal | SendMission | ChooseMode | AddNoGoArea | ClearNoGoAreas
+Stick = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]
+Pedal = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+
+
+class SendSticks(VehicleRequest, frozen=True, kw_only=True, tag="sticks", tag_field="request"):
+    """The page's remote in manual: raw stick positions (before the gateway's dead band and
+    expo) of the functions of its ``flight`` position; unsent ones are centred."""
+
+    flight: Literal["ground", "air"] = "ground"
+    throttle: Pedal = 0.0
+    brake: Pedal = 0.0
+    steering: Stick = 0.0
+    roll: Stick = 0.0
+    pitch: Stick = 0.0
+    yaw: Stick = 0.0
+    climb: Stick = 0.0
+
+
+PageRequest = PlanGoal | SendMission | ChooseMode | AddNoGoArea | ClearNoGoAreas | SendSticks
 Handler = Callable[[PageRequest], list[PageMessage]]
+SticksHandler = Callable[[int, SendSticks], list[PageMessage]]
+"""A page's sticks (its number, the request) -> messages for that page (a refusal)."""
 
 
 def decode_request(text: str) -> PageRequest:
@@ -97,11 +131,16 @@ class PageServer:
         self,
         snapshot: Callable[[], PageMessage],
         handle: Handler,
+        sticks: SticksHandler,
+        page_closed: Callable[[int], None],
         queue_length: int,
         log: EventLogger,
     ) -> None:
         self._snapshot = snapshot
         self._handle = handle
+        self._sticks = sticks
+        self._page_closed = page_closed
+        self._page_numbers = itertools.count(1)
         self._queue_length = queue_length
         self._log = log
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -198,18 +237,27 @@ class PageServer:
         queue.put_nowait(msgspec.json.encode(self._snapshot()).decode())
         self._queues.add(queue)
         self._count("pages")
+        page = next(self._page_numbers)
         sender = asyncio.create_task(self._send(socket, queue))
         try:
             async for incoming in socket:
                 if incoming.type == WSMsgType.TEXT:
-                    task = asyncio.create_task(self._answer(incoming.data, queue))
+                    task = asyncio.create_task(self._answer(incoming.data, queue, page))
                     self._requests.add(task)
                     task.add_done_callback(self._requests.discard)
         finally:
+            self._page_closed(page)
             self._queues.discard(queue)
             self._count("pages", -1)
             sender.cancel()
         return socket
+
+    def _tell(self, queue: asyncio.Queue[str], messages: list[PageMessage]) -> None:
+        for message in messages:
+            if queue.full():
+                queue.get_nowait()
+                self._count("page_messages_dropped")
+            queue.put_nowait(msgspec.json.encode(message).decode())
 
     async def _send(self, socket: web.WebSocketResponse, queue: asyncio.Queue[str]) -> None:
         while not socket.closed:
@@ -220,15 +268,17 @@ class PageServer:
                 return
             self._count("page_messages_sent")
 
-    async def _answer(self, text: str, queue: asyncio.Queue[str]) -> None:
+    async def _answer(self, text: str, queue: asyncio.Queue[str], page: int) -> None:
         """Run a page's request on a worker thread; its messages go to every page, a bad
-        request's error to the page that sent it."""
+        request's error (and refused sticks) to the page that sent it. Sticks are taken at
+        once, on this loop: they are many and quick."""
         try:
             request = decode_request(text)
         except ValueError as error:
-            queue.put_nowait(
-                msgspec.json.encode(page_message("error", {"detail": str(error)})).decode()
-            )
+            self._tell(queue, [page_message("error", {"detail": str(error)})])
+            return
+        if isinstance(request, SendSticks):
+            self._tell(queue, self._sticks(page, request))
             return
         loop = asyncio.get_running_loop()
         try:

@@ -19,13 +19,15 @@ class RcFrame:
     """One frame of channels: ``channels_us[0]`` is channel 1 (µs); None: the frame does not
     provide that channel. ``is_failsafe``: the receiver (or ground station) says the link is
     lost and the values are its failsafe values; ``is_frame_lost``: this frame repeats old
-    values. ``link_quality`` (0..1) when the receiver reports one (MAVLink RSSI)."""
+    values. ``link_quality`` (0..1) when the receiver reports one (MAVLink RSSI).
+    ``is_handback``: the ground station ends its stream on purpose (``override``)."""
 
     channels_us: tuple[int | None, ...]
     source: Source
     is_failsafe: bool = False
     is_frame_lost: bool = False
     link_quality: float | None = None
+    is_handback: bool = False
 
 
 def frame_from_sbus(frame: SbusFrame) -> RcFrame:

@@ -82,6 +82,7 @@ class PacketGate:
             channels_us=tuple(packet.channels_us),
             source="ground_stream",
             is_failsafe=packet.is_failsafe,
+            is_handback=packet.is_handback,
         )
         return "taken", frame, ""
 

@@ -4,8 +4,9 @@ On a vehicle with a receiver and the ground station's data link both, the gatewa
 ``RcGateway`` (the loss rules) for each and publishes one ``RcInput``:
 
 - the ground stream is the RC from its first valid frame until ``rc_timeout_s +
-  handback_s`` after its last valid one; before and after that, the radio (the primary
-  input) is;
+  handback_s`` after its last valid one, or until a packet says ``is_handback`` (the
+  ground station's operator left manual: the radio takes over at once, no loss); before and
+  after that, the radio (the primary input) is;
 - its silence is RC loss as for any input: after ``rc_timeout_s`` the published ``RcInput``
   is the stream's loss ("no valid frame for 0.5 s", source ``ground_stream``) for
   ``handback_s``, so control sees the loss (manual -> hold, latched) before the radio's
@@ -47,7 +48,9 @@ class GroundOverride:
         if frame.source != "ground_stream":
             return self.primary.on_frame(frame, now_s)
         outcome = self.ground.on_frame(frame, now_s)
-        if outcome == "valid":
+        if frame.is_handback:
+            self._ground_valid_s = -math.inf
+        elif outcome == "valid":
             self._ground_valid_s = now_s
         return outcome
 

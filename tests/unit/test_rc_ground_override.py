@@ -1,8 +1,12 @@
 """The ground station's stream beside the radio: its sticks while heard, the radio's
-switches, its silence published as loss for the hand-back time, then the radio again."""
+switches, its silence published as loss for the hand-back time, then the radio again; a
+hand-back packet gives the radio back at once."""
 
 from __future__ import annotations
 
+import msgspec
+
+from landlib.ground_rc import GroundRcPacket, decode_packet, encode_packet
 from landlib.rc_channels import ChannelMapping, pulses_for
 from services.rc_gateway.frames import RcFrame
 from services.rc_gateway.override import GroundOverride
@@ -24,9 +28,7 @@ def page(**sticks: float) -> RcFrame:
     return RcFrame(channels_us=tuple(pulses), source="ground_stream")
 
 
-def test_the_stream_takes_the_sticks_keeps_the_radio_switches_hands_back_after_loss() -> (
-    None
-):
+def test_the_stream_takes_the_sticks_keeps_the_radio_switches_hands_back_after_loss() -> None:
     override = GroundOverride(MAPPING, TIMEOUT_S, HANDBACK_S)
     override.on_frame(radio(steering=-0.5), 0.0)
     before = override.output(0.01)
@@ -61,3 +63,26 @@ def test_the_streams_failsafe_flag_is_loss_at_once_while_it_is_in_charge() -> No
     override.on_frame(RcFrame(channels_us=(), source="ground_stream", is_failsafe=True), 0.02)
     message = override.output(0.03)
     assert (message.is_signal_ok, message.loss_reason) == (False, "receiver failsafe flag")
+
+
+def test_a_handback_packet_gives_the_radio_back_at_once_without_loss() -> None:
+    override = GroundOverride(MAPPING, TIMEOUT_S, HANDBACK_S)
+    override.on_frame(radio(steering=-0.5), 0.0)
+    override.on_frame(page(steering=1.0), 0.01)
+    assert override.output(0.02).source == "ground_stream"
+    handback = page()
+    override.on_frame(
+        RcFrame(channels_us=handback.channels_us, source="ground_stream", is_handback=True), 0.03
+    )
+    override.on_frame(radio(steering=-0.5), 0.04)
+    back = override.output(0.05)
+    assert (back.is_signal_ok, back.source, back.steering) == (True, "sbus", -0.5)
+    assert override.counters["ground_handbacks"] == 1
+
+
+def test_the_packet_bytes_leave_out_false_flags() -> None:
+    packet = GroundRcPacket(sender="gcs-1", sequence=1, stamp_s=2.0, channels_us=[1500])
+    assert b"is_handback" not in encode_packet(packet)
+    assert decode_packet(encode_packet(packet)) == packet
+    handback = msgspec.structs.replace(packet, is_handback=True)
+    assert decode_packet(encode_packet(handback)).is_handback
