@@ -250,6 +250,7 @@ def diagram() -> str:
                 lines.append(f'  {producer} -. "{", ".join(asked)}" .-> {consumer}')
     lines.append('  vcu_bridge == "CAN (vcu.dbc)" === sim')
     lines.append('  fcs_bridge == "MAVLink 2" === sim')
+    lines.append('  gcs == "UDP ground RC stream (landlib.ground_rc)" === rc_gateway')
     return "\n".join(lines)
 
 

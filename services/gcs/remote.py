@@ -79,18 +79,22 @@ class PageRemote:
         flight: Literal["ground", "air"],
         sticks: Mapping[str, float],
         now_s: float,
-    ) -> bool:
-        """Take ``page``'s sticks received at ``now_s`` (s); False when another page drives.
-        The caller takes sticks in manual only (``packet`` hands the stream back outside)."""
+    ) -> Literal["refused", "held", "moved"]:
+        """Take ``page``'s sticks received at ``now_s`` (s): "refused" when another page
+        drives, "moved" when the pulses changed (or the page starts driving: the caller
+        sends a packet at once rather than at the next period), else "held". The caller
+        takes sticks in manual only (``packet`` hands the stream back outside)."""
         self._release_if_silent(now_s)
         if self.driver not in (None, page):
             self.counters["stick_messages_refused"] += 1
-            return False
+            return "refused"
+        pulses = ground_pulses(flight, sticks, self._mapping)
+        is_moved = self.driver is None or pulses != self._pulses
         self.driver = page
-        self._pulses = ground_pulses(flight, sticks, self._mapping)
+        self._pulses = pulses
         self._received_s = now_s
         self.counters["stick_messages"] += 1
-        return True
+        return "moved" if is_moved else "held"
 
     def close(self, page: int) -> None:
         """``page`` has gone (its WebSocket closed): when it drove, the stream stops now."""

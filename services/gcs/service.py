@@ -148,6 +148,8 @@ def main(context: ServiceContext[GcsConfig]) -> None:
         f"gcs-{secrets.token_hex(4)}", config.remote.mapping, config.remote.page_timeout_s
     )
     remote_lock = threading.Lock()
+    sticks_moved = threading.Event()
+    """Set when a page's sticks changed: the stream sends them at once, not a period later."""
     refused_pages: set[int] = set()
     """Pages told that another page drives (told once, not at every stick message)."""
     gateway_address: list[tuple[str, int]] = []
@@ -178,8 +180,10 @@ def main(context: ServiceContext[GcsConfig]) -> None:
         if mode is None or mode.mode != "manual":
             return []  # a page's last sticks as it leaves manual: the stream is handed back
         with remote_lock:
-            is_taken = remote.take(page, request.flight, sticks, now_s())
-        if is_taken:
+            taken = remote.take(page, request.flight, sticks, now_s())
+        if taken == "moved":
+            sticks_moved.set()
+        if taken != "refused":
             refused_pages.discard(page)
             return []
         if page in refused_pages:
@@ -198,7 +202,8 @@ def main(context: ServiceContext[GcsConfig]) -> None:
             )
 
     def stream_sticks(stop: threading.Event) -> None:
-        """One packet per period while a page drives, to the gateway's ground stream."""
+        """One packet per period while a page drives (and at once when its sticks move), to
+        the gateway's ground stream."""
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         next_s = time.monotonic()
         try:
@@ -214,7 +219,8 @@ def main(context: ServiceContext[GcsConfig]) -> None:
                         context.log.warning("cannot send the RC stream", detail=str(error))
                 # A late packet is not made up: no burst after a stall.
                 next_s = max(next_s + config.remote.period_s, time.monotonic())
-                stop.wait(next_s - time.monotonic())
+                sticks_moved.wait(max(0.0, next_s - time.monotonic()))
+                sticks_moved.clear()
         finally:
             udp.close()
 

@@ -11,6 +11,7 @@ second runs the whole sim profile (deploy/up sim) and flies the mission from the
 from __future__ import annotations
 
 import math
+import os
 import re
 import subprocess
 import threading
@@ -29,7 +30,7 @@ from schemas import topics
 from schemas.objects import PredictedPosition, TrackedObject, TrackedObjects
 from schemas.planning import PathLength, PlanRequest, PlanResult, Segment
 from schemas.status import ServiceStatus
-from schemas.vehicle import ModeStatus, OperatorModeCommand, VehicleState
+from schemas.vehicle import GroundCommand, ModeStatus, OperatorModeCommand, RcInput, VehicleState
 from services.gcs.web import page_url
 from tests.conftest import ROOT, free_tcp_port, start_process, stop_process, wait_until
 
@@ -145,8 +146,10 @@ class StandIns:
     can tell their age), decision's plan query and control's mode gate."""
 
     def __init__(self, bus: Bus) -> None:
+        self.bus = bus
         self.stop = threading.Event()
         self.sent = 0
+        self.mode_requests: list[OperatorModeCommand] = []
         self.states = bus.publisher(topics.PERCEPTION_STATE)
         self.objects = bus.publisher(topics.PERCEPTION_OBJECTS)
         self.modes = bus.publisher(topics.CONTROL_MODE)
@@ -156,6 +159,7 @@ class StandIns:
         self.thread.start()
 
     def decide(self, request: OperatorModeCommand) -> None:
+        self.mode_requests.append(request)
         if request.requested_mode == "autonomous":
             status = ModeStatus(
                 stamp_s=1.0, mode="hold", phase="hold", reason="autonomous refused: no trajectory"
@@ -266,6 +270,27 @@ def test_the_page_shows_the_live_vehicle_plans_a_click_and_shows_the_gates_answe
     watch.wait_text("#gate-answer", r"manual: granted \(manual requested by gcs\)")
     watch.wait_text("#mode", "manual")
     watch.page.screenshot(path=str(screenshots / "gcs-manual.png"))
+
+    # The vehicle picker: the vehicles whose services hold liveliness tokens on the bus, the
+    # served one (car1: the ground station's own token) picked; a second vehicle's token
+    # (the test's) is listed too, and a request for it is refused, not sent to car1.
+    stand_ins.bus.declare_token(topics.health_key("car2", "sim"))
+    wait_until(
+        lambda: watch.value("gcs.vehicles.map((v) => v.vehicle_id).join()") == "car1,car2",
+        TIMEOUT_S,
+        f"car1 and car2 in the picker (it has {watch.value('gcs.vehicles')})",
+    )
+    car1 = watch.value("gcs.vehicles[0]")
+    assert car1["is_served"] and "gcs" in car1["services"]
+    assert watch.page.locator("#vehicle-picker").input_value() == "car1"
+    assert watch.text("#vehicle-note") == "view, mission and mode act on car1"
+    watch.page.locator("#vehicle-picker").select_option("car2")
+    requests_before = len(stand_ins.mode_requests)
+    watch.page.locator("button[data-mode=hold]").click()
+    watch.wait_text("#gate-answer", "car2: this ground station serves car1 only")
+    assert len(stand_ins.mode_requests) == requests_before, "a request for car2 reached car1"
+    watch.page.screenshot(path=str(screenshots / "gcs-vehicle-picker.png"))
+    watch.page.locator("#vehicle-picker").select_option("car1")
     assert watch.errors == [], watch.errors
     watch.page.close()
 
@@ -325,6 +350,7 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
     browser: Any, sim_stack: tuple[Bus, str], screenshots: Path
 ) -> None:
     bus, url = sim_stack
+    record = BusRecord(bus)
     watch = PageWatch(browser, url)
     wait_until(lambda: watch.value("gcs.state !== null"), TIMEOUT_S, "the vehicle on the page")
     watch.wait_text("#mode", "hold")
@@ -420,5 +446,133 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
     watch.page.screenshot(path=str(screenshots / "gcs-sim-hold.png"))
     events = watch.text("#events")
     assert "accepted" in events and "asked for hold" in events
+    drive_from_the_page(watch, record, screenshots)
+
+
+REMOTE_SAMPLES = int(os.environ.get("GCS_REMOTE_SAMPLES", "20"))
+"""Key presses timed from the page to the bus (docs/gcs.md has a run of 60)."""
+
+
+class BusRecord:
+    """What the test hears of the remote's path: the gateway's ``RcInput``, control's
+    ground commands and modes, each with its arrival (wall clock s, as the page's key
+    stamps)."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.rc: list[tuple[float, RcInput]] = []
+        self.commands: list[GroundCommand] = []
+        self.modes: list[ModeStatus] = []
+        bus.subscribe(topics.RC_INPUT, lambda m: self.rc.append((time.time(), m)))
+        bus.subscribe(topics.CONTROL_GROUND_COMMAND, self.commands.append)
+        bus.subscribe(topics.CONTROL_MODE, self.modes.append)
+
+    def rc_after(self, index: int, predicate: Any, what: str) -> tuple[int, float, RcInput]:
+        """The first ``RcInput`` from ``index`` on that ``predicate`` accepts: its index,
+        arrival and the message."""
+        found: list[tuple[int, float, RcInput]] = []
+
+        def look() -> bool:
+            for position in range(index, len(self.rc)):
+                arrived_s, message = self.rc[position]
+                if predicate(message):
+                    found.append((position, arrived_s, message))
+                    return True
+            return False
+
+        wait_until(look, TIMEOUT_S, what)
+        return found[0]
+
+
+def is_page(throttle: float, steering: float) -> Any:
+    """Accepts a live ``RcInput`` from the ground stream with these sticks."""
+
+    def accepts(message: RcInput) -> bool:
+        sticks = (message.throttle, message.steering)
+        return message.is_signal_ok and message.source == "ground_stream" and sticks == (
+            throttle,
+            steering,
+        )
+
+    return accepts
+
+
+def drive_from_the_page(watch: PageWatch, record: BusRecord, screenshots: Path) -> None:
+    """Manual from the page on the whole sim profile: keys held drive the car through the
+    gateway's ground stream (beside the simulated radio), released they centre; hold hands
+    the stream back to the radio without a loss; the page closed in manual is RC loss."""
+    watch.page.locator("button[data-mode=manual]").click()
+    watch.wait_text("#gate-answer", r"manual: granted")
+    index = len(record.rc)
+    watch.page.keyboard.down("w")
+    watch.page.keyboard.down("d")
+    index, _, _ = record.rc_after(index, is_page(1.0, 1.0), "the page's sticks in RcInput")
+    wait_until(
+        lambda: any(
+            c.source == "manual"
+            and c.target_speed_m_s == pytest.approx(5.0)
+            and c.steering_angle_rad < -0.3
+            for c in record.commands[-20:]
+        ),
+        TIMEOUT_S,
+        "a manual ground command of full throttle, steering right",
+    )
+    wait_until(
+        lambda: math.hypot(*watch.value("gcs.state.velocity_m_s")) > 0.5,
+        TIMEOUT_S,
+        "the car moving on the page's keys",
+    )
+    watch.wait_text("#rc-input", "RC ok, from ground_stream: throttle 1.00")
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-manual-keys.png"))
+    watch.page.keyboard.up("w")
+    watch.page.keyboard.up("d")
+    index, _, _ = record.rc_after(index, is_page(0.0, 0.0), "the sticks centred on release")
+    wait_until(
+        lambda: math.hypot(*watch.value("gcs.state.velocity_m_s")) < 0.3,
+        TIMEOUT_S,
+        "the car stopped",
+    )
+
+    # Key press on the page (its wall-clock stamp) -> the RcInput that carries it at the
+    # test's subscriber.
+    latencies_s = []
+    for _ in range(REMOTE_SAMPLES):
+        watch.page.keyboard.down("d")
+        index, arrived_s, _ = record.rc_after(index, is_page(0.0, 1.0), "the key's steering")
+        latencies_s.append(arrived_s - watch.value("gcs.remote.keyDownWall_ms") / 1000.0)
+        watch.page.keyboard.up("d")
+        index, _, _ = record.rc_after(index, is_page(0.0, 0.0), "the key released")
+    latencies_ms = 1000.0 * np.array(latencies_s)
+    print(
+        f"key press on the page -> RcInput on the bus, {len(latencies_ms)} presses: "
+        f"p50 {np.median(latencies_ms):.1f} ms, p95 {np.percentile(latencies_ms, 95):.1f} ms, "
+        f"max {latencies_ms.max():.1f} ms"
+    )
+    assert np.percentile(latencies_ms, 95) < 250.0  # loose: a shared machine
+
+    # Hold: the stream is handed back, the radio is the RC again, never a loss between.
+    watch.page.locator("button[data-mode=hold]").click()
+    watch.wait_text("#gate-answer", r"hold: granted")
+    position, _, _ = record.rc_after(
+        index, lambda m: m.source == "sbus" and m.is_signal_ok, "the radio's RcInput again"
+    )
+    assert all(m.is_signal_ok for _, m in record.rc[index:position]), "a loss on the hand-back"
     assert watch.errors == [], watch.errors
+
+    # Manual again, a key held, and the page closed: the stream stops, RC loss, hold latched.
+    watch.page.locator("button[data-mode=manual]").click()
+    watch.wait_text("#gate-answer", r"manual: granted")
+    watch.page.keyboard.down("d")
+    index, closed_s, _ = record.rc_after(position, is_page(0.0, 1.0), "the page driving again")
     watch.page.close()
+    index, lost_s, lost = record.rc_after(
+        index, lambda m: not m.is_signal_ok, "RC loss after the page closed"
+    )
+    assert (lost.source, lost.loss_reason) == ("ground_stream", "no valid frame for 0.5 s")
+    modes = len(record.modes)
+    wait_until(
+        lambda: any(m.mode == "hold" and m.is_failsafe_latched for m in record.modes[modes:]),
+        TIMEOUT_S,
+        "control's hold, latched, on the loss",
+    )
+    record.rc_after(index, lambda m: m.source == "sbus" and m.is_signal_ok, "the radio back")
+    print(f"page closed -> RC loss published {lost_s - closed_s:.2f} s after its last sticks")

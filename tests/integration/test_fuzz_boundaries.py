@@ -88,6 +88,7 @@ from schemas.vehicle import (
     FlightSticks,
     GroundCommand,
     GroundState,
+    GroundStreamAddress,
     ModeStatus,
     MotorFaultInjection,
     MotorHealth,
@@ -254,6 +255,9 @@ def valid_samples(now_s: float) -> dict[type[Message], Message]:
             sender=STRANGER,
             sequence=1,
         ),
+        # A ground stream that is not the gateway's: the ground station would send a driving
+        # page's sticks there (no page drives here).
+        GroundStreamAddress: GroundStreamAddress(stamp_s=now_s, host="127.0.0.1", port=9),
         # The simulated remote as it is switched on: sticks centred, every switch down.
         TransmitterControl: TransmitterControl(stamp_s=now_s, channels_us=[1500] * 4 + [1000] * 14),
         CommittedTrajectory: CommittedTrajectory(

@@ -38,8 +38,9 @@ def test_sticks_map_back_to_the_same_values_on_the_gateways_mapping() -> None:
 def test_one_page_drives_and_the_stream_stops_when_it_goes() -> None:
     page_remote = remote()
     assert page_remote.packet(0.0, 10.0, is_manual=True) is None  # nobody drives
-    assert page_remote.take(1, "ground", {"steering": 1.0}, 0.0)
-    assert not page_remote.take(2, "ground", {"steering": -1.0}, 0.05)
+    assert page_remote.take(1, "ground", {"steering": 1.0}, 0.0) == "moved"
+    assert page_remote.take(1, "ground", {"steering": 1.0}, 0.01) == "held"
+    assert page_remote.take(2, "ground", {"steering": -1.0}, 0.05) == "refused"
     first = page_remote.packet(0.06, 10.06, is_manual=True)
     second = page_remote.packet(0.08, 10.08, is_manual=True)
     assert first is not None and second is not None
@@ -51,8 +52,8 @@ def test_one_page_drives_and_the_stream_stops_when_it_goes() -> None:
     )
     assert first.channels_us[0] == 2000 and not first.is_handback
     # Silent for longer than the page timeout: no more packets, another page may drive.
-    assert page_remote.packet(0.0 + TIMEOUT_S + 0.01, 11.0, is_manual=True) is None
-    assert page_remote.take(2, "ground", {"steering": -1.0}, 0.5)
+    assert page_remote.packet(0.01 + TIMEOUT_S + 0.01, 11.0, is_manual=True) is None
+    assert page_remote.take(2, "ground", {"steering": -1.0}, 0.5) == "moved"
     page_remote.close(2)
     assert page_remote.packet(0.51, 11.0, is_manual=True) is None
     assert page_remote.counters["stick_messages_refused"] == 1

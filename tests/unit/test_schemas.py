@@ -118,6 +118,11 @@ EXAMPLES: dict[str, tuple[dict[str, Any], str, Any]] = {
         "motors",
         [{"motor": 13, "name": "motor_13"}],
     ),
+    "GroundStreamAddress": (
+        {"stamp_s": 1.0, "host": "127.0.0.1", "port": 14600},
+        "port",
+        0,
+    ),
     "MotorFaultInjection": (
         {"stamp_s": 1.0, "motor": 3, "kind": "overheat"},
         "kind",

@@ -21,6 +21,11 @@ const gcs = {
   isMissionActive: false,
   objects: null,     // perception's latest tracks of moving objects, with their predictions
   plots: newPlots(),  // the running mission's altitude, speed, battery, tracking error over time
+  vehicles: [],      // the vehicles on the bus: {vehicle_id, services, is_served}
+  servedVehicle: "", // the one this ground station serves
+  vehicle: "",       // the one the operator picked: requests name it ("" = the served one)
+  rc: null,          // the RC gateway's latest RcInput: the page's remote as the vehicle has it
+  remote: { keys: new Set(), sticks: null, sent: 0, gamepad: null, keyDownWall_ms: null },
   received: {},      // messages per kind, for the rate measurement
   latencies_s: [],   // bus stamp (when it is wall time) to page, for the latency measurement
   socket: null,
@@ -447,8 +452,12 @@ const handlers = {
     document.getElementById("events").replaceChildren();
     data.events.forEach(logEvent);
     data.services.forEach(showService);
+    showVehicles(data.vehicles);
+    if (data.rc) showRc(data.rc);
     requestDrawing();
   },
+  vehicles: showVehicles,
+  rc: showRc,
   state(data) {
     showState(data);
     // Tests stamp their states with wall time (s): the age at arrival is the bus-to-page latency.
@@ -487,12 +496,151 @@ const handlers = {
   error(data) {
     logEvent({ source: "error", detail: data.detail, is_alarm: true });
     if (data.detail.startsWith("no-go")) text("no-go-summary", data.detail);
+    if (data.detail.includes("this ground station serves")) text("gate-answer", data.detail);
   },
 };
 
+// Every request names the picked vehicle; the ground station refuses one it does not serve.
 function send(request) {
-  if (gcs.socket && gcs.socket.readyState === WebSocket.OPEN) gcs.socket.send(JSON.stringify(request));
+  if (gcs.socket && gcs.socket.readyState === WebSocket.OPEN) {
+    gcs.socket.send(JSON.stringify({ ...request, vehicle: gcs.vehicle }));
+  }
 }
+
+// The vehicle picker: the vehicles whose services hold liveliness tokens on the bus.
+function showVehicles(data) {
+  gcs.vehicles = data.vehicles;
+  gcs.servedVehicle = data.served;
+  if (!gcs.vehicle) gcs.vehicle = data.served;
+  const picker = document.getElementById("vehicle-picker");
+  const options = data.vehicles.map((vehicle) => {
+    const option = document.createElement("option");
+    option.value = vehicle.vehicle_id;
+    const served = vehicle.is_served ? "" : ", not served here";
+    option.textContent = `${vehicle.vehicle_id} (${vehicle.services.length} services${served})`;
+    option.selected = vehicle.vehicle_id === gcs.vehicle;
+    return option;
+  });
+  picker.replaceChildren(...options);
+  showVehicleNote();
+}
+
+function showVehicleNote() {
+  const note = document.getElementById("vehicle-note");
+  const isServed = gcs.vehicle === gcs.servedVehicle;
+  note.textContent = isServed
+    ? `view, mission and mode act on ${gcs.vehicle}`
+    : `this ground station serves ${gcs.servedVehicle}: ${gcs.vehicle}'s requests are refused`;
+  note.className = isServed ? "" : "bad";
+}
+
+document.getElementById("vehicle-picker").addEventListener("change", (event) => {
+  gcs.vehicle = event.target.value;
+  showVehicleNote();
+});
+
+function showRc(data) {
+  gcs.rc = data;
+  const sticks = `throttle ${data.throttle.toFixed(2)} brake ${data.brake.toFixed(2)} steering ${data.steering.toFixed(2)}`;
+  const state = data.is_signal_ok ? "ok" : `lost (${data.loss_reason})`;
+  text("rc-input", `RC ${state}, from ${data.source}: ${sticks}`);
+  document.getElementById("rc-input").className = data.is_signal_ok ? "good" : "bad";
+}
+
+// The page as a stand-in remote, in manual only: the keys held and a gamepad's axes (the
+// Gamepad API's standard mapping, Mode 2) are sent as sticks every REMOTE_PERIOD_MS and at
+// once on every key change. A key released centres its stick; a page that stops sending
+// (closed, hidden, disconnected) stops the RC stream, which the RC gateway reports as loss.
+const REMOTE_PERIOD_MS = 50;
+const PAD_DEAD_BAND = 0.08;
+const KEY_STICKS = {
+  ground: { w: ["throttle", 1], s: ["brake", 1], a: ["steering", -1], d: ["steering", 1] },
+  air: {
+    w: ["climb", 1], s: ["climb", -1], i: ["pitch", 1], k: ["pitch", -1],
+    j: ["roll", -1], l: ["roll", 1], u: ["yaw", -1], o: ["yaw", 1],
+  },
+};
+
+function flightPosition() {
+  return gcs.state && gcs.state.is_airborne ? "air" : "ground";
+}
+
+function isManual() {
+  return Boolean(gcs.mode && gcs.mode.mode === "manual");
+}
+
+function clampStick(value) {
+  return Math.max(-1, Math.min(1, value));
+}
+
+function padSticks(flight, sticks) {
+  const pads = navigator.getGamepads ? [...navigator.getGamepads()].filter((pad) => pad && pad.connected) : [];
+  const pad = pads.find((candidate) => candidate.axes.length >= 4);
+  gcs.remote.gamepad = pad ? pad.id : null;
+  if (!pad) return;
+  // Standard mapping: axes 0/1 left stick x/y, 2/3 right stick x/y; up is negative.
+  const [lx, ly, rx, ry] = pad.axes.slice(0, 4).map((v) => (Math.abs(v) < PAD_DEAD_BAND ? 0 : clampStick(v)));
+  if (flight === "ground") {
+    Object.assign(sticks, { throttle: Math.max(-ly, 0), brake: Math.max(ly, 0), steering: rx });
+  } else {
+    Object.assign(sticks, { climb: -ly, yaw: lx, roll: rx, pitch: -ry });
+  }
+}
+
+function currentSticks(flight) {
+  const sticks = { throttle: 0, brake: 0, steering: 0, roll: 0, pitch: 0, yaw: 0, climb: 0 };
+  padSticks(flight, sticks);
+  const keyed = {};
+  for (const key of gcs.remote.keys) {
+    const binding = KEY_STICKS[flight][key];
+    if (binding) keyed[binding[0]] = (keyed[binding[0]] || 0) + binding[1];
+  }
+  for (const [name, value] of Object.entries(keyed)) sticks[name] = clampStick(value);
+  return sticks;
+}
+
+function sendSticks() {
+  if (!isManual() || document.hidden) {
+    if (gcs.remote.sticks !== null) {
+      gcs.remote.sticks = null;
+      text("remote-sticks", "not driving (manual only)");
+    }
+    return;
+  }
+  const flight = flightPosition();
+  const sticks = currentSticks(flight);
+  send({ request: "sticks", flight, ...sticks });
+  gcs.remote.sticks = sticks;
+  gcs.remote.sent += 1;
+  const names = flight === "ground" ? ["throttle", "brake", "steering"] : ["roll", "pitch", "yaw", "climb"];
+  const shown = names.map((name) => `${name} ${sticks[name].toFixed(2)}`).join(" ");
+  const pad = gcs.remote.gamepad ? `, gamepad ${gcs.remote.gamepad}` : "";
+  text("remote-sticks", `driving (${flight}${pad}): ${shown}`);
+}
+
+function isBoundKey(key) {
+  return key in KEY_STICKS.ground || key in KEY_STICKS.air;
+}
+
+window.addEventListener("keydown", (event) => {
+  const key = event.key.toLowerCase();
+  if (!isBoundKey(key) || event.target.closest("input, select, textarea")) return;
+  if (!gcs.remote.keys.has(key)) {
+    gcs.remote.keys.add(key);
+    gcs.remote.keyDownWall_ms = performance.timeOrigin + performance.now();
+    sendSticks();
+  }
+});
+
+window.addEventListener("keyup", (event) => {
+  if (gcs.remote.keys.delete(event.key.toLowerCase())) sendSticks();
+});
+
+// Keys held as the page loses the focus never report their release: centre them.
+window.addEventListener("blur", () => {
+  gcs.remote.keys.clear();
+  sendSticks();
+});
 
 function connect() {
   const socket = new WebSocket(`ws://${location.host}/live`);
@@ -573,4 +721,5 @@ for (const button of document.querySelectorAll("button.mode")) {
 }
 
 setInterval(showServices, 1000);
+setInterval(sendSticks, REMOTE_PERIOD_MS);
 connect();
