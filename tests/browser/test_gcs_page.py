@@ -462,7 +462,9 @@ class BusRecord:
         self.rc: list[tuple[float, RcInput]] = []
         self.commands: list[GroundCommand] = []
         self.modes: list[ModeStatus] = []
+        self.gateway_status: list[ServiceStatus] = []
         bus.subscribe(topics.RC_INPUT, lambda m: self.rc.append((time.time(), m)))
+        bus.subscribe(topics.status_topic("rc_gateway"), self.gateway_status.append)
         bus.subscribe(topics.CONTROL_GROUND_COMMAND, self.commands.append)
         bus.subscribe(topics.CONTROL_MODE, self.modes.append)
 
@@ -555,7 +557,9 @@ def drive_from_the_page(watch: PageWatch, record: BusRecord, screenshots: Path) 
     position, _, _ = record.rc_after(
         index, lambda m: m.source == "sbus" and m.is_signal_ok, "the radio's RcInput again"
     )
-    assert all(m.is_signal_ok for _, m in record.rc[index:position]), "a loss on the hand-back"
+    losses = [(m.source, m.loss_reason) for _, m in record.rc[index:position] if not m.is_signal_ok]
+    counters = record.gateway_status[-1].counters if record.gateway_status else {}
+    assert losses == [], f"losses on the hand-back: {losses[:3]}; the gateway's {counters}"
     assert watch.errors == [], watch.errors
 
     # Manual again, a key held, and the page closed: the stream stops, RC loss, hold latched.
