@@ -17,7 +17,7 @@ from schemas.planning import (
 )
 from schemas.sensors import CameraImage
 from schemas.status import DeclaredKeys, ServiceStatus
-from schemas.vehicle import FailsafeEvent, ModeStatus, VehicleState
+from schemas.vehicle import FailsafeEvent, ModeStatus, RcInput, VehicleState
 from schemas.world import Box, World
 from services.gcs.live import LiveView, gate_answer
 from services.gcs.web import (
@@ -26,6 +26,7 @@ from services.gcs.web import (
     ClearNoGoAreas,
     PlanGoal,
     SendMission,
+    SendSticks,
     decode_request,
     is_same_origin,
 )
@@ -234,6 +235,44 @@ def test_the_latest_tracks_go_to_the_pages_and_into_the_snapshot() -> None:
     assert snapshot["tracks"][0]["predictions"][0]["position_m"] == (3.0, 4.0, 0.0)
 
 
+def rc(steering: float, stamp_s: float, is_signal_ok: bool = True) -> RcInput:
+    return RcInput(
+        stamp_s=stamp_s,
+        throttle=0.0,
+        steering=steering,
+        mode_switch="auto",
+        is_signal_ok=is_signal_ok,
+        source="ground_stream",
+        sequence=int(stamp_s * 50),
+    )
+
+
+def test_the_gateways_rc_reaches_the_page_on_a_change_or_once_a_second() -> None:
+    view = LiveView(WORLD, 10, 10)
+    assert kinds(view.on_rc(rc(0.0, 1.0), now_s=1.0)) == ["rc"]
+    assert view.on_rc(rc(0.0, 1.02), now_s=1.02) == []  # only its stamp and sequence moved
+    assert kinds(view.on_rc(rc(1.0, 1.04), now_s=1.04)) == ["rc"]
+    assert kinds(view.on_rc(rc(1.0, 1.06, is_signal_ok=False), now_s=1.06)) == ["rc"]
+    assert view.on_rc(rc(1.0, 1.5, is_signal_ok=False), now_s=1.5) == []
+    assert kinds(view.on_rc(rc(1.0, 2.07, is_signal_ok=False), now_s=2.07)) == ["rc"]
+    assert view.snapshot()["data"]["rc"]["steering"] == 1.0
+
+
+def test_the_picker_lists_the_vehicles_on_the_bus_and_the_served_one_first_of_all() -> None:
+    view = LiveView(WORLD, 10, 10)
+    [message] = view.on_vehicles("car1", {})
+    assert message["data"] == {
+        "served": "car1",
+        "vehicles": [{"vehicle_id": "car1", "services": [], "is_served": True}],
+    }
+    alive = {"car2": {"sim"}, "car1": {"gcs", "control"}}
+    [message] = view.on_vehicles("car1", alive)
+    listed = [(v["vehicle_id"], v["services"], v["is_served"]) for v in message["data"]["vehicles"]]
+    assert listed == [("car1", ["control", "gcs"], True), ("car2", ["sim"], False)]
+    assert view.on_vehicles("car1", alive) == []  # unchanged: nothing sent
+    assert view.snapshot()["data"]["vehicles"]["served"] == "car1"
+
+
 def test_page_requests_decode_or_name_their_problem() -> None:
     assert decode_request('{"request": "plan", "goal_m": [1, 2, 0]}') == PlanGoal(
         goal_m=(1.0, 2.0, 0.0)
@@ -244,7 +283,14 @@ def test_page_requests_decode_or_name_their_problem() -> None:
     no_go = decode_request('{"request": "no_go", "corner_m": [5, 1], "opposite_m": [2, 4]}')
     assert no_go == AddNoGoArea(corner_m=(5.0, 1.0), opposite_m=(2.0, 4.0))
     assert decode_request('{"request": "clear_no_go"}') == ClearNoGoAreas()
+    sticks = decode_request('{"request": "sticks", "steering": 1, "brake": 0.5, "vehicle": "car1"}')
+    assert sticks == SendSticks(steering=1.0, brake=0.5, vehicle="car1")
     for bad, problem in (
+        ('{"request": "sticks", "steering": 1.5}', "steering"),
+        ('{"request": "sticks", "brake": -0.1}', "brake"),
+        ('{"request": "sticks", "flight": "space"}', "flight"),
+        ('{"request": "mode", "mode": "hold", "vehicle": "car 2"}', "vehicle"),
+        ('{"request": "mode", "mode": "hold", "speed": 3}', "speed"),
         ('{"request": "no_go", "corner_m": [5, 1]}', "opposite_m"),
         ('{"request": "mode", "mode": "warp"}', "mode"),
         ('{"request": "mission", "waypoints_m": []}', "waypoints_m"),
