@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from landlib.ground_rc import encode_packet
+from landlib.rc_channels import AXIS_FUNCTIONS
 from runtime.bus import QueryFailed, RequestError
 from runtime.service import ServiceContext
 from schemas import topics
@@ -41,6 +42,9 @@ from services.gcs.web import (
 )
 
 ROOT = Path(__file__).resolve().parents[2]
+IDLE_WAIT_S = 0.5
+"""With no page driving, the RC stream's thread wakes this often (s) to see whether it
+should stop; a page's first sticks wake it at once."""
 
 
 def load_world_file(path: str) -> World:
@@ -172,10 +176,7 @@ def main(context: ServiceContext[GcsConfig]) -> None:
         refusal = other_vehicle(request.vehicle)
         if refusal:
             return refusal
-        sticks = {
-            name: getattr(request, name)
-            for name in ("throttle", "brake", "steering", "roll", "pitch", "yaw", "climb")
-        }
+        sticks = {name: getattr(request, name) for name in AXIS_FUNCTIONS}
         mode = view.mode
         if mode is None or mode.mode != "manual":
             return []  # a page's last sticks as it leaves manual: the stream is handed back
@@ -217,9 +218,13 @@ def main(context: ServiceContext[GcsConfig]) -> None:
                         udp.sendto(encode_packet(packet), gateway_address[0])
                     except OSError as error:
                         context.log.warning("cannot send the RC stream", detail=str(error))
-                # A late packet is not made up: no burst after a stall.
-                next_s = max(next_s + config.remote.period_s, time.monotonic())
-                sticks_moved.wait(max(0.0, next_s - time.monotonic()))
+                if packet is None:  # nobody drives: idle until a page's sticks come
+                    sticks_moved.wait(IDLE_WAIT_S)
+                    next_s = time.monotonic()
+                else:
+                    # A late packet is not made up: no burst after a stall.
+                    next_s = max(next_s + config.remote.period_s, time.monotonic())
+                    sticks_moved.wait(max(0.0, next_s - time.monotonic()))
                 sticks_moved.clear()
         finally:
             udp.close()
