@@ -6,8 +6,9 @@ monotonic clock) and the channels (µs, channel 1 first). ``is_failsafe`` lets t
 station say its own input is gone (a joystick unplugged): that is RC loss, not a command.
 ``is_handback``: the ground station ends its stream on purpose (its operator left manual):
 a gateway whose stream overrides a radio hands the sticks back to the radio at once instead
-of reporting the stream's silence as loss. Both flags are left out of the bytes when false,
-so a packet without them is the same datagram as before they existed.
+of reporting the stream's silence as loss. Both flags are left out of the bytes when false
+(``omit_defaults``) and read as false when absent, so a sender or a receiver that predates
+``is_handback`` still understands the other.
 
 The ground station (``services/gcs``, ``landair rc --udp``) encodes; the RC gateway's
 ``ground_stream`` decodes and judges (stale, replayed, foreign packets). Services do not
