@@ -382,7 +382,11 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
             return False
         return "granted" in watch.text("#gate-answer")
 
-    wait_until(engaged, 30.0, "autonomous granted")
+    try:
+        wait_until(engaged, 30.0, "autonomous granted")
+    except AssertionError as error:
+        answer = watch.text("#gate-answer")
+        raise AssertionError(f"{error}; the gate's last answer: {answer!r}") from None
     start_px = watch.vehicle_px()
 
     # Re-plan at once (the vehicle still near its start): a no-go area drawn across the
