@@ -397,7 +397,10 @@ def test_a_mission_planned_sent_and_engaged_from_the_page_moves_the_vehicle_on_t
     watch.page.locator("#draw-no-go").click()
     watch.click_world(area[0], area[1])
     watch.click_world(area[2], area[3])
-    wait_until(lambda: watch.value("gcs.noGoAreas.length") == 1, TIMEOUT_S, "the area drawn")
+    try:
+        wait_until(lambda: watch.value("gcs.noGoAreas.length") == 1, TIMEOUT_S, "the area drawn")
+    except AssertionError as error:
+        raise AssertionError(f"{error}; the page's events: {watch.text('#events')}") from None
     try:
         wait_until(
             lambda: watch.value("gcs.trajectory.mission_id") != before,
@@ -528,7 +531,7 @@ def drive_from_the_page(watch: PageWatch, record: BusRecord, screenshots: Path) 
         "the car moving on the page's keys",
     )
     watch.wait_text("#rc-input", "RC ok, from ground_stream: throttle 1.00")
-    watch.page.screenshot(path=str(screenshots / "gcs-sim-manual-keys.png"))
+    watch.page.screenshot(path=str(screenshots / "gcs-sim-manual-keys.png"), full_page=True)
     watch.page.keyboard.up("w")
     watch.page.keyboard.up("d")
     index, _, _ = record.rc_after(index, is_page(0.0, 0.0), "the sticks centred on release")
