@@ -47,6 +47,7 @@ from schemas.vehicle import (
     FlightSticks,
     GroundCommand,
     GroundState,
+    GroundStreamAddress,
     ModeStatus,
     MotorFaultInjection,
     OperatorModeCommand,
@@ -187,6 +188,9 @@ BRIDGE_ACTUATORS = Topic(_key("bridges", "actuators"), ActuatorHealth, 10.0)
 
 # --- RC gateway and ground station -----------------------------------------------------------
 RC_INPUT = Topic(_key("rc_gateway", "input"), RcInput, 50.0)
+# Where the gateway's ground-station stream listens, when it has one (a ground station beside
+# the vehicle sends the page's sticks there).
+RC_GROUND_STREAM = Topic(_key("rc_gateway", "ground_stream"), GroundStreamAddress, 1.0)
 GCS_MISSION = Query(_key("gcs", "mission"), Mission, MissionReply)
 GCS_HEARTBEAT = Topic(_key("gcs", "heartbeat"), GcsHeartbeat, 1.0)
 
@@ -208,6 +212,15 @@ def status_topic(service: str) -> Topic:
 def health_key(vehicle_id: str, service: str) -> str:
     """The liveliness token key of ``service`` (``*`` matches every service)."""
     return HEALTH_TEMPLATE.format(vehicle_id=vehicle_id, service=service)
+
+
+def vehicle_of_health_key(key: str) -> str | None:
+    """The vehicle id of a liveliness token's key (``health_key``), None for another key."""
+    parts = key.split("/")
+    template = HEALTH_TEMPLATE.split("/")
+    if len(parts) != len(template) or parts[0] != template[0] or parts[2] != template[2]:
+        return None
+    return parts[1]
 
 
 def registry() -> dict[str, Any]:
