@@ -154,7 +154,7 @@ def recorder_unit(deployment: Deployment, python: str) -> str:
     )
 
 
-RECORDINGS = "landair/recordings"
+RECORDINGS = f"{UNIT_PREFIX}/recordings"
 """The recorder's folder under systemd's state directory (``StateDirectory=``)."""
 
 

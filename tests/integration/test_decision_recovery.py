@@ -274,8 +274,9 @@ def test_decision_recovers_the_mission_through_abort_restart_return_and_geofence
         assert (withdrawn.value.code, withdrawn.value.detail) == (
             "not_committed", "decision has no committed trajectory")
 
-        # A failsafe in the air: land at the nearest landing point, the east bank. The
-        # mission is sent again until decision plans it from the new position.
+        # A failsafe in the air: land at the nearest landing point, the east bank (the river,
+        # x 95..115 m, grown by the vehicle radius: the first drivable node is at 116.5 m).
+        # The mission is sent again until decision plans it from the new position.
         state.message = state_at(OVER_RIVER)
 
         def air_mission_from_over_river() -> bool:
@@ -285,14 +286,14 @@ def test_decision_recovers_the_mission_through_abort_restart_return_and_geofence
 
         wait_until(air_mission_from_over_river, 20.0, "a mission from over the river")
         task.put(TaskCommand(action="land", reason="flight controller lost", stamp_s=6.0))
-        landing = "landing at [115.5, 60.5, 0.0] m (air.land): flight controller lost"
+        landing = "landing at [116.5, 60.5, 0.0] m (air.land): flight controller lost"
         wait_until(lambda: status_is("landing", landing, "air"), 5.0, "landing")
         assert [segment.mode for segment in indices[-1].segments] == ["fly"]
-        assert indices[-1].segments[-1].points_m[-1] == (115.5, 60.5, 0.0)
+        assert indices[-1].segments[-1].points_m[-1] == (116.5, 60.5, 0.0)
         landed = Progress(plan_id="air.land", segment_index=0, distance_to_go_m=0.0,
                           eta_s=0.0, stamp_s=7.0)
         wait_until(lambda: progress.put(landed) or status_is(
-            "done", "mission air landed at [115.5, 60.5, 0.0] m", "air"), 10.0, "landed")
+            "done", "mission air landed at [116.5, 60.5, 0.0] m", "air"), 10.0, "landed")
     finally:
         state.stop.set()
         mode.stop.set()
