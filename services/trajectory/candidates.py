@@ -281,15 +281,30 @@ def _drive(
         variant.extra_clearance_m,
         _pose_key(position, yaw),
     )
-    path = memo.get(
+    pieces = memo.get(
         key,
         lambda: _plan_drive(number, segment, following, position, yaw, variant, context, memo),
     )
-    if path is None:
+    if pieces is None:
         return [], None
     start_speed = float(np.dot(velocity[:2], (math.cos(yaw), math.sin(yaw))))
-    phase = _time_parametrise_drive(path, segment, max(0.0, start_speed), variant, context, number)
-    return [phase], path
+    phase = _time_parametrise_drive(
+        pieces, segment, max(0.0, start_speed), variant, context, number
+    )
+    return [phase], _joined(pieces)
+
+
+def _joined(pieces: list[FloatArray]) -> FloatArray:
+    """Consecutive paths (x, y, yaw) as one: each after the first starts where the one
+    before ends, so its first row is left out, and its yaw is shifted by whole turns to go on
+    from the one before's (unwrapped)."""
+    joined = [pieces[0]]
+    for piece in pieces[1:]:
+        turns = round((joined[-1][-1, 2] - piece[0, 2]) / (2.0 * math.pi))
+        shifted = piece.copy()
+        shifted[:, 2] += 2.0 * math.pi * turns
+        joined.append(shifted[1:])
+    return np.concatenate(joined)
 
 
 def _planner_call(
@@ -322,8 +337,9 @@ def _plan_drive(
     variant: Variant,
     context: Context,
     memo: RequestMemo,
-) -> FloatArray | None:
-    """The Dubins path of a drive segment (None when already at its end)."""
+) -> list[FloatArray] | None:
+    """The Dubins paths of a drive segment, piece by piece (None when already at its
+    end)."""
     settings = context.settings
     offsets, disc_radius = body_discs(context.vehicle.body.length_m, context.vehicle.body.width_m)
     points = [tuple(position)] + [tuple(point) for point in segment.points_m]
@@ -371,9 +387,9 @@ def _plan_drive(
             )
         except PlannerTimeout as error:
             raise CandidateFailure("timeout", f"planner timeout: {label}: {error}") from None
-        pieces.append(path if not pieces else path[1:])
+        pieces.append(path)
         start, first_index = pose, last_index
-    return np.concatenate(pieces)
+    return pieces
 
 
 def _drive_waypoints(
@@ -411,9 +427,7 @@ STRAIGHT_RAD = math.radians(10.0)
 """How much the path may turn at a waypoint between drive pieces (rad)."""
 
 
-def _piece_bounds(
-    points: Sequence[Sequence[float]], half_width_m: float, whole: Bounds
-) -> Bounds:
+def _piece_bounds(points: Sequence[Sequence[float]], half_width_m: float, whole: Bounds) -> Bounds:
     """The planner's bounds for one drive piece: its stretch of path grown by the corridor's
     ``half_width_m`` (m), inside the ``whole`` corridor's."""
     xy = np.array(points, dtype=float)[:, :2]
@@ -519,14 +533,17 @@ def _close_end(smooth: FloatArray, end_m: FloatArray) -> FloatArray:
 
 
 def _time_parametrise_drive(
-    path: FloatArray,
+    pieces: list[FloatArray],
     segment: Segment,
     start_speed: float,
     variant: Variant,
     context: Context,
     number: int,
 ) -> _Phase:
-    """Smooth the planner's Dubins path and drive it in minimum time."""
+    """Smooth the planner's Dubins paths and drive them in minimum time. Each piece is
+    smoothed on its own, so that it still ends at its pose: smoothed as one, a city's drive of
+    several pieces and turns was bent back onto its end over its whole length and strayed
+    2.5 m across a 10 m street on the way."""
     settings = context.settings
     vehicle = context.vehicle
     ground = vehicle.ground
@@ -538,7 +555,9 @@ def _time_parametrise_drive(
         * math.atan(vehicle.body.wheelbase_m / vehicle.min_turning_radius_m)
         / ground.max_steering_rate_rad_s
     )
-    smooth = _smooth_drive_path(path, settings.planner.path_step_m, window)
+    smooth = _joined(
+        [_smooth_drive_path(piece, settings.planner.path_step_m, window) for piece in pieces]
+    )
     return _drive_along(smooth, speed_limit, start_speed, context, number)
 
 

@@ -1,14 +1,17 @@
 """The city mission's trajectory (issue 15, the main job): decision's route through the streets
 of ``worlds/city.json`` is hundreds of metres of turns, which OMPL's drive planners cannot
 find in one call within their time limit; trajectory plans it in pieces cut where the route
-runs straight (``planner.drive_piece_m``) and answers in the first round."""
+runs straight (``planner.drive_piece_m``), smooths each piece on its own (smoothed as one the
+drive strayed 2.5 m across a 10 m street into a wall) and answers in the first round."""
 
 from __future__ import annotations
 
+import math
+
+import msgspec
 import numpy as np
 
 from landair.demo import SITES
-from landlib.world import rasterise
 from schemas.planning import PlanRequest
 from schemas.world import decode_world
 from services.decision.behaviour import Behaviour
@@ -33,14 +36,20 @@ def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
     assert modes == ["drive", "fly", "drive"]
     # 169 m with 3 turns to the bank, then 194 m along a street: both longer than two pieces.
     assert [round(segment.length_m) for segment in decision.indices.segments][::2] == [169, 194]
-    outcome = generator.generate(decision.indices, generator.world_model(world))
+    # From the car as the city overlay starts it: at the crossing, heading north up the
+    # street the route takes (deploy/overlays/city/sim.toml).
+    indices = msgspec.structs.replace(decision.indices, start_yaw_rad=math.pi / 2.0)
+    outcome = generator.generate(indices, generator.world_model(world))
     assert outcome.result.round == 0 and outcome.result.verdict == "ok"
     assert outcome.result.trajectory is not None
     positions = arrays_of(outcome.result.trajectory)["position_m"]
     assert np.linalg.norm(positions[-1][:2] - np.array(goal[:2])) < 0.5
-    # On the ground the car's centre stays on drivable ground, half its width off the
-    # buildings and the river's banks.
-    grid = rasterise(world, VEHICLE.inflation_radius_m)
-    on_ground = positions[positions[:, 2] < 0.05]
-    cells = np.floor(on_ground[:, :2] / grid.resolution_m).astype(int)
-    assert grid.drivable[cells[:, 0], cells[:, 1]].all()
+    # On the ground the car's centre keeps half its width off every building and the river
+    # (the exact distance to their footprints: the grid's inflation is conservative at
+    # corners).
+    on_ground = positions[positions[:, 2] < 0.05][:, :2]
+    for shape in [*world.obstacles, *world.no_drive]:
+        low, high = np.array(shape.min_m[:2]), np.array(shape.max_m[:2])
+        outside = np.maximum(np.maximum(low - on_ground, on_ground - high), 0.0)
+        distance = np.hypot(outside[:, 0], outside[:, 1])
+        assert distance.min() >= VEHICLE.inflation_radius_m, (shape, distance.min())
