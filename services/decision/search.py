@@ -629,12 +629,14 @@ class SearchSpace:
         self.blocked = np.ascontiguousarray(grid.blocked).reshape(-1)
         self.drivable = np.ascontiguousarray(grid.drivable).reshape(-1)
         count = nx * ny * nz
-        self.g = np.empty(count, dtype=np.float32)
-        self.g.fill(0.0)
-        self.parent = np.empty(count, dtype=np.int32)
-        self.parent.fill(-1)
-        self.stamp = np.empty(count, dtype=np.int32)
-        self.stamp.fill(0)
+        # Zeroed by the OS as the searches first touch them (calloc), not filled here: for a
+        # city's 16 M nodes filling took 0.8 s an array with the GIL held, which starved the
+        # service's heartbeat until the supervisor killed it. Stamp 0 is "never generated"
+        # (generations start at 1); g and parent are read only for nodes generated in the
+        # search under way, and each search sets its start's parent to -1.
+        self.g = np.zeros(count, dtype=np.float32)
+        self.parent = np.zeros(count, dtype=np.int32)
+        self.stamp = np.zeros(count, dtype=np.int32)
         self.heap = np.empty(1 << 16, dtype=np.int64)
         self.state_int = np.zeros(8, dtype=np.int64)
         self.state_float = np.zeros(4, dtype=np.float64)
