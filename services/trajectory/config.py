@@ -59,9 +59,12 @@ class PlannerSettings(Settings, frozen=True, kw_only=True):
     """Candidates not started within this time of the request are reported as timeouts."""
     corridor_half_width_m: PositiveFloat = 6.0
     """How far the candidates may stray from decision's path (m)."""
-    drive_piece_m: Annotated[float, msgspec.Meta(ge=10.0, le=1000.0)] = 40.0
+    drive_piece_m: Annotated[float, msgspec.Meta(ge=10.0, le=1000.0)] = 150.0
     """A drive segment longer than two of these (m) is planned in pieces of about this
-    length, cut where decision's path runs straight (``candidates._drive_waypoints``)."""
+    length, cut where decision's path runs straight (``candidates._drive_waypoints``). The
+    city overlay sets 40 m (``deploy/overlays/city/trajectory.toml``); the default leaves the
+    sim profile's river and loop drives whole, as before pieces (cut at 40 m, the fault
+    suite's loop legs drifted 3 m off their path at the joints on the CI run)."""
     max_rounds: Annotated[int, msgspec.Meta(ge=1, le=100)] = 5
     """Rounds of re-issued motion indices answered; later rounds get verdict "none"."""
     path_step_m: PositiveFloat = 0.1

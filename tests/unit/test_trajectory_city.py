@@ -28,7 +28,14 @@ def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
     config = DecisionConfig()
     planner = HybridPlanner(grid_for(world, config, VEHICLE), config, VEHICLE)
     behaviour = Behaviour(behaviour_plan_function(world, planner), config)
-    generator = TrajectoryGenerator(TrajectorySettings(), VEHICLE)
+    # As the city overlay configures trajectory (deploy/overlays/city/trajectory.toml).
+    settings = TrajectorySettings()
+    generator = TrajectoryGenerator(
+        msgspec.structs.replace(
+            settings, planner=msgspec.structs.replace(settings.planner, drive_piece_m=40.0)
+        ),
+        VEHICLE,
+    )
     goal = tuple(float(value) for value in site.goal.split(","))
     decision = behaviour.begin(PlanRequest(start_m=(105.5, 55.5, 0.0), goal_m=goal))
     assert decision.kind == "indices" and decision.indices is not None
