@@ -44,12 +44,9 @@ def subscriptions(config: PerceptionConfig) -> tuple[topics.Topic, ...]:
     if config.source == "simulation_truth":
         return (topics.SIM_TRUTH,)
     # The flight controller's estimate is stamped on its boot clock, its sensors' clock (the
-    # simulator's: its autopilot boots at simulation time 0).
-    estimate = (
-        (topics.BRIDGE_FLIGHT_ESTIMATE,)
-        if config.estimator.is_flight_controller_estimate_fused
-        else ()
-    )
+    # simulator's: its autopilot boots at simulation time 0). Heard even when not fused (the
+    # estimator drops it then), so that the interface is the same either way.
+    estimate = (topics.BRIDGE_FLIGHT_ESTIMATE,)
     return (
         *SENSOR_TOPICS[config.sensors],
         topics.BRIDGE_GROUND_STATE,
