@@ -43,10 +43,16 @@ RECORDER_START_S = 10.0
 
 
 class ServiceEntry(Settings, frozen=True, kw_only=True):
-    """One service of the stack: the module that runs it and its human description."""
+    """One service of the stack: the module that runs it, its human description, and how
+    readily it yields the processor."""
 
     module: Annotated[str, msgspec.Meta(pattern=r"^[a-z_][a-z0-9_.]*$")]
     description: str = ""
+    nice: Annotated[int, msgspec.Meta(ge=0, le=19)] = 0
+    """The process's niceness (``nice(1)``; systemd's ``Nice=``): above 0 for services whose
+    work comes in bursts without a deadline (a plan, a page), so that on a busy processor the
+    loops with deadlines (the simulator, the bridges, control) run first. Only raised, never
+    lowered: that needs no privilege."""
 
 
 class Profile(Settings, frozen=True, kw_only=True):
@@ -201,11 +207,16 @@ class Deployment:
         ]
 
     def spawn(self, service: str, command: Sequence[str]) -> subprocess.Popen[bytes]:
-        """Start ``command`` as ``service`` in its own session: log and pid file."""
+        """Start ``command`` as ``service`` in its own session, at the service's niceness
+        (``ServiceEntry.nice``): log and pid file."""
         log_path = self.log_file(service)
+        entry = self.stack.services.get(service)
+        # nice(1) execs the command: the pid is the service's, and it runs niced from its
+        # first instruction (os.setpriority after the start would race its threads).
+        niced = ["nice", "-n", str(entry.nice)] if entry is not None and entry.nice else []
         with open(log_path, "ab") as log:
             process = subprocess.Popen(
-                list(command),
+                [*niced, *command],
                 cwd=ROOT,
                 stdin=subprocess.DEVNULL,
                 stdout=log,

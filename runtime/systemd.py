@@ -77,6 +77,7 @@ def service_unit(
         f"ExecStart={' '.join(_quote(word) for word in command)}",
         f"WorkingDirectory={ROOT}",
         "Environment=PYTHONUNBUFFERED=1",
+        f"Nice={entry.nice}",
         f"WatchdogSec={_seconds(supervision.heartbeat_timeout_s)}",
         f"TimeoutStartSec={_seconds(supervision.startup_timeout_s)}",
         "TimeoutStopSec=3s",

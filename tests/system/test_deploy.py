@@ -149,6 +149,14 @@ def test_up_status_second_up_restarts_and_down(
 
     first_pids = pids(run_dir)
     assert sorted(first_pids) == sorted([*SIM_SERVICES, "supervisor"])
+    # The planners and the ground station yield the processor to the loops with deadlines
+    # (niceness 10 above the one deploy/up was started at, which the others keep).
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    niceness = {s: os.getpriority(os.PRIO_PROCESS, first_pids[s]) for s in SIM_SERVICES}
+    assert niceness == {
+        s: min(19, own + 10) if s in ("decision", "trajectory", "gcs") else own
+        for s in SIM_SERVICES
+    }
     again = run("deploy/up", "sim", "--endpoint", endpoint, "--run-dir", str(run_dir))
     assert again.returncode == 0 and "already running" in again.stdout
     assert pids(run_dir) == first_pids, "a second up starts no second supervisor"

@@ -51,6 +51,7 @@ def test_one_notify_unit_per_service_with_watchdog_restart_and_loopback_only(
         assert unit["Service.IPAddressAllow"] == ["localhost"]
         assert unit["Service.IPAddressDeny"] == ["any"]
         assert unit["Service.WorkingDirectory"] == [str(ROOT)]
+        assert unit["Service.Nice"] == [str(STACK.services[service].nice)]
         assert unit["Install.WantedBy"] == [target_name("vehicle")]
         config = ROOT / "deploy" / "profiles" / "vehicle" / f"{service}.toml"
         module = STACK.services[service].module
