@@ -540,6 +540,12 @@ def configured(config: DecisionConfig, request: PlanRequest) -> DecisionConfig:
         raise PlanError("bad_parameters", str(error)) from None
 
 
+def inflation_m(config: DecisionConfig, vehicle: VehicleDescription) -> float:
+    """How far (m) obstacles are grown for the searches: the vehicle's inflation radius
+    plus the configured clearance."""
+    return vehicle.inflation_radius_m + config.search.clearance_m
+
+
 def grid_for(
     world: World,
     config: DecisionConfig,
@@ -548,7 +554,7 @@ def grid_for(
 ) -> Grid:
     """Rasterise ``world`` with the vehicle's inflation radius plus the clearance (claim 1
     s1), with perception's ``sensed`` cells (the live grid's sensed layer) inflated alike."""
-    radius_m = vehicle.inflation_radius_m + config.search.clearance_m
+    radius_m = inflation_m(config, vehicle)
     grid = rasterise(world, radius_m)
     return grid if sensed is None else with_sensed(grid, sensed, radius_m)
 

@@ -603,37 +603,23 @@ class SearchOutcome:
     expanded: int
 
 
-class SearchSpace:
-    """Scratch arrays for one grid, allocated once and reused by every search on it.
+class Scratch:
+    """The arrays every search on a grid of one shape writes: 12 bytes per grid node
+    (float32 g, int32 parent, int32 stamp), a heap that grows on demand, and the generation
+    whose stamp marks the nodes of the search under way.
 
-    Memory: 12 bytes per grid node (float32 g, int32 parent, int32 stamp), plus a heap that
-    grows on demand and 4 bytes per ground cell for its component label (``components``,
-    ``component_count``; see ``label_components``). The arrays are written once here so that
-    the OS commits their pages now: left lazy, the first queries on a large grid pay the
-    faults (with transparent huge pages, zeroing 2 MB per first touch: about 100 ms on a
-    1024 x 1024 x 64 grid).
-
-    Every node index a kernel receives is checked here (``ValueError`` outside the grid), and
-    a kernel's result node is used only with a status that sets it, so no kernel indexes with
-    a negative or out-of-range node.
+    The arrays are zeroed by the OS as the searches first touch them (calloc), not filled
+    here: for a city's 16 M nodes filling took 0.8 s an array with the GIL held, which
+    starved the service's heartbeat until the supervisor killed it. Stamp 0 is "never
+    generated" (generations start at 1); g and parent are read only for nodes generated in
+    the search under way, and each search sets its start's parent to -1. One scratch may
+    serve the search spaces of successive maps of one shape (``SearchSpace``'s ``scratch``),
+    whose searches then must not run at once.
     """
 
-    chunk_expansions = 65_536
-    """Expansions per kernel call between two clock checks (about 30 ms at 2 M/s)."""
-
-    def __init__(self, grid: Grid) -> None:
-        nx, ny, nz = grid.shape
-        if nx * ny * nz >= 2**31:
-            raise ValueError("grid has more than 2**31 nodes; the packed heap key cannot hold it")
-        self.shape = (nx, ny, nz)
-        self.blocked = np.ascontiguousarray(grid.blocked).reshape(-1)
-        self.drivable = np.ascontiguousarray(grid.drivable).reshape(-1)
-        count = nx * ny * nz
-        # Zeroed by the OS as the searches first touch them (calloc), not filled here: for a
-        # city's 16 M nodes filling took 0.8 s an array with the GIL held, which starved the
-        # service's heartbeat until the supervisor killed it. Stamp 0 is "never generated"
-        # (generations start at 1); g and parent are read only for nodes generated in the
-        # search under way, and each search sets its start's parent to -1.
+    def __init__(self, shape: tuple[int, int, int]) -> None:
+        count = shape[0] * shape[1] * shape[2]
+        self.shape = shape
         self.g = np.zeros(count, dtype=np.float32)
         self.parent = np.zeros(count, dtype=np.int32)
         self.stamp = np.zeros(count, dtype=np.int32)
@@ -643,6 +629,43 @@ class SearchSpace:
         self.float_buffer = np.zeros(1, dtype=np.float32)
         self.int_buffer = self.float_buffer.view(np.int32)
         self.generation = 0
+
+    def next_generation(self) -> int:
+        """The generation of a new search (its nodes' stamps are ``2 g`` open, ``2 g + 1``
+        closed); the stamps are cleared when the counter would overflow."""
+        self.generation += 1
+        if 2 * self.generation + 1 >= 2**31 - 1:
+            self.stamp[:] = 0
+            self.generation = 1
+        return self.generation
+
+
+class SearchSpace:
+    """One grid's search arrays: its blocked and drivable flags, its ground components
+    (``components``, ``component_count``; see ``label_components``: 4 bytes per ground cell)
+    and the ``Scratch`` its searches write.
+
+    Every node index a kernel receives is checked here (``ValueError`` outside the grid), and
+    a kernel's result node is used only with a status that sets it, so no kernel indexes with
+    a negative or out-of-range node.
+    """
+
+    chunk_expansions = 65_536
+    """Expansions per kernel call between two clock checks (about 30 ms at 2 M/s)."""
+
+    def __init__(self, grid: Grid, scratch: Scratch | None = None) -> None:
+        """``scratch``: another space's of the same shape to reuse (a new map of the same
+        world: no new 12 bytes a node, whose first touches the first searches would pay);
+        the searches of the two spaces must not run at once."""
+        nx, ny, nz = grid.shape
+        if nx * ny * nz >= 2**31:
+            raise ValueError("grid has more than 2**31 nodes; the packed heap key cannot hold it")
+        self.shape = (nx, ny, nz)
+        if scratch is not None and scratch.shape != self.shape:
+            raise ValueError(f"scratch of {scratch.shape} nodes for a grid of {self.shape}")
+        self.scratch = scratch or Scratch(self.shape)
+        self.blocked = np.ascontiguousarray(grid.blocked).reshape(-1)
+        self.drivable = np.ascontiguousarray(grid.drivable).reshape(-1)
         self.components = np.zeros(nx * ny, dtype=np.int32)
         self.component_count = int(label_components(
             self.drivable, nx, ny, self.components, np.empty(nx * ny, dtype=np.int32)))
@@ -650,13 +673,6 @@ class SearchSpace:
     def component_of(self, node: int) -> int:
         """Ground component label (1..n) of the column of ``node``; 0 if not drivable."""
         return int(self.components[node // self.shape[2]])
-
-    def _next_generation(self) -> int:
-        self.generation += 1
-        if 2 * self.generation + 1 >= 2**31 - 1:
-            self.stamp[:] = 0
-            self.generation = 1
-        return self.generation
 
     def _check(self, *nodes: int) -> None:
         count = self.shape[0] * self.shape[1] * self.shape[2]
@@ -672,31 +688,32 @@ class SearchSpace:
         instant checked every ``chunk_expansions`` (default ``self.chunk_expansions``). A
         budget hit gives status BUDGET with the expansions made so far.
         """
-        generation = self._next_generation()
-        self.state_int[:] = 0
-        self.state_float[:] = 0.0
+        scratch = self.scratch
+        generation = scratch.next_generation()
+        scratch.state_int[:] = 0
+        scratch.state_float[:] = 0.0
         step = chunk_expansions or self.chunk_expansions
         while True:
-            expanded = int(self.state_int[_EXPANDED])
+            expanded = int(scratch.state_int[_EXPANDED])
             chunk = min(step, node_budget - expanded)
             if chunk <= 0 or time.perf_counter() > deadline_s:
                 return SearchOutcome(BUDGET, -1, np.empty(0, np.int64), expanded)
-            status = kernel(*arguments, self.heap, self.g, self.parent, self.stamp, int(generation),
-                            self.state_int, self.state_float, chunk, self.float_buffer,
-                            self.int_buffer)
+            status = kernel(*arguments, scratch.heap, scratch.g, scratch.parent, scratch.stamp,
+                            int(generation), scratch.state_int, scratch.state_float, chunk,
+                            scratch.float_buffer, scratch.int_buffer)
             if status == PAUSED:
                 continue
             if status == GROW:
-                grown = np.empty(2 * self.heap.shape[0], dtype=np.int64)
-                grown[: self.heap.shape[0]] = self.heap
-                self.heap = grown
+                grown = np.empty(2 * scratch.heap.shape[0], dtype=np.int64)
+                grown[: scratch.heap.shape[0]] = scratch.heap
+                scratch.heap = grown
                 continue
-            expanded = int(self.state_int[_EXPANDED])
-            node = int(self.state_int[_RESULT_NODE])
+            expanded = int(scratch.state_int[_EXPANDED])
+            node = int(scratch.state_int[_RESULT_NODE])
             if status == EXHAUSTED or node < 0:
                 return SearchOutcome(EXHAUSTED, -1, np.empty(0, np.int64), expanded)
             self._check(node)
-            return SearchOutcome(status, node, trace(self.parent, node), expanded)
+            return SearchOutcome(status, node, trace(scratch.parent, node), expanded)
 
     def ground(self, start: int, goal: int, kind: int, threshold: int, direct_cells: float,
                takeoff_allowed: FlagArray, bound_cells: float, node_budget: int,

@@ -46,7 +46,7 @@ from typing import Annotated, Any, Literal
 import msgspec
 import numpy as np
 
-from landlib.live_map import LiveMap
+from landlib.live_map import LiveMap, with_sensed
 from landlib.world import Grid
 from runtime.bus import QueryFailed, RequestError
 from runtime.config import ServiceConfig
@@ -79,6 +79,7 @@ from services.decision.planner import (
     behaviour_plan_function,
     configured,
     grid_for,
+    inflation_m,
     inline_world,
     plan,
     with_no_go_areas,
@@ -154,6 +155,8 @@ class PlanHandler:
         self.inline_worker = ThreadPoolExecutor(1, thread_name_prefix="decision-inline-world")
         self.inline_grid: tuple[dict[str, Any], Grid] | None = None
         """The latest mission's inline world document and its grid (missions' loop only)."""
+        self._built_in: tuple[World, Grid] | None = None
+        """The live map's world and its raster without the sensed layer."""
 
     @property
     def planner(self) -> HybridPlanner:
@@ -165,9 +168,22 @@ class PlanHandler:
 
     def set_map(self, world: World, sensed: np.ndarray) -> np.ndarray:
         """Plan on ``world`` with the sensed layer ``sensed`` from now on; the cells (``N x
-        3``) blocked now that were free on the previous live map of the same world."""
-        grid = grid_for(world, self.config, self.vehicle, sensed)
-        planner = HybridPlanner(grid, self.config, self.vehicle)
+        3``) blocked now that were free on the previous live map of the same world.
+
+        A new sensed layer of the same world (perception's updates) reuses the world's
+        raster and the previous map's search scratch: per update only the sensed cells are
+        inflated (a city's 16 M cells took 1.1 s a map rebuilt whole)."""
+        if self._built_in is None or self._built_in[0] is not world:
+            self._built_in = (world, grid_for(world, self.config, self.vehicle))
+        grid = with_sensed(self._built_in[1], sensed, inflation_m(self.config, self.vehicle))
+        previous_planner = self._planner
+        scratch = (
+            previous_planner.space.scratch
+            if previous_planner is not None and previous_planner.grid.shape == grid.shape
+            else None
+        )
+        # The searches of the two planners share the scratch: they run under self.lock only.
+        planner = HybridPlanner(grid, self.config, self.vehicle, search.SearchSpace(grid, scratch))
         with self.lock:
             previous = self._planner
             self.world, self.sensed, self._planner = world, sensed, planner
@@ -199,7 +215,8 @@ class PlanHandler:
                     assert self.world is not None  # there is a planner
                     world = with_no_go_areas(self.world, request.no_go_areas)
                     grid = grid_for(world, config, self.vehicle, self.sensed)
-                    return HybridPlanner(grid, config, self.vehicle).plan(
+                    space = search.SearchSpace(grid, planner.space.scratch)
+                    return HybridPlanner(grid, config, self.vehicle, space).plan(
                         msgspec.structs.replace(request, parameters={}), config
                     )
                 return planner.plan(request)

@@ -11,15 +11,17 @@ from schemas.planning import (
     CommittedTrajectory,
     Mission,
     MotionIndices,
+    PlanRequest,
+    PlanResult,
     Trajectory,
     TrajectoryResult,
     TrajectorySample,
 )
 from services.decision.config import DecisionConfig
 from services.decision.mission import MissionRunner
-from services.decision.planner import Airspace, HybridPlanner
-from services.decision.service import in_cells
-from tests.unit.decision_worlds import grid_from_ascii
+from services.decision.planner import Airspace, HybridPlanner, grid_for
+from services.decision.service import PlanHandler, in_cells
+from tests.unit.decision_worlds import LOOP, LOOP_TRIP, grid_from_ascii
 from tests.vehicle_support import VEHICLE
 
 FIELD = "\n".join(["." * 30] * 9)
@@ -112,3 +114,28 @@ def test_no_way_around_fails_the_mission_and_withdraws_the_commit() -> None:
     assert runner.on_new_obstacles(in_cells(live.planner.grid, closed)) is None
     assert runner.state == "failed" and runner.committed is None
     assert "a new obstacle blocks the path" in runner.detail
+
+
+def test_each_sensed_layer_plans_as_a_map_built_whole_and_keeps_the_search_scratch() -> None:
+    # Decision's handler moves from one sensed layer to the next on the world's raster and
+    # the previous map's scratch; its plans are those of a planner built from nothing, and
+    # the stamps of the earlier searches do not leak into later ones.
+    config = DecisionConfig()
+    handler = PlanHandler(LOOP, config, VEHICLE, 10_000_000)
+    request = PlanRequest(start_m=LOOP_TRIP[0], goal_m=LOOP_TRIP[1])
+    scratch = handler.planner.space.scratch
+    sensed = np.zeros(handler.planner.grid.shape, dtype=np.bool_)
+    energies = []
+    for wall_x in (40, 60, 150):  # walls 4 m high across the map, one after another
+        sensed[wall_x, :, 0:4] = True
+        assert len(handler.set_map(LOOP, sensed.copy())) > 0
+        assert handler.planner.space.scratch is scratch
+        fresh = HybridPlanner(grid_for(LOOP, config, VEHICLE, sensed), config, VEHICLE)
+        assert np.array_equal(handler.planner.grid.blocked, fresh.grid.blocked)
+        assert np.array_equal(handler.planner.grid.drivable, fresh.grid.drivable)
+        planned, expected = handler(request), fresh.plan(request)
+        assert isinstance(planned, PlanResult)
+        assert [s.points_m for s in planned.segments] == [s.points_m for s in expected.segments]
+        assert planned.energy_j == expected.energy_j
+        energies.append(planned.energy_j)
+    assert energies == sorted(set(energies)), "each wall costs a flight more"

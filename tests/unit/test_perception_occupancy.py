@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy import ndimage
 
 from landlib.live_map import (
     GridMessageError,
@@ -19,6 +20,7 @@ from landlib.live_map import (
     VersionGap,
     decode_cells,
     encode_cells,
+    inflation_offsets,
     with_sensed,
 )
 from landlib.world import rasterise
@@ -268,6 +270,30 @@ def test_the_planners_grid_blocks_the_sensed_cells_inflated_like_a_box_of_the_ma
     assert np.array_equal(live.blocked, mapped.blocked)
     assert np.array_equal(live.drivable, mapped.drivable)
     assert np.array_equal(live.occupied, mapped.occupied)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.sets(st.tuples(st.integers(0, 9), st.integers(0, 5), st.integers(0, 2)), max_size=6),
+    st.sampled_from([0.0, 0.5, 0.8, 1.5, 2.5]),
+)
+def test_sensed_cells_inflate_as_a_dilation_of_the_whole_grid(
+    cells: set[tuple[int, int, int]], radius_m: float
+) -> None:
+    # The inflation works on the box round the sensed cells only; what it blocks is what
+    # dilating the whole layer blocks, at the grid's edges too.
+    sensed = np.zeros((10, 6, 3), dtype=bool)
+    for cell in cells:
+        sensed[cell] = True
+    built_in = rasterise(WORLD, radius_m)
+    live = with_sensed(built_in, sensed, radius_m)
+    inflated = sensed
+    if radius_m > 0.0 and sensed.any():
+        offsets = inflation_offsets(radius_m, 1.0)
+        inflated = ndimage.binary_dilation(sensed, structure=offsets)
+    assert np.array_equal(live.blocked, built_in.blocked | inflated)
+    assert np.array_equal(live.drivable, built_in.drivable & ~live.blocked[:, :, 0])
+    assert np.array_equal(live.occupied, built_in.occupied | sensed)
 
 
 @settings(max_examples=40, deadline=None)
