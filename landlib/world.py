@@ -110,6 +110,36 @@ def _paint(target: np.ndarray, shape: Shape, resolution: float, grow_m: float, f
     target[xs, ys, zs] |= inside[:, :, None]
 
 
+def footprint_distance_m(shape: Shape, x_m: float, y_m: float) -> float:
+    """The horizontal distance (m) from (``x_m``, ``y_m``) to the nearest point of
+    ``shape``'s footprint (0 inside it)."""
+    if isinstance(shape, Box):
+        dx = max(shape.min_m[0] - x_m, 0.0, x_m - shape.max_m[0])
+        dy = max(shape.min_m[1] - y_m, 0.0, y_m - shape.max_m[1])
+        return math.hypot(dx, dy)
+    centre_x, centre_y = shape.center_m
+    return max(0.0, math.hypot(x_m - centre_x, y_m - centre_y) - shape.radius_m)
+
+
+def ground_keep_outs(world: World, vehicle_radius_m: float) -> list[tuple[Shape, float]]:
+    """What keeps a vehicle of ``vehicle_radius_m`` (m) off the ground, as ``rasterise``
+    blocks the ground layer, in exact geometry: each shape with the distance (m) its
+    footprint keeps the vehicle's centre away. The ``no_drive`` areas and the obstacles that
+    reach the ground layer once grown keep the radius; the ``no_fly`` volumes down to the
+    ground keep the centre out of their footprint (they are not grown)."""
+    layer_top_m = world.resolution_m
+    keep_outs: list[tuple[Shape, float]] = [(area, vehicle_radius_m) for area in world.no_drive]
+    keep_outs += [
+        (obstacle, vehicle_radius_m) for obstacle in world.obstacles
+        if isinstance(obstacle, Cylinder) or obstacle.min_m[2] - vehicle_radius_m < layer_top_m
+    ]
+    keep_outs += [
+        (area, 0.0) for area in world.no_fly
+        if isinstance(area, Cylinder) or area.min_m[2] < layer_top_m
+    ]
+    return keep_outs
+
+
 def rasterise(world: World, vehicle_radius_m: float) -> Grid:
     """Build the grid of ``world`` with obstacles and ``no_drive`` areas inflated by
     ``vehicle_radius_m`` (m)."""

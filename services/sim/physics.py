@@ -22,7 +22,10 @@ after touch-down).
 The world grid decides where the vehicle may be: entering an obstacle cell, leaving the
 world, driving into ``no_drive`` ground, or touching down outside drivable ground is a
 collision event — the vehicle stops at its last good position and the event is kept and
-counted, never passed through. Entering ``no_fly`` airspace is a geofence event.
+counted, never passed through. Entering ``no_fly`` airspace is a geofence event. On the
+ground the simulator confirms a cell's collision with the world's exact shapes (``keep_outs``):
+the vehicle collides where its centre comes nearer a shape than its radius, not wherever the
+grid's whole cells, grown square at the corners, say.
 """
 
 from __future__ import annotations
@@ -36,8 +39,9 @@ import numpy as np
 
 from landlib.energy import air_power_w, ground_power_w, hover_power_w, thrust_vector_n
 from landlib.frames import wrap_angle
-from landlib.world import Grid
+from landlib.world import Grid, footprint_distance_m
 from schemas.vehicle_description import GRAVITY_M_S2, VehicleDescription
+from schemas.world import Shape
 
 Factor = Annotated[float, msgspec.Meta(ge=0.5, le=2.0)]
 
@@ -100,7 +104,14 @@ class Physics:
         grid: Grid,
         start_m: tuple[float, float],
         yaw_rad: float,
+        keep_outs: list[tuple[Shape, float]] | None = None,
     ) -> None:
+        """``keep_outs``: the world's ground keep-outs (``landlib.world.ground_keep_outs`` at
+        the radius ``grid`` is grown by). With them a ground cell ``grid`` marks undrivable is
+        a collision only where the vehicle's centre is nearer one of them than its distance:
+        the grid's growth is whole cells with square corners, up to 1.4 cells beyond the
+        radius, and a car may pass a building's corner closer than its cell allows. Without
+        them the cells decide."""
         self.vehicle = vehicle
         """The description: what the autopilot and the VCU are configured for."""
         self.plant = deviated(vehicle, deviation)
@@ -111,6 +122,7 @@ class Physics:
         self.rotor_authority = 1.0
         """The fraction of the rotors' thrust available (a stopped motor takes its share)."""
         self.grid = grid
+        self._keep_outs = keep_outs
         cell = grid.cell_of((start_m[0], start_m[1], 0.0))
         if not grid.contains(cell) or not grid.drivable[cell[0], cell[1]]:
             raise ValueError(f"start position {start_m} is not on drivable ground of the world")
@@ -151,9 +163,19 @@ class Physics:
         k = max(0, cell[2])
         if self.grid.occupied[cell[0], cell[1], k]:
             return f"collision_obstacle_at_{cell[0]}_{cell[1]}_{k}"
-        if on_ground and not self.grid.drivable[cell[0], cell[1]]:
+        if on_ground and not self.grid.drivable[cell[0], cell[1]] and self._is_kept_out(
+            float(new_position_m[0]), float(new_position_m[1])
+        ):
             return f"collision_no_drive_at_{cell[0]}_{cell[1]}"
         return ""
+
+    def _is_kept_out(self, x_m: float, y_m: float) -> bool:
+        """True when the ground keep-outs (all ground the grid blocks, without them) keep the
+        vehicle's centre off (``x_m``, ``y_m``)."""
+        if self._keep_outs is None:
+            return True
+        return any(footprint_distance_m(shape, x_m, y_m) < distance_m
+                   for shape, distance_m in self._keep_outs)
 
     def step_ground(
         self,

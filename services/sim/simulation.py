@@ -17,7 +17,7 @@ import msgspec
 
 from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC, GeodesyError, check_origin
 from landlib.vcu_dbc import VcuDatabase
-from landlib.world import Grid, rasterise
+from landlib.world import Grid, ground_keep_outs, rasterise
 from runtime.clock import SimulationClock
 from schemas.base import Positive
 from schemas.vehicle import VehicleState
@@ -104,7 +104,8 @@ class Simulation:
         self.lock = threading.Lock()
         try:
             self.physics = Physics(
-                vehicle, settings.plant, self.grid, settings.start_m, settings.start_yaw_rad
+                vehicle, settings.plant, self.grid, settings.start_m, settings.start_yaw_rad,
+                ground_keep_outs(self.world, vehicle.inflation_radius_m),
             )
         except ValueError as error:
             raise SimulatorError(str(error)) from None

@@ -17,6 +17,7 @@ import math
 import msgspec
 import numpy as np
 
+from landlib.world import footprint_distance_m
 from schemas.base import NonNegative, Positive
 from schemas.sensors import ObstacleDetection, VisionDetections
 from schemas.world import Box, Shape, World
@@ -67,19 +68,6 @@ def _footprint_points(shape: Shape) -> np.ndarray:
     return points + np.array(shape.center_m)
 
 
-def _footprint_distance_m(shape: Shape, position_m: np.ndarray) -> float:
-    """The horizontal distance (m) from ``position_m`` to the nearest point of ``shape``'s
-    footprint (0 inside it). A city's 63 buildings of 40 x 40 m are 1.6 million footprint
-    points: testing them all at every picture took most of the simulator's step."""
-    x, y = float(position_m[0]), float(position_m[1])
-    if isinstance(shape, Box):
-        dx = max(shape.min_m[0] - x, 0.0, x - shape.max_m[0])
-        dy = max(shape.min_m[1] - y, 0.0, y - shape.max_m[1])
-        return math.hypot(dx, dy)
-    centre_x, centre_y = shape.center_m
-    return max(0.0, math.hypot(x - centre_x, y - centre_y) - shape.radius_m)
-
-
 def _centre_and_size(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
     """The middle (m) and size (length, width, height; m) of ``shape`` in the world."""
     if isinstance(shape, Box):
@@ -109,8 +97,11 @@ class SimulatedCamera:
         cosine, sine = math.cos(yaw), math.sin(yaw)
         detections: list[ObstacleDetection] = []
         for shape, footprint, centre, size in self._obstacles:
-            if _footprint_distance_m(shape, position) > settings.range_m:
-                continue  # no point of it in range: the same as the test below, far cheaper
+            # No point of it in range: the same as the test below, far cheaper (a city's 63
+            # buildings of 40 x 40 m are 1.6 million footprint points a picture).
+            x_m, y_m = float(position[0]), float(position[1])
+            if footprint_distance_m(shape, x_m, y_m) > settings.range_m:
+                continue
             offset = footprint - position[:2]
             distance = np.hypot(offset[:, 0], offset[:, 1])
             bearing = np.arctan2(offset[:, 1], offset[:, 0]) - yaw

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from landlib.energy import air_power_w, ground_power_w, hover_power_w
-from landlib.world import rasterise
+from landlib.world import ground_keep_outs, rasterise
 from runtime.config import load_vehicle
 from schemas.vehicle_description import GRAVITY_M_S2
-from schemas.world import decode_world
+from schemas.world import Shape, decode_world
 from services.sim.physics import Physics, PlantDeviation, deviated
 from tests.vehicle_support import VEHICLE
 
@@ -219,3 +219,34 @@ def test_take_off_only_where_the_world_allows() -> None:
     assert physics.can_take_off() == ""
     physics.state.position_m = np.array([10.0, 70.0, 0.0])
     assert physics.can_take_off() == "not on drivable ground"
+
+
+def test_on_the_ground_a_wall_is_hit_by_the_body_not_by_the_grids_grown_cells() -> None:
+    # A building from x = 50, y = 90 north-east; its grid, grown by the vehicle's radius
+    # (0.8 m) in whole cells, blocks the column of cells x = 49 beside its west face from
+    # y = 89. A car driving north with its centre 0.9 m west of the face is clear of it.
+    building = decode_world(
+        b'{"name":"c","size_m":[100,100,30],"resolution_m":1.0,'
+        b'"obstacles":[{"type":"box","min_m":[50,90,0],"max_m":[60,100,10]}]}'
+    )
+    radius_m = VEHICLE.inflation_radius_m
+    assert radius_m == 0.8
+    grid = rasterise(building, radius_m)
+    assert not grid.drivable[49, 89] and grid.drivable[48, 89]
+    keep_outs = ground_keep_outs(building, radius_m)
+
+    def drive_north(x_m: float, shapes: list[tuple[Shape, float]] | None) -> Physics:
+        physics = Physics(VEHICLE, NOMINAL, grid, (x_m, 80.0), math.pi / 2.0, shapes)
+        _drive(physics, 8.0, 2.0)
+        return physics
+
+    clear = drive_north(49.1, keep_outs)
+    assert clear.state.collision_count == 0 and clear.state.position_m[1] > 95.0
+    hit = drive_north(49.5, keep_outs)  # 0.5 m from the face: the body touches it
+    assert hit.state.collision_count > 0 and hit.state.events[0] == "collision_no_drive_at_49_89"
+    # It stops where its centre comes within the radius: y = 90 - sqrt(0.8² - 0.5²).
+    assert 89.3 < hit.state.position_m[1] < 90.0 - math.sqrt(0.8**2 - 0.5**2)
+    # Without the shapes the cells decide: the clear pass collides in the first grown cell.
+    cells_only = drive_north(49.1, None)
+    assert cells_only.state.events[0] == "collision_no_drive_at_49_89"
+    assert cells_only.state.position_m[1] < 89.0 + 0.05
