@@ -5,23 +5,31 @@ a SITL boot), GUIDED, arms, takes off to 5 m, flies a 10 m square with position 
 streamed at 20 Hz, lands, disarms, and prints each phase with its time. It speaks as the
 vehicle's companion computer (``--system-id``, component 191), as the FCS bridge does. The same
 command runs against the simulator (``tcp:127.0.0.1:PORT`` or ``udpout:127.0.0.1:PORT``) and a
-real ArduPilot Copter SITL (``tcp:127.0.0.1:5760``).
+real ArduPilot Copter SITL (``tcp:127.0.0.1:5760``). With ``--key-file`` it signs what it
+sends and refuses what arrives unsigned, signed with another key or replayed (MAVLink 2
+signing, as the bridge's ``[signing]`` with ``required = true``), and prints those counts.
+
+``landair fcs signing-key FILE`` writes a new random signing key (64 hex digits, mode 0600),
+never over an existing file.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import secrets
 import threading
 import time
 
+from landlib.mavlink_signing import KEY_LENGTH_BYTES, SigningError, SigningGuard, read_key
 from schemas.vehicle import FlightSetpoint, FlightState
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.mavlink_link import MavlinkLink
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``fcs selftest``."""
+    """Add ``fcs selftest`` and ``fcs signing-key``."""
     parser = subparsers.add_parser("fcs", help="flight controller (MAVLink) bench tools")
     commands = parser.add_subparsers(dest="fcs_command", required=True, metavar="COMMAND")
     selftest = commands.add_parser("selftest", help="arm, take off, fly a square, land")
@@ -34,7 +42,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     selftest.add_argument("--tolerance", type=float, default=0.5, help="arrival radius (m)")
     selftest.add_argument("--ready-timeout", type=float, default=120.0, help="(s)")
     selftest.add_argument("--leg-timeout", type=float, default=30.0, help="per phase (s)")
+    selftest.add_argument(
+        "--key-file", help="MAVLink 2 signing key (64 hex digits): sign, refuse unsigned frames"
+    )
+    selftest.add_argument("--link-id", type=int, default=1, help="signing link id (0..255)")
     selftest.set_defaults(handler=run_selftest)
+    key = commands.add_parser("signing-key", help="write a new random MAVLink 2 signing key")
+    key.add_argument("file", help="where to write it (must not exist)")
+    key.set_defaults(handler=run_signing_key)
+
+
+def run_signing_key(arguments: argparse.Namespace) -> int:
+    """Exit 0 written, 2 when the file exists or cannot be created."""
+    try:
+        # O_EXCL: never over a key in use; 0600: only its owner reads it.
+        descriptor = os.open(arguments.file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except OSError as error:
+        print(f"fcs signing-key: cannot create {arguments.file}: {error.strerror}")
+        return 2
+    with os.fdopen(descriptor, "w", encoding="ascii") as file:
+        file.write(secrets.token_hex(KEY_LENGTH_BYTES) + "\n")
+    print(f"fcs signing-key: wrote {arguments.file}")
+    return 0
 
 
 class _Ticker:
@@ -136,13 +165,23 @@ def fly_selftest(bridge: FcsBridge, arguments: argparse.Namespace) -> list[str]:
 
 
 def run_selftest(arguments: argparse.Namespace) -> int:
-    """Exit 0 when every phase passed, 1 when one failed, 2 when the URL cannot be opened or
-    the system id is not one."""
+    """Exit 0 when every phase passed, 1 when one failed, 2 when the URL cannot be opened, the
+    system or link id is not one, or the signing key is bad."""
     if not 1 <= arguments.system_id <= 255:
         print(f"fcs selftest: --system-id must be 1..255, got {arguments.system_id}")
         return 2
+    if not 0 <= arguments.link_id <= 255:
+        print(f"fcs selftest: --link-id must be 0..255, got {arguments.link_id}")
+        return 2
+    signing = None
+    if arguments.key_file is not None:
+        try:
+            signing = SigningGuard(read_key(arguments.key_file), link_id=arguments.link_id)
+        except SigningError as error:
+            print(f"fcs selftest: {error}")
+            return 2
     try:
-        link = MavlinkLink(arguments.url, arguments.system_id)
+        link = MavlinkLink(arguments.url, arguments.system_id, signing=signing)
     except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
         print(f"fcs selftest: cannot open {arguments.url}: {error}")
         return 2
@@ -159,6 +198,8 @@ def run_selftest(arguments: argparse.Namespace) -> int:
         f"counters: {bridge.counters}, messages unused {link.unused_messages},"
         f" from other systems {link.foreign_messages}, parse failures {link.parse_failures}"
     )
+    if signing is not None:
+        print(f"signing: {link.signing_counters}")
     for failure in failures:
         print(f"FAIL: {failure}")
     print("fcs selftest: " + ("PASS" if not failures else "FAIL"))

@@ -9,7 +9,11 @@ and setpoints flowing. Only the owner's setpoints and commands reach the bridge 
 commander control announces on ``control/mode``), each topic with its own
 ``command_authority`` (the holds-win rule for setpoints only: the executor ranks
 safety commands itself); the others are counted (``setpoints_<drop>``, ``flight_commands_<drop>``
-in the status) and logged once per episode.
+in the status) and logged once per episode. With ``signing`` (MAVLink 2 signing), a required
+key that is missing, unreadable or malformed stops the bridge before it opens the link (exit
+2); the frames refused as unsigned, signed with another key or replayed are counted in the
+status (``signing_unsigned_refused``, ``signing_bad_signatures``, ``signing_replays``, with
+``signing_signed_accepted`` and ``signing_unsigned_accepted``).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from typing import Annotated, Any
 
 import msgspec
 
+from landlib.mavlink_signing import SigningError, SigningGuard, SigningSettings
 from runtime.command_authority import (
     DROPS,
     AuthoritySettings,
@@ -56,7 +61,9 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     published on ``bridges/actuators`` (one record per rotor of the vehicle description);
     ``relay_estimate``: ask the autopilot for its estimate with its covariance (ODOMETRY at
     the telemetry rate) and relay it on ``bridges/flight_estimate`` (an autopilot that does
-    not stream it, as ArduPilot, leaves the topic silent)."""
+    not stream it, as ArduPilot, leaves the topic silent); ``signing``: MAVLink 2 signing of
+    the link (``landlib.mavlink_signing``: the key file, whether it is required, the link id).
+    """
 
     url: str = "udpout:127.0.0.1:14550"
     system_id: MavlinkId = 1
@@ -69,11 +76,17 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     sensor_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=1000.0)] = 200.0
     actuators: ActuatorHealthSettings = msgspec.field(default_factory=ActuatorHealthSettings)
     relay_estimate: bool = True
+    signing: SigningSettings = msgspec.field(default_factory=SigningSettings)
 
 
 def main(context: ServiceContext[FcsServiceConfig]) -> None:
     """Connect, bridge until stopped, close the link."""
     config = context.config
+    try:
+        signing = SigningGuard.from_settings(config.signing)
+    except SigningError as error:
+        context.log.error("cannot set up MAVLink signing", detail=str(error))
+        raise SystemExit(2) from None
     url = config.url
     if config.from_simulator:
         report = wait_for_simulator(context, config.simulator_timeout_s)
@@ -83,10 +96,16 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         url = report.mavlink_url
     clock = context.clock
     try:
-        link = MavlinkLink(url, config.system_id, config.component_id)
+        link = MavlinkLink(url, config.system_id, config.component_id, signing)
     except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
         context.log.error("cannot open MAVLink", url=url, detail=str(error))
         raise SystemExit(1) from None
+    if signing is not None:
+        context.log.info(
+            "MAVLink signing on",
+            link_id=config.signing.link_id,
+            unsigned="refused" if config.signing.required else "accepted and counted",
+        )
     sensors = None
     if config.relay_sensors:
         sensor_publishers: dict[type, Any] = {
@@ -197,6 +216,8 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         if health is not None:
             actuator_publisher.put(health)
         context.bus.record_highest("esc_groups_in", actuators.counters["esc_groups_in"])
+        for name, count in link.signing_counters.items():
+            context.bus.record_highest(f"signing_{name}", count)
         for relay in (sensors, estimates):
             if relay is not None:
                 for name, count in list(relay.counters.items()):

@@ -5,8 +5,10 @@ device) and turns the messages the bridge uses into the small frozen records bel
 does not use is counted by kind, never mixed up: a valid message of the dialect that the
 bridge has no use for (``unused_messages``), a valid message from another system or component
 (``foreign_messages``), a byte sequence that fails to parse or has an id the dialect does not
-define (``parse_failures``). Sending goes through pymavlink's generated encoders, never by
-hand.
+define (``parse_failures``). With signing (a ``SigningGuard``), every frame sent is signed
+and a received one the guard refuses (unsigned, another key, replayed) is counted by the
+guard only (``signing_counters``). Sending goes through pymavlink's generated encoders, never
+by hand.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from landlib.mavlink_dialect import (
     mavlink,
     mavutil,
 )
+from landlib.mavlink_signing import SigningGuard, is_refused
 from schemas.vehicle import LandedStateName
 
 PREARM_CHECK_BIT = mavlink.MAV_SYS_STATUS_PREARM_CHECK
@@ -237,7 +240,11 @@ class MavlinkLink:
     """
 
     def __init__(
-        self, url: str, system_id: int = 1, component_id: int = COMPANION_COMPONENT_ID
+        self,
+        url: str,
+        system_id: int = 1,
+        component_id: int = COMPANION_COMPONENT_ID,
+        signing: SigningGuard | None = None,
     ) -> None:
         self._connection: Any = mavutil.mavlink_connection(
             url,
@@ -246,6 +253,9 @@ class MavlinkLink:
             dialect="ardupilotmega",
             autoreconnect=True,
         )
+        self._signing = signing
+        if signing is not None:
+            signing.attach(self._connection.mav)
         self.target_system = system_id
         self.target_component = AUTOPILOT_COMPONENT_ID
         self._send_lock = threading.Lock()
@@ -254,6 +264,11 @@ class MavlinkLink:
         self.foreign_messages = 0
         self.send_failures = 0
         self.last_send_error = ""
+
+    @property
+    def signing_counters(self) -> dict[str, int]:
+        """The signing guard's counters (empty without signing)."""
+        return {} if self._signing is None else dict(self._signing.counters)
 
     @property
     def bound_port(self) -> int | None:
@@ -269,7 +284,7 @@ class MavlinkLink:
         except Exception:  # pymavlink raises for some broken input; count and go on
             self.parse_failures += 1
             return None
-        if message is None:
+        if message is None or is_refused(message):
             return None
         if is_corrupt(message):
             self.parse_failures += 1
@@ -291,6 +306,8 @@ class MavlinkLink:
 
     def _send(self, method: str, *arguments: Any) -> bool:
         with self._send_lock:
+            if self._signing is not None:
+                self._signing.stamp(self._connection.mav)
             try:
                 getattr(self._connection.mav, method)(*arguments)
             except (OSError, ValueError) as error:

@@ -23,6 +23,12 @@ for (as PX4 does: ArduPilot streams no message with a covariance). Its
 local NED frame has its origin at the world origin (its EKF origin); conversions are
 ``landlib.frames``. Received messages are counted apart: handled, valid but unused by the
 simulation, corrupt (including ids the dialect does not define).
+
+With MAVLink 2 signing (a ``SigningGuard``, from ``simulator.mavlink_signing``) it signs what it
+sends and every client's parser checks what arrives with the same guard, as ArduPilot does with
+a key installed: frames unsigned (where signing is required), signed with another key or
+replayed are dropped before the simulation sees them, counted by the guard
+(``signing_counters``).
 """
 
 from __future__ import annotations
@@ -54,6 +60,7 @@ from landlib.mavlink_dialect import (
     mavlink,
     upper_triangle,
 )
+from landlib.mavlink_signing import SigningGuard, is_refused
 from schemas.sensors import BarometerReading, MagnetometerReading
 from services.sim.autopilot_estimate import AutopilotEstimate
 from services.sim.copter import CommandResult, SimulatedCopter
@@ -119,17 +126,11 @@ class _Peer:
     outbox: bytearray = field(default_factory=bytearray)
 
 
-def _parser() -> Any:
-    parser = mavlink.MAVLink(None)
-    parser.robust_parsing = True  # garbage becomes BAD_DATA messages, never an exception
-    return parser
-
-
 class _LoopbackServer:
     """The sockets: accepts TCP clients or hears UDP peers, parses what they send, and
     writes every packet pymavlink's encoder hands it to all of them (``write``)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, signing: SigningGuard | None) -> None:
         scheme, host, port = _parse_url(url)
         self.is_tcp = scheme == "tcpin"
         kind = socket.SOCK_STREAM if self.is_tcp else socket.SOCK_DGRAM
@@ -143,10 +144,18 @@ class _LoopbackServer:
             self._socket.close()
             raise
         self._socket.setblocking(False)
+        self._signing = signing
         self.port = int(self._socket.getsockname()[1])
         self._peers: dict[object, _Peer] = {}
         self._lock = threading.Lock()
         self.dropped_packets = 0
+
+    def _parser(self) -> Any:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True  # garbage becomes BAD_DATA messages, never an exception
+        if self._signing is not None:
+            self._signing.attach(parser)
+        return parser
 
     @property
     def peer_count(self) -> int:
@@ -171,7 +180,7 @@ class _LoopbackServer:
             try:
                 messages = peer.parser.parse_buffer(data) or []
             except Exception:  # a pymavlink decoder raising on a malformed payload
-                peer.parser = _parser()
+                peer.parser = self._parser()
                 messages = [mavlink.MAVLink_bad_data(bytearray(data), "undecodable")]
             received.extend((message, int(message.get_srcSystem())) for message in messages)
         self._flush()
@@ -185,7 +194,7 @@ class _LoopbackServer:
         connection.setblocking(False)
         connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         with self._lock:
-            self._peers[connection] = _Peer(_parser(), connection, address, time.monotonic())
+            self._peers[connection] = _Peer(self._parser(), connection, address, time.monotonic())
 
     def _read(self, ready: socket.socket) -> tuple[_Peer | None, bytes]:
         return self._read_tcp(ready) if self.is_tcp else self._read_udp()
@@ -202,7 +211,7 @@ class _LoopbackServer:
                     del self._peers[key]
             peer = self._peers.get(address)
             if peer is None:
-                peer = self._peers[address] = _Peer(_parser(), None, address)
+                peer = self._peers[address] = _Peer(self._parser(), None, address)
             peer.heard_s = now
         return peer, data
 
@@ -302,6 +311,7 @@ class MavlinkAutopilot:
         now_s: Callable[[], float],
         origin_geodetic: tuple[float, float, float],
         lock: threading.Lock,
+        signing: SigningGuard | None = None,
     ) -> None:
         self._copter = copter
         self._sensors = sensors
@@ -310,11 +320,14 @@ class MavlinkAutopilot:
         self._now_s = now_s
         self._origin = origin_geodetic
         self._lock = lock
-        self._server = _LoopbackServer(url)
+        self._server = _LoopbackServer(url, signing)
         self.system_id = copter.settings.system_id
         self._mav: Any = mavlink.MAVLink(
             self._server, srcSystem=self.system_id, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1
         )
+        self._signing = signing
+        if signing is not None:
+            signing.attach(self._mav)
         self.port = self._server.port
         self._intervals_s: dict[int, float] = {}
         self._next_send_s: dict[int, float] = {}
@@ -360,6 +373,11 @@ class MavlinkAutopilot:
         return self._server.peer_count
 
     @property
+    def signing_counters(self) -> dict[str, int]:
+        """The signing guard's counters (empty without signing)."""
+        return {} if self._signing is None else dict(self._signing.counters)
+
+    @property
     def dropped_packets(self) -> int:
         """Packets not delivered: to a TCP client that stopped reading, or a UDP peer gone."""
         return self._server.dropped_packets
@@ -374,6 +392,8 @@ class MavlinkAutopilot:
                 self._stop.wait(0.01)
                 continue
             for message, system_id in received:
+                if is_refused(message):
+                    continue  # counted by the signing guard
                 if is_corrupt(message):
                     self.counters["bad_data"] += 1
                     continue
@@ -495,6 +515,8 @@ class MavlinkAutopilot:
         """Send the heartbeat (1 Hz), status texts and the telemetry whose interval is due."""
         now = self._now_s()
         copter = self._copter
+        if self._signing is not None:
+            self._signing.stamp(self._mav)
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + 1.0
             base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

@@ -136,6 +136,10 @@ def main(context: ServiceContext[SimServiceConfig]) -> None:
                 messages.append((topics.SIM_REPORT, report))
                 counters = {f"can_{name}": count for name, count in can_counters.items()}
                 counters |= picture_counts
+                counters |= {
+                    f"mavlink_signing_{name}": count
+                    for name, count in simulation.autopilot.signing_counters.items()
+                }
                 if receiver is not None:
                     counters |= receiver.counters
                 if state.collision_count or state.geofence_breach_count:

@@ -16,6 +16,7 @@ from typing import Literal
 import msgspec
 
 from landlib.geodesy import DEFAULT_ORIGIN_GEODETIC, GeodesyError, check_origin
+from landlib.mavlink_signing import SigningError, SigningGuard, SigningSettings
 from landlib.vcu_dbc import VcuDatabase
 from landlib.world import Grid, rasterise
 from runtime.clock import SimulationClock
@@ -44,6 +45,8 @@ class SimulatorError(RuntimeError):
 class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """``can_transport``: "auto" uses socketcan ``can_channel`` when it exists, else slcan on a
     pty; ``mavlink_url``: the autopilot's loopback endpoint (port 0 = ephemeral);
+    ``mavlink_signing``: the autopilot's MAVLink 2 signing (``landlib.mavlink_signing``: key
+    file, whether unsigned frames are refused, link id);
     ``physics_rate_hz``: steps per simulated second; ``speed_up``: simulated per real second;
     ``plant``: how the simulated vehicle deviates from the vehicle description on purpose;
     ``rc``: the simulated land-air remote and its SBUS receiver; ``sensors``: the simulated
@@ -59,6 +62,7 @@ class SimulatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     can_transport: Literal["auto", "slcan", "socketcan"] = "auto"
     can_channel: str = "vcan0"
     mavlink_url: str = "udpin:127.0.0.1:0"
+    mavlink_signing: SigningSettings = msgspec.field(default_factory=SigningSettings)
     physics_rate_hz: Positive = 100.0
     speed_up: Positive = 1.0
     plant: PlantDeviation = msgspec.field(default_factory=PlantDeviation)
@@ -138,6 +142,11 @@ class Simulation:
         self.can_endpoint = endpoint
         self.vcu.attach(endpoint)
         try:
+            signing = SigningGuard.from_settings(settings.mavlink_signing)
+        except SigningError as error:
+            endpoint.close()
+            raise SimulatorError(f"autopilot MAVLink signing: {error}") from None
+        try:
             self.autopilot = MavlinkAutopilot(
                 self.copter,
                 self.sensors,
@@ -147,6 +156,7 @@ class Simulation:
                 self.clock.now_s,
                 origin,
                 self.lock,
+                signing,
             )
         except (OSError, ValueError) as error:
             endpoint.close()

@@ -1,0 +1,212 @@
+"""MAVLink 2 signing on the FCS link over real loopback sockets: the bridge and the simulated
+autopilot share a key (written by ``landair fcs signing-key`` in the test's tmp dir, never
+committed); strangers are plain pymavlink senders, unsigned or with another key, and a replay
+is a signed frame sent twice.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from landair.cli import main as landair_main
+from landlib.mavlink_dialect import FORCE_ARM_MAGIC, mavlink, mavutil
+from landlib.mavlink_signing import SigningGuard, SigningSettings, read_key
+from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
+from services.bridges.mavlink_link import COMMAND_ARM_DISARM, MavlinkLink
+from services.sim.simulation import RunningSimulation, Simulation, SimulatorSettings
+from tests.conftest import wait_until
+from tests.integration.test_fcs_link import FAST_AUTOPILOT, FAST_VEHICLE, FLAT
+
+
+def _key_file(directory: Path, name: str) -> Path:
+    path = directory / name
+    assert landair_main(["fcs", "signing-key", str(path)]) == 0
+    assert path.stat().st_mode & 0o777 == 0o600
+    return path
+
+
+@pytest.fixture
+def key_file(tmp_path: Path) -> Path:
+    return _key_file(tmp_path, "signing.key")
+
+
+def _signed_simulator(key_file: Path) -> RunningSimulation:
+    settings = SimulatorSettings(
+        start_m=(20.0, 20.0),
+        mavlink_url="tcpin:127.0.0.1:0",
+        autopilot=FAST_AUTOPILOT,
+        mavlink_signing=SigningSettings(key_file=str(key_file), required=True),
+    )
+    return RunningSimulation(Simulation(settings, FAST_VEHICLE, FLAT))
+
+
+@pytest.fixture
+def signed_flight(key_file: Path) -> Iterator[tuple[Simulation, FcsBridge, MavlinkLink]]:
+    running = _signed_simulator(key_file)
+    guard = SigningGuard(read_key(key_file), link_id=1)
+    link = MavlinkLink(running.simulation.autopilot.connection_url, signing=guard)
+    bridge = FcsBridge(link, FcsBridgeSettings())
+    bridge.start()
+    stop = threading.Event()
+
+    def tick() -> None:
+        while not stop.is_set():
+            bridge.tick(time.monotonic())
+            stop.wait(0.05)
+
+    thread = threading.Thread(target=tick, daemon=True)
+    thread.start()
+    try:
+        yield running.simulation, bridge, link
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
+        bridge.close()
+        link.close()
+        running.close()
+
+
+def _force_disarm(connection: Any) -> None:
+    connection.mav.command_long_send(1, 1, COMMAND_ARM_DISARM, 0, 0, FORCE_ARM_MAGIC, 0, 0, 0, 0, 0)
+
+
+def test_signed_link_arms_and_strangers_unsigned_wrong_key_and_replayed_commands_are_refused(
+    signed_flight: tuple[Simulation, FcsBridge, MavlinkLink], tmp_path: Path
+) -> None:
+    simulation, bridge, link = signed_flight
+    autopilot = simulation.autopilot
+    url = autopilot.connection_url
+    assert bridge.wait_until_ready(15.0), bridge.last_command_detail
+    assert bridge.set_mode("GUIDED"), bridge.last_command_detail
+    assert bridge.arm(timeout_s=15.0), bridge.last_command_detail
+    assert simulation.copter.is_armed
+    refused_before = dict(autopilot.signing_counters)
+
+    # An unsigned stranger, then one with another key, each force-disarming the armed vehicle.
+    unsigned = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    other = mavutil.mavlink_connection(url, source_system=254, source_component=190)
+    other.setup_signing(read_key(_key_file(tmp_path, "other.key")), link_id=5)
+    try:
+        for _ in range(3):
+            _force_disarm(unsigned)
+            _force_disarm(other)
+        wait_until(
+            lambda: (
+                autopilot.signing_counters["unsigned_refused"]
+                == refused_before["unsigned_refused"] + 3
+                and autopilot.signing_counters["bad_signatures"]
+                == refused_before["bad_signatures"] + 3
+            ),
+            5.0,
+            "3 unsigned and 3 wrong-key commands refused",
+        )
+        # A frame signed with the key (as if taken off the wire), sent twice: once taken.
+        captured = mavlink.MAVLink(None, srcSystem=253, srcComponent=190)
+        SigningGuard(read_key(tmp_path / "signing.key"), link_id=6).attach(captured)
+        frame = captured.command_long_encode(
+            1,
+            1,
+            mavlink.MAV_CMD_REQUEST_MESSAGE,
+            0,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        ).pack(captured)
+        unsigned.write(frame)
+        unsigned.write(frame)
+        wait_until(
+            lambda: autopilot.signing_counters["replays"] == refused_before["replays"] + 1,
+            5.0,
+            "the replay refused",
+        )
+    finally:
+        unsigned.close()
+        other.close()
+    assert simulation.copter.is_armed  # no stranger disarmed it
+    print(f"autopilot: {autopilot.signing_counters}\nbridge: {link.signing_counters}")
+    assert link.signing_counters["signed_accepted"] > 10
+    assert link.signing_counters["unsigned_refused"] == link.signing_counters["replays"] == 0
+    assert link.parse_failures == 0
+    assert bridge.disarm()
+
+
+def test_the_bridge_end_takes_only_its_autopilots_signed_frames(key_file: Path) -> None:
+    """Over UDP to the bridge: an unsigned or wrong-key HEARTBEAT "from the autopilot" does
+    not connect it; the signed one does; that frame again is a replay."""
+    key = read_key(key_file)
+    link = MavlinkLink("udpin:127.0.0.1:0", signing=SigningGuard(key))
+    bridge = FcsBridge(link, FcsBridgeSettings())
+    bridge.start()
+    port = link.bound_port
+    assert port is not None
+
+    def heartbeat(signing_key: bytes | None) -> bytes:
+        autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        if signing_key is not None:
+            SigningGuard(signing_key).attach(autopilot)
+        return bytes(autopilot.heartbeat_encode(2, 3, 0, 4, 3).pack(autopilot))
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+        try:
+            for frame in (heartbeat(None), heartbeat(bytes(32))) * 3:
+                sender.sendto(frame, ("127.0.0.1", port))
+            wait_until(
+                lambda: (
+                    link.signing_counters["unsigned_refused"] == 3
+                    and link.signing_counters["bad_signatures"] == 3
+                ),
+                5.0,
+                "3 unsigned and 3 wrong-key heartbeats refused",
+            )
+            assert not bridge.is_connected(time.monotonic())
+            signed = heartbeat(key)
+            sender.sendto(signed, ("127.0.0.1", port))
+            wait_until(lambda: bridge.is_connected(time.monotonic()), 5.0, "the signed one")
+            sender.sendto(signed, ("127.0.0.1", port))
+            wait_until(lambda: link.signing_counters["replays"] == 1, 5.0, "the replay refused")
+            assert link.signing_counters["signed_accepted"] == 1
+            assert link.parse_failures == 0  # refusals are not counted twice
+        finally:
+            bridge.close()
+            link.close()
+
+
+def test_fcs_selftest_passes_signed_against_the_signed_simulator(
+    key_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    running = _signed_simulator(key_file)
+    url = running.simulation.autopilot.connection_url
+    try:
+        code = landair_main(["fcs", "selftest", "--url", url, "--key-file", str(key_file)])
+        counters = running.simulation.autopilot.signing_counters
+    finally:
+        running.close()
+    output = capsys.readouterr().out
+    print(output)
+    assert code == 0, output
+    assert "fcs selftest: PASS" in output
+    assert "'unsigned_refused': 0, 'bad_signatures': 0, 'replays': 0}" in output
+    assert counters["signed_accepted"] > 100
+    assert counters["unsigned_refused"] == counters["bad_signatures"] == counters["replays"] == 0
+
+
+def test_fcs_selftest_refuses_a_malformed_key_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.key"
+    bad.write_text("not a key\n")
+    assert (
+        landair_main(["fcs", "selftest", "--url", "tcp:127.0.0.1:9", "--key-file", str(bad)]) == 2
+    )
+    assert "must hold 64 hexadecimal digits" in capsys.readouterr().out
