@@ -18,10 +18,22 @@ import pytest
 from landair.cli import main as landair_main
 from landlib.mavlink_dialect import FORCE_ARM_MAGIC, mavlink, mavutil
 from landlib.mavlink_signing import SigningGuard, SigningSettings, read_key
+from runtime.bus import Bus
+from runtime.config import BusConfig
+from runtime.logging import EventLogger
+from schemas import topics
+from schemas.status import ServiceStatus
+from schemas.vehicle import FlightState, SimulatorReport
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.mavlink_link import COMMAND_ARM_DISARM, MavlinkLink
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorSettings
-from tests.conftest import wait_until
+from tests.conftest import (
+    start_process,
+    start_simulated_bridge,
+    start_simulated_service,
+    stop_process,
+    wait_until,
+)
 from tests.integration.test_fcs_link import FAST_AUTOPILOT, FAST_VEHICLE, FLAT
 
 
@@ -210,3 +222,99 @@ def test_fcs_selftest_refuses_a_malformed_key_file(
         landair_main(["fcs", "selftest", "--url", "tcp:127.0.0.1:9", "--key-file", str(bad)]) == 2
     )
     assert "must hold 64 hexadecimal digits" in capsys.readouterr().out
+
+
+def test_the_bridge_service_refuses_to_start_without_a_good_key_and_runs_signed_in_the_stack(
+    router_endpoint: str, tmp_path: Path, key_file: Path
+) -> None:
+    malformed = tmp_path / "malformed.key"
+    malformed.write_text(key_file.read_text()[:40])
+    refusals = {
+        "no key file": ("--set", "signing.required=true"),
+        "missing": ("--set", f"signing.key_file='{tmp_path / 'missing.key'}'"),
+        "malformed": ("--set", f"signing.key_file='{malformed}'", "--set", "signing.required=true"),
+    }
+    refused = {
+        name: start_process(
+            "services.bridges.fcs_service",
+            "--set",
+            f"bus.connect=['{router_endpoint}']",
+            "--set",
+            "is_simulation=true",
+            *extra,
+            log_path=tmp_path / f"refused {name}.log",
+        )
+        for name, extra in refusals.items()
+    }
+    codes = {name: process.wait(30.0) for name, process in refused.items()}
+    logs = {name: (tmp_path / f"refused {name}.log").read_text() for name in refused}
+    assert codes == {name: 2 for name in refusals}, logs
+    assert "required but no key_file is set" in logs["no key file"]
+    assert "No such file or directory" in logs["missing"]
+    assert "must hold 64 hexadecimal digits" in logs["malformed"]
+    for log in logs.values():
+        assert "cannot set up MAVLink signing" in log
+
+    signing = [f"key_file='{key_file}'", "required=true"]
+    processes = [
+        start_simulated_service(
+            "services.sim",
+            router_endpoint,
+            tmp_path,
+            "--set",
+            "simulator.mavlink_url='tcpin:127.0.0.1:0'",
+            *(f"--set=simulator.mavlink_signing.{setting}" for setting in signing),
+        ),
+        start_simulated_bridge(
+            "services.bridges.fcs_service",
+            router_endpoint,
+            tmp_path,
+            *(f"--set=signing.{setting}" for setting in signing),
+        ),
+    ]
+    try:
+        with Bus.open(
+            BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
+        ) as bus:
+            states: list[FlightState] = []
+            reports: list[SimulatorReport] = []
+            bridge_statuses: list[ServiceStatus] = []
+            sim_statuses: list[ServiceStatus] = []
+            bus.subscribe(topics.BRIDGE_FLIGHT_STATE, states.append)
+            bus.subscribe(topics.SIM_REPORT, reports.append)
+            bus.subscribe(topics.status_topic("fcs_bridge"), bridge_statuses.append)
+            bus.subscribe(topics.status_topic("sim"), sim_statuses.append)
+
+            def counters(statuses: list[ServiceStatus]) -> dict[str, int]:
+                return dict(statuses[-1].counters) if statuses else {}
+
+            wait_until(lambda: states and states[-1].is_connected, 20.0, "the signed link")
+            wait_until(
+                lambda: counters(bridge_statuses).get("signing_signed_accepted", 0) > 0,
+                5.0,
+                "signed frames counted in the bridge's status",
+            )
+            stranger = mavutil.mavlink_connection(
+                reports[-1].mavlink_url, source_system=255, source_component=190
+            )
+            try:
+                for _ in range(3):
+                    _force_disarm(stranger)
+                wait_until(
+                    lambda: counters(sim_statuses).get("mavlink_signing_unsigned_refused") == 3,
+                    5.0,
+                    "the stranger's 3 commands refused in the simulator's status",
+                )
+            finally:
+                stranger.close()
+            bridge = counters(bridge_statuses)
+            print({name: count for name, count in bridge.items() if name.startswith("signing")})
+            assert bridge["signing_unsigned_refused"] == bridge["signing_bad_signatures"] == 0
+            assert bridge["signing_replays"] == 0
+            assert counters(sim_statuses)["mavlink_signing_signed_accepted"] > 0
+            assert states[-1].is_connected
+    finally:
+        stopped = [stop_process(process) for process in reversed(processes)]
+    assert stopped == [0, 0], {
+        path.name: path.read_text()[-1500:] for path in tmp_path.glob("*.log")
+    }
