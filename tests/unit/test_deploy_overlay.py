@@ -7,8 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from runtime.config import ConfigError
+from runtime.config import ConfigError, load_config
 from runtime.deploy import Deployment, load_stack
+from services.bridges.fcs_service import FcsServiceConfig
+from services.sim.service import SimServiceConfig
 from tests.conftest import ROOT
 
 STACK = load_stack(ROOT / "deploy" / "stack.toml")
@@ -35,3 +37,15 @@ def test_an_overlay_file_follows_the_profiles_and_the_supervisor_gets_the_folder
 def test_an_overlay_that_is_not_a_folder_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="is not a folder"):
         Deployment(STACK, "vehicle", tmp_path / "run", None, overlay_dir=tmp_path / "none")
+
+
+def test_the_signed_overlay_turns_required_signing_on_at_both_ends_of_the_fcs_link() -> None:
+    profile, overlay = ROOT / "deploy" / "profiles" / "sim", ROOT / "deploy" / "overlays" / "signed"
+    bridge = load_config(
+        FcsServiceConfig, [profile / "fcs_bridge.toml", overlay / "fcs_bridge.toml"]
+    )
+    sim = load_config(SimServiceConfig, [profile / "sim.toml", overlay / "sim.toml"])
+    assert bridge.from_simulator and bridge.signing.required
+    assert sim.simulator.mavlink_signing.required
+    assert bridge.signing.key_file == sim.simulator.mavlink_signing.key_file
+    assert bridge.signing.key_file.startswith("run/")  # not committed (.gitignore)
