@@ -47,6 +47,10 @@ NEW_STREAM_WINDOW = 60 * TIMESTAMP_UNITS_PER_S
 REFUSED_REASON = "Invalid signature"
 """pymavlink's BAD_DATA reason for a frame its signing refused."""
 
+REFUSAL_COUNTERS = ("unsigned_refused", "bad_signatures", "replays")
+"""The guard's counters of refused frames (with no heartbeat either: most likely another key
+at one end)."""
+
 Verdict = Literal["accepted", "bad_signature", "replayed"]
 """A signed frame: accepted; signature wrong (another key, or altered); timestamp old."""
 

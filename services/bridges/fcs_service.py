@@ -23,7 +23,12 @@ from typing import Annotated, Any
 
 import msgspec
 
-from landlib.mavlink_signing import SigningError, SigningGuard, SigningSettings
+from landlib.mavlink_signing import (
+    REFUSAL_COUNTERS,
+    SigningError,
+    SigningGuard,
+    SigningSettings,
+)
 from runtime.command_authority import (
     DROPS,
     AuthoritySettings,
@@ -227,7 +232,13 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         elif not executor.is_working:
             context.set_status("fault", "flight command worker stopped")
         elif not state.is_connected:
-            context.set_status("degraded", f"no heartbeat from the autopilot at {url}")
+            signing_counters = link.signing_counters
+            refused = sum(signing_counters.get(name, 0) for name in REFUSAL_COUNTERS)
+            context.set_status(
+                "degraded",
+                f"no heartbeat from the autopilot at {url}"
+                + (f" (frames refused by MAVLink signing: {refused})" if refused else ""),
+            )
         elif sensors is not None and not sensors.counters["imu_samples"]:
             context.set_status("degraded", "no IMU samples from the autopilot (HIGHRES_IMU)")
         elif state.is_manual_takeover:

@@ -7,6 +7,7 @@ is a signed frame sent twice.
 from __future__ import annotations
 
 import socket
+import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -256,7 +257,7 @@ def test_the_bridge_service_refuses_to_start_without_a_good_key_and_runs_signed_
         assert "cannot set up MAVLink signing" in log
 
     signing = [f"key_file='{key_file}'", "required=true"]
-    processes = [
+    processes: list[subprocess.Popen[bytes]] = [
         start_simulated_service(
             "services.sim",
             router_endpoint,
@@ -265,13 +266,20 @@ def test_the_bridge_service_refuses_to_start_without_a_good_key_and_runs_signed_
             "simulator.mavlink_url='tcpin:127.0.0.1:0'",
             *(f"--set=simulator.mavlink_signing.{setting}" for setting in signing),
         ),
-        start_simulated_bridge(
-            "services.bridges.fcs_service",
-            router_endpoint,
-            tmp_path,
-            *(f"--set=signing.{setting}" for setting in signing),
-        ),
     ]
+
+    def start_bridge(key: Path) -> None:
+        processes.append(
+            start_simulated_bridge(
+                "services.bridges.fcs_service",
+                router_endpoint,
+                tmp_path,
+                f"--set=signing.key_file='{key}'",
+                "--set=signing.required=true",
+            )
+        )
+
+    start_bridge(_key_file(tmp_path, "other.key"))
     try:
         with Bus.open(
             BusConfig(connect=(router_endpoint,)), "car1", EventLogger("test"), True
@@ -288,6 +296,22 @@ def test_the_bridge_service_refuses_to_start_without_a_good_key_and_runs_signed_
             def counters(statuses: list[ServiceStatus]) -> dict[str, int]:
                 return dict(statuses[-1].counters) if statuses else {}
 
+            # A bridge with another key hears nothing it can trust, and says why.
+            wait_until(
+                lambda: (
+                    bridge_statuses
+                    and "frames refused by MAVLink signing" in bridge_statuses[-1].detail
+                ),
+                20.0,
+                "the wrong-key bridge's status",
+            )
+            print(bridge_statuses[-1].detail)
+            assert bridge_statuses[-1].state == "degraded"
+            assert counters(bridge_statuses)["signing_bad_signatures"] > 0
+            assert not any(state.is_connected for state in states)
+            assert stop_process(processes.pop()) == 0
+            bridge_statuses.clear()
+            start_bridge(key_file)
             wait_until(lambda: states and states[-1].is_connected, 20.0, "the signed link")
             wait_until(
                 lambda: counters(bridge_statuses).get("signing_signed_accepted", 0) > 0,
