@@ -19,7 +19,8 @@ forged frame with a far-future timestamp would lock the real sender out until th
 why the guard replaces it.
 
 The key file holds the 32-byte secret as 64 hexadecimal digits on one line (whitespace around
-them is ignored, nothing else is allowed): ``landair fcs signing-key FILE`` writes one.
+them is ignored, nothing else is allowed; not all zero): ``landair fcs signing-key FILE``
+writes one.
 MAVProxy's and Mission Planner's passphrase keys are the SHA-256 of the passphrase, so
 ``printf %s PASSPHRASE | sha256sum`` gives the same key in this format.
 """
@@ -85,7 +86,11 @@ def read_key(path: str | Path) -> bytes:
             f" ({KEY_LENGTH_BYTES} bytes), found {len(text)} characters"
             + ("" if set(text) <= set(string.hexdigits) else " with non-hex ones")
         )
-    return bytes.fromhex(text)
+    key = bytes.fromhex(text)
+    if not any(key):
+        # SETUP_SIGNING's "signing off"; as a key, anyone could guess it.
+        raise SigningError(f"signing key file {path} holds the all-zero key")
+    return key
 
 
 def signing_key(settings: SigningSettings) -> bytes | None:
@@ -161,6 +166,14 @@ class SigningGuard:
         # pymavlink calls ``self.check_signature``: the instance attribute takes its place.
         mav.check_signature = self._on_signed
         self.stamp(mav)
+
+    @staticmethod
+    def detach(mav: Any) -> None:
+        """Turn signing off on ``mav``: nothing it sends is signed, everything it parses taken."""
+        mav.signing.secret_key = None
+        mav.signing.sign_outgoing = False
+        mav.signing.allow_unsigned_callback = None
+        vars(mav).pop("check_signature", None)  # pymavlink's own method again
 
     def stamp(self, mav: Any) -> None:
         """Bring ``mav``'s sending timestamp up to the clock: pymavlink adds one unit a frame

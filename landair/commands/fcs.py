@@ -10,7 +10,11 @@ sends and refuses what arrives unsigned, signed with another key or replayed (MA
 signing, as the bridge's ``[signing]`` with ``required = true``), and prints those counts.
 
 ``landair fcs signing-key FILE`` writes a new random signing key (64 hex digits, mode 0600),
-never over an existing file.
+never over an existing file. ``landair fcs install-key --url URL --key-file FILE`` gives the
+autopilot that key with SETUP_SIGNING (in plain text: over a wire, USB, only) and checks that
+its next heartbeat is signed with it; an autopilot that has a key already takes a new one
+only signed with the current one (``--current-key-file``). The FCS bridge itself never sends
+SETUP_SIGNING (docs/vehicle.md, "MAVLink 2 signing").
 """
 
 from __future__ import annotations
@@ -22,14 +26,20 @@ import secrets
 import threading
 import time
 
-from landlib.mavlink_signing import KEY_LENGTH_BYTES, SigningError, SigningGuard, read_key
+from landlib.mavlink_signing import (
+    KEY_LENGTH_BYTES,
+    SigningError,
+    SigningGuard,
+    read_key,
+    signing_timestamp,
+)
 from schemas.vehicle import FlightSetpoint, FlightState
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
-from services.bridges.mavlink_link import MavlinkLink
+from services.bridges.mavlink_link import Heartbeat, MavlinkLink
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``fcs selftest`` and ``fcs signing-key``."""
+    """Add ``fcs selftest``, ``fcs signing-key`` and ``fcs install-key``."""
     parser = subparsers.add_parser("fcs", help="flight controller (MAVLink) bench tools")
     commands = parser.add_subparsers(dest="fcs_command", required=True, metavar="COMMAND")
     selftest = commands.add_parser("selftest", help="arm, take off, fly a square, land")
@@ -50,6 +60,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     key = commands.add_parser("signing-key", help="write a new random MAVLink 2 signing key")
     key.add_argument("file", help="where to write it (must not exist)")
     key.set_defaults(handler=run_signing_key)
+    install = commands.add_parser(
+        "install-key", help="give the autopilot a signing key (SETUP_SIGNING; over USB only)"
+    )
+    install.add_argument("--url", required=True, help="/dev/ttyACM0, tcp:127.0.0.1:5760")
+    install.add_argument("--key-file", required=True, help="the new key (64 hex digits)")
+    install.add_argument("--current-key-file", help="the autopilot's current key, when it has one")
+    install.add_argument("--system-id", type=int, default=1, help="SYSID_THISMAV")
+    install.add_argument("--timeout", type=float, default=10.0, help="(s)")
+    install.set_defaults(handler=run_install_key)
 
 
 def run_signing_key(arguments: argparse.Namespace) -> int:
@@ -162,6 +181,55 @@ def fly_selftest(bridge: FcsBridge, arguments: argparse.Namespace) -> list[str]:
         failures.append(f"disarm refused: {bridge.last_command_detail}")
     print(f"{time.monotonic() - started:6.2f} s  total")
     return failures
+
+
+def _wait_for_heartbeat(link: MavlinkLink, deadline_s: float) -> bool:
+    """True once the autopilot's heartbeat arrives (and passes the link's signing) before
+    ``deadline_s`` (monotonic s)."""
+    while (left_s := deadline_s - time.monotonic()) > 0:
+        if isinstance(link.receive(min(left_s, 0.5)), Heartbeat):
+            return True
+    return False
+
+
+def run_install_key(arguments: argparse.Namespace) -> int:
+    """Exit 0 installed and checked, 1 no heartbeat or none signed with the new key, 2 a bad
+    system id, key file or URL."""
+    if not 1 <= arguments.system_id <= 255:
+        print(f"fcs install-key: --system-id must be 1..255, got {arguments.system_id}")
+        return 2
+    try:
+        key = read_key(arguments.key_file)
+        current = None
+        if arguments.current_key_file is not None:
+            current = SigningGuard(read_key(arguments.current_key_file))
+    except SigningError as error:
+        print(f"fcs install-key: {error}")
+        return 2
+    try:
+        link = MavlinkLink(arguments.url, arguments.system_id, signing=current)
+    except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
+        print(f"fcs install-key: cannot open {arguments.url}: {error}")
+        return 2
+    deadline_s = time.monotonic() + arguments.timeout
+    try:
+        if not _wait_for_heartbeat(link, deadline_s):
+            print("fcs install-key: no HEARTBEAT from the autopilot")
+            return 1
+        print("fcs install-key: sending SETUP_SIGNING (the key in plain text: a wire only)")
+        link.send_setup_signing(key, signing_timestamp(time.time()))
+        # From now on only frames signed with the new key pass: the next heartbeat proves it.
+        link.use_signing(SigningGuard(key))
+        if not _wait_for_heartbeat(link, deadline_s):
+            print(
+                "fcs install-key: FAIL: no heartbeat signed with the new key (an autopilot"
+                " with a key takes a new one only signed with it: --current-key-file)"
+            )
+            return 1
+    finally:
+        link.close()
+    print("fcs install-key: installed, the autopilot signs with the new key")
+    return 0
 
 
 def run_selftest(arguments: argparse.Namespace) -> int:

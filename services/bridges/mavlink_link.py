@@ -253,17 +253,23 @@ class MavlinkLink:
             dialect="ardupilotmega",
             autoreconnect=True,
         )
-        self._signing = signing
+        self._send_lock = threading.Lock()
+        self._signing: SigningGuard | None = None
         if signing is not None:
-            signing.attach(self._connection.mav)
+            self.use_signing(signing)
         self.target_system = system_id
         self.target_component = AUTOPILOT_COMPONENT_ID
-        self._send_lock = threading.Lock()
         self.parse_failures = 0
         self.unused_messages = 0
         self.foreign_messages = 0
         self.send_failures = 0
         self.last_send_error = ""
+
+    def use_signing(self, signing: SigningGuard) -> None:
+        """Sign what is sent and check what arrives with ``signing`` from now on."""
+        with self._send_lock:
+            self._signing = signing
+            signing.attach(self._connection.mav)
 
     @property
     def signing_counters(self) -> dict[str, int]:
@@ -372,6 +378,16 @@ class MavlinkLink:
             self.target_system,
             self.target_component,
             *channels_us,
+        )
+
+    def send_setup_signing(self, key: bytes, initial_timestamp: int) -> bool:
+        """SETUP_SIGNING: the autopilot's new key, in plain text (send it over a wire only)."""
+        return self._send(
+            "setup_signing_send",
+            self.target_system,
+            self.target_component,
+            list(key),
+            initial_timestamp,
         )
 
     def close(self) -> None:

@@ -28,7 +28,11 @@ With MAVLink 2 signing (a ``SigningGuard``, from ``simulator.mavlink_signing``) 
 sends and every client's parser checks what arrives with the same guard, as ArduPilot does with
 a key installed: frames unsigned (where signing is required), signed with another key or
 replayed are dropped before the simulation sees them, counted by the guard
-(``signing_counters``).
+(``signing_counters``). SETUP_SIGNING installs a key (or, all zero with timestamp 0, turns
+signing off) as ArduPilot's ``handle_setup_signing`` does: at once, on every client, unsigned
+frames refused from then on; with a key installed, only a SETUP_SIGNING signed with it gets
+through to change it; an all-zero key turns signing off. The key lives in memory only
+(ArduPilot keeps it in its storage).
 """
 
 from __future__ import annotations
@@ -149,6 +153,16 @@ class _LoopbackServer:
         self._peers: dict[object, _Peer] = {}
         self._lock = threading.Lock()
         self.dropped_packets = 0
+
+    def set_signing(self, signing: SigningGuard | None) -> None:
+        """Check every client's frames with ``signing`` from now on (None: signing off)."""
+        with self._lock:
+            self._signing = signing
+            for peer in self._peers.values():
+                if signing is None:
+                    SigningGuard.detach(peer.parser)
+                else:
+                    signing.attach(peer.parser)
 
     def _parser(self) -> Any:
         parser = mavlink.MAVLink(None)
@@ -342,9 +356,10 @@ class MavlinkAutopilot:
             "bad_data": 0,
             "commands": 0,
             "rc_overrides": 0,
+            "signing_setups": 0,
         }
         """Received: handled or unused valid messages, corrupt packets, COMMAND_LONGs,
-        RC_CHANNELS_OVERRIDEs for this system."""
+        RC_CHANNELS_OVERRIDEs and SETUP_SIGNINGs for this system."""
         self._telemetry: dict[int, Callable[[float], None]] = {
             mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_system_status,
             mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps,
@@ -432,9 +447,30 @@ class MavlinkAutopilot:
                 )
         elif kind == "PARAM_REQUEST_LIST" and self._is_for_me(message):
             self._send_parameters()
+        elif kind == "SETUP_SIGNING" and self._is_for_me(message):
+            self._setup_signing(bytes(message.secret_key), int(message.initial_timestamp))
         else:
             return False
         return True
+
+    def _setup_signing(self, key: bytes, initial_timestamp: int) -> None:
+        """ArduPilot's ``handle_setup_signing``: the new key on every client at once (the
+        counts go on); an all-zero key turns signing off (ArduPilot's needs timestamp 0 as
+        well, and would take the all-zero key otherwise: a key anyone knows)."""
+        self.counters["signing_setups"] += 1
+        previous = self._signing
+        if not any(key):
+            signing = None
+            SigningGuard.detach(self._mav)
+        else:
+            link_id = previous.link_id if previous is not None else 0
+            signing = SigningGuard(key, link_id=link_id)
+            if previous is not None:
+                signing.counters = previous.counters
+            signing.attach(self._mav)
+            self._mav.signing.timestamp = max(self._mav.signing.timestamp, initial_timestamp)
+        self._signing = signing
+        self._server.set_signing(signing)
 
     def _set_interval(self, message_id: int, interval_s: float) -> bool:
         if message_id == mavlink.MAVLINK_MSG_ID_HIGHRES_IMU:

@@ -342,3 +342,53 @@ def test_the_bridge_service_refuses_to_start_without_a_good_key_and_runs_signed_
     assert stopped == [0, 0], {
         path.name: path.read_text()[-1500:] for path in tmp_path.glob("*.log")
     }
+
+
+def test_install_key_gives_an_unsigned_autopilot_a_key_and_changes_it_only_signed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SETUP_SIGNING as a user sends it over USB: the simulator without a key takes one, then
+    refuses unsigned frames, a new key sent unsigned among them; sent signed with the
+    current key, the new one is installed; the all-zero key, signed, turns signing off."""
+    settings = SimulatorSettings(
+        start_m=(20.0, 20.0), mavlink_url="tcpin:127.0.0.1:0", autopilot=FAST_AUTOPILOT
+    )
+    running = RunningSimulation(Simulation(settings, FAST_VEHICLE, FLAT))
+    autopilot = running.simulation.autopilot
+    url = autopilot.connection_url
+    first, second = _key_file(tmp_path, "first.key"), _key_file(tmp_path, "second.key")
+    try:
+        assert autopilot.signing_counters == {}
+        assert landair_main(["fcs", "install-key", "--url", url, "--key-file", str(first)]) == 0
+        assert autopilot.counters["signing_setups"] == 1
+        stranger = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+        try:
+            _force_disarm(stranger)
+            wait_until(
+                lambda: autopilot.signing_counters["unsigned_refused"] == 1,
+                5.0,
+                "the unsigned command refused",
+            )
+        finally:
+            stranger.close()
+        unsigned_rekey = ["fcs", "install-key", "--url", url, "--key-file", str(second)]
+        assert landair_main([*unsigned_rekey, "--timeout", "3"]) == 1
+        assert autopilot.counters["signing_setups"] == 1
+        assert autopilot.signing_counters["unsigned_refused"] == 2
+        assert landair_main([*unsigned_rekey, "--current-key-file", str(first)]) == 0
+        assert autopilot.counters["signing_setups"] == 2
+        # The all-zero key, signed with the current one, turns signing off again.
+        owner = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+        owner.setup_signing(read_key(second), link_id=2)
+        try:
+            owner.mav.setup_signing_send(1, 1, [0] * 32, 0)
+            wait_until(lambda: autopilot.signing_counters == {}, 5.0, "signing off")
+        finally:
+            owner.close()
+        assert autopilot.counters["signing_setups"] == 3
+    finally:
+        running.close()
+    output = capsys.readouterr().out
+    print(output)
+    assert output.count("fcs install-key: installed") == 2
+    assert "FAIL: no heartbeat signed with the new key" in output

@@ -194,6 +194,9 @@ def test_key_file_holds_64_hex_digits(tmp_path: Path) -> None:
         path.write_text(text)
         with pytest.raises(SigningError, match=detail):
             read_key(path)
+    path.write_text("0" * 64)
+    with pytest.raises(SigningError, match="all-zero key"):
+        read_key(path)
     path.write_bytes(os.urandom(32))  # raw bytes are not the format
     with pytest.raises(SigningError, match="signing key file"):
         read_key(path)
