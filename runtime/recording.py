@@ -124,6 +124,13 @@ class McapRecorder:
             )
         return True
 
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Add an MCAP metadata record ``name`` (what a tool needs to know about the run
+        beside its messages, e.g. the configs a process replay loads)."""
+        with self._lock:
+            if not self._is_closed:
+                self._writer.add_metadata(name, data)
+
     def close(self) -> None:
         """Finish the file: the summary, its statistics and index (the stream stays open)."""
         with self._lock:
@@ -181,6 +188,18 @@ def read_recording(stream: IO[bytes]) -> Iterator[RecordedMessage]:
             yield RecordedMessage(channel.topic, message.data, message.log_time)
     except (McapError, ValueError, EOFError) as error:
         raise RecordingError(f"not a readable MCAP recording: {error}") from None
+
+
+def read_metadata(stream: IO[bytes], name: str) -> dict[str, str] | None:
+    """The metadata record ``name`` of an MCAP recording (None: it has none);
+    ``RecordingError`` for a stream that is not one."""
+    try:
+        for record in make_reader(stream).iter_metadata():
+            if record.name == name:
+                return dict(record.metadata)
+    except (McapError, ValueError, EOFError) as error:
+        raise RecordingError(f"not a readable MCAP recording: {error}") from None
+    return None
 
 
 def vehicle_of(key: str) -> str | None:

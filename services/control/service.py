@@ -68,6 +68,7 @@ from schemas.vehicle import (
     VehicleState,
 )
 from services.control.authority import MissionAuthority
+from services.control.authority import Verdict as CommitVerdict
 from services.control.config import ControlConfig, FailsafeSettings, GateSettings
 from services.control.execution import ExecutionOutput, Executor, signed_speed, standstill
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
@@ -272,6 +273,55 @@ class Inputs:
             self.authority.end()
             self.trajectory = None
 
+    def commit_generation(self) -> int:
+        """The authority's generation now: what a commit arriving now is checked against."""
+        with self.lock:
+            return self.authority.generation
+
+    def take_commit(
+        self,
+        commit: CommittedTrajectory,
+        confirmed: CommittedTrajectory | None,
+        refusal: str,
+        generation: int,
+        received_s: float,
+    ) -> CommitVerdict:
+        """Follow ``commit`` (received at ``received_s``, control's clock, when the
+        authority's generation was ``generation``) when the authority accepts it given
+        decision's answer (``confirmed``, or None and ``refusal``)."""
+        with self.lock:
+            verdict = self.authority.consider(commit, confirmed, refusal, generation)
+            if verdict.is_accepted:
+                self.trajectory = commit.trajectory
+                planning_s = max(0.0, commit.stamp_s - commit.trajectory.stamp_s)
+                self.trajectory_epoch_s = received_s - planning_s
+        return verdict
+
+    def take_task(self, command: TaskCommand) -> None:
+        """A terminate (a manual takeover) ends the active mission."""
+        if command.action == "terminate":
+            self.end_mission()
+
+    def take_mission_status(self, status: MissionStatus) -> bool:
+        """Decision gave up on the mission control follows (a re-plan around a new obstacle
+        or a moving object found no way): its last commit no longer stands, so it is not
+        driven on into what made the re-plan necessary; whether that ended the mission.
+        Without a trajectory control stands still on the ground and the flight controller
+        holds in the air."""
+        if status.state != "failed":
+            return False
+        with self.lock:
+            following = self.authority.active_mission_id
+        if following is None or following != status.mission_id:
+            return False
+        self.end_mission()
+        return True
+
+    def request(self, command: OperatorModeCommand) -> None:
+        """Queue an operator's mode request for the next cycle."""
+        with self.lock:
+            self.requests.append(command)
+
 
 def main(context: ServiceContext[ControlConfig]) -> None:
     """Wire the gate and execution to the bus and run them at ``ground_rate_hz``."""
@@ -286,29 +336,14 @@ def main(context: ServiceContext[ControlConfig]) -> None:
 
     def on_commit(commit: CommittedTrajectory) -> None:
         received_s = clock.now_s()
-        with inputs.lock:
-            generation = inputs.authority.generation
-        commits.put((commit, generation, received_s))
-
-    def on_task(command: TaskCommand) -> None:
-        if command.action == "terminate":
-            inputs.end_mission()
+        commits.put((commit, inputs.commit_generation(), received_s))
 
     def on_mission_status(status: MissionStatus) -> None:
-        # Decision gave up on the mission control follows (a re-plan around a new obstacle
-        # or a moving object found no way): its last commit no longer stands, so it is not
-        # driven on into what made the re-plan necessary. Without a trajectory control
-        # stands still on the ground and the flight controller holds in the air.
-        if status.state != "failed":
-            return
-        with inputs.lock:
-            following = inputs.authority.active_mission_id
-        if following is not None and following == status.mission_id:
+        if inputs.take_mission_status(status):
             log.warning(
                 "mission failed in decision: its trajectory is dropped", detail=status.detail
             )
             bus.count("missions_failed_while_following")
-            inputs.end_mission()
 
     def check_commits() -> None:
         while not context.stop_event.is_set():
@@ -329,12 +364,7 @@ def main(context: ServiceContext[ControlConfig]) -> None:
             )
         except QueryFailed as failure:
             refusal = f"{failure.code}: {failure.detail}"
-        with inputs.lock:
-            verdict = inputs.authority.consider(commit, confirmed, refusal, generation)
-            if verdict.is_accepted:
-                inputs.trajectory = commit.trajectory
-                planning_s = max(0.0, commit.stamp_s - commit.trajectory.stamp_s)
-                inputs.trajectory_epoch_s = received_s - planning_s
+        verdict = inputs.take_commit(commit, confirmed, refusal, generation, received_s)
         about = {
             "mission_id": commit.mission_id,
             "leg_index": commit.leg_index,
@@ -355,10 +385,6 @@ def main(context: ServiceContext[ControlConfig]) -> None:
             bus.count("rc_owner_changes")
         log_verdict(log, verdict, message.sender, "RC input")
 
-    def on_request(command: OperatorModeCommand) -> None:
-        with inputs.lock:
-            inputs.requests.append(command)
-
     def on_state(feed: StateFeedName) -> Callable[[Any], None]:
         def take(message: VehicleState | GroundState | FlightState | ActuatorHealth) -> None:
             verdict = inputs.take_state(feed, message, clock.now_s())
@@ -377,9 +403,9 @@ def main(context: ServiceContext[ControlConfig]) -> None:
     bus.subscribe(topics.RC_INPUT, on_rc)
     bus.subscribe(topics.GCS_HEARTBEAT, lambda m: inputs.keep(inputs.gcs, m, clock.now_s()))
     bus.subscribe(topics.DECISION_TRAJECTORY, on_commit)
-    bus.subscribe(topics.DECISION_TASK, on_task)
+    bus.subscribe(topics.DECISION_TASK, inputs.take_task)
     bus.subscribe(topics.DECISION_MISSION_STATUS, on_mission_status)
-    bus.subscribe(topics.CONTROL_MODE_REQUEST, on_request)
+    bus.subscribe(topics.CONTROL_MODE_REQUEST, inputs.request)
     # In the status from the start: zero is news too.
     state_counters = [
         f"{feed}_{kind}" for feed in STATE_FEEDS for kind in (*STATE_DROPS, "owner_changes")
