@@ -24,6 +24,8 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Generic, Literal, TypeVar
 
 from runtime.bus import Bus
@@ -41,6 +43,7 @@ STOP_STACKS_AFTER_S = 3.0
 to stderr (its log); the tests' and the supervisor's kill comes later (5 s)."""
 
 ConfigType = TypeVar("ConfigType", bound=ServiceConfig)
+Result = TypeVar("Result")
 State = Literal["starting", "ok", "degraded", "fault", "stopping"]
 
 
@@ -73,6 +76,7 @@ class ServiceContext(Generic[ConfigType]):
         self._faults: list[str] = []
         self._counters: dict[str, int] = {}
         self._status_lock = threading.Lock()
+        self._worker: ThreadPoolExecutor | None = None
         self._status_publisher = bus.publisher(topics.status_topic(name))
         self._token_declared = False
         self._next_heartbeat_s = 0.0
@@ -146,6 +150,32 @@ class ServiceContext(Generic[ConfigType]):
                 if not self.clock.wait_until(wake_s, self.stop_event):
                     return
                 self.heartbeat()
+
+    def beating(self, work: Callable[[], Result], limit_s: float) -> Result:
+        """``work()``'s result (or its exception), run on the context's worker thread while
+        the calling loop keeps the heartbeat for at most ``limit_s`` (s).
+
+        For a step that waits on another service with a timeout of its own (decision's
+        mission start waits for trajectory's candidates): alive and waiting is not frozen.
+        Past ``limit_s`` the heartbeat stops while the wait goes on, so a step that hangs
+        is still found frozen, later. A stop request does not cut ``work`` short.
+        """
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix=f"{self.name}-step")
+        future = self._worker.submit(work)
+        give_up_s = time.monotonic() + limit_s
+        period_s = 1.0 / self.config.status_rate_hz
+        while True:
+            try:
+                return future.result(timeout=period_s)
+            except FutureTimeout:
+                if time.monotonic() < give_up_s:
+                    self.heartbeat()
+
+    def close(self) -> None:
+        """Let the worker of ``beating`` go (after its work, if any, ends)."""
+        if self._worker is not None:
+            self._worker.shutdown(wait=False)
 
     def spin(self) -> None:
         """Heartbeat until a stop is requested (for services driven by callbacks only)."""
@@ -228,6 +258,7 @@ def run_service(
             log.error("service failed", exc_info=True)
             return 1
         finally:
+            context.close()
             log.info("stopping")
             notifier.notify("STOPPING=1")
             notifier.close()

@@ -108,7 +108,10 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``max_inline_world_cells``: the most cells (count) an inline world of a plan or mission
     may have; larger ones are refused with ``world_too_large``. 10 M cells (1 km x 200 m x
     50 m at 1 m) peak at 0.4 GB and plan in 0.9 s here, and trajectory builds them in 2.5 s,
-    within ``generate_timeout_s`` (docs/decision.md)."""
+    within ``generate_timeout_s`` (docs/decision.md);
+    ``busy_step_limit_s``: how long (s) one step of the mission loop (a leg planned, its
+    rounds waiting for trajectory's verdicts) keeps the heartbeat; a step that takes longer
+    is taken for hung: the heartbeat stops and the supervisor restarts decision."""
 
     map_source: Literal["perception", "world_file"] = "perception"
     world_file: str = "worlds/river.json"
@@ -119,6 +122,7 @@ class DecisionServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     max_abort_replans: Annotated[int, msgspec.Meta(ge=0, le=100)] = 2
     replan_lead_s: Annotated[float, msgspec.Meta(ge=0.0, le=5.0)] = 0.5
     max_inline_world_cells: Annotated[int, msgspec.Meta(ge=1, le=600_000_000)] = 10_000_000
+    busy_step_limit_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 30.0
 
 
 class PlanHandler:
@@ -456,7 +460,9 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
 
     context.log.info("serving plans", map_source=config.map_source,
                      world=world.name if world is not None else None)
-    context.rate_loop(20.0, step)
+    # A step may plan a mission's leg and wait for trajectory's candidates (up to
+    # generate_timeout_s a round): it keeps the heartbeat while it does, within a bound.
+    context.rate_loop(20.0, lambda: context.beating(step, config.busy_step_limit_s))
     if follower is not None:
         follower.close()
     # Stopping: answer the missions still queued, so that no query thread waits for them.

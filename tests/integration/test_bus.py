@@ -401,6 +401,45 @@ def test_a_full_event_queue_makes_the_caller_wait_and_is_a_fault_in_the_status(
             stalled.close()
 
 
+def test_a_step_waiting_within_its_limit_heartbeats_and_one_past_it_goes_silent(
+    router_endpoint: str,
+) -> None:
+    # Decision's mission start waits on trajectory with a timeout: alive and waiting keeps
+    # the heartbeat (at status_rate_hz), up to the limit; past it the heartbeat stops, as a
+    # hung step's must, so the supervisor still finds it frozen.
+    config = ServiceConfig(bus=BusConfig(connect=(router_endpoint,)), status_rate_hz=20.0)
+    with (
+        Bus.open(config.bus, "car1", EventLogger("test-busy")) as sender,
+        Bus.open(config.bus, "car1", EventLogger("test-status")) as watcher,
+    ):
+        stamps: list[float] = []
+        watcher.subscribe(topics.status_topic("busy"), lambda _: stamps.append(time.monotonic()))
+        context = ServiceContext(
+            "busy", config, VEHICLE, sender, MonotonicClock(), EventLogger("busy"),
+            threading.Event(),
+        )
+        try:
+            wait_until(lambda: context.heartbeat() or len(stamps) > 0, 10.0, "routed status")
+            released = threading.Event()
+            begun_s = time.monotonic()
+            result = context.beating(lambda: released.wait(1.0) or "waited", limit_s=5.0)
+            assert result == "waited" and time.monotonic() - begun_s >= 1.0
+            during = [stamp for stamp in stamps if stamp > begun_s + 0.1]
+            assert len(during) >= 10, "heartbeats at 20 Hz while the step waited 1 s"
+            assert max(b - a for a, b in zip(during, during[1:], strict=False)) < 0.5
+            # Past the limit: silent from 0.3 s on until the step ends at 1.5 s.
+            begun_s = time.monotonic()
+            context.beating(lambda: time.sleep(1.5), limit_s=0.3)
+            ended_s = time.monotonic()
+            late = [stamp for stamp in stamps if begun_s + 0.6 < stamp < ended_s - 0.05]
+            assert late == [], "no heartbeat once the step overran its limit"
+            # Its exceptions are the caller's.
+            with pytest.raises(ZeroDivisionError):
+                context.beating(lambda: 1 / 0, limit_s=1.0)
+        finally:
+            context.close()
+
+
 def test_events_after_a_freeze_longer_than_the_lease_are_not_lost(
     router_endpoint: str, tmp_path: Path
 ) -> None:
