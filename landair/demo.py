@@ -2,14 +2,14 @@
 
 Brings up the sim profile recording every topic (``deploy/up sim --record``: router,
 simulator behind real CAN and MAVLink transports, every service, the ground station), shows
-``landair status``, prints the ground station's URL (open it to watch), sends a mission across
-the river of ``worlds/river.json`` (``landair mission``), engages autonomous mode (``landair
-mode autonomous``), follows it to the end with a progress line (``landair mission --wait``),
-brings the stack down, checks that no process is left behind and writes the mission report of
-the recording (``landair report``: planned and driven paths, plots, a JSON summary) to
-``out/report``. ``python -m landair.demo --site city`` runs the mission across the city of
-``worlds/city.json`` instead (``deploy/up sim --overlay deploy/overlays/city``): not yet the
-default, it does not complete on the live stack (docs/architecture.md, "The city mission").
+``landair status``, prints the ground station's URL (open it to watch), sends a mission
+through the city of ``worlds/city.json`` (``deploy/up sim --overlay deploy/overlays/city``;
+``landair mission``), engages autonomous mode (``landair mode autonomous``), follows it to the
+end with a progress line (``landair mission --wait``), brings the stack down, checks that no
+process is left behind and writes the mission report of the recording (``landair report``:
+planned and driven paths, plots, a JSON summary) to ``out/report``. ``python -m landair.demo
+--site river`` runs the shorter mission across the river of ``worlds/river.json`` instead
+(the sim profile as it is).
 """
 
 from __future__ import annotations
@@ -113,7 +113,7 @@ def run_mission(deployment: Deployment, watcher: Watcher, site: Site) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; exit non-zero if any step fails."""
     parser = argparse.ArgumentParser(prog="python -m landair.demo", description=__doc__)
-    parser.add_argument("--site", choices=sorted(SITES), default="river", help="where to run")
+    parser.add_argument("--site", choices=sorted(SITES), default="city", help="where to run")
     site = SITES[parser.parse_args(argv).site]
     OUT.mkdir(exist_ok=True)
     deployment = Deployment(
