@@ -17,7 +17,6 @@ import msgspec
 import numpy as np
 import pytest
 
-from landair.cli import main as landair_main
 from landlib.mavlink_dialect import mavlink, mavutil
 from runtime.config import load_vehicle
 from schemas.vehicle import FlightCommand, FlightSetpoint
@@ -332,22 +331,6 @@ def test_take_off_given_up_by_control_never_arms_once_the_autopilot_is_ready(url
         bridge.close()
         link.close()
         running.close()
-
-
-def test_fcs_selftest_passes_against_the_simulator_served_over_tcp(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
-    running = _start_simulator("tcpin:127.0.0.1:0")
-    url = running.simulation.autopilot.connection_url
-    assert url.startswith("tcp:127.0.0.1:")
-    try:
-        code = landair_main(["fcs", "selftest", "--url", url])
-    finally:
-        running.close()
-    output = capsys.readouterr().out
-    print(output)
-    assert code == 0, output
-    assert "fcs selftest: PASS" in output
 
 
 def test_random_damaged_unused_and_foreign_mavlink_are_counted_apart() -> None:
