@@ -10,7 +10,11 @@ import pytest
 from runtime.config import ConfigError, load_config
 from runtime.deploy import Deployment, load_stack
 from services.bridges.fcs_service import FcsServiceConfig
+from services.decision.service import DecisionServiceConfig
+from services.gcs.config import GcsConfig
+from services.perception.config import PerceptionConfig
 from services.sim.service import SimServiceConfig
+from services.trajectory.service import TrajectoryServiceConfig
 from tests.conftest import ROOT
 
 STACK = load_stack(ROOT / "deploy" / "stack.toml")
@@ -49,3 +53,27 @@ def test_the_signed_overlay_turns_required_signing_on_at_both_ends_of_the_fcs_li
     assert sim.simulator.mavlink_signing.required
     assert bridge.signing.key_file == sim.simulator.mavlink_signing.key_file
     assert bridge.signing.key_file.startswith("run/")  # not committed (.gitignore)
+
+
+def test_the_city_overlay_loads_over_the_sim_profile_into_each_services_config() -> None:
+    # Each file of the site's folder is a valid layer of its service's config (unknown keys
+    # would stop the service at start, where make demo would only see it time out).
+    profile, overlay = ROOT / "deploy" / "profiles" / "sim", ROOT / "deploy" / "overlays" / "city"
+    configs = {
+        "decision": DecisionServiceConfig,
+        "gcs": GcsConfig,
+        "perception": PerceptionConfig,
+        "sim": SimServiceConfig,
+        "trajectory": TrajectoryServiceConfig,
+    }
+    assert sorted(path.stem for path in overlay.glob("*.toml")) == sorted(configs)
+    loaded = {
+        service: load_config(kind, [profile / f"{service}.toml", overlay / f"{service}.toml"])
+        for service, kind in configs.items()
+    }
+    decision = loaded["decision"]
+    assert isinstance(decision, DecisionServiceConfig)
+    assert decision.generate_timeout_s == 15.0 and decision.busy_step_limit_s == 90.0
+    sim = loaded["sim"]
+    assert isinstance(sim, SimServiceConfig)
+    assert sim.simulator.world_path.endswith("city.json")
