@@ -166,8 +166,9 @@ def inflation_offsets(radius_m: float, resolution_m: float) -> np.ndarray:
     return np.asarray(squared < radius_m**2)
 
 
-def _reach_of(cells: np.ndarray, axis: int, reach: int) -> slice:
-    """The indices along ``axis`` of the non-empty ``cells``, widened by ``reach`` cells."""
+def span_of(cells: np.ndarray, axis: int, reach: int) -> slice:
+    """The indices along ``axis`` of the set ``cells`` (some must be), widened by ``reach``
+    cells on each side (clipped at 0; slicing clips the end)."""
     others = tuple(other for other in range(cells.ndim) if other != axis)
     indices = np.flatnonzero(cells.any(axis=others))
     return slice(max(0, int(indices[0]) - reach), int(indices[-1]) + reach + 1)
@@ -188,7 +189,7 @@ def with_sensed(grid: Grid, sensed: np.ndarray, radius_m: float) -> Grid:
         reach = offsets.shape[0] // 2
         # Only the box round the sensed cells can change: dilating the whole grid took 0.9 s
         # for a city's 16 M cells where the sensed ones (near the vehicle) span a few metres.
-        box = tuple(_reach_of(sensed, axis, reach) for axis in range(3))
+        box = tuple(span_of(sensed, axis, reach) for axis in range(3))
         blocked[box] |= ndimage.binary_dilation(sensed[box], structure=offsets)
     return Grid(
         resolution_m=grid.resolution_m,

@@ -43,25 +43,38 @@ class CollisionModel:
     """The static occupancy as FCL boxes plus the vehicle body (``length × width × height`` m)."""
 
     def __init__(
-        self, occupied: BoolArray, resolution_m: float, body_size_m: tuple[float, float, float]
+        self,
+        occupied: BoolArray,
+        resolution_m: float,
+        body_size_m: tuple[float, float, float],
+        offset_cells: tuple[int, int, int] = (0, 0, 0),
+        base: CollisionModel | None = None,
     ) -> None:
-        self.box_count = 0
+        """Boxes of the ``occupied`` cells (whose first cell is the grid's cell
+        ``offset_cells``), checked together with ``base``'s when given: a few sensed cells
+        added to a city's hundred thousand boxes without building those again."""
         self._manager = fcl.DynamicAABBTreeCollisionManager()
         objects = []
         r = resolution_m
+        di, dj, dk = offset_cells
         for i, j_first, j_last, k_first, k_last in _column_runs(occupied):
             size = (r, (j_last - j_first + 1) * r, (k_last - k_first + 1) * r)
             centre = (
-                (i + 0.5) * r,
-                (j_first + j_last + 1) * 0.5 * r,
-                (k_first + k_last + 1) * 0.5 * r,
+                (i + di + 0.5) * r,
+                (j_first + j_last + 1 + 2 * dj) * 0.5 * r,
+                (k_first + k_last + 1 + 2 * dk) * 0.5 * r,
             )
             objects.append(fcl.CollisionObject(fcl.Box(*size), fcl.Transform(np.array(centre))))
         self._objects = objects  # FCL keeps raw pointers: the objects must outlive the manager.
-        self.box_count = len(objects)
         if objects:
             self._manager.registerObjects(objects)
             self._manager.setup()
+        # The base's managers (and, through the base, their objects) stay alive with this one.
+        self._base = base
+        self._managers: list[fcl.DynamicAABBTreeCollisionManager] = (
+            [self._manager] if objects else []
+        ) + (base._managers if base is not None else [])
+        self.box_count: int = len(objects) + (base.box_count if base is not None else 0)
         self._body = fcl.CollisionObject(fcl.Box(*body_size_m), fcl.Transform())
         self._request = fcl.CollisionRequest()
         self._half_height = 0.5 * body_size_m[2]
@@ -74,13 +87,16 @@ class CollisionModel:
 
     def collides(self, position_m: Iterable[float], yaw_rad: float) -> bool:
         """True when the body at ``position_m`` (bottom centre, m) and yaw touches an obstacle."""
-        if not self._objects:
+        if not self._managers:
             return False
         self._place(position_m, yaw_rad)
-        # A fresh result per query: FCL results accumulate contacts.
-        data = fcl.CollisionData(self._request, fcl.CollisionResult())
-        self._manager.collide(self._body, data, fcl.defaultCollisionCallback)
-        return bool(data.result.is_collision)
+        for manager in self._managers:
+            # A fresh result per query: FCL results accumulate contacts.
+            data = fcl.CollisionData(self._request, fcl.CollisionResult())
+            manager.collide(self._body, data, fcl.defaultCollisionCallback)
+            if data.result.is_collision:
+                return True
+        return False
 
     def collides_with_sphere(
         self,

@@ -20,7 +20,7 @@ from typing import Literal
 import msgspec
 import numpy as np
 
-from landlib.live_map import with_sensed
+from landlib.live_map import span_of, with_sensed
 from landlib.world import Grid, rasterise
 from schemas.planning import (
     CandidateSummary,
@@ -51,7 +51,7 @@ from services.trajectory.evaluate import (
     first_moving_collision,
 )
 from services.trajectory.fcl_adapter import CollisionModel
-from services.trajectory.occupancy import compute_clearance
+from services.trajectory.occupancy import compute_clearance, with_sensed_clearance
 
 
 class InputError(ValueError):
@@ -132,12 +132,10 @@ class TrajectoryGenerator:
                     total -= evicted.nbytes
         return model
 
-    def build_model(self, world: World, sensed: np.ndarray | None = None) -> WorldModel:
-        """Rasterise ``world`` (with perception's ``sensed`` cells occupied, if given) and
-        build its clearance maps and collision model (not cached)."""
+    def build_model(self, world: World) -> WorldModel:
+        """Rasterise ``world`` and build its clearance maps and collision model (not
+        cached)."""
         grid = rasterise(world, 0.0)
-        if sensed is not None:
-            grid = with_sensed(grid, sensed, 0.0)
         body = self.vehicle.body
         return WorldModel(
             grid=grid,
@@ -148,6 +146,37 @@ class TrajectoryGenerator:
                 grid.occupied | grid.no_fly,
                 grid.resolution_m,
                 (body.length_m, body.width_m, body.height_m),
+            ),
+            size_m=world.size_m,
+        )
+
+    def sensed_model(self, world: World, sensed: np.ndarray) -> WorldModel:
+        """The model of ``world`` with perception's ``sensed`` cells occupied: ``world``'s own
+        (``world_model``, cached) with the sensed cells added, not rebuilt (a city's took
+        3-5 s a grid update). The clearance maps are the built-in ones lowered near the
+        sensed cells (``with_sensed_clearance``); the collision model checks the sensed
+        cells' boxes besides the world's."""
+        built_in = self.world_model(world)
+        if not sensed.any():
+            return built_in
+        grid = with_sensed(built_in.grid, sensed, 0.0)
+        box = tuple(span_of(sensed, axis, 0) for axis in range(3))
+        body = self.vehicle.body
+        return WorldModel(
+            grid=grid,
+            context=Context(
+                self.settings,
+                self.vehicle,
+                grid,
+                with_sensed_clearance(built_in.context.clearance, grid, sensed),
+                self._solvers,
+            ),
+            collision=CollisionModel(
+                sensed[box],
+                grid.resolution_m,
+                (body.length_m, body.width_m, body.height_m),
+                offset_cells=(box[0].start, box[1].start, box[2].start),
+                base=built_in.collision,
             ),
             size_m=world.size_m,
         )

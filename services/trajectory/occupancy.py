@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from landlib.live_map import span_of
 from landlib.world import Grid
 from schemas.vehicle_description import VehicleDescription
 from services.trajectory.aliases import BoolArray, FloatArray, StateCheck
@@ -52,6 +53,36 @@ def compute_clearance(grid: Grid) -> Clearance:
         ground=_clearance_m(ground_obstacle, resolution),
         air=_clearance_m(air_obstacle, resolution),
     )
+
+
+SENSED_REACH_M = 20.0
+"""How far (m) from perception's sensed cells ``with_sensed_clearance`` works out their
+clearance; beyond it a cell keeps the built-in map's. Exact for every use, each of which
+compares a clearance with a few metres at most (the planners' disc radius plus the requested
+clearance, the evaluation's sphere test, the cost's ``clearance_target_m`` plus half the
+width): a cell farther than the reach from every sensed cell has more than that clearance
+from them, and its verdicts are the same whichever clearance it is given above it."""
+
+
+def with_sensed_clearance(built_in: Clearance, grid: Grid, sensed: BoolArray) -> Clearance:
+    """The clearance of ``grid`` (``built_in``'s grid with the ``sensed`` cells occupied,
+    ``landlib.live_map.with_sensed`` at radius 0) from ``built_in``'s: the distance to the
+    nearest of two sets of cells is the smaller of the distances to each, so only the
+    sensed cells' transform is new, and only within ``SENSED_REACH_M`` of them (a city's
+    two transforms of 16 M cells took 2 s a grid update)."""
+    if not sensed.any():
+        return Clearance(grid=grid, ground=built_in.ground, air=built_in.air)
+    resolution = grid.resolution_m
+    reach = math.ceil(SENSED_REACH_M / resolution)
+    box = tuple(span_of(sensed, axis, reach) for axis in range(3))
+    air = built_in.air.copy()
+    air[box] = np.minimum(air[box], _clearance_m(sensed[box], resolution))
+    ground = built_in.ground
+    if sensed[:, :, 0].any():
+        ground = ground.copy()
+        flat = box[:2]
+        ground[flat] = np.minimum(ground[flat], _clearance_m(sensed[flat + (0,)], resolution))
+    return Clearance(grid=grid, ground=ground, air=air)
 
 
 def _clearance_m(obstacle: BoolArray, resolution: float) -> ClearanceMap:

@@ -77,7 +77,8 @@ class GenerateHandler:
 
     def set_map(self, live_map: LiveMap) -> None:
         """Check against ``live_map`` from the next request on; its model is built now on the
-        builder's thread (0.2-0.3 s on the river world: a re-plan after a new obstacle then
+        builder's thread (the world's once, 0.2-0.3 s on the river world and 3-5 s on the
+        city's; a new sensed layer on it in tens of ms: a re-plan after a new obstacle then
         does not wait for it; builds queued behind a newer map find it built)."""
         key = f"{live_map.grid_id}:{live_map.version}"
         self._live = (key, live_map.world, live_map.sensed.copy())
@@ -103,7 +104,7 @@ class GenerateHandler:
         with self._live_lock:
             kept = self._live_models[slot]
             if kept is None or kept[0] != key:
-                kept = (key, self.generator.build_model(world, sensed))
+                kept = (key, self.generator.sensed_model(world, sensed))
                 self._live_models[slot] = kept
             return kept[1]
 
