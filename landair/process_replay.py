@@ -60,6 +60,7 @@ from runtime.recording import (
     recorded_topics,
 )
 from schemas import topics
+from schemas.interfaces import INTERFACES
 from schemas.planning import CommittedTrajectory, MissionStatus, PlanRequest
 from schemas.topics import Topic
 from schemas.vehicle_description import VehicleDescription
@@ -68,16 +69,7 @@ from services.control.config import ControlConfig
 from services.control.service import ControlLoop, Inputs
 from services.decision.service import DecisionServiceConfig, PlanHandler
 
-CONTROL_OUTPUTS = (
-    topics.CONTROL_GROUND_COMMAND,
-    topics.CONTROL_FLIGHT_SETPOINT,
-    topics.CONTROL_FLIGHT_COMMAND,
-    topics.CONTROL_FLIGHT_STICKS,
-    topics.CONTROL_MODE,
-    topics.CONTROL_PROGRESS,
-    topics.CONTROL_FAILSAFE,
-    topics.DECISION_TASK,
-)
+CONTROL_OUTPUTS = INTERFACES["control"].publishes
 """What control publishes (``decision/task`` too: its terminate, re-plan and land requests)."""
 
 UNCOMPARED_FIELDS = frozenset({"sender", "sequence", "planning_time_s"})

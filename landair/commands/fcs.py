@@ -192,6 +192,17 @@ def _wait_for_heartbeat(link: MavlinkLink, deadline_s: float) -> bool:
     return False
 
 
+def _open_link(
+    command: str, arguments: argparse.Namespace, signing: SigningGuard | None
+) -> MavlinkLink | None:
+    """The link to ``arguments.url`` for ``fcs COMMAND``; None (said) when it cannot open."""
+    try:
+        return MavlinkLink(arguments.url, arguments.system_id, signing=signing)
+    except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
+        print(f"fcs {command}: cannot open {arguments.url}: {error}")
+        return None
+
+
 def run_install_key(arguments: argparse.Namespace) -> int:
     """Exit 0 installed and checked, 1 no heartbeat or none signed with the new key, 2 a bad
     system id, key file or URL."""
@@ -206,10 +217,8 @@ def run_install_key(arguments: argparse.Namespace) -> int:
     except SigningError as error:
         print(f"fcs install-key: {error}")
         return 2
-    try:
-        link = MavlinkLink(arguments.url, arguments.system_id, signing=current)
-    except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
-        print(f"fcs install-key: cannot open {arguments.url}: {error}")
+    link = _open_link("install-key", arguments, current)
+    if link is None:
         return 2
     deadline_s = time.monotonic() + arguments.timeout
     try:
@@ -248,10 +257,8 @@ def run_selftest(arguments: argparse.Namespace) -> int:
         except SigningError as error:
             print(f"fcs selftest: {error}")
             return 2
-    try:
-        link = MavlinkLink(arguments.url, arguments.system_id, signing=signing)
-    except Exception as error:  # pymavlink raises OSError, ValueError, SerialException ...
-        print(f"fcs selftest: cannot open {arguments.url}: {error}")
+    link = _open_link("selftest", arguments, signing)
+    if link is None:
         return 2
     bridge = FcsBridge(link, FcsBridgeSettings(), log=lambda text: print(f"          {text}"))
     bridge.start()

@@ -3,7 +3,6 @@ on UDP loopback: an overheating ESC standing, a motor that stops in flight."""
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from services.sim.copter import AutopilotSettings
 from services.sim.escs import EscSettings, MotorFault
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorSettings
 from tests.conftest import wait_until
+from tests.fcs_support import ticking
 
 FLAT = decode_world(b'{"name":"flat","size_m":[80,80,30],"resolution_m":1.0}')
 VEHICLE = load_vehicle(overrides=["air.spin_up_s=0.5"])
@@ -48,22 +48,10 @@ def link(request: pytest.FixtureRequest) -> Iterator[Link]:
     mavlink_link = MavlinkLink(running.simulation.autopilot.connection_url)
     monitor = ActuatorMonitor(ActuatorHealthSettings(), VEHICLE.air.rotor_count)
     bridge = FcsBridge(mavlink_link, FcsBridgeSettings(), actuators=monitor)
-    bridge.start()
-    stop = threading.Event()
-
-    def tick() -> None:
-        while not stop.is_set():
-            bridge.tick(time.monotonic())
-            stop.wait(0.05)
-
-    thread = threading.Thread(target=tick, daemon=True)
-    thread.start()
     try:
-        yield Link(running.simulation, bridge)
+        with ticking(bridge):
+            yield Link(running.simulation, bridge)
     finally:
-        stop.set()
-        thread.join(timeout=2.0)
-        bridge.close()
         mavlink_link.close()
         running.close()
 

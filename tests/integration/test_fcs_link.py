@@ -27,6 +27,7 @@ from services.bridges.mavlink_link import COMMAND_ARM_DISARM, MavlinkLink
 from services.sim.copter import AutopilotSettings
 from services.sim.simulation import RunningSimulation, Simulation, SimulatorSettings
 from tests.conftest import wait_until
+from tests.fcs_support import ticking
 
 FLAT = decode_world(b'{"name":"flat","size_m":[80,80,30],"resolution_m":1.0}')
 FAST_AUTOPILOT = AutopilotSettings(
@@ -62,22 +63,10 @@ def flight(request: pytest.FixtureRequest) -> Iterator[Flight]:
     running = _start_simulator(getattr(request, "param", "udpin:127.0.0.1:0"))
     link = MavlinkLink(running.simulation.autopilot.connection_url)
     bridge = FcsBridge(link, FcsBridgeSettings(hover_then_land_s=2.0))
-    bridge.start()
-    stop = threading.Event()
-
-    def tick() -> None:
-        while not stop.is_set():
-            bridge.tick(time.monotonic())
-            stop.wait(0.05)
-
-    thread = threading.Thread(target=tick, daemon=True)
-    thread.start()
     try:
-        yield Flight(running.simulation, bridge, link, stop)
+        with ticking(bridge) as stop:
+            yield Flight(running.simulation, bridge, link, stop)
     finally:
-        stop.set()
-        thread.join(timeout=2.0)
-        bridge.close()
         link.close()
         running.close()
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import socket
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -35,6 +34,7 @@ from tests.conftest import (
     stop_process,
     wait_until,
 )
+from tests.fcs_support import ticking
 from tests.integration.test_fcs_link import FAST_AUTOPILOT, FAST_VEHICLE, FLAT
 
 
@@ -66,22 +66,10 @@ def signed_flight(key_file: Path) -> Iterator[tuple[Simulation, FcsBridge, Mavli
     guard = SigningGuard(read_key(key_file), link_id=1)
     link = MavlinkLink(running.simulation.autopilot.connection_url, signing=guard)
     bridge = FcsBridge(link, FcsBridgeSettings())
-    bridge.start()
-    stop = threading.Event()
-
-    def tick() -> None:
-        while not stop.is_set():
-            bridge.tick(time.monotonic())
-            stop.wait(0.05)
-
-    thread = threading.Thread(target=tick, daemon=True)
-    thread.start()
     try:
-        yield running.simulation, bridge, link
+        with ticking(bridge):
+            yield running.simulation, bridge, link
     finally:
-        stop.set()
-        thread.join(timeout=2.0)
-        bridge.close()
         link.close()
         running.close()
 
