@@ -343,6 +343,7 @@ def _plan_drive(
     settings = context.settings
     offsets, disc_radius = body_discs(context.vehicle.body.length_m, context.vehicle.body.width_m)
     points = [tuple(position)] + [tuple(point) for point in segment.points_m]
+    start_room_m = turning_room_m(context.vehicle, yaw, points)
     mask = memo.get(
         ("drive mask", number, variant.extra_clearance_m, _pose_key(position, yaw)),
         lambda: ground_mask(
@@ -350,6 +351,7 @@ def _plan_drive(
             points,
             settings.planner.corridor_half_width_m,
             disc_radius + variant.extra_clearance_m,
+            start_room_m,
         ),
     )
     is_valid = ground_validity(mask, offsets)
@@ -373,7 +375,10 @@ def _plan_drive(
     for piece, (pose, last_index) in enumerate(ends):
         stretch = points[first_index : last_index + 1]
         half_width_m = settings.planner.corridor_half_width_m
-        bounds = whole if len(ends) == 1 else _piece_bounds(stretch, half_width_m, whole)
+        room_m = start_room_m if piece == 0 else 0.0
+        bounds = (
+            whole if len(ends) == 1 else _piece_bounds(stretch, half_width_m, room_m, whole)
+        )
         # The first piece keeps the seed of an undivided segment: short drives plan as before.
         mode = "drive" if piece == 0 else f"drive.{piece}"
         try:
@@ -426,13 +431,35 @@ def _drive_waypoints(
 STRAIGHT_RAD = math.radians(10.0)
 """How much the path may turn at a waypoint between drive pieces (rad)."""
 
+TURN_ROUND_RAD = math.radians(135.0)
+"""A drive whose start heading differs from its path's first direction by more than this
+(rad) starts by turning round."""
 
-def _piece_bounds(points: Sequence[Sequence[float]], half_width_m: float, whole: Bounds) -> Bounds:
+
+def turning_room_m(
+    vehicle: VehicleDescription, yaw_rad: float, points: Sequence[Sequence[float]]
+) -> float:
+    """Room (m) round a drive's start beyond decision's corridor for a forward-only car that
+    faces away from its path (sent back the way it came): its turning circle and its width,
+    where the map has room (decision's corridor, 6 m either side of the path, holds no
+    turning circle); 0 otherwise."""
+    if len(points) < 2:
+        return 0.0
+    off_rad = abs(wrap_angle(yaw_rad - _heading_along(points, from_end=False)))
+    if off_rad <= TURN_ROUND_RAD:
+        return 0.0
+    return 2.0 * vehicle.min_turning_radius_m + vehicle.body.width_m
+
+
+def _piece_bounds(
+    points: Sequence[Sequence[float]], half_width_m: float, start_room_m: float, whole: Bounds
+) -> Bounds:
     """The planner's bounds for one drive piece: its stretch of path grown by the corridor's
-    ``half_width_m`` (m), inside the ``whole`` corridor's."""
+    ``half_width_m`` (m), and its start by ``start_room_m`` (m), inside the ``whole``
+    corridor's."""
     xy = np.array(points, dtype=float)[:, :2]
-    low = np.maximum(xy.min(axis=0) - half_width_m, whole[0])
-    high = np.minimum(xy.max(axis=0) + half_width_m, whole[1])
+    low = np.maximum(np.minimum(xy.min(axis=0) - half_width_m, xy[0] - start_room_m), whole[0])
+    high = np.minimum(np.maximum(xy.max(axis=0) + half_width_m, xy[0] + start_room_m), whole[1])
     return (tuple(float(value) for value in low), tuple(float(value) for value in high))
 
 

@@ -93,9 +93,13 @@ def _clearance_m(obstacle: BoolArray, resolution: float) -> ClearanceMap:
 
 
 def corridor_cells(
-    grid: Grid, points_m: Sequence[Sequence[float]], half_width_m: float
+    grid: Grid,
+    points_m: Sequence[Sequence[float]],
+    half_width_m: float,
+    start_room_m: float = 0.0,
 ) -> tuple[slice, slice, BoolArray]:
-    """Cells within ``half_width_m`` (horizontally) of the polyline ``points_m``.
+    """Cells within ``half_width_m`` (horizontally) of the polyline ``points_m``, and within
+    ``start_room_m`` of its first point.
 
     Returns the x and y slices of the crop that holds the corridor and its boolean mask.
     """
@@ -103,8 +107,9 @@ def corridor_cells(
     nx, ny, _ = grid.shape
     points = np.asarray(points_m, dtype=float)[:, :2]
     margin = half_width_m + resolution
-    low = np.floor((points.min(axis=0) - margin) / resolution).astype(int)
-    high = np.ceil((points.max(axis=0) + margin) / resolution).astype(int)
+    room_low, room_high = points[0] - start_room_m, points[0] + start_room_m
+    low = np.floor(np.minimum(points.min(axis=0) - margin, room_low) / resolution).astype(int)
+    high = np.ceil(np.maximum(points.max(axis=0) + margin, room_high) / resolution).astype(int)
     xs = slice(max(0, int(low[0])), min(nx, int(high[0])))
     ys = slice(max(0, int(low[1])), min(ny, int(high[1])))
     on_path = np.zeros((xs.stop - xs.start, ys.stop - ys.start), dtype=bool)
@@ -118,7 +123,12 @@ def corridor_cells(
     )
     on_path[cells[inside, 0], cells[inside, 1]] = True
     distance = ndimage.distance_transform_edt(~on_path) * resolution
-    return xs, ys, distance <= half_width_m
+    corridor = distance <= half_width_m
+    if start_room_m > 0.0:
+        centres_x = (np.arange(xs.start, xs.stop) + 0.5) * resolution - points[0, 0]
+        centres_y = (np.arange(ys.start, ys.stop) + 0.5) * resolution - points[0, 1]
+        corridor |= np.hypot(centres_x[:, None], centres_y[None, :]) <= start_room_m
+    return xs, ys, corridor
 
 
 def densify(points: FloatArray, step_m: float) -> FloatArray:
@@ -181,9 +191,11 @@ def ground_mask(
     points_m: Sequence[Sequence[float]],
     half_width_m: float,
     required_clearance_m: float,
+    start_room_m: float = 0.0,
 ) -> PointMask:
-    """Layer-0 cells in the corridor with at least ``required_clearance_m`` ground clearance."""
-    xs, ys, corridor = corridor_cells(clearance.grid, points_m, half_width_m)
+    """Layer-0 cells in the corridor (with ``start_room_m`` round its start: ``corridor_cells``)
+    with at least ``required_clearance_m`` ground clearance."""
+    xs, ys, corridor = corridor_cells(clearance.grid, points_m, half_width_m, start_room_m)
     allowed = corridor & (clearance.ground[xs, ys] >= required_clearance_m)
     return make_point_mask(allowed, (xs.start, ys.start, 0), clearance.grid.resolution_m)
 

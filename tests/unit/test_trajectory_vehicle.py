@@ -191,3 +191,44 @@ def test_the_seed_is_config():
     default_seed = patient()
     default = default_seed.generate(indices, default_seed.world_model(world))
     assert default.result.trajectory.samples != first.result.trajectory.samples
+
+
+def back_the_way_it_came(world: World) -> Outcome:
+    """A drive from (60, 20) to (20, 20), west along decision's path, with the car facing
+    east (it arrived there driving east, at the end of an earlier mission)."""
+    indices = msgspec.structs.replace(
+        drive((60.0, 20.0, 0.0), (20.0, 20.0, 0.0)), start_yaw_rad=0.0
+    )
+    return generator().generate(indices, model(world))
+
+
+def test_a_car_sent_back_the_way_it_came_turns_round_where_the_map_has_room():
+    # Forward only, the car turns round on its turning circle (radius 3.66 m): 7.3 m aside,
+    # beyond decision's corridor (6 m either side of the path), within the start's room.
+    outcome = back_the_way_it_came(open_field())
+    assert outcome.result.verdict == "ok" and outcome.result.round == 0, outcome.result
+    samples = arrays_of(outcome.result.trajectory)
+    positions = samples["position_m"]
+    aside_m = np.abs(positions[:, 1] - 20.0).max()
+    room_m = 2.0 * VEHICLE.min_turning_radius_m + VEHICLE.body.width_m
+    assert 2.0 * VEHICLE.min_turning_radius_m - 0.1 < aside_m <= room_m
+    assert positions[:, 0].max() > 60.0, "it turns round ahead of where it stood"
+    assert np.linalg.norm(positions[-1][:2] - np.array([20.0, 20.0])) < 0.5
+
+
+def test_a_car_sent_back_along_a_street_too_narrow_to_turn_in_gets_no_trajectory():
+    # Walls 4 m either side of the path: no turning circle fits, and the answer says so.
+    street = world_from_object(
+        {
+            "name": "street",
+            "size_m": [140.0, 40.0, 20.0],
+            "resolution_m": 1.0,
+            "obstacles": [
+                {"type": "box", "min_m": [0.0, 0.0, 0.0], "max_m": [140.0, 16.0, 10.0]},
+                {"type": "box", "min_m": [0.0, 24.0, 0.0], "max_m": [140.0, 40.0, 10.0]},
+            ],
+        }
+    )
+    outcome = back_the_way_it_came(street)
+    assert outcome.result.verdict == "none" and outcome.result.trajectory is None
+    assert all("found no drive path" in c.reason for c in outcome.result.candidates)
