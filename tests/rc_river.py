@@ -613,8 +613,15 @@ def river_run(stack: RiverStack) -> RunNumbers:
         f"{what}: the RC back, switch at auto",
     )
     # Flip to manual only once control has seen the switch at auto, or the flip can fall
-    # between two of its cycles and be no edge at all.
-    wait_until(lambda: seen.mode().reason.startswith("autonomous refused"), 5.0, "auto seen")
+    # between two of its cycles and be no edge at all: a mode status stamped more than two
+    # cycles after the input was on the bus (one monotonic clock). Its reason is no sign: with
+    # the latch held it did not always say "autonomous refused" (2 of 12 bench runs).
+    auto_on_bus_s = time.monotonic()
+    wait_until(
+        lambda: seen.mode().stamp_s > auto_on_bus_s + 0.05,
+        5.0,
+        f"{what}: a control cycle after the switch at auto",
+    )
     remote.move(StickStep(at_s=0.0, mode="manual"))
     takeover_s = remote.moved_s
     wait_until(lambda: seen.mode().mode == "manual", 5.0, f"{what}: manual (the latch cleared)")
