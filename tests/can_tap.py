@@ -1,6 +1,6 @@
 """A CAN tap for the tests: a pseudo-terminal cable between the VCU bridge's slcan port and
-the simulated VCU's, which relays every byte both ways and records every command frame the
-VCU receives, decoded with the DBC, so a test sees what the vehicle is told on its wire,
+the simulated VCU's, which relays every byte both ways (in a process of its own,
+``tests/can_cable.py``) and records every command frame the VCU receives, decoded with the DBC, so a test sees what the vehicle is told on its wire,
 independently of the bus and the router. The fault suite (``tests/faults/stack.py``) also
 cuts the cable or corrupts the command frames with it; the manual-override test
 (``tests/integration/test_rc_manual_override.py``) times the switch to the sticks on it.
@@ -12,17 +12,25 @@ the path, not ``from_simulator``), and the tap is ``attach``-ed to the simulator
 
 from __future__ import annotations
 
-import os
-import select
+import collections
+import subprocess
+import sys
 import threading
 import time
-import tty
+from pathlib import Path
 from typing import NamedTuple
 
 from landlib.vcu_dbc import COMMAND, FrameError, VcuDatabase
 
 Signals = dict[str, float | int | str]
 """A decoded frame's physical signal values by DBC name (``landlib.vcu_dbc.DecodedFrame``)."""
+
+STATUS_HISTORY = 15_000
+"""How many of the VCU's status frames the tap keeps the times of (three streams at 50 Hz:
+about 100 s)."""
+
+ANSWER_TIMEOUT_S = 5.0
+"""How long (s) the tap waits for its cable to confirm an attach or a mode change."""
 
 VCU_TIMEOUT_S = 0.1
 """The VCU's command timeout: the DBC's 5 missed 20 ms periods (docs/vehicle.md); after it
@@ -60,8 +68,13 @@ def command_kind(signals: Signals) -> str:
 class CanTap:
     """A pty cable between the VCU bridge (``path``) and the simulated VCU's slcan device.
 
+    The relay runs in a process of its own (``tests/can_cable.py``), so that nothing in the
+    test's process (a garbage collection of its heap, its other threads) delays a frame on
+    the wire; this object reads what the cable reports, on a thread.
+
     ``frames`` holds every command frame delivered intact to the VCU (``CommandFrame``: its
-    time, its ``command_kind`` and its decoded signals).
+    time, its ``command_kind`` and its decoded signals); ``status_times`` when each frame from
+    the VCU reached the bridge; ``counters`` the frames relayed, cut, corrupted and dropped.
     ``mode``: "pass"; "cut" (no frame either way: a cable cut; slcan's setup commands still
     pass); "corrupt" (command frames reach the VCU with a wrong CRC). Lines the bridge sends
     before ``attach`` (slcan setup) are held and replayed; its frames are dropped meanwhile.
@@ -70,104 +83,98 @@ class CanTap:
     def __init__(self) -> None:
         self.database = VcuDatabase()
         self.command_id = self.database.frame_id(COMMAND)
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
-        self.path = os.ttyname(self._slave)
-        self._device: int | None = None
-        self.mode = "pass"
         self.frames: list[CommandFrame] = []
+        self.status_times: collections.deque[float] = collections.deque(maxlen=STATUS_HISTORY)
         self.counters = {"relayed": 0, "cut": 0, "corrupted": 0, "dropped": 0}
-        self._held: list[bytes] = []
-        self._from_bridge = bytearray()
-        self._from_device = bytearray()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="can-tap", daemon=True)
-        self._thread.start()
+        self._mode = "pass"
+        self._answers: list[str] = []
+        self._answered = threading.Condition()
+        self._cable = subprocess.Popen(
+            [sys.executable, "-m", "tests.can_cable", f"{self.command_id:X}"],
+            cwd=Path(__file__).resolve().parent.parent,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+        )
+        assert self._cable.stdin is not None and self._cable.stdout is not None
+        first = self._cable.stdout.readline().split()
+        if first[:1] != ["path"]:
+            self._cable.kill()
+            raise RuntimeError(f"the CAN cable process did not start: {first!r}")
+        self.path = first[1]
+        self._reader = threading.Thread(target=self._read, name="can-tap", daemon=True)
+        self._reader.start()
+
+    @property
+    def mode(self) -> str:
+        """The cable's mode: "pass", "cut" or "corrupt"."""
+        return self._mode
+
+    @mode.setter
+    def mode(self, mode: str) -> None:
+        self._ask(f"mode {mode}", f"mode {mode}")
+        self._mode = mode
 
     def attach(self, device_path: str) -> None:
         """Connect to the simulated VCU's pty at ``device_path``."""
-        device = os.open(device_path, os.O_RDWR | os.O_NOCTTY)
-        tty.setraw(device)
-        os.set_blocking(device, False)
-        for line in self._held:
-            self._write(device, line)
-        self._held.clear()
-        self._device = device
+        self._ask(f"attach {device_path}", "attached")
+
+    def _ask(self, line: str, answer: str) -> None:
+        """Tell the cable ``line`` and return once it answers ``answer``: in force."""
+        with self._answered:
+            self._answers.clear()
+        self._tell(line)
+        with self._answered:
+            if not self._answered.wait_for(lambda: answer in self._answers, ANSWER_TIMEOUT_S):
+                raise RuntimeError(f"the CAN cable did not answer {line!r} ({answer!r})")
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        for descriptor in (self._master, self._slave, self._device):
-            if descriptor is not None:
-                os.close(descriptor)
-
-    def _write(self, descriptor: int, data: bytes) -> None:
         try:
-            os.write(descriptor, data)
-        except (BlockingIOError, OSError):
-            self.counters["dropped"] += 1  # a peer that does not read: a dead bridge
+            self._tell("quit")
+        except (BrokenPipeError, ValueError):
+            pass  # the cable has gone already
+        try:
+            self._cable.wait(2.0)
+        except subprocess.TimeoutExpired:
+            self._cable.kill()
+            self._cable.wait()
+        self._reader.join(2.0)
+        for stream in (self._cable.stdin, self._cable.stdout):
+            if stream is not None:
+                stream.close()
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            descriptors = [self._master] + ([self._device] if self._device is not None else [])
-            readable, _, _ = select.select(descriptors, [], [], 0.05)
-            for descriptor in readable:
-                try:
-                    data = os.read(descriptor, 4096)
-                except (BlockingIOError, OSError):
-                    continue
-                if descriptor == self._master:
-                    self._from_bridge += data
-                    self._relay_from_bridge()
-                else:
-                    self._from_device += data
-                    self._relay_from_device()
+    def _tell(self, line: str) -> None:
+        assert self._cable.stdin is not None
+        self._cable.stdin.write(line + "\n")
+        self._cable.stdin.flush()
 
-    def _lines(self, buffer: bytearray) -> list[bytes]:
-        lines: list[bytes] = []
-        while True:
-            cut = min((i for i in (buffer.find(b"\r"), buffer.find(b"\a")) if i >= 0), default=-1)
-            if cut < 0:
-                return lines
-            lines.append(bytes(buffer[: cut + 1]))
-            del buffer[: cut + 1]
+    def _read(self) -> None:
+        assert self._cable.stdout is not None
+        for line in self._cable.stdout:
+            event, *values = line.split()
+            if event == "status":
+                self.status_times.append(float(values[0]))
+                continue
+            if event == "command":
+                self.counters["relayed"] += 1
+                self._record(float(values[0]), bytes.fromhex(values[1]))
+            elif event == "corrupted":
+                self.counters["relayed"] += 1
+                self.counters["corrupted"] += 1
+            elif event in self.counters:
+                self.counters[event] += 1
+            else:
+                with self._answered:
+                    self._answers.append(line.strip())
+                    self._answered.notify_all()
 
-    def _relay_from_bridge(self) -> None:
-        for line in self._lines(self._from_bridge):
-            if not line.startswith(b"t"):
-                if self._device is None:
-                    self._held.append(line)
-                else:
-                    self._write(self._device, line)
-                continue
-            if self._device is None:
-                continue
-            if self.mode == "cut":
-                self.counters["cut"] += 1
-                continue
-            frame_id, data = int(line[1:4], 16), bytes.fromhex(line[5:-1].decode())
-            if frame_id == self.command_id:
-                if self.mode == "corrupt":
-                    self.counters["corrupted"] += 1
-                    data = bytes([data[0] ^ 0x5A]) + data[1:]
-                    line = f"t{frame_id:03X}{len(data)}{data.hex().upper()}\r".encode()
-                else:
-                    try:
-                        signals = self.database.decode(frame_id, data).signals
-                    except FrameError:
-                        signals = None
-                    if signals is not None:
-                        self.frames.append(CommandFrame(now(), command_kind(signals), signals))
-            self.counters["relayed"] += 1
-            self._write(self._device, line)
-
-    def _relay_from_device(self) -> None:
-        for line in self._lines(self._from_device):
-            if line.startswith(b"t") and self.mode == "cut":
-                self.counters["cut"] += 1
-                continue
-            self._write(self._master, line)
+    def _record(self, time_s: float, data: bytes) -> None:
+        try:
+            signals = self.database.decode(self.command_id, data).signals
+        except FrameError:
+            return
+        self.frames.append(CommandFrame(time_s, command_kind(signals), signals))
 
     def safe_time(self, after_s: float) -> tuple[float, str] | None:
         """When the VCU was first safe after ``after_s``, and how: a stop frame or a hold

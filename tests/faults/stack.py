@@ -224,6 +224,11 @@ class Episode:
     ground_station: str | None = None
     """After a fault of the ground station: ``GROUND_STATION_BACK`` when its heartbeat, page
     and ``gcs/mission`` answer again, else what did not (None: not checked)."""
+    stalls: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """The longest gap (s) of each stream over the episode, and when it ended (s from the fault):
+    the VCU's status frames at the tap (the simulator's side of the cable), the VCU bridge's
+    ground states and the simulator's truth as the test heard them on the bus; where a
+    stall of a loaded machine was."""
     notes: list[str] = field(default_factory=list)
 
     def brief(self) -> str:
@@ -244,6 +249,10 @@ class Episode:
             "gcs link silent s": self.gcs_link_silence_s,
             "ground station": self.ground_station,
             "counters": self.counters,
+            "stalls": {
+                name: f"{gap_s:.2f} s at {end_s:+.1f} s"
+                for name, (gap_s, end_s) in self.stalls.items()
+            },
             "notes": self.notes,
         }
         return f"{self.fault} (repeat {self.repeat}): " + "; ".join(
@@ -831,6 +840,13 @@ def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
         kind for _, status in stack.seen.modes[modes_from:] for kind in status.failsafes
     }
     episode.supervisor_lines = supervisor_log.read_text().splitlines()[supervisor_from:]
+    start_s = fault_s - 1.0
+    streams = {
+        STATUS_STREAM: longest_gap(list(stack.tap.status_times), start_s),
+        "ground states": longest_gap([t for t, _ in stack.seen.ground[-3000:]], start_s),
+        "truth": longest_gap([t for t, _ in stack.seen.truth[-3000:]], start_s),
+    }
+    episode.stalls = {name: (gap_s, end_s - fault_s) for name, (gap_s, end_s) in streams.items()}
     after = stack.pids()
     episode.restarted = sorted(s for s, pid in after.items() if before.get(s) != pid)
     for service, counters in counters_before.items():
@@ -841,15 +857,29 @@ def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
     return episode
 
 
+STATUS_STREAM = "vcu status at the tap"
+"""The stream of ``Episode.stalls`` the summary's gap column shows: the VCU's status frames
+as the tap relayed them (a gap over 0.1 s is a status timeout for the bridge)."""
+
+
+def longest_gap(times_s: list[float], start_s: float) -> tuple[float, float]:
+    """The longest time (s) between ``times_s`` (ascending ``now`` times) since ``start_s``,
+    up to now, and when it ended."""
+    edges = [start_s, *(time_s for time_s in times_s if time_s >= start_s), now()]
+    gaps = [(later - earlier, later) for earlier, later in zip(edges, edges[1:], strict=False)]
+    return max(gaps)
+
+
 def summary(episodes: list[Episode]) -> str:
     """The table of time to the safe state per fault (worst and median of its repeats), with
-    the anchor's bound and the worst's ratio to it, and how the VCU got safe."""
+    the anchor's bound and the worst's ratio to it, the longest gap in the VCU's status
+    frames (``STATUS_STREAM``) and how the VCU got safe."""
     by_fault: dict[str, list[Episode]] = {}
     for episode in episodes:
         by_fault.setdefault(episode.fault, []).append(episode)
     lines = [
         f"{'fault':<40} {'N':>2} {'worst s':>8} {'median s':>8} {'bound s':>7} {'ratio':>6}  "
-        "first safe command (VCU side); after"
+        f"{'gap s':>6}  first safe command (VCU side); after"
     ]
     for fault, runs in by_fault.items():
         bound_s = FAULTS[fault].safe_bound_s
@@ -872,8 +902,9 @@ def summary(episodes: list[Episode]) -> str:
             after += "; not driving again: " + "; ".join(
                 sorted({run.reengage_reason for run in runs if not run.is_driving_again})
             )
+        gap_s = max((run.stalls[STATUS_STREAM][0] for run in runs if run.stalls), default=0.0)
         lines.append(
             f"{fault:<40} {len(runs):>2} {worst_text:>8} {median_text:>8} "
-            f"{bound_s:>7.1f} {ratio:>6}  {', '.join(vias)}; {after}"
+            f"{bound_s:>7.1f} {ratio:>6} {gap_s:>6.2f}  {', '.join(vias)}; {after}"
         )
     return "\n".join(lines)
