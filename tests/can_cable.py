@@ -1,40 +1,39 @@
-"""The CAN tap's cable: a process of its own that relays slcan lines between two
-pseudo-terminals, so that the test's process (its garbage collector, its threads, its
-zenoh callbacks) can never hold up a frame on the wire, as nothing on a real cable can.
+"""The CAN tap's cable (``tests.can_tap.CanTap``): a process of its own that relays slcan
+lines between the VCU bridge's pseudo-terminal and the simulated VCU's
+(``tests/cable_process.py`` says why and how it talks to the test).
 
-Run by ``tests.can_tap.CanTap`` as ``python -m tests.can_cable COMMAND_ID`` (the command
-frame's CAN id, hex). It opens the bridge's end (a pty whose path it prints first,
-``path PATH``) and takes commands on stdin, one a line:
+``python -m tests.can_cable COMMAND_ID`` (the command frame's CAN id, hex) opens the
+bridge's end and is ``ready PATH``. Commands:
 
 - ``attach PATH``: connect to the simulated VCU's pty (slcan setup lines the bridge sent
   before are replayed to it; its frames meanwhile are dropped); answered ``attached``;
 - ``mode pass|cut|corrupt``: relay; cut the cable (no frame either way; slcan's setup
   commands still pass); damage every command frame's first byte (a wrong CRC); answered
-  ``mode MODE`` once in force;
-- ``quit`` (or stdin closed): exit.
+  ``mode MODE``.
 
-It reports on stdout, a line each, stamped with the monotonic clock (system-wide, the
-tests' and the services' clock): ``command TIME HEX`` (a command frame relayed intact to
-the VCU), ``corrupted``, ``cut``, ``dropped`` (a write a peer did not take), ``status TIME``
-(a frame relayed from the VCU to the bridge). Its stdout never blocks the relay: lines wait
-in a buffer while the reader is slow.
+Events, stamped with the monotonic clock (system-wide: the tests' and the services'):
+``command TIME HEX`` (a command frame relayed intact to the VCU), ``corrupted``, ``cut``,
+``dropped`` (a write a peer did not take), ``status TIME`` (a frame relayed from the VCU to
+the bridge).
 """
 
 from __future__ import annotations
 
 import os
-import select
 import sys
 import time
 import tty
 
+from tests.cable_process import Relay
+
 MODES = ("pass", "cut", "corrupt")
 
 
-class Cable:
-    """The relay's state: both ends, the mode, the partial lines, the report buffer."""
+class CanCable(Relay):
+    """Both ends, the mode and the partial lines of each direction."""
 
     def __init__(self, command_id: int) -> None:
+        super().__init__()
         self.command_id = command_id
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
@@ -44,12 +43,31 @@ class Cable:
         self.held: list[bytes] = []
         self.from_bridge = bytearray()
         self.from_device = bytearray()
-        self.from_test = bytearray()
-        self.report = bytearray()
-        self.is_running = True
 
-    def say(self, text: str) -> None:
-        self.report += text.encode() + b"\n"
+    def descriptors(self) -> list[int]:
+        return [self.master] + ([self.device] if self.device is not None else [])
+
+    def on_readable(self, descriptor: int) -> None:
+        try:
+            data = os.read(descriptor, 4096)
+        except (BlockingIOError, OSError):
+            return
+        if descriptor == self.master:
+            self.from_bridge += data
+            self.relay_from_bridge()
+        else:
+            self.from_device += data
+            self.relay_from_device()
+
+    def on_command(self, verb: str, argument: str) -> None:
+        if verb == "attach":
+            self.attach(argument)
+            self.answer("attached")
+        elif verb == "mode" and argument in MODES:
+            self.mode = argument
+            self.answer(f"mode {argument}")
+        else:
+            print(f"can_cable: unknown command {verb} {argument}", file=sys.stderr)
 
     def write(self, descriptor: int, data: bytes) -> None:
         try:
@@ -65,19 +83,6 @@ class Cable:
             self.write(device, line)
         self.held.clear()
         self.device = device
-
-    def on_test_line(self, line: str) -> None:
-        verb, _, argument = line.partition(" ")
-        if verb == "attach":
-            self.attach(argument)
-            self.say("attached")
-        elif verb == "mode" and argument in MODES:
-            self.mode = argument
-            self.say(f"mode {argument}")
-        elif verb == "quit":
-            self.is_running = False
-        else:
-            print(f"can_cable: unknown command {line!r}", file=sys.stderr)
 
     def relay_from_bridge(self) -> None:
         for line in lines(self.from_bridge):
@@ -112,40 +117,6 @@ class Cable:
                 self.say(f"status {time.monotonic()!r}")
             self.write(self.master, line)
 
-    def run(self, test_in: int, test_out: int) -> None:
-        """Relay until told to quit or the test's end closes."""
-        print(f"path {os.ttyname(self.slave)}", flush=True)
-        os.set_blocking(test_out, False)
-        while self.is_running:
-            readable = [self.master, test_in] + ([self.device] if self.device is not None else [])
-            writable = [test_out] if self.report else []
-            ready, can_write, _ = select.select(readable, writable, [], 0.05)
-            for descriptor in ready:
-                try:
-                    data = os.read(descriptor, 4096)
-                except (BlockingIOError, OSError):
-                    continue
-                if descriptor == test_in:
-                    if not data:
-                        return  # the test has gone
-                    self.from_test += data
-                    while b"\n" in self.from_test:
-                        line, _, rest = self.from_test.partition(b"\n")
-                        self.from_test = bytearray(rest)
-                        self.on_test_line(line.decode().strip())
-                elif descriptor == self.master:
-                    self.from_bridge += data
-                    self.relay_from_bridge()
-                else:
-                    self.from_device += data
-                    self.relay_from_device()
-            if can_write:
-                try:
-                    written = os.write(test_out, self.report)
-                except BlockingIOError:
-                    written = 0
-                del self.report[:written]
-
 
 def lines(buffer: bytearray) -> list[bytes]:
     """The complete slcan lines (ended by CR, or BEL for an error) taken off ``buffer``."""
@@ -162,12 +133,8 @@ def main() -> int:
     if len(sys.argv) != 2:
         print("usage: python -m tests.can_cable COMMAND_ID_HEX", file=sys.stderr)
         return 2
-    cable = Cable(int(sys.argv[1], 16))
-    try:
-        cable.run(sys.stdin.fileno(), sys.stdout.fileno())
-    except BrokenPipeError:
-        pass  # the test's end closed: nobody to report to
-    return 0
+    cable = CanCable(int(sys.argv[1], 16))
+    return cable.run(os.ttyname(cable.slave))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """A CAN tap for the tests: a pseudo-terminal cable between the VCU bridge's slcan port and
 the simulated VCU's, which relays every byte both ways (in a process of its own,
-``tests/can_cable.py``) and records every command frame the VCU receives, decoded with the DBC, so a test sees what the vehicle is told on its wire,
-independently of the bus and the router. The fault suite (``tests/faults/stack.py``) also
+``tests/can_cable.py``) and records every command frame the VCU receives, decoded with the
+DBC, so a test sees what the vehicle is told on its wire, independently of the bus and the
+router. The fault suite (``tests/faults/stack.py``) also
 cuts the cable or corrupts the command frames with it; the manual-override test
 (``tests/integration/test_rc_manual_override.py``) times the switch to the sticks on it.
 
@@ -13,14 +14,11 @@ the path, not ``from_simulator``), and the tap is ``attach``-ed to the simulator
 from __future__ import annotations
 
 import collections
-import subprocess
-import sys
-import threading
 import time
-from pathlib import Path
 from typing import NamedTuple
 
 from landlib.vcu_dbc import COMMAND, FrameError, VcuDatabase
+from tests.cable_process import CableProcess
 
 Signals = dict[str, float | int | str]
 """A decoded frame's physical signal values by DBC name (``landlib.vcu_dbc.DecodedFrame``)."""
@@ -28,9 +26,6 @@ Signals = dict[str, float | int | str]
 STATUS_HISTORY = 15_000
 """How many of the VCU's status frames the tap keeps the times of (three streams at 50 Hz:
 about 100 s)."""
-
-ANSWER_TIMEOUT_S = 5.0
-"""How long (s) the tap waits for its cable to confirm an attach or a mode change."""
 
 VCU_TIMEOUT_S = 0.1
 """The VCU's command timeout: the DBC's 5 missed 20 ms periods (docs/vehicle.md); after it
@@ -68,9 +63,8 @@ def command_kind(signals: Signals) -> str:
 class CanTap:
     """A pty cable between the VCU bridge (``path``) and the simulated VCU's slcan device.
 
-    The relay runs in a process of its own (``tests/can_cable.py``), so that nothing in the
-    test's process (a garbage collection of its heap, its other threads) delays a frame on
-    the wire; this object reads what the cable reports, on a thread.
+    The relay runs in a process of its own (``tests/can_cable.py``); this object keeps what
+    the cable reports.
 
     ``frames`` holds every command frame delivered intact to the VCU (``CommandFrame``: its
     time, its ``command_kind`` and its decoded signals); ``status_times`` when each frame from
@@ -87,24 +81,8 @@ class CanTap:
         self.status_times: collections.deque[float] = collections.deque(maxlen=STATUS_HISTORY)
         self.counters = {"relayed": 0, "cut": 0, "corrupted": 0, "dropped": 0}
         self._mode = "pass"
-        self._answers: list[str] = []
-        self._answered = threading.Condition()
-        self._cable = subprocess.Popen(
-            [sys.executable, "-m", "tests.can_cable", f"{self.command_id:X}"],
-            cwd=Path(__file__).resolve().parent.parent,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-            bufsize=1,
-        )
-        assert self._cable.stdin is not None and self._cable.stdout is not None
-        first = self._cable.stdout.readline().split()
-        if first[:1] != ["path"]:
-            self._cable.kill()
-            raise RuntimeError(f"the CAN cable process did not start: {first!r}")
-        self.path = first[1]
-        self._reader = threading.Thread(target=self._read, name="can-tap", daemon=True)
-        self._reader.start()
+        self._cable = CableProcess("tests.can_cable", [f"{self.command_id:X}"], self._on_event)
+        self.path = self._cable.address
 
     @property
     def mode(self) -> str:
@@ -113,61 +91,27 @@ class CanTap:
 
     @mode.setter
     def mode(self, mode: str) -> None:
-        self._ask(f"mode {mode}", f"mode {mode}")
+        self._cable.ask(f"mode {mode}", f"mode {mode}")
         self._mode = mode
 
     def attach(self, device_path: str) -> None:
         """Connect to the simulated VCU's pty at ``device_path``."""
-        self._ask(f"attach {device_path}", "attached")
-
-    def _ask(self, line: str, answer: str) -> None:
-        """Tell the cable ``line`` and return once it answers ``answer``: in force."""
-        with self._answered:
-            self._answers.clear()
-        self._tell(line)
-        with self._answered:
-            if not self._answered.wait_for(lambda: answer in self._answers, ANSWER_TIMEOUT_S):
-                raise RuntimeError(f"the CAN cable did not answer {line!r} ({answer!r})")
+        self._cable.ask(f"attach {device_path}", "attached")
 
     def close(self) -> None:
-        try:
-            self._tell("quit")
-        except (BrokenPipeError, ValueError):
-            pass  # the cable has gone already
-        try:
-            self._cable.wait(2.0)
-        except subprocess.TimeoutExpired:
-            self._cable.kill()
-            self._cable.wait()
-        self._reader.join(2.0)
-        for stream in (self._cable.stdin, self._cable.stdout):
-            if stream is not None:
-                stream.close()
+        self._cable.close()
 
-    def _tell(self, line: str) -> None:
-        assert self._cable.stdin is not None
-        self._cable.stdin.write(line + "\n")
-        self._cable.stdin.flush()
-
-    def _read(self) -> None:
-        assert self._cable.stdout is not None
-        for line in self._cable.stdout:
-            event, *values = line.split()
-            if event == "status":
-                self.status_times.append(float(values[0]))
-                continue
-            if event == "command":
-                self.counters["relayed"] += 1
-                self._record(float(values[0]), bytes.fromhex(values[1]))
-            elif event == "corrupted":
-                self.counters["relayed"] += 1
-                self.counters["corrupted"] += 1
-            elif event in self.counters:
-                self.counters[event] += 1
-            else:
-                with self._answered:
-                    self._answers.append(line.strip())
-                    self._answered.notify_all()
+    def _on_event(self, event: str, values: list[str]) -> None:
+        if event == "status":
+            self.status_times.append(float(values[0]))
+        elif event == "command":
+            self.counters["relayed"] += 1
+            self._record(float(values[0]), bytes.fromhex(values[1]))
+        elif event == "corrupted":
+            self.counters["relayed"] += 1
+            self.counters["corrupted"] += 1
+        elif event in self.counters:
+            self.counters[event] += 1
 
     def _record(self, time_s: float, data: bytes) -> None:
         try:
