@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import socket
@@ -14,6 +15,20 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Freeze what collection made (modules, the suite's items) out of the garbage
+    collector: a full collection walked it all, and held every thread of this process for
+    up to 0.37 s in the middle of process tests that time their wires (0.05 s frozen)."""
+    gc.freeze()
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """Hand the frozen objects back to the collector, so they are freed before the
+    interpreter exits (nanobind reports OMPL objects still alive then as leaks)."""
+    gc.unfreeze()
+    gc.collect()
 
 
 def free_tcp_port() -> int:
