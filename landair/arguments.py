@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import threading
 
 import zenoh
@@ -11,6 +10,7 @@ import zenoh
 from runtime.bus import Bus, open_session
 from runtime.config import BusConfig
 from runtime.logging import EventLogger
+from runtime.signals import SignalStop
 
 
 def point_m(text: str) -> tuple[float, float, float]:
@@ -56,8 +56,8 @@ def open_raw_session(endpoint: str, command: str) -> zenoh.Session | None:
 
 
 def stop_on_signals() -> threading.Event:
-    """An event that Ctrl-C (SIGINT) or SIGTERM sets, for a command that runs until then."""
+    """An event that Ctrl-C (SIGINT) or SIGTERM sets, for a command that runs until then
+    (its handlers stay until the process ends)."""
     stop = threading.Event()
-    for signal_number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signal_number, lambda _number, _frame: stop.set())
+    SignalStop(stop)
     return stop

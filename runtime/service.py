@@ -33,6 +33,7 @@ from runtime.clock import Clock, MonotonicClock, SimulationClock
 from runtime.config import ConfigError, ServiceConfig, load_config, load_vehicle
 from runtime.logging import EventLogger
 from runtime.notify import Notifier
+from runtime.signals import SignalStop
 from schemas import topics
 from schemas.interfaces import INTERFACES
 from schemas.status import ServiceStatus
@@ -222,19 +223,30 @@ def run_service(
     log = EventLogger(name, config.log_level)
     stop_event = threading.Event()
 
-    def request_stop(signal_number: int, _frame: object) -> None:
-        log.info("stop requested", signal=signal.Signals(signal_number).name)
-        stop_event.set()
+    def on_stop_signal(number: signal.Signals) -> None:
+        log.info("stop requested", signal=number.name)
         # A stop that hangs (a supervisor then kills the process) leaves every thread's
         # stack in the log (stderr), so the blocking call can be found.
         faulthandler.dump_traceback_later(STOP_STACKS_AFTER_S)
 
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
+    signal_stop = SignalStop(stop_event, on_stop_signal)
     try:
-        bus = Bus.open(
-            config.bus, config.vehicle_id, log, config.is_simulation, INTERFACES[name]
-        )
+        return _serve(name, config, vehicle, main, log, stop_event)
+    finally:
+        signal_stop.close()
+
+
+def _serve(
+    name: str,
+    config: ConfigType,
+    vehicle: VehicleDescription,
+    main: Callable[[ServiceContext[ConfigType]], None],
+    log: EventLogger,
+    stop_event: threading.Event,
+) -> int:
+    """Open the bus, run ``main`` until it returns, close; the exit code."""
+    try:
+        bus = Bus.open(config.bus, config.vehicle_id, log, config.is_simulation, INTERFACES[name])
     except ConnectionError as error:
         log.error("bus unavailable", detail=str(error))
         return 1

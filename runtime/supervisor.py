@@ -48,6 +48,7 @@ from runtime.deploy import (
     deployment_from,
 )
 from runtime.logging import EventLogger
+from runtime.signals import SignalStop
 from schemas import topics
 from schemas.vehicle import FailsafeEvent
 
@@ -346,13 +347,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     stop = threading.Event()
 
-    def request_stop(signal_number: int, _frame: object) -> None:
-        log.info("stop requested", signal=signal.Signals(signal_number).name)
-        stop.set()
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
-    Supervisor(deployment, stack.supervision, log).run(stop)
+    signal_stop = SignalStop(stop, lambda number: log.info("stop requested", signal=number.name))
+    try:
+        Supervisor(deployment, stack.supervision, log).run(stop)
+    finally:
+        signal_stop.close()
     return 0
 
 
