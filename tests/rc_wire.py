@@ -5,6 +5,9 @@ reach them within. Shared by the manual-override test and the river mission's.""
 
 from __future__ import annotations
 
+import math
+
+from landlib.vcu_dbc import COMMAND, VcuDatabase
 from schemas.vehicle import RcInput
 from services.bridges.rc_override import override_channels
 from services.control.config import GateSettings
@@ -23,6 +26,12 @@ WIRE_BOUND_S = CONTROL_CYCLE_S + TRANSPORT_SLACK_S
 """The switch's ``RcInput`` (its stamp) -> the first stick command on the wire: the control
 cycle the switch waits for, and the transport (each bridge sends a command that changes the
 mode at once, not at its next period: ``VcuBridge.on_command``, ``FcsBridge.fly_sticks``)."""
+MOST_FRAMES_LATE = math.ceil(WIRE_BOUND_S / VcuDatabase().cycle_time_s(COMMAND))
+"""Periodic command frames of the old mode that may reach the VCU after the switch's stamp
+and before the sticks' first: as many of the bridge's 20 ms periods as fit ``WIRE_BOUND_S``
+(2). When control's cycle is under way as the switch arrives, the sticks' command comes a
+cycle later, and two periodic frames can go out meanwhile (a CI run: 2 frames, the sticks'
+frame 26.4 ms after the stamp). The time bound is the user's; this says nothing else went out."""
 SPEED_STEP_M_S, STEERING_STEP_RAD = 0.01, 0.0001
 """The resolutions of TargetSpeed and SteeringAngle in schemas/vcu.dbc."""
 

@@ -62,7 +62,7 @@ from tests.conftest import (
     stop_process,
     wait_until,
 )
-from tests.rc_wire import WIRE_BOUND_S, is_stick_frame, stick_command
+from tests.rc_wire import MOST_FRAMES_LATE, WIRE_BOUND_S, is_stick_frame, stick_command
 from tests.stand_ins import DecisionStandIn, Remote
 
 START = (25.0, 60.0)
@@ -143,8 +143,7 @@ class RunNumbers:
     """The remote's switch flip published -> the first manual ground command arrives."""
     wire_frames_late: int
     """Command frames the VCU received after the carrier's stamp before the first one with
-    the sticks' values: at most 2 (one sent while control's cycle was under way, one while
-    the manual command was on its way to the bridge)."""
+    the sticks' values: at most ``MOST_FRAMES_LATE`` (2)."""
     wire_switch_s: float
     """CAN wire: the carrier's stamp -> the first command frame with the sticks' values as
     the tap relays it to the VCU (one clock)."""
@@ -432,8 +431,8 @@ def test_manual_override_from_the_simulated_remote(router_endpoint: str, tmp_pat
     # On the wire: the sticks' first frame within the control cycle, the bridge's frame
     # period and the transport of the switch's RcInput, at most 2 frames late.
     assert all(run.wire_switch_s <= WIRE_BOUND_S for run in numbers), numbers
-    # One periodic frame of the old mode can cross the switch on its way out.
-    assert all(run.wire_frames_late <= 1 for run in numbers), numbers
+    # Periodic frames of the old mode can cross the switch on their way out.
+    assert all(run.wire_frames_late <= MOST_FRAMES_LATE for run in numbers), numbers
     # RC loss in manual stops the car under control: bounded, not the 9 m/s² of full braking.
     assert all(run.deceleration_m_s2 < 6.0 for run in numbers), numbers
 

@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 
 from tests.rc_river import RiverStack, RunNumbers, river_run, summary
-from tests.rc_wire import WIRE_BOUND_S
+from tests.rc_wire import MOST_FRAMES_LATE, WIRE_BOUND_S
 
 RUNS = int(os.environ.get("RC_RIVER_RUNS", "1"))
 
@@ -33,8 +33,9 @@ def test_the_pilot_on_the_river_mission(router_endpoint: str, tmp_path: Path) ->
     print(summary(runs))
     for run in runs:
         # The sticks on both wires within control's cycle plus the transport (``river_run``
-        # asserts the rest: at most one cycle of control, one CAN frame and one setpoint of
-        # the autonomous drive or flight after the carrier, the sticks' exact values).
+        # asserts the rest: at most one cycle of control, ``MOST_FRAMES_LATE`` CAN frames and
+        # one setpoint of the autonomous drive or flight after the carrier, the sticks' exact
+        # values).
         assert run.ground_rc_to_frame_s <= WIRE_BOUND_S, run
-        assert run.ground_frames_late <= 1, run
+        assert run.ground_frames_late <= MOST_FRAMES_LATE, run
         assert run.air_rc_to_override_s <= WIRE_BOUND_S, run
