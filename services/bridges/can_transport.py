@@ -17,6 +17,12 @@ import msgspec
 
 from schemas.base import PositiveInteger
 
+SEND_TIMEOUT_S = 0.2
+"""How long (s) one frame's send may take before it counts as failed: the VCU bridge's
+command timeout, after which the VCU has stopped by itself anyway. Not shorter: pyserial
+(slcan) raises its write timeout after a complete write whenever the writing thread was held
+up past the timeout between the two (a full test run's self-test failed so at 0.05 s)."""
+
 FrameHandler = Callable[[int, bytes, float], None]
 """Called with (arbitration id, data, receive time from the transport's clock) per frame."""
 
@@ -104,7 +110,7 @@ class CanTransport:
         try:
             self._bus.send(
                 can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
-                timeout=0.05,
+                timeout=SEND_TIMEOUT_S,
             )
         except Exception as error:
             self._count("send_errors", f"CAN send failed: {error}")
