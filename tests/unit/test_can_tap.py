@@ -85,12 +85,13 @@ def wired() -> Iterator[tuple[CanTap, Ends]]:
         ends.close()
 
 
-def test_setup_lines_wait_for_the_vcu_and_frames_pass_both_ways(
+def test_setup_lines_reach_the_vcu_and_frames_pass_both_ways(
     wired: tuple[CanTap, Ends],
 ) -> None:
     tap, ends = wired
-    os.write(ends.bridge, b"S6\rO\r")  # slcan's bitrate and open, before the VCU is there
-    os.write(ends.bridge, line(COMMAND, MOVE, COMMAND_PROTECTOR))  # dropped: no VCU yet
+    # slcan's bitrate and open, before the VCU is there: held, then replayed on the attach
+    # (or, when the cable reads the attach first, relayed: the VCU gets them either way).
+    os.write(ends.bridge, b"S6\rO\r")
     tap.attach(ends.vcu_path)
     assert read_until(ends.vcu_master, 2) == b"S6\rO\r"
     sent_s = now()
