@@ -19,7 +19,9 @@ returns a ``GateDecision``. Rules:
 - Re-engaging autonomous needs an explicit request (a ``requested_mode = "autonomous"``
   command, or the RC switch going manual -> auto) while the preconditions hold: no failsafe
   cause present, a trajectory that has not expired and starts near the vehicle, RC not lost,
-  the RC switch not at manual. Refused requests keep the mode and say why. For
+  the RC switch not at manual. Refused requests keep the mode and say why; a refusal that a
+  plan from where the vehicle is would answer (no trajectory, or one that does not start at
+  the vehicle) says so too (``GateDecision.refusal``: the service asks decision). For
   ``reengage_ramp_s`` after it, ``is_ramping`` asks for the tighter rate limits of
   ``GroundCommandShaper`` / ``AirSetpointShaper`` so that commands do not step.
 - A latched failsafe (``latch_failsafe``: the service latches every holding failsafe; the
@@ -55,6 +57,9 @@ from schemas.vehicle_description import VehicleDescription
 from services.control.config import GateSettings
 
 Mode = Literal["autonomous", "manual", "hold"]
+Refusal = Literal["no_trajectory", "off_trajectory"]
+"""Why a request for autonomy was refused, where a plan from decision would answer it: there
+is no trajectory, or the only problem is that it does not start at the vehicle."""
 CommandType = TypeVar("CommandType")
 
 
@@ -89,8 +94,9 @@ class GateDecision:
     terminate_task: TaskCommand | None = None
     is_failsafe_acknowledged: bool = False
     is_takeover: bool = False
-    is_refused_without_trajectory: bool = False
-    """A request for autonomy was refused in this cycle, and there was no trajectory."""
+    refusal: Refusal | None = None
+    """A request for autonomy was refused in this cycle for want of a plan from here (None:
+    granted, not asked for, or refused for another reason)."""
     is_failsafe_landing: bool = False
     """Autonomous on a failsafe's landing plan (``engage_failsafe_landing``), still latched."""
     landing_refused: str | None = None
@@ -192,12 +198,24 @@ class ModeGate:
         problem = self._autonomy_problem(inputs, now_s)
         if problem is not None:
             return problem
+        return self._offset_problem(inputs)
+
+    def _offset_problem(self, inputs: GateInputs) -> str | None:
+        """Why the trajectory does not start at the vehicle, or None."""
         offset = inputs.trajectory_offset_m
         if offset is None or offset > self.settings.reengage_max_offset_m:
             return (
                 f"trajectory does not start at the vehicle (offset {offset} m > "
                 f"{self.settings.reengage_max_offset_m} m)"
             )
+        return None
+
+    def _refusal(self, inputs: GateInputs, problem: str) -> Refusal | None:
+        """What a plan from here would answer of the refusal for ``problem``, if anything."""
+        if inputs.trajectory_end_s is None:
+            return "no_trajectory"
+        if problem == self._offset_problem(inputs):
+            return "off_trajectory"
         return None
 
     # --- the decision ------------------------------------------------------------------------
@@ -207,7 +225,7 @@ class ModeGate:
         previous_mode = self.mode
         terminate: TaskCommand | None = None
         is_acknowledged = False
-        is_refused_without_trajectory = False
+        refusal: Refusal | None = None
         landing_refused: str | None = None
         landing, self._pending_landing = self._pending_landing, None
         takeover_reason = self._takeover_reason(inputs)
@@ -264,7 +282,7 @@ class ModeGate:
                 self._ramp_until_s = now_s + self.settings.reengage_ramp_s
             else:
                 self.reason = f"autonomous refused: {problem}"
-                is_refused_without_trajectory = inputs.trajectory_end_s is None
+                refusal = self._refusal(inputs, problem)
         elif landing is not None and self.mode == "hold":
             problem = self._reengage_problem(inputs, now_s)
             if problem is None:
@@ -294,7 +312,7 @@ class ModeGate:
             terminate_task=terminate,
             is_failsafe_acknowledged=is_acknowledged,
             is_takeover=terminate is not None,
-            is_refused_without_trajectory=is_refused_without_trajectory,
+            refusal=refusal,
             is_failsafe_landing=self.is_failsafe_landing,
             landing_refused=landing_refused,
             answered=self._answered,

@@ -538,15 +538,17 @@ class ControlLoop:
             self.trajectory = trajectory
             if is_new:
                 is_taken = self._take_trajectory(trajectory, epoch_s)
+                if is_taken:
+                    self.resume.on_new_trajectory()
                 self.land_request_s = None  # decision answered a land request
                 self._on_landing_plan(is_taken)
         for request in requests:
             if request.requested_mode != "autonomous":
                 self.resume.on_other_request()
             self.gate.request(request)
-        resumed = self.resume.step(now_s, self.executor.trajectory_end_s is not None)
+        resumed = self.resume.step(now_s)
         if resumed is not None:
-            self.context.log.info("resuming after the takeover: autonomy requested again")
+            self.context.log.info("the plan from here is in: autonomy requested again")
             self.gate.request(resumed)
         is_airborne = bool(state and state.is_airborne)
         gate_inputs = GateInputs(
@@ -626,10 +628,10 @@ class ControlLoop:
             self.task_publisher.put(decision.terminate_task)
             inputs.end_mission()
             self.resume.on_takeover()
-        if decision.is_refused_without_trajectory:
-            resume = self.resume.on_refused_without_trajectory(now_s)
+        if decision.refusal is not None:
+            resume = self.resume.on_refused(now_s, decision.refusal)
             if resume is not None:
-                self.context.log.info("asking decision to resume the mission from here")
+                self.context.log.info("asking decision for a plan from here", action=resume.action)
                 self.task_publisher.put(resume)
         commands = route(
             decision,

@@ -212,6 +212,48 @@ def test_a_resume_lapses_without_a_plan_and_a_hold_cancels_it() -> None:
     assert loop.gate.mode == "manual"
 
 
+def shifted(trajectory: Trajectory, y_m: float) -> Trajectory:
+    """``trajectory`` moved ``y_m`` (m) to the left: the same plan from elsewhere."""
+    samples = [
+        msgspec.structs.replace(
+            sample,
+            position_m=(sample.position_m[0], sample.position_m[1] + y_m, sample.position_m[2]),
+        )
+        for sample in trajectory.samples
+    ]
+    return msgspec.structs.replace(trajectory, samples=samples)
+
+
+def test_a_request_away_from_the_trajectory_asks_decision_for_a_plan_from_here() -> None:
+    # The vehicle stopped 5 m off its trajectory (a stop from speed after a re-plan from
+    # ahead of it): the request is refused, decision is asked once, and its plan engages.
+    context, loop, inputs = setup(y_m=5.0)
+    cycle(context, loop, inputs, 0.02)
+    assert loop.gate.mode == "hold"
+    assert "trajectory does not start at the vehicle (offset 5.0 m > 2.0 m)" in loop.gate.reason
+    tasks = published(context, topics.DECISION_TASK)
+    assert [task.action for task in tasks] == ["replan"]
+    inputs.requests.append(
+        OperatorModeCommand(stamp_s=0.04, requested_mode="autonomous", operator="test")
+    )
+    cycle(context, loop, inputs, 0.04)
+    assert loop.gate.mode == "hold" and len(tasks) == 1, "one re-plan per open request"
+    inputs.trajectory = shifted(hybrid_trajectory(), 5.0)  # decision's plan from here
+    cycle(context, loop, inputs, 0.06)
+    cycle(context, loop, inputs, 0.08)
+    assert published(context, topics.CONTROL_MODE)[-1].mode == "autonomous"
+    assert len(tasks) == 1
+
+
+def test_a_request_refused_for_a_failsafe_asks_decision_nothing() -> None:
+    # A plan from here would not answer a stale state: nothing is sent.
+    context, loop, inputs = setup(y_m=5.0)
+    context.clock.advance_to(1.0)
+    loop.step(inputs)
+    assert loop.gate.mode == "hold" and "state_invalid" in loop.gate.reason
+    assert published(context, topics.DECISION_TASK) == []
+
+
 def test_stale_state_holds_and_brakes() -> None:
     context, loop, inputs = setup()
     cycle(context, loop, inputs, 0.02)
