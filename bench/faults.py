@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from machine import describe_machine  # noqa: E402
 
-from tests.faults.stack import FAULTS, FaultStack, run_episode, summary  # noqa: E402
+from tests.faults.stack import FAULTS, FaultStack, run_repeats, summary  # noqa: E402
 
 
 def main() -> int:
@@ -42,8 +42,7 @@ def main() -> int:
         try:
             stack.start()
             for name in names:
-                for repeat in range(arguments.repeats):
-                    episodes.append(run_episode(stack, FAULTS[name], repeat))
+                episodes.extend(run_repeats(stack, FAULTS[name], arguments.repeats))
         finally:
             stack.stop()
     print(summary(episodes))

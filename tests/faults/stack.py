@@ -67,13 +67,19 @@ RC_LOSS_BOUND_S = 0.6
 and the bridge's frame (the faults with a timeout of their own, perception's 0.3 s, show
 25-35 ms beyond it), and margin for the loaded machine. Measured 0.49-0.53 s (the worst
 of 6 runs x 2 repeats)."""
-LOOP = [(88.5, 5.5, 0.0), (88.5, 112.5, 0.0), (5.5, 112.5, 0.0), (5.5, 5.5, 0.0)]
+LOOP = [(84.5, 10.5, 0.0), (84.5, 106.5, 0.0), (12.5, 106.5, 0.0), (12.5, 10.5, 0.0)]
 """Corners of a loop round river.json's west bank (cell centres), anticlockwise from the
-start: clear of the cylinder at (40, 30), the box at (60-75, 70-90), the pedestrian who
-walks north from (60, 10), and the river (x >= 95)."""
-START = (88.5, 5.5)
+start: clear of the cylinder at (40, 30), the box at (60-75, 70-90) and the river (x >= 95),
+and at least 10 m inside the map's edges, so that a leg from a standing car at a corner,
+whose first curve leaves along its heading at the minimum radius (3.7 m) or wider, stays
+clear of the edge and of what perception senses near it (a leg from the old north-west
+corner, 5.5 m from the edge, swung to 1.8 m of it, where a sensed cell blocked every plan
+from there: the car stood there for good, and every later episode failed). The pedestrian
+who walks north from (60, 10) at 1.2 m/s crosses the south side in the stack's first
+second."""
+START = (84.5, 10.5)
 START_YAW_RAD = math.pi / 2
-"""At the south-east corner facing north: the loop's longest side (107 m) straight ahead."""
+"""At the south-east corner facing north: the loop's longest side (96 m) straight ahead."""
 CRUISE_M_S = 1.5
 """A fault is injected on a leg at this speed or faster (m/s)..."""
 ROOM_M = 15.0
@@ -230,6 +236,9 @@ class Episode:
     ground states and the simulator's truth as the test heard them on the bus; where a
     stall of a loaded machine was."""
     notes: list[str] = field(default_factory=list)
+    stalled_try: str = ""
+    """When this episode is the second try of its repeat: the first try's machine stall
+    (``run_repeats``)."""
 
     def brief(self) -> str:
         """The episode in a few lines (for a failing check)."""
@@ -254,6 +263,7 @@ class Episode:
                 for name, (gap_s, end_s) in self.stalls.items()
             },
             "notes": self.notes,
+            "second try after a machine stall": self.stalled_try or None,
         }
         return f"{self.fault} (repeat {self.repeat}): " + "; ".join(
             f"{name} {value}" for name, value in fields.items()
@@ -548,6 +558,9 @@ class Fault:
     """The ground station's faults, whose own failsafe comes late and continues: control
     must stay autonomous this long (s) after the injection, or until the link is back,
     before the operator holds (``FaultStack.watch_autonomous``)."""
+    is_status_cut: bool = False
+    """The fault stops the VCU's status frames at the tap itself (the cable cut): their gaps
+    say nothing of the machine (``machine_stall``)."""
 
     @property
     def room_m(self) -> float:
@@ -636,7 +649,7 @@ def can_fault(mode: str, label: str) -> Fault:
         time.sleep(max(0.0, fault_s + CUT_S - now()))
         stack.tap.mode = "pass"
 
-    return Fault(label, inject, clear)
+    return Fault(label, inject, clear, is_status_cut=mode == "cut")
 
 
 def autopilot_silent() -> Fault:
@@ -697,17 +710,11 @@ def router_kill() -> Fault:
     return Fault("SIGKILL router", fault.inject, fault.clear, restarts=("router",))
 
 
-GROUND_STATION_FAULTS = os.environ.get("LANDAIR_OPEN_CHECKS") == "1"
-"""The ground station's faults run with ``LANDAIR_OPEN_CHECKS=1`` only, for now: on the
-fresh-clone CI run "SIGSTOP gcs" did not recover (a restarted ground station's start stalls
-the rest of the two-core stack; docs/failsafes.md), and a failed episode leaves the next
-ones without a mission."""
-
 FAULTS: dict[str, Fault] = {
     fault.name: fault
     for fault in [
-        *(kill(service) for service in SERVICES if service not in ("sim", "gcs")),
-        *((kill("gcs"), kill("gcs", signal.SIGSTOP)) if GROUND_STATION_FAULTS else ()),
+        *(kill(service) for service in SERVICES if service != "sim"),
+        kill("gcs", signal.SIGSTOP),
         *(freeze(service) for service in SERVICES if service not in ("sim", "gcs")),
         router_kill(),
         can_fault("cut", f"CAN cable cut {CUT_S:.0f} s"),
@@ -860,6 +867,39 @@ def run_episode(stack: FaultStack, fault: Fault, repeat: int) -> Episode:
 STATUS_STREAM = "vcu status at the tap"
 """The stream of ``Episode.stalls`` the summary's gap column shows: the VCU's status frames
 as the tap relayed them (a gap over 0.1 s is a status timeout for the bridge)."""
+MACHINE_STALL_S = 0.08
+"""A gap this long (s) in ``STATUS_STREAM`` is a stall of the machine, not of the stack under
+test: the simulated VCU sends its three status frames every 20 ms from the simulator,
+which no fault touches, through the cable's own process, and in a sound episode their
+longest gap is 0.02-0.05 s. Such gaps came with gaps of the simulator's truth and the
+bridge's states at the same moment, on a virtual machine with CPU idle and steal time
+(session 16: 0.10 s during "SIGSTOP trajectory 1 s", 0.14 s after "SIGKILL router")."""
+
+
+def machine_stall(episode: Episode, fault: Fault) -> str:
+    """Why ``episode`` says nothing of ``fault`` because the machine stalled ("" if it did not)."""
+    if fault.is_status_cut or STATUS_STREAM not in episode.stalls:
+        return ""
+    gap_s, end_s = episode.stalls[STATUS_STREAM]
+    if gap_s < MACHINE_STALL_S:
+        return ""
+    return f"the VCU's status frames stopped {gap_s:.2f} s at {end_s - gap_s:+.1f} s"
+
+
+def run_repeats(stack: FaultStack, fault: Fault, repeats: int) -> list[Episode]:
+    """``fault``'s ``repeats`` episodes. A repeat whose machine stalled (``machine_stall``) is
+    tried once more, and the second try counts, stall or not, with the first's stall in its
+    record (``Episode.stalled_try``): a stall of the machine must not fail a check, but a
+    stack that stalls the machine itself, or a check that fails again, still does."""
+    episodes = []
+    for repeat in range(repeats):
+        episode = run_episode(stack, fault, repeat)
+        stall = machine_stall(episode, fault)
+        if stall:
+            episode = run_episode(stack, fault, repeat)
+            episode.stalled_try = stall
+        episodes.append(episode)
+    return episodes
 
 
 def longest_gap(times_s: list[float], start_s: float) -> tuple[float, float]:
@@ -903,6 +943,9 @@ def summary(episodes: list[Episode]) -> str:
                 sorted({run.reengage_reason for run in runs if not run.is_driving_again})
             )
         gap_s = max((run.stalls[STATUS_STREAM][0] for run in runs if run.stalls), default=0.0)
+        retried = [run.stalled_try for run in runs if run.stalled_try]
+        if retried:
+            after += f"; tried again after a machine stall: {'; '.join(retried)}"
         lines.append(
             f"{fault:<40} {len(runs):>2} {worst_text:>8} {median_text:>8} "
             f"{bound_s:>7.1f} {ratio:>6} {gap_s:>6.2f}  {', '.join(vias)}; {after}"

@@ -1,6 +1,6 @@
 """Issue 11's fault-injection suite: each fault, during an autonomous mission, on the whole
 sim stack as ``deploy/up sim`` runs it (``tests/faults/stack.py``), repeated
-``LANDAIR_FAULT_REPEATS`` times (default 2, see ``REPEATS``) and judged on the worst repeat.
+``LANDAIR_FAULT_REPEATS`` times (default 1, see ``REPEATS``) and judged on the worst repeat.
 
 After each fault, four checks, each its own test over the same recorded episodes:
 
@@ -49,7 +49,7 @@ from tests.faults.stack import (
     STOPPED_M_S,
     Episode,
     FaultStack,
-    run_episode,
+    run_repeats,
     summary,
     wait_for,
 )
@@ -142,8 +142,7 @@ def episodes_of(stack: FaultStack, campaign: dict[str, list[Episode]], fault: st
     if fault not in campaign:
         campaign[fault] = []
         try:
-            for repeat in range(REPEATS):
-                campaign[fault].append(run_episode(stack, FAULTS[fault], repeat))
+            campaign[fault].extend(run_repeats(stack, FAULTS[fault], REPEATS))
         except AssertionError as error:
             failures[fault] = f"{error}\n{stack.log_tail('control')}"
     if fault in failures:
