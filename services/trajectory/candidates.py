@@ -376,9 +376,7 @@ def _plan_drive(
         stretch = points[first_index : last_index + 1]
         half_width_m = settings.planner.corridor_half_width_m
         room_m = start_room_m if piece == 0 else 0.0
-        bounds = (
-            whole if len(ends) == 1 else _piece_bounds(stretch, half_width_m, room_m, whole)
-        )
+        bounds = whole if len(ends) == 1 else _piece_bounds(stretch, half_width_m, room_m, whole)
         # The first piece keeps the seed of an undivided segment: short drives plan as before.
         mode = "drive" if piece == 0 else f"drive.{piece}"
         try:
@@ -431,9 +429,13 @@ def _drive_waypoints(
 STRAIGHT_RAD = math.radians(10.0)
 """How much the path may turn at a waypoint between drive pieces (rad)."""
 
-TURN_ROUND_RAD = math.radians(135.0)
+TURN_ROUND_RAD = math.radians(100.0)
 """A drive whose start heading differs from its path's first direction by more than this
-(rad) starts by turning round."""
+(rad) starts by turning round. Turning through an angle θ at the minimum radius R takes the
+car R·(1 - cos θ) to the side: decision's corridor, 6 m either side of the path less the
+car's half width, holds that up to about 115° (R = 3.66 m); at 135°, the threshold before,
+the city's way back (its grid path's first step diagonal, 135° off a car facing east or
+north) had no room to turn round."""
 
 
 def turning_room_m(

@@ -23,6 +23,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from landlib.frames import wrap_angle
 from services.trajectory.aliases import FloatArray, StateCheck
 
 # Planner chatter would flood the service log at 8 candidates per request; failures come back
@@ -141,12 +142,14 @@ def plan_drive_path(
     setup.setStateValidityChecker(
         lambda state: bool(is_valid(state.getX(), state.getY(), state.getYaw()))
     )
+    # OMPL's SO2 bounds are [-pi, pi): a heading of exactly +pi (a grid path heading west,
+    # atan2(0, -1)) is out of bounds, and the planners drop such a start as invalid at once.
     start_state = space.allocState()
     start_state.setXY(*start[:2])
-    start_state.setYaw(start[2])
+    start_state.setYaw(wrap_angle(start[2]))
     goal_state = space.allocState()
     goal_state.setXY(*goal[:2])
-    goal_state.setYaw(goal[2])
+    goal_state.setYaw(wrap_angle(goal[2]))
     setup.setStartAndGoalStates(start_state, goal_state, 0.05)
     path = _solve(setup, start_state, goal_state, bounds, call, "drive")
     return np.array([(state.getX(), state.getY(), state.getYaw()) for state in path.getStates()])

@@ -158,3 +158,24 @@ def test_a_drive_ends_at_its_goal_pose():
     )
     assert math.dist(path[-1, :2], (19.0, 8.0)) < 1e-6
     assert abs(path[-1, 2]) < 1e-6
+
+
+def test_a_drive_heading_exactly_west_is_planned():
+    # A grid path heading west has the heading atan2(0, -1) = +pi, which OMPL's SO2 bounds
+    # ([-pi, pi)) exclude: the planners dropped such a start as invalid at once (the city's
+    # way back, every piece after a westward one). A wall across the way forces sampling.
+    def wall_with_a_gap_west(x: float, y: float, yaw: float) -> bool:
+        return not (14.0 < x < 16.0 and y < 12.0)
+
+    path = plan_drive_path(
+        (25.0, 5.0, math.pi),
+        (5.0, 5.0, math.pi),
+        ((0, 0), (30, 20)),
+        3.66,
+        wall_with_a_gap_west,
+        planner_call(1),
+    )
+    assert math.dist(path[0, :2], (25.0, 5.0)) < 1e-6
+    assert math.dist(path[-1, :2], (5.0, 5.0)) < 1e-6
+    assert all(wall_with_a_gap_west(*state) for state in path)
+    assert path[:, 1].max() > 12.0  # round the wall

@@ -10,10 +10,11 @@ import math
 
 import msgspec
 import numpy as np
+import pytest
 
 from landair.demo import SITES
 from schemas.planning import PlanRequest
-from schemas.world import decode_world
+from schemas.world import World, decode_world
 from services.decision.behaviour import Behaviour
 from services.decision.config import DecisionConfig
 from services.decision.planner import HybridPlanner, behaviour_plan_function, grid_for
@@ -21,14 +22,18 @@ from services.trajectory.config import TrajectorySettings
 from services.trajectory.generate import TrajectoryGenerator, arrays_of
 from tests.vehicle_support import VEHICLE
 
+START = (105.5, 55.5, 0.0)
+"""Where the city overlay starts the car (deploy/overlays/city/sim.toml)."""
 
-def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
+
+def city() -> tuple[World, Behaviour, TrajectoryGenerator, tuple[float, ...]]:
+    """The city's world, decision's behaviour on it, trajectory as the city overlay configures
+    it (deploy/overlays/city/trajectory.toml) and the demo's goal."""
     site = SITES["city"]
     world = decode_world(site.world.read_bytes())
     config = DecisionConfig()
     planner = HybridPlanner(grid_for(world, config, VEHICLE), config, VEHICLE)
     behaviour = Behaviour(behaviour_plan_function(world, planner), config)
-    # As the city overlay configures trajectory (deploy/overlays/city/trajectory.toml).
     settings = TrajectorySettings()
     generator = TrajectoryGenerator(
         msgspec.structs.replace(
@@ -36,8 +41,12 @@ def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
         ),
         VEHICLE,
     )
-    goal = tuple(float(value) for value in site.goal.split(","))
-    decision = behaviour.begin(PlanRequest(start_m=(105.5, 55.5, 0.0), goal_m=goal))
+    return world, behaviour, generator, tuple(float(value) for value in site.goal.split(","))
+
+
+def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
+    world, behaviour, generator, goal = city()
+    decision = behaviour.begin(PlanRequest(start_m=START, goal_m=goal))
     assert decision.kind == "indices" and decision.indices is not None
     modes = [segment.mode for segment in decision.indices.segments]
     assert modes == ["drive", "fly", "drive"]
@@ -60,3 +69,23 @@ def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
         outside = np.maximum(np.maximum(low - on_ground, on_ground - high), 0.0)
         distance = np.hypot(outside[:, 0], outside[:, 1])
         assert distance.min() >= VEHICLE.inflation_radius_m, (shape, distance.min())
+
+
+@pytest.mark.parametrize("yaw_rad", [0.0, math.pi / 2.0, -math.pi / 2.0, math.pi])
+def test_the_way_back_from_the_city_demos_goal_gets_a_trajectory_in_the_first_round(
+    yaw_rad: float,
+) -> None:
+    # The soak's second mission: from the goal back to the start, the car standing at the
+    # goal however it arrived. Its route leaves west along a street and turns left at the
+    # next crossing. Before: no round found it, facing east or north (the route's first step
+    # is diagonal, 135 deg off, and no room to turn round was given) or after any piece
+    # heading exactly west (a heading OMPL's bounds exclude).
+    world, behaviour, generator, goal = city()
+    decision = behaviour.begin(PlanRequest(start_m=goal, goal_m=START))
+    assert decision.kind == "indices" and decision.indices is not None
+    indices = msgspec.structs.replace(decision.indices, start_yaw_rad=yaw_rad)
+    outcome = generator.generate(indices, generator.world_model(world))
+    assert outcome.result.round == 0 and outcome.result.verdict == "ok", outcome.result.reason
+    assert outcome.result.trajectory is not None
+    positions = arrays_of(outcome.result.trajectory)["position_m"]
+    assert np.linalg.norm(positions[-1][:2] - np.array(START[:2])) < 0.5
