@@ -509,14 +509,17 @@ def _arc_length(points: FloatArray) -> FloatArray:
     return np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def _smooth_drive_path(path: FloatArray, step_m: float, window_m: float) -> FloatArray:
+def _smooth_drive_path(
+    path: FloatArray, step_m: float, window_m: float, max_curvature: float
+) -> FloatArray:
     """Resample at ``step_m`` and spread every curvature change over ``window_m``; end where
     ``path`` ends.
 
     Re-integrating the smoothed curvature from the start pose cuts every turn a little, so the
     re-integrated end misses the planner's (by metres after a few turns at cruise speed). That
     miss is taken out by ``_close_end``, which bends the path toward the planner's end without
-    moving the start pose or changing either end's heading.
+    moving the start pose or changing either end's heading, and within ``max_curvature``
+    (1/m) where the turns leave room for it.
     """
     arc = _arc_length(path[:, :2])
     length = float(arc[-1])
@@ -536,23 +539,38 @@ def _smooth_drive_path(path: FloatArray, step_m: float, window_m: float) -> Floa
     middle_yaw = 0.5 * (smoothed_yaw[1:] + smoothed_yaw[:-1])
     x = path[0, 0] + np.concatenate([[0.0], np.cumsum(np.cos(middle_yaw) * step)])
     y = path[0, 1] + np.concatenate([[0.0], np.cumsum(np.sin(middle_yaw) * step)])
-    return _close_end(np.column_stack([x, y, smoothed_yaw]), path[-1, :2])
+    return _close_end(np.column_stack([x, y, smoothed_yaw]), path[-1, :2], max_curvature)
 
 
-def _close_end(smooth: FloatArray, end_m: FloatArray) -> FloatArray:
+def _close_end(smooth: FloatArray, end_m: FloatArray, max_curvature: float) -> FloatArray:
     """``smooth`` (x, y, yaw) bent so that it ends at ``end_m``.
 
-    The miss is added in proportion to the smoothstep ``3u² - 2u³`` of the fraction ``u`` of
-    the arc length: zero at the start, all of it at the end, with zero slope at both, so the
-    start pose and both headings stay; the heading is recomputed from the bent tangent.
+    The miss is added in proportion to a weight that rises from 0 at the start to 1 at the
+    end with zero slope at both, so the start pose and both headings stay; the heading is
+    recomputed from the bent tangent. The weight rises as the smoothstep ``3u² - 2u³`` of the
+    fraction ``u`` of the arc length does, but only where the path's curvature leaves room
+    under ``max_curvature`` (1/m): its slope is the smoothstep's times that room, squared.
+    Where the weight rises, the tangent gains the miss times its slope, and through a turn
+    that sharpens the turn by up to the ratio of the two (a 5 m miss over a 43 m piece took
+    a turn at the minimum radius 18 % past it, at the city's crossings); a weight that stays
+    flat through the turns leaves them as they are and bends the straights instead. A path
+    without turns is bent by the plain smoothstep.
     """
     miss = np.asarray(end_m, dtype=float) - smooth[-1, :2]
     arc = _arc_length(smooth[:, :2])
     if arc[-1] <= 0.0 or np.hypot(*miss) < 1e-9:
         return smooth
     fraction = arc / arc[-1]
-    weight = fraction**2 * (3.0 - 2.0 * fraction)
-    slope = 6.0 * fraction * (1.0 - fraction) / arc[-1]
+    turning = np.abs(np.gradient(np.unwrap(smooth[:, 2]), arc))
+    room = np.clip(1.0 - turning / max_curvature, 0.0, 1.0) ** 2
+    rate = fraction * (1.0 - fraction) * room
+    if not np.any(rate > 0.0):
+        rate = fraction * (1.0 - fraction)  # turning all along: the plain smoothstep
+    # The weight is the rate's integral (trapezoids), scaled to end at 1; its slope per metre.
+    weight = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(arc))])
+    total = weight[-1]
+    weight /= total
+    slope = rate / total
     positions = smooth[:, :2] + weight[:, None] * miss
     tangent = np.column_stack([np.cos(smooth[:, 2]), np.sin(smooth[:, 2])]) + slope[:, None] * miss
     # Add the wrapped change of direction, so the heading keeps its turns of 2π (unwrapped).
@@ -585,7 +603,12 @@ def _time_parametrise_drive(
         / ground.max_steering_rate_rad_s
     )
     smooth = _joined(
-        [_smooth_drive_path(piece, settings.planner.path_step_m, window) for piece in pieces]
+        [
+            _smooth_drive_path(
+                piece, settings.planner.path_step_m, window, 1.0 / vehicle.min_turning_radius_m
+            )
+            for piece in pieces
+        ]
     )
     return _drive_along(smooth, speed_limit, start_speed, context, number)
 

@@ -89,3 +89,20 @@ def test_the_way_back_from_the_city_demos_goal_gets_a_trajectory_in_the_first_ro
     assert outcome.result.trajectory is not None
     positions = arrays_of(outcome.result.trajectory)["position_m"]
     assert np.linalg.norm(positions[-1][:2] - np.array(START[:2])) < 0.5
+
+
+def test_no_candidate_of_the_city_demos_route_or_its_way_back_turns_tighter_than_the_car() -> None:
+    # Smoothing a Dubins path cuts its turns, and bending the miss back in through a turn at
+    # the minimum radius sharpened it up to 18 % past the car's curvature: half the route's
+    # candidates, and every candidate of the way back from the car as the soak stopped it
+    # (facing 0.0058 rad), failed the limits check at the crossings.
+    world, behaviour, generator, goal = city()
+    model = generator.world_model(world)
+    for start, end, yaw_rad in ((START, goal, math.pi / 2.0), (goal, START, 0.0058)):
+        decision = behaviour.begin(PlanRequest(start_m=start, goal_m=end))
+        assert decision.indices is not None
+        indices = msgspec.structs.replace(decision.indices, start_yaw_rad=yaw_rad)
+        outcome = generator.generate(indices, model)
+        assert outcome.result.verdict == "ok", outcome.result.reason
+        limits = [evaluation.reason for _, _, evaluation in outcome.candidates]
+        assert not any("ground curvature" in reason for reason in limits), limits
