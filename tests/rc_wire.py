@@ -18,10 +18,12 @@ FULL_THROTTLE_M_S = GateSettings().manual_full_throttle_speed_m_s
 """Control's manual speed at full throttle (its default: the tests do not set it)."""
 CONTROL_CYCLE_S = 0.02
 """Control's cycle at its default 50 Hz."""
-TRANSPORT_SLACK_S = 0.01
+TRANSPORT_SLACK_S = 0.015
 """Two bus hops (gateway -> control -> bridge, each 1-3 ms on loopback at a subscriber:
 docs/rc_gateway.md) and the tap's two writes (a pty's or a UDP socket's, well under 1 ms),
-with room for the scheduling of 2 loaded cores."""
+with room for the scheduling of 2 loaded cores: 10 ms until a full-suite run of session 16
+saw the air's override 30.9 ms after the switch's stamp (worst of 10 in bench/rc_latency.py
+20.7 ms), on a virtual machine whose stalls of 0.1 s and more the fault suite measures."""
 WIRE_BOUND_S = CONTROL_CYCLE_S + TRANSPORT_SLACK_S
 """The switch's ``RcInput`` (its stamp) -> the first stick command on the wire: the control
 cycle the switch waits for, and the transport (each bridge sends a command that changes the
