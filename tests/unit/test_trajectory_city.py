@@ -7,6 +7,8 @@ drive strayed 2.5 m across a 10 m street into a wall) and answers in the first r
 from __future__ import annotations
 
 import math
+import tomllib
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -22,6 +24,12 @@ from services.trajectory.config import TrajectorySettings
 from services.trajectory.generate import TrajectoryGenerator, arrays_of
 from tests.vehicle_support import VEHICLE
 
+CITY_TRAJECTORY = Path(__file__).resolve().parents[2] / "deploy/overlays/city/trajectory.toml"
+"""The city overlay's trajectory settings, which the tests plan with."""
+TRACKING_MARGIN_M = 0.4
+"""What the city overlay's extra clearance (0.5 m, measured on the body's discs) leaves between
+the planned drive and the simulator's keep-out for the car's centre (its half width): room
+for the tracking error (it was 0.15 m, and the soak's way back stopped against a wall)."""
 START = (105.5, 55.5, 0.0)
 """Where the city overlay starts the car (deploy/overlays/city/sim.toml)."""
 
@@ -34,12 +42,13 @@ def city() -> tuple[World, Behaviour, TrajectoryGenerator, tuple[float, ...]]:
     config = DecisionConfig()
     planner = HybridPlanner(grid_for(world, config, VEHICLE), config, VEHICLE)
     behaviour = Behaviour(behaviour_plan_function(world, planner), config)
-    settings = TrajectorySettings()
+    overlay = tomllib.loads(CITY_TRAJECTORY.read_text())["trajectory"]["planner"]
+    planner_settings = msgspec.convert(
+        {**msgspec.to_builtins(TrajectorySettings().planner), **overlay},
+        type(TrajectorySettings().planner),
+    )
     generator = TrajectoryGenerator(
-        msgspec.structs.replace(
-            settings, planner=msgspec.structs.replace(settings.planner, drive_piece_m=40.0)
-        ),
-        VEHICLE,
+        msgspec.structs.replace(TrajectorySettings(), planner=planner_settings), VEHICLE
     )
     return world, behaviour, generator, tuple(float(value) for value in site.goal.split(","))
 
@@ -60,7 +69,8 @@ def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
     assert outcome.result.trajectory is not None
     positions = arrays_of(outcome.result.trajectory)["position_m"]
     assert np.linalg.norm(positions[-1][:2] - np.array(goal[:2])) < 0.5
-    # On the ground the car's centre keeps half its width off every building and the river
+    # On the ground the car's centre keeps half its width and a tracking margin off every
+    # building and the river
     # (the exact distance to their footprints: the grid's inflation is conservative at
     # corners).
     on_ground = positions[positions[:, 2] < 0.05][:, :2]
@@ -68,7 +78,10 @@ def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
         low, high = np.array(shape.min_m[:2]), np.array(shape.max_m[:2])
         outside = np.maximum(np.maximum(low - on_ground, on_ground - high), 0.0)
         distance = np.hypot(outside[:, 0], outside[:, 1])
-        assert distance.min() >= VEHICLE.inflation_radius_m, (shape, distance.min())
+        assert distance.min() >= VEHICLE.inflation_radius_m + TRACKING_MARGIN_M, (
+            shape,
+            distance.min(),
+        )
 
 
 @pytest.mark.parametrize("yaw_rad", [0.0, math.pi / 2.0, -math.pi / 2.0, math.pi])
