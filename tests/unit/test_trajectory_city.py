@@ -70,9 +70,8 @@ def test_the_city_demos_route_gets_a_trajectory_in_the_first_round() -> None:
     positions = arrays_of(outcome.result.trajectory)["position_m"]
     assert np.linalg.norm(positions[-1][:2] - np.array(goal[:2])) < 0.5
     # On the ground the car's centre keeps half its width and a tracking margin off every
-    # building and the river
-    # (the exact distance to their footprints: the grid's inflation is conservative at
-    # corners).
+    # building and the river (the exact distance to their footprints: the grid's inflation
+    # is conservative at corners).
     on_ground = positions[positions[:, 2] < 0.05][:, :2]
     for shape in [*world.obstacles, *world.no_drive]:
         low, high = np.array(shape.min_m[:2]), np.array(shape.max_m[:2])
