@@ -91,8 +91,9 @@ class GateSettings(Settings, frozen=True, kw_only=True):
     """Full RC throttle as a target speed (m/s) when driving manually (a tuning value, kept
     below the vehicle's ``max_speed_m_s``, which the command is also clipped to)."""
     resume_wait_s: PositiveSeconds = 10.0
-    """After a manual takeover, how long (s) a refused request for autonomy waits for
-    decision's plan from where the vehicle is (``services.control.resume``)."""
+    """How long (s) a request for autonomy refused for want of a plan from here (after a
+    manual takeover, or away from the trajectory's start) waits for decision's plan from
+    where the vehicle is (``services.control.resume``)."""
     stop_deceleration_m_s2: Annotated[float, msgspec.Meta(gt=0.0, le=20.0)] = 5.0
     """The controlled stop's deceleration (m/s²) in hold on the ground (a failsafe, RC loss in
     manual, an operator's hold): the motor's deceleration plus as much brake as that needs;
