@@ -39,8 +39,11 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     accepted GPS fix the state dead-reckons; after ``dead_reckoning_limit_s``, or once the
     horizontal position's 1-sigma exceeds ``max_position_sigma_m``, or without IMU for
     ``imu_gap_limit_s``, the state is invalid and is not published (control then holds) and
-    the filter starts again from the next GPS fix. A shorter IMU pause leaves the state
-    ``degraded`` with its stamp standing still (control judges its age).
+    the next GPS fix sets it again: position and velocity from the fix, the attitude and the
+    biases kept (widened by ``imu_gap_attitude_rate_rad_s`` times the IMU's gap), unless
+    that fix's forerunner was rejected by the gate (the filter disagreed with the GPS): then
+    the filter starts again, levelled on the accelerometer. A shorter IMU pause leaves the
+    state ``degraded`` with its stamp standing still (control judges its age).
     """
 
     publish_rate_hz: Annotated[float, msgspec.Meta(ge=50.0, le=200.0)] = 60.0
@@ -79,7 +82,11 @@ class EstimatorSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknow
     imu_timeout_s: Seconds = 0.1
     imu_gap_limit_s: Seconds = 0.5
     """A pause of the IMU up to this long (s) is integrated across when it resumes; a longer
-    one makes the state invalid and restarts the filter from the next GPS fix."""
+    one makes the state invalid until the next GPS fix resets position and velocity."""
+    imu_gap_attitude_rate_rad_s: Positive = 0.3
+    """How fast (rad/s) the vehicle may have turned, unseen, while the IMU was lost: after a
+    gap longer than ``imu_gap_limit_s`` the attitude's 1-sigma widens by this times the gap
+    (about every axis), and the magnetometer and the GPS bring it back."""
     stamp_leap_s: Seconds = 1.0
     max_lead_over_imu_s: Seconds = 2.0
     gps_timeout_s: Seconds = 0.5

@@ -46,6 +46,9 @@ MAGNETIC_NORTH_AZIMUTH_RAD = math.pi / 2.0
 """Where the horizontal field points, from east (rad): north, no declination (the
 simulator's field; a real vehicle's declination goes here)."""
 AIRBORNE_LANDED_STATES = ("in_air", "landing")
+START_VELOCITY_SIGMA_M_S = 0.3
+"""The velocity's 1-sigma (m/s) a start or a reset takes from a fix: its own accuracy and
+what the vehicle's acceleration changes over the fix's latency."""
 WAITING_LIMIT = 256
 """Readings held for the IMU to catch up at most (about 2 s of every sensor but the IMU)."""
 
@@ -62,6 +65,8 @@ class SensorTrack:
     last_values: tuple[float, ...] = ()
     repeats: int = 0
     fault: str = ""
+    is_gated: bool = False
+    """Whether the newest reading judged by the filter was rejected by the gate."""
     leap_candidate_s: float | None = None
     """The stamp of a reading refused for leaping: the next one continues it or not."""
     refusals: dict[str, int] = field(default_factory=dict)
@@ -111,6 +116,7 @@ class SensorTrack:
 
     def judge(self, result: UpdateResult, stamp_s: float) -> None:
         """Record an update's fate."""
+        self.is_gated = not result.is_accepted
         if result.is_accepted:
             self.accepted_s = max(self.accepted_s, stamp_s)
             self.fault = ""
@@ -159,6 +165,11 @@ class StateEstimator:
         self._flight: FlightState | None = None
         self._is_invalid_latched = False
         self.reset_count = 0
+        self.position_resets = 0
+        self._unseen_s = 0.0
+        """The longest IMU gap (s) since the state went invalid (the attitude's widening)."""
+        self._resumed_s = -math.inf
+        """The stamp (s) of the first IMU sample after the newest such gap."""
         self.yaw_resets = 0
         self._waiting: list[tuple[float, int, Callable[[Any], None], Any]] = []
         """Readings stamped after the newest IMU sample (a heap by stamp; see on_imu)."""
@@ -194,8 +205,11 @@ class StateEstimator:
             gap_s = sample.stamp_s - track.accepted_s
             track.accepted_s = sample.stamp_s
             if self.filter is not None and gap_s > self.settings.imu_gap_limit_s:
-                # Too long unpropagated (health said so meanwhile): start again from GPS.
+                # Too long unpropagated (health said so meanwhile): position and velocity
+                # start again from the next fix.
                 self._is_invalid_latched = True
+                self._unseen_s = max(self._unseen_s, gap_s)
+                self._resumed_s = sample.stamp_s
             admitted.append((sample.stamp_s, force_array, np.array(rate)))
         if self.filter is not None and admitted:
             self.filter.predict(admitted)
@@ -266,6 +280,9 @@ class StateEstimator:
             ]
         )
         speed_sigma = max(fix.speed_accuracy_m_s, settings.gps_velocity_floor_m_s)
+        if self.filter is not None and self._is_invalid_latched and not track.is_gated:
+            self._reset_to_fix(fix.stamp_s, position, velocity, sigma)
+            return
         if self.filter is None or self._is_invalid_latched:
             self._start(fix.stamp_s, position, velocity, sigma)
             return
@@ -430,7 +447,7 @@ class StateEstimator:
             velocity_m_s=velocity,
             attitude=Rotation.from_euler("ZYX", [yaw, pitch, roll]),
             position_sigma_m=sigma,
-            velocity_sigma_m_s=0.3,
+            velocity_sigma_m_s=START_VELOCITY_SIGMA_M_S,
             tilt_sigma_rad=0.05,
             yaw_sigma_rad=0.1,
             barometer_offset_m=barometer_offset,
@@ -439,7 +456,32 @@ class StateEstimator:
         self.filter = InertialFilter(self.settings, initial, now_s)
         self.tracks["gps"].accepted_s = stamp_s
         self._is_invalid_latched = False
+        self._unseen_s = 0.0
         self.reset_count += 1
+
+    def _reset_to_fix(
+        self, stamp_s: float, position: np.ndarray, velocity: np.ndarray, sigma: np.ndarray
+    ) -> None:
+        """Position and velocity again from a fix (ENU m, m/s, measured at ``stamp_s``, s),
+        the attitude and the biases kept, widened for the IMU's gap: the filter agreed with
+        the GPS when it went invalid. A start would level on forces that hold whatever the
+        vehicle was doing (braking, turning) and be wrong with a confidence it cannot have."""
+        filter_ = self.filter
+        assert filter_ is not None
+        if stamp_s < self._resumed_s or stamp_s > filter_.stamp_s:
+            return  # the fix is carried to now by what the IMU integrated since it
+        filter_.reset_position_velocity(
+            stamp_s,
+            position,
+            velocity,
+            sigma,
+            START_VELOCITY_SIGMA_M_S,
+            self.settings.imu_gap_attitude_rate_rad_s * self._unseen_s,
+        )
+        self.tracks["gps"].accepted_s = stamp_s
+        self._is_invalid_latched = False
+        self._unseen_s = 0.0
+        self.position_resets += 1
 
     def _check_filter(self) -> None:
         if self.filter is not None and not self.filter.is_finite():
@@ -473,6 +515,7 @@ class StateEstimator:
             for rule, count in track.refusals.items()
         }
         counts["filter_starts"] = self.reset_count
+        counts["position_resets"] = self.position_resets
         counts["yaw_resets"] = self.yaw_resets
         counts["waiting_for_imu_dropped"] = self.waiting_dropped
         return counts

@@ -389,6 +389,44 @@ class InertialFilter:
         covariance = to_world.T @ covariance @ to_world
         self._filter.P = 0.5 * (covariance + covariance.T)
 
+    def reset_position_velocity(
+        self,
+        stamp_s: float,
+        position_m: np.ndarray,
+        velocity_m_s: np.ndarray,
+        position_sigma_m: np.ndarray,
+        velocity_sigma_m_s: float,
+        attitude_growth_rad: float,
+    ) -> None:
+        """Set the position and velocity to a GPS fix's (ENU, m and m/s, measured at
+        ``stamp_s``, s, carried to now by what the IMU integrated since; the GPS's slow
+        error taken off, as the fix carries it), with their 1-sigma (per axis), and widen
+        the attitude's 1-sigma by ``attitude_growth_rad`` about every axis: after the IMU
+        was lost for long, what was integrated across the gap is not worth keeping, while
+        the attitude and the biases still are (PX4's EKF2 resets its position and velocity
+        to the GPS alike). The position's error is then the fix's noise less the slow
+        error's: its correlations are minus the slow error's."""
+        covariance = self.covariance.copy()
+        drift_rows = covariance[GPS_DRIFT, :].copy()
+        covariance[POSITION, :] = -drift_rows
+        covariance[:, POSITION] = -drift_rows.T
+        covariance[POSITION, POSITION] = (
+            np.diag(position_sigma_m**2) + covariance[GPS_DRIFT, GPS_DRIFT]
+        )
+        covariance[VELOCITY, :] = 0.0
+        covariance[:, VELOCITY] = 0.0
+        covariance[VELOCITY, VELOCITY] = np.eye(3) * velocity_sigma_m_s**2
+        covariance[ATTITUDE, ATTITUDE] += np.eye(3) * attitude_growth_rad**2
+        self._filter.P = 0.5 * (covariance + covariance.T)
+        past_position, past_velocity = self._at(stamp_s)
+        position = position_m - self.gps_drift_m + (self.position_m - past_position)
+        velocity_m_s = velocity_m_s + (self.velocity_m_s - past_velocity)
+        # The kept states move with the estimate, as after an update (``_inject``).
+        self._history_positions_m += position - self.position_m
+        self._history_velocities_m_s += velocity_m_s - self.velocity_m_s
+        self.position_m = position.astype(float)
+        self.velocity_m_s = velocity_m_s.astype(float).copy()
+
     def update_wheels(
         self, speed_m_s: float, yaw_rate_rad_s: float, yaw_rate_sigma_rad_s: float
     ) -> UpdateResult:

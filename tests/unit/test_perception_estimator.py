@@ -258,25 +258,58 @@ def test_a_clock_reset_starts_the_filter_again_on_the_new_timeline() -> None:
     assert float(np.max(np.linalg.norm(result.errors_m(17.0), axis=1))) < 1.0
 
 
-def test_a_start_on_a_braking_vehicle_gets_its_heading_back_from_the_magnetometer() -> None:
-    """The IMU lost for 0.7 s just after the car braked from 6 m/s (34 s): the filter starts
-    again from the next fix, levelled on forces that still hold the deceleration, so its
-    heading is 13 degrees off with a sigma of 1 and the magnetometer is gated out. After
-    ``yaw_reset_after_s`` of that the yaw is reset to the magnetometer's heading."""
+def _attitude_error_deg(result: Run, index: int) -> float:
+    """The angle (degrees) between the estimated and the true attitude at ``index``."""
+    estimate = result.estimates[index]
+    assert estimate is not None
+    estimated = Rotation.from_euler(
+        "ZYX", [estimate.yaw_rad, estimate.pitch_rad, estimate.roll_rad]
+    )
+    error = Rotation.from_matrix(result.truth_attitudes[index]) * estimated.inv()
+    return math.degrees(float(np.linalg.norm(error.as_rotvec())))
+
+
+def test_the_imu_lost_while_braking_resets_position_and_velocity_and_keeps_the_attitude() -> None:
+    """The IMU lost for 0.7 s while the car brakes from 6 m/s (34.3 s): the next fix after
+    it returns sets position and velocity, the attitude and the biases are kept. Levelling
+    again on forces that hold the deceleration made the pitch 0.3 rad off with a sigma of
+    0.05: every fix was then gated out and the estimate ran 33 m away before it started
+    again."""
 
     def lose_imu(now_s: float, output: SensorOutput) -> SensorOutput:
-        if 35.5 <= now_s < 36.2:
+        if 34.3 <= now_s < 35.0:
             output.imu = None
         return output
 
-    result = run(43.0, fault=lose_imu)
+    result = run(40.0, fault=lose_imu)
+    assert result.counters["filter_starts"] == 1
+    assert result.counters["position_resets"] == 1
+    assert result.counters["gps_gated"] <= 6, result.counters
+    back = result.at(35.2)
+    assert back is not None and back.estimate is not None and back.estimate.health == "ok"
+    assert float(np.max(np.linalg.norm(result.errors_m(35.05), axis=1))) < 1.0
+    assert max(_attitude_error_deg(result, index) for index in range(-240, 0)) < 2.0
+
+
+def test_a_start_on_a_braking_vehicle_gets_its_heading_back_from_the_magnetometer() -> None:
+    """Every sensor's clock reset just after the car braked from 6 m/s (35.5 s): the filter
+    starts again on the new timeline, levelled on forces that still hold the deceleration,
+    so its heading is off with a sigma it does not deserve and the magnetometer is gated
+    out. After ``yaw_reset_after_s`` of that the yaw is reset to the magnetometer's
+    heading."""
+    shift_s = -14.0
+
+    def reset(now_s: float, output: SensorOutput) -> SensorOutput:
+        return _restamped(output, shift_s) if now_s >= 35.5 else output
+
+    result = run(
+        43.0, fault=reset, sensor_clock=lambda now_s: now_s + (shift_s if now_s >= 35.5 else 0.0)
+    )
     assert result.counters["filter_starts"] == 2
     assert result.counters["yaw_resets"] >= 1
     last = result.estimates[-1]
     assert last is not None and last.estimate is not None and last.estimate.health == "ok"
-    estimated = Rotation.from_euler("ZYX", [last.yaw_rad, last.pitch_rad, last.roll_rad])
-    error = Rotation.from_matrix(result.truth_attitudes[-1]) * estimated.inv()
-    assert math.degrees(float(np.linalg.norm(error.as_rotvec()))) < 3.0
+    assert _attitude_error_deg(result, -1) < 3.0
 
 
 def test_a_frozen_estimator_catches_up_on_its_backlog_in_the_order_measured() -> None:
