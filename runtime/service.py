@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import gc
 import signal
 import threading
 import time
@@ -102,6 +103,10 @@ class ServiceContext(Generic[ConfigType]):
     def heartbeat(self) -> None:
         """Declare the liveliness token (first call) and publish the status when it is due."""
         if not self._token_declared:
+            # What the service built to start (its imports, models, maps) lives as long as
+            # it does: out of the collector's sight, a full collection no longer walks it
+            # (47 ms in control's process, more than two of its 20 ms periods).
+            gc.freeze()
             self.bus.declare_token(topics.health_key(self.config.vehicle_id, self.name))
             self._token_declared = True
             with self._status_lock:

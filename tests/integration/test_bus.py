@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import threading
@@ -401,6 +402,36 @@ def test_a_full_event_queue_makes_the_caller_wait_and_is_a_fault_in_the_status(
             stalled.close()
 
 
+def test_what_a_service_built_to_start_is_out_of_the_collectors_sight(
+    router_endpoint: str,
+) -> None:
+    """A full collection walks every tracked object: in control's process (50 000 after its
+    imports) one took 47 ms, more than two of its 20 ms periods. What the service built
+    before its loop began is frozen at the first heartbeat, and only what came later is
+    walked."""
+    config = ServiceConfig(bus=BusConfig(connect=(router_endpoint,)))
+    with Bus.open(config.bus, "car1", EventLogger("test-frozen")) as bus:
+        context = ServiceContext(
+            "frozen",
+            config,
+            VEHICLE,
+            bus,
+            MonotonicClock(),
+            EventLogger("frozen"),
+            threading.Event(),
+        )
+        gc.unfreeze()
+        built = [[number] for number in range(100_000)]  # what a service holds for life
+        try:
+            context.heartbeat()
+            assert gc.get_freeze_count() >= len(built)
+            frozen = gc.get_freeze_count()
+            context.heartbeat()  # once: later objects are the collector's
+            assert gc.get_freeze_count() == frozen
+        finally:
+            gc.unfreeze()
+
+
 def test_a_step_waiting_within_its_limit_heartbeats_and_one_past_it_goes_silent(
     router_endpoint: str,
 ) -> None:
@@ -415,7 +446,12 @@ def test_a_step_waiting_within_its_limit_heartbeats_and_one_past_it_goes_silent(
         stamps: list[float] = []
         watcher.subscribe(topics.status_topic("busy"), lambda _: stamps.append(time.monotonic()))
         context = ServiceContext(
-            "busy", config, VEHICLE, sender, MonotonicClock(), EventLogger("busy"),
+            "busy",
+            config,
+            VEHICLE,
+            sender,
+            MonotonicClock(),
+            EventLogger("busy"),
             threading.Event(),
         )
         try:
