@@ -37,6 +37,10 @@ built-in map does not have) that block the rest of the committed trajectory, fro
 nearest the vehicle on, the task under way is re-planned from where the vehicle is and
 committed (not counted as an abort: the plan was right for the map it was made on); if no
 plan goes around them the mission fails and the commit is withdrawn, so control holds.
+When every candidate of a re-plan is blocked by moving objects' predicted volumes (a walker
+on the lane), the task waits for them to clear: a standing vehicle stands, a moving one
+brakes to a stop along its commit (``<task>.stop``, ``stopping.stop_along``), and the task
+is planned again every ``MOVING_OBJECT_RETRY_S`` until a plan passes or the wait's limit.
 
 A mission's ``no_go_areas`` (boxes the operator drew on the ground station's page) are
 kept out of by every plan of the mission, its legs, re-plans, return and landing, as
@@ -84,6 +88,7 @@ from services.decision.behaviour import Behaviour, Outcome, PlanFunction
 from services.decision.config import DecisionConfig
 from services.decision.moving_objects import conflict
 from services.decision.planner import Airspace
+from services.decision.stopping import stop_along
 
 Generate = Callable[[MotionIndices], TrajectoryResult]
 """Asks trajectory for a verdict on one round of motion indices; raises ``MissionError``."""
@@ -95,8 +100,9 @@ edge of a commit must not make decision plan at every scan (10 Hz)."""
 MOVING_M_S = 0.2
 """Above this horizontal speed (m/s) a plan from the vehicle starts ``replan_lead_s`` ahead."""
 MOVING_OBJECT_RETRY_S = 1.0
-"""A standing vehicle's task that every candidate found blocked by moving objects' predicted
-volumes is planned again this long (s) later, at the next tracks (module docstring)."""
+"""A task that every candidate found blocked by moving objects' predicted volumes is planned
+again this long (s) later, at the next tracks, the vehicle standing or braking along its
+commit meanwhile (module docstring)."""
 MOVING_OBJECT_WAIT_LIMIT_S = 60.0
 """How long (s) a task waits for moving objects to clear before it fails."""
 PLAN_FAULTS: frozenset[FailsafeKind] = frozenset(
@@ -146,7 +152,10 @@ class MissionRunner:
     decision's failsafe events; ``max_abort_replans``: re-plans after control's aborts per
     task (count); ``replan_lead_s``: how far ahead (s) a plan from a moving vehicle starts,
     about the time the plan takes to reach control (module docstring); ``body_radius_m``:
-    the vehicle's radius (m) the commit is checked against the predicted tracks with.
+    the vehicle's radius (m) the commit is checked against the predicted tracks with;
+    ``stop_deceleration_m_s2``: a planned stop's (m/s², the vehicle's motor deceleration):
+    a moving car that must wait for moving objects brakes at it along its commit (0: it
+    does not wait, its failed plan fails the task).
     """
 
     def __init__(
@@ -164,9 +173,11 @@ class MissionRunner:
         max_abort_replans: int,
         replan_lead_s: float = 0.0,
         body_radius_m: float = 0.0,
+        stop_deceleration_m_s2: float = 0.0,
     ) -> None:
         self.plan_function = plan_function
         self.body_radius_m = body_radius_m
+        self.stop_deceleration_m_s2 = stop_deceleration_m_s2
         self.moving_objects: list[TrackedObject] = []
         """Perception's newest tracks, predictions on this runner's clock: every plan's
         motion indices carry them, and a commit one of them will hit is re-planned."""
@@ -648,28 +659,61 @@ class MissionRunner:
         """Whether a task that found no trajectory waits for moving objects to clear: every
         candidate of the last round was blocked by a predicted volume (young tracks predict
         wide: a walker first seen 20 m off can block a lane for a few scans), the vehicle
-        stands, and it has waited less than ``MOVING_OBJECT_WAIT_LIMIT_S``. A moving vehicle's
-        failed re-plan fails the task, which stops it."""
+        stands or can brake along the task's commit on the ground (``_stop``), and it has
+        waited less than ``MOVING_OBJECT_WAIT_LIMIT_S``. Otherwise the failed plan fails the
+        task, which stops the vehicle."""
         if verdict is None or not verdict.candidates:
             return False
         if not all(candidate.is_blocked_by_moving_object for candidate in verdict.candidates):
             return False
-        if math.hypot(self.velocity_m_s[0], self.velocity_m_s[1]) >= MOVING_M_S:
+        if self._is_moving() and self._stop() is None:
             return False
         since_s = self.waiting_since_s
         return since_s is None or self.now_s() - since_s < MOVING_OBJECT_WAIT_LIMIT_S
 
+    def _is_moving(self) -> bool:
+        return math.hypot(self.velocity_m_s[0], self.velocity_m_s[1]) >= MOVING_M_S
+
+    def _stop(self) -> Trajectory | None:
+        """The moving vehicle's stop along the task's commit (``stopping.stop_along``,
+        plan ``<task>.stop``), or None: no commit of this task, none on the ground where the
+        vehicle is, or no stop deceleration."""
+        committed = self.committed
+        if (
+            committed is None
+            or self.mission is None
+            or committed.mission_id != self.mission.mission_id
+            or self.position_m is None
+            or self.stop_deceleration_m_s2 <= 0.0
+        ):
+            return None
+        trajectory = committed.trajectory
+        return stop_along(
+            trajectory,
+            self.now_s() - trajectory.stamp_s,
+            self.position_m,
+            math.hypot(self.velocity_m_s[0], self.velocity_m_s[1]),
+            self.stop_deceleration_m_s2,
+            f"{self.leg_id}.stop",
+        )
+
     def _wait_for_moving_objects(self, detail: str, rounds: int) -> LegReport:
-        """Stand, without a commit, and plan the task again after ``MOVING_OBJECT_RETRY_S``."""
+        """Stand, or brake along the commit to a stop (committed as ``<task>.stop``, which
+        is no task's arrival), and plan the task again after ``MOVING_OBJECT_RETRY_S``."""
         now_s = self.now_s()
         if self.waiting_since_s is None:
             self.waiting_since_s = now_s
         self.retry_at_s = now_s + MOVING_OBJECT_RETRY_S
-        self.committed = None
+        stop = self._stop() if self._is_moving() else None
         task = {"returning": "return", "landing": "landing"}.get(self.state, f"leg {self.leg + 1}")
         waited_s = now_s - self.waiting_since_s
-        self.detail = (f"{task} ({self.leg_id}): waiting for moving objects to clear "
+        doing = "stopping" if stop is not None else "waiting"
+        self.detail = (f"{task} ({self.leg_id}): {doing} for moving objects to clear "
                        f"({waited_s:.0f} s so far): {detail}")
+        if stop is None:
+            self.committed = None
+        else:
+            self._commit(stop)
         return LegReport(self.leg_id, rounds, self.detail)
 
     @staticmethod

@@ -313,6 +313,7 @@ def main(context: ServiceContext[DecisionServiceConfig]) -> None:
         # The inscribed radius: a re-plan only for a sure hit, so that a commit trajectory
         # found clear (its box against the same spheres) is not re-planned at once.
         body_radius_m=0.5 * context.vehicle.body.width_m,
+        stop_deceleration_m_s2=context.vehicle.ground.max_deceleration_m_s2,
     )
     events: queue.Queue[tuple[str, Any]] = queue.Queue()
     latest_state: list[VehicleState] = []

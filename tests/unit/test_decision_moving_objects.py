@@ -3,6 +3,7 @@ predicted to hit is re-planned."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import pytest
@@ -11,6 +12,7 @@ from schemas.planning import (
     CandidateSummary,
     Mission,
     MotionIndices,
+    Progress,
     Trajectory,
     TrajectoryResult,
     TrajectorySample,
@@ -84,6 +86,7 @@ def runner_for(
         publish_failsafe=lambda event: None,
         max_abort_replans=2,
         body_radius_m=0.8,
+        stop_deceleration_m_s2=VEHICLE.ground.max_deceleration_m_s2,
     )
 
 
@@ -187,9 +190,59 @@ def test_waiting_for_moving_objects_ends_in_failure_at_its_limit() -> None:
     assert status.state == "failed" and "no feasible trajectory" in status.detail
 
 
+def test_a_moving_car_brakes_along_its_commit_waits_and_goes_on() -> None:
+    """A walker steps onto the lane ahead of a car at 3 m/s and every re-planned candidate is
+    blocked by the walker's predicted volume: decision commits a stop along the path the car
+    follows (the motor's 3 m/s², 1.5 m, 1 s), waits standing, and plans the leg again from
+    there once the way is clear. A moving car's failed re-plan failed its mission before."""
+    clock = [NOW_S]
+    blocked = BlockedUntil(clock, clear_s=NOW_S)
+    runner = runner_for(blocked, lambda: clock[0])
+    runner.on_position((1.5, 1.5, 0.0))
+    runner.start(Mission(mission_id="m", waypoints_m=[(28.5, 1.5, 0.0)]))
+    clock[0] = NOW_S + 1.0
+    blocked.clear_s = math.inf
+    runner.on_position((5.5, 1.5, 0.0), 0.0, (3.0, 0.0, 0.0))
+    report = runner.on_objects([track((10.0, 1.5, 0.0), stamp_s=clock[0])])
+    assert report is not None and "stopping for moving objects to clear" in report.summary
+    stop = runner.committed
+    assert stop is not None and stop.trajectory.plan_id == "m.0.stop"
+    assert stop.leg_index == 0 and stop.trajectory.stamp_s == NOW_S  # the same time base
+    samples = stop.trajectory.samples
+    assert samples[0].t_s == pytest.approx(1.0) and samples[0].position_m == (5.5, 1.5, 0.0)
+    assert samples[0].velocity_m_s[0] == pytest.approx(3.0)
+    assert samples[-1].t_s == pytest.approx(2.0)
+    assert samples[-1].position_m == pytest.approx((7.0, 1.5, 0.0))
+    assert samples[-1].velocity_m_s == (0.0, 0.0, 0.0)
+    speeds = [sample.velocity_m_s[0] for sample in samples]
+    assert speeds == sorted(speeds, reverse=True) and all(s.mode == "drive" for s in samples)
+    # Driven to its end, the stop is no arrival: the leg goes on.
+    done = Progress(
+        plan_id="m.0.stop", segment_index=0, distance_to_go_m=0.0, eta_s=0.0, stamp_s=NOW_S + 2.0
+    )
+    assert runner.on_progress(done) is None and runner.status().state == "driving"
+    # Standing at the stop, still blocked: it waits without a commit.
+    clock[0] = NOW_S + 2.0
+    runner.on_position((7.0, 1.5, 0.0), 0.0, (0.0, 0.0, 0.0))
+    report = runner.on_objects([])
+    assert report is not None and "waiting for moving objects to clear (1 s so far)" in (
+        report.summary
+    )
+    assert runner.committed is None
+    # The way clear: the leg is planned again from where the car stands.
+    blocked.clear_s = NOW_S + 2.5
+    clock[0] = NOW_S + 3.0
+    report = runner.on_objects([])
+    assert report is not None and report.summary.startswith("leg 1/1 (m.0)")
+    committed = runner.committed
+    assert committed is not None and committed.trajectory.plan_id == "m.0"
+    assert blocked.straight.rounds[-1].segments[0].points_m[0][:2] == (7.5, 1.5)
+
+
 @pytest.mark.parametrize("moving, static", [(True, False), (False, True)])
 def test_a_moving_vehicle_or_a_static_collision_does_not_wait(moving: bool, static: bool) -> None:
-    """A moving vehicle's failed plan fails the task (which stops it); so does a round in
+    """A moving vehicle's failed plan fails the task (which stops it) when it has no commit
+    of the task to brake along (a mission sent to a car on the move); so does a round in
     which one candidate hit something that does not move away."""
     clock = [NOW_S]
     runner = runner_for(BlockedUntil(clock, clear_s=float("inf"), static=static), lambda: clock[0])
