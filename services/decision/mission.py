@@ -206,6 +206,9 @@ class MissionRunner:
         self.mission: Mission | None = None
         self.leg = 0
         self.position_m: Vector3 | None = None
+        self.position_s = -math.inf
+        """When (``now_s``) ``position_m`` was heard: a stop decided after a long plan
+        starts where the car will have got to since."""
         self.yaw_rad: float | None = None
         """The vehicle's heading (rad, ENU), where known: the start heading of every plan."""
         self.velocity_m_s: Vector3 = (0.0, 0.0, 0.0)
@@ -268,6 +271,7 @@ class MissionRunner:
         velocity (m/s) and yaw rate (rad/s); inside a no-fly volume during a mission it
         raises the geofence failsafe and returns (the return's report, or None)."""
         self.position_m = position_m
+        self.position_s = self.now_s()
         self.yaw_rad = yaw_rad
         self.velocity_m_s = velocity_m_s
         self.yaw_rate_rad_s = yaw_rate_rad_s
@@ -315,8 +319,16 @@ class MissionRunner:
         if hit is None:
             return None
         self.moving_replan_s = now_s
+        # Brake first: the re-plan takes seconds, in which a car on the move would drive on
+        # towards the walker. It plans from where the stop ends, and replaces the stop.
+        stop = self._stop() if self._is_moving() else None
+        start = None
+        if stop is not None:
+            self._commit(stop)
+            end = stop.samples[-1]
+            start = (end.position_m, end.yaw_rad)
         try:
-            return self._plan_current(why=f"re-plan: {hit}")
+            return self._plan_current(why=f"re-plan: {hit}", start=start)
         except MissionError:
             return None
 
@@ -504,13 +516,19 @@ class MissionRunner:
         self.detail = f"{self.detail}, {note}"
         return LegReport(report.leg_id, report.rounds, f"{report.summary}, {note}")
 
-    def _plan_current(self, withdraw_on_failure: bool = False, why: str = "") -> LegReport:
-        """Plan the task under way again from the vehicle's position."""
+    def _plan_current(
+        self,
+        withdraw_on_failure: bool = False,
+        why: str = "",
+        start: tuple[Vector3, float | None] | None = None,
+    ) -> LegReport:
+        """Plan the task under way again from the vehicle's position, or from ``start``
+        (position m, heading rad, at rest)."""
         try:
             if self.state == "driving":
-                return self._plan_leg(why)
+                return self._plan_leg(why, start)
             assert self.goal_m is not None
-            return self._plan_to(self.goal_m, why)
+            return self._plan_to(self.goal_m, why, start)
         except MissionError:
             if withdraw_on_failure:
                 self.committed = None
@@ -688,13 +706,19 @@ class MissionRunner:
         ):
             return None
         trajectory = committed.trajectory
+        plan_id = f"{self.leg_id}.stop"
+        if trajectory.plan_id == plan_id:
+            return trajectory  # braking already: the car is on it
+        now_s = self.now_s()
+        speed = math.hypot(self.velocity_m_s[0], self.velocity_m_s[1])
         return stop_along(
             trajectory,
-            self.now_s() - trajectory.stamp_s,
+            now_s - trajectory.stamp_s,
             self.position_m,
-            math.hypot(self.velocity_m_s[0], self.velocity_m_s[1]),
+            speed,
             self.stop_deceleration_m_s2,
-            f"{self.leg_id}.stop",
+            plan_id,
+            ahead_m=speed * max(0.0, now_s - self.position_s),
         )
 
     def _wait_for_moving_objects(self, detail: str, rounds: int) -> LegReport:
@@ -712,7 +736,7 @@ class MissionRunner:
                        f"({waited_s:.0f} s so far): {detail}")
         if stop is None:
             self.committed = None
-        else:
+        elif self.committed is None or stop is not self.committed.trajectory:
             self._commit(stop)
         return LegReport(self.leg_id, rounds, self.detail)
 

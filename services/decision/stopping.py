@@ -29,11 +29,14 @@ def stop_along(
     speed_m_s: float,
     deceleration_m_s2: float,
     plan_id: str,
+    ahead_m: float = 0.0,
 ) -> Trajectory | None:
     """The stop along ``trajectory``'s ground path for a car at ``position_m`` (m) going at
     ``speed_m_s`` (m/s) at ``now_t_s`` (s, on the trajectory's time base), braking at
-    ``deceleration_m_s2`` (m/s²), named ``plan_id``. None when there is nothing to brake
-    on the ground: the car stands, or the trajectory does not drive where the car is."""
+    ``deceleration_m_s2`` (m/s²), named ``plan_id``; ``ahead_m``: how far (m) along the
+    path from ``position_m`` the car is by now (its position is that old). None when there
+    is nothing to brake on the ground: the car stands, or the trajectory does not drive
+    where the car is, or its ground part ends before ``ahead_m``."""
     drive = _ground_prefix(trajectory.samples)
     if len(drive) < 2 or speed_m_s <= STANDING_M_S:
         return None
@@ -45,6 +48,8 @@ def stop_along(
     kept = np.concatenate([[True], steps > 1e-9])  # a point repeated is no segment
     path, yaws = path[kept], yaws[kept]
     lengths = np.concatenate([[0.0], np.cumsum(steps[steps > 1e-9])])
+    if ahead_m > 0.0:
+        path, yaws, lengths = _from(path, yaws, lengths, ahead_m)
     remaining_m = float(lengths[-1])
     if remaining_m <= 0.0:
         return None
@@ -112,3 +117,17 @@ def _direction(path: np.ndarray, lengths: np.ndarray, travelled_m: float) -> tup
     along = path[segment + 1, :2] - path[segment, :2]
     norm = float(np.hypot(along[0], along[1]))
     return (0.0, 0.0) if norm == 0.0 else (float(along[0] / norm), float(along[1] / norm))
+
+
+def _from(
+    path: np.ndarray, yaws: np.ndarray, lengths: np.ndarray, start_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The polyline ``path`` (with its headings and arc ``lengths``, m) from ``start_m`` along
+    it on; a single point at its end when it is shorter."""
+    if start_m >= lengths[-1]:
+        return path[-1:], yaws[-1:], np.zeros(1)
+    later = lengths > start_m
+    start = [np.interp(start_m, lengths, path[:, axis]) for axis in range(3)]
+    path = np.vstack([start, path[later]])
+    yaws = np.concatenate([[np.interp(start_m, lengths, yaws)], yaws[later]])
+    return path, yaws, np.concatenate([[0.0], lengths[later] - start_m])

@@ -496,8 +496,11 @@ def planned(bus: Bus, seen: Record) -> Trajectory:
     # The same route as a plan query: decision's own estimate of its energy.
     request = PlanRequest(start_m=PLANNED_START, goal_m=PLANNED_GOAL)
     seen.plans.append(bus.request(topics.DECISION_PLAN, request, timeout_s=30.0))
-    assert "1 take-off(s)" in reply.detail, reply.detail
-    wait_until(lambda: seen.commits, 10.0, "decision's commit of the mission's first leg")
+    # With walkers about, a young track predicts wide: the first leg may wait for it to clear
+    # (docs/decision.md), and is committed once it has.
+    waits = "waiting for moving objects to clear" in reply.detail
+    assert waits or "1 take-off(s)" in reply.detail, reply.detail
+    wait_until(lambda: seen.commits, 60.0 if waits else 10.0, "decision's first commit")
     assert [(commit.mission_id, commit.leg_index) for commit in seen.commits] == [("river", 0)]
     committed = seen.commits[0].trajectory
     assert committed.plan_id == "river.0"

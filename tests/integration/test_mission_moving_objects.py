@@ -2,26 +2,18 @@
 the simulator's detector, perception's tracker, decision and trajectory on the tracks; the car
 never touches a walker and the mission is done.
 
-Open, so not run by default (``LANDAIR_OPEN_CHECKS=1`` runs it, and then it must pass: a non-
-strict xfail could never fail). Control now keeps the plan's times on the ground (a planned
-wait is waited to its end, a vehicle ahead of the schedule is held: docs/control.md), and
-on an idle machine this test passed 4 of 4 runs since (closest 1.37 to 8.35 m). On a loaded
-one (load 8 to 18) 1 of 5 passed: two failed on VCU timeouts of the overloaded stack, one
-found no trajectory for the first leg (a young track's wide predicted volume blocking every
-candidate: decision now waits for it to clear, docs/decision.md), and one re-planned while
-driving 5 m before a walker's line and found no trajectory, so the mission failed and the
-car stopped (safe, but not done: a moving vehicle that must wait for a walker has no "brake
-and wait, then go on" yet). Until that is built, the test stays out of the default suite."""
+A re-plan that finds every candidate blocked by a walker's predicted volume brakes the car to a
+stop along its commit, waits, and goes on (docs/decision.md); a young track's wide volume at the
+start makes the first leg wait. Open until session 17 (then the moving car's failed re-plan
+failed the mission); now in the suite, at 2x simulation speed (``WALKERS_SPEED_UP``)."""
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from schemas.objects import TrackedObjects
 from tests.integration.test_control_mission import PLANNED_START, fly_mission, planned
@@ -44,11 +36,12 @@ WALKERS = [
 one every 25 s, at 15, 40 and 65 s of simulation time (the car comes by at about 15 s)."""
 
 
-@pytest.mark.skipif(
-    os.environ.get("LANDAIR_OPEN_CHECKS") != "1",
-    reason="OPEN (issue 13 item 4): the first leg's plan can find no trajectory past the "
-    "walkers on a loaded machine (module docstring); run it with LANDAIR_OPEN_CHECKS=1",
-)
+WALKERS_SPEED_UP = 2.0
+"""Three more processes than the other missions (perception tracking, decision, trajectory)
+on two cores: at 3x a 35 ms stall of the VCU bridge's frames was a command timeout of the
+simulated VCU (its cycle counts simulation time)."""
+
+
 def test_the_river_mission_keeps_clear_of_walkers_crossing_its_drive(
     router_endpoint: str, tmp_path: Path
 ) -> None:
@@ -88,6 +81,7 @@ def test_the_river_mission_keeps_clear_of_walkers_crossing_its_drive(
             ("services.trajectory", "--set", f"world_file='{world_file}'"),
         ),
         meanwhile=listen,
+        speed_up=WALKERS_SPEED_UP,
         simulator_arguments=("--set", f"simulator.world_path='{world_file}'"),
     )
     truths = seen.truth[started:]

@@ -123,11 +123,22 @@ class BlockedUntil:
         self.clock, self.clear_s, self.static = clock, clear_s, static
         self.straight = StraightTrajectory()
         self.blocked_rounds = 0
+        self.runner: MissionRunner | None = None
+        self.starts: list[tuple[float, float, float]] = []
+        """Where each blocked round's motion indices start (m)."""
+        self.committed_while_planning: list[str | None] = []
+        """What ``runner`` had committed at each round (its plan id), when ``runner`` is set."""
 
     def __call__(self, indices: MotionIndices) -> TrajectoryResult:
+        if self.runner is not None:
+            committed = self.runner.committed
+            self.committed_while_planning.append(
+                committed.trajectory.plan_id if committed is not None else None
+            )
         if self.clock[0] >= self.clear_s:
             return self.straight(indices)
         self.blocked_rounds += 1
+        self.starts.append(indices.segments[0].points_m[0])
         candidates = [
             CandidateSummary(
                 planner="line",
@@ -191,10 +202,11 @@ def test_waiting_for_moving_objects_ends_in_failure_at_its_limit() -> None:
 
 
 def test_a_moving_car_brakes_along_its_commit_waits_and_goes_on() -> None:
-    """A walker steps onto the lane ahead of a car at 3 m/s and every re-planned candidate is
-    blocked by the walker's predicted volume: decision commits a stop along the path the car
-    follows (the motor's 3 m/s², 1.5 m, 1 s), waits standing, and plans the leg again from
-    there once the way is clear. A moving car's failed re-plan failed its mission before."""
+    """A walker steps onto the lane ahead of a car at 3 m/s: decision commits a stop along the
+    path the car follows (the motor's 3 m/s², 1.5 m, 1 s) before it re-plans (planning takes
+    seconds), and every re-planned candidate is blocked by the walker's predicted volume:
+    the car stops, waits standing, and the leg is planned again from there once the way is
+    clear. A moving car's failed re-plan failed its mission before."""
     clock = [NOW_S]
     blocked = BlockedUntil(clock, clear_s=NOW_S)
     runner = runner_for(blocked, lambda: clock[0])
@@ -203,8 +215,11 @@ def test_a_moving_car_brakes_along_its_commit_waits_and_goes_on() -> None:
     clock[0] = NOW_S + 1.0
     blocked.clear_s = math.inf
     runner.on_position((5.5, 1.5, 0.0), 0.0, (3.0, 0.0, 0.0))
+    blocked.runner = runner
     report = runner.on_objects([track((10.0, 1.5, 0.0), stamp_s=clock[0])])
     assert report is not None and "stopping for moving objects to clear" in report.summary
+    assert blocked.committed_while_planning[0] == "m.0.stop"  # braking while it plans
+    assert blocked.starts[0][:2] == (7.5, 1.5)  # from where the stop ends (its cell), at rest
     stop = runner.committed
     assert stop is not None and stop.trajectory.plan_id == "m.0.stop"
     assert stop.leg_index == 0 and stop.trajectory.stamp_s == NOW_S  # the same time base

@@ -109,3 +109,14 @@ def test_any_stop_brakes_monotonically_along_the_path_to_a_standstill(
     assert travelled <= speed * speed / (2.0 * deceleration) + 1e-6
     assert travelled <= length + 1e-6
     assert all(math.isfinite(value) for sample in samples for value in sample.position_m)
+
+
+def test_a_position_heard_a_while_ago_is_carried_on_along_the_path() -> None:
+    """Decision heard the car at (2, 0) 1.5 s ago at 4 m/s (it was planning): the car is 6 m
+    further on by now, round the corner, and the stop starts there."""
+    trajectory = ground([(0.0, 0.0), (5.0, 0.0), (5.0, 20.0)])
+    stop = stop_along(trajectory, 1.5, (2.0, 0.0, 0.0), 4.0, 2.0, "s", ahead_m=6.0)
+    assert stop is not None
+    assert np.allclose(stop.samples[0].position_m, (5.0, 3.0, 0.0))
+    assert np.allclose(stop.samples[-1].position_m, (5.0, 7.0, 0.0))
+    assert stop_along(trajectory, 1.5, (2.0, 0.0, 0.0), 4.0, 2.0, "s", ahead_m=30.0) is None
