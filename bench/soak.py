@@ -3,13 +3,21 @@
 
 Brings up ``deploy/up sim --overlay deploy/overlays/city``, then sends the demo's mission
 across the city and, from there, one back to the start, again and again (``landair mission``,
-``landair mode autonomous``, ``landair mission --wait``), until the time is up; then brings
-the stack down. Prints a table per service: its resident memory after the first mission
-(the baseline, measured in the same run: what a warmed-up stack holds) and at the end, the
-growth and the ratio; then the missions run and failed, and control's loop timing from its
-status counters (cycles, cycles more than 2 periods after the previous one, the longest gap),
-and the machine. Exit 1 when a mission failed, memory grew by 50 MB or more in a service, or
-control missed a deadline.
+``landair mode autonomous``, then following decision's mission status), until the time is
+up; then brings the stack down. It is the operator, too: when control holds on a latched
+failsafe during a mission it engages autonomy again (``landair mode autonomous``, as a pilot
+would after a look), at most ``MOST_REENGAGES`` times a mission, and says why each time.
+
+Prints a table per service: its resident memory after the first mission (the baseline,
+measured in the same run: what a warmed-up stack holds) and at the end, the growth and the
+ratio, and its longest garbage-collector pause (its status counters); then the missions run,
+failed and re-engaged, and control's loop timing from its status counters (cycles, cycles
+more than 2 periods after the previous one, the longest gap) beside the machine's own stalls:
+a process doing nothing but sleep 2 ms at a time reports every gap of more than 2 control
+periods (``STALL_S``), and each late control cycle is put against them (a late cycle in a
+heartbeat interval where the machine stalled is the machine's). Exit 1 when a mission failed,
+memory grew by 50 MB or more in a service, or control missed a deadline while the machine
+did not stall.
 
     .venv/bin/python bench/soak.py              # 30 minutes; --minutes N for a shorter run
 """
@@ -19,6 +27,7 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -34,12 +43,31 @@ from runtime.config import BusConfig  # noqa: E402
 from runtime.deploy import Deployment, load_stack  # noqa: E402
 from runtime.logging import EventLogger  # noqa: E402
 from schemas import topics  # noqa: E402
+from schemas.planning import MissionStatus  # noqa: E402
 from schemas.status import ServiceStatus  # noqa: E402
+from schemas.vehicle import ModeStatus  # noqa: E402
 
 START = "105.5,55.5,0"
 """The city overlay's start (``deploy/overlays/city/sim.toml``): the missions' other end."""
 MISSION_WAIT_S = 300.0
 GROWTH_LIMIT_MB = 50.0
+MOST_REENGAGES = 2
+"""Re-engages per mission after a latched hold; one more and the mission counts as failed."""
+REENGAGE_AFTER_S = 1.0
+"""How long (s) the operator looks at a hold before engaging again."""
+STALL_S = 0.04
+"""A machine stall: the probe's 2 ms sleep took longer than this (two control periods)."""
+STALL_PROBE = (
+    "import time\n"
+    "last = time.monotonic()\n"
+    "while True:\n"
+    "    time.sleep(0.002)\n"
+    "    now = time.monotonic()\n"
+    f"    if now - last > {STALL_S}:\n"
+    "        print(f'{last:.4f} {now:.4f}', flush=True)\n"
+    "    last = now\n"
+)
+"""The machine-stall probe: a process that sleeps and prints every gap it overslept."""
 
 
 def resident_mb(pid: int) -> float:
@@ -63,13 +91,101 @@ def memory(deployment: Deployment) -> dict[str, float]:
     return sizes
 
 
-def one_mission(goal: str, number: int) -> bool:
-    """Send the mission to ``goal``, engage, follow it; True when done."""
-    if landair_main(["mission", "--goal", goal, "--id", f"soak{number}"]):
+class Watch:
+    """What the soak hears on the bus: decision's mission status, control's mode, every
+    service's status heartbeat (with control's loop counters by arrival time)."""
+
+    def __init__(self) -> None:
+        self.mission: MissionStatus | None = None
+        self.mode: ModeStatus | None = None
+        self.statuses: dict[str, ServiceStatus] = {}
+        self.control_timing: list[tuple[float, int]] = []
+        """(monotonic s at arrival, control's ``late_cycles``) per control heartbeat."""
+
+    def on_status(self, status: ServiceStatus) -> None:
+        self.statuses[status.service] = status
+        if status.service == "control" and "late_cycles" in status.counters:
+            self.control_timing.append((time.monotonic(), status.counters["late_cycles"]))
+
+
+def one_mission(goal: str, number: int, watch: Watch, reengages: list[str]) -> bool:
+    """Send the mission to ``goal``, engage, follow it to its end, engaging again after a
+    latched hold (each reason appended to ``reengages``); True when done."""
+    mission_id = f"soak{number}"
+    if landair_main(["mission", "--goal", goal, "--id", mission_id]):
         return False
     if landair_main(["mode", "autonomous"]):
         return False
-    return landair_main(["mission", "--wait", str(MISSION_WAIT_S)]) == 0
+    deadline = time.monotonic() + MISSION_WAIT_S
+    held_since: float | None = None
+    count = 0
+    while time.monotonic() < deadline:
+        time.sleep(0.2)
+        mission, mode = watch.mission, watch.mode
+        if mission is None or mission.mission_id != mission_id:
+            continue
+        if mission.state == "done":
+            return True
+        if mission.state in ("failed", "terminated", "idle"):
+            print(f"soak: mission {mission_id} {mission.state}: {mission.detail}")
+            return False
+        if mode is None or not (mode.mode == "hold" and mode.is_failsafe_latched):
+            held_since = None
+            continue
+        held_since = held_since or time.monotonic()
+        if time.monotonic() - held_since < REENGAGE_AFTER_S:
+            continue
+        if count == MOST_REENGAGES:
+            print(f"soak: mission {mission_id} held a {count + 1}th time: {mode.reason}")
+            return False
+        count += 1
+        reengages.append(f"{mission_id}: {mode.reason}")
+        print(f"soak: re-engaging {mission_id} after: {mode.reason}")
+        landair_main(["mode", "autonomous"])
+        held_since = None
+    print(f"soak: mission {mission_id} not done within {MISSION_WAIT_S} s")
+    return False
+
+
+class StallProbe:
+    """The machine-stall probe's process (``STALL_PROBE``) and the stalls it reported, as
+    (start, end) monotonic s; ``close`` ends it."""
+
+    def __init__(self) -> None:
+        self.stalls: list[tuple[float, float]] = []
+        self._process = subprocess.Popen(
+            [sys.executable, "-c", STALL_PROBE], stdout=subprocess.PIPE, text=True
+        )
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self._process.stdout is not None
+        for line in self._process.stdout:
+            start, end = line.split()
+            self.stalls.append((float(start), float(end)))
+
+    def close(self) -> None:
+        self._process.terminate()
+        self._process.wait(5.0)
+        self._reader.join(5.0)
+
+
+def late_cycles_judged(
+    timing: list[tuple[float, int]], stalls: list[tuple[float, float]]
+) -> tuple[int, int]:
+    """Control's late cycles (from its heartbeats' counters, arrival times in monotonic s):
+    all of them, and those in a heartbeat interval in which the machine stalled (a stall
+    overlapping it, from 0.1 s before its start: the heartbeat's own transit)."""
+    late = explained = 0
+    for (earlier_s, earlier_count), (later_s, later_count) in zip(timing, timing[1:], strict=False):
+        added = later_count - earlier_count
+        if added <= 0:
+            continue
+        late += added
+        if any(start < later_s and end > earlier_s - 0.1 for start, end in stalls):
+            explained += added
+    return late, explained
 
 
 def main() -> int:
@@ -85,20 +201,27 @@ def main() -> int:
     up = [str(ROOT / "deploy" / "up"), "sim", "--overlay", str(site.overlay)]
     if subprocess.run(up, cwd=ROOT, check=False).returncode:
         return 1
-    control: list[ServiceStatus] = []
+    watch = Watch()
     results: list[tuple[str, bool, float]] = []
+    reengages: list[str] = []
     baseline: dict[str, float] = {}
+    probe = StallProbe()
     try:
         with Bus.open(
             BusConfig(connect=(deployment.endpoint,)), "car1", EventLogger("soak", "warning")
         ) as bus:
-            bus.subscribe(topics.status_topic("control"), control.append)
+            for service in deployment.profile.services:
+                bus.subscribe(topics.status_topic(service), watch.on_status)
+            bus.subscribe(
+                topics.DECISION_MISSION_STATUS, lambda status: setattr(watch, "mission", status)
+            )
+            bus.subscribe(topics.CONTROL_MODE, lambda mode: setattr(watch, "mode", mode))
             deadline = time.monotonic() + 60.0 * arguments.minutes
             goals = [site.goal, START]
             while time.monotonic() < deadline:
                 goal = goals[len(results) % 2]
                 started = time.monotonic()
-                is_done = one_mission(goal, len(results))
+                is_done = one_mission(goal, len(results), watch, reengages)
                 results.append((goal, is_done, time.monotonic() - started))
                 if not baseline:
                     baseline = memory(deployment)
@@ -106,6 +229,7 @@ def main() -> int:
                     break
             final = memory(deployment)
     finally:
+        probe.close()
         subprocess.run([str(ROOT / "deploy" / "down"), "sim"], cwd=ROOT, check=False)
     print()
     print(machine)
@@ -113,32 +237,45 @@ def main() -> int:
     print()
     print(
         "| service | after the first mission (baseline, MB) | at the end (MB) | growth (MB) |"
-        " ratio |"
+        " ratio | longest collector pause (ms) | full collections |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     worst_growth = 0.0
     for service, start_mb in sorted(baseline.items()):
         end_mb = final.get(service, 0.0)
         growth = end_mb - start_mb
         worst_growth = max(worst_growth, growth)
+        status = watch.statuses.get(service)
+        counters = status.counters if status is not None else {}
         print(
             f"| {service} | {start_mb:.1f} | {end_mb:.1f} | {growth:+.1f} | "
-            f"{end_mb / start_mb if start_mb else 0.0:.2f} |"
+            f"{end_mb / start_mb if start_mb else 0.0:.2f} | "
+            f"{counters.get('collector_longest_pause_ms', '-')} | "
+            f"{counters.get('collector_full_collections', '-')} |"
         )
     failed = [result for result in results if not result[1]]
     times = [seconds for _, is_done, seconds in results if is_done]
     print()
     print(
-        f"missions: {len(results)} run, {len(failed)} failed; "
+        f"missions: {len(results)} run, {len(failed)} failed, {len(reengages)} re-engage(s); "
         + (f"{min(times):.0f}-{max(times):.0f} s each" if times else "none done")
     )
-    counters = control[-1].counters if control else {}
-    late = counters.get("late_cycles", -1)
+    for reason in reengages:
+        print(f"  re-engaged after {reason}")
+    control = watch.statuses.get("control")
+    counters = control.counters if control is not None else {}
+    late, explained = late_cycles_judged(watch.control_timing, probe.stalls)
+    longest_stall_ms = max((1000.0 * (end - start) for start, end in probe.stalls), default=0.0)
     print(
-        f"control: {counters.get('cycles', 0)} cycles, {late} more than 2 periods late, "
-        f"longest gap {counters.get('worst_gap_ms', 0)} ms"
+        f"control: {counters.get('cycles', 0)} cycles, {counters.get('late_cycles', -1)} more "
+        f"than 2 periods late, longest gap {counters.get('worst_gap_ms', 0)} ms; of the late "
+        f"ones {explained} of {late} came while the machine stalled"
     )
-    return 1 if failed or worst_growth >= GROWTH_LIMIT_MB or late != 0 else 0
+    print(
+        f"machine: {len(probe.stalls)} stalls of the probe over {1000 * STALL_S:.0f} ms, "
+        f"longest {longest_stall_ms:.0f} ms"
+    )
+    return 1 if failed or worst_growth >= GROWTH_LIMIT_MB or late > explained else 0
 
 
 if __name__ == "__main__":

@@ -44,6 +44,40 @@ STOP_STACKS_AFTER_S = 3.0
 """A service still stopping this long (s) after SIGTERM or SIGINT writes every thread's stack
 to stderr (its log); the tests' and the supervisor's kill comes later (5 s)."""
 
+
+class CollectorWatch:
+    """Times the garbage collector's pauses in this process (``gc.callbacks``): the longest
+    (ms) and how many full collections, for the status heartbeat (``collector_*`` counters).
+    A pause stops every thread of a Python process: a loop's missed deadline may be one."""
+
+    def __init__(self) -> None:
+        self.longest_ms = 0
+        self.full_collections = 0
+        self._started_s = 0.0
+        gc.callbacks.append(self._on_collection)
+
+    def _on_collection(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._started_s = time.perf_counter()
+            return
+        pause_ms = round(1000.0 * (time.perf_counter() - self._started_s))
+        self.longest_ms = max(self.longest_ms, pause_ms)
+        if info.get("generation") == 2:
+            self.full_collections += 1
+
+    def counters(self) -> dict[str, int]:
+        """``collector_longest_pause_ms`` and ``collector_full_collections`` so far."""
+        return {
+            "collector_longest_pause_ms": self.longest_ms,
+            "collector_full_collections": self.full_collections,
+        }
+
+    def close(self) -> None:
+        """Stop timing."""
+        if self._on_collection in gc.callbacks:
+            gc.callbacks.remove(self._on_collection)
+
+
 ConfigType = TypeVar("ConfigType", bound=ServiceConfig)
 Result = TypeVar("Result")
 State = Literal["starting", "ok", "degraded", "fault", "stopping"]
@@ -63,6 +97,7 @@ class ServiceContext(Generic[ConfigType]):
         log: EventLogger,
         stop_event: threading.Event,
         notifier: Notifier | None = None,
+        collector: CollectorWatch | None = None,
     ) -> None:
         self.name = name
         self.config = config
@@ -73,6 +108,8 @@ class ServiceContext(Generic[ConfigType]):
         self.stop_event = stop_event
         self.notifier = notifier if notifier is not None else Notifier({})
         """The service manager's socket (systemd), a no-op when not started by one."""
+        self.collector = collector
+        """The process's collector pauses, reported with the status (the entry point's)."""
         self._state: State = "starting"
         self._detail = ""
         self._faults: list[str] = []
@@ -127,7 +164,9 @@ class ServiceContext(Generic[ConfigType]):
                 state=state,
                 detail=self._detail,
                 faults=self._faults + bus_faults,
-                counters=dict(self.bus.counters) | self._counters,
+                counters=dict(self.bus.counters)
+                | self._counters
+                | (self.collector.counters() if self.collector is not None else {}),
                 uptime_s=now - self._started_s,
                 declared=self.bus.declared_keys(),
             )
@@ -267,7 +306,10 @@ def _serve(
             clock = simulation_clock
         else:
             clock = MonotonicClock()
-        context = ServiceContext(name, config, vehicle, bus, clock, log, stop_event, notifier)
+        collector = CollectorWatch()
+        context = ServiceContext(
+            name, config, vehicle, bus, clock, log, stop_event, notifier, collector
+        )
         log.info("started", vehicle_id=config.vehicle_id, clock=config.clock)
         try:
             main(context)
@@ -276,6 +318,7 @@ def _serve(
             return 1
         finally:
             context.close()
+            collector.close()
             log.info("stopping")
             notifier.notify("STOPPING=1")
             notifier.close()
