@@ -56,7 +56,7 @@ def stop_along(
     deceleration = max(deceleration_m_s2, speed_m_s * speed_m_s / (2.0 * remaining_m))
     duration_s = speed_m_s / deceleration
     count = math.ceil(duration_s / STEP_S - 1e-6)
-    times = [step * STEP_S for step in range(count) if duration_s - step * STEP_S > 1e-3]
+    times = [0.0, *(step * STEP_S for step in range(1, count) if duration_s - step * STEP_S > 1e-3)]
     times.append(duration_s)
     samples = []
     for elapsed_s in times:

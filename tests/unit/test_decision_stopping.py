@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from schemas.planning import Trajectory, TrajectorySample
@@ -76,6 +76,13 @@ points = st.lists(st.tuples(st.floats(-50.0, 50.0), st.floats(-50.0, 50.0)), min
 
 
 @settings(max_examples=200, deadline=None)
+@example(  # a path 60 nm long: the stop takes 0.1 µs, and still starts now
+    path=[(0.0, 0.0), (0.0, 5.960464477539063e-08)],
+    position=(0.0, 0.0),
+    speed=1.0,
+    deceleration=1.0,
+    now_t=0.0,
+)
 @given(
     path=points,
     position=st.tuples(st.floats(-60.0, 60.0), st.floats(-60.0, 60.0)),
