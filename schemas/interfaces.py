@@ -158,7 +158,8 @@ INTERFACES: dict[str, ServiceInterface] = {
     "fcs_bridge": ServiceInterface(
         "FCS over MAVLink",
         # The sensors only with relay_sensors (the vehicle profile); the estimate only when
-        # the autopilot streams ODOMETRY (relay_estimate).
+        # the autopilot streams ODOMETRY (relay_estimate); perception's state for the frame
+        # alignment (control's targets in the autopilot's frame).
         publishes=(
             topics.BRIDGE_FLIGHT_STATE,
             topics.BRIDGE_FLIGHT_ESTIMATE,
@@ -173,6 +174,7 @@ INTERFACES: dict[str, ServiceInterface] = {
             topics.CONTROL_FLIGHT_SETPOINT,
             topics.CONTROL_FLIGHT_STICKS,
             topics.CONTROL_MODE,
+            topics.PERCEPTION_STATE,
             topics.SIM_REPORT,
         ),
     ),

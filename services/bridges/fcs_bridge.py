@@ -46,6 +46,7 @@ from schemas.vehicle import (
 from services.bridges.actuator_health import ActuatorMonitor
 from services.bridges.fcs_estimate import EstimateRelay
 from services.bridges.fcs_sensors import SensorRelay
+from services.bridges.frame_alignment import FrameAlignment
 from services.bridges.mavlink_link import (
     COMMAND_ARM_DISARM,
     COMMAND_LAND,
@@ -146,6 +147,8 @@ class _Telemetry:
     is_ekf_position_ok: bool = False
     landed_state: LandedStateName = "unknown"
     has_position: bool = False
+    position_s: float | None = None
+    """When the last LOCAL_POSITION_NED arrived (the bridge's clock, s)."""
 
 
 class FcsBridge:
@@ -166,13 +169,17 @@ class FcsBridge:
         sensors: SensorRelay | None = None,
         actuators: ActuatorMonitor | None = None,
         estimates: EstimateRelay | None = None,
+        alignment: FrameAlignment | None = None,
     ) -> None:
         """``sensors``: relays the autopilot's own sensors (HIGHRES_IMU, GPS_RAW_INT), which
         the bridge then asks for; ``actuators``: judges its ESCs and motors from
         ESC_TELEMETRY, which the bridge then asks for at ``telemetry_rate_hz``;
         ``estimates``: relays its estimate with its covariance (ODOMETRY), asked for at
-        ``telemetry_rate_hz``; None: none of them."""
+        ``telemetry_rate_hz``; ``alignment``: maps control's position targets from
+        perception's frame into the autopilot's (``frame_alignment``; fed by
+        ``observe_estimate``); None: none of them."""
         self._link = link
+        self._alignment = alignment
         self._sensors = sensors
         self._estimates = estimates
         self._actuators = actuators
@@ -269,6 +276,8 @@ class FcsBridge:
                 self._log(f"autopilot: {event.text}")
             else:
                 telemetry.telemetry_s = now_s
+                if isinstance(event, LocalPosition):
+                    telemetry.position_s = now_s
                 self._take_telemetry(event)
                 if isinstance(event, GpsStatus) and self._sensors is not None:
                     self._sensors.on_gps(event)
@@ -467,6 +476,9 @@ class FcsBridge:
         elif age <= self._settings.setpoint_timeout_s:
             self._hold_position_m = None
             position, velocity, yaw = setpoint.position_m, setpoint.velocity_m_s, setpoint.yaw_rad
+            if self._alignment is not None:
+                with self._changed:
+                    position = self._alignment.to_autopilot(position)
             self.counters["setpoints_out"] += 1
         else:
             if self._hold_position_m is None:
@@ -488,6 +500,28 @@ class FcsBridge:
             frames.enu_to_ned(velocity),
             frames.yaw_enu_to_ned(yaw),
         )
+
+    def observe_estimate(self, position_m: tuple[float, float, float], now_s: float) -> None:
+        """Pair perception's position (world ENU m, arrived at ``now_s``, the bridge's clock)
+        with the autopilot's latest, for the frame alignment (nothing without one, or before
+        the autopilot's first position)."""
+        with self._changed:
+            telemetry = self._telemetry
+            if self._alignment is None or telemetry.position_s is None:
+                return
+            self._alignment.observe(
+                position_m,
+                telemetry.position_m,
+                telemetry.velocity_m_s,
+                now_s - telemetry.position_s,
+                now_s,
+            )
+
+    @property
+    def frame_offset_m(self) -> tuple[float, float, float]:
+        """The offset added to control's position targets (ENU m; zero without alignment)."""
+        with self._changed:
+            return (0.0, 0.0, 0.0) if self._alignment is None else self._alignment.offset_m
 
     def set_setpoint(self, setpoint: FlightSetpoint, now_s: float) -> bool:
         """Take a setpoint to stream; False (ignored) while not commanding (takeover, not

@@ -13,7 +13,10 @@ in the status) and logged once per episode. With ``signing`` (MAVLink 2 signing)
 key that is missing, unreadable or malformed stops the bridge before it opens the link (exit
 2); the frames refused as unsigned, signed with another key or replayed are counted in the
 status (``signing_unsigned_refused``, ``signing_bad_signatures``, ``signing_replays``, with
-``signing_signed_accepted`` and ``signing_unsigned_accepted``).
+``signing_signed_accepted`` and ``signing_unsigned_accepted``). With ``alignment``, the
+states of one perception publisher (in sequence, as control takes them) keep the offset
+between perception's frame and the autopilot's, which control's position targets are moved
+by (``frame_alignment``); its counters and the offset are in the status.
 """
 
 from __future__ import annotations
@@ -43,12 +46,13 @@ from runtime.service import ServiceContext, run_service
 from runtime.simulator_discovery import wait_for_simulator
 from schemas import topics
 from schemas.base import Positive
-from schemas.vehicle import FlightCommand, FlightSetpoint, FlightSticks, ModeStatus
+from schemas.vehicle import FlightCommand, FlightSetpoint, FlightSticks, ModeStatus, VehicleState
 from services.bridges.actuator_health import ActuatorHealthSettings, ActuatorMonitor
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.fcs_commands import FlightCommandExecutor
 from services.bridges.fcs_estimate import EstimateRelay
 from services.bridges.fcs_sensors import SensorRelay
+from services.bridges.frame_alignment import AlignmentSettings, FrameAlignment
 from services.bridges.mavlink_link import COMPANION_COMPONENT_ID, MavlinkLink
 
 LOOP_RATE_HZ = 20.0
@@ -67,7 +71,9 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     ``relay_estimate``: ask the autopilot for its estimate with its covariance (ODOMETRY at
     the telemetry rate) and relay it on ``bridges/flight_estimate`` (an autopilot that does
     not stream it, as ArduPilot, leaves the topic silent); ``signing``: MAVLink 2 signing of
-    the link (``landlib.mavlink_signing``: the key file, whether it is required, the link id).
+    the link (``landlib.mavlink_signing``: the key file, whether it is required, the link id);
+    ``alignment``: control's position targets moved into the autopilot's frame by the offset
+    between its estimate and perception's (``frame_alignment``).
     """
 
     url: str = "udpout:127.0.0.1:14550"
@@ -82,6 +88,7 @@ class FcsServiceConfig(ServiceConfig, frozen=True, kw_only=True):
     actuators: ActuatorHealthSettings = msgspec.field(default_factory=ActuatorHealthSettings)
     relay_estimate: bool = True
     signing: SigningSettings = msgspec.field(default_factory=SigningSettings)
+    alignment: AlignmentSettings = msgspec.field(default_factory=AlignmentSettings)
 
 
 def main(context: ServiceContext[FcsServiceConfig]) -> None:
@@ -131,6 +138,7 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
     if config.relay_estimate:
         estimate_publisher = context.bus.publisher(topics.BRIDGE_FLIGHT_ESTIMATE)
         estimates = EstimateRelay(estimate_publisher.put, config.fcs.origin_m)
+    alignment = FrameAlignment(config.alignment) if config.alignment.is_enabled else None
     bridge = FcsBridge(
         link,
         config.fcs,
@@ -139,6 +147,7 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         sensors,
         actuators,
         estimates,
+        alignment,
     )
     bridge.start()
     executor = FlightCommandExecutor(bridge, clock.now_s, lambda text: context.log.info(text))
@@ -149,6 +158,11 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         msgspec.structs.replace(config.authority, hold_priority_s=0.0)
     )
     sticks_authority = CommandAuthority(config.authority)
+    # Perception's stamps are its sensors' clock: their age is not judged here, only who
+    # publishes and in what order.
+    state_authority = CommandAuthority(
+        AuthoritySettings(max_age_s=None, hold_priority_s=0.0), noun="state"
+    )
     lock = threading.Lock()
 
     def admit(
@@ -181,6 +195,19 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         if verdict.is_taken and not bridge.fly_sticks(sticks, now_s):
             context.bus.count("sticks_ignored")
 
+    def on_state(state: VehicleState) -> None:
+        if state.estimate is not None and state.estimate.health == "invalid":
+            return
+        with lock:
+            now_s = clock.now_s()
+            verdict = state_authority.admit(
+                state.sender, state.sequence, state.stamp_s, False, now_s
+            )
+        if verdict.is_taken:
+            bridge.observe_estimate(state.position_m, now_s)
+        else:
+            context.bus.count(f"states_{verdict.outcome}")
+
     sender = new_sender_id("fcs_bridge")
     publisher = SequencedPublisher(context.bus.publisher(topics.BRIDGE_FLIGHT_STATE), sender)
     actuator_publisher = SequencedPublisher(context.bus.publisher(topics.BRIDGE_ACTUATORS), sender)
@@ -198,6 +225,8 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
     context.bus.subscribe(topics.CONTROL_FLIGHT_COMMAND, on_command)
     context.bus.subscribe(topics.CONTROL_FLIGHT_SETPOINT, on_setpoint)
     context.bus.subscribe(topics.CONTROL_FLIGHT_STICKS, on_sticks)
+    if alignment is not None:
+        context.bus.subscribe(topics.PERCEPTION_STATE, on_state)
     every = max(1, round(LOOP_RATE_HZ / topics.BRIDGE_FLIGHT_STATE.rate_hz))
     tick = 0
 
@@ -223,7 +252,7 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
         context.bus.record_highest("esc_groups_in", actuators.counters["esc_groups_in"])
         for name, count in link.signing_counters.items():
             context.bus.record_highest(f"signing_{name}", count)
-        for relay in (sensors, estimates):
+        for relay in (sensors, estimates, alignment):
             if relay is not None:
                 for name, count in list(relay.counters.items()):
                     context.bus.record_highest(name, count)
@@ -247,7 +276,12 @@ def main(context: ServiceContext[FcsServiceConfig]) -> None:
             faults = [f"{motor.name}: {motor.reason}" for motor in health.motors if motor.reason]
             context.set_status("degraded", f"motor faults: {', '.join(health.faulty)}", faults)
         else:
-            context.set_status("ok", f"{state.flight_mode}, {state.command_reason}")
+            offset = (
+                ", frame offset ({:.2f}, {:.2f}, {:.2f}) m".format(*bridge.frame_offset_m)
+                if alignment is not None
+                else ""
+            )
+            context.set_status("ok", f"{state.flight_mode}, {state.command_reason}{offset}")
 
     try:
         context.rate_loop(LOOP_RATE_HZ, step)

@@ -12,6 +12,7 @@ from landlib.mavlink_dialect import COPTER_MODE_NUMBERS
 from schemas.vehicle import FlightAction, FlightCommand, FlightSetpoint
 from services.bridges.fcs_bridge import FcsBridge, FcsBridgeSettings
 from services.bridges.fcs_commands import CommandReport, FlightCommandExecutor
+from services.bridges.frame_alignment import AlignmentSettings, FrameAlignment
 from services.bridges.mavlink_link import (
     COMMAND_ARM_DISARM,
     COMMAND_LAND,
@@ -60,10 +61,16 @@ def _heartbeat(mode: str, is_armed: bool = True) -> Heartbeat:
     return Heartbeat(1, 1, 2, 3, is_armed, COPTER_MODE_NUMBERS[mode])
 
 
-def _commanding_bridge() -> tuple[FcsBridge, FakeLink]:
+def _commanding_bridge(
+    alignment: FrameAlignment | None = None,
+) -> tuple[FcsBridge, FakeLink]:
     """A bridge that has put the autopilot in GUIDED and is airborne (events fed by hand)."""
     link = FakeLink()
-    bridge = FcsBridge(link, FcsBridgeSettings(command_timeout_s=0.05, command_attempts=2))
+    bridge = FcsBridge(
+        link,
+        FcsBridgeSettings(command_timeout_s=0.05, command_attempts=2),
+        alignment=alignment,
+    )
     bridge.handle(_heartbeat("STABILIZE", is_armed=False), 0.0)
     result: list[bool] = []
     worker = threading.Thread(target=lambda: result.append(bridge.set_mode("GUIDED", 2.0)))
@@ -103,6 +110,20 @@ def test_setpoints_stream_in_ned_and_stop_being_fresh() -> None:
     bridge.tick(12.0)
     assert link.commands[-1][0] == COMMAND_LAND
     assert bridge.last_event == "setpoint timeout: LAND"
+
+
+def test_targets_move_into_the_autopilots_frame_and_a_hold_stays_where_it_says() -> None:
+    bridge, link = _commanding_bridge(FrameAlignment(AlignmentSettings()))
+    # The autopilot puts the vehicle at world (10, 20, 5) (its LOCAL_POSITION_NED), perception
+    # at (10.5, 19.5, 5.2): the autopilot's frame is (-0.5, 0.5, -0.2) from perception's.
+    bridge.observe_estimate((10.5, 19.5, 5.2), 0.05)
+    assert bridge.frame_offset_m == pytest.approx((-0.5, 0.5, -0.2))
+    assert bridge.set_setpoint(FlightSetpoint(stamp_s=1.0, position_m=(1.0, 2.0, 3.0)), 1.0)
+    bridge.tick(1.0)
+    # World (0.5, 2.5, 2.8) in NED about the origin: north 2.5, east 0.5, down -2.8.
+    assert link.targets[-1][0] == pytest.approx((2.5, 0.5, -2.8))
+    bridge.tick(2.0)
+    assert link.targets[-1][0] == (20.0, 10.0, -5.0)
 
 
 def test_pilot_mode_change_is_a_manual_takeover() -> None:
