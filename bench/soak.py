@@ -15,7 +15,9 @@ failed and re-engaged, and control's loop timing from its status counters (cycle
 more than 2 periods after the previous one, the longest gap) beside the machine's own stalls:
 a process doing nothing but sleep 2 ms at a time reports every gap of more than 2 control
 periods (``STALL_S``), and each late control cycle is put against them (a late cycle in a
-heartbeat interval where the machine stalled is the machine's). Exit 1 when a mission failed,
+heartbeat interval where the machine stalled is the machine's), and control's own account of
+each (its log's "late cycle" lines: the work before it, part by part, with its CPU time, and
+the wait). Exit 1 when a mission failed,
 memory grew by 50 MB or more in a service, or control missed a deadline while the machine
 did not stall.
 
@@ -55,6 +57,8 @@ MOST_REENGAGES = 2
 """Re-engages per mission after a latched hold; one more and the mission counts as failed."""
 REENGAGE_AFTER_S = 1.0
 """How long (s) the operator looks at a hold before engaging again."""
+LATE_LINES_SHOWN = 40
+"""Control's late cycles printed with where their time went (its log's lines)."""
 STALL_S = 0.04
 """A machine stall: the probe's 2 ms sleep took longer than this (two control periods)."""
 STALL_PROBE = (
@@ -199,6 +203,8 @@ def main() -> int:
         load_stack(ROOT / "deploy" / "stack.toml"), "sim", ROOT / "run" / "sim", None
     )
     up = [str(ROOT / "deploy" / "up"), "sim", "--overlay", str(site.overlay)]
+    control_log = deployment.log_file("control")
+    control_log_start = control_log.stat().st_size if control_log.exists() else 0
     if subprocess.run(up, cwd=ROOT, check=False).returncode:
         return 1
     watch = Watch()
@@ -272,10 +278,26 @@ def main() -> int:
         f"ones {explained} of {late} came while the machine stalled"
     )
     print(
+        f"  by cause: {counters.get('late_cycles_slow_work', '-')} after work longer than a "
+        f"period, {counters.get('late_cycles_late_wake', '-')} after a late wake"
+    )
+    for line in late_cycle_lines(control_log, control_log_start)[:LATE_LINES_SHOWN]:
+        print(f"  {line}")
+    print(
         f"machine: {len(probe.stalls)} stalls of the probe over {1000 * STALL_S:.0f} ms, "
         f"longest {longest_stall_ms:.0f} ms"
     )
     return 1 if failed or worst_growth >= GROWTH_LIMIT_MB or late > explained else 0
+
+
+def late_cycle_lines(log: Path, start: int) -> list[str]:
+    """Control's "late cycle" log lines written after byte ``start`` of its log."""
+    if not log.exists():
+        return []
+    with open(log, "rb") as file:
+        file.seek(start)
+        text = file.read().decode(errors="replace")
+    return [line for line in text.splitlines() if "late cycle" in line]
 
 
 if __name__ == "__main__":

@@ -70,6 +70,7 @@ from schemas.vehicle import (
 from services.control.authority import MissionAuthority
 from services.control.authority import Verdict as CommitVerdict
 from services.control.config import ControlConfig, FailsafeSettings, GateSettings
+from services.control.cycle_timing import CycleTiming, LateCycle
 from services.control.execution import ExecutionOutput, Executor, signed_speed, standstill
 from services.control.failsafes import FailsafeInputs, FailsafeMonitor
 from services.control.manual_flight import (
@@ -468,11 +469,11 @@ class ControlLoop:
         self.manual_flight: ManualFlight | None = None
         """The manual phases while the gate is in manual (None: not manual)."""
         self.trajectory: Trajectory | None = None
-        self.previous_s: float | None = None
-        self.timing = {"cycles": 0, "late_cycles": 0, "worst_gap_ms": 0}
+        self.timing = CycleTiming(1.0 / config.ground_rate_hz, LATE_PERIODS)
         """The loop's own timing, in the status counters: cycles run, cycles that came more
-        than ``LATE_PERIODS`` periods after the previous one, and the longest gap (ms) (what
-        ``bench/soak.py`` judges deadlines by)."""
+        than ``LATE_PERIODS`` periods after the previous one (by cause), and the longest gap
+        (ms) (what ``bench/soak.py`` judges deadlines by); each late cycle is logged with
+        where the time went."""
         self.next_progress_s = 0.0
         self.next_mode_s = 0.0
         self.next_setpoint_s = 0.0
@@ -494,23 +495,29 @@ class ControlLoop:
             self._act_on(events, now_s, is_airborne)
             self.ground_publisher.put(self._standstill(now_s, "hold", is_airborne), "hold")
             self._send("hold", "hold", now_s)
-            self.context.set_status("fault", f"internal error: {error}"[:200], counters=self.timing)
+            self.context.set_status(
+                "fault", f"internal error: {error}"[:200], counters=self.timing.counters
+            )
+        finally:
+            self.timing.end()
 
-    def _time_cycle(self, gap_s: float | None) -> None:
-        """Count the cycle and judge its gap (s) since the previous one."""
-        timing = self.timing
-        timing["cycles"] += 1
-        if gap_s is None:
-            return
-        if gap_s > LATE_PERIODS / self.config.ground_rate_hz:
-            timing["late_cycles"] += 1
-        timing["worst_gap_ms"] = max(timing["worst_gap_ms"], round(1000.0 * gap_s))
+    def _log_late(self, late: LateCycle) -> None:
+        parts = ", ".join(f"{name} {ms:.1f}" for name, ms in late.parts_ms.items())
+        self.context.log.warning(
+            "late cycle",
+            cause=late.cause,
+            gap_ms=round(late.gap_ms, 1),
+            work_ms=round(late.work_ms, 1),
+            work_cpu_ms=round(late.work_cpu_ms, 1),
+            wait_ms=round(late.wait_ms, 1),
+            parts_ms=parts,
+        )
 
     def _step(self, inputs: Inputs) -> None:
         now_s = self.context.clock.now_s()
-        gap_s = None if self.previous_s is None else now_s - self.previous_s
-        self.previous_s = now_s
-        self._time_cycle(gap_s)
+        gap_s, late = self.timing.begin(now_s)
+        if late is not None:
+            self._log_late(late)
         # The rate limiters step by the cycle's time: after a gap (a freeze) they must not
         # allow a step as large as the gap.
         dt_s = min(gap_s or 0.0, MAX_SHAPING_PERIODS / self.config.ground_rate_hz)
@@ -546,6 +553,7 @@ class ControlLoop:
             if request.requested_mode != "autonomous":
                 self.resume.on_other_request()
             self.gate.request(request)
+        self.timing.mark("inputs")
         resumed = self.resume.step(now_s)
         if resumed is not None:
             self.context.log.info("the plan from here is in: autonomy requested again")
@@ -581,6 +589,7 @@ class ControlLoop:
                 actuators=actuators,
             )
         )
+        self.timing.mark("failsafes")
         flight_edge = self.flight_switch.edge(rc)
         self._act_on(events, now_s, is_airborne)
         self._check_land_request(now_s, is_airborne)
@@ -592,6 +601,7 @@ class ControlLoop:
             self._act_on(events, now_s, is_airborne)
         if decision.is_changed:
             self._on_mode_change(decision, state, now_s)
+        self.timing.mark("gate")
         output: ExecutionOutput | None = None
         if decision.mode == "autonomous" and state is not None:
             watched = transition_inputs(state, ground, flight, self.monitor)
@@ -603,6 +613,7 @@ class ControlLoop:
                 decision = self.gate.step(now_s, gate_inputs)
                 self._on_mode_change(decision, state, now_s)
                 output = None
+        self.timing.mark("execution")
         manual: ManualOutput | None = None
         if decision.mode == "manual" and state is not None:
             if self.manual_flight is None:
@@ -697,10 +708,11 @@ class ControlLoop:
             if active is not None
             else "no committed trajectory"
         )
+        self.timing.mark("publish")
         self.context.set_status(
             "degraded" if is_latched or failsafes else "ok",
             f"{decision.reason[:200]}; {following}",
-            counters=self.timing,
+            counters=self.timing.counters,
         )
 
     def _act_on(self, events: list[FailsafeEvent], now_s: float, is_airborne: bool) -> None:

@@ -200,6 +200,55 @@ class GridPlanner:
             )
         return cell
 
+    def start_of(
+        self, position_m: tuple[float, float, float], config: DecisionConfig
+    ) -> tuple[tuple[int, int, int], np.ndarray | None]:
+        """The cell the search starts from, and the way there (``N x 3`` cells from the
+        start's own; None when the start's cell is free). A start inside an obstacle's
+        inflated margin but not inside the obstacle (a car a tracking error took close to a
+        wall, planning again from where it stands) leaves the margin by the straight way to
+        the nearest free cell of its layer (drivable on the ground), within the inflation
+        and one cell; ``PlanError`` (``endpoint``'s) when there is none."""
+        grid = self.grid
+        cell = grid.cell_of(position_m)
+        if (
+            grid.contains(cell)
+            and cell[2] <= self.k_max(config)
+            and grid.blocked[cell]
+            and not grid.occupied[cell]
+            and not grid.no_fly[cell]
+        ):
+            way = self.way_out(cell, config)
+            if way is not None:
+                last = way[-1]
+                return (int(last[0]), int(last[1]), int(last[2])), way
+        return self.endpoint(position_m, "start", config), None
+
+    def way_out(self, cell: tuple[int, int, int], config: DecisionConfig) -> np.ndarray | None:
+        """The cells (``N x 3``) of the straight way from ``cell`` to the nearest free cell
+        of its layer within the inflation plus one cell, through no obstacle, no-fly or
+        no-drive cell (None: no such way)."""
+        grid = self.grid
+        reach_m = inflation_m(config, self.vehicle) + grid.resolution_m
+        reach = math.ceil(reach_m / grid.resolution_m)
+        i, j, k = cell
+        xs = np.arange(max(0, i - reach), min(grid.shape[0], i + reach + 1))
+        ys = np.arange(max(0, j - reach), min(grid.shape[1], j + reach + 1))
+        distance_m = np.hypot(*np.meshgrid(xs - i, ys - j, indexing="ij")) * grid.resolution_m
+        free = ~grid.blocked[xs[:, None], ys[None, :], k] & (distance_m <= reach_m)
+        passable = ~grid.occupied[:, :, k] & ~grid.no_fly[:, :, k]
+        if k == 0:
+            free &= grid.drivable[xs[:, None], ys[None, :]]
+            # Not drivable and not blocked: a no-drive area, which the way must not cross.
+            passable &= grid.drivable | grid.blocked[:, :, 0]
+        candidates = np.argwhere(free)
+        for index in np.argsort(distance_m[free], kind="stable"):
+            target = (int(xs[candidates[index][0]]), int(ys[candidates[index][1]]))
+            line = cells_on_line((i, j), target)
+            if all(passable[a, b] for a, b in line):
+                return np.array([(a, b, k) for a, b in line], dtype=np.int64)
+        return None
+
     def piece_costs(self, pieces: list[Piece], config: DecisionConfig) -> list[SegmentCost]:
         """Length, energy and duration of every piece (``landlib.energy`` at cruise speed)."""
         speeds = cruise_speeds(self.vehicle, config)
@@ -265,14 +314,16 @@ class GridPlanner:
     def plan(self, request: PlanRequest, config: DecisionConfig | None = None) -> PlanResult:
         """Plan ``request`` on this grid; ``PlanError`` for bad input or no path."""
         config = configured(config or self.config, request)
-        start = self.endpoint(request.start_m, "start", config)
+        start, way_out = self.start_of(request.start_m, config)
         goal = self.endpoint(request.goal_m, "goal", config)
         query = Query(config)
         try:
             pieces = self.search(start, goal, query, config)
         except BudgetHit:
             return self.result([], query, config, status="budget", request_id=request.request_id)
-        return self.result(pieces, query, config, request_id=request.request_id)
+        return self.result(
+            leaving_by(way_out, pieces), query, config, request_id=request.request_id
+        )
 
     def search(
         self,
@@ -538,6 +589,35 @@ def configured(config: DecisionConfig, request: PlanRequest) -> DecisionConfig:
         return with_overrides(config, request.parameters)
     except ConfigError as error:
         raise PlanError("bad_parameters", str(error)) from None
+
+
+def cells_on_line(start: tuple[int, int], end: tuple[int, int]) -> list[tuple[int, int]]:
+    """The cells (i, j) the straight line between the centres of ``start`` and ``end``
+    passes, in order (sampled every quarter cell: a corner it grazes may be missed)."""
+    count = 4 * max(abs(end[0] - start[0]), abs(end[1] - start[1]), 1)
+    cells: list[tuple[int, int]] = []
+    for step in range(count + 1):
+        fraction = step / count
+        cell = (
+            math.floor(start[0] + 0.5 + fraction * (end[0] - start[0])),
+            math.floor(start[1] + 0.5 + fraction * (end[1] - start[1])),
+        )
+        if not cells or cells[-1] != cell:
+            cells.append(cell)
+    return cells
+
+
+def leaving_by(way: np.ndarray | None, pieces: list[Piece]) -> list[Piece]:
+    """``pieces`` searched from the end of ``way`` (``GridPlanner.start_of``), with the way
+    from the start before them: in the first piece when it is in the way's mode, as a piece
+    of its own when not (a take-off at the way's end)."""
+    if way is None or len(way) < 2 or not pieces:
+        return pieces
+    mode: Mode = "drive" if way[0, 2] == 0 else "fly"
+    first = pieces[0]
+    if first.mode == mode:
+        return [Piece(mode, np.concatenate([way[:-1], first.cells])), *pieces[1:]]
+    return [Piece(mode, way), *pieces]
 
 
 def inflation_m(config: DecisionConfig, vehicle: VehicleDescription) -> float:

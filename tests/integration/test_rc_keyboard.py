@@ -353,8 +353,12 @@ def test_a_gamepad_as_the_ground_stream(router_endpoint: str, tmp_path: Path) ->
             os.write(writer, b"".join(struct.pack("=IhBB", *event) for event in events))
             pad = inputs.wait("the pad's sticks", mode_switch="manual", steering=1.0)
             assert (pad.throttle, pad.brake) == (0.5, 0.0)
+            # Unplugged, the device node goes too (udev removes /dev/input/jsN): a FIFO left
+            # in place would be reopened after the reconnect period, and a FIFO opened with no
+            # writer is never readable, so the source would send centred sticks again.
             os.close(writer)
             writer = -1
+            device.unlink()
             lost = inputs.wait("RC loss on the pad unplugged", is_signal_ok=False)
             assert lost.loss_reason == "no valid frame for 0.5 s"
     finally:

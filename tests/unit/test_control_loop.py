@@ -458,7 +458,13 @@ def test_the_status_counts_cycles_late_ones_and_the_longest_gap() -> None:
         cycle(context, loop, inputs, step * 0.02)
     cycle(context, loop, inputs, 0.135)  # 35 ms: under two periods, on time still
     cycle(context, loop, inputs, 0.205)  # 70 ms: late
-    assert context.counters == {"cycles": 7, "late_cycles": 1, "worst_gap_ms": 70}
+    assert context.counters == {
+        "cycles": 7,
+        "late_cycles": 1,
+        "worst_gap_ms": 70,
+        "late_cycles_slow_work": 0,
+        "late_cycles_late_wake": 1,
+    }
 
 
 def test_the_rate_limiter_steps_by_at_most_two_periods_after_a_gap() -> None:
