@@ -14,12 +14,13 @@ ratio, and its longest garbage-collector pause (its status counters); then the m
 failed and re-engaged, and control's loop timing from its status counters (cycles, cycles
 more than 2 periods after the previous one, the longest gap) beside the machine's own stalls:
 a process doing nothing but sleep 2 ms at a time reports every gap of more than 2 control
-periods (``STALL_S``), and each late control cycle is put against them (a late cycle in a
-heartbeat interval where the machine stalled is the machine's), and control's own account of
-each (its log's "late cycle" lines: the work before it, part by part, with its CPU time, and
-the wait). Exit 1 when a mission failed,
-memory grew by 50 MB or more in a service, or control missed a deadline while the machine
-did not stall.
+periods (``STALL_S``) and, every half second, the time the hypervisor took from the
+machine's CPUs (steal). Each late control cycle is put against them: a late cycle in a
+heartbeat interval where the machine stalled, or where the hypervisor took ``STEAL_MS`` or
+more of a half second, is the machine's. Then control's own account of each (its log's
+"late cycle" lines: the work before it, part by part, with its CPU time, and the wait).
+Exit 1 when a mission failed, memory grew by 50 MB or more in a service, or control missed a
+deadline while the machine neither stalled nor lost its CPUs to the hypervisor.
 
     .venv/bin/python bench/soak.py              # 30 minutes; --minutes N for a shorter run
 """
@@ -61,17 +62,31 @@ LATE_LINES_SHOWN = 40
 """Control's late cycles printed with where their time went (its log's lines)."""
 STALL_S = 0.04
 """A machine stall: the probe's 2 ms sleep took longer than this (two control periods)."""
+STEAL_PERIOD_S = 0.5
+STEAL_MS = 20.0
+"""Hypervisor steal that counts (ms, both CPUs together) in one ``STEAL_PERIOD_S``."""
 STALL_PROBE = (
-    "import time\n"
+    "import os, time\n"
+    "tick_ms = 1000.0 / os.sysconf('SC_CLK_TCK')\n"
+    "def steal():\n"
+    "    with open('/proc/stat') as stat:\n"
+    "        return int(stat.readline().split()[8])\n"
     "last = time.monotonic()\n"
+    "steal_s, stolen = last, steal()\n"
     "while True:\n"
     "    time.sleep(0.002)\n"
     "    now = time.monotonic()\n"
     f"    if now - last > {STALL_S}:\n"
-    "        print(f'{last:.4f} {now:.4f}', flush=True)\n"
+    "        print(f'stall {last:.4f} {now:.4f}', flush=True)\n"
     "    last = now\n"
+    f"    if now - steal_s >= {STEAL_PERIOD_S}:\n"
+    "        count = steal()\n"
+    "        print(f'steal {steal_s:.4f} {now:.4f} {(count - stolen) * tick_ms:.0f}', flush=True)\n"
+    "        steal_s, stolen = now, count\n"
 )
-"""The machine-stall probe: a process that sleeps and prints every gap it overslept."""
+"""The machine-stall probe: a process that sleeps and prints every gap it overslept, and
+every half second the time the hypervisor took from this virtual machine's CPUs
+(``/proc/stat``'s steal: time a CPU was ready to run the guest and ran another)."""
 
 
 def resident_mb(pid: int) -> float:
@@ -152,11 +167,14 @@ def one_mission(goal: str, number: int, watch: Watch, reengages: list[str]) -> b
 
 
 class StallProbe:
-    """The machine-stall probe's process (``STALL_PROBE``) and the stalls it reported, as
-    (start, end) monotonic s; ``close`` ends it."""
+    """The machine-stall probe's process (``STALL_PROBE``): the stalls it reported and the
+    intervals with ``STEAL_MS`` or more of steal, as (start, end) monotonic s, and the total
+    steal (ms); ``close`` ends it."""
 
     def __init__(self) -> None:
         self.stalls: list[tuple[float, float]] = []
+        self.steals: list[tuple[float, float]] = []
+        self.steal_ms = 0.0
         self._process = subprocess.Popen(
             [sys.executable, "-c", STALL_PROBE], stdout=subprocess.PIPE, text=True
         )
@@ -166,8 +184,13 @@ class StallProbe:
     def _read(self) -> None:
         assert self._process.stdout is not None
         for line in self._process.stdout:
-            start, end = line.split()
-            self.stalls.append((float(start), float(end)))
+            kind, start, end, *stolen = line.split()
+            if kind == "stall":
+                self.stalls.append((float(start), float(end)))
+            elif stolen:
+                self.steal_ms += float(stolen[0])
+                if float(stolen[0]) >= STEAL_MS:
+                    self.steals.append((float(start), float(end)))
 
     def close(self) -> None:
         self._process.terminate()
@@ -271,11 +294,14 @@ def main() -> int:
     control = watch.statuses.get("control")
     counters = control.counters if control is not None else {}
     late, explained = late_cycles_judged(watch.control_timing, probe.stalls)
+    _, stolen = late_cycles_judged(watch.control_timing, probe.steals)
+    _, either = late_cycles_judged(watch.control_timing, probe.stalls + probe.steals)
     longest_stall_ms = max((1000.0 * (end - start) for start, end in probe.stalls), default=0.0)
     print(
         f"control: {counters.get('cycles', 0)} cycles, {counters.get('late_cycles', -1)} more "
         f"than 2 periods late, longest gap {counters.get('worst_gap_ms', 0)} ms; of the late "
-        f"ones {explained} of {late} came while the machine stalled"
+        f"ones {explained} of {late} came while the machine stalled, {stolen} while the "
+        f"hypervisor took {STEAL_MS:.0f} ms or more of a half second, {either} in either"
     )
     print(
         f"  by cause: {counters.get('late_cycles_slow_work', '-')} after work longer than a "
@@ -285,9 +311,10 @@ def main() -> int:
         print(f"  {line}")
     print(
         f"machine: {len(probe.stalls)} stalls of the probe over {1000 * STALL_S:.0f} ms, "
-        f"longest {longest_stall_ms:.0f} ms"
+        f"longest {longest_stall_ms:.0f} ms; hypervisor steal {probe.steal_ms:.0f} ms in all, "
+        f"{len(probe.steals)} half seconds with {STEAL_MS:.0f} ms or more"
     )
-    return 1 if failed or worst_growth >= GROWTH_LIMIT_MB or late > explained else 0
+    return 1 if failed or worst_growth >= GROWTH_LIMIT_MB or late > either else 0
 
 
 def late_cycle_lines(log: Path, start: int) -> list[str]:
